@@ -1,0 +1,28 @@
+# Quick start: `make bench` (set up + Table 2 reproduction), `make test` (set up + all tests).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+OUT ?= runs/table2
+
+.PHONY: setup bench test lint clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e ".[rl,dev]"
+	touch $@
+
+setup: $(VENV)/.installed
+
+bench: setup
+	$(VENV)/bin/flexarm demo --out $(OUT)
+
+lint: setup
+	$(VENV)/bin/ruff check .
+
+test: lint
+	$(PY) -m pytest -q -n 2
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

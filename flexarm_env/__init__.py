@@ -1,0 +1,26 @@
+"""flexarm_env: the gravity-loaded flexible link, its actuator, sensors, scenarios and FlexArm-v0.
+
+``import flexarm_env`` registers ``FlexArm-v0`` with Gymnasium (lazy string entry point).
+"""
+
+from gymnasium.envs.registration import register
+
+from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, SensorParams
+from flexarm_env.recording import Recording, record
+from flexarm_env.scenarios import SCENARIOS, HammerHit, PayloadEvent, Scenario, make_scenario
+
+register(id="FlexArm-v0", entry_point="flexarm_env.env:FlexArmEnv")
+
+__all__ = [
+    "TABLE1_PAYLOADS",
+    "LinkParams",
+    "MotorParams",
+    "SensorParams",
+    "Recording",
+    "record",
+    "SCENARIOS",
+    "HammerHit",
+    "PayloadEvent",
+    "Scenario",
+    "make_scenario",
+]

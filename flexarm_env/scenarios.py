@@ -1,0 +1,227 @@
+"""The paper's three experiments and pick-and-place episodes, as data.
+
+A :class:`Scenario` holds the motor reference ``θref(t)`` and its derivatives, the payload
+schedule (grasps and releases), the disturbances (hammer hits at the tip) and the duration.
+The env, :func:`flexarm_env.record` and the benchmarks read nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexarm_env.params import TABLE1_PAYLOADS, check_mass
+from flexarm_env.trajectories import Move, Trajectory, point_to_point
+
+DEFAULT_PAYLOAD = TABLE1_PAYLOADS["m2"]
+EVENT_KINDS = ("grasp", "release")
+
+
+@dataclass(frozen=True)
+class PayloadEvent:
+    """The tip payload becomes ``mass`` (kg) at ``time`` (s): a ``"grasp"`` or a ``"release"``."""
+
+    time: float
+    mass: float
+    kind: str
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.time) and self.time >= 0):
+            raise ValueError(f"PayloadEvent.time must be finite and >= 0 s, got {self.time!r}")
+        check_mass(self.mass, "PayloadEvent.mass")
+        if self.kind not in EVENT_KINDS:
+            raise ValueError(f"PayloadEvent.kind must be one of {EVENT_KINDS}, got {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class HammerHit:
+    """A tangential impulse ``impulse`` (N·s) at the tip at ``time`` (s)."""
+
+    time: float
+    impulse: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.time) and self.time >= 0):
+            raise ValueError(f"HammerHit.time must be finite and >= 0 s, got {self.time!r}")
+        if not math.isfinite(self.impulse):
+            raise ValueError(f"HammerHit.impulse must be finite, got {self.impulse!r}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One episode's inputs.
+
+    Parameters
+    ----------
+    name : str
+        Scenario name.
+    duration : float
+        Episode length (s).
+    reference : Trajectory
+        Motor-angle reference ``θref(t)`` (rad).
+    payload : float
+        Tip payload at ``t = 0`` (kg).
+    events : tuple of PayloadEvent
+        Grasps and releases, in time order.
+    hits : tuple of HammerHit
+        Hammer hits at the tip.
+    window : tuple of float
+        Evaluation window ``(start, end)`` (s) over which benchmarks score convergence.
+    description : str
+        What the scenario does and what the paper says of it.
+    """
+
+    name: str
+    duration: float
+    reference: Trajectory
+    payload: float
+    events: tuple[PayloadEvent, ...] = ()
+    hits: tuple[HammerHit, ...] = ()
+    window: tuple[float, float] = (0.0, math.inf)
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"Scenario.duration must be finite and > 0 s, got {self.duration!r}")
+        check_mass(self.payload, "Scenario.payload")
+        times = [e.time for e in self.events]
+        if times != sorted(times):
+            raise ValueError(f"Scenario.events must be in time order, got times {times!r}")
+
+    def payload_at(self, t: float) -> float:
+        """True payload (kg) at time ``t`` (s), after any event at ``t``."""
+        mass = self.payload
+        for event in self.events:
+            if event.time <= t:
+                mass = event.mass
+        return mass
+
+    def with_payload(self, payload: float) -> Scenario:
+        """The same scenario with another initial payload (kg)."""
+        return Scenario(
+            self.name, self.duration, self.reference, check_mass(payload), self.events, self.hits,
+            self.window, self.description,
+        )
+
+
+def _payload(payload: float | str | None) -> float:
+    if payload is None:
+        return DEFAULT_PAYLOAD
+    if isinstance(payload, str):
+        if payload not in TABLE1_PAYLOADS:
+            raise ValueError(f"payload name must be one of {sorted(TABLE1_PAYLOADS)}, got {payload!r}")
+        return TABLE1_PAYLOADS[payload]
+    return check_mass(payload)
+
+
+def exp1(payload: float | str | None = None, rng: np.random.Generator | None = None) -> Scenario:
+    """Paper experiment 1: motor 90° → 45° in 2 s on a 7th-order rest-to-rest path, then 1 s at rest."""
+    move = Move(0.0, 2.0, math.radians(45.0) - math.radians(90.0), "poly7")
+    return Scenario(
+        "exp1", 3.0, Trajectory(math.radians(90.0), (move,)), _payload(payload), window=(0.0, 3.0),
+        description="Motor angle follows a smooth trajectory from 90 to 45 degrees in 2 s "
+        "(paper: 'fourth-order trajectory'); starts at rest in static equilibrium, where the "
+        "gravity torque is zero, so the data only identify the payload once the arm moves.",
+    )
+
+
+def exp2(
+    payload: float | str | None = None, rng: np.random.Generator | None = None, periods: int = 2
+) -> Scenario:
+    """Paper experiment 2: periodic 90° ↔ 45°, period 4 s, trapezoidal velocity profile."""
+    up, low = math.radians(90.0), math.radians(45.0)
+    moves = []
+    for k in range(periods):
+        moves.append(Move(4.0 * k, 2.0, low - up, "trapezoidal"))
+        moves.append(Move(4.0 * k + 2.0, 2.0, up - low, "trapezoidal"))
+    duration = 4.0 * periods
+    return Scenario(
+        "exp2", duration, Trajectory(up, tuple(moves)), _payload(payload), window=(0.0, duration),
+        description="Motor angle moves periodically between 90 and 45 degrees, period 4 s, with a "
+        "trapezoidal velocity profile (a quarter of each half-period accelerating, a quarter "
+        "decelerating); a persistent input for the unstable Brunovsky filters.",
+    )
+
+
+def exp3(
+    payload: float | str | None = None,
+    rng: np.random.Generator | None = None,
+    hit_time: float = 0.2,
+    impulse: float = 0.2,
+) -> Scenario:
+    """Paper experiment 3: motor held at 0°, arm at rest, a hammer hit at the tip."""
+    return Scenario(
+        "exp3", 3.0, Trajectory(0.0), _payload(payload), hits=(HammerHit(hit_time, impulse),),
+        window=(0.0, 3.0),
+        description=f"Motor held at 0 degrees (horizontal, largest gravity torque), arm at rest in "
+        f"equilibrium, then a {impulse} N·s hammer hit at the tip at t = {hit_time} s: a "
+        "quasi-static case where the paper finds convergence about 8 times faster.",
+    )
+
+
+def pick_and_place(
+    payload: float | str | None = None,
+    rng: np.random.Generator | None = None,
+    cycles: int = 2,
+    poses_deg: tuple[float, float] = (75.0, 15.0),
+    move_time: float = 1.5,
+    dwell: float = 1.5,
+    payload_range: tuple[float, float] = (1.15, 2.93),
+) -> Scenario:
+    """Repeated pick (at pose A) and place (at pose B) with payload swaps at the dwells.
+
+    The arm starts at rest at pose A carrying ``payload`` (the gripper alone, default
+    ``payload_range[0]``). In the middle of each dwell at A it grasps an object: the tip mass
+    becomes a total drawn uniformly from ``payload_range`` with ``rng``; in the middle of each
+    dwell at B it releases it and the tip mass returns to ``payload``.
+    """
+    lo, hi = (check_mass(m, "payload_range") for m in payload_range)
+    if hi < lo:
+        raise ValueError(f"payload_range must be (low, high) with low <= high, got {payload_range!r}")
+    if cycles < 1:
+        raise ValueError(f"cycles must be >= 1, got {cycles!r}")
+    base = lo if payload is None else _payload(payload)
+    rng = np.random.default_rng() if rng is None else rng
+    a, b = (math.radians(p) for p in poses_deg)
+    waypoints = (a,) + (b, a) * cycles
+    reference = point_to_point(waypoints, move_time, dwell, t_start=dwell)
+    events = []
+    for k in range(2 * cycles):
+        t = k * (move_time + dwell) + 0.5 * dwell
+        if k % 2 == 0:
+            events.append(PayloadEvent(t, float(rng.uniform(lo, hi)), "grasp"))
+        else:
+            events.append(PayloadEvent(t, base, "release"))
+    duration = 2 * cycles * (move_time + dwell) + dwell
+    return Scenario(
+        "pick_and_place", duration, reference, base, tuple(events), window=(0.0, duration),
+        description=f"{cycles} pick-and-place cycles between {poses_deg[0]} and {poses_deg[1]} "
+        f"degrees: {move_time} s moves, {dwell} s dwells; grasp at A (total mass drawn in "
+        f"{payload_range} kg), release at B. Not in the paper: the routine operation its "
+        "introduction motivates.",
+    )
+
+
+SCENARIOS: dict[str, Callable[..., Scenario]] = {
+    "exp1": exp1,
+    "exp2": exp2,
+    "exp3": exp3,
+    "pick_and_place": pick_and_place,
+}
+
+
+def make_scenario(
+    name: str | Scenario, payload: float | str | None = None, rng: np.random.Generator | None = None, **kwargs: object
+) -> Scenario:
+    """Build a scenario by name (``exp1``, ``exp2``, ``exp3``, ``pick_and_place``).
+
+    A :class:`Scenario` passes through, with its payload replaced if ``payload`` is given.
+    """
+    if isinstance(name, Scenario):
+        return name if payload is None else name.with_payload(_payload(payload))
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {sorted(SCENARIOS)}")
+    return SCENARIOS[name](payload, rng, **kwargs)
