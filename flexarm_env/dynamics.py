@@ -309,6 +309,31 @@ def linearize(
     return a, b
 
 
+def servo_loop_matrix(
+    state: ArrayLike, mass: float, link: LinkParams, motor: MotorParams, dt: float
+) -> Array:
+    """Discrete closed-loop matrix of the drive's PID and the linearized link, as the env runs them.
+
+    The plant is linearized at ``state`` (:func:`linearize`) and discretized with a zero-order
+    hold over ``dt`` (s); the drive samples ``θm, θm'`` and its error integral every ``dt``
+    (:func:`servo_torque` without saturation or feed-forward). The state of the returned 5×5
+    matrix is ``[δθm, δθm', δθt, δθt', ∫e]``; the loop is stable when every eigenvalue lies
+    inside the unit circle.
+    """
+    from scipy.linalg import expm
+
+    a, b = linearize(state, mass, 0.0, link, motor)
+    zoh = expm(np.block([[a, b], [np.zeros((1, 5))]]) * dt)
+    ad, bd = zoh[:4, :4], zoh[:4, 4:]
+    closed = np.zeros((5, 5))
+    closed[:4, :4] = ad
+    closed[4, 4] = 1.0
+    closed[4, 0] = -dt
+    gain = np.array([[-motor.kp, -motor.kd, 0.0, 0.0, motor.ki]])
+    closed[:4, :] += bd @ gain
+    return closed
+
+
 def total_energy(state: ArrayLike, mass: ArrayLike, link: LinkParams, motor: MotorParams) -> Array:
     """Mechanical energy (J): ``½Jθm'² + ½ml²θt'² + ½c(θm−θt)² + m g l sin θt``."""
     _, (theta_m, theta_m_dot, theta_t, theta_t_dot) = _split(state)
@@ -356,6 +381,7 @@ __all__ = [
     "equilibrium_state",
     "small_oscillation_frequency",
     "linearize",
+    "servo_loop_matrix",
     "total_energy",
     "swap_payload",
     "hammer_hit",
