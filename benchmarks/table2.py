@@ -1,0 +1,402 @@
+"""``flexarm table2``: the paper's Table 2 and Figures 3-8, side by side with the paper.
+
+Every estimator runs on the paper's three experiments for the three payloads of Table 1,
+through the drive (``motor="servo"``) with the default sensor model, for N seeds. For each
+run and threshold (10 %, 5 %, 2 %) the convergence time is the time from the estimator's
+start (t = 0, the start of the experiment) until its estimate is within the threshold and
+stays there until the end of the experiment's evaluation window (the whole recording:
+3 s for exp1 and exp3, 8 s for exp2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.convergence import convergence_time, final_error
+from benchmarks.paper import THRESHOLDS, paper_time
+
+EXPERIMENTS = ("exp1", "exp2", "exp3")
+PAYLOADS = ("m1", "m2", "m3")
+SENSOR_FIGURES = {"exp1": 3, "exp2": 5, "exp3": 7}  # paper figure numbers; estimates are +1
+SWEEP_SCALES = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
+
+
+@dataclass(frozen=True)
+class Case:
+    """One recording: experiment, payload name, seed and strain-gauge noise scale."""
+
+    experiment: str
+    payload: str
+    seed: int
+    noise_scale: float
+    estimators: tuple[str, ...]
+    keep_series: bool = False
+
+
+def _csv_list(text: str, allowed: Sequence[str], what: str) -> tuple[str, ...]:
+    items = tuple(s.strip() for s in text.split(",") if s.strip())
+    bad = [s for s in items if s not in allowed]
+    if bad or not items:
+        raise argparse.ArgumentTypeError(f"unknown {what} {bad or text!r}; choose from {', '.join(allowed)}")
+    return items
+
+
+def _noise(text: str) -> float:
+    if text == "off":
+        return 0.0
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--noise takes a scale >= 0 or 'off', got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"--noise takes a scale >= 0 or 'off', got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated (default: all three)")
+    parser.add_argument("--experiments", default=",".join(EXPERIMENTS), help="subset of exp1,exp2,exp3")
+    parser.add_argument("--payloads", default=",".join(PAYLOADS), help="subset of m1,m2,m3 (Table 1)")
+    parser.add_argument("--seeds", type=_positive_int, default=20, help="seeds per case (default 20)")
+    parser.add_argument(
+        "--noise", type=_noise, default=1.0,
+        help="scale of the default strain-gauge noise and bias (default 1; 0 or 'off' for none; "
+        "quantization stays on)",
+    )
+    parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
+    parser.add_argument("--jobs", type=_positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    parser.add_argument("--out", type=Path, default=Path("runs/table2"), help="output folder")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+# ---------------------------------------------------------------------------- one run
+def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
+    """Record one case, run every estimator on it and score it. Pure in its inputs."""
+    import estimators
+    from flexarm_env import SensorParams, record
+
+    base = SensorParams()
+    sensors = replace(
+        base,
+        torque_noise_std=base.torque_noise_std * case.noise_scale,
+        torque_bias_std=base.torque_bias_std * case.noise_scale,
+    )
+    rec = record(case.experiment, payload=case.payload, seed=case.seed, motor="servo", sensors=sensors)
+    window = rec.scenario.window
+    rows: list[dict[str, Any]] = []
+    series: dict[str, Any] | None = None
+    if case.keep_series:
+        series = {"t": rec.t, "theta_m": rec.theta_m, "torque": rec.torque, "payload": rec.payload, "est": {}}
+    for name in case.estimators:
+        est = estimators.make(name)
+        out = estimators.run(est, rec.t, rec.theta_m, rec.torque)
+        err = final_error(out.mass, rec.payload)
+        for threshold in THRESHOLDS:
+            tc = convergence_time(out.t, out.mass, out.valid, rec.payload, threshold, window)
+            rows.append(
+                {
+                    "estimator": name,
+                    "experiment": case.experiment,
+                    "payload": case.payload,
+                    "payload_kg": float(rec.payload[0]),
+                    "seed": case.seed,
+                    "noise_scale": case.noise_scale,
+                    "threshold": threshold,
+                    "converged": bool(np.isfinite(tc)),
+                    "time_s": tc,
+                    "final_error": err,
+                    "window_start": window[0],
+                    "window_end": min(window[1], float(rec.t[-1])),
+                    "paper_time_s": (
+                        paper_time(case.payload, case.experiment, threshold) if name == "algebraic" else None
+                    ),
+                }
+            )
+        if series is not None:
+            series["est"][name] = (out.mass, out.valid)
+    return rows, series
+
+
+def run_cases(cases: list[Case], jobs: int, progress: bool, desc: str) -> list[tuple[list[dict], dict | None]]:
+    """Run cases in order, in ``jobs`` processes; the results do not depend on ``jobs``."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(cases), desc=desc, disable=not progress, unit="run")
+    results = []
+    if jobs == 1:
+        for case in cases:
+            results.append(run_case(case))
+            bar.update()
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for result in pool.map(run_case, cases, chunksize=1):
+                results.append(result)
+                bar.update()
+    bar.close()
+    return results
+
+
+# ---------------------------------------------------------------------------- tables
+def _cell(times: np.ndarray) -> str:
+    ok = times[np.isfinite(times)]
+    if ok.size == 0:
+        return f"never (0/{times.size})"
+    q1, med, q3 = np.percentile(ok, [25, 50, 75])
+    text = f"{med:.3f} [{q1:.3f}–{q3:.3f}]"
+    if ok.size < times.size:
+        text += f" ({ok.size}/{times.size})"
+    return text
+
+
+def _key(row: dict[str, Any]) -> tuple[str, str, str, float]:
+    return row["estimator"], row["experiment"], row["payload"], row["threshold"]
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Median, quartiles and counts per estimator, experiment, payload and threshold."""
+    keys = sorted({(r["estimator"], r["experiment"], r["payload"], r["threshold"]) for r in rows})
+    out = []
+    for est, exp, pay, thr in keys:
+        sel = [r for r in rows if _key(r) == (est, exp, pay, thr)]
+        times = np.array([r["time_s"] for r in sel])
+        errors = np.array([r["final_error"] for r in sel])
+        ok = times[np.isfinite(times)]
+        out.append(
+            {
+                "estimator": est, "experiment": exp, "payload": pay, "threshold": thr,
+                "seeds": len(sel), "converged": int(ok.size),
+                "median_s": float(np.median(ok)) if ok.size else math.nan,
+                "q1_s": float(np.percentile(ok, 25)) if ok.size else math.nan,
+                "q3_s": float(np.percentile(ok, 75)) if ok.size else math.nan,
+                "paper_s": paper_time(pay, exp, thr) if est == "algebraic" else None,
+                "final_abs_error_median": float(np.median(np.abs(errors))),
+                "bias": float(np.mean(errors)),
+            }
+        )
+    return out
+
+
+def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
+    """Table 2 shaped like the paper's: rows payload × estimator, columns experiment × threshold."""
+    experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
+    payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
+    kg = {r["payload"]: r["payload_kg"] for r in rows}
+    header = ["payload", "estimator"] + [f"{e} {int(t * 100)}%" for e in experiments for t in THRESHOLDS]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for pay in payloads:
+        if "algebraic" in estimator_names:
+            cells = [f"{paper_time(pay, e, t):.3f}" for e in experiments for t in THRESHOLDS]
+            lines.append(f"| {pay} ({kg[pay]:.3f} kg) | **paper** (algebraic, rig) | " + " | ".join(cells) + " |")
+        for est in estimator_names:
+            cells = []
+            for e in experiments:
+                for t in THRESHOLDS:
+                    times = np.array([r["time_s"] for r in rows if _key(r) == (est, e, pay, t)])
+                    cells.append(_cell(times))
+            lines.append(f"| {pay} ({kg[pay]:.3f} kg) | {est} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def error_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
+    """Final relative error (median of |error|) and bias (mean signed error) per cell, in %."""
+    experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
+    payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
+    header = ["payload", "estimator"] + [f"{e} final |err| / bias" for e in experiments]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for pay in payloads:
+        for est in estimator_names:
+            cells = []
+            for e in experiments:
+                errors = np.array([r["final_error"] for r in rows if _key(r) == (est, e, pay, THRESHOLDS[0])])
+                cells.append(f"{100 * np.median(np.abs(errors)):.2f} % / {100 * np.mean(errors):+.2f} %")
+            lines.append(f"| {pay} | {est} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- figures
+def plot_figures(
+    series: dict[tuple[str, str], dict[str, Any]], estimator_names: Sequence[str], out: Path
+) -> list[Path]:
+    """Paper Figs. 3/5/7 (θm and Γ for m2) and 4/6/8 (estimates of the three payloads with bands)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for exp, fig_no in SENSOR_FIGURES.items():
+        pay = "m2" if (exp, "m2") in series else next((p for (e, p) in series if e == exp), None)
+        if pay is None:
+            continue
+        s = series[(exp, pay)]
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+        ax1.plot(s["t"], np.degrees(s["theta_m"]))
+        ax1.set_ylabel("θm (deg)")
+        ax2.plot(s["t"], s["torque"], lw=0.7)
+        ax2.set_ylabel("Γ (N·m)")
+        ax2.set_xlabel("time (s)")
+        fig.suptitle(f"Fig. {fig_no} ({exp}): motor position and torque measurement, payload {pay}")
+        fig.tight_layout()
+        path = out / f"fig{fig_no}_{exp}_sensors.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+
+        fig, axes = plt.subplots(len(estimator_names), 1, figsize=(7, 2.6 * len(estimator_names)), sharex=True,
+                                 squeeze=False)
+        colors = {"m1": "tab:blue", "m2": "tab:orange", "m3": "tab:green"}
+        for ax, name in zip(axes[:, 0], estimator_names):
+            for p in PAYLOADS:
+                if (exp, p) not in series:
+                    continue
+                sp = series[(exp, p)]
+                m = float(sp["payload"][0])
+                for band, alpha in ((0.10, 0.08), (0.05, 0.12), (0.02, 0.2)):
+                    ax.axhspan(m * (1 - band), m * (1 + band), color=colors[p], alpha=alpha, lw=0)
+                mass, valid = sp["est"][name]
+                ax.plot(sp["t"], np.where(valid, mass, np.nan), color=colors[p], lw=1, label=f"{p} = {m:.3f} kg")
+            ax.set_ylim(0, 4)
+            ax.set_ylabel(f"{name}\nm̂ (kg)")
+            ax.legend(loc="upper right", fontsize=7)
+        axes[-1, 0].set_xlabel("time (s)")
+        fig.suptitle(f"Fig. {fig_no + 1} ({exp}): payload estimation, bands ±2/5/10 %")
+        fig.tight_layout()
+        path = out / f"fig{fig_no + 1}_{exp}_estimates.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], out: Path) -> Path:
+    """Median 5 % convergence time against strain-gauge noise, per estimator and experiment."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from flexarm_env import SensorParams
+
+    sigma0 = SensorParams().torque_noise_std
+    experiments = sorted({r["experiment"] for r in summary})
+    fig, axes = plt.subplots(1, len(experiments), figsize=(4.2 * len(experiments), 3.6), squeeze=False)
+    for ax, exp in zip(axes[0], experiments):
+        for name in estimator_names:
+            sel = sorted((r for r in summary if r["estimator"] == name and r["experiment"] == exp),
+                         key=lambda r: r["noise_scale"])
+            x = [sigma0 * r["noise_scale"] for r in sel]
+            y = [r["median_s"] if r["converged"] * 2 > r["seeds"] else np.nan for r in sel]
+            ax.plot(x, y, "o-", label=name)
+        ax.set_xscale("symlog", linthresh=sigma0 / 2)
+        ax.set_xlabel("strain-gauge noise σ (N·m)")
+        ax.set_ylabel("median 5 % time (s)")
+        ax.set_title(f"{exp}, payload m2 (missing: < half converged)", fontsize=9)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "sweep_noise.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- command
+def run(args: argparse.Namespace) -> int:
+    from benchmarks.runinfo import write_config, write_csv
+
+    try:
+        names = _csv_list(args.estimators, _available(), "estimator")
+        experiments = _csv_list(args.experiments, EXPERIMENTS, "experiment")
+        payloads = _csv_list(args.payloads, PAYLOADS, "payload")
+    except argparse.ArgumentTypeError as err:
+        print(f"flexarm table2: error: {err}")
+        return 2
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    cases = [
+        Case(exp, pay, seed, args.noise, names, keep_series=(seed == 0))
+        for exp in experiments for pay in payloads for seed in range(args.seeds)
+    ]
+    results = run_cases(cases, args.jobs, not args.no_progress, "table2")
+    rows = [row for r, _ in results for row in r]
+    series = {(c.experiment, c.payload): s for c, (_, s) in zip(cases, results) if s is not None}
+    write_csv(out / "table2.csv", rows)
+    summary = summarise(rows)
+    write_csv(out / "table2_summary.csv", summary)
+    figures = plot_figures(series, names, out)
+    elapsed = time.perf_counter() - started
+    text = (
+        f"# Table 2 reproduction\n\nConvergence time (s) to within 10/5/2 % of the payload, staying within to the "
+        f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start at t = 0: median "
+        f"[interquartile range] over {args.seeds} seeds, (converged/seeds) when not all converged. "
+        f"Drive: servo; strain-gauge noise scale {args.noise:g}.\n\n"
+        + markdown_table(rows, names)
+        + "\n\nFinal relative error (median of |error|) and bias (mean signed error) at the end of the window:\n\n"
+        + error_table(rows, names)
+        + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
+    )
+    sweep_path = None
+    if args.sweep_noise:
+        sweep_cases = [
+            Case(exp, "m2", seed, scale, names)
+            for scale in SWEEP_SCALES for exp in experiments for seed in range(args.seeds)
+        ]
+        sweep_results = run_cases(sweep_cases, args.jobs, not args.no_progress, "noise sweep")
+        sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05]
+        write_csv(out / "sweep_noise.csv", sweep_rows)
+        sweep_summary = []
+        for scale in SWEEP_SCALES:
+            part = summarise([r for r in sweep_rows if r["noise_scale"] == scale])
+            sweep_summary += [{**r, "noise_scale": scale} for r in part]
+        write_csv(out / "sweep_noise_summary.csv", sweep_summary)
+        sweep_path = plot_sweep(sweep_summary, names, out)
+    (out / "table2.md").write_text(text)
+    write_config(
+        out, args, estimators=list(names), experiments=list(experiments), payloads=list(payloads),
+        elapsed_s=round(time.perf_counter() - started, 1),
+        figures=[p.name for p in figures] + ([sweep_path.name] if sweep_path else []),
+    )
+    print(text)
+    print(f"wrote {out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
+          + (", sweep_noise.png" if sweep_path else ""))
+    return 0
+
+
+def _available() -> tuple[str, ...]:
+    import estimators
+
+    return tuple(estimators.available())
+
+
+def _argv(args: argparse.Namespace) -> list[str]:
+    parts = ["table2", "--estimators", args.estimators, "--seeds", str(args.seeds), "--jobs", str(args.jobs)]
+    if args.experiments != ",".join(EXPERIMENTS):
+        parts += ["--experiments", args.experiments]
+    if args.payloads != ",".join(PAYLOADS):
+        parts += ["--payloads", args.payloads]
+    if args.noise != 1.0:
+        parts += ["--noise", f"{args.noise:g}"]
+    if args.sweep_noise:
+        parts.append("--sweep-noise")
+    return parts
