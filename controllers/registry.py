@@ -1,0 +1,125 @@
+"""Controllers by spec string: ``controllers.make("adaptive:rls", dt=env.dt)``.
+
+A spec is ``family`` or ``family:argument``. The built-in families are ``open_loop``,
+``fixed``, ``oracle`` and ``adaptive:<estimator>`` (any name of
+:func:`estimators.available`); other modules add families with :func:`register` — e.g. an
+``rl:PATH`` family that loads a saved stable-baselines3 policy — and the benchmarks need
+nothing else: every controller is a predictor (``predict(obs, state, episode_start,
+deterministic) -> (action, state)``); one that reads the env's ``info`` says so with
+``needs_info = True`` and takes it through ``observe_info(info)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Protocol
+
+from controllers.two_loop import TwoLoopController
+
+
+class Predictor(Protocol):
+    """stable-baselines3's predictor protocol, which every controller follows."""
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[Any, Any]: ...
+
+
+#: A family factory: ``factory(argument, **kwargs)`` with the text after the colon (or None).
+Factory = Callable[..., Predictor]
+
+_FAMILIES: dict[str, tuple[Factory, bool]] = {}
+
+
+def register(family: str, factory: Factory, takes_argument: bool = False) -> None:
+    """Add a controller family: ``make("family[:argument]", **kwargs)`` calls ``factory(argument, **kwargs)``.
+
+    Parameters
+    ----------
+    family : str
+        Name before the colon; letters, digits and ``_`` only.
+    factory : callable
+        ``factory(argument, **kwargs) -> Predictor``.
+    takes_argument : bool
+        The spec must carry ``:argument`` (True) or must not (False).
+    """
+    if not family or not family.replace("_", "").isalnum():
+        raise ValueError(f"family must be a non-empty name of letters, digits and '_', got {family!r}")
+    if family in _FAMILIES:
+        raise ValueError(f"controller family {family!r} is already registered")
+    _FAMILIES[family] = (factory, bool(takes_argument))
+
+
+def parse(spec: str) -> tuple[str, str | None]:
+    """Split ``"family:argument"`` into ``(family, argument)``; ``argument`` is None without a colon."""
+    if not isinstance(spec, str) or not spec:
+        raise ValueError(f"controller spec must be a non-empty string, got {spec!r}")
+    family, sep, argument = spec.partition(":")
+    if family not in _FAMILIES:
+        raise ValueError(f"unknown controller family {family!r} in {spec!r}; choose one of {sorted(_FAMILIES)}")
+    takes = _FAMILIES[family][1]
+    if takes and not argument:
+        raise ValueError(f"controller spec {spec!r} needs an argument: '{family}:<...>'")
+    if not takes and sep:
+        raise ValueError(f"controller family {family!r} takes no argument, got {spec!r}")
+    return family, (argument if sep else None)
+
+
+def make(spec: str, **kwargs: Any) -> Predictor:
+    """Build a controller from its spec (see the module doc).
+
+    Parameters
+    ----------
+    spec : str
+        ``"open_loop"``, ``"fixed"``, ``"oracle"``, ``"adaptive:<estimator>"`` or a
+        registered family.
+    **kwargs
+        Passed to the family's factory; for the built-ins, those of
+        :class:`controllers.two_loop.TwoLoopController` (``dt`` required), and for
+        ``adaptive`` also ``estimator_kwargs`` (a dict for :func:`estimators.make`).
+    """
+    family, argument = parse(spec)
+    return _FAMILIES[family][0](argument, **kwargs)
+
+
+def available() -> tuple[str, ...]:
+    """Every spec that :func:`make` builds without a free-form argument (adaptive per estimator)."""
+    out = []
+    for family, (_, takes) in _FAMILIES.items():
+        if family == "adaptive":
+            out.extend(f"adaptive:{name}" for name in _estimator_names())
+        elif not takes:
+            out.append(family)
+    return tuple(out)
+
+
+def _estimator_names() -> tuple[str, ...]:
+    try:
+        import estimators
+    except ImportError:
+        return ()
+    return tuple(estimators.available())
+
+
+def _two_loop(source: str) -> Factory:
+    def factory(argument: str | None, **kwargs: Any) -> Predictor:
+        kwargs.setdefault("name", source)
+        return TwoLoopController(source, **kwargs)
+
+    return factory
+
+
+def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> Predictor:
+    import estimators
+
+    names = tuple(estimators.available())
+    if argument not in names:
+        raise ValueError(f"unknown estimator {argument!r} in 'adaptive:{argument}'; choose one of {names}")
+    estimator = estimators.make(argument, **(estimator_kwargs or {}))
+    kwargs.setdefault("name", f"adaptive:{argument}")
+    return TwoLoopController("adaptive", estimator=estimator, **kwargs)
+
+
+for _source in ("open_loop", "fixed", "oracle"):
+    register(_source, _two_loop(_source))
+register("adaptive", _adaptive, takes_argument=True)

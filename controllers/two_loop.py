@@ -1,0 +1,299 @@
+"""The two-loop controller: the drive's motor loop inside, a payload-scheduled tip loop outside.
+
+Motor loop: the servo drive (the paper's EPOS) follows ``θcmd = θref + δ`` with its own PID;
+the controller acts through the command offset ``δ = a · offset_limit`` (``control_mode=
+"motor_position"``). Tip loop, every control period ``dt``:
+
+- tip estimate from the sensors only (paper eq. 4): ``θt_e = θm − Γ / c`` and its rate ``r``
+  (backward difference through a first-order low-pass of time constant ``rate_tau``);
+- feed-forward: the motor angle that makes the reference the tip's own trajectory under
+  paper eq. (1) at the scheduled payload ``m̂`` — static sag ``m̂ g l cos θref / c`` plus the
+  inertial and damping terms (``θref''`` by differencing the observed ``θref'``);
+  solved through :func:`flexarm_env.dynamics.tip_acceleration`, not re-derived;
+- feedback: ``−K(m̂) · [θt_e − θref, r − θref']`` with ``K`` from the gain schedule.
+
+Where ``m̂`` comes from names the variant: ``open_loop`` (no tip loop: action 0), ``fixed``
+(the nominal payload), ``oracle`` (the true payload from the env's ``info`` — an oracle,
+fed through :meth:`TwoLoopController.observe_info`) and ``adaptive`` (an online estimator's
+estimate while it is valid, the nominal payload before).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.design import DesignParams
+from controllers.schedule import DEFAULT_GRID, GainSchedule
+from flexarm_env import dynamics
+from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, check_mass
+
+PAYLOAD_SOURCES = ("open_loop", "fixed", "oracle", "adaptive")
+INVALID_PAYLOAD = ("hold", "nominal")
+OBS_SIZE = 6
+
+
+class Estimate(Protocol):
+    """What an estimator returns: payload (kg), damping (N·m·s/rad), validity."""
+
+    mass: float
+    valid: bool
+
+
+class Estimator(Protocol):
+    """The online payload estimator interface of :mod:`estimators` (``restart()`` used when present)."""
+
+    def reset(self, t0: float | None = None) -> None: ...
+
+    def update(self, t: float, theta_m: float, torque: float, event: bool = False) -> Estimate: ...
+
+
+@dataclass(frozen=True)
+class TwoLoopParams:
+    """Tuning of the two-loop controller.
+
+    Parameters
+    ----------
+    design : DesignParams
+        How the tip-loop gain is designed at each grid payload.
+    grid : tuple of float
+        Payload grid (kg) of the gain schedule; scheduled payloads are also clipped to its
+        range before the feed-forward uses them.
+    nominal_payload : float
+        Payload (kg) of ``fixed``, and of ``adaptive`` while its estimate is not valid.
+    rate_tau : float
+        Time constant (s) of the low-pass on the tip-rate estimate (>= 0).
+    dynamic_feedforward : bool
+        Include the inertial and damping terms of eq. (1) in the feed-forward (else the
+        static sag only).
+    invalid_payload : str
+        What ``adaptive`` schedules on while the estimate is not valid: ``"hold"`` (the last
+        valid estimate since the estimator's last reset — episode start, grasp, release or
+        its own reset — and the nominal payload before one) or ``"nominal"`` (always the
+        nominal payload).
+    """
+
+    design: DesignParams = field(default_factory=DesignParams)
+    grid: tuple[float, ...] = DEFAULT_GRID
+    nominal_payload: float = TABLE1_PAYLOADS["m2"]
+    rate_tau: float = 0.005
+    dynamic_feedforward: bool = True
+    invalid_payload: str = "hold"
+
+    def __post_init__(self) -> None:
+        if self.invalid_payload not in INVALID_PAYLOAD:
+            raise ValueError(
+                f"TwoLoopParams.invalid_payload must be one of {INVALID_PAYLOAD}, got {self.invalid_payload!r}"
+            )
+        check_mass(self.nominal_payload, "nominal_payload")
+        if not (math.isfinite(self.rate_tau) and self.rate_tau >= 0):
+            raise ValueError(f"TwoLoopParams.rate_tau must be finite and >= 0 s, got {self.rate_tau!r}")
+        object.__setattr__(self, "grid", tuple(float(m) for m in self.grid))
+
+
+class TwoLoopController:
+    """Payload-scheduled tip loop around the servo drive; a stable-baselines3 predictor.
+
+    Parameters
+    ----------
+    payload_source : str
+        ``"open_loop"``, ``"fixed"``, ``"oracle"`` or ``"adaptive"`` (see the module doc).
+    dt : float
+        Control period (s): the env's ``dt = sensors.dt · frame_skip``. The controller
+        keeps its own clock, ``t = k · dt`` after the ``k``-th observation of an episode.
+    estimator : Estimator, optional
+        Required for (and only for) ``"adaptive"``; reset at each episode start and at each
+        grasp or release (the observed gripper flag changes).
+    params : TwoLoopParams, optional
+    link, motor : LinkParams, MotorParams, optional
+        The model the controller is designed on (defaults: Table 1, documented motor).
+    offset_limit : float
+        The env's ``offset_limit`` (rad): action ``a = δ / offset_limit``, clipped to ±1.
+    name : str, optional
+        Label used by the benchmarks (default: ``payload_source``).
+
+    Notes
+    -----
+    One env at a time: ``predict`` takes an observation of shape ``(6,)`` or ``(1, 6)``.
+    ``episode_start`` (or the first call) resets the clock, the filters and the estimator.
+    """
+
+    def __init__(
+        self,
+        payload_source: str,
+        dt: float,
+        *,
+        estimator: Estimator | None = None,
+        params: TwoLoopParams | None = None,
+        link: LinkParams | None = None,
+        motor: MotorParams | None = None,
+        offset_limit: float = 0.1,
+        name: str | None = None,
+    ) -> None:
+        if payload_source not in PAYLOAD_SOURCES:
+            raise ValueError(f"payload_source must be one of {PAYLOAD_SOURCES}, got {payload_source!r}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite control period > 0 s, got {dt!r}")
+        if not (math.isfinite(offset_limit) and offset_limit > 0):
+            raise ValueError(f"offset_limit must be finite and > 0 rad, got {offset_limit!r}")
+        if (estimator is None) == (payload_source == "adaptive"):
+            raise ValueError(
+                f"an estimator is needed for payload_source='adaptive' and only for it; got "
+                f"payload_source={payload_source!r}, estimator={estimator!r}"
+            )
+        self.payload_source = payload_source
+        self.dt = float(dt)
+        self.estimator = estimator
+        self.params = params or TwoLoopParams()
+        self.link = link or LinkParams()
+        self.motor = motor or MotorParams()
+        self.offset_limit = float(offset_limit)
+        self.name = name or payload_source
+        self.schedule = GainSchedule.tip_loop(self.params.grid, self.params.design, self.link, self.motor)
+        self.needs_info = payload_source == "oracle"
+        self._alpha = self.dt / (self.params.rate_tau + self.dt)
+        self._oracle_payload: float | None = None
+        self._started = False
+        #: Payload (kg) the last action was scheduled on (None for open_loop); for logging.
+        self.scheduled_payload: float | None = None
+        #: The estimator's last estimate (adaptive only).
+        self.last_estimate: Estimate | None = None
+
+    # ------------------------------------------------------------------ oracle feed
+    def observe_info(self, info: dict[str, Any]) -> None:
+        """Give the controller the env's ``info`` after ``reset`` or ``step`` (oracle access).
+
+        Only ``oracle`` reads it (``info["payload"]``, the true payload in kg); the other
+        variants ignore it, so a benchmark may call it for every controller.
+        """
+        if self.needs_info:
+            self._oracle_payload = check_mass(info["payload"], "info['payload']")
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        """Forget the episode: the next ``predict`` starts a new one at ``t = 0``."""
+        self._started = False
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """Action for one observation (stable-baselines3's predictor protocol).
+
+        Parameters
+        ----------
+        observation : array_like, shape (6,) or (1, 6)
+            FlexArm-v0 observation ``[θm, θm', Γ, θref, θref', gripper]``.
+        state : any
+            Recurrent state; unused (returned as is).
+        episode_start : bool or array_like of one bool, optional
+            True at the first observation of an episode.
+        deterministic : bool
+            Unused: the controller is deterministic.
+
+        Returns
+        -------
+        action : ndarray of float32, shape (1,) or (1, 1)
+            ``a = δ / offset_limit`` in [-1, 1].
+        state : any
+            ``state`` unchanged.
+        """
+        obs = np.asarray(observation, dtype=float)
+        batched = obs.ndim == 2
+        if obs.shape not in ((OBS_SIZE,), (1, OBS_SIZE)):
+            raise ValueError(f"observation must have shape (6,) or (1, 6), got {obs.shape}")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError(f"observation must be finite, got {observation!r}")
+        start = bool(np.any(episode_start)) if episode_start is not None else False
+        a = self._act(obs.reshape(OBS_SIZE), start or not self._started)
+        action = np.array([a], dtype=np.float32)
+        return (action.reshape(1, 1) if batched else action), state
+
+    # ------------------------------------------------------------------ internals
+    def _start(self, theta_t: float, ref_rate: float, gripper: float) -> None:
+        self._started = True
+        self._t = 0.0
+        self._y_prev = theta_t
+        self._rate = ref_rate
+        self._ref_rate_prev = ref_rate
+        self._gripper = gripper
+        if self.estimator is not None:
+            # A new episode restarts the clock at 0: the estimator forgets everything.
+            restart = getattr(self.estimator, "restart", None)
+            if restart is not None:
+                restart()
+            else:
+                self.estimator.reset(t0=0.0)
+            self.last_estimate = None
+            self._window_mass: float | None = None
+
+    def _payload(self, theta_m: float, torque: float, gripper: float) -> float:
+        p = self.params
+        if self.payload_source == "oracle":
+            if self._oracle_payload is None:
+                raise RuntimeError(
+                    "the oracle controller needs the env's info: call observe_info(info) after reset "
+                    "and every step (or wrap the env in controllers.OracleInfo)"
+                )
+            mass = self._oracle_payload
+        elif self.payload_source == "adaptive":
+            assert self.estimator is not None
+            # A grasp or release (the observed gripper flag changes) makes the old estimate stale.
+            event = gripper != self._gripper
+            estimate = self.estimator.update(self._t, theta_m, torque, event=event)
+            self.last_estimate = estimate
+            if event or getattr(estimate, "reset", False):
+                self._window_mass = None
+            usable = math.isfinite(estimate.mass) and estimate.mass > 0
+            if usable and estimate.valid:
+                self._window_mass = float(estimate.mass)
+                mass = self._window_mass
+            elif p.invalid_payload == "hold" and self._window_mass is not None:
+                mass = self._window_mass
+            else:
+                mass = p.nominal_payload
+        else:
+            mass = p.nominal_payload
+        lo, hi = self.schedule.bounds
+        return min(max(mass, lo), hi)
+
+    def _act(self, obs: NDArray[np.float64], start: bool) -> float:
+        theta_m, _, torque, ref, ref_rate, gripper = (float(v) for v in obs)
+        link = self.link
+        theta_t = theta_m - torque / link.stiffness  # paper eq. (4)
+        if start:
+            self._start(theta_t, ref_rate, gripper)
+        else:
+            self._t += self.dt
+            slope = (theta_t - self._y_prev) / self.dt
+            self._rate += self._alpha * (slope - self._rate)
+        self._y_prev = theta_t
+        ref_accel = 0.0 if start else (ref_rate - self._ref_rate_prev) / self.dt
+        self._ref_rate_prev = ref_rate
+        if self.payload_source == "open_loop":
+            self._gripper = gripper
+            return 0.0
+        mass = self._payload(theta_m, torque, gripper)
+        self._gripper = gripper
+        self.scheduled_payload = mass
+        # Feed-forward: θm such that eq. (1) gives the tip the reference's acceleration.
+        if self.params.dynamic_feedforward:
+            tip_rate, accel = ref_rate, ref_accel
+        else:
+            tip_rate, accel = 0.0, 0.0
+        free = dynamics.tip_acceleration(ref, ref, tip_rate, mass, link, math)  # at θm = θref
+        slope = dynamics.tip_acceleration(ref + 1.0, ref, tip_rate, mass, link, math) - free  # c/(m l²)
+        offset = (accel - free) / slope
+        k = self.schedule(mass)
+        offset -= k[0] * (theta_t - ref) + k[1] * (self._rate - ref_rate)
+        return min(max(offset / self.offset_limit, -1.0), 1.0)
+
+
+__all__ = ["PAYLOAD_SOURCES", "Estimate", "Estimator", "TwoLoopParams", "TwoLoopController"]
