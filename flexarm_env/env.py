@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from math import isfinite
 from typing import Any
 
 import gymnasium as gym
@@ -12,6 +13,7 @@ from gymnasium import spaces
 
 from flexarm_env import dynamics
 from flexarm_env import sensors as sensor_model
+from flexarm_env.episode import apply_events, ideal_motor_torque, initial_conditions, plan_episode
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
 
@@ -54,6 +56,20 @@ def reward(tip_error: float, deflection_rate: float, action: float, weights: Rew
         + weights.vibration * (deflection_rate / weights.vibration_scale) ** 2
         + weights.effort * action**2
     )
+
+
+def _action_value(action: Any) -> float:
+    """The one action value as a float clipped to [-1, 1]; ValueError if not one finite number."""
+    if isinstance(action, np.ndarray) and action.size == 1 and action.dtype.kind == "f":
+        value = float(action.item())
+    else:
+        a = np.asarray(action, dtype=float).reshape(-1)
+        if a.size != 1:
+            raise ValueError(f"action must hold one value, got {action!r}")
+        value = float(a[0])
+    if not math.isfinite(value):
+        raise ValueError(f"action must be finite, got {action!r}")
+    return min(max(value, -1.0), 1.0)
 
 
 class FlexArmEnv(gym.Env):
@@ -193,6 +209,7 @@ class FlexArmEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._obs_low = low.astype(float)
         self._obs_high = high.astype(float)
+        self._obs_bounds = tuple(zip(self._obs_low.tolist(), self._obs_high.tolist()))
         self.scenario: Scenario | None = None
 
     # ------------------------------------------------------------------ reset
@@ -210,25 +227,14 @@ class FlexArmEnv(gym.Env):
         scenario = make_scenario(spec, payload, self.np_random, **kwargs)
         self.scenario = scenario
 
-        dt = self.sensors.dt
-        self._n_steps = max(1, int(round(scenario.duration / dt)))
-        q, dq, ddq = scenario.reference(np.arange(self._n_steps + 1) * dt)
-        self._ref = q.tolist()
-        self._ref_rate = dq.tolist()
-        self._ref_accel = ddq.tolist()
-        self._events = {}
-        for event in scenario.events:
-            self._events.setdefault(self._event_step(event.time), []).append(event)
-        self._hits = {}
-        for hit in scenario.hits:
-            self._hits.setdefault(self._event_step(hit.time), []).append(hit)
+        plan = plan_episode(scenario, self.sensors.dt)
+        self._n_steps = plan.n_steps
+        self._ref, self._ref_rate, self._ref_accel = plan.table.tolist()
+        self._events = plan.events
+        self._hits = plan.hits
 
         self._mass = scenario.payload
-        x = dynamics.equilibrium_state(self._ref[0], self._mass, self.link)
-        self._x = tuple(float(v) for v in x)
-        gamma0 = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
-        ki = self.motor_params.ki
-        self._integral = gamma0 / ki if ki > 0 else 0.0
+        self._x, self._integral, gamma0 = initial_conditions(self._ref[0], self._mass, self.link, self.motor_params)
         self._step = 0
         self._gripper = 0.0
         self._bias = float(self.np_random.normal(0.0, self.sensors.torque_bias_std)) if self.noise else 0.0
@@ -238,33 +244,28 @@ class FlexArmEnv(gym.Env):
         self._motor_torque = gamma0
         return self._observation(), self._info(False, None)
 
-    def _event_step(self, time: float) -> int:
-        return int(math.ceil(time / self.sensors.dt - 1e-9))
-
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.scenario is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.size != 1:
-            raise ValueError(f"action must hold one value, got {action!r}")
-        if not np.isfinite(a[0]):
-            raise ValueError(f"action must be finite, got {action!r}")
-        a = min(max(float(a[0]), -1.0), 1.0)
+        a = _action_value(action)
         changed = False
         event_kind = None
         failure = None
         for _ in range(self.frame_skip):
             if self._step >= self._n_steps:
                 break
-            kind = self._apply_events()
-            if kind is not None:
-                changed, event_kind = True, kind
+            i = self._step
+            if i in self._events or i in self._hits:
+                kind = self._apply_events()
+                if kind is not None:
+                    changed, event_kind = True, kind
             self._advance(a)
-            if not all(math.isfinite(v) for v in self._x):
+            x = self._x
+            if not (isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])):
                 failure = "non-finite state"
                 break
-            if abs(dynamics.coupling_torque(self._x[0], self._x[2], self.link)) > self.strain_limit:
+            if abs(dynamics.coupling_torque(x[0], x[2], self.link)) > self.strain_limit:
                 failure = "strain limit"
                 break
         theta_m, theta_m_dot, theta_t, theta_t_dot = self._x
@@ -277,16 +278,11 @@ class FlexArmEnv(gym.Env):
         return self._observation(), float(r), terminated, truncated, self._info(changed, event_kind, failure)
 
     def _apply_events(self) -> str | None:
-        kind = None
-        x = self._x
-        for hit in self._hits.get(self._step, ()):
-            x = (x[0], x[1], x[2], x[3] + hit.impulse / (self._mass * self.link.length))
-        for event in self._events.get(self._step, ()):
-            x = (x[0], x[1], x[2], x[3] * self._mass / event.mass)
-            self._mass = event.mass
-            self._gripper = 1.0 if event.kind == "grasp" else 0.0
-            kind = event.kind
-        self._x = x
+        x, i = self._x, self._step
+        rate, self._mass, self._gripper, kind = apply_events(
+            x[3], self._mass, self._gripper, self._hits.get(i, ()), self._events.get(i, ()), self.link
+        )
+        self._x = (x[0], x[1], x[2], rate)
         return kind
 
     def _advance(self, a: float) -> None:
@@ -318,10 +314,7 @@ class FlexArmEnv(gym.Env):
                 self.substeps, math,
             )
             gamma = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
-            accel = self._ref_accel[i + 1]
-            torque = gamma + motor.inertia * accel + motor.viscous * self._x[1] + motor.coulomb * math.tanh(
-                self._x[1] / motor.coulomb_velocity
-            )
+            torque = ideal_motor_torque(self._x[1], self._ref_accel[i + 1], gamma, motor, math)
         self._motor_torque = torque
         self._step = i + 1
         previous = self._theta_read
@@ -338,14 +331,28 @@ class FlexArmEnv(gym.Env):
     @property
     def measurements(self) -> np.ndarray:
         """The current observation in float64, before the cast to the float32 space (units as the table)."""
+        return np.array(self._measurement_values())
+
+    def _measurement_values(self) -> list[float]:
+        # Python floats, clipped to the bounds (inf lands on a bound); NaN (a non-finite state) -> 0.
         i = self._step
-        obs = np.array(
-            [self._theta_read, self._rate, self._torque_read, self._ref[i], self._ref_rate[i], self._gripper]
-        )
-        return np.clip(np.nan_to_num(obs, nan=0.0), self._obs_low, self._obs_high)
+        (l0, h0), (l1, h1), (l2, h2), (l3, h3), (l4, h4), (l5, h5) = self._obs_bounds
+        m, r, g = self._theta_read, self._rate, self._torque_read
+        q, dq, grip = self._ref[i], self._ref_rate[i], self._gripper
+        values = [
+            h0 if m > h0 else (l0 if m < l0 else m),
+            h1 if r > h1 else (l1 if r < l1 else r),
+            h2 if g > h2 else (l2 if g < l2 else g),
+            h3 if q > h3 else (l3 if q < l3 else q),
+            h4 if dq > h4 else (l4 if dq < l4 else dq),
+            h5 if grip > h5 else (l5 if grip < l5 else grip),
+        ]
+        if m != m or r != r or g != g:
+            values = [0.0 if v != v else v for v in values]
+        return values
 
     def _observation(self) -> np.ndarray:
-        return self.measurements.astype(np.float32)
+        return np.array(self._measurement_values(), dtype=np.float32)
 
     def _info(self, changed: bool, kind: str | None, failure: str | None = None) -> dict[str, Any]:
         theta_m, theta_m_dot, theta_t, theta_t_dot = self._x

@@ -1,0 +1,173 @@
+"""Episode bookkeeping shared by FlexArm-v0 and its vector env: pure functions, no physics.
+
+A scenario gives times in seconds; the envs run on the sensor sample grid ``k dt``. These
+functions turn a scenario into what both envs index per sample (the reference table and the
+samples at which payload events and hammer hits take effect), apply those events to one
+arm's state through :mod:`flexarm_env.dynamics`, and give the starting state. The reward is
+:func:`flexarm_env.env.reward`; the equations are in :mod:`flexarm_env.dynamics`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import lru_cache
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from flexarm_env import dynamics
+from flexarm_env.params import LinkParams, MotorParams
+from flexarm_env.scenarios import HammerHit, PayloadEvent, Scenario
+from flexarm_env.trajectories import Trajectory
+
+
+def event_step(time: float, dt: float) -> int:
+    """Index of the first sample at or after ``time`` (s) on the grid ``k dt`` (s).
+
+    The event acts before that sample's drive update and integration step.
+    """
+    if not (math.isfinite(time) and time >= 0):
+        raise ValueError(f"event time must be finite and >= 0 s, got {time!r}")
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0 s, got {dt!r}")
+    return int(math.ceil(time / dt - 1e-9))
+
+
+def episode_steps(duration: float, dt: float) -> int:
+    """Number of samples of an episode of ``duration`` (s) at period ``dt`` (s), at least 1."""
+    return max(1, int(round(duration / dt)))
+
+
+@lru_cache(maxsize=64)
+def reference_table(reference: Trajectory, n_steps: int, dt: float) -> np.ndarray:
+    """The reference sampled at ``k dt`` for ``k = 0 … n_steps``, shape ``(3, n_steps + 1)``.
+
+    Rows: angle (rad), rate (rad/s), acceleration (rad/s²). Cached per trajectory (they are
+    frozen and hashable), so the envs do not re-evaluate it at every reset; read-only.
+    """
+    q, dq, ddq = reference(np.arange(n_steps + 1) * dt)
+    table = np.stack([q, dq, ddq])
+    table.flags.writeable = False
+    return table
+
+
+@dataclass(frozen=True)
+class EpisodePlan:
+    """A scenario on the sample grid.
+
+    Attributes
+    ----------
+    n_steps : int
+        Samples in the episode; the episode is truncated after sample ``n_steps``.
+    table : ndarray, shape (3, n_steps + 1)
+        Reference angle (rad), rate (rad/s) and acceleration (rad/s²) at ``k dt``.
+    events : dict of int to tuple of PayloadEvent
+        Payload swaps by the sample index at which they act.
+    hits : dict of int to tuple of HammerHit
+        Hammer hits by the sample index at which they act.
+    """
+
+    n_steps: int
+    table: np.ndarray
+    events: dict[int, tuple[PayloadEvent, ...]]
+    hits: dict[int, tuple[HammerHit, ...]]
+
+    @property
+    def event_steps(self) -> tuple[int, ...]:
+        """Sorted sample indices at which anything happens (a swap or a hit)."""
+        return tuple(sorted(set(self.events) | set(self.hits)))
+
+
+def _by_step(items: Iterable[PayloadEvent | HammerHit], dt: float) -> dict[int, tuple]:
+    out: dict[int, list] = {}
+    for item in items:
+        out.setdefault(event_step(item.time, dt), []).append(item)
+    return {k: tuple(v) for k, v in out.items()}
+
+
+def plan_episode(scenario: Scenario, dt: float) -> EpisodePlan:
+    """Lay ``scenario`` on the sample grid of period ``dt`` (s)."""
+    n_steps = episode_steps(scenario.duration, dt)
+    return EpisodePlan(
+        n_steps, reference_table(scenario.reference, n_steps, dt), _by_step(scenario.events, dt),
+        _by_step(scenario.hits, dt),
+    )
+
+
+def initial_conditions(
+    theta_m0: float, mass: float, link: LinkParams, motor: MotorParams
+) -> tuple[tuple[float, float, float, float], float, float]:
+    """Rest in static equilibrium with the motor at ``theta_m0`` (rad) and payload ``mass`` (kg).
+
+    Returns
+    -------
+    state, integral, gamma
+        ``(θm, θm', θt, θt')`` (rad, rad/s) as floats; the drive's error integral (rad·s)
+        that already holds the gravity torque (0 without integrator); the coupling torque
+        ``Γ`` (N·m) at rest, which is also the held motor torque.
+    """
+    x = dynamics.equilibrium_state(theta_m0, mass, link)
+    state = (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+    gamma = dynamics.coupling_torque(state[0], state[2], link)
+    integral = gamma / motor.ki if motor.ki > 0 else 0.0
+    return state, integral, gamma
+
+
+def apply_events(
+    theta_t_dot: float,
+    mass: float,
+    gripper: float,
+    hits: Iterable[HammerHit],
+    events: Iterable[PayloadEvent],
+    link: LinkParams,
+) -> tuple[float, float, float, str | None]:
+    """Apply one sample's hammer hits, then its payload swaps, to one arm.
+
+    Hits change the tip rate by ``I / (m l)`` (:func:`dynamics.hammer_hit`); swaps conserve
+    tip angular momentum (:func:`dynamics.swap_payload`) and set the gripper flag.
+
+    Returns
+    -------
+    theta_t_dot, mass, gripper, kind
+        New tip rate (rad/s), payload (kg), gripper flag (1 after a grasp, 0 after a release)
+        and the kind of the last swap (None without one).
+    """
+    x = np.array([0.0, 0.0, 0.0, theta_t_dot])
+    kind = None
+    for hit in hits:
+        x = dynamics.hammer_hit(x, hit.impulse, mass, link)
+    for event in events:
+        x = dynamics.swap_payload(x, mass, event.mass)
+        mass = event.mass
+        gripper = 1.0 if event.kind == "grasp" else 0.0
+        kind = event.kind
+    return float(x[3]), mass, gripper, kind
+
+
+def ideal_motor_torque(theta_m_dot: Any, theta_m_ddot: Any, gamma: Any, motor: MotorParams, xp: ModuleType = np) -> Any:
+    """Drive torque (N·m) that the ideal motor's prescribed path implies, for the record only.
+
+    The actuator equation of :mod:`flexarm_env.dynamics` solved for ``u``:
+    ``u = Γ + J θm'' + B θm' + τc tanh(θm'/ωc)``. Floats with ``xp=math``, arrays with numpy.
+    """
+    return (
+        gamma
+        + motor.inertia * theta_m_ddot
+        + motor.viscous * theta_m_dot
+        + motor.coulomb * xp.tanh(theta_m_dot / motor.coulomb_velocity)
+    )
+
+
+__all__ = [
+    "event_step",
+    "episode_steps",
+    "reference_table",
+    "EpisodePlan",
+    "plan_episode",
+    "initial_conditions",
+    "apply_events",
+    "ideal_motor_torque",
+]
