@@ -123,3 +123,4 @@ def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None =
 for _source in ("open_loop", "fixed", "oracle"):
     register(_source, _two_loop(_source))
 register("adaptive", _adaptive, takes_argument=True)
+register("rl", lambda path, **kw: __import__("controllers.rl").rl.from_spec(path, **kw), takes_argument=True)

@@ -382,13 +382,20 @@ def _load_model(algo: str, path: Path) -> Any:
     return cls[algo](str(path), device="cpu")
 
 
-def make_rl_policy(spec: str = "rl", **kwargs: Any) -> RLPolicy:
-    """Build an :class:`RLPolicy` from a spec string: ``"rl"`` (the shipped model) or ``"rl:PATH"``."""
-    if spec == "rl":
-        return RLPolicy(None, **kwargs)
-    if not spec.startswith("rl:") or len(spec) == 3:
-        raise ValueError(f"an RL controller spec is 'rl' or 'rl:PATH', got {spec!r}")
-    return RLPolicy(spec[3:], name=kwargs.pop("name", spec), **kwargs)
+def from_spec(path: str | None, **kwargs: Any) -> RLPolicy:
+    """The ``rl:PATH`` family of :func:`controllers.make`: an :class:`RLPolicy` named ``rl:PATH``.
+
+    Parameters
+    ----------
+    path : str
+        The saved model (``.zip``, with its ``.json`` beside it).
+    **kwargs
+        Those of :class:`RLPolicy` (``dt``, ``offset_limit``, ``estimator``, ``name``).
+    """
+    if not path:
+        raise ValueError(f"an RL controller spec is 'rl:PATH', got path {path!r}")
+    kwargs.setdefault("name", f"rl:{path}")
+    return RLPolicy(path, **kwargs)
 
 
 __all__ = [
@@ -398,7 +405,7 @@ __all__ = [
     "PolicyObservationWrapper",
     "RLPolicy",
     "feature_size",
-    "make_rl_policy",
+    "from_spec",
     "payload_feature",
     "save_metadata",
     "wrap_env",
