@@ -72,9 +72,8 @@ class TwoLoopParams:
         static sag only).
     invalid_payload : str
         What ``adaptive`` schedules on while the estimate is not valid: ``"hold"`` (the last
-        valid estimate since the estimator's last reset — episode start, grasp, release or
-        its own reset — and the nominal payload before one) or ``"nominal"`` (always the
-        nominal payload).
+        valid estimate since the episode start or the last grasp or release, the nominal
+        payload before one) or ``"nominal"`` (always the nominal payload).
     """
 
     design: DesignParams = field(default_factory=DesignParams)
@@ -249,7 +248,7 @@ class TwoLoopController:
             event = gripper != self._gripper
             estimate = self.estimator.update(self._t, theta_m, torque, event=event)
             self.last_estimate = estimate
-            if event or getattr(estimate, "reset", False):
+            if event:
                 self._window_mass = None
             usable = math.isfinite(estimate.mass) and estimate.mass > 0
             if usable and estimate.valid:

@@ -1,0 +1,251 @@
+"""Controllers: design against python-control, the schedule, closed-loop stability, the predictor protocol."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import gymnasium as gym
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+import controllers
+import flexarm_env  # noqa: F401 (registers FlexArm-v0)
+from controllers import (
+    DEFAULT_GRID,
+    DesignParams,
+    GainSchedule,
+    OracleInfo,
+    TwoLoopController,
+    TwoLoopParams,
+    closed_loop_matrix,
+    design_gain,
+    spectral_radius,
+    tip_model,
+)
+from flexarm_env import dynamics
+from flexarm_env.params import LinkParams, MotorParams
+
+LINK, MOTOR = LinkParams(), MotorParams()
+DENSE = np.linspace(1.0, 3.2, 23)  # the payload range and a little beyond the grid
+
+
+# ---------------------------------------------------------------------------- design
+def test_tip_model_is_the_linearization():
+    m = 1.69
+    a, b = tip_model(m, LINK, MOTOR, theta=0.3)
+    state = dynamics.equilibrium_state(0.3, m, LINK)
+    full, _ = dynamics.linearize(state, m, 0.0, LINK, MOTOR)
+    assert_allclose(a, full[2:, 2:])
+    assert_allclose(b[:, 0], full[2:, 0])
+    assert_allclose(b[1, 0], LINK.stiffness / (m * LINK.length**2))
+    # Its open-loop frequency is the held-motor small-oscillation frequency of the physics module.
+    assert_allclose(math.sqrt(-a[1, 0]), dynamics.small_oscillation_frequency(state[2], m, LINK), rtol=1e-12)
+
+
+@pytest.mark.parametrize("mass", [1.15, 1.69, 2.93])
+def test_placed_poles_are_where_asked(mass):
+    params = DesignParams(zeta=0.6, ratio=1.3)
+    a, b = tip_model(mass, LINK, MOTOR)
+    k = design_gain(mass, params, LINK, MOTOR)
+    poles = np.sort_complex(np.linalg.eigvals(a - b @ k[None, :]))
+    wn = 1.3 * math.sqrt(-a[1, 0])
+    expected = np.sort_complex(np.roots([1.0, 2 * 0.6 * wn, wn**2]))
+    assert_allclose(poles, expected, rtol=1e-9)
+
+
+def test_lqr_design_is_control_lqr():
+    params = DesignParams(method="lqr", q_angle=4.0, q_rate=1e-3, r_offset=0.5)
+    a, b = tip_model(2.0, LINK, MOTOR)
+    k_ref, _, _ = control.lqr(a, b, np.diag([4.0, 1e-3]), np.array([[0.5]]))
+    assert_allclose(design_gain(2.0, params, LINK, MOTOR), np.asarray(k_ref).reshape(2))
+
+
+@pytest.mark.parametrize("params", [DesignParams(), DesignParams(zeta=0.5, ratio=1.2), DesignParams(method="lqr")])
+def test_schedule_equals_direct_design_at_every_grid_point(params):
+    schedule = GainSchedule.tip_loop(DEFAULT_GRID, params, LINK, MOTOR)
+    for m in DEFAULT_GRID:
+        assert_allclose(schedule(m), design_gain(m, params, LINK, MOTOR), rtol=1e-12, atol=1e-15)
+
+
+def test_schedule_interpolates_and_holds_the_nearest_point_outside():
+    schedule = GainSchedule((1.0, 2.0, 3.0), np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 9.0]]))
+    assert_allclose(schedule(1.5), [1.0, 2.0])
+    assert_allclose(schedule(2.75), [3.5, 7.5])
+    assert_allclose(schedule(0.2), [0.0, 1.0])
+    assert_allclose(schedule(7.0), [4.0, 9.0])
+    with pytest.raises(ValueError, match="strictly increasing"):
+        GainSchedule((1.0, 1.0), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="payload"):
+        schedule(-1.0)
+
+
+# ---------------------------------------------------------------------------- stability
+@pytest.mark.parametrize("frame_skip", [1, 2, 5])
+@pytest.mark.parametrize("motor_rate", [0.0, 1.0])
+def test_scheduled_closed_loop_is_stable_over_the_payload_range(frame_skip, motor_rate):
+    """Linearized plant + drive PID + controller, discretized as the env runs them, at every payload."""
+    params = TwoLoopParams()
+    schedule = GainSchedule.tip_loop(params.grid, params.design, LINK, MOTOR)
+    for m in DENSE:
+        for theta in (0.0, math.radians(45.0), math.radians(90.0)):
+            mat = closed_loop_matrix(
+                m, schedule(m), 1e-3 * frame_skip, params.rate_tau, LINK, MOTOR, theta=theta, motor_rate=motor_rate
+            )
+            assert spectral_radius(mat) < 1.0, (m, theta)
+
+
+def test_fixed_gains_stay_stable_on_every_payload():
+    k = design_gain(1.69, DesignParams(), LINK, MOTOR)
+    for m in DENSE:
+        assert spectral_radius(closed_loop_matrix(m, k, 1e-3, TwoLoopParams().rate_tau, LINK, MOTOR)) < 1.0, m
+
+
+def test_tip_loop_damps_the_flexible_mode():
+    """The open loop's slowest oscillatory mode (the tip) decays far faster with the tip loop."""
+
+    def slowest_oscillation_decay(mat: np.ndarray) -> float:
+        ev = np.linalg.eigvals(mat)
+        s = np.log(ev[np.abs(ev) > 1e-12].astype(complex)) / 1e-3
+        osc = s[np.abs(s.imag) > 5.0]
+        return float(np.min(-osc.real))
+
+    for m in (1.15, 1.69, 2.93):
+        tau = TwoLoopParams().rate_tau
+        open_loop = slowest_oscillation_decay(closed_loop_matrix(m, [0.0, 0.0], 1e-3, tau, LINK, MOTOR))
+        closed = slowest_oscillation_decay(closed_loop_matrix(m, design_gain(m), 1e-3, tau, LINK, MOTOR))
+        assert open_loop < 1.0  # the drive alone leaves a decay rate below 1/s
+        assert closed > 15.0 * open_loop
+
+
+def test_closed_loop_matrix_matches_the_simulated_env():
+    """The linear model's predicted tip decay matches the env (noise off) after a hammer hit."""
+    m = 1.69
+    tau = TwoLoopParams().rate_tau
+    env = gym.make("FlexArm-v0", scenario="exp3", payload=m, noise=False).unwrapped
+    ctrl = controllers.make("fixed", dt=env.dt)
+    obs, _ = env.reset(seed=0)
+    tip = []
+    for k in range(600):
+        action, _ = ctrl.predict(obs, episode_start=k == 0)
+        obs, *_ , info = env.step(action)
+        tip.append(info["theta_t"])
+    tip = np.array(tip) - tip[-1]
+    # Linear prediction: the hit gives Δθt' = I/(m l) from equilibrium at t = 0.2 s.
+    mat = closed_loop_matrix(m, design_gain(m), 1e-3, tau, LINK, MOTOR)
+    x = np.zeros(7)
+    x[3] = 0.2 / (m * LINK.length)
+    pred = []
+    for _ in range(400):
+        pred.append(x[2])
+        x = mat @ x
+    sim = tip[200:600]
+    peak = np.max(np.abs(sim))
+    assert_allclose(np.max(np.abs(pred)), peak, rtol=0.1)
+    assert np.max(np.abs(np.array(pred) - sim)) < 0.15 * peak
+
+
+# ---------------------------------------------------------------------------- registry and protocol
+def test_registry_specs():
+    names = controllers.available()
+    assert names[:3] == ("open_loop", "fixed", "oracle")
+    assert "adaptive:algebraic" in names
+    assert isinstance(controllers.make("fixed", dt=1e-3), TwoLoopController)
+    c = controllers.make("adaptive:algebraic", dt=1e-3)
+    assert c.name == "adaptive:algebraic" and c.estimator is not None
+    for bad, match in [
+        ("bogus", "unknown controller family"), ("adaptive", "needs an argument"),
+        ("fixed:x", "takes no argument"), ("adaptive:nope", "unknown estimator"), ("", "non-empty"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            controllers.make(bad, dt=1e-3)
+    with pytest.raises(ValueError, match="already registered"):
+        controllers.register("fixed", lambda arg, **kw: None)
+
+
+def test_bad_input_names_the_value():
+    with pytest.raises(ValueError, match="dt"):
+        TwoLoopController("fixed", 0.0)
+    with pytest.raises(ValueError, match="payload_source"):
+        TwoLoopController("sometimes", 1e-3)
+    with pytest.raises(ValueError, match="estimator"):
+        TwoLoopController("adaptive", 1e-3)
+    with pytest.raises(ValueError, match="zeta"):
+        DesignParams(zeta=0.0)
+    with pytest.raises(ValueError, match="invalid_payload"):
+        TwoLoopParams(invalid_payload="guess")
+    c = TwoLoopController("fixed", 1e-3)
+    with pytest.raises(ValueError, match="shape"):
+        c.predict(np.zeros(5))
+    with pytest.raises(ValueError, match="finite"):
+        c.predict(np.full(6, np.nan))
+
+
+def test_oracle_refuses_to_run_without_info():
+    c = controllers.make("oracle", dt=1e-3)
+    with pytest.raises(RuntimeError, match="observe_info"):
+        c.predict(np.zeros(6, dtype=np.float32))
+
+
+def test_open_loop_acts_zero_and_shapes_follow_the_observation():
+    c = controllers.make("open_loop", dt=1e-3)
+    a, state = c.predict(np.zeros(6, dtype=np.float32), state="s")
+    assert a.shape == (1,) and a.dtype == np.float32 and a[0] == 0.0 and state == "s"
+    fixed = controllers.make("fixed", dt=1e-3)
+    a, _ = fixed.predict(np.zeros((1, 6), dtype=np.float32), episode_start=np.array([True]))
+    assert a.shape == (1, 1)
+
+
+def _episode_actions(ctrl, env, seed):
+    obs, info = env.reset(seed=seed)
+    actions, start, done = [], True, False
+    while not done:
+        ctrl.observe_info(info)
+        a, _ = ctrl.predict(obs, episode_start=start)
+        start = False
+        actions.append(float(a[0]))
+        obs, _, term, trunc, info = env.step(a)
+        done = term or trunc
+    return np.array(actions)
+
+
+@pytest.mark.parametrize("spec", ["fixed", "oracle", "adaptive:algebraic"])
+def test_episode_start_resets_the_controller(spec):
+    """A second episode with the same seed gives the same actions: clock, filters, estimator reset."""
+    env = gym.make("FlexArm-v0", scenario="exp1", payload="m3", scenario_kwargs={}).unwrapped
+    ctrl = controllers.make(spec, dt=env.dt)
+    first = _episode_actions(ctrl, env, seed=3)
+    second = _episode_actions(ctrl, env, seed=3)
+    assert np.any(first != 0.0)
+    np.testing.assert_array_equal(first, second)
+
+
+def test_clock_follows_the_control_period():
+    """With frame_skip = 4 the controller's clock advances by env.dt = 4 ms per observation."""
+    env = gym.make("FlexArm-v0", scenario="exp1", frame_skip=4).unwrapped
+    ctrl = controllers.make("adaptive:algebraic", dt=env.dt)
+    obs, info = env.reset(seed=0)
+    for k in range(50):
+        a, _ = ctrl.predict(obs, episode_start=k == 0)
+        obs, *_, info = env.step(a)
+    assert_allclose(ctrl.last_estimate.t, 49 * 4e-3)
+    assert_allclose(info["time"], 50 * 4e-3)
+
+
+def test_evaluate_policy_scores_the_controllers():
+    """stable-baselines3's evaluate_policy runs every variant; the tip loop earns more reward."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    scores = {}
+    for spec in ("open_loop", "fixed", "oracle", "adaptive:algebraic"):
+        env = gym.make("FlexArm-v0", scenario="exp1", payload="m3")
+        ctrl = controllers.make(spec, dt=env.unwrapped.dt)
+        wrapped = Monitor(OracleInfo(env, ctrl) if ctrl.needs_info else env)
+        mean, std = evaluate_policy(ctrl, wrapped, n_eval_episodes=1, deterministic=True)
+        scores[spec] = mean
+    assert scores["oracle"] > scores["open_loop"] / 5.0  # rewards are costs (negative): a fifth or less
+    assert scores["oracle"] > scores["fixed"] > scores["open_loop"]
+    assert scores["adaptive:algebraic"] > scores["fixed"]
