@@ -9,7 +9,11 @@ from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, SensorP
 from flexarm_env.recording import Recording, record
 from flexarm_env.scenarios import SCENARIOS, HammerHit, PayloadEvent, Scenario, make_scenario
 
-register(id="FlexArm-v0", entry_point="flexarm_env.env:FlexArmEnv")
+register(
+    id="FlexArm-v0",
+    entry_point="flexarm_env.env:FlexArmEnv",
+    vector_entry_point="flexarm_env.vector_env:FlexArmVectorEnv",
+)
 
 __all__ = [
     "TABLE1_PAYLOADS",
