@@ -111,7 +111,8 @@ class PolicyObservation:
         clock, ``t = k · dt`` at the ``k``-th observation of an episode.
     estimator : Estimator or str, optional
         Required for (and only for) ``"estimated"``: an estimator, or a name for
-        :func:`estimators.make`.
+        :func:`estimators.make`. It is fed ``(t, θm, Γ)`` at every control step, restarted
+        at each episode start and reset at each grasp or release (gripper flag change).
     link : LinkParams, optional
         The link whose stiffness ``c`` turns ``Γ`` into a deflection (default: Table 1).
 
@@ -145,6 +146,22 @@ class PolicyObservation:
         """Forget the episode: the next call starts a new one at ``t = 0``."""
         self._started = False
 
+    def _start_estimator(self) -> None:
+        """New episode: a fresh estimator (``restart()`` when it has one) whose clock starts at 0.
+
+        An estimator with only ``reset``/``update`` keeps one clock across episodes (its time must
+        increase strictly); the episode then starts a new window one period after the last sample.
+        """
+        assert self.estimator is not None
+        restart = getattr(self.estimator, "restart", None)
+        if callable(restart):
+            restart()
+            self._t_origin = 0.0
+        else:
+            last = getattr(self, "_t_last_sample", None)
+            self._t_origin = 0.0 if last is None else last + self.dt
+        self.estimator.reset(t0=self._t_origin)
+
     def __call__(self, env_obs: Any, payload: float | None = None, start: bool = False) -> NDArray[np.float32]:
         """The policy's observation for one env observation.
 
@@ -173,7 +190,7 @@ class PolicyObservation:
             self._deflection_prev = deflection
             self._gripper = gripper
             if self.estimator is not None:
-                self.estimator.reset(t0=0.0)
+                self._start_estimator()
         else:
             self._t += self.dt
         deflection_rate = (deflection - self._deflection_prev) / self.dt
@@ -189,10 +206,12 @@ class PolicyObservation:
         ]
         if self.obs == "estimated":
             assert self.estimator is not None
+            t = self._t_origin + self._t
             if gripper != self._gripper:  # grasp or release: the old estimate is stale
-                self.estimator.reset(t0=self._t)
-            est = self.estimator.update(self._t, theta_m, torque)
+                self.estimator.reset(t0=t)
+            est = self.estimator.update(t, theta_m, torque)
             self.last_estimate = est
+            self._t_last_sample = t
             features += [payload_feature(est.mass), 1.0 if est.valid else 0.0]
         elif self.obs == "oracle":
             if payload is None:
@@ -203,24 +222,31 @@ class PolicyObservation:
         return out.astype(np.float32)
 
 
-class PolicyObservationWrapper(gym.Wrapper):
-    """FlexArm-v0 seen through :class:`PolicyObservation` (the training env of :func:`wrap_env`).
+class PolicyObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """FlexArm-v0 seen through :class:`PolicyObservation`: the policy's training env.
 
     Parameters
     ----------
     env : gymnasium.Env
-        A FlexArm-v0 env (any wrappers that keep its 6-value observation and ``info["payload"]``).
+        A FlexArm-v0 env (any wrappers that keep its 6-value observation and ``info["payload"]``);
+        its ``dt`` (control period, s) and ``link`` set the builder's.
+    obs : str
+        ``"hidden"``, ``"estimated"`` or ``"oracle"``.
+    estimator : Estimator or str, optional
+        For ``"estimated"``: an estimator or a name for :func:`estimators.make`. Give a name
+        when the env is to be re-created from its spec (each copy then builds its own).
+
+    Attributes
+    ----------
     builder : PolicyObservation
-        The observation builder; its ``dt`` must be the env's control period.
     """
 
-    def __init__(self, env: gym.Env, builder: PolicyObservation) -> None:
+    def __init__(self, env: gym.Env, obs: str, estimator: Estimator | str | None = None) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, obs=obs, estimator=estimator)
         super().__init__(env)
-        dt = float(getattr(env.unwrapped, "dt", builder.dt))
-        if not math.isclose(dt, builder.dt, rel_tol=1e-9):
-            raise ValueError(f"builder dt {builder.dt!r} s differs from the env's control period {dt!r} s")
-        self.builder = builder
-        self.observation_space = builder.observation_space
+        base = env.unwrapped
+        self.builder = PolicyObservation(obs, float(base.dt), estimator, getattr(base, "link", None))  # type: ignore[attr-defined]
+        self.observation_space = self.builder.observation_space
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
@@ -238,9 +264,7 @@ def wrap_env(env: gym.Env, obs: str, estimator: Estimator | str | None = None) -
     The one place where the training observation is built; :class:`RLPolicy` builds the same
     :class:`PolicyObservation` at scoring time.
     """
-    base = env.unwrapped
-    builder = PolicyObservation(obs, float(base.dt), estimator, getattr(base, "link", None))  # type: ignore[attr-defined]
-    return PolicyObservationWrapper(env, builder)
+    return PolicyObservationWrapper(env, obs, estimator)
 
 
 def metadata_path(model_path: str | Path) -> Path:

@@ -1,0 +1,272 @@
+"""The RL baseline: observation wrappers, the saved-policy predictor, a smoke training run, the shipped model."""
+
+import json
+import math
+import warnings
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import flexarm_env  # noqa: F401
+from benchmarks import train_rl
+from benchmarks.train_rl import TrainConfig, ZeroAction, score_episode
+from controllers.rl import (
+    SHIPPED_MODEL,
+    PolicyObservation,
+    RLPolicy,
+    feature_size,
+    payload_feature,
+    wrap_env,
+)
+
+pytest.importorskip("stable_baselines3")
+
+
+def _estimator_names():
+    try:
+        import estimators
+
+        return list(estimators.available())
+    except (ImportError, AttributeError):
+        return []
+
+
+HAVE_ALGEBRAIC = "algebraic" in _estimator_names()
+VARIANTS = ["hidden", "oracle"] + (["estimated"] if HAVE_ALGEBRAIC else [])
+
+
+def _env(**kwargs):
+    base = {"scenario": "pick_and_place", "frame_skip": 10, "offset_limit": 0.02}
+    return gym.make("FlexArm-v0", **{**base, **kwargs})
+
+
+@pytest.mark.parametrize("obs", VARIANTS)
+def test_wrapped_observation_spaces_pass_check_env(obs):
+    env = wrap_env(_env(), obs, "algebraic" if obs == "estimated" else None)
+    assert env.observation_space.shape == (feature_size(obs),)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "wrapped env" notice of check_env
+        check_env(env, skip_render_check=True)
+    o, _ = env.reset(seed=0)
+    for _ in range(50):
+        assert env.observation_space.contains(o)
+        o, *_ = env.step(np.array([0.3], dtype=np.float32))
+
+
+@dataclass(frozen=True)
+class _Est:
+    mass: float
+    valid: bool
+
+
+class SpyEstimator:
+    """Returns a known sequence and records what it was fed."""
+
+    def __init__(self):
+        self.inputs, self.outputs, self.resets = [], [], []
+
+    def reset(self, t0=None):
+        self.resets.append(t0)
+
+    def update(self, t, theta_m, torque):
+        k = len(self.inputs)
+        self.inputs.append((t, theta_m, torque))
+        out = _Est(math.nan if k < 3 else 1.0 + 0.01 * k, k % 4 != 1)
+        self.outputs.append(out)
+        return out
+
+
+class RawObs(gym.ObservationWrapper):
+    """Keeps the raw FlexArm-v0 observations the policy wrapper receives."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.seen = []
+
+    def observation(self, observation):
+        self.seen.append(np.array(observation, dtype=float))
+        return observation
+
+
+def test_estimated_wrapper_appends_exactly_what_the_estimator_returns():
+    spy = SpyEstimator()
+    raw = RawObs(_env())
+    env = wrap_env(raw, "estimated", spy)
+    obs, _ = env.reset(seed=3)
+    got = [obs]
+    for _ in range(400):  # past the first grasp (0.75 s)
+        obs, *_ = env.step(np.zeros(1))
+        got.append(obs)
+    dt = env.unwrapped.dt
+    for k, (o, r, (t, th, gam), e) in enumerate(zip(got, raw.seen, spy.inputs, spy.outputs)):
+        assert t == pytest.approx(k * dt)
+        assert (th, gam) == (r[0], r[2])  # θm and Γ of the env's observation
+        assert o[7] == np.float32(payload_feature(e.mass))
+        assert o[8] == (1.0 if e.valid else 0.0)
+    assert payload_feature(math.nan) == 0.0
+    # reset at the episode start and at every gripper change, at the builder's clock
+    grip = np.array([r[5] for r in raw.seen])
+    changes = np.flatnonzero(np.diff(grip) != 0) + 1
+    assert changes.size >= 1
+    assert spy.resets == [0.0] + [pytest.approx(k * dt) for k in changes]
+
+
+@pytest.mark.skipif(not HAVE_ALGEBRAIC, reason="needs the algebraic estimator")
+def test_estimated_wrapper_matches_the_algebraic_estimator_run_by_hand():
+    import estimators
+
+    raw = RawObs(_env())
+    env = wrap_env(raw, "estimated", "algebraic")
+    obs, _ = env.reset(seed=5)
+    got = [obs]
+    for _ in range(300):
+        obs, *_ = env.step(np.zeros(1))
+        got.append(obs)
+    est = estimators.make("algebraic")
+    est.reset(t0=0.0)
+    dt = env.unwrapped.dt
+    gripper = raw.seen[0][5]
+    for k, (o, r) in enumerate(zip(got, raw.seen)):
+        if r[5] != gripper:
+            est.reset(t0=k * dt)
+        gripper = r[5]
+        e = est.update(k * dt, r[0], r[2])
+        assert o[7] == np.float32(payload_feature(e.mass)) and o[8] == float(e.valid)
+    assert got[-1][8] == 1.0 and abs(got[-1][7] + 2.0 - env.unwrapped._mass) < 0.05  # identified
+
+
+def test_oracle_wrapper_appends_the_true_payload():
+    env = wrap_env(_env(), "oracle")
+    obs, info = env.reset(seed=1)
+    for _ in range(200):
+        assert obs[7] == np.float32(payload_feature(info["payload"])) and obs[8] == 1.0
+        obs, _, _, _, info = env.step(np.zeros(1))
+
+
+def test_bad_input_is_named():
+    with pytest.raises(ValueError, match="'visible'"):
+        PolicyObservation("visible", 0.01)
+    with pytest.raises(ValueError, match="estimator"):
+        PolicyObservation("estimated", 0.01)
+    with pytest.raises(ValueError, match="estimator"):
+        PolicyObservation("hidden", 0.01, SpyEstimator())
+    with pytest.raises(ValueError, match="dt"):
+        PolicyObservation("hidden", -1.0)
+    with pytest.raises(ValueError, match="payload"):
+        PolicyObservation("oracle", 0.01)(np.zeros(6))
+    with pytest.raises(ValueError, match="shape"):
+        PolicyObservation("hidden", 0.01)(np.zeros(5))
+    with pytest.raises(ValueError, match="'dqn'"):
+        TrainConfig(algo="dqn")
+    with pytest.raises(ValueError, match="steps"):
+        TrainConfig(steps=0)
+    with pytest.raises(ValueError, match="'nope'"):
+        TrainConfig(obs="estimated", estimator="nope")
+    with pytest.raises(ValueError, match="no saved model"):
+        RLPolicy("does/not/exist.zip")
+
+
+def test_cli_names_a_bad_value(capsys):
+    from benchmarks.cli import main
+
+    assert main(["train-rl", "--algo", "dqn", "--steps", "10"]) == 2
+    assert "'dqn'" in capsys.readouterr().err
+
+
+def test_smoke_training_saves_loads_and_acts(tmp_path):
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    config = TrainConfig(
+        steps=2048, seed=1, obs="oracle", out=str(tmp_path), ppo_n_steps=512, ppo_batch_size=128, ppo_n_epochs=2,
+        eval_freq=1024, eval_episodes=1, score_episodes=1, progress=False,
+    )
+    result = train_rl.train(config)
+    for name in ("best_model.zip", "best_model.json", "final_model.zip", "train_config.json", "config.json",
+                 "timing.json", "score.csv", "evaluations.csv"):
+        assert (tmp_path / name).is_file(), name
+    assert json.loads((tmp_path / "train_config.json").read_text())["steps"] == 2048
+    assert result["timing"]["steps"] >= 2048 and result["timing"]["steps_per_s"] > 0
+    meta = json.loads((tmp_path / "best_model.json").read_text())
+    assert (meta["obs"], meta["seed"], meta["dt"]) == ("oracle", 1, 0.01)
+
+    policy = RLPolicy(tmp_path / "best_model.zip", dt=0.01)
+    env = _env()
+    obs, info = env.reset(seed=0)
+    policy.observe_info(info)
+    action, state = policy.predict(obs, episode_start=np.array([True]))
+    assert action.shape == (1,) and action.dtype == np.float32 and -1 <= action[0] <= 1 and state is None
+    batched, _ = policy.predict(obs[None, :])
+    assert batched.shape == (1, 1)
+
+    from controllers import OracleInfo
+
+    short = OracleInfo(gym.wrappers.TimeLimit(_env(), 100), policy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # evaluate_policy's "no Monitor wrapper" notice
+        mean, std = evaluate_policy(policy, short, n_eval_episodes=1, deterministic=True)
+    assert np.isfinite(mean) and mean < 0
+
+
+def test_predictor_builds_the_same_observation_as_the_training_wrapper(tmp_path):
+    """One builder: the features the model sees at scoring equal those the training env made."""
+    config = TrainConfig(steps=64, obs="hidden", out=str(tmp_path), ppo_n_steps=32, ppo_batch_size=32,
+                         ppo_n_epochs=1, eval_freq=10_000, score_episodes=1, progress=False)
+    train_rl.train(config)
+    policy = RLPolicy(tmp_path / "final_model.zip")
+    seen = []
+    inner = policy.model.predict
+    policy.model.predict = lambda x, **kw: (seen.append(np.array(x)), inner(x, **kw))[1]
+    raw = RawObs(_env())
+    env = wrap_env(raw, "hidden")
+    obs, _ = env.reset(seed=2)
+    wrapped = [obs]
+    for k in range(100):
+        policy.predict(raw.seen[-1], episode_start=np.array([k == 0]))
+        obs, *_ = env.step(np.array([0.1 * np.sin(k)]))
+        wrapped.append(obs)
+    np.testing.assert_array_equal(np.array(seen), np.array(wrapped[:100]))
+
+
+def test_dt_and_offset_limit_of_the_caller():
+    if not SHIPPED_MODEL.is_file():
+        pytest.skip("no shipped model")
+    with pytest.raises(ValueError, match="dt=0.001"):
+        RLPolicy(dt=0.001)
+    meta = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
+    wide = RLPolicy(offset_limit=0.1)  # the env's default: the policy's offsets in rad are kept
+    assert wide._action_scale == pytest.approx(meta["offset_limit"] / 0.1)
+
+
+def test_shipped_model_is_small_and_beats_open_loop():
+    assert SHIPPED_MODEL.is_file(), "benchmarks/data/ppo_flexarm.zip is missing"
+    assert SHIPPED_MODEL.stat().st_size < 1_000_000
+    meta = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
+    for key in ("command", "seed", "steps", "obs", "algo"):
+        assert meta[key] is not None, key
+    config = TrainConfig(**{**meta["train_config"], "net_arch": tuple(meta["train_config"]["net_arch"])})
+    policy = RLPolicy()
+    seed = 4242  # not a training, evaluation or scoring seed of the run
+    rl = score_episode(policy, config, seed)
+    open_loop = score_episode(ZeroAction(), config, seed)
+    assert not rl["failed"]
+    assert rl["tip_error_mean"] < 0.7 * open_loop["tip_error_mean"], (rl, open_loop)
+    assert rl["reward"] > open_loop["reward"], (rl, open_loop)
+
+
+def test_estimator_clock_across_episodes():
+    """Without restart(), the estimator's time keeps increasing across episodes; with it, each starts at 0."""
+    spy = SpyEstimator()
+    builder = PolicyObservation("estimated", 0.01, spy)
+    for _ in range(2):
+        builder(np.zeros(6), start=True)
+        builder(np.zeros(6))
+    assert [t for t, _, _ in spy.inputs] == pytest.approx([0.0, 0.01, 0.02, 0.03])
+    assert spy.resets == pytest.approx([0.0, 0.02])
+    if HAVE_ALGEBRAIC:
+        builder = PolicyObservation("estimated", 0.01, "algebraic")
+        first = [builder(np.array([0.1 * k, 0, 20.0, 0, 0, 0]), start=k == 0) for k in range(20)]
+        again = [builder(np.array([0.1 * k, 0, 20.0, 0, 0, 0]), start=k == 0) for k in range(20)]
+        np.testing.assert_array_equal(first, again)
