@@ -1,0 +1,31 @@
+"""Online payload estimators behind one interface: the paper's algebraic estimator, RLS and an EKF.
+
+>>> import estimators
+>>> est = estimators.make("algebraic")          # Table 1 link; every tuning value a keyword
+>>> e = est.update(0.0, 0.0, 17.3)               # t (s), θm (rad), Γ (N·m) -> Estimate
+>>> series = estimators.run(est, t, theta_m, torque)   # doctest: +SKIP
+
+``estimators`` needs only the link parameters of :mod:`flexarm_env.params` and, for the EKF's
+process model, the physics kernels of :mod:`flexarm_env.dynamics`; it imports no Gymnasium itself.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from estimators.base import Estimate, EstimateSeries, Estimator, run
+from estimators.detectors import ChangeDetector
+from estimators.registry import available, make
+
+__all__ = ["Estimate", "EstimateSeries", "Estimator", "ChangeDetector", "available", "make", "run"]
+
+
+def __getattr__(name: str) -> Any:
+    """Estimator classes on first use (``estimators.AlgebraicEstimator`` …)."""
+    from estimators import registry
+
+    classes = registry.classes()
+    for cls in classes.values():
+        if cls.__name__ == name:
+            return cls
+    raise AttributeError(f"module 'estimators' has no attribute {name!r}")

@@ -1,0 +1,507 @@
+"""The paper's algebraic payload estimator: equations (4), (11) and (13), computed online.
+
+Equations
+---------
+Tip angle from the measurements, eq. (4)::
+
+    θ = θt_e = θm − Γ / c
+
+With ``τ`` the time since the last reset, the Brunovsky filters of eq. (11), zero initial states::
+
+    q = z1,  z1' = z2,  z2' = τ² Γ
+    β = z3 + τ² θ,  z3' = z4 − 4 τ θ,  z4' = 2 θ
+    ξ = z5,  z5' = z6,  z6' = τ² cos θ
+    η = z7,  z7' = z8 + τ² θ,  z8' = −2 τ θ
+
+give eq. (10), ``q = m (l² β + g l ξ) + ν η``, and the least-squares fit over the window since
+the reset, eq. (13)::
+
+    [m, ν]ᵀ = (∫ φ φᵀ dτ)⁻¹ ∫ φ q dτ,   φ = [l² β + g l ξ,  η]ᵀ
+
+Discretization
+--------------
+Every integrator of eq. (11) and every integral of eq. (13) is advanced with the trapezoidal
+rule between consecutive samples (``z_k = z_{k−1} + h/2 (f_{k−1} + f_k)``, variable ``h``
+allowed), so the running sums cost O(1) per sample and the estimate is second-order accurate
+in the sample period (tested: the error falls about 4× when ``dt`` halves). Time is measured
+from the last reset, so the filters grow like ``τ⁴`` and the sums like ``τ⁹`` of the window only.
+Before solving, the sums are divided by ``W = ∫ (τ⁴/12)² dτ = τ⁹/1296``, the same integral for a
+unit signal: the normalised normal equations are O(1) physical quantities ((N·m/kg)², (rad/s)²),
+so the conditioning does not degrade as the window grows and nothing overflows for any
+realistic window (``τ⁹`` overflows float64 only past 10³⁴ s).
+
+Identifiability and fallbacks
+-----------------------------
+``sqrt(Σaa / W)`` is the RMS "torque per kilogram" the window has seen (N·m/kg, gravity plus
+inertia); below ``min_mass_excitation`` the payload is not identified (``valid=False``; e.g. at
+rest pointing straight up, the start of ``exp1``). ``sqrt(det / (Σaa W))`` is the part of the
+weighted tip rate (rad/s) not collinear with the mass regressor; below ``min_damping_excitation``
+(e.g. at rest before the hammer hit of ``exp3``, where eq. (9) reduces to the static gravity
+balance) ``ν`` is not identified and ``m`` alone is fitted with ``ν`` at its prior. A two-parameter
+solution with ``m <= 0`` or ``ν < 0`` (no physical sense, paper §3) falls back in the same way.
+While ``valid`` is False the reported mass is the last valid one (NaN before the first).
+
+Resets
+------
+On ``reset()``, on ``update(..., event=True)`` (grasp/release), every ``reset_period`` seconds
+of window, and when the blind :class:`~estimators.detectors.ChangeDetector` alarms on the
+residual of eq. (10), ``r = (q − m̂ a − ν̂ η) / (τ⁴/12)`` (N·m: the window's weighted mean of the
+eq. (5) torque residual), computed with the previous sample's estimate and divided by its expected
+noise level ``s(τ) = residual_floor + 12 m̂ l² σθ / τ²`` (the second term is the encoder noise
+``σθ`` that reaches ``β`` through its ``τ² θ`` term unfiltered). The sample at which a periodic or
+detector reset happens is the first sample of the new window. When the detector alarms, the
+estimates since its test first exceeded the threshold are suspect: the held value reverts to the
+last valid estimate before that run (NaN if there is none).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from estimators.base import (
+    BoolArray,
+    Estimate,
+    EstimateSeries,
+    Estimator,
+    FloatArray,
+    check_optional_positive,
+    check_positive,
+)
+from estimators.detectors import ChangeDetector
+from flexarm_env.params import LinkParams
+
+#: The names of the filter, integrand and running-sum states, in one place for the online and
+#: offline paths (see :func:`_window_arrays`).
+_STATE = (
+    "tau", "g1", "g4", "g3", "g6", "g8", "g7", "z1", "z2", "z3", "z4", "z5", "z6", "z7", "z8",
+    "paa", "pae", "pee", "paq", "peq", "saa", "sae", "see", "saq", "seq",
+)
+
+
+@dataclass(frozen=True)
+class _Fit:
+    mass: float
+    damping: float
+    valid: bool
+
+
+def _window_arrays(tau: FloatArray, theta: FloatArray, gamma: FloatArray, l2: float, gl: float) -> dict[str, FloatArray]:
+    """Eq. (11) filters and eq. (13) sums over one window, sample ``0`` at the window's start.
+
+    ``tau`` is the time since the window's origin (s), ``theta`` the eq. (4) tip angle (rad),
+    ``gamma`` the torque (N·m). Trapezoidal rule, with the same floating-point operations as
+    :meth:`AlgebraicEstimator._advance` (``np.cumsum`` accumulates sequentially along a row).
+    """
+    n = tau.size
+    hh = np.empty(n)
+    hh[0] = 0.0
+    np.subtract(tau[1:], tau[:-1], out=hh[1:])
+    hh *= 0.5
+
+    def trap(g: FloatArray) -> FloatArray:  # rows of cumulative trapezoidal integrals
+        out = np.empty_like(g)
+        out[:, 0] = 0.0
+        np.add(g[:, :-1], g[:, 1:], out=out[:, 1:])
+        out[:, 1:] *= hh[1:]
+        return np.cumsum(out, axis=1, out=out)
+
+    tau2 = tau * tau
+    tau_theta = tau * theta
+    tau2_theta = tau2 * theta
+    g = np.empty((4, n))
+    np.multiply(tau2, gamma, out=g[0])  # z2' = τ² Γ
+    np.multiply(2.0, theta, out=g[1])  # z4' = 2 θ
+    np.multiply(tau2, np.cos(theta), out=g[2])  # z6' = τ² cos θ
+    np.multiply(-2.0 * tau, theta, out=g[3])  # z8' = −2 τ θ
+    z2, z4, z6, z8 = trap(g)
+    g2 = np.empty((4, n))
+    g2[0] = z2  # z1' = z2
+    np.subtract(z4, 4.0 * tau * theta, out=g2[1])  # z3' = z4 − 4 τ θ
+    g2[2] = z6  # z5' = z6
+    np.add(z8, tau2_theta, out=g2[3])  # z7' = z8 + τ² θ
+    z1, z3, z5, z7 = trap(g2)
+    beta = z3 + tau2_theta
+    a = l2 * beta + gl * z5
+    e, q = z7, z1
+    p = np.empty((5, n))
+    np.multiply(a, a, out=p[0])
+    np.multiply(a, e, out=p[1])
+    np.multiply(e, e, out=p[2])
+    np.multiply(a, q, out=p[3])
+    np.multiply(e, q, out=p[4])
+    sums = trap(p)
+    del tau_theta
+    return {
+        "tau": tau, "g1": g[0], "g4": g[1], "g6": g[2], "g8": g[3], "g3": g2[1], "g7": g2[3],
+        "z1": z1, "z2": z2, "z3": z3, "z4": z4, "z5": z5, "z6": z6, "z7": z7, "z8": z8,
+        "paa": p[0], "pae": p[1], "pee": p[2], "paq": p[3], "peq": p[4],
+        "saa": sums[0], "sae": sums[1], "see": sums[2], "saq": sums[3], "seq": sums[4],
+        "a": a, "e": e, "q": q,
+    }
+
+
+class AlgebraicEstimator(Estimator):
+    """Paper §3: algebraic (Brunovsky-filter) least-squares estimate of ``m`` and ``ν``.
+
+    Parameters
+    ----------
+    link : LinkParams, optional
+        Link length ``l``, stiffness ``c`` and gravity ``g`` (default: Table 1). Its ``damping``
+        is the default prior of ``ν``.
+    min_window : float
+        No estimate before this long (s) after a reset: the trapezoidal filters' relative error
+        is about ``(h/τ)²`` and the fit needs a few samples.
+    min_mass_excitation : float
+        Least RMS torque per kilogram of the window (N·m/kg) for the payload to count as
+        identified (``valid``).
+    fit_damping : bool
+        Fit ``ν`` as well (paper eq. 13); False always fits ``m`` alone with ``ν`` at its prior.
+    min_damping_excitation : float
+        Least RMS weighted tip rate (rad/s) not collinear with the mass regressor for the
+        two-parameter fit; below it ``m`` alone is fitted.
+    damping_prior : float, optional
+        ``ν`` used when it is not fitted (N·m·s/rad); default ``link.damping``.
+    reset_period : float, optional
+        Reset the window every this many seconds (s); None never resets on time.
+    detector : ChangeDetector or None
+        Blind payload-change detector on the eq. (10) residual divided by its noise level
+        (dimensionless; see the module docstring); None disables it.
+    residual_floor : float
+        Noise level of the normalised residual at long windows (N·m): torque noise, bias, model error.
+    angle_noise_std : float
+        Noise of the tip-angle estimate, dominated by the encoder (rad); the default is the
+        quantization of a 20000-count encoder, ``2π / 20000 / sqrt(12)``.
+    """
+
+    name = "algebraic"
+
+    def __init__(
+        self,
+        link: LinkParams | None = None,
+        *,
+        min_window: float = 0.05,
+        min_mass_excitation: float = 0.2,
+        fit_damping: bool = True,
+        min_damping_excitation: float = 0.02,
+        damping_prior: float | None = None,
+        reset_period: float | None = None,
+        detector: ChangeDetector | None = ChangeDetector(threshold=4.0, confirm=3, min_window=0.1),  # noqa: B008
+        residual_floor: float = 0.0125,
+        angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
+    ) -> None:
+        super().__init__()
+        self.link = link if link is not None else LinkParams()
+        if not isinstance(self.link, LinkParams):
+            raise ValueError(f"link must be a LinkParams, got {link!r}")
+        if detector is not None and not isinstance(detector, ChangeDetector):
+            raise ValueError(f"detector must be a ChangeDetector or None, got {detector!r}")
+        self.min_window = check_positive(min_window, "min_window", allow_zero=True)
+        self.min_mass_excitation = check_positive(min_mass_excitation, "min_mass_excitation", allow_zero=True)
+        self.fit_damping = bool(fit_damping)
+        self.min_damping_excitation = check_positive(min_damping_excitation, "min_damping_excitation", True)
+        prior = self.link.damping if damping_prior is None else damping_prior
+        self.damping_prior = check_positive(prior, "damping_prior", allow_zero=True)
+        self.reset_period = check_optional_positive(reset_period, "reset_period")
+        self.detector = detector
+        self.residual_floor = check_positive(residual_floor, "residual_floor")
+        self.angle_noise_std = check_positive(angle_noise_std, "angle_noise_std", allow_zero=True)
+        self._l2 = self.link.length**2
+        self._gl = self.link.gravity * self.link.length
+        self._c = self.link.stiffness
+        self._restart()
+
+    # ------------------------------------------------------------------ state
+    def _restart(self) -> None:
+        self._origin: float | None = None  # window origin (s); None before the first sample
+        self._fresh = False  # the previous sample in this window gave a valid estimate
+        self._m_prev = math.nan
+        self._nu_prev = math.nan
+        self._count = 0
+        self._cand_m = math.nan  # last valid estimate outside an exceedance run (held after an alarm)
+        self._cand_nu = math.nan
+        self._s: dict[str, float] = {}
+
+    def _reset_window(self, t0: float) -> None:
+        self._origin = t0
+        self._s = {}
+        self._fresh = False
+        self._count = 0
+
+    # ------------------------------------------------------------------ one sample
+    def _advance(self, tau: float, theta: float, gamma: float) -> None:
+        """Trapezoidal step of eq. (11) and eq. (13)'s sums to ``τ`` (s)."""
+        s = self._s
+        tau2 = tau * tau
+        g1 = tau2 * gamma
+        g4 = 2.0 * theta
+        g6 = tau2 * math.cos(theta)
+        g8 = -2.0 * tau * theta
+        if not s:  # first sample of the window, at τ = 0 (all states zero)
+            if tau > 0.0:  # origin before the first sample: hold the first sample back to τ = 0
+                self._advance(0.0, theta, gamma)
+                self._advance(tau, theta, gamma)
+                return
+            z1 = z2 = z3 = z4 = z5 = z6 = z7 = z8 = 0.0
+            g3 = z4 - 4.0 * tau * theta
+            g7 = z8 + tau2 * theta
+            a = self._l2 * (z3 + tau2 * theta) + self._gl * z5
+            e, q = z7, z1
+            paa, pae, pee, paq, peq = a * a, a * e, e * e, a * q, e * q
+            s.update(tau=tau, g1=g1, g4=g4, g3=g3, g6=g6, g8=g8, g7=g7, z1=z1, z2=z2, z3=z3, z4=z4, z5=z5,
+                     z6=z6, z7=z7, z8=z8, paa=paa, pae=pae, pee=pee, paq=paq, peq=peq,
+                     saa=0.0, sae=0.0, see=0.0, saq=0.0, seq=0.0, a=a, e=e, q=q)
+            return
+        h = tau - s["tau"]
+        z2 = s["z2"] + 0.5 * h * (s["g1"] + g1)
+        z1 = s["z1"] + 0.5 * h * (s["z2"] + z2)
+        z4 = s["z4"] + 0.5 * h * (s["g4"] + g4)
+        g3 = z4 - 4.0 * tau * theta
+        z3 = s["z3"] + 0.5 * h * (s["g3"] + g3)
+        z6 = s["z6"] + 0.5 * h * (s["g6"] + g6)
+        z5 = s["z5"] + 0.5 * h * (s["z6"] + z6)
+        z8 = s["z8"] + 0.5 * h * (s["g8"] + g8)
+        g7 = z8 + tau2 * theta
+        z7 = s["z7"] + 0.5 * h * (s["g7"] + g7)
+        beta = z3 + tau2 * theta
+        a = self._l2 * beta + self._gl * z5
+        e, q = z7, z1
+        paa, pae, pee, paq, peq = a * a, a * e, e * e, a * q, e * q
+        s.update(
+            saa=s["saa"] + 0.5 * h * (s["paa"] + paa), sae=s["sae"] + 0.5 * h * (s["pae"] + pae),
+            see=s["see"] + 0.5 * h * (s["pee"] + pee), saq=s["saq"] + 0.5 * h * (s["paq"] + paq),
+            seq=s["seq"] + 0.5 * h * (s["peq"] + peq),
+            tau=tau, g1=g1, g4=g4, g3=g3, g6=g6, g8=g8, g7=g7, z1=z1, z2=z2, z3=z3, z4=z4, z5=z5, z6=z6,
+            z7=z7, z8=z8, paa=paa, pae=pae, pee=pee, paq=paq, peq=peq, a=a, e=e, q=q,
+        )
+
+    def _solve(self, tau: float, saa: float, sae: float, see: float, saq: float, seq: float) -> _Fit:
+        """Eq. (13) on the normalised sums, with the fallbacks of the module docstring (scalar path).
+
+        The same operations as :meth:`_solve_arrays`, on Python floats (faster for one sample).
+        """
+        prior = self.damping_prior
+        if not (tau > 0.0 and tau >= self.min_window and saa > 0.0):
+            return _Fit(math.nan, prior, False)
+        t4 = (tau * tau) * (tau * tau)
+        w = t4 * t4 * tau / 1296.0  # ∫ (τ⁴/12)² dτ
+        A, B, E, Aq, Eq = saa / w, sae / w, see / w, saq / w, seq / w
+        det = A * E - B * B
+        m1 = (Aq - prior * B) / A
+        use2 = False
+        if self.fit_damping and det > 0.0 and math.sqrt(det / A) >= self.min_damping_excitation:
+            m2 = (E * Aq - B * Eq) / det
+            n2 = (A * Eq - B * Aq) / det
+            use2 = m2 > 0 and n2 >= 0 and math.isfinite(m2) and math.isfinite(n2)
+        mass, damping = (m2, n2) if use2 else (m1, prior)
+        valid = math.sqrt(A) >= self.min_mass_excitation and mass > 0 and math.isfinite(mass)
+        return _Fit(mass, damping if valid else prior, valid)
+
+    def _solve_arrays(
+        self, tau: FloatArray, saa: FloatArray, sae: FloatArray, see: FloatArray, saq: FloatArray, seq: FloatArray
+    ) -> tuple[FloatArray, FloatArray, BoolArray]:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            t4 = (tau * tau) * (tau * tau)
+            w = t4 * t4 * tau / 1296.0  # ∫ (τ⁴/12)² dτ
+            A, B, E, Aq, Eq = saa / w, sae / w, see / w, saq / w, seq / w
+            det = A * E - B * B
+            m1 = (Aq - self.damping_prior * B) / A
+            m2 = (E * Aq - B * Eq) / det
+            n2 = (A * Eq - B * Aq) / det
+            ok = (tau > 0.0) & (tau >= self.min_window) & (saa > 0.0)
+            mass_ok = np.sqrt(A) >= self.min_mass_excitation
+            two = (det > 0.0) & (np.sqrt(det / A) >= self.min_damping_excitation)
+            if not self.fit_damping:
+                two = np.zeros_like(two)
+            use2 = two & (m2 > 0) & (n2 >= 0) & np.isfinite(m2) & np.isfinite(n2)
+            mass = np.where(use2, m2, m1)
+            valid = ok & mass_ok & (mass > 0) & np.isfinite(mass)
+            mass = np.where(ok, mass, np.nan)
+            damping = np.where(use2 & valid, n2, self.damping_prior)
+        return mass, damping, valid
+
+    def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool]:
+        auto = False
+        if self._origin is None:
+            self._reset_window(t)
+        elif self.reset_period is not None and t - self._origin >= self.reset_period:
+            self._reset_window(t)
+            auto = True
+        theta = theta_m - torque / self._c  # eq. (4)
+        self._advance(t - self._origin, theta, torque)  # type: ignore[operator]
+        s = self._s
+        fit = self._solve(s["tau"], s["saa"], s["sae"], s["see"], s["saq"], s["seq"])
+        alarm = False
+        if self.detector is not None:
+            det = self.detector
+            tau = s["tau"]
+            active = self._fresh and tau >= det.min_window and tau > 0.0
+            stat = 0.0
+            if active:
+                resid = (s["q"] - self._m_prev * s["a"] - self._nu_prev * s["e"]) / (tau**4 / 12.0)
+                scale = self.residual_floor + 12.0 * self._m_prev * self._l2 * self.angle_noise_std / (tau * tau)
+                stat = resid / scale
+            self._count, alarm = det.step(self._count, stat, active)
+            if alarm:  # this sample becomes the first of a new window
+                self._reset_window(t)
+                self._advance(0.0, theta, torque)
+                s = self._s
+                fit = self._solve(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                auto = True
+                last = self._last
+                self._last = Estimate(last.t, self._cand_m, self._cand_nu, last.valid, last.rejected, last.reset)
+            elif self._count == 0 and fit.valid:
+                self._cand_m, self._cand_nu = fit.mass, fit.damping
+        self._fresh = fit.valid
+        self._m_prev, self._nu_prev = fit.mass, fit.damping
+        return fit.mass, fit.damping, fit.valid, auto
+
+    # ------------------------------------------------------------------ offline path
+    def batch(
+        self, t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray | None = None
+    ) -> EstimateSeries:
+        """Vectorized offline path over a whole recording; equals :meth:`update` sample by sample.
+
+        The estimator must be freshly restarted (``estimators.run`` does that). Each window is
+        computed with cumulative sums over a chunk that doubles until the window's end (event,
+        period or detector alarm) is found, so the cost stays O(n) however many resets occur. On
+        return the estimator holds the same state as after the same samples fed to ``update``.
+
+        Parameters
+        ----------
+        t, theta_m, torque : ndarray, shape (n,)
+            Times (s), motor angle (rad), torque (N·m); non-finite samples are rejected.
+        events : ndarray of bool, shape (n,), optional
+            Grasp/release flags.
+
+        Returns
+        -------
+        EstimateSeries
+        """
+        t, theta_m, torque = (np.asarray(a, dtype=float) for a in (t, theta_m, torque))
+        n_all = t.size
+        ev_all = np.zeros(n_all, dtype=bool) if events is None else np.asarray(events, dtype=bool)
+        ok = np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque)
+        idx = np.flatnonzero(ok)
+        # an event flagged on a rejected sample takes effect at the next accepted one
+        ev_cum = np.cumsum(ev_all)
+        ev = np.zeros(idx.size, dtype=bool)
+        if idx.size:
+            before = np.concatenate(([0], ev_cum[idx[:-1]]))
+            ev = (ev_cum[idx] - before) > 0
+        T, G = t[idx], torque[idx]
+        TH = theta_m[idx] - G / self._c  # eq. (4)
+        if T.size > 1 and np.any(np.diff(T) <= 0):
+            k = int(np.flatnonzero(np.diff(T) <= 0)[0])
+            raise ValueError(f"t must increase strictly: got t={T[k + 1]!r} after t={T[k]!r}")
+        n = T.size
+        mass = np.full(n, np.nan)
+        damping = np.full(n, self.damping_prior)
+        valid = np.zeros(n, dtype=bool)
+        reset = np.zeros(n, dtype=bool)
+        marker_src = np.full(n, -1, dtype=np.int64)  # where the held value comes from after a sample
+        marker = np.zeros(n, dtype=bool)
+        cand = -1  # last valid sample outside an exceedance run
+        alarms: list[tuple[int, int]] = []  # (sample, held source) of each detector alarm
+        det = self.detector
+        final: dict[str, float] = {}
+        count = 0
+        i = 0
+        length = 1 << 17  # first window: one pass over most recordings; later: twice the last window
+        while i < n:
+            start = i
+            while True:
+                e = min(n, i + length)
+                arr = _window_arrays(T[i:e] - T[i], TH[i:e], G[i:e], self._l2, self._gl)
+                tau = arr["tau"]
+                m, nu, v = self._solve_arrays(tau, arr["saa"], arr["sae"], arr["see"], arr["saq"], arr["seq"])
+                stop, alarm = e - i, False
+                later = np.flatnonzero(ev[i + 1 : e])
+                if later.size:
+                    stop = min(stop, int(later[0]) + 1)
+                if self.reset_period is not None:
+                    per = np.flatnonzero(tau >= self.reset_period)
+                    if per.size:
+                        stop = min(stop, int(per[0]))
+                counts = np.zeros(e - i, dtype=np.int64)
+                if det is not None:
+                    with np.errstate(all="ignore"):
+                        m_prev = np.concatenate(([np.nan], m[:-1]))
+                        nu_prev = np.concatenate(([np.nan], nu[:-1]))
+                        t4 = (tau * tau) * (tau * tau)
+                        resid = (arr["q"] - m_prev * arr["a"] - nu_prev * arr["e"]) / (t4 / 12.0)
+                        scale = self.residual_floor + 12.0 * m_prev * self._l2 * self.angle_noise_std / (tau * tau)
+                        stat = resid / scale
+                    fresh = np.concatenate(([False], v[:-1]))
+                    active = fresh & (tau >= det.min_window) & (tau > 0.0)
+                    stat = np.where(active, stat, 0.0)
+                    j, counts = det.first_alarm(stat, active)
+                    if 0 <= j < stop:
+                        stop, alarm = j, True
+                if stop < e - i or e == n:
+                    break
+                length *= 2
+            j = stop
+            sl = slice(i, i + j)
+            mass[sl], damping[sl], valid[sl] = m[:j], nu[:j], v[:j]
+            marker[sl] = v[:j]
+            marker_src[sl] = np.arange(i, i + j)
+            if det is not None:
+                good = np.flatnonzero(v[:j] & (counts[:j] == 0))
+                if good.size:
+                    cand = i + int(good[-1])
+            if i + j < n:  # a reset at sample i + j: it starts the next window
+                reset[i + j] = True
+                if alarm:
+                    alarms.append((i + j, cand))
+                i += j
+                length = max(4096, 2 * (i - start))
+            else:
+                final = {k: float(arr[k][j - 1]) for k in (*_STATE, "a", "e", "q")}
+                final["origin"] = float(T[i])
+                final["m"], final["nu"], final["v"] = float(m[j - 1]), float(nu[j - 1]), bool(v[j - 1])
+                count = int(counts[j - 1])
+                i = n
+        for k, c in alarms:
+            marker[k], marker_src[k] = True, c
+        if n:
+            reset |= ev
+            reset[0] = bool(ev[0])
+        # outputs: the held value while invalid, as Estimator.update gives it
+        last_marker = np.maximum.accumulate(np.where(marker, np.arange(n), -1)) if n else marker_src
+        src = np.where(last_marker >= 0, marker_src[np.maximum(last_marker, 0)], -1)
+        m_out = np.where(src >= 0, mass[np.maximum(src, 0)], np.nan)
+        d_out = np.where(src >= 0, damping[np.maximum(src, 0)], self.damping_prior)
+        m_out = np.where(valid, mass, m_out)
+        d_out = np.where(valid, damping, d_out)
+        out_mass = np.full(n_all, np.nan)
+        out_damp = np.full(n_all, np.nan)
+        out_valid = np.zeros(n_all, dtype=bool)
+        out_reset = np.zeros(n_all, dtype=bool)
+        out_mass[idx], out_damp[idx], out_valid[idx], out_reset[idx] = m_out, d_out, valid, reset
+        rej = ~ok
+        if rej.any():  # rejected samples repeat the previous output (NaN before the first accepted one)
+            prev = np.maximum.accumulate(np.where(ok, np.arange(n_all), -1))
+            back = np.maximum(prev, 0)
+            out_mass = np.where(rej, np.where(prev >= 0, out_mass[back], np.nan), out_mass)
+            out_damp = np.where(rej, np.where(prev >= 0, out_damp[back], np.nan), out_damp)
+        # leave the online state where the loop would have left it
+        if final:
+            self._origin = final.pop("origin")
+            self._m_prev, self._nu_prev, self._fresh = final.pop("m"), final.pop("nu"), bool(final.pop("v"))
+            self._s = final
+            self._count = count
+            if cand >= 0:
+                self._cand_m, self._cand_nu = float(mass[cand]), float(damping[cand])
+            self._t_prev = float(T[-1])
+            k = int(idx[-1])
+            self._last = Estimate(float(t[k]), float(out_mass[k]), float(out_damp[k]), bool(out_valid[k]), False,
+                                  bool(out_reset[k]))
+        if n_all and rej[-1]:
+            self._last = Estimate(float(t[-1]), float(out_mass[-1]), float(out_damp[-1]), False, True, False)
+            tail = ev_all[idx[-1] + 1 :] if idx.size else ev_all
+            if tail.any():
+                self._pending_reset = True
+        return EstimateSeries(t.copy(), out_mass, out_damp, out_valid, rej, out_reset)

@@ -1,0 +1,283 @@
+"""The estimator interface: :class:`Estimate`, :class:`EstimateSeries`, :class:`Estimator`.
+
+Every estimator consumes what the rig measures, one sample at a time: the time ``t`` (s), the
+outer encoder's motor angle ``θm`` (rad) and the strain-gauge torque ``Γ`` (N·m). It returns an
+:class:`Estimate` of the tip payload ``m`` (kg) and the beam damping ``ν`` (N·m·s/rad).
+
+Conventions shared by every estimator
+-------------------------------------
+- ``valid`` is False until the data identify the payload, and again after every reset until the
+  new window identifies it. While ``valid`` is False, ``mass`` is the **last valid value** (the
+  estimate a controller should keep using), or NaN before the first valid estimate; the same
+  holds for ``damping``.
+- A sample with a non-finite ``t``, ``θm`` or ``Γ`` is **rejected**: the estimator's state is not
+  touched, and the returned estimate is the previous one with ``valid=False`` and
+  ``rejected=True``.
+- Time must increase strictly from one accepted sample to the next; a sample at or before the
+  previous time raises ValueError (a logging error, not noise) and changes nothing.
+- ``update(..., event=True)`` tells the estimator of a grasp or release (the gripper is known to
+  the robot): it resets its window or covariance *before* using the sample.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One estimator output.
+
+    Attributes
+    ----------
+    t : float
+        Sample time (s).
+    mass : float
+        Tip payload ``m`` (kg); the last valid value while ``valid`` is False (NaN before the first).
+    damping : float
+        Beam viscous damping ``ν`` (N·m·s/rad); the prior or last valid value while not identified.
+    valid : bool
+        True when this sample's data identify the payload.
+    rejected : bool
+        True when the sample was rejected (non-finite input) and the state left untouched.
+    reset : bool
+        True when the estimator reset its window or covariance at this sample (event, period,
+        change detector or ``reset()``).
+    """
+
+    t: float
+    mass: float
+    damping: float
+    valid: bool
+    rejected: bool = False
+    reset: bool = False
+
+
+@dataclass(frozen=True)
+class EstimateSeries:
+    """Estimates over a whole recording, one row per input sample.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Sample times (s).
+    mass : ndarray, shape (n,)
+        Payload estimates (kg), same conventions as :class:`Estimate`.
+    damping : ndarray, shape (n,)
+        Damping estimates (N·m·s/rad).
+    valid, rejected, reset : ndarray of bool, shape (n,)
+        Flags of :class:`Estimate`.
+    """
+
+    t: FloatArray
+    mass: FloatArray
+    damping: FloatArray
+    valid: BoolArray
+    rejected: BoolArray
+    reset: BoolArray
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def __getitem__(self, k: int) -> Estimate:
+        return Estimate(
+            float(self.t[k]), float(self.mass[k]), float(self.damping[k]), bool(self.valid[k]),
+            bool(self.rejected[k]), bool(self.reset[k]),
+        )
+
+    @classmethod
+    def from_estimates(cls, estimates: list[Estimate]) -> EstimateSeries:
+        """Stack a list of :class:`Estimate` into arrays."""
+        return cls(
+            np.array([e.t for e in estimates], dtype=float),
+            np.array([e.mass for e in estimates], dtype=float),
+            np.array([e.damping for e in estimates], dtype=float),
+            np.array([e.valid for e in estimates], dtype=bool),
+            np.array([e.rejected for e in estimates], dtype=bool),
+            np.array([e.reset for e in estimates], dtype=bool),
+        )
+
+
+def check_positive(value: float, name: str, allow_zero: bool = False) -> float:
+    """Return ``value`` as a float or raise ValueError naming it if not finite and > 0 (>= 0)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
+    return v
+
+
+def check_optional_positive(value: float | None, name: str) -> float | None:
+    """``None`` passes; otherwise as :func:`check_positive`."""
+    return None if value is None else check_positive(value, name)
+
+
+def as_arrays(
+    t: ArrayLike, theta_m: ArrayLike, torque: ArrayLike, events: ArrayLike | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
+    """Validate a recording: 1-D arrays of one length; ``events`` a bool array (default all False)."""
+    arrays = [np.asarray(a, dtype=float) for a in (t, theta_m, torque)]
+    for name, a in zip(("t", "theta_m", "torque"), arrays):
+        if a.ndim != 1:
+            raise ValueError(f"{name} must be one-dimensional, got shape {a.shape}")
+    n = arrays[0].size
+    for name, a in zip(("theta_m", "torque"), arrays[1:]):
+        if a.size != n:
+            raise ValueError(f"{name} has {a.size} samples but t has {n}")
+    if events is None:
+        ev = np.zeros(n, dtype=bool)
+    else:
+        ev = np.asarray(events).astype(bool).reshape(-1)
+        if ev.size != n:
+            raise ValueError(f"events has {ev.size} samples but t has {n}")
+    return arrays[0], arrays[1], arrays[2], ev
+
+
+class Estimator(ABC):
+    """An online payload estimator (paper eq. 5's ``m`` and ``ν``) fed one sample at a time.
+
+    Subclasses implement :meth:`_reset_window` (what a reset does), :meth:`_step` (one accepted
+    sample) and :meth:`_restart` (back to the constructed state). The base class validates the
+    inputs, rejects non-finite samples and keeps the last estimate.
+    """
+
+    #: Name under which :func:`estimators.make` builds the estimator.
+    name: str = ""
+
+    def __init__(self) -> None:
+        self._last: Estimate = Estimate(math.nan, math.nan, math.nan, False)
+        self._t_prev: float | None = None
+        self._pending_reset: bool = False
+        self._t0: float | None = None
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def estimate(self) -> Estimate:
+        """The most recent :class:`Estimate` (NaN mass before any sample)."""
+        return self._last
+
+    def restart(self) -> None:
+        """Forget everything: back to the state right after construction."""
+        Estimator.__init__(self)
+        self._restart()
+
+    def reset(self, t0: float | None = None) -> None:
+        """Reset the estimator's window (algebraic) or covariance (RLS, EKF) before the next sample.
+
+        Parameters
+        ----------
+        t0 : float, optional
+            Time origin of the new window (s); by default the time of the next accepted sample.
+            A ``t0`` later than the next sample's time is clipped to it.
+        """
+        if t0 is not None and not math.isfinite(float(t0)):
+            raise ValueError(f"t0 must be finite or None, got {t0!r}")
+        self._pending_reset = True
+        self._t0 = None if t0 is None else float(t0)
+
+    def update(self, t: float, theta_m: float, torque: float, event: bool = False) -> Estimate:
+        """Process one sample.
+
+        Parameters
+        ----------
+        t : float
+            Sample time (s), strictly increasing.
+        theta_m : float
+            Motor (link base) angle from the encoder (rad).
+        torque : float
+            Strain-gauge torque ``Γ`` at the link base (N·m).
+        event : bool
+            A grasp or release happened at this sample: reset before using it.
+
+        Returns
+        -------
+        Estimate
+        """
+        t, theta_m, torque = float(t), float(theta_m), float(torque)
+        if not (math.isfinite(t) and math.isfinite(theta_m) and math.isfinite(torque)):
+            if event:
+                self.reset()
+            last = self._last
+            self._last = Estimate(t, last.mass, last.damping, False, True, False)
+            return self._last
+        if self._t_prev is not None and t <= self._t_prev:
+            raise ValueError(f"t must increase strictly: got t={t!r} after t={self._t_prev!r}")
+        reset = bool(event) or self._pending_reset
+        t0 = self._t0 if self._pending_reset else None
+        if reset:
+            self._reset_window(t if t0 is None else min(t0, t))
+            self._pending_reset = False
+            self._t0 = None
+        mass, damping, valid, auto_reset = self._step(t, theta_m, torque)
+        self._t_prev = t
+        last = self._last
+        if not valid:
+            mass, damping = last.mass, (last.damping if math.isfinite(last.damping) else damping)
+        self._last = Estimate(t, mass, damping, valid, False, reset or auto_reset)
+        return self._last
+
+    # ------------------------------------------------------------------ for subclasses
+    @abstractmethod
+    def _reset_window(self, t0: float) -> None:
+        """Reset at window origin ``t0`` (s), before the sample at ``t >= t0`` is used."""
+
+    @abstractmethod
+    def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool]:
+        """Use one finite sample; return ``(mass, damping, valid, reset_here)``."""
+
+    @abstractmethod
+    def _restart(self) -> None:
+        """Back to the constructed state (no data seen)."""
+
+
+def run(
+    est: Estimator,
+    t: ArrayLike,
+    theta_m: ArrayLike,
+    torque: ArrayLike,
+    events: ArrayLike | None = None,
+    vectorized: bool = True,
+) -> EstimateSeries:
+    """Run an estimator over a whole recording, from its constructed state.
+
+    The estimator is restarted first (nothing seen), then fed every sample in order. Estimators
+    with a vectorized offline path (``batch``: the algebraic one) use it when ``vectorized`` is
+    True; it gives the same numbers as the sample-by-sample loop (to 1e-9 relative, tested) and
+    leaves the estimator in the same state.
+
+    Parameters
+    ----------
+    est : Estimator
+    t : array_like, shape (n,)
+        Sample times (s), strictly increasing over the finite samples.
+    theta_m : array_like, shape (n,)
+        Motor angle (rad).
+    torque : array_like, shape (n,)
+        Strain-gauge torque ``Γ`` (N·m).
+    events : array_like of bool, shape (n,), optional
+        Grasp/release flags (``update(..., event=True)``).
+    vectorized : bool
+        Use the offline path when the estimator has one.
+
+    Returns
+    -------
+    EstimateSeries
+    """
+    t_arr, th, gam, ev = as_arrays(t, theta_m, torque, events)
+    est.restart()
+    batch = getattr(est, "batch", None)
+    if vectorized and batch is not None:
+        return batch(t_arr, th, gam, ev)  # type: ignore[no-any-return]
+    out = [est.update(a, b, c, bool(e)) for a, b, c, e in zip(t_arr.tolist(), th.tolist(), gam.tolist(), ev.tolist())]
+    return EstimateSeries.from_estimates(out)

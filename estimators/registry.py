@@ -1,0 +1,66 @@
+"""``make(name, **kwargs)`` and ``available()``: the estimators by name."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from estimators.base import Estimator
+
+#: name -> (module, class)
+_REGISTRY: dict[str, tuple[str, str]] = {
+    "algebraic": ("estimators.algebraic", "AlgebraicEstimator"),
+    "rls": ("estimators.rls", "RLSEstimator"),
+    "ekf": ("estimators.ekf", "EKFEstimator"),
+}
+
+
+def available() -> list[str]:
+    """Names accepted by :func:`make`, in registration order."""
+    return [name for name in _REGISTRY if _importable(name)]
+
+
+def _importable(name: str) -> bool:
+    module, _ = _REGISTRY[name]
+    try:
+        importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        if err.name == module:
+            return False
+        raise
+    return True
+
+
+def classes() -> dict[str, type[Estimator]]:
+    """The estimator classes by name."""
+    out = {}
+    for name in available():
+        module, cls = _REGISTRY[name]
+        out[name] = getattr(importlib.import_module(module), cls)
+    return out
+
+
+def make(name: str, **kwargs: Any) -> Estimator:
+    """Build an estimator by name with its keyword arguments.
+
+    Parameters
+    ----------
+    name : str
+        ``"algebraic"``, ``"rls"`` or ``"ekf"`` (see :func:`available`).
+    **kwargs
+        Constructor arguments of the estimator (``link=LinkParams(...)`` and its tuning values).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name or a bad argument (the message names it).
+    """
+    names = available()
+    if name not in names:
+        raise ValueError(f"unknown estimator {name!r}; choose one of {names}")
+    module, cls = _REGISTRY[name]
+    klass = getattr(importlib.import_module(module), cls)
+    try:
+        return klass(**kwargs)  # type: ignore[no-any-return]
+    except TypeError as err:
+        raise ValueError(f"bad arguments for estimator {name!r}: {err}") from None
