@@ -150,7 +150,6 @@ def move_windows(scenario: Any) -> list[tuple[float, float, float]]:
 def move_metrics(trace: Trace, scenario: Any, band: float) -> list[dict[str, float]]:
     """The metrics of the module doc for every move, in display units; ``band`` in rad."""
     t, err = trace.t, trace.theta_t - trace.theta_ref
-    dt = float(np.median(np.diff(t)))
     out = []
     for t0, t1, te in move_windows(scenario):
         move = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
@@ -175,12 +174,17 @@ def move_metrics(trace: Trace, scenario: Any, band: float) -> list[dict[str, flo
                 "residual_rms": 1e3 * float(np.sqrt(np.mean(dev**2))),
                 "settling_time": settling,
                 "steady_error": 1e3 * abs(float(np.mean(err[tail]))),
-                "itae": 1e3 * float(np.sum((t[move] - t0) * np.abs(err[move])) * dt),
+                "itae": 1e3 * _trapezoid((t[move] - t0) * np.abs(err[move]), t[move]),
                 "peak_torque": float(np.max(np.abs(trace.torque[whole]))),
                 "effort": 1e3 * float(np.sqrt(np.mean(trace.offset[whole] ** 2))),
             }
         )
     return out
+
+
+def _trapezoid(y: np.ndarray, x: np.ndarray) -> float:
+    """Trapezoidal integral of samples ``y`` over ``x``."""
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x))) if y.size > 1 else 0.0
 
 
 def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]:

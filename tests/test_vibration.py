@@ -1,0 +1,138 @@
+"""The vibration benchmark: its metrics on known signals, the controllers' results, the command."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from benchmarks import cli
+from benchmarks.vibration import Case, Trace, move_metrics, move_windows, rollout, run_cases
+from flexarm_env.scenarios import PayloadEvent, Scenario
+from flexarm_env.trajectories import Move, Trajectory
+
+#: Short pick-and-place: one cycle, the gripper alone (1.15 kg) grasps to 2.93 kg at 75°, moves to
+#: 15°, releases back to 1.15 kg and returns: the largest swap of Table 1's range, 7.5 s.
+SHORT = dict(
+    label="short", scenario="pick_and_place", payload=1.15, seed=0,
+    scenario_kwargs=(("cycles", 1), ("payload_range", (2.93, 2.93))),
+)
+SPECS = ("open_loop", "fixed", "oracle", "adaptive:algebraic")
+
+
+def _metrics(spec: str, **case: object) -> list[dict[str, float]]:
+    c = Case(controllers=(spec,), **case)  # type: ignore[arg-type]
+    trace, scenario = rollout(spec, c)
+    assert trace.meta["failure"] is None
+    return move_metrics(trace, scenario, c.band)
+
+
+@pytest.fixture(scope="module")
+def short_episode() -> dict[str, list[dict[str, float]]]:
+    return {spec: _metrics(spec, **SHORT) for spec in SPECS}
+
+
+# ---------------------------------------------------------------------------- metrics on known signals
+def test_metrics_of_a_known_signal():
+    """A decaying sinusoid about a constant offset: every metric has a closed form."""
+    move = Move(0.0, 1.0, 0.5)
+    scenario = Scenario("known", 3.0, Trajectory(0.0, (move,)), 1.0, (PayloadEvent(2.5, 2.0, "grasp"),))
+    assert move_windows(scenario) == [(0.0, 1.0, 2.5)]
+    t = np.arange(0, 3.0 + 1e-9, 1e-3)
+    ref, _, _ = scenario.reference(t)
+    amp, decay, w, offset = 2e-3, 3.0, 40.0, 0.5e-3
+    after = np.clip(t - 1.0, 0.0, None)
+    tip = ref + offset + np.where(t > 1.0 + 1e-9, amp * np.exp(-decay * after) * np.cos(w * after), 0.0)
+    ones = np.ones_like(t)
+    trace = Trace(t, tip, ref, tip + 0.01, 25.0 * np.sin(t), 1e-3 * ones, 1.0 * ones, np.nan * ones)
+    (m,) = move_metrics(trace, scenario, band=1e-3)
+    tail = (t >= 1.75) & (t <= 2.5)
+    final = np.mean(tip[tail])
+    # The first sample after the move is 1 ms in: amp e^{-0.003} cos(0.04) = 0.996 amp.
+    assert_allclose(m["residual_peak"], 1e3 * (amp + offset + ref[-1] - final), rtol=5e-3)
+    assert_allclose(m["steady_error"], 1e3 * abs(np.mean(tip[tail] - ref[tail])), rtol=1e-12)
+    assert abs(m["steady_error"] - 0.5) < 0.01
+    # |error| = offset + amp e^{-3τ} cos(40τ) leaves the 1 mrad band for the last time near τ ≈ ln(4)/3.
+    assert 0.3 < m["settling_time"] < math.log(4.0) / 3.0 + 0.05
+    # ITAE over the move: the tip error is the constant offset there: ∫ τ offset dτ = offset / 2.
+    assert_allclose(m["itae"], 1e3 * offset / 2, rtol=1e-9)
+    assert_allclose(m["peak_torque"], 25.0, rtol=1e-6)  # |25 sin t| peaks at t = π/2, inside [0, 2.5]
+    assert_allclose(m["effort"], 1.0, rtol=1e-12)
+    assert m["payload_kg"] == 1.0
+
+
+def test_settling_is_nan_when_the_tip_never_enters_the_band():
+    scenario = Scenario("known", 2.0, Trajectory(0.0, (Move(0.0, 1.0, 0.1),)), 1.0)
+    t = np.arange(0, 2.0 + 1e-9, 1e-3)
+    ref, _, _ = scenario.reference(t)
+    ones = np.ones_like(t)
+    trace = Trace(t, ref + 5e-3, ref, ref, ones, 0 * ones, ones, np.nan * ones)
+    (m,) = move_metrics(trace, scenario, band=1e-3)
+    assert math.isnan(m["settling_time"])
+    assert_allclose(m["steady_error"], 5.0)
+    assert_allclose(m["residual_rms"], 0.0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------- what must be shown
+@pytest.mark.parametrize("metric", ["residual_rms", "residual_peak", "steady_error"])
+def test_oracle_cuts_vibration_and_steady_error_tenfold(short_episode, metric):
+    for ol, orc in zip(short_episode["open_loop"], short_episode["oracle"]):
+        assert ol[metric] >= 10.0 * orc[metric], (metric, ol[metric], orc[metric])
+
+
+@pytest.mark.parametrize("metric", ["residual_rms", "residual_peak", "steady_error"])
+def test_adaptive_algebraic_gets_ninety_percent_of_the_oracle_improvement(short_episode, metric):
+    for ol, orc, ad in zip(short_episode["open_loop"], short_episode["oracle"], short_episode["adaptive:algebraic"]):
+        share = (ol[metric] - ad[metric]) / (ol[metric] - orc[metric])
+        assert share >= 0.9, (metric, share)
+
+
+def test_fixed_is_clearly_worse_than_adaptive_far_from_nominal(short_episode):
+    """The 2.93 kg move of the short episode and exp1 with m3 (2.93 kg), 1.24 kg above nominal."""
+    fixed, adaptive = short_episode["fixed"][0], short_episode["adaptive:algebraic"][0]
+    assert fixed["payload_kg"] == adaptive["payload_kg"] == 2.93
+    assert fixed["steady_error"] > 10.0 * adaptive["steady_error"]
+    assert fixed["itae"] > 5.0 * adaptive["itae"]
+    case = dict(label="exp1 m3", scenario="exp1", payload="m3", seed=1)
+    (f,), (a,) = _metrics("fixed", **case), _metrics("adaptive:algebraic", **case)
+    assert f["steady_error"] > 10.0 * a["steady_error"]
+    assert f["itae"] > 5.0 * a["itae"]
+    assert math.isnan(f["settling_time"]) and a["settling_time"] < 0.5  # fixed never gets within ±1 mrad
+
+
+# ---------------------------------------------------------------------------- the command
+def test_jobs_do_not_change_the_results():
+    cases = [
+        Case(f"exp1 {p}", "exp1", p, seed, ("open_loop", "fixed"))
+        for p, seed in (("m1", 0), ("m3", 1))
+    ]
+    one = [row for rows, _ in run_cases(cases, 1, progress=False) for row in rows]
+    two = [row for rows, _ in run_cases(cases, 2, progress=False) for row in rows]
+    assert [{k: v for k, v in r.items() if k != "value"} for r in one] == [
+        {k: v for k, v in r.items() if k != "value"} for r in two
+    ]
+    np.testing.assert_array_equal([r["value"] for r in one], [r["value"] for r in two])  # NaN == NaN here
+
+
+def test_vibration_command_writes_its_outputs(tmp_path):
+    out = tmp_path / "vib"
+    status = cli.main(
+        ["vibration", "--controllers", "open_loop,oracle", "--scenarios", "exp1", "--seeds", "1", "--jobs", "1",
+         "--no-progress", "--out", str(out)]
+    )
+    assert status == 0
+    for name in ("vibration.md", "vibration.csv", "vibration_summary.csv", "config.json", "vibration_exp1_m1.png"):
+        assert (out / name).exists(), name
+    with (out / "vibration.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 * 3 * 7  # controllers × Table 1 payloads × metrics (one move, one seed)
+    assert set(rows[0]) >= {"controller", "scenario", "seed", "move", "metric", "value", "unit"}
+    config = json.loads((out / "config.json").read_text())
+    assert config["controllers"] == ["open_loop", "oracle"]
+    text = (out / "vibration.md").read_text()
+    assert "| exp1 m3 | oracle |" in text and "flexarm vibration --controllers open_loop,oracle" in text
+    assert cli.main(["vibration", "--controllers", "bogus", "--out", str(out)]) == 2
