@@ -225,6 +225,9 @@ def score_episode(predictor: Any, config: TrainConfig, seed: int) -> dict[str, f
     import flexarm_env  # noqa: F401
 
     env = gym.make("FlexArm-v0", **config.env_kwargs())
+    limit = getattr(predictor, "offset_limit", config.offset_limit)
+    if not math.isclose(limit, config.offset_limit):
+        raise ValueError(f"predictor offset_limit {limit!r} rad differs from the env's {config.offset_limit!r} rad")
     obs, info = env.reset(seed=seed)
     if hasattr(predictor, "reset"):
         predictor.reset()
@@ -382,8 +385,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
     write_csv(out / "evaluations.csv", _evaluations_rows(out), ["steps", "reward_mean", "reward_std", "length_mean"])
 
     rows = []
-    predictors = {"open_loop": ZeroAction(), "best_model": RLPolicy(out / "best_model.zip"),
-                  "final_model": RLPolicy(out / "final_model.zip")}
+    predictors = {"open_loop": ZeroAction(),
+                  "best_model": RLPolicy(out / "best_model.zip", offset_limit=config.offset_limit),
+                  "final_model": RLPolicy(out / "final_model.zip", offset_limit=config.offset_limit)}
     for name, predictor in predictors.items():
         for k in range(config.score_episodes):
             rows.append({"policy": name, "seed": config.score_seed + k,

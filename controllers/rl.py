@@ -296,14 +296,23 @@ class RLPolicy:
     path : str or Path, optional
         The saved model (``.zip``); default :data:`SHIPPED_MODEL`.
     dt : float, optional
-        The caller's control period (s); must equal the one the policy was trained at.
-    offset_limit : float, optional
-        The caller's env ``offset_limit`` (rad); the policy's action is rescaled to it so the
-        servo offset in rad is the one the policy was trained to give.
+        The caller's control period (s), default the policy's own. A caller that steps faster
+        by a whole factor ``n`` (e.g. the 1 kHz env of ``flexarm vibration`` for a 100 Hz
+        policy) gets the policy's action held for ``n`` calls, exactly what ``frame_skip = n``
+        does: the policy sees every ``n``-th observation.
+    offset_limit : float
+        The caller's env ``offset_limit`` (rad; default 0.1, FlexArm-v0's). The action is
+        rescaled so that the servo offset in rad is the one the policy was trained to give.
     estimator : Estimator or str, optional
         Override the estimator named in the JSON (``estimated`` only).
     name : str, optional
         Label used by the benchmarks (default ``rl:<file name>``).
+
+    Attributes
+    ----------
+    scheduled_payload : float or None
+        The payload (kg) in the policy's last observation (``estimated``: the estimate; ``oracle``:
+        the true payload; None for ``hidden``), for logging.
 
     Notes
     -----
@@ -316,7 +325,7 @@ class RLPolicy:
         path: str | Path | None = None,
         *,
         dt: float | None = None,
-        offset_limit: float | None = None,
+        offset_limit: float = 0.1,
         estimator: Estimator | str | None = None,
         name: str | None = None,
     ) -> None:
@@ -333,21 +342,28 @@ class RLPolicy:
         if algo not in ALGOS:
             raise ValueError(f"metadata algo must be one of {ALGOS}, got {algo!r}")
         self.obs = check_variant(self.metadata["obs"])
-        self.dt = float(self.metadata["dt"])
+        self.policy_dt = float(self.metadata["dt"])
+        self.dt = self.policy_dt if dt is None else float(dt)
+        hold = self.policy_dt / self.dt if math.isfinite(self.dt) and self.dt > 0 else math.nan
+        if not (math.isfinite(hold) and hold >= 1 - 1e-9 and abs(hold - round(hold)) < 1e-6):
+            raise ValueError(
+                f"the policy {model_path.name} acts every {self.policy_dt} s; the caller's dt={dt!r} s must divide it"
+            )
+        self.hold = int(round(hold))
         self.trained_offset_limit = float(self.metadata["offset_limit"])
-        if dt is not None and not math.isclose(float(dt), self.dt, rel_tol=1e-9):
-            raise ValueError(f"the policy {model_path.name} acts every {self.dt} s; got dt={dt!r} s (use frame_skip)")
-        env_offset = self.trained_offset_limit if offset_limit is None else float(offset_limit)
-        if not (math.isfinite(env_offset) and env_offset > 0):
+        if not (math.isfinite(offset_limit) and offset_limit > 0):
             raise ValueError(f"offset_limit must be finite and > 0 rad, got {offset_limit!r}")
-        self.offset_limit = env_offset
-        self._action_scale = self.trained_offset_limit / env_offset
+        self.offset_limit = float(offset_limit)
+        self._action_scale = self.trained_offset_limit / self.offset_limit
         est = estimator if estimator is not None else self.metadata.get("estimator")
-        self.builder = PolicyObservation(self.obs, self.dt, est if self.obs == "estimated" else None)
+        self.builder = PolicyObservation(self.obs, self.policy_dt, est if self.obs == "estimated" else None)
         self.name = name or f"rl:{model_path.name}"
         self.path = model_path
         self.needs_info = self.obs == "oracle"
+        self.scheduled_payload: float | None = None
         self._payload: float | None = None
+        self._calls = 0
+        self._action = 0.0
         self.model = _load_model(algo, model_path)
 
     def observe_info(self, info: dict[str, Any]) -> None:
@@ -358,6 +374,7 @@ class RLPolicy:
     def reset(self) -> None:
         """Forget the episode: the next ``predict`` starts a new one."""
         self.builder.reset()
+        self._calls = 0
 
     def predict(
         self,
@@ -390,12 +407,21 @@ class RLPolicy:
         if obs.shape not in ((ENV_OBS_SIZE,), (1, ENV_OBS_SIZE)):
             raise ValueError(f"observation must have shape (6,) or (1, 6), got {obs.shape}")
         start = bool(np.any(episode_start)) if episode_start is not None else False
-        if self.needs_info and self._payload is None:
-            raise RuntimeError("the oracle RL policy needs info: call observe_info(info) after each reset and step")
-        features = self.builder(obs.reshape(ENV_OBS_SIZE), self._payload, start=start)
-        action, _ = self.model.predict(features, deterministic=deterministic)
-        a = float(np.clip(np.asarray(action, dtype=float).reshape(-1)[0], -1.0, 1.0)) * self._action_scale
-        out = np.array([min(max(a, -1.0), 1.0)], dtype=np.float32)
+        if start:
+            self.reset()
+        if self._calls % self.hold == 0:
+            if self.needs_info and self._payload is None:
+                raise RuntimeError("the oracle RL policy needs info: call observe_info(info) after each reset and step")
+            features = self.builder(obs.reshape(ENV_OBS_SIZE), self._payload, start=self._calls == 0)
+            action, _ = self.model.predict(features, deterministic=deterministic)
+            a = float(np.clip(np.asarray(action, dtype=float).reshape(-1)[0], -1.0, 1.0)) * self._action_scale
+            self._action = min(max(a, -1.0), 1.0)
+            if self.obs == "oracle":
+                self.scheduled_payload = self._payload
+            elif self.obs == "estimated" and self.builder.last_estimate is not None:
+                self.scheduled_payload = float(self.builder.last_estimate.mass)
+        self._calls += 1
+        out = np.array([self._action], dtype=np.float32)
         return (out.reshape(1, 1) if obs.ndim == 2 else out), state
 
 

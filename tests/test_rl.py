@@ -192,7 +192,7 @@ def test_smoke_training_saves_loads_and_acts(tmp_path):
     meta = json.loads((tmp_path / "best_model.json").read_text())
     assert (meta["obs"], meta["seed"], meta["dt"]) == ("oracle", 1, 0.01)
 
-    policy = RLPolicy(tmp_path / "best_model.zip", dt=0.01)
+    policy = RLPolicy(tmp_path / "best_model.zip", dt=0.01, offset_limit=0.02)
     env = _env()
     obs, info = env.reset(seed=0)
     policy.observe_info(info)
@@ -215,7 +215,7 @@ def test_predictor_builds_the_same_observation_as_the_training_wrapper(tmp_path)
     config = TrainConfig(steps=64, obs="hidden", out=str(tmp_path), ppo_n_steps=32, ppo_batch_size=32,
                          ppo_n_epochs=1, eval_freq=10_000, score_episodes=1, progress=False)
     train_rl.train(config)
-    policy = RLPolicy(tmp_path / "final_model.zip")
+    policy = RLPolicy(tmp_path / "final_model.zip", offset_limit=0.02)
     seen = []
     inner = policy.model.predict
     policy.model.predict = lambda x, **kw: (seen.append(np.array(x)), inner(x, **kw))[1]
@@ -230,14 +230,26 @@ def test_predictor_builds_the_same_observation_as_the_training_wrapper(tmp_path)
     np.testing.assert_array_equal(np.array(seen), np.array(wrapped[:100]))
 
 
-def test_dt_and_offset_limit_of_the_caller():
+def test_a_faster_caller_gets_the_action_held_like_frame_skip():
+    """At 1 kHz with offset_limit 0.1 (the vibration benchmark's env) the policy gives the same run."""
     if not SHIPPED_MODEL.is_file():
         pytest.skip("no shipped model")
-    with pytest.raises(ValueError, match="dt=0.001"):
-        RLPolicy(dt=0.001)
+    with pytest.raises(ValueError, match="dt=0.003"):
+        RLPolicy(dt=0.003)
     meta = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
-    wide = RLPolicy(offset_limit=0.1)  # the env's default: the policy's offsets in rad are kept
-    assert wide._action_scale == pytest.approx(meta["offset_limit"] / 0.1)
+    runs = []
+    for frame_skip, offset_limit in ((meta["frame_skip"], meta["offset_limit"]), (1, 0.1)):
+        env = gym.make("FlexArm-v0", scenario="pick_and_place", frame_skip=frame_skip, offset_limit=offset_limit)
+        policy = RLPolicy(dt=env.unwrapped.dt, offset_limit=offset_limit)
+        obs, info = env.reset(seed=7)
+        tip = []
+        for k in range(300 // frame_skip):
+            policy.observe_info(info)
+            action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
+            obs, _, _, _, info = env.step(action)
+            tip.append(info["theta_t"])
+        runs.append(np.array(tip))
+    np.testing.assert_allclose(runs[0], runs[1][meta["frame_skip"] - 1 :: meta["frame_skip"]], rtol=0, atol=1e-6)
 
 
 def test_shipped_model_is_small_and_beats_open_loop():
@@ -247,7 +259,7 @@ def test_shipped_model_is_small_and_beats_open_loop():
     for key in ("command", "seed", "steps", "obs", "algo"):
         assert meta[key] is not None, key
     config = TrainConfig(**{**meta["train_config"], "net_arch": tuple(meta["train_config"]["net_arch"])})
-    policy = RLPolicy()
+    policy = RLPolicy(offset_limit=config.offset_limit)
     seed = 4242  # not a training, evaluation or scoring seed of the run
     rl = score_episode(policy, config, seed)
     open_loop = score_episode(ZeroAction(), config, seed)
