@@ -88,12 +88,16 @@ class _Fit:
     valid: bool
 
 
-def _window_arrays(tau: FloatArray, theta: FloatArray, gamma: FloatArray, l2: float, gl: float) -> dict[str, FloatArray]:
-    """Eq. (11) filters and eq. (13) sums over one window, sample ``0`` at the window's start.
+def _window_arrays(
+    tau: FloatArray, theta: FloatArray, gamma: FloatArray, l2: float, gl: float, init: dict[str, float] | None = None
+) -> dict[str, FloatArray]:
+    """Eq. (11) filters and eq. (13) sums over a run of samples of one window.
 
     ``tau`` is the time since the window's origin (s), ``theta`` the eq. (4) tip angle (rad),
-    ``gamma`` the torque (N·m). Trapezoidal rule, with the same floating-point operations as
-    :meth:`AlgebraicEstimator._advance` (``np.cumsum`` accumulates sequentially along a row).
+    ``gamma`` the torque (N·m). Without ``init`` sample 0 is the window's first (all states
+    zero); with ``init`` (the states after sample 0, as :meth:`AlgebraicEstimator._advance` keeps
+    them) the run continues a window. Trapezoidal rule, with the same floating-point operations
+    as the online step (``np.cumsum`` accumulates sequentially along a row).
     """
     n = tau.size
     hh = np.empty(n)
@@ -101,28 +105,27 @@ def _window_arrays(tau: FloatArray, theta: FloatArray, gamma: FloatArray, l2: fl
     np.subtract(tau[1:], tau[:-1], out=hh[1:])
     hh *= 0.5
 
-    def trap(g: FloatArray) -> FloatArray:  # rows of cumulative trapezoidal integrals
+    def trap(g: FloatArray, names: tuple[str, ...]) -> FloatArray:  # rows of cumulative trapezoidal integrals
         out = np.empty_like(g)
-        out[:, 0] = 0.0
+        out[:, 0] = 0.0 if init is None else [init[k] for k in names]
         np.add(g[:, :-1], g[:, 1:], out=out[:, 1:])
         out[:, 1:] *= hh[1:]
         return np.cumsum(out, axis=1, out=out)
 
     tau2 = tau * tau
-    tau_theta = tau * theta
     tau2_theta = tau2 * theta
     g = np.empty((4, n))
     np.multiply(tau2, gamma, out=g[0])  # z2' = τ² Γ
     np.multiply(2.0, theta, out=g[1])  # z4' = 2 θ
     np.multiply(tau2, np.cos(theta), out=g[2])  # z6' = τ² cos θ
     np.multiply(-2.0 * tau, theta, out=g[3])  # z8' = −2 τ θ
-    z2, z4, z6, z8 = trap(g)
+    z2, z4, z6, z8 = trap(g, ("z2", "z4", "z6", "z8"))
     g2 = np.empty((4, n))
     g2[0] = z2  # z1' = z2
     np.subtract(z4, 4.0 * tau * theta, out=g2[1])  # z3' = z4 − 4 τ θ
     g2[2] = z6  # z5' = z6
     np.add(z8, tau2_theta, out=g2[3])  # z7' = z8 + τ² θ
-    z1, z3, z5, z7 = trap(g2)
+    z1, z3, z5, z7 = trap(g2, ("z1", "z3", "z5", "z7"))
     beta = z3 + tau2_theta
     a = l2 * beta + gl * z5
     e, q = z7, z1
@@ -132,8 +135,7 @@ def _window_arrays(tau: FloatArray, theta: FloatArray, gamma: FloatArray, l2: fl
     np.multiply(e, e, out=p[2])
     np.multiply(a, q, out=p[3])
     np.multiply(e, q, out=p[4])
-    sums = trap(p)
-    del tau_theta
+    sums = trap(p, ("saa", "sae", "see", "saq", "seq"))
     return {
         "tau": tau, "g1": g[0], "g4": g[1], "g6": g[2], "g8": g[3], "g3": g2[1], "g7": g2[3],
         "z1": z1, "z2": z2, "z3": z3, "z4": z4, "z5": z5, "z6": z6, "z7": z7, "z8": z8,
@@ -364,10 +366,11 @@ class AlgebraicEstimator(Estimator):
     ) -> EstimateSeries:
         """Vectorized offline path over a whole recording; equals :meth:`update` sample by sample.
 
-        The estimator must be freshly restarted (``estimators.run`` does that). Each window is
-        computed with cumulative sums over a chunk that doubles until the window's end (event,
-        period or detector alarm) is found, so the cost stays O(n) however many resets occur. On
-        return the estimator holds the same state as after the same samples fed to ``update``.
+        The estimator must be freshly restarted (``estimators.run`` does that). The recording is
+        processed in chunks of 65536 samples with cumulative sums, each chunk continuing the
+        window's states from the previous one, and cut at every reset (event, period, detector
+        alarm), so the cost is O(n) and the memory O(chunk). On return the estimator holds the
+        same state as after the same samples fed to ``update``.
 
         Parameters
         ----------
@@ -406,64 +409,65 @@ class AlgebraicEstimator(Estimator):
         cand = -1  # last valid sample outside an exceedance run
         alarms: list[tuple[int, int]] = []  # (sample, held source) of each detector alarm
         det = self.detector
-        final: dict[str, float] = {}
-        count = 0
-        i = 0
-        length = 1 << 17  # first window: one pass over most recordings; later: twice the last window
+        chunk = 1 << 16
+        init: dict[str, float] | None = None  # states after the previous sample when continuing a window
+        origin = 0  # first sample of the current window
+        i = 0  # next sample to output
         while i < n:
-            start = i
-            while True:
-                e = min(n, i + length)
-                arr = _window_arrays(T[i:e] - T[i], TH[i:e], G[i:e], self._l2, self._gl)
-                tau = arr["tau"]
-                m, nu, v = self._solve_arrays(tau, arr["saa"], arr["sae"], arr["see"], arr["saq"], arr["seq"])
-                stop, alarm = e - i, False
-                later = np.flatnonzero(ev[i + 1 : e])
-                if later.size:
-                    stop = min(stop, int(later[0]) + 1)
-                if self.reset_period is not None:
-                    per = np.flatnonzero(tau >= self.reset_period)
-                    if per.size:
-                        stop = min(stop, int(per[0]))
-                counts = np.zeros(e - i, dtype=np.int64)
-                if det is not None:
-                    with np.errstate(all="ignore"):
-                        m_prev = np.concatenate(([np.nan], m[:-1]))
-                        nu_prev = np.concatenate(([np.nan], nu[:-1]))
-                        t4 = (tau * tau) * (tau * tau)
-                        resid = (arr["q"] - m_prev * arr["a"] - nu_prev * arr["e"]) / (t4 / 12.0)
-                        scale = self.residual_floor + 12.0 * m_prev * self._l2 * self.angle_noise_std / (tau * tau)
-                        stat = resid / scale
-                    fresh = np.concatenate(([False], v[:-1]))
-                    active = fresh & (tau >= det.min_window) & (tau > 0.0)
-                    stat = np.where(active, stat, 0.0)
-                    j, counts = det.first_alarm(stat, active)
-                    if 0 <= j < stop:
-                        stop, alarm = j, True
-                if stop < e - i or e == n:
-                    break
-                length *= 2
-            j = stop
-            sl = slice(i, i + j)
-            mass[sl], damping[sl], valid[sl] = m[:j], nu[:j], v[:j]
-            marker[sl] = v[:j]
-            marker_src[sl] = np.arange(i, i + j)
+            lo = i if init is None else i - 1  # a continued chunk starts with the previous sample
+            e = min(n, lo + chunk)
+            arr = _window_arrays(T[lo:e] - T[origin], TH[lo:e], G[lo:e], self._l2, self._gl, init)
+            tau = arr["tau"]
+            m, nu, v = self._solve_arrays(tau, arr["saa"], arr["sae"], arr["see"], arr["saq"], arr["seq"])
+            size = e - lo
+            stop, alarm = size, False  # local index of the first sample of the next window
+            later = np.flatnonzero(ev[lo + 1 : e])
+            if later.size:
+                stop = int(later[0]) + 1
+            if self.reset_period is not None:
+                per = np.flatnonzero(tau[1:] >= self.reset_period)
+                if per.size:
+                    stop = min(stop, int(per[0]) + 1)
+            counts = np.zeros(size, dtype=np.int64)
             if det is not None:
-                good = np.flatnonzero(v[:j] & (counts[:j] == 0))
+                with np.errstate(all="ignore"):
+                    m_prev = np.concatenate(([np.nan], m[:-1]))
+                    nu_prev = np.concatenate(([np.nan], nu[:-1]))
+                    t4 = (tau * tau) * (tau * tau)
+                    resid = (arr["q"] - m_prev * arr["a"] - nu_prev * arr["e"]) / (t4 / 12.0)
+                    scale = self.residual_floor + 12.0 * m_prev * self._l2 * self.angle_noise_std / (tau * tau)
+                    stat = resid / scale
+                fresh = np.concatenate(([False], v[:-1]))
+                active = fresh & (tau >= det.min_window) & (tau > 0.0)
+                stat = np.where(active, stat, 0.0)
+                start = 0 if init is None else int(init["count"])
+                j, tail = det.first_alarm(stat[1:], active[1:], start)
+                counts[1:] = tail
+                if init is not None:
+                    counts[0] = start
+                if 0 <= j and j + 1 < stop:
+                    stop, alarm = j + 1, True
+            first = 0 if init is None else 1
+            sl = slice(lo + first, lo + stop)
+            mass[sl], damping[sl], valid[sl] = m[first:stop], nu[first:stop], v[first:stop]
+            marker[sl] = v[first:stop]
+            marker_src[sl] = np.arange(lo + first, lo + stop)
+            if det is not None:
+                good = np.flatnonzero(v[first:stop] & (counts[first:stop] == 0))
                 if good.size:
-                    cand = i + int(good[-1])
-            if i + j < n:  # a reset at sample i + j: it starts the next window
-                reset[i + j] = True
+                    cand = lo + first + int(good[-1])
+            if stop < size:  # sample lo + stop starts a new window
+                chunk = min(1 << 16, max(4096, 2 * (lo + stop - origin)))
+                i = origin = lo + stop
+                reset[i] = True
                 if alarm:
-                    alarms.append((i + j, cand))
-                i += j
-                length = max(4096, 2 * (i - start))
+                    alarms.append((i, cand))
+                init = None
             else:
-                final = {k: float(arr[k][j - 1]) for k in (*_STATE, "a", "e", "q")}
-                final["origin"] = float(T[i])
-                final["m"], final["nu"], final["v"] = float(m[j - 1]), float(nu[j - 1]), bool(v[j - 1])
-                count = int(counts[j - 1])
-                i = n
+                k = size - 1
+                init = {name: float(arr[name][k]) for name in (*_STATE, "a", "e", "q")}
+                init.update(m=float(m[k]), nu=float(nu[k]), v=float(v[k]), count=float(counts[k]))
+                i = e
         for k, c in alarms:
             marker[k], marker_src[k] = True, c
         if n:
@@ -488,11 +492,11 @@ class AlgebraicEstimator(Estimator):
             out_mass = np.where(rej, np.where(prev >= 0, out_mass[back], np.nan), out_mass)
             out_damp = np.where(rej, np.where(prev >= 0, out_damp[back], np.nan), out_damp)
         # leave the online state where the loop would have left it
-        if final:
-            self._origin = final.pop("origin")
-            self._m_prev, self._nu_prev, self._fresh = final.pop("m"), final.pop("nu"), bool(final.pop("v"))
-            self._s = final
-            self._count = count
+        if init is not None:
+            self._origin = float(T[origin])
+            self._m_prev, self._nu_prev = init.pop("m"), init.pop("nu")
+            self._fresh, self._count = bool(init.pop("v")), int(init.pop("count"))
+            self._s = init
             if cand >= 0:
                 self._cand_m, self._cand_nu = float(mass[cand]), float(damping[cand])
             self._t_prev = float(T[-1])

@@ -53,15 +53,19 @@ class ChangeDetector:
             count = 0
         return count, count >= self.confirm
 
-    def counts(self, residual: NDArray[np.float64], active: NDArray[np.bool_]) -> NDArray[np.int64]:
-        """Consecutive-exceedance count after each sample: :meth:`step` over arrays from ``count = 0``."""
+    def counts(
+        self, residual: NDArray[np.float64], active: NDArray[np.bool_], start: int = 0
+    ) -> NDArray[np.int64]:
+        """Consecutive-exceedance count after each sample: :meth:`step` over arrays from ``count = start``."""
         over = active & (np.abs(residual) > self.threshold)
         k = np.arange(over.size)
-        last_not_over = np.maximum.accumulate(np.where(over, -1, k)) if over.size else k
+        last_not_over = np.maximum.accumulate(np.where(over, -1 - start, k)) if over.size else k
         return k - last_not_over
 
-    def first_alarm(self, residual: NDArray[np.float64], active: NDArray[np.bool_]) -> tuple[int, NDArray[np.int64]]:
+    def first_alarm(
+        self, residual: NDArray[np.float64], active: NDArray[np.bool_], start: int = 0
+    ) -> tuple[int, NDArray[np.int64]]:
         """The index of the first alarm over arrays (or -1), and the counts of :meth:`counts`."""
-        c = self.counts(residual, active)
+        c = self.counts(residual, active, start)
         hits = np.flatnonzero(c >= self.confirm)
         return (int(hits[0]) if hits.size else -1), c
