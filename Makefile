@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml
 setup: $(VENV)/.installed
 
 bench: setup
-	$(VENV)/bin/flexarm demo --out $(OUT)
+	$(VENV)/bin/flexarm table2 --out $(OUT)
 
 lint: setup
 	$(VENV)/bin/ruff check .

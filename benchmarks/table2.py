@@ -3,9 +3,10 @@
 Every estimator runs on the paper's three experiments for the three payloads of Table 1,
 through the drive (``motor="servo"``) with the default sensor model, for N seeds. For each
 run and threshold (10 %, 5 %, 2 %) the convergence time is the time from the estimator's
-start (t = 0, the start of the experiment) until its estimate is within the threshold and
-stays there until the end of the experiment's evaluation window (the whole recording:
-3 s for exp1 and exp3, 8 s for exp2).
+start until its estimate is within the threshold and stays there until the end of the
+experiment's evaluation window (the end of the recording: 3 s for exp1 and exp3, 8 s for
+exp2). The estimator starts at t = 0 in exp1 and exp2 and, by default, at the hammer hit in
+exp3 (``--exp3-start rest`` starts it at t = 0, with the arm at rest before the hit).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ class Case:
     noise_scale: float
     estimators: tuple[str, ...]
     keep_series: bool = False
+    exp3_start: str = "hit"
 
 
 def _csv_list(text: str, allowed: Sequence[str], what: str) -> tuple[str, ...]:
@@ -82,6 +84,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="scale of the default strain-gauge noise and bias (default 1; 0 or 'off' for none; "
         "quantization stays on)",
     )
+    parser.add_argument(
+        "--exp3-start", choices=("hit", "rest"), default="hit",
+        help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
+    )
     parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
     parser.add_argument("--jobs", type=_positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
     parser.add_argument("--out", type=Path, default=Path("runs/table2"), help="output folder")
@@ -89,6 +95,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 # ---------------------------------------------------------------------------- one run
+def estimator_start(scenario: Any, exp3_start: str = "hit") -> float:
+    """When the estimators start (s): t = 0, or the first hammer hit of exp3 with ``exp3_start="hit"``."""
+    if scenario.name == "exp3" and exp3_start == "hit" and scenario.hits:
+        return float(scenario.hits[0].time)
+    return 0.0
+
+
 def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     """Record one case, run every estimator on it and score it. Pure in its inputs."""
     import estimators
@@ -101,17 +114,21 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
         torque_bias_std=base.torque_bias_std * case.noise_scale,
     )
     rec = record(case.experiment, payload=case.payload, seed=case.seed, motor="servo", sensors=sensors)
-    window = rec.scenario.window
+    start = estimator_start(rec.scenario, case.exp3_start)
+    window = (max(rec.scenario.window[0], start), min(rec.scenario.window[1], float(rec.t[-1])))
+    keep = rec.t >= start - 1e-9
+    t, theta_m, torque, truth = rec.t[keep] - start, rec.theta_m[keep], rec.torque[keep], rec.payload[keep]
     rows: list[dict[str, Any]] = []
     series: dict[str, Any] | None = None
     if case.keep_series:
-        series = {"t": rec.t, "theta_m": rec.theta_m, "torque": rec.torque, "payload": rec.payload, "est": {}}
+        series = {"t": rec.t, "theta_m": rec.theta_m, "torque": rec.torque, "payload": rec.payload,
+                  "t_est": t + start, "est": {}}
     for name in case.estimators:
         est = estimators.make(name)
-        out = estimators.run(est, rec.t, rec.theta_m, rec.torque)
-        err = final_error(out.mass, rec.payload)
+        out = estimators.run(est, t, theta_m, torque)
+        err = final_error(out.mass, truth)
         for threshold in THRESHOLDS:
-            tc = convergence_time(out.t, out.mass, out.valid, rec.payload, threshold, window)
+            tc = convergence_time(t, out.mass, out.valid, truth, threshold, (window[0] - start, window[1] - start))
             rows.append(
                 {
                     "estimator": name,
@@ -124,8 +141,9 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
                     "converged": bool(np.isfinite(tc)),
                     "time_s": tc,
                     "final_error": err,
+                    "estimator_start_s": start,
                     "window_start": window[0],
-                    "window_end": min(window[1], float(rec.t[-1])),
+                    "window_end": window[1],
                     "paper_time_s": (
                         paper_time(case.payload, case.experiment, threshold) if name == "algebraic" else None
                     ),
@@ -275,7 +293,7 @@ def plot_figures(
                 for band, alpha in ((0.10, 0.08), (0.05, 0.12), (0.02, 0.2)):
                     ax.axhspan(m * (1 - band), m * (1 + band), color=colors[p], alpha=alpha, lw=0)
                 mass, valid = sp["est"][name]
-                ax.plot(sp["t"], np.where(valid, mass, np.nan), color=colors[p], lw=1, label=f"{p} = {m:.3f} kg")
+                ax.plot(sp["t_est"], np.where(valid, mass, np.nan), color=colors[p], lw=1, label=f"{p} = {m:.3f} kg")
             ax.set_ylim(0, 4)
             ax.set_ylabel(f"{name}\nm̂ (kg)")
             ax.legend(loc="upper right", fontsize=7)
@@ -335,7 +353,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     cases = [
-        Case(exp, pay, seed, args.noise, names, keep_series=(seed == 0))
+        Case(exp, pay, seed, args.noise, names, keep_series=(seed == 0), exp3_start=args.exp3_start)
         for exp in experiments for pay in payloads for seed in range(args.seeds)
     ]
     results = run_cases(cases, args.jobs, not args.no_progress, "table2")
@@ -348,7 +366,8 @@ def run(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - started
     text = (
         f"# Table 2 reproduction\n\nConvergence time (s) to within 10/5/2 % of the payload, staying within to the "
-        f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start at t = 0: median "
+        f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start (t = 0; in exp3 "
+        f"{'the hammer hit at 0.2 s' if args.exp3_start == 'hit' else 't = 0, at rest before the hit'}): median "
         f"[interquartile range] over {args.seeds} seeds, (converged/seeds) when not all converged. "
         f"Drive: servo; strain-gauge noise scale {args.noise:g}.\n\n"
         + markdown_table(rows, names)
@@ -359,7 +378,7 @@ def run(args: argparse.Namespace) -> int:
     sweep_path = None
     if args.sweep_noise:
         sweep_cases = [
-            Case(exp, "m2", seed, scale, names)
+            Case(exp, "m2", seed, scale, names, exp3_start=args.exp3_start)
             for scale in SWEEP_SCALES for exp in experiments for seed in range(args.seeds)
         ]
         sweep_results = run_cases(sweep_cases, args.jobs, not args.no_progress, "noise sweep")
@@ -397,6 +416,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
         parts += ["--payloads", args.payloads]
     if args.noise != 1.0:
         parts += ["--noise", f"{args.noise:g}"]
+    if args.exp3_start != "hit":
+        parts += ["--exp3-start", args.exp3_start]
     if args.sweep_noise:
         parts.append("--sweep-noise")
     return parts
