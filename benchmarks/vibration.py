@@ -274,7 +274,7 @@ def improvement_table(summary: list[dict[str, Any]], names: Sequence[str]) -> st
     metrics = ("residual_rms", "residual_peak", "steady_error", "itae")
     index = {(e["scenario"], e["controller"], e["metric"]): e["median"] for e in summary}
     scenarios = list(dict.fromkeys(e["scenario"] for e in summary))
-    header = ["scenario", "controller"] + [f"{m}: (open_loop − c)/(open_loop − oracle)" for m in metrics]
+    header = ["scenario", "controller"] + list(metrics)
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for scen in scenarios:
         for ctrl in names:
@@ -283,8 +283,8 @@ def improvement_table(summary: list[dict[str, Any]], names: Sequence[str]) -> st
             cells = []
             for m in metrics:
                 ol, orc, c = (index[(scen, x, m)] for x in ("open_loop", "oracle", ctrl))
-                # Only meaningful where the oracle improves on open_loop.
-                cells.append(f"{(ol - c) / (ol - orc):.2f}" if ol > orc else "n/a (oracle no better)")
+                # Only meaningful where the oracle clearly improves on open_loop (at least 2×).
+                cells.append(f"{(ol - c) / (ol - orc):.2f}" if ol >= 2.0 * orc else "n/a (oracle < 2× better)")
             lines.append(f"| {scen} | {ctrl} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -407,7 +407,8 @@ def run(args: argparse.Namespace) -> int:
         + (f" and {2 * args.cycles} moves per pick-and-place episode" if "pick_and_place" in scenarios else "")
         + f"; settling band ±{args.band:g} mrad on the tip error, (settled/moves) when not all settle.\n\n"
         + markdown_table(summary)
-        + "\n\nShare of the oracle's improvement over open_loop (on the medians above):\n\n"
+        + "\n\nShare of the oracle's improvement over open_loop, (open_loop − c)/(open_loop − oracle) on the "
+        "medians above, where the oracle is at least 2× better than open_loop:\n\n"
         + improvement_table(summary, names)
         + (f"\n\nEpisodes that ended early: {failures}" if failures else "")
         + f"\n\nMade by `flexarm {' '.join(_argv(args, names))}` in {elapsed:.0f} s.\n"
