@@ -1,0 +1,79 @@
+"""Recordings shared by the estimator tests, built once per test process."""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import numpy as np
+
+from flexarm_env import record
+from flexarm_env.params import SensorParams
+from flexarm_env.recording import Recording
+from flexarm_env.scenarios import PayloadEvent, Scenario
+from flexarm_env.trajectories import Move, Trajectory, point_to_point
+
+STEP_TIME = 1.5  # s
+STEP_MASSES = (1.15, 2.93)  # kg
+
+
+@cache
+def exact(scenario: str, payload: str) -> Recording:
+    """Exact-model, noise-free recording (ideal motor, ideal sensors)."""
+    return record(scenario, payload=payload, motor="ideal", noise=False)
+
+
+@cache
+def noisy(scenario: str, payload: str, seed: int = 0) -> Recording:
+    """The rig: servo drive, strain-gauge noise, tare bias, encoder and ADC quantization."""
+    return record(scenario, payload=payload, seed=seed)
+
+
+@cache
+def exact_dt(scenario: str, dt: float, duration: float) -> Recording:
+    """Exact-model recording of payload m2 at sample period ``dt`` (s)."""
+    return record(scenario, payload="m2", motor="ideal", noise=False, duration=duration, sensors=SensorParams(dt=dt))
+
+
+def step_scenario() -> Scenario:
+    """A payload step 1.15 -> 2.93 kg in the middle of a 75° -> 60° move in 3 s.
+
+    (A faster move, such as exp1's, breaks the beam: the heavier tip suddenly lags the moving
+    motor and the coupling torque passes the 45 N·m strain limit.)
+    """
+    ref = Trajectory(math.radians(75.0), (Move(0.0, 3.0, math.radians(-15.0), "poly7"),))
+    return Scenario(
+        "payload_step", 4.0, ref, STEP_MASSES[0], events=(PayloadEvent(STEP_TIME, STEP_MASSES[1], "grasp"),)
+    )
+
+
+@cache
+def step(noise: bool, seed: int = 0) -> Recording:
+    """The payload step, exact model (ideal motor) when ``noise`` is False, else the rig."""
+    if noise:
+        return record(step_scenario(), seed=seed)
+    return record(step_scenario(), motor="ideal", noise=False)
+
+
+def recovery_time(t: np.ndarray, mass: np.ndarray, truth: np.ndarray, t_step: float, tol: float) -> float:
+    """Time (s) after ``t_step`` from which ``|mass/truth − 1| <= tol`` for the rest of the record."""
+    bad = np.flatnonzero(~(np.abs(mass / truth - 1.0) <= tol) & (t >= t_step))
+    return 0.0 if bad.size == 0 else float(t[bad[-1]] - t_step + (t[1] - t[0]))
+
+
+def swap_cycle_scenario(period: float = 5.0, cycles: int = 6, seed: int = 0) -> Scenario:
+    """Moves between 75° and 45° (2 s each), a payload change in the middle of every dwell.
+
+    One change every ``period`` s (grasp of a mass drawn in [1.15, 2.93] kg, then release to
+    1.15 kg); starts and ends at rest at 75° carrying 1.15 kg, so that copies join seamlessly.
+    """
+    rng = np.random.default_rng(seed)
+    a, b = math.radians(75.0), math.radians(45.0)
+    move = 2.0
+    reference = point_to_point((a,) + (b, a) * cycles, move, period - move)
+    events = []
+    for k in range(2 * cycles):
+        t = k * period + move + 0.5 * (period - move)
+        mass = float(rng.uniform(1.15, 2.93)) if k % 2 == 0 else 1.15
+        events.append(PayloadEvent(t, mass, "grasp" if k % 2 == 0 else "release"))
+    return Scenario("swap_cycle", 2 * cycles * period, reference, 1.15, tuple(events))

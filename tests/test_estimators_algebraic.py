@@ -1,0 +1,175 @@
+"""The paper's algebraic estimator (eqs. 4, 11, 13) on data with a known answer."""
+
+import math
+
+import numpy as np
+import pytest
+from _estimator_cases import exact, exact_dt, noisy
+
+import estimators
+from estimators import ChangeDetector
+from estimators.algebraic import AlgebraicEstimator, _window_arrays
+from flexarm_env import record
+from flexarm_env.params import LinkParams
+
+CASES = [(s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3")]
+
+
+@pytest.mark.parametrize("scenario,payload", CASES)
+def test_exact_data_within_half_percent_by_quarter_second_and_tenth_of_percent_at_end(scenario, payload):
+    rec = exact(scenario, payload)
+    series = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
+    err = np.abs(series.mass / rec.payload[0] - 1.0)
+    late = rec.t >= 0.25
+    # the reported mass (fresh, or held after the hammer-hit reset of exp3) stays within 0.5 %
+    assert err[late].max() < 0.005
+    assert err[-1] < 0.001
+    assert series.valid[-1]
+    # only exp3 re-identifies after its detector reset (one min_window, 50 ms)
+    assert series.valid[late].mean() > (0.97 if scenario == "exp3" else 0.9999)
+
+
+def test_exp1_is_not_identified_at_rest_pointing_up():
+    # exp1 starts at rest at 90°: Γ ≈ 0 and cos θ ≈ 0, nothing identifies the payload yet.
+    rec = exact("exp1", "m2")
+    series = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
+    early = rec.t < 0.1
+    assert not series.valid[early].any()
+    assert np.isnan(series.mass[early]).all()  # NaN before the first valid estimate
+
+
+def test_at_rest_mass_comes_from_gravity_with_damping_at_its_prior():
+    # exp3 before the hammer hit: the arm is at rest at 0°, eq. (9) reduces to the static
+    # gravity balance; ν is not identifiable and the fit falls back to m alone with ν = prior.
+    rec = exact("exp3", "m3")
+    est = estimators.make("algebraic", damping_prior=0.35)
+    series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
+    before = (rec.t >= 0.05) & (rec.t < 0.2)
+    assert series.valid[before].all()
+    np.testing.assert_allclose(series.mass[before], rec.payload[0], rtol=1e-9)
+    assert (series.damping[before] == 0.35).all()
+
+
+def test_eq10_holds_on_exact_data():
+    # q = m (l² β + g l ξ) + ν η with the true m and ν, up to the trapezoidal error.
+    rec = exact("exp2", "m2")
+    link = LinkParams()
+    theta = rec.theta_m - rec.torque / link.stiffness
+    arr = _window_arrays(rec.t - rec.t[0], theta, rec.torque, link.length**2, link.gravity * link.length)
+    resid = arr["q"] - rec.payload[0] * arr["a"] - link.damping * arr["e"]
+    k = rec.t > 0.5
+    # divided by ∫⁽²⁾τ² = τ⁴/12 the residual is a torque: below 0.1 mN·m (Γ is up to 20 N·m)
+    assert np.max(np.abs(resid[k] / (rec.t[k] ** 4 / 12.0))) < 1e-4
+
+
+def test_discretization_is_second_order():
+    # Error at t = 0.6 s for dt = 4, 2, 1, 0.5 ms: each halving divides it by about 4.
+    errors = []
+    for dt in (4e-3, 2e-3, 1e-3, 5e-4):
+        rec = exact_dt("exp2", dt, 0.6)
+        est = estimators.make("algebraic", detector=None, fit_damping=False)
+        series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
+        errors.append(abs(series.mass[-1] / rec.payload[0] - 1.0))
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    np.testing.assert_allclose(ratios, 4.0, rtol=0.05)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{}, {"reset_period": 1.3}, {"detector": None}, {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)}],
+)
+def test_offline_path_equals_online_path(kwargs):
+    rec = record("pick_and_place", seed=3)
+    t, th, g = rec.t.copy(), rec.theta_m.copy(), rec.torque.copy()
+    rng = np.random.default_rng(0)
+    bad = rng.choice(t.size, 30, replace=False)
+    th[bad[:10]] = np.nan
+    g[bad[10:20]] = np.inf
+    t[bad[20:]] = np.nan
+    events = np.r_[False, np.diff(rec.gripper) != 0]
+    events[bad[:3]] = True  # events on rejected samples take effect at the next sample
+    est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
+    a = estimators.run(est_a, t, th, g, events)
+    b = estimators.run(est_b, t, th, g, events, vectorized=False)
+    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
+    for name in ("valid", "rejected", "reset"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a.reset.sum() >= 4  # the events, at least
+    # both leave the estimator in the same state: the next samples give the same estimates
+    for k in range(200):
+        tk = rec.t[-1] + (k + 1) * 1e-3
+        ea = est_a.update(tk, rec.theta_m[-1], rec.torque[-1])
+        eb = est_b.update(tk, rec.theta_m[-1], rec.torque[-1])
+        assert ea.valid == eb.valid and ea.reset == eb.reset
+        assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+
+
+def test_events_periodic_and_explicit_resets():
+    rec = exact("exp2", "m2")
+    est = estimators.make("algebraic", reset_period=2.0, detector=None)
+    series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
+    np.testing.assert_allclose(rec.t[series.reset], [2.0, 4.0, 6.0, 8.0], atol=1.5e-3)
+    # after each reset the estimate is held (last valid value) until the new window identifies it
+    k = int(np.flatnonzero(series.reset)[0])
+    assert not series.valid[k] and series.mass[k] == series.mass[k - 1]
+    assert series.valid[k + 60]
+    # an event flag and reset() do the same
+    est = estimators.make("algebraic", detector=None)
+    for i in range(1000):
+        est.update(rec.t[i], rec.theta_m[i], rec.torque[i])
+    held = est.estimate.mass
+    e = est.update(rec.t[1000], rec.theta_m[1000], rec.torque[1000], event=True)
+    assert e.reset and not e.valid and e.mass == held
+    est.reset()
+    e = est.update(rec.t[1001], rec.theta_m[1001], rec.torque[1001])
+    assert e.reset and not e.valid
+
+
+def test_blind_detector_catches_the_hammer_hit():
+    # The hit is an external impulse that eq. (5) does not contain: the window spanning it is
+    # biased (about -10 % without a reset for m1); the detector restarts the window after it.
+    rec = exact("exp3", "m1")
+    with_det = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
+    without = estimators.run(estimators.make("algebraic", detector=None), rec.t, rec.theta_m, rec.torque)
+    assert with_det.reset.sum() == 1 and 0.2 < rec.t[with_det.reset][0] < 0.22
+    assert np.max(np.abs(without.mass[rec.t > 0.25] / rec.payload[0] - 1)) > 0.05
+    assert np.max(np.abs(with_det.mass[rec.t > 0.25] / rec.payload[0] - 1)) < 0.005
+
+
+@pytest.mark.parametrize("scenario", ["exp1", "exp2", "exp3"])
+@pytest.mark.parametrize("payload", ["m1", "m3"])
+def test_noisy_rig_data_end_within_two_percent(scenario, payload):
+    rec = noisy(scenario, payload)
+    series = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
+    assert np.isfinite(series.mass[series.valid]).all()
+    assert series.valid[-1]
+    assert abs(series.mass[-1] / rec.payload[0] - 1.0) < 0.02
+
+
+def test_large_windows_stay_well_conditioned():
+    # Filters grow like τ⁴ and sums like τ⁹: a window of 2000 s (a static hold at 30°) still gives
+    # the exact static mass; the normalised sums are O(1).
+    link = LinkParams()
+    m = 1.69
+    from flexarm_env.dynamics import static_tip_angle
+
+    theta_t = float(static_tip_angle(math.radians(30.0), m, link))
+    gamma = m * link.gravity * link.length * math.cos(theta_t)
+    t = np.arange(0.0, 2000.0, 0.01)
+    series = estimators.run(
+        estimators.make("algebraic", detector=None), t, np.full(t.size, math.radians(30.0)), np.full(t.size, gamma)
+    )
+    assert series.valid[-1]
+    assert series.mass[-1] == pytest.approx(m, rel=1e-9)
+
+
+def test_bad_arguments_name_the_value():
+    with pytest.raises(ValueError, match="reset_period"):
+        estimators.make("algebraic", reset_period=-1.0)
+    with pytest.raises(ValueError, match="min_window"):
+        estimators.make("algebraic", min_window=math.nan)
+    with pytest.raises(ValueError, match="threshold"):
+        ChangeDetector(threshold=0.0)
+    with pytest.raises(ValueError, match="confirm"):
+        ChangeDetector(confirm=1.5)
