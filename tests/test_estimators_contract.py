@@ -1,0 +1,163 @@
+"""What every estimator of ``estimators.available()`` must do, and the baselines' accuracy."""
+
+import ast
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _estimator_cases import STEP_MASSES, STEP_TIME, exact, noisy, recovery_time, step
+
+import estimators
+from estimators import Estimate, EstimateSeries
+from flexarm_env.params import LinkParams
+
+NAMES = estimators.available()
+
+
+def test_registry_lists_the_three_estimators():
+    assert NAMES == ["algebraic", "rls", "ekf"]
+    with pytest.raises(ValueError, match="'kalman'"):
+        estimators.make("kalman")
+    with pytest.raises(ValueError, match="no_such_option"):
+        estimators.make("rls", no_such_option=1.0)
+
+
+def test_estimators_package_imports_no_gymnasium():
+    # flexarm_env/__init__.py registers FlexArm-v0 and so imports gymnasium whenever
+    # flexarm_env.params is imported; the estimators themselves must not import it.
+    root = Path(estimators.__file__).parent
+    for path in root.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            for name in names:
+                assert not name.startswith("gymnasium"), f"{path.name} imports {name}"
+                assert name not in ("flexarm_env.env", "flexarm_env.recording"), f"{path.name} imports {name}"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_contract(name):
+    rec = exact("exp2", "m2")
+    n = 1500
+    t, th, g = rec.t[:n], rec.theta_m[:n], rec.torque[:n]
+    est = estimators.make(name)
+    assert est.name == name
+    assert math.isnan(est.estimate.mass)
+    first = est.update(t[0], th[0], g[0])
+    assert isinstance(first, Estimate) and not first.valid
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        first.mass = 1.0  # type: ignore[misc]
+    for k in range(1, n):
+        e = est.update(t[k], th[k], g[k])
+    assert e.valid and abs(e.mass / 1.69 - 1) < 0.03 and np.isfinite(e.damping)
+    # time must increase; nothing changes on the error
+    before = est.estimate
+    with pytest.raises(ValueError, match=repr(float(t[n - 1]))):
+        est.update(t[n - 1], th[n - 1], g[n - 1])
+    assert est.estimate == before
+    # whole-recording runs are deterministic and match the sample loop
+    a = estimators.run(est, t, th, g)
+    b = estimators.run(estimators.make(name), t, th, g, vectorized=False)
+    assert isinstance(a, EstimateSeries) and len(a) == n and a.mass.shape == (n,)
+    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9)
+    assert a[n - 1].mass == pytest.approx(e.mass, rel=1e-9)
+    # the link is configurable
+    other = estimators.make(name, link=LinkParams(length=0.9))
+    assert other.link.length == 0.9
+    with pytest.raises(ValueError, match="link"):
+        estimators.make(name, link="table1")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_non_finite_samples_are_rejected_without_corrupting_the_state(name):
+    rec = noisy("exp2", "m2")
+    n = 2000
+    t, th, g = rec.t[:n].copy(), rec.theta_m[:n].copy(), rec.torque[:n].copy()
+    bad = np.array([5, 300, 301, 302, 900, 1500])
+    th[bad[:2]] = np.nan
+    g[bad[2:4]] = np.inf
+    g[bad[4]] = -np.inf
+    t[bad[5]] = np.nan
+    dirty = estimators.run(estimators.make(name), t, th, g, vectorized=False)
+    keep = np.setdiff1d(np.arange(n), bad)
+    clean = estimators.run(estimators.make(name), t[keep], th[keep], g[keep], vectorized=False)
+    # the rejected samples are flagged, invalid, and repeat the previous estimate
+    assert dirty.rejected[bad].all() and not dirty.rejected[keep].any()
+    assert not dirty.valid[bad].any()
+    np.testing.assert_array_equal(dirty.mass[bad[1:]], dirty.mass[bad[1:] - 1])
+    # every other sample gives exactly what the recording without them gives
+    np.testing.assert_array_equal(dirty.mass[keep], clean.mass)
+    np.testing.assert_array_equal(dirty.valid[keep], clean.valid)
+
+
+@pytest.mark.parametrize("name", ["rls", "ekf"])
+@pytest.mark.parametrize("scenario", ["exp1", "exp2", "exp3"])
+@pytest.mark.parametrize("payload", ["m1", "m2", "m3"])
+def test_baselines_on_exact_data_within_three_percent_at_the_end(name, scenario, payload):
+    rec = exact(scenario, payload)
+    series = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
+    assert series.valid[-1]
+    assert abs(series.mass[-1] / rec.payload[0] - 1.0) < 0.03
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("scenario", ["exp2", "exp3"])
+def test_noisy_rig_data_give_finite_estimates(name, scenario):
+    rec = noisy(scenario, "m1", seed=1)
+    series = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
+    assert np.isfinite(series.mass[series.valid]).all() and series.valid[-1]
+    assert np.isfinite(series.damping[series.valid]).all()
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("noise", [False, True])
+def test_payload_step_is_followed_within_one_second_without_an_oracle(name, noise):
+    rec = step(noise)
+    series = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)  # no events passed
+    before = (rec.t > 1.0) & (rec.t < STEP_TIME)
+    assert np.max(np.abs(series.mass[before] / STEP_MASSES[0] - 1)) < 0.05
+    assert recovery_time(rec.t, series.mass, rec.payload, STEP_TIME, 0.05) < 1.0
+
+
+def test_ekf_analytic_jacobian_agrees_with_finite_differences():
+    for augmented in (False, True):
+        ekf = estimators.make("ekf", estimate_damping=augmented)
+        x = np.array([0.3, 0.2, 1.7] + ([0.25] if augmented else []))
+        fd = ekf.jacobian_fd(x, 0.0, 1e-3, 0.31, 0.3102)
+        an = ekf.jacobian_analytic(x, 0.0, 1e-3, 0.31, 0.3102)
+        np.testing.assert_allclose(an, fd, rtol=1e-6, atol=1e-8)
+    rec = exact("exp3", "m2")
+    a = estimators.run(estimators.make("ekf", jacobian="analytic"), rec.t, rec.theta_m, rec.torque)
+    b = estimators.run(estimators.make("ekf"), rec.t, rec.theta_m, rec.torque)
+    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-5)
+
+
+def test_ekf_internals_are_visible_and_joseph_form_keeps_p_symmetric_positive():
+    rec = noisy("exp3", "m2")
+    ekf = estimators.make("ekf", estimate_damping=True)
+    for k in range(600):
+        ekf.update(rec.t[k], rec.theta_m[k], rec.torque[k])
+    assert np.isfinite(ekf.innovation) and ekf.innovation_var > 0 and ekf.gain.shape == (4,)
+    np.testing.assert_array_equal(ekf.P, ekf.P.T)
+    assert np.all(np.linalg.eigvalsh(ekf.P) > 0)
+    # a reset restores the mass variance and keeps the estimate
+    m = ekf.x[2]
+    ekf.reset()
+    ekf.update(rec.t[600], rec.theta_m[600], rec.torque[600])
+    assert ekf.P[2, 2] > 0.5 and abs(ekf.x[2] - m) < 0.1
+
+
+def test_rls_covariance_reset_on_event():
+    rec = exact("exp2", "m2")
+    rls = estimators.make("rls")
+    for k in range(1000):
+        rls.update(rec.t[k], rec.theta_m[k], rec.torque[k])
+    p_before = rls.P[0, 0]
+    assert p_before < 1e-4
+    e = rls.update(rec.t[1000], rec.theta_m[1000], rec.torque[1000], event=True)
+    assert e.reset and not e.valid and rls.P[0, 0] > 100 * p_before
