@@ -170,9 +170,9 @@ class EKFEstimator(Estimator):
         for i in range(self.n):
             d = np.zeros(self.n)
             d[i] = self._fd[i]
-            J[:, i] = (self.transition(x + d, t, h, theta_m0, theta_m1) - self.transition(x - d, t, h, theta_m0, theta_m1)) / (
-                2.0 * self._fd[i]
-            )
+            up = self.transition(x + d, t, h, theta_m0, theta_m1)
+            down = self.transition(x - d, t, h, theta_m0, theta_m1)
+            J[:, i] = (up - down) / (2.0 * self._fd[i])
         return J
 
     def _rates(self, x: np.ndarray, theta_m: float, link: LinkParams) -> tuple[np.ndarray, np.ndarray]:
