@@ -26,7 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--time-column", default="t", help="sample time column, seconds (default t)")
     parser.add_argument("--angle-column", default="theta_m", help="motor angle column, rad (default theta_m)")
     parser.add_argument("--torque-column", default="torque", help="strain-gauge torque column, N·m (default torque)")
-    parser.add_argument("--event-column", default=None, help="optional gripper column: a change of value is a grasp/release")
+    parser.add_argument(
+        "--event-column", default=None, help="optional gripper column: a change of value is a grasp/release"
+    )
     parser.add_argument("--degrees", action="store_true", help="the angle column is in degrees")
     parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated names (default all)")
     parser.add_argument("--length", type=float, default=None, help="link length l, m (default Table 1: 1.045)")

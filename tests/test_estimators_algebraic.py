@@ -76,7 +76,12 @@ def test_discretization_is_second_order():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{}, {"reset_period": 1.3}, {"detector": None}, {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)}],
+    [
+        {},
+        {"reset_period": 1.3},
+        {"detector": None},
+        {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)},
+    ],
 )
 def test_offline_path_equals_online_path(kwargs):
     rec = record("pick_and_place", seed=3)

@@ -38,7 +38,8 @@ def test_estimate_command_writes_csv_plot_and_config(tmp_path):
 
 def test_degrees_and_custom_columns(tmp_path):
     rec = noisy("exp3", "m2")
-    rows = [(float(t), float(np.degrees(a)), float(g)) for t, a, g in zip(rec.t[:1500], rec.theta_m[:1500], rec.torque[:1500])]
+    n = 1500
+    rows = [(float(t), float(np.degrees(a)), float(g)) for t, a, g in zip(rec.t[:n], rec.theta_m[:n], rec.torque[:n])]
     log = _write(tmp_path / "deg.csv", rows, header=("time_s", "angle_deg", "gamma_Nm"))
     out = tmp_path / "out"
     code = main(["estimate", str(log), "--out", str(out), "--estimators", "algebraic", "--degrees",
