@@ -1,0 +1,62 @@
+"""`flexarm table2` end to end on a reduced set (2 seeds)."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks.cli import main
+
+
+@pytest.fixture(scope="module")
+def table2_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("table2")
+    status = main(["table2", "--seeds", "2", "--payloads", "m1,m3", "--jobs", "2", "--no-progress", "--out", str(out)])
+    return status, out
+
+
+def test_writes_tidy_csv_config_table_and_figures(table2_run):
+    status, out = table2_run
+    assert status == 0
+    with (out / "table2.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    # one row per estimator, experiment, payload, seed and threshold
+    assert len(rows) == 3 * 3 * 2 * 2 * 3
+    keys = {(r["estimator"], r["experiment"], r["payload"], r["seed"], r["threshold"]) for r in rows}
+    assert len(keys) == len(rows)
+    config = json.loads((out / "config.json").read_text())
+    assert config["arguments"]["seeds"] == 2 and "numpy" in config["versions"] and "git_commit" in config
+    table = (out / "table2.md").read_text()
+    # the paper's figures stand beside ours for the algebraic estimator
+    for paper_value in ("0.570", "0.770", "1.080", "0.048", "0.050", "0.196"):
+        assert paper_value in table
+    for fig in ("fig3_exp1_sensors", "fig4_exp1_estimates", "fig5_exp2_sensors", "fig6_exp2_estimates",
+                "fig7_exp3_sensors", "fig8_exp3_estimates"):
+        assert (out / f"{fig}.png").stat().st_size > 10_000
+
+
+def test_algebraic_converges_to_5_percent_on_every_case(table2_run):
+    _, out = table2_run
+    with (out / "table2.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r["estimator"] == "algebraic" and float(r["threshold"]) == 0.05]
+    assert len(rows) == 3 * 2 * 2
+    assert all(r["converged"] == "True" for r in rows)
+    times = np.array([float(r["time_s"]) for r in rows])
+    assert np.all(times < 3.0)
+
+
+def test_jobs_do_not_change_results(tmp_path):
+    args = ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--no-progress",
+            "--estimators", "algebraic"]
+    assert main([*args, "--jobs", "1", "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--jobs", "2", "--out", str(tmp_path / "b")]) == 0
+    assert (tmp_path / "a" / "table2.csv").read_text() == (tmp_path / "b" / "table2.csv").read_text()
+
+
+def test_bad_arguments_get_clear_errors(tmp_path, capsys):
+    assert main(["table2", "--estimators", "kalman9", "--out", str(tmp_path)]) == 2
+    assert "kalman9" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["table2", "--noise", "-1"])
+    assert "-1" in capsys.readouterr().err
