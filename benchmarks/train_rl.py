@@ -307,7 +307,7 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any) -> list[Any]:
 
         def _on_training_start(self) -> None:
             self.bar = tqdm(total=config.steps, unit="step", desc=f"train {config.algo}/{config.obs}",
-                            file=sys.stderr, dynamic_ncols=True)
+                            file=sys.stderr, dynamic_ncols=True, mininterval=0.5 if sys.stderr.isatty() else 30.0)
 
         def _on_step(self) -> bool:
             self.bar.update(self.training_env.num_envs)

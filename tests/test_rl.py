@@ -264,7 +264,8 @@ def test_shipped_model_is_small_and_beats_open_loop():
     rl = score_episode(policy, config, seed)
     open_loop = score_episode(ZeroAction(), config, seed)
     assert not rl["failed"]
-    assert rl["tip_error_mean"] < 0.7 * open_loop["tip_error_mean"], (rl, open_loop)
+    # measured: 0.54 mrad against 4.58 mrad (reward -17.6 against -587)
+    assert rl["tip_error_mean"] < 0.3 * open_loop["tip_error_mean"], (rl, open_loop)
     assert rl["reward"] > open_loop["reward"], (rl, open_loop)
 
 
