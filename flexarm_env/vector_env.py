@@ -321,7 +321,7 @@ class FlexArmVectorEnv(VectorEnv):
         a = a.reshape(n)
         if not np.isfinite(a).all():
             raise ValueError(f"actions must be finite, got {actions!r}")
-        a = np.clip(a, -1.0, 1.0)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, with less overhead
 
         resetting = self._autoreset
         any_reset = bool(resetting.any())
@@ -331,20 +331,27 @@ class FlexArmVectorEnv(VectorEnv):
         kinds: np.ndarray | None = None
         nonfinite = np.zeros(n, dtype=bool)
         strained = np.zeros(n, dtype=bool)
-        for _ in range(self.frame_skip):
-            live = ~(resetting | nonfinite | strained | (self._step >= self._n_steps))
-            all_live = bool(live.all())
-            if not all_live and not live.any():
-                break
-            due = np.flatnonzero(live & (self._step == self._next_event))
+        for sample in range(self.frame_skip):
+            if sample == 0 and not any_reset:  # every sub-env runs (those that ended were reset)
+                live, all_live = None, True
+            else:
+                live = ~(resetting | nonfinite | strained | (self._step >= self._n_steps))
+                all_live = bool(live.all())
+                if not all_live and not live.any():
+                    break
+            due = self._step == self._next_event
+            due = np.flatnonzero(due if all_live else live & due)
             if due.size:
                 kinds = self._apply_events(due, changed, kinds)
             with np.errstate(invalid="ignore", over="ignore"):  # a diverged arm is caught just below
                 self._advance(a, None if all_live else live)
                 theta_m, theta_m_dot, theta_t, theta_t_dot = self._x
-                bad = live & ~np.isfinite(theta_m + theta_m_dot + theta_t + theta_t_dot)
+                bad = ~np.isfinite(theta_m + theta_m_dot + theta_t + theta_t_dot)
                 strain = np.abs(dynamics.coupling_torque(theta_m, theta_t, self.link))
-            over = live & ~bad & (strain > self.strain_limit)
+            over = ~bad & (strain > self.strain_limit)
+            if not all_live:
+                bad &= live  # type: ignore[operator]
+                over &= live  # type: ignore[operator]
             nonfinite |= bad
             strained |= over
 
@@ -352,7 +359,8 @@ class FlexArmVectorEnv(VectorEnv):
         index = self._base + self._step
         with np.errstate(invalid="ignore", over="ignore"):
             rewards = reward(theta_t - self._ref[0, index], theta_m_dot - theta_t_dot, a, self.reward_weights)
-        rewards = np.where(nonfinite, -1e3, rewards)
+        if nonfinite.any():
+            rewards = np.where(nonfinite, -1e3, rewards)
         terminated = nonfinite | strained
         truncated = ~terminated & (self._step >= self._n_steps)
         if any_reset:
@@ -365,7 +373,8 @@ class FlexArmVectorEnv(VectorEnv):
             failure = np.full(n, None, dtype=object)
             failure[strained] = "strain limit"
             failure[nonfinite] = "non-finite state"
-        return self._observations(), rewards, terminated, truncated, self._infos(None, changed, kinds, failure)
+        obs = self._observations(check=bool(nonfinite.any()))
+        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure)
 
     def _apply_events(self, due: np.ndarray, changed: np.ndarray, kinds: np.ndarray | None) -> np.ndarray | None:
         theta_t_dot = self._x[3].copy()
@@ -440,15 +449,15 @@ class FlexArmVectorEnv(VectorEnv):
         return path
 
     # ------------------------------------------------------------------ outputs
-    def _observations(self) -> np.ndarray:
+    def _observations(self, check: bool = True) -> np.ndarray:
         index = self._base + self._step
         obs = np.stack(
             [self._theta_read, self._rate, self._torque_read, self._ref[0, index], self._ref[1, index], self._gripper],
             axis=1,
         )
-        if not np.isfinite(obs).all():
+        if check and not np.isfinite(obs).all():  # readings are finite while the states are
             obs = np.nan_to_num(obs, nan=0.0)
-        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
+        return np.minimum(np.maximum(obs, self._obs_low), self._obs_high).astype(np.float32)
 
     def _infos(
         self, mask: np.ndarray | None, changed: np.ndarray, kinds: np.ndarray | None, failure: np.ndarray | None
