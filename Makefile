@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= runs/table2
 
-.PHONY: setup bench test lint clean
+.PHONY: setup bench test test-all lint clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,7 +21,11 @@ bench: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 
+# The whole suite but the tests marked slow (one-hour recordings through RLS and the EKF, ~10 min).
 test: lint
+	$(PY) -m pytest -q -n 2 -m "not slow"
+
+test-all: lint
 	$(PY) -m pytest -q -n 2
 
 clean:
