@@ -24,6 +24,7 @@ import numpy as np
 
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
+from benchmarks.parallel import run_ordered
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
 PAYLOADS = ("m1", "m2", "m3")
@@ -156,23 +157,7 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
 
 def run_cases(cases: list[Case], jobs: int, progress: bool, desc: str) -> list[tuple[list[dict], dict | None]]:
     """Run cases in order, in ``jobs`` processes; the results do not depend on ``jobs``."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(cases), desc=desc, disable=not progress, unit="run")
-    results = []
-    if jobs == 1:
-        for case in cases:
-            results.append(run_case(case))
-            bar.update()
-    else:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for result in pool.map(run_case, cases, chunksize=1):
-                results.append(result)
-                bar.update()
-    bar.close()
-    return results
+    return run_ordered(run_case, cases, jobs, progress, desc, unit="run")
 
 
 # ---------------------------------------------------------------------------- tables

@@ -46,6 +46,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.parallel import run_ordered
+
 METRICS: dict[str, str] = {
     "residual_peak": "mrad",
     "residual_rms": "mrad",
@@ -209,23 +211,7 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]
 
 def run_cases(cases: list[Case], jobs: int, progress: bool) -> list[tuple[list[dict[str, Any]], Any]]:
     """Run cases in order, in ``jobs`` processes; the results do not depend on ``jobs``."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(cases), desc="vibration", disable=not progress, unit="episode")
-    results = []
-    if jobs == 1:
-        for case in cases:
-            results.append(run_case(case))
-            bar.update()
-    else:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for result in pool.map(run_case, cases, chunksize=1):
-                results.append(result)
-                bar.update()
-    bar.close()
-    return results
+    return run_ordered(run_case, cases, jobs, progress, "vibration", unit="episode")
 
 
 # ---------------------------------------------------------------------------- summary
