@@ -29,7 +29,7 @@ from benchmarks.parallel import run_ordered
 EXPERIMENTS = ("exp1", "exp2", "exp3")
 PAYLOADS = ("m1", "m2", "m3")
 SENSOR_FIGURES = {"exp1": 3, "exp2": 5, "exp3": 7}  # paper figure numbers; estimates are +1
-SWEEP_SCALES = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
+SWEEP_SCALES = (0.0, 1.0, 4.0, 16.0, 64.0, 256.0)
 
 
 @dataclass(frozen=True)
@@ -237,6 +237,28 @@ def error_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> s
     return "\n".join(lines)
 
 
+def sweep_table(summary: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
+    """Median 5 % convergence time (s) against the strain-gauge noise σ, payload m2."""
+    from flexarm_env import SensorParams
+
+    sigma0 = SensorParams().torque_noise_std
+    experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in summary)]
+    scales = sorted({r["noise_scale"] for r in summary})
+    header = ["σ (N·m)"] + [f"{e} {name}" for e in experiments for name in estimator_names]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for scale in scales:
+        cells = []
+        for e in experiments:
+            for name in estimator_names:
+                r = next(r for r in summary if (r["noise_scale"], r["experiment"], r["estimator"]) == (scale, e, name))
+                text = "never" if not r["converged"] else f"{r['median_s']:.3f}"
+                if 0 < r["converged"] < r["seeds"]:
+                    text += f" ({r['converged']}/{r['seeds']})"
+                cells.append(text)
+        lines.append(f"| {sigma0 * scale:.3g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 # ---------------------------------------------------------------------------- figures
 def plot_figures(
     series: dict[tuple[str, str], dict[str, Any]], estimator_names: Sequence[str], out: Path
@@ -348,19 +370,7 @@ def run(args: argparse.Namespace) -> int:
     summary = summarise(rows)
     write_csv(out / "table2_summary.csv", summary)
     figures = plot_figures(series, names, out)
-    elapsed = time.perf_counter() - started
-    text = (
-        f"# Table 2 reproduction\n\nConvergence time (s) to within 10/5/2 % of the payload, staying within to the "
-        f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start (t = 0; in exp3 "
-        f"{'the hammer hit at 0.2 s' if args.exp3_start == 'hit' else 't = 0, at rest before the hit'}): median "
-        f"[interquartile range] over {args.seeds} seeds, (converged/seeds) when not all converged. "
-        f"Drive: servo; strain-gauge noise scale {args.noise:g}.\n\n"
-        + markdown_table(rows, names)
-        + "\n\nFinal relative error (median of |error|) and bias (mean signed error) at the end of the window:\n\n"
-        + error_table(rows, names)
-        + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
-    )
-    sweep_path = None
+    sweep_path, sweep_text = None, ""
     if args.sweep_noise:
         sweep_cases = [
             Case(exp, "m2", seed, scale, names, exp3_start=args.exp3_start)
@@ -375,6 +385,24 @@ def run(args: argparse.Namespace) -> int:
             sweep_summary += [{**r, "noise_scale": scale} for r in part]
         write_csv(out / "sweep_noise_summary.csv", sweep_summary)
         sweep_path = plot_sweep(sweep_summary, names, out)
+        sweep_text = (
+            "\n\nNoise sweep: median 5 % convergence time (s) against the strain-gauge noise σ (the bias "
+            "scales with it), payload m2, (converged/seeds) when not all converged:\n\n"
+            + sweep_table(sweep_summary, names)
+        )
+    elapsed = time.perf_counter() - started
+    text = (
+        f"# Table 2 reproduction\n\nConvergence time (s) to within 10/5/2 % of the payload, staying within to the "
+        f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start (t = 0; in exp3 "
+        f"{'the hammer hit at 0.2 s' if args.exp3_start == 'hit' else 't = 0, at rest before the hit'}): median "
+        f"[interquartile range] over {args.seeds} seeds, (converged/seeds) when not all converged. "
+        f"Drive: servo; strain-gauge noise scale {args.noise:g}.\n\n"
+        + markdown_table(rows, names)
+        + "\n\nFinal relative error (median of |error|) and bias (mean signed error) at the end of the window:\n\n"
+        + error_table(rows, names)
+        + sweep_text
+        + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
+    )
     (out / "table2.md").write_text(text)
     write_config(
         out, args, estimators=list(names), experiments=list(experiments), payloads=list(payloads),

@@ -60,3 +60,16 @@ def test_bad_arguments_get_clear_errors(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["table2", "--noise", "-1"])
     assert "-1" in capsys.readouterr().err
+
+
+def test_noise_sweep_writes_its_table_and_figure(tmp_path):
+    from benchmarks.table2 import SWEEP_SCALES
+
+    args = ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--no-progress",
+            "--estimators", "algebraic", "--sweep-noise", "--out", str(tmp_path)]
+    assert main(args) == 0
+    with (tmp_path / "sweep_noise.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(float(r["noise_scale"]) for r in rows) == sorted(SWEEP_SCALES)
+    assert (tmp_path / "sweep_noise.png").stat().st_size > 10_000
+    assert "Noise sweep" in (tmp_path / "table2.md").read_text()
