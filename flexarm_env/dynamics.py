@@ -63,10 +63,10 @@ def motor_acceleration(
 
 
 def _free_motor(
-    x: Components, mass: Any, torque: Any, link: LinkParams, motor: MotorParams, xp: ModuleType
+    theta_m: Any, theta_m_dot: Any, theta_t: Any, theta_t_dot: Any, mass: Any, torque: Any, link: LinkParams,
+    motor: MotorParams, xp: ModuleType,
 ) -> Components:
     """Time derivative of the state with the motor driven by ``torque`` (N·m)."""
-    theta_m, theta_m_dot, theta_t, theta_t_dot = x
     gamma = link.stiffness * (theta_m - theta_t)
     return (
         theta_m_dot,
@@ -76,13 +76,25 @@ def _free_motor(
     )
 
 
-def _rk4(f: Callable[[float, Components], Components], t: float, x: Components, h: float) -> Components:
-    """One classical Runge-Kutta step of ``x' = f(t, x)`` over components."""
-    k1 = f(t, x)
-    k2 = f(t + 0.5 * h, tuple(a + 0.5 * h * b for a, b in zip(x, k1)))  # type: ignore[arg-type]
-    k3 = f(t + 0.5 * h, tuple(a + 0.5 * h * b for a, b in zip(x, k2)))  # type: ignore[arg-type]
-    k4 = f(t + h, tuple(a + h * b for a, b in zip(x, k3)))  # type: ignore[arg-type]
-    return tuple(a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4))  # type: ignore[return-value]
+def _rk4(f: Callable[..., Components], t: float, x: Components, h: float) -> Components:
+    """One classical Runge-Kutta step of ``x' = f(t, θm, θm', θt, θt')`` over the four components.
+
+    Written out component by component (no tuple comprehensions): this is the single env's
+    innermost loop. ``f`` returns the four derivatives; the equations are in the kernels.
+    """
+    x0, x1, x2, x3 = x
+    half = 0.5 * h
+    a0, a1, a2, a3 = f(t, x0, x1, x2, x3)
+    b0, b1, b2, b3 = f(t + half, x0 + half * a0, x1 + half * a1, x2 + half * a2, x3 + half * a3)
+    c0, c1, c2, c3 = f(t + half, x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3)
+    d0, d1, d2, d3 = f(t + h, x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3)
+    sixth = h / 6.0
+    return (
+        x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0),
+        x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
+        x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2),
+        x3 + sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
+    )
 
 
 def step_torque_components(
@@ -98,8 +110,8 @@ def step_torque_components(
     """Advance the state by ``dt`` (s) with the motor torque held (zero-order hold), RK4."""
     h = dt / substeps
 
-    def f(_t: float, y: Components) -> Components:
-        return _free_motor(y, mass, torque, link, motor, xp)
+    def f(_t: float, y0: Any, y1: Any, y2: Any, y3: Any) -> Components:
+        return _free_motor(y0, y1, y2, y3, mass, torque, link, motor, xp)
 
     for _ in range(substeps):
         x = _rk4(f, 0.0, x, h)
@@ -123,14 +135,9 @@ def step_prescribed_components(
     """
     h = dt / substeps
 
-    def f(s: float, y: Components) -> Components:
+    def f(s: float, _y0: Any, _y1: Any, y2: Any, y3: Any) -> Components:
         theta_m, theta_m_dot, theta_m_ddot = motor_path(s)
-        return (
-            theta_m_dot,
-            theta_m_ddot,
-            y[3],
-            tip_acceleration(theta_m, y[2], y[3], mass, link, xp),
-        )
+        return (theta_m_dot, theta_m_ddot, y3, tip_acceleration(theta_m, y2, y3, mass, link, xp))
 
     for k in range(substeps):
         x = _rk4(f, t + k * h, x, h)
@@ -204,7 +211,7 @@ def derivatives(
         ``[θm', θm'', θt', θt'']``.
     """
     _, x = _split(state)
-    return np.stack(_free_motor(x, np.asarray(mass, float), np.asarray(torque, float), link, motor, np), axis=-1)
+    return np.stack(_free_motor(*x, np.asarray(mass, float), np.asarray(torque, float), link, motor, np), axis=-1)
 
 
 def rk4_step(

@@ -20,6 +20,8 @@ from flexarm_env.scenarios import Scenario, make_scenario
 MOTOR_MODELS = ("servo", "ideal")
 CONTROL_MODES = ("motor_position", "torque")
 OBS_NAMES = ("theta_m", "theta_m_rate", "torque", "theta_ref", "theta_ref_rate", "gripper")
+#: Longest block of strain-gauge noise samples drawn from ``np_random`` at once (samples).
+NOISE_BLOCK = 4096
 
 
 @dataclass(frozen=True)
@@ -211,11 +213,62 @@ class FlexArmEnv(gym.Env):
         self._obs_high = high.astype(float)
         self._obs_bounds = tuple(zip(self._obs_low.tolist(), self._obs_high.tolist()))
         self.scenario: Scenario | None = None
+        # Strain-gauge noise, drawn from np_random in blocks (see _noise_sample).
+        self._noise_values: list[float] = []
+        self._noise_pos = 0
+        self._noise_state: dict[str, Any] | None = None
+        self._noise_left = 0
+
+    # ------------------------------------------------------------------ random numbers
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's generator, placed just after the draws used so far (noise drawn ahead is put back)."""
+        self._sync_noise()
+        return gym.Env.np_random.fget(self)  # type: ignore[attr-defined]
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._drop_noise()
+        gym.Env.np_random.fset(self, value)  # type: ignore[attr-defined]
+
+    def _noise_sample(self) -> float:
+        """The next strain-gauge noise sample (N·m).
+
+        Drawn ahead in blocks of up to :data:`NOISE_BLOCK` (at most to the episode's end): numpy
+        Generators give the same stream for ``normal(size=k)`` as for ``k`` single draws, so the
+        values are those of one draw per sample, at a fraction of the cost.
+        """
+        pos = self._noise_pos
+        if pos >= len(self._noise_values):
+            rng = gym.Env.np_random.fget(self)  # type: ignore[attr-defined]
+            length = max(1, min(NOISE_BLOCK, self._noise_left))
+            self._noise_state = rng.bit_generator.state
+            self._noise_values = rng.normal(0.0, self.sensors.torque_noise_std, size=length).tolist()
+            self._noise_left -= length
+            pos = 0
+        self._noise_pos = pos + 1
+        return self._noise_values[pos]
+
+    def _sync_noise(self) -> None:
+        """Put the generator back just after the noise samples used of the current block."""
+        state, used, length = self._noise_state, self._noise_pos, len(self._noise_values)
+        self._drop_noise()
+        if state is None or used == length:
+            return
+        self._noise_left += length - used
+        rng = gym.Env.np_random.fget(self)  # type: ignore[attr-defined]
+        rng.bit_generator.state = state
+        if used:
+            rng.normal(0.0, self.sensors.torque_noise_std, size=used)
+
+    def _drop_noise(self) -> None:
+        self._noise_values, self._noise_pos, self._noise_state = [], 0, None
 
     # ------------------------------------------------------------------ reset
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        self._sync_noise()
         super().reset(seed=seed)
         options = dict(options or {})
         unknown = set(options) - {"payload", "scenario"}
@@ -238,6 +291,7 @@ class FlexArmEnv(gym.Env):
         self._step = 0
         self._gripper = 0.0
         self._bias = float(self.np_random.normal(0.0, self.sensors.torque_bias_std)) if self.noise else 0.0
+        self._noise_left = self._n_steps + 1  # one sample per sensor sample, the reset's included
         self._theta_read = sensor_model.read_encoder(self._x[0], self.sensors, math)
         self._rate = 0.0
         self._torque_read = self._read_torque()
@@ -324,7 +378,7 @@ class FlexArmEnv(gym.Env):
 
     def _read_torque(self) -> float:
         gamma = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
-        noise = float(self.np_random.normal(0.0, self.sensors.torque_noise_std)) if self.noise else 0.0
+        noise = self._noise_sample() if self.noise else 0.0
         return sensor_model.read_torque(gamma, self._bias, noise, self.sensors, math)
 
     # ------------------------------------------------------------------ outputs
