@@ -145,6 +145,20 @@ def step_prescribed_components(
     return (theta_m, theta_m_dot, x[2], x[3])
 
 
+def ideal_motor_torque(theta_m_dot: Any, theta_m_ddot: Any, gamma: Any, motor: MotorParams, xp: ModuleType = np) -> Any:
+    """Drive torque (N·m) that the ideal motor's prescribed path implies, for the record only.
+
+    The actuator equation solved for ``u``: ``u = Γ + J θm'' + B θm' + τc tanh(θm'/ωc)``, with
+    ``θm'`` (rad/s), ``θm''`` (rad/s²) and ``Γ`` (N·m). Floats with ``xp=math``, arrays with numpy.
+    """
+    return (
+        gamma
+        + motor.inertia * theta_m_ddot
+        + motor.viscous * theta_m_dot
+        + motor.coulomb * xp.tanh(theta_m_dot / motor.coulomb_velocity)
+    )
+
+
 # --------------------------------------------------------------------------- servo drive
 def servo_torque(
     command: Any,
@@ -377,6 +391,7 @@ __all__ = [
     "coupling_torque",
     "tip_acceleration",
     "motor_acceleration",
+    "ideal_motor_torque",
     "step_torque_components",
     "step_prescribed_components",
     "servo_torque",

@@ -13,7 +13,7 @@ from gymnasium import spaces
 
 from flexarm_env import dynamics
 from flexarm_env import sensors as sensor_model
-from flexarm_env.episode import apply_events, ideal_motor_torque, initial_conditions, plan_episode
+from flexarm_env.episode import apply_events, initial_conditions, plan_episode
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
 
@@ -368,7 +368,7 @@ class FlexArmEnv(gym.Env):
                 self.substeps, math,
             )
             gamma = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
-            torque = ideal_motor_torque(self._x[1], self._ref_accel[i + 1], gamma, motor, math)
+            torque = dynamics.ideal_motor_torque(self._x[1], self._ref_accel[i + 1], gamma, motor, math)
         self._motor_torque = torque
         self._step = i + 1
         previous = self._theta_read

@@ -13,8 +13,6 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
-from types import ModuleType
-from typing import Any
 
 import numpy as np
 
@@ -147,20 +145,6 @@ def apply_events(
     return float(x[3]), mass, gripper, kind
 
 
-def ideal_motor_torque(theta_m_dot: Any, theta_m_ddot: Any, gamma: Any, motor: MotorParams, xp: ModuleType = np) -> Any:
-    """Drive torque (N·m) that the ideal motor's prescribed path implies, for the record only.
-
-    The actuator equation of :mod:`flexarm_env.dynamics` solved for ``u``:
-    ``u = Γ + J θm'' + B θm' + τc tanh(θm'/ωc)``. Floats with ``xp=math``, arrays with numpy.
-    """
-    return (
-        gamma
-        + motor.inertia * theta_m_ddot
-        + motor.viscous * theta_m_dot
-        + motor.coulomb * xp.tanh(theta_m_dot / motor.coulomb_velocity)
-    )
-
-
 __all__ = [
     "event_step",
     "episode_steps",
@@ -169,5 +153,4 @@ __all__ = [
     "plan_episode",
     "initial_conditions",
     "apply_events",
-    "ideal_motor_torque",
 ]

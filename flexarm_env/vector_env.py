@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 from flexarm_env import dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.env import FlexArmEnv, RewardParams, reward
-from flexarm_env.episode import apply_events, ideal_motor_torque, initial_conditions, plan_episode
+from flexarm_env.episode import apply_events, initial_conditions, plan_episode
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
 
@@ -414,7 +414,7 @@ class FlexArmVectorEnv(VectorEnv):
                 x, self._mass, self._prescribed_path(offset), self._step * dt, dt, link, self.substeps, np
             )
             gamma = dynamics.coupling_torque(new_x[0], new_x[2], link)
-            torque = ideal_motor_torque(new_x[1], self._ref[2, index + 1], gamma, motor, np)
+            torque = dynamics.ideal_motor_torque(new_x[1], self._ref[2, index + 1], gamma, motor, np)
         theta_read = sensor_model.read_encoder(new_x[0], sensors, np)
         rate = sensor_model.filter_rate(self._rate, theta_read, self._theta_read, dt, sensors)
         gamma = dynamics.coupling_torque(new_x[0], new_x[2], link)
