@@ -81,6 +81,10 @@ _STATE = (
 )
 
 
+_RUN_MIN = 2048  # samples of the first run of a window in the offline path
+_RUN_MAX = 16384  # and of the longest (the buffers' size)
+
+
 @dataclass(frozen=True)
 class _Fit:
     mass: float
@@ -88,60 +92,104 @@ class _Fit:
     valid: bool
 
 
+class _Work:
+    """Buffers of the offline path for runs of up to ``size`` samples, reused from chunk to chunk.
+
+    Fresh arrays per chunk cost a page fault per 4 kB on first touch (about as much as the
+    arithmetic); reused buffers of a few thousand samples also stay in the cache.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.tau = np.empty(size)
+        self.hh = np.empty(size)
+        self.tau2 = np.empty(size)
+        self.tt = np.empty(size)  # τ² θ
+        self.tmp = np.empty(size)
+        self.g = np.empty((4, size))  # integrands of z2, z4, z6, z8
+        self.z = np.empty((4, size))  # z2, z4, z6, z8
+        self.g2 = np.empty((4, size))  # integrands of z1, z3, z5, z7
+        self.z2 = np.empty((4, size))  # z1, z3, z5, z7
+        self.a = np.empty(size)
+        self.p = np.empty((5, size))  # integrands of the eq. (13) sums
+        self.s = np.empty((5, size))  # the sums
+        self.sol = np.empty((10, size))  # scratch of the solve and the detector
+
+
 def _window_arrays(
-    tau: FloatArray, theta: FloatArray, gamma: FloatArray, l2: float, gl: float, init: dict[str, float] | None = None
+    tau: FloatArray,
+    theta: FloatArray,
+    gamma: FloatArray,
+    l2: float,
+    gl: float,
+    init: dict[str, float] | None = None,
+    cos_theta: FloatArray | None = None,
+    work: _Work | None = None,
 ) -> dict[str, FloatArray]:
     """Eq. (11) filters and eq. (13) sums over a run of samples of one window.
 
     ``tau`` is the time since the window's origin (s), ``theta`` the eq. (4) tip angle (rad),
-    ``gamma`` the torque (N·m). Without ``init`` sample 0 is the window's first (all states
-    zero); with ``init`` (the states after sample 0, as :meth:`AlgebraicEstimator._advance` keeps
-    them) the run continues a window. Trapezoidal rule, with the same floating-point operations
-    as the online step (``np.cumsum`` accumulates sequentially along a row).
+    ``gamma`` the torque (N·m), ``cos_theta`` optionally ``cos θ`` already computed. Without
+    ``init`` sample 0 is the window's first (all states zero); with ``init`` (the states after
+    sample 0, as :meth:`AlgebraicEstimator._advance` keeps them) the run continues a window.
+    Trapezoidal rule, with the same floating-point operations as the online step (``np.cumsum``
+    accumulates sequentially along a row, and every product and sum is taken in the same order).
+    The arrays returned are views into ``work`` when it is given (overwritten by the next call).
     """
     n = tau.size
-    hh = np.empty(n)
+    w = work if work is not None and work.size >= n else _Work(n)
+    hh = w.hh[:n]
     hh[0] = 0.0
     np.subtract(tau[1:], tau[:-1], out=hh[1:])
     hh *= 0.5
+    hh1 = hh[1:]
 
-    def trap(g: FloatArray, names: tuple[str, ...]) -> FloatArray:  # rows of cumulative trapezoidal integrals
-        out = np.empty_like(g)
+    def trap(g: FloatArray, out: FloatArray, names: tuple[str, ...]) -> FloatArray:
+        # rows of cumulative trapezoidal integrals: out_k = out_{k-1} + (h_k / 2) (g_{k-1} + g_k)
         out[:, 0] = 0.0 if init is None else [init[k] for k in names]
-        np.add(g[:, :-1], g[:, 1:], out=out[:, 1:])
-        out[:, 1:] *= hh[1:]
+        o1 = out[:, 1:]
+        np.add(g[:, :-1], g[:, 1:], out=o1)
+        np.multiply(o1, hh1, out=o1)
         return np.cumsum(out, axis=1, out=out)
 
-    tau2 = tau * tau
-    tau2_theta = tau2 * theta
-    g = np.empty((4, n))
+    tau2 = np.multiply(tau, tau, out=w.tau2[:n])
+    tt = np.multiply(tau2, theta, out=w.tt[:n])
+    tmp = w.tmp[:n]
+    g = w.g[:, :n]
     np.multiply(tau2, gamma, out=g[0])  # z2' = τ² Γ
     np.multiply(2.0, theta, out=g[1])  # z4' = 2 θ
-    np.multiply(tau2, np.cos(theta), out=g[2])  # z6' = τ² cos θ
-    np.multiply(-2.0 * tau, theta, out=g[3])  # z8' = −2 τ θ
-    z2, z4, z6, z8 = trap(g, ("z2", "z4", "z6", "z8"))
-    g2 = np.empty((4, n))
-    g2[0] = z2  # z1' = z2
-    np.subtract(z4, 4.0 * tau * theta, out=g2[1])  # z3' = z4 − 4 τ θ
-    g2[2] = z6  # z5' = z6
-    np.add(z8, tau2_theta, out=g2[3])  # z7' = z8 + τ² θ
-    z1, z3, z5, z7 = trap(g2, ("z1", "z3", "z5", "z7"))
-    beta = z3 + tau2_theta
-    a = l2 * beta + gl * z5
-    e, q = z7, z1
-    p = np.empty((5, n))
+    if cos_theta is None:
+        cos_theta = np.cos(theta, out=tmp)
+    np.multiply(tau2, cos_theta, out=g[2])  # z6' = τ² cos θ
+    np.multiply(-2.0, tau, out=g[3])
+    np.multiply(g[3], theta, out=g[3])  # z8' = (−2 τ) θ
+    z = trap(g, w.z[:, :n], ("z2", "z4", "z6", "z8"))
+    g2 = w.g2[:, :n]
+    g2[0] = z[0]  # z1' = z2
+    np.multiply(4.0, tau, out=tmp)
+    np.multiply(tmp, theta, out=tmp)
+    np.subtract(z[1], tmp, out=g2[1])  # z3' = z4 − 4 τ θ
+    g2[2] = z[2]  # z5' = z6
+    np.add(z[3], tt, out=g2[3])  # z7' = z8 + τ² θ
+    z2 = trap(g2, w.z2[:, :n], ("z1", "z3", "z5", "z7"))
+    beta = np.add(z2[1], tt, out=tmp)  # β = z3 + τ² θ
+    a = np.multiply(z2[2], gl, out=w.a[:n])
+    np.multiply(beta, l2, out=beta)
+    np.add(beta, a, out=a)  # a = l² β + g l ξ
+    e, q = z2[3], z2[0]
+    p = w.p[:, :n]
     np.multiply(a, a, out=p[0])
     np.multiply(a, e, out=p[1])
     np.multiply(e, e, out=p[2])
     np.multiply(a, q, out=p[3])
     np.multiply(e, q, out=p[4])
-    sums = trap(p, ("saa", "sae", "see", "saq", "seq"))
+    sums = trap(p, w.s[:, :n], ("saa", "sae", "see", "saq", "seq"))
     return {
         "tau": tau, "g1": g[0], "g4": g[1], "g6": g[2], "g8": g[3], "g3": g2[1], "g7": g2[3],
-        "z1": z1, "z2": z2, "z3": z3, "z4": z4, "z5": z5, "z6": z6, "z7": z7, "z8": z8,
+        "z1": z2[0], "z2": z[0], "z3": z2[1], "z4": z[1], "z5": z2[2], "z6": z[2], "z7": z2[3], "z8": z[3],
         "paa": p[0], "pae": p[1], "pee": p[2], "paq": p[3], "peq": p[4],
         "saa": sums[0], "sae": sums[1], "see": sums[2], "saq": sums[3], "seq": sums[4],
-        "a": a, "e": e, "q": q,
+        "a": a, "e": e, "q": q, "tau2": tau2,
     }
 
 
@@ -302,26 +350,59 @@ class AlgebraicEstimator(Estimator):
         return _Fit(mass, damping if valid else prior, valid)
 
     def _solve_arrays(
-        self, tau: FloatArray, saa: FloatArray, sae: FloatArray, see: FloatArray, saq: FloatArray, seq: FloatArray
+        self,
+        tau: FloatArray,
+        saa: FloatArray,
+        sae: FloatArray,
+        see: FloatArray,
+        saq: FloatArray,
+        seq: FloatArray,
+        work: _Work | None = None,
     ) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Eq. (13) with the fallbacks over arrays: the operations of :meth:`_solve`, in place.
+
+        Returns mass (kg; NaN before ``min_window``), damping (N·m·s/rad) and valid; the float
+        arrays are views into ``work`` when it is given.
+        """
+        n = tau.size
+        w = work if work is not None and work.size >= n else _Work(n)
+        wt, A, B, E, Aq, Eq, det, m1, m2, n2 = w.sol[:, :n]
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            t4 = (tau * tau) * (tau * tau)
-            w = t4 * t4 * tau / 1296.0  # ∫ (τ⁴/12)² dτ
-            A, B, E, Aq, Eq = saa / w, sae / w, see / w, saq / w, seq / w
-            det = A * E - B * B
-            m1 = (Aq - self.damping_prior * B) / A
-            m2 = (E * Aq - B * Eq) / det
-            n2 = (A * Eq - B * Aq) / det
-            ok = (tau > 0.0) & (tau >= self.min_window) & (saa > 0.0)
-            mass_ok = np.sqrt(A) >= self.min_mass_excitation
-            two = (det > 0.0) & (np.sqrt(det / A) >= self.min_damping_excitation)
-            if not self.fit_damping:
-                two = np.zeros_like(two)
-            use2 = two & (m2 > 0) & (n2 >= 0) & np.isfinite(m2) & np.isfinite(n2)
-            mass = np.where(use2, m2, m1)
+            np.multiply(tau, tau, out=wt)
+            np.multiply(wt, wt, out=wt)  # τ⁴
+            np.multiply(wt, wt, out=wt)
+            np.multiply(wt, tau, out=wt)
+            np.divide(wt, 1296.0, out=wt)  # ∫ (τ⁴/12)² dτ
+            for src, dst in ((saa, A), (sae, B), (see, E), (saq, Aq), (seq, Eq)):
+                np.divide(src, wt, out=dst)
+            np.multiply(A, E, out=det)
+            np.multiply(B, B, out=wt)
+            np.subtract(det, wt, out=det)  # A E − B²
+            np.multiply(self.damping_prior, B, out=m1)
+            np.subtract(Aq, m1, out=m1)
+            np.divide(m1, A, out=m1)  # m alone, ν at its prior
+            np.multiply(E, Aq, out=m2)
+            np.multiply(B, Eq, out=wt)
+            np.subtract(m2, wt, out=m2)
+            np.divide(m2, det, out=m2)
+            np.multiply(A, Eq, out=n2)
+            np.multiply(B, Aq, out=wt)
+            np.subtract(n2, wt, out=n2)
+            np.divide(n2, det, out=n2)
+            ok = (tau >= self.min_window) & (tau > 0.0) & (saa > 0.0)
+            mass_ok = np.sqrt(A, out=wt) >= self.min_mass_excitation
+            if self.fit_damping:
+                np.divide(det, A, out=wt)
+                use2 = (det > 0.0) & (np.sqrt(wt, out=wt) >= self.min_damping_excitation)
+                use2 &= (m2 > 0) & (n2 >= 0) & np.isfinite(m2) & np.isfinite(n2)
+            else:
+                use2 = np.zeros(n, dtype=bool)
+            np.copyto(m1, m2, where=use2)
+            mass = m1
             valid = ok & mass_ok & (mass > 0) & np.isfinite(mass)
-            mass = np.where(ok, mass, np.nan)
-            damping = np.where(use2 & valid, n2, self.damping_prior)
+            np.copyto(mass, np.nan, where=~ok)
+            damping = n2
+            np.copyto(damping, self.damping_prior, where=~(use2 & valid))
         return mass, damping, valid
 
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool]:
@@ -367,10 +448,13 @@ class AlgebraicEstimator(Estimator):
         """Vectorized offline path over a whole recording; equals :meth:`update` sample by sample.
 
         The estimator must be freshly restarted (``estimators.run`` does that). The recording is
-        processed in chunks of 65536 samples with cumulative sums, each chunk continuing the
-        window's states from the previous one, and cut at every reset (event, period, detector
-        alarm), so the cost is O(n) and the memory O(chunk). On return the estimator holds the
-        same state as after the same samples fed to ``update``.
+        processed in runs of samples with cumulative sums (:func:`_window_arrays`), each run
+        continuing the window's states from the previous one and cut at every reset. A run ends
+        at the next known reset (event, period); a detector alarm can only be found once the
+        run is computed, so a window's runs start short and double (2048 up to 16384 samples)
+        to bound the samples computed past an alarm and thrown away. The cost is O(n), the
+        memory O(n) for the outputs plus fixed buffers. On return the estimator holds the same
+        state as after the same samples fed to ``update``.
 
         Parameters
         ----------
@@ -387,77 +471,85 @@ class AlgebraicEstimator(Estimator):
         n_all = t.size
         ev_all = np.zeros(n_all, dtype=bool) if events is None else np.asarray(events, dtype=bool)
         ok = np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque)
-        idx = np.flatnonzero(ok)
-        # an event flagged on a rejected sample takes effect at the next accepted one
-        ev_cum = np.cumsum(ev_all)
-        ev = np.zeros(idx.size, dtype=bool)
-        if idx.size:
-            before = np.concatenate(([0], ev_cum[idx[:-1]]))
-            ev = (ev_cum[idx] - before) > 0
-        T, G = t[idx], torque[idx]
-        TH = theta_m[idx] - G / self._c  # eq. (4)
-        if T.size > 1 and np.any(np.diff(T) <= 0):
-            k = int(np.flatnonzero(np.diff(T) <= 0)[0])
-            raise ValueError(f"t must increase strictly: got t={T[k + 1]!r} after t={T[k]!r}")
+        all_ok = bool(ok.all())
+        if all_ok:
+            idx = None
+            ev, T, G, TM = ev_all, t, torque, theta_m
+        else:
+            idx = np.flatnonzero(ok)
+            # an event flagged on a rejected sample takes effect at the next accepted one
+            ev_cum = np.cumsum(ev_all)
+            ev = np.zeros(idx.size, dtype=bool)
+            if idx.size:
+                before = np.concatenate(([0], ev_cum[idx[:-1]]))
+                ev = (ev_cum[idx] - before) > 0
+            T, G, TM = t[idx], torque[idx], theta_m[idx]
+        TH = np.subtract(TM, G / self._c)  # eq. (4)
+        COS = np.cos(TH)
+        if T.size > 1:
+            bad = np.flatnonzero(T[1:] <= T[:-1])
+            if bad.size:
+                k = int(bad[0])
+                raise ValueError(f"t must increase strictly: got t={T[k + 1]!r} after t={T[k]!r}")
         n = T.size
-        mass = np.full(n, np.nan)
-        damping = np.full(n, self.damping_prior)
-        valid = np.zeros(n, dtype=bool)
+        mass = np.empty(n)
+        damping = np.empty(n)
+        valid = np.empty(n, dtype=bool)
         reset = np.zeros(n, dtype=bool)
-        marker_src = np.full(n, -1, dtype=np.int64)  # where the held value comes from after a sample
-        marker = np.zeros(n, dtype=bool)
         cand = -1  # last valid sample outside an exceedance run
         alarms: list[tuple[int, int]] = []  # (sample, held source) of each detector alarm
         det = self.detector
-        chunk = 1 << 16
+        period = self.reset_period
+        ev_idx = np.flatnonzero(ev)
+        work = _Work(_RUN_MAX)
+        run = _RUN_MIN
         init: dict[str, float] | None = None  # states after the previous sample when continuing a window
         origin = 0  # first sample of the current window
         i = 0  # next sample to output
         while i < n:
-            lo = i if init is None else i - 1  # a continued chunk starts with the previous sample
-            e = min(n, lo + chunk)
-            arr = _window_arrays(T[lo:e] - T[origin], TH[lo:e], G[lo:e], self._l2, self._gl, init)
-            tau = arr["tau"]
-            m, nu, v = self._solve_arrays(tau, arr["saa"], arr["sae"], arr["see"], arr["saq"], arr["seq"])
+            lo = i if init is None else i - 1  # a continued run starts with the previous sample
+            e = min(n, lo + run)
+            k_ev = int(np.searchsorted(ev_idx, lo, side="right"))
+            if k_ev < ev_idx.size:  # the next event is the run's last sample
+                e = min(e, int(ev_idx[k_ev]) + 1)
+            if period is not None:  # the period reset falls inside the run (exact test below)
+                e = min(e, int(np.searchsorted(T, T[origin] + period)) + 2)
             size = e - lo
+            tau = np.subtract(T[lo:e], T[origin], out=work.tau[:size])
+            arr = _window_arrays(tau, TH[lo:e], G[lo:e], self._l2, self._gl, init, COS[lo:e], work)
+            m, nu, v = self._solve_arrays(tau, arr["saa"], arr["sae"], arr["see"], arr["saq"], arr["seq"], work)
             stop, alarm = size, False  # local index of the first sample of the next window
             later = np.flatnonzero(ev[lo + 1 : e])
             if later.size:
                 stop = int(later[0]) + 1
-            if self.reset_period is not None:
-                per = np.flatnonzero(tau[1:] >= self.reset_period)
+            if period is not None:
+                per = np.flatnonzero(tau[1:] >= period)
                 if per.size:
                     stop = min(stop, int(per[0]) + 1)
-            counts = np.zeros(size, dtype=np.int64)
-            if det is not None:
-                with np.errstate(all="ignore"):
-                    m_prev = np.concatenate(([np.nan], m[:-1]))
-                    nu_prev = np.concatenate(([np.nan], nu[:-1]))
-                    t4 = (tau * tau) * (tau * tau)
-                    resid = (arr["q"] - m_prev * arr["a"] - nu_prev * arr["e"]) / (t4 / 12.0)
-                    scale = self.residual_floor + 12.0 * m_prev * self._l2 * self.angle_noise_std / (tau * tau)
-                    stat = resid / scale
-                fresh = np.concatenate(([False], v[:-1]))
-                active = fresh & (tau >= det.min_window) & (tau > 0.0)
-                stat = np.where(active, stat, 0.0)
-                start = 0 if init is None else int(init["count"])
-                j, tail = det.first_alarm(stat[1:], active[1:], start)
-                counts[1:] = tail
-                if init is not None:
-                    counts[0] = start
-                if 0 <= j and j + 1 < stop:
-                    stop, alarm = j + 1, True
             first = 0 if init is None else 1
+            count = 0  # detector count after the run's last sample
+            over = None
+            if det is not None and size > 1:
+                over = self._exceedances(arr, m, nu, v, work)  # samples 1 .. size-1
+                start = 0 if init is None else int(init["count"])
+                if over.any():
+                    c = det.count_runs(over, start)
+                    hits = np.flatnonzero(c >= det.confirm)
+                    if hits.size and int(hits[0]) + 1 < stop:
+                        stop, alarm = int(hits[0]) + 1, True
+                    count = int(c[-1])
+                good = v[first:stop].copy()  # valid with a zero count
+                if stop > 1:
+                    good[1 - first :] &= ~over[: stop - 1]
+                hit = np.flatnonzero(good)
+                if hit.size:
+                    cand = lo + first + int(hit[-1])
+            elif det is not None and v[0]:  # a one-sample run: count 0
+                cand = lo
             sl = slice(lo + first, lo + stop)
             mass[sl], damping[sl], valid[sl] = m[first:stop], nu[first:stop], v[first:stop]
-            marker[sl] = v[first:stop]
-            marker_src[sl] = np.arange(lo + first, lo + stop)
-            if det is not None:
-                good = np.flatnonzero(v[first:stop] & (counts[first:stop] == 0))
-                if good.size:
-                    cand = lo + first + int(good[-1])
             if stop < size:  # sample lo + stop starts a new window
-                chunk = min(1 << 16, max(4096, 2 * (lo + stop - origin)))
+                run = _RUN_MIN
                 i = origin = lo + stop
                 reset[i] = True
                 if alarm:
@@ -466,27 +558,23 @@ class AlgebraicEstimator(Estimator):
             else:
                 k = size - 1
                 init = {name: float(arr[name][k]) for name in (*_STATE, "a", "e", "q")}
-                init.update(m=float(m[k]), nu=float(nu[k]), v=float(v[k]), count=float(counts[k]))
+                init.update(m=float(m[k]), nu=float(nu[k]), v=float(v[k]), count=float(count))
+                run = min(2 * run, _RUN_MAX)
                 i = e
-        for k, c in alarms:
-            marker[k], marker_src[k] = True, c
         if n:
             reset |= ev
             reset[0] = bool(ev[0])
-        # outputs: the held value while invalid, as Estimator.update gives it
-        last_marker = np.maximum.accumulate(np.where(marker, np.arange(n), -1)) if n else marker_src
-        src = np.where(last_marker >= 0, marker_src[np.maximum(last_marker, 0)], -1)
-        m_out = np.where(src >= 0, mass[np.maximum(src, 0)], np.nan)
-        d_out = np.where(src >= 0, damping[np.maximum(src, 0)], self.damping_prior)
-        m_out = np.where(valid, mass, m_out)
-        d_out = np.where(valid, damping, d_out)
-        out_mass = np.full(n_all, np.nan)
-        out_damp = np.full(n_all, np.nan)
-        out_valid = np.zeros(n_all, dtype=bool)
-        out_reset = np.zeros(n_all, dtype=bool)
-        out_mass[idx], out_damp[idx], out_valid[idx], out_reset[idx] = m_out, d_out, valid, reset
+        m_out, d_out = self._held(mass, damping, valid, alarms)
         rej = ~ok
-        if rej.any():  # rejected samples repeat the previous output (NaN before the first accepted one)
+        if all_ok:
+            out_mass, out_damp, out_valid, out_reset = m_out, d_out, valid, reset
+        else:
+            out_mass = np.full(n_all, np.nan)
+            out_damp = np.full(n_all, np.nan)
+            out_valid = np.zeros(n_all, dtype=bool)
+            out_reset = np.zeros(n_all, dtype=bool)
+            out_mass[idx], out_damp[idx], out_valid[idx], out_reset[idx] = m_out, d_out, valid, reset
+            # rejected samples repeat the previous output (NaN before the first accepted one)
             prev = np.maximum.accumulate(np.where(ok, np.arange(n_all), -1))
             back = np.maximum(prev, 0)
             out_mass = np.where(rej, np.where(prev >= 0, out_mass[back], np.nan), out_mass)
@@ -500,12 +588,75 @@ class AlgebraicEstimator(Estimator):
             if cand >= 0:
                 self._cand_m, self._cand_nu = float(mass[cand]), float(damping[cand])
             self._t_prev = float(T[-1])
-            k = int(idx[-1])
+            k = n_all - 1 if idx is None else int(idx[-1])
             self._last = Estimate(float(t[k]), float(out_mass[k]), float(out_damp[k]), bool(out_valid[k]), False,
                                   bool(out_reset[k]))
         if n_all and rej[-1]:
             self._last = Estimate(float(t[-1]), float(out_mass[-1]), float(out_damp[-1]), False, True, False)
-            tail = ev_all[idx[-1] + 1 :] if idx.size else ev_all
+            tail = ev_all[idx[-1] + 1 :] if idx is not None and idx.size else ev_all
             if tail.any():
                 self._pending_reset = True
         return EstimateSeries(t.copy(), out_mass, out_damp, out_valid, rej, out_reset)
+
+    def _held(
+        self, mass: FloatArray, damping: FloatArray, valid: BoolArray, alarms: list[tuple[int, int]]
+    ) -> tuple[FloatArray, FloatArray]:
+        """The outputs of :meth:`update`: each sample's own estimate if valid, else the held one.
+
+        An invalid sample holds the last valid estimate before its run of invalid samples, or,
+        after a detector alarm inside the run, the value the alarm reverted to (``alarms`` gives
+        each alarm's sample and the valid sample it reverts to, -1 for none). Only the invalid
+        samples, usually few, are visited.
+        """
+        m_out, d_out = mass.copy(), damping.copy()
+        inv = np.flatnonzero(~valid)
+        if not inv.size:
+            return m_out, d_out
+        j = np.arange(inv.size)
+        is_start = np.ones(inv.size, dtype=bool)
+        is_start[1:] = inv[1:] != inv[:-1] + 1  # first sample of a run of invalid samples
+        src_at = inv - 1  # a run's start holds the valid sample before it (-1: none)
+        if alarms:
+            k_al = np.array([k for k, _ in alarms])
+            pos = np.searchsorted(inv, k_al)  # alarm samples are invalid: they are in inv
+            src_at[pos] = [c for _, c in alarms]
+            is_start[pos] = True
+        src = src_at[np.maximum.accumulate(np.where(is_start, j, 0))]
+        held = src >= 0
+        back = np.maximum(src, 0)
+        m_out[inv] = np.where(held, mass[back], np.nan)
+        d_out[inv] = np.where(held, damping[back], self.damping_prior)
+        return m_out, d_out
+
+    def _exceedances(self, arr: dict[str, FloatArray], m: FloatArray, nu: FloatArray, v: BoolArray,
+                     work: _Work) -> BoolArray:
+        """Samples 1.. of a run whose detector test exceeds its threshold (the test of :meth:`_step`).
+
+        The residual of each sample uses the previous sample's estimate; the scratch rows of
+        ``work.sol`` not holding ``m`` and ``nu`` are used.
+        """
+        det = self.detector
+        assert det is not None
+        tau, tau2 = arr["tau"][1:], arr["tau2"][1:]
+        n = tau.size
+        r, s = work.sol[0, :n], work.sol[1, :n]
+        m_prev, nu_prev = m[:-1], nu[:-1]
+        with np.errstate(all="ignore"):
+            np.multiply(m_prev, arr["a"][1:], out=r)
+            np.subtract(arr["q"][1:], r, out=r)
+            np.multiply(nu_prev, arr["e"][1:], out=s)
+            np.subtract(r, s, out=r)
+            np.multiply(tau2, tau2, out=s)
+            np.divide(s, 12.0, out=s)
+            np.divide(r, s, out=r)  # (q − m̂ a − ν̂ η) / (τ⁴/12)
+            np.multiply(12.0, m_prev, out=s)
+            np.multiply(s, self._l2, out=s)
+            np.multiply(s, self.angle_noise_std, out=s)
+            np.divide(s, tau2, out=s)
+            np.add(s, self.residual_floor, out=s)  # its noise level
+            np.divide(r, s, out=r)
+            over = np.abs(r, out=r) > det.threshold
+        over &= v[:-1]  # the previous sample gave a valid estimate
+        over &= tau >= det.min_window
+        over &= tau > 0.0
+        return over

@@ -57,7 +57,14 @@ class ChangeDetector:
         self, residual: NDArray[np.float64], active: NDArray[np.bool_], start: int = 0
     ) -> NDArray[np.int64]:
         """Consecutive-exceedance count after each sample: :meth:`step` over arrays from ``count = start``."""
-        over = active & (np.abs(residual) > self.threshold)
+        return self.count_runs(active & (np.abs(residual) > self.threshold), start)
+
+    @staticmethod
+    def count_runs(over: NDArray[np.bool_], start: int = 0) -> NDArray[np.int64]:
+        """Consecutive-exceedance count after each sample from the exceedances ``over`` themselves.
+
+        ``start`` is the count before the first sample (a run carried over from earlier samples).
+        """
         k = np.arange(over.size)
         last_not_over = np.maximum.accumulate(np.where(over, -1 - start, k)) if over.size else k
         return k - last_not_over
