@@ -93,26 +93,28 @@ class _Fit:
 
 
 class _Work:
-    """Buffers of the offline path for runs of up to ``size`` samples, reused from chunk to chunk.
+    """Buffers of the offline path for runs of up to ``size`` samples, reused from run to run.
 
-    Fresh arrays per chunk cost a page fault per 4 kB on first touch (about as much as the
-    arithmetic); reused buffers of a few thousand samples also stay in the cache.
+    Fresh arrays per run cost a page fault per 4 kB on first touch (about as much as the
+    arithmetic). The running sums are stored in pairs, ``(pairs, size, 2)``, so that one
+    ``complex128`` cumulative sum advances two of them: a complex sum adds the real and the
+    imaginary parts separately, with the same float64 roundings as two real sums, in about
+    the time of one (the sequential sum is latency-bound).
     """
 
     def __init__(self, size: int) -> None:
         self.size = size
         self.tau = np.empty(size)
-        self.hh = np.empty(size)
+        self.hh = np.empty((size, 2))  # h/2, twice
         self.tau2 = np.empty(size)
         self.tt = np.empty(size)  # τ² θ
         self.tmp = np.empty(size)
-        self.g = np.empty((4, size))  # integrands of z2, z4, z6, z8
-        self.z = np.empty((4, size))  # z2, z4, z6, z8
-        self.g2 = np.empty((4, size))  # integrands of z1, z3, z5, z7
-        self.z2 = np.empty((4, size))  # z1, z3, z5, z7
         self.a = np.empty(size)
-        self.p = np.empty((5, size))  # integrands of the eq. (13) sums
-        self.s = np.empty((5, size))  # the sums
+        self.g1 = np.empty((2, size, 2))  # integrands (z4', z8'), (z2', z6')
+        self.b = np.empty((3, size, 2))  # (z4, z8), (z2, z6) = (z1', z5'), (z3', z7')
+        self.z2 = np.empty((2, size, 2))  # (z1, z5), (z3, z7)
+        self.p = np.zeros((3, size, 2))  # integrands of the sums (saa, sae), (see, saq), (seq, unused 0)
+        self.s = np.empty((3, size, 2))  # the sums
         self.sol = np.empty((10, size))  # scratch of the solve and the detector
 
 
@@ -140,55 +142,59 @@ def _window_arrays(
     w = work if work is not None and work.size >= n else _Work(n)
     hh = w.hh[:n]
     hh[0] = 0.0
-    np.subtract(tau[1:], tau[:-1], out=hh[1:])
-    hh *= 0.5
+    np.subtract(tau[1:], tau[:-1], out=hh[1:, 0])
+    hh[1:, 0] *= 0.5
+    hh[1:, 1] = hh[1:, 0]
     hh1 = hh[1:]
 
     def trap(g: FloatArray, out: FloatArray, names: tuple[str, ...]) -> FloatArray:
-        # rows of cumulative trapezoidal integrals: out_k = out_{k-1} + (h_k / 2) (g_{k-1} + g_k)
-        out[:, 0] = 0.0 if init is None else [init[k] for k in names]
+        # pairs of cumulative trapezoidal integrals: out_k = out_{k-1} + (h_k / 2) (g_{k-1} + g_k)
+        out[:, 0, :] = 0.0 if init is None else np.reshape([init.get(k, 0.0) for k in names], (-1, 2))
         o1 = out[:, 1:]
         np.add(g[:, :-1], g[:, 1:], out=o1)
         np.multiply(o1, hh1, out=o1)
-        return np.cumsum(out, axis=1, out=out)
+        oc = out.view(np.complex128)[..., 0]
+        np.cumsum(oc, axis=1, out=oc)
+        return out
 
     tau2 = np.multiply(tau, tau, out=w.tau2[:n])
     tt = np.multiply(tau2, theta, out=w.tt[:n])
     tmp = w.tmp[:n]
-    g = w.g[:, :n]
-    np.multiply(tau2, gamma, out=g[0])  # z2' = τ² Γ
-    np.multiply(2.0, theta, out=g[1])  # z4' = 2 θ
+    g1 = w.g1[:, :n]
+    np.multiply(2.0, theta, out=g1[0, :, 0])  # z4' = 2 θ
+    np.multiply(-2.0, tau, out=tmp)
+    np.multiply(tmp, theta, out=g1[0, :, 1])  # z8' = (−2 τ) θ
+    np.multiply(tau2, gamma, out=g1[1, :, 0])  # z2' = τ² Γ
     if cos_theta is None:
         cos_theta = np.cos(theta, out=tmp)
-    np.multiply(tau2, cos_theta, out=g[2])  # z6' = τ² cos θ
-    np.multiply(-2.0, tau, out=g[3])
-    np.multiply(g[3], theta, out=g[3])  # z8' = (−2 τ) θ
-    z = trap(g, w.z[:, :n], ("z2", "z4", "z6", "z8"))
-    g2 = w.g2[:, :n]
-    g2[0] = z[0]  # z1' = z2
+    np.multiply(tau2, cos_theta, out=g1[1, :, 1])  # z6' = τ² cos θ
+    b = w.b[:, :n]
+    trap(g1, b[:2], ("z4", "z8", "z2", "z6"))
     np.multiply(4.0, tau, out=tmp)
     np.multiply(tmp, theta, out=tmp)
-    np.subtract(z[1], tmp, out=g2[1])  # z3' = z4 − 4 τ θ
-    g2[2] = z[2]  # z5' = z6
-    np.add(z[3], tt, out=g2[3])  # z7' = z8 + τ² θ
-    z2 = trap(g2, w.z2[:, :n], ("z1", "z3", "z5", "z7"))
-    beta = np.add(z2[1], tt, out=tmp)  # β = z3 + τ² θ
-    a = np.multiply(z2[2], gl, out=w.a[:n])
+    np.subtract(b[0, :, 0], tmp, out=b[2, :, 0])  # z3' = z4 − 4 τ θ
+    np.add(b[0, :, 1], tt, out=b[2, :, 1])  # z7' = z8 + τ² θ
+    # z1' = z2 and z5' = z6 are b[1] itself
+    z2 = trap(b[1:], w.z2[:, :n], ("z1", "z5", "z3", "z7"))
+    beta = np.add(z2[1, :, 0], tt, out=tmp)  # β = z3 + τ² θ
+    a = np.multiply(z2[0, :, 1], gl, out=w.a[:n])
     np.multiply(beta, l2, out=beta)
     np.add(beta, a, out=a)  # a = l² β + g l ξ
-    e, q = z2[3], z2[0]
+    e, q = z2[1, :, 1], z2[0, :, 0]
     p = w.p[:, :n]
-    np.multiply(a, a, out=p[0])
-    np.multiply(a, e, out=p[1])
-    np.multiply(e, e, out=p[2])
-    np.multiply(a, q, out=p[3])
-    np.multiply(e, q, out=p[4])
-    sums = trap(p, w.s[:, :n], ("saa", "sae", "see", "saq", "seq"))
+    np.multiply(a, a, out=p[0, :, 0])
+    np.multiply(a, e, out=p[0, :, 1])
+    np.multiply(e, e, out=p[1, :, 0])
+    np.multiply(a, q, out=p[1, :, 1])
+    np.multiply(e, q, out=p[2, :, 0])
+    s = trap(p, w.s[:, :n], ("saa", "sae", "see", "saq", "seq", ""))
     return {
-        "tau": tau, "g1": g[0], "g4": g[1], "g6": g[2], "g8": g[3], "g3": g2[1], "g7": g2[3],
-        "z1": z2[0], "z2": z[0], "z3": z2[1], "z4": z[1], "z5": z2[2], "z6": z[2], "z7": z2[3], "z8": z[3],
-        "paa": p[0], "pae": p[1], "pee": p[2], "paq": p[3], "peq": p[4],
-        "saa": sums[0], "sae": sums[1], "see": sums[2], "saq": sums[3], "seq": sums[4],
+        "tau": tau, "g1": g1[1, :, 0], "g4": g1[0, :, 0], "g6": g1[1, :, 1], "g8": g1[0, :, 1],
+        "g3": b[2, :, 0], "g7": b[2, :, 1],
+        "z1": q, "z2": b[1, :, 0], "z3": z2[1, :, 0], "z4": b[0, :, 0], "z5": z2[0, :, 1], "z6": b[1, :, 1],
+        "z7": e, "z8": b[0, :, 1],
+        "paa": p[0, :, 0], "pae": p[0, :, 1], "pee": p[1, :, 0], "paq": p[1, :, 1], "peq": p[2, :, 0],
+        "saa": s[0, :, 0], "sae": s[0, :, 1], "see": s[1, :, 0], "saq": s[1, :, 1], "seq": s[2, :, 0],
         "a": a, "e": e, "q": q, "tau2": tau2,
     }
 
@@ -501,7 +507,7 @@ class AlgebraicEstimator(Estimator):
         det = self.detector
         period = self.reset_period
         ev_idx = np.flatnonzero(ev)
-        work = _Work(_RUN_MAX)
+        work = _Work(min(_RUN_MAX, n + 1))
         run = _RUN_MIN
         init: dict[str, float] | None = None  # states after the previous sample when continuing a window
         origin = 0  # first sample of the current window
@@ -601,14 +607,14 @@ class AlgebraicEstimator(Estimator):
     def _held(
         self, mass: FloatArray, damping: FloatArray, valid: BoolArray, alarms: list[tuple[int, int]]
     ) -> tuple[FloatArray, FloatArray]:
-        """The outputs of :meth:`update`: each sample's own estimate if valid, else the held one.
+        """The outputs of :meth:`update`, in place: each sample's own estimate if valid, else the held one.
 
         An invalid sample holds the last valid estimate before its run of invalid samples, or,
         after a detector alarm inside the run, the value the alarm reverted to (``alarms`` gives
         each alarm's sample and the valid sample it reverts to, -1 for none). Only the invalid
         samples, usually few, are visited.
         """
-        m_out, d_out = mass.copy(), damping.copy()
+        m_out, d_out = mass, damping  # filled in place: the sources are valid samples, left as they are
         inv = np.flatnonzero(~valid)
         if not inv.size:
             return m_out, d_out
