@@ -17,6 +17,25 @@ innovation ``e = Γ − c (θm − θt⁻)``, its variance ``S = H P⁻ Hᵀ + R
 and the Joseph form ``P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ``. The innovation, ``S``, the gain and
 ``Φ`` of the last sample stay visible as attributes. A reset (``reset()``, ``event=True``) sets
 the mass (and damping) variance back to its initial value, keeping the estimate.
+
+Accuracy on the rig's data (exp2, servo drive, default noise)
+--------------------------------------------------------------
+The EKF ends exp2 about -2.4 / -3.1 / +0.5 % off for m1 / m2 / m3 (seeds 0-2: ±0.1 %), with
+the same sign for every seed. Measured cause: the encoder quantization of ``θm`` (0.314 mrad
+per count). Quantizing the noise-free servo recording alone gives -2.21 / -2.86 / +0.51 %; the
+noise-free recording gives +0.01 %, the noise and bias without quantization -0.20 / -0.19 /
++0.03 %, a white dither of the quantization's variance -0.04 / -0.28 / -0.01 %. The error is set
+by the trajectory (the same for every seed) and is not white while the arm slows down (on the
+quantized noise-free recording the error reaches 1.4-2.9 % at each stop); exp2 ends at rest
+pointing up, where neither gravity (``cos 90° = 0``) nor inertia identifies ``m``, so the
+random walk on ``m`` lets the estimate drift after the last motion. It is not a bias outside
+the model's uncertainty: the filter's own standard deviation of ``m`` at the end is 3.4 / 2.6 /
+1.3 %, and the error stays within 3σ (tested). Neither taking ``θm`` as a state measured by the
+encoder nor a Gauss-Markov state for the quantization error removed it (tried; m2 still ends
+-2.8 / -2.3 %). A slower random walk shrinks it (``mass_random_walk=0.02`` on the quantized
+noise-free recording: +0.20 / -0.50 / +0.13 %, σ 1.2 / 1.0 / 0.5 %) at the cost of following a
+payload step more slowly (back within 5 % of the 1.15 -> 2.93 kg step in 0.70 s instead of
+0.22 s); the default is kept.
 """
 
 from __future__ import annotations
