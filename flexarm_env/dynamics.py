@@ -63,7 +63,7 @@ def motor_acceleration(
 
 
 def _free_motor(
-    theta_m: Any, theta_m_dot: Any, theta_t: Any, theta_t_dot: Any, mass: Any, torque: Any, link: LinkParams,
+    theta_m: Any, theta_m_dot: Any, theta_t: Any, theta_t_dot: Any, torque: Any, mass: Any, link: LinkParams,
     motor: MotorParams, xp: ModuleType,
 ) -> Components:
     """Time derivative of the state with the motor driven by ``torque`` (N·m)."""
@@ -76,18 +76,29 @@ def _free_motor(
     )
 
 
-def _rk4(f: Callable[..., Components], t: float, x: Components, h: float) -> Components:
-    """One classical Runge-Kutta step of ``x' = f(t, θm, θm', θt, θt')`` over the four components.
+def _prescribed_motor(
+    _theta_m: Any, _theta_m_dot: Any, theta_t: Any, theta_t_dot: Any, theta_m: Any, mass: Any, link: LinkParams,
+    xp: ModuleType,
+) -> Components:
+    """Time derivative of the tip with ``θm`` (rad) prescribed; the motor components are not integrated (0)."""
+    return 0.0, 0.0, theta_t_dot, tip_acceleration(theta_m, theta_t, theta_t_dot, mass, link, xp)
 
-    Written out component by component (no tuple comprehensions): this is the single env's
-    innermost loop. ``f`` returns the four derivatives; the equations are in the kernels.
+
+def _rk4(
+    f: Callable[..., Components], x: Components, h: float, u0: Any, u_half: Any, u1: Any, args: tuple[Any, ...]
+) -> Components:
+    """One classical Runge-Kutta step of ``x' = f(θm, θm', θt, θt', u, *args)`` over ``h`` (s).
+
+    ``u0``, ``u_half`` and ``u1`` are the input at the start, the middle and the end of the step
+    (the held torque three times, or the prescribed motor angle). Written out component by
+    component: this is the single env's innermost loop. The equations are in ``f``'s kernels.
     """
     x0, x1, x2, x3 = x
     half = 0.5 * h
-    a0, a1, a2, a3 = f(t, x0, x1, x2, x3)
-    b0, b1, b2, b3 = f(t + half, x0 + half * a0, x1 + half * a1, x2 + half * a2, x3 + half * a3)
-    c0, c1, c2, c3 = f(t + half, x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3)
-    d0, d1, d2, d3 = f(t + h, x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3)
+    a0, a1, a2, a3 = f(x0, x1, x2, x3, u0, *args)
+    b0, b1, b2, b3 = f(x0 + half * a0, x1 + half * a1, x2 + half * a2, x3 + half * a3, u_half, *args)
+    c0, c1, c2, c3 = f(x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3, u_half, *args)
+    d0, d1, d2, d3 = f(x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3, u1, *args)
     sixth = h / 6.0
     return (
         x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0),
@@ -109,12 +120,9 @@ def step_torque_components(
 ) -> Components:
     """Advance the state by ``dt`` (s) with the motor torque held (zero-order hold), RK4."""
     h = dt / substeps
-
-    def f(_t: float, y0: Any, y1: Any, y2: Any, y3: Any) -> Components:
-        return _free_motor(y0, y1, y2, y3, mass, torque, link, motor, xp)
-
+    args = (mass, link, motor, xp)
     for _ in range(substeps):
-        x = _rk4(f, 0.0, x, h)
+        x = _rk4(_free_motor, x, h, torque, torque, torque, args)
     return x
 
 
@@ -134,15 +142,46 @@ def step_prescribed_components(
     motor components of the returned state are set exactly to ``motor_path(t + dt)``.
     """
     h = dt / substeps
-
-    def f(s: float, _y0: Any, _y1: Any, y2: Any, y3: Any) -> Components:
-        theta_m, theta_m_dot, theta_m_ddot = motor_path(s)
-        return (theta_m_dot, theta_m_ddot, y3, tip_acceleration(theta_m, y2, y3, mass, link, xp))
-
+    args = (mass, link, xp)
     for k in range(substeps):
-        x = _rk4(f, t + k * h, x, h)
+        s = t + k * h
+        x = _rk4(_prescribed_motor, x, h, motor_path(s)[0], motor_path(s + 0.5 * h)[0], motor_path(s + h)[0], args)
     theta_m, theta_m_dot, _ = motor_path(t + dt)
     return (theta_m, theta_m_dot, x[2], x[3])
+
+
+def step_prescribed_stages(
+    x: Components,
+    mass: Any,
+    angles: Any,
+    rates: Any,
+    start: Any,
+    offset: Any,
+    dt: float,
+    link: LinkParams,
+    substeps: int = 1,
+    xp: ModuleType = np,
+) -> Components:
+    """:func:`step_prescribed_components` with the path tabulated at the stage times, ``θm = angles + offset``.
+
+    Parameters
+    ----------
+    angles, rates : sequence or 1-D ndarray
+        Motor angle (rad) and rate (rad/s) at the stage times; the sample's entries start at
+        ``start`` and are, for substep ``k``, ``s, s + h/2, s + h`` with ``s = t + k h``, then
+        ``t + dt`` (``3 substeps + 1`` entries, :func:`flexarm_env.episode.stage_table`).
+    start : int or ndarray of int
+        Index of the sample's first entry (one per arm for a batch).
+    offset : float or ndarray
+        Added to the tabulated angle (rad), e.g. the action's offset.
+    """
+    h = dt / substeps
+    args = (mass, link, xp)
+    for k in range(substeps):
+        j = start + 3 * k
+        x = _rk4(_prescribed_motor, x, h, angles[j] + offset, angles[j + 1] + offset, angles[j + 2] + offset, args)
+    end = start + 3 * substeps
+    return (angles[end] + offset, rates[end], x[2], x[3])
 
 
 def ideal_motor_torque(theta_m_dot: Any, theta_m_ddot: Any, gamma: Any, motor: MotorParams, xp: ModuleType = np) -> Any:
@@ -225,7 +264,7 @@ def derivatives(
         ``[θm', θm'', θt', θt'']``.
     """
     _, x = _split(state)
-    return np.stack(_free_motor(*x, np.asarray(mass, float), np.asarray(torque, float), link, motor, np), axis=-1)
+    return np.stack(_free_motor(*x, np.asarray(torque, float), np.asarray(mass, float), link, motor, np), axis=-1)
 
 
 def rk4_step(
@@ -394,6 +433,7 @@ __all__ = [
     "ideal_motor_torque",
     "step_torque_components",
     "step_prescribed_components",
+    "step_prescribed_stages",
     "servo_torque",
     "derivatives",
     "rk4_step",

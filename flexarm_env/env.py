@@ -13,7 +13,7 @@ from gymnasium import spaces
 
 from flexarm_env import dynamics
 from flexarm_env import sensors as sensor_model
-from flexarm_env.episode import apply_events, initial_conditions, plan_episode
+from flexarm_env.episode import apply_events, initial_conditions, plan_episode, stage_table
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
 
@@ -285,6 +285,9 @@ class FlexArmEnv(gym.Env):
         self._ref, self._ref_rate, self._ref_accel = plan.table.tolist()
         self._events = plan.events
         self._hits = plan.hits
+        if self.motor == "ideal":  # the reference at every RK4 stage, looked up instead of evaluated
+            stages = stage_table(scenario.reference, plan.n_steps, self.sensors.dt, self.substeps)
+            self._stage_angle, self._stage_rate = stages[0].tolist(), stages[1].tolist()
 
         self._mass = scenario.payload
         self._x, self._integral, gamma0 = initial_conditions(self._ref[0], self._mass, self.link, self.motor_params)
@@ -356,16 +359,9 @@ class FlexArmEnv(gym.Env):
                 self._x, self._mass, torque, dt, self.link, motor, self.substeps, math
             )
         else:
-            offset = a * self.offset_limit
-            reference = self.scenario.reference  # type: ignore[union-attr]
-
-            def path(s: float) -> tuple[float, float, float]:
-                q, dq, ddq = reference(s)
-                return float(q) + offset, float(dq), float(ddq)
-
-            self._x = dynamics.step_prescribed_components(
-                (self._x[0], self._x[1], self._x[2], self._x[3]), self._mass, path, i * dt, dt, self.link,
-                self.substeps, math,
+            self._x = dynamics.step_prescribed_stages(
+                self._x, self._mass, self._stage_angle, self._stage_rate, i * (3 * self.substeps + 1),
+                a * self.offset_limit, dt, self.link, self.substeps, math,
             )
             gamma = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
             torque = dynamics.ideal_motor_torque(self._x[1], self._ref_accel[i + 1], gamma, motor, math)

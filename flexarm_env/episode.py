@@ -52,6 +52,30 @@ def reference_table(reference: Trajectory, n_steps: int, dt: float) -> np.ndarra
     return table
 
 
+@lru_cache(maxsize=64)
+def stage_table(reference: Trajectory, n_steps: int, dt: float, substeps: int) -> np.ndarray:
+    """The reference at the RK4 stage times of every sample, shape ``(3, n_steps (3 substeps + 1))``.
+
+    Sample ``i`` starts at ``t = i dt``; with ``h = dt / substeps`` its entries are, for substep
+    ``k``, the stage times ``s = t + k h``, ``s + h/2`` and ``s + h``, then ``t + dt`` (computed with
+    the integrator's own float arithmetic, so the lookup equals evaluating the trajectory there).
+    Its first entry is ``i (3 substeps + 1)``. Rows: angle (rad), rate (rad/s), acceleration
+    (rad/s²). Read by :func:`flexarm_env.dynamics.step_prescribed_stages` (the ideal motor) instead
+    of evaluating the trajectory at every stage. Cached per trajectory; read-only.
+    """
+    h = dt / substeps
+    t = np.arange(n_steps)[:, None] * dt
+    columns = []
+    for k in range(substeps):
+        s = t + k * h
+        columns += [s, s + 0.5 * h, s + h]
+    columns.append(t + dt)
+    q, dq, ddq = reference(np.concatenate(columns, axis=1).reshape(-1))
+    table = np.stack([q, dq, ddq])
+    table.flags.writeable = False
+    return table
+
+
 @dataclass(frozen=True)
 class EpisodePlan:
     """A scenario on the sample grid.
@@ -149,6 +173,7 @@ __all__ = [
     "event_step",
     "episode_steps",
     "reference_table",
+    "stage_table",
     "EpisodePlan",
     "plan_episode",
     "initial_conditions",

@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 from flexarm_env import dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.env import FlexArmEnv, RewardParams, reward
-from flexarm_env.episode import apply_events, initial_conditions, plan_episode
+from flexarm_env.episode import apply_events, initial_conditions, plan_episode, stage_table
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
 
@@ -130,6 +130,10 @@ class FlexArmVectorEnv(VectorEnv):
         self._tables: dict[int, tuple[int, np.ndarray]] = {}
         self._ref = np.zeros((3, 0))
         self._base = np.zeros(n, dtype=np.int64)
+        # The ideal motor's reference at every RK4 stage (episode.stage_table), side by side likewise.
+        self._stage_tables: dict[int, tuple[int, np.ndarray]] = {}
+        self._stage = np.zeros((3, 0))
+        self._stage_base = np.zeros(n, dtype=np.int64)
         # Noise: per sub-env a block of draws, read at flat index row * NOISE_BLOCK + cursor.
         self._block = NOISE_BLOCK
         self._noise = np.zeros((n, self._block) if self.noise else (0, 0))
@@ -211,6 +215,9 @@ class FlexArmVectorEnv(VectorEnv):
             plan = plan_episode(scenario, self.sensors.dt)
             self.scenarios[i], self._plans[i] = scenario, plan
             self._base[i] = self._table_offset(plan.table)
+            if self.motor == "ideal":
+                stages = stage_table(scenario.reference, plan.n_steps, self.sensors.dt, self.substeps)
+                self._stage_base[i] = self._stage_offset(stages)
             self._n_steps[i] = plan.n_steps
             steps = np.array(plan.event_steps, dtype=np.int64)
             self._event_at[i] = steps
@@ -295,6 +302,13 @@ class FlexArmVectorEnv(VectorEnv):
             self._tables[key] = (self._ref.shape[1], table)
             self._ref = np.concatenate([self._ref, table], axis=1)
         return self._tables[key][0]
+
+    def _stage_offset(self, table: np.ndarray) -> int:
+        key = id(table)
+        if key not in self._stage_tables:
+            self._stage_tables[key] = (self._stage.shape[1], table)
+            self._stage = np.concatenate([self._stage, table], axis=1)
+        return self._stage_tables[key][0]
 
     # ------------------------------------------------------------------ step
     def step(
@@ -409,9 +423,9 @@ class FlexArmVectorEnv(VectorEnv):
             )
             new_x = dynamics.step_torque_components(x, self._mass, torque, dt, link, motor, self.substeps, np)
         else:
-            offset = a * self.offset_limit
-            new_x = dynamics.step_prescribed_components(
-                x, self._mass, self._prescribed_path(offset), self._step * dt, dt, link, self.substeps, np
+            start = self._stage_base + self._step * (3 * self.substeps + 1)
+            new_x = dynamics.step_prescribed_stages(
+                x, self._mass, self._stage[0], self._stage[1], start, a * self.offset_limit, dt, link, self.substeps, np
             )
             gamma = dynamics.coupling_torque(new_x[0], new_x[2], link)
             torque = dynamics.ideal_motor_torque(new_x[1], self._ref[2, index + 1], gamma, motor, np)
@@ -431,22 +445,6 @@ class FlexArmVectorEnv(VectorEnv):
             self._rate = np.where(live, rate, self._rate)
             self._torque_read = np.where(live, torque_read, self._torque_read)
             self._step = self._step + live
-
-    def _prescribed_path(self, offset: np.ndarray) -> Any:
-        """``θm(s)`` of the ideal motor for every sub-env at its own times ``s`` (s): reference plus offset."""
-        scenarios = self.scenarios
-        groups: dict[Any, list[int]] = {}
-        for i, scenario in enumerate(scenarios):
-            groups.setdefault(scenario.reference, []).append(i)  # type: ignore[union-attr]
-
-        def path(s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            s = np.broadcast_to(s, offset.shape)
-            q, dq, ddq = np.empty_like(offset), np.empty_like(offset), np.empty_like(offset)
-            for reference, members in groups.items():
-                q[members], dq[members], ddq[members] = reference(s[members])
-            return q + offset, dq, ddq
-
-        return path
 
     # ------------------------------------------------------------------ outputs
     def _observations(self, check: bool = True) -> np.ndarray:

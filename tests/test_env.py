@@ -132,7 +132,9 @@ def test_payload_swap_in_env_conserves_momentum_and_flags_the_step():
         x_manual = d.rk4_step_prescribed(x_manual, 2.93 if k >= 500 else 1.15, path, k * 1e-3, 1e-3, link)
         obs, _, _, _, info = env.step(np.zeros(1, np.float32))
         flags.append(info["payload_changed"])
-        np.testing.assert_allclose(env.state, x_manual, rtol=1e-12, atol=1e-14)
+        # atol 1e-13: the env reads the reference from its stage table (numpy's vectorised pow), the
+        # manual path evaluates it per call; the rate differs by ~1e-14 rad/s (episode.stage_table).
+        np.testing.assert_allclose(env.state, x_manual, rtol=1e-12, atol=1e-13)
         assert obs[5] == (1.0 if k >= 500 else 0.0)
     assert flags.index(True) == 500 and sum(flags) == 1
     assert info["payload"] == 2.93
