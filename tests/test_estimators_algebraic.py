@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from _estimator_cases import exact, exact_dt, noisy
+from _estimator_cases import exact, exact_dt, noisy, swap_cycle_scenario
 
 import estimators
 from estimators import ChangeDetector
@@ -108,6 +108,19 @@ def test_offline_path_equals_online_path(kwargs):
         eb = est_b.update(tk, rec.theta_m[-1], rec.torque[-1])
         assert ea.valid == eb.valid and ea.reset == eb.reset
         assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+
+
+def test_offline_path_equals_online_path_through_detector_resets_on_clean_input():
+    # All samples finite (the offline path's fast path), 60 s with a payload change every 5 s:
+    # several detector alarms, each cutting a run of the offline path short.
+    rec = record(swap_cycle_scenario(), seed=0)
+    a = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
+    b = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque, vectorized=False)
+    assert a.reset.sum() >= 5
+    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
+    for name in ("valid", "rejected", "reset"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
 def test_events_periodic_and_explicit_resets():
