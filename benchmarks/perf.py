@@ -134,7 +134,8 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
         return [], f"estimators not importable ({err}); estimator section skipped"
     from flexarm_env import record
 
-    rec = record("exp1", payload="m2", seed=0)
+    # A 60 s rig-like recording (issue 3 measures the offline speed-up on 60 s): exp2, 15 periods.
+    rec = record("exp2", payload="m2", seed=0, scenario_kwargs={"periods": 15})
     t, theta_m, torque = rec.t, rec.theta_m, rec.torque
     samples = list(zip(t.tolist(), theta_m.tolist(), torque.tolist()))
     rows: list[dict[str, Any]] = []
@@ -150,15 +151,17 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
                     update(a, b, c)
                 done += min(n - done, len(samples))
 
-        rate = best_rate(online, seconds, repeats)
-        rows.append(_row("estimator", name, "", "us_per_update", 1e6 / rate, "us"))
+        online_rate = best_rate(online, seconds, repeats)
+        rows.append(_row("estimator", name, "", "us_per_update", 1e6 / online_rate, "us"))
         if getattr(est, "batch", None) is not None:
             def offline(n: int, est: Any = est) -> None:
                 for _ in range(n):
                     estimators.run(est, t, theta_m, torque)
 
             rate = best_rate(offline, seconds, repeats) * len(t)
-            rows.append(_row("estimator_offline", name, "", "samples_per_s", rate, "1/s"))
+            rows.append(
+                _row("estimator_offline", name, "", "samples_per_s", rate, "1/s", "online update", rate / online_rate)
+            )
     return rows, None
 
 

@@ -22,7 +22,9 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
     }
     assert len(result["rows"]) == len(rows)
     assert all(float(r["value"]) > 0 for r in rows)
-    assert set(result["ratios"]) == {"FlexArm-v0 vs Pendulum-v1", "FlexArm-v0 vs CartPole-v1 (N=2)"}
+    assert set(result["ratios"]) == {
+        "FlexArm-v0 vs Pendulum-v1", "FlexArm-v0 vs CartPole-v1 (N=2)", "algebraic vs online update",
+    }
     config = json.loads((out / "config.json").read_text())
     assert config["arguments"]["sizes"] == [2] and "versions" in config
 
