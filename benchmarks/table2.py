@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.argtypes import positive_int
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
 from benchmarks.parallel import run_ordered
@@ -65,21 +66,11 @@ def _noise(text: str) -> float:
     return value
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated (default: all three)")
     parser.add_argument("--experiments", default=",".join(EXPERIMENTS), help="subset of exp1,exp2,exp3")
     parser.add_argument("--payloads", default=",".join(PAYLOADS), help="subset of m1,m2,m3 (Table 1)")
-    parser.add_argument("--seeds", type=_positive_int, default=20, help="seeds per case (default 20)")
+    parser.add_argument("--seeds", type=positive_int, default=20, help="seeds per case (default 20)")
     parser.add_argument(
         "--noise", type=_noise, default=1.0,
         help="scale of the default strain-gauge noise and bias (default 1; 0 or 'off' for none; "
@@ -90,7 +81,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
     )
     parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
-    parser.add_argument("--jobs", type=_positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    parser.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
     parser.add_argument("--out", type=Path, default=Path("runs/table2"), help="output folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 

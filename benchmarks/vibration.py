@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.argtypes import positive_int
 from benchmarks.parallel import run_ordered
 
 METRICS: dict[str, str] = {
@@ -310,16 +311,6 @@ def plot_traces(label: str, traces: dict[str, Trace], out: Path) -> Path:
 
 
 # ---------------------------------------------------------------------------- command
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return value
-
-
 def _band(text: str) -> float:
     try:
         value = float(text)
@@ -336,10 +327,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated controller specs of controllers.make (default: every one of controllers.available())",
     )
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="subset of pick_and_place,exp1")
-    parser.add_argument("--seeds", type=_positive_int, default=10, help="seeds per scenario (default 10)")
-    parser.add_argument("--cycles", type=_positive_int, default=2, help="pick-and-place cycles (default 2)")
+    parser.add_argument("--seeds", type=positive_int, default=10, help="seeds per scenario (default 10)")
+    parser.add_argument("--cycles", type=positive_int, default=2, help="pick-and-place cycles (default 2)")
     parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="settling band on the tip error (mrad)")
-    parser.add_argument("--jobs", type=_positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    parser.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
     parser.add_argument("--out", type=Path, default=Path("runs/vibration"), help="output folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
