@@ -17,18 +17,7 @@ _REGISTRY: dict[str, tuple[str, str]] = {
 
 def available() -> list[str]:
     """Names accepted by :func:`make`, in registration order."""
-    return [name for name in _REGISTRY if _importable(name)]
-
-
-def _importable(name: str) -> bool:
-    module, _ = _REGISTRY[name]
-    try:
-        importlib.import_module(module)
-    except ModuleNotFoundError as err:
-        if err.name == module:
-            return False
-        raise
-    return True
+    return list(_REGISTRY)
 
 
 def classes() -> dict[str, type[Estimator]]:
