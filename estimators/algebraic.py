@@ -25,10 +25,11 @@ rule between consecutive samples (``z_k = z_{k−1} + h/2 (f_{k−1} + f_k)``, v
 allowed), so the running sums cost O(1) per sample and the estimate is second-order accurate
 in the sample period (tested: the error falls about 4× when ``dt`` halves). Time is measured
 from the last reset, so the filters grow like ``τ⁴`` and the sums like ``τ⁹`` of the window only.
-Before solving, the sums are divided by ``W = ∫ (τ⁴/12)² dτ = τ⁹/1296``, the same integral for a
-unit signal: the normalised normal equations are O(1) physical quantities ((N·m/kg)², (rad/s)²),
-so the conditioning does not degrade as the window grows and nothing overflows for any
-realistic window (``τ⁹`` overflows float64 only past 10³⁴ s).
+The solution of eq. (13) does not depend on the scale of the sums, so they are used as they are;
+only the excitation tests below compare them with ``W = ∫ (τ⁴/12)² dτ = τ⁹/1296``, the same
+integral for a unit signal (as ``Σaa >= min² W``, without dividing). The conditioning does not
+degrade as the window grows, and nothing overflows for any realistic window (the products of
+two sums, ``∝ τ¹⁸``, overflow float64 only past about 10¹⁶ s).
 
 Identifiability and fallbacks
 -----------------------------
@@ -48,7 +49,8 @@ of window, and when the blind :class:`~estimators.detectors.ChangeDetector` alar
 residual of eq. (10), ``r = (q − m̂ a − ν̂ η) / (τ⁴/12)`` (N·m: the window's weighted mean of the
 eq. (5) torque residual), computed with the previous sample's estimate and divided by its expected
 noise level ``s(τ) = residual_floor + 12 m̂ l² σθ / τ²`` (the second term is the encoder noise
-``σθ`` that reaches ``β`` through its ``τ² θ`` term unfiltered). The sample at which a periodic or
+``σθ`` that reaches ``β`` through its ``τ² θ`` term unfiltered). The test ``|r| / s(τ) > threshold``
+is evaluated multiplied out by ``τ⁴/12``, without divisions, in both paths. The sample at which a periodic or
 detector reset happens is the first sample of the new window. When the detector alarms, the
 estimates since its test first exceeded the threshold are suspect: the held value reverts to the
 last valid estimate before that run (NaN if there is none).
@@ -57,6 +59,7 @@ last valid estimate before that run (NaN if there is none).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,7 +118,30 @@ class _Work:
         self.z2 = np.empty((2, size, 2))  # (z1, z5), (z3, z7)
         self.p = np.zeros((3, size, 2))  # integrands of the sums (saa, sae), (see, saq), (seq, unused 0)
         self.s = np.empty((3, size, 2))  # the sums
-        self.sol = np.empty((10, size))  # scratch of the solve and the detector
+        self.sol = np.empty((4, size))  # scratch of the solve and the detector
+        self.use = np.empty(size, dtype=bool)  # scratch: two-parameter fit used, exceedances
+
+    def carry(self, k: int) -> None:
+        """Make the running states of sample ``k`` those of sample 0 (the next run continues the window)."""
+        for states in (self.b, self.z2, self.s):
+            states[:, 0] = states[:, k]
+
+
+_buffers = threading.local()  # one _Work of _RUN_MAX samples per thread, reused from call to call
+
+
+def _shared_work(n: int) -> _Work:
+    """Buffers for runs of up to ``n`` samples: the thread's own, allocated once.
+
+    A fresh set per :meth:`AlgebraicEstimator.batch` call would take a page fault per 4 kB of
+    its 5 MB on first touch, about a tenth of the whole run on a 60 s recording.
+    """
+    if n > _RUN_MAX:
+        return _Work(n)
+    work = getattr(_buffers, "work", None)
+    if work is None:
+        work = _buffers.work = _Work(_RUN_MAX)
+    return work
 
 
 def _window_arrays(
@@ -124,7 +150,7 @@ def _window_arrays(
     gamma: FloatArray,
     l2: float,
     gl: float,
-    init: dict[str, float] | None = None,
+    carry: bool = False,
     cos_theta: FloatArray | None = None,
     work: _Work | None = None,
 ) -> dict[str, FloatArray]:
@@ -132,14 +158,17 @@ def _window_arrays(
 
     ``tau`` is the time since the window's origin (s), ``theta`` the eq. (4) tip angle (rad),
     ``gamma`` the torque (N·m), ``cos_theta`` optionally ``cos θ`` already computed. Without
-    ``init`` sample 0 is the window's first (all states zero); with ``init`` (the states after
-    sample 0, as :meth:`AlgebraicEstimator._advance` keeps them) the run continues a window.
-    Trapezoidal rule, with the same floating-point operations as the online step (``np.cumsum``
-    accumulates sequentially along a row, and every product and sum is taken in the same order).
-    The arrays returned are views into ``work`` when it is given (overwritten by the next call).
+    ``carry`` sample 0 is the window's first (all states zero); with ``carry`` the run continues
+    a window: sample 0 is the previous run's last sample, whose running states ``work`` already
+    holds at index 0 (:meth:`_Work.carry`). Trapezoidal rule, with the same floating-point
+    operations as the online step (``np.cumsum`` accumulates sequentially along a row, and every
+    product and sum is taken in the same order). The arrays returned are views into ``work``
+    when it is given (overwritten by the next call).
     """
     n = tau.size
     w = work if work is not None and work.size >= n else _Work(n)
+    if carry and w is not work:
+        raise ValueError("carry needs the work buffers of the previous run")
     hh = w.hh[:n]
     hh[0] = 0.0
     np.subtract(tau[1:], tau[:-1], out=hh[1:, 0])
@@ -147,9 +176,10 @@ def _window_arrays(
     hh[1:, 1] = hh[1:, 0]
     hh1 = hh[1:]
 
-    def trap(g: FloatArray, out: FloatArray, names: tuple[str, ...]) -> FloatArray:
+    def trap(g: FloatArray, out: FloatArray) -> FloatArray:
         # pairs of cumulative trapezoidal integrals: out_k = out_{k-1} + (h_k / 2) (g_{k-1} + g_k)
-        out[:, 0, :] = 0.0 if init is None else np.reshape([init.get(k, 0.0) for k in names], (-1, 2))
+        if not carry:
+            out[:, 0, :] = 0.0
         o1 = out[:, 1:]
         np.add(g[:, :-1], g[:, 1:], out=o1)
         np.multiply(o1, hh1, out=o1)
@@ -169,13 +199,13 @@ def _window_arrays(
         cos_theta = np.cos(theta, out=tmp)
     np.multiply(tau2, cos_theta, out=g1[1, :, 1])  # z6' = τ² cos θ
     b = w.b[:, :n]
-    trap(g1, b[:2], ("z4", "z8", "z2", "z6"))
+    trap(g1, b[:2])
     np.multiply(4.0, tau, out=tmp)
     np.multiply(tmp, theta, out=tmp)
     np.subtract(b[0, :, 0], tmp, out=b[2, :, 0])  # z3' = z4 − 4 τ θ
     np.add(b[0, :, 1], tt, out=b[2, :, 1])  # z7' = z8 + τ² θ
     # z1' = z2 and z5' = z6 are b[1] itself
-    z2 = trap(b[1:], w.z2[:, :n], ("z1", "z5", "z3", "z7"))
+    z2 = trap(b[1:], w.z2[:, :n])
     beta = np.add(z2[1, :, 0], tt, out=tmp)  # β = z3 + τ² θ
     a = np.multiply(z2[0, :, 1], gl, out=w.a[:n])
     np.multiply(beta, l2, out=beta)
@@ -187,7 +217,7 @@ def _window_arrays(
     np.multiply(e, e, out=p[1, :, 0])
     np.multiply(a, q, out=p[1, :, 1])
     np.multiply(e, q, out=p[2, :, 0])
-    s = trap(p, w.s[:, :n], ("saa", "sae", "see", "saq", "seq", ""))
+    s = trap(p, w.s[:, :n])
     return {
         "tau": tau, "g1": g1[1, :, 0], "g4": g1[0, :, 0], "g6": g1[1, :, 1], "g8": g1[0, :, 1],
         "g3": b[2, :, 0], "g7": b[2, :, 1],
@@ -267,6 +297,12 @@ class AlgebraicEstimator(Estimator):
         self._l2 = self.link.length**2
         self._gl = self.link.gravity * self.link.length
         self._c = self.link.stiffness
+        # the excitation tests on the unnormalised sums: Σaa >= c_mass τ⁹, det >= c_damp τ⁹ Σaa
+        self._c_mass = self.min_mass_excitation**2 / 1296.0
+        self._c_damp = self.min_damping_excitation**2 / 1296.0
+        if detector is not None:  # the detector test |q − m̂ a − ν̂ η| > τ² (c_floor τ² + c_angle m̂)
+            self._c_floor = detector.threshold * self.residual_floor / 12.0
+            self._c_angle = detector.threshold * self._l2 * self.angle_noise_std
         self._restart()
 
     # ------------------------------------------------------------------ state
@@ -334,25 +370,25 @@ class AlgebraicEstimator(Estimator):
         )
 
     def _solve(self, tau: float, saa: float, sae: float, see: float, saq: float, seq: float) -> _Fit:
-        """Eq. (13) on the normalised sums, with the fallbacks of the module docstring (scalar path).
+        """Eq. (13) on the running sums, with the fallbacks of the module docstring (scalar path).
 
         The same operations as :meth:`_solve_arrays`, on Python floats (faster for one sample).
         """
         prior = self.damping_prior
         if not (tau > 0.0 and tau >= self.min_window and saa > 0.0):
             return _Fit(math.nan, prior, False)
-        t4 = (tau * tau) * (tau * tau)
-        w = t4 * t4 * tau / 1296.0  # ∫ (τ⁴/12)² dτ
-        A, B, E, Aq, Eq = saa / w, sae / w, see / w, saq / w, seq / w
-        det = A * E - B * B
-        m1 = (Aq - prior * B) / A
+        tau2 = tau * tau
+        w9 = tau2 * tau2
+        w9 = w9 * w9 * tau  # τ⁹ = 1296 W
+        det = saa * see - sae * sae
+        m1 = (saq - prior * sae) / saa
         use2 = False
-        if self.fit_damping and det > 0.0 and math.sqrt(det / A) >= self.min_damping_excitation:
-            m2 = (E * Aq - B * Eq) / det
-            n2 = (A * Eq - B * Aq) / det
-            use2 = m2 > 0 and n2 >= 0 and math.isfinite(m2) and math.isfinite(n2)
+        if self.fit_damping and det > 0.0 and det >= self._c_damp * w9 * saa:
+            m2 = (see * saq - sae * seq) / det
+            n2 = (saa * seq - sae * saq) / det
+            use2 = m2 > 0 and n2 >= 0 and m2 < math.inf and n2 < math.inf
         mass, damping = (m2, n2) if use2 else (m1, prior)
-        valid = math.sqrt(A) >= self.min_mass_excitation and mass > 0 and math.isfinite(mass)
+        valid = saa >= self._c_mass * w9 and mass > 0 and mass < math.inf
         return _Fit(mass, damping if valid else prior, valid)
 
     def _solve_arrays(
@@ -364,51 +400,81 @@ class AlgebraicEstimator(Estimator):
         saq: FloatArray,
         seq: FloatArray,
         work: _Work | None = None,
+        tau2: FloatArray | None = None,
+        out: tuple[FloatArray, FloatArray, BoolArray] | None = None,
     ) -> tuple[FloatArray, FloatArray, BoolArray]:
-        """Eq. (13) with the fallbacks over arrays: the operations of :meth:`_solve`, in place.
+        """Eq. (13) with the fallbacks over a run of one window: the operations of :meth:`_solve`.
 
-        Returns mass (kg; NaN before ``min_window``), damping (N·m·s/rad) and valid; the float
-        arrays are views into ``work`` when it is given.
+        ``tau`` is non-decreasing (one window), so the samples before ``min_window`` are a prefix.
+        Returns mass (kg; NaN before ``min_window``), damping (N·m·s/rad) and valid, written into
+        ``out`` when it is given; ``tau2`` optionally ``τ²`` already computed. Call it with
+        floating-point warnings silenced (the fits of unidentified samples may divide by zero).
         """
         n = tau.size
         w = work if work is not None and work.size >= n else _Work(n)
-        wt, A, B, E, Aq, Eq, det, m1, m2, n2 = w.sol[:, :n]
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            np.multiply(tau, tau, out=wt)
-            np.multiply(wt, wt, out=wt)  # τ⁴
-            np.multiply(wt, wt, out=wt)
-            np.multiply(wt, tau, out=wt)
-            np.divide(wt, 1296.0, out=wt)  # ∫ (τ⁴/12)² dτ
-            for src, dst in ((saa, A), (sae, B), (see, E), (saq, Aq), (seq, Eq)):
-                np.divide(src, wt, out=dst)
+        mass, damping, valid = (np.empty(n), np.empty(n), np.empty(n, dtype=bool)) if out is None else out
+        prior = self.damping_prior
+        # no fit before min_window (τ > 0) nor while Σaa is 0: both prefixes, as τ and Σaa never decrease
+        if self.min_window > 0.0:
+            k0 = int(np.searchsorted(tau, self.min_window, side="left"))
+        else:
+            k0 = int(np.searchsorted(tau, 0.0, side="right"))
+        k0 = max(k0, int(np.searchsorted(saa, 0.0, side="right")))
+        mass[:k0], damping[:k0], valid[:k0] = math.nan, prior, False
+        if k0 == n:
+            return mass, damping, valid
+        k = slice(k0, n)
+        A, B, E, Aq, Eq, M, D, V = saa[k], sae[k], see[k], saq[k], seq[k], mass[k], damping[k], valid[k]
+        w9, det, tmp, _ = w.sol[:, : n - k0]
+        t2 = np.multiply(tau[k], tau[k], out=tmp) if tau2 is None else tau2[k]
+        np.multiply(t2, t2, out=w9)
+        np.multiply(w9, w9, out=w9)
+        np.multiply(w9, tau[k], out=w9)  # τ⁹ = 1296 W
+        np.multiply(self._c_mass, w9, out=tmp)
+        np.greater_equal(A, tmp, out=V)  # mass excitation
+        single = None  # samples fitted with m alone (None: all)
+        if self.fit_damping:
+            use2 = w.use[: n - k0]
             np.multiply(A, E, out=det)
-            np.multiply(B, B, out=wt)
-            np.subtract(det, wt, out=det)  # A E − B²
-            np.multiply(self.damping_prior, B, out=m1)
+            np.multiply(B, B, out=tmp)
+            np.subtract(det, tmp, out=det)  # Σaa Σee − Σae²
+            np.multiply(self._c_damp, w9, out=tmp)
+            np.multiply(tmp, A, out=tmp)
+            np.greater_equal(det, tmp, out=use2)  # damping excitation
+            use2 &= det > 0.0
+            np.multiply(E, Aq, out=M)
+            np.multiply(B, Eq, out=tmp)
+            np.subtract(M, tmp, out=M)
+            np.divide(M, det, out=M)
+            np.multiply(A, Eq, out=D)
+            np.multiply(B, Aq, out=tmp)
+            np.subtract(D, tmp, out=D)
+            np.divide(D, det, out=D)
+            use2 &= M > 0.0
+            use2 &= D >= 0.0
+            use2 &= M < math.inf
+            use2 &= D < math.inf
+            np.logical_not(use2, out=use2)
+            single = np.flatnonzero(use2)
+            if single.size > (n - k0) // 4:  # many: over the whole run rather than gathered
+                use1, single = use2, None
+        if single is None:
+            m1 = tmp if self.fit_damping else M
+            np.multiply(prior, B, out=m1)
             np.subtract(Aq, m1, out=m1)
             np.divide(m1, A, out=m1)  # m alone, ν at its prior
-            np.multiply(E, Aq, out=m2)
-            np.multiply(B, Eq, out=wt)
-            np.subtract(m2, wt, out=m2)
-            np.divide(m2, det, out=m2)
-            np.multiply(A, Eq, out=n2)
-            np.multiply(B, Aq, out=wt)
-            np.subtract(n2, wt, out=n2)
-            np.divide(n2, det, out=n2)
-            ok = (tau >= self.min_window) & (tau > 0.0) & (saa > 0.0)
-            mass_ok = np.sqrt(A, out=wt) >= self.min_mass_excitation
             if self.fit_damping:
-                np.divide(det, A, out=wt)
-                use2 = (det > 0.0) & (np.sqrt(wt, out=wt) >= self.min_damping_excitation)
-                use2 &= (m2 > 0) & (n2 >= 0) & np.isfinite(m2) & np.isfinite(n2)
+                np.copyto(M, m1, where=use1)
+                np.copyto(D, prior, where=use1)
             else:
-                use2 = np.zeros(n, dtype=bool)
-            np.copyto(m1, m2, where=use2)
-            mass = m1
-            valid = ok & mass_ok & (mass > 0) & np.isfinite(mass)
-            np.copyto(mass, np.nan, where=~ok)
-            damping = n2
-            np.copyto(damping, self.damping_prior, where=~(use2 & valid))
+                D[...] = prior
+            V &= M > 0.0
+            V &= M < math.inf
+        elif single.size:  # the two-parameter fits are positive and finite already
+            m1 = (Aq[single] - prior * B[single]) / A[single]
+            M[single], D[single] = m1, prior
+            V[single] &= (m1 > 0.0) & (m1 < math.inf)
+        D[np.flatnonzero(~V)] = prior
         return mass, damping, valid
 
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool]:
@@ -427,12 +493,12 @@ class AlgebraicEstimator(Estimator):
             det = self.detector
             tau = s["tau"]
             active = self._fresh and tau >= det.min_window and tau > 0.0
-            stat = 0.0
-            if active:
-                resid = (s["q"] - self._m_prev * s["a"] - self._nu_prev * s["e"]) / (tau**4 / 12.0)
-                scale = self.residual_floor + 12.0 * self._m_prev * self._l2 * self.angle_noise_std / (tau * tau)
-                stat = resid / scale
-            self._count, alarm = det.step(self._count, stat, active)
+            over = False
+            if active:  # |r| > threshold · s(τ), multiplied out by τ⁴/12 (see _exceedances)
+                resid = abs(s["q"] - self._m_prev * s["a"] - self._nu_prev * s["e"])
+                tau2 = tau * tau
+                over = resid > tau2 * (self._c_floor * tau2 + self._c_angle * self._m_prev)
+            self._count, alarm = det.step_exceedance(self._count, over)
             if alarm:  # this sample becomes the first of a new window
                 self._reset_window(t)
                 self._advance(0.0, theta, torque)
@@ -490,15 +556,14 @@ class AlgebraicEstimator(Estimator):
                 before = np.concatenate(([0], ev_cum[idx[:-1]]))
                 ev = (ev_cum[idx] - before) > 0
             T, G, TM = t[idx], torque[idx], theta_m[idx]
-        TH = np.subtract(TM, G / self._c)  # eq. (4)
+        TH = np.divide(G, self._c)
+        np.subtract(TM, TH, out=TH)  # eq. (4)
         COS = np.cos(TH)
-        if T.size > 1:
-            bad = np.flatnonzero(T[1:] <= T[:-1])
-            if bad.size:
-                k = int(bad[0])
-                raise ValueError(f"t must increase strictly: got t={T[k + 1]!r} after t={T[k]!r}")
+        if T.size > 1 and not (T[1:] > T[:-1]).all():
+            k = int(np.flatnonzero(T[1:] <= T[:-1])[0])
+            raise ValueError(f"t must increase strictly: got t={T[k + 1]!r} after t={T[k]!r}")
         n = T.size
-        mass = np.empty(n)
+        mass = np.empty(n)  # the solve writes each run's fits straight into the outputs
         damping = np.empty(n)
         valid = np.empty(n, dtype=bool)
         reset = np.zeros(n, dtype=bool)
@@ -507,66 +572,68 @@ class AlgebraicEstimator(Estimator):
         det = self.detector
         period = self.reset_period
         ev_idx = np.flatnonzero(ev)
-        work = _Work(min(_RUN_MAX, n + 1))
+        work = _shared_work(min(_RUN_MAX, n + 1))
         run = _RUN_MIN
-        init: dict[str, float] | None = None  # states after the previous sample when continuing a window
+        carry = False  # the next run continues the current window (from the previous run's last sample)
+        size = 0
+        count = 0  # detector count after the previous run's last sample
         origin = 0  # first sample of the current window
         i = 0  # next sample to output
-        while i < n:
-            lo = i if init is None else i - 1  # a continued run starts with the previous sample
-            e = min(n, lo + run)
-            k_ev = int(np.searchsorted(ev_idx, lo, side="right"))
-            if k_ev < ev_idx.size:  # the next event is the run's last sample
-                e = min(e, int(ev_idx[k_ev]) + 1)
-            if period is not None:  # the period reset falls inside the run (exact test below)
-                e = min(e, int(np.searchsorted(T, T[origin] + period)) + 2)
-            size = e - lo
-            tau = np.subtract(T[lo:e], T[origin], out=work.tau[:size])
-            arr = _window_arrays(tau, TH[lo:e], G[lo:e], self._l2, self._gl, init, COS[lo:e], work)
-            m, nu, v = self._solve_arrays(tau, arr["saa"], arr["sae"], arr["see"], arr["saq"], arr["seq"], work)
-            stop, alarm = size, False  # local index of the first sample of the next window
-            later = np.flatnonzero(ev[lo + 1 : e])
-            if later.size:
-                stop = int(later[0]) + 1
-            if period is not None:
-                per = np.flatnonzero(tau[1:] >= period)
-                if per.size:
-                    stop = min(stop, int(per[0]) + 1)
-            first = 0 if init is None else 1
-            count = 0  # detector count after the run's last sample
-            over = None
-            if det is not None and size > 1:
-                over = self._exceedances(arr, m, nu, v, work)  # samples 1 .. size-1
-                start = 0 if init is None else int(init["count"])
-                if over.any():
-                    c = det.count_runs(over, start)
-                    hits = np.flatnonzero(c >= det.confirm)
-                    if hits.size and int(hits[0]) + 1 < stop:
-                        stop, alarm = int(hits[0]) + 1, True
-                    count = int(c[-1])
-                good = v[first:stop].copy()  # valid with a zero count
-                if stop > 1:
-                    good[1 - first :] &= ~over[: stop - 1]
-                hit = np.flatnonzero(good)
-                if hit.size:
-                    cand = lo + first + int(hit[-1])
-            elif det is not None and v[0]:  # a one-sample run: count 0
-                cand = lo
-            sl = slice(lo + first, lo + stop)
-            mass[sl], damping[sl], valid[sl] = m[first:stop], nu[first:stop], v[first:stop]
-            if stop < size:  # sample lo + stop starts a new window
-                run = _RUN_MIN
-                i = origin = lo + stop
-                reset[i] = True
-                if alarm:
-                    alarms.append((i, cand))
-                init = None
-            else:
-                k = size - 1
-                init = {name: float(arr[name][k]) for name in (*_STATE, "a", "e", "q")}
-                init.update(m=float(m[k]), nu=float(nu[k]), v=float(v[k]), count=float(count))
-                run = min(2 * run, _RUN_MAX)
-                i = e
+        arr: dict[str, FloatArray] = {}
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            while i < n:
+                lo = i - 1 if carry else i  # a continued run starts with the previous sample
+                if carry:
+                    work.carry(size - 1)
+                e = min(n, lo + run)
+                k_ev = int(np.searchsorted(ev_idx, lo, side="right"))
+                next_ev = int(ev_idx[k_ev]) if k_ev < ev_idx.size else n
+                e = min(e, next_ev + 1)  # the next event is the run's last sample
+                if period is not None:  # the period reset falls inside the run (exact test below)
+                    e = min(e, int(np.searchsorted(T, T[origin] + period)) + 2)
+                size = e - lo
+                tau = np.subtract(T[lo:e], T[origin], out=work.tau[:size])
+                arr = _window_arrays(tau, TH[lo:e], G[lo:e], self._l2, self._gl, carry, COS[lo:e], work)
+                m, nu, v = self._solve_arrays(tau, arr["saa"], arr["sae"], arr["see"], arr["saq"], arr["seq"], work,
+                                              arr["tau2"], (mass[lo:e], damping[lo:e], valid[lo:e]))
+                stop, alarm = size, False  # local index of the first sample of the next window
+                if next_ev < e:
+                    stop = next_ev - lo
+                if period is not None:
+                    stop = min(stop, int(np.searchsorted(tau[1:], period, side="left")) + 1)
+                first = 1 if carry else 0
+                if det is not None and size > 1:
+                    over = self._exceedances(arr, m, nu, v, work)  # samples 1 .. size-1
+                    if over.any():
+                        c = det.count_runs(over, count)
+                        hits = np.flatnonzero(c >= det.confirm)
+                        if hits.size and int(hits[0]) + 1 < stop:
+                            stop, alarm = int(hits[0]) + 1, True
+                        count = int(c[-1])
+                        good = v[first:stop].copy()  # valid with a zero count
+                        if stop > 1:
+                            good[1 - first :] &= ~over[: stop - 1]
+                    else:
+                        count = 0
+                        good = v[first:stop]
+                    hit = np.flatnonzero(good)
+                    if hit.size:
+                        cand = lo + first + int(hit[-1])
+                elif det is not None and v[0]:  # a one-sample run: count 0
+                    cand = lo
+                if stop < size:  # sample lo + stop starts a new window
+                    run = _RUN_MIN
+                    i = origin = lo + stop
+                    reset[i] = True
+                    if alarm:
+                        alarms.append((i, cand))
+                    carry, count = False, 0
+                else:
+                    run = min(2 * run, _RUN_MAX)
+                    i = e
+                    carry = True
+        if n:  # the fit of the last sample, before the invalid outputs take the held values
+            last_fit = (float(mass[-1]), float(damping[-1]), bool(valid[-1]))
         if n:
             reset |= ev
             reset[0] = bool(ev[0])
@@ -586,11 +653,11 @@ class AlgebraicEstimator(Estimator):
             out_mass = np.where(rej, np.where(prev >= 0, out_mass[back], np.nan), out_mass)
             out_damp = np.where(rej, np.where(prev >= 0, out_damp[back], np.nan), out_damp)
         # leave the online state where the loop would have left it
-        if init is not None:
+        if n:
             self._origin = float(T[origin])
-            self._m_prev, self._nu_prev = init.pop("m"), init.pop("nu")
-            self._fresh, self._count = bool(init.pop("v")), int(init.pop("count"))
-            self._s = init
+            self._m_prev, self._nu_prev, self._fresh = last_fit
+            self._count = count
+            self._s = {name: float(arr[name][size - 1]) for name in (*_STATE, "a", "e", "q")}
             if cand >= 0:
                 self._cand_m, self._cand_nu = float(mass[cand]), float(damping[cand])
             self._t_prev = float(T[-1])
@@ -638,31 +705,35 @@ class AlgebraicEstimator(Estimator):
                      work: _Work) -> BoolArray:
         """Samples 1.. of a run whose detector test exceeds its threshold (the test of :meth:`_step`).
 
-        The residual of each sample uses the previous sample's estimate; the scratch rows of
-        ``work.sol`` not holding ``m`` and ``nu`` are used.
+        The residual of each sample uses the previous sample's estimate. The test
+        ``|r| / s(τ) > threshold`` is taken multiplied out by ``τ⁴/12`` (no division):
+        ``|q − m̂ a − ν̂ η| > τ² (c_floor τ² + c_angle m̂)``. The test is inactive before the
+        detector's ``min_window`` (a prefix of the run) and after an invalid estimate.
         """
         det = self.detector
         assert det is not None
-        tau, tau2 = arr["tau"][1:], arr["tau2"][1:]
-        n = tau.size
-        r, s = work.sol[0, :n], work.sol[1, :n]
-        m_prev, nu_prev = m[:-1], nu[:-1]
-        with np.errstate(all="ignore"):
-            np.multiply(m_prev, arr["a"][1:], out=r)
-            np.subtract(arr["q"][1:], r, out=r)
-            np.multiply(nu_prev, arr["e"][1:], out=s)
-            np.subtract(r, s, out=r)
-            np.multiply(tau2, tau2, out=s)
-            np.divide(s, 12.0, out=s)
-            np.divide(r, s, out=r)  # (q − m̂ a − ν̂ η) / (τ⁴/12)
-            np.multiply(12.0, m_prev, out=s)
-            np.multiply(s, self._l2, out=s)
-            np.multiply(s, self.angle_noise_std, out=s)
-            np.divide(s, tau2, out=s)
-            np.add(s, self.residual_floor, out=s)  # its noise level
-            np.divide(r, s, out=r)
-            over = np.abs(r, out=r) > det.threshold
-        over &= v[:-1]  # the previous sample gave a valid estimate
-        over &= tau >= det.min_window
-        over &= tau > 0.0
+        tau = arr["tau"]
+        n = tau.size - 1
+        over = np.zeros(n, dtype=bool)
+        if det.min_window > 0.0:
+            k1 = max(1, int(np.searchsorted(tau, det.min_window, side="left")))
+        else:
+            k1 = max(1, int(np.searchsorted(tau, 0.0, side="right")))
+        if k1 > n:
+            return over
+        k, kp = slice(k1, n + 1), slice(k1 - 1, n)  # a sample and the one before it
+        r, lim = work.sol[0, : n + 1 - k1], work.sol[1, : n + 1 - k1]
+        tau2, m_prev = arr["tau2"][k], m[kp]
+        np.multiply(m_prev, arr["a"][k], out=r)
+        np.subtract(arr["q"][k], r, out=r)
+        np.multiply(nu[kp], arr["e"][k], out=lim)
+        np.subtract(r, lim, out=r)
+        np.abs(r, out=r)  # |q − m̂ a − ν̂ η|
+        np.multiply(self._c_floor, tau2, out=lim)
+        np.multiply(self._c_angle, m_prev, out=work.sol[2, : n + 1 - k1])
+        np.add(lim, work.sol[2, : n + 1 - k1], out=lim)
+        np.multiply(tau2, lim, out=lim)  # threshold · s(τ) · τ⁴/12
+        ex = over[k1 - 1 :]
+        np.greater(r, lim, out=ex)
+        ex &= v[kp]  # the previous sample gave a valid estimate
         return over

@@ -47,10 +47,11 @@ class ChangeDetector:
 
     def step(self, count: int, residual: float, active: bool) -> tuple[int, bool]:
         """One sample: the updated count of consecutive exceedances and whether it alarms."""
-        if active and abs(residual) > self.threshold:
-            count += 1
-        else:
-            count = 0
+        return self.step_exceedance(count, active and abs(residual) > self.threshold)
+
+    def step_exceedance(self, count: int, over: bool) -> tuple[int, bool]:
+        """:meth:`step` on an exceedance decided by the caller (``|residual| > threshold`` while active)."""
+        count = count + 1 if over else 0
         return count, count >= self.confirm
 
     def counts(
