@@ -6,7 +6,7 @@ OUT ?= runs/table2
 
 .PHONY: setup bench test test-all lint clean
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml setup.py flexarm_env/_kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
@@ -23,10 +23,10 @@ lint: setup
 
 # The whole suite but the tests marked slow (one-hour recordings through RLS and the EKF, ~10 min).
 test: lint
-	$(PY) -m pytest -q -n 2 -m "not slow"
+	FLEXARM_REQUIRE_COMPILED=1 $(PY) -m pytest -q -n 2 -m "not slow"
 
 test-all: lint
-	$(PY) -m pytest -q -n 2
+	FLEXARM_REQUIRE_COMPILED=1 $(PY) -m pytest -q -n 2
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
