@@ -119,10 +119,13 @@ def plan_episode(scenario: Scenario, dt: float) -> EpisodePlan:
     )
 
 
+@lru_cache(maxsize=1024)
 def initial_conditions(
     theta_m0: float, mass: float, link: LinkParams, motor: MotorParams
 ) -> tuple[tuple[float, float, float, float], float, float]:
     """Rest in static equilibrium with the motor at ``theta_m0`` (rad) and payload ``mass`` (kg).
+
+    Cached: an env resetting to the same start (most scenarios) does not solve for it again.
 
     Returns
     -------

@@ -17,7 +17,7 @@ from flexarm_env.params import SensorParams
 def clip(value: Any, low: float, high: float, xp: ModuleType = np) -> Any:
     """``value`` limited to ``[low, high]`` for floats or arrays."""
     if xp is np:
-        return np.clip(value, low, high)
+        return np.minimum(np.maximum(value, low), high)  # np.clip, with less call overhead
     return min(max(value, low), high)
 
 

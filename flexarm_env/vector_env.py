@@ -21,7 +21,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from flexarm_env import dynamics
+from flexarm_env import compiled, dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.env import FlexArmEnv, RewardParams, reward
 from flexarm_env.episode import apply_events, initial_conditions, plan_episode, stage_table
@@ -30,6 +30,8 @@ from flexarm_env.scenarios import Scenario, make_scenario
 
 #: Longest block of sensor-noise samples drawn at once per sub-env (samples).
 NOISE_BLOCK = 4096
+#: The info keys with their ``_key`` masks, in the order :meth:`FlexArmVectorEnv._infos` fills them.
+_INFO_KEYS = tuple((key, f"_{key}") for key in (*compiled.INFO_ROWS, "payload_changed", "event"))
 
 
 class FlexArmVectorEnv(VectorEnv):
@@ -65,7 +67,13 @@ class FlexArmVectorEnv(VectorEnv):
 
     ## Arguments
 
-    ``num_envs`` (>= 1) and the arguments of :class:`~flexarm_env.env.FlexArmEnv`.
+    ``num_envs`` (>= 1), the arguments of :class:`~flexarm_env.env.FlexArmEnv`, and ``backend``:
+
+    - ``"numpy"`` (default, the reference): the kernels of :mod:`flexarm_env.dynamics` on arrays.
+    - ``"compiled"``: the optional C kernel of :mod:`flexarm_env.compiled` for the sample step
+      (drive, RK4, sensors, reward, observation); the servo drive and torque control only, not
+      the ideal motor. It follows the numpy backend to rounding (its ``cos`` and ``tanh`` are
+      glibc's vector ones): ``tests/test_compiled.py`` measures how closely.
 
     ## Version History
 
@@ -93,7 +101,10 @@ class FlexArmVectorEnv(VectorEnv):
         substeps: int = 1,
         scenario_kwargs: dict[str, Any] | None = None,
         render_mode: str | None = None,
+        backend: str = "numpy",
     ) -> None:
+        if backend not in ("numpy", "compiled"):
+            raise ValueError(f"backend must be 'numpy' or 'compiled', got {backend!r}")
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         # The single env validates the arguments and holds the resolved parameters and spaces.
@@ -152,7 +163,25 @@ class FlexArmVectorEnv(VectorEnv):
         self._step = np.zeros(n, dtype=np.int64)
         self._n_steps = np.ones(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
+        self._any_autoreset = False
+        self._countdown = 0  # samples before the first sub-env can be truncated (0: check)
+        self._event_countdown = 0  # samples before the next payload event or hit (0: check)
         self._has_reset = False
+
+        self.backend = backend
+        self._kernel: compiled.Kernel | None = None
+        self._stale = True  # the compiled kernel must be re-bound: arrays were replaced
+        self._every: np.ndarray | None = None
+        self._scenario_cache: dict[Any, Scenario] = {}
+        self._no_event: np.ndarray | None = None
+        if backend == "compiled":
+            if self.motor == "ideal" and self.control_mode != "torque":
+                raise ValueError("backend='compiled' runs motor='servo' or control_mode='torque', not the ideal motor")
+            self._kernel = compiled.Kernel(
+                n, "torque" if self.control_mode == "torque" else "servo", self.substeps, self.link,
+                self.motor_params, self.sensors, self.offset_limit, self.strain_limit, self.reward_weights,
+                self._obs_low, self._obs_high,
+            )
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -198,6 +227,7 @@ class FlexArmVectorEnv(VectorEnv):
             raise ValueError("the first reset must reset every sub-env (no reset_mask)")
         self._reset_envs(np.flatnonzero(mask), seeds, options)
         self._autoreset[mask] = False
+        self._any_autoreset = bool(self._autoreset.any())
         self._has_reset = True
         return self._observations(), self._infos(mask, np.zeros(n, dtype=bool), None, None)
 
@@ -211,7 +241,7 @@ class FlexArmVectorEnv(VectorEnv):
         )
         for i in indices.tolist():
             rng = self._generator(i, seeds[i])
-            scenario = make_scenario(spec, payload, rng, **kwargs)
+            scenario = self._make_scenario(spec, payload, rng, kwargs)
             plan = plan_episode(scenario, self.sensors.dt)
             self.scenarios[i], self._plans[i] = scenario, plan
             self._base[i] = self._table_offset(plan.table)
@@ -240,6 +270,28 @@ class FlexArmVectorEnv(VectorEnv):
             gamma, self._bias[indices], self._take_noise(indices), self.sensors, np
         )
         self._torque_read = torque_read
+        self._stale = True
+        self._countdown = int(np.min(self._n_steps - self._step))
+        self._event_countdown = 0
+
+    def _make_scenario(self, spec: Any, payload: Any, rng: np.random.Generator, kwargs: dict[str, Any]) -> Scenario:
+        """:func:`make_scenario`, remembered for the arguments whose scenario draws nothing from ``rng``.
+
+        A scenario that leaves the generator untouched depends on its arguments alone, so it is
+        built once; one that draws (``pick_and_place``'s masses) is built at every reset.
+        """
+        try:
+            key: Any = (spec, payload, tuple(sorted(kwargs.items())))
+            hash(key)
+        except TypeError:
+            key = None
+        if key is not None and key in self._scenario_cache:
+            return self._scenario_cache[key]
+        before = rng.bit_generator.state
+        scenario = make_scenario(spec, payload, rng, **kwargs)
+        if key is not None and rng.bit_generator.state == before:
+            self._scenario_cache[key] = scenario
+        return scenario
 
     def _generator(self, i: int, seed: int | None) -> np.random.Generator:
         """Sub-env ``i``'s generator, placed where a single env's would be after its draws so far."""
@@ -277,22 +329,16 @@ class FlexArmVectorEnv(VectorEnv):
         """The next noise sample of each live sub-env (all when ``live`` is None), advancing their cursors."""
         if not self.noise:
             return 0.0
-        if self._refill_in <= 0:
-            for i in np.flatnonzero(self._cursor >= self._block_len).tolist():
-                self._draw_block(i)
-            self._refill_in = int(np.min(self._block_len - self._cursor))
+        self._ready_noise()
         if live is None:
             noise = self._noise_flat[self._row_offset + self._cursor]
             self._cursor += 1
-            self._refill_in -= 1
         elif live.dtype == np.bool_:
             noise = self._noise_flat[self._row_offset + self._cursor]
             self._cursor += live
-            self._refill_in -= 1
         else:  # indices
             noise = self._noise_flat[self._row_offset[live] + self._cursor[live]]
             self._cursor[live] += 1
-            self._refill_in -= 1
         return noise
 
     def _table_offset(self, table: np.ndarray) -> int:
@@ -329,22 +375,45 @@ class FlexArmVectorEnv(VectorEnv):
         if not self._has_reset:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
+        kernel = self._kernel
         a = np.asarray(actions, dtype=float)
         if a.shape not in ((n, 1), (n,)):
             raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got shape {a.shape}")
         a = a.reshape(n)
-        if not np.isfinite(a).all():
+        if kernel is None:
+            if not np.isfinite(a).all():
+                raise ValueError(f"actions must be finite, got {actions!r}")
+            a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, with less overhead
+        elif (
+            self.frame_skip == 1 and not self._any_autoreset and self._event_countdown > 0 and not self._stale
+            and (not self.noise or self._refill_in > 0)
+        ):  # the common step: one sample, no reset, no event, no noise to draw: one call to the kernel
+            flagged = kernel.step(a)
+            if flagged < 0:
+                raise ValueError(f"actions must be finite, got {actions!r}")
+            self._refill_in -= 1
+            self._event_countdown -= 1
+            self._countdown -= 1
+            obs, rewards, info_values = kernel.outputs()
+            changed = np.zeros(n, dtype=bool)
+            return self._end_step(
+                obs, rewards, info_values, kernel.nonfinite, kernel.strained, flagged > 0, None, changed, None
+            )
+        elif not kernel.start(a):  # clips them, or refuses them unchanged
             raise ValueError(f"actions must be finite, got {actions!r}")
-        a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, with less overhead
 
         resetting = self._autoreset
-        any_reset = bool(resetting.any())
+        any_reset = self._any_autoreset
         if any_reset:
             self._reset_envs(np.flatnonzero(resetting), [None] * n, {})
         changed = np.zeros(n, dtype=bool)
         kinds: np.ndarray | None = None
-        nonfinite = np.zeros(n, dtype=bool)
-        strained = np.zeros(n, dtype=bool)
+        if kernel is not None:
+            nonfinite, strained = kernel.nonfinite, kernel.strained
+        else:
+            nonfinite = np.zeros(n, dtype=bool)
+            strained = np.zeros(n, dtype=bool)
+        flagged = False  # some sub-env has a flag in nonfinite or strained
         for sample in range(self.frame_skip):
             if sample == 0 and not any_reset:  # every sub-env runs (those that ended were reset)
                 live, all_live = None, True
@@ -353,10 +422,22 @@ class FlexArmVectorEnv(VectorEnv):
                 all_live = bool(live.all())
                 if not all_live and not live.any():
                     break
-            due = self._step == self._next_event
-            due = np.flatnonzero(due if all_live else live & due)
-            if due.size:
-                kinds = self._apply_events(due, changed, kinds)
+            if self._event_countdown <= 0 or not all_live:  # some sub-env may have an event at this sample
+                due = self._step == self._next_event
+                if not all_live:
+                    due &= live  # type: ignore[operator]
+                if due.any():
+                    kinds = self._apply_events(np.flatnonzero(due), changed, kinds)
+                self._event_countdown = int(np.min(self._next_event - self._step))
+            # Lower bounds on the samples left before the next event and before the first truncation.
+            self._event_countdown -= 1
+            self._countdown = self._countdown - 1 if all_live else 0
+            if kernel is not None:
+                if self._stale:
+                    self._bind_kernel()
+                self._ready_noise()
+                flagged = kernel.advance(None if all_live else live) > 0
+                continue
             with np.errstate(invalid="ignore", over="ignore"):  # a diverged arm is caught just below
                 self._advance(a, None if all_live else live)
                 theta_m, theta_m_dot, theta_t, theta_t_dot = self._x
@@ -368,27 +449,52 @@ class FlexArmVectorEnv(VectorEnv):
                 over &= live  # type: ignore[operator]
             nonfinite |= bad
             strained |= over
+            flagged = flagged or bool(bad.any() or over.any())
 
-        theta_m, theta_m_dot, theta_t, theta_t_dot = self._x
-        index = self._base + self._step
-        with np.errstate(invalid="ignore", over="ignore"):
-            rewards = reward(theta_t - self._ref[0, index], theta_m_dot - theta_t_dot, a, self.reward_weights)
-        if nonfinite.any():
+        obs: np.ndarray | None = None  # the numpy backend computes it at the end
+        if kernel is not None:
+            if self._stale:
+                self._bind_kernel()
+            obs, rewards, info_values = kernel.finish()
+        else:
+            info_values = None
+            theta_m, theta_m_dot, theta_t, theta_t_dot = self._x
+            index = self._base + self._step
+            with np.errstate(invalid="ignore", over="ignore"):
+                rewards = reward(theta_t - self._ref[0, index], theta_m_dot - theta_t_dot, a, self.reward_weights)
+        return self._end_step(obs, rewards, info_values, nonfinite, strained, flagged, resetting if any_reset else None,
+                              changed, kinds)
+
+    def _end_step(
+        self, obs: np.ndarray | None, rewards: np.ndarray, info_values: np.ndarray | None, nonfinite: np.ndarray,
+        strained: np.ndarray, flagged: bool, resetting: np.ndarray | None, changed: np.ndarray,
+        kinds: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Episode ends, failure reasons, autoreset flags and info of a step (``obs`` None: compute it)."""
+        n = self.num_envs
+        any_nonfinite = flagged and bool(nonfinite.any())
+        if any_nonfinite:
             rewards = np.where(nonfinite, -1e3, rewards)
-        terminated = nonfinite | strained
-        truncated = ~terminated & (self._step >= self._n_steps)
-        if any_reset:
+        terminated = nonfinite | strained if flagged else np.zeros(n, dtype=bool)
+        if self._countdown <= 0:
+            truncated = ~terminated & (self._step >= self._n_steps)
+            self._countdown = int(np.min(self._n_steps - self._step))
+        else:
+            truncated = np.zeros(n, dtype=bool)
+        if resetting is not None:
             rewards[resetting] = 0.0
             terminated &= ~resetting
             truncated &= ~resetting
         self._autoreset = terminated | truncated
+        self._any_autoreset = bool(self._autoreset.any()) if flagged or self._countdown <= 0 else False
         failure = None
-        if terminated.any():
+        if flagged and terminated.any():
             failure = np.full(n, None, dtype=object)
             failure[strained] = "strain limit"
             failure[nonfinite] = "non-finite state"
-        obs = self._observations(check=bool(nonfinite.any()))
-        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure)
+        if obs is None:
+            obs = self._observations(check=any_nonfinite)
+        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure, info_values)
 
     def _apply_events(self, due: np.ndarray, changed: np.ndarray, kinds: np.ndarray | None) -> np.ndarray | None:
         theta_t_dot = self._x[3].copy()
@@ -406,6 +512,7 @@ class FlexArmVectorEnv(VectorEnv):
             later = self._event_at[i][self._event_at[i] > k]
             self._next_event[i] = later[0] if later.size else np.iinfo(np.int64).max
         self._x = (self._x[0], self._x[1], self._x[2], theta_t_dot)
+        self._stale = True
         return kinds
 
     def _advance(self, a: np.ndarray, live: np.ndarray | None) -> None:
@@ -446,6 +553,31 @@ class FlexArmVectorEnv(VectorEnv):
             self._torque_read = np.where(live, torque_read, self._torque_read)
             self._step = self._step + live
 
+    def _bind_kernel(self) -> None:
+        """Give the compiled kernel contiguous arrays it may update in place, and point it at them."""
+        x = np.array(self._x, dtype=float)  # (4, n), a fresh copy
+        self._x = (x[0], x[1], x[2], x[3])
+        arrays = {"x": x}
+        for name in ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper"):
+            value = np.array(getattr(self, f"_{name}"), dtype=float)
+            setattr(self, f"_{name}", value)
+            arrays[name] = value
+        self._ref = np.ascontiguousarray(self._ref, dtype=float)
+        self._step = np.array(self._step, dtype=np.int64)
+        arrays.update(ref=self._ref, base=self._base, step=self._step, cursor=self._cursor)
+        self._kernel.bind(arrays, self._noise_flat if self.noise else None, self._row_offset)  # type: ignore[union-attr]
+        self._stale = False
+
+    def _ready_noise(self) -> None:
+        """Refill the noise blocks that are used up, before one sample per live arm is read from them."""
+        if not self.noise:
+            return
+        if self._refill_in <= 0:
+            for i in np.flatnonzero(self._cursor >= self._block_len).tolist():
+                self._draw_block(i)
+            self._refill_in = int(np.min(self._block_len - self._cursor))
+        self._refill_in -= 1
+
     # ------------------------------------------------------------------ outputs
     def _observations(self, check: bool = True) -> np.ndarray:
         index = self._base + self._step
@@ -458,28 +590,39 @@ class FlexArmVectorEnv(VectorEnv):
         return np.minimum(np.maximum(obs, self._obs_low), self._obs_high).astype(np.float32)
 
     def _infos(
-        self, mask: np.ndarray | None, changed: np.ndarray, kinds: np.ndarray | None, failure: np.ndarray | None
+        self, mask: np.ndarray | None, changed: np.ndarray, kinds: np.ndarray | None, failure: np.ndarray | None,
+        values_block: np.ndarray | None = None,
     ) -> dict[str, Any]:
-        """The single env's info batched as ``SyncVectorEnv`` batches it (``mask``: sub-envs reporting)."""
+        """The single env's info batched as ``SyncVectorEnv`` batches it (``mask``: sub-envs reporting).
+
+        ``values_block`` holds the float values in the rows of :data:`flexarm_env.compiled.INFO_ROWS`
+        (the compiled kernel writes them); without it they are computed here.
+        """
         n = self.num_envs
         theta_m, _, theta_t, theta_t_dot = self._x
-        every = np.ones(n, dtype=bool) if mask is None else mask
-        values: dict[str, np.ndarray] = {
-            "time": self._step * self.sensors.dt,
-            "payload": self._mass.copy(),
-            "theta_t": theta_t,
-            "theta_t_dot": theta_t_dot,
-            "theta_m_true": theta_m,
-            "torque_true": dynamics.coupling_torque(theta_m, theta_t, self.link),
-            "motor_torque": self._motor_torque,
-            "payload_changed": changed,
-            "event": np.full(n, None, dtype=object) if kinds is None else kinds,
-        }
+        if self._every is None:  # shared, read-only: every sub-env reports / no event
+            self._every, self._no_event = np.ones(n, dtype=bool), np.full(n, None, dtype=object)
+            self._every.flags.writeable = self._no_event.flags.writeable = False
+        every = self._every if mask is None else mask
+        if values_block is not None:
+            values: list[np.ndarray] = list(values_block)
+        else:
+            values = [
+                self._step * self.sensors.dt,
+                self._mass.copy(),
+                theta_t.copy(),
+                theta_t_dot.copy(),
+                theta_m.copy(),
+                dynamics.coupling_torque(theta_m, theta_t, self.link),
+                self._motor_torque.copy(),
+            ]
+        values += [changed, self._no_event if kinds is None else kinds]
         info: dict[str, Any] = {}
-        for key, value in values.items():
-            if mask is not None:
-                value = np.where(mask, value, np.zeros_like(value)) if value.dtype != object else value
-            info[key], info[f"_{key}"] = value, every
+        for (key, flag), value in zip(_INFO_KEYS, values):
+            if mask is not None and value.dtype != object:
+                value = np.where(mask, value, np.zeros_like(value))
+            info[key] = value
+            info[flag] = every
         if failure is not None:
             info["failure"], info["_failure"] = failure, failure != None  # noqa: E711
         return info

@@ -1,0 +1,183 @@
+"""The optional compiled kernel (``FlexArmVectorEnv(backend="compiled")``) against the numpy reference.
+
+The reference is N single FlexArm-v0 envs (Gymnasium's SyncVectorEnv), which run the Python kernels
+of :mod:`flexarm_env.dynamics` with floats, and the vector env's numpy backend. The compiled kernel
+must follow them step for step: the same float32 observations, episode ends and events, and states,
+rewards and infos to rounding (its cos and tanh come from glibc's libmvec).
+
+``make test`` sets ``FLEXARM_REQUIRE_COMPILED=1``: there a kernel that failed to build is a failure,
+not a skip.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+from flexarm_env import compiled
+from flexarm_env.scenarios import HammerHit, Scenario
+from flexarm_env.trajectories import Trajectory
+from flexarm_env.vector_env import FlexArmVectorEnv
+
+REQUIRED = os.environ.get("FLEXARM_REQUIRE_COMPILED") == "1"
+needs_kernel = pytest.mark.skipif(
+    not compiled.available() and not REQUIRED, reason=f"compiled kernel not built: {compiled.unavailable_reason()}"
+)
+
+SHORT_PNP: dict[str, Any] = {
+    "scenario": "pick_and_place", "strain_limit": 1e3, "scenario_kwargs": {"move_time": 0.1, "dwell": 0.05},
+}
+SHORT_HIT = Scenario("short_hit", 0.3, Trajectory(0.0), 1.69, hits=(HammerHit(0.01, 0.2),))
+
+
+def test_kernel_is_built_where_required() -> None:
+    if not REQUIRED:
+        pytest.skip("FLEXARM_REQUIRE_COMPILED is not set")
+    assert compiled.available(), compiled.unavailable_reason()
+
+
+def _assert_infos_close(a: dict[str, Any], b: dict[str, Any]) -> None:
+    assert a.keys() == b.keys()
+    for key in a:
+        x, y = np.asarray(a[key]), np.asarray(b[key])
+        if x.dtype.kind in "bO" or key in ("payload", "time"):
+            assert np.array_equal(x, y), key
+        else:
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12, err_msg=key)
+
+
+@needs_kernel
+@pytest.mark.parametrize(
+    ("kwargs", "steps", "scale"),
+    [
+        (SHORT_PNP, 800, 0.02),  # grasps with random masses, releases, truncation, autoreset
+        ({**SHORT_PNP, "frame_skip": 3}, 300, 0.02),  # several samples per step, episodes ending mid-step
+        ({"scenario": "exp3"}, 600, 0.5),  # hammer hit, large commands: strain-limit terminations
+        ({"scenario": SHORT_HIT, "control_mode": "torque"}, 700, 0.3),
+        ({**SHORT_PNP, "noise": False, "substeps": 2}, 700, 0.02),
+    ],
+    ids=["pick_and_place", "frame_skip", "strain_terminations", "torque_hammer", "noiseless_substeps"],
+)
+def test_compiled_matches_single_envs_step_for_step(kwargs: dict[str, Any], steps: int, scale: float) -> None:
+    fast = gym.make_vec("FlexArm-v0", num_envs=3, vectorization_mode="vector_entry_point", backend="compiled",
+                        **kwargs)
+    sync = gym.make_vec("FlexArm-v0", num_envs=3, vectorization_mode="sync", **kwargs)
+    obs_f, info_f = fast.reset(seed=11)
+    obs_s, info_s = sync.reset(seed=11)
+    assert np.array_equal(obs_f, obs_s)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for k in range(steps):
+        actions = (rng.uniform(-1, 1, size=(3, 1)) * (scale if k % 100 < 50 else 0.0)).astype(np.float32)
+        obs_f, rew_f, term_f, trunc_f, info_f = fast.step(actions)
+        obs_s, rew_s, term_s, trunc_s, info_s = sync.step(actions)
+        assert np.array_equal(obs_f, obs_s), k  # float32 observations agree bit for bit
+        np.testing.assert_allclose(rew_f, rew_s, rtol=1e-9, atol=1e-9)
+        assert np.array_equal(term_f, term_s) and np.array_equal(trunc_f, trunc_s), k
+        _assert_infos_close(info_f, info_s)
+        ends += int(term_f.sum() + trunc_f.sum())
+    assert ends > 0  # the comparison went through episode ends and autoresets
+
+
+@needs_kernel
+def test_compiled_follows_numpy_backend_over_many_episodes() -> None:
+    # 64 arms, 3.3 s of exp1 (3 s episodes): noise blocks, truncation and autoreset of every arm.
+    envs = {b: FlexArmVectorEnv(64, backend=b) for b in ("numpy", "compiled")}
+    for env in envs.values():
+        env.reset(seed=3)
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for _ in range(3300):
+        actions = rng.uniform(-0.3, 0.3, size=(64, 1))
+        (o_n, r_n, te_n, tr_n, _), (o_c, r_c, te_c, tr_c, _) = (env.step(actions) for env in envs.values())
+        assert np.array_equal(o_n, o_c) and np.array_equal(te_n, te_c) and np.array_equal(tr_n, tr_c)
+        np.testing.assert_allclose(r_c, r_n, rtol=1e-9, atol=1e-9)
+        worst = max(worst, float(np.max(np.abs(envs["numpy"].state - envs["compiled"].state))))
+    assert worst < 1e-12  # rad, rad/s: rounding only (measured 1.3e-15 to 2e-14)
+
+
+@needs_kernel
+def test_compiled_flags_a_non_finite_state_like_numpy() -> None:
+    envs = {b: FlexArmVectorEnv(4, backend=b) for b in ("numpy", "compiled")}
+    results = {}
+    for backend, env in envs.items():
+        env.reset(seed=0)
+        env.step(np.zeros((4, 1)))
+        x = list(env._x)  # a diverged arm: sub-env 2's tip rate becomes NaN
+        x[3] = x[3].copy()
+        x[3][2] = np.nan
+        env._x, env._stale = tuple(x), True
+        results[backend] = env.step(np.zeros((4, 1)))
+    (o_n, r_n, te_n, _, i_n), (o_c, r_c, te_c, _, i_c) = results["numpy"], results["compiled"]
+    assert np.array_equal(te_c, [False, False, True, False]) and np.array_equal(te_n, te_c)
+    assert r_c[2] == r_n[2] == -1e3 and np.array_equal(o_n, o_c)
+    assert i_c["failure"][2] == i_n["failure"][2] == "non-finite state"
+
+
+@needs_kernel
+def test_kernel_tanh_within_4_ulp_of_numpy() -> None:
+    kernel = compiled.Kernel(1, "servo", 1, *_params())
+    z = np.concatenate([
+        np.linspace(-40.0, 40.0, 200_001), np.geomspace(1e-300, 1.0, 4001), -np.geomspace(1e-300, 1.0, 4001),
+        [0.0, -0.0, np.inf, -np.inf, 5e-324],
+    ])
+    got, want = kernel.tanh(z), np.tanh(z)
+    ulp = np.abs(got - want) / np.spacing(np.abs(want))
+    assert np.max(ulp) <= 4.0  # measured 3 ulp
+    assert np.array_equal(np.signbit(got[z == 0.0]), np.signbit(z[z == 0.0]))
+    assert np.isnan(kernel.tanh(np.array([np.nan]))[0])
+
+
+def _params() -> tuple[Any, ...]:
+    env = FlexArmVectorEnv(1)
+    return (env.link, env.motor_params, env.sensors, env.offset_limit, env.strain_limit, env.reward_weights,
+            env._obs_low, env._obs_high)
+
+
+@needs_kernel
+def test_compiled_refuses_bad_actions_unchanged() -> None:
+    envs = {b: FlexArmVectorEnv(2, backend=b) for b in ("numpy", "compiled")}
+    for env in envs.values():
+        env.reset(seed=0)
+        env.step(np.full((2, 1), 0.2))
+    before = envs["compiled"].state.copy()
+    with pytest.raises(ValueError, match="finite"):
+        envs["compiled"].step(np.array([[0.0], [np.inf]]))
+    with pytest.raises(ValueError, match="shape"):
+        envs["compiled"].step(np.zeros(3))
+    assert np.array_equal(envs["compiled"].state, before)
+    # and the next step is the numpy backend's next step
+    (o_n, *_), (o_c, *_) = (env.step(np.array([5.0, -5.0])) for env in envs.values())  # clipped to ±1
+    assert np.array_equal(o_n, o_c)
+    np.testing.assert_allclose(envs["compiled"].state, envs["numpy"].state, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"backend": "numba"}, "backend"),
+        ({"backend": "compiled", "motor": "ideal"}, "ideal"),
+    ],
+)
+def test_bad_backend_arguments(kwargs: dict[str, Any], match: str) -> None:
+    if kwargs["backend"] == "compiled" and not compiled.available():
+        pytest.skip("compiled kernel not built")
+    with pytest.raises(ValueError, match=match):
+        FlexArmVectorEnv(2, **kwargs)
+
+
+def test_library_of_another_version_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    if compiled._library_path() is None:
+        pytest.skip("compiled kernel not built")
+    monkeypatch.setattr(compiled, "_LIBRARY", None)
+    monkeypatch.setattr(compiled, "_ERROR", None)
+    monkeypatch.setattr(compiled, "KERNEL_VERSION", compiled.KERNEL_VERSION + 1)
+    assert not compiled.available()
+    assert "another version" in str(compiled.unavailable_reason())
+    with pytest.raises(RuntimeError, match="not available"):
+        FlexArmVectorEnv(2, backend="compiled")
