@@ -5,7 +5,9 @@ Measures, in one process:
 - steps/s of ``FlexArm-v0`` and of Gymnasium's ``Pendulum-v1``, both built by ``gym.make`` (single
   env, FlexArm with its default noise on and 1 ms step), and their ratio;
 - env-steps/s of the FlexArm vector env and of Gymnasium's native ``CartPole-v1`` vector env
-  (both ``gym.make_vec(..., vectorization_mode="vector_entry_point")``) at each ``--sizes`` N;
+  (both ``gym.make_vec(..., vectorization_mode="vector_entry_point")``) at each ``--sizes`` N, for
+  the FlexArm vector env's two backends: ``numpy`` (the reference) and ``compiled`` (the optional C
+  kernel, skipped with the reason when it is not built);
 - µs per ``update`` of each estimator of ``estimators.available()`` over a recorded ``exp1``
   episode, and samples/s of the offline (vectorized) path of those that have one.
 
@@ -99,11 +101,15 @@ def _vector_env_runner(env: Any) -> Callable[[int], None]:
     return run_n
 
 
-def measure_envs(seconds: float, repeats: int, sizes: list[int]) -> list[dict[str, Any]]:
-    """Rows for the single-env and vector-env sections."""
+def measure_envs(seconds: float, repeats: int, sizes: list[int]) -> tuple[list[dict[str, Any]], str | None]:
+    """Rows for the single-env and vector-env sections, and why the compiled backend was skipped (or None)."""
     import gymnasium as gym
 
     import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+    from flexarm_env import compiled
+
+    skipped = None if compiled.available() else f"compiled backend skipped: {compiled.unavailable_reason()}"
+    backends = ["numpy"] + (["compiled"] if skipped is None else [])
 
     rows: list[dict[str, Any]] = []
     rates = {}
@@ -116,14 +122,18 @@ def measure_envs(seconds: float, repeats: int, sizes: list[int]) -> list[dict[st
     rows.append(_row("single", "Pendulum-v1", 1, "steps_per_s", rates["Pendulum-v1"], "1/s"))
     for n in sizes:
         vec_rates = {}
-        for env_id in ("FlexArm-v0", "CartPole-v1"):
-            env = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
-            vec_rates[env_id] = n * best_rate(_vector_env_runner(env), seconds, repeats)
+        for subject in ("CartPole-v1", *(f"FlexArm-v0 {backend}" for backend in backends)):
+            env_id, _, backend = subject.partition(" ")
+            kwargs = {"backend": backend} if backend else {}
+            env = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+            vec_rates[subject] = n * best_rate(_vector_env_runner(env), seconds, repeats)
             env.close()
-        rows.append(_row("vector", "FlexArm-v0", n, "env_steps_per_s", vec_rates["FlexArm-v0"], "1/s", "CartPole-v1",
-                         vec_rates["FlexArm-v0"] / vec_rates["CartPole-v1"]))
+        for backend in backends:
+            subject = f"FlexArm-v0 {backend}"
+            rows.append(_row("vector", subject, n, "env_steps_per_s", vec_rates[subject], "1/s", "CartPole-v1",
+                             vec_rates[subject] / vec_rates["CartPole-v1"]))
         rows.append(_row("vector", "CartPole-v1", n, "env_steps_per_s", vec_rates["CartPole-v1"], "1/s"))
-    return rows
+    return rows, skipped
 
 
 def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any]], str | None]:
@@ -191,9 +201,10 @@ def run(args: argparse.Namespace) -> int:
     from benchmarks.runinfo import write_config, write_csv
 
     _check_args(args)
-    rows = measure_envs(args.seconds, args.repeats, list(args.sizes))
-    est_rows, skipped = measure_estimators(args.seconds, args.repeats)
+    rows, skipped_env = measure_envs(args.seconds, args.repeats, list(args.sizes))
+    est_rows, skipped_est = measure_estimators(args.seconds, args.repeats)
     rows += est_rows
+    skipped = "; ".join(reason for reason in (skipped_env, skipped_est) if reason) or None
     out: Path = args.out
     write_csv(out / "perf.csv", rows, COLUMNS)
     ratios = {}
