@@ -1,9 +1,10 @@
 """The optional compiled kernel (``FlexArmVectorEnv(backend="compiled")``) against the numpy reference.
 
-The reference is N single FlexArm-v0 envs (Gymnasium's SyncVectorEnv), which run the Python kernels
-of :mod:`flexarm_env.dynamics` with floats, and the vector env's numpy backend. The compiled kernel
-must follow them step for step: the same float32 observations, episode ends and events, and states,
-rewards and infos to rounding (its cos and tanh come from glibc's libmvec).
+tests/test_vector_env.py runs every vector-env test with both backends, among them the comparison
+with N single FlexArm-v0 envs (Gymnasium's SyncVectorEnv) step for step: the same float32
+observations, episode ends and events, rewards and infos to 1e-9. Here: the compiled backend
+against the numpy one over many episodes, its handling of a diverged arm and of bad actions, its
+tanh, and how it refuses to run when it cannot.
 
 ``make test`` sets ``FLEXARM_REQUIRE_COMPILED=1``: there a kernel that failed to build is a failure,
 not a skip.
@@ -14,14 +15,11 @@ from __future__ import annotations
 import os
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 import flexarm_env  # noqa: F401  (registers FlexArm-v0)
 from flexarm_env import compiled
-from flexarm_env.scenarios import HammerHit, Scenario
-from flexarm_env.trajectories import Trajectory
 from flexarm_env.vector_env import FlexArmVectorEnv
 
 REQUIRED = os.environ.get("FLEXARM_REQUIRE_COMPILED") == "1"
@@ -29,59 +27,11 @@ needs_kernel = pytest.mark.skipif(
     not compiled.available() and not REQUIRED, reason=f"compiled kernel not built: {compiled.unavailable_reason()}"
 )
 
-SHORT_PNP: dict[str, Any] = {
-    "scenario": "pick_and_place", "strain_limit": 1e3, "scenario_kwargs": {"move_time": 0.1, "dwell": 0.05},
-}
-SHORT_HIT = Scenario("short_hit", 0.3, Trajectory(0.0), 1.69, hits=(HammerHit(0.01, 0.2),))
-
 
 def test_kernel_is_built_where_required() -> None:
     if not REQUIRED:
         pytest.skip("FLEXARM_REQUIRE_COMPILED is not set")
     assert compiled.available(), compiled.unavailable_reason()
-
-
-def _assert_infos_close(a: dict[str, Any], b: dict[str, Any]) -> None:
-    assert a.keys() == b.keys()
-    for key in a:
-        x, y = np.asarray(a[key]), np.asarray(b[key])
-        if x.dtype.kind in "bO" or key in ("payload", "time"):
-            assert np.array_equal(x, y), key
-        else:
-            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12, err_msg=key)
-
-
-@needs_kernel
-@pytest.mark.parametrize(
-    ("kwargs", "steps", "scale"),
-    [
-        (SHORT_PNP, 800, 0.02),  # grasps with random masses, releases, truncation, autoreset
-        ({**SHORT_PNP, "frame_skip": 3}, 300, 0.02),  # several samples per step, episodes ending mid-step
-        ({"scenario": "exp3"}, 600, 0.5),  # hammer hit, large commands: strain-limit terminations
-        ({"scenario": SHORT_HIT, "control_mode": "torque"}, 700, 0.3),
-        ({**SHORT_PNP, "noise": False, "substeps": 2}, 700, 0.02),
-    ],
-    ids=["pick_and_place", "frame_skip", "strain_terminations", "torque_hammer", "noiseless_substeps"],
-)
-def test_compiled_matches_single_envs_step_for_step(kwargs: dict[str, Any], steps: int, scale: float) -> None:
-    fast = gym.make_vec("FlexArm-v0", num_envs=3, vectorization_mode="vector_entry_point", backend="compiled",
-                        **kwargs)
-    sync = gym.make_vec("FlexArm-v0", num_envs=3, vectorization_mode="sync", **kwargs)
-    obs_f, info_f = fast.reset(seed=11)
-    obs_s, info_s = sync.reset(seed=11)
-    assert np.array_equal(obs_f, obs_s)
-    rng = np.random.default_rng(0)
-    ends = 0
-    for k in range(steps):
-        actions = (rng.uniform(-1, 1, size=(3, 1)) * (scale if k % 100 < 50 else 0.0)).astype(np.float32)
-        obs_f, rew_f, term_f, trunc_f, info_f = fast.step(actions)
-        obs_s, rew_s, term_s, trunc_s, info_s = sync.step(actions)
-        assert np.array_equal(obs_f, obs_s), k  # float32 observations agree bit for bit
-        np.testing.assert_allclose(rew_f, rew_s, rtol=1e-9, atol=1e-9)
-        assert np.array_equal(term_f, term_s) and np.array_equal(trunc_f, trunc_s), k
-        _assert_infos_close(info_f, info_s)
-        ends += int(term_f.sum() + trunc_f.sum())
-    assert ends > 0  # the comparison went through episode ends and autoresets
 
 
 @needs_kernel

@@ -11,9 +11,18 @@ from gymnasium.utils.env_checker import data_equivalence
 from gymnasium.vector import AutoresetMode
 
 import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+from flexarm_env import compiled
 from flexarm_env.scenarios import HammerHit, Scenario
 from flexarm_env.trajectories import Trajectory
 from flexarm_env.vector_env import FlexArmVectorEnv
+
+# Every test runs with the numpy backend (the reference) and, where it is built, the compiled one.
+BACKENDS = ["numpy"] + (["compiled"] if compiled.available() else [])
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
 
 # A short pick-and-place (0.65 s): grasps with per-env random masses, releases, truncation, autoreset.
 # Its 0.1 s moves bend the beam far past the rig's strain limit, so the limit is raised here.
@@ -24,9 +33,13 @@ SHORT_PNP: dict[str, Any] = {
 SHORT_HIT = Scenario("short_hit", 0.3, Trajectory(0.0), 1.69, hits=(HammerHit(0.01, 0.2),))
 
 
-def make_pair(num_envs: int, **kwargs: Any) -> tuple[gym.vector.VectorEnv, gym.vector.VectorEnv]:
+def make_pair(num_envs: int, backend: str, **kwargs: Any) -> tuple[gym.vector.VectorEnv, gym.vector.VectorEnv]:
     """The native vector env and Gymnasium's SyncVectorEnv of single FlexArm-v0 envs, same arguments."""
-    native = gym.make_vec("FlexArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+    if backend == "compiled" and kwargs.get("motor") == "ideal":
+        pytest.skip("the compiled kernel does not run the ideal motor")
+    native = gym.make_vec(
+        "FlexArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend, **kwargs
+    )
     sync = gym.make_vec("FlexArm-v0", num_envs=num_envs, vectorization_mode="sync", **kwargs)
     return native, sync
 
@@ -52,8 +65,9 @@ def assert_infos_match(a: dict[str, Any], b: dict[str, Any]) -> None:
     ],
     ids=["pick_and_place", "ideal_frame_skip", "strain_terminations", "torque_hammer", "noiseless"],
 )
-def test_matches_single_envs_step_for_step(kwargs: dict[str, Any], steps: int, scale: float) -> None:
-    native, sync = make_pair(3, **kwargs)
+def test_matches_single_envs_step_for_step(kwargs: dict[str, Any], steps: int, scale: float, backend: str) -> None:
+    native, sync = make_pair(3, backend, **kwargs)
+    assert native.unwrapped.backend == backend
     obs_n, info_n = native.reset(seed=11)
     obs_s, info_s = sync.reset(seed=11)
     assert np.array_equal(obs_n, obs_s)
@@ -75,6 +89,9 @@ def test_matches_single_envs_step_for_step(kwargs: dict[str, Any], steps: int, s
 def test_registration_spaces_and_metadata() -> None:
     envs = gym.make_vec("FlexArm-v0", num_envs=4, vectorization_mode="vector_entry_point")
     assert isinstance(envs.unwrapped, FlexArmVectorEnv)
+    assert envs.unwrapped.backend == ("compiled" if compiled.available() else "numpy")  # backend="auto"
+    ideal = gym.make_vec("FlexArm-v0", num_envs=2, vectorization_mode="vector_entry_point", motor="ideal")
+    assert ideal.unwrapped.backend == "numpy"
     assert envs.spec is not None and envs.spec.id == "FlexArm-v0"
     assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     single = gym.make("FlexArm-v0")
@@ -84,8 +101,8 @@ def test_registration_spaces_and_metadata() -> None:
     assert envs.action_space.shape == (4, 1) and envs.action_space.dtype == np.float32
 
 
-def test_batch_shapes_dtypes_and_bounds() -> None:
-    envs = FlexArmVectorEnv(5, **SHORT_PNP)
+def test_batch_shapes_dtypes_and_bounds(backend: str) -> None:
+    envs = FlexArmVectorEnv(5, backend=backend, **SHORT_PNP)
     obs, info = envs.reset(seed=0)
     assert obs.dtype == np.float32 and envs.observation_space.contains(obs)
     assert all(np.asarray(info[f"_{k}"]).shape == (5,) for k in ("time", "payload", "theta_t"))
@@ -99,9 +116,9 @@ def test_batch_shapes_dtypes_and_bounds() -> None:
     np.testing.assert_array_equal(envs.state[:, 2], info["theta_t"])
 
 
-def test_seeding_determinism() -> None:
+def test_seeding_determinism(backend: str) -> None:
     def rollout(seed: int) -> list[Any]:
-        envs = FlexArmVectorEnv(3, **SHORT_PNP)
+        envs = FlexArmVectorEnv(3, backend=backend, **SHORT_PNP)
         out: list[Any] = [envs.reset(seed=seed)]
         for _ in range(700):  # past one truncation: autoreset draws continue each sub-env's generator
             out.append(envs.step(np.zeros((3, 1), np.float32)))
@@ -115,8 +132,8 @@ def test_seeding_determinism() -> None:
     assert np.array_equal(first[1][0][1], other[1][0][0])
 
 
-def test_per_env_payload_schedules_equal_single_env_draws() -> None:
-    envs = FlexArmVectorEnv(4, **SHORT_PNP)
+def test_per_env_payload_schedules_equal_single_env_draws(backend: str) -> None:
+    envs = FlexArmVectorEnv(4, backend=backend, **SHORT_PNP)
     envs.reset(seed=3)
     grasped = [s.events[0].mass for s in envs.scenarios]  # type: ignore[union-attr]
     assert len(set(grasped)) == 4
@@ -132,8 +149,8 @@ def test_per_env_payload_schedules_equal_single_env_draws() -> None:
     assert np.array_equal(payloads[-1], grasped)
 
 
-def test_autoreset_next_step() -> None:
-    envs = FlexArmVectorEnv(2, **SHORT_PNP)
+def test_autoreset_next_step(backend: str) -> None:
+    envs = FlexArmVectorEnv(2, backend=backend, **SHORT_PNP)
     envs.reset(seed=0)
     before = [s.events[0].mass for s in envs.scenarios]  # type: ignore[union-attr]
     zero = np.zeros((2, 1), np.float32)
@@ -159,8 +176,8 @@ def test_autoreset_next_step() -> None:
     assert single.unwrapped.scenario == envs.scenarios[1] and np.array_equal(single_obs, obs[1])
 
 
-def test_reset_mask_and_options() -> None:
-    envs = FlexArmVectorEnv(3, scenario="exp1")
+def test_reset_mask_and_options(backend: str) -> None:
+    envs = FlexArmVectorEnv(3, backend=backend, scenario="exp1")
     obs0, _ = envs.reset(seed=0, options={"payload": "m3"})
     assert np.all(envs.state[:, 0] == envs.state[0, 0])
     for _ in range(20):
@@ -189,8 +206,8 @@ def test_bad_construction_and_reset(call: Any, match: str) -> None:
         call()
 
 
-def test_bad_actions() -> None:
-    envs = FlexArmVectorEnv(2)
+def test_bad_actions(backend: str) -> None:
+    envs = FlexArmVectorEnv(2, backend=backend)
     with pytest.raises(RuntimeError, match="reset"):
         envs.step(np.zeros((2, 1)))
     envs.reset(seed=0)
