@@ -140,6 +140,8 @@ class Kernel:
         self, n: int, mode: str, substeps: int, link: LinkParams, motor: MotorParams, sensors: SensorParams,
         offset_limit: float, strain_limit: float, reward_weights: Any, obs_low: np.ndarray, obs_high: np.ndarray,
     ) -> None:
+        self._args = (n, mode, substeps, link, motor, sensors, offset_limit, strain_limit, reward_weights, obs_low,
+                      obs_high)
         library = load()
         if library is None:
             raise RuntimeError(f"backend='compiled' is not available: {unavailable_reason()}")
@@ -182,6 +184,13 @@ class Kernel:
         self._given_p = self.given.ctypes.data
         self.info = np.zeros((len(INFO_ROWS), n))
         b.info = self.info.ctypes.data
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The library and the C struct hold addresses: pickle the arguments and rebuild from them.
+        return {"args": self._args}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(*state["args"])  # type: ignore[misc]
 
     def bind(self, arrays: dict[str, np.ndarray], noise: np.ndarray | None, noise_offset: np.ndarray) -> None:
         """Point the kernel at the env's arrays (kept alive here until the next bind).

@@ -565,6 +565,13 @@ class FlexArmVectorEnv(VectorEnv):
             self._torque_read = np.where(live, torque_read, self._torque_read)
             self._step = self._step + live
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        # Pickling copies views: the flat noise view must be a view of the unpickled block again,
+        # and an unpickled kernel is not bound to the unpickled arrays yet.
+        self._noise_flat = self._noise.reshape(-1)
+        self._stale = True
+
     def _bind_kernel(self) -> None:
         """Give the compiled kernel contiguous arrays it may update in place, and point it at them."""
         x = np.array(self._x, dtype=float)  # (4, n), a fresh copy

@@ -217,3 +217,16 @@ def test_bad_actions(backend: str) -> None:
         envs.step(np.array([[0.0], [np.nan]]))
     obs, *_ = envs.step(np.array([5.0, -5.0]))  # clipped like the single env
     assert envs.observation_space.contains(obs)
+
+
+def test_pickled_mid_episode_continues_identically(backend: str) -> None:
+    import pickle
+
+    envs = FlexArmVectorEnv(3, backend=backend, **SHORT_PNP)
+    envs.reset(seed=2)
+    for _ in range(30):
+        envs.step(np.full((3, 1), 0.01))
+    copy = pickle.loads(pickle.dumps(envs))
+    for _ in range(700):  # through events, the truncation and the autoreset
+        a, b = envs.step(np.full((3, 1), 0.01)), copy.step(np.full((3, 1), 0.01))
+        assert data_equivalence(a, b, exact=True)
