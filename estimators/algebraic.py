@@ -48,12 +48,45 @@ On ``reset()``, on ``update(..., event=True)`` (grasp/release), every ``reset_pe
 of window, and when the blind :class:`~estimators.detectors.ChangeDetector` alarms on the
 residual of eq. (10), ``r = (q − m̂ a − ν̂ η) / (τ⁴/12)`` (N·m: the window's weighted mean of the
 eq. (5) torque residual), computed with the previous sample's estimate and divided by its expected
-noise level ``s(τ) = residual_floor + 12 m̂ l² σθ / τ²`` (the second term is the encoder noise
-``σθ`` that reaches ``β`` through its ``τ² θ`` term unfiltered). The test ``|r| / s(τ) > threshold``
-is evaluated multiplied out by ``τ⁴/12``, without divisions, in both paths. The sample at which a periodic or
+noise level ``s(τ) = max(residual_floor, k σ̂ w(τ)) + 12 m̂ l² σθ / τ²`` (the first term is the
+noise-adaptive floor below; the second the encoder noise ``σθ`` that reaches ``β`` through its
+``τ² θ`` term unfiltered). The test ``|r| / s(τ) > threshold`` is evaluated multiplied out by
+``τ⁴/12``, without divisions, in both paths. The sample at which a periodic or
 detector reset happens is the first sample of the new window. When the detector alarms, the
 estimates since its test first exceeded the threshold are suspect: the held value reverts to the
 last valid estimate before that run (NaN if there is none).
+
+Noise-adaptive floor
+--------------------
+White strain-gauge noise ``n_i`` of standard deviation ``σ`` (N·m) at sample period ``h`` (s)
+reaches ``R = q − m̂ a − ν̂ η`` by two routes. (i) Through ``q = ∫∫ τ² Γ``: ``q`` gains
+``Σ w_i n_i`` with ``w_i ≈ h (τ − s_i) s_i²`` (s⁴), and ``Σ w_i² ≈ h ∫₀^τ (τ − s)² s⁴ ds = h τ⁷ / 105``.
+(ii) Through the tip angle ``θ = θm − Γ/c`` of eq. (4), which ``a`` carries unfiltered in
+``l² τ² θ``: ``−m̂ l² τ² n_k / c`` of the current sample, the encoder term's route. The filtered
+routes (``z3``, ``ξ``, ``η``) are smaller by about ``sqrt(h/τ)`` and neglected; (i) and (ii) weigh
+disjoint samples (the current sample's weight in ``q`` is ``O(h² τ²)``), so the variances add.
+Divided by ``τ⁴/12``, the residual ``r`` has the white-noise standard deviation::
+
+    σ w(τ),   w(τ) = 12 sqrt(h / (105 τ) + (m̂ l² / (c τ²))²)      (dimensionless weight norm)
+
+(checked by Monte Carlo on exp2 at σ = 1.6 N·m against the exact recording: within 10 % from
+τ = 0.1 s to 7 s; (ii) dominates below about 0.4 s). It is an upper bound on what the detector
+sees: the fit of the same window absorbs part of (i). ``σ`` is estimated online from the data,
+from the second differences ``d_j = (Γ_j − Γ_{j−1}) − (Γ_{j−1} − Γ_{j−2})`` of the accepted
+samples since the estimator started (kept across resets: it is the sensor's)::
+
+    σ̂² = Σ d_j² / (6 (n − 2)),   E[d_j²] = 6 σ² + (h² Γ'')²,   h ≈ h̄ = (t_last − t_first) / (n − 1)
+
+over the ``n`` samples so far (the signal term is about 1 mN·m at 1 kHz on exp2; 0 for ``n < 3``).
+Tare bias is not white and not seen by ``σ̂``: ``residual_floor`` covers it. The floor is
+``max(residual_floor, k σ̂ w(τ))`` with ``k = noise_floor_factor``, i.e. multiplied out::
+
+    |q − m̂ a − ν̂ η| > τ² (max(c_floor τ², c_noise sqrt(σ̂² h̄ τ³/105 + σ̂² (l² m̂ / c)²)) + c_angle m̂)
+
+``c_floor = threshold · residual_floor / 12``, ``c_noise = threshold · k``, ``c_angle = threshold l² σθ``.
+As the adaptive floor is never below the fixed one, it is computed only where the test with the
+fixed floor exceeds. Both paths take the same floating-point operations (one sequential
+cumulative sum offline), so they stay bit-equal.
 """
 
 from __future__ import annotations
@@ -86,6 +119,7 @@ _STATE = (
 
 _RUN_MIN = 2048  # samples of the first run of a window in the offline path
 _RUN_MAX = 16384  # and of the longest (the buffers' size)
+_NOISE_MAX = 1 << 17  # samples of the recording up to which the torque-noise sums reuse buffers
 
 
 @dataclass(frozen=True)
@@ -118,7 +152,7 @@ class _Work:
         self.z2 = np.empty((2, size, 2))  # (z1, z5), (z3, z7)
         self.p = np.zeros((3, size, 2))  # integrands of the sums (saa, sae), (see, saq), (seq, unused 0)
         self.s = np.empty((3, size, 2))  # the sums
-        self.sol = np.empty((4, size))  # scratch of the solve and the detector
+        self.sol = np.empty((5, size))  # scratch of the solve and the detector
         self.use = np.empty(size, dtype=bool)  # scratch: two-parameter fit used, exceedances
 
     def carry(self, k: int) -> None:
@@ -260,6 +294,12 @@ class AlgebraicEstimator(Estimator):
     angle_noise_std : float
         Noise of the tip-angle estimate, dominated by the encoder (rad); the default is the
         quantization of a 20000-count encoder, ``2π / 20000 / sqrt(12)``.
+    noise_floor_factor : float
+        ``k`` of the noise-adaptive floor ``max(residual_floor, k σ̂ w(τ))`` (dimensionless; see
+        the module docstring, "Noise-adaptive floor"): the multiple of the estimated standard
+        deviation of the normalised residual due to white strain-gauge noise that counts as its
+        noise level. The default 1 makes ``threshold`` count those standard deviations, as it
+        counts ``σθ`` in the encoder term; 0 gives the fixed floor alone.
     """
 
     name = "algebraic"
@@ -277,6 +317,7 @@ class AlgebraicEstimator(Estimator):
         detector: ChangeDetector | None = ChangeDetector(threshold=4.0, confirm=3, min_window=0.1),  # noqa: B008
         residual_floor: float = 0.0125,
         angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
+        noise_floor_factor: float = 1.0,
     ) -> None:
         super().__init__()
         self.link = link if link is not None else LinkParams()
@@ -294,15 +335,20 @@ class AlgebraicEstimator(Estimator):
         self.detector = detector
         self.residual_floor = check_positive(residual_floor, "residual_floor")
         self.angle_noise_std = check_positive(angle_noise_std, "angle_noise_std", allow_zero=True)
+        self.noise_floor_factor = check_positive(noise_floor_factor, "noise_floor_factor", allow_zero=True)
         self._l2 = self.link.length**2
         self._gl = self.link.gravity * self.link.length
         self._c = self.link.stiffness
         # the excitation tests on the unnormalised sums: Σaa >= c_mass τ⁹, det >= c_damp τ⁹ Σaa
         self._c_mass = self.min_mass_excitation**2 / 1296.0
         self._c_damp = self.min_damping_excitation**2 / 1296.0
-        if detector is not None:  # the detector test |q − m̂ a − ν̂ η| > τ² (c_floor τ² + c_angle m̂)
+        if detector is not None:
+            # the detector test |q − m̂ a − ν̂ η| > τ² (max(c_floor τ², c_noise sqrt(P̂ τ³/105 + σ̂² (u m̂)²))
+            # + c_angle m̂), with P̂ = σ̂² h̄ (see the module docstring)
             self._c_floor = detector.threshold * self.residual_floor / 12.0
             self._c_angle = detector.threshold * self._l2 * self.angle_noise_std
+            self._c_noise = detector.threshold * self.noise_floor_factor
+            self._u = self._l2 / self._c
         self._restart()
 
     # ------------------------------------------------------------------ state
@@ -315,6 +361,12 @@ class AlgebraicEstimator(Estimator):
         self._cand_m = math.nan  # last valid estimate outside an exceedance run (held after an alarm)
         self._cand_nu = math.nan
         self._s: dict[str, float] = {}
+        # torque-noise estimate, kept across resets: accepted samples so far, the first one's time,
+        # the last two torques and the running sum of squared second differences
+        self._n_seen = 0
+        self._t_first = math.nan
+        self._g_1 = self._g_2 = math.nan
+        self._d2 = 0.0
 
     def _reset_window(self, t0: float) -> None:
         self._origin = t0
@@ -425,7 +477,7 @@ class AlgebraicEstimator(Estimator):
             return mass, damping, valid
         k = slice(k0, n)
         A, B, E, Aq, Eq, M, D, V = saa[k], sae[k], see[k], saq[k], seq[k], mass[k], damping[k], valid[k]
-        w9, det, tmp, _ = w.sol[:, : n - k0]
+        w9, det, tmp = w.sol[:3, : n - k0]
         t2 = np.multiply(tau[k], tau[k], out=tmp) if tau2 is None else tau2[k]
         np.multiply(t2, t2, out=w9)
         np.multiply(w9, w9, out=w9)
@@ -478,6 +530,15 @@ class AlgebraicEstimator(Estimator):
         return mass, damping, valid
 
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool]:
+        j = self._n_seen  # the torque-noise sums (see _noise_arrays), only used by the detector
+        if self.detector is not None:
+            if j >= 2:
+                d = (torque - self._g_1) - (self._g_1 - self._g_2)
+                self._d2 = self._d2 + d * d
+            elif j == 0:
+                self._t_first = t
+            self._g_2, self._g_1 = self._g_1, torque
+            self._n_seen = j + 1
         auto = False
         if self._origin is None:
             self._reset_window(t)
@@ -495,9 +556,17 @@ class AlgebraicEstimator(Estimator):
             active = self._fresh and tau >= det.min_window and tau > 0.0
             over = False
             if active:  # |r| > threshold · s(τ), multiplied out by τ⁴/12 (see _exceedances)
-                resid = abs(s["q"] - self._m_prev * s["a"] - self._nu_prev * s["e"])
+                m_prev = self._m_prev
+                resid = abs(s["q"] - m_prev * s["a"] - self._nu_prev * s["e"])
                 tau2 = tau * tau
-                over = resid > tau2 * (self._c_floor * tau2 + self._c_angle * self._m_prev)
+                fixed, angle = self._c_floor * tau2, self._c_angle * m_prev
+                over = resid > tau2 * (fixed + angle)
+                if over and j >= 2:  # the noise-adaptive floor is >= the fixed one: it can only clear `over`
+                    var = self._d2 / (6.0 * (j - 1))  # σ̂² (0 while j < 2: the fixed floor)
+                    pw = var * ((t - self._t_first) / j)  # σ̂² h̄
+                    mu = self._u * m_prev
+                    noise = self._c_noise * math.sqrt(pw * (tau2 * tau) / 105.0 + var * (mu * mu))
+                    over = resid > tau2 * (max(fixed, noise) + angle)
             self._count, alarm = det.step_exceedance(self._count, over)
             if alarm:  # this sample becomes the first of a new window
                 self._reset_window(t)
@@ -572,6 +641,7 @@ class AlgebraicEstimator(Estimator):
         det = self.detector
         period = self.reset_period
         ev_idx = np.flatnonzero(ev)
+        noise = self._noise_sums(G) if det is not None else None
         work = _shared_work(min(_RUN_MAX, n + 1))
         run = _RUN_MIN
         carry = False  # the next run continues the current window (from the previous run's last sample)
@@ -603,7 +673,7 @@ class AlgebraicEstimator(Estimator):
                     stop = min(stop, int(np.searchsorted(tau[1:], period, side="left")) + 1)
                 first = 1 if carry else 0
                 if det is not None and size > 1:
-                    over = self._exceedances(arr, m, nu, v, work)  # samples 1 .. size-1
+                    over = self._exceedances(arr, m, nu, v, work, T, noise, lo)  # samples 1 .. size-1
                     if over.any():
                         c = det.count_runs(over, count)
                         hits = np.flatnonzero(c >= det.confirm)
@@ -661,6 +731,10 @@ class AlgebraicEstimator(Estimator):
             if cand >= 0:
                 self._cand_m, self._cand_nu = float(mass[cand]), float(damping[cand])
             self._t_prev = float(T[-1])
+            if noise is not None:  # the torque-noise sums (tracked only with a detector)
+                self._n_seen, self._t_first, self._d2 = n, float(T[0]), float(noise[-1])
+                self._g_1 = float(G[-1])
+                self._g_2 = float(G[-2]) if n >= 2 else math.nan
             k = n_all - 1 if idx is None else int(idx[-1])
             self._last = Estimate(float(t[k]), float(out_mass[k]), float(out_damp[k]), bool(out_valid[k]), False,
                                   bool(out_reset[k]))
@@ -701,14 +775,41 @@ class AlgebraicEstimator(Estimator):
         d_out[inv] = np.where(held, damping[back], self.damping_prior)
         return m_out, d_out
 
+    @staticmethod
+    def _noise_sums(G: FloatArray) -> FloatArray:
+        """The running sum ``D_j`` of :meth:`_step`'s torque-noise estimate at every accepted sample.
+
+        Sample ``j`` (from 0, the first accepted sample since the restart) has the second
+        differences ``d_i = (Γ_i − Γ_{i−1}) − (Γ_{i−1} − Γ_{i−2})``, ``2 <= i <= j``, summed in
+        order (one sequential cumulative sum, the online running sum); ``D_j = 0`` for ``j < 2``.
+        """
+        n = G.size
+        if n > _NOISE_MAX:
+            D, d1 = np.empty(n), np.empty(n)
+        else:  # the thread's own buffers (fresh ones would cost a page fault per 4 kB, as in _shared_work)
+            D, d1 = getattr(_buffers, "noise", None) or (np.empty(_NOISE_MAX), np.empty(_NOISE_MAX))
+            _buffers.noise = (D, d1)
+        D[:2] = 0.0
+        if n >= 3:
+            d, d1 = D[2:n], d1[: n - 1]
+            np.subtract(G[1:], G[:-1], out=d1)
+            np.subtract(d1[1:], d1[:-1], out=d)  # (Γ_i − Γ_{i−1}) − (Γ_{i−1} − Γ_{i−2})
+            np.multiply(d, d, out=d)
+            np.cumsum(d, out=d)
+        return D[: max(n, 1)]
+
     def _exceedances(self, arr: dict[str, FloatArray], m: FloatArray, nu: FloatArray, v: BoolArray,
-                     work: _Work) -> BoolArray:
+                     work: _Work, T: FloatArray, D: FloatArray, lo: int) -> BoolArray:
         """Samples 1.. of a run whose detector test exceeds its threshold (the test of :meth:`_step`).
 
         The residual of each sample uses the previous sample's estimate. The test
         ``|r| / s(τ) > threshold`` is taken multiplied out by ``τ⁴/12`` (no division):
-        ``|q − m̂ a − ν̂ η| > τ² (c_floor τ² + c_angle m̂)``. The test is inactive before the
-        detector's ``min_window`` (a prefix of the run) and after an invalid estimate.
+        ``|q − m̂ a − ν̂ η| > τ² (max(c_floor τ², c_noise sqrt(σ̂² h̄ τ³/105 + σ̂² (u m̂)²)) + c_angle m̂)``.
+        It is taken with the fixed floor first; the noise-adaptive floor, never below it, is
+        computed only where that test exceeds (usually few samples), as in :meth:`_step`. The test
+        is inactive before the detector's ``min_window`` (a prefix of the run) and after an
+        invalid estimate. ``T`` are the recording's accepted times, ``D`` :meth:`_noise_sums` over
+        them, ``lo`` the recording's index of the run's sample 0.
         """
         det = self.detector
         assert det is not None
@@ -722,18 +823,31 @@ class AlgebraicEstimator(Estimator):
         if k1 > n:
             return over
         k, kp = slice(k1, n + 1), slice(k1 - 1, n)  # a sample and the one before it
-        r, lim = work.sol[0, : n + 1 - k1], work.sol[1, : n + 1 - k1]
+        size = n + 1 - k1
+        r, lim, fixed, angle = (work.sol[i, :size] for i in range(4))
         tau2, m_prev = arr["tau2"][k], m[kp]
         np.multiply(m_prev, arr["a"][k], out=r)
         np.subtract(arr["q"][k], r, out=r)
         np.multiply(nu[kp], arr["e"][k], out=lim)
         np.subtract(r, lim, out=r)
         np.abs(r, out=r)  # |q − m̂ a − ν̂ η|
-        np.multiply(self._c_floor, tau2, out=lim)
-        np.multiply(self._c_angle, m_prev, out=work.sol[2, : n + 1 - k1])
-        np.add(lim, work.sol[2, : n + 1 - k1], out=lim)
-        np.multiply(tau2, lim, out=lim)  # threshold · s(τ) · τ⁴/12
+        np.multiply(self._c_floor, tau2, out=fixed)
+        np.multiply(self._c_angle, m_prev, out=angle)
+        np.add(fixed, angle, out=lim)
+        np.multiply(tau2, lim, out=lim)  # threshold · s(τ) · τ⁴/12 with the fixed floor
         ex = over[k1 - 1 :]
         np.greater(r, lim, out=ex)
         ex &= v[kp]  # the previous sample gave a valid estimate
+        idx = np.flatnonzero(ex)
+        j = idx + (lo + k1)  # the samples' indices in the recording
+        keep = j >= 2  # before, σ̂ = 0: the fixed floor
+        if not keep.all():
+            idx, j = idx[keep], j[keep]
+        if idx.size:  # the same operations as _step, on the samples that exceed the fixed floor
+            var = D[j] / (6.0 * (j - 1))  # σ̂²
+            pw = var * ((T[j] - T[0]) / j)  # σ̂² h̄
+            t2 = tau2[idx]
+            mu = self._u * m_prev[idx]
+            noise = self._c_noise * np.sqrt(pw * (t2 * tau[k][idx]) / 105.0 + var * (mu * mu))
+            ex[idx] = r[idx] > t2 * (np.maximum(fixed[idx], noise) + angle[idx])
         return over
