@@ -4,13 +4,13 @@ import math
 
 import numpy as np
 import pytest
-from _estimator_cases import exact, exact_dt, noisy, swap_cycle_scenario
+from _estimator_cases import STEP_TIME, exact, exact_dt, noisy, step_scenario, swap_cycle_scenario
 
 import estimators
 from estimators import ChangeDetector
 from estimators.algebraic import AlgebraicEstimator, _window_arrays
 from flexarm_env import record
-from flexarm_env.params import LinkParams
+from flexarm_env.params import LinkParams, SensorParams
 
 CASES = [(s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3")]
 
@@ -182,7 +182,73 @@ def test_large_windows_stay_well_conditioned():
     assert series.mass[-1] == pytest.approx(m, rel=1e-9)
 
 
+# 64x the default strain-gauge noise (0.025 N·m); the tare bias stays at its default
+LOUD = SensorParams(torque_noise_std=1.6)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_loud_strain_gauge_raises_no_false_alarms_and_ends_as_without_detector(seed):
+    # With the fixed floor alone every window alarms about 0.1 s after it opens (75 resets on
+    # exp2); the noise-adaptive floor scales with σ̂. The error bound is the physics': without a
+    # detector the same recordings end within 0.8 % (seeds 0-9), and within 2 % here.
+    rec = record("exp2", payload="m2", seed=seed, sensors=LOUD)
+    with_det = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
+    without = estimators.run(AlgebraicEstimator(detector=None), rec.t, rec.theta_m, rec.torque)
+    assert abs(without.mass[-1] / rec.payload[-1] - 1.0) < 0.02
+    assert with_det.reset.sum() <= 2
+    assert with_det.valid[-1]
+    assert abs(with_det.mass[-1] / rec.payload[-1] - 1.0) < 0.02
+
+
+def test_fixed_floor_alone_alarms_on_loud_strain_gauge():
+    # noise_floor_factor=0 is the fixed floor: the false alarms the adaptive floor removes.
+    rec = record("exp2", payload="m2", seed=0, sensors=LOUD)
+    series = estimators.run(AlgebraicEstimator(noise_floor_factor=0.0), rec.t, rec.theta_m, rec.torque)
+    assert series.reset.sum() > 20
+
+
+def test_payload_step_is_detected_within_one_second_on_loud_strain_gauge():
+    # 1.15 -> 2.93 kg mid-move at σ = 1.6 N·m: no alarm before the step, the first within 1 s of it
+    # (measured 0.19 s, seeds 0-9).
+    rec = record(step_scenario(), seed=0, sensors=LOUD)
+    series = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
+    t_reset = rec.t[series.reset]
+    assert not (t_reset < STEP_TIME).any()
+    assert t_reset.size and t_reset[0] - STEP_TIME < 1.0
+
+
+def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
+    # Loud strain gauge, a sensitive detector (many alarms, most of them cleared by the adaptive
+    # floor only), rejected samples and events: the two paths still agree, and leave the same state.
+    rec = record("pick_and_place", seed=3, sensors=LOUD)
+    t, th, g = rec.t.copy(), rec.theta_m.copy(), rec.torque.copy()
+    rng = np.random.default_rng(0)
+    bad = rng.choice(t.size, 30, replace=False)
+    th[bad[:10]] = np.nan
+    g[bad[10:20]] = np.inf
+    t[bad[20:]] = np.nan
+    events = np.r_[False, np.diff(rec.gripper) != 0]
+    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)}
+    est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
+    a = estimators.run(est_a, t, th, g, events)
+    b = estimators.run(est_b, t, th, g, events, vectorized=False)
+    assert a.reset.sum() > events.sum() + 20  # detector alarms, not only the events
+    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
+    for name in ("valid", "rejected", "reset"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    noise = np.random.default_rng(1).normal(0.0, 1.6, 3000)
+    for k in range(3000):
+        tk = rec.t[-1] + (k + 1) * 1e-3
+        ea = est_a.update(tk, rec.theta_m[-1], rec.torque[-1] + noise[k])
+        eb = est_b.update(tk, rec.theta_m[-1], rec.torque[-1] + noise[k])
+        assert ea.valid == eb.valid and ea.reset == eb.reset
+        assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+
+
 def test_bad_arguments_name_the_value():
+    with pytest.raises(ValueError, match="noise_floor_factor"):
+        estimators.make("algebraic", noise_floor_factor=-1.0)
     with pytest.raises(ValueError, match="reset_period"):
         estimators.make("algebraic", reset_period=-1.0)
     with pytest.raises(ValueError, match="min_window"):
