@@ -110,9 +110,9 @@ def unavailable_reason() -> str | None:
     return _ERROR
 
 
-def _pointer(array: np.ndarray, dtype: Any) -> int:
+def _pointer(array: np.ndarray, dtype: Any, name: str) -> int:
     if array.dtype != dtype or not array.flags.c_contiguous:
-        raise ValueError(f"kernel arrays must be C-contiguous {np.dtype(dtype)}, got {array.dtype}")
+        raise ValueError(f"kernel array {name!r} must be C-contiguous {np.dtype(dtype)}, got {array.dtype}")
     return array.ctypes.data
 
 
@@ -200,24 +200,27 @@ class Kernel:
         ``base``, ``step``, ``cursor`` (int64, n). ``noise`` is the flat block of noise draws
         (None without noise); sample ``i`` reads ``noise[noise_offset[i] + cursor[i]]``.
         """
-        b = self._batch
-        for name in ("x", "mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper",
-                     "ref"):
-            setattr(b, name, _pointer(arrays[name], np.float64))
-        for name in ("base", "step", "cursor"):
-            setattr(b, name, _pointer(arrays[name], np.int64))
-        if arrays["x"].shape != (4, b.n) or arrays["ref"].shape[0] != 3:
-            raise ValueError(f"x must have shape (4, {b.n}) and ref 3 rows, got {arrays['x'].shape}, "
-                             f"{arrays['ref'].shape}")
-        b.ref_len = arrays["ref"].shape[1]
+        n = self._batch.n
+        floats = ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper")
+        shapes = {"x": (4, n), **{name: (n,) for name in (*floats, "base", "step", "cursor")}}
+        for name, shape in shapes.items():  # check everything before changing anything
+            if arrays[name].shape != shape:
+                raise ValueError(f"kernel array {name!r} must have shape {shape}, got {arrays[name].shape}")
+        if arrays["ref"].ndim != 2 or arrays["ref"].shape[0] != 3:
+            raise ValueError(f"kernel array 'ref' must have 3 rows, got shape {arrays['ref'].shape}")
         if noise is None:
-            zero = np.zeros(1)
-            offsets = np.zeros(b.n, dtype=np.int64)
-            b.noise, b.noise_offset, b.noise_advance = _pointer(zero, np.float64), _pointer(offsets, np.int64), 0
-            kept: tuple[np.ndarray, ...] = (zero, offsets)
+            noise, noise_offset, advance = np.zeros(1), np.zeros(n, dtype=np.int64), 0
         else:
-            b.noise, b.noise_offset, b.noise_advance = _pointer(noise, np.float64), _pointer(noise_offset, np.int64), 1
-            kept = (noise, noise_offset)
+            advance = 1
+        pointers = {name: _pointer(arrays[name], np.float64, name) for name in ("x", *floats, "ref")}
+        pointers.update({name: _pointer(arrays[name], np.int64, name) for name in ("base", "step", "cursor")})
+        pointers.update(noise=_pointer(noise, np.float64, "noise"),
+                        noise_offset=_pointer(noise_offset, np.int64, "noise_offset"))
+        b = self._batch
+        for name, pointer in pointers.items():
+            setattr(b, name, pointer)
+        b.ref_len, b.noise_advance = arrays["ref"].shape[1], advance
+        kept = (noise, noise_offset)
         self._bound = (*arrays.values(), *kept)
 
     def start(self, action: np.ndarray) -> bool:

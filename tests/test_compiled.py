@@ -131,3 +131,20 @@ def test_library_of_another_version_is_refused(monkeypatch: pytest.MonkeyPatch) 
     assert "another version" in str(compiled.unavailable_reason())
     with pytest.raises(RuntimeError, match="not available"):
         FlexArmVectorEnv(2, backend="compiled")
+
+
+@needs_kernel
+def test_bind_checks_every_array_before_changing_anything() -> None:
+    kernel = compiled.Kernel(3, "servo", 1, *_params())
+    good = {name: np.zeros(3) for name in
+            ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper")}
+    good.update(x=np.zeros((4, 3)), ref=np.zeros((3, 10)), base=np.zeros(3, np.int64), step=np.zeros(3, np.int64),
+                cursor=np.zeros(3, np.int64))
+    kernel.bind(good, None, np.zeros(3, np.int64))
+    scalars = [name for name, _ in compiled._Batch._fields_ if name not in ("obs_low", "obs_high")]
+    before = [getattr(kernel._batch, name) for name in scalars]
+    bad_arrays = [("rate", np.zeros(4)), ("step", np.zeros(3)), ("ref", np.zeros((2, 10))), ("x", np.zeros((3, 3)))]
+    for name, bad in bad_arrays:
+        with pytest.raises(ValueError, match=name):
+            kernel.bind({**good, name: bad}, None, np.zeros(3, np.int64))
+        assert [getattr(kernel._batch, name) for name in scalars] == before
