@@ -68,7 +68,8 @@ class FlexArmVectorEnv(VectorEnv):
 
     As ``SyncVectorEnv`` batches the single env's info: each key holds an ``(num_envs,)``
     array (``event`` and ``failure`` object arrays) and ``"_key"`` the boolean mask of the
-    sub-envs that report it.
+    sub-envs that report it. The all-True mask of a step and the all-None ``event`` of a step
+    without events are shared read-only arrays; every other array is new at each step.
 
     ## Arguments
 
