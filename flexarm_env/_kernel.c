@@ -80,7 +80,8 @@ typedef struct {
 } Deriv;
 
 /* dynamics._free_motor with motor_acceleration and tip_acceleration inlined. */
-static inline __attribute__((always_inline)) Deriv free_motor(const Batch *b, double x0, double x1, double x2, double x3, double u, double m) {
+static inline __attribute__((always_inline)) Deriv free_motor(const Batch *b, double x0, double x1, double x2,
+                                                              double x3, double u, double m) {
     Deriv d;
     double gamma = b->stiffness * (x0 - x2);
     double friction = b->viscous * x1 + b->coulomb * tanh_expm1(x1 / b->coulomb_velocity);
