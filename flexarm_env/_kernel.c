@@ -48,7 +48,7 @@ void flexarm_tanh(int64_t n, const double *restrict z, double *restrict out) {
 
 /* Must match flexarm_env/compiled.py:_Batch field for field (only int64, double and pointers). */
 typedef struct {
-    int64_t n, substeps, mode, quantize; /* mode 0: servo drive, 1: torque command */
+    int64_t n, substeps, mode, quantize; /* mode 0: servo drive, 1: torque command, 2: ideal motor */
     double dt, stiffness, damping, gravity, length, length2;
     double inertia, viscous, coulomb, coulomb_velocity, torque_limit, kp, kd, ki;
     double encoder_resolution, torque_lsb, torque_full_scale, rate_alpha;
@@ -68,10 +68,13 @@ typedef struct {
     int64_t noise_advance; /* 1, or 0 without sensor noise (then noise is one 0.0) */
     float *scratch;        /* 6 rows of n: the observation by column, before it is interleaved */
     double *info;          /* 7 rows of n: time, payload, theta_t, theta_t', theta_m, torque_true, motor_torque */
+    const double *stage;   /* ideal motor: 3 rows of stage_len, the reference at the RK4 stage times */
+    int64_t stage_len;
+    const int64_t *stage_base; /* ideal motor: arm i's sample k starts at stage_base[i] + k (3 substeps + 1) */
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 3
+#define FLEXARM_KERNEL_VERSION 4
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -89,6 +92,17 @@ static inline __attribute__((always_inline)) Deriv free_motor(const Batch *b, do
     d.d1 = (u - gamma - friction) / b->inertia;
     d.d2 = x3;
     double gamma_t = b->stiffness * (x0 - x2);
+    d.d3 = (gamma_t - b->damping * x3 - m * b->gravity * b->length * cos(x2)) / (m * b->length2);
+    return d;
+}
+
+/* dynamics.tip_acceleration with the motor angle u prescribed (dynamics._prescribed_motor). */
+static inline __attribute__((always_inline)) Deriv free_tip(const Batch *b, double u, double x2, double x3, double m) {
+    Deriv d;
+    d.d0 = 0.0;
+    d.d1 = 0.0;
+    d.d2 = x3;
+    double gamma_t = b->stiffness * (u - x2);
     d.d3 = (gamma_t - b->damping * x3 - m * b->gravity * b->length * cos(x2)) / (m * b->length2);
     return d;
 }
@@ -135,6 +149,43 @@ static inline __attribute__((always_inline)) void rk4_one(const Batch *restrict 
     x[n + i] = x1 + sixth * (ka.d1 + 2.0 * kb.d1 + 2.0 * kc.d1 + kd.d1);
     x[2 * n + i] = x2 + sixth * (ka.d2 + 2.0 * kb.d2 + 2.0 * kc.d2 + kd.d2);
     x[3 * n + i] = x3 + sixth * (ka.d3 + 2.0 * kb.d3 + 2.0 * kc.d3 + kd.d3);
+}
+
+/* Ideal motor, substep s: dynamics._rk4 of dynamics._prescribed_motor over h (s), the motor angle
+ * prescribed at the stage times (dynamics.step_prescribed_stages); only the tip is integrated. */
+static inline __attribute__((always_inline)) void prescribed_rk4_one(const Batch *restrict b, int64_t i, double a,
+                                                                     int64_t s, double h) {
+    const int64_t n = b->n;
+    double *x = b->x;
+    double x0 = x[i], x2 = x[2 * n + i], x3 = x[3 * n + i];
+    double m = b->mass[i], offset = a * b->offset_limit;
+    int64_t j = b->stage_base[i] + b->step[i] * (3 * b->substeps + 1) + 3 * s;
+    double u0 = b->stage[j] + offset, u_half = b->stage[j + 1] + offset, u1 = b->stage[j + 2] + offset;
+    double half = 0.5 * h;
+    /* The motor components have zero derivatives (dynamics._prescribed_motor); they are set at the end. */
+    Deriv ka = free_tip(b, u0, x2, x3, m);
+    Deriv kb = free_tip(b, u_half, x2 + half * ka.d2, x3 + half * ka.d3, m);
+    Deriv kc = free_tip(b, u_half, x2 + half * kb.d2, x3 + half * kb.d3, m);
+    Deriv kd = free_tip(b, u1, x2 + h * kc.d2, x3 + h * kc.d3, m);
+    double sixth = h / 6.0;
+    x[i] = x0;
+    x[2 * n + i] = x2 + sixth * (ka.d2 + 2.0 * kb.d2 + 2.0 * kc.d2 + kd.d2);
+    x[3 * n + i] = x3 + sixth * (ka.d3 + 2.0 * kb.d3 + 2.0 * kc.d3 + kd.d3);
+}
+
+/* Ideal motor, end of the sample: the motor on its path at t + dt, and the torque the path implies
+ * (dynamics.ideal_motor_torque, with the reference acceleration at the next sample). */
+static inline __attribute__((always_inline)) void prescribed_end_one(const Batch *restrict b, int64_t i, double a) {
+    const int64_t n = b->n;
+    double *x = b->x;
+    int64_t end = b->stage_base[i] + b->step[i] * (3 * b->substeps + 1) + 3 * b->substeps;
+    double theta_m = b->stage[end] + a * b->offset_limit, theta_m_dot = b->stage[b->stage_len + end];
+    x[i] = theta_m;
+    x[n + i] = theta_m_dot;
+    double gamma = b->stiffness * (theta_m - x[2 * n + i]);
+    int64_t k = b->base[i] + b->step[i] + 1;
+    b->motor_torque[i] = gamma + b->inertia * b->ref[2 * b->ref_len + k] + b->viscous * theta_m_dot +
+                         b->coulomb * tanh_expm1(theta_m_dot / b->coulomb_velocity);
 }
 
 /* sensors.read_encoder, filter_rate and read_torque, and the sample counter. */
@@ -193,7 +244,27 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
     const Batch *restrict b = &local;
     const int64_t n = b->n;
     const double h = b->dt / (double)b->substeps;
-    if (live == 0) {
+    if (b->mode == 2 && live == 0) {
+        for (int64_t s = 0; s < b->substeps; s++) {
+#pragma omp simd
+            for (int64_t i = 0; i < n; i++) prescribed_rk4_one(b, i, action[i], s, h);
+        }
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) prescribed_end_one(b, i, action[i]);
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) sense_one(b, i);
+        for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
+    } else if (b->mode == 2) {
+        for (int64_t s = 0; s < b->substeps; s++)
+            for (int64_t i = 0; i < n; i++)
+                if (live[i]) prescribed_rk4_one(b, i, action[i], s, h);
+        for (int64_t i = 0; i < n; i++)
+            if (live[i]) {
+                prescribed_end_one(b, i, action[i]);
+                sense_one(b, i);
+                check_one(b, i, nonfinite, strained);
+            }
+    } else if (live == 0) {
 #pragma omp simd
         for (int64_t i = 0; i < n; i++) drive_one(b, i, action[i]);
         for (int64_t s = 0; s < b->substeps; s++) {

@@ -23,7 +23,7 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 3
+KERNEL_VERSION = 4
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
 
@@ -49,6 +49,7 @@ class _Batch(ctypes.Structure):
         + [("ref_len", ctypes.c_int64)]
         + [(name, _P) for name in ("base", "step", "noise", "noise_offset", "cursor")]
         + [("noise_advance", ctypes.c_int64), ("scratch", _P), ("info", _P)]
+        + [("stage", _P), ("stage_len", ctypes.c_int64), ("stage_base", _P)]
     )
 
 
@@ -123,9 +124,10 @@ class Kernel:
     ----------
     n : int
         Number of arms.
-    mode : {"servo", "torque"}
-        The env's drive: the servo PID on the reference plus the action's offset, or the action
-        as a torque command. The ideal motor has no compiled kernel.
+    mode : {"servo", "torque", "ideal"}
+        The env's drive: the servo PID on the reference plus the action's offset, the action as
+        a torque command, or the ideal motor on the reference plus the offset (its path at the
+        RK4 stage times bound as ``stage``, :func:`flexarm_env.episode.stage_table`).
     substeps : int
         RK4 steps per sensor sample.
     link, motor, sensors : LinkParams, MotorParams, SensorParams
@@ -145,11 +147,12 @@ class Kernel:
         library = load()
         if library is None:
             raise RuntimeError(f"backend='compiled' is not available: {unavailable_reason()}")
-        if mode not in ("servo", "torque"):
-            raise ValueError(f"the compiled kernel runs the servo drive or torque control, not {mode!r}")
+        modes = {"servo": 0, "torque": 1, "ideal": 2}
+        if mode not in modes:
+            raise ValueError(f"mode must be one of {sorted(modes)}, got {mode!r}")
         self._library = library
         b = _Batch()
-        b.n, b.substeps, b.mode, b.quantize = n, substeps, 0 if mode == "servo" else 1, int(sensors.quantize)
+        b.n, b.substeps, b.mode, b.quantize = n, substeps, modes[mode], int(sensors.quantize)
         values = {
             "dt": sensors.dt, "stiffness": link.stiffness, "damping": link.damping, "gravity": link.gravity,
             "length": link.length, "length2": link.length**2, "inertia": motor.inertia, "viscous": motor.viscous,
@@ -197,8 +200,9 @@ class Kernel:
 
         ``arrays`` maps ``x`` (4, n), ``mass``, ``integral``, ``motor_torque``, ``theta_read``,
         ``rate``, ``torque_read``, ``bias``, ``gripper`` (float64, n), ``ref`` (3, length),
-        ``base``, ``step``, ``cursor`` (int64, n). ``noise`` is the flat block of noise draws
-        (None without noise); sample ``i`` reads ``noise[noise_offset[i] + cursor[i]]``.
+        ``base``, ``step``, ``cursor`` (int64, n), and for the ideal motor ``stage`` (3, length)
+        and ``stage_base`` (int64, n). ``noise`` is the flat block of noise draws (None without
+        noise); sample ``i`` reads ``noise[noise_offset[i] + cursor[i]]``.
         """
         n = self._batch.n
         floats = ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper")
@@ -206,20 +210,32 @@ class Kernel:
         for name, shape in shapes.items():  # check everything before changing anything
             if arrays[name].shape != shape:
                 raise ValueError(f"kernel array {name!r} must have shape {shape}, got {arrays[name].shape}")
-        if arrays["ref"].ndim != 2 or arrays["ref"].shape[0] != 3:
-            raise ValueError(f"kernel array 'ref' must have 3 rows, got shape {arrays['ref'].shape}")
+        if self._batch.mode == 2:
+            if arrays.get("stage_base") is None or arrays["stage_base"].shape != (n,):
+                raise ValueError(f"the ideal motor's kernel array 'stage_base' must have shape ({n},)")
+            tables = ("ref", "stage")
+        else:
+            arrays = {**arrays, "stage": np.zeros((3, 1)), "stage_base": np.zeros(n, dtype=np.int64)}
+            tables = ("ref",)
+        for name in tables:
+            table = arrays.get(name)
+            if table is None or table.ndim != 2 or table.shape[0] != 3:
+                shape = None if table is None else table.shape
+                raise ValueError(f"kernel array {name!r} must have 3 rows, got {shape}")
         if noise is None:
             noise, noise_offset, advance = np.zeros(1), np.zeros(n, dtype=np.int64), 0
         else:
             advance = 1
-        pointers = {name: _pointer(arrays[name], np.float64, name) for name in ("x", *floats, "ref")}
-        pointers.update({name: _pointer(arrays[name], np.int64, name) for name in ("base", "step", "cursor")})
+        pointers = {name: _pointer(arrays[name], np.float64, name) for name in ("x", *floats, "ref", "stage")}
+        pointers.update(
+            {name: _pointer(arrays[name], np.int64, name) for name in ("base", "step", "cursor", "stage_base")}
+        )
         pointers.update(noise=_pointer(noise, np.float64, "noise"),
                         noise_offset=_pointer(noise_offset, np.int64, "noise_offset"))
         b = self._batch
         for name, pointer in pointers.items():
             setattr(b, name, pointer)
-        b.ref_len, b.noise_advance = arrays["ref"].shape[1], advance
+        b.ref_len, b.stage_len, b.noise_advance = arrays["ref"].shape[1], arrays["stage"].shape[1], advance
         kept = (noise, noise_offset)
         self._bound = (*arrays.values(), *kept)
 

@@ -77,12 +77,12 @@ class FlexArmVectorEnv(VectorEnv):
 
     - ``"numpy"``: the reference, the kernels of :mod:`flexarm_env.dynamics` on arrays.
     - ``"compiled"``: the optional C kernel of :mod:`flexarm_env.compiled` for the sample step
-      (drive, RK4, sensors, reward, observation), 4–5× faster at N = 1024; the servo drive and
-      torque control only, not the ideal motor. Its observations, episode ends and events equal
+      (drive, RK4, sensors, reward, observation), 4–5× faster at N = 1024, for every motor and
+      control mode. Its observations, episode ends and events equal
       the numpy backend's; states, rewards and infos agree to rounding (its ``cos`` and ``tanh``
       are glibc's vector ones): ``tests/test_compiled.py`` measures how closely.
-    - ``"auto"`` (default): ``"compiled"`` where it is built and runs the configuration, else
-      ``"numpy"``. The attribute ``backend`` tells which one runs.
+    - ``"auto"`` (default): ``"compiled"`` where it is built, else ``"numpy"``. The attribute
+      ``backend`` tells which one runs.
 
     ## Version History
 
@@ -178,8 +178,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._has_reset = False
 
         if backend == "auto":
-            runs = self.motor == "servo" or self.control_mode == "torque"
-            backend = "compiled" if runs and compiled.available() else "numpy"
+            backend = "compiled" if compiled.available() else "numpy"
         #: The backend in use: ``"numpy"`` or ``"compiled"``.
         self.backend = backend
         self._kernel: compiled.Kernel | None = None
@@ -188,10 +187,9 @@ class FlexArmVectorEnv(VectorEnv):
         self._scenario_cache: dict[Any, Scenario] = {}
         self._no_event: np.ndarray | None = None
         if backend == "compiled":
-            if self.motor == "ideal" and self.control_mode != "torque":
-                raise ValueError("backend='compiled' runs motor='servo' or control_mode='torque', not the ideal motor")
+            mode = "torque" if self.control_mode == "torque" else self.motor
             self._kernel = compiled.Kernel(
-                n, "torque" if self.control_mode == "torque" else "servo", self.substeps, self.link,
+                n, mode, self.substeps, self.link,
                 self.motor_params, self.sensors, self.offset_limit, self.strain_limit, self.reward_weights,
                 self._obs_low, self._obs_high,
             )
@@ -585,6 +583,9 @@ class FlexArmVectorEnv(VectorEnv):
         self._ref = np.ascontiguousarray(self._ref, dtype=float)
         self._step = np.array(self._step, dtype=np.int64)
         arrays.update(ref=self._ref, base=self._base, step=self._step, cursor=self._cursor)
+        if self.motor == "ideal" and self.control_mode != "torque":
+            self._stage = np.ascontiguousarray(self._stage, dtype=float)
+            arrays.update(stage=self._stage, stage_base=self._stage_base)
         self._kernel.bind(arrays, self._noise_flat if self.noise else None, self._row_offset)  # type: ignore[union-attr]
         self._stale = False
 

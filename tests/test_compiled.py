@@ -35,9 +35,10 @@ def test_kernel_is_built_where_required() -> None:
 
 
 @needs_kernel
-def test_compiled_follows_numpy_backend_over_many_episodes() -> None:
+@pytest.mark.parametrize("motor", ["servo", "ideal"])
+def test_compiled_follows_numpy_backend_over_many_episodes(motor: str) -> None:
     # 64 arms, 3.3 s of exp1 (3 s episodes): noise blocks, truncation and autoreset of every arm.
-    envs = {b: FlexArmVectorEnv(64, backend=b) for b in ("numpy", "compiled")}
+    envs = {b: FlexArmVectorEnv(64, motor=motor, backend=b) for b in ("numpy", "compiled")}
     for env in envs.values():
         env.reset(seed=3)
     rng = np.random.default_rng(1)
@@ -107,18 +108,11 @@ def test_compiled_refuses_bad_actions_unchanged() -> None:
     np.testing.assert_allclose(envs["compiled"].state, envs["numpy"].state, rtol=0, atol=1e-15)
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [
-        ({"backend": "numba"}, "backend"),
-        ({"backend": "compiled", "motor": "ideal"}, "ideal"),
-    ],
-)
-def test_bad_backend_arguments(kwargs: dict[str, Any], match: str) -> None:
-    if kwargs["backend"] == "compiled" and not compiled.available():
-        pytest.skip("compiled kernel not built")
-    with pytest.raises(ValueError, match=match):
-        FlexArmVectorEnv(2, **kwargs)
+def test_bad_backend_arguments() -> None:
+    with pytest.raises(ValueError, match="backend"):
+        FlexArmVectorEnv(2, backend="numba")
+    with pytest.raises(ValueError, match="mode"):
+        compiled.Kernel(2, "stepper", 1, *_params())
 
 
 def test_library_of_another_version_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -35,8 +35,6 @@ SHORT_HIT = Scenario("short_hit", 0.3, Trajectory(0.0), 1.69, hits=(HammerHit(0.
 
 def make_pair(num_envs: int, backend: str, **kwargs: Any) -> tuple[gym.vector.VectorEnv, gym.vector.VectorEnv]:
     """The native vector env and Gymnasium's SyncVectorEnv of single FlexArm-v0 envs, same arguments."""
-    if backend == "compiled" and kwargs.get("motor") == "ideal":
-        pytest.skip("the compiled kernel does not run the ideal motor")
     native = gym.make_vec(
         "FlexArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend, **kwargs
     )
@@ -90,8 +88,6 @@ def test_registration_spaces_and_metadata() -> None:
     envs = gym.make_vec("FlexArm-v0", num_envs=4, vectorization_mode="vector_entry_point")
     assert isinstance(envs.unwrapped, FlexArmVectorEnv)
     assert envs.unwrapped.backend == ("compiled" if compiled.available() else "numpy")  # backend="auto"
-    ideal = gym.make_vec("FlexArm-v0", num_envs=2, vectorization_mode="vector_entry_point", motor="ideal")
-    assert ideal.unwrapped.backend == "numpy"
     assert envs.spec is not None and envs.spec.id == "FlexArm-v0"
     assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     single = gym.make("FlexArm-v0")
