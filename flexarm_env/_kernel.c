@@ -1,15 +1,18 @@
 /* Optional compiled kernel of FlexArmVectorEnv (backend="compiled").
  *
- * One sensor sample of N arms: the drive (servo PID or torque), RK4 over the sample, the sensors,
- * the strain and finiteness checks, then the reward and the float32 observation. It is a
- * transcription of the reference Python kernels, operation by operation and in the same order:
+ * One sensor sample of N arms: the drive (servo PID, torque, or the ideal motor's prescribed path),
+ * RK4 over the sample, the sensors, the strain and finiteness checks, then the reward and the
+ * float32 observation. It is a transcription of the reference Python kernels, operation by
+ * operation and in the same order:
  *
  *   flexarm_env/dynamics.py  coupling_torque, tip_acceleration (paper eq. 1), motor_acceleration,
- *                            _free_motor, _rk4, step_torque_components, servo_torque
+ *                            _free_motor, _prescribed_motor, _rk4, step_torque_components,
+ *                            step_prescribed_stages, ideal_motor_torque, servo_torque
  *   flexarm_env/sensors.py   read_encoder, filter_rate, read_torque, clip
  *   flexarm_env/env.py       reward
  *
- * Those Python functions are the reference: tests/test_compiled.py checks that this kernel follows
+ * Those Python functions are the reference: tests/test_vector_env.py (both backends against single
+ * envs) and tests/test_compiled.py (against the numpy backend) check that this kernel follows
  * them sample by sample. Built with -ffp-contract=off (no fused multiply-adds, so every rounding
  * is numpy's) and without -ffast-math (NaN and inf keep their IEEE meaning). The only intended
  * differences are cos and tanh: the arm loops are vectorized with OpenMP SIMD and call glibc's
