@@ -144,12 +144,12 @@ class Kernel:
     ) -> None:
         self._args = (n, mode, substeps, link, motor, sensors, offset_limit, strain_limit, reward_weights, obs_low,
                       obs_high)
-        library = load()
-        if library is None:
-            raise RuntimeError(f"backend='compiled' is not available: {unavailable_reason()}")
         modes = {"servo": 0, "torque": 1, "ideal": 2}
         if mode not in modes:
             raise ValueError(f"mode must be one of {sorted(modes)}, got {mode!r}")
+        library = load()
+        if library is None:
+            raise RuntimeError(f"backend='compiled' is not available: {unavailable_reason()}")
         self._library = library
         b = _Batch()
         b.n, b.substeps, b.mode, b.quantize = n, substeps, modes[mode], int(sensors.quantize)
