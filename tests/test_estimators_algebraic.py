@@ -74,6 +74,18 @@ def test_discretization_is_second_order():
     np.testing.assert_allclose(ratios, 4.0, rtol=0.05)
 
 
+def corrupted(rec):
+    """``t, θm, Γ, events, bad`` of a recording with 30 random samples made NaN or infinite."""
+    t, th, g = rec.t.copy(), rec.theta_m.copy(), rec.torque.copy()
+    rng = np.random.default_rng(0)
+    bad = rng.choice(t.size, 30, replace=False)
+    th[bad[:10]] = np.nan
+    g[bad[10:20]] = np.inf
+    t[bad[20:]] = np.nan
+    events = np.r_[False, np.diff(rec.gripper) != 0]
+    return t, th, g, events, bad
+
+
 @pytest.mark.parametrize(
     "kwargs",
     [
@@ -85,13 +97,7 @@ def test_discretization_is_second_order():
 )
 def test_offline_path_equals_online_path(kwargs):
     rec = record("pick_and_place", seed=3)
-    t, th, g = rec.t.copy(), rec.theta_m.copy(), rec.torque.copy()
-    rng = np.random.default_rng(0)
-    bad = rng.choice(t.size, 30, replace=False)
-    th[bad[:10]] = np.nan
-    g[bad[10:20]] = np.inf
-    t[bad[20:]] = np.nan
-    events = np.r_[False, np.diff(rec.gripper) != 0]
+    t, th, g, events, bad = corrupted(rec)
     events[bad[:3]] = True  # events on rejected samples take effect at the next sample
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
@@ -221,13 +227,7 @@ def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
     # Loud strain gauge, a sensitive detector (many alarms, most of them cleared by the adaptive
     # floor only), rejected samples and events: the two paths still agree, and leave the same state.
     rec = record("pick_and_place", seed=3, sensors=LOUD)
-    t, th, g = rec.t.copy(), rec.theta_m.copy(), rec.torque.copy()
-    rng = np.random.default_rng(0)
-    bad = rng.choice(t.size, 30, replace=False)
-    th[bad[:10]] = np.nan
-    g[bad[10:20]] = np.inf
-    t[bad[20:]] = np.nan
-    events = np.r_[False, np.diff(rec.gripper) != 0]
+    t, th, g, events, _ = corrupted(rec)
     kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)}
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
