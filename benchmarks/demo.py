@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from benchmarks.runinfo import write_figure
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="exp1", help="exp1, exp2, exp3 or pick_and_place (default exp1)")
@@ -46,7 +48,6 @@ def run(args: argparse.Namespace) -> int:
     axes[2].set_ylabel("deflection (mrad)")
     axes[2].set_xlabel("time (s)")
     fig.suptitle(f"{args.scenario}, payload {rec.payload[0]:.3f} kg")
-    fig.tight_layout()
-    fig.savefig(out / "demo.png", dpi=110)
+    write_figure(fig, out / "demo.png")
     print(f"{args.scenario}: {len(rec.t)} samples, peak |Γ| {np.max(np.abs(rec.torque)):.2f} N·m; wrote {out}")
     return 0

@@ -16,6 +16,8 @@ import math
 import sys
 from pathlib import Path
 
+from benchmarks.runinfo import write_figure
+
 
 class LogError(ValueError):
     """A malformed log: the message names the line."""
@@ -224,6 +226,4 @@ def _plot(path: Path, results: dict, title: str) -> None:  # type: ignore[type-a
     axes[1].set_xlabel("time (s)")
     axes[0].legend()
     fig.suptitle(f"{title}: valid estimates")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    write_figure(fig, path)

@@ -1,4 +1,4 @@
-"""What every benchmark run writes beside its results: ``config.json`` and tidy CSV files."""
+"""What every benchmark run writes beside its results: ``config.json``, tidy CSV files and figures."""
 
 from __future__ import annotations
 
@@ -85,4 +85,14 @@ def write_csv(path: Path, rows: Iterable[Mapping[str, Any]], columns: list[str] 
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         writer.writerows(rows)
+    return path
+
+
+def write_figure(fig: Any, path: Path, dpi: int = 110) -> Path:
+    """Lay out, save (PNG at ``dpi``) and close a matplotlib figure; returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
     return path

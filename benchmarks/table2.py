@@ -26,6 +26,7 @@ from benchmarks.argtypes import positive_int
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
 from benchmarks.parallel import run_ordered
+from benchmarks.runinfo import write_figure
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
 PAYLOADS = ("m1", "m2", "m3")
@@ -273,11 +274,7 @@ def plot_figures(
         ax2.set_ylabel("Γ (N·m)")
         ax2.set_xlabel("time (s)")
         fig.suptitle(f"Fig. {fig_no} ({exp}): motor position and torque measurement, payload {pay}")
-        fig.tight_layout()
-        path = out / f"fig{fig_no}_{exp}_sensors.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(write_figure(fig, out / f"fig{fig_no}_{exp}_sensors.png"))
 
         fig, axes = plt.subplots(len(estimator_names), 1, figsize=(7, 2.6 * len(estimator_names)), sharex=True,
                                  squeeze=False)
@@ -297,11 +294,7 @@ def plot_figures(
             ax.legend(loc="upper right", fontsize=7)
         axes[-1, 0].set_xlabel("time (s)")
         fig.suptitle(f"Fig. {fig_no + 1} ({exp}): payload estimation, bands ±2/5/10 %")
-        fig.tight_layout()
-        path = out / f"fig{fig_no + 1}_{exp}_estimates.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(write_figure(fig, out / f"fig{fig_no + 1}_{exp}_estimates.png"))
     return paths
 
 
@@ -329,11 +322,7 @@ def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], ou
         ax.set_ylabel("median 5 % time (s)")
         ax.set_title(f"{exp}, payload m2 (missing: < half converged)", fontsize=9)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "sweep_noise.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return write_figure(fig, out / "sweep_noise.png")
 
 
 # ---------------------------------------------------------------------------- command

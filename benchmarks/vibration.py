@@ -48,6 +48,7 @@ import numpy as np
 
 from benchmarks.argtypes import positive_int
 from benchmarks.parallel import run_ordered
+from benchmarks.runinfo import write_figure
 
 METRICS: dict[str, str] = {
     "residual_peak": "mrad",
@@ -303,11 +304,7 @@ def plot_traces(label: str, traces: dict[str, Trace], out: Path) -> Path:
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
     fig.suptitle(f"vibration benchmark, {label}, seed 0")
-    fig.tight_layout()
-    path = out / f"vibration_{label.replace(' ', '_')}.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return write_figure(fig, out / f"vibration_{label.replace(' ', '_')}.png", dpi=90)
 
 
 # ---------------------------------------------------------------------------- command
