@@ -122,8 +122,10 @@ def run(args: argparse.Namespace) -> int:
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
     unknown = [n for n in names if n not in estimators.available()]
     if unknown or not names:
-        print(f"flexarm estimate: error: unknown estimator(s) {unknown}; choose from {estimators.available()}",
-              file=sys.stderr)
+        print(
+            f"flexarm estimate: error: unknown estimator(s) {unknown}; choose from {estimators.available()}",
+            file=sys.stderr,
+        )
         return 2
     try:
         defaults = LinkParams()
@@ -150,9 +152,17 @@ def run(args: argparse.Namespace) -> int:
         results[n] = estimators.run(est, t_arr, th_arr, g_arr, ev_arr)
         timing[n] = time.perf_counter() - start
     rows = (
-        {"t": float(s.t[k]), "estimator": n, "mass": float(s.mass[k]), "damping": float(s.damping[k]),
-         "valid": int(s.valid[k]), "rejected": int(s.rejected[k]), "reset": int(s.reset[k])}
-        for n, s in results.items() for k in range(len(s))
+        {
+            "t": float(s.t[k]),
+            "estimator": n,
+            "mass": float(s.mass[k]),
+            "damping": float(s.damping[k]),
+            "valid": int(s.valid[k]),
+            "rejected": int(s.rejected[k]),
+            "reset": int(s.reset[k]),
+        }
+        for n, s in results.items()
+        for k in range(len(s))
     )
     write_csv(out / "estimates.csv", rows, ["t", "estimator", "mass", "damping", "valid", "rejected", "reset"])
     bench = _bench(ests, t_arr, th_arr, g_arr) if args.bench else {}
@@ -169,8 +179,10 @@ def run(args: argparse.Namespace) -> int:
     write_config(out, args, link=repr(link), samples=len(t), summary=summary, bench=bench)
     _plot(out / "estimates.png", results, args.log.name)
     for n, info in summary.items():
-        print(f"{n:10s} final m = {info['final_mass_kg']:.4f} kg, valid {100 * info['valid_fraction']:.1f} %, "
-              f"{info['rejected']} rejected, {info['resets']} resets")
+        print(
+            f"{n:10s} final m = {info['final_mass_kg']:.4f} kg, valid {100 * info['valid_fraction']:.1f} %, "
+            f"{info['rejected']} rejected, {info['resets']} resets"
+        )
     for key, value in bench.items():
         print(f"{key}: {value:.3g}")
     print(f"wrote {out}")

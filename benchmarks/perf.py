@@ -30,9 +30,7 @@ COLUMNS = ["section", "subject", "num_envs", "metric", "value", "unit", "referen
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=1.0, help="time per timed run (s, default 1.0)")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best counts (default 3)")
-    parser.add_argument(
-        "--sizes", type=int, nargs="+", default=[64, 1024], help="vector env sizes N (default 64 1024)"
-    )
+    parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector env sizes N (default 64 1024)")
     parser.add_argument("--out", type=Path, default=Path("runs/perf"), help="output folder (default runs/perf)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
 
@@ -117,8 +115,18 @@ def measure_envs(seconds: float, repeats: int, sizes: list[int]) -> tuple[list[d
         env = gym.make(env_id)
         rates[env_id] = best_rate(_single_env_runner(env), seconds, repeats)
         env.close()
-    rows.append(_row("single", "FlexArm-v0", 1, "steps_per_s", rates["FlexArm-v0"], "1/s", "Pendulum-v1",
-                     rates["FlexArm-v0"] / rates["Pendulum-v1"]))
+    rows.append(
+        _row(
+            "single",
+            "FlexArm-v0",
+            1,
+            "steps_per_s",
+            rates["FlexArm-v0"],
+            "1/s",
+            "Pendulum-v1",
+            rates["FlexArm-v0"] / rates["Pendulum-v1"],
+        )
+    )
     rows.append(_row("single", "Pendulum-v1", 1, "steps_per_s", rates["Pendulum-v1"], "1/s"))
     for n in sizes:
         vec_rates = {}
@@ -130,8 +138,18 @@ def measure_envs(seconds: float, repeats: int, sizes: list[int]) -> tuple[list[d
             env.close()
         for backend in backends:
             subject = f"FlexArm-v0 {backend}"
-            rows.append(_row("vector", subject, n, "env_steps_per_s", vec_rates[subject], "1/s", "CartPole-v1",
-                             vec_rates[subject] / vec_rates["CartPole-v1"]))
+            rows.append(
+                _row(
+                    "vector",
+                    subject,
+                    n,
+                    "env_steps_per_s",
+                    vec_rates[subject],
+                    "1/s",
+                    "CartPole-v1",
+                    vec_rates[subject] / vec_rates["CartPole-v1"],
+                )
+            )
         rows.append(_row("vector", "CartPole-v1", n, "env_steps_per_s", vec_rates["CartPole-v1"], "1/s"))
     return rows, skipped
 
@@ -164,6 +182,7 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
         online_rate = best_rate(online, seconds, repeats)
         rows.append(_row("estimator", name, "", "us_per_update", 1e6 / online_rate, "us"))
         if getattr(est, "batch", None) is not None:
+
             def offline(n: int, est: Any = est) -> None:
                 for _ in range(n):
                     estimators.run(est, t, theta_m, torque)
@@ -176,11 +195,25 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
 
 
 def _row(
-    section: str, subject: str, num_envs: int | str, metric: str, value: float, unit: str,
-    reference: str = "", ratio: float | str = "",
+    section: str,
+    subject: str,
+    num_envs: int | str,
+    metric: str,
+    value: float,
+    unit: str,
+    reference: str = "",
+    ratio: float | str = "",
 ) -> dict[str, Any]:
-    return {"section": section, "subject": subject, "num_envs": num_envs, "metric": metric, "value": value,
-            "unit": unit, "reference": reference, "ratio": ratio}
+    return {
+        "section": section,
+        "subject": subject,
+        "num_envs": num_envs,
+        "metric": metric,
+        "value": value,
+        "unit": unit,
+        "reference": reference,
+        "ratio": ratio,
+    }
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:

@@ -73,12 +73,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--payloads", default=",".join(PAYLOADS), help="subset of m1,m2,m3 (Table 1)")
     parser.add_argument("--seeds", type=positive_int, default=20, help="seeds per case (default 20)")
     parser.add_argument(
-        "--noise", type=_noise, default=1.0,
-        help="scale of the default strain-gauge noise and bias (default 1; 0 or 'off' for none; "
-        "quantization stays on)",
+        "--noise",
+        type=_noise,
+        default=1.0,
+        help="scale of the default strain-gauge noise and bias (default 1; 0 or 'off' for none; quantization stays on)",
     )
     parser.add_argument(
-        "--exp3-start", choices=("hit", "rest"), default="hit",
+        "--exp3-start",
+        choices=("hit", "rest"),
+        default="hit",
         help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
     )
     parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
@@ -114,8 +117,14 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     rows: list[dict[str, Any]] = []
     series: dict[str, Any] | None = None
     if case.keep_series:
-        series = {"t": rec.t, "theta_m": rec.theta_m, "torque": rec.torque, "payload": rec.payload,
-                  "t_est": t + start, "est": {}}
+        series = {
+            "t": rec.t,
+            "theta_m": rec.theta_m,
+            "torque": rec.torque,
+            "payload": rec.payload,
+            "t_est": t + start,
+            "est": {},
+        }
     for name in case.estimators:
         est = estimators.make(name)
         out = estimators.run(est, t, theta_m, torque)
@@ -179,8 +188,12 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         ok = times[np.isfinite(times)]
         out.append(
             {
-                "estimator": est, "experiment": exp, "payload": pay, "threshold": thr,
-                "seeds": len(sel), "converged": int(ok.size),
+                "estimator": est,
+                "experiment": exp,
+                "payload": pay,
+                "threshold": thr,
+                "seeds": len(sel),
+                "converged": int(ok.size),
                 "median_s": float(np.median(ok)) if ok.size else math.nan,
                 "q1_s": float(np.percentile(ok, 25)) if ok.size else math.nan,
                 "q3_s": float(np.percentile(ok, 75)) if ok.size else math.nan,
@@ -276,8 +289,9 @@ def plot_figures(
         fig.suptitle(f"Fig. {fig_no} ({exp}): motor position and torque measurement, payload {pay}")
         paths.append(write_figure(fig, out / f"fig{fig_no}_{exp}_sensors.png"))
 
-        fig, axes = plt.subplots(len(estimator_names), 1, figsize=(7, 2.6 * len(estimator_names)), sharex=True,
-                                 squeeze=False)
+        fig, axes = plt.subplots(
+            len(estimator_names), 1, figsize=(7, 2.6 * len(estimator_names)), sharex=True, squeeze=False
+        )
         colors = {"m1": "tab:blue", "m2": "tab:orange", "m3": "tab:green"}
         for ax, name in zip(axes[:, 0], estimator_names):
             for p in PAYLOADS:
@@ -312,8 +326,10 @@ def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], ou
     fig, axes = plt.subplots(1, len(experiments), figsize=(4.2 * len(experiments), 3.6), squeeze=False)
     for ax, exp in zip(axes[0], experiments):
         for name in estimator_names:
-            sel = sorted((r for r in summary if r["estimator"] == name and r["experiment"] == exp),
-                         key=lambda r: r["noise_scale"])
+            sel = sorted(
+                (r for r in summary if r["estimator"] == name and r["experiment"] == exp),
+                key=lambda r: r["noise_scale"],
+            )
             x = [sigma0 * r["noise_scale"] for r in sel]
             y = [r["median_s"] if r["converged"] * 2 > r["seeds"] else np.nan for r in sel]
             ax.plot(x, y, "o-", label=name)
@@ -341,7 +357,9 @@ def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     cases = [
         Case(exp, pay, seed, args.noise, names, keep_series=(seed == 0), exp3_start=args.exp3_start)
-        for exp in experiments for pay in payloads for seed in range(args.seeds)
+        for exp in experiments
+        for pay in payloads
+        for seed in range(args.seeds)
     ]
     results = run_cases(cases, args.jobs, not args.no_progress, "table2")
     rows = [row for r, _ in results for row in r]
@@ -354,7 +372,9 @@ def run(args: argparse.Namespace) -> int:
     if args.sweep_noise:
         sweep_cases = [
             Case(exp, "m2", seed, scale, names, exp3_start=args.exp3_start)
-            for scale in SWEEP_SCALES for exp in experiments for seed in range(args.seeds)
+            for scale in SWEEP_SCALES
+            for exp in experiments
+            for seed in range(args.seeds)
         ]
         sweep_results = run_cases(sweep_cases, args.jobs, not args.no_progress, "noise sweep")
         sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05]
@@ -385,13 +405,19 @@ def run(args: argparse.Namespace) -> int:
     )
     (out / "table2.md").write_text(text)
     write_config(
-        out, args, estimators=list(names), experiments=list(experiments), payloads=list(payloads),
+        out,
+        args,
+        estimators=list(names),
+        experiments=list(experiments),
+        payloads=list(payloads),
         elapsed_s=round(time.perf_counter() - started, 1),
         figures=[p.name for p in figures] + ([sweep_path.name] if sweep_path else []),
     )
     print(text)
-    print(f"wrote {out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
-          + (", sweep_noise.png" if sweep_path else ""))
+    print(
+        f"wrote {out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
+        + (", sweep_noise.png" if sweep_path else "")
+    )
     return 0
 
 

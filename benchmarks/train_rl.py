@@ -149,9 +149,20 @@ class TrainConfig:
             raise ValueError(f"obs must be one of {OBS_VARIANTS}, got {self.obs!r}")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
-        for name in ("steps", "frame_skip", "n_envs", "ppo_n_steps", "ppo_batch_size", "ppo_n_epochs",
-                     "sac_buffer_size", "sac_batch_size", "eval_freq", "eval_episodes", "score_episodes",
-                     "torch_threads"):
+        for name in (
+            "steps",
+            "frame_skip",
+            "n_envs",
+            "ppo_n_steps",
+            "ppo_batch_size",
+            "ppo_n_epochs",
+            "sac_buffer_size",
+            "sac_batch_size",
+            "eval_freq",
+            "eval_episodes",
+            "score_episodes",
+            "torch_threads",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
@@ -262,8 +273,9 @@ class ZeroAction:
 
     name = "open_loop"
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[Any, Any]:
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[Any, Any]:
         """Action 0 of shape (1,) (SB3 predictor protocol)."""
         import numpy as np
 
@@ -277,16 +289,33 @@ def build_model(config: TrainConfig, env: Any) -> Any:
     net = list(config.net_arch)
     if config.algo == "ppo":
         return PPO(
-            "MlpPolicy", env, learning_rate=config.learning_rate, n_steps=config.ppo_n_steps,
-            batch_size=config.ppo_batch_size, n_epochs=config.ppo_n_epochs, gamma=config.gamma,
-            gae_lambda=config.ppo_gae_lambda, clip_range=config.ppo_clip_range, ent_coef=config.ppo_ent_coef,
+            "MlpPolicy",
+            env,
+            learning_rate=config.learning_rate,
+            n_steps=config.ppo_n_steps,
+            batch_size=config.ppo_batch_size,
+            n_epochs=config.ppo_n_epochs,
+            gamma=config.gamma,
+            gae_lambda=config.ppo_gae_lambda,
+            clip_range=config.ppo_clip_range,
+            ent_coef=config.ppo_ent_coef,
             policy_kwargs={"net_arch": {"pi": net, "vf": net}, "log_std_init": config.ppo_log_std_init},
-            seed=config.seed, device="cpu", verbose=0,
+            seed=config.seed,
+            device="cpu",
+            verbose=0,
         )
     return SAC(
-        "MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.sac_buffer_size,
-        batch_size=config.sac_batch_size, learning_starts=config.sac_learning_starts, gamma=config.gamma,
-        policy_kwargs={"net_arch": net}, seed=config.seed, device="cpu", verbose=0,
+        "MlpPolicy",
+        env,
+        learning_rate=config.learning_rate,
+        buffer_size=config.sac_buffer_size,
+        batch_size=config.sac_batch_size,
+        learning_starts=config.sac_learning_starts,
+        gamma=config.gamma,
+        policy_kwargs={"net_arch": net},
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
     )
 
 
@@ -306,8 +335,14 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any) -> list[Any]:
         """A tqdm bar over training steps (SB3's own bar needs rich, not a dependency here)."""
 
         def _on_training_start(self) -> None:
-            self.bar = tqdm(total=config.steps, unit="step", desc=f"train {config.algo}/{config.obs}",
-                            file=sys.stderr, dynamic_ncols=True, mininterval=0.5 if sys.stderr.isatty() else 30.0)
+            self.bar = tqdm(
+                total=config.steps,
+                unit="step",
+                desc=f"train {config.algo}/{config.obs}",
+                file=sys.stderr,
+                dynamic_ncols=True,
+                mininterval=0.5 if sys.stderr.isatty() else 30.0,
+            )
 
         def _on_step(self) -> bool:
             self.bar.update(self.training_env.num_envs)
@@ -318,8 +353,13 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any) -> list[Any]:
 
     callbacks: list[Any] = [
         SeededEvalCallback(
-            eval_env, n_eval_episodes=config.eval_episodes, eval_freq=max(1, config.eval_freq // config.n_envs),
-            best_model_save_path=str(out), log_path=str(out), deterministic=True, verbose=0,
+            eval_env,
+            n_eval_episodes=config.eval_episodes,
+            eval_freq=max(1, config.eval_freq // config.n_envs),
+            best_model_save_path=str(out),
+            log_path=str(out),
+            deterministic=True,
+            verbose=0,
         )
     ]
     if config.progress:
@@ -336,8 +376,14 @@ def _evaluations_rows(out: Path) -> list[dict[str, Any]]:
     data = np.load(path)
     rows = []
     for steps, rewards, lengths in zip(data["timesteps"], data["results"], data["ep_lengths"]):
-        rows.append({"steps": int(steps), "reward_mean": float(np.mean(rewards)), "reward_std": float(np.std(rewards)),
-                     "length_mean": float(np.mean(lengths))})
+        rows.append(
+            {
+                "steps": int(steps),
+                "reward_mean": float(np.mean(rewards)),
+                "reward_std": float(np.std(rewards)),
+                "length_mean": float(np.mean(lengths)),
+            }
+        )
     return rows
 
 
@@ -358,15 +404,26 @@ def train(config: TrainConfig) -> dict[str, Any]:
     torch.set_num_threads(config.torch_threads)
 
     vec_cls = SubprocVecEnv if config.vec_env == "subproc" else DummyVecEnv
-    env = make_vec_env(_make_training_env, n_envs=config.n_envs, seed=config.seed, vec_env_cls=vec_cls,
-                       env_kwargs={"config": config})
+    env = make_vec_env(
+        _make_training_env, n_envs=config.n_envs, seed=config.seed, vec_env_cls=vec_cls, env_kwargs={"config": config}
+    )
     eval_env = make_vec_env(_make_eval_env, n_envs=1, seed=config.eval_seed, env_kwargs={"config": config})
     model = build_model(config, env)
     dt = float(env.get_attr("dt")[0])
     command = " ".join(["flexarm", *sys.argv[1:]]) if sys.argv and "train-rl" in sys.argv else None
-    meta = {"algo": config.algo, "obs": config.obs, "estimator": config.estimator_name, "dt": dt,
-            "offset_limit": config.offset_limit, "frame_skip": config.frame_skip, "scenario": config.scenario,
-            "seed": config.seed, "steps": config.steps, "command": command, "train_config": dataclasses.asdict(config)}
+    meta = {
+        "algo": config.algo,
+        "obs": config.obs,
+        "estimator": config.estimator_name,
+        "dt": dt,
+        "offset_limit": config.offset_limit,
+        "frame_skip": config.frame_skip,
+        "scenario": config.scenario,
+        "seed": config.seed,
+        "steps": config.steps,
+        "command": command,
+        "train_config": dataclasses.asdict(config),
+    }
 
     start = time.perf_counter()
     model.learn(total_timesteps=config.steps, callback=_callbacks(config, out, eval_env))
@@ -378,26 +435,40 @@ def train(config: TrainConfig) -> dict[str, Any]:
     if not (out / "best_model.zip").exists():  # no evaluation happened: the final model is the best known
         model.save(out / "best_model.zip")
     save_metadata(out / "best_model.zip", **meta, model="best periodic evaluation")
-    timing = {"steps": int(model.num_timesteps), "wall_time_s": wall, "steps_per_s": model.num_timesteps / wall,
-              "n_envs": config.n_envs, "vec_env": config.vec_env,
-              "model_bytes": (out / "best_model.zip").stat().st_size}
+    timing = {
+        "steps": int(model.num_timesteps),
+        "wall_time_s": wall,
+        "steps_per_s": model.num_timesteps / wall,
+        "n_envs": config.n_envs,
+        "vec_env": config.vec_env,
+        "model_bytes": (out / "best_model.zip").stat().st_size,
+    }
     (out / "timing.json").write_text(json.dumps(timing, indent=2) + "\n")
     write_csv(out / "evaluations.csv", _evaluations_rows(out), ["steps", "reward_mean", "reward_std", "length_mean"])
 
     rows = []
-    predictors = {"open_loop": ZeroAction(),
-                  "best_model": RLPolicy(out / "best_model.zip", offset_limit=config.offset_limit),
-                  "final_model": RLPolicy(out / "final_model.zip", offset_limit=config.offset_limit)}
+    predictors = {
+        "open_loop": ZeroAction(),
+        "best_model": RLPolicy(out / "best_model.zip", offset_limit=config.offset_limit),
+        "final_model": RLPolicy(out / "final_model.zip", offset_limit=config.offset_limit),
+    }
     for name, predictor in predictors.items():
         for k in range(config.score_episodes):
-            rows.append({"policy": name, "seed": config.score_seed + k,
-                         **score_episode(predictor, config, config.score_seed + k)})
+            rows.append(
+                {
+                    "policy": name,
+                    "seed": config.score_seed + k,
+                    **score_episode(predictor, config, config.score_seed + k),
+                }
+            )
     write_csv(out / "score.csv", rows)
     summary = {}
     for name in predictors:
         sel = [r for r in rows if r["policy"] == name]
-        summary[name] = {key: float(np.mean([r[key] for r in sel]))
-                         for key in ("tip_error_mean", "tip_error_rms", "reward", "peak_torque", "failed")}
+        summary[name] = {
+            key: float(np.mean([r[key] for r in sel]))
+            for key in ("tip_error_mean", "tip_error_rms", "reward", "peak_torque", "failed")
+        }
     (out / "score_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return {"timing": timing, "summary": summary}
 
@@ -410,19 +481,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=d["steps"].default, help="training steps (default %(default)s)")
     parser.add_argument("--seed", type=int, default=d["seed"].default, help="seed (default %(default)s)")
     parser.add_argument("--obs", default=d["obs"].default, help="hidden, estimated or oracle (default %(default)s)")
-    parser.add_argument("--estimator", default=d["estimator"].default,
-                        help="estimator for --obs estimated (default %(default)s)")
+    parser.add_argument(
+        "--estimator", default=d["estimator"].default, help="estimator for --obs estimated (default %(default)s)"
+    )
     parser.add_argument("--out", type=Path, default=Path(d["out"].default), help="output directory")
     parser.add_argument("--n-envs", type=int, default=d["n_envs"].default, help="vectorized envs (default %(default)s)")
     parser.add_argument("--vec-env", default=d["vec_env"].default, help="dummy or subproc (default %(default)s)")
-    parser.add_argument("--offset-limit", type=float, default=d["offset_limit"].default,
-                        help="servo offset at |a| = 1, rad (default %(default)s)")
-    parser.add_argument("--frame-skip", type=int, default=d["frame_skip"].default,
-                        help="1 ms samples per control step (default %(default)s: 100 Hz)")
-    parser.add_argument("--eval-freq", type=int, default=d["eval_freq"].default,
-                        help="evaluate every this many steps (default %(default)s)")
-    parser.add_argument("--score-episodes", type=int, default=d["score_episodes"].default,
-                        help="fixed-seed scoring episodes (default %(default)s)")
+    parser.add_argument(
+        "--offset-limit",
+        type=float,
+        default=d["offset_limit"].default,
+        help="servo offset at |a| = 1, rad (default %(default)s)",
+    )
+    parser.add_argument(
+        "--frame-skip",
+        type=int,
+        default=d["frame_skip"].default,
+        help="1 ms samples per control step (default %(default)s: 100 Hz)",
+    )
+    parser.add_argument(
+        "--eval-freq",
+        type=int,
+        default=d["eval_freq"].default,
+        help="evaluate every this many steps (default %(default)s)",
+    )
+    parser.add_argument(
+        "--score-episodes",
+        type=int,
+        default=d["score_episodes"].default,
+        help="fixed-seed scoring episodes (default %(default)s)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -430,9 +518,18 @@ def run(args: argparse.Namespace) -> int:
     """Run ``flexarm train-rl``; a bad value prints a message naming it and returns 2."""
     try:
         config = TrainConfig(
-            algo=args.algo, steps=args.steps, seed=args.seed, obs=args.obs, estimator=args.estimator,
-            out=str(args.out), n_envs=args.n_envs, vec_env=args.vec_env, offset_limit=args.offset_limit,
-            frame_skip=args.frame_skip, eval_freq=args.eval_freq, score_episodes=args.score_episodes,
+            algo=args.algo,
+            steps=args.steps,
+            seed=args.seed,
+            obs=args.obs,
+            estimator=args.estimator,
+            out=str(args.out),
+            n_envs=args.n_envs,
+            vec_env=args.vec_env,
+            offset_limit=args.offset_limit,
+            frame_skip=args.frame_skip,
+            eval_freq=args.eval_freq,
+            score_episodes=args.score_episodes,
             progress=not args.no_progress,
         )
     except ValueError as err:
@@ -440,10 +537,14 @@ def run(args: argparse.Namespace) -> int:
         return 2
     result = train(config)
     t = result["timing"]
-    print(f"trained {t['steps']} steps in {t['wall_time_s']:.1f} s ({t['steps_per_s']:.0f} steps/s); "
-          f"model {t['model_bytes'] / 1024:.0f} kB in {config.out}")
+    print(
+        f"trained {t['steps']} steps in {t['wall_time_s']:.1f} s ({t['steps_per_s']:.0f} steps/s); "
+        f"model {t['model_bytes'] / 1024:.0f} kB in {config.out}"
+    )
     print("policy        tip error mean (mrad)  rms (mrad)  reward   peak torque (N·m)  failed")
     for name, s in result["summary"].items():
-        print(f"{name:12s}  {1e3 * s['tip_error_mean']:21.3f}  {1e3 * s['tip_error_rms']:10.3f}  "
-              f"{s['reward']:7.1f}  {s['peak_torque']:17.1f}  {s['failed']:.2f}")
+        print(
+            f"{name:12s}  {1e3 * s['tip_error_mean']:21.3f}  {1e3 * s['tip_error_rms']:10.3f}  "
+            f"{s['reward']:7.1f}  {s['peak_torque']:17.1f}  {s['failed']:.2f}"
+        )
     return 0

@@ -112,8 +112,15 @@ def rollout(spec: str, case: Case) -> tuple[Trace, Any]:
 
     def record(info: dict[str, Any], offset: float) -> None:
         rows.append(
-            (info["time"], info["theta_t"], info["theta_m_true"], info["torque_true"], offset, info["payload"],
-             getattr(ctrl, "scheduled_payload", None) or math.nan)
+            (
+                info["time"],
+                info["theta_t"],
+                info["theta_m_true"],
+                info["torque_true"],
+                offset,
+                info["payload"],
+                getattr(ctrl, "scheduled_payload", None) or math.nan,
+            )
         )
 
     record(info, 0.0)
@@ -130,8 +137,14 @@ def rollout(spec: str, case: Case) -> tuple[Trace, Any]:
     data = np.array(rows, dtype=float)
     q, _, _ = scenario.reference(data[:, 0])
     trace = Trace(
-        t=data[:, 0], theta_t=data[:, 1], theta_ref=np.asarray(q, float), theta_m=data[:, 2], torque=data[:, 3],
-        offset=data[:, 4], payload=data[:, 5], scheduled=data[:, 6],
+        t=data[:, 0],
+        theta_t=data[:, 1],
+        theta_ref=np.asarray(q, float),
+        theta_m=data[:, 2],
+        torque=data[:, 3],
+        offset=data[:, 4],
+        payload=data[:, 5],
+        scheduled=data[:, 6],
         meta={"failure": info.get("failure"), "dt": env.dt},
     )
     return trace, scenario
@@ -172,7 +185,9 @@ def move_metrics(trace: Trace, scenario: Any, band: float) -> list[dict[str, flo
             settling = float(t_after[outside[-1] + 1] - t1)
         out.append(
             {
-                "t0": t0, "t1": t1, "te": te,
+                "t0": t0,
+                "t1": t1,
+                "te": te,
                 "payload_kg": float(np.median(trace.payload[after])),
                 "residual_peak": 1e3 * float(np.max(np.abs(dev))),
                 "residual_rms": 1e3 * float(np.sqrt(np.mean(dev**2))),
@@ -201,8 +216,14 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]
             for metric, unit in METRICS.items():
                 rows.append(
                     {
-                        "controller": spec, "scenario": case.label, "seed": case.seed, "move": k,
-                        "payload_kg": round(m["payload_kg"], 6), "metric": metric, "value": m[metric], "unit": unit,
+                        "controller": spec,
+                        "scenario": case.label,
+                        "seed": case.seed,
+                        "move": k,
+                        "payload_kg": round(m["payload_kg"], 6),
+                        "metric": metric,
+                        "value": m[metric],
+                        "unit": unit,
                         "failure": trace.meta["failure"] or "",
                     }
                 )
@@ -227,8 +248,17 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         ok = values[np.isfinite(values)]
         q1, med, q3 = np.percentile(ok, [25, 50, 75]) if ok.size else (math.nan,) * 3
         out.append(
-            {"scenario": scen, "controller": ctrl, "metric": metric, "unit": METRICS[metric], "n": int(values.size),
-             "finite": int(ok.size), "median": float(med), "q1": float(q1), "q3": float(q3)}
+            {
+                "scenario": scen,
+                "controller": ctrl,
+                "metric": metric,
+                "unit": METRICS[metric],
+                "n": int(values.size),
+                "finite": int(ok.size),
+                "median": float(med),
+                "q1": float(q1),
+                "q3": float(q3),
+            }
         )
     return out
 
@@ -320,7 +350,8 @@ def _band(text: str) -> float:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--controllers", default=None,
+        "--controllers",
+        default=None,
         help="comma-separated controller specs of controllers.make (default: every one of controllers.available())",
     )
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="subset of pick_and_place,exp1")
@@ -389,8 +420,13 @@ def run(args: argparse.Namespace) -> int:
     )
     (out / "vibration.md").write_text(text)
     write_config(
-        out, args, controllers=list(names), scenarios=list(scenarios), metrics=METRICS,
-        elapsed_s=round(elapsed, 1), figures=[p.name for p in figures],
+        out,
+        args,
+        controllers=list(names),
+        scenarios=list(scenarios),
+        metrics=METRICS,
+        elapsed_s=round(elapsed, 1),
+        figures=[p.name for p in figures],
     )
     print(text)
     print(f"wrote {out}/vibration.md, vibration.csv, vibration_summary.csv, config.json and {len(figures)} figures")

@@ -52,9 +52,7 @@ class GainSchedule:
         object.__setattr__(self, "gains", gains)
 
     @classmethod
-    def from_design(
-        cls, grid: Sequence[float], design: Callable[[float], ArrayLike]
-    ) -> GainSchedule:
+    def from_design(cls, grid: Sequence[float], design: Callable[[float], ArrayLike]) -> GainSchedule:
         """Tabulate ``design(m)`` (a gain row) at every payload of ``grid`` (kg)."""
         grid = tuple(float(m) for m in grid)
         return cls(grid, np.array([np.asarray(design(m), float).reshape(-1) for m in grid]))

@@ -112,8 +112,31 @@ from flexarm_env.params import LinkParams
 #: The names of the filter, integrand and running-sum states, in one place for the online and
 #: offline paths (see :func:`_window_arrays`).
 _STATE = (
-    "tau", "g1", "g4", "g3", "g6", "g8", "g7", "z1", "z2", "z3", "z4", "z5", "z6", "z7", "z8",
-    "paa", "pae", "pee", "paq", "peq", "saa", "sae", "see", "saq", "seq",
+    "tau",
+    "g1",
+    "g4",
+    "g3",
+    "g6",
+    "g8",
+    "g7",
+    "z1",
+    "z2",
+    "z3",
+    "z4",
+    "z5",
+    "z6",
+    "z7",
+    "z8",
+    "paa",
+    "pae",
+    "pee",
+    "paq",
+    "peq",
+    "saa",
+    "sae",
+    "see",
+    "saq",
+    "seq",
 )
 
 
@@ -253,13 +276,35 @@ def _window_arrays(
     np.multiply(e, q, out=p[2, :, 0])
     s = trap(p, w.s[:, :n])
     return {
-        "tau": tau, "g1": g1[1, :, 0], "g4": g1[0, :, 0], "g6": g1[1, :, 1], "g8": g1[0, :, 1],
-        "g3": b[2, :, 0], "g7": b[2, :, 1],
-        "z1": q, "z2": b[1, :, 0], "z3": z2[1, :, 0], "z4": b[0, :, 0], "z5": z2[0, :, 1], "z6": b[1, :, 1],
-        "z7": e, "z8": b[0, :, 1],
-        "paa": p[0, :, 0], "pae": p[0, :, 1], "pee": p[1, :, 0], "paq": p[1, :, 1], "peq": p[2, :, 0],
-        "saa": s[0, :, 0], "sae": s[0, :, 1], "see": s[1, :, 0], "saq": s[1, :, 1], "seq": s[2, :, 0],
-        "a": a, "e": e, "q": q, "tau2": tau2,
+        "tau": tau,
+        "g1": g1[1, :, 0],
+        "g4": g1[0, :, 0],
+        "g6": g1[1, :, 1],
+        "g8": g1[0, :, 1],
+        "g3": b[2, :, 0],
+        "g7": b[2, :, 1],
+        "z1": q,
+        "z2": b[1, :, 0],
+        "z3": z2[1, :, 0],
+        "z4": b[0, :, 0],
+        "z5": z2[0, :, 1],
+        "z6": b[1, :, 1],
+        "z7": e,
+        "z8": b[0, :, 1],
+        "paa": p[0, :, 0],
+        "pae": p[0, :, 1],
+        "pee": p[1, :, 0],
+        "paq": p[1, :, 1],
+        "peq": p[2, :, 0],
+        "saa": s[0, :, 0],
+        "sae": s[0, :, 1],
+        "see": s[1, :, 0],
+        "saq": s[1, :, 1],
+        "seq": s[2, :, 0],
+        "a": a,
+        "e": e,
+        "q": q,
+        "tau2": tau2,
     }
 
 
@@ -394,9 +439,36 @@ class AlgebraicEstimator(Estimator):
             a = self._l2 * (z3 + tau2 * theta) + self._gl * z5
             e, q = z7, z1
             paa, pae, pee, paq, peq = a * a, a * e, e * e, a * q, e * q
-            s.update(tau=tau, g1=g1, g4=g4, g3=g3, g6=g6, g8=g8, g7=g7, z1=z1, z2=z2, z3=z3, z4=z4, z5=z5,
-                     z6=z6, z7=z7, z8=z8, paa=paa, pae=pae, pee=pee, paq=paq, peq=peq,
-                     saa=0.0, sae=0.0, see=0.0, saq=0.0, seq=0.0, a=a, e=e, q=q)
+            s.update(
+                tau=tau,
+                g1=g1,
+                g4=g4,
+                g3=g3,
+                g6=g6,
+                g8=g8,
+                g7=g7,
+                z1=z1,
+                z2=z2,
+                z3=z3,
+                z4=z4,
+                z5=z5,
+                z6=z6,
+                z7=z7,
+                z8=z8,
+                paa=paa,
+                pae=pae,
+                pee=pee,
+                paq=paq,
+                peq=peq,
+                saa=0.0,
+                sae=0.0,
+                see=0.0,
+                saq=0.0,
+                seq=0.0,
+                a=a,
+                e=e,
+                q=q,
+            )
             return
         h = tau - s["tau"]
         z2 = s["z2"] + 0.5 * h * (s["g1"] + g1)
@@ -414,11 +486,34 @@ class AlgebraicEstimator(Estimator):
         e, q = z7, z1
         paa, pae, pee, paq, peq = a * a, a * e, e * e, a * q, e * q
         s.update(
-            saa=s["saa"] + 0.5 * h * (s["paa"] + paa), sae=s["sae"] + 0.5 * h * (s["pae"] + pae),
-            see=s["see"] + 0.5 * h * (s["pee"] + pee), saq=s["saq"] + 0.5 * h * (s["paq"] + paq),
+            saa=s["saa"] + 0.5 * h * (s["paa"] + paa),
+            sae=s["sae"] + 0.5 * h * (s["pae"] + pae),
+            see=s["see"] + 0.5 * h * (s["pee"] + pee),
+            saq=s["saq"] + 0.5 * h * (s["paq"] + paq),
             seq=s["seq"] + 0.5 * h * (s["peq"] + peq),
-            tau=tau, g1=g1, g4=g4, g3=g3, g6=g6, g8=g8, g7=g7, z1=z1, z2=z2, z3=z3, z4=z4, z5=z5, z6=z6,
-            z7=z7, z8=z8, paa=paa, pae=pae, pee=pee, paq=paq, peq=peq, a=a, e=e, q=q,
+            tau=tau,
+            g1=g1,
+            g4=g4,
+            g3=g3,
+            g6=g6,
+            g8=g8,
+            g7=g7,
+            z1=z1,
+            z2=z2,
+            z3=z3,
+            z4=z4,
+            z5=z5,
+            z6=z6,
+            z7=z7,
+            z8=z8,
+            paa=paa,
+            pae=pae,
+            pee=pee,
+            paq=paq,
+            peq=peq,
+            a=a,
+            e=e,
+            q=q,
         )
 
     def _solve(self, tau: float, saa: float, sae: float, see: float, saq: float, seq: float) -> _Fit:
@@ -664,8 +759,17 @@ class AlgebraicEstimator(Estimator):
                 size = e - lo
                 tau = np.subtract(T[lo:e], T[origin], out=work.tau[:size])
                 arr = _window_arrays(tau, TH[lo:e], G[lo:e], self._l2, self._gl, carry, COS[lo:e], work)
-                m, nu, v = self._solve_arrays(tau, arr["saa"], arr["sae"], arr["see"], arr["saq"], arr["seq"], work,
-                                              arr["tau2"], (mass[lo:e], damping[lo:e], valid[lo:e]))
+                m, nu, v = self._solve_arrays(
+                    tau,
+                    arr["saa"],
+                    arr["sae"],
+                    arr["see"],
+                    arr["saq"],
+                    arr["seq"],
+                    work,
+                    arr["tau2"],
+                    (mass[lo:e], damping[lo:e], valid[lo:e]),
+                )
                 stop, alarm = size, False  # local index of the first sample of the next window
                 if next_ev < e:
                     stop = next_ev - lo
@@ -736,8 +840,9 @@ class AlgebraicEstimator(Estimator):
                 self._g_1 = float(G[-1])
                 self._g_2 = float(G[-2]) if n >= 2 else math.nan
             k = n_all - 1 if idx is None else int(idx[-1])
-            self._last = Estimate(float(t[k]), float(out_mass[k]), float(out_damp[k]), bool(out_valid[k]), False,
-                                  bool(out_reset[k]))
+            self._last = Estimate(
+                float(t[k]), float(out_mass[k]), float(out_damp[k]), bool(out_valid[k]), False, bool(out_reset[k])
+            )
         if n_all and rej[-1]:
             self._last = Estimate(float(t[-1]), float(out_mass[-1]), float(out_damp[-1]), False, True, False)
             tail = ev_all[idx[-1] + 1 :] if idx is not None and idx.size else ev_all
@@ -798,8 +903,17 @@ class AlgebraicEstimator(Estimator):
             np.cumsum(d, out=d)
         return D[: max(n, 1)]
 
-    def _exceedances(self, arr: dict[str, FloatArray], m: FloatArray, nu: FloatArray, v: BoolArray,
-                     work: _Work, T: FloatArray, D: FloatArray, lo: int) -> BoolArray:
+    def _exceedances(
+        self,
+        arr: dict[str, FloatArray],
+        m: FloatArray,
+        nu: FloatArray,
+        v: BoolArray,
+        work: _Work,
+        T: FloatArray,
+        D: FloatArray,
+        lo: int,
+    ) -> BoolArray:
         """Samples 1.. of a run whose detector test exceeds its threshold (the test of :meth:`_step`).
 
         The residual of each sample uses the previous sample's estimate. The test

@@ -89,8 +89,12 @@ class EstimateSeries:
 
     def __getitem__(self, k: int) -> Estimate:
         return Estimate(
-            float(self.t[k]), float(self.mass[k]), float(self.damping[k]), bool(self.valid[k]),
-            bool(self.rejected[k]), bool(self.reset[k]),
+            float(self.t[k]),
+            float(self.mass[k]),
+            float(self.damping[k]),
+            bool(self.valid[k]),
+            bool(self.rejected[k]),
+            bool(self.reset[k]),
         )
 
     @classmethod

@@ -54,9 +54,7 @@ class ChangeDetector:
         count = count + 1 if over else 0
         return count, count >= self.confirm
 
-    def counts(
-        self, residual: NDArray[np.float64], active: NDArray[np.bool_], start: int = 0
-    ) -> NDArray[np.int64]:
+    def counts(self, residual: NDArray[np.float64], active: NDArray[np.bool_], start: int = 0) -> NDArray[np.int64]:
         """Consecutive-exceedance count after each sample: :meth:`step` over arrays from ``count = start``."""
         return self.count_runs(active & (np.abs(residual) > self.threshold), start)
 

@@ -139,11 +139,32 @@ class Kernel:
     """
 
     def __init__(
-        self, n: int, mode: str, substeps: int, link: LinkParams, motor: MotorParams, sensors: SensorParams,
-        offset_limit: float, strain_limit: float, reward_weights: Any, obs_low: np.ndarray, obs_high: np.ndarray,
+        self,
+        n: int,
+        mode: str,
+        substeps: int,
+        link: LinkParams,
+        motor: MotorParams,
+        sensors: SensorParams,
+        offset_limit: float,
+        strain_limit: float,
+        reward_weights: Any,
+        obs_low: np.ndarray,
+        obs_high: np.ndarray,
     ) -> None:
-        self._args = (n, mode, substeps, link, motor, sensors, offset_limit, strain_limit, reward_weights, obs_low,
-                      obs_high)
+        self._args = (
+            n,
+            mode,
+            substeps,
+            link,
+            motor,
+            sensors,
+            offset_limit,
+            strain_limit,
+            reward_weights,
+            obs_low,
+            obs_high,
+        )
         modes = {"servo": 0, "torque": 1, "ideal": 2}
         if mode not in modes:
             raise ValueError(f"mode must be one of {sorted(modes)}, got {mode!r}")
@@ -154,15 +175,31 @@ class Kernel:
         b = _Batch()
         b.n, b.substeps, b.mode, b.quantize = n, substeps, modes[mode], int(sensors.quantize)
         values = {
-            "dt": sensors.dt, "stiffness": link.stiffness, "damping": link.damping, "gravity": link.gravity,
-            "length": link.length, "length2": link.length**2, "inertia": motor.inertia, "viscous": motor.viscous,
-            "coulomb": motor.coulomb, "coulomb_velocity": motor.coulomb_velocity, "torque_limit": motor.torque_limit,
-            "kp": motor.kp, "kd": motor.kd, "ki": motor.ki, "encoder_resolution": sensors.encoder_resolution,
-            "torque_lsb": sensors.torque_lsb, "torque_full_scale": sensors.torque_full_scale,
-            "rate_alpha": sensors.dt / (sensors.rate_filter_tau + sensors.dt), "offset_limit": offset_limit,
-            "strain_limit": strain_limit, "w_tracking": reward_weights.tracking,
-            "w_vibration": reward_weights.vibration, "w_effort": reward_weights.effort,
-            "tracking_scale": reward_weights.tracking_scale, "vibration_scale": reward_weights.vibration_scale,
+            "dt": sensors.dt,
+            "stiffness": link.stiffness,
+            "damping": link.damping,
+            "gravity": link.gravity,
+            "length": link.length,
+            "length2": link.length**2,
+            "inertia": motor.inertia,
+            "viscous": motor.viscous,
+            "coulomb": motor.coulomb,
+            "coulomb_velocity": motor.coulomb_velocity,
+            "torque_limit": motor.torque_limit,
+            "kp": motor.kp,
+            "kd": motor.kd,
+            "ki": motor.ki,
+            "encoder_resolution": sensors.encoder_resolution,
+            "torque_lsb": sensors.torque_lsb,
+            "torque_full_scale": sensors.torque_full_scale,
+            "rate_alpha": sensors.dt / (sensors.rate_filter_tau + sensors.dt),
+            "offset_limit": offset_limit,
+            "strain_limit": strain_limit,
+            "w_tracking": reward_weights.tracking,
+            "w_vibration": reward_weights.vibration,
+            "w_effort": reward_weights.effort,
+            "tracking_scale": reward_weights.tracking_scale,
+            "vibration_scale": reward_weights.vibration_scale,
         }
         for name in _DOUBLES:
             setattr(b, name, float(values[name]))
@@ -178,7 +215,9 @@ class Kernel:
         self.obs = np.zeros((n, 6), dtype=np.float32)
         self.reward = np.zeros(n)
         self._action_p, self._nonfinite_p, self._strained_p = (
-            self.action.ctypes.data, self.nonfinite.ctypes.data, self.strained.ctypes.data,
+            self.action.ctypes.data,
+            self.nonfinite.ctypes.data,
+            self.strained.ctypes.data,
         )
         self._obs_p, self._reward_p = self.obs.ctypes.data, self.reward.ctypes.data
         self._scratch = np.zeros((6, n), dtype=np.float32)
@@ -230,8 +269,9 @@ class Kernel:
         pointers.update(
             {name: _pointer(arrays[name], np.int64, name) for name in ("base", "step", "cursor", "stage_base")}
         )
-        pointers.update(noise=_pointer(noise, np.float64, "noise"),
-                        noise_offset=_pointer(noise_offset, np.int64, "noise_offset"))
+        pointers.update(
+            noise=_pointer(noise, np.float64, "noise"), noise_offset=_pointer(noise_offset, np.int64, "noise_offset")
+        )
         b = self._batch
         for name, pointer in pointers.items():
             setattr(b, name, pointer)
@@ -255,7 +295,10 @@ class Kernel:
         non-finite or passed the strain limit, and returns how many arms carry either flag.
         """
         return self._library.flexarm_advance(
-            self._ref, self._action_p, None if live is None else live.ctypes.data, self._nonfinite_p,
+            self._ref,
+            self._action_p,
+            None if live is None else live.ctypes.data,
+            self._nonfinite_p,
             self._strained_p,
         )
 

@@ -54,17 +54,22 @@ def tip_acceleration(
     )
 
 
-def motor_acceleration(
-    theta_m_dot: Any, gamma: Any, torque: Any, motor: MotorParams, xp: ModuleType = np
-) -> Any:
+def motor_acceleration(theta_m_dot: Any, gamma: Any, torque: Any, motor: MotorParams, xp: ModuleType = np) -> Any:
     """Motor angular acceleration ``θm''`` (rad/s²) from the actuator equation."""
     friction = motor.viscous * theta_m_dot + motor.coulomb * xp.tanh(theta_m_dot / motor.coulomb_velocity)
     return (torque - gamma - friction) / motor.inertia
 
 
 def _free_motor(
-    theta_m: Any, theta_m_dot: Any, theta_t: Any, theta_t_dot: Any, torque: Any, mass: Any, link: LinkParams,
-    motor: MotorParams, xp: ModuleType,
+    theta_m: Any,
+    theta_m_dot: Any,
+    theta_t: Any,
+    theta_t_dot: Any,
+    torque: Any,
+    mass: Any,
+    link: LinkParams,
+    motor: MotorParams,
+    xp: ModuleType,
 ) -> Components:
     """Time derivative of the state with the motor driven by ``torque`` (N·m)."""
     gamma = link.stiffness * (theta_m - theta_t)
@@ -77,7 +82,13 @@ def _free_motor(
 
 
 def _prescribed_motor(
-    _theta_m: Any, _theta_m_dot: Any, theta_t: Any, theta_t_dot: Any, theta_m: Any, mass: Any, link: LinkParams,
+    _theta_m: Any,
+    _theta_m_dot: Any,
+    theta_t: Any,
+    theta_t_dot: Any,
+    theta_m: Any,
+    mass: Any,
+    link: LinkParams,
     xp: ModuleType,
 ) -> Components:
     """Time derivative of the tip with ``θm`` (rad) prescribed; the motor components are not integrated (0)."""
@@ -223,10 +234,7 @@ def servo_torque(
     """
     error = command - theta_m
     raw = (
-        motor.inertia * command_accel
-        + motor.kp * error
-        + motor.kd * (command_rate - theta_m_dot)
-        + motor.ki * integral
+        motor.inertia * command_accel + motor.kp * error + motor.kd * (command_rate - theta_m_dot) + motor.ki * integral
     )
     limit = motor.torque_limit
     torque = xp.minimum(xp.maximum(raw, -limit), limit) if xp is np else min(max(raw, -limit), limit)
@@ -243,9 +251,7 @@ def _split(state: ArrayLike) -> tuple[Array, Components]:
     return x, (x[..., 0], x[..., 1], x[..., 2], x[..., 3])
 
 
-def derivatives(
-    state: ArrayLike, mass: ArrayLike, torque: ArrayLike, link: LinkParams, motor: MotorParams
-) -> Array:
+def derivatives(state: ArrayLike, mass: ArrayLike, torque: ArrayLike, link: LinkParams, motor: MotorParams) -> Array:
     """Time derivative of the state, ``f(x, u)``.
 
     Parameters
@@ -353,9 +359,9 @@ def linearize(
     theta_m_dot, theta_t = x[1], x[2]
     c, nu, lg = link.stiffness, link.damping, link.length
     J = motor.inertia
-    friction_slope = motor.viscous + motor.coulomb / motor.coulomb_velocity / np.cosh(
-        theta_m_dot / motor.coulomb_velocity
-    ) ** 2
+    friction_slope = (
+        motor.viscous + motor.coulomb / motor.coulomb_velocity / np.cosh(theta_m_dot / motor.coulomb_velocity) ** 2
+    )
     ml2 = mass * lg**2
     a = np.array(
         [
@@ -369,9 +375,7 @@ def linearize(
     return a, b
 
 
-def servo_loop_matrix(
-    state: ArrayLike, mass: float, link: LinkParams, motor: MotorParams, dt: float
-) -> Array:
+def servo_loop_matrix(state: ArrayLike, mass: float, link: LinkParams, motor: MotorParams, dt: float) -> Array:
     """Discrete closed-loop matrix of the drive's PID and the linearized link, as the env runs them.
 
     The plant is linearized at ``state`` (:func:`linearize`) and discretized with a zero-order

@@ -352,16 +352,31 @@ class FlexArmEnv(gym.Env):
             )
         elif self.motor == "servo":
             torque, self._integral = dynamics.servo_torque(
-                self._ref[i] + a * self.offset_limit, self._ref_rate[i], self._ref_accel[i],
-                self._x[0], self._x[1], self._integral, dt, motor, math,
+                self._ref[i] + a * self.offset_limit,
+                self._ref_rate[i],
+                self._ref_accel[i],
+                self._x[0],
+                self._x[1],
+                self._integral,
+                dt,
+                motor,
+                math,
             )
             self._x = dynamics.step_torque_components(
                 self._x, self._mass, torque, dt, self.link, motor, self.substeps, math
             )
         else:
             self._x = dynamics.step_prescribed_stages(
-                self._x, self._mass, self._stage_angle, self._stage_rate, i * (3 * self.substeps + 1),
-                a * self.offset_limit, dt, self.link, self.substeps, math,
+                self._x,
+                self._mass,
+                self._stage_angle,
+                self._stage_rate,
+                i * (3 * self.substeps + 1),
+                a * self.offset_limit,
+                dt,
+                self.link,
+                self.substeps,
+                math,
             )
             gamma = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
             torque = dynamics.ideal_motor_torque(self._x[1], self._ref_accel[i + 1], gamma, motor, math)

@@ -114,7 +114,9 @@ def plan_episode(scenario: Scenario, dt: float) -> EpisodePlan:
     """Lay ``scenario`` on the sample grid of period ``dt`` (s)."""
     n_steps = episode_steps(scenario.duration, dt)
     return EpisodePlan(
-        n_steps, reference_table(scenario.reference, n_steps, dt), _by_step(scenario.events, dt),
+        n_steps,
+        reference_table(scenario.reference, n_steps, dt),
+        _by_step(scenario.events, dt),
         _by_step(scenario.hits, dt),
     )
 

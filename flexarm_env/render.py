@@ -21,7 +21,12 @@ def beam_shape(theta_m: float, theta_t: float, length: float, magnify: float, po
 
 
 def draw_arm(
-    theta_m: float, theta_t: float, theta_ref: float, mass: float, link: LinkParams, magnify: float = 20.0,
+    theta_m: float,
+    theta_t: float,
+    theta_ref: float,
+    mass: float,
+    link: LinkParams,
+    magnify: float = 20.0,
     size: int = 320,
 ) -> np.ndarray:
     """RGB image ``(size, size, 3)`` uint8 of the arm, the reference direction and the payload."""

@@ -102,8 +102,14 @@ class Scenario:
     def with_payload(self, payload: float) -> Scenario:
         """The same scenario with another initial payload (kg)."""
         return Scenario(
-            self.name, self.duration, self.reference, check_mass(payload), self.events, self.hits,
-            self.window, self.description,
+            self.name,
+            self.duration,
+            self.reference,
+            check_mass(payload),
+            self.events,
+            self.hits,
+            self.window,
+            self.description,
         )
 
 
@@ -121,16 +127,18 @@ def exp1(payload: float | str | None = None, rng: np.random.Generator | None = N
     """Paper experiment 1: motor 90° → 45° in 2 s on a 7th-order rest-to-rest path, then 1 s at rest."""
     move = Move(0.0, 2.0, math.radians(45.0) - math.radians(90.0), "poly7")
     return Scenario(
-        "exp1", 3.0, Trajectory(math.radians(90.0), (move,)), _payload(payload), window=(0.0, 3.0),
+        "exp1",
+        3.0,
+        Trajectory(math.radians(90.0), (move,)),
+        _payload(payload),
+        window=(0.0, 3.0),
         description="Motor angle follows a smooth trajectory from 90 to 45 degrees in 2 s "
         "(paper: 'fourth-order trajectory'); starts at rest in static equilibrium, where the "
         "gravity torque is zero, so the data only identify the payload once the arm moves.",
     )
 
 
-def exp2(
-    payload: float | str | None = None, rng: np.random.Generator | None = None, periods: int = 2
-) -> Scenario:
+def exp2(payload: float | str | None = None, rng: np.random.Generator | None = None, periods: int = 2) -> Scenario:
     """Paper experiment 2: periodic 90° ↔ 45°, period 4 s, trapezoidal velocity profile."""
     up, low = math.radians(90.0), math.radians(45.0)
     moves = []
@@ -139,7 +147,11 @@ def exp2(
         moves.append(Move(4.0 * k + 2.0, 2.0, up - low, "trapezoidal"))
     duration = 4.0 * periods
     return Scenario(
-        "exp2", duration, Trajectory(up, tuple(moves)), _payload(payload), window=(0.0, duration),
+        "exp2",
+        duration,
+        Trajectory(up, tuple(moves)),
+        _payload(payload),
+        window=(0.0, duration),
         description="Motor angle moves periodically between 90 and 45 degrees, period 4 s, with a "
         "trapezoidal velocity profile (a quarter of each half-period accelerating, a quarter "
         "decelerating); a persistent input for the unstable Brunovsky filters.",
@@ -154,7 +166,11 @@ def exp3(
 ) -> Scenario:
     """Paper experiment 3: motor held at 0°, arm at rest, a hammer hit at the tip."""
     return Scenario(
-        "exp3", 3.0, Trajectory(0.0), _payload(payload), hits=(HammerHit(hit_time, impulse),),
+        "exp3",
+        3.0,
+        Trajectory(0.0),
+        _payload(payload),
+        hits=(HammerHit(hit_time, impulse),),
         window=(0.0, 3.0),
         description=f"Motor held at 0 degrees (horizontal, largest gravity torque), arm at rest in "
         f"equilibrium, then a {impulse} N·s hammer hit at the tip at t = {hit_time} s: a "
@@ -197,7 +213,12 @@ def pick_and_place(
             events.append(PayloadEvent(t, base, "release"))
     duration = 2 * cycles * (move_time + dwell) + dwell
     return Scenario(
-        "pick_and_place", duration, reference, base, tuple(events), window=(0.0, duration),
+        "pick_and_place",
+        duration,
+        reference,
+        base,
+        tuple(events),
+        window=(0.0, duration),
         description=f"{cycles} pick-and-place cycles between {poses_deg[0]} and {poses_deg[1]} "
         f"degrees: {move_time} s moves, {dwell} s dwells; grasp at A (total mass drawn in "
         f"{payload_range} kg), release at B. Not in the paper: the routine operation its "

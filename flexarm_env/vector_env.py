@@ -118,9 +118,21 @@ class FlexArmVectorEnv(VectorEnv):
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         # The single env validates the arguments and holds the resolved parameters and spaces.
         proto = FlexArmEnv(
-            scenario, payload, motor, control_mode, noise, frame_skip, link=link, motor_params=motor_params,
-            sensors=sensors, reward_weights=reward_weights, offset_limit=offset_limit, strain_limit=strain_limit,
-            substeps=substeps, scenario_kwargs=scenario_kwargs, render_mode=render_mode,
+            scenario,
+            payload,
+            motor,
+            control_mode,
+            noise,
+            frame_skip,
+            link=link,
+            motor_params=motor_params,
+            sensors=sensors,
+            reward_weights=reward_weights,
+            offset_limit=offset_limit,
+            strain_limit=strain_limit,
+            substeps=substeps,
+            scenario_kwargs=scenario_kwargs,
+            render_mode=render_mode,
         )
         self.num_envs = n = int(num_envs)
         self.link, self.motor_params, self.sensors = proto.link, proto.motor_params, proto.sensors
@@ -189,9 +201,17 @@ class FlexArmVectorEnv(VectorEnv):
         if backend == "compiled":
             mode = "torque" if self.control_mode == "torque" else self.motor
             self._kernel = compiled.Kernel(
-                n, mode, self.substeps, self.link,
-                self.motor_params, self.sensors, self.offset_limit, self.strain_limit, self.reward_weights,
-                self._obs_low, self._obs_high,
+                n,
+                mode,
+                self.substeps,
+                self.link,
+                self.motor_params,
+                self.sensors,
+                self.offset_limit,
+                self.strain_limit,
+                self.reward_weights,
+                self._obs_low,
+                self._obs_high,
             )
 
     # ------------------------------------------------------------------ reset
@@ -368,9 +388,7 @@ class FlexArmVectorEnv(VectorEnv):
         return self._stage_tables[key][0]
 
     # ------------------------------------------------------------------ step
-    def step(
-        self, actions: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every sub-env by ``frame_skip`` samples; autoreset those that ended last step.
 
         Parameters
@@ -396,7 +414,10 @@ class FlexArmVectorEnv(VectorEnv):
                 raise ValueError(f"actions must be finite, got {actions!r}")
             a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, with less overhead
         elif (
-            self.frame_skip == 1 and not self._any_autoreset and self._event_countdown > 0 and not self._stale
+            self.frame_skip == 1
+            and not self._any_autoreset
+            and self._event_countdown > 0
+            and not self._stale
             and (not self.noise or self._refill_in > 0)
         ):  # the common step: one sample, no reset, no event, no noise to draw: one call to the kernel
             flagged = kernel.step(a)
@@ -473,12 +494,20 @@ class FlexArmVectorEnv(VectorEnv):
             index = self._base + self._step
             with np.errstate(invalid="ignore", over="ignore"):
                 rewards = reward(theta_t - self._ref[0, index], theta_m_dot - theta_t_dot, a, self.reward_weights)
-        return self._end_step(obs, rewards, info_values, nonfinite, strained, flagged, resetting if any_reset else None,
-                              changed, kinds)
+        return self._end_step(
+            obs, rewards, info_values, nonfinite, strained, flagged, resetting if any_reset else None, changed, kinds
+        )
 
     def _end_step(
-        self, obs: np.ndarray | None, rewards: np.ndarray, info_values: np.ndarray | None, nonfinite: np.ndarray,
-        strained: np.ndarray, flagged: bool, resetting: np.ndarray | None, changed: np.ndarray,
+        self,
+        obs: np.ndarray | None,
+        rewards: np.ndarray,
+        info_values: np.ndarray | None,
+        nonfinite: np.ndarray,
+        strained: np.ndarray,
+        flagged: bool,
+        resetting: np.ndarray | None,
+        changed: np.ndarray,
         kinds: np.ndarray | None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Episode ends, failure reasons, autoreset flags and info of a step (``obs`` None: compute it)."""
@@ -512,8 +541,12 @@ class FlexArmVectorEnv(VectorEnv):
         for i in due.tolist():
             plan, k = self._plans[i], int(self._step[i])
             theta_t_dot[i], self._mass[i], self._gripper[i], kind = apply_events(
-                float(theta_t_dot[i]), float(self._mass[i]), float(self._gripper[i]), plan.hits.get(k, ()),
-                plan.events.get(k, ()), self.link,
+                float(theta_t_dot[i]),
+                float(self._mass[i]),
+                float(self._gripper[i]),
+                plan.hits.get(k, ()),
+                plan.events.get(k, ()),
+                self.link,
             )
             if kind is not None:
                 changed[i] = True
@@ -611,7 +644,11 @@ class FlexArmVectorEnv(VectorEnv):
         return np.minimum(np.maximum(obs, self._obs_low), self._obs_high).astype(np.float32)
 
     def _infos(
-        self, mask: np.ndarray | None, changed: np.ndarray, kinds: np.ndarray | None, failure: np.ndarray | None,
+        self,
+        mask: np.ndarray | None,
+        changed: np.ndarray,
+        kinds: np.ndarray | None,
+        failure: np.ndarray | None,
         values_block: np.ndarray | None = None,
     ) -> dict[str, Any]:
         """The single env's info batched as ``SyncVectorEnv`` batches it (``mask``: sub-envs reporting).

@@ -73,10 +73,14 @@ def test_compiled_flags_a_non_finite_state_like_numpy() -> None:
 @needs_kernel
 def test_kernel_tanh_within_4_ulp_of_numpy() -> None:
     kernel = compiled.Kernel(1, "servo", 1, *_params())
-    z = np.concatenate([
-        np.linspace(-40.0, 40.0, 200_001), np.geomspace(1e-300, 1.0, 4001), -np.geomspace(1e-300, 1.0, 4001),
-        [0.0, -0.0, np.inf, -np.inf, 5e-324],
-    ])
+    z = np.concatenate(
+        [
+            np.linspace(-40.0, 40.0, 200_001),
+            np.geomspace(1e-300, 1.0, 4001),
+            -np.geomspace(1e-300, 1.0, 4001),
+            [0.0, -0.0, np.inf, -np.inf, 5e-324],
+        ]
+    )
     got, want = kernel.tanh(z), np.tanh(z)
     ulp = np.abs(got - want) / np.spacing(np.abs(want))
     assert np.max(ulp) <= 4.0  # measured 3 ulp
@@ -86,8 +90,16 @@ def test_kernel_tanh_within_4_ulp_of_numpy() -> None:
 
 def _params() -> tuple[Any, ...]:
     env = FlexArmVectorEnv(1)
-    return (env.link, env.motor_params, env.sensors, env.offset_limit, env.strain_limit, env.reward_weights,
-            env._obs_low, env._obs_high)
+    return (
+        env.link,
+        env.motor_params,
+        env.sensors,
+        env.offset_limit,
+        env.strain_limit,
+        env.reward_weights,
+        env._obs_low,
+        env._obs_high,
+    )
 
 
 @needs_kernel
@@ -130,10 +142,17 @@ def test_library_of_another_version_is_refused(monkeypatch: pytest.MonkeyPatch) 
 @needs_kernel
 def test_bind_checks_every_array_before_changing_anything() -> None:
     kernel = compiled.Kernel(3, "servo", 1, *_params())
-    good = {name: np.zeros(3) for name in
-            ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper")}
-    good.update(x=np.zeros((4, 3)), ref=np.zeros((3, 10)), base=np.zeros(3, np.int64), step=np.zeros(3, np.int64),
-                cursor=np.zeros(3, np.int64))
+    good = {
+        name: np.zeros(3)
+        for name in ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper")
+    }
+    good.update(
+        x=np.zeros((4, 3)),
+        ref=np.zeros((3, 10)),
+        base=np.zeros(3, np.int64),
+        step=np.zeros(3, np.int64),
+        cursor=np.zeros(3, np.int64),
+    )
     kernel.bind(good, None, np.zeros(3, np.int64))
     scalars = [name for name, _ in compiled._Batch._fields_ if name not in ("obs_low", "obs_high")]
     before = [getattr(kernel._batch, name) for name in scalars]

@@ -129,7 +129,7 @@ def test_closed_loop_matrix_matches_the_simulated_env():
     tip = []
     for k in range(600):
         action, _ = ctrl.predict(obs, episode_start=k == 0)
-        obs, *_ , info = env.step(action)
+        obs, *_, info = env.step(action)
         tip.append(info["theta_t"])
     tip = np.array(tip) - tip[-1]
     # Linear prediction: the hit gives Δθt' = I/(m l) from equilibrium at t = 0.2 s.
@@ -155,8 +155,11 @@ def test_registry_specs():
     c = controllers.make("adaptive:algebraic", dt=1e-3)
     assert c.name == "adaptive:algebraic" and c.estimator is not None
     for bad, match in [
-        ("bogus", "unknown controller family"), ("adaptive", "needs an argument"),
-        ("fixed:x", "takes no argument"), ("adaptive:nope", "unknown estimator"), ("", "non-empty"),
+        ("bogus", "unknown controller family"),
+        ("adaptive", "needs an argument"),
+        ("fixed:x", "takes no argument"),
+        ("adaptive:nope", "unknown estimator"),
+        ("", "non-empty"),
     ]:
         with pytest.raises(ValueError, match=match):
             controllers.make(bad, dt=1e-3)

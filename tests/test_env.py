@@ -100,9 +100,12 @@ def test_sensor_noise_quantization_and_bias():
     rec1 = record("exp1", payload="m2", seed=5)
     np.testing.assert_allclose(rec1.theta_m / step, np.round(rec1.theta_m / step), atol=1e-6)
     assert np.max(np.abs(rec1.theta_m - rec1.theta_ref)) < 2e-3  # the drive tracks within ~6 counts
-    biases = [np.mean(record("exp3", seed=s, duration=0.19).torque - record("exp3", seed=s, noise=False,
-                                                                               duration=0.19).torque)
-              for s in range(12)]
+    biases = [
+        np.mean(
+            record("exp3", seed=s, duration=0.19).torque - record("exp3", seed=s, noise=False, duration=0.19).torque
+        )
+        for s in range(12)
+    ]
     assert 0.003 < np.std(biases) < 0.03  # tare residual ~ N(0, 0.01²) per episode
 
 

@@ -42,8 +42,23 @@ def test_degrees_and_custom_columns(tmp_path):
     rows = [(float(t), float(np.degrees(a)), float(g)) for t, a, g in zip(rec.t[:n], rec.theta_m[:n], rec.torque[:n])]
     log = _write(tmp_path / "deg.csv", rows, header=("time_s", "angle_deg", "gamma_Nm"))
     out = tmp_path / "out"
-    code = main(["estimate", str(log), "--out", str(out), "--estimators", "algebraic", "--degrees",
-                 "--time-column", "time_s", "--angle-column", "angle_deg", "--torque-column", "gamma_Nm"])
+    code = main(
+        [
+            "estimate",
+            str(log),
+            "--out",
+            str(out),
+            "--estimators",
+            "algebraic",
+            "--degrees",
+            "--time-column",
+            "time_s",
+            "--angle-column",
+            "angle_deg",
+            "--torque-column",
+            "gamma_Nm",
+        ]
+    )
     assert code == 0
     config = json.loads((out / "config.json").read_text())
     assert abs(config["summary"]["algebraic"]["final_mass_kg"] / 1.69 - 1) < 0.02

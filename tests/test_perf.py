@@ -20,13 +20,16 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
     rows = list(csv.DictReader((out / "perf.csv").open()))
     backends = ["numpy"] + (["compiled"] if compiled.available() else [])
     assert {(r["section"], r["subject"]) for r in rows} >= {
-        ("single", "FlexArm-v0"), ("single", "Pendulum-v1"), ("vector", "CartPole-v1"),
+        ("single", "FlexArm-v0"),
+        ("single", "Pendulum-v1"),
+        ("vector", "CartPole-v1"),
         *(("vector", f"FlexArm-v0 {b}") for b in backends),
     }
     assert len(result["rows"]) == len(rows)
     assert all(float(r["value"]) > 0 for r in rows)
     assert set(result["ratios"]) == {
-        "FlexArm-v0 vs Pendulum-v1", "algebraic vs online update",
+        "FlexArm-v0 vs Pendulum-v1",
+        "algebraic vs online update",
         *(f"FlexArm-v0 {b} vs CartPole-v1 (N=2)" for b in backends),
     }
     config = json.loads((out / "config.json").read_text())

@@ -180,12 +180,29 @@ def test_smoke_training_saves_loads_and_acts(tmp_path):
     from stable_baselines3.common.evaluation import evaluate_policy
 
     config = TrainConfig(
-        steps=2048, seed=1, obs="oracle", out=str(tmp_path), ppo_n_steps=512, ppo_batch_size=128, ppo_n_epochs=2,
-        eval_freq=1024, eval_episodes=1, score_episodes=1, progress=False,
+        steps=2048,
+        seed=1,
+        obs="oracle",
+        out=str(tmp_path),
+        ppo_n_steps=512,
+        ppo_batch_size=128,
+        ppo_n_epochs=2,
+        eval_freq=1024,
+        eval_episodes=1,
+        score_episodes=1,
+        progress=False,
     )
     result = train_rl.train(config)
-    for name in ("best_model.zip", "best_model.json", "final_model.zip", "train_config.json", "config.json",
-                 "timing.json", "score.csv", "evaluations.csv"):
+    for name in (
+        "best_model.zip",
+        "best_model.json",
+        "final_model.zip",
+        "train_config.json",
+        "config.json",
+        "timing.json",
+        "score.csv",
+        "evaluations.csv",
+    ):
         assert (tmp_path / name).is_file(), name
     assert json.loads((tmp_path / "train_config.json").read_text())["steps"] == 2048
     assert result["timing"]["steps"] >= 2048 and result["timing"]["steps_per_s"] > 0
@@ -212,8 +229,17 @@ def test_smoke_training_saves_loads_and_acts(tmp_path):
 
 def test_predictor_builds_the_same_observation_as_the_training_wrapper(tmp_path):
     """One builder: the features the model sees at scoring equal those the training env made."""
-    config = TrainConfig(steps=64, obs="hidden", out=str(tmp_path), ppo_n_steps=32, ppo_batch_size=32,
-                         ppo_n_epochs=1, eval_freq=10_000, score_episodes=1, progress=False)
+    config = TrainConfig(
+        steps=64,
+        obs="hidden",
+        out=str(tmp_path),
+        ppo_n_steps=32,
+        ppo_batch_size=32,
+        ppo_n_epochs=1,
+        eval_freq=10_000,
+        score_episodes=1,
+        progress=False,
+    )
     train_rl.train(config)
     policy = RLPolicy(tmp_path / "final_model.zip", offset_limit=0.02)
     seen = []

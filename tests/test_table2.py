@@ -31,8 +31,14 @@ def test_writes_tidy_csv_config_table_and_figures(table2_run):
     # the paper's figures stand beside ours for the algebraic estimator
     for paper_value in ("0.570", "0.770", "1.080", "0.048", "0.050", "0.196"):
         assert paper_value in table
-    for fig in ("fig3_exp1_sensors", "fig4_exp1_estimates", "fig5_exp2_sensors", "fig6_exp2_estimates",
-                "fig7_exp3_sensors", "fig8_exp3_estimates"):
+    for fig in (
+        "fig3_exp1_sensors",
+        "fig4_exp1_estimates",
+        "fig5_exp2_sensors",
+        "fig6_exp2_estimates",
+        "fig7_exp3_sensors",
+        "fig8_exp3_estimates",
+    ):
         assert (out / f"{fig}.png").stat().st_size > 10_000
 
 
@@ -47,8 +53,18 @@ def test_algebraic_converges_to_5_percent_on_every_case(table2_run):
 
 
 def test_jobs_do_not_change_results(tmp_path):
-    args = ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--no-progress",
-            "--estimators", "algebraic"]
+    args = [
+        "table2",
+        "--seeds",
+        "1",
+        "--experiments",
+        "exp3",
+        "--payloads",
+        "m2",
+        "--no-progress",
+        "--estimators",
+        "algebraic",
+    ]
     assert main([*args, "--jobs", "1", "--out", str(tmp_path / "a")]) == 0
     assert main([*args, "--jobs", "2", "--out", str(tmp_path / "b")]) == 0
     assert (tmp_path / "a" / "table2.csv").read_text() == (tmp_path / "b" / "table2.csv").read_text()
@@ -65,8 +81,21 @@ def test_bad_arguments_get_clear_errors(tmp_path, capsys):
 def test_noise_sweep_writes_its_table_and_figure(tmp_path):
     from benchmarks.table2 import SWEEP_SCALES
 
-    args = ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--no-progress",
-            "--estimators", "algebraic", "--sweep-noise", "--out", str(tmp_path)]
+    args = [
+        "table2",
+        "--seeds",
+        "1",
+        "--experiments",
+        "exp3",
+        "--payloads",
+        "m2",
+        "--no-progress",
+        "--estimators",
+        "algebraic",
+        "--sweep-noise",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(args) == 0
     with (tmp_path / "sweep_noise.csv").open() as f:
         rows = list(csv.DictReader(f))

@@ -24,10 +24,13 @@ BACKENDS = ["numpy"] + (["compiled"] if compiled.available() else [])
 def backend(request: pytest.FixtureRequest) -> str:
     return str(request.param)
 
+
 # A short pick-and-place (0.65 s): grasps with per-env random masses, releases, truncation, autoreset.
 # Its 0.1 s moves bend the beam far past the rig's strain limit, so the limit is raised here.
 SHORT_PNP: dict[str, Any] = {
-    "scenario": "pick_and_place", "strain_limit": 1e3, "scenario_kwargs": {"move_time": 0.1, "dwell": 0.05},
+    "scenario": "pick_and_place",
+    "strain_limit": 1e3,
+    "scenario_kwargs": {"move_time": 0.1, "dwell": 0.05},
 }
 # A 0.3 s custom scenario: motor held horizontal, a hammer hit at 10 ms.
 SHORT_HIT = Scenario("short_hit", 0.3, Trajectory(0.0), 1.69, hits=(HammerHit(0.01, 0.2),))

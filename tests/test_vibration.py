@@ -18,7 +18,10 @@ from flexarm_env.trajectories import Move, Trajectory
 #: Short pick-and-place: one cycle, the gripper alone (1.15 kg) grasps to 2.93 kg at 75°, moves to
 #: 15°, releases back to 1.15 kg and returns: the largest swap of Table 1's range, 7.5 s.
 SHORT = dict(
-    label="short", scenario="pick_and_place", payload=1.15, seed=0,
+    label="short",
+    scenario="pick_and_place",
+    payload=1.15,
+    seed=0,
     scenario_kwargs=(("cycles", 1), ("payload_range", (2.93, 2.93))),
 )
 SPECS = ("open_loop", "fixed", "oracle", "adaptive:algebraic")
@@ -106,10 +109,7 @@ def test_fixed_is_clearly_worse_than_adaptive_far_from_nominal(short_episode):
 
 # ---------------------------------------------------------------------------- the command
 def test_jobs_do_not_change_the_results():
-    cases = [
-        Case(f"exp1 {p}", "exp1", p, seed, ("open_loop", "fixed"))
-        for p, seed in (("m1", 0), ("m3", 1))
-    ]
+    cases = [Case(f"exp1 {p}", "exp1", p, seed, ("open_loop", "fixed")) for p, seed in (("m1", 0), ("m3", 1))]
     one = [row for rows, _ in run_cases(cases, 1, progress=False) for row in rows]
     two = [row for rows, _ in run_cases(cases, 2, progress=False) for row in rows]
     assert [{k: v for k, v in r.items() if k != "value"} for r in one] == [
@@ -121,8 +121,20 @@ def test_jobs_do_not_change_the_results():
 def test_vibration_command_writes_its_outputs(tmp_path):
     out = tmp_path / "vib"
     status = cli.main(
-        ["vibration", "--controllers", "open_loop,oracle", "--scenarios", "exp1", "--seeds", "1", "--jobs", "1",
-         "--no-progress", "--out", str(out)]
+        [
+            "vibration",
+            "--controllers",
+            "open_loop,oracle",
+            "--scenarios",
+            "exp1",
+            "--seeds",
+            "1",
+            "--jobs",
+            "1",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
     )
     assert status == 0
     for name in ("vibration.md", "vibration.csv", "vibration_summary.csv", "config.json", "vibration_exp1_m1.png"):
