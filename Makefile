@@ -20,6 +20,7 @@ bench: setup
 
 lint: setup
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 # The whole suite but the tests marked slow (one-hour recordings through RLS and the EKF, ~10 min).
 test: lint
