@@ -226,11 +226,42 @@ def pick_and_place(
     )
 
 
+MIX_KINDS = ("pick_and_place", "exp1", "exp2")
+
+
+def mix(
+    payload: float | str | None = None,
+    rng: np.random.Generator | None = None,
+    kinds: tuple[str, ...] = MIX_KINDS,
+    payload_range: tuple[float, float] = (1.15, 2.93),
+) -> Scenario:
+    """A training mix: one of ``kinds`` drawn uniformly with ``rng``, with a random payload.
+
+    ``exp1`` and ``exp2`` get a payload drawn uniformly from ``payload_range`` (kg) unless
+    ``payload`` is given; ``pick_and_place`` draws its grasped masses from the same range. The
+    returned scenario keeps the drawn kind's name. Draw order: the kind, then the payload (or
+    pick_and_place's masses).
+    """
+    bad = [k for k in kinds if k not in MIX_KINDS]
+    if bad or not kinds:
+        raise ValueError(f"mix kinds must be a non-empty subset of {MIX_KINDS}, got {kinds!r}")
+    lo, hi = (check_mass(m, "payload_range") for m in payload_range)
+    if hi < lo:
+        raise ValueError(f"payload_range must be (low, high) with low <= high, got {payload_range!r}")
+    rng = np.random.default_rng() if rng is None else rng
+    kind = kinds[int(rng.integers(len(kinds)))]
+    if kind == "pick_and_place":
+        return pick_and_place(payload, rng, payload_range=(lo, hi))
+    mass = _payload(payload) if payload is not None else float(rng.uniform(lo, hi))
+    return SCENARIOS[kind](mass, rng)
+
+
 SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "exp1": exp1,
     "exp2": exp2,
     "exp3": exp3,
     "pick_and_place": pick_and_place,
+    "mix": mix,
 }
 
 

@@ -241,3 +241,17 @@ def test_pick_and_place_schedule_is_seeded_within_range():
     assert sc.duration == pytest.approx(13.5)
     with pytest.raises(ValueError, match="payload_range"):
         make_scenario("pick_and_place", payload_range=(3.0, 1.0))
+
+
+def test_mix_draws_each_kind_with_payloads_in_range():
+    kinds, masses = set(), []
+    for seed in range(60):
+        sc = make_scenario("mix", rng=np.random.default_rng(seed))
+        kinds.add(sc.name)
+        masses.append(sc.payload if sc.name != "pick_and_place" else sc.events[0].mass)
+    assert kinds == {"pick_and_place", "exp1", "exp2"}
+    assert 1.15 <= min(masses) and max(masses) <= 2.93 and max(masses) - min(masses) > 1.0
+    same = [make_scenario("mix", rng=np.random.default_rng(3)) for _ in range(2)]
+    assert same[0] == same[1]
+    with pytest.raises(ValueError, match="exp3"):
+        make_scenario("mix", kinds=("exp3",))
