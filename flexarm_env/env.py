@@ -1,9 +1,8 @@
-"""The FlexArm-v0 Gymnasium environment: a thin shell around :mod:`flexarm_env.dynamics`."""
+"""The FlexArm-v0 Gymnasium environment: a thin shell around the plant, the sensors and the scenarios."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from math import isfinite
 from typing import Any
 
@@ -13,46 +12,26 @@ from gymnasium import spaces
 
 from flexarm_env import dynamics
 from flexarm_env import sensors as sensor_model
-from flexarm_env.episode import apply_events, initial_conditions, plan_episode, stage_table
-from flexarm_env.params import LinkParams, MotorParams, SensorParams
+from flexarm_env.config import EnvConfig, build_config, check_payload
+from flexarm_env.episode import initial_conditions, plan_episode, stage_table
+from flexarm_env.noise import NoiseStreams
+from flexarm_env.params import RewardParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
 
-MOTOR_MODELS = ("servo", "ideal")
-CONTROL_MODES = ("motor_position", "torque")
 OBS_NAMES = ("theta_m", "theta_m_rate", "torque", "theta_ref", "theta_ref_rate", "gripper")
-#: Longest block of strain-gauge noise samples drawn from ``np_random`` at once (samples).
-NOISE_BLOCK = 4096
 
 
-@dataclass(frozen=True)
-class RewardParams:
-    """Weights and scales of the per-step reward (see :class:`FlexArmEnv`, Rewards).
-
-    Parameters
-    ----------
-    tracking, vibration, effort : float
-        Weights of the tip-tracking, tip-vibration and effort terms (>= 0).
-    tracking_scale : float
-        Tip error that costs 1 (rad).
-    vibration_scale : float
-        Deflection rate that costs 1 (rad/s).
-    """
-
-    tracking: float = 1.0
-    vibration: float = 0.1
-    effort: float = 0.01
-    tracking_scale: float = 0.01
-    vibration_scale: float = 0.1
-
-    def __post_init__(self) -> None:
-        for name in ("tracking", "vibration", "effort", "tracking_scale", "vibration_scale"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or value < 0 or (name.endswith("scale") and value == 0):
-                raise ValueError(f"RewardParams.{name} must be finite and >= 0 (> 0 for scales), got {value!r}")
+def observation_bounds(sensors: SensorParams) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of the observation (float64, units of :data:`OBS_NAMES`)."""
+    fs = sensors.torque_full_scale
+    high = np.array([2 * math.pi, 100.0, fs, 2 * math.pi, 100.0, 1.0])
+    low = -high
+    low[5] = 0.0
+    return low, high
 
 
-def reward(tip_error: float, deflection_rate: float, action: float, weights: RewardParams) -> float:
-    """Per-step reward ``−[w_t (e/e0)² + w_v (δ'/v0)² + w_u a²]`` (dimensionless)."""
+def reward(tip_error: Any, deflection_rate: Any, action: Any, weights: RewardParams) -> Any:
+    """Per-step reward ``−[w_t (e/e0)² + w_v (δ'/v0)² + w_u a²]`` (dimensionless), floats or arrays."""
     return -(
         weights.tracking * (tip_error / weights.tracking_scale) ** 2
         + weights.vibration * (deflection_rate / weights.vibration_scale) ** 2
@@ -60,15 +39,15 @@ def reward(tip_error: float, deflection_rate: float, action: float, weights: Rew
     )
 
 
-def _action_value(action: Any) -> float:
+def action_value(action: Any) -> float:
     """The one action value as a float clipped to [-1, 1]; ValueError if not one finite number."""
     if isinstance(action, np.ndarray) and action.size == 1 and action.dtype.kind == "f":
         value = float(action.item())
     else:
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.size != 1:
-            raise ValueError(f"action must hold one value, got {action!r}")
-        value = float(a[0])
+        a = np.asarray(action)
+        if a.dtype.kind not in "iuf" or a.size != 1:
+            raise ValueError(f"action must hold one number, got {action!r}")
+        value = float(a.reshape(-1)[0])
     if not math.isfinite(value):
         raise ValueError(f"action must be finite, got {action!r}")
     return min(max(value, -1.0), 1.0)
@@ -79,21 +58,23 @@ class FlexArmEnv(gym.Env):
 
     ## Description
 
-    A massless flexible beam of length ``l`` and stiffness ``c`` carries a point payload ``m``
-    at its tip and is driven at its base by a geared DC motor behind a position drive (the
-    paper's Maxon EPOS). The link obeys paper eq. (1),
-    ``c (θm − θt) = m l² θt'' + ν θt' + m g l cos θt``; angles are from the horizontal,
+    A flexible beam of length ``l`` and stiffness ``c`` carries a payload ``m`` at its tip and is
+    driven at its base by a geared DC motor behind a position drive (the paper's Maxon EPOS). On the
+    ``paper`` tier the beam is massless and obeys paper eq. (1),
+    ``c (θm − θt) = m l² θt'' + ν θt' + m g l cos θt``; on the ``rig`` and ``hard`` tiers it has
+    its own mass and higher modes, the gear has backlash and the strain gauge's channel drifts,
+    picks up mains and lags (:mod:`flexarm_env.presets`). Angles are from the horizontal,
     positive upward. The episode follows a scenario: one of the paper's three experiments
-    (``exp1``, ``exp2``, ``exp3``) or ``pick_and_place`` with payload swaps at the dwells.
-    The rig's sensors are simulated: the outer encoder (θm) and the strain gauge (Γ). The
+    (``exp1``, ``exp2``, ``exp3``), ``pick_and_place`` with payload swaps, or ``mix``. The rig's
+    sensors are simulated: the outer encoder (θm, the link base) and the strain gauge (Γ). The
     tip angle and the payload are not observed; they are in ``info`` for scoring.
 
     ## Action Space
 
-    ``Box(-1, 1, (1,), float32)``; actions outside are clipped, NaN or infinite ones raise
-    ValueError.
+    ``Box(-1, 1, (1,), float32)``; actions outside are clipped, NaN, infinite or non-numeric
+    ones raise ValueError.
 
-    - ``control_mode="motor_position"``: the servo's angle command relative to the scenario's
+    - ``control_mode="motor_position"``: the drive's angle command relative to the scenario's
       reference, ``θcmd = θref + a · offset_limit`` (``offset_limit`` rad, default 0.1). With
       ``a = 0`` the arm runs the scenario open loop.
     - ``control_mode="torque"``: motor torque ``u = a · u_max`` (N·m), bypassing the drive's
@@ -105,29 +86,29 @@ class FlexArmEnv(gym.Env):
 
     | Num | Observation      | Unit  | Bounds         | Source                                     |
     |-----|------------------|-------|----------------|--------------------------------------------|
-    | 0   | ``theta_m``      | rad   | ±2π            | outer encoder, quantized                   |
+    | 0   | ``theta_m``      | rad   | ±2π            | outer encoder (link base), quantized       |
     | 1   | ``theta_m_rate`` | rad/s | ±100           | encoder backward difference, low-pass      |
-    | 2   | ``torque``       | N·m   | ±full scale    | strain gauge Γ: noise, bias, ADC           |
+    | 2   | ``torque``       | N·m   | ±full scale    | strain gauge Γ (NaN during a dropout)      |
     | 3   | ``theta_ref``    | rad   | ±2π            | scenario reference                         |
     | 4   | ``theta_ref_rate`` | rad/s | ±100         | scenario reference rate                    |
     | 5   | ``gripper``      | –     | [0, 1]         | 1 after a grasp, 0 after a release         |
 
     ## Rewards
 
-    ``r = −[w_t ((θt − θref)/e0)² + w_v ((θm' − θt')/v0)² + w_u a²]`` at the end of each
-    control step: tip tracking error, tip vibration (deflection rate) and effort, with the
-    weights and scales of :class:`RewardParams` (defaults 1, 0.1, 0.01; e0 = 0.01 rad,
-    v0 = 0.1 rad/s).
+    ``r = −[w_t ((θt − θref)/e0)² + w_v ((θb' − θt')/v0)² + w_u a²]`` at the end of each
+    control step: tip tracking error, tip vibration (deflection rate, ``θb`` the link base) and
+    effort, with the weights and scales of :class:`~flexarm_env.params.RewardParams` (defaults
+    1, 0.1, 0.01; e0 = 0.01 rad, v0 = 0.1 rad/s).
 
     ## Starting State
 
     At rest in static equilibrium with the motor at ``θref(0)``, the drive's integrator
-    already holding the gravity torque; the strain-gauge bias of the episode is drawn from
+    already holding the gravity torque; the strain gauge's tare bias of the episode is drawn from
     ``N(0, torque_bias_std²)``.
 
     ## Episode End
 
-    Terminated when the true coupling torque exceeds ``strain_limit`` (N·m; the beam's safe
+    Terminated when the true base torque exceeds ``strain_limit`` (N·m; the beam's safe
     strain) or the state becomes non-finite (``info["failure"]`` says which). Truncated at
     the scenario's duration (no ``max_episode_steps`` in the registration: the scenario
     sets the length).
@@ -135,11 +116,12 @@ class FlexArmEnv(gym.Env):
     ## Arguments
 
     ``gym.make("FlexArm-v0", scenario="exp1", payload=None, motor="servo",
-    control_mode="motor_position", noise=True, frame_skip=1)``; also ``link``,
-    ``motor_params``, ``sensors`` (parameter dataclasses), ``reward_weights``,
-    ``offset_limit``, ``strain_limit``, ``substeps`` (RK4 substeps per sample),
-    ``scenario_kwargs`` and ``render_mode="rgb_array"``. ``reset(options={"payload": m,
-    "scenario": name_or_Scenario})`` sets an exact benchmark case.
+    control_mode="motor_position", noise=True, frame_skip=1, preset="paper")``; or
+    ``config=EnvConfig(...)``; and any other :class:`~flexarm_env.config.EnvConfig` field
+    (``link``, ``motor_params``, ``sensors``, ``faults``, ``reward_weights``, ``offset_limit``,
+    ``strain_limit``, ``substeps``, ``scenario_kwargs``, ``render_mode``), each replacing the
+    preset's. ``reset(options={"payload": m, "scenario": name_or_Scenario})`` sets an exact
+    benchmark case.
 
     ## Version History
 
@@ -150,137 +132,114 @@ class FlexArmEnv(gym.Env):
 
     def __init__(
         self,
-        scenario: str | Scenario = "exp1",
+        scenario: str | Scenario | None = None,
         payload: float | str | None = None,
-        motor: str = "servo",
-        control_mode: str = "motor_position",
-        noise: bool = True,
-        frame_skip: int = 1,
+        motor: str | None = None,
+        control_mode: str | None = None,
+        noise: bool | None = None,
+        frame_skip: int | None = None,
         *,
-        link: LinkParams | None = None,
-        motor_params: MotorParams | None = None,
-        sensors: SensorParams | None = None,
-        reward_weights: RewardParams | None = None,
-        offset_limit: float = 0.1,
-        strain_limit: float = 45.0,
-        substeps: int = 1,
-        scenario_kwargs: dict[str, Any] | None = None,
-        render_mode: str | None = None,
+        config: EnvConfig | None = None,
+        preset: str | None = None,
+        **fields: Any,
     ) -> None:
-        if motor not in MOTOR_MODELS:
-            raise ValueError(f"motor must be one of {MOTOR_MODELS}, got {motor!r}")
-        if control_mode not in CONTROL_MODES:
-            raise ValueError(f"control_mode must be one of {CONTROL_MODES}, got {control_mode!r}")
-        if motor == "ideal" and control_mode == "torque":
-            raise ValueError("control_mode='torque' needs motor='servo': the ideal motor has no dynamics")
-        if int(frame_skip) != frame_skip or frame_skip < 1:
-            raise ValueError(f"frame_skip must be a whole number >= 1, got {frame_skip!r}")
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(f"substeps must be a whole number >= 1, got {substeps!r}")
-        if not (math.isfinite(offset_limit) and offset_limit > 0):
-            raise ValueError(f"offset_limit must be finite and > 0 rad, got {offset_limit!r}")
-        if not (math.isfinite(strain_limit) and strain_limit > 0):
-            raise ValueError(f"strain_limit must be finite and > 0 N·m, got {strain_limit!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.link = link or LinkParams()
-        self.motor_params = motor_params or MotorParams()
-        base_sensors = sensors or SensorParams()
-        self.sensors = base_sensors if noise else base_sensors.noiseless()
-        self.reward_weights = reward_weights or RewardParams()
-        self.motor = motor
-        self.control_mode = control_mode
-        self.noise = bool(noise)
-        self.frame_skip = int(frame_skip)
-        self.substeps = int(substeps)
-        self.offset_limit = float(offset_limit)
-        self.strain_limit = float(strain_limit)
-        self.render_mode = render_mode
-        self.dt = self.sensors.dt * self.frame_skip
-        self._scenario_spec = scenario
-        self._payload_spec = payload
-        self._scenario_kwargs = dict(scenario_kwargs or {})
-        # Validate the scenario arguments now rather than at the first reset.
-        make_scenario(scenario, payload, np.random.default_rng(0), **self._scenario_kwargs)
-
-        fs = self.sensors.torque_full_scale
-        high = np.array([2 * math.pi, 100.0, fs, 2 * math.pi, 100.0, 1.0], dtype=np.float32)
-        low = -high
-        low[5] = 0.0
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        cfg = build_config(
+            config,
+            preset,
+            scenario=scenario,
+            payload=payload,
+            motor=motor,
+            control_mode=control_mode,
+            noise=noise,
+            frame_skip=frame_skip,
+            **fields,
+        )
+        #: The validated configuration.
+        self.config = cfg
+        self.link, self.motor_params, self.sensors = cfg.link, cfg.motor_params, cfg.effective_sensors
+        self.reward_weights = cfg.reward_weights
+        self.motor, self.control_mode, self.noise = cfg.motor, cfg.control_mode, cfg.noise
+        self.frame_skip, self.substeps = cfg.frame_skip, cfg.rk4_substeps
+        self.offset_limit, self.strain_limit = cfg.offset_limit, cfg.strain_limit
+        self.render_mode = cfg.render_mode
+        self.dt = cfg.dt
+        low, high = observation_bounds(self.sensors)
+        self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self._obs_low = low.astype(float)
-        self._obs_high = high.astype(float)
-        self._obs_bounds = tuple(zip(self._obs_low.tolist(), self._obs_high.tolist()))
+        self._obs_bounds = tuple(zip(low.tolist(), high.tolist()))
         self.scenario: Scenario | None = None
-        # Strain-gauge noise, drawn from np_random in blocks (see _noise_sample).
-        self._noise_values: list[float] = []
-        self._noise_pos = 0
-        self._noise_state: dict[str, Any] | None = None
-        self._noise_left = 0
+        if cfg.lumped and cfg.paper_sensors:
+            # The paper tier on Python floats: the kernels of dynamics.py with xp=math.
+            self._batch = None
+            make_scenario(cfg.scenario, cfg.payload, np.random.default_rng(0), **cfg.scenario_arguments(cfg.scenario))
+            self._noise = NoiseStreams(1, (self.sensors.torque_noise_std,) if cfg.noise else ())
+        else:
+            # Every other tier is the vector env with one arm: one code path for both.
+            from flexarm_env.vector_env import FlexArmVectorEnv
+
+            self._batch = FlexArmVectorEnv(1, config=cfg, backend="numpy")
 
     # ------------------------------------------------------------------ random numbers
     @property
     def np_random(self) -> np.random.Generator:
         """The env's generator, placed just after the draws used so far (noise drawn ahead is put back)."""
-        self._sync_noise()
-        return gym.Env.np_random.fget(self)  # type: ignore[attr-defined]
+        if self._batch is not None:
+            rng = self._batch._rngs[0]
+            if rng is None:
+                return gym.Env.np_random.fget(self)  # type: ignore[attr-defined,no-any-return]
+            self._batch.noise_streams.rewind(0, rng)
+            return rng
+        rng = gym.Env.np_random.fget(self)  # type: ignore[attr-defined]
+        self._noise.rewind(0, rng)
+        return rng  # type: ignore[no-any-return]
 
     @np_random.setter
     def np_random(self, value: np.random.Generator) -> None:
-        self._drop_noise()
+        if self._batch is not None:
+            self._batch._rngs[0], self._batch._seeds[0] = value, None
+            self._batch.noise_streams.start(0, 0)
+        else:
+            self._noise.start(0, 0)
         gym.Env.np_random.fset(self, value)  # type: ignore[attr-defined]
-
-    def _noise_sample(self) -> float:
-        """The next strain-gauge noise sample (N·m).
-
-        Drawn ahead in blocks of up to :data:`NOISE_BLOCK` (at most to the episode's end): numpy
-        Generators give the same stream for ``normal(size=k)`` as for ``k`` single draws, so the
-        values are those of one draw per sample, at a fraction of the cost.
-        """
-        pos = self._noise_pos
-        if pos >= len(self._noise_values):
-            rng = gym.Env.np_random.fget(self)  # type: ignore[attr-defined]
-            length = max(1, min(NOISE_BLOCK, self._noise_left))
-            self._noise_state = rng.bit_generator.state
-            self._noise_values = rng.normal(0.0, self.sensors.torque_noise_std, size=length).tolist()
-            self._noise_left -= length
-            pos = 0
-        self._noise_pos = pos + 1
-        return self._noise_values[pos]
-
-    def _sync_noise(self) -> None:
-        """Put the generator back just after the noise samples used of the current block."""
-        state, used, length = self._noise_state, self._noise_pos, len(self._noise_values)
-        self._drop_noise()
-        if state is None or used == length:
-            return
-        self._noise_left += length - used
-        rng = gym.Env.np_random.fget(self)  # type: ignore[attr-defined]
-        rng.bit_generator.state = state
-        if used:
-            rng.normal(0.0, self.sensors.torque_noise_std, size=used)
-
-    def _drop_noise(self) -> None:
-        self._noise_values, self._noise_pos, self._noise_state = [], 0, None
 
     # ------------------------------------------------------------------ reset
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        self._sync_noise()
-        super().reset(seed=seed)
         options = dict(options or {})
         unknown = set(options) - {"payload", "scenario"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; use 'payload' and 'scenario'")
-        spec = options.get("scenario", self._scenario_spec)
-        payload = options.get("payload", self._payload_spec)
-        kwargs = self._scenario_kwargs if spec == self._scenario_spec else {}
-        scenario = make_scenario(spec, payload, self.np_random, **kwargs)
+        if "payload" in options:
+            check_payload(options["payload"])
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed must be None or a whole number >= 0, got {seed!r}")
+        if self._batch is not None:
+            obs, info = self._batch.reset(seed=None if seed is None else [int(seed)], options=options)
+            self._np_random, self._np_random_seed = self._batch._rngs[0], self._batch._np_random_seed_of(0)
+            self.scenario = self._batch.scenarios[0]
+            return obs[0], self._unbatch(info)
+        saved = (self._np_random, self._np_random_seed)
+        state = None if self._np_random is None else self._np_random.bit_generator.state
+        snap = self._noise.snapshot(0)
+        try:
+            if self._np_random is not None:
+                self._noise.rewind(0, self._np_random)
+            super().reset(seed=seed)
+            rng = gym.Env.np_random.fget(self)  # type: ignore[attr-defined]  (created here when still None)
+            cfg = self.config
+            spec = options.get("scenario", cfg.scenario)
+            payload = options.get("payload", cfg.payload)
+            kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
+            scenario = make_scenario(spec, payload, rng, **kwargs)
+            plan = plan_episode(scenario, self.sensors.dt)
+        except Exception:
+            self._np_random, self._np_random_seed = saved
+            if state is not None:
+                self._np_random.bit_generator.state = state  # type: ignore[union-attr]
+            self._noise.restore(0, snap)
+            raise
         self.scenario = scenario
-
-        plan = plan_episode(scenario, self.sensors.dt)
         self._n_steps = plan.n_steps
         self._ref, self._ref_rate, self._ref_accel = plan.table.tolist()
         self._events = plan.events
@@ -293,19 +252,35 @@ class FlexArmEnv(gym.Env):
         self._x, self._integral, gamma0 = initial_conditions(self._ref[0], self._mass, self.link, self.motor_params)
         self._step = 0
         self._gripper = 0.0
-        self._bias = float(self.np_random.normal(0.0, self.sensors.torque_bias_std)) if self.noise else 0.0
-        self._noise_left = self._n_steps + 1  # one sample per sensor sample, the reset's included
+        self._ramp_until, self._ramp_rate = -1, 0.0
+        self._bias = float(rng.normal(0.0, self.sensors.torque_bias_std)) if self.noise else 0.0
+        self._noise.start(0, self._n_steps + 1)  # one sample per sensor sample, the reset's included
         self._theta_read = sensor_model.read_encoder(self._x[0], self.sensors, math)
         self._rate = 0.0
         self._torque_read = self._read_torque()
         self._motor_torque = gamma0
         return self._observation(), self._info(False, None)
 
+    def _unbatch(self, info: dict[str, Any]) -> dict[str, Any]:
+        """The single env's info from the one-arm vector env's batched info."""
+        out = {}
+        for key, value in info.items():
+            if key.startswith("_"):
+                continue
+            item = value[0]
+            if key == "failure" and item is None:
+                continue
+            out[key] = item.item() if isinstance(item, np.generic) else item
+        return out
+
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.scenario is None:
             raise RuntimeError("call reset() before step()")
-        a = _action_value(action)
+        a = action_value(action)
+        if self._batch is not None:
+            obs, rewards, terminated, truncated, info = self._batch.step(np.array([[a]]))
+            return obs[0], float(rewards[0]), bool(terminated[0]), bool(truncated[0]), self._unbatch(info)
         changed = False
         event_kind = None
         failure = None
@@ -315,8 +290,10 @@ class FlexArmEnv(gym.Env):
             i = self._step
             if i in self._events or i in self._hits:
                 kind = self._apply_events()
-                if kind is not None:
+                if kind is not None and kind != "leak":
                     changed, event_kind = True, kind
+            if i < self._ramp_until:
+                self._mass += self._ramp_rate
             self._advance(a)
             x = self._x
             if not (isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])):
@@ -335,11 +312,18 @@ class FlexArmEnv(gym.Env):
         return self._observation(), float(r), terminated, truncated, self._info(changed, event_kind, failure)
 
     def _apply_events(self) -> str | None:
+        from flexarm_env.episode import apply_events
+
         x, i = self._x, self._step
+        events = self._events.get(i, ())
         rate, self._mass, self._gripper, kind = apply_events(
-            x[3], self._mass, self._gripper, self._hits.get(i, ()), self._events.get(i, ()), self.link
+            x[3], self._mass, self._gripper, self._hits.get(i, ()), events, self.link
         )
         self._x = (x[0], x[1], x[2], rate)
+        for event in events:
+            if event.kind == "leak":
+                samples = max(1, int(round(event.duration / self.sensors.dt)))
+                self._ramp_until, self._ramp_rate = i + samples, (event.mass - self._mass) / samples
         return kind
 
     def _advance(self, a: float) -> None:
@@ -389,13 +373,26 @@ class FlexArmEnv(gym.Env):
 
     def _read_torque(self) -> float:
         gamma = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
-        noise = self._noise_sample() if self.noise else 0.0
-        return sensor_model.read_torque(gamma, self._bias, noise, self.sensors, math)
+        noise = self._noise.take_one(self._np_random) if self.noise else 0.0  # type: ignore[arg-type]
+        return sensor_model.read_torque(gamma, self._bias, noise, self.sensors, math)  # type: ignore[no-any-return]
 
     # ------------------------------------------------------------------ outputs
     @property
     def measurements(self) -> np.ndarray:
         """The current observation in float64, before the cast to the float32 space (units as the table)."""
+        if self._batch is not None:
+            b = self._batch
+            index = b._base[0] + b._step[0]
+            values = [
+                b._theta_read[0],
+                b._rate[0],
+                b._torque_read[0],
+                b._ref[0, index],
+                b._ref[1, index],
+                b._gripper[0],
+            ]
+            low, high = np.array(self._obs_bounds).T
+            return np.minimum(np.maximum(np.array(values, dtype=float), low), high)
         return np.array(self._measurement_values())
 
     def _measurement_values(self) -> list[float]:
@@ -438,12 +435,19 @@ class FlexArmEnv(gym.Env):
 
     @property
     def state(self) -> np.ndarray:
-        """True plant state ``[θm, θm', θt, θt']`` (rad, rad/s): an oracle, not an observation."""
+        """True plant state (``[θm, θm', θt, θt']`` on the paper tier; see :mod:`flexarm_env.beam`): an oracle."""
+        if self._batch is not None:
+            return self._batch.state[0]
         return np.array(self._x)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
+        if self._batch is not None:
+            return self._batch.render()[0]  # type: ignore[index]
         from flexarm_env.render import draw_arm
 
         return draw_arm(self._x[0], self._x[2], self._ref[self._step], self._mass, self.link)
+
+
+__all__ = ["OBS_NAMES", "FlexArmEnv", "RewardParams", "action_value", "observation_bounds", "reward"]

@@ -154,7 +154,8 @@ def apply_events(
     """Apply one sample's hammer hits, then its payload swaps, to one arm.
 
     Hits change the tip rate by ``I / (m l)`` (:func:`dynamics.hammer_hit`); swaps conserve
-    tip angular momentum (:func:`dynamics.swap_payload`) and set the gripper flag.
+    tip angular momentum (:func:`dynamics.swap_payload`) and set the gripper flag unless blind.
+    A leak only starts here (its payload ramp is the env's): nothing jumps.
 
     Returns
     -------
@@ -167,9 +168,11 @@ def apply_events(
     for hit in hits:
         x = dynamics.hammer_hit(x, hit.impulse, mass, link)
     for event in events:
-        x = dynamics.swap_payload(x, mass, event.mass)
-        mass = event.mass
-        gripper = 1.0 if event.kind == "grasp" else 0.0
+        if event.kind != "leak":
+            x = dynamics.swap_payload(x, mass, event.mass)
+            mass = event.mass
+            if not event.blind:
+                gripper = 1.0 if event.kind == "grasp" else 0.0
         kind = event.kind
     return float(x[3]), mass, gripper, kind
 

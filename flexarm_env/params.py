@@ -12,20 +12,42 @@ from dataclasses import dataclass, fields, replace
 
 #: Payload masses of the paper's Table 1 (kg), by name.
 TABLE1_PAYLOADS: dict[str, float] = {"m1": 1.150, "m2": 1.690, "m3": 2.930}
+#: Most assumed modes of the massive beam.
+MAX_MODES = 8
 
 
-def _check(obj: object, positive: tuple[str, ...] = (), nonnegative: tuple[str, ...] = ()) -> None:
-    """Raise ValueError naming the first non-finite, non-positive or negative field."""
+def _check(
+    obj: object,
+    positive: tuple[str, ...] = (),
+    nonnegative: tuple[str, ...] = (),
+    whole: tuple[str, ...] = (),
+    flags: tuple[str, ...] = (),
+    infinite_ok: tuple[str, ...] = (),
+) -> None:
+    """Raise ValueError naming the first field of ``obj`` that is not a valid number.
+
+    Every field must be a real number (``bool`` is not one) unless it is named in ``flags``
+    (then it must be a ``bool``); it must be finite unless named in ``infinite_ok`` (then
+    ``+inf`` is allowed), whole if named in ``whole``, and > 0 or >= 0 if named in ``positive``
+    or ``nonnegative``.
+    """
+    name_of = type(obj).__name__
     for f in fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if f.name in flags:
+            if not isinstance(value, bool):
+                raise ValueError(f"{name_of}.{f.name} must be True or False, got {value!r}")
             continue
-        if not math.isfinite(value):
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be finite, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name_of}.{f.name} must be a number, got {value!r}")
+        if math.isnan(value) or (math.isinf(value) and not (f.name in infinite_ok and value > 0)):
+            raise ValueError(f"{name_of}.{f.name} must be finite, got {value!r}")
+        if f.name in whole and int(value) != value:
+            raise ValueError(f"{name_of}.{f.name} must be a whole number, got {value!r}")
         if f.name in positive and value <= 0:
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be > 0, got {value!r}")
+            raise ValueError(f"{name_of}.{f.name} must be > 0, got {value!r}")
         if f.name in nonnegative and value < 0:
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be >= 0, got {value!r}")
+            raise ValueError(f"{name_of}.{f.name} must be >= 0, got {value!r}")
 
 
 def check_mass(mass: float, name: str = "payload") -> float:
@@ -53,15 +75,49 @@ class LinkParams:
         Viscous damping ``ν`` (N·m·s/rad).
     gravity : float
         Gravitational acceleration ``g`` (m/s²); 0 gives a horizontal arm.
+    beam_mass : float
+        Mass of the beam itself ``Mb`` (kg), uniformly distributed; 0 is the paper's massless
+        beam (eq. 1). With ``Mb > 0`` the link is an Euler–Bernoulli beam by assumed modes
+        (:mod:`flexarm_env.beam`), with ``c = 3EI/l`` kept as the paper's rotational stiffness.
+    n_modes : int
+        Assumed modes of the massive beam (>= 1): the static tip-load shape plus
+        ``n_modes − 1`` clamped–pinned modes (only used when ``beam_mass > 0``).
+    mode_damping : float
+        Damping ratio of the beam's higher modes (dimensionless; only with ``beam_mass > 0``).
+        The first mode keeps the paper's ``ν``.
     """
 
     length: float = 1.045
     stiffness: float = 2498.2
     damping: float = 0.2
     gravity: float = 9.81
+    beam_mass: float = 0.0
+    n_modes: int = 3
+    mode_damping: float = 0.01
 
     def __post_init__(self) -> None:
-        _check(self, positive=("length", "stiffness"), nonnegative=("damping", "gravity"))
+        _check(
+            self,
+            positive=("length", "stiffness", "n_modes"),
+            nonnegative=("damping", "gravity", "beam_mass", "mode_damping"),
+            whole=("n_modes",),
+        )
+        if self.n_modes > MAX_MODES:
+            raise ValueError(f"LinkParams.n_modes must be <= {MAX_MODES}, got {self.n_modes!r}")
+        if self.gravity * self.beam_mass * self.length / 2 >= self.stiffness:
+            raise ValueError(
+                f"LinkParams.beam_mass {self.beam_mass!r} kg is too heavy for stiffness {self.stiffness!r}"
+            )
+
+    @property
+    def lumped(self) -> bool:
+        """True for the paper's massless beam (eq. 1), False for the beam with mass."""
+        return self.beam_mass == 0.0
+
+    @property
+    def flexural_rigidity(self) -> float:
+        """``EI = c l / 3`` (N·m²), from the paper's eq. (2)."""
+        return self.stiffness * self.length / 3.0
 
     def natural_frequency(self, mass: float) -> float:
         """Clamped-base natural frequency ``sqrt(c / (m l²))`` (rad/s), gravity ignored."""
@@ -97,6 +153,17 @@ class MotorParams:
         Position-loop damping ratio ``ζs``: ``Kd = 2 ζs J ωs``.
     servo_integral_time : float
         Integral time ``Ti`` (s): ``Ki = Kp / Ti``; 0 disables the integrator.
+    backlash : float
+        Total width of the gear's dead zone between the motor and the link base (rad); 0 is a
+        rigid gear (the paper's model). With backlash the drive still closes its loop on the
+        motor side, and the outer encoder reads the link base.
+    gear_stiffness : float
+        Contact stiffness of the gear teeth outside the dead zone (N·m/rad, link side).
+    gear_damping : float
+        Contact damping of the gear teeth (N·m·s/rad); the contact never pulls.
+    hub_inertia : float
+        Inertia of the link side of the gear (output shaft, clamp, strain-gauge hub) about the
+        axis (kg·m²); with a rigid gear it simply adds to ``inertia``.
     """
 
     inertia: float = 0.5
@@ -107,12 +174,24 @@ class MotorParams:
     servo_bandwidth: float = 2 * math.pi * 40.0
     servo_damping: float = 0.8
     servo_integral_time: float = 0.5
+    backlash: float = 0.0
+    gear_stiffness: float = 2.0e4
+    gear_damping: float = 5.0
+    hub_inertia: float = 0.0
 
     def __post_init__(self) -> None:
         _check(
             self,
-            positive=("inertia", "coulomb_velocity", "torque_limit", "servo_bandwidth"),
-            nonnegative=("viscous", "coulomb", "servo_damping", "servo_integral_time"),
+            positive=("inertia", "coulomb_velocity", "torque_limit", "servo_bandwidth", "gear_stiffness"),
+            nonnegative=(
+                "viscous",
+                "coulomb",
+                "servo_damping",
+                "servo_integral_time",
+                "backlash",
+                "gear_damping",
+                "hub_inertia",
+            ),
         )
 
     @property
@@ -156,6 +235,20 @@ class SensorParams:
         that gives the observed motor rate.
     quantize : bool
         Quantize the encoder and the ADC (True on the rig).
+    torque_drift : float
+        Tare drift of the strain-gauge channel, a random walk (N·m/√s); 0 for none.
+    mains_amplitude : float
+        Mains pickup on the strain-gauge channel (N·m): a sine at ``mains_frequency`` whose
+        amplitude is drawn per episode uniformly in ``[0.5, 1.5]`` times this, and its phase
+        uniformly; 0 for none.
+    mains_frequency : float
+        Frequency of the mains pickup (Hz).
+    torque_bandwidth : float
+        Bandwidth of the bridge amplifier (Hz): a first-order low-pass, discretized exactly for
+        a signal held over each sample; ``inf`` for none.
+    torque_delay : float
+        Delay of the torque sample after the encoder sample (s), interpolated linearly between
+        samples; 0 for none.
     """
 
     dt: float = 1e-3
@@ -166,17 +259,44 @@ class SensorParams:
     adc_bits: int = 16
     rate_filter_tau: float = 0.005
     quantize: bool = True
+    torque_drift: float = 0.0
+    mains_amplitude: float = 0.0
+    mains_frequency: float = 50.0
+    torque_bandwidth: float = math.inf
+    torque_delay: float = 0.0
 
     def __post_init__(self) -> None:
         _check(
             self,
-            positive=("dt", "encoder_counts", "torque_full_scale", "adc_bits"),
-            nonnegative=("torque_noise_std", "torque_bias_std", "rate_filter_tau"),
+            positive=("dt", "encoder_counts", "torque_full_scale", "adc_bits", "mains_frequency", "torque_bandwidth"),
+            nonnegative=(
+                "torque_noise_std",
+                "torque_bias_std",
+                "rate_filter_tau",
+                "torque_drift",
+                "mains_amplitude",
+                "torque_delay",
+            ),
+            whole=("encoder_counts", "adc_bits"),
+            flags=("quantize",),
+            infinite_ok=("torque_bandwidth",),
         )
-        for name in ("encoder_counts", "adc_bits"):
-            value = getattr(self, name)
-            if int(value) != value:
-                raise ValueError(f"SensorParams.{name} must be a whole number, got {value!r}")
+        if not 1 <= self.adc_bits <= 32:
+            raise ValueError(f"SensorParams.adc_bits must be between 1 and 32, got {self.adc_bits!r}")
+        if self.encoder_counts > 2**32:
+            raise ValueError(f"SensorParams.encoder_counts must be <= 2**32, got {self.encoder_counts!r}")
+        if self.torque_delay > 100 * self.dt:
+            raise ValueError(f"SensorParams.torque_delay must be <= 100 samples (s), got {self.torque_delay!r}")
+
+    @property
+    def ideal_channel(self) -> bool:
+        """True for the paper tier's strain-gauge channel: white noise, bias, ADC, nothing else."""
+        return (
+            self.torque_drift == 0.0
+            and self.mains_amplitude == 0.0
+            and math.isinf(self.torque_bandwidth)
+            and self.torque_delay == 0.0
+        )
 
     @property
     def encoder_resolution(self) -> float:
@@ -189,5 +309,79 @@ class SensorParams:
         return 2.0 * self.torque_full_scale / 2**self.adc_bits
 
     def noiseless(self) -> SensorParams:
-        """The same sensors with noise, bias and quantization off (ideal readings)."""
-        return replace(self, torque_noise_std=0.0, torque_bias_std=0.0, quantize=False)
+        """The same sensors with every random error and the quantization off (ideal readings).
+
+        The amplifier's bandwidth and the delay are deterministic and stay.
+        """
+        return replace(
+            self, torque_noise_std=0.0, torque_bias_std=0.0, quantize=False, torque_drift=0.0, mains_amplitude=0.0
+        )
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    """Sensor faults of the ``hard`` tier, on the strain-gauge channel; all off by default.
+
+    Each kind of fault starts at the times of a Poisson process drawn per episode.
+
+    Parameters
+    ----------
+    dropout_rate : float
+        Dropouts per second: the torque sample is NaN (lost) for ``dropout_duration``.
+    dropout_duration : float
+        Length of a dropout (s), at least one sample.
+    stuck_rate : float
+        Stuck readings per second: the reading repeats its last value for ``stuck_duration``.
+    stuck_duration : float
+        Length of a stuck reading (s).
+    bias_jump_rate : float
+        Bias jumps per second: the channel's offset changes by ``N(0, bias_jump_std²)`` for good.
+    bias_jump_std : float
+        Size of a bias jump (N·m, one sigma).
+    """
+
+    dropout_rate: float = 0.0
+    dropout_duration: float = 0.005
+    stuck_rate: float = 0.0
+    stuck_duration: float = 0.05
+    bias_jump_rate: float = 0.0
+    bias_jump_std: float = 0.2
+
+    def __post_init__(self) -> None:
+        _check(
+            self,
+            positive=("dropout_duration", "stuck_duration"),
+            nonnegative=("dropout_rate", "stuck_rate", "bias_jump_rate", "bias_jump_std"),
+        )
+        for name in ("dropout_rate", "stuck_rate", "bias_jump_rate"):
+            if getattr(self, name) > 100.0:
+                raise ValueError(f"FaultParams.{name} must be <= 100 per second, got {getattr(self, name)!r}")
+
+    @property
+    def active(self) -> bool:
+        """True if any fault can happen."""
+        return self.dropout_rate > 0 or self.stuck_rate > 0 or self.bias_jump_rate > 0
+
+
+@dataclass(frozen=True)
+class RewardParams:
+    """Weights and scales of the per-step reward (see :class:`flexarm_env.env.FlexArmEnv`, Rewards).
+
+    Parameters
+    ----------
+    tracking, vibration, effort : float
+        Weights of the tip-tracking, tip-vibration and effort terms (>= 0).
+    tracking_scale : float
+        Tip error that costs 1 (rad).
+    vibration_scale : float
+        Deflection rate that costs 1 (rad/s).
+    """
+
+    tracking: float = 1.0
+    vibration: float = 0.1
+    effort: float = 0.01
+    tracking_scale: float = 0.01
+    vibration_scale: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check(self, positive=("tracking_scale", "vibration_scale"), nonnegative=("tracking", "vibration", "effort"))

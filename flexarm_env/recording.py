@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flexarm_env.scenarios import Scenario
+
+if TYPE_CHECKING:
+    from flexarm_env.config import EnvConfig
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,8 @@ def record(
     motor: str = "servo",
     noise: bool = True,
     duration: float | None = None,
+    preset: str | None = None,
+    config: EnvConfig | None = None,
     **env_kwargs: Any,
 ) -> Recording:
     """Run a scenario's reference through the drive (no controller) and return its samples.
@@ -67,7 +73,7 @@ def record(
     Parameters
     ----------
     scenario : str or Scenario
-        ``exp1``, ``exp2``, ``exp3``, ``pick_and_place`` or a :class:`Scenario`.
+        ``exp1``, ``exp2``, ``exp3``, ``pick_and_place``, ``mix`` or a :class:`Scenario`.
     payload : float or str, optional
         Initial payload (kg) or a Table 1 name (``m1``, ``m2``, ``m3``).
     seed : int, optional
@@ -78,29 +84,130 @@ def record(
         Sensor noise, bias and quantization on or off.
     duration : float, optional
         Stop after this many seconds (default: the scenario's duration).
+    preset : str, optional
+        Tier of :mod:`flexarm_env.presets` (default ``"paper"``).
+    config : EnvConfig, optional
+        A whole configuration instead of ``preset``.
     **env_kwargs
-        Passed to :class:`flexarm_env.env.FlexArmEnv` (``link``, ``sensors`` …).
+        Other :class:`~flexarm_env.config.EnvConfig` fields (``link``, ``sensors`` …).
 
     Returns
     -------
     Recording
     """
-    from flexarm_env.env import FlexArmEnv
+    return record_batch(
+        scenario,
+        payloads=[payload],
+        seeds=[seed],
+        motor=motor,
+        noise=noise,
+        duration=duration,
+        preset=preset,
+        config=config,
+        backend="single",
+        **env_kwargs,
+    )[0]
 
-    env = FlexArmEnv(scenario, payload, motor, "motor_position", noise, 1, **env_kwargs)
-    _, info = env.reset(seed=seed)
-    n = env._n_steps
-    if duration is not None:
-        if not duration > 0:
-            raise ValueError(f"duration must be > 0 s, got {duration!r}")
-        n = min(n, int(round(duration / env.sensors.dt)))
-    rows = np.empty((n + 1, 8))
-    zero = np.zeros(1, dtype=np.float32)
-    for k in range(n + 1):
-        m = env.measurements  # float64: the float32 observation would round the readings
-        rows[k] = (info["time"], m[0], m[2], info["torque_true"], info["theta_t"], info["payload"], m[3], m[5])
-        if k < n:
-            _, _, terminated, _, info = env.step(zero)
-            if terminated:
-                raise RuntimeError(f"recording ended early at t = {info['time']:.3f} s: {info.get('failure')}")
-    return Recording(*(rows[:, j].copy() for j in range(8)), scenario=env.scenario)  # type: ignore[arg-type]
+
+def record_batch(
+    scenario: str | Scenario,
+    *,
+    payloads: Sequence[float | str | None],
+    seeds: Sequence[int | None],
+    motor: str = "servo",
+    noise: bool = True,
+    duration: float | None = None,
+    preset: str | None = None,
+    config: EnvConfig | None = None,
+    backend: str = "auto",
+    **env_kwargs: Any,
+) -> list[Recording]:
+    """:func:`record` for many (payload, seed) pairs at once, through the vector env.
+
+    Arm ``k`` is reset with ``payloads[k]`` and ``seeds[k]`` exactly as a single env would be, so
+    each recording equals :func:`record` of the same pair (tested). ``backend`` is the vector
+    env's (``"auto"``, ``"numpy"``, ``"compiled"``), or ``"single"`` to run one single env per pair.
+    """
+    from flexarm_env.config import build_config
+    from flexarm_env.env import FlexArmEnv
+    from flexarm_env.episode import episode_steps
+    from flexarm_env.vector_env import FlexArmVectorEnv
+
+    if len(payloads) != len(seeds) or not len(seeds):
+        raise ValueError(f"payloads and seeds must be sequences of one non-zero length, got {payloads!r}, {seeds!r}")
+    if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
+        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    cfg = build_config(config, preset, scenario=scenario, motor=motor, noise=noise, **env_kwargs)
+    cfg = cfg.replace(control_mode="motor_position", frame_skip=1)
+    dt = cfg.sensors.dt
+    if backend == "single":
+        out = []
+        for payload, seed in zip(payloads, seeds):
+            env = FlexArmEnv(config=cfg.replace(payload=payload))
+            _, info = env.reset(seed=seed)
+            n = episode_steps(env.scenario.duration, dt)  # type: ignore[union-attr]
+            if duration is not None:
+                n = min(n, int(round(duration / dt)))
+            rows = np.empty((n + 1, 8))
+            zero = np.zeros(1, dtype=np.float32)
+            for k in range(n + 1):
+                m = env.measurements  # float64: the float32 observation would round the readings
+                rows[k] = (info["time"], m[0], m[2], info["torque_true"], info["theta_t"], info["payload"], m[3], m[5])
+                if k < n:
+                    _, _, terminated, _, info = env.step(zero)
+                    if terminated:
+                        raise RuntimeError(f"recording ended early at t = {info['time']:.3f} s: {info.get('failure')}")
+            out.append(Recording(*(rows[:, j].copy() for j in range(8)), scenario=env.scenario))  # type: ignore[arg-type]
+        return out
+    groups: dict[Any, list[int]] = {}
+    for k, payload in enumerate(payloads):
+        groups.setdefault(payload, []).append(k)
+    results: list[Recording | None] = [None] * len(seeds)
+    for payload, members in groups.items():
+        envs = FlexArmVectorEnv(len(members), config=cfg.replace(payload=payload), backend=backend)
+        _, info = envs.reset(seed=[seeds[k] for k in members])
+        steps = [episode_steps(s.duration, dt) for s in envs.scenarios]  # type: ignore[union-attr]
+        n = max(steps)
+        if duration is not None:
+            n = min(n, int(round(duration / dt)))
+        rows = np.full((n + 1, len(members), 8), np.nan)
+        zero = np.zeros((len(members), 1), dtype=np.float32)
+        for k in range(n + 1):
+            index = envs._base + envs._step
+            values = (
+                info["time"],
+                envs._theta_read,
+                envs._torque_read,
+                info["torque_true"],
+                info["theta_t"],
+                info["payload"],
+                envs._ref[0, index],
+                envs._gripper,
+            )
+            rows[k] = np.stack(values, axis=1)
+            if k < n:
+                _, _, terminated, truncated, info = envs.step(zero)
+                if terminated.any():
+                    j = int(np.flatnonzero(terminated)[0])
+                    raise RuntimeError(
+                        f"recording ended early at t = {info['time'][j]:.3f} s: {info['failure'][j]} (seed "
+                        f"{seeds[members[j]]!r})"
+                    )
+        low, high = envs._obs_low, envs._obs_high
+        for j, k in enumerate(members):
+            length = min(n, steps[j]) + 1
+            r = rows[:length, j]
+            theta = np.minimum(np.maximum(r[:, 1], low[0]), high[0])
+            torque = np.minimum(np.maximum(r[:, 2], low[2]), high[2])
+            results[k] = Recording(
+                r[:, 0].copy(),
+                theta,
+                torque,
+                r[:, 3].copy(),
+                r[:, 4].copy(),
+                r[:, 5].copy(),
+                r[:, 6].copy(),
+                r[:, 7].copy(),
+                scenario=envs.scenarios[j],  # type: ignore[arg-type]
+            )
+    return results  # type: ignore[return-value]

@@ -17,16 +17,35 @@ from flexarm_env.params import TABLE1_PAYLOADS, check_mass
 from flexarm_env.trajectories import Move, Trajectory, point_to_point
 
 DEFAULT_PAYLOAD = TABLE1_PAYLOADS["m2"]
-EVENT_KINDS = ("grasp", "release")
+EVENT_KINDS = ("grasp", "release", "leak")
 
 
 @dataclass(frozen=True)
 class PayloadEvent:
-    """The tip payload becomes ``mass`` (kg) at ``time`` (s): a ``"grasp"`` or a ``"release"``."""
+    """A change of the tip payload (kg) at ``time`` (s).
+
+    Parameters
+    ----------
+    time : float
+        When it happens (s).
+    mass : float
+        The payload after it (kg).
+    kind : str
+        ``"grasp"`` or ``"release"``: the payload becomes ``mass`` at once (tip angular momentum
+        conserved) and the gripper flag says so; ``"leak"``: the payload changes linearly to
+        ``mass`` over ``duration`` (a leaking container: the lost mass takes its momentum along,
+        the velocities do not jump), the gripper flag unchanged.
+    blind : bool
+        A grasp or release that the gripper flag does not show (only the data can tell).
+    duration : float
+        Length of a leak (s), > 0; 0 for grasps and releases.
+    """
 
     time: float
     mass: float
     kind: str
+    blind: bool = False
+    duration: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.time) and self.time >= 0):
@@ -34,6 +53,12 @@ class PayloadEvent:
         check_mass(self.mass, "PayloadEvent.mass")
         if self.kind not in EVENT_KINDS:
             raise ValueError(f"PayloadEvent.kind must be one of {EVENT_KINDS}, got {self.kind!r}")
+        if not isinstance(self.blind, bool):
+            raise ValueError(f"PayloadEvent.blind must be True or False, got {self.blind!r}")
+        if not (math.isfinite(self.duration) and self.duration >= 0):
+            raise ValueError(f"PayloadEvent.duration must be finite and >= 0 s, got {self.duration!r}")
+        if (self.kind == "leak") != (self.duration > 0):
+            raise ValueError(f"a leak needs a duration > 0 s and only a leak has one, got {self!r}")
 
 
 @dataclass(frozen=True)
@@ -90,12 +115,23 @@ class Scenario:
         times = [e.time for e in self.events]
         if times != sorted(times):
             raise ValueError(f"Scenario.events must be in time order, got times {times!r}")
+        for e in self.events:
+            if e.time + e.duration > self.duration:
+                raise ValueError(f"Scenario event at {e.time!r} s ends after the episode ({self.duration!r} s)")
+        for h in self.hits:
+            if h.time > self.duration:
+                raise ValueError(f"Scenario hammer hit at {h.time!r} s is after the episode ({self.duration!r} s)")
+        for later, earlier in zip(self.events[1:], self.events[:-1]):
+            if later.time < earlier.time + earlier.duration:
+                raise ValueError(f"Scenario event at {later.time!r} s starts during the leak at {earlier.time!r} s")
 
     def payload_at(self, t: float) -> float:
-        """True payload (kg) at time ``t`` (s), after any event at ``t``."""
+        """True payload (kg) at time ``t`` (s), after any event at ``t`` (linear through a leak)."""
         mass = self.payload
         for event in self.events:
             if event.time <= t:
+                if event.kind == "leak" and t < event.time + event.duration:
+                    return mass + (event.mass - mass) * (t - event.time) / event.duration
                 mass = event.mass
         return mass
 

@@ -6,10 +6,12 @@ The tip angle is not measured on the rig and has no sensor here.
 
 from __future__ import annotations
 
+import math
 from types import ModuleType
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from flexarm_env.params import SensorParams
 
@@ -55,3 +57,152 @@ def filter_rate(rate: Any, theta_read: Any, theta_read_prev: Any, dt: float, sen
     """
     alpha = dt / (sensors.rate_filter_tau + dt)
     return rate + alpha * ((theta_read - theta_read_prev) / dt - rate)
+
+
+# --------------------------------------------------------------------------- the rig's strain-gauge channel
+class TorqueChannel:
+    """The strain-gauge channel of N arms on the rig tier: per-episode errors, filter, delay, ADC, faults.
+
+    For each sensor sample ``k`` (time ``t = k dt``) and arm, from the true base torque ``Γ``:
+
+    1. tare drift, a random walk: ``d ← d + Δd`` with ``Δd ~ N(0, torque_drift² dt)`` (from the noise
+       stream); bias jumps (faults) add to the tare offset ``b`` for good;
+    2. the bridge's analog signal ``Γ + b + d + A sin(2π f t + φ)`` (mains pickup, ``A`` and ``φ``
+       drawn per episode) through the amplifier's first-order low-pass of bandwidth ``fc``:
+       ``y ← y + α (u − y)``, ``α = 1 − exp(−2π fc dt)`` (exact for a signal held over the sample);
+    3. the delay ``τ`` behind the encoder: ``y(t − τ)``, interpolated linearly between samples;
+    4. white noise (from the noise stream), the ADC's quantization and saturation at full scale
+       (:func:`read_torque` with no bias);
+    5. faults: a stuck reading repeats the last reading; a dropout is NaN.
+
+    Episode draws from the arm's generator at :meth:`start`, in order: the tare bias
+    ``N(0, torque_bias_std²)``, then (with mains pickup) the amplitude factor ``U(0.5, 1.5)`` and
+    the phase ``U(0, 2π)``, then (with faults) each kind's Poisson count over the episode and its
+    start times ``U(0, T)``, and the bias jumps' sizes.
+
+    Parameters
+    ----------
+    n : int
+        Number of arms.
+    sensors : SensorParams
+    faults : FaultParams
+    """
+
+    def __init__(self, n: int, sensors: SensorParams, faults: Any) -> None:
+        self.sensors, self.faults = sensors, faults
+        dt = sensors.dt
+        bandwidth = sensors.torque_bandwidth
+        self.alpha = 1.0 if math.isinf(bandwidth) else -math.expm1(-2 * math.pi * bandwidth * dt)
+        lag = sensors.torque_delay / dt
+        self.lag = int(math.floor(lag))
+        self.frac = lag - self.lag
+        self.size = self.lag + 2  # ring buffer of the filter's outputs
+        self.bias = np.zeros(n)
+        self.drift = np.zeros(n)
+        self.amplitude = np.zeros(n)
+        self.phase = np.zeros(n)
+        self.filtered = np.zeros(n)
+        self.history = np.zeros((n, self.size))
+        self.last = np.zeros(n)
+        self.stuck = np.zeros(n)  # the value a stuck reading repeats
+        self.stuck_until = np.full(n, -1, dtype=np.int64)
+        self.dropout_until = np.full(n, -1, dtype=np.int64)
+        self.schedule: list[list[tuple[int, int, str, float]]] = [[] for _ in range(n)]  # (start, end, kind, value)
+        self.next_fault = np.full(n, np.iinfo(np.int64).max)
+        self._omega = 2 * math.pi * sensors.mains_frequency
+
+    @property
+    def noise_scales(self) -> tuple[float, ...]:
+        """Standard deviations of the noise-stream draws of one sample: white noise and, with drift, its increment."""
+        s = self.sensors
+        scales = (s.torque_noise_std,)
+        if s.torque_drift > 0:
+            scales += (s.torque_drift * math.sqrt(s.dt),)
+        return scales
+
+    def start(self, i: int, rng: np.random.Generator, n_steps: int, noise: bool) -> None:
+        """Arm ``i`` starts an episode of ``n_steps`` samples: the per-episode draws (module order)."""
+        s, f = self.sensors, self.faults
+        self.bias[i] = float(rng.normal(0.0, s.torque_bias_std)) if noise else 0.0
+        if noise and s.mains_amplitude > 0:
+            self.amplitude[i] = s.mains_amplitude * float(rng.uniform(0.5, 1.5))
+            self.phase[i] = float(rng.uniform(0.0, 2 * math.pi))
+        else:
+            self.amplitude[i] = self.phase[i] = 0.0
+        self.drift[i] = 0.0
+        self.stuck_until[i] = self.dropout_until[i] = -1
+        schedule: list[tuple[int, int, str, float]] = []
+        if f.active:
+            dt, horizon = s.dt, n_steps * s.dt
+            for kind, rate, length in (
+                ("dropout", f.dropout_rate, f.dropout_duration),
+                ("stuck", f.stuck_rate, f.stuck_duration),
+                ("bias", f.bias_jump_rate, 0.0),
+            ):
+                if rate <= 0:
+                    continue
+                count = int(rng.poisson(rate * horizon))
+                times = np.sort(rng.uniform(0.0, horizon, size=count))
+                sizes = rng.normal(0.0, f.bias_jump_std, size=count) if kind == "bias" else np.zeros(count)
+                for t0, size in zip(times.tolist(), sizes.tolist()):
+                    k0 = max(1, int(math.ceil(t0 / dt)))
+                    schedule.append((k0, k0 + max(1, int(round(length / dt))), kind, float(size)))
+            schedule.sort()
+        self.schedule[i] = schedule
+        self.next_fault[i] = schedule[0][0] if schedule else np.iinfo(np.int64).max
+
+    def prime(self, index: Any, gamma: Any) -> None:
+        """Set the filter and the delay line of the arms ``index`` at rest on ``gamma`` (N·m), step 0."""
+        u = gamma + self.bias[index] + self.amplitude[index] * np.sin(self.phase[index])
+        self.filtered[index] = u
+        self.history[index] = np.asarray(u)[..., None] if np.ndim(u) else u
+
+    def _apply_faults(self, step: NDArray[np.int64]) -> None:
+        for i in np.flatnonzero(step >= self.next_fault).tolist():
+            k = int(step[i])
+            schedule = self.schedule[i]
+            while schedule and schedule[0][0] <= k:
+                start, end, kind, value = schedule.pop(0)
+                if kind == "dropout":
+                    self.dropout_until[i] = max(self.dropout_until[i], end)
+                elif kind == "stuck":
+                    if self.stuck_until[i] < k:  # a new stuck reading repeats the last reading
+                        self.stuck[i] = self.last[i]
+                    self.stuck_until[i] = max(self.stuck_until[i], end)
+                else:
+                    self.bias[i] += value
+            self.next_fault[i] = schedule[0][0] if schedule else np.iinfo(np.int64).max
+
+    def read(self, gamma: Any, step: NDArray[np.int64], draws: NDArray[np.float64], live: Any = None) -> Any:
+        """The readings (N·m) of the sample ``step`` (per arm, already advanced) from the true torques ``gamma``.
+
+        ``draws`` are the noise stream's values of this sample, shape (width, N); arms outside a
+        boolean ``live`` mask keep their state and last reading.
+        """
+        s = self.sensors
+        if self.faults.active:
+            self._apply_faults(step if live is None else np.where(live, step, -1))
+        drift = self.drift + draws[1] if draws.shape[0] > 1 else self.drift
+        u = gamma + self.bias + drift + self.amplitude * np.sin(self._omega * (step * s.dt) + self.phase)
+        filtered = self.filtered + self.alpha * (u - self.filtered)
+        slot = step % self.size
+        rows = np.arange(filtered.size)
+        history = self.history.copy() if live is not None else self.history
+        history[rows, slot] = filtered
+        delayed = history[rows, (step - self.lag) % self.size]
+        if self.frac:
+            delayed = (1.0 - self.frac) * delayed + self.frac * history[rows, (step - self.lag - 1) % self.size]
+        white = draws[0] if draws.shape[0] else 0.0
+        value = read_torque(delayed, 0.0, white, s, np)
+        if self.faults.active:
+            value = np.where(step < self.stuck_until, self.stuck, value)
+            value = np.where(step < self.dropout_until, np.nan, value)
+        if live is None:
+            self.drift, self.filtered, self.last = drift, filtered, value
+        else:
+            self.drift = np.where(live, drift, self.drift)
+            self.filtered = np.where(live, filtered, self.filtered)
+            self.history = np.where(live[:, None], history, self.history)
+            value = np.where(live, value, self.last)
+            self.last = value
+        return value

@@ -1,24 +1,27 @@
-"""A native batched FlexArm-v0: N arms stepped together by the numpy kernels of :mod:`flexarm_env.dynamics`.
+"""A native batched FlexArm-v0: N arms stepped together by the batched kernels of the plant.
 
 ``gym.make_vec("FlexArm-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds a
-:class:`FlexArmVectorEnv`. It runs the same kernels as :class:`~flexarm_env.env.FlexArmEnv`
-(there with Python floats and ``xp=math``, here with arrays of shape ``(N,)`` and ``xp=numpy``)
-and the same bookkeeping (:mod:`flexarm_env.episode`), so its trajectories equal those of N
-single envs with the same seeds: sub-env ``i`` owns a generator seeded as
-``FlexArmEnv.reset(seed=seed + i)`` seeds it, exactly as Gymnasium's ``SyncVectorEnv`` does,
-and draws from it in the same order (scenario masses, strain-gauge bias, one noise sample per
-sensor sample). Observations agree bit for bit; the float64 state, reward and ``info`` agree to
-rounding (numpy's vectorised ``tanh`` may differ from libm's in the last bit).
+:class:`FlexArmVectorEnv`. Its configuration is an :class:`~flexarm_env.config.EnvConfig` (a tier of
+:mod:`flexarm_env.presets` plus explicit arguments), the same as the single env's. It runs the
+plant of :mod:`flexarm_env.plant`, the sensors of :mod:`flexarm_env.sensors`, the noise streams of
+:mod:`flexarm_env.noise` and the bookkeeping of :mod:`flexarm_env.episode` on arrays of shape
+``(N,)``, so its trajectories equal those of N single envs with the same seeds: sub-env ``i`` owns a
+generator seeded as ``FlexArmEnv.reset(seed=seed + i)`` seeds it, exactly as Gymnasium's
+``SyncVectorEnv`` does, and draws from it in the same order (scenario draws, the sensors'
+per-episode draws, one noise sample per sensor sample). On the ``paper`` tier the single env runs
+the same kernels on Python floats; observations agree bit for bit, the float64 state, reward and
+``info`` to rounding. On the other tiers the single env *is* this env with one arm.
 
-``backend="compiled"`` (what the default ``"auto"`` picks where the kernel is built) replaces the
-numpy kernels of a sample step by the optional C kernel of :mod:`flexarm_env.compiled` (a
-transcription of the same functions, held to them by ``tests/test_compiled.py``); the
-bookkeeping, seeding and noise streams are the same.
+``backend="compiled"`` (what the default ``"auto"`` picks where the kernel is built, on the
+``paper`` plant and sensors) replaces the numpy kernels of a sample step by the optional C kernel of
+:mod:`flexarm_env.compiled` (a transcription of the same functions, held to them by
+``tests/test_compiled.py``); the bookkeeping, seeding and noise streams are the same.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
 
 import numpy as np
@@ -28,15 +31,28 @@ from gymnasium.vector.utils import batch_space
 
 from flexarm_env import compiled, dynamics
 from flexarm_env import sensors as sensor_model
-from flexarm_env.env import FlexArmEnv, RewardParams, reward
-from flexarm_env.episode import apply_events, initial_conditions, plan_episode, stage_table
-from flexarm_env.params import LinkParams, MotorParams, SensorParams
+from flexarm_env.config import EnvConfig, build_config, check_payload
+from flexarm_env.env import observation_bounds, reward
+from flexarm_env.episode import plan_episode, stage_table
+from flexarm_env.noise import NoiseStreams
+from flexarm_env.plant import make_plant
 from flexarm_env.scenarios import Scenario, make_scenario
 
-#: Longest block of sensor-noise samples drawn at once per sub-env (samples).
-NOISE_BLOCK = 4096
 #: The info keys with their ``_key`` masks, in the order :meth:`FlexArmVectorEnv._infos` fills them.
 _INFO_KEYS = tuple((key, f"_{key}") for key in (*compiled.INFO_ROWS, "payload_changed", "event"))
+#: Columns of reference tables kept beyond those in use before they are compacted (~2 MB).
+_TABLE_SLACK = 1 << 16
+_NEVER = np.iinfo(np.int64).max
+BACKENDS = ("auto", "numpy", "compiled")
+
+
+def check_seed(seed: Any, name: str = "seed") -> int | None:
+    """``seed`` as an int >= 0, or None; ValueError naming it otherwise."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or int(seed) < 0:
+        raise ValueError(f"{name} must be None or a whole number >= 0, got {seed!r}")
+    return int(seed)
 
 
 class FlexArmVectorEnv(VectorEnv):
@@ -47,7 +63,7 @@ class FlexArmVectorEnv(VectorEnv):
     The plant, sensors, scenarios, actions, observations, rewards and episode ends of
     :class:`~flexarm_env.env.FlexArmEnv`, for ``num_envs`` independent arms. Each sub-env
     has its own scenario draw (``pick_and_place`` draws its own masses), payload schedule,
-    bias, noise and episode clock.
+    sensor errors and episode clock.
 
     ## Action Space
 
@@ -63,6 +79,8 @@ class FlexArmVectorEnv(VectorEnv):
     terminates or truncates resets it (with the constructor's scenario and payload) and returns
     its first observation with reward 0 and both flags False, as ``SyncVectorEnv`` does.
     ``reset(options={"reset_mask": mask})`` resets only the sub-envs where ``mask`` is True.
+    ``max_episode_steps`` truncates as Gymnasium's ``TimeLimit`` does each sub-env of a
+    ``SyncVectorEnv``.
 
     ## Info
 
@@ -73,16 +91,18 @@ class FlexArmVectorEnv(VectorEnv):
 
     ## Arguments
 
-    ``num_envs`` (>= 1), the arguments of :class:`~flexarm_env.env.FlexArmEnv`, and ``backend``:
+    ``num_envs`` (>= 1), the arguments of :class:`~flexarm_env.env.FlexArmEnv` (``preset``,
+    ``config`` or any :class:`~flexarm_env.config.EnvConfig` field), ``max_episode_steps`` and
+    ``backend``:
 
-    - ``"numpy"``: the reference, the kernels of :mod:`flexarm_env.dynamics` on arrays.
+    - ``"numpy"``: the reference, the plant's batched kernels; every tier.
     - ``"compiled"``: the optional C kernel of :mod:`flexarm_env.compiled` for the sample step
-      (drive, RK4, sensors, reward, observation), 4–5× faster at N = 1024, for every motor and
-      control mode. Its observations, episode ends and events equal
-      the numpy backend's; states, rewards and infos agree to rounding (its ``cos`` and ``tanh``
-      are glibc's vector ones): ``tests/test_compiled.py`` measures how closely.
-    - ``"auto"`` (default): ``"compiled"`` where it is built, else ``"numpy"``. The attribute
-      ``backend`` tells which one runs.
+      (drive, RK4, sensors, reward, observation) of the ``paper`` plant and sensors, for every
+      motor and control mode. Its observations, episode ends and events equal the numpy
+      backend's; states, rewards and infos agree to rounding (its ``cos`` and ``tanh`` are
+      glibc's vector ones): ``tests/test_compiled.py`` measures how closely.
+    - ``"auto"`` (default): ``"compiled"`` where it is built and the tier allows, else
+      ``"numpy"``. The attribute ``backend`` tells which one runs.
 
     ## Version History
 
@@ -94,70 +114,79 @@ class FlexArmVectorEnv(VectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        scenario: str | Scenario = "exp1",
+        scenario: str | Scenario | None = None,
         payload: float | str | None = None,
-        motor: str = "servo",
-        control_mode: str = "motor_position",
-        noise: bool = True,
-        frame_skip: int = 1,
+        motor: str | None = None,
+        control_mode: str | None = None,
+        noise: bool | None = None,
+        frame_skip: int | None = None,
         *,
-        link: LinkParams | None = None,
-        motor_params: MotorParams | None = None,
-        sensors: SensorParams | None = None,
-        reward_weights: RewardParams | None = None,
-        offset_limit: float = 0.1,
-        strain_limit: float = 45.0,
-        substeps: int = 1,
-        scenario_kwargs: dict[str, Any] | None = None,
-        render_mode: str | None = None,
+        config: EnvConfig | None = None,
+        preset: str | None = None,
         backend: str = "auto",
+        max_episode_steps: int | None = None,
+        **fields: Any,
     ) -> None:
-        if backend not in ("auto", "numpy", "compiled"):
-            raise ValueError(f"backend must be 'auto', 'numpy' or 'compiled', got {backend!r}")
-        if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
-        # The single env validates the arguments and holds the resolved parameters and spaces.
-        proto = FlexArmEnv(
-            scenario,
-            payload,
-            motor,
-            control_mode,
-            noise,
-            frame_skip,
-            link=link,
-            motor_params=motor_params,
-            sensors=sensors,
-            reward_weights=reward_weights,
-            offset_limit=offset_limit,
-            strain_limit=strain_limit,
-            substeps=substeps,
-            scenario_kwargs=scenario_kwargs,
-            render_mode=render_mode,
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, numbers.Integral)
+            or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be None or a whole number >= 1, got {max_episode_steps!r}")
+        cfg = build_config(
+            config,
+            preset,
+            scenario=scenario,
+            payload=payload,
+            motor=motor,
+            control_mode=control_mode,
+            noise=noise,
+            frame_skip=frame_skip,
+            **fields,
         )
+        #: The validated configuration.
+        self.config = cfg
         self.num_envs = n = int(num_envs)
-        self.link, self.motor_params, self.sensors = proto.link, proto.motor_params, proto.sensors
-        self.reward_weights = proto.reward_weights
-        self.motor, self.control_mode, self.noise = proto.motor, proto.control_mode, proto.noise
-        self.frame_skip, self.substeps = proto.frame_skip, proto.substeps
-        self.offset_limit, self.strain_limit = proto.offset_limit, proto.strain_limit
-        self.render_mode = render_mode
-        self.dt = proto.dt
-        self._scenario_spec, self._payload_spec = scenario, payload
-        self._scenario_kwargs = dict(scenario_kwargs or {})
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.link, self.motor_params, self.sensors = cfg.link, cfg.motor_params, cfg.effective_sensors
+        self.reward_weights = cfg.reward_weights
+        self.motor, self.control_mode, self.noise = cfg.motor, cfg.control_mode, cfg.noise
+        self.frame_skip, self.substeps = cfg.frame_skip, cfg.rk4_substeps
+        self.offset_limit, self.strain_limit = cfg.offset_limit, cfg.strain_limit
+        self.render_mode = cfg.render_mode
+        self.dt = cfg.dt
+        self.plant = make_plant(cfg.link, cfg.motor_params, prescribed=cfg.motor == "ideal")
+        self._ideal = cfg.motor == "ideal"
+        # The strain-gauge channel: the paper's (white noise, bias, ADC) or the rig's (TorqueChannel).
+        self.channel = None if cfg.paper_sensors else sensor_model.TorqueChannel(n, self.sensors, cfg.faults)
+        if self.channel is None:
+            scales: tuple[float, ...] = (self.sensors.torque_noise_std,) if cfg.noise else ()
+        else:
+            scales = self.channel.noise_scales if cfg.noise else ()
+        self.noise_streams = NoiseStreams(n, scales)
 
-        self.single_observation_space = proto.observation_space
-        self.single_action_space = proto.action_space
+        low, high = observation_bounds(self.sensors)
+        from gymnasium import spaces
+
+        self.single_observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
-        self._obs_low = proto._obs_low
-        self._obs_high = proto._obs_high
+        self._obs_low, self._obs_high = low, high
+        # Validate the scenario arguments now rather than at the first reset.
+        make_scenario(cfg.scenario, cfg.payload, np.random.default_rng(0), **cfg.scenario_arguments(cfg.scenario))
 
         # Per sub-env episode data.
         self._rngs: list[np.random.Generator | None] = [None] * n
+        self._seeds: list[int | None] = [None] * n
         self._plans: list[Any] = [None] * n
         self.scenarios: list[Scenario | None] = [None] * n
         self._event_at = [np.empty(0, dtype=np.int64)] * n  # sample indices with events, per sub-env
-        self._next_event = np.full(n, np.iinfo(np.int64).max)  # next such sample, per sub-env
+        self._next_event = np.full(n, _NEVER)  # next such sample, per sub-env
         # Reference tables of all sub-envs, side by side: sub-env i reads column base[i] + step[i].
         self._tables: dict[int, tuple[int, np.ndarray]] = {}
         self._ref = np.zeros((3, 0))
@@ -166,23 +195,19 @@ class FlexArmVectorEnv(VectorEnv):
         self._stage_tables: dict[int, tuple[int, np.ndarray]] = {}
         self._stage = np.zeros((3, 0))
         self._stage_base = np.zeros(n, dtype=np.int64)
-        # Noise: per sub-env a block of draws, read at flat index row * NOISE_BLOCK + cursor.
-        self._block = NOISE_BLOCK
-        self._noise = np.zeros((n, self._block) if self.noise else (0, 0))
-        self._noise_flat = self._noise.reshape(-1)
-        self._cursor = np.zeros(n, dtype=np.int64)
-        self._block_len = np.zeros(n, dtype=np.int64)
-        self._block_state: list[dict[str, Any] | None] = [None] * n
-        self._drawn = np.zeros(n, dtype=np.int64)  # noise samples drawn from the generator this episode
-        self._row_offset = np.arange(n, dtype=np.int64) * self._block
-        self._refill_in = 0
+        self._stage_of: list[np.ndarray | None] = [None] * n
 
         z = np.zeros(n)
-        self._x = (z, z, z, z)
+        self._x: tuple[np.ndarray, ...] = (z,) * self.plant.n_state
         self._mass, self._integral, self._gripper, self._bias = z.copy(), z.copy(), z.copy(), z.copy()
-        self._theta_read, self._rate, self._torque_read, self._motor_torque = z, z, z, z
+        self._data: Any = None  # the plant's per-arm data (payload_data), from the first reset
+        self._theta_read, self._rate, self._torque_read, self._motor_torque, self._gamma = z, z, z, z, z
         self._step = np.zeros(n, dtype=np.int64)
-        self._n_steps = np.ones(n, dtype=np.int64)
+        self._n_steps = np.ones(n, dtype=np.int64)  # samples after which a sub-env is truncated
+        self._env_steps = np.zeros(n, dtype=np.int64)  # env steps of the episode (for max_episode_steps)
+        self._ramp_until = np.full(n, -1, dtype=np.int64)  # a leak runs until this sample
+        self._ramp_rate = np.zeros(n)  # payload change per sample of a leak (kg)
+        self._any_ramp = False
         self._autoreset = np.zeros(n, dtype=bool)
         self._any_autoreset = False
         self._countdown = 0  # samples before the first sub-env can be truncated (0: check)
@@ -190,7 +215,12 @@ class FlexArmVectorEnv(VectorEnv):
         self._has_reset = False
 
         if backend == "auto":
-            backend = "compiled" if compiled.available() else "numpy"
+            backend = "compiled" if compiled.available() and self._kernel_allowed else "numpy"
+        elif backend == "compiled" and not self._kernel_allowed:
+            raise ValueError(
+                f"backend='compiled' runs the paper tier's plant and sensors only; preset {cfg.preset!r} needs "
+                "backend='numpy' (or 'auto')"
+            )
         #: The backend in use: ``"numpy"`` or ``"compiled"``.
         self.backend = backend
         self._kernel: compiled.Kernel | None = None
@@ -214,11 +244,30 @@ class FlexArmVectorEnv(VectorEnv):
                 self._obs_high,
             )
 
+    @property
+    def _kernel_allowed(self) -> bool:
+        return self.config.lumped and self.config.paper_sensors
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:  # type: ignore[override]
+        """The seed of each sub-env's generator, as ``SyncVectorEnv`` reports them (-1 for an assigned one)."""
+        for i, rng in enumerate(self._rngs):
+            if rng is None:
+                self._rngs[i], self._seeds[i] = seeding.np_random()
+        return tuple(self._np_random_seed_of(i) for i in range(self.num_envs))
+
+    def _np_random_seed_of(self, i: int) -> int:
+        seed = self._seeds[i]
+        return -1 if seed is None else int(seed)
+
     # ------------------------------------------------------------------ reset
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset all sub-envs (or those of ``options["reset_mask"]``).
+
+        Everything is validated first: a bad seed, option or scenario raises ValueError and
+        changes nothing (generators and noise streams included).
 
         Parameters
         ----------
@@ -237,12 +286,15 @@ class FlexArmVectorEnv(VectorEnv):
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
+        elif isinstance(seed, numbers.Integral) and not isinstance(seed, bool):
+            first = check_seed(seed)
+            seeds = [first + i for i in range(n)]  # type: ignore[operator]
+        elif isinstance(seed, (list, tuple, np.ndarray)):
+            seeds = [check_seed(s, "each seed") for s in seed]
             if len(seeds) != n:
                 raise ValueError(f"seed must be an int, None or a list of {n} seeds, got {seed!r}")
+        else:
+            raise ValueError(f"seed must be an int, None or a list of {n} seeds, got {seed!r}")
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if mask is None:
@@ -254,6 +306,8 @@ class FlexArmVectorEnv(VectorEnv):
         unknown = set(options) - {"payload", "scenario"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; use 'payload', 'scenario' and 'reset_mask'")
+        if "payload" in options:
+            check_payload(options["payload"])
         if not self._has_reset and not mask.all():
             raise ValueError("the first reset must reset every sub-env (no reset_mask)")
         self._reset_envs(np.flatnonzero(mask), seeds, options)
@@ -262,48 +316,115 @@ class FlexArmVectorEnv(VectorEnv):
         self._has_reset = True
         return self._observations(), self._infos(mask, np.zeros(n, dtype=bool), None, None)
 
+    def _prepare(self, indices: list[int], seeds: list[int | None], options: dict[str, Any]) -> list[tuple[Any, ...]]:
+        """Every reset sub-env's new generator, scenario and plan; on an error, nothing has changed."""
+        cfg = self.config
+        spec = options.get("scenario", cfg.scenario)
+        payload = options.get("payload", cfg.payload)
+        kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
+        saved = []  # generator states and noise-stream rows of the sub-envs touched so far
+        prepared = []
+        try:
+            for i in indices:
+                rng, new_seed = self._rngs[i], self._seeds[i]
+                saved.append((i, None if rng is None else rng.bit_generator.state, self.noise_streams.snapshot(i)))
+                if seeds[i] is not None or rng is None:
+                    rng, new_seed = seeding.np_random(seeds[i])
+                else:
+                    self.noise_streams.rewind(i, rng)
+                scenario = self._make_scenario(spec, payload, rng, kwargs)
+                plan = plan_episode(scenario, self.sensors.dt)
+                prepared.append((i, rng, new_seed, scenario, plan))
+        except Exception:
+            for i, state, snap in saved:
+                if state is not None:
+                    self._rngs[i].bit_generator.state = state  # type: ignore[union-attr]
+                self.noise_streams.restore(i, snap)
+            raise
+        return prepared
+
     def _reset_envs(self, indices: np.ndarray, seeds: list[int | None], options: dict[str, Any]) -> None:
-        spec = options.get("scenario", self._scenario_spec)
-        payload = options.get("payload", self._payload_spec)
-        kwargs = self._scenario_kwargs if spec == self._scenario_spec else {}
-        theta_m, theta_m_dot, theta_t, theta_t_dot = (c.copy() for c in self._x)
-        theta_read, rate, torque_read, motor_torque = (
-            c.copy() for c in (self._theta_read, self._rate, self._torque_read, self._motor_torque)
-        )
-        for i in indices.tolist():
-            rng = self._generator(i, seeds[i])
-            scenario = self._make_scenario(spec, payload, rng, kwargs)
-            plan = plan_episode(scenario, self.sensors.dt)
+        prepared = self._prepare(indices.tolist(), seeds, options)
+        x = [c.copy() for c in self._x]
+        theta_read, rate, motor_torque = (c.copy() for c in (self._theta_read, self._rate, self._motor_torque))
+        channel = self.channel
+        dt = self.sensors.dt
+        for i, rng, new_seed, scenario, plan in prepared:
+            self._rngs[i], self._seeds[i] = rng, new_seed
             self.scenarios[i], self._plans[i] = scenario, plan
             self._base[i] = self._table_offset(plan.table)
-            if self.motor == "ideal":
-                stages = stage_table(scenario.reference, plan.n_steps, self.sensors.dt, self.substeps)
+            if self._ideal:
+                stages = stage_table(scenario.reference, plan.n_steps, dt, self.substeps)
+                self._stage_of[i] = stages
                 self._stage_base[i] = self._stage_offset(stages)
-            self._n_steps[i] = plan.n_steps
+            limit = plan.n_steps
+            if self.max_episode_steps is not None:
+                limit = min(limit, self.max_episode_steps * self.frame_skip)
+            self._n_steps[i] = limit
             steps = np.array(plan.event_steps, dtype=np.int64)
             self._event_at[i] = steps
-            self._next_event[i] = steps[0] if steps.size else np.iinfo(np.int64).max
+            self._next_event[i] = steps[0] if steps.size else _NEVER
             mass = scenario.payload
-            x, integral, gamma0 = initial_conditions(float(plan.table[0, 0]), mass, self.link, self.motor_params)
-            theta_m[i], theta_m_dot[i], theta_t[i], theta_t_dot[i] = x
+            state, integral, torque0 = self.plant.equilibrium(float(plan.table[0, 0]), mass)
+            for k, value in enumerate(state):
+                x[k][i] = value
             self._mass[i], self._integral[i], self._gripper[i] = mass, integral, 0.0
             self._step[i] = 0
-            self._bias[i] = float(rng.normal(0.0, self.sensors.torque_bias_std)) if self.noise else 0.0
-            if self.noise:
-                self._draw_block(i)
-            theta_read[i] = sensor_model.read_encoder(x[0], self.sensors, math)
+            self._env_steps[i] = 0
+            self._ramp_until[i] = -1
+            if channel is None:
+                self._bias[i] = float(rng.normal(0.0, self.sensors.torque_bias_std)) if self.noise else 0.0
+            else:
+                channel.start(i, rng, plan.n_steps, self.noise)
+            self.noise_streams.start(i, plan.n_steps + 1)  # one sample per sensor sample, the reset's included
+            theta_read[i] = sensor_model.read_encoder(state[self.plant.base_index], self.sensors, math)
             rate[i] = 0.0
-            motor_torque[i] = gamma0
-        self._x = (theta_m, theta_m_dot, theta_t, theta_t_dot)
+            motor_torque[i] = torque0
+        self._any_ramp = bool((self._ramp_until > self._step).any())
+        self._x = tuple(x)
+        if self._data is None:
+            self._data = self.plant.payload_data(self._mass.copy())
+        else:
+            self._data = self.plant.update_data(self._data, indices, self._mass[indices])
         self._theta_read, self._rate, self._motor_torque = theta_read, rate, motor_torque
-        gamma = dynamics.coupling_torque(theta_m[indices], theta_t[indices], self.link)
-        torque_read[indices] = sensor_model.read_torque(
-            gamma, self._bias[indices], self._take_noise(indices), self.sensors, np
-        )
-        self._torque_read = torque_read
+        self._read_reset_torque(indices)
         self._stale = True
         self._countdown = int(np.min(self._n_steps - self._step))
         self._event_countdown = 0
+        self._compact_tables()
+
+    def _read_reset_torque(self, indices: np.ndarray) -> None:
+        """The strain gauge's first reading of the reset sub-envs, at rest (held motor torque)."""
+        x = tuple(c[indices] for c in self._x)
+        data = self._data_of(indices)
+        if self._ideal:
+            path = tuple(self._stage[row, self._stage_base[indices]] for row in range(3))
+            gamma = self.plant.gauge(x, data, path=path)
+        else:
+            gamma = self.plant.gauge(x, data, torque=self._motor_torque[indices])
+        self._gamma = self._gamma.copy()
+        self._gamma[indices] = gamma
+        draws = self.noise_streams.take(self._rngs, indices)
+        torque_read = self._torque_read.copy()
+        if self.channel is None:
+            white = draws[0] if draws.shape[0] else 0.0
+            torque_read[indices] = sensor_model.read_torque(gamma, self._bias[indices], white, self.sensors, np)
+        else:
+            channel = self.channel
+            channel.prime(indices, gamma)
+            full = np.zeros((draws.shape[0], self.num_envs))
+            full[:, indices] = draws
+            live = np.zeros(self.num_envs, dtype=bool)
+            live[indices] = True
+            gammas = self._gamma
+            torque_read = channel.read(gammas, self._step, full, live)
+        self._torque_read = torque_read
+
+    def _data_of(self, indices: np.ndarray) -> Any:
+        data = self._data
+        if isinstance(data, tuple):
+            return tuple(d[..., indices] for d in data)
+        return data[indices]
 
     def _make_scenario(self, spec: Any, payload: Any, rng: np.random.Generator, kwargs: dict[str, Any]) -> Scenario:
         """:func:`make_scenario`, remembered for the arguments whose scenario draws nothing from ``rng``.
@@ -320,62 +441,13 @@ class FlexArmVectorEnv(VectorEnv):
             return self._scenario_cache[key]
         before = rng.bit_generator.state
         scenario = make_scenario(spec, payload, rng, **kwargs)
-        if key is not None and rng.bit_generator.state == before:
+        if key is not None and rng.bit_generator.state == before and len(self._scenario_cache) < 256:
             self._scenario_cache[key] = scenario
         return scenario
-
-    def _generator(self, i: int, seed: int | None) -> np.random.Generator:
-        """Sub-env ``i``'s generator, placed where a single env's would be after its draws so far."""
-        if seed is not None:
-            self._rngs[i], _ = seeding.np_random(seed)
-        elif self._rngs[i] is None:
-            self._rngs[i], _ = seeding.np_random()
-        else:
-            self._rewind(i)
-        self._block_state[i] = None
-        self._drawn[i] = 0
-        return self._rngs[i]  # type: ignore[return-value]
-
-    def _rewind(self, i: int) -> None:
-        # The noise block was drawn ahead; put the generator back just after the samples used.
-        state = self._block_state[i]
-        if state is None or self._cursor[i] == self._block_len[i]:
-            return
-        rng = self._rngs[i]
-        rng.bit_generator.state = state  # type: ignore[union-attr]
-        rng.normal(0.0, self.sensors.torque_noise_std, size=int(self._cursor[i]))  # type: ignore[union-attr]
-
-    def _draw_block(self, i: int) -> None:
-        # One noise sample per sensor sample: n_steps + 1 in an episode (the reset reads once).
-        rng = self._rngs[i]
-        length = int(min(self._block, self._n_steps[i] + 1 - self._drawn[i]))
-        self._block_state[i] = rng.bit_generator.state  # type: ignore[union-attr]
-        self._noise[i, :length] = rng.normal(0.0, self.sensors.torque_noise_std, size=length)  # type: ignore[union-attr]
-        self._drawn[i] += length
-        self._block_len[i] = length
-        self._cursor[i] = 0
-        self._refill_in = 0  # recompute at the next read
-
-    def _take_noise(self, live: np.ndarray | None) -> Any:
-        """The next noise sample of each live sub-env (all when ``live`` is None), advancing their cursors."""
-        if not self.noise:
-            return 0.0
-        self._ready_noise()
-        if live is None:
-            noise = self._noise_flat[self._row_offset + self._cursor]
-            self._cursor += 1
-        elif live.dtype == np.bool_:
-            noise = self._noise_flat[self._row_offset + self._cursor]
-            self._cursor += live
-        else:  # indices
-            noise = self._noise_flat[self._row_offset[live] + self._cursor[live]]
-            self._cursor[live] += 1
-        return noise
 
     def _table_offset(self, table: np.ndarray) -> int:
         key = id(table)
         if key not in self._tables:
-            # Tables are cached per trajectory (episode.reference_table), so few distinct ones exist.
             self._tables[key] = (self._ref.shape[1], table)
             self._ref = np.concatenate([self._ref, table], axis=1)
         return self._tables[key][0]
@@ -386,6 +458,25 @@ class FlexArmVectorEnv(VectorEnv):
             self._stage_tables[key] = (self._stage.shape[1], table)
             self._stage = np.concatenate([self._stage, table], axis=1)
         return self._stage_tables[key][0]
+
+    def _compact_tables(self) -> None:
+        """Drop the reference tables no sub-env reads once they hold more than :data:`_TABLE_SLACK` columns."""
+        used = {id(p.table): p.table for p in self._plans if p is not None}
+        in_use = sum(t.shape[1] for t in used.values())
+        if self._ref.shape[1] > in_use + _TABLE_SLACK:
+            self._tables, self._ref = {}, np.zeros((3, 0))
+            for i, plan in enumerate(self._plans):
+                if plan is not None:
+                    self._base[i] = self._table_offset(plan.table)
+            self._stale = True
+        if self._ideal:
+            stages = {id(s): s for s in self._stage_of if s is not None}
+            if self._stage.shape[1] > sum(s.shape[1] for s in stages.values()) + _TABLE_SLACK:
+                self._stage_tables, self._stage = {}, np.zeros((3, 0))
+                for i, table in enumerate(self._stage_of):
+                    if table is not None:
+                        self._stage_base[i] = self._stage_offset(table)
+                self._stale = True
 
     # ------------------------------------------------------------------ step
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -405,7 +496,10 @@ class FlexArmVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
         kernel = self._kernel
-        a = np.asarray(actions, dtype=float)
+        try:
+            a = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be numbers, got {actions!r}") from None
         if a.shape not in ((n, 1), (n,)):
             raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got shape {a.shape}")
         a = a.reshape(n)
@@ -418,12 +512,14 @@ class FlexArmVectorEnv(VectorEnv):
             and not self._any_autoreset
             and self._event_countdown > 0
             and not self._stale
-            and (not self.noise or self._refill_in > 0)
+            and not self._any_ramp
+            and (not self.noise or self.noise_streams.refill_in > 0)
+            and self.max_episode_steps is None
         ):  # the common step: one sample, no reset, no event, no noise to draw: one call to the kernel
             flagged = kernel.step(a)
             if flagged < 0:
                 raise ValueError(f"actions must be finite, got {actions!r}")
-            self._refill_in -= 1
+            self.noise_streams.refill_in -= 1
             self._event_countdown -= 1
             self._countdown -= 1
             obs, rewards, info_values = kernel.outputs()
@@ -446,6 +542,7 @@ class FlexArmVectorEnv(VectorEnv):
             nonfinite = np.zeros(n, dtype=bool)
             strained = np.zeros(n, dtype=bool)
         flagged = False  # some sub-env has a flag in nonfinite or strained
+        self._env_steps += 1
         for sample in range(self.frame_skip):
             if sample == 0 and not any_reset:  # every sub-env runs (those that ended were reset)
                 live, all_live = None, True
@@ -461,20 +558,21 @@ class FlexArmVectorEnv(VectorEnv):
                 if due.any():
                     kinds = self._apply_events(np.flatnonzero(due), changed, kinds)
                 self._event_countdown = int(np.min(self._next_event - self._step))
+            if self._any_ramp:
+                self._ramp(live)
             # Lower bounds on the samples left before the next event and before the first truncation.
             self._event_countdown -= 1
             self._countdown = self._countdown - 1 if all_live else 0
             if kernel is not None:
                 if self._stale:
                     self._bind_kernel()
-                self._ready_noise()
+                self.noise_streams.ready(self._rngs)
                 flagged = kernel.advance(None if all_live else live) > 0
                 continue
             with np.errstate(invalid="ignore", over="ignore"):  # a diverged arm is caught just below
                 self._advance(a, None if all_live else live)
-                theta_m, theta_m_dot, theta_t, theta_t_dot = self._x
-                bad = ~np.isfinite(theta_m + theta_m_dot + theta_t + theta_t_dot)
-                strain = np.abs(dynamics.coupling_torque(theta_m, theta_t, self.link))
+                bad = ~np.isfinite(sum(self._x[1:], self._x[0]))
+                strain = np.abs(self._gamma)
             over = ~bad & (strain > self.strain_limit)
             if not all_live:
                 bad &= live  # type: ignore[operator]
@@ -490,10 +588,11 @@ class FlexArmVectorEnv(VectorEnv):
             obs, rewards, info_values = kernel.finish()
         else:
             info_values = None
-            theta_m, theta_m_dot, theta_t, theta_t_dot = self._x
+            x = self._x
             index = self._base + self._step
+            base_rate = x[self.plant.base_index + 1]
             with np.errstate(invalid="ignore", over="ignore"):
-                rewards = reward(theta_t - self._ref[0, index], theta_m_dot - theta_t_dot, a, self.reward_weights)
+                rewards = reward(x[2] - self._ref[0, index], base_rate - x[3], a, self.reward_weights)
         return self._end_step(
             obs, rewards, info_values, nonfinite, strained, flagged, resetting if any_reset else None, changed, kinds
         )
@@ -518,6 +617,8 @@ class FlexArmVectorEnv(VectorEnv):
         terminated = nonfinite | strained if flagged else np.zeros(n, dtype=bool)
         if self._countdown <= 0:
             truncated = ~terminated & (self._step >= self._n_steps)
+            if self.max_episode_steps is not None:  # as TimeLimit: truncated at the limit, terminated or not
+                truncated |= self._env_steps >= self.max_episode_steps
             self._countdown = int(np.min(self._n_steps - self._step))
         else:
             truncated = np.zeros(n, dtype=bool)
@@ -527,82 +628,115 @@ class FlexArmVectorEnv(VectorEnv):
             truncated &= ~resetting
         self._autoreset = terminated | truncated
         self._any_autoreset = bool(self._autoreset.any()) if flagged or self._countdown <= 0 else False
+        if resetting is not None:
+            self._env_steps[resetting] = 0
         failure = None
         if flagged and terminated.any():
             failure = np.full(n, None, dtype=object)
             failure[strained] = "strain limit"
             failure[nonfinite] = "non-finite state"
         if obs is None:
-            obs = self._observations(check=any_nonfinite)
+            obs = self._observations(nonfinite if any_nonfinite else None)
         return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure, info_values)
 
     def _apply_events(self, due: np.ndarray, changed: np.ndarray, kinds: np.ndarray | None) -> np.ndarray | None:
-        theta_t_dot = self._x[3].copy()
+        x = [c.copy() for c in self._x]
+        touched = []
         for i in due.tolist():
             plan, k = self._plans[i], int(self._step[i])
-            theta_t_dot[i], self._mass[i], self._gripper[i], kind = apply_events(
-                float(theta_t_dot[i]),
-                float(self._mass[i]),
-                float(self._gripper[i]),
-                plan.hits.get(k, ()),
-                plan.events.get(k, ()),
-                self.link,
+            arm = tuple(float(c[i]) for c in x)
+            events = plan.events.get(k, ())
+            arm, self._mass[i], self._gripper[i], kind = self.plant.events(
+                arm, float(self._mass[i]), float(self._gripper[i]), plan.hits.get(k, ()), events
             )
+            for c, value in zip(x, arm):
+                c[i] = value
+            for event in events:
+                if event.kind == "leak":
+                    samples = max(1, int(round(event.duration / self.sensors.dt)))
+                    self._ramp_until[i] = k + samples
+                    self._ramp_rate[i] = (event.mass - self._mass[i]) / samples
+                    self._any_ramp = True
             if kind is not None:
-                changed[i] = True
-                if kinds is None:
-                    kinds = np.full(self.num_envs, None, dtype=object)
-                kinds[i] = kind
+                touched.append(i)
+                if kind != "leak":
+                    changed[i] = True
+                    if kinds is None:
+                        kinds = np.full(self.num_envs, None, dtype=object)
+                    kinds[i] = kind
             later = self._event_at[i][self._event_at[i] > k]
-            self._next_event[i] = later[0] if later.size else np.iinfo(np.int64).max
-        self._x = (self._x[0], self._x[1], self._x[2], theta_t_dot)
+            self._next_event[i] = later[0] if later.size else _NEVER
+        self._x = tuple(x)
+        if touched:
+            index = np.array(touched)
+            self._data = self.plant.update_data(self._data, index, self._mass[index])
         self._stale = True
         return kinds
 
+    def _ramp(self, live: np.ndarray | None) -> None:
+        """One sample of the leaks in progress: the payload moves by its rate, the velocities stay."""
+        ramping = self._step < self._ramp_until
+        if live is not None:
+            ramping &= live
+        if not ramping.any():
+            self._any_ramp = bool((self._ramp_until > self._step).any())
+            return
+        index = np.flatnonzero(ramping)
+        self._mass = self._mass.copy()
+        self._mass[index] += self._ramp_rate[index]
+        self._data = self.plant.update_data(self._data, index, self._mass[index])
+        self._stale = True
+
     def _advance(self, a: np.ndarray, live: np.ndarray | None) -> None:
         """One sensor sample of the live sub-envs (all when ``live`` is None): drive, RK4, sensors."""
-        dt, motor, link, sensors = self.sensors.dt, self.motor_params, self.link, self.sensors
+        dt, motor, sensors, plant = self.sensors.dt, self.motor_params, self.sensors, self.plant
         index = self._base + self._step
         x, integral = self._x, self._integral
+        path = None
         if self.control_mode == "torque":
             torque = a * motor.torque_limit
-            new_x = dynamics.step_torque_components(x, self._mass, torque, dt, link, motor, self.substeps, np)
+            new_x = plant.step(x, self._data, dt, self.substeps, torque=torque)
         elif self.motor == "servo":
             ref = self._ref[:, index]
             torque, integral = dynamics.servo_torque(
                 ref[0] + a * self.offset_limit, ref[1], ref[2], x[0], x[1], integral, dt, motor, np
             )
-            new_x = dynamics.step_torque_components(x, self._mass, torque, dt, link, motor, self.substeps, np)
+            new_x = plant.step(x, self._data, dt, self.substeps, torque=torque)
         else:
             start = self._stage_base + self._step * (3 * self.substeps + 1)
-            new_x = dynamics.step_prescribed_stages(
-                x, self._mass, self._stage[0], self._stage[1], start, a * self.offset_limit, dt, link, self.substeps, np
-            )
-            gamma = dynamics.coupling_torque(new_x[0], new_x[2], link)
+            offset = a * self.offset_limit
+            new_x = plant.step(x, self._data, dt, self.substeps, stages=self._stage, start=start, offset=offset)
+            end = start + 3 * self.substeps
+            path = (self._stage[0, end] + offset, self._stage[1, end], self._stage[2, end])
+            torque = None
+        gamma = plant.gauge(new_x, self._data, torque=torque, path=path)
+        if torque is None:
             torque = dynamics.ideal_motor_torque(new_x[1], self._ref[2, index + 1], gamma, motor, np)
-        theta_read = sensor_model.read_encoder(new_x[0], sensors, np)
+        theta_read = sensor_model.read_encoder(new_x[plant.base_index], sensors, np)
         rate = sensor_model.filter_rate(self._rate, theta_read, self._theta_read, dt, sensors)
-        gamma = dynamics.coupling_torque(new_x[0], new_x[2], link)
-        torque_read = sensor_model.read_torque(gamma, self._bias, self._take_noise(live), sensors, np)
-        if live is None:
-            self._x, self._integral, self._motor_torque = new_x, integral, torque
-            self._theta_read, self._rate, self._torque_read = theta_read, rate, torque_read
-            self._step = self._step + 1
+        step = self._step + (1 if live is None else live)
+        draws = self.noise_streams.take(self._rngs, live)
+        if self.channel is None:
+            white = draws[0] if draws.shape[0] else 0.0
+            torque_read = sensor_model.read_torque(gamma, self._bias, white, sensors, np)
         else:
-            self._x = tuple(np.where(live, new, old) for new, old in zip(new_x, x))  # type: ignore[assignment]
+            torque_read = self.channel.read(gamma, step, draws, live)
+        if live is None:
+            self._x, self._integral, self._motor_torque, self._gamma = new_x, integral, torque, gamma
+            self._theta_read, self._rate, self._torque_read = theta_read, rate, torque_read
+        else:
+            self._x = tuple(np.where(live, new, old) for new, old in zip(new_x, x))
             self._integral = np.where(live, integral, self._integral)
             self._motor_torque = np.where(live, torque, self._motor_torque)
+            self._gamma = np.where(live, gamma, self._gamma)
             self._theta_read = np.where(live, theta_read, self._theta_read)
             self._rate = np.where(live, rate, self._rate)
             self._torque_read = np.where(live, torque_read, self._torque_read)
-            self._step = self._step + live
+        self._step = step
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        # Pickling copies views: the flat noise view must be a view of the unpickled block again,
-        # and an unpickled kernel is not bound to the unpickled arrays yet.
-        self._noise_flat = self._noise.reshape(-1)
-        self._stale = True
+        self._stale = True  # an unpickled kernel is not bound to the unpickled arrays yet
 
     def _bind_kernel(self) -> None:
         """Give the compiled kernel contiguous arrays it may update in place, and point it at them."""
@@ -613,34 +747,27 @@ class FlexArmVectorEnv(VectorEnv):
             value = np.array(getattr(self, f"_{name}"), dtype=float)
             setattr(self, f"_{name}", value)
             arrays[name] = value
+        self._data = self._mass  # the lumped plant's data is the payload itself
         self._ref = np.ascontiguousarray(self._ref, dtype=float)
         self._step = np.array(self._step, dtype=np.int64)
-        arrays.update(ref=self._ref, base=self._base, step=self._step, cursor=self._cursor)
-        if self.motor == "ideal" and self.control_mode != "torque":
+        streams = self.noise_streams
+        arrays.update(ref=self._ref, base=self._base, step=self._step, cursor=streams.cursor)
+        if self._ideal and self.control_mode != "torque":
             self._stage = np.ascontiguousarray(self._stage, dtype=float)
             arrays.update(stage=self._stage, stage_base=self._stage_base)
-        self._kernel.bind(arrays, self._noise_flat if self.noise else None, self._row_offset)  # type: ignore[union-attr]
+        self._kernel.bind(arrays, streams.flat if streams.active else None, streams.offset)  # type: ignore[union-attr]
         self._stale = False
 
-    def _ready_noise(self) -> None:
-        """Refill the noise blocks that are used up, before one sample per live arm is read from them."""
-        if not self.noise:
-            return
-        if self._refill_in <= 0:
-            for i in np.flatnonzero(self._cursor >= self._block_len).tolist():
-                self._draw_block(i)
-            self._refill_in = int(np.min(self._block_len - self._cursor))
-        self._refill_in -= 1
-
     # ------------------------------------------------------------------ outputs
-    def _observations(self, check: bool = True) -> np.ndarray:
+    def _observations(self, nonfinite: np.ndarray | None = None) -> np.ndarray:
+        """The observations; the readings of sub-envs whose state is not finite are 0 (a dropout stays NaN)."""
         index = self._base + self._step
         obs = np.stack(
             [self._theta_read, self._rate, self._torque_read, self._ref[0, index], self._ref[1, index], self._gripper],
             axis=1,
         )
-        if check and not np.isfinite(obs).all():  # readings are finite while the states are
-            obs = np.nan_to_num(obs, nan=0.0)
+        if nonfinite is not None:
+            obs[nonfinite] = np.nan_to_num(obs[nonfinite], nan=0.0)
         return np.minimum(np.maximum(obs, self._obs_low), self._obs_high).astype(np.float32)
 
     def _infos(
@@ -657,7 +784,7 @@ class FlexArmVectorEnv(VectorEnv):
         (the compiled kernel writes them); without it they are computed here.
         """
         n = self.num_envs
-        theta_m, _, theta_t, theta_t_dot = self._x
+        x = self._x
         if self._every is None:  # shared, read-only: every sub-env reports / no event
             self._every, self._no_event = np.ones(n, dtype=bool), np.full(n, None, dtype=object)
             self._every.flags.writeable = self._no_event.flags.writeable = False
@@ -668,11 +795,11 @@ class FlexArmVectorEnv(VectorEnv):
             values = [
                 self._step * self.sensors.dt,
                 self._mass.copy(),
-                theta_t.copy(),
-                theta_t_dot.copy(),
-                theta_m.copy(),
-                dynamics.coupling_torque(theta_m, theta_t, self.link),
-                self._motor_torque.copy(),
+                x[2].copy(),
+                x[3].copy(),
+                x[self.plant.base_index].copy(),
+                np.array(self._gamma, dtype=float),
+                np.array(self._motor_torque, dtype=float),
             ]
         values += [changed, self._no_event if kinds is None else kinds]
         info: dict[str, Any] = {}
@@ -687,7 +814,7 @@ class FlexArmVectorEnv(VectorEnv):
 
     @property
     def state(self) -> np.ndarray:
-        """True plant states ``[θm, θm', θt, θt']`` (rad, rad/s), shape ``(num_envs, 4)``: an oracle."""
+        """True plant states (the plant's components, see :mod:`flexarm_env.beam`), shape ``(num_envs, n_state)``."""
         return np.stack(self._x, axis=1)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
@@ -697,10 +824,14 @@ class FlexArmVectorEnv(VectorEnv):
         from flexarm_env.render import draw_arm
 
         index = self._base + self._step
-        theta_m, _, theta_t, _ = self._x
+        x = self._x
         return tuple(
             draw_arm(
-                float(theta_m[i]), float(theta_t[i]), float(self._ref[0, index[i]]), float(self._mass[i]), self.link
+                float(x[self.plant.base_index][i]),
+                float(x[2][i]),
+                float(self._ref[0, index[i]]),
+                float(self._mass[i]),
+                self.link,
             )
             for i in range(self.num_envs)
         )

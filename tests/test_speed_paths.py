@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexarm_env import env as env_module
+from flexarm_env import noise as noise_module
 from flexarm_env.env import FlexArmEnv
 
 
 def _rollout(monkeypatch: pytest.MonkeyPatch, block: int) -> list[np.ndarray]:
     """Observations, with a mid-episode reset, an outside draw from ``np_random`` and a reseed."""
-    monkeypatch.setattr(env_module, "NOISE_BLOCK", block)
+    monkeypatch.setattr(noise_module, "NOISE_BLOCK", block)
     env = FlexArmEnv("pick_and_place", scenario_kwargs={"move_time": 0.1, "dwell": 0.05}, strain_limit=1e3)
     out = [env.reset(seed=4)[0]]
     for k in range(1500):  # past one truncation (650 samples) and its reset

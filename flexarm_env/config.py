@@ -1,0 +1,290 @@
+"""One validated configuration for FlexArm-v0 and its vector env: :class:`EnvConfig`.
+
+Both envs take the same arguments; they are checked once here, with errors that name the bad
+value, and held in one frozen object. A tier (``paper``, ``rig``, ``hard``) is a named
+:class:`EnvConfig` of :mod:`flexarm_env.presets`; :meth:`EnvConfig.with_values` changes any
+parameter by its dotted path (``"sensors.torque_noise_std"``), as sweeps do.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from flexarm_env.params import (
+    TABLE1_PAYLOADS,
+    FaultParams,
+    LinkParams,
+    MotorParams,
+    RewardParams,
+    SensorParams,
+    check_mass,
+)
+from flexarm_env.scenarios import SCENARIOS, Scenario
+
+MOTOR_MODELS = ("servo", "ideal")
+CONTROL_MODES = ("motor_position", "torque")
+RENDER_MODES = ("rgb_array",)
+#: The parameter dataclasses of a config, by the name a dotted path starts with.
+PARAMETER_GROUPS = {
+    "link": "link",
+    "motor": "motor_params",
+    "motor_params": "motor_params",
+    "sensors": "sensors",
+    "faults": "faults",
+    "reward": "reward_weights",
+    "reward_weights": "reward_weights",
+}
+
+
+def _whole(value: Any, name: str, low: int = 1) -> int:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Integral)
+        and not (isinstance(value, float) and value.is_integer())
+    ):
+        raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+    if int(value) < low:
+        raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+    return int(value)
+
+
+def _positive(value: Any, name: str, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
+    return float(value)
+
+
+def check_payload(payload: Any, name: str = "payload") -> float | str | None:
+    """``payload`` if it is None, a Table 1 name or a mass in kg; ValueError naming it otherwise."""
+    if payload is None:
+        return None
+    if isinstance(payload, str):
+        if payload not in TABLE1_PAYLOADS:
+            raise ValueError(f"{name} name must be one of {sorted(TABLE1_PAYLOADS)}, got {payload!r}")
+        return payload
+    if isinstance(payload, bool) or not isinstance(payload, numbers.Real):
+        raise ValueError(f"{name} must be a mass in kg or a Table 1 name, got {payload!r}")
+    return check_mass(payload, name)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything FlexArm-v0 (single or vector) is built from.
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        ``exp1``, ``exp2``, ``exp3``, ``pick_and_place``, ``mix`` or a :class:`Scenario`.
+    payload : float or str, optional
+        Initial payload (kg) or a Table 1 name (``m1``, ``m2``, ``m3``); None: the scenario's.
+    motor : str
+        ``"servo"`` (the drive's position loop) or ``"ideal"`` (``θm`` follows the command exactly).
+    control_mode : str
+        ``"motor_position"`` (the action offsets the drive's command) or ``"torque"``.
+    noise : bool
+        Sensor noise, bias, drift, pickup and quantization on (True) or off.
+    frame_skip : int
+        Sensor samples per env step (>= 1).
+    link, motor_params, sensors, faults, reward_weights
+        The parameter dataclasses of :mod:`flexarm_env.params`.
+    offset_limit : float
+        Drive command offset at ``|a| = 1`` (rad), ``control_mode="motor_position"``.
+    strain_limit : float
+        The episode terminates when the true base torque exceeds it (N·m).
+    substeps : int, optional
+        RK4 steps per sensor sample; None takes :attr:`min_substeps` (1 for the massless beam).
+    scenario_kwargs : mapping
+        Keyword arguments of the scenario's builder (for a scenario given by name).
+    scenario_defaults : mapping of str to mapping
+        The tier's default keyword arguments per scenario name, under ``scenario_kwargs``.
+    render_mode : str, optional
+        None or ``"rgb_array"``.
+    preset : str
+        The tier this configuration started from (for the record).
+    """
+
+    scenario: str | Scenario = "exp1"
+    payload: float | str | None = None
+    motor: str = "servo"
+    control_mode: str = "motor_position"
+    noise: bool = True
+    frame_skip: int = 1
+    link: LinkParams = field(default_factory=LinkParams)
+    motor_params: MotorParams = field(default_factory=MotorParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    faults: FaultParams = field(default_factory=FaultParams)
+    reward_weights: RewardParams = field(default_factory=RewardParams)
+    offset_limit: float = 0.1
+    strain_limit: float = 45.0
+    substeps: int | None = None
+    scenario_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    scenario_defaults: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    render_mode: str | None = None
+    preset: str = "paper"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.scenario, Scenario):
+            if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
+                raise ValueError(f"unknown scenario {self.scenario!r}; choose one of {sorted(SCENARIOS)}")
+        check_payload(self.payload)
+        if self.motor not in MOTOR_MODELS:
+            raise ValueError(f"motor must be one of {MOTOR_MODELS}, got {self.motor!r}")
+        if self.control_mode not in CONTROL_MODES:
+            raise ValueError(f"control_mode must be one of {CONTROL_MODES}, got {self.control_mode!r}")
+        if self.motor == "ideal" and self.control_mode == "torque":
+            raise ValueError("control_mode='torque' needs motor='servo': the ideal motor has no dynamics")
+        if not isinstance(self.noise, (bool, np.bool_)):
+            raise ValueError(f"noise must be True or False, got {self.noise!r}")
+        object.__setattr__(self, "noise", bool(self.noise))
+        object.__setattr__(self, "frame_skip", _whole(self.frame_skip, "frame_skip"))
+        if self.substeps is not None:
+            object.__setattr__(self, "substeps", _whole(self.substeps, "substeps"))
+        for name, cls in (
+            ("link", LinkParams),
+            ("motor_params", MotorParams),
+            ("sensors", SensorParams),
+            ("faults", FaultParams),
+            ("reward_weights", RewardParams),
+        ):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+        object.__setattr__(self, "offset_limit", _positive(self.offset_limit, "offset_limit", "rad"))
+        object.__setattr__(self, "strain_limit", _positive(self.strain_limit, "strain_limit", "N·m"))
+        if self.render_mode is not None and self.render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {self.render_mode!r}")
+        for name in ("scenario_kwargs", "scenario_defaults"):
+            value = getattr(self, name)
+            if not isinstance(value, Mapping):
+                raise ValueError(f"{name} must be a mapping, got {value!r}")
+        object.__setattr__(self, "scenario_kwargs", dict(self.scenario_kwargs))
+        object.__setattr__(self, "scenario_defaults", {str(k): dict(v) for k, v in self.scenario_defaults.items()})
+        if self.motor_params.backlash > 0 and self.motor_params.hub_inertia <= 0 and self.link.beam_mass <= 0:
+            raise ValueError(
+                "motor_params.backlash > 0 needs hub_inertia > 0 or link.beam_mass > 0 (the hub's inertia)"
+            )
+        if not isinstance(self.preset, str):
+            raise ValueError(f"preset must be a name, got {self.preset!r}")
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def effective_sensors(self) -> SensorParams:
+        """The sensors as the env runs them: :meth:`SensorParams.noiseless` when ``noise`` is False."""
+        return self.sensors if self.noise else self.sensors.noiseless()
+
+    @property
+    def lumped(self) -> bool:
+        """True for the paper's plant: massless beam (eq. 1) on a rigid gear."""
+        return self.link.lumped and self.motor_params.backlash == 0
+
+    @property
+    def paper_sensors(self) -> bool:
+        """True when the strain-gauge channel is the paper tier's (white noise, bias, ADC) without faults."""
+        return self.sensors.ideal_channel and not self.faults.active
+
+    @property
+    def min_substeps(self) -> int:
+        """The fewest RK4 steps per sample that keep ``ω h <= 1`` for the plant's fastest mode."""
+        if self.lumped:
+            return 1
+        from flexarm_env.plant import fastest_frequency
+
+        omega = fastest_frequency(self.link, self.motor_params)
+        return max(1, math.ceil(omega * self.sensors.dt))
+
+    @property
+    def rk4_substeps(self) -> int:
+        """The substeps the env runs: ``substeps``, or :attr:`min_substeps` when it is None."""
+        return self.min_substeps if self.substeps is None else int(self.substeps)
+
+    @property
+    def dt(self) -> float:
+        """Control period (s): the sensor period times ``frame_skip``."""
+        return self.sensors.dt * self.frame_skip
+
+    def scenario_arguments(self, spec: str | Scenario) -> dict[str, Any]:
+        """Keyword arguments for building ``spec``: the tier's defaults under the config's own.
+
+        The config's ``scenario_kwargs`` apply to its own scenario only; another scenario given at
+        reset gets the tier's defaults alone.
+        """
+        if isinstance(spec, Scenario):
+            return {}
+        own = self.scenario_kwargs if spec == self.scenario else {}
+        return {**self.scenario_defaults.get(spec, {}), **own}
+
+    # ------------------------------------------------------------------ changes
+    def replace(self, **changes: Any) -> EnvConfig:
+        """A new config with some fields replaced (validated again)."""
+        names = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ValueError(f"unknown env arguments {unknown}; the arguments are {sorted(names)}")
+        return replace(self, **changes)
+
+    def with_values(self, values: Mapping[str, Any]) -> EnvConfig:
+        """A new config with parameters changed by dotted path, e.g. ``{"sensors.torque_noise_std": 0.4}``.
+
+        A path is ``group.field`` with ``group`` one of ``link``, ``motor``, ``sensors``, ``faults``,
+        ``reward``, or a top-level field name (``strain_limit``). ValueError names a bad path or value.
+        """
+        groups: dict[str, dict[str, Any]] = {}
+        top: dict[str, Any] = {}
+        for path, value in values.items():
+            head, dot, name = str(path).partition(".")
+            if not dot:
+                top[head] = value
+                continue
+            if head not in PARAMETER_GROUPS:
+                raise ValueError(
+                    f"unknown parameter group {head!r} in {path!r}; choose one of {sorted(PARAMETER_GROUPS)}"
+                )
+            attr = PARAMETER_GROUPS[head]
+            known = {f.name for f in fields(getattr(self, attr))}
+            if name not in known:
+                raise ValueError(f"unknown parameter {path!r}; {head} has {sorted(known)}")
+            groups.setdefault(attr, {})[name] = value
+        changes = {attr: replace(getattr(self, attr), **fields_) for attr, fields_ in groups.items()}
+        return self.replace(**changes, **top)
+
+    def value(self, path: str) -> Any:
+        """The parameter at a dotted path (see :meth:`with_values`)."""
+        head, dot, name = path.partition(".")
+        if not dot:
+            return getattr(self, head)
+        if head not in PARAMETER_GROUPS:
+            raise ValueError(f"unknown parameter group {head!r} in {path!r}")
+        return getattr(getattr(self, PARAMETER_GROUPS[head]), name)
+
+
+def build_config(config: EnvConfig | None = None, preset: str | None = None, **arguments: Any) -> EnvConfig:
+    """The config of an env built with ``config`` or ``preset`` and explicit arguments.
+
+    Parameters
+    ----------
+    config : EnvConfig, optional
+        A complete configuration; cannot be combined with ``preset``.
+    preset : str, optional
+        A tier of :mod:`flexarm_env.presets` (default ``"paper"``).
+    **arguments
+        :class:`EnvConfig` fields; None means "not given" (the preset's value stays). A parameter
+        dataclass given here replaces the preset's whole (use :meth:`EnvConfig.with_values` to
+        change one field).
+    """
+    from flexarm_env import presets
+
+    if config is not None and preset is not None:
+        raise ValueError("give either config= or preset=, not both")
+    if config is not None and not isinstance(config, EnvConfig):
+        raise ValueError(f"config must be an EnvConfig, got {config!r}")
+    base = config if config is not None else presets.get("paper" if preset is None else preset)
+    given = {k: v for k, v in arguments.items() if v is not None}
+    return base.replace(**given) if given else base
+
+
+__all__ = ["CONTROL_MODES", "MOTOR_MODELS", "EnvConfig", "build_config", "check_payload"]

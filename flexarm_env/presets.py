@@ -1,0 +1,85 @@
+"""The difficulty tiers, as named :class:`~flexarm_env.config.EnvConfig` presets.
+
+- ``paper``: the paper's model exactly, eq. (1): massless beam, rigid gear, white strain-gauge
+  noise with a tare bias and a 16-bit ADC. Every test against theory runs on it.
+- ``rig``: what the paper's model leaves out, in SI units (:data:`RIG`): the beam's own mass and
+  higher modes (:mod:`flexarm_env.beam`), gear backlash behind the drive, and a strain-gauge channel
+  with tare drift, mains pickup, an amplifier bandwidth and a delay behind the encoder. Its free
+  values are fitted to the paper's Table 2 by ``flexarm calibrate`` (the estimators stay at their
+  defaults; only the plant is fitted); the others are physical figures, justified in the docs.
+- ``hard``: ``rig`` plus sensor faults (dropouts, stuck readings, bias jumps) and harder
+  pick-and-place episodes: swaps during motion as well as at rest, blind swaps that the gripper
+  flag does not show, leaking payloads, and payloads across 0.5–5 kg (poses 80°/50°, so that the
+  heaviest payload stays below the 45 N·m strain limit at rest).
+
+``gym.make("FlexArm-v0", preset="rig")``, ``gym.make_vec(..., preset="rig")``,
+``record(..., preset="rig")`` and ``--preset`` on the benchmark commands select a tier.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from flexarm_env.config import EnvConfig
+from flexarm_env.params import FaultParams, LinkParams, MotorParams, SensorParams
+
+#: The rig tier's values beyond the paper's Table 1. The fitted ones (``flexarm calibrate``) are
+#: marked; see docs/tiers.md for each value's justification.
+RIG = {
+    "link": LinkParams(beam_mass=0.8, n_modes=3, mode_damping=0.01),  # beam_mass: fitted
+    "motor_params": MotorParams(backlash=0.004, gear_stiffness=2.0e4, gear_damping=5.0, hub_inertia=0.02),
+    "sensors": SensorParams(
+        torque_noise_std=0.1,  # fitted
+        torque_bias_std=0.05,
+        torque_drift=0.02,  # fitted
+        mains_amplitude=0.05,
+        mains_frequency=50.0,
+        torque_bandwidth=200.0,
+        torque_delay=0.0005,
+    ),
+}
+
+#: The hard tier's additions to ``rig``.
+HARD_FAULTS = FaultParams(
+    dropout_rate=0.5, dropout_duration=0.01, stuck_rate=0.2, stuck_duration=0.05, bias_jump_rate=0.1, bias_jump_std=0.3
+)
+HARD_EPISODES = {
+    "pick_and_place": {
+        "payload_range": (0.5, 5.0),
+        "poses_deg": (80.0, 50.0),
+        "motion_swaps": 0.5,
+        "blind_swaps": 0.5,
+        "leaks": 0.3,
+    },
+    "mix": {"payload_range": (0.5, 5.0)},
+}
+
+
+def _paper() -> EnvConfig:
+    return EnvConfig(preset="paper")
+
+
+def _rig() -> EnvConfig:
+    return EnvConfig(preset="rig", **RIG)
+
+
+def _hard() -> EnvConfig:
+    return replace(_rig(), preset="hard", faults=HARD_FAULTS, scenario_defaults=HARD_EPISODES)
+
+
+_BUILDERS = {"paper": _paper, "rig": _rig, "hard": _hard}
+
+
+def names() -> tuple[str, ...]:
+    """The tiers, easiest first."""
+    return tuple(_BUILDERS)
+
+
+def get(name: str) -> EnvConfig:
+    """The :class:`EnvConfig` of tier ``name`` (``paper``, ``rig`` or ``hard``); ValueError names a bad one."""
+    if not isinstance(name, str) or name not in _BUILDERS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {list(_BUILDERS)}")
+    return _BUILDERS[name]()
+
+
+__all__ = ["HARD_EPISODES", "HARD_FAULTS", "RIG", "get", "names"]
