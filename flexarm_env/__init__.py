@@ -5,8 +5,10 @@
 
 from gymnasium.envs.registration import register
 
-from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, SensorParams
-from flexarm_env.recording import Recording, record
+from flexarm_env import presets
+from flexarm_env.config import EnvConfig
+from flexarm_env.params import TABLE1_PAYLOADS, FaultParams, LinkParams, MotorParams, RewardParams, SensorParams
+from flexarm_env.recording import Recording, record, record_batch
 from flexarm_env.scenarios import SCENARIOS, HammerHit, PayloadEvent, Scenario, make_scenario
 
 register(
@@ -17,6 +19,11 @@ register(
 
 __all__ = [
     "TABLE1_PAYLOADS",
+    "EnvConfig",
+    "FaultParams",
+    "RewardParams",
+    "presets",
+    "record_batch",
     "LinkParams",
     "MotorParams",
     "SensorParams",

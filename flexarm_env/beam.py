@@ -455,14 +455,16 @@ def _set_link_rates(model: BeamModel, x: Array, rates: Array) -> Array:
 
 
 def swap_payload(model: BeamModel, x: Array, old_mass: Any, new_mass: Any) -> Array:
-    """Grasp or release: the link's generalized momentum ``M ẏ`` is conserved. Returns a new state.
+    """Grasp or release (tip masses in kg). Returns a new state.
 
-    With the massless beam this is ``m₁ θt'₁ = m₂ θt'₂`` (:func:`flexarm_env.dynamics.swap_payload`).
+    Mass gained (an object taken at rest): the link's generalized momentum ``M ẏ`` is conserved,
+    which is ``m₁ θt'₁ = m₂ θt'₂`` for the massless beam. Mass lost: the object takes its momentum
+    along and no rate jumps (as :func:`flexarm_env.dynamics.swap_payload`).
     """
     rates = _link_rates(model, x)
     momentum = np.einsum("ij...,j...->i...", model.mass_matrix(old_mass), rates)
-    new_rates = np.einsum("ij...,j...->i...", _inverse(model.mass_matrix(new_mass)), momentum)
-    return _set_link_rates(model, x, new_rates)
+    gained = np.einsum("ij...,j...->i...", _inverse(model.mass_matrix(new_mass)), momentum)
+    return _set_link_rates(model, x, np.where(np.asarray(new_mass) > np.asarray(old_mass), gained, rates))
 
 
 def hammer_hit(model: BeamModel, x: Array, tip_mass: Any, impulse: Any) -> Array:

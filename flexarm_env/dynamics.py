@@ -411,9 +411,16 @@ def total_energy(state: ArrayLike, mass: ArrayLike, link: LinkParams, motor: Mot
 
 
 def swap_payload(state: ArrayLike, old_mass: ArrayLike, new_mass: ArrayLike) -> Array:
-    """Grasp or release: tip angular momentum conserved, ``m₁ θt'₁ = m₂ θt'₂``. Returns a new state."""
+    """Grasp or release (kg to kg). Returns a new state.
+
+    Mass gained (an object taken at rest): tip angular momentum conserved, ``m₁ θt'₁ = m₂ θt'₂``.
+    Mass lost (an object let go): it takes its own momentum along and the tip rate does not jump.
+    At rest both are the same; during motion the second keeps a release from speeding the tip up
+    by ``m₁/m₂`` (7.6× for a 3.8 kg object let go by a 0.5 kg gripper).
+    """
     x = np.array(state, dtype=float)
-    x[..., 3] = x[..., 3] * np.asarray(old_mass, float) / np.asarray(new_mass, float)
+    old, new = np.asarray(old_mass, float), np.asarray(new_mass, float)
+    x[..., 3] = x[..., 3] * np.where(new > old, old / new, 1.0)
     return x
 
 

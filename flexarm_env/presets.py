@@ -9,8 +9,8 @@
   defaults; only the plant is fitted); the others are physical figures, justified in the docs.
 - ``hard``: ``rig`` plus sensor faults (dropouts, stuck readings, bias jumps) and harder
   pick-and-place episodes: swaps during motion as well as at rest, blind swaps that the gripper
-  flag does not show, leaking payloads, and payloads across 0.5–5 kg (poses 80°/50°, so that the
-  heaviest payload stays below the 45 N·m strain limit at rest).
+  flag does not show, leaking payloads, and payloads across 0.5–5 kg (poses 80°/55°, so that the
+  heaviest payload stays below the 45 N·m strain limit open loop).
 
 ``gym.make("FlexArm-v0", preset="rig")``, ``gym.make_vec(..., preset="rig")``,
 ``record(..., preset="rig")`` and ``--preset`` on the benchmark commands select a tier.
@@ -43,15 +43,10 @@ RIG = {
 HARD_FAULTS = FaultParams(
     dropout_rate=0.5, dropout_duration=0.01, stuck_rate=0.2, stuck_duration=0.05, bias_jump_rate=0.1, bias_jump_std=0.3
 )
+_HARD_PICK_AND_PLACE = {"poses_deg": (80.0, 55.0), "motion_swaps": 0.5, "blind_swaps": 0.5, "leaks": 0.3}
 HARD_EPISODES = {
-    "pick_and_place": {
-        "payload_range": (0.5, 5.0),
-        "poses_deg": (80.0, 50.0),
-        "motion_swaps": 0.5,
-        "blind_swaps": 0.5,
-        "leaks": 0.3,
-    },
-    "mix": {"payload_range": (0.5, 5.0)},
+    "pick_and_place": {"payload_range": (0.5, 5.0), **_HARD_PICK_AND_PLACE},
+    "mix": {"payload_range": (0.5, 5.0), "pick_and_place_kwargs": _HARD_PICK_AND_PLACE},
 }
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -219,9 +220,14 @@ def pick_and_place(
     rng: np.random.Generator | None = None,
     cycles: int = 2,
     poses_deg: tuple[float, float] = (75.0, 15.0),
-    move_time: float = 1.5,
+    move_time: float = 2.0,
     dwell: float = 1.5,
     payload_range: tuple[float, float] = (1.15, 2.93),
+    motion_swaps: float = 0.0,
+    motion_window: tuple[float, float] = (0.02, 0.12),
+    blind_swaps: float = 0.0,
+    leaks: float = 0.0,
+    leak_fraction: tuple[float, float] = (0.1, 0.3),
 ) -> Scenario:
     """Repeated pick (at pose A) and place (at pose B) with payload swaps at the dwells.
 
@@ -229,25 +235,56 @@ def pick_and_place(
     ``payload_range[0]``). In the middle of each dwell at A it grasps an object: the tip mass
     becomes a total drawn uniformly from ``payload_range`` with ``rng``; in the middle of each
     dwell at B it releases it and the tip mass returns to ``payload``.
+
+    The ``hard`` tier's options, each a probability per swap (0 by default):
+    ``motion_swaps`` moves the swap from the dwell into the move that follows it (an object taken
+    or dropped on the fly as the arm leaves the pose), at a fraction of the move drawn uniformly in
+    ``motion_window``: early, where the arm still moves slowly and is still near the pose (grasping
+    a 5 kg object at the move's peak speed, or near the lower pose, where its weight acts with a
+    larger lever, would load the beam far past its strain limit); ``blind_swaps`` hides it
+    from the gripper flag;
+    ``leaks`` makes a grasped object leak during the move that carries it: the payload falls by a
+    fraction drawn in ``leak_fraction`` of the grasped object's mass, linearly over the move.
+
+    Draw order, per swap: the grasped mass (grasps only), then, where the option is non-zero, the
+    motion-swap coin (and its fraction), the blind coin, and for grasps the leak coin (and
+    fraction). The default ``move_time`` of 2 s keeps every payload of ``payload_range`` below the
+    45 N·m strain limit open loop (tested over 1024 seeds); 1.5 s does not.
     """
     lo, hi = (check_mass(m, "payload_range") for m in payload_range)
     if hi < lo:
         raise ValueError(f"payload_range must be (low, high) with low <= high, got {payload_range!r}")
-    if cycles < 1:
-        raise ValueError(f"cycles must be >= 1, got {cycles!r}")
+    if isinstance(cycles, bool) or int(cycles) != cycles or cycles < 1:
+        raise ValueError(f"cycles must be a whole number >= 1, got {cycles!r}")
+    for name, p in (("motion_swaps", motion_swaps), ("blind_swaps", blind_swaps), ("leaks", leaks)):
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"{name} must be a probability in [0, 1], got {p!r}")
+    w_lo, w_hi = motion_window
+    if not 0.0 < w_lo <= w_hi < 0.5:
+        raise ValueError(f"motion_window must be (low, high) with 0 < low <= high < 0.5, got {motion_window!r}")
+    f_lo, f_hi = leak_fraction
+    if not 0.0 <= f_lo <= f_hi < 1.0:
+        raise ValueError(f"leak_fraction must be (low, high) with 0 <= low <= high < 1, got {leak_fraction!r}")
     base = lo if payload is None else _payload(payload)
     rng = np.random.default_rng() if rng is None else rng
     a, b = (math.radians(p) for p in poses_deg)
-    waypoints = (a,) + (b, a) * cycles
+    waypoints = (a,) + (b, a) * int(cycles)
     reference = point_to_point(waypoints, move_time, dwell, t_start=dwell)
     events = []
-    for k in range(2 * cycles):
+    for k in range(2 * int(cycles)):
         t = k * (move_time + dwell) + 0.5 * dwell
-        if k % 2 == 0:
-            events.append(PayloadEvent(t, float(rng.uniform(lo, hi)), "grasp"))
-        else:
-            events.append(PayloadEvent(t, base, "release"))
-    duration = 2 * cycles * (move_time + dwell) + dwell
+        grasp = k % 2 == 0
+        mass = float(rng.uniform(lo, hi)) if grasp else base
+        move_start = t + 0.5 * dwell  # the move after this dwell
+        if motion_swaps and rng.uniform() < motion_swaps:
+            t = move_start + float(rng.uniform(*motion_window)) * move_time
+        blind = bool(blind_swaps and rng.uniform() < blind_swaps)
+        events.append(PayloadEvent(t, mass, "grasp" if grasp else "release", blind))
+        if grasp and leaks and rng.uniform() < leaks:
+            lost = float(rng.uniform(f_lo, f_hi)) * (mass - base)
+            begin = max(t, move_start) + 0.01
+            events.append(PayloadEvent(begin, mass - lost, "leak", duration=move_start + move_time - begin))
+    duration = 2 * int(cycles) * (move_time + dwell) + dwell
     return Scenario(
         "pick_and_place",
         duration,
@@ -270,13 +307,14 @@ def mix(
     rng: np.random.Generator | None = None,
     kinds: tuple[str, ...] = MIX_KINDS,
     payload_range: tuple[float, float] = (1.15, 2.93),
+    pick_and_place_kwargs: dict[str, Any] | None = None,
 ) -> Scenario:
     """A training mix: one of ``kinds`` drawn uniformly with ``rng``, with a random payload.
 
     ``exp1`` and ``exp2`` get a payload drawn uniformly from ``payload_range`` (kg) unless
     ``payload`` is given; ``pick_and_place`` draws its grasped masses from the same range. The
-    returned scenario keeps the drawn kind's name. Draw order: the kind, then the payload (or
-    pick_and_place's masses).
+    returned scenario keeps the drawn kind's name; ``pick_and_place_kwargs`` are passed to
+    :func:`pick_and_place`. Draw order: the kind, then the payload (or pick_and_place's draws).
     """
     bad = [k for k in kinds if k not in MIX_KINDS]
     if bad or not kinds:
@@ -287,7 +325,7 @@ def mix(
     rng = np.random.default_rng() if rng is None else rng
     kind = kinds[int(rng.integers(len(kinds)))]
     if kind == "pick_and_place":
-        return pick_and_place(payload, rng, payload_range=(lo, hi))
+        return pick_and_place(payload, rng, **{"payload_range": (lo, hi), **(pick_and_place_kwargs or {})})
     mass = _payload(payload) if payload is not None else float(rng.uniform(lo, hi))
     return SCENARIOS[kind](mass, rng)
 

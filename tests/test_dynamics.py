@@ -153,11 +153,12 @@ def test_rk4_matches_solve_ivp_on_exp1_ideal_motor(mass):
     np.testing.assert_allclose(rec.theta_m, reference(rec.t)[0], atol=1e-12)
 
 
-def test_payload_swap_conserves_tip_angular_momentum():
+def test_payload_swap_conserves_tip_angular_momentum_on_a_grasp_and_the_rate_on_a_release():
     x = np.array([[0.3, 0.1, 0.29, 0.7], [1.0, -0.2, 1.01, -1.3]])
     m_old, m_new = np.array([1.15, 2.93]), np.array([2.93, 1.15])
     y = d.swap_payload(x, m_old, m_new)
-    np.testing.assert_allclose(m_new * y[:, 3], m_old * x[:, 3], rtol=1e-15)
+    np.testing.assert_allclose(m_new[0] * y[0, 3], m_old[0] * x[0, 3], rtol=1e-15)  # grasp: momentum
+    assert y[1, 3] == x[1, 3]  # release: the object leaves with its momentum, the tip rate does not jump
     np.testing.assert_array_equal(y[:, :3], x[:, :3])
     assert x[0, 3] == 0.7  # pure: the input is untouched
 

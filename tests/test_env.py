@@ -238,7 +238,7 @@ def test_pick_and_place_schedule_is_seeded_within_range():
     releases = [e.mass for e in sc.events if e.kind == "release"]
     assert len(grasps) == 2 and all(1.15 <= m <= 2.93 for m in grasps)
     assert releases == [sc.payload] * 2
-    assert sc.duration == pytest.approx(13.5)
+    assert sc.duration == pytest.approx(15.5)  # 2 cycles of two 2 s moves and two 1.5 s dwells, then a dwell
     with pytest.raises(ValueError, match="payload_range"):
         make_scenario("pick_and_place", payload_range=(3.0, 1.0))
 

@@ -1,0 +1,263 @@
+"""The tiers (paper, rig, hard): presets, the strain-gauge channel, faults, hard episodes, single = vector env."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+from flexarm_env import presets, record
+from flexarm_env.config import EnvConfig
+from flexarm_env.env import FlexArmEnv
+from flexarm_env.params import FaultParams, LinkParams, SensorParams
+from flexarm_env.scenarios import make_scenario
+from flexarm_env.sensors import TorqueChannel
+from flexarm_env.vector_env import FlexArmVectorEnv
+
+SHORT_PNP: dict[str, Any] = {"scenario": "pick_and_place", "scenario_kwargs": {"move_time": 0.6, "dwell": 0.3}}
+
+
+def test_presets_are_named_configs_and_bad_names_are_refused():
+    assert presets.names() == ("paper", "rig", "hard")
+    paper, rig, hard = (presets.get(name) for name in presets.names())
+    assert paper == EnvConfig() and paper.lumped and paper.paper_sensors
+    assert not rig.lumped and not rig.paper_sensors and not rig.faults.active and rig.link.beam_mass > 0
+    assert (
+        hard.faults.active
+        and hard.link == rig.link
+        and hard.scenario_defaults["pick_and_place"]["payload_range"]
+        == (
+            0.5,
+            5.0,
+        )
+    )
+    with pytest.raises(ValueError, match="'lab'"):
+        presets.get("lab")
+    with pytest.raises(ValueError, match="'lab'"):
+        gym.make("FlexArm-v0", preset="lab")
+    with pytest.raises(ValueError, match="sensors.noise_level"):
+        rig.with_values({"sensors.noise_level": 1.0})
+    assert rig.with_values({"sensors.torque_noise_std": 0.4}).sensors.torque_noise_std == 0.4
+    env = gym.make("FlexArm-v0", preset="rig", scenario="exp2")
+    assert env.unwrapped.config.preset == "rig" and env.unwrapped.substeps == rig.min_substeps
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"noise": "False"}, "noise"),
+        ({"noise": math.nan}, "noise"),
+        ({"payload": True}, "payload"),
+        ({"payload": "m9"}, "m9"),
+        ({"frame_skip": 1.5}, "frame_skip"),
+        ({"offset_limit": -1.0}, "offset_limit"),
+        ({"link": "stiff"}, "link"),
+        ({"scenario": "exp9"}, "exp9"),
+        ({"scenario": "exp3", "scenario_kwargs": {"hit_time": 5.0}}, "after the episode"),
+        ({"control_mode": "torque", "motor": "ideal"}, "torque"),
+    ],
+)
+def test_bad_env_arguments_name_the_value(kwargs: dict[str, Any], match: str):
+    with pytest.raises(ValueError, match=match):
+        FlexArmEnv(**kwargs)
+    with pytest.raises(ValueError, match=match):
+        FlexArmVectorEnv(2, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("cls", "kwargs", "match"),
+    [
+        (LinkParams, {"length": "1"}, "length"),
+        (SensorParams, {"adc_bits": 2000}, "adc_bits"),
+        (SensorParams, {"quantize": 1}, "quantize"),
+        (SensorParams, {"torque_bandwidth": 0.0}, "torque_bandwidth"),
+        (FaultParams, {"dropout_rate": -1.0}, "dropout_rate"),
+    ],
+)
+def test_bad_parameters_name_the_field(cls: type, kwargs: dict[str, Any], match: str):
+    with pytest.raises(ValueError, match=match):
+        cls(**kwargs)
+
+
+def test_actions_must_be_numbers():
+    env = FlexArmEnv()
+    env.reset(seed=0)
+    for bad in ("0.5", [0.1, 0.2], np.array([np.inf])):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
+
+
+def _pair(preset: str, n: int, **kwargs: Any) -> tuple[Any, Any]:
+    native = FlexArmVectorEnv(n, preset=preset, **kwargs)
+    sync = gym.vector.SyncVectorEnv([lambda: FlexArmEnv(preset=preset, **kwargs) for _ in range(n)])
+    return native, sync
+
+
+@pytest.mark.parametrize("preset", ["rig", "hard"])
+@pytest.mark.parametrize("scenario", ["pick_and_place", "exp3"])
+def test_vector_env_equals_single_envs(preset: str, scenario: str):
+    kwargs = SHORT_PNP if scenario == "pick_and_place" else {"scenario": "exp3"}
+    native, sync = _pair(preset, 3, **kwargs)
+    obs_n, info_n = native.reset(seed=5)
+    obs_s, info_s = sync.reset(seed=5)
+    np.testing.assert_array_equal(obs_n, obs_s)
+    rng = np.random.default_rng(2)
+    ends = 0
+    for k in range(1500 if scenario == "pick_and_place" else 700):
+        actions = rng.uniform(-0.05, 0.05, size=(3, 1)) * (k % 200 < 100)
+        obs_n, rew_n, te_n, tr_n, info_n = native.step(actions)
+        obs_s, rew_s, te_s, tr_s, info_s = sync.step(actions)
+        np.testing.assert_array_equal(obs_n, obs_s)  # NaN where a dropout is, in both
+        np.testing.assert_allclose(rew_n, rew_s, rtol=1e-9, atol=1e-9)
+        assert np.array_equal(te_n, te_s) and np.array_equal(tr_n, tr_s)
+        for key in ("payload", "theta_t", "torque_true", "motor_torque"):
+            np.testing.assert_allclose(info_n[key], info_s[key], rtol=1e-9, atol=1e-9, err_msg=key)
+        ends += int(np.sum(te_n | tr_n))
+    assert ends >= (3 if scenario == "pick_and_place" else 0)  # autoresets happened (pick_and_place: 4.2 s)
+
+
+@pytest.mark.parametrize("preset", ["paper", "rig", "hard"])
+def test_same_seed_same_rollout_on_every_tier(preset: str):
+    def run(seed: int) -> np.ndarray:
+        env = FlexArmEnv(preset=preset, **SHORT_PNP)
+        out = [env.reset(seed=seed)[0]]
+        for _ in range(400):
+            out.append(env.step(np.array([0.02], np.float32))[0])
+        return np.array(out)
+
+    a, b, c = run(3), run(3), run(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(np.nan_to_num(a), np.nan_to_num(c))
+
+
+def test_hard_faults_dropouts_stuck_readings_and_bias_jumps():
+    faults = FaultParams(dropout_rate=20.0, dropout_duration=0.004, stuck_rate=10.0, stuck_duration=0.02)
+    env = FlexArmEnv(preset="rig", scenario="exp2", faults=faults)
+    env.reset(seed=1)
+    torque = np.array([env.step(np.zeros(1, np.float32))[0][2] for _ in range(4000)])
+    dropped = np.isnan(torque)
+    assert 0.02 < dropped.mean() < 0.15  # about 20/s × 4 ms of 4 s, overlaps aside
+    finite = torque[~dropped]
+    repeats = np.mean(finite[1:] == finite[:-1])
+    assert repeats > 0.05  # stuck readings repeat their value (a live reading almost never does)
+    jumps = FlexArmEnv(
+        preset="rig", scenario="exp3", noise=False, faults=FaultParams(bias_jump_rate=3.0, bias_jump_std=1.0)
+    )
+    jumps.reset(seed=2)
+    clean = FlexArmEnv(preset="rig", scenario="exp3", noise=False)
+    clean.reset(seed=2)
+    offsets = []
+    for _ in range(3000):
+        offsets.append(jumps.step(np.zeros(1, np.float32))[0][2] - clean.step(np.zeros(1, np.float32))[0][2])
+    steps = np.flatnonzero(np.abs(np.diff(offsets)) > 0.05)
+    assert steps.size >= 2 and np.ptp(offsets) > 0.3  # the offset changes for good at each jump
+
+
+def test_hard_episodes_blind_swaps_motion_swaps_and_leaks():
+    rng = np.random.default_rng(0)
+    kinds = {"blind": 0, "motion": 0, "leak": 0}
+    for _ in range(40):
+        sc = make_scenario("pick_and_place", rng=rng, **presets.HARD_EPISODES["pick_and_place"])
+        masses = [e.mass for e in sc.events if e.kind == "grasp"]
+        assert all(0.5 <= m <= 5.0 for m in masses)
+        kinds["blind"] += sum(e.blind for e in sc.events)
+        kinds["leak"] += sum(e.kind == "leak" for e in sc.events)
+        moves = sc.reference.moves
+        kinds["motion"] += sum(
+            any(m.t0 < e.time < m.t0 + m.duration for m in moves) for e in sc.events if e.kind != "leak"
+        )
+    assert all(v > 5 for v in kinds.values()), kinds
+    # In the env: a blind grasp changes the payload but not the gripper flag; a leak ramps the payload.
+    env = FlexArmEnv(preset="hard", scenario="pick_and_place")
+    for seed in range(50):
+        env.reset(seed=seed)
+        events = env.unwrapped.scenario.events if hasattr(env, "unwrapped") else env.scenario.events
+        if any(e.blind and e.kind == "grasp" for e in events) and any(e.kind == "leak" for e in events):
+            break
+    flags, payloads, times = [], [], []
+    done = False
+    while not done:
+        obs, _, te, tr, info = env.step(np.zeros(1, np.float32))
+        flags.append(obs[5])
+        payloads.append(info["payload"])
+        times.append(info["time"])
+        done = te or tr
+    assert not te
+    scenario = env.scenario
+    for event in scenario.events:
+        k = int(round(event.time / 1e-3))
+        if event.kind == "grasp":
+            assert flags[k + 2] == (0.0 if event.blind else 1.0)
+        if event.kind == "leak":
+            mid = k + int(event.duration / 2e-3)
+            per_sample = abs(scenario.payload_at(event.time) - event.mass) * 1e-3 / event.duration
+            # the sampled ramp: within two samples' change of the scenario's continuous one
+            assert payloads[mid] == pytest.approx(scenario.payload_at(times[mid]), abs=2 * per_sample)
+            assert payloads[k - 1] > payloads[mid] > payloads[k + int(event.duration / 1e-3) + 2] - 1e-9
+
+
+def test_torque_channel_filter_delay_and_mains_pickup():
+    dt = 1e-3
+    sensors = SensorParams(
+        torque_noise_std=0.0, torque_bias_std=0.0, quantize=False, torque_bandwidth=20.0, torque_delay=0.0025
+    )
+    channel = TorqueChannel(1, sensors, FaultParams())
+    channel.start(0, np.random.default_rng(0), 1000, noise=False)
+    channel.prime(np.array([0]), np.array([0.0]))
+    steps = np.arange(1, 400)
+    out = np.array([channel.read(np.array([1.0]), np.array([k]), np.zeros((1, 1)))[0] for k in steps])
+    # a unit step through the exact first-order low-pass (held input), delayed by 2.5 samples
+    alpha = 1 - math.exp(-2 * math.pi * 20.0 * dt)
+    filtered = 1 - (1 - alpha) ** (steps.astype(float))
+    delayed = np.interp(steps - 2.5, np.r_[0, steps], np.r_[0.0, filtered])
+    np.testing.assert_allclose(out, delayed, atol=1e-12)
+    # mains pickup: 50 Hz at an amplitude within [0.5, 1.5] of the nominal one
+    mains = TorqueChannel(
+        1, SensorParams(torque_noise_std=0.0, torque_bias_std=0.0, quantize=False, mains_amplitude=0.2), FaultParams()
+    )
+    mains.start(0, np.random.default_rng(3), 2000, noise=True)
+    mains.prime(np.array([0]), np.array([0.0]))
+    y = np.array([mains.read(np.array([0.0]), np.array([k]), np.zeros((1, 1)))[0] for k in range(1, 2001)])
+    spectrum = np.abs(np.fft.rfft(y))
+    assert np.argmax(spectrum) * (1 / (2000 * dt)) == pytest.approx(50.0)
+    assert 0.1 <= np.ptp(y) / 2 <= 0.3
+
+
+def test_tare_drift_is_a_random_walk():
+    sensors = SensorParams(torque_noise_std=0.0, torque_bias_std=0.0, quantize=False, torque_drift=0.1)
+    n = 400
+    channel = TorqueChannel(n, sensors, FaultParams())
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        channel.start(i, rng, 2000, noise=True)
+    channel.prime(np.arange(n), np.zeros(n))
+    scale = channel.noise_scales[1]
+    for k in range(1, 1001):
+        draws = np.vstack([np.zeros(n), rng.normal(0.0, scale, n)])
+        values = channel.read(np.zeros(n), np.full(n, k), draws)
+    assert np.std(values) == pytest.approx(0.1 * math.sqrt(1.0), rel=0.1)  # σ sqrt(t) after 1 s
+
+
+@pytest.mark.parametrize("preset", ["paper", "rig", "hard"])
+def test_pick_and_place_is_feasible_open_loop(preset: str):
+    # Every payload of the range stays below the 45 N·m strain limit with action 0 (issue 13: 1.5 s moves did not).
+    n = 1024 if preset == "paper" else 128
+    env = FlexArmVectorEnv(n, preset=preset, scenario="pick_and_place")
+    env.reset(seed=0)
+    done = np.zeros(n, dtype=bool)
+    while not done.all():
+        _, _, terminated, truncated, _ = env.step(np.zeros((n, 1)))
+        assert not (terminated & ~done).any()
+        done |= truncated
+
+
+def test_recordings_on_the_rig_equal_single_env_recordings():
+    batch = flexarm_env.record_batch("exp1", payloads=["m1", "m3", "m1"], seeds=[0, 1, 2], preset="rig")
+    for rec, (payload, seed) in zip(batch, [("m1", 0), ("m3", 1), ("m1", 2)]):
+        single = record("exp1", payload=payload, seed=seed, preset="rig")
+        for name in ("t", "theta_m", "torque", "torque_true", "theta_t", "payload", "theta_ref", "gripper"):
+            np.testing.assert_allclose(getattr(rec, name), getattr(single, name), rtol=1e-9, atol=1e-9, err_msg=name)
