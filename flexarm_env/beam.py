@@ -173,6 +173,12 @@ class BeamModel:
     mean: Array = field(init=False, repr=False)
     base_curvature: Array = field(init=False, repr=False)
     inertia_rows: Array = field(init=False, repr=False)
+    stiffness_matrix: Array = field(init=False, repr=False)
+    damping_vector: Array = field(init=False, repr=False)
+    gravity_vector: Array = field(init=False, repr=False)
+    mean_vector: Array = field(init=False, repr=False)
+    link_positions: Array | None = field(init=False, repr=False)
+    acceleration_rows: Array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         link, motor = self.link, self.motor
@@ -188,7 +194,23 @@ class BeamModel:
             )
         k = link.stiffness / 3.0 * shapes.bending  # (EI/l) λ⁴ with EI/l = c/3
         d = 2.0 * link.mode_damping * np.sqrt(k * ml2)
+        dofs = n + 1
+        stiffness = np.zeros((dofs, dofs))  # of ½ c (θt − θb)² + ½ Σ ki ri² over [θb, θt, r…]
+        stiffness[:2, :2] = link.stiffness * np.array([[1.0, -1.0], [-1.0, 1.0]])
+        stiffness[2:, 2:] = np.diag(k)
+        damping = np.concatenate([[0.0, link.damping], d])  # ν θt' on the tip, di ri' on the modes
+        g1 = shapes.mean[0]
+        gravity = np.concatenate([[0.5 - g1, g1], shapes.mean[1:]])  # cos θb terms of ∂V/∂y over Mb g l
+        mean = np.concatenate([[-g1, g1], shapes.mean[1:]])  # w̄ = mean · y
+        positions = None if not backlash else np.concatenate([[2, 1], np.arange(3, dofs + 1)])  # y in x[0::2]
+        rows = 2 * (np.arange(dofs) if positions is None else positions) + 1  # ÿ in dx
         for name, value in (
+            ("stiffness_matrix", stiffness),
+            ("damping_vector", damping),
+            ("gravity_vector", gravity),
+            ("mean_vector", mean),
+            ("link_positions", positions),
+            ("acceleration_rows", rows),
             ("n_modes", n),
             ("backlash", backlash),
             ("base_mass", mass),
@@ -292,27 +314,25 @@ def gauge_torque(model: BeamModel, x: Array, dx: Array, tip_mass: Any) -> Any:
     return gamma
 
 
-def _link_forces(model: BeamModel, x: Any, tip_mass: Any, theta_b: Any = None) -> list[Any]:
-    """Generalized forces ``Q`` on ``[θb, θt, r…]`` from the beam, gravity and damping (no motor, no gear).
+def _link_forces(model: BeamModel, x: Any, tip_mass: Any, theta_b: Any = None) -> Array:
+    """Generalized forces ``Q`` (D, ...) on ``[θb, θt, r…]`` from the beam, gravity and damping (no motor, no gear).
 
-    ``theta_b`` overrides the state's base angle (rad), for a prescribed base.
+    ``theta_b`` overrides the state's base angle (rad), for a prescribed base. Written with the
+    model's matrices (:attr:`BeamModel.stiffness_matrix` …) so that a batch takes a few numpy calls.
     """
     link = model.link
-    c, mbgl = link.stiffness, link.beam_mass * link.gravity * link.length
-    theta_b = x[model.base_index] if theta_b is None else theta_b
-    theta_t, rate_t = x[2], x[3]
-    q1 = theta_t - theta_b
-    modes = [(x[model.mode_index + 2 * k], x[model.mode_index + 2 * k + 1]) for k in range(model.n_modes - 1)]
-    cos_b = np.cos(theta_b)
-    forces = [c * q1, -c * q1 - tip_mass * link.gravity * link.length * np.cos(theta_t) - link.damping * rate_t]
+    p, v = x[0::2], x[1::2]
+    y, rates = (p, v) if model.link_positions is None else (p[model.link_positions], v[model.link_positions])
+    if theta_b is not None:
+        y = np.array(y, dtype=float)
+        y[0] = theta_b
+    forces = -(model.stiffness_matrix @ y) - model.damping_vector.reshape((-1,) + (1,) * (y.ndim - 1)) * rates
+    forces[1] -= tip_mass * link.gravity * link.length * np.cos(y[1])
+    mbgl = link.beam_mass * link.gravity * link.length
     if mbgl:
-        w_bar = model.mean[0] * q1
-        for k, (r, _) in enumerate(modes):
-            w_bar = w_bar + model.mean[k + 1] * r
-        forces[0] = forces[0] - mbgl * ((0.5 - model.mean[0]) * cos_b - np.sin(theta_b) * w_bar)
-        forces[1] = forces[1] - model.mean[0] * mbgl * cos_b
-    for k, (r, rate) in enumerate(modes):
-        forces.append(-model.mode_stiffness[k] * r - model.mode_damping[k] * rate - model.mean[k + 1] * mbgl * cos_b)
+        cos_b = np.cos(y[0])
+        forces -= (mbgl * model.gravity_vector).reshape((-1,) + (1,) * (y.ndim - 1)) * cos_b
+        forces[0] += mbgl * np.sin(y[0]) * (model.mean_vector @ y)
     return forces
 
 
@@ -348,35 +368,26 @@ def derivatives(
         if model.backlash:
             tau = gear_torque(x[0] - x[4], x[1] - x[5], motor)
             dx[1] = (torque - friction - tau) / motor.inertia
-            forces[0] = forces[0] + tau
+            forces[0] += tau
         else:
-            forces[0] = forces[0] + torque - friction
+            forces[0] += torque - friction
     else:
         dx[0], dx[1] = path[1], path[2]
         if model.backlash:
-            forces[0] = forces[0] + gear_torque(path[0] - x[4], path[1] - x[5], motor)
+            forces[0] += gear_torque(path[0] - x[4], path[1] - x[5], motor)
     if base_prescribed:  # the free coordinates [θt, r…], driven by the base's acceleration
-        coupling = model.base_mass[1:, 0]
-        free = [f - coupling[i] * path[2] for i, f in enumerate(forces[1:])]
-        acc = _solve(inverse_mass, free)
-        dx[3] = acc[0]
-        for k in range(model.n_modes - 1):
-            dx[model.mode_index + 2 * k + 1] = acc[k + 1]
+        free = forces[1:] - model.base_mass[1:, 0].reshape((-1,) + (1,) * (forces.ndim - 1)) * path[2]
+        dx[model.acceleration_rows[1:]] = _solve(inverse_mass, free)
         return dx
-    acc = _solve(inverse_mass, forces)
-    dx[model.base_index + 1] = acc[0]
-    dx[3] = acc[1]
-    for k in range(model.n_modes - 1):
-        dx[model.mode_index + 2 * k + 1] = acc[k + 2]
+    dx[model.acceleration_rows] = _solve(inverse_mass, forces)
     return dx
 
 
-def _solve(inverse_mass: Array, forces: list[Any]) -> Any:
-    """``M⁻¹ Q`` for forces given as a list of D components."""
-    q = np.array(np.broadcast_arrays(*forces))
+def _solve(inverse_mass: Array, forces: Array) -> Any:
+    """``M⁻¹ Q`` for forces of shape (D, ...)."""
     if inverse_mass.ndim == 2:
-        return inverse_mass @ q
-    return np.einsum("ijn,jn->in", inverse_mass, q)
+        return inverse_mass @ forces
+    return np.einsum("ijn,jn->in", inverse_mass, forces)
 
 
 def rk4_step(
@@ -517,9 +528,9 @@ def equilibrium(model: BeamModel, theta_m0: float, tip_mass: float) -> tuple[tup
         s = state(z)
         forces = _link_forces(model, s, tip_mass)
         if model.backlash:
-            forces[0] = forces[0] + gear_torque(s[0] - s[4], 0.0, motor)
-            return np.array(forces, dtype=float)
-        return np.array(forces[1:], dtype=float)
+            forces[0] += gear_torque(s[0] - s[4], 0.0, motor)
+            return forces
+        return forces[1:]
 
     guess = [theta_b0 - load / link.stiffness] + [0.0] * (model.n_modes - 1)
     z0 = np.array(([theta_b0] if model.backlash else []) + guess)

@@ -96,9 +96,7 @@ def record(
     Recording
     """
     return record_batch(
-        scenario,
-        payloads=[payload],
-        seeds=[seed],
+        [(scenario, payload, seed)],
         motor=motor,
         noise=noise,
         duration=duration,
@@ -110,10 +108,8 @@ def record(
 
 
 def record_batch(
-    scenario: str | Scenario,
+    cases: Sequence[tuple[str | Scenario, float | str | None, int | None]],
     *,
-    payloads: Sequence[float | str | None],
-    seeds: Sequence[int | None],
     motor: str = "servo",
     noise: bool = True,
     duration: float | None = None,
@@ -122,87 +118,84 @@ def record_batch(
     backend: str = "auto",
     **env_kwargs: Any,
 ) -> list[Recording]:
-    """:func:`record` for many (payload, seed) pairs at once, through the vector env.
+    """:func:`record` for many ``(scenario, payload, seed)`` cases at once, through one vector env.
 
-    Arm ``k`` is reset with ``payloads[k]`` and ``seeds[k]`` exactly as a single env would be, so
-    each recording equals :func:`record` of the same pair (tested). ``backend`` is the vector
-    env's (``"auto"``, ``"numpy"``, ``"compiled"``), or ``"single"`` to run one single env per pair.
+    Arm ``k`` is reset with case ``k`` exactly as a single env would be, so each recording equals
+    :func:`record` of the same case (tested); the arms run side by side until the longest episode
+    ends. ``backend`` is the vector env's (``"auto"``, ``"numpy"``, ``"compiled"``), or
+    ``"single"`` to run one single env per case.
     """
     from flexarm_env.config import build_config
     from flexarm_env.env import FlexArmEnv
     from flexarm_env.episode import episode_steps
     from flexarm_env.vector_env import FlexArmVectorEnv
 
-    if len(payloads) != len(seeds) or not len(seeds):
-        raise ValueError(f"payloads and seeds must be sequences of one non-zero length, got {payloads!r}, {seeds!r}")
+    cases = [tuple(case) for case in cases]  # type: ignore[misc]
+    if not cases or any(len(case) != 3 for case in cases):
+        raise ValueError(f"cases must be a non-empty list of (scenario, payload, seed), got {cases!r}")
     if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
-    cfg = build_config(config, preset, scenario=scenario, motor=motor, noise=noise, **env_kwargs)
+    cfg = build_config(config, preset, scenario=cases[0][0], motor=motor, noise=noise, **env_kwargs)
     cfg = cfg.replace(control_mode="motor_position", frame_skip=1)
     dt = cfg.sensors.dt
     if backend == "single":
-        out = []
-        for payload, seed in zip(payloads, seeds):
-            env = FlexArmEnv(config=cfg.replace(payload=payload))
-            _, info = env.reset(seed=seed)
-            n = episode_steps(env.scenario.duration, dt)  # type: ignore[union-attr]
-            if duration is not None:
-                n = min(n, int(round(duration / dt)))
-            rows = np.empty((n + 1, 8))
-            zero = np.zeros(1, dtype=np.float32)
-            for k in range(n + 1):
-                m = env.measurements  # float64: the float32 observation would round the readings
-                rows[k] = (info["time"], m[0], m[2], info["torque_true"], info["theta_t"], info["payload"], m[3], m[5])
-                if k < n:
-                    _, _, terminated, _, info = env.step(zero)
-                    if terminated:
-                        raise RuntimeError(f"recording ended early at t = {info['time']:.3f} s: {info.get('failure')}")
-            out.append(Recording(*(rows[:, j].copy() for j in range(8)), scenario=env.scenario))  # type: ignore[arg-type]
-        return out
+        return [
+            _record_single(FlexArmEnv(config=cfg.replace(scenario=s, payload=p)), seed, duration)
+            for s, p, seed in cases
+        ]
+    n_arms = len(cases)
     groups: dict[Any, list[int]] = {}
-    for k, payload in enumerate(payloads):
-        groups.setdefault(payload, []).append(k)
-    results: list[Recording | None] = [None] * len(seeds)
-    for payload, members in groups.items():
-        envs = FlexArmVectorEnv(len(members), config=cfg.replace(payload=payload), backend=backend)
-        _, info = envs.reset(seed=[seeds[k] for k in members])
-        steps = [episode_steps(s.duration, dt) for s in envs.scenarios]  # type: ignore[union-attr]
-        n = max(steps)
-        if duration is not None:
-            n = min(n, int(round(duration / dt)))
-        rows = np.full((n + 1, len(members), 8), np.nan)
-        zero = np.zeros((len(members), 1), dtype=np.float32)
-        for k in range(n + 1):
-            index = envs._base + envs._step
-            values = (
-                info["time"],
-                envs._theta_read,
-                envs._torque_read,
-                info["torque_true"],
-                info["theta_t"],
-                info["payload"],
-                envs._ref[0, index],
-                envs._gripper,
-            )
-            rows[k] = np.stack(values, axis=1)
-            if k < n:
-                _, _, terminated, truncated, info = envs.step(zero)
-                if terminated.any():
-                    j = int(np.flatnonzero(terminated)[0])
-                    raise RuntimeError(
-                        f"recording ended early at t = {info['time'][j]:.3f} s: {info['failure'][j]} (seed "
-                        f"{seeds[members[j]]!r})"
-                    )
-        low, high = envs._obs_low, envs._obs_high
-        for j, k in enumerate(members):
-            length = min(n, steps[j]) + 1
-            r = rows[:length, j]
-            theta = np.minimum(np.maximum(r[:, 1], low[0]), high[0])
-            torque = np.minimum(np.maximum(r[:, 2], low[2]), high[2])
-            results[k] = Recording(
+    for k, (scenario, payload, _) in enumerate(cases):
+        key = (id(scenario), payload) if isinstance(scenario, Scenario) else (scenario, payload)
+        groups.setdefault(key, []).append(k)
+    envs = FlexArmVectorEnv(n_arms, config=cfg.replace(scenario=cases[0][0], payload=cases[0][1]), backend=backend)
+    for g, members in enumerate(groups.values()):
+        scenario, payload, _ = cases[members[0]]
+        chosen = set(members)
+        seeds = [cases[k][2] if k in chosen else None for k in range(n_arms)]
+        options: dict[str, Any] = {"scenario": scenario, "payload": payload}
+        if g:
+            mask = np.zeros(n_arms, dtype=bool)
+            mask[members] = True
+            options["reset_mask"] = mask
+        envs.reset(seed=seeds, options=options)
+    steps = np.array([episode_steps(s.duration, dt) for s in envs.scenarios])  # type: ignore[union-attr]
+    if duration is not None:
+        steps = np.minimum(steps, int(round(duration / dt)))
+    n = int(steps.max())
+    info = envs._infos(None, np.zeros(n_arms, dtype=bool), None, None)
+    rows = np.full((n + 1, n_arms, 8), np.nan)
+    zero = np.zeros((n_arms, 1), dtype=np.float32)
+    for k in range(n + 1):
+        index = envs._base + envs._step
+        values = (
+            info["time"],
+            envs._theta_read,
+            envs._torque_read,
+            info["torque_true"],
+            info["theta_t"],
+            info["payload"],
+            envs._ref[0, index],
+            envs._gripper,
+        )
+        rows[k] = np.stack(values, axis=1)
+        if k < n:
+            _, _, terminated, _, info = envs.step(zero)
+            bad = terminated & (k < steps)
+            if bad.any():
+                j = int(np.flatnonzero(bad)[0])
+                raise RuntimeError(
+                    f"recording ended early at t = {info['time'][j]:.3f} s: {info['failure'][j]} (case {cases[j]!r})"
+                )
+    low, high = envs._obs_low, envs._obs_high
+    out = []
+    for j in range(n_arms):
+        r = rows[: steps[j] + 1, j]
+        out.append(
+            Recording(
                 r[:, 0].copy(),
-                theta,
-                torque,
+                np.minimum(np.maximum(r[:, 1], low[0]), high[0]),
+                np.minimum(np.maximum(r[:, 2], low[2]), high[2]),
                 r[:, 3].copy(),
                 r[:, 4].copy(),
                 r[:, 5].copy(),
@@ -210,4 +203,26 @@ def record_batch(
                 r[:, 7].copy(),
                 scenario=envs.scenarios[j],  # type: ignore[arg-type]
             )
-    return results  # type: ignore[return-value]
+        )
+    return out
+
+
+def _record_single(env: Any, seed: int | None, duration: float | None) -> Recording:
+    """One case through a single env (the reference the vector env's recordings are tested against)."""
+    from flexarm_env.episode import episode_steps
+
+    _, info = env.reset(seed=seed)
+    dt = env.sensors.dt
+    n = episode_steps(env.scenario.duration, dt)
+    if duration is not None:
+        n = min(n, int(round(duration / dt)))
+    rows = np.empty((n + 1, 8))
+    zero = np.zeros(1, dtype=np.float32)
+    for k in range(n + 1):
+        m = env.measurements  # float64: the float32 observation would round the readings
+        rows[k] = (info["time"], m[0], m[2], info["torque_true"], info["theta_t"], info["payload"], m[3], m[5])
+        if k < n:
+            _, _, terminated, _, info = env.step(zero)
+            if terminated:
+                raise RuntimeError(f"recording ended early at t = {info['time']:.3f} s: {info.get('failure')}")
+    return Recording(*(rows[:, j].copy() for j in range(8)), scenario=env.scenario)

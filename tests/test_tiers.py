@@ -256,8 +256,9 @@ def test_pick_and_place_is_feasible_open_loop(preset: str):
 
 
 def test_recordings_on_the_rig_equal_single_env_recordings():
-    batch = flexarm_env.record_batch("exp1", payloads=["m1", "m3", "m1"], seeds=[0, 1, 2], preset="rig")
-    for rec, (payload, seed) in zip(batch, [("m1", 0), ("m3", 1), ("m1", 2)]):
-        single = record("exp1", payload=payload, seed=seed, preset="rig")
+    cases = [("exp1", "m1", 0), ("exp3", "m3", 1), ("exp1", "m1", 2), ("exp2", None, 3)]
+    batch = flexarm_env.record_batch(cases, preset="rig", duration=3.5)
+    for rec, (scenario, payload, seed) in zip(batch, cases):
+        single = record(scenario, payload=payload, seed=seed, preset="rig", duration=3.5)
         for name in ("t", "theta_m", "torque", "torque_true", "theta_t", "payload", "theta_ref", "gripper"):
             np.testing.assert_allclose(getattr(rec, name), getattr(single, name), rtol=1e-9, atol=1e-9, err_msg=name)
