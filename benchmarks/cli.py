@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "vibration": ("benchmarks.vibration", "score controllers on vibration suppression"),
     "train-rl": ("benchmarks.train_rl", "train a stable-baselines3 agent on FlexArm-v0"),
     "perf": ("benchmarks.perf", "measure simulation and estimator speed against Gymnasium references"),
+    "calibrate": ("benchmarks.calibrate", "fit the rig tier's free plant values to the paper's Table 2"),
 }
 
 

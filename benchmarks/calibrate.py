@@ -1,0 +1,358 @@
+"""``flexarm calibrate``: fit the rig tier's free values to the paper's Table 2.
+
+The paper gives no figure for the beam's own mass, the gear's backlash or the strain-gauge
+channel's noise and drift; Table 2 gives 27 convergence times of the algebraic estimator on the
+real rig. This command fits at most four plant values so that the simulated rig's 27 times match
+the paper's, by least squares on the log times (``scipy.optimize.least_squares``, trust region
+with bounds, finite differences of ``--diff-step`` in the log parameters), over a seeded Monte
+Carlo (the same seeds at every evaluation: common random numbers). The estimators keep their
+defaults: what is fitted is the plant, never the estimator.
+
+A cell's simulated time is the median over ``--seeds`` seeds of the convergence time of
+:mod:`benchmarks.table2` (the estimator starts at t = 0, at the hammer hit in exp3; within the
+band to the end of the recording); a cell where fewer than half the seeds converge counts as
+converging at the end of the recording (its residual is ``ln(T_end / t_paper)``).
+
+Outputs in ``--out``: ``calibration.md`` (the fitted values, the per-cell table and the bar to
+beat: today's strain-gauge noise alone, scaled), ``calibration.csv`` (per cell), ``fit.csv``
+(every evaluation), ``sensitivity.csv`` (each fitted value moved by ×0.5 and ×2 from the fit),
+``config.json`` and ``calibration.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.argtypes import positive_int
+from benchmarks.paper import TABLE2, THRESHOLDS
+
+EXPERIMENTS = ("exp1", "exp2", "exp3")
+PAYLOADS = ("m1", "m2", "m3")
+#: The values fitted by default, with their bounds (SI units): strain-gauge noise (N·m), tare drift
+#: (N·m/√s), beam mass (kg), gear backlash (rad).
+DEFAULT_PARAMETERS = ("sensors.torque_noise_std", "sensors.torque_drift", "link.beam_mass", "motor.backlash")
+BOUNDS = {
+    "sensors.torque_noise_std": (0.005, 2.0),
+    "sensors.torque_drift": (1e-4, 1.0),
+    "sensors.torque_bias_std": (1e-4, 1.0),
+    "sensors.mains_amplitude": (1e-4, 1.0),
+    "link.beam_mass": (0.02, 1.6),
+    "motor.backlash": (1e-4, 0.05),
+    "motor.gear_stiffness": (1e3, 1e6),
+}
+#: The bar to beat (issue 11): today's strain-gauge noise and bias scaled, nothing else changed.
+NOISE_SCALES = (16.0, 32.0, 48.0)
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """How close 27 simulated cells are to the paper's."""
+
+    within_2x: int
+    within_1_5x: int
+    geometric_mean_ratio: float
+    large_over_quasistatic: float
+
+    def row(self) -> dict[str, float]:
+        """As CSV columns."""
+        return {
+            "within_2x": self.within_2x,
+            "within_1_5x": self.within_1_5x,
+            "geometric_mean_ratio": round(self.geometric_mean_ratio, 4),
+            "exp12_over_exp3_5pct": round(self.large_over_quasistatic, 3),
+        }
+
+
+def cells() -> list[tuple[str, str, float]]:
+    """Table 2's 27 cells: (experiment, payload, threshold)."""
+    return [(e, p, t) for e in EXPERIMENTS for p in PAYLOADS for t in THRESHOLDS]
+
+
+def paper(cell: tuple[str, str, float]) -> float:
+    """The paper's time (s) of a cell."""
+    exp, pay, thr = cell
+    return TABLE2[pay][exp][THRESHOLDS.index(thr)]
+
+
+def convergence_times(
+    config: Any, seeds: int, estimator: str = "algebraic"
+) -> dict[tuple[str, str, float], np.ndarray]:
+    """Per-seed convergence times (s; NaN: never) of every cell, on the plant of ``config``.
+
+    All 9 experiment × payload cases and their seeds run as one batch of the vector env.
+    """
+    import estimators
+    from benchmarks.convergence import convergence_time
+    from benchmarks.table2 import estimator_start
+    from flexarm_env import record_batch
+
+    cases = [(exp, pay, seed) for exp in EXPERIMENTS for pay in PAYLOADS for seed in range(seeds)]
+    recordings = record_batch(cases, config=config)
+    out: dict[tuple[str, str, float], list[float]] = {}
+    for (exp, pay, _), rec in zip(cases, recordings):
+        start = estimator_start(rec.scenario)
+        keep = rec.t >= start - 1e-9
+        t = rec.t[keep] - start
+        est = estimators.run(estimators.make(estimator), t, rec.theta_m[keep], rec.torque[keep])
+        for thr in THRESHOLDS:
+            tc = convergence_time(t, est.mass, est.valid, rec.payload[keep], thr, (0.0, float(t[-1])))
+            out.setdefault((exp, pay, thr), []).append(tc)
+    return {cell: np.array(v) for cell, v in out.items()}
+
+
+def cell_time(times: np.ndarray) -> float:
+    """A cell's simulated time: the median over seeds (a seed that never converges counts as slowest), NaN
+    when that median does not converge."""
+    median = float(np.median(np.where(np.isfinite(times), times, np.inf)))
+    return median if math.isfinite(median) else math.nan
+
+
+def residuals(medians: dict[tuple[str, str, float], float], window: dict[str, float]) -> np.ndarray:
+    """``ln(sim / paper)`` per cell; a cell that does not converge counts at the end of its window."""
+    out = []
+    for cell in cells():
+        value = medians[cell]
+        if not math.isfinite(value):
+            value = window[cell[0]]
+        out.append(math.log(value / paper(cell)))
+    return np.array(out)
+
+
+def metrics(medians: dict[tuple[str, str, float], float], window: dict[str, float]) -> Metrics:
+    """The issue's four figures of merit for 27 simulated cells."""
+    r = residuals(medians, window)
+    large = [medians[(e, p, 0.05)] for e in ("exp1", "exp2") for p in PAYLOADS]
+    quasi = [medians[("exp3", p, 0.05)] for p in PAYLOADS]
+    ratio = float(np.mean(large) / np.mean(quasi)) if np.all(np.isfinite(large + quasi)) else math.nan
+    return Metrics(
+        int(np.sum(np.abs(r) <= math.log(2.0))),
+        int(np.sum(np.abs(r) <= math.log(1.5))),
+        float(np.exp(np.mean(np.abs(r)))),
+        ratio,
+    )
+
+
+WINDOWS = {"exp1": 3.0, "exp2": 8.0, "exp3": 2.8}  # the recordings' lengths from the estimator's start (s)
+
+
+def evaluate(config: Any, seeds: int) -> tuple[dict[tuple[str, str, float], float], Metrics]:
+    """Cell medians and metrics of one plant."""
+    times = convergence_times(config, seeds)
+    medians = {cell: cell_time(v) for cell, v in times.items()}
+    return medians, metrics(medians, WINDOWS)
+
+
+# ---------------------------------------------------------------------------- the fit
+def fit(
+    base: Any,
+    names: Sequence[str],
+    seeds: int,
+    max_evaluations: int,
+    diff_step: float,
+    log: list[dict[str, Any]],
+    progress: bool = True,
+) -> tuple[Any, Any]:
+    """Least squares on the log times over the log parameters; returns the fitted config and scipy's result."""
+    from scipy.optimize import least_squares
+
+    lo = np.log([BOUNDS[n][0] for n in names])
+    hi = np.log([BOUNDS[n][1] for n in names])
+    x0 = np.clip(np.log([max(float(base.value(n)), BOUNDS[n][0]) for n in names]), lo, hi)
+    cache: dict[tuple[float, ...], np.ndarray] = {}
+
+    def config_at(x: np.ndarray) -> Any:
+        return base.with_values(dict(zip(names, np.exp(x).tolist())))
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        key = tuple(np.round(x, 12))
+        if key not in cache:
+            started = time.perf_counter()
+            medians, m = evaluate(config_at(x), seeds)
+            cache[key] = residuals(medians, WINDOWS)
+            row = {
+                "evaluation": len(log),
+                **dict(zip(names, np.exp(x).tolist())),
+                **m.row(),
+                "cost": 0.5 * float(np.sum(cache[key] ** 2)),
+                "seconds": round(time.perf_counter() - started, 1),
+            }
+            log.append(row)
+            if progress:
+                print(
+                    " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True
+                )
+        return cache[key]
+
+    result = least_squares(fun, x0, bounds=(lo, hi), diff_step=diff_step, max_nfev=max_evaluations, x_scale=1.0)
+    best = min(log, key=lambda r: r["cost"])
+    return base.with_values({n: best[n] for n in names}), result
+
+
+# ---------------------------------------------------------------------------- command
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seeds", type=positive_int, default=5, help="seeds per cell (default 5)")
+    parser.add_argument(
+        "--params",
+        default=",".join(DEFAULT_PARAMETERS),
+        help=f"comma-separated dotted parameters to fit, at most 4 (default {','.join(DEFAULT_PARAMETERS)})",
+    )
+    parser.add_argument("--start", default="rig", help="preset to start from (default rig)")
+    parser.add_argument("--max-evaluations", type=positive_int, default=40, help="plant evaluations (default 40)")
+    parser.add_argument("--diff-step", type=float, default=0.15, help="finite-difference step in log parameters")
+    parser.add_argument("--no-fit", action="store_true", help="evaluate the start preset only (and the noise-only bar)")
+    parser.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    from benchmarks.runinfo import write_config, write_csv
+    from flexarm_env import presets
+
+    names = tuple(s.strip() for s in args.params.split(",") if s.strip())
+    try:
+        base = presets.get(args.start)
+        if not names or len(names) > 4:
+            raise ValueError(f"--params takes 1 to 4 parameters, got {args.params!r}")
+        bad = [n for n in names if n not in BOUNDS]
+        if bad:
+            raise ValueError(f"cannot fit {bad}; choose from {sorted(BOUNDS)}")
+        if not (math.isfinite(args.diff_step) and 0 < args.diff_step < 1):
+            raise ValueError(f"--diff-step must be in (0, 1), got {args.diff_step!r}")
+    except ValueError as err:
+        print(f"flexarm calibrate: error: {err}")
+        return 2
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    # The bar to beat: the paper plant with today's strain-gauge noise and bias scaled.
+    paper_cfg = presets.get("paper")
+    bar = []
+    for scale in NOISE_SCALES:
+        s = paper_cfg.sensors
+        cfg = paper_cfg.with_values(
+            {
+                "sensors.torque_noise_std": s.torque_noise_std * scale,
+                "sensors.torque_bias_std": s.torque_bias_std * scale,
+            }
+        )
+        _, m = evaluate(cfg, args.seeds)
+        bar.append({"noise_scale": scale, "torque_noise_std": s.torque_noise_std * scale, **m.row()})
+    log: list[dict[str, Any]] = []
+    if args.no_fit:
+        fitted = base
+    else:
+        fitted, _ = fit(base, names, args.seeds, args.max_evaluations, args.diff_step, log)
+    medians, fitted_metrics = evaluate(fitted, args.seeds)
+    rows = []
+    for cell in cells():
+        exp, pay, thr = cell
+        rows.append(
+            {
+                "experiment": exp,
+                "payload": pay,
+                "threshold": thr,
+                "paper_s": paper(cell),
+                "sim_s": medians[cell],
+                "ratio": medians[cell] / paper(cell) if math.isfinite(medians[cell]) else math.nan,
+            }
+        )
+    write_csv(out / "calibration.csv", rows)
+    if log:
+        write_csv(out / "fit.csv", log)
+    sensitivity = []
+    for name in names:
+        for factor in (0.5, 2.0):
+            value = float(np.clip(fitted.value(name) * factor, *BOUNDS[name]))
+            _, m = evaluate(fitted.with_values({name: value}), args.seeds)
+            sensitivity.append({"parameter": name, "factor": factor, "value": value, **m.row()})
+    write_csv(out / "sensitivity.csv", sensitivity)
+    write_csv(out / "noise_bar.csv", bar)
+    figure = _plot(rows, out)
+    elapsed = time.perf_counter() - started
+    text = _markdown(names, fitted, fitted_metrics, rows, bar, sensitivity, args, elapsed)
+    (out / "calibration.md").write_text(text)
+    write_config(
+        out,
+        args,
+        fitted={n: fitted.value(n) for n in names},
+        metrics=fitted_metrics.row(),
+        elapsed_s=round(elapsed, 1),
+        figures=[figure.name],
+    )
+    print(text)
+    return 0
+
+
+def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:  # type: ignore[no-untyped-def]
+    lines = ["# Calibration of the rig tier against Table 2", ""]
+    lines += ["Fitted values:", "", "| parameter | value |", "|---|---|"]
+    lines += [f"| `{n}` | {fitted.value(n):.4g} |" for n in names]
+    lines += [
+        "",
+        "| | cells within 2× | within 1.5× | geometric-mean ratio | exp1/2 ÷ exp3 at 5 % |",
+        "|---|---|---|---|---|",
+    ]
+    for b in bar:
+        lines.append(
+            f"| paper plant, noise ×{b['noise_scale']:g} (σ = {b['torque_noise_std']:.2g} N·m) | {b['within_2x']}/27 | "
+            f"{b['within_1_5x']}/27 | {b['geometric_mean_ratio']:.2f} | {b['exp12_over_exp3_5pct']:.1f} |"
+        )
+    lines.append(
+        f"| **rig, fitted** | **{m.within_2x}/27** | **{m.within_1_5x}/27** | **{m.geometric_mean_ratio:.2f}** | "
+        f"**{m.large_over_quasistatic:.1f}** |"
+    )
+    lines += ["", "Per cell (s), median over seeds; ratio = sim / paper:", ""]
+    lines += ["| experiment | payload | threshold | paper | sim | ratio |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        sim = f"{r['sim_s']:.3f}" if math.isfinite(r["sim_s"]) else "never"
+        ratio = f"{r['ratio']:.2f}" if math.isfinite(r["ratio"]) else "–"
+        cell = f"| {r['experiment']} | {r['payload']} | {int(100 * r['threshold'])} % | {r['paper_s']:.3f}"
+        lines.append(f"{cell} | {sim} | {ratio} |")
+    lines += ["", "Sensitivity (each fitted value ×0.5 and ×2, the others at the fit):", ""]
+    lines += [
+        "| parameter | factor | value | within 2× | within 1.5× | geometric-mean ratio | exp1/2 ÷ exp3 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for s in sensitivity:
+        lines.append(
+            f"| `{s['parameter']}` | ×{s['factor']:g} | {s['value']:.4g} | {s['within_2x']}/27 | "
+            f"{s['within_1_5x']}/27 | {s['geometric_mean_ratio']:.2f} | {s['exp12_over_exp3_5pct']:.1f} |"
+        )
+    lines += [
+        "",
+        f"Made by `flexarm calibrate --seeds {args.seeds} --params {','.join(names)} --start {args.start}` "
+        f"in {elapsed:.0f} s.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _plot(rows: list[dict[str, Any]], out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from benchmarks.runinfo import write_figure
+
+    fig, ax = plt.subplots(figsize=(10, 3.8))
+    labels = [f"{r['experiment']} {r['payload']} {int(100 * r['threshold'])}%" for r in rows]
+    ratios = [r["ratio"] if math.isfinite(r["ratio"]) else np.nan for r in rows]
+    ax.bar(
+        range(len(rows)),
+        ratios,
+        color=["C0" if r["experiment"] == "exp1" else "C1" if r["experiment"] == "exp2" else "C2" for r in rows],
+    )
+    for y in (0.5, 1 / 1.5, 1.0, 1.5, 2.0):
+        ax.axhline(y, color="k", lw=0.6 if y != 1.0 else 1.2, ls="--" if y != 1.0 else "-")
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(rows)), labels, rotation=90, fontsize=7)
+    ax.set_ylabel("simulated / paper time")
+    ax.set_title("Table 2 cells on the calibrated rig tier (dashed: ×1.5 and ×2)")
+    return write_figure(fig, out / "calibration.png")

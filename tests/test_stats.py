@@ -1,0 +1,51 @@
+"""benchmarks.stats: bootstrap intervals that cover, scores that normalize, tests that reject when they should."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks import stats
+
+
+def test_median_interval_covers_the_true_median_about_95_percent_of_the_time():
+    rng = np.random.default_rng(0)
+    hits = 0
+    for k in range(150):
+        sample = rng.lognormal(0.0, 0.5, size=20)  # true median 1
+        ci = stats.median_ci(sample, seed=k)
+        hits += ci.low <= 1.0 <= ci.high
+        assert ci.low <= ci.value <= ci.high
+    assert 0.87 <= hits / 150 <= 0.995
+
+
+def test_never_converged_runs_count_as_slowest():
+    ci = stats.median_ci([0.2, 0.3, math.nan, math.nan, math.nan])
+    assert math.isinf(ci.value) and math.isinf(ci.high)
+    assert stats.median_ci([0.2, 0.3, 0.25, math.nan, 0.28]).value == pytest.approx(0.28)
+
+
+@pytest.mark.parametrize("share", [0.0, 0.4, 1.0])
+def test_normalized_score_is_the_share_of_the_oracles_improvement(share: float):
+    rng = np.random.default_rng(1)
+    open_loop = rng.uniform(3.0, 5.0, 12)
+    oracle = open_loop * rng.uniform(0.05, 0.1, 12)
+    method = open_loop - share * (open_loop - oracle)  # exactly that share on every seed
+    ci = stats.normalized_score(open_loop, method, oracle)
+    assert ci.low - 1e-9 <= share <= ci.high + 1e-9
+    assert ci.value == pytest.approx(share, abs=0.08)
+    assert math.isnan(stats.normalized_score(oracle, method, open_loop).value)  # oracle no better: undefined
+
+
+def test_paired_difference_and_holm():
+    rng = np.random.default_rng(2)
+    a = rng.normal(1.0, 0.2, 15)
+    same = stats.paired_difference(a, a)
+    assert same.p_value == 1.0 and same.difference.value == 0.0
+    shifted = stats.paired_difference(a, a - 0.1 + rng.normal(0, 0.01, 15))
+    assert shifted.p_value < 0.01 and shifted.difference.excludes_zero and shifted.difference.low > 0
+    noisy = stats.paired_difference(a, a + rng.normal(0, 0.2, 15))
+    assert noisy.p_value > 0.05 or not noisy.difference.excludes_zero
+    assert stats.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
