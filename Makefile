@@ -10,7 +10,7 @@ $(VENV)/.installed: pyproject.toml setup.py flexarm_env/_kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[rl,dev]"
+	$(PY) -m pip install -q -e ".[rl,dev,dist]"
 	touch $@
 
 setup: $(VENV)/.installed

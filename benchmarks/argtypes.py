@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 
 
+class UsageError(ValueError):
+    """A mistake in a command's arguments or inputs: ``flexarm`` prints the message on one line and exits 2."""
+
+
 def positive_int(text: str) -> int:
     """A whole number >= 1."""
     try:

@@ -2,14 +2,24 @@
 
 Each module named in :data:`COMMANDS` provides ``add_arguments(parser)`` and ``run(args) -> int``
 and keeps heavy imports inside ``run`` so that ``flexarm --help`` stays fast.
+
+Exit status: 0 on success; 2 for a mistake in the arguments or the inputs, printed as one line
+``flexarm CMD: error: ...`` that names the bad value (argparse errors and
+:class:`benchmarks.argtypes.UsageError`); 1 when cases of a sweep raised (each is printed with its
+key and traceback; the others finished and are journaled for ``--resume``). SIGTERM stops a
+command like Ctrl-C does, so that it cleans up its temporary output folder.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
+
+from benchmarks.argtypes import UsageError
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -17,14 +27,22 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "table2": ("benchmarks.table2", "reproduce the paper's Table 2 and Figures 3-8"),
     "estimate": ("benchmarks.estimate_log", "run estimators offline on a recorded CSV log"),
     "vibration": ("benchmarks.vibration", "score controllers on vibration suppression"),
+    "sweep": ("benchmarks.sweep", "sweep a grid of plant parameters and model errors over estimators and controllers"),
     "train-rl": ("benchmarks.train_rl", "train a stable-baselines3 agent on FlexArm-v0"),
     "perf": ("benchmarks.perf", "measure simulation and estimator speed against Gymnasium references"),
 }
 
 
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line, ``flexarm CMD: error: ...``, exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every subcommand whose module is installed."""
-    parser = argparse.ArgumentParser(prog="flexarm", description=__doc__.splitlines()[0])
+    parser = Parser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module_name, help_text) in COMMANDS.items():
         try:
@@ -39,10 +57,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flexarm`` console script; returns the exit status."""
+    from benchmarks.parallel import SweepFailed
+
     args = build_parser().parse_args(argv)
-    return int(args._run(args) or 0)
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        previous = None
+    try:
+        return int(args._run(args) or 0)
+    except UsageError as err:
+        print(f"flexarm {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except SweepFailed as err:
+        print(f"flexarm {args.command}: error: {err.report()}", file=sys.stderr)
+        print(f"flexarm {args.command}: the finished cases are journaled; --resume runs the rest", file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

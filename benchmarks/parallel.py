@@ -1,35 +1,506 @@
-"""Ordered parallel map with a progress bar, shared by the benchmark commands."""
+"""One executor layer behind every sweep: local processes or a Dask distributed cluster.
+
+A sweep is a pure function applied to a stream of *cases* (small frozen dataclasses or plain
+values: experiment names, payloads, seeds — never env objects); each case's result depends on
+the case alone, so the results do not depend on where or in which order the cases run.
+
+Where they run (:func:`add_executor_arguments` adds the options, :func:`executor_from_args`
+reads them):
+
+- ``--jobs N`` (default): ``N`` local processes (``concurrent.futures.ProcessPoolExecutor``),
+  ``N = 1`` in this process; capped at the number of cases.
+- ``--scheduler ADDRESS``: the workers of a running Dask distributed cluster, through
+  ``distributed.Client(ADDRESS).get_executor()`` (a ``concurrent.futures.Executor``);
+  ``ADDRESS`` is ``tcp://host:8786`` or a scheduler file (``dask scheduler --scheduler-file``).
+- ``--scheduler local``: a ``distributed.LocalCluster`` of ``--jobs`` single-threaded worker
+  processes, started for the command and closed after it.
+
+Dask is the optional extra ``pip install 'flexarm[dist]'``. The Dask dashboard's address is
+printed when the cluster has one.
+
+Resuming (:func:`run_cases` with ``out``): each finished case is appended at once, as one JSON
+line keyed by its case, to ``OUT/cases.jsonl`` (a result that is not plain JSON — one holding
+arrays — is pickled to ``OUT/cases/<digest>.pickle`` and the line names the file). With
+``resume=True`` the cases already in the journal are not run again; without it a new journal
+replaces the old one. A case that raises is reported with its key and traceback
+(:class:`SweepFailed`) once every other case has finished; it is not journaled, so ``--resume``
+runs it again.
+
+Example
+-------
+>>> spec = ExecutorSpec(jobs=2)                                        # doctest: +SKIP
+>>> results = run_cases(run_case, cases, spec, out=Path("runs/x"))     # doctest: +SKIP
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import TypeVar
+import argparse
+import concurrent.futures as cf
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import pickle
+import shutil
+import sys
+import traceback
+from collections.abc import Callable, Iterable, Iterator, Sized
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Generic, TypeVar
+
+from benchmarks.argtypes import UsageError, positive_int
 
 T = TypeVar("T")
 R = TypeVar("R")
 
+JOURNAL = "cases.jsonl"
+PICKLES = "cases"
+_JOURNAL_FORMAT = "flexarm cases journal 1"
 
-def run_ordered(
-    fn: Callable[[T], R], items: Sequence[T], jobs: int, progress: bool, desc: str, unit: str = "run"
+
+# ---------------------------------------------------------------------------- where cases run
+@dataclass(frozen=True)
+class ExecutorSpec:
+    """Where the cases of a sweep run.
+
+    Parameters
+    ----------
+    jobs : int
+        Local worker processes (1: in this process); with ``scheduler="local"``, the number of
+        LocalCluster workers. Always capped at the number of cases.
+    scheduler : str or None
+        None for local processes, ``"local"`` for a LocalCluster, or the address or scheduler
+        file of a running Dask distributed scheduler.
+    """
+
+    jobs: int = 1
+    scheduler: str | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
+            raise ValueError(f"jobs must be a whole number >= 1, got {self.jobs!r}")
+        if self.scheduler is not None and (not isinstance(self.scheduler, str) or not self.scheduler.strip()):
+            raise ValueError(f"scheduler must be 'local', an address or a scheduler file, got {self.scheduler!r}")
+
+    def describe(self) -> str:
+        """One line for logs and config.json: ``"2 local processes"``, ``"Dask at tcp://…"``."""
+        if self.scheduler is None:
+            return "this process" if self.jobs == 1 else f"{self.jobs} local processes"
+        if self.scheduler == "local":
+            return f"Dask LocalCluster of {self.jobs} worker processes"
+        return f"Dask scheduler {self.scheduler}"
+
+
+def add_executor_arguments(parser: argparse.ArgumentParser, default_jobs: int | None = None) -> None:
+    """Add ``--jobs``, ``--scheduler``, ``--resume`` and ``--no-progress`` to a command's parser."""
+    jobs = default_jobs if default_jobs is not None else min(2, os.cpu_count() or 1)
+    group = parser.add_argument_group("where the cases run")
+    group.add_argument(
+        "--jobs", type=positive_int, default=jobs, help=f"local worker processes, capped at the cases (default {jobs})"
+    )
+    group.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run on Dask: 'local' (a LocalCluster of --jobs workers), a scheduler address (tcp://host:8786) "
+        "or a scheduler file; needs pip install 'flexarm[dist]'",
+    )
+    group.add_argument(
+        "--resume", action="store_true", help="skip the cases already finished in OUT/cases.jsonl (same arguments)"
+    )
+    group.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def executor_from_args(args: argparse.Namespace) -> ExecutorSpec:
+    """The :class:`ExecutorSpec` of parsed arguments (``--jobs``, ``--scheduler``); raises UsageError."""
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler is not None:
+        scheduler = scheduler.strip()
+        if not scheduler:
+            raise UsageError("--scheduler is empty; give 'local', tcp://host:port or a scheduler file")
+        _require_distributed()
+    return ExecutorSpec(jobs=getattr(args, "jobs", 1), scheduler=scheduler)
+
+
+def _require_distributed() -> None:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise UsageError("--scheduler needs Dask distributed: pip install 'flexarm[dist]'") from None
+
+
+@dataclass
+class Workers:
+    """An open executor: ``executor`` is None when the cases run in this process."""
+
+    executor: cf.Executor | None
+    size: int
+    description: str
+    dashboard: str | None = None
+
+
+@contextlib.contextmanager
+def open_workers(spec: ExecutorSpec, n_cases: int, log: Callable[[str], None] | None = None) -> Iterator[Workers]:
+    """Start (or connect to) the workers of ``spec`` for ``n_cases`` cases; close them on exit.
+
+    Raises
+    ------
+    UsageError
+        The Dask scheduler cannot be reached or the extra is not installed.
+    """
+    log = log or _log
+    jobs = max(1, min(spec.jobs, n_cases))
+    if spec.scheduler is None:
+        if jobs == 1:
+            yield Workers(None, 1, "this process")
+            return
+        with cf.ProcessPoolExecutor(max_workers=jobs) as pool:
+            yield Workers(pool, jobs, f"{jobs} local processes")
+        return
+    _require_distributed()
+    import distributed
+
+    with contextlib.ExitStack() as stack:
+        if spec.scheduler == "local":
+            cluster = stack.enter_context(
+                distributed.LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True)
+            )
+            client = stack.enter_context(distributed.Client(cluster))
+            description = f"Dask LocalCluster of {jobs} worker process{'es' if jobs > 1 else ''}"
+        else:
+            target = spec.scheduler
+            kwargs: dict[str, Any] = {"timeout": "10s"}
+            if target.endswith(".json") or Path(target).is_file():
+                if not Path(target).is_file():
+                    raise UsageError(f"--scheduler {target!r}: no such scheduler file")
+                kwargs["scheduler_file"] = target
+            else:
+                kwargs["address"] = target
+            try:
+                client = stack.enter_context(distributed.Client(**kwargs))
+            except (OSError, TimeoutError, ValueError) as err:
+                raise UsageError(f"--scheduler {target!r}: cannot reach the Dask scheduler ({err})") from None
+            description = f"Dask scheduler {client.scheduler.address}"
+        info = client.scheduler_info()
+        threads = sum(int(w.get("nthreads", 1)) for w in info.get("workers", {}).values())
+        dashboard = client.dashboard_link if "dashboard" in info.get("services", {}) else None
+        log(f"running on {description} ({threads} worker threads)")
+        if dashboard:
+            log(f"Dask dashboard: {dashboard}")
+        yield Workers(client.get_executor(pure=False), max(1, threads), description, dashboard)
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------- failures
+@dataclass(frozen=True)
+class CaseFailure:
+    """A case that raised: its key, the exception's one-line summary and the worker's traceback."""
+
+    key: str
+    error: str
+    traceback: str
+
+
+class SweepFailed(RuntimeError):
+    """Some cases raised; every other case finished (and is journaled)."""
+
+    def __init__(self, failures: list[CaseFailure], total: int):
+        self.failures = failures
+        self.total = total
+        super().__init__(f"{len(failures)} of {total} cases failed; first: {failures[0].key}: {failures[0].error}")
+
+    def report(self) -> str:
+        """Every failure with its key and traceback, for the command to print."""
+        parts = [f"{len(self.failures)} of {self.total} cases failed (the others finished):"]
+        for f in self.failures:
+            parts.append(f"--- case {f.key}\n{f.traceback.rstrip()}")
+        return "\n".join(parts)
+
+
+@dataclass(frozen=True)
+class _Raised:
+    error: str
+    traceback: str
+
+
+def _call(fn: Callable[[T], R], case: T) -> R | _Raised:
+    """Run one case on a worker; an exception comes back as a value with its traceback text."""
+    try:
+        return fn(case)
+    except Exception as err:  # reported with the case's key by run_cases
+        return _Raised(f"{type(err).__name__}: {err}", traceback.format_exc())
+
+
+# ---------------------------------------------------------------------------- keys and journal
+def _plain(value: Any) -> Any:
+    """A case as JSON-able data (dataclasses as dicts, tuples as lists)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, Path):
+        return str(value)
+    if hasattr(value, "item") and callable(value.item) and getattr(value, "shape", None) == ():
+        return value.item()  # a numpy scalar
+    return value
+
+
+def case_key(fn: Callable[..., Any], case: Any) -> str:
+    """The default key of a case: the function's dotted name and the case as canonical JSON."""
+    return f"{fn.__module__}.{fn.__qualname__}:" + json.dumps(_plain(case), sort_keys=True, separators=(",", ":"))
+
+
+def _encode(result: Any) -> Any:
+    """``result`` as JSON, or raise TypeError when it holds something JSON cannot keep exactly."""
+
+    def strict(value: Any) -> Any:
+        if isinstance(value, bool) or value is None or isinstance(value, (str, int)):
+            return value
+        if isinstance(value, float):
+            return float(value)
+        if isinstance(value, (list, tuple)):
+            return [strict(v) for v in value]
+        if isinstance(value, dict) and all(isinstance(k, str) for k in value):
+            return {k: strict(v) for k, v in value.items()}
+        if hasattr(value, "item") and getattr(value, "shape", None) == ():
+            return strict(value.item())
+        raise TypeError(type(value).__name__)
+
+    return strict(result)
+
+
+@dataclass
+class Journal:
+    """``OUT/cases.jsonl``: one JSON line per finished case, written (and flushed) as each finishes."""
+
+    out: Path
+    done: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def path(self) -> Path:
+        return self.out / JOURNAL
+
+    @classmethod
+    def open(cls, out: Path, resume: bool, log: Callable[[str], None] | None = None) -> Journal:
+        """Read the journal to resume from it, or start a new one (removing the old) when not resuming."""
+        log = log or _log
+        journal = cls(out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            if resume and journal.path.exists():
+                journal._read(log)
+            else:
+                journal.path.unlink(missing_ok=True)
+                shutil.rmtree(out / PICKLES, ignore_errors=True)
+            if not journal.path.exists():
+                journal._append({"journal": _JOURNAL_FORMAT, "git_commit": _commit()})
+        except OSError as err:
+            raise UsageError(f"--out {str(out)!r}: cannot write the case journal: {err.strerror or err}") from None
+        if resume:
+            log(f"resuming: {len(journal.done)} finished cases in {journal.path}")
+        return journal
+
+    def _read(self, log: Callable[[str], None]) -> None:
+        data = self.path.read_bytes()
+        end = data.rfind(b"\n") + 1
+        if end < len(data):  # a line cut by a kill: drop it, so the next line starts clean
+            with self.path.open("r+b") as f:
+                f.truncate(end)
+            log(f"{self.path}: dropped an unfinished last line")
+        for number, line in enumerate(data[:end].splitlines(), 1):
+            try:
+                entry = json.loads(line)
+            except ValueError:
+                log(f"{self.path}: line {number} is not JSON; ignored")
+                continue
+            if number == 1 and entry.get("journal") == _JOURNAL_FORMAT:
+                commit, now = entry.get("git_commit"), _commit()
+                if commit != now:
+                    log(f"warning: resuming cases computed at commit {commit} with the code at {now}")
+                continue
+            if isinstance(entry, dict) and "key" in entry:
+                self.done[entry["key"]] = entry
+
+    def result(self, key: str) -> Any:
+        """The stored result of a finished case."""
+        entry = self.done[key]
+        if "pickle" in entry:
+            with (self.out / entry["pickle"]).open("rb") as f:
+                return pickle.load(f)  # written by this module, in the user's own output folder
+        return entry["result"]
+
+    def add(self, key: str, result: Any) -> Any:
+        """Journal one finished case; returns the result as a later resume reads it back."""
+        try:
+            entry: dict[str, Any] = {"key": key, "result": _encode(result)}
+        except TypeError:
+            name = hashlib.sha256(key.encode()).hexdigest()[:20] + ".pickle"
+            folder = self.out / PICKLES
+            folder.mkdir(exist_ok=True)
+            partial = folder / (name + ".partial")
+            with partial.open("wb") as f:
+                pickle.dump(result, f, protocol=pickle.HIGHEST_PROTOCOL)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(partial, folder / name)
+            entry = {"key": key, "pickle": f"{PICKLES}/{name}"}
+        self._append(entry)
+        return entry["result"] if "result" in entry else result
+
+    def _append(self, entry: dict[str, Any]) -> None:
+        line = json.dumps(entry, separators=(",", ":")) + "\n"
+        with self.path.open("a", encoding="utf-8") as f:
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def _commit() -> str | None:
+    from benchmarks.runinfo import git_commit
+
+    return git_commit()
+
+
+# ---------------------------------------------------------------------------- the sweep
+@dataclass
+class _Pending(Generic[T]):
+    index: int
+    key: str
+    case: T
+
+
+def run_cases(
+    fn: Callable[[T], R],
+    cases: Iterable[T],
+    executor: ExecutorSpec | Workers,
+    *,
+    key: Callable[[T], str] | None = None,
+    total: int | None = None,
+    out: Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    desc: str = "cases",
+    unit: str = "case",
+    journal: Journal | None = None,
 ) -> list[R]:
-    """``[fn(item) for item in items]`` in ``jobs`` processes, in order, with a tqdm bar.
+    """``[fn(case) for case in cases]`` on ``executor``, in case order, with a tqdm bar.
 
-    ``fn`` must be a module-level function (it is pickled to the workers); the results do not
-    depend on ``jobs``.
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (it is pickled by reference to the workers), pure in its case.
+    cases : iterable
+        Streamed: at most a few cases per worker are in flight, so a long sweep is never built
+        up front.
+    executor : ExecutorSpec or Workers
+        Where to run: a spec (workers are started and closed here) or already open workers.
+    key : callable, optional
+        ``key(case) -> str``, unique per case; default :func:`case_key`.
+    total : int, optional
+        The number of cases (needed when ``cases`` has no ``len``).
+    out : Path, optional
+        Journal every finished case to ``out/cases.jsonl`` (see the module doc).
+    resume : bool
+        Skip the cases already in the journal, taking their stored results.
+    progress : bool
+        Show the tqdm bar.
+    journal : Journal, optional
+        An open journal to share between several sweeps of one command (instead of ``out``).
+
+    Returns
+    -------
+    list
+        The results in case order. A journaled result comes back as JSON types (tuples as lists),
+        on the first run as on a resumed one.
+
+    Raises
+    ------
+    SweepFailed
+        After every other case finished, when some cases raised.
     """
     from tqdm import tqdm
 
-    results: list[R] = []
-    with tqdm(total=len(items), desc=desc, disable=not progress, unit=unit) as bar:
-        if jobs == 1:
-            for item in items:
-                results.append(fn(item))
-                bar.update()
-        else:
-            from concurrent.futures import ProcessPoolExecutor
+    if total is None:
+        if not isinstance(cases, Sized):
+            raise TypeError("run_cases needs total= when cases has no len()")
+        total = len(cases)
+    key = key or (lambda case: case_key(fn, case))
+    if journal is None and out is not None:
+        journal = Journal.open(out, resume)
+    results: dict[int, Any] = {}
+    failures: list[CaseFailure] = []
+    seen: set[str] = set()
+    with contextlib.ExitStack() as stack:
+        workers = executor if isinstance(executor, Workers) else stack.enter_context(open_workers(executor, total))
+        bar = stack.enter_context(tqdm(total=total, desc=desc, unit=unit, disable=not progress, file=sys.stderr))
 
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                for result in pool.map(fn, items, chunksize=1):
-                    results.append(result)
+        def finish(item: _Pending[T], value: Any) -> None:
+            if isinstance(value, _Raised):
+                failures.append(CaseFailure(item.key, value.error, value.traceback))
+            else:
+                results[item.index] = journal.add(item.key, value) if journal is not None else value
+            bar.update()
+
+        def todo() -> Iterator[_Pending[T]]:
+            for index, case in enumerate(cases):
+                k = key(case)
+                if k in seen:
+                    raise ValueError(f"two cases have the same key {k!r}")
+                seen.add(k)
+                if journal is not None and k in journal.done:
+                    results[index] = journal.result(k)
                     bar.update()
-    return results
+                    continue
+                yield _Pending(index, k, case)
+
+        if workers.executor is None:
+            for item in todo():
+                finish(item, _call(fn, item.case))
+        else:
+            window = 2 * workers.size
+            running: dict[cf.Future[Any], _Pending[T]] = {}
+            stream = todo()
+            exhausted = False
+            while running or not exhausted:
+                while not exhausted and len(running) < window:
+                    item = next(stream, None)
+                    if item is None:
+                        exhausted = True
+                        break
+                    running[workers.executor.submit(_call, fn, item.case)] = item
+                if not running:
+                    break
+                finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+                for future in finished:
+                    item = running.pop(future)
+                    try:
+                        value = future.result()
+                    except Exception as err:  # the worker itself died (killed, out of memory)
+                        value = _Raised(f"{type(err).__name__}: {err}", "".join(traceback.format_exception(err)))
+                    finish(item, value)
+    if len(seen) != total:
+        raise ValueError(f"run_cases was told total={total} but got {len(seen)} cases")
+    if failures:
+        raise SweepFailed(failures, total)
+    return [results[i] for i in range(total)]
+
+
+__all__ = [
+    "CaseFailure",
+    "ExecutorSpec",
+    "Journal",
+    "SweepFailed",
+    "Workers",
+    "add_executor_arguments",
+    "case_key",
+    "executor_from_args",
+    "open_workers",
+    "run_cases",
+]

@@ -12,10 +12,10 @@ exp3 (``--exp3-start rest`` starts it at t = 0, with the arm at rest before the 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
-import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,7 @@ import numpy as np
 from benchmarks.argtypes import positive_int
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
-from benchmarks.parallel import run_ordered
+from benchmarks.parallel import add_executor_arguments, executor_from_args, run_cases
 from benchmarks.runinfo import write_figure
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
@@ -85,9 +85,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
     )
     parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
-    parser.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
     parser.add_argument("--out", type=Path, default=Path("runs/table2"), help="output folder")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(parser)
 
 
 # ---------------------------------------------------------------------------- one run
@@ -156,9 +155,22 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     return rows, series
 
 
-def run_cases(cases: list[Case], jobs: int, progress: bool, desc: str) -> list[tuple[list[dict], dict | None]]:
-    """Run cases in order, in ``jobs`` processes; the results do not depend on ``jobs``."""
-    return run_ordered(run_case, cases, jobs, progress, desc, unit="run")
+def table_cases(
+    experiments: Sequence[str], payloads: Sequence[str], seeds: int, noise: float, names: Sequence[str], exp3_start: str
+) -> Iterator[Case]:
+    """Table 2's cases, streamed: experiment × payload × seed; seed 0 keeps its series for the figures."""
+    for exp in experiments:
+        for pay in payloads:
+            for seed in range(seeds):
+                yield Case(exp, pay, seed, noise, tuple(names), keep_series=(seed == 0), exp3_start=exp3_start)
+
+
+def sweep_cases(experiments: Sequence[str], seeds: int, names: Sequence[str], exp3_start: str) -> Iterator[Case]:
+    """The noise sweep's cases, streamed: noise scale × experiment × seed, payload m2."""
+    for scale in SWEEP_SCALES:
+        for exp in experiments:
+            for seed in range(seeds):
+                yield Case(exp, "m2", seed, scale, tuple(names), exp3_start=exp3_start)
 
 
 # ---------------------------------------------------------------------------- tables
@@ -352,17 +364,29 @@ def run(args: argparse.Namespace) -> int:
     except argparse.ArgumentTypeError as err:
         print(f"flexarm table2: error: {err}")
         return 2
+    spec = executor_from_args(args)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    cases = [
-        Case(exp, pay, seed, args.noise, names, keep_series=(seed == 0), exp3_start=args.exp3_start)
-        for exp in experiments
-        for pay in payloads
-        for seed in range(args.seeds)
-    ]
-    results = run_cases(cases, args.jobs, not args.no_progress, "table2")
+    total = len(experiments) * len(payloads) * args.seeds
+    sweep_total = len(SWEEP_SCALES) * len(experiments) * args.seeds if args.sweep_noise else 0
+    cases = table_cases(experiments, payloads, args.seeds, args.noise, names, args.exp3_start)
+    if args.sweep_noise:
+        cases = itertools.chain(cases, sweep_cases(experiments, args.seeds, names, args.exp3_start))
+    everything = run_cases(
+        run_case,
+        cases,
+        spec,
+        total=total + sweep_total,
+        out=out,
+        resume=args.resume,
+        progress=not args.no_progress,
+        desc="table2",
+        unit="run",
+    )
+    results, sweep_results = everything[:total], everything[total:]
     rows = [row for r, _ in results for row in r]
+    cases = table_cases(experiments, payloads, args.seeds, args.noise, names, args.exp3_start)
     series = {(c.experiment, c.payload): s for c, (_, s) in zip(cases, results) if s is not None}
     write_csv(out / "table2.csv", rows)
     summary = summarise(rows)
@@ -370,13 +394,6 @@ def run(args: argparse.Namespace) -> int:
     figures = plot_figures(series, names, out)
     sweep_path, sweep_text = None, ""
     if args.sweep_noise:
-        sweep_cases = [
-            Case(exp, "m2", seed, scale, names, exp3_start=args.exp3_start)
-            for scale in SWEEP_SCALES
-            for exp in experiments
-            for seed in range(args.seeds)
-        ]
-        sweep_results = run_cases(sweep_cases, args.jobs, not args.no_progress, "noise sweep")
         sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05]
         write_csv(out / "sweep_noise.csv", sweep_rows)
         sweep_summary = []

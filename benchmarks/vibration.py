@@ -37,9 +37,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.argtypes import positive_int
-from benchmarks.parallel import run_ordered
+from benchmarks.parallel import add_executor_arguments, executor_from_args, run_cases
 from benchmarks.runinfo import write_figure
 
 METRICS: dict[str, str] = {
@@ -232,11 +231,6 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]
     return rows, (traces if case.keep_traces else None)
 
 
-def run_cases(cases: list[Case], jobs: int, progress: bool) -> list[tuple[list[dict[str, Any]], Any]]:
-    """Run cases in order, in ``jobs`` processes; the results do not depend on ``jobs``."""
-    return run_ordered(run_case, cases, jobs, progress, "vibration", unit="episode")
-
-
 # ---------------------------------------------------------------------------- summary
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Median, quartiles and counts per controller, scenario and metric, over seeds and moves."""
@@ -358,24 +352,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=positive_int, default=10, help="seeds per scenario (default 10)")
     parser.add_argument("--cycles", type=positive_int, default=2, help="pick-and-place cycles (default 2)")
     parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="settling band on the tip error (mrad)")
-    parser.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
     parser.add_argument("--out", type=Path, default=Path("runs/vibration"), help="output folder")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(parser)
 
 
-def build_cases(names: Sequence[str], scenarios: Sequence[str], seeds: int, cycles: int, band: float) -> list[Case]:
-    """The benchmark's episodes: pick_and_place per seed, exp1 per Table 1 payload and seed."""
-    cases = []
+def build_cases(names: Sequence[str], scenarios: Sequence[str], seeds: int, cycles: int, band: float) -> Iterator[Case]:
+    """The benchmark's episodes, streamed: pick_and_place per seed, exp1 per Table 1 payload and seed."""
     for scen in scenarios:
         for seed in range(seeds):
             if scen == "pick_and_place":
-                cases.append(
-                    Case("pick_and_place", scen, None, seed, tuple(names), band, (("cycles", cycles),), seed == 0)
-                )
+                yield Case("pick_and_place", scen, None, seed, tuple(names), band, (("cycles", cycles),), seed == 0)
             else:
                 for pay in EXP1_PAYLOADS:
-                    cases.append(Case(f"exp1 {pay}", scen, pay, seed, tuple(names), band, (), seed == 0))
-    return cases
+                    yield Case(f"exp1 {pay}", scen, pay, seed, tuple(names), band, (), seed == 0)
+
+
+def count_cases(scenarios: Sequence[str], seeds: int) -> int:
+    """How many cases :func:`build_cases` yields."""
+    return seeds * sum(1 if scen == "pick_and_place" else len(EXP1_PAYLOADS) for scen in scenarios)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -395,11 +389,22 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"flexarm vibration: error: {err}")
         return 2
+    spec = executor_from_args(args)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
+    results = run_cases(
+        run_case,
+        build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3),
+        spec,
+        total=count_cases(scenarios, args.seeds),
+        out=out,
+        resume=args.resume,
+        progress=not args.no_progress,
+        desc="vibration",
+        unit="episode",
+    )
     cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3)
-    results = run_cases(cases, args.jobs, not args.no_progress)
     rows = [row for r, _ in results for row in r]
     write_csv(out / "vibration.csv", rows)
     summary = summarise(rows)

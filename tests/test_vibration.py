@@ -11,7 +11,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 from benchmarks import cli
-from benchmarks.vibration import Case, Trace, move_metrics, move_windows, rollout, run_cases
+from benchmarks.parallel import ExecutorSpec, run_cases
+from benchmarks.vibration import Case, Trace, move_metrics, move_windows, rollout, run_case
 from flexarm_env.scenarios import PayloadEvent, Scenario
 from flexarm_env.trajectories import Move, Trajectory
 
@@ -110,8 +111,8 @@ def test_fixed_is_clearly_worse_than_adaptive_far_from_nominal(short_episode):
 # ---------------------------------------------------------------------------- the command
 def test_jobs_do_not_change_the_results():
     cases = [Case(f"exp1 {p}", "exp1", p, seed, ("open_loop", "fixed")) for p, seed in (("m1", 0), ("m3", 1))]
-    one = [row for rows, _ in run_cases(cases, 1, progress=False) for row in rows]
-    two = [row for rows, _ in run_cases(cases, 2, progress=False) for row in rows]
+    one = [row for rows, _ in run_cases(run_case, cases, ExecutorSpec(jobs=1), progress=False) for row in rows]
+    two = [row for rows, _ in run_cases(run_case, cases, ExecutorSpec(jobs=2), progress=False) for row in rows]
     assert [{k: v for k, v in r.items() if k != "value"} for r in one] == [
         {k: v for k, v in r.items() if k != "value"} for r in two
     ]
