@@ -276,6 +276,14 @@ def _encode(result: Any) -> Any:
     return strict(result)
 
 
+def _normalize(result: Any) -> Any:
+    """A result as the journal gives it back: JSON types when it is plain JSON, else itself."""
+    try:
+        return _encode(result)
+    except TypeError:
+        return result
+
+
 @dataclass
 class Journal:
     """``OUT/cases.jsonl``: one JSON line per finished case, written (and flushed) as each finishes."""
@@ -417,8 +425,9 @@ def run_cases(
     Returns
     -------
     list
-        The results in case order. A journaled result comes back as JSON types (tuples as lists),
-        on the first run as on a resumed one.
+        The results in case order. A result that is plain JSON comes back as JSON types (tuples
+        as lists, numpy scalars as Python numbers), journaled or not, resumed or not; any other
+        result (arrays) comes back as it is.
 
     Raises
     ------
@@ -445,7 +454,7 @@ def run_cases(
             if isinstance(value, _Raised):
                 failures.append(CaseFailure(item.key, value.error, value.traceback))
             else:
-                results[item.index] = journal.add(item.key, value) if journal is not None else value
+                results[item.index] = journal.add(item.key, value) if journal is not None else _normalize(value)
             bar.update()
 
         def todo() -> Iterator[_Pending[T]]:

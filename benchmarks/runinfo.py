@@ -1,20 +1,45 @@
-"""What every benchmark run writes beside its results: ``config.json``, tidy CSV files and figures."""
+"""What every benchmark run writes beside its results: ``config.json``, tidy CSV files and figures.
+
+Every command writes through :func:`staged_output`: its files go to a temporary folder
+``OUT/.incomplete-<pid>-<random>/`` and are moved into ``OUT`` only when the command has
+finished, ``config.json`` last. An interrupted or failed run therefore leaves the previous
+run's outputs untouched; after a hard kill (SIGKILL, power loss) its partial files stay in the
+``.incomplete-…`` folder, which the next run into the same ``OUT`` removes. ``config.json``
+lists the files of its run (``files``), so that files of an older run that the new one does not
+write (a figure of an option not given this time) are removed rather than left beside it.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
+import os
 import platform
+import shutil
 import subprocess
 import sys
-from collections.abc import Iterable, Mapping
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-PACKAGES = ("flexarm", "numpy", "scipy", "gymnasium", "control", "matplotlib", "stable-baselines3", "torch")
+from benchmarks.argtypes import UsageError
+
+PACKAGES = (
+    "flexarm",
+    "numpy",
+    "scipy",
+    "gymnasium",
+    "control",
+    "matplotlib",
+    "stable-baselines3",
+    "torch",
+    "distributed",
+)
 
 
 def git_commit(path: Path | None = None) -> str | None:
@@ -60,7 +85,10 @@ def _jsonable(value: Any) -> Any:
 
 
 def write_config(out: Path, args: argparse.Namespace | Mapping[str, Any], **extra: Any) -> Path:
-    """Write ``out/config.json``: arguments, package versions, git commit, command line and ``extra``."""
+    """Write ``out/config.json``: arguments, package versions, git commit, command line and ``extra``.
+
+    Under :func:`staged_output` it also lists the run's files (``files``) when they move into place.
+    """
     out.mkdir(parents=True, exist_ok=True)
     arguments = vars(args) if isinstance(args, argparse.Namespace) else dict(args)
     arguments = {k: v for k, v in arguments.items() if not k.startswith("_")}
@@ -99,3 +127,83 @@ def write_figure(fig: Any, path: Path, dpi: int = 110) -> Path:
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+INCOMPLETE = ".incomplete-"
+#: Files in OUT that belong to the case journal of :mod:`benchmarks.parallel`, not to a run's outputs.
+JOURNAL_FILES = ("cases.jsonl", "cases")
+
+
+@contextlib.contextmanager
+def staged_output(out: Path) -> Iterator[Path]:
+    """Give a command a temporary folder inside ``out``; move its files into ``out`` when it is done.
+
+    Parameters
+    ----------
+    out : Path
+        The command's ``--out``; created if missing.
+
+    Yields
+    ------
+    Path
+        The folder to write every output file into (flat: files only).
+
+    Raises
+    ------
+    UsageError
+        ``out`` cannot be created or written (before the command does any work).
+    """
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        _remove_stale(out)
+        tmp = Path(tempfile.mkdtemp(prefix=f"{INCOMPLETE}{os.getpid()}-", dir=out))
+    except OSError as err:
+        raise UsageError(f"--out {str(out)!r} cannot be written: {err.strerror or err}") from None
+    try:
+        yield tmp
+        _move_into_place(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _remove_stale(out: Path) -> None:
+    """Remove the ``.incomplete-<pid>-…`` folders of runs that are no longer running."""
+    for path in out.glob(f"{INCOMPLETE}*"):
+        pid = path.name[len(INCOMPLETE) :].split("-", 1)[0]
+        if path.is_dir() and not (pid.isdigit() and _alive(int(pid))):
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    names = sorted(p.name for p in tmp.iterdir())
+    if any((tmp / n).is_dir() for n in names):
+        raise RuntimeError(f"staged_output takes files only, found folders in {tmp}")
+    config = tmp / "config.json"
+    if config.exists():
+        data = json.loads(config.read_text())
+        data["files"] = names
+        config.write_text(json.dumps(data, indent=2) + "\n")
+    previous = out / "config.json"
+    stale: set[str] = set()
+    if previous.exists():
+        try:
+            old = json.loads(previous.read_text()).get("files", [])
+            stale = {n for n in old if isinstance(n, str) and "/" not in n and n not in names}
+        except (ValueError, AttributeError):
+            stale = set()
+    for name in sorted(stale - set(JOURNAL_FILES)):
+        (out / name).unlink(missing_ok=True)
+    for name in [n for n in names if n != "config.json"] + (["config.json"] if config.exists() else []):
+        os.replace(tmp / name, out / name)

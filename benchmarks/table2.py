@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import positive_int
+from benchmarks.argtypes import UsageError, positive_int
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
-from benchmarks.parallel import add_executor_arguments, executor_from_args, run_cases
+from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
 from benchmarks.runinfo import write_figure
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
@@ -355,36 +355,51 @@ def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], ou
 
 # ---------------------------------------------------------------------------- command
 def run(args: argparse.Namespace) -> int:
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import staged_output
 
     try:
         names = _csv_list(args.estimators, _available(), "estimator")
         experiments = _csv_list(args.experiments, EXPERIMENTS, "experiment")
         payloads = _csv_list(args.payloads, PAYLOADS, "payload")
     except argparse.ArgumentTypeError as err:
-        print(f"flexarm table2: error: {err}")
-        return 2
+        raise UsageError(str(err)) from None
     spec = executor_from_args(args)
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     total = len(experiments) * len(payloads) * args.seeds
     sweep_total = len(SWEEP_SCALES) * len(experiments) * args.seeds if args.sweep_noise else 0
     cases = table_cases(experiments, payloads, args.seeds, args.noise, names, args.exp3_start)
     if args.sweep_noise:
         cases = itertools.chain(cases, sweep_cases(experiments, args.seeds, names, args.exp3_start))
-    everything = run_cases(
-        run_case,
-        cases,
-        spec,
-        total=total + sweep_total,
-        out=out,
-        resume=args.resume,
-        progress=not args.no_progress,
-        desc="table2",
-        unit="run",
-    )
-    results, sweep_results = everything[:total], everything[total:]
+    with open_workers(spec, total + sweep_total) as workers, staged_output(out) as stage:
+        everything = run_cases(
+            run_case,
+            cases,
+            workers,
+            total=total + sweep_total,
+            out=out,
+            resume=args.resume,
+            progress=not args.no_progress,
+            desc="table2",
+            unit="run",
+        )
+        write_outputs(stage, args, names, experiments, payloads, everything[:total], everything[total:], started)
+    return 0
+
+
+def write_outputs(
+    out: Path,
+    args: argparse.Namespace,
+    names: Sequence[str],
+    experiments: Sequence[str],
+    payloads: Sequence[str],
+    results: Sequence[Any],
+    sweep_results: Sequence[Any],
+    started: float,
+) -> None:
+    """Table 2's files into ``out`` (the staged folder) from the results in case order; prints the table."""
+    from benchmarks.runinfo import write_config, write_csv
+
     rows = [row for r, _ in results for row in r]
     cases = table_cases(experiments, payloads, args.seeds, args.noise, names, args.exp3_start)
     series = {(c.experiment, c.payload): s for c, (_, s) in zip(cases, results) if s is not None}
@@ -428,14 +443,14 @@ def run(args: argparse.Namespace) -> int:
         experiments=list(experiments),
         payloads=list(payloads),
         elapsed_s=round(time.perf_counter() - started, 1),
+        executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures] + ([sweep_path.name] if sweep_path else []),
     )
     print(text)
     print(
-        f"wrote {out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
+        f"wrote {args.out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
         + (", sweep_noise.png" if sweep_path else "")
     )
-    return 0
 
 
 def _available() -> tuple[str, ...]:
@@ -446,6 +461,8 @@ def _available() -> tuple[str, ...]:
 
 def _argv(args: argparse.Namespace) -> list[str]:
     parts = ["table2", "--estimators", args.estimators, "--seeds", str(args.seeds), "--jobs", str(args.jobs)]
+    if args.scheduler:
+        parts += ["--scheduler", args.scheduler]
     if args.experiments != ",".join(EXPERIMENTS):
         parts += ["--experiments", args.experiments]
     if args.payloads != ",".join(PAYLOADS):

@@ -45,8 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import positive_int
-from benchmarks.parallel import add_executor_arguments, executor_from_args, run_cases
+from benchmarks.argtypes import UsageError, positive_int
+from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
 from benchmarks.runinfo import write_figure
 
 METRICS: dict[str, str] = {
@@ -372,38 +372,66 @@ def count_cases(scenarios: Sequence[str], seeds: int) -> int:
     return seeds * sum(1 if scen == "pick_and_place" else len(EXP1_PAYLOADS) for scen in scenarios)
 
 
+def check_controllers(names: Sequence[str]) -> None:
+    """Build every controller once here, so that a bad spec (an ``rl:`` path that does not exist)
+    is a :class:`UsageError` before any output folder is made or any case is sent to a worker."""
+    import zipfile
+
+    import controllers
+    from flexarm_env.env import FlexArmEnv
+
+    if not names:
+        raise UsageError("--controllers is empty")
+    dt = FlexArmEnv().dt
+    for spec in names:
+        try:
+            controllers.make(spec, dt=dt)
+        except (ValueError, OSError, KeyError, zipfile.BadZipFile) as err:
+            raise UsageError(f"--controllers {spec!r}: {err}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     import controllers
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import staged_output
 
     names = tuple(s.strip() for s in (args.controllers or ",".join(controllers.available())).split(",") if s.strip())
     scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
     bad = [s for s in scenarios if s not in SCENARIOS]
-    try:
-        if bad or not scenarios:
-            raise ValueError(f"unknown scenarios {bad or args.scenarios!r}; choose from {', '.join(SCENARIOS)}")
-        if not names:
-            raise ValueError("--controllers is empty")
-        for spec in names:
-            controllers.parse(spec)
-    except ValueError as err:
-        print(f"flexarm vibration: error: {err}")
-        return 2
+    if bad or not scenarios:
+        raise UsageError(f"--scenarios: unknown {bad or args.scenarios!r}; choose from {', '.join(SCENARIOS)}")
+    if len(set(names)) < len(names):
+        raise UsageError(f"--controllers names a controller twice: {','.join(names)!r}")
+    check_controllers(names)
     spec = executor_from_args(args)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    results = run_cases(
-        run_case,
-        build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3),
-        spec,
-        total=count_cases(scenarios, args.seeds),
-        out=out,
-        resume=args.resume,
-        progress=not args.no_progress,
-        desc="vibration",
-        unit="episode",
-    )
+    total = count_cases(scenarios, args.seeds)
+    with open_workers(spec, total) as workers, staged_output(args.out) as stage:
+        results = run_cases(
+            run_case,
+            build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3),
+            workers,
+            total=total,
+            out=args.out,
+            resume=args.resume,
+            progress=not args.no_progress,
+            desc="vibration",
+            unit="episode",
+        )
+        write_outputs(stage, args, names, scenarios, results, started)
+    return 0
+
+
+def write_outputs(
+    out: Path,
+    args: argparse.Namespace,
+    names: Sequence[str],
+    scenarios: Sequence[str],
+    results: Sequence[Any],
+    started: float,
+) -> None:
+    """The benchmark's files into ``out`` (the staged folder) from the results in case order; prints the table."""
+    from benchmarks.runinfo import write_config, write_csv
+
     cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3)
     rows = [row for r, _ in results for row in r]
     write_csv(out / "vibration.csv", rows)
@@ -431,15 +459,19 @@ def run(args: argparse.Namespace) -> int:
         scenarios=list(scenarios),
         metrics=METRICS,
         elapsed_s=round(elapsed, 1),
+        executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures],
     )
     print(text)
-    print(f"wrote {out}/vibration.md, vibration.csv, vibration_summary.csv, config.json and {len(figures)} figures")
-    return 0
+    print(
+        f"wrote {args.out}/vibration.md, vibration.csv, vibration_summary.csv, config.json and {len(figures)} figures"
+    )
 
 
 def _argv(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
     parts = ["vibration", "--controllers", ",".join(names), "--seeds", str(args.seeds), "--jobs", str(args.jobs)]
+    if args.scheduler:
+        parts += ["--scheduler", args.scheduler]
     if args.scenarios != ",".join(SCENARIOS):
         parts += ["--scenarios", args.scenarios]
     if args.cycles != 2:

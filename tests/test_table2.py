@@ -71,11 +71,15 @@ def test_jobs_do_not_change_results(tmp_path):
 
 
 def test_bad_arguments_get_clear_errors(tmp_path, capsys):
-    assert main(["table2", "--estimators", "kalman9", "--out", str(tmp_path)]) == 2
-    assert "kalman9" in capsys.readouterr().out
-    with pytest.raises(SystemExit):
+    assert main(["table2", "--estimators", "kalman9", "--out", str(tmp_path / "o")]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("flexarm table2: error:") and "kalman9" in line
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(SystemExit) as info:
         main(["table2", "--noise", "-1"])
-    assert "-1" in capsys.readouterr().err
+    assert info.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("flexarm table2: error: argument --noise") and "'-1'" in line
 
 
 def test_noise_sweep_writes_its_table_and_figure(tmp_path):
