@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import itertools
 import json
+import signal
+import subprocess
+import sys
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -174,3 +178,83 @@ def test_an_unreachable_scheduler_is_a_usage_error(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "tcp://127.0.0.1:9" in err[0] and "cannot reach" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------------------------------------- resume after a kill
+KILLED = ["table2", "--seeds", "6", "--experiments", "exp1", "--payloads", "m1,m2", "--estimators", "algebraic,rls"]
+
+
+def test_a_sweep_killed_mid_run_resumes_to_the_same_tables(tmp_path, capsys):
+    out = tmp_path / "killed"
+    journal = out / "cases.jsonl"
+    command = [sys.executable, "-m", "benchmarks.cli", *KILLED, "--jobs", "1", "--no-progress", "--out", str(out)]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if journal.exists() and len(journal.read_bytes().splitlines()) >= 1 + 3:
+                break
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
+    done = len(journal.read_bytes().splitlines()) - 1
+    assert 3 <= done < 12
+    assert not (out / "table2.csv").exists() and list(out.glob(".incomplete-*"))  # nothing half-written in place
+    capsys.readouterr()
+    assert main([*KILLED, "--jobs", "1", "--no-progress", "--resume", "--out", str(out)]) == 0
+    assert f"resuming: {done} finished cases" in capsys.readouterr().err
+    assert not list(out.glob(".incomplete-*"))
+    fresh = tmp_path / "fresh"
+    assert main([*KILLED, "--jobs", "2", "--no-progress", "--out", str(fresh)]) == 0
+    for name in ("table2.csv", "table2_summary.csv"):
+        assert (out / name).read_bytes() == (fresh / name).read_bytes(), name
+
+
+def test_the_command_exits_non_zero_on_a_failed_case_and_resume_reruns_it(tmp_path, capsys, monkeypatch):
+    import benchmarks.table2 as table2
+
+    args = ["table2", "--seeds", "3", "--experiments", "exp3", "--payloads", "m2", "--estimators", "algebraic"]
+    out = tmp_path / "o"
+    assert main([*args, "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != "cases.jsonl"}
+    real = table2.run_case
+
+    def flaky(case):
+        if case.seed == 1:
+            raise RuntimeError("injected failure in seed 1")
+        return real(case)
+
+    monkeypatch.setattr(table2, "run_case", flaky)
+    assert main([*args, "--jobs", "1", "--no-progress", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "1 of 3 cases failed" in err and '"seed":1' in err and "RuntimeError: injected failure in seed 1" in err
+    assert 'in flaky' in err  # the worker's traceback
+    # the previous run's outputs are untouched; the two good cases are journaled
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != "cases.jsonl"} == before
+    assert len((out / "cases.jsonl").read_text().splitlines()) == 1 + 2
+    monkeypatch.setattr(table2, "run_case", real)
+    assert main([*args, "--jobs", "1", "--no-progress", "--resume", "--out", str(out)]) == 0
+    assert "resuming: 2 finished cases" in capsys.readouterr().err
+    assert (out / "table2.csv").read_bytes() == before["table2.csv"]
+
+
+def test_sigterm_stops_a_sweep_cleanly(tmp_path):
+    """SIGTERM runs the command's clean-up: no temporary folder is left, the journal is kept."""
+    out = tmp_path / "term"
+    journal = out / "cases.jsonl"
+    command = [sys.executable, "-m", "benchmarks.cli", *KILLED, "--jobs", "1", "--no-progress", "--out", str(out)]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if journal.exists() and len(journal.read_bytes().splitlines()) >= 1 + 1:
+                break
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGTERM)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert not list(out.glob(".incomplete-*")) and not (out / "table2.csv").exists()
+    assert len(journal.read_bytes().splitlines()) >= 2
