@@ -230,7 +230,7 @@ def test_the_command_exits_non_zero_on_a_failed_case_and_resume_reruns_it(tmp_pa
     assert main([*args, "--jobs", "1", "--no-progress", "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "1 of 3 cases failed" in err and '"seed":1' in err and "RuntimeError: injected failure in seed 1" in err
-    assert 'in flaky' in err  # the worker's traceback
+    assert "in flaky" in err  # the worker's traceback
     # the previous run's outputs are untouched; the two good cases are journaled
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != "cases.jsonl"} == before
     assert len((out / "cases.jsonl").read_text().splitlines()) == 1 + 2
