@@ -3,37 +3,68 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
+from typing import Any
 
+from benchmarks.argtypes import UsageError, out_dir, seed
 from benchmarks.runinfo import write_figure
+
+TABLE1_PAYLOADS = ("m1", "m2", "m3")
+
+
+def payload(text: str) -> str | float:
+    """``--payload``: a Table 1 name (m1, m2, m3) or a mass in kg, finite and > 0."""
+    if text in TABLE1_PAYLOADS:
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a mass in kg or m1/m2/m3, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a mass in kg > 0 or m1/m2/m3, got {text!r}")
+    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="exp1", help="exp1, exp2, exp3 or pick_and_place (default exp1)")
-    parser.add_argument("--payload", default="m2", help="payload in kg or a Table 1 name m1/m2/m3 (default m2)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--payload", type=payload, default="m2", help="payload in kg or a Table 1 name m1/m2/m3 (default m2)"
+    )
+    parser.add_argument("--seed", type=seed, default=0, help="random seed, >= 0 (default 0)")
     parser.add_argument("--motor", default="servo", choices=("servo", "ideal"))
     parser.add_argument("--no-noise", action="store_true", help="ideal sensors")
-    parser.add_argument("--out", type=Path, default=Path("runs/demo"))
+    parser.add_argument("--out", type=out_dir, default=Path("runs/demo"))
 
 
 def run(args: argparse.Namespace) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
+    import numpy as np
+
+    from benchmarks.runinfo import staged_output
+    from flexarm_env import record
+
+    try:
+        rec = record(args.scenario, payload=args.payload, seed=args.seed, motor=args.motor, noise=not args.no_noise)
+    except ValueError as err:  # the arguments are the only inputs: a ValueError names a bad one
+        raise UsageError(str(err)) from None
+    with staged_output(args.out) as out:
+        _write(out, rec, args)
+    print(f"{args.scenario}: {len(rec.t)} samples, peak |Γ| {np.max(np.abs(rec.torque)):.2f} N·m; wrote {args.out}")
+    return 0
+
+
+def _write(out: Path, rec: Any, args: argparse.Namespace) -> None:
+    """demo.csv, demo.png and config.json of one recording into ``out``."""
     import matplotlib.pyplot as plt
     import numpy as np
 
     from benchmarks.runinfo import write_config, write_csv
-    from flexarm_env import record
 
-    payload = args.payload if args.payload in ("m1", "m2", "m3") else float(args.payload)
-    rec = record(args.scenario, payload=payload, seed=args.seed, motor=args.motor, noise=not args.no_noise)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     names = ("t", "theta_m", "torque", "torque_true", "theta_t", "payload", "theta_ref")
     write_csv(out / "demo.csv", ({n: float(getattr(rec, n)[k]) for n in names} for k in range(len(rec.t))))
-    write_config(out, args, scenario=rec.scenario.description)
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     axes[0].plot(rec.t, np.degrees(rec.theta_ref), "--", label="reference")
     axes[0].plot(rec.t, np.degrees(rec.theta_m), label="θm (encoder)")
@@ -49,5 +80,4 @@ def run(args: argparse.Namespace) -> int:
     axes[2].set_xlabel("time (s)")
     fig.suptitle(f"{args.scenario}, payload {rec.payload[0]:.3f} kg")
     write_figure(fig, out / "demo.png")
-    print(f"{args.scenario}: {len(rec.t)} samples, peak |Γ| {np.max(np.abs(rec.torque)):.2f} N·m; wrote {out}")
-    return 0
+    write_config(out, args, scenario=rec.scenario.description)

@@ -16,6 +16,7 @@ import math
 import sys
 from pathlib import Path
 
+from benchmarks.argtypes import out_dir
 from benchmarks.runinfo import write_figure
 
 
@@ -38,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gravity", type=float, default=None, help="gravity g, m/s² (default 9.81)")
     parser.add_argument("--reset-period", type=float, default=None, help="algebraic: periodic reset, s (default none)")
     parser.add_argument("--bench", action="store_true", help="also time µs per update and the offline speed-up")
-    parser.add_argument("--out", type=Path, default=Path("runs/estimate"), help="output folder (default runs/estimate)")
+    parser.add_argument(
+        "--out", type=out_dir, default=Path("runs/estimate"), help="output folder (default runs/estimate)"
+    )
 
 
 def read_log(
@@ -111,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     import estimators
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import staged_output, write_config, write_csv
     from flexarm_env.params import LinkParams
 
     try:
@@ -143,41 +146,40 @@ def run(args: argparse.Namespace) -> int:
     th_arr = np.radians(th) if args.degrees else np.asarray(th)
     g_arr = np.asarray(g)
     ev_arr = np.asarray(ev)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    results = {}
-    timing: dict[str, float] = {}
-    for n, est in ests.items():
-        start = time.perf_counter()
-        results[n] = estimators.run(est, t_arr, th_arr, g_arr, ev_arr)
-        timing[n] = time.perf_counter() - start
-    rows = (
-        {
-            "t": float(s.t[k]),
-            "estimator": n,
-            "mass": float(s.mass[k]),
-            "damping": float(s.damping[k]),
-            "valid": int(s.valid[k]),
-            "rejected": int(s.rejected[k]),
-            "reset": int(s.reset[k]),
-        }
-        for n, s in results.items()
-        for k in range(len(s))
-    )
-    write_csv(out / "estimates.csv", rows, ["t", "estimator", "mass", "damping", "valid", "rejected", "reset"])
-    bench = _bench(ests, t_arr, th_arr, g_arr) if args.bench else {}
-    summary = {}
-    for n, s in results.items():
-        last_valid = np.flatnonzero(s.valid)
-        summary[n] = {
-            "final_mass_kg": float(s.mass[-1]) if len(s) else None,
-            "valid_fraction": float(s.valid.mean()) if len(s) else 0.0,
-            "first_valid_s": float(s.t[last_valid[0]]) if last_valid.size else None,
-            "rejected": int(s.rejected.sum()),
-            "resets": int(s.reset.sum()),
-        }
-    write_config(out, args, link=repr(link), samples=len(t), summary=summary, bench=bench)
-    _plot(out / "estimates.png", results, args.log.name)
+    with staged_output(args.out) as stage:
+        results = {}
+        timing: dict[str, float] = {}
+        for n, est in ests.items():
+            start = time.perf_counter()
+            results[n] = estimators.run(est, t_arr, th_arr, g_arr, ev_arr)
+            timing[n] = time.perf_counter() - start
+        rows = (
+            {
+                "t": float(s.t[k]),
+                "estimator": n,
+                "mass": float(s.mass[k]),
+                "damping": float(s.damping[k]),
+                "valid": int(s.valid[k]),
+                "rejected": int(s.rejected[k]),
+                "reset": int(s.reset[k]),
+            }
+            for n, s in results.items()
+            for k in range(len(s))
+        )
+        write_csv(stage / "estimates.csv", rows, ["t", "estimator", "mass", "damping", "valid", "rejected", "reset"])
+        bench = _bench(ests, t_arr, th_arr, g_arr) if args.bench else {}
+        summary = {}
+        for n, s in results.items():
+            last_valid = np.flatnonzero(s.valid)
+            summary[n] = {
+                "final_mass_kg": float(s.mass[-1]) if len(s) else None,
+                "valid_fraction": float(s.valid.mean()) if len(s) else 0.0,
+                "first_valid_s": float(s.t[last_valid[0]]) if last_valid.size else None,
+                "rejected": int(s.rejected.sum()),
+                "resets": int(s.reset.sum()),
+            }
+        _plot(stage / "estimates.png", results, args.log.name)
+        write_config(stage, args, link=repr(link), samples=len(t), summary=summary, bench=bench)
     for n, info in summary.items():
         print(
             f"{n:10s} final m = {info['final_mass_kg']:.4f} kg, valid {100 * info['valid_fraction']:.1f} %, "
@@ -185,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
         )
     for key, value in bench.items():
         print(f"{key}: {value:.3g}")
-    print(f"wrote {out}")
+    print(f"wrote {args.out}")
     return 0
 
 

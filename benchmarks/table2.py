@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, positive_int
+from benchmarks.argtypes import UsageError, out_dir, positive_int
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
 from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
@@ -85,7 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
     )
     parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
-    parser.add_argument("--out", type=Path, default=Path("runs/table2"), help="output folder")
+    parser.add_argument("--out", type=out_dir, default=Path("runs/table2"), help="output folder")
     add_executor_arguments(parser)
 
 

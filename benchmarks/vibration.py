@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, positive_int
+from benchmarks.argtypes import UsageError, out_dir, positive_int
 from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
 from benchmarks.runinfo import write_figure
 
@@ -352,7 +352,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=positive_int, default=10, help="seeds per scenario (default 10)")
     parser.add_argument("--cycles", type=positive_int, default=2, help="pick-and-place cycles (default 2)")
     parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="settling band on the tip error (mrad)")
-    parser.add_argument("--out", type=Path, default=Path("runs/vibration"), help="output folder")
+    parser.add_argument("--out", type=out_dir, default=Path("runs/vibration"), help="output folder")
     add_executor_arguments(parser)
 
 
