@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 
-from benchmarks.argtypes import out_dir
+from benchmarks.argtypes import UsageError, out_dir, positive_float
 from benchmarks.runinfo import write_figure
 
 
@@ -34,10 +33,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--degrees", action="store_true", help="the angle column is in degrees")
     parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated names (default all)")
-    parser.add_argument("--length", type=float, default=None, help="link length l, m (default Table 1: 1.045)")
-    parser.add_argument("--stiffness", type=float, default=None, help="link stiffness c, N·m/rad (default 2498.2)")
-    parser.add_argument("--gravity", type=float, default=None, help="gravity g, m/s² (default 9.81)")
-    parser.add_argument("--reset-period", type=float, default=None, help="algebraic: periodic reset, s (default none)")
+    parser.add_argument("--length", type=positive_float, default=None, help="link length l, m (default Table 1: 1.045)")
+    parser.add_argument(
+        "--stiffness", type=positive_float, default=None, help="link stiffness c, N·m/rad (default 2498.2)"
+    )
+    parser.add_argument("--gravity", type=positive_float, default=None, help="gravity g, m/s² (default 9.81)")
+    parser.add_argument(
+        "--reset-period", type=positive_float, default=None, help="algebraic: periodic reset, s (default none)"
+    )
     parser.add_argument("--bench", action="store_true", help="also time µs per update and the offline speed-up")
     parser.add_argument(
         "--out", type=out_dir, default=Path("runs/estimate"), help="output folder (default runs/estimate)"
@@ -117,19 +120,12 @@ def run(args: argparse.Namespace) -> int:
     from benchmarks.runinfo import staged_output, write_config, write_csv
     from flexarm_env.params import LinkParams
 
-    try:
-        t, th, g, ev = read_log(args.log, args.time_column, args.angle_column, args.torque_column, args.event_column)
-    except LogError as err:
-        print(f"flexarm estimate: error: {err}", file=sys.stderr)
-        return 2
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
     unknown = [n for n in names if n not in estimators.available()]
-    if unknown or not names:
-        print(
-            f"flexarm estimate: error: unknown estimator(s) {unknown}; choose from {estimators.available()}",
-            file=sys.stderr,
-        )
-        return 2
+    if not names:
+        raise UsageError("--estimators is empty")
+    if unknown:
+        raise UsageError(f"--estimators: unknown {unknown}; choose from {list(estimators.available())}")
     try:
         defaults = LinkParams()
         link = LinkParams(
@@ -140,8 +136,11 @@ def run(args: argparse.Namespace) -> int:
         kwargs = {"algebraic": {"reset_period": args.reset_period}}
         ests = {n: estimators.make(n, link=link, **kwargs.get(n, {})) for n in names}
     except ValueError as err:
-        print(f"flexarm estimate: error: {err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from None
+    try:
+        t, th, g, ev = read_log(args.log, args.time_column, args.angle_column, args.torque_column, args.event_column)
+    except LogError as err:
+        raise UsageError(str(err)) from None
     t_arr = np.asarray(t)
     th_arr = np.radians(th) if args.degrees else np.asarray(th)
     g_arr = np.asarray(g)

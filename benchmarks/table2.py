@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, out_dir, positive_int
+from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, seed_count
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
 from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
@@ -71,7 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated (default: all three)")
     parser.add_argument("--experiments", default=",".join(EXPERIMENTS), help="subset of exp1,exp2,exp3")
     parser.add_argument("--payloads", default=",".join(PAYLOADS), help="subset of m1,m2,m3 (Table 1)")
-    parser.add_argument("--seeds", type=positive_int, default=20, help="seeds per case (default 20)")
+    parser.add_argument(
+        "--seeds", type=seed_count, default=20, help=f"seeds per case (default 20, at most {MAX_SEEDS})"
+    )
     parser.add_argument(
         "--noise",
         type=_noise,

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, out_dir, positive_int
+from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
 from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
 from benchmarks.runinfo import write_figure
 
@@ -349,7 +349,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated controller specs of controllers.make (default: every one of controllers.available())",
     )
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="subset of pick_and_place,exp1")
-    parser.add_argument("--seeds", type=positive_int, default=10, help="seeds per scenario (default 10)")
+    parser.add_argument(
+        "--seeds", type=seed_count, default=10, help=f"seeds per scenario (default 10, at most {MAX_SEEDS})"
+    )
     parser.add_argument("--cycles", type=positive_int, default=2, help="pick-and-place cycles (default 2)")
     parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="settling band on the tip error (mrad)")
     parser.add_argument("--out", type=out_dir, default=Path("runs/vibration"), help="output folder")
@@ -394,7 +396,8 @@ def run(args: argparse.Namespace) -> int:
     import controllers
     from benchmarks.runinfo import staged_output
 
-    names = tuple(s.strip() for s in (args.controllers or ",".join(controllers.available())).split(",") if s.strip())
+    text = ",".join(controllers.available()) if args.controllers is None else args.controllers
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
     scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
     bad = [s for s in scenarios if s not in SCENARIOS]
     if bad or not scenarios:

@@ -87,3 +87,79 @@ def test_files_of_an_older_run_that_the_new_one_does_not_write_are_removed(tmp_p
     assert not (out / "sweep_noise.png").exists() and not (out / "sweep_noise.csv").exists()
     assert listed == {p.name for p in out.iterdir() if p.is_file()} - {"cases.jsonl", "notes.txt"}
     assert (out / "notes.txt").read_text() == "the user's own file"
+
+
+# ---------------------------------------------------------------------------- one-line errors, exit 2
+def _status(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as stop:  # argparse
+        return int(stop.code)
+
+
+MISTAKES = [
+    (["demo", "--payload", "abc"], "'abc'"),
+    (["demo", "--payload", "-2"], "'-2'"),
+    (["demo", "--seed", "-1"], "'-1'"),
+    (["demo", "--scenario", "exp9"], "'exp9'"),
+    (["table2", "--seeds", "100000000"], "'100000000'"),
+    (["table2", "--estimators", "kalman9"], "kalman9"),
+    (["table2", "--experiments", "exp1,exp7"], "exp7"),
+    (["table2", "--jobs", "0"], "'0'"),
+    (["table2", "--scheduler", "garbage://host:1"], "garbage://host:1"),
+    (["table2", "--out", ""], "--out"),
+    (["vibration", "--controllers", "rl:/nonexistent/policy.zip"], "/nonexistent/policy.zip"),
+    (["vibration", "--controllers", "adaptive:kalman9"], "kalman9"),
+    (["vibration", "--controllers", ""], "--controllers"),
+    (["vibration", "--seeds", "100000000"], "'100000000'"),
+    (["vibration", "--band", "nan"], "'nan'"),
+    (["estimate", "{log}", "--length", "-1"], "'-1'"),
+    (["estimate", "{log}", "--estimators", "kalman9"], "kalman9"),
+    (["estimate", "{log}", "--estimators", ","], "--estimators"),
+    (["estimate", "{log}", "--reset-period", "nan"], "'nan'"),
+    (["estimate", "{tmp}/missing.csv"], "missing.csv"),
+]
+
+
+@pytest.mark.parametrize("argv,named", MISTAKES, ids=[" ".join(a) for a, _ in MISTAKES])
+def test_every_mistake_exits_2_with_one_line_naming_the_value(tmp_path, capsys, argv, named):
+    log = _log(tmp_path / "log.csv", 500)
+    out = tmp_path / "out"
+    argv = [a.format(log=log, tmp=tmp_path) for a in argv]
+    if "--out" not in argv:
+        argv += ["--out", str(out)]
+    assert _status([*argv, "--no-progress"] if argv[0] in ("table2", "vibration") else argv) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"flexarm {argv[0]}: error: ") and named in lines[0], lines[0]
+    assert not out.exists()  # found before any output folder is made
+
+
+@pytest.mark.parametrize("command", ["demo", "table2", "vibration", "estimate"])
+@pytest.mark.parametrize("kind", ["a file", "below a file"])
+def test_an_unwritable_out_exits_2_with_one_line(tmp_path, capsys, command, kind):
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("a file where the output folder should be")
+    out = blocker if kind == "a file" else blocker / "run"
+    argv = {
+        "demo": ["demo", "--scenario", "exp3"],
+        "table2": ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--no-progress"],
+        "vibration": [
+            "vibration",
+            "--controllers",
+            "open_loop",
+            "--scenarios",
+            "exp1",
+            "--seeds",
+            "1",
+            "--no-progress",
+        ],
+        "estimate": ["estimate", str(_log(tmp_path / "log.csv", 500)), "--estimators", "algebraic"],
+    }[command]
+    assert (
+        _status([*argv, "--jobs", "1", "--out", str(out)] if "--no-progress" in argv else [*argv, "--out", str(out)])
+        == 2
+    )
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith(f"flexarm {command}: error: --out ") and str(out) in line and "cannot be written" in line
+    assert blocker.read_text() == "a file where the output folder should be"
