@@ -86,3 +86,131 @@ def test_missing_column_and_empty_file(tmp_path, capsys):
     empty.write_text("")
     assert main(["estimate", str(empty), "--out", str(tmp_path / "o")]) == 2
     assert "line 1: empty file" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- the real files users have
+def _lines(rec, n=1500, time_scale=1.0, angle=lambda a, t: a, torque=lambda g: g, sep=",", header=None):
+    head = header or sep.join(("t", "theta_m", "torque"))
+    rows = [
+        sep.join((repr(float(t) * time_scale), repr(float(angle(a, t))), repr(float(torque(g)))))
+        for t, a, g in zip(rec.t[:n], rec.theta_m[:n], rec.torque[:n])
+    ]
+    return [head, *rows]
+
+
+def _estimate(tmp_path, name, text, *options, encoding="utf-8"):
+    path = tmp_path / name
+    path.write_bytes(text.encode(encoding) if isinstance(text, str) else text)
+    out = tmp_path / (name + ".out")
+    status = main(["estimate", str(path), "--estimators", "algebraic", "--out", str(out), *options])
+    return status, out
+
+
+def _final_mass(out):
+    return json.loads((out / "config.json").read_text())["summary"]["algebraic"]["final_mass_kg"]
+
+
+@pytest.fixture(scope="module")
+def rec():
+    return noisy("exp3", "m2")
+
+
+@pytest.fixture(scope="module")
+def rec1():
+    """exp1: the arm moves from 90° to 45°."""
+    return noisy("exp1", "m2")
+
+
+def test_a_utf8_byte_order_mark_is_skipped(tmp_path, rec):
+    text = "\n".join(_lines(rec)) + "\n"
+    plain, out_plain = _estimate(tmp_path, "plain.csv", text)
+    bom, out_bom = _estimate(tmp_path, "bom.csv", "\ufeff" + text)
+    assert plain == bom == 0
+    assert (out_plain / "estimates.csv").read_bytes() == (out_bom / "estimates.csv").read_bytes()
+    assert abs(_final_mass(out_bom) / 1.69 - 1) < 0.02
+
+
+def test_latin1_by_option_and_a_clear_error_without_it(tmp_path, rec, capsys):
+    lines = _lines(rec, header="t,theta_m,couple_N·m,température")
+    text = "\n".join(line + ",20" if k else line for k, line in enumerate(lines)) + "\n"
+    status, _ = _estimate(tmp_path, "latin.csv", text, "--torque-column", "couple_N·m", encoding="latin-1")
+    assert status == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "line 1: byte 0xb7 is not UTF-8" in line and "--encoding latin-1" in line
+    status, out = _estimate(
+        tmp_path, "latin.csv", text, "--torque-column", "couple_N·m", "--encoding", "latin-1", encoding="latin-1"
+    )
+    assert status == 0 and abs(_final_mass(out) / 1.69 - 1) < 0.02
+
+
+def test_a_blank_row_between_data_rows_is_refused_with_its_line(tmp_path, rec, capsys):
+    lines = _lines(rec)
+    status, _ = _estimate(tmp_path, "blank.csv", "\n".join([*lines[:700], "", *lines[700:]]) + "\n")
+    assert status == 2
+    assert "line 701: blank row between data rows" in capsys.readouterr().err
+    status, _ = _estimate(tmp_path, "commas.csv", "\n".join([*lines[:9], ",,", *lines[9:]]) + "\n")
+    assert status == 2
+    assert "line 10: blank row" in capsys.readouterr().err
+    # blank lines at the very end lose nothing: taken
+    status, _ = _estimate(tmp_path, "tail.csv", "\n".join(lines) + "\n\n\n")
+    assert status == 0
+
+
+def test_a_duplicate_column_is_refused(tmp_path, rec, capsys):
+    lines = _lines(rec, header="t,theta_m,torque,torque")
+    text = "\n".join(line + ",0" if k else line for k, line in enumerate(lines)) + "\n"
+    status, out = _estimate(tmp_path, "dup.csv", text)
+    assert status == 2 and not out.exists()
+    assert "line 1: column 'torque' appears twice (fields 3 and 4)" in capsys.readouterr().err
+
+
+def test_semicolons_are_detected_and_decimal_commas_refused(tmp_path, rec, capsys):
+    comma, out_comma = _estimate(tmp_path, "comma.csv", "\n".join(_lines(rec)) + "\n")
+    semi, out_semi = _estimate(tmp_path, "semi.csv", "\n".join(_lines(rec, sep=";")) + "\n")
+    tab, out_tab = _estimate(tmp_path, "tab.csv", "\n".join(_lines(rec, sep="\t")) + "\n")
+    assert comma == semi == tab == 0
+    assert (out_comma / "estimates.csv").read_bytes() == (out_semi / "estimates.csv").read_bytes()
+    assert (out_comma / "estimates.csv").read_bytes() == (out_tab / "estimates.csv").read_bytes()
+    assert json.loads((out_semi / "config.json").read_text())["delimiter"] == ";"
+    european = "\n".join(line.replace(".", ",") for line in _lines(rec, sep=";")) + "\n"
+    capsys.readouterr()
+    status, _ = _estimate(tmp_path, "european.csv", european)
+    assert status == 2
+    assert "line 2: column 't' is not a number: '0,0' (a decimal comma?" in capsys.readouterr().err
+    status, _ = _estimate(tmp_path, "forced.csv", "\n".join(_lines(rec, sep=";")) + "\n", "--delimiter", ",")
+    assert status == 2
+    assert "a single field: give the separator with --delimiter" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"angle": lambda a, t: np.degrees(a)}, "beyond ±2π rad: if the column is in degrees, add --degrees"),
+        ({"time_scale": 1e3}, "the median sample period is 1 s"),
+        ({"time_scale": 1e6}, "is it in ms?"),
+        ({"torque": lambda g: 1e3 * g}, "is it in N·mm or raw counts?"),
+        ({"angle": lambda a, t: 3 * np.sin(2 * np.pi * 50 * t)}, "rad/s (99th percentile), beyond 50 rad/s"),
+    ],
+    ids=["degrees without --degrees", "time in ms", "time in µs", "torque in N·mm", "a 50 Hz swing of 3 rad"],
+)
+def test_implausible_units_are_refused(tmp_path, rec1, capsys, kwargs, message):
+    text = "\n".join(_lines(rec1, **kwargs)) + "\n"
+    status, out = _estimate(tmp_path, "units.csv", text)
+    assert status == 2 and not out.exists()
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert message in line, line
+    # the check can be switched off, for a log the user knows to be right
+    status, _ = _estimate(tmp_path, "units.csv", text, "--no-unit-check")
+    assert status == 0
+
+
+def test_a_gap_and_radians_given_as_degrees_are_warned_about(tmp_path, rec, capsys):
+    lines = _lines(rec)
+    status, out = _estimate(tmp_path, "gap.csv", "\n".join([*lines[:500], *lines[600:]]) + "\n")
+    assert status == 0
+    err = capsys.readouterr().err
+    assert "warning:" in err and "line 501: a gap of 0.101 s" in err
+    assert any("a gap" in w for w in json.loads((out / "config.json").read_text())["warnings"])
+    status, out = _estimate(tmp_path, "rad.csv", "\n".join(_lines(rec, angle=lambda a, t: a / 100)) + "\n", "--degrees")
+    assert status == 0
+    assert "every angle is below 0.5° with --degrees: is the column in rad?" in capsys.readouterr().err
