@@ -17,16 +17,35 @@ from flexarm_env.params import TABLE1_PAYLOADS, check_mass
 from flexarm_env.trajectories import Move, Trajectory, point_to_point
 
 DEFAULT_PAYLOAD = TABLE1_PAYLOADS["m2"]
-EVENT_KINDS = ("grasp", "release")
+EVENT_KINDS = ("grasp", "release", "leak")
 
 
 @dataclass(frozen=True)
 class PayloadEvent:
-    """The tip payload becomes ``mass`` (kg) at ``time`` (s): a ``"grasp"`` or a ``"release"``."""
+    """A change of the tip payload (kg) at ``time`` (s).
+
+    Parameters
+    ----------
+    time : float
+        When it happens (s).
+    mass : float
+        The payload after it (kg).
+    kind : str
+        ``"grasp"`` or ``"release"``: the payload becomes ``mass`` at once (tip angular momentum
+        conserved) and the gripper flag says so; ``"leak"``: the payload changes linearly to
+        ``mass`` over ``duration`` (a leaking container: the lost mass takes its momentum along,
+        the velocities do not jump), the gripper flag unchanged.
+    blind : bool
+        A grasp or release that the gripper flag does not show (only the data can tell).
+    duration : float
+        Length of a leak (s), > 0; 0 for grasps and releases.
+    """
 
     time: float
     mass: float
     kind: str
+    blind: bool = False
+    duration: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.time) and self.time >= 0):
@@ -34,6 +53,12 @@ class PayloadEvent:
         check_mass(self.mass, "PayloadEvent.mass")
         if self.kind not in EVENT_KINDS:
             raise ValueError(f"PayloadEvent.kind must be one of {EVENT_KINDS}, got {self.kind!r}")
+        if not isinstance(self.blind, bool):
+            raise ValueError(f"PayloadEvent.blind must be True or False, got {self.blind!r}")
+        if not (math.isfinite(self.duration) and self.duration >= 0):
+            raise ValueError(f"PayloadEvent.duration must be finite and >= 0 s, got {self.duration!r}")
+        if (self.kind == "leak") != (self.duration > 0):
+            raise ValueError(f"a leak needs a duration > 0 s and only a leak has one, got {self!r}")
 
 
 @dataclass(frozen=True)
@@ -90,12 +115,23 @@ class Scenario:
         times = [e.time for e in self.events]
         if times != sorted(times):
             raise ValueError(f"Scenario.events must be in time order, got times {times!r}")
+        for e in self.events:
+            if e.time + e.duration > self.duration:
+                raise ValueError(f"Scenario event at {e.time!r} s ends after the episode ({self.duration!r} s)")
+        for h in self.hits:
+            if h.time > self.duration:
+                raise ValueError(f"Scenario hammer hit at {h.time!r} s is after the episode ({self.duration!r} s)")
+        for later, earlier in zip(self.events[1:], self.events[:-1]):
+            if later.time < earlier.time + earlier.duration:
+                raise ValueError(f"Scenario event at {later.time!r} s starts during the leak at {earlier.time!r} s")
 
     def payload_at(self, t: float) -> float:
-        """True payload (kg) at time ``t`` (s), after any event at ``t``."""
+        """True payload (kg) at time ``t`` (s), after any event at ``t`` (linear through a leak)."""
         mass = self.payload
         for event in self.events:
             if event.time <= t:
+                if event.kind == "leak" and t < event.time + event.duration:
+                    return mass + (event.mass - mass) * (t - event.time) / event.duration
                 mass = event.mass
         return mass
 
@@ -226,11 +262,42 @@ def pick_and_place(
     )
 
 
+MIX_KINDS = ("pick_and_place", "exp1", "exp2")
+
+
+def mix(
+    payload: float | str | None = None,
+    rng: np.random.Generator | None = None,
+    kinds: tuple[str, ...] = MIX_KINDS,
+    payload_range: tuple[float, float] = (1.15, 2.93),
+) -> Scenario:
+    """A training mix: one of ``kinds`` drawn uniformly with ``rng``, with a random payload.
+
+    ``exp1`` and ``exp2`` get a payload drawn uniformly from ``payload_range`` (kg) unless
+    ``payload`` is given; ``pick_and_place`` draws its grasped masses from the same range. The
+    returned scenario keeps the drawn kind's name. Draw order: the kind, then the payload (or
+    pick_and_place's masses).
+    """
+    bad = [k for k in kinds if k not in MIX_KINDS]
+    if bad or not kinds:
+        raise ValueError(f"mix kinds must be a non-empty subset of {MIX_KINDS}, got {kinds!r}")
+    lo, hi = (check_mass(m, "payload_range") for m in payload_range)
+    if hi < lo:
+        raise ValueError(f"payload_range must be (low, high) with low <= high, got {payload_range!r}")
+    rng = np.random.default_rng() if rng is None else rng
+    kind = kinds[int(rng.integers(len(kinds)))]
+    if kind == "pick_and_place":
+        return pick_and_place(payload, rng, payload_range=(lo, hi))
+    mass = _payload(payload) if payload is not None else float(rng.uniform(lo, hi))
+    return SCENARIOS[kind](mass, rng)
+
+
 SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "exp1": exp1,
     "exp2": exp2,
     "exp3": exp3,
     "pick_and_place": pick_and_place,
+    "mix": mix,
 }
 
 
