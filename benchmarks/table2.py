@@ -16,7 +16,7 @@ import itertools
 import math
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -99,47 +99,48 @@ def estimator_start(scenario: Any, exp3_start: str = "hit") -> float:
     return 0.0
 
 
-def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
-    """Record one case, run every estimator on it and score it. Pure in its inputs."""
-    import estimators
-    from flexarm_env import SensorParams, record
+def noise_point(scale: float) -> tuple[tuple[str, float], ...]:
+    """The grid point of a strain-gauge noise scale: the default noise σ and tare-bias σ, both × ``scale``."""
+    from flexarm_env import SensorParams
 
     base = SensorParams()
-    sensors = replace(
-        base,
-        torque_noise_std=base.torque_noise_std * case.noise_scale,
-        torque_bias_std=base.torque_bias_std * case.noise_scale,
+    return (
+        ("sensors.torque_noise_std", base.torque_noise_std * scale),
+        ("sensors.torque_bias_std", base.torque_bias_std * scale),
     )
-    rec = record(case.experiment, payload=case.payload, seed=case.seed, motor="servo", sensors=sensors)
-    start = estimator_start(rec.scenario, case.exp3_start)
+
+
+def score_estimators(
+    rec: Any, names: Sequence[str], exp3_start: str = "hit", thresholds: Sequence[float] = THRESHOLDS
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Run every estimator (built with its defaults: it assumes Table 1) on a recording and score it.
+
+    Returns
+    -------
+    rows : list of dict
+        One per estimator and threshold: ``estimator``, ``threshold``, ``converged``, ``time_s``
+        (convergence time from the estimator's start, NaN when never), ``final_error`` (signed,
+        relative), ``estimator_start_s``, ``window_start``, ``window_end`` (s).
+    outputs : dict
+        ``name -> (t, mass, valid)`` with ``t`` the recording's time from the estimator's start on.
+    """
+    import estimators
+
+    start = estimator_start(rec.scenario, exp3_start)
     window = (max(rec.scenario.window[0], start), min(rec.scenario.window[1], float(rec.t[-1])))
     keep = rec.t >= start - 1e-9
     t, theta_m, torque, truth = rec.t[keep] - start, rec.theta_m[keep], rec.torque[keep], rec.payload[keep]
     rows: list[dict[str, Any]] = []
-    series: dict[str, Any] | None = None
-    if case.keep_series:
-        series = {
-            "t": rec.t,
-            "theta_m": rec.theta_m,
-            "torque": rec.torque,
-            "payload": rec.payload,
-            "t_est": t + start,
-            "est": {},
-        }
-    for name in case.estimators:
+    outputs: dict[str, Any] = {}
+    for name in names:
         est = estimators.make(name)
         out = estimators.run(est, t, theta_m, torque)
         err = final_error(out.mass, truth)
-        for threshold in THRESHOLDS:
+        for threshold in thresholds:
             tc = convergence_time(t, out.mass, out.valid, truth, threshold, (window[0] - start, window[1] - start))
             rows.append(
                 {
                     "estimator": name,
-                    "experiment": case.experiment,
-                    "payload": case.payload,
-                    "payload_kg": float(rec.payload[0]),
-                    "seed": case.seed,
-                    "noise_scale": case.noise_scale,
                     "threshold": threshold,
                     "converged": bool(np.isfinite(tc)),
                     "time_s": tc,
@@ -147,13 +148,46 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
                     "estimator_start_s": start,
                     "window_start": window[0],
                     "window_end": window[1],
-                    "paper_time_s": (
-                        paper_time(case.payload, case.experiment, threshold) if name == "algebraic" else None
-                    ),
                 }
             )
-        if series is not None:
-            series["est"][name] = (out.mass, out.valid)
+        outputs[name] = (t + start, out.mass, out.valid)
+    return rows, outputs
+
+
+def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
+    """Record one case, run every estimator on it and score it. Pure in its inputs."""
+    from benchmarks.grid import point_config
+    from flexarm_env import record
+
+    config = point_config("paper", noise_point(case.noise_scale))
+    rec = record(case.experiment, payload=case.payload, seed=case.seed, config=config)
+    scored, outputs = score_estimators(rec, case.estimators, case.exp3_start)
+    rows = [
+        {
+            "estimator": r["estimator"],
+            "experiment": case.experiment,
+            "payload": case.payload,
+            "payload_kg": float(rec.payload[0]),
+            "seed": case.seed,
+            "noise_scale": case.noise_scale,
+            **{k: v for k, v in r.items() if k != "estimator"},
+            "paper_time_s": (
+                paper_time(case.payload, case.experiment, r["threshold"]) if r["estimator"] == "algebraic" else None
+            ),
+        }
+        for r in scored
+    ]
+    series: dict[str, Any] | None = None
+    if case.keep_series:
+        first = next(iter(outputs.values()), None)
+        series = {
+            "t": rec.t,
+            "theta_m": rec.theta_m,
+            "torque": rec.torque,
+            "payload": rec.payload,
+            "t_est": first[0] if first is not None else rec.t,
+            "est": {name: (mass, valid) for name, (_, mass, valid) in outputs.items()},
+        }
     return rows, series
 
 

@@ -93,16 +93,19 @@ class Trace:
 
 
 # ---------------------------------------------------------------------------- rollouts
-def rollout(spec: str, case: Case) -> tuple[Trace, Any]:
+def rollout(spec: str, case: Case, config: Any = None) -> tuple[Trace, Any]:
     """Run controller ``spec`` on the episode of ``case``; returns the trace and the scenario.
 
-    The controller is built with ``controllers.make(spec, dt=env.dt)``; one that declares
-    ``needs_info`` gets every ``info`` through ``observe_info`` (the oracle).
+    The controller is built with ``controllers.make(spec, dt=env.dt)`` (it assumes Table 1); one
+    that declares ``needs_info`` gets every ``info`` through ``observe_info`` (the oracle).
+    ``config`` (an :class:`~flexarm_env.config.EnvConfig`, default the paper tier) is the plant.
     """
     import controllers
     from flexarm_env.env import FlexArmEnv
 
-    env = FlexArmEnv(scenario=case.scenario, payload=case.payload, scenario_kwargs=dict(case.scenario_kwargs))
+    env = FlexArmEnv(
+        scenario=case.scenario, payload=case.payload, scenario_kwargs=dict(case.scenario_kwargs), config=config
+    )
     ctrl = controllers.make(spec, dt=env.dt)
     feed = getattr(ctrl, "observe_info", None) if getattr(ctrl, "needs_info", False) else None
     obs, info = env.reset(seed=case.seed)

@@ -1,0 +1,109 @@
+"""Grid axes over the plant's parameters, and the plant of one grid point.
+
+An axis is ``PATH=v1,v2,...`` with ``PATH`` a dotted parameter path of
+:meth:`flexarm_env.config.EnvConfig.with_values` (``sensors.torque_noise_std``, ``link.damping``,
+``motor.servo_bandwidth``, ``strain_limit`` …): the plant takes the value as it is.
+
+The estimators' and controllers' model error is an axis of its own: ``PATH_error=x`` makes the
+plant's ``PATH`` differ from the preset's value by the fraction ``x``
+(``link.stiffness_error=-0.05,0,0.05``: the plant's stiffness is 0.95, 1 and 1.05 times the
+preset's), while the estimators and controllers keep assuming the paper's Table 1 — they are
+built with their defaults, whatever the plant.
+
+:func:`point_config` is the one place where a grid point becomes an env configuration.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
+
+from benchmarks.argtypes import UsageError
+
+ERROR_SUFFIX = "_error"
+Point = tuple[tuple[str, Any], ...]
+_PATH = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)?$")
+
+
+def parse_axis(text: str) -> tuple[str, tuple[float | int, ...]]:
+    """``"PATH=v1,v2"`` as ``(PATH, (v1, v2))``; whole numbers stay ints. UsageError names a bad one."""
+    path, sep, values = text.partition("=")
+    path = path.strip()
+    if not sep or not _PATH.match(path):
+        raise UsageError(f"--grid {text!r}: expected PATH=v1,v2,... with PATH like sensors.torque_noise_std")
+    parsed: list[float | int] = []
+    for item in (v.strip() for v in values.split(",")):
+        try:
+            value: float | int = int(item) if re.fullmatch(r"[+-]?\d+", item) else float(item)
+        except ValueError:
+            raise UsageError(f"--grid {path}: {item!r} is not a number") from None
+        if not math.isfinite(value):
+            raise UsageError(f"--grid {path}: {item!r} is not finite")
+        parsed.append(value)
+    if len(set(parsed)) < len(parsed):
+        raise UsageError(f"--grid {path}: a value is given twice in {values!r}")
+    return path, tuple(parsed)
+
+
+def points(axes: Sequence[tuple[str, Sequence[Any]]]) -> Iterator[Point]:
+    """The grid's points, the first axis varying slowest: ``((path, value), ...)`` each."""
+    names = [name for name, _ in axes]
+    for values in itertools.product(*(vals for _, vals in axes)):
+        yield tuple(zip(names, values))
+
+
+def point_config(preset: str, point: Point | Mapping[str, Any]) -> Any:
+    """The :class:`~flexarm_env.config.EnvConfig` of one grid point: ``preset`` with the point applied.
+
+    Parameters
+    ----------
+    preset : str
+        A tier of :mod:`flexarm_env.presets` (``paper``, ``rig``, ``hard``).
+    point : sequence of (path, value) or mapping
+        Dotted paths as in :meth:`EnvConfig.with_values`; ``PATH_error`` scales the preset's
+        ``PATH`` by ``1 + value``.
+
+    Raises
+    ------
+    ValueError
+        A path or value the config refuses (its message names it).
+    """
+    from flexarm_env import presets
+
+    config = presets.get(preset)
+    values: dict[str, Any] = {}
+    for path, value in dict(point).items():
+        if path.endswith(ERROR_SUFFIX):
+            base = path[: -len(ERROR_SUFFIX)]
+            nominal = config.value(base)
+            if isinstance(nominal, bool) or not isinstance(nominal, (int, float)):
+                raise ValueError(f"{path}: {base} is not a number ({nominal!r}), so it has no relative error")
+            if not value > -1:
+                raise ValueError(f"{path} must be > -1 (a fraction of {base}), got {value!r}")
+            values[base] = nominal * (1.0 + value)
+        else:
+            values[path] = value
+    return config.with_values(values)
+
+
+def check_axes(preset: str, axes: Sequence[tuple[str, Sequence[Any]]]) -> None:
+    """Build the config of every value of every axis once; UsageError names the first bad one."""
+    names = [name for name, _ in axes]
+    for name in names:
+        base = name[: -len(ERROR_SUFFIX)] if name.endswith(ERROR_SUFFIX) else name
+        if base in names and base != name:
+            raise UsageError(f"--grid {name} and --grid {base} both set {base}")
+    if len(set(names)) < len(names):
+        raise UsageError(f"--grid names an axis twice: {names}")
+    for name, values in axes:
+        for value in values:
+            try:
+                point_config(preset, ((name, value),))
+            except ValueError as err:
+                raise UsageError(f"--grid {name}={value!r}: {err}") from None
+
+
+__all__ = ["ERROR_SUFFIX", "Point", "check_axes", "parse_axis", "point_config", "points"]

@@ -1,0 +1,478 @@
+"""``flexarm sweep``: estimators and controllers across a grid of plant parameters and model errors.
+
+::
+
+    flexarm sweep --preset rig --grid sensors.torque_noise_std=0.1,0.4,1.6 \\
+        --grid link.stiffness_error=-0.05,0,0.05 --estimators algebraic,rls,ekf --seeds 100
+
+Each ``--grid PATH=v1,v2,...`` is an axis (:mod:`benchmarks.grid`): a dotted parameter path of the
+preset's :class:`~flexarm_env.config.EnvConfig`, or ``PATH_error``, the fraction by which the
+plant's ``PATH`` differs from the preset's while the estimators and controllers assume Table 1
+(their model error). Every point of the grid (the axes' Cartesian product) runs the same seeds.
+
+- ``--estimators``: Table 2's metrics (:func:`benchmarks.table2.score_estimators`) on each
+  ``--experiments`` × ``--payloads`` recording through the drive, open loop.
+- ``--controllers``: the vibration benchmark's metrics (:mod:`benchmarks.vibration`) on each
+  ``--scenarios`` episode in closed loop, averaged over the episode's moves.
+
+Metrics per point, method, scenario and seed (``sweep.csv``, tidy: one row per metric):
+
+======================  ===================================================================  ======
+metric                  definition                                                           unit
+======================  ===================================================================  ======
+``convergence_time``    time from the estimator's start to within ``--threshold`` of the      s
+                        payload, staying within to the end of the window; a seed that never
+                        converges counts as the whole window (censored; ``censored`` = 1)
+``converged``           1 if it converged, else 0                                            1
+``final_abs_error``     \\|m̂ − m\\| / m at the end of the window                               %
+vibration's metrics     ``residual_rms``, ``residual_peak``, ``settling_time`` (censored at    see
+                        the window after the move), ``steady_error``, ``itae``,              vibration
+                        ``peak_torque``, ``effort``: the mean over the episode's moves
+======================  ===================================================================  ======
+
+``sweep_summary.csv`` and ``sweep.md`` give, per point, method, scenario and metric, the median
+over seeds (the mean for ``converged``) with a 95 % confidence interval from a percentile
+bootstrap over seeds (``scipy.stats.bootstrap``, 2000 resamples, seeded), and the number of
+censored seeds. ``sweep_<metric>.png`` plots the statistic against the first axis, one line per
+method with its interval shaded, one panel per scenario and per value of the other axes.
+
+``table2 --sweep-noise`` is the one-axis grid of the strain-gauge noise scale (noise and tare bias
+scaled together: :func:`benchmarks.table2.noise_point`) on the paper tier.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
+from benchmarks.grid import Point, check_axes, parse_axis, point_config, points
+from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
+from benchmarks.runinfo import write_figure
+
+ESTIMATOR_METRICS = {"convergence_time": "s", "converged": "1", "final_abs_error": "%"}
+CENSORED = ("convergence_time", "settling_time")
+MEAN_METRICS = ("converged",)
+PLOTTED = ("convergence_time", "final_abs_error", "residual_rms", "settling_time", "steady_error")
+CONFIDENCE = 0.95
+RESAMPLES = 2000
+
+
+@dataclass(frozen=True)
+class SweepCase:
+    """One recording or episode at one grid point, run by every method of its kind."""
+
+    point: Point
+    preset: str
+    kind: str  # "estimator" or "controller"
+    scenario: str  # an experiment (estimators) or a vibration label such as "exp1 m2"
+    payload: str | float | None
+    seed: int
+    methods: tuple[str, ...]
+    threshold: float = 0.05
+    exp3_start: str = "hit"
+    band: float = 1e-3
+    scenario_kwargs: tuple[tuple[str, Any], ...] = ()
+
+
+# ---------------------------------------------------------------------------- one case
+def run_point(case: SweepCase) -> list[dict[str, Any]]:
+    """Score every method of ``case`` on its grid point's plant: tidy rows (see the module doc)."""
+    config = point_config(case.preset, case.point)
+    axes = {path: value for path, value in case.point}
+    base = {**axes, "kind": case.kind, "scenario": case.scenario, "payload": case.payload, "seed": case.seed}
+    rows: list[dict[str, Any]] = []
+
+    def add(method: str, metric: str, value: float, unit: str, censored: bool = False) -> None:
+        rows.append(
+            {**base, "method": method, "metric": metric, "value": value, "unit": unit, "censored": int(censored)}
+        )
+
+    if case.kind == "estimator":
+        from benchmarks.table2 import score_estimators
+        from flexarm_env import record
+
+        rec = record(case.scenario, payload=case.payload, seed=case.seed, config=config)
+        scored, _ = score_estimators(rec, case.methods, case.exp3_start, thresholds=(case.threshold,))
+        for r in scored:
+            cap = r["window_end"] - r["estimator_start_s"]
+            add(r["estimator"], "convergence_time", r["time_s"] if r["converged"] else cap, "s", not r["converged"])
+            add(r["estimator"], "converged", float(r["converged"]), "1")
+            add(r["estimator"], "final_abs_error", 100.0 * abs(r["final_error"]), "%")
+        return rows
+    from benchmarks.vibration import METRICS, Case, move_metrics, rollout
+
+    scenario_name = case.scenario.split()[0]  # "exp1 m2" -> exp1
+    episode = Case(case.scenario, scenario_name, case.payload, case.seed, case.methods, case.band, case.scenario_kwargs)
+    for spec in case.methods:
+        trace, scenario = rollout(spec, episode, config=config)
+        moves = move_metrics(trace, scenario, case.band)
+        for metric, unit in METRICS.items():
+            values = [m[metric] for m in moves]
+            censored = [not math.isfinite(v) for v in values]
+            if metric in CENSORED:
+                values = [m["te"] - m["t1"] if c else v for m, v, c in zip(moves, values, censored)]
+            add(spec, metric, float(np.mean(values)), unit, any(censored))
+    return rows
+
+
+# ---------------------------------------------------------------------------- statistics
+def statistic(metric: str) -> str:
+    """``"mean"`` for fractions (``converged``), else ``"median"``."""
+    return "mean" if metric in MEAN_METRICS else "median"
+
+
+def bootstrap_ci(values: np.ndarray, metric: str, seed: int = 0) -> tuple[float, float, float]:
+    """The statistic of ``values`` over seeds and its 95 % percentile-bootstrap interval (NaN for < 2 seeds)."""
+    from scipy.stats import bootstrap
+
+    fn = np.mean if statistic(metric) == "mean" else np.median
+    value = float(fn(values))
+    if values.size < 2 or np.all(values == values[0]):
+        return value, (value if values.size else math.nan), (value if values.size else math.nan)
+    res = bootstrap(
+        (values,),
+        fn,
+        confidence_level=CONFIDENCE,
+        n_resamples=RESAMPLES,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    return value, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def summarise(rows: list[dict[str, Any]], axes: Sequence[str]) -> list[dict[str, Any]]:
+    """Statistic, 95 % CI and counts per point, method, scenario and metric, over seeds."""
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for r in rows:
+        key = (*(r[a] for a in axes), r["kind"], r["method"], r["scenario"], r["metric"])
+        groups.setdefault(key, []).append(r)
+    out = []
+    for key, sel in groups.items():
+        metric = key[-1]
+        values = np.array([r["value"] for r in sel], dtype=float)
+        finite = values[np.isfinite(values)]
+        value, low, high = bootstrap_ci(finite, metric)
+        out.append(
+            {
+                **dict(zip(axes, key)),
+                "kind": key[len(axes)],
+                "method": key[len(axes) + 1],
+                "scenario": key[len(axes) + 2],
+                "metric": metric,
+                "unit": sel[0]["unit"],
+                "statistic": statistic(metric),
+                "value": value,
+                "ci_low": low,
+                "ci_high": high,
+                "seeds": len(sel),
+                "finite": int(finite.size),
+                "censored": int(sum(r["censored"] for r in sel)),
+            }
+        )
+    return out
+
+
+def markdown(summary: list[dict[str, Any]], axes: Sequence[str]) -> str:
+    """One table per metric: rows point × method, columns the scenarios; ``value [ci_low–ci_high]``."""
+    parts = []
+    for metric in dict.fromkeys(r["metric"] for r in summary):
+        sel = [r for r in summary if r["metric"] == metric]
+        scenarios = list(dict.fromkeys(r["scenario"] for r in sel))
+        index = {(*(r[a] for a in axes), r["method"], r["scenario"]): r for r in sel}
+        header = [*axes, "method", *scenarios]
+        lines = [
+            f"### {metric} ({sel[0]['unit']}): {sel[0]['statistic']} over seeds [95 % CI]",
+            "",
+            "| " + " | ".join(header) + " |",
+            "|" + "---|" * len(header),
+        ]
+        for row_key in dict.fromkeys((*(r[a] for a in axes), r["method"]) for r in sel):
+            cells = []
+            for scen in scenarios:
+                r = index.get((*row_key, scen))
+                if r is None:
+                    cells.append("")
+                    continue
+                text = f"{r['value']:.4g} [{r['ci_low']:.4g}–{r['ci_high']:.4g}]"
+                if r["censored"]:
+                    text += f" ({r['censored']}/{r['seeds']} censored)"
+                cells.append(text)
+            lines.append("| " + " | ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in row_key) + " | ")
+            lines[-1] += " | ".join(cells) + " |"
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)
+
+
+# ---------------------------------------------------------------------------- figures
+def plot_metric(summary: list[dict[str, Any]], axes: Sequence[str], metric: str, out: Path) -> Path | None:
+    """The statistic of ``metric`` against the first axis with its CI band, per method; None if absent."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sel = [r for r in summary if r["metric"] == metric]
+    if not sel:
+        return None
+    x_axis, others = axes[0], list(axes[1:])
+    scenarios = list(dict.fromkeys(r["scenario"] for r in sel))
+    rests = list(dict.fromkeys(tuple(r[a] for a in others) for r in sel))
+    methods = list(dict.fromkeys(r["method"] for r in sel))
+    fig, grid = plt.subplots(
+        len(rests), len(scenarios), figsize=(4.2 * len(scenarios), 3.2 * len(rests)), squeeze=False, sharex=True
+    )
+    for i, rest in enumerate(rests):
+        for j, scen in enumerate(scenarios):
+            ax = grid[i, j]
+            for k, method in enumerate(methods):
+                line = sorted(
+                    (
+                        r
+                        for r in sel
+                        if r["scenario"] == scen and r["method"] == method and tuple(r[a] for a in others) == rest
+                    ),
+                    key=lambda r: r[x_axis],
+                )
+                if not line:
+                    continue
+                x = [r[x_axis] for r in line]
+                ax.plot(x, [r["value"] for r in line], "o-", color=f"C{k}", label=method, ms=4)
+                ax.fill_between(x, [r["ci_low"] for r in line], [r["ci_high"] for r in line], color=f"C{k}", alpha=0.2)
+            title = scen + ("" if not others else ", " + ", ".join(f"{a}={v:g}" for a, v in zip(others, rest)))
+            ax.set_title(title, fontsize=8)
+            ax.set_xlabel(x_axis, fontsize=8)
+            ax.set_ylabel(f"{metric} ({sel[0]['unit']})", fontsize=8)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.suptitle(f"{metric}: {sel[0]['statistic']} over seeds, {int(CONFIDENCE * 100)} % bootstrap CI", fontsize=10)
+    return write_figure(fig, out / f"sweep_{metric}.png", dpi=90)
+
+
+# ---------------------------------------------------------------------------- command
+def _names(text: str | None, allowed: Sequence[str], what: str) -> tuple[str, ...]:
+    if text is None:
+        return ()
+    items = tuple(s.strip() for s in text.split(",") if s.strip())
+    bad = [s for s in items if s not in allowed]
+    if not items:
+        raise UsageError(f"--{what} is empty")
+    if bad:
+        raise UsageError(f"--{what}: unknown {bad}; choose from {', '.join(allowed)}")
+    if len(set(items)) < len(items):
+        raise UsageError(f"--{what} names one twice: {text!r}")
+    return items
+
+
+def _threshold(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1), got {text!r}") from None
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1), got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from benchmarks.vibration import DEFAULT_BAND, _band
+
+    parser.add_argument("--preset", default="paper", help="tier the grid starts from: paper, rig or hard")
+    parser.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="PATH=V1,V2",
+        help="an axis (repeat for more): a parameter path (sensors.torque_noise_std, link.damping, "
+        "motor.servo_bandwidth…) or PATH_error (the plant differs from the preset by that fraction, "
+        "e.g. link.stiffness_error=-0.05,0,0.05)",
+    )
+    parser.add_argument("--estimators", default=None, help="estimators to score (default algebraic,rls,ekf)")
+    parser.add_argument("--controllers", default=None, help="controller specs to score with vibration's metrics")
+    parser.add_argument("--experiments", default="exp1,exp2,exp3", help="estimators: subset of exp1,exp2,exp3")
+    parser.add_argument("--payloads", default="m2", help="estimators: Table 1 payloads (default m2)")
+    parser.add_argument("--threshold", type=_threshold, default=0.05, help="convergence band (default 0.05)")
+    parser.add_argument("--scenarios", default="exp1", help="controllers: subset of pick_and_place,exp1 (default exp1)")
+    parser.add_argument("--cycles", type=positive_int, default=2, help="controllers: pick-and-place cycles")
+    parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="controllers: settling band (mrad)")
+    parser.add_argument(
+        "--seeds", type=seed_count, default=10, help=f"seeds per point and scenario (default 10, at most {MAX_SEEDS})"
+    )
+    parser.add_argument("--out", type=out_dir, default=Path("runs/sweep"), help="output folder (default runs/sweep)")
+    add_executor_arguments(parser)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A validated sweep: its axes and what runs at every point."""
+
+    preset: str
+    axes: tuple[tuple[str, tuple[Any, ...]], ...]
+    estimators: tuple[str, ...]
+    controllers: tuple[str, ...]
+    experiments: tuple[str, ...]
+    payloads: tuple[str, ...]
+    scenarios: tuple[str, ...]
+    seeds: int
+    threshold: float
+    cycles: int
+    band: float
+
+    def episodes(self) -> list[tuple[str, str | float | None, tuple[tuple[str, Any], ...]]]:
+        """The controllers' episodes per seed: ``(label, payload, scenario_kwargs)``."""
+        from benchmarks.vibration import EXP1_PAYLOADS
+
+        out: list[tuple[str, str | float | None, tuple[tuple[str, Any], ...]]] = []
+        for scen in self.scenarios:
+            if scen == "pick_and_place":
+                out.append(("pick_and_place", None, (("cycles", self.cycles),)))
+            else:
+                out += [(f"exp1 {p}", p, ()) for p in EXP1_PAYLOADS]
+        return out
+
+    def cases(self) -> Iterator[SweepCase]:
+        """Every case, streamed: point × (experiment × payload | episode) × seed."""
+        for point in points(self.axes):
+            if self.estimators:
+                for exp in self.experiments:
+                    for pay in self.payloads:
+                        for seed in range(self.seeds):
+                            yield SweepCase(
+                                point, self.preset, "estimator", exp, pay, seed, self.estimators, self.threshold
+                            )
+            if self.controllers:
+                for label, pay, kwargs in self.episodes():
+                    for seed in range(self.seeds):
+                        yield SweepCase(
+                            point, self.preset, "controller", label, pay, seed, self.controllers,
+                            band=self.band, scenario_kwargs=kwargs,
+                        )  # fmt: skip
+
+    def total(self) -> int:
+        n_points = math.prod(len(v) for _, v in self.axes)
+        per_point = len(self.experiments) * len(self.payloads) * bool(self.estimators) + len(self.episodes()) * bool(
+            self.controllers
+        )
+        return n_points * per_point * self.seeds
+
+
+def plan_from_args(args: argparse.Namespace) -> Plan:
+    """Check every argument (before any output or worker); UsageError names the bad one."""
+    import estimators
+    from benchmarks.table2 import EXPERIMENTS, PAYLOADS
+    from benchmarks.vibration import SCENARIOS, check_controllers
+    from flexarm_env import presets
+
+    if args.preset not in presets.names():
+        raise UsageError(f"--preset: unknown {args.preset!r}; choose from {', '.join(presets.names())}")
+    if not args.grid:
+        raise UsageError("give at least one --grid PATH=v1,v2,...")
+    axes = tuple(parse_axis(text) for text in args.grid)
+    check_axes(args.preset, axes)
+    controllers = _controller_names(args.controllers)
+    if args.controllers is not None and not controllers:
+        raise UsageError("--controllers is empty")
+    if len(set(controllers)) < len(controllers):
+        raise UsageError(f"--controllers names one twice: {args.controllers!r}")
+    default = "algebraic,rls,ekf" if args.estimators is None and not controllers else args.estimators
+    names = _names(default, tuple(estimators.available()), "estimators")
+    if controllers:
+        check_controllers(controllers)
+    plan = Plan(
+        preset=args.preset,
+        axes=axes,
+        estimators=names,
+        controllers=controllers,
+        experiments=_names(args.experiments, EXPERIMENTS, "experiments") if names else (),
+        payloads=_names(args.payloads, PAYLOADS, "payloads") if names else (),
+        scenarios=_names(args.scenarios, SCENARIOS, "scenarios") if controllers else (),
+        seeds=args.seeds,
+        threshold=args.threshold,
+        cycles=args.cycles,
+        band=args.band * 1e-3,
+    )
+    n_points = math.prod(len(v) for _, v in axes)
+    if n_points <= 10_000:  # every point's plant is valid, not just each axis value alone
+        for point in points(axes):
+            try:
+                point_config(args.preset, point)
+            except ValueError as err:
+                raise UsageError(f"--grid point {dict(point)}: {err}") from None
+    return plan
+
+
+def _controller_names(text: str | None) -> tuple[str, ...]:
+    """The specs of ``--controllers`` (free-form, as ``rl:PATH``: :func:`check_controllers` builds each)."""
+    return tuple(s.strip() for s in (text or "").split(",") if s.strip())
+
+
+def run(args: argparse.Namespace) -> int:
+    from benchmarks.runinfo import staged_output, write_config, write_csv
+
+    plan = plan_from_args(args)
+    spec = executor_from_args(args)
+    started = time.perf_counter()
+    total = plan.total()
+    with open_workers(spec, total) as workers, staged_output(args.out) as stage:
+        results = run_cases(
+            run_point,
+            plan.cases(),
+            workers,
+            total=total,
+            out=args.out,
+            resume=args.resume,
+            progress=not args.no_progress,
+            desc="sweep",
+            unit="case",
+        )
+        axes = [name for name, _ in plan.axes]
+        rows = [row for case_rows in results for row in case_rows]
+        columns = [*axes, "kind", "method", "scenario", "payload", "seed", "metric", "value", "unit", "censored"]
+        write_csv(stage / "sweep.csv", rows, columns)
+        summary = summarise(rows, axes)
+        write_csv(stage / "sweep_summary.csv", summary)
+        figures = [p for m in PLOTTED if (p := plot_metric(summary, axes, m, stage)) is not None]
+        elapsed = time.perf_counter() - started
+        text = (
+            f"# Sweep on the {plan.preset} tier\n\nAxes: "
+            + "; ".join(f"`{name}` = {', '.join(f'{v:g}' for v in values)}" for name, values in plan.axes)
+            + f". {plan.seeds} seeds per point and scenario (the same at every point). Statistic over seeds "
+            "with a 95 % percentile-bootstrap confidence interval; censored: seeds that never converged or "
+            "settled, counted as the whole window.\n\n"
+            + markdown(summary, axes)
+            + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
+        )
+        (stage / "sweep.md").write_text(text)
+        write_config(
+            stage,
+            args,
+            preset=plan.preset,
+            axes={name: list(values) for name, values in plan.axes},
+            estimators=list(plan.estimators),
+            controllers=list(plan.controllers),
+            cases=total,
+            elapsed_s=round(elapsed, 1),
+            executor=spec.describe(),
+            figures=[p.name for p in figures],
+        )
+    print(text)
+    print(f"wrote {args.out}/sweep.md, sweep.csv, sweep_summary.csv, config.json and {len(figures)} figures")
+    return 0
+
+
+def _argv(args: argparse.Namespace) -> list[str]:
+    parts = ["sweep", "--preset", args.preset]
+    for axis in args.grid:
+        parts += ["--grid", axis]
+    for name in ("estimators", "controllers"):
+        if getattr(args, name):
+            parts += [f"--{name}", getattr(args, name)]
+    parts += ["--seeds", str(args.seeds)]
+    return parts
