@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -28,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "estimate": ("benchmarks.estimate_log", "run estimators offline on a recorded CSV log"),
     "vibration": ("benchmarks.vibration", "score controllers on vibration suppression"),
     "sweep": ("benchmarks.sweep", "sweep a grid of plant parameters and model errors over estimators and controllers"),
+    "overhead": ("benchmarks.overhead", "measure the executor layer's overhead per case: --jobs against Dask"),
     "train-rl": ("benchmarks.train_rl", "train a stable-baselines3 agent on FlexArm-v0"),
     "perf": ("benchmarks.perf", "measure simulation and estimator speed against Gymnasium references"),
 }
@@ -76,6 +78,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as err:
         print(f"flexarm {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # stdout closed early (``flexarm ... | head``): the files are already in place
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     except SweepFailed as err:
         print(f"flexarm {args.command}: error: {err.report()}", file=sys.stderr)
         print(f"flexarm {args.command}: the finished cases are journaled; --resume runs the rest", file=sys.stderr)

@@ -58,6 +58,8 @@ R = TypeVar("R")
 JOURNAL = "cases.jsonl"
 PICKLES = "cases"
 _JOURNAL_FORMAT = "flexarm cases journal 1"
+#: Cases in flight per worker: enough to hide the round trip to a worker, few enough to stream.
+WINDOW = 2
 
 
 # ---------------------------------------------------------------------------- where cases run
@@ -473,7 +475,7 @@ def run_cases(
             for item in todo():
                 finish(item, _call(fn, item.case))
         else:
-            window = 2 * workers.size
+            window = WINDOW * workers.size
             running: dict[cf.Future[Any], _Pending[T]] = {}
             stream = todo()
             exhausted = False

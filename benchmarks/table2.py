@@ -419,7 +419,8 @@ def run(args: argparse.Namespace) -> int:
             desc="table2",
             unit="run",
         )
-        write_outputs(stage, args, names, experiments, payloads, everything[:total], everything[total:], started)
+        text = write_outputs(stage, args, names, experiments, payloads, everything[:total], everything[total:], started)
+    print(text)  # once the files are in place
     return 0
 
 
@@ -432,8 +433,8 @@ def write_outputs(
     results: Sequence[Any],
     sweep_results: Sequence[Any],
     started: float,
-) -> None:
-    """Table 2's files into ``out`` (the staged folder) from the results in case order; prints the table."""
+) -> str:
+    """Table 2's files into ``out`` (the staged folder) from the results in case order; returns the report."""
     from benchmarks.runinfo import write_config, write_csv
 
     rows = [row for r, _ in results for row in r]
@@ -482,9 +483,9 @@ def write_outputs(
         executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures] + ([sweep_path.name] if sweep_path else []),
     )
-    print(text)
-    print(
-        f"wrote {args.out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
+    return (
+        text
+        + f"\nwrote {args.out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
         + (", sweep_noise.png" if sweep_path else "")
     )
 

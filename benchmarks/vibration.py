@@ -423,7 +423,8 @@ def run(args: argparse.Namespace) -> int:
             desc="vibration",
             unit="episode",
         )
-        write_outputs(stage, args, names, scenarios, results, started)
+        text = write_outputs(stage, args, names, scenarios, results, started)
+    print(text)  # once the files are in place
     return 0
 
 
@@ -434,8 +435,8 @@ def write_outputs(
     scenarios: Sequence[str],
     results: Sequence[Any],
     started: float,
-) -> None:
-    """The benchmark's files into ``out`` (the staged folder) from the results in case order; prints the table."""
+) -> str:
+    """The benchmark's files into ``out`` (the staged folder) from the results in case order; returns the report."""
     from benchmarks.runinfo import write_config, write_csv
 
     cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3)
@@ -468,9 +469,10 @@ def write_outputs(
         executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures],
     )
-    print(text)
-    print(
-        f"wrote {args.out}/vibration.md, vibration.csv, vibration_summary.csv, config.json and {len(figures)} figures"
+    return (
+        text
+        + f"\nwrote {args.out}/vibration.md, vibration.csv, vibration_summary.csv, config.json"
+        + f" and {len(figures)} figures"
     )
 
 

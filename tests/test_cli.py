@@ -163,3 +163,16 @@ def test_an_unwritable_out_exits_2_with_one_line(tmp_path, capsys, command, kind
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.startswith(f"flexarm {command}: error: --out ") and str(out) in line and "cannot be written" in line
     assert blocker.read_text() == "a file where the output folder should be"
+
+
+def test_output_piped_into_head_still_leaves_the_files_in_place(tmp_path):
+    """``flexarm table2 ... | head -1``: the report's print hits a closed pipe after the files moved."""
+    out = tmp_path / "o"
+    argv = ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--estimators", "algebraic"]
+    command = [sys.executable, "-m", "benchmarks.cli", *argv, "--jobs", "1", "--no-progress", "--out", str(out)]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before anything is printed
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=120)
+    assert "Traceback" not in err
+    assert (out / "table2.csv").exists() and (out / "config.json").exists() and not list(out.glob(".incomplete-*"))
