@@ -12,20 +12,20 @@ exp3 (``--exp3-start rest`` starts it at t = 0, with the arm at rest before the 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
-import os
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import positive_int
+from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, seed_count
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
-from benchmarks.parallel import run_ordered
+from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
 from benchmarks.runinfo import write_figure
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
@@ -71,7 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated (default: all three)")
     parser.add_argument("--experiments", default=",".join(EXPERIMENTS), help="subset of exp1,exp2,exp3")
     parser.add_argument("--payloads", default=",".join(PAYLOADS), help="subset of m1,m2,m3 (Table 1)")
-    parser.add_argument("--seeds", type=positive_int, default=20, help="seeds per case (default 20)")
+    parser.add_argument(
+        "--seeds", type=seed_count, default=20, help=f"seeds per case (default 20, at most {MAX_SEEDS})"
+    )
     parser.add_argument(
         "--noise",
         type=_noise,
@@ -85,9 +87,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
     )
     parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
-    parser.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
-    parser.add_argument("--out", type=Path, default=Path("runs/table2"), help="output folder")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--out", type=out_dir, default=Path("runs/table2"), help="output folder")
+    add_executor_arguments(parser)
 
 
 # ---------------------------------------------------------------------------- one run
@@ -98,47 +99,48 @@ def estimator_start(scenario: Any, exp3_start: str = "hit") -> float:
     return 0.0
 
 
-def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
-    """Record one case, run every estimator on it and score it. Pure in its inputs."""
-    import estimators
-    from flexarm_env import SensorParams, record
+def noise_point(scale: float) -> tuple[tuple[str, float], ...]:
+    """The grid point of a strain-gauge noise scale: the default noise σ and tare-bias σ, both × ``scale``."""
+    from flexarm_env import SensorParams
 
     base = SensorParams()
-    sensors = replace(
-        base,
-        torque_noise_std=base.torque_noise_std * case.noise_scale,
-        torque_bias_std=base.torque_bias_std * case.noise_scale,
+    return (
+        ("sensors.torque_noise_std", base.torque_noise_std * scale),
+        ("sensors.torque_bias_std", base.torque_bias_std * scale),
     )
-    rec = record(case.experiment, payload=case.payload, seed=case.seed, motor="servo", sensors=sensors)
-    start = estimator_start(rec.scenario, case.exp3_start)
+
+
+def score_estimators(
+    rec: Any, names: Sequence[str], exp3_start: str = "hit", thresholds: Sequence[float] = THRESHOLDS
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Run every estimator (built with its defaults: it assumes Table 1) on a recording and score it.
+
+    Returns
+    -------
+    rows : list of dict
+        One per estimator and threshold: ``estimator``, ``threshold``, ``converged``, ``time_s``
+        (convergence time from the estimator's start, NaN when never), ``final_error`` (signed,
+        relative), ``estimator_start_s``, ``window_start``, ``window_end`` (s).
+    outputs : dict
+        ``name -> (t, mass, valid)`` with ``t`` the recording's time from the estimator's start on.
+    """
+    import estimators
+
+    start = estimator_start(rec.scenario, exp3_start)
     window = (max(rec.scenario.window[0], start), min(rec.scenario.window[1], float(rec.t[-1])))
     keep = rec.t >= start - 1e-9
     t, theta_m, torque, truth = rec.t[keep] - start, rec.theta_m[keep], rec.torque[keep], rec.payload[keep]
     rows: list[dict[str, Any]] = []
-    series: dict[str, Any] | None = None
-    if case.keep_series:
-        series = {
-            "t": rec.t,
-            "theta_m": rec.theta_m,
-            "torque": rec.torque,
-            "payload": rec.payload,
-            "t_est": t + start,
-            "est": {},
-        }
-    for name in case.estimators:
+    outputs: dict[str, Any] = {}
+    for name in names:
         est = estimators.make(name)
         out = estimators.run(est, t, theta_m, torque)
         err = final_error(out.mass, truth)
-        for threshold in THRESHOLDS:
+        for threshold in thresholds:
             tc = convergence_time(t, out.mass, out.valid, truth, threshold, (window[0] - start, window[1] - start))
             rows.append(
                 {
                     "estimator": name,
-                    "experiment": case.experiment,
-                    "payload": case.payload,
-                    "payload_kg": float(rec.payload[0]),
-                    "seed": case.seed,
-                    "noise_scale": case.noise_scale,
                     "threshold": threshold,
                     "converged": bool(np.isfinite(tc)),
                     "time_s": tc,
@@ -146,19 +148,65 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
                     "estimator_start_s": start,
                     "window_start": window[0],
                     "window_end": window[1],
-                    "paper_time_s": (
-                        paper_time(case.payload, case.experiment, threshold) if name == "algebraic" else None
-                    ),
                 }
             )
-        if series is not None:
-            series["est"][name] = (out.mass, out.valid)
+        outputs[name] = (t + start, out.mass, out.valid)
+    return rows, outputs
+
+
+def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
+    """Record one case, run every estimator on it and score it. Pure in its inputs."""
+    from benchmarks.grid import point_config
+    from flexarm_env import record
+
+    config = point_config("paper", noise_point(case.noise_scale))
+    rec = record(case.experiment, payload=case.payload, seed=case.seed, config=config)
+    scored, outputs = score_estimators(rec, case.estimators, case.exp3_start)
+    rows = [
+        {
+            "estimator": r["estimator"],
+            "experiment": case.experiment,
+            "payload": case.payload,
+            "payload_kg": float(rec.payload[0]),
+            "seed": case.seed,
+            "noise_scale": case.noise_scale,
+            **{k: v for k, v in r.items() if k != "estimator"},
+            "paper_time_s": (
+                paper_time(case.payload, case.experiment, r["threshold"]) if r["estimator"] == "algebraic" else None
+            ),
+        }
+        for r in scored
+    ]
+    series: dict[str, Any] | None = None
+    if case.keep_series:
+        first = next(iter(outputs.values()), None)
+        series = {
+            "t": rec.t,
+            "theta_m": rec.theta_m,
+            "torque": rec.torque,
+            "payload": rec.payload,
+            "t_est": first[0] if first is not None else rec.t,
+            "est": {name: (mass, valid) for name, (_, mass, valid) in outputs.items()},
+        }
     return rows, series
 
 
-def run_cases(cases: list[Case], jobs: int, progress: bool, desc: str) -> list[tuple[list[dict], dict | None]]:
-    """Run cases in order, in ``jobs`` processes; the results do not depend on ``jobs``."""
-    return run_ordered(run_case, cases, jobs, progress, desc, unit="run")
+def table_cases(
+    experiments: Sequence[str], payloads: Sequence[str], seeds: int, noise: float, names: Sequence[str], exp3_start: str
+) -> Iterator[Case]:
+    """Table 2's cases, streamed: experiment × payload × seed; seed 0 keeps its series for the figures."""
+    for exp in experiments:
+        for pay in payloads:
+            for seed in range(seeds):
+                yield Case(exp, pay, seed, noise, tuple(names), keep_series=(seed == 0), exp3_start=exp3_start)
+
+
+def sweep_cases(experiments: Sequence[str], seeds: int, names: Sequence[str], exp3_start: str) -> Iterator[Case]:
+    """The noise sweep's cases, streamed: noise scale × experiment × seed, payload m2."""
+    for scale in SWEEP_SCALES:
+        for exp in experiments:
+            for seed in range(seeds):
+                yield Case(exp, "m2", seed, scale, tuple(names), exp3_start=exp3_start)
 
 
 # ---------------------------------------------------------------------------- tables
@@ -343,26 +391,54 @@ def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], ou
 
 # ---------------------------------------------------------------------------- command
 def run(args: argparse.Namespace) -> int:
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import staged_output
 
     try:
         names = _csv_list(args.estimators, _available(), "estimator")
         experiments = _csv_list(args.experiments, EXPERIMENTS, "experiment")
         payloads = _csv_list(args.payloads, PAYLOADS, "payload")
     except argparse.ArgumentTypeError as err:
-        print(f"flexarm table2: error: {err}")
-        return 2
+        raise UsageError(str(err)) from None
+    spec = executor_from_args(args)
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    cases = [
-        Case(exp, pay, seed, args.noise, names, keep_series=(seed == 0), exp3_start=args.exp3_start)
-        for exp in experiments
-        for pay in payloads
-        for seed in range(args.seeds)
-    ]
-    results = run_cases(cases, args.jobs, not args.no_progress, "table2")
+    total = len(experiments) * len(payloads) * args.seeds
+    sweep_total = len(SWEEP_SCALES) * len(experiments) * args.seeds if args.sweep_noise else 0
+    cases = table_cases(experiments, payloads, args.seeds, args.noise, names, args.exp3_start)
+    if args.sweep_noise:
+        cases = itertools.chain(cases, sweep_cases(experiments, args.seeds, names, args.exp3_start))
+    with open_workers(spec, total + sweep_total) as workers, staged_output(out) as stage:
+        everything = run_cases(
+            run_case,
+            cases,
+            workers,
+            total=total + sweep_total,
+            out=out,
+            resume=args.resume,
+            progress=not args.no_progress,
+            desc="table2",
+            unit="run",
+        )
+        text = write_outputs(stage, args, names, experiments, payloads, everything[:total], everything[total:], started)
+    print(text)  # once the files are in place
+    return 0
+
+
+def write_outputs(
+    out: Path,
+    args: argparse.Namespace,
+    names: Sequence[str],
+    experiments: Sequence[str],
+    payloads: Sequence[str],
+    results: Sequence[Any],
+    sweep_results: Sequence[Any],
+    started: float,
+) -> str:
+    """Table 2's files into ``out`` (the staged folder) from the results in case order; returns the report."""
+    from benchmarks.runinfo import write_config, write_csv
+
     rows = [row for r, _ in results for row in r]
+    cases = table_cases(experiments, payloads, args.seeds, args.noise, names, args.exp3_start)
     series = {(c.experiment, c.payload): s for c, (_, s) in zip(cases, results) if s is not None}
     write_csv(out / "table2.csv", rows)
     summary = summarise(rows)
@@ -370,13 +446,6 @@ def run(args: argparse.Namespace) -> int:
     figures = plot_figures(series, names, out)
     sweep_path, sweep_text = None, ""
     if args.sweep_noise:
-        sweep_cases = [
-            Case(exp, "m2", seed, scale, names, exp3_start=args.exp3_start)
-            for scale in SWEEP_SCALES
-            for exp in experiments
-            for seed in range(args.seeds)
-        ]
-        sweep_results = run_cases(sweep_cases, args.jobs, not args.no_progress, "noise sweep")
         sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05]
         write_csv(out / "sweep_noise.csv", sweep_rows)
         sweep_summary = []
@@ -411,14 +480,14 @@ def run(args: argparse.Namespace) -> int:
         experiments=list(experiments),
         payloads=list(payloads),
         elapsed_s=round(time.perf_counter() - started, 1),
+        executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures] + ([sweep_path.name] if sweep_path else []),
     )
-    print(text)
-    print(
-        f"wrote {out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
+    return (
+        text
+        + f"\nwrote {args.out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
         + (", sweep_noise.png" if sweep_path else "")
     )
-    return 0
 
 
 def _available() -> tuple[str, ...]:
@@ -429,6 +498,8 @@ def _available() -> tuple[str, ...]:
 
 def _argv(args: argparse.Namespace) -> list[str]:
     parts = ["table2", "--estimators", args.estimators, "--seeds", str(args.seeds), "--jobs", str(args.jobs)]
+    if args.scheduler:
+        parts += ["--scheduler", args.scheduler]
     if args.experiments != ",".join(EXPERIMENTS):
         parts += ["--experiments", args.experiments]
     if args.payloads != ",".join(PAYLOADS):
