@@ -1,12 +1,20 @@
 """``flexarm table2``: the paper's Table 2 and Figures 3-8, side by side with the paper.
 
 Every estimator runs on the paper's three experiments for the three payloads of Table 1,
-through the drive (``motor="servo"``) with the default sensor model, for N seeds. For each
+through the drive (``motor="servo"``), on each tier of ``--preset`` (default ``paper,rig``: the
+paper's model and the rig calibrated against this very table), for N seeds. For each
 run and threshold (10 %, 5 %, 2 %) the convergence time is the time from the estimator's
 start until its estimate is within the threshold and stays there until the end of the
 experiment's evaluation window (the end of the recording: 3 s for exp1 and exp3, 8 s for
 exp2). The estimator starts at t = 0 in exp1 and exp2 and, by default, at the hammer hit in
 exp3 (``--exp3-start rest`` starts it at t = 0, with the arm at rest before the hit).
+
+Each cell gives the median over seeds with its 95 % bootstrap interval
+(:func:`benchmarks.stats.median_ci`; a seed that never converges counts as the slowest), and the
+report says which estimators differ significantly, cell by cell (paired over the seeds: Wilcoxon's
+signed-rank test, Holm-corrected over the tier's cells and pairs). The seeds of one experiment,
+payload and tier are recorded together through the vector env (:func:`flexarm_env.record_batch`),
+in cases of up to ``--seeds-per-case`` seeds (default :data:`CHUNK`).
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, seed_count
+from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
 from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
@@ -34,17 +42,22 @@ SENSOR_FIGURES = {"exp1": 3, "exp2": 5, "exp3": 7}  # paper figure numbers; esti
 SWEEP_SCALES = (0.0, 1.0, 4.0, 16.0, 64.0, 256.0)
 
 
+#: Seeds recorded together in one case, by default (``--seeds-per-case``).
+CHUNK = 10
+
+
 @dataclass(frozen=True)
 class Case:
-    """One recording: experiment, payload name, seed and strain-gauge noise scale."""
+    """Recordings of one experiment, payload and tier for some seeds, with the tier's noise scaled."""
 
     experiment: str
     payload: str
-    seed: int
+    seeds: tuple[int, ...]
     noise_scale: float
     estimators: tuple[str, ...]
     keep_series: bool = False
     exp3_start: str = "hit"
+    preset: str = "paper"
 
 
 def _csv_list(text: str, allowed: Sequence[str], what: str) -> tuple[str, ...]:
@@ -68,6 +81,9 @@ def _noise(text: str) -> float:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--preset", default="paper,rig", help="comma-separated tiers of flexarm_env.presets (default paper,rig)"
+    )
     parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated (default: all three)")
     parser.add_argument("--experiments", default=",".join(EXPERIMENTS), help="subset of exp1,exp2,exp3")
     parser.add_argument("--payloads", default=",".join(PAYLOADS), help="subset of m1,m2,m3 (Table 1)")
@@ -78,13 +94,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--noise",
         type=_noise,
         default=1.0,
-        help="scale of the default strain-gauge noise and bias (default 1; 0 or 'off' for none; quantization stays on)",
+        help="scale of the tier's strain-gauge noise and bias (default 1; 0 or 'off' for none; quantization stays on)",
     )
     parser.add_argument(
         "--exp3-start",
         choices=("hit", "rest"),
         default="hit",
         help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
+    )
+    parser.add_argument(
+        "--seeds-per-case",
+        type=positive_int,
+        default=CHUNK,
+        help=f"seeds recorded together in one batch of the vector env (default {CHUNK}); smaller cases spread over "
+        "more workers and resume finer",
     )
     parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
     parser.add_argument("--out", type=out_dir, default=Path("runs/table2"), help="output folder")
@@ -99,11 +122,11 @@ def estimator_start(scenario: Any, exp3_start: str = "hit") -> float:
     return 0.0
 
 
-def noise_point(scale: float) -> tuple[tuple[str, float], ...]:
-    """The grid point of a strain-gauge noise scale: the default noise σ and tare-bias σ, both × ``scale``."""
-    from flexarm_env import SensorParams
+def noise_point(scale: float, preset: str = "paper") -> tuple[tuple[str, float], ...]:
+    """The grid point of a strain-gauge noise scale: the tier's noise σ and tare-bias σ, both × ``scale``."""
+    from flexarm_env import presets
 
-    base = SensorParams()
+    base = presets.get(preset).sensors
     return (
         ("sensors.torque_noise_std", base.torque_noise_std * scale),
         ("sensors.torque_bias_std", base.torque_bias_std * scale),
@@ -155,94 +178,128 @@ def score_estimators(
 
 
 def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
-    """Record one case, run every estimator on it and score it. Pure in its inputs."""
+    """Record one case's seeds, run every estimator on each recording and score it. Pure in its inputs."""
     from benchmarks.grid import point_config
-    from flexarm_env import record
+    from flexarm_env import record_batch
 
-    config = point_config("paper", noise_point(case.noise_scale))
-    rec = record(case.experiment, payload=case.payload, seed=case.seed, config=config)
-    scored, outputs = score_estimators(rec, case.estimators, case.exp3_start)
-    rows = [
-        {
-            "estimator": r["estimator"],
-            "experiment": case.experiment,
-            "payload": case.payload,
-            "payload_kg": float(rec.payload[0]),
-            "seed": case.seed,
-            "noise_scale": case.noise_scale,
-            **{k: v for k, v in r.items() if k != "estimator"},
-            "paper_time_s": (
-                paper_time(case.payload, case.experiment, r["threshold"]) if r["estimator"] == "algebraic" else None
-            ),
-        }
-        for r in scored
-    ]
+    config = point_config(case.preset, noise_point(case.noise_scale, case.preset))
+    recordings = record_batch([(case.experiment, case.payload, seed) for seed in case.seeds], config=config)
+    rows: list[dict[str, Any]] = []
     series: dict[str, Any] | None = None
-    if case.keep_series:
-        first = next(iter(outputs.values()), None)
-        series = {
-            "t": rec.t,
-            "theta_m": rec.theta_m,
-            "torque": rec.torque,
-            "payload": rec.payload,
-            "t_est": first[0] if first is not None else rec.t,
-            "est": {name: (mass, valid) for name, (_, mass, valid) in outputs.items()},
-        }
+    for seed, rec in zip(case.seeds, recordings):
+        scored, outputs = score_estimators(rec, case.estimators, case.exp3_start)
+        rows += [
+            {
+                "preset": case.preset,
+                "estimator": r["estimator"],
+                "experiment": case.experiment,
+                "payload": case.payload,
+                "payload_kg": float(rec.payload[0]),
+                "seed": seed,
+                "noise_scale": case.noise_scale,
+                **{k: v for k, v in r.items() if k != "estimator"},
+                "paper_time_s": (
+                    paper_time(case.payload, case.experiment, r["threshold"]) if r["estimator"] == "algebraic" else None
+                ),
+            }
+            for r in scored
+        ]
+        if case.keep_series and seed == case.seeds[0]:
+            first = next(iter(outputs.values()), None)
+            series = {
+                "t": rec.t,
+                "theta_m": rec.theta_m,
+                "torque": rec.torque,
+                "payload": rec.payload,
+                "t_est": first[0] if first is not None else rec.t,
+                "est": {name: (mass, valid) for name, (_, mass, valid) in outputs.items()},
+            }
     return rows, series
 
 
+def _chunks(seeds: int, size: int) -> Iterator[tuple[int, ...]]:
+    for start in range(0, seeds, size):
+        yield tuple(range(start, min(seeds, start + size)))
+
+
 def table_cases(
-    experiments: Sequence[str], payloads: Sequence[str], seeds: int, noise: float, names: Sequence[str], exp3_start: str
+    presets: Sequence[str],
+    experiments: Sequence[str],
+    payloads: Sequence[str],
+    seeds: int,
+    noise: float,
+    names: Sequence[str],
+    exp3_start: str,
+    size: int = CHUNK,
 ) -> Iterator[Case]:
-    """Table 2's cases, streamed: experiment × payload × seed; seed 0 keeps its series for the figures."""
-    for exp in experiments:
-        for pay in payloads:
-            for seed in range(seeds):
-                yield Case(exp, pay, seed, noise, tuple(names), keep_series=(seed == 0), exp3_start=exp3_start)
+    """Table 2's cases, streamed: tier × experiment × payload × chunk of seeds; seed 0 keeps its series."""
+    for preset in presets:
+        for exp in experiments:
+            for pay in payloads:
+                for chunk in _chunks(seeds, size):
+                    yield Case(exp, pay, chunk, noise, tuple(names), chunk[0] == 0, exp3_start, preset)
 
 
-def sweep_cases(experiments: Sequence[str], seeds: int, names: Sequence[str], exp3_start: str) -> Iterator[Case]:
-    """The noise sweep's cases, streamed: noise scale × experiment × seed, payload m2."""
+def count_table_cases(
+    presets: Sequence[str], experiments: Sequence[str], payloads: Sequence[str], seeds: int, size: int = CHUNK
+) -> int:
+    """How many cases :func:`table_cases` yields."""
+    return len(presets) * len(experiments) * len(payloads) * math.ceil(seeds / size)
+
+
+def sweep_cases(
+    experiments: Sequence[str], seeds: int, names: Sequence[str], exp3_start: str, size: int = CHUNK
+) -> Iterator[Case]:
+    """The noise sweep's cases, streamed: noise scale × experiment × chunk of seeds, payload m2, paper tier."""
     for scale in SWEEP_SCALES:
         for exp in experiments:
-            for seed in range(seeds):
-                yield Case(exp, "m2", seed, scale, tuple(names), exp3_start=exp3_start)
+            for chunk in _chunks(seeds, size):
+                yield Case(exp, "m2", chunk, scale, tuple(names), exp3_start=exp3_start)
 
 
 # ---------------------------------------------------------------------------- tables
 def _cell(times: np.ndarray) -> str:
+    """Median [95 % bootstrap interval] over seeds, (converged/seeds) when not all converged."""
+    from benchmarks.stats import median_ci
+
     ok = times[np.isfinite(times)]
     if ok.size == 0:
         return f"never (0/{times.size})"
-    q1, med, q3 = np.percentile(ok, [25, 50, 75])
-    text = f"{med:.3f} [{q1:.3f}–{q3:.3f}]"
+    text = median_ci(times).text()
     if ok.size < times.size:
         text += f" ({ok.size}/{times.size})"
     return text
 
 
-def _key(row: dict[str, Any]) -> tuple[str, str, str, float]:
-    return row["estimator"], row["experiment"], row["payload"], row["threshold"]
+def _key(row: dict[str, Any]) -> tuple[str, str, str, str, float]:
+    return row.get("preset", "paper"), row["estimator"], row["experiment"], row["payload"], row["threshold"]
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Median, quartiles and counts per estimator, experiment, payload and threshold."""
-    keys = sorted({(r["estimator"], r["experiment"], r["payload"], r["threshold"]) for r in rows})
+    """Median, its 95 % bootstrap interval, quartiles and counts per tier, estimator, experiment, payload, threshold."""
+    from benchmarks.stats import median_ci
+
+    groups: dict[tuple[str, str, str, str, float], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(_key(r), []).append(r)
     out = []
-    for est, exp, pay, thr in keys:
-        sel = [r for r in rows if _key(r) == (est, exp, pay, thr)]
-        times = np.array([r["time_s"] for r in sel])
+    for (preset, est, exp, pay, thr), sel in sorted(groups.items()):
+        times = np.array([r["time_s"] for r in sel], dtype=float)
         errors = np.array([r["final_error"] for r in sel])
         ok = times[np.isfinite(times)]
+        ci = median_ci(times)
         out.append(
             {
+                "preset": preset,
                 "estimator": est,
                 "experiment": exp,
                 "payload": pay,
                 "threshold": thr,
                 "seeds": len(sel),
                 "converged": int(ok.size),
-                "median_s": float(np.median(ok)) if ok.size else math.nan,
+                "median_s": ci.value if math.isfinite(ci.value) else math.nan,
+                "ci_low_s": ci.low if math.isfinite(ci.low) else math.nan,
+                "ci_high_s": ci.high if math.isfinite(ci.high) else math.nan,
                 "q1_s": float(np.percentile(ok, 25)) if ok.size else math.nan,
                 "q3_s": float(np.percentile(ok, 75)) if ok.size else math.nan,
                 "paper_s": paper_time(pay, exp, thr) if est == "algebraic" else None,
@@ -254,24 +311,105 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
-    """Table 2 shaped like the paper's: rows payload × estimator, columns experiment × threshold."""
+    """Table 2 shaped like the paper's (one tier's rows): payload × estimator, columns experiment × threshold."""
     experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
     payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
     kg = {r["payload"]: r["payload_kg"] for r in rows}
     header = ["payload", "estimator"] + [f"{e} {int(t * 100)}%" for e in experiments for t in THRESHOLDS]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    groups: dict[tuple[str, str, str, float], list[float]] = {}
+    for r in rows:
+        groups.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), []).append(r["time_s"])
     for pay in payloads:
         if "algebraic" in estimator_names:
             cells = [f"{paper_time(pay, e, t):.3f}" for e in experiments for t in THRESHOLDS]
             lines.append(f"| {pay} ({kg[pay]:.3f} kg) | **paper** (algebraic, rig) | " + " | ".join(cells) + " |")
         for est in estimator_names:
-            cells = []
-            for e in experiments:
-                for t in THRESHOLDS:
-                    times = np.array([r["time_s"] for r in rows if _key(r) == (est, e, pay, t)])
-                    cells.append(_cell(times))
+            cells = [
+                _cell(np.array(groups.get((est, e, pay, t), []), dtype=float)) for e in experiments for t in THRESHOLDS
+            ]
             lines.append(f"| {pay} ({kg[pay]:.3f} kg) | {est} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> tuple[list[dict[str, Any]], str]:
+    """Pairwise differences between estimators in each cell of one tier, paired over the seeds.
+
+    Wilcoxon's signed-rank test on the per-seed times (a seed that never converges ranks last),
+    Holm-corrected over every cell and pair of the tier; returns the tidy rows and a summary table.
+    """
+    from benchmarks.stats import ALPHA, holm, paired_difference
+
+    times: dict[tuple[str, str, str, float], dict[int, float]] = {}
+    for r in rows:
+        times.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), {})[r["seed"]] = r["time_s"]
+    pairs = [(a, b) for i, a in enumerate(estimator_names) for b in estimator_names[i + 1 :]]
+    tests = []
+    for a, b in pairs:
+        for cell in sorted({k[1:] for k in times}):
+            ta, tb = times.get((a, *cell), {}), times.get((b, *cell), {})
+            seeds = sorted(set(ta) & set(tb))
+            if len(seeds) < 2:
+                continue
+            cmp = paired_difference([ta[s] for s in seeds], [tb[s] for s in seeds])
+            tests.append(
+                {
+                    "a": a,
+                    "b": b,
+                    "experiment": cell[0],
+                    "payload": cell[1],
+                    "threshold": cell[2],
+                    "median_difference_s": cmp.difference.value,
+                    "ci_low_s": cmp.difference.low,
+                    "ci_high_s": cmp.difference.high,
+                    "p_value": cmp.p_value,
+                }
+            )
+    for t, p in zip(tests, holm([t["p_value"] for t in tests])):
+        t["p_holm"] = p
+        t["significant"] = bool(p < ALPHA)
+    lines = ["| pair | a faster | b faster | no significant difference |", "|---|---|---|---|"]
+    for a, b in pairs:
+        sel = [t for t in tests if (t["a"], t["b"]) == (a, b)]
+        faster = sum(t["significant"] and t["median_difference_s"] < 0 for t in sel)
+        slower = sum(t["significant"] and t["median_difference_s"] > 0 for t in sel)
+        lines.append(f"| {a} (a) vs {b} (b) | {faster} | {slower} | {len(sel) - faster - slower} |")
+    return tests, "\n".join(lines)
+
+
+def paper_match(rows: list[dict[str, Any]]) -> str:
+    """How close the algebraic estimator's medians come to the paper's cells (issue 11's calibration figures)."""
+    from benchmarks.calibrate import WINDOWS, cell_time
+
+    ratios, five = [], {}
+    for exp in EXPERIMENTS:
+        for pay in PAYLOADS:
+            for thr in THRESHOLDS:
+                sel = [
+                    r["time_s"]
+                    for r in rows
+                    if (r["estimator"], r["experiment"], r["payload"], r["threshold"]) == ("algebraic", exp, pay, thr)
+                ]
+                if not sel:
+                    continue
+                value = cell_time(np.array(sel, dtype=float))
+                if thr == 0.05:
+                    five[(exp, pay)] = value
+                ratios.append((value if math.isfinite(value) else WINDOWS[exp]) / paper_time(pay, exp, thr))
+    if not ratios:
+        return ""
+    r = np.abs(np.log(ratios))
+    n = len(ratios)
+    text = (
+        f"Algebraic estimator against the paper's cells: {int(np.sum(r <= math.log(2)))}/{n} within a factor 2, "
+        f"{int(np.sum(r <= math.log(1.5)))}/{n} within 1.5, geometric-mean ratio {float(np.exp(np.mean(r))):.2f} "
+        "(exp(mean |ln(sim/paper)|))"
+    )
+    large = [five.get((e, p), math.nan) for e in ("exp1", "exp2") for p in PAYLOADS]
+    quasi = [five.get(("exp3", p), math.nan) for p in PAYLOADS]
+    if np.all(np.isfinite(large + quasi)):
+        text += f"; the large moves' mean 5 % time is {np.mean(large) / np.mean(quasi):.1f}× exp3's (paper: about 8×)"
+    return text + "."
 
 
 def error_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
@@ -284,7 +422,9 @@ def error_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> s
         for est in estimator_names:
             cells = []
             for e in experiments:
-                errors = np.array([r["final_error"] for r in rows if _key(r) == (est, e, pay, THRESHOLDS[0])])
+                errors = np.array(
+                    [r["final_error"] for r in rows if _key(r)[1:] == (est, e, pay, THRESHOLDS[0])], dtype=float
+                )
                 cells.append(f"{100 * np.median(np.abs(errors)):.2f} % / {100 * np.mean(errors):+.2f} %")
             lines.append(f"| {pay} | {est} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -314,9 +454,16 @@ def sweep_table(summary: list[dict[str, Any]], estimator_names: Sequence[str]) -
 
 # ---------------------------------------------------------------------------- figures
 def plot_figures(
-    series: dict[tuple[str, str], dict[str, Any]], estimator_names: Sequence[str], out: Path
+    series: dict[tuple[str, str], dict[str, Any]],
+    estimator_names: Sequence[str],
+    out: Path,
+    suffix: str = "",
+    tier: str = "paper",
 ) -> list[Path]:
-    """Paper Figs. 3/5/7 (θm and Γ for m2) and 4/6/8 (estimates of the three payloads with bands)."""
+    """Paper Figs. 3/5/7 (θm and Γ for m2) and 4/6/8 (estimates of the three payloads with bands), one tier.
+
+    The files are ``fig3_exp1_sensors{suffix}.png`` …; the paper tier's have no suffix.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -334,8 +481,8 @@ def plot_figures(
         ax2.plot(s["t"], s["torque"], lw=0.7)
         ax2.set_ylabel("Γ (N·m)")
         ax2.set_xlabel("time (s)")
-        fig.suptitle(f"Fig. {fig_no} ({exp}): motor position and torque measurement, payload {pay}")
-        paths.append(write_figure(fig, out / f"fig{fig_no}_{exp}_sensors.png"))
+        fig.suptitle(f"Fig. {fig_no} ({exp}, tier {tier}): motor position and torque measurement, payload {pay}")
+        paths.append(write_figure(fig, out / f"fig{fig_no}_{exp}_sensors{suffix}.png"))
 
         fig, axes = plt.subplots(
             len(estimator_names), 1, figsize=(7, 2.6 * len(estimator_names)), sharex=True, squeeze=False
@@ -355,8 +502,8 @@ def plot_figures(
             ax.set_ylabel(f"{name}\nm̂ (kg)")
             ax.legend(loc="upper right", fontsize=7)
         axes[-1, 0].set_xlabel("time (s)")
-        fig.suptitle(f"Fig. {fig_no + 1} ({exp}): payload estimation, bands ±2/5/10 %")
-        paths.append(write_figure(fig, out / f"fig{fig_no + 1}_{exp}_estimates.png"))
+        fig.suptitle(f"Fig. {fig_no + 1} ({exp}, tier {tier}): payload estimation, bands ±2/5/10 %")
+        paths.append(write_figure(fig, out / f"fig{fig_no + 1}_{exp}_estimates{suffix}.png"))
     return paths
 
 
@@ -392,21 +539,24 @@ def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], ou
 # ---------------------------------------------------------------------------- command
 def run(args: argparse.Namespace) -> int:
     from benchmarks.runinfo import staged_output
+    from flexarm_env import presets as tier_presets
 
     try:
         names = _csv_list(args.estimators, _available(), "estimator")
         experiments = _csv_list(args.experiments, EXPERIMENTS, "experiment")
         payloads = _csv_list(args.payloads, PAYLOADS, "payload")
+        tiers = _csv_list(args.preset, tier_presets.names(), "preset")
     except argparse.ArgumentTypeError as err:
         raise UsageError(str(err)) from None
     spec = executor_from_args(args)
     out: Path = args.out
     started = time.perf_counter()
-    total = len(experiments) * len(payloads) * args.seeds
-    sweep_total = len(SWEEP_SCALES) * len(experiments) * args.seeds if args.sweep_noise else 0
-    cases = table_cases(experiments, payloads, args.seeds, args.noise, names, args.exp3_start)
+    size = args.seeds_per_case
+    total = count_table_cases(tiers, experiments, payloads, args.seeds, size)
+    sweep_total = len(SWEEP_SCALES) * len(experiments) * math.ceil(args.seeds / size) if args.sweep_noise else 0
+    cases = table_cases(tiers, experiments, payloads, args.seeds, args.noise, names, args.exp3_start, size)
     if args.sweep_noise:
-        cases = itertools.chain(cases, sweep_cases(experiments, args.seeds, names, args.exp3_start))
+        cases = itertools.chain(cases, sweep_cases(experiments, args.seeds, names, args.exp3_start, size))
     with open_workers(spec, total + sweep_total) as workers, staged_output(out) as stage:
         everything = run_cases(
             run_case,
@@ -417,9 +567,11 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             progress=not args.no_progress,
             desc="table2",
-            unit="run",
+            unit="case",
         )
-        text = write_outputs(stage, args, names, experiments, payloads, everything[:total], everything[total:], started)
+        text = write_outputs(
+            stage, args, names, tiers, experiments, payloads, everything[:total], everything[total:], started
+        )
     print(text)  # once the files are in place
     return 0
 
@@ -428,6 +580,7 @@ def write_outputs(
     out: Path,
     args: argparse.Namespace,
     names: Sequence[str],
+    tiers: Sequence[str],
     experiments: Sequence[str],
     payloads: Sequence[str],
     results: Sequence[Any],
@@ -438,12 +591,39 @@ def write_outputs(
     from benchmarks.runinfo import write_config, write_csv
 
     rows = [row for r, _ in results for row in r]
-    cases = table_cases(experiments, payloads, args.seeds, args.noise, names, args.exp3_start)
-    series = {(c.experiment, c.payload): s for c, (_, s) in zip(cases, results) if s is not None}
+    cases = table_cases(
+        tiers, experiments, payloads, args.seeds, args.noise, names, args.exp3_start, args.seeds_per_case
+    )
+    series: dict[str, dict[tuple[str, str], dict[str, Any]]] = {}
+    for c, (_, s) in zip(cases, results):
+        if s is not None:
+            series.setdefault(c.preset, {})[(c.experiment, c.payload)] = s
     write_csv(out / "table2.csv", rows)
     summary = summarise(rows)
     write_csv(out / "table2_summary.csv", summary)
-    figures = plot_figures(series, names, out)
+    figures: list[Path] = []
+    sections, tests = [], []
+    for tier in tiers:
+        tier_rows = [r for r in rows if r["preset"] == tier]
+        figures += plot_figures(series.get(tier, {}), names, out, "" if tier == "paper" else f"_{tier}", tier)
+        cell_tests, pair_table = significance(tier_rows, names)
+        tests += [{"preset": tier, **t} for t in cell_tests]
+        match = paper_match(tier_rows) if "algebraic" in names else ""
+        sections.append(
+            f"## Tier `{tier}`\n\n"
+            + markdown_table(tier_rows, names)
+            + (f"\n\n{match}" if match else "")
+            + (
+                "\n\nPairwise differences, cells where one estimator is significantly faster (paired over the seeds: "
+                "Wilcoxon signed-rank, Holm-corrected over the tier's cells and pairs, 5 %):\n\n" + pair_table
+                if len(names) > 1
+                else ""
+            )
+            + "\n\nFinal relative error (median of |error|) and bias (mean signed error) at the end of the window:\n\n"
+            + error_table(tier_rows, names)
+        )
+    if tests:
+        write_csv(out / "table2_significance.csv", tests)
     sweep_path, sweep_text = None, ""
     if args.sweep_noise:
         sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05]
@@ -455,20 +635,19 @@ def write_outputs(
         write_csv(out / "sweep_noise_summary.csv", sweep_summary)
         sweep_path = plot_sweep(sweep_summary, names, out)
         sweep_text = (
-            "\n\nNoise sweep: median 5 % convergence time (s) against the strain-gauge noise σ (the bias "
-            "scales with it), payload m2, (converged/seeds) when not all converged:\n\n"
+            "\n\n## Noise sweep (tier `paper`)\n\nMedian 5 % convergence time (s) against the strain-gauge noise σ "
+            "(the bias scales with it), payload m2, (converged/seeds) when not all converged:\n\n"
             + sweep_table(sweep_summary, names)
         )
     elapsed = time.perf_counter() - started
+    start_text = "the hammer hit at 0.2 s" if args.exp3_start == "hit" else "t = 0, at rest before the hit"
     text = (
         f"# Table 2 reproduction\n\nConvergence time (s) to within 10/5/2 % of the payload, staying within to the "
-        f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start (t = 0; in exp3 "
-        f"{'the hammer hit at 0.2 s' if args.exp3_start == 'hit' else 't = 0, at rest before the hit'}): median "
-        f"[interquartile range] over {args.seeds} seeds, (converged/seeds) when not all converged. "
-        f"Drive: servo; strain-gauge noise scale {args.noise:g}.\n\n"
-        + markdown_table(rows, names)
-        + "\n\nFinal relative error (median of |error|) and bias (mean signed error) at the end of the window:\n\n"
-        + error_table(rows, names)
+        f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start (t = 0; in exp3 {start_text}): "
+        f"median [95 % bootstrap interval] over {args.seeds} seeds, (converged/seeds) when not all converged; a seed "
+        f"that never converges counts as the slowest. Drive: servo; strain-gauge noise scale {args.noise:g} of each "
+        f"tier's own.\n\n"
+        + "\n\n".join(sections)
         + sweep_text
         + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
     )
@@ -477,6 +656,7 @@ def write_outputs(
         out,
         args,
         estimators=list(names),
+        presets=list(tiers),
         experiments=list(experiments),
         payloads=list(payloads),
         elapsed_s=round(time.perf_counter() - started, 1),
@@ -497,7 +677,8 @@ def _available() -> tuple[str, ...]:
 
 
 def _argv(args: argparse.Namespace) -> list[str]:
-    parts = ["table2", "--estimators", args.estimators, "--seeds", str(args.seeds), "--jobs", str(args.jobs)]
+    parts = ["table2", "--preset", args.preset, "--estimators", args.estimators, "--seeds", str(args.seeds)]
+    parts += ["--jobs", str(args.jobs)]
     if args.scheduler:
         parts += ["--scheduler", args.scheduler]
     if args.experiments != ",".join(EXPERIMENTS):
@@ -508,6 +689,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
         parts += ["--noise", f"{args.noise:g}"]
     if args.exp3_start != "hit":
         parts += ["--exp3-start", args.exp3_start]
+    if args.seeds_per_case != CHUNK:
+        parts += ["--seeds-per-case", str(args.seeds_per_case)]
     if args.sweep_noise:
         parts.append("--sweep-noise")
     return parts

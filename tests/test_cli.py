@@ -76,7 +76,8 @@ def test_an_estimate_killed_mid_write_leaves_the_previous_outputs_and_a_marked_f
 
 
 def test_files_of_an_older_run_that_the_new_one_does_not_write_are_removed(tmp_path):
-    args = ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--estimators", "algebraic"]
+    args = ["table2", "--preset", "paper", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2"]
+    args += ["--estimators", "algebraic"]
     out = tmp_path / "o"
     assert main([*args, "--sweep-noise", "--no-progress", "--out", str(out)]) == 0
     assert (out / "sweep_noise.png").exists() and (out / "sweep_noise.csv").exists()
@@ -143,7 +144,18 @@ def test_an_unwritable_out_exits_2_with_one_line(tmp_path, capsys, command, kind
     out = blocker if kind == "a file" else blocker / "run"
     argv = {
         "demo": ["demo", "--scenario", "exp3"],
-        "table2": ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--no-progress"],
+        "table2": [
+            "table2",
+            "--preset",
+            "paper",
+            "--seeds",
+            "1",
+            "--experiments",
+            "exp3",
+            "--payloads",
+            "m2",
+            "--no-progress",
+        ],
         "vibration": [
             "vibration",
             "--controllers",
@@ -168,7 +180,8 @@ def test_an_unwritable_out_exits_2_with_one_line(tmp_path, capsys, command, kind
 def test_output_piped_into_head_still_leaves_the_files_in_place(tmp_path):
     """``flexarm table2 ... | head -1``: the report's print hits a closed pipe after the files moved."""
     out = tmp_path / "o"
-    argv = ["table2", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--estimators", "algebraic"]
+    argv = ["table2", "--preset", "paper", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2"]
+    argv += ["--estimators", "algebraic"]
     command = [sys.executable, "-m", "benchmarks.cli", *argv, "--jobs", "1", "--no-progress", "--out", str(out)]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()  # the reader is gone before anything is printed

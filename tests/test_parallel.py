@@ -20,7 +20,19 @@ distributed = pytest.importorskip("distributed")
 # A LocalCluster without a dashboard still opens an HTTP server, on 8787 when free.
 pytestmark = pytest.mark.filterwarnings("ignore:Port 8787 is already in use:UserWarning")
 
-TABLE2 = ["table2", "--seeds", "2", "--experiments", "exp1,exp3", "--payloads", "m2", "--estimators", "algebraic,rls"]
+TABLE2 = [
+    "table2",
+    "--preset",
+    "paper",
+    "--seeds",
+    "2",
+    "--experiments",
+    "exp1,exp3",
+    "--payloads",
+    "m2",
+    "--estimators",
+    "algebraic,rls",
+]
 VIBRATION = ["vibration", "--controllers", "open_loop,adaptive:algebraic", "--scenarios", "exp1", "--seeds", "1"]
 
 
@@ -54,7 +66,7 @@ def test_a_dask_cluster_writes_the_same_csvs_as_one_process(cluster, tmp_path, c
 
 
 def _cases(seeds: range, estimators: tuple[str, ...] = ("algebraic",)) -> list[Case]:
-    return [Case("exp3", "m2", seed, 1.0, estimators) for seed in seeds]
+    return [Case("exp3", "m2", (seed,), 1.0, estimators) for seed in seeds]
 
 
 @pytest.mark.parametrize("where", ["one process", "two processes", "dask"])
@@ -65,16 +77,16 @@ def test_a_case_that_raises_is_reported_with_its_key_and_traceback_and_the_other
         "two processes": ExecutorSpec(jobs=2),
         "dask": ExecutorSpec(scheduler=lc.scheduler_address),
     }[where]
-    cases = _cases(range(2)) + [Case("exp3", "m2", 7, 1.0, ("kalman9",))] + _cases(range(2, 4))
+    cases = _cases(range(2)) + [Case("exp3", "m2", (7,), 1.0, ("kalman9",))] + _cases(range(2, 4))
     with pytest.raises(SweepFailed) as info:
         run_cases(run_case, cases, spec, out=tmp_path, progress=False)
     (failure,) = info.value.failures
-    assert '"seed":7' in failure.key and '"kalman9"' in failure.key
+    assert '"seeds":[7]' in failure.key and '"kalman9"' in failure.key
     assert "kalman9" in failure.error and "Traceback" in failure.traceback and "estimators" in failure.traceback
     assert "case benchmarks.table2.run_case:" in info.value.report()
     # every other case finished and was journaled, so --resume reruns only the failed one
     lines = (tmp_path / "cases.jsonl").read_text().splitlines()
-    assert sorted(json.loads(line)["key"].split('"seed":')[1][0] for line in lines[1:]) == ["0", "1", "2", "3"]
+    assert sorted(json.loads(line)["key"].split('"seeds":[')[1][0] for line in lines[1:]) == ["0", "1", "2", "3"]
 
 
 def test_resume_runs_only_the_cases_not_journaled(tmp_path, monkeypatch):
@@ -87,7 +99,7 @@ def test_resume_runs_only_the_cases_not_journaled(tmp_path, monkeypatch):
     monkeypatch.setattr(parallel, "_call", lambda fn, case: calls.append(case) or real(fn, case))
     more = _cases(range(5))
     resumed = run_cases(run_case, more, ExecutorSpec(), out=tmp_path, resume=True, progress=False)
-    assert [c.seed for c in calls] == [3, 4]
+    assert [c.seeds for c in calls] == [(3,), (4,)]
     assert resumed[:3] == first
     fresh = run_cases(run_case, more, ExecutorSpec(), out=tmp_path / "fresh", progress=False)
     assert resumed == fresh
@@ -181,7 +193,21 @@ def test_an_unreachable_scheduler_is_a_usage_error(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------------- resume after a kill
-KILLED = ["table2", "--seeds", "6", "--experiments", "exp1", "--payloads", "m1,m2", "--estimators", "algebraic,rls"]
+KILLED = [
+    "table2",
+    "--preset",
+    "paper",
+    "--seeds-per-case",
+    "1",
+    "--seeds",
+    "6",
+    "--experiments",
+    "exp1",
+    "--payloads",
+    "m1,m2",
+    "--estimators",
+    "algebraic,rls",
+]
 
 
 def test_a_sweep_killed_mid_run_resumes_to_the_same_tables(tmp_path, capsys):
@@ -215,21 +241,22 @@ def test_a_sweep_killed_mid_run_resumes_to_the_same_tables(tmp_path, capsys):
 def test_the_command_exits_non_zero_on_a_failed_case_and_resume_reruns_it(tmp_path, capsys, monkeypatch):
     import benchmarks.table2 as table2
 
-    args = ["table2", "--seeds", "3", "--experiments", "exp3", "--payloads", "m2", "--estimators", "algebraic"]
+    args = ["table2", "--preset", "paper", "--seeds-per-case", "1", "--seeds", "3", "--experiments", "exp3"]
+    args += ["--payloads", "m2", "--estimators", "algebraic"]
     out = tmp_path / "o"
     assert main([*args, "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != "cases.jsonl"}
     real = table2.run_case
 
     def flaky(case):
-        if case.seed == 1:
+        if 1 in case.seeds:
             raise RuntimeError("injected failure in seed 1")
         return real(case)
 
     monkeypatch.setattr(table2, "run_case", flaky)
     assert main([*args, "--jobs", "1", "--no-progress", "--out", str(out)]) == 1
     err = capsys.readouterr().err
-    assert "1 of 3 cases failed" in err and '"seed":1' in err and "RuntimeError: injected failure in seed 1" in err
+    assert "1 of 3 cases failed" in err and '"seeds":[1]' in err and "RuntimeError: injected failure in seed 1" in err
     assert "in flaky" in err  # the worker's traceback
     # the previous run's outputs are untouched; the two good cases are journaled
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != "cases.jsonl"} == before

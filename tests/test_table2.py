@@ -12,7 +12,22 @@ from benchmarks.cli import main
 @pytest.fixture(scope="module")
 def table2_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("table2")
-    status = main(["table2", "--seeds", "2", "--payloads", "m1,m3", "--jobs", "2", "--no-progress", "--out", str(out)])
+    status = main(
+        [
+            "table2",
+            "--preset",
+            "paper,rig",
+            "--seeds",
+            "2",
+            "--payloads",
+            "m1,m3",
+            "--jobs",
+            "2",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
     return status, out
 
 
@@ -21,9 +36,9 @@ def test_writes_tidy_csv_config_table_and_figures(table2_run):
     assert status == 0
     with (out / "table2.csv").open() as f:
         rows = list(csv.DictReader(f))
-    # one row per estimator, experiment, payload, seed and threshold
-    assert len(rows) == 3 * 3 * 2 * 2 * 3
-    keys = {(r["estimator"], r["experiment"], r["payload"], r["seed"], r["threshold"]) for r in rows}
+    # one row per tier, estimator, experiment, payload, seed and threshold
+    assert len(rows) == 2 * 3 * 3 * 2 * 2 * 3
+    keys = {(r["preset"], r["estimator"], r["experiment"], r["payload"], r["seed"], r["threshold"]) for r in rows}
     assert len(keys) == len(rows)
     config = json.loads((out / "config.json").read_text())
     assert config["arguments"]["seeds"] == 2 and "numpy" in config["versions"] and "git_commit" in config
@@ -31,6 +46,10 @@ def test_writes_tidy_csv_config_table_and_figures(table2_run):
     # the paper's figures stand beside ours for the algebraic estimator
     for paper_value in ("0.570", "0.770", "1.080", "0.048", "0.050", "0.196"):
         assert paper_value in table
+    assert "## Tier `paper`" in table and "## Tier `rig`" in table and "within a factor 2" in table
+    with (out / "table2_significance.csv").open() as f:
+        tests = list(csv.DictReader(f))
+    assert {t["preset"] for t in tests} == {"paper", "rig"} and all(0 <= float(t["p_holm"]) <= 1 for t in tests)
     for fig in (
         "fig3_exp1_sensors",
         "fig4_exp1_estimates",
@@ -40,12 +59,17 @@ def test_writes_tidy_csv_config_table_and_figures(table2_run):
         "fig8_exp3_estimates",
     ):
         assert (out / f"{fig}.png").stat().st_size > 10_000
+        assert (out / f"{fig}_rig.png").stat().st_size > 10_000
 
 
 def test_algebraic_converges_to_5_percent_on_every_case(table2_run):
     _, out = table2_run
     with (out / "table2.csv").open() as f:
-        rows = [r for r in csv.DictReader(f) if r["estimator"] == "algebraic" and float(r["threshold"]) == 0.05]
+        rows = [
+            r
+            for r in csv.DictReader(f)
+            if r["estimator"] == "algebraic" and float(r["threshold"]) == 0.05 and r["preset"] == "paper"
+        ]
     assert len(rows) == 3 * 2 * 2
     assert all(r["converged"] == "True" for r in rows)
     times = np.array([float(r["time_s"]) for r in rows])
@@ -55,6 +79,8 @@ def test_algebraic_converges_to_5_percent_on_every_case(table2_run):
 def test_jobs_do_not_change_results(tmp_path):
     args = [
         "table2",
+        "--preset",
+        "paper",
         "--seeds",
         "1",
         "--experiments",
@@ -87,6 +113,8 @@ def test_noise_sweep_writes_its_table_and_figure(tmp_path):
 
     args = [
         "table2",
+        "--preset",
+        "paper",
         "--seeds",
         "1",
         "--experiments",
