@@ -1,11 +1,13 @@
 """``flexarm vibration``: controllers scored on vibration suppression and tip accuracy.
 
 Every controller (a spec of :func:`controllers.make`) runs the same episodes — same seed, hence
-the same payloads and the same sensor noise — through FlexArm-v0 (servo drive, default sensors,
-``control_mode="motor_position"``):
+the same payloads and the same sensor noise — through FlexArm-v0 (servo drive,
+``control_mode="motor_position"``) on each tier of ``--preset`` (paper, rig, hard):
 
-- ``pick_and_place``: two pick-and-place cycles between 75° and 15° with a payload swap in the
-  middle of every dwell (grasp: total mass uniform in [1.15, 2.93] kg, drawn from the seed);
+- ``pick_and_place``: two pick-and-place cycles between 75° and 15° (the hard tier: 80° and 55°)
+  with a payload swap in the middle of every dwell (grasp: total mass uniform in [1.15, 2.93] kg,
+  the hard tier 0.5–5 kg, drawn from the seed; the hard tier also swaps during moves, blind and
+  leaking);
 - ``exp1`` with each Table 1 payload (m1, m2, m3): the paper's 90° → 45° move in 2 s.
 
 Per move, with ``[t0, t1]`` the move and ``[t1, te]`` the window after it (until the next
@@ -27,10 +29,23 @@ metric                 definition                                               
                        ``[t0, te]``
 =====================  ==========================================================  ========
 
-Outputs in ``--out``: ``vibration.md`` (median [interquartile range] over seeds and moves),
-``vibration.csv`` (tidy: one row per controller, scenario, seed, move and metric),
-``config.json`` and ``vibration_<scenario>.png`` (tip error and deflection against time per
-controller, seed 0).
+A move whose window the episode did not reach (it ended at the strain limit) scores ``+inf`` on
+the residuals, the steady error and the ITAE (the worst: a median over seeds counts it last), NaN
+on the settling time, and what was reached on the peak torque and the effort.
+
+Scores that rank: per tier, scenario, controller and metric (``residual_rms``, ``residual_peak``,
+``steady_error``, ``itae``), the normalized score ``(open_loop − c) / (open_loop − oracle)`` (as
+Atari's human-normalized score: 1 is as good as the oracle, 0 no better than open loop) on the
+medians over seeds of each episode's mean over its moves, with a 95 % paired bootstrap interval
+over the seeds (:func:`benchmarks.stats.normalized_score`); and, for every pair of controllers,
+whether they differ significantly on those per-seed values (Wilcoxon signed-rank, Holm-corrected
+over the tier's scenarios, metrics and pairs).
+
+Outputs in ``--out``: ``vibration.md`` (median [interquartile range] over seeds and moves, the
+scores and the significant differences), ``vibration.csv`` (tidy: one row per tier, controller,
+scenario, seed, move and metric), ``vibration_scores.csv``, ``vibration_significance.csv``,
+``config.json`` and ``vibration_<tier>_<scenario>.png`` (tip error and deflection against time
+per controller, seed 0).
 """
 
 from __future__ import annotations
@@ -59,6 +74,8 @@ METRICS: dict[str, str] = {
     "effort": "mrad",
 }
 SCENARIOS = ("pick_and_place", "exp1")
+#: The metrics the normalized score is given for (lower is better, always finite).
+SCORED = ("residual_rms", "residual_peak", "steady_error", "itae")
 EXP1_PAYLOADS = ("m1", "m2", "m3")
 DEFAULT_BAND = 1.0  # mrad
 
@@ -75,6 +92,7 @@ class Case:
     band: float = DEFAULT_BAND * 1e-3
     scenario_kwargs: tuple[tuple[str, Any], ...] = ()
     keep_traces: bool = False
+    preset: str = "paper"
 
 
 @dataclass
@@ -171,6 +189,22 @@ def move_metrics(trace: Trace, scenario: Any, band: float) -> list[dict[str, flo
     t, err = trace.t, trace.theta_t - trace.theta_ref
     out = []
     for t0, t1, te in move_windows(scenario):
+        if t[-1] < te - 1e-6:  # the episode ended (strain limit) before this move's window did: the worst
+            whole = t >= t0 - 1e-9
+            reached = bool(whole.any())
+            out.append(
+                {
+                    "t0": t0,
+                    "t1": t1,
+                    "te": te,
+                    "payload_kg": float(np.median(trace.payload[whole])) if reached else math.nan,
+                    **{m: math.inf for m in ("residual_peak", "residual_rms", "steady_error", "itae")},
+                    "settling_time": math.nan,
+                    "peak_torque": float(np.max(np.abs(trace.torque[whole]))) if reached else math.nan,
+                    "effort": 1e3 * float(np.sqrt(np.mean(trace.offset[whole] ** 2))) if reached else math.nan,
+                }
+            )
+            continue
         move = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
         after = (t >= t1 - 1e-9) & (t <= te + 1e-9)
         tail = after & (t >= 0.5 * (t1 + te))
@@ -210,14 +244,18 @@ def _trapezoid(y: np.ndarray, x: np.ndarray) -> float:
 
 def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]:
     """Every controller on one episode: tidy rows, and the traces when ``keep_traces``."""
+    from flexarm_env import presets
+
     rows: list[dict[str, Any]] = []
     traces: dict[str, Trace] = {}
+    config = presets.get(case.preset)
     for spec in case.controllers:
-        trace, scenario = rollout(spec, case)
+        trace, scenario = rollout(spec, case, config)
         for k, m in enumerate(move_metrics(trace, scenario, case.band)):
             for metric, unit in METRICS.items():
                 rows.append(
                     {
+                        "preset": case.preset,
                         "controller": spec,
                         "scenario": case.label,
                         "seed": case.seed,
@@ -237,15 +275,20 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]
 # ---------------------------------------------------------------------------- summary
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Median, quartiles and counts per controller, scenario and metric, over seeds and moves."""
-    keys = list(dict.fromkeys((r["scenario"], r["controller"], r["metric"]) for r in rows))
+    groups: dict[tuple[str, str, str, str], list[float]] = {}
+    for r in rows:
+        groups.setdefault((r.get("preset", "paper"), r["scenario"], r["controller"], r["metric"]), []).append(
+            r["value"]
+        )
     out = []
-    for scen, ctrl, metric in keys:
-        sel = [r["value"] for r in rows if (r["scenario"], r["controller"], r["metric"]) == (scen, ctrl, metric)]
+    for (preset, scen, ctrl, metric), sel in groups.items():
         values = np.array(sel, dtype=float)
-        ok = values[np.isfinite(values)]
-        q1, med, q3 = np.percentile(ok, [25, 50, 75]) if ok.size else (math.nan,) * 3
+        ok = values[~np.isnan(values)]  # +inf (a move not reached) counts, as the worst
+        method = "linear" if np.all(np.isfinite(ok)) else "lower"  # no interpolation towards inf
+        q1, med, q3 = np.percentile(ok, [25, 50, 75], method=method) if ok.size else (math.nan,) * 3
         out.append(
             {
+                "preset": preset,
                 "scenario": scen,
                 "controller": ctrl,
                 "metric": metric,
@@ -270,10 +313,11 @@ def _cell(entry: dict[str, Any]) -> str:
     return text
 
 
-def markdown_table(summary: list[dict[str, Any]]) -> str:
-    """Rows scenario × controller, columns the metrics: median [IQR]."""
+def markdown_table(summary: list[dict[str, Any]], preset: str = "paper") -> str:
+    """One tier's rows scenario × controller, columns the metrics: median [IQR]."""
     header = ["scenario", "controller"] + [f"{m} ({u})" for m, u in METRICS.items()]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    summary = [e for e in summary if e.get("preset", "paper") == preset]
     index = {(e["scenario"], e["controller"], e["metric"]): e for e in summary}
     pairs = list(dict.fromkeys((e["scenario"], e["controller"]) for e in summary))
     for scen, ctrl in pairs:
@@ -282,30 +326,112 @@ def markdown_table(summary: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def improvement_table(summary: list[dict[str, Any]], names: Sequence[str]) -> str:
-    """Share of the oracle's improvement over open_loop that each controller achieves, on the medians."""
+def per_seed(rows: list[dict[str, Any]]) -> dict[tuple[str, str, str, str], dict[int, float]]:
+    """Each episode's mean over its moves: ``(preset, scenario, controller, metric) -> {seed: value}``."""
+    sums: dict[tuple[str, str, str, str, int], list[float]] = {}
+    for r in rows:
+        if r["metric"] in SCORED:
+            key = (r.get("preset", "paper"), r["scenario"], r["controller"], r["metric"], int(r["seed"]))
+            sums.setdefault(key, []).append(float(r["value"]))
+    out: dict[tuple[str, str, str, str], dict[int, float]] = {}
+    for (*key, seed), values in sums.items():
+        out.setdefault(tuple(key), {})[seed] = float(np.mean(values))  # type: ignore[index]
+    return out
+
+
+def scores(rows: list[dict[str, Any]], names: Sequence[str]) -> list[dict[str, Any]]:
+    """The normalized score of every controller but the references, per tier, scenario and metric, with its interval."""
+    from benchmarks.stats import normalized_score
+
     if "open_loop" not in names or "oracle" not in names:
-        return ""
-    metrics = ("residual_rms", "residual_peak", "steady_error", "itae")
-    index = {(e["scenario"], e["controller"], e["metric"]): e["median"] for e in summary}
-    scenarios = list(dict.fromkeys(e["scenario"] for e in summary))
-    header = ["scenario", "controller"] + list(metrics)
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for scen in scenarios:
-        for ctrl in names:
-            if ctrl in ("open_loop", "oracle"):
-                continue
-            cells = []
-            for m in metrics:
-                ol, orc, c = (index[(scen, x, m)] for x in ("open_loop", "oracle", ctrl))
-                # Only meaningful where the oracle clearly improves on open_loop (at least 2×).
-                cells.append(f"{(ol - c) / (ol - orc):.2f}" if ol >= 2.0 * orc else "n/a (oracle < 2× better)")
-            lines.append(f"| {scen} | {ctrl} | " + " | ".join(cells) + " |")
+        return []
+    values = per_seed(rows)
+    out = []
+    for preset, scen, ctrl, metric in values:
+        if ctrl in ("open_loop", "oracle"):
+            continue
+        ol, orc, c = (values.get((preset, scen, x, metric), {}) for x in ("open_loop", "oracle", ctrl))
+        seeds = sorted(set(ol) & set(orc) & set(c))
+        ci = normalized_score([ol[s] for s in seeds], [c[s] for s in seeds], [orc[s] for s in seeds])
+        out.append(
+            {
+                "preset": preset,
+                "scenario": scen,
+                "controller": ctrl,
+                "metric": metric,
+                "seeds": len(seeds),
+                "score": ci.value,
+                "ci_low": ci.low,
+                "ci_high": ci.high,
+            }
+        )
+    return out
+
+
+def score_table(score_rows: list[dict[str, Any]], preset: str) -> str:
+    """Rows scenario × controller, columns the scored metrics: score [95 % interval]."""
+    from benchmarks.stats import Interval
+
+    index = {(r["scenario"], r["controller"], r["metric"]): r for r in score_rows if r["preset"] == preset}
+    pairs = list(dict.fromkeys((scen, ctrl) for scen, ctrl, _ in index))
+    lines = ["| scenario | controller | " + " | ".join(SCORED) + " |", "|---|---|" + "---|" * len(SCORED)]
+    for scen, ctrl in pairs:
+        cells = []
+        for m in SCORED:
+            r = index.get((scen, ctrl, m))
+            cells.append("–" if r is None else Interval(r["score"], r["ci_low"], r["ci_high"]).text(2))
+        lines.append(f"| {scen} | {ctrl} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
+def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -> tuple[list[dict[str, Any]], str]:
+    """Pairwise differences between controllers on each episode's mean metric, paired over the seeds.
+
+    Wilcoxon signed-rank, Holm-corrected over every scenario, metric and pair of the tier. Returns
+    the tidy rows and a table: per pair, on how many (scenario, metric) cells each is significantly
+    better (lower), and on how many they cannot be told apart.
+    """
+    from benchmarks.stats import ALPHA, holm, paired_difference
+
+    values = {k[1:]: v for k, v in per_seed(rows).items() if k[0] == preset}
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
+    tests = []
+    for a, b in pairs:
+        for scen in dict.fromkeys(k[0] for k in values):
+            for metric in SCORED:
+                va, vb = values.get((scen, a, metric), {}), values.get((scen, b, metric), {})
+                seeds = sorted(set(va) & set(vb))
+                if len(seeds) < 2:
+                    continue
+                cmp = paired_difference([va[s] for s in seeds], [vb[s] for s in seeds])
+                tests.append(
+                    {
+                        "preset": preset,
+                        "a": a,
+                        "b": b,
+                        "scenario": scen,
+                        "metric": metric,
+                        "median_difference": cmp.difference.value,
+                        "ci_low": cmp.difference.low,
+                        "ci_high": cmp.difference.high,
+                        "p_value": cmp.p_value,
+                    }
+                )
+    for t, p in zip(tests, holm([t["p_value"] for t in tests])):
+        t["p_holm"], t["significant"] = p, bool(p < ALPHA)
+    lines = ["| a | b | a better | b better | not told apart |", "|---|---|---|---|---|"]
+    for a, b in pairs:
+        sel = [t for t in tests if (t["a"], t["b"]) == (a, b)]
+        if not sel:
+            continue
+        better = sum(t["significant"] and t["median_difference"] < 0 for t in sel)
+        worse = sum(t["significant"] and t["median_difference"] > 0 for t in sel)
+        lines.append(f"| {a} | {b} | {better} | {worse} | {len(sel) - better - worse} |")
+    return tests, "\n".join(lines)
+
+
 # ---------------------------------------------------------------------------- figures
-def plot_traces(label: str, traces: dict[str, Trace], out: Path) -> Path:
+def plot_traces(label: str, traces: dict[str, Trace], out: Path, preset: str = "paper") -> Path:
     """Tip error ``θt − θref``, deflection ``θm − θt`` and scheduled payload against time, per controller."""
     import matplotlib
 
@@ -330,8 +456,8 @@ def plot_traces(label: str, traces: dict[str, Trace], out: Path) -> Path:
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-    fig.suptitle(f"vibration benchmark, {label}, seed 0")
-    return write_figure(fig, out / f"vibration_{label.replace(' ', '_')}.png", dpi=90)
+    fig.suptitle(f"vibration benchmark, tier {preset}, {label}, seed 0")
+    return write_figure(fig, out / f"vibration_{preset}_{label.replace(' ', '_')}.png", dpi=90)
 
 
 # ---------------------------------------------------------------------------- command
@@ -351,6 +477,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="comma-separated controller specs of controllers.make (default: every one of controllers.available())",
     )
+    parser.add_argument("--preset", default="paper", help="comma-separated tiers: paper, rig, hard (default paper)")
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="subset of pick_and_place,exp1")
     parser.add_argument(
         "--seeds", type=seed_count, default=10, help=f"seeds per scenario (default 10, at most {MAX_SEEDS})"
@@ -361,20 +488,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_executor_arguments(parser)
 
 
-def build_cases(names: Sequence[str], scenarios: Sequence[str], seeds: int, cycles: int, band: float) -> Iterator[Case]:
-    """The benchmark's episodes, streamed: pick_and_place per seed, exp1 per Table 1 payload and seed."""
-    for scen in scenarios:
-        for seed in range(seeds):
-            if scen == "pick_and_place":
-                yield Case("pick_and_place", scen, None, seed, tuple(names), band, (("cycles", cycles),), seed == 0)
-            else:
-                for pay in EXP1_PAYLOADS:
-                    yield Case(f"exp1 {pay}", scen, pay, seed, tuple(names), band, (), seed == 0)
+def build_cases(
+    names: Sequence[str],
+    scenarios: Sequence[str],
+    seeds: int,
+    cycles: int,
+    band: float,
+    presets: Sequence[str] = ("paper",),
+) -> Iterator[Case]:
+    """The benchmark's episodes, streamed: per tier, pick_and_place per seed, exp1 per Table 1 payload and seed."""
+    for preset in presets:
+        for scen in scenarios:
+            for seed in range(seeds):
+                if scen == "pick_and_place":
+                    yield Case(
+                        "pick_and_place", scen, None, seed, tuple(names), band, (("cycles", cycles),), seed == 0, preset
+                    )
+                else:
+                    for pay in EXP1_PAYLOADS:
+                        yield Case(f"exp1 {pay}", scen, pay, seed, tuple(names), band, (), seed == 0, preset)
 
 
-def count_cases(scenarios: Sequence[str], seeds: int) -> int:
+def count_cases(scenarios: Sequence[str], seeds: int, presets: Sequence[str] = ("paper",)) -> int:
     """How many cases :func:`build_cases` yields."""
-    return seeds * sum(1 if scen == "pick_and_place" else len(EXP1_PAYLOADS) for scen in scenarios)
+    return len(presets) * seeds * sum(1 if scen == "pick_and_place" else len(EXP1_PAYLOADS) for scen in scenarios)
 
 
 def check_controllers(names: Sequence[str]) -> None:
@@ -405,16 +542,22 @@ def run(args: argparse.Namespace) -> int:
     bad = [s for s in scenarios if s not in SCENARIOS]
     if bad or not scenarios:
         raise UsageError(f"--scenarios: unknown {bad or args.scenarios!r}; choose from {', '.join(SCENARIOS)}")
+    from flexarm_env import presets as tier_presets
+
+    tiers = tuple(s.strip() for s in args.preset.split(",") if s.strip())
+    bad = [t for t in tiers if t not in tier_presets.names()]
+    if bad or not tiers:
+        raise UsageError(f"--preset: unknown {bad or args.preset!r}; choose from {', '.join(tier_presets.names())}")
     if len(set(names)) < len(names):
         raise UsageError(f"--controllers names a controller twice: {','.join(names)!r}")
     check_controllers(names)
     spec = executor_from_args(args)
     started = time.perf_counter()
-    total = count_cases(scenarios, args.seeds)
+    total = count_cases(scenarios, args.seeds, tiers)
     with open_workers(spec, total) as workers, staged_output(args.out) as stage:
         results = run_cases(
             run_case,
-            build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3),
+            build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers),
             workers,
             total=total,
             out=args.out,
@@ -423,7 +566,7 @@ def run(args: argparse.Namespace) -> int:
             desc="vibration",
             unit="episode",
         )
-        text = write_outputs(stage, args, names, scenarios, results, started)
+        text = write_outputs(stage, args, names, scenarios, results, started, tiers)
     print(text)  # once the files are in place
     return 0
 
@@ -435,27 +578,55 @@ def write_outputs(
     scenarios: Sequence[str],
     results: Sequence[Any],
     started: float,
+    tiers: Sequence[str] = ("paper",),
 ) -> str:
     """The benchmark's files into ``out`` (the staged folder) from the results in case order; returns the report."""
     from benchmarks.runinfo import write_config, write_csv
 
-    cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3)
+    cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers)
     rows = [row for r, _ in results for row in r]
     write_csv(out / "vibration.csv", rows)
     summary = summarise(rows)
     write_csv(out / "vibration_summary.csv", summary)
-    figures = [plot_traces(c.label, tr, out) for c, (_, tr) in zip(cases, results) if tr is not None]
-    failures = sorted({(r["controller"], r["scenario"], r["seed"], r["failure"]) for r in rows if r["failure"]})
+    figures = [plot_traces(c.label, tr, out, c.preset) for c, (_, tr) in zip(cases, results) if tr is not None]
+    score_rows = scores(rows, names)
+    if score_rows:
+        write_csv(out / "vibration_scores.csv", score_rows)
+    sections, tests = [], []
+    for tier in tiers:
+        tier_rows = [r for r in rows if r["preset"] == tier]
+        tier_tests, pair_table = significance(tier_rows, names, tier)
+        tests += tier_tests
+        failures = sorted(
+            {(r["controller"], r["scenario"], r["seed"], r["failure"]) for r in tier_rows if r["failure"]}
+        )
+        sections.append(
+            f"## Tier `{tier}`\n\n"
+            + markdown_table(summary, tier)
+            + (
+                "\n\nNormalized score (open_loop − c)/(open_loop − oracle) on the medians over seeds of each "
+                "episode's mean over its moves, [95 % paired bootstrap interval] (1: the oracle's, 0: open loop's):"
+                "\n\n" + score_table(score_rows, tier)
+                if score_rows
+                else ""
+            )
+            + (
+                "\n\nPairwise differences on each episode's mean over its moves (lower is better; Wilcoxon "
+                "signed-rank over the seeds, Holm-corrected over the tier's scenarios, metrics and pairs, 5 %): "
+                f"the (scenario, metric) cells of {', '.join(SCORED)} where one controller is better:\n\n" + pair_table
+                if len(names) > 1
+                else ""
+            )
+            + (f"\n\nEpisodes that ended early: {failures}" if failures else "")
+        )
+    if tests:
+        write_csv(out / "vibration_significance.csv", tests)
     elapsed = time.perf_counter() - started
     text = (
         f"# Vibration benchmark\n\nPer move: median [interquartile range] over {args.seeds} seeds"
         + (f" and {2 * args.cycles} moves per pick-and-place episode" if "pick_and_place" in scenarios else "")
         + f"; settling band ±{args.band:g} mrad on the tip error, (settled/moves) when not all settle.\n\n"
-        + markdown_table(summary)
-        + "\n\nShare of the oracle's improvement over open_loop, (open_loop − c)/(open_loop − oracle) on the "
-        "medians above, where the oracle is at least 2× better than open_loop:\n\n"
-        + improvement_table(summary, names)
-        + (f"\n\nEpisodes that ended early: {failures}" if failures else "")
+        + "\n\n".join(sections)
         + f"\n\nMade by `flexarm {' '.join(_argv(args, names))}` in {elapsed:.0f} s.\n"
     )
     (out / "vibration.md").write_text(text)
@@ -463,6 +634,7 @@ def write_outputs(
         out,
         args,
         controllers=list(names),
+        presets=list(tiers),
         scenarios=list(scenarios),
         metrics=METRICS,
         elapsed_s=round(elapsed, 1),
@@ -477,7 +649,8 @@ def write_outputs(
 
 
 def _argv(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
-    parts = ["vibration", "--controllers", ",".join(names), "--seeds", str(args.seeds), "--jobs", str(args.jobs)]
+    parts = ["vibration", "--preset", args.preset, "--controllers", ",".join(names), "--seeds", str(args.seeds)]
+    parts += ["--jobs", str(args.jobs)]
     if args.scheduler:
         parts += ["--scheduler", args.scheduler]
     if args.scenarios != ",".join(SCENARIOS):

@@ -124,28 +124,43 @@ def test_vibration_command_writes_its_outputs(tmp_path):
     status = cli.main(
         [
             "vibration",
+            "--preset",
+            "paper,rig",
             "--controllers",
-            "open_loop,oracle",
+            "open_loop,fixed,oracle",
             "--scenarios",
             "exp1",
             "--seeds",
-            "1",
+            "2",
             "--jobs",
-            "1",
+            "2",
             "--no-progress",
             "--out",
             str(out),
         ]
     )
     assert status == 0
-    for name in ("vibration.md", "vibration.csv", "vibration_summary.csv", "config.json", "vibration_exp1_m1.png"):
+    names = ("vibration.md", "vibration.csv", "vibration_summary.csv", "vibration_scores.csv", "config.json")
+    for name in (*names, "vibration_significance.csv", "vibration_paper_exp1_m1.png", "vibration_rig_exp1_m1.png"):
         assert (out / name).exists(), name
     with (out / "vibration.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 2 * 3 * 7  # controllers × Table 1 payloads × metrics (one move, one seed)
-    assert set(rows[0]) >= {"controller", "scenario", "seed", "move", "metric", "value", "unit"}
+    assert len(rows) == 2 * 3 * 3 * 2 * 7  # tiers × controllers × Table 1 payloads × seeds × metrics (one move)
+    assert set(rows[0]) >= {"preset", "controller", "scenario", "seed", "move", "metric", "value", "unit"}
     config = json.loads((out / "config.json").read_text())
-    assert config["controllers"] == ["open_loop", "oracle"]
+    assert config["controllers"] == ["open_loop", "fixed", "oracle"] and config["presets"] == ["paper", "rig"]
+    with (out / "vibration_scores.csv").open() as f:
+        score_rows = list(csv.DictReader(f))
+    # fixed is scored against the references on every tier, scenario and scored metric, with an interval
+    assert len(score_rows) == 2 * 3 * 4 and {r["controller"] for r in score_rows} == {"fixed"}
+    for r in score_rows:
+        if math.isfinite(float(r["score"])):
+            assert float(r["ci_low"]) <= float(r["score"]) <= float(r["ci_high"]), r
+        else:  # undefined where the oracle is no better than open loop (e.g. exp1's residual peak)
+            assert math.isnan(float(r["score"]))
+    paper = {(r["scenario"], r["metric"]): float(r["score"]) for r in score_rows if r["preset"] == "paper"}
+    assert all(math.isfinite(paper[(f"exp1 {p}", m)]) for p in ("m1", "m3") for m in ("steady_error", "itae"))
     text = (out / "vibration.md").read_text()
-    assert "| exp1 m3 | oracle |" in text and "flexarm vibration --controllers open_loop,oracle" in text
+    assert "## Tier `rig`" in text and "| exp1 m3 | oracle |" in text and "Normalized score" in text
+    assert "flexarm vibration --preset paper,rig --controllers open_loop,fixed,oracle" in text
     assert cli.main(["vibration", "--controllers", "bogus", "--out", str(out)]) == 2
