@@ -55,7 +55,7 @@ typedef struct {
     double dt, stiffness, damping, gravity, length, length2;
     double inertia, viscous, coulomb, coulomb_velocity, torque_limit, kp, kd, ki;
     double encoder_resolution, torque_lsb, torque_full_scale, rate_alpha;
-    double offset_limit, strain_limit;
+    double offset_limit, strain_limit, noise_std;
     double w_tracking, w_vibration, w_effort, tracking_scale, vibration_scale;
     double obs_low[6], obs_high[6];
     double *x; /* 4 rows of n: theta_m, theta_m', theta_t, theta_t' (rad, rad/s) */
@@ -65,7 +65,7 @@ typedef struct {
     int64_t ref_len;
     const int64_t *base;
     int64_t *step;
-    const double *noise; /* sample i reads noise[noise_offset[i] + cursor[i]] */
+    const double *noise; /* standard normals: sample i reads noise_std * noise[noise_offset[i] + cursor[i]] */
     const int64_t *noise_offset;
     int64_t *cursor;
     int64_t noise_advance; /* 1, or 0 without sensor noise (then noise is one 0.0) */
@@ -77,7 +77,7 @@ typedef struct {
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 4
+#define FLEXARM_KERNEL_VERSION 5
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -201,7 +201,7 @@ static inline __attribute__((always_inline)) void sense_one(const Batch *restric
     b->rate[i] = rate + b->rate_alpha * ((theta_read - b->theta_read[i]) / b->dt - rate);
     b->theta_read[i] = theta_read;
     double gamma = b->stiffness * (x0 - x2);
-    double value = gamma + b->bias[i] + b->noise[b->noise_offset[i] + b->cursor[i]];
+    double value = gamma + b->bias[i] + b->noise_std * b->noise[b->noise_offset[i] + b->cursor[i]];
     b->cursor[i] += b->noise_advance;
     double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
     b->torque_read[i] = clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);

@@ -23,13 +23,13 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 4
+KERNEL_VERSION = 5
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
 
 _DOUBLES = (
     "dt stiffness damping gravity length length2 inertia viscous coulomb coulomb_velocity torque_limit kp kd ki "
-    "encoder_resolution torque_lsb torque_full_scale rate_alpha offset_limit strain_limit "
+    "encoder_resolution torque_lsb torque_full_scale rate_alpha offset_limit strain_limit noise_std "
     "w_tracking w_vibration w_effort tracking_scale vibration_scale"
 ).split()
 _P = ctypes.c_void_p
@@ -195,6 +195,7 @@ class Kernel:
             "rate_alpha": sensors.dt / (sensors.rate_filter_tau + sensors.dt),
             "offset_limit": offset_limit,
             "strain_limit": strain_limit,
+            "noise_std": sensors.torque_noise_std,
             "w_tracking": reward_weights.tracking,
             "w_vibration": reward_weights.vibration,
             "w_effort": reward_weights.effort,

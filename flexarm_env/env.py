@@ -9,12 +9,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from flexarm_env import dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.config import EnvConfig, build_config, check_payload
-from flexarm_env.episode import initial_conditions, plan_episode, stage_table
-from flexarm_env.noise import NoiseStreams
+from flexarm_env.episode import ScenarioCache, initial_conditions, plan_episode, stage_lists
+from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.params import RewardParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
 
@@ -172,35 +173,41 @@ class FlexArmEnv(gym.Env):
             # The paper tier on Python floats: the kernels of dynamics.py with xp=math.
             self._batch = None
             make_scenario(cfg.scenario, cfg.payload, np.random.default_rng(0), **cfg.scenario_arguments(cfg.scenario))
-            self._noise = NoiseStreams(1, (self.sensors.torque_noise_std,) if cfg.noise else ())
+            self._sigma = self.sensors.torque_noise_std
+            self._sensor_rng: np.random.Generator | None = None
+            self._scenarios = ScenarioCache()
         else:
             # Every other tier is the vector env with one arm: one code path for both.
             from flexarm_env.vector_env import FlexArmVectorEnv
 
             self._batch = FlexArmVectorEnv(1, config=cfg, backend="numpy")
+        self._noise = NoiseStreams(1, (self.sensors.torque_noise_std,) if cfg.noise else ())
 
     # ------------------------------------------------------------------ random numbers
     @property
     def np_random(self) -> np.random.Generator:
-        """The env's generator, placed just after the draws used so far (noise drawn ahead is put back)."""
+        """The env's episode generator: scenario and per-episode sensor draws (the sensor stream is its own)."""
         if self._batch is not None:
             rng = self._batch._rngs[0]
             if rng is None:
-                return gym.Env.np_random.fget(self)  # type: ignore[attr-defined,no-any-return]
-            self._batch.noise_streams.rewind(0, rng)
-            return rng
-        rng = gym.Env.np_random.fget(self)  # type: ignore[attr-defined]
-        self._noise.rewind(0, rng)
-        return rng  # type: ignore[no-any-return]
+                self._batch._seed_arm(0, None)
+                rng = self._batch._rngs[0]
+            return rng  # type: ignore[return-value]
+        if self._np_random is None:
+            self._np_random, self._np_random_seed = seeding.np_random()
+            self._sensor_rng = sensor_generator(self._np_random)
+            self._noise.restart(0)
+        return self._np_random
 
     @np_random.setter
     def np_random(self, value: np.random.Generator) -> None:
         if self._batch is not None:
             self._batch._rngs[0], self._batch._seeds[0] = value, None
-            self._batch.noise_streams.start(0, 0)
-        else:
-            self._noise.start(0, 0)
-        gym.Env.np_random.fset(self, value)  # type: ignore[attr-defined]
+            self._batch._sensor_rngs[0] = sensor_generator(value)
+            self._batch.noise_streams.restart(0)
+        self._np_random, self._np_random_seed = value, -1
+        self._sensor_rng = sensor_generator(value)
+        self._noise.restart(0)
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -219,42 +226,44 @@ class FlexArmEnv(gym.Env):
             self._np_random, self._np_random_seed = self._batch._rngs[0], self._batch._np_random_seed_of(0)
             self.scenario = self._batch.scenarios[0]
             return obs[0], self._unbatch(info)
-        saved = (self._np_random, self._np_random_seed)
-        state = None if self._np_random is None else self._np_random.bit_generator.state
-        snap = self._noise.snapshot(0)
-        try:
-            if self._np_random is not None:
-                self._noise.rewind(0, self._np_random)
-            super().reset(seed=seed)
-            rng = gym.Env.np_random.fget(self)  # type: ignore[attr-defined]  (created here when still None)
-            cfg = self.config
-            spec = options.get("scenario", cfg.scenario)
-            payload = options.get("payload", cfg.payload)
-            kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
-            scenario = make_scenario(spec, payload, rng, **kwargs)
-            plan = plan_episode(scenario, self.sensors.dt)
-        except Exception:
-            self._np_random, self._np_random_seed = saved
-            if state is not None:
-                self._np_random.bit_generator.state = state  # type: ignore[union-attr]
-            self._noise.restore(0, snap)
-            raise
+        cfg = self.config
+        spec = options.get("scenario", cfg.scenario)
+        payload = options.get("payload", cfg.payload)
+        kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
+        if seed is not None or self._np_random is None:
+            rng, new_seed = seeding.np_random(None if seed is None else int(seed))
+            sensor_rng = sensor_generator(rng)
+            scenario = self._scenarios.get(spec, payload, rng, kwargs)  # a fresh generator: nothing to undo
+        else:
+            rng, new_seed, sensor_rng = self._np_random, self._np_random_seed, self._sensor_rng
+            state = rng.bit_generator.state
+            try:
+                scenario = self._scenarios.get(spec, payload, rng, kwargs)
+            except Exception:
+                rng.bit_generator.state = state  # a failing reset changes nothing
+                raise
+        plan = plan_episode(scenario, self.sensors.dt)
+        if sensor_rng is not self._sensor_rng:
+            self._sensor_rng = sensor_rng
+            self._noise.restart(0)
+        self._np_random, self._np_random_seed = rng, new_seed
         self.scenario = scenario
         self._n_steps = plan.n_steps
-        self._ref, self._ref_rate, self._ref_accel = plan.table.tolist()
+        self._ref, self._ref_rate, self._ref_accel = plan.lists
         self._events = plan.events
         self._hits = plan.hits
         if self.motor == "ideal":  # the reference at every RK4 stage, looked up instead of evaluated
-            stages = stage_table(scenario.reference, plan.n_steps, self.sensors.dt, self.substeps)
-            self._stage_angle, self._stage_rate = stages[0].tolist(), stages[1].tolist()
+            self._stage_angle, self._stage_rate = stage_lists(
+                scenario.reference, plan.n_steps, self.sensors.dt, self.substeps
+            )
 
         self._mass = scenario.payload
         self._x, self._integral, gamma0 = initial_conditions(self._ref[0], self._mass, self.link, self.motor_params)
         self._step = 0
         self._gripper = 0.0
         self._ramp_until, self._ramp_rate = -1, 0.0
-        self._bias = float(rng.normal(0.0, self.sensors.torque_bias_std)) if self.noise else 0.0
-        self._noise.start(0, self._n_steps + 1)  # one sample per sensor sample, the reset's included
+        # the tare bias: the sensor stream's next value, in units of its standard deviation
+        self._bias = self.sensors.torque_bias_std * self._noise.take_one(sensor_rng) if self.noise else 0.0
         self._theta_read = sensor_model.read_encoder(self._x[0], self.sensors, math)
         self._rate = 0.0
         self._torque_read = self._read_torque()
@@ -373,7 +382,7 @@ class FlexArmEnv(gym.Env):
 
     def _read_torque(self) -> float:
         gamma = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
-        noise = self._noise.take_one(self._np_random) if self.noise else 0.0  # type: ignore[arg-type]
+        noise = self._sigma * self._noise.take_one(self._sensor_rng) if self.noise else 0.0  # type: ignore[arg-type]
         return sensor_model.read_torque(gamma, self._bias, noise, self.sensors, math)  # type: ignore[no-any-return]
 
     # ------------------------------------------------------------------ outputs

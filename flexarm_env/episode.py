@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +77,13 @@ def stage_table(reference: Trajectory, n_steps: int, dt: float, substeps: int) -
     return table
 
 
+@lru_cache(maxsize=64)
+def stage_lists(reference: Trajectory, n_steps: int, dt: float, substeps: int) -> tuple[list[float], list[float]]:
+    """:func:`stage_table`'s angle and rate rows as Python floats, for the single env (cached)."""
+    table = stage_table(reference, n_steps, dt, substeps)
+    return table[0].tolist(), table[1].tolist()
+
+
 @dataclass(frozen=True)
 class EpisodePlan:
     """A scenario on the sample grid.
@@ -97,10 +105,16 @@ class EpisodePlan:
     events: dict[int, tuple[PayloadEvent, ...]]
     hits: dict[int, tuple[HammerHit, ...]]
 
-    @property
+    @cached_property
     def event_steps(self) -> tuple[int, ...]:
         """Sorted sample indices at which anything happens (a swap or a hit)."""
         return tuple(sorted(set(self.events) | set(self.hits)))
+
+    @cached_property
+    def lists(self) -> tuple[list[float], list[float], list[float]]:
+        """The reference table's rows as Python floats (the single env reads them sample by sample)."""
+        q, dq, ddq = self.table.tolist()
+        return q, dq, ddq
 
 
 def _by_step(items: Iterable[PayloadEvent | HammerHit], dt: float) -> dict[int, tuple]:
@@ -110,8 +124,9 @@ def _by_step(items: Iterable[PayloadEvent | HammerHit], dt: float) -> dict[int, 
     return {k: tuple(v) for k, v in out.items()}
 
 
+@lru_cache(maxsize=256)
 def plan_episode(scenario: Scenario, dt: float) -> EpisodePlan:
-    """Lay ``scenario`` on the sample grid of period ``dt`` (s)."""
+    """Lay ``scenario`` on the sample grid of period ``dt`` (s). Cached: plans are read-only."""
     n_steps = episode_steps(scenario.duration, dt)
     return EpisodePlan(
         n_steps,
@@ -177,7 +192,39 @@ def apply_events(
     return float(x[3]), mass, gripper, kind
 
 
+class ScenarioCache:
+    """:func:`~flexarm_env.scenarios.make_scenario`, remembered for the arguments whose scenario draws nothing.
+
+    A scenario that leaves the generator untouched depends on its arguments alone, so it is built
+    once; one that draws (``pick_and_place``'s masses) is built at every reset. Holds at most
+    ``size`` scenarios.
+    """
+
+    def __init__(self, size: int = 256) -> None:
+        self.size = size
+        self._cache: dict[Any, Scenario] = {}
+
+    def get(self, spec: Any, payload: Any, rng: np.random.Generator, kwargs: dict[str, Any]) -> Scenario:
+        """The scenario of these arguments, drawing from ``rng`` as :func:`make_scenario` does."""
+        from flexarm_env.scenarios import make_scenario
+
+        try:
+            key: Any = (spec, payload, tuple(sorted(kwargs.items())))
+            hash(key)
+        except TypeError:
+            key = None
+        if key is not None and key in self._cache:
+            return self._cache[key]
+        before = rng.bit_generator.state
+        scenario = make_scenario(spec, payload, rng, **kwargs)
+        if key is not None and len(self._cache) < self.size and rng.bit_generator.state == before:
+            self._cache[key] = scenario
+        return scenario
+
+
 __all__ = [
+    "ScenarioCache",
+    "stage_lists",
     "event_step",
     "episode_steps",
     "reference_table",

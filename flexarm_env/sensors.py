@@ -75,10 +75,11 @@ class TorqueChannel:
        (:func:`read_torque` with no bias);
     5. faults: a stuck reading repeats the last reading; a dropout is NaN.
 
-    Episode draws from the arm's generator at :meth:`start`, in order: the tare bias
-    ``N(0, torque_bias_std²)``, then (with mains pickup) the amplitude factor ``U(0.5, 1.5)`` and
-    the phase ``U(0, 2π)``, then (with faults) each kind's Poisson count over the episode and its
-    start times ``U(0, T)``, and the bias jumps' sizes.
+    Episode draws from the arm's episode generator at :meth:`start`, in order: (with mains pickup)
+    the amplitude factor ``U(0.5, 1.5)`` and the phase ``U(0, 2π)``, then (with faults) each kind's
+    Poisson count over the episode and its start times ``U(0, T)``, and the bias jumps' sizes. The
+    tare bias ``N(0, torque_bias_std²)`` comes from the sensor stream, as on the paper tier, and is
+    added to :attr:`bias` by the env after :meth:`start`.
 
     Parameters
     ----------
@@ -110,6 +111,7 @@ class TorqueChannel:
         self.schedule: list[list[tuple[int, int, str, float]]] = [[] for _ in range(n)]  # (start, end, kind, value)
         self.next_fault = np.full(n, np.iinfo(np.int64).max)
         self._omega = 2 * math.pi * sensors.mains_frequency
+        self._drift_scale = sensors.torque_drift * math.sqrt(dt)
 
     @property
     def noise_scales(self) -> tuple[float, ...]:
@@ -123,7 +125,7 @@ class TorqueChannel:
     def start(self, i: int, rng: np.random.Generator, n_steps: int, noise: bool) -> None:
         """Arm ``i`` starts an episode of ``n_steps`` samples: the per-episode draws (module order)."""
         s, f = self.sensors, self.faults
-        self.bias[i] = float(rng.normal(0.0, s.torque_bias_std)) if noise else 0.0
+        self.bias[i] = 0.0
         if noise and s.mains_amplitude > 0:
             self.amplitude[i] = s.mains_amplitude * float(rng.uniform(0.5, 1.5))
             self.phase[i] = float(rng.uniform(0.0, 2 * math.pi))
@@ -176,13 +178,14 @@ class TorqueChannel:
     def read(self, gamma: Any, step: NDArray[np.int64], draws: NDArray[np.float64], live: Any = None) -> Any:
         """The readings (N·m) of the sample ``step`` (per arm, already advanced) from the true torques ``gamma``.
 
-        ``draws`` are the noise stream's values of this sample, shape (width, N); arms outside a
-        boolean ``live`` mask keep their state and last reading.
+        ``draws`` are the noise stream's standard normals of this sample, shape (width, N): white
+        noise and, with drift, its increment; arms outside a boolean ``live`` mask keep their state
+        and last reading.
         """
         s = self.sensors
         if self.faults.active:
             self._apply_faults(step if live is None else np.where(live, step, -1))
-        drift = self.drift + draws[1] if draws.shape[0] > 1 else self.drift
+        drift = self.drift + self._drift_scale * draws[1] if draws.shape[0] > 1 else self.drift
         u = gamma + self.bias + drift + self.amplitude * np.sin(self._omega * (step * s.dt) + self.phase)
         filtered = self.filtered + self.alpha * (u - self.filtered)
         slot = step % self.size
@@ -192,7 +195,7 @@ class TorqueChannel:
         delayed = history[rows, (step - self.lag) % self.size]
         if self.frac:
             delayed = (1.0 - self.frac) * delayed + self.frac * history[rows, (step - self.lag - 1) % self.size]
-        white = draws[0] if draws.shape[0] else 0.0
+        white = s.torque_noise_std * draws[0] if draws.shape[0] else 0.0
         value = read_torque(delayed, 0.0, white, s, np)
         if self.faults.active:
             value = np.where(step < self.stuck_until, self.stuck, value)

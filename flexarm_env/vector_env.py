@@ -33,8 +33,8 @@ from flexarm_env import compiled, dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.config import EnvConfig, build_config, check_payload
 from flexarm_env.env import observation_bounds, reward
-from flexarm_env.episode import plan_episode, stage_table
-from flexarm_env.noise import NoiseStreams
+from flexarm_env.episode import ScenarioCache, plan_episode, stage_table
+from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.plant import make_plant
 from flexarm_env.scenarios import Scenario, make_scenario
 
@@ -181,7 +181,8 @@ class FlexArmVectorEnv(VectorEnv):
         make_scenario(cfg.scenario, cfg.payload, np.random.default_rng(0), **cfg.scenario_arguments(cfg.scenario))
 
         # Per sub-env episode data.
-        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._rngs: list[np.random.Generator | None] = [None] * n  # episode generators (np_random)
+        self._sensor_rngs: list[np.random.Generator | None] = [None] * n  # the sensor streams' generators
         self._seeds: list[int | None] = [None] * n
         self._plans: list[Any] = [None] * n
         self.scenarios: list[Scenario | None] = [None] * n
@@ -197,11 +198,12 @@ class FlexArmVectorEnv(VectorEnv):
         self._stage_base = np.zeros(n, dtype=np.int64)
         self._stage_of: list[np.ndarray | None] = [None] * n
 
-        z = np.zeros(n)
-        self._x: tuple[np.ndarray, ...] = (z,) * self.plant.n_state
-        self._mass, self._integral, self._gripper, self._bias = z.copy(), z.copy(), z.copy(), z.copy()
+        self._x: tuple[np.ndarray, ...] = tuple(np.zeros(n) for _ in range(self.plant.n_state))
+        self._mass, self._integral, self._gripper, self._bias = (np.zeros(n) for _ in range(4))
         self._data: Any = None  # the plant's per-arm data (payload_data), from the first reset
-        self._theta_read, self._rate, self._torque_read, self._motor_torque, self._gamma = z, z, z, z, z
+        self._theta_read, self._rate, self._torque_read, self._motor_torque, self._gamma = (
+            np.zeros(n) for _ in range(5)
+        )
         self._step = np.zeros(n, dtype=np.int64)
         self._n_steps = np.ones(n, dtype=np.int64)  # samples after which a sub-env is truncated
         self._env_steps = np.zeros(n, dtype=np.int64)  # env steps of the episode (for max_episode_steps)
@@ -226,7 +228,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._kernel: compiled.Kernel | None = None
         self._stale = True  # the compiled kernel must be re-bound: arrays were replaced
         self._every: np.ndarray | None = None
-        self._scenario_cache: dict[Any, Scenario] = {}
+        self._scenarios = ScenarioCache()
         self._no_event: np.ndarray | None = None
         if backend == "compiled":
             mode = "torque" if self.control_mode == "torque" else self.motor
@@ -253,7 +255,7 @@ class FlexArmVectorEnv(VectorEnv):
         """The seed of each sub-env's generator, as ``SyncVectorEnv`` reports them (-1 for an assigned one)."""
         for i, rng in enumerate(self._rngs):
             if rng is None:
-                self._rngs[i], self._seeds[i] = seeding.np_random()
+                self._seed_arm(i, None)
         return tuple(self._np_random_seed_of(i) for i in range(self.num_envs))
 
     def _np_random_seed_of(self, i: int) -> int:
@@ -316,82 +318,81 @@ class FlexArmVectorEnv(VectorEnv):
         self._has_reset = True
         return self._observations(), self._infos(mask, np.zeros(n, dtype=bool), None, None)
 
-    def _prepare(self, indices: list[int], seeds: list[int | None], options: dict[str, Any]) -> list[tuple[Any, ...]]:
-        """Every reset sub-env's new generator, scenario and plan; on an error, nothing has changed."""
+    def _seed_arm(self, i: int, seed: int | None) -> None:
+        """Give sub-env ``i`` fresh generators from ``seed`` (random when None): episode and sensor stream."""
+        self._rngs[i], self._seeds[i] = seeding.np_random(seed)
+        self._sensor_rngs[i] = sensor_generator(self._rngs[i])  # type: ignore[arg-type]
+        self.noise_streams.restart(i)
+
+    def _reset_envs(self, indices: np.ndarray, seeds: list[int | None], options: dict[str, Any]) -> None:
+        """Reset the sub-envs ``indices``: everything is checked before anything changes.
+
+        Sub-envs that get the same plan (a scenario that draws nothing: every autoreset of ``exp1``,
+        say) are reset together, with array operations; only a scenario that draws is built per arm.
+        """
         cfg = self.config
         spec = options.get("scenario", cfg.scenario)
         payload = options.get("payload", cfg.payload)
         kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
-        saved = []  # generator states and noise-stream rows of the sub-envs touched so far
-        prepared = []
-        try:
-            for i in indices:
-                rng, new_seed = self._rngs[i], self._seeds[i]
-                saved.append((i, None if rng is None else rng.bit_generator.state, self.noise_streams.snapshot(i)))
-                if seeds[i] is not None or rng is None:
-                    rng, new_seed = seeding.np_random(seeds[i])
-                else:
-                    self.noise_streams.rewind(i, rng)
-                scenario = self._make_scenario(spec, payload, rng, kwargs)
-                plan = plan_episode(scenario, self.sensors.dt)
-                prepared.append((i, rng, new_seed, scenario, plan))
-        except Exception:
-            for i, state, snap in saved:
-                if state is not None:
-                    self._rngs[i].bit_generator.state = state  # type: ignore[union-attr]
-                self.noise_streams.restore(i, snap)
-            raise
-        return prepared
-
-    def _reset_envs(self, indices: np.ndarray, seeds: list[int | None], options: dict[str, Any]) -> None:
-        prepared = self._prepare(indices.tolist(), seeds, options)
-        x = [c.copy() for c in self._x]
-        theta_read, rate, motor_torque = (c.copy() for c in (self._theta_read, self._rate, self._motor_torque))
-        channel = self.channel
-        dt = self.sensors.dt
-        for i, rng, new_seed, scenario, plan in prepared:
-            self._rngs[i], self._seeds[i] = rng, new_seed
-            self.scenarios[i], self._plans[i] = scenario, plan
-            self._base[i] = self._table_offset(plan.table)
-            if self._ideal:
-                stages = stage_table(scenario.reference, plan.n_steps, dt, self.substeps)
-                self._stage_of[i] = stages
-                self._stage_base[i] = self._stage_offset(stages)
-            limit = plan.n_steps
-            if self.max_episode_steps is not None:
-                limit = min(limit, self.max_episode_steps * self.frame_skip)
-            self._n_steps[i] = limit
-            steps = np.array(plan.event_steps, dtype=np.int64)
-            self._event_at[i] = steps
-            self._next_event[i] = steps[0] if steps.size else _NEVER
-            mass = scenario.payload
-            state, integral, torque0 = self.plant.equilibrium(float(plan.table[0, 0]), mass)
-            for k, value in enumerate(state):
-                x[k][i] = value
-            self._mass[i], self._integral[i], self._gripper[i] = mass, integral, 0.0
-            self._step[i] = 0
-            self._env_steps[i] = 0
-            self._ramp_until[i] = -1
-            if channel is None:
-                self._bias[i] = float(rng.normal(0.0, self.sensors.torque_bias_std)) if self.noise else 0.0
-            else:
-                channel.start(i, rng, plan.n_steps, self.noise)
-            self.noise_streams.start(i, plan.n_steps + 1)  # one sample per sensor sample, the reset's included
-            theta_read[i] = sensor_model.read_encoder(state[self.plant.base_index], self.sensors, math)
-            rate[i] = 0.0
-            motor_torque[i] = torque0
-        self._any_ramp = bool((self._ramp_until > self._step).any())
-        self._x = tuple(x)
+        if (spec, payload) != (cfg.scenario, cfg.payload):  # the constructor checked its own arguments
+            self._scenarios.get(spec, payload, np.random.default_rng(0), kwargs)
+        for i in indices.tolist():  # new generators only now: nothing above can fail on their account
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._seed_arm(i, seeds[i])
+        groups: dict[int, tuple[Scenario, Any, list[int]]] = {}
+        for i in indices.tolist():
+            scenario = self._scenarios.get(spec, payload, self._rngs[i], kwargs)  # type: ignore[arg-type]
+            plan = plan_episode(scenario, self.sensors.dt)
+            groups.setdefault(id(plan), (scenario, plan, []))[2].append(i)
+        for scenario, plan, members in groups.values():
+            self._start_group(np.array(members, dtype=np.int64), scenario, plan)
         if self._data is None:
             self._data = self.plant.payload_data(self._mass.copy())
         else:
             self._data = self.plant.update_data(self._data, indices, self._mass[indices])
-        self._theta_read, self._rate, self._motor_torque = theta_read, rate, motor_torque
+        self._any_ramp = bool((self._ramp_until > self._step).any())
         self._read_reset_torque(indices)
-        self._stale = True
         self._countdown = int(np.min(self._n_steps - self._step))
         self._event_countdown = 0
         self._compact_tables()
+
+    def _start_group(self, idx: np.ndarray, scenario: Scenario, plan: Any) -> None:
+        """Sub-envs ``idx`` start an episode of ``scenario`` (one plan): in place, so a bound kernel stays bound."""
+        dt = self.sensors.dt
+        for i in idx.tolist():
+            self.scenarios[i], self._plans[i] = scenario, plan
+        self._base[idx] = self._table_offset(plan.table)
+        if self._ideal:
+            stages = stage_table(scenario.reference, plan.n_steps, dt, self.substeps)
+            for i in idx.tolist():
+                self._stage_of[i] = stages
+            self._stage_base[idx] = self._stage_offset(stages)
+        limit = plan.n_steps
+        if self.max_episode_steps is not None:
+            limit = min(limit, self.max_episode_steps * self.frame_skip)
+        self._n_steps[idx] = limit
+        steps = np.array(plan.event_steps, dtype=np.int64)
+        for i in idx.tolist():
+            self._event_at[i] = steps
+        self._next_event[idx] = steps[0] if steps.size else _NEVER
+        state, integral, torque0 = self.plant.equilibrium(float(plan.table[0, 0]), scenario.payload)
+        for component, value in zip(self._x, state):
+            component[idx] = value
+        self._mass[idx], self._integral[idx], self._gripper[idx] = scenario.payload, integral, 0.0
+        self._step[idx] = 0
+        self._env_steps[idx] = 0
+        self._ramp_until[idx] = -1
+        self._theta_read[idx] = sensor_model.read_encoder(state[self.plant.base_index], self.sensors, math)
+        self._rate[idx] = 0.0
+        self._motor_torque[idx] = torque0
+        # the tare bias: the sensor stream's next value, times its standard deviation
+        bias = self.sensors.torque_bias_std * self.noise_streams.take(self._sensor_rngs, idx)[0] if self.noise else 0.0
+        if self.channel is None:
+            self._bias[idx] = bias
+        else:
+            for i in idx.tolist():
+                self.channel.start(i, self._rngs[i], plan.n_steps, self.noise)  # type: ignore[arg-type]
+            self.channel.bias[idx] += bias
 
     def _read_reset_torque(self, indices: np.ndarray) -> None:
         """The strain gauge's first reading of the reset sub-envs, at rest (held motor torque)."""
@@ -402,23 +403,18 @@ class FlexArmVectorEnv(VectorEnv):
             gamma = self.plant.gauge(x, data, path=path)
         else:
             gamma = self.plant.gauge(x, data, torque=self._motor_torque[indices])
-        self._gamma = self._gamma.copy()
         self._gamma[indices] = gamma
-        draws = self.noise_streams.take(self._rngs, indices)
-        torque_read = self._torque_read.copy()
+        draws = self.noise_streams.take(self._sensor_rngs, indices)
         if self.channel is None:
-            white = draws[0] if draws.shape[0] else 0.0
-            torque_read[indices] = sensor_model.read_torque(gamma, self._bias[indices], white, self.sensors, np)
+            white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
+            self._torque_read[indices] = sensor_model.read_torque(gamma, self._bias[indices], white, self.sensors, np)
         else:
-            channel = self.channel
-            channel.prime(indices, gamma)
+            self.channel.prime(indices, gamma)
             full = np.zeros((draws.shape[0], self.num_envs))
             full[:, indices] = draws
             live = np.zeros(self.num_envs, dtype=bool)
             live[indices] = True
-            gammas = self._gamma
-            torque_read = channel.read(gammas, self._step, full, live)
-        self._torque_read = torque_read
+            self._torque_read[:] = self.channel.read(self._gamma, self._step, full, live)
 
     def _data_of(self, indices: np.ndarray) -> Any:
         data = self._data
@@ -426,30 +422,12 @@ class FlexArmVectorEnv(VectorEnv):
             return tuple(d[..., indices] for d in data)
         return data[indices]
 
-    def _make_scenario(self, spec: Any, payload: Any, rng: np.random.Generator, kwargs: dict[str, Any]) -> Scenario:
-        """:func:`make_scenario`, remembered for the arguments whose scenario draws nothing from ``rng``.
-
-        A scenario that leaves the generator untouched depends on its arguments alone, so it is
-        built once; one that draws (``pick_and_place``'s masses) is built at every reset.
-        """
-        try:
-            key: Any = (spec, payload, tuple(sorted(kwargs.items())))
-            hash(key)
-        except TypeError:
-            key = None
-        if key is not None and key in self._scenario_cache:
-            return self._scenario_cache[key]
-        before = rng.bit_generator.state
-        scenario = make_scenario(spec, payload, rng, **kwargs)
-        if key is not None and rng.bit_generator.state == before and len(self._scenario_cache) < 256:
-            self._scenario_cache[key] = scenario
-        return scenario
-
     def _table_offset(self, table: np.ndarray) -> int:
         key = id(table)
         if key not in self._tables:
             self._tables[key] = (self._ref.shape[1], table)
             self._ref = np.concatenate([self._ref, table], axis=1)
+            self._stale = True  # a new array: the compiled kernel must be pointed at it
         return self._tables[key][0]
 
     def _stage_offset(self, table: np.ndarray) -> int:
@@ -457,6 +435,7 @@ class FlexArmVectorEnv(VectorEnv):
         if key not in self._stage_tables:
             self._stage_tables[key] = (self._stage.shape[1], table)
             self._stage = np.concatenate([self._stage, table], axis=1)
+            self._stale = True
         return self._stage_tables[key][0]
 
     def _compact_tables(self) -> None:
@@ -566,7 +545,7 @@ class FlexArmVectorEnv(VectorEnv):
             if kernel is not None:
                 if self._stale:
                     self._bind_kernel()
-                self.noise_streams.ready(self._rngs)
+                self.noise_streams.ready(self._sensor_rngs)
                 flagged = kernel.advance(None if all_live else live) > 0
                 continue
             with np.errstate(invalid="ignore", over="ignore"):  # a diverged arm is caught just below
@@ -715,9 +694,9 @@ class FlexArmVectorEnv(VectorEnv):
         theta_read = sensor_model.read_encoder(new_x[plant.base_index], sensors, np)
         rate = sensor_model.filter_rate(self._rate, theta_read, self._theta_read, dt, sensors)
         step = self._step + (1 if live is None else live)
-        draws = self.noise_streams.take(self._rngs, live)
+        draws = self.noise_streams.take(self._sensor_rngs, live)
         if self.channel is None:
-            white = draws[0] if draws.shape[0] else 0.0
+            white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
             torque_read = sensor_model.read_torque(gamma, self._bias, white, sensors, np)
         else:
             torque_read = self.channel.read(gamma, step, draws, live)

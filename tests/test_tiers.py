@@ -235,9 +235,9 @@ def test_tare_drift_is_a_random_walk():
     for i in range(n):
         channel.start(i, rng, 2000, noise=True)
     channel.prime(np.arange(n), np.zeros(n))
-    scale = channel.noise_scales[1]
+    assert channel.noise_scales[1] == pytest.approx(0.1 * math.sqrt(1e-3))  # one increment's σ
     for k in range(1, 1001):
-        draws = np.vstack([np.zeros(n), rng.normal(0.0, scale, n)])
+        draws = np.vstack([np.zeros(n), rng.standard_normal(n)])  # the sensor stream's standard normals
         values = channel.read(np.zeros(n), np.full(n, k), draws)
     assert np.std(values) == pytest.approx(0.1 * math.sqrt(1.0), rel=0.1)  # σ sqrt(t) after 1 s
 
