@@ -440,6 +440,8 @@ class FlexArmVectorEnv(VectorEnv):
 
     def _compact_tables(self) -> None:
         """Drop the reference tables no sub-env reads once they hold more than :data:`_TABLE_SLACK` columns."""
+        if self._ref.shape[1] <= _TABLE_SLACK and (not self._ideal or self._stage.shape[1] <= _TABLE_SLACK):
+            return  # small: nothing worth freeing (and no pass over the sub-envs' plans)
         used = {id(p.table): p.table for p in self._plans if p is not None}
         in_use = sum(t.shape[1] for t in used.values())
         if self._ref.shape[1] > in_use + _TABLE_SLACK:
