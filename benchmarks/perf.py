@@ -1,30 +1,51 @@
-"""``flexarm perf``: simulation and estimator speed, side by side with Gymnasium's references, in one run.
+"""``flexarm perf``: simulation, reset and estimator speed, side by side with Gymnasium's references, in one run.
 
-Measures, in one process:
+The headline figures are Gymnasium's own benchmark functions,
+:func:`gymnasium.utils.performance.benchmark_step` and ``benchmark_vector_step``: a random action
+from ``action_space.sample()`` every step, and a reset whenever an episode ends (the vector env's
+own next-step autoreset). That is what an exploring agent does. Sections, in one process:
 
-- steps/s of ``FlexArm-v0`` and of Gymnasium's ``Pendulum-v1``, both built by ``gym.make`` (single
-  env, FlexArm with its default noise on and 1 ms step), and their ratio;
-- env-steps/s of the FlexArm vector env and of Gymnasium's native ``CartPole-v1`` vector env
-  (both ``gym.make_vec(..., vectorization_mode="vector_entry_point")``) at each ``--sizes`` N, for
-  the FlexArm vector env's two backends: ``numpy`` (the reference) and ``compiled`` (the optional C
-  kernel, skipped with the reason when it is not built);
-- µs per ``update`` of each estimator of ``estimators.available()`` over a recorded ``exp1``
-  episode, and samples/s of the offline (vectorized) path of those that have one.
+- ``single``: steps/s of ``gym.make("FlexArm-v0")`` (defaults: noise on, 1 ms step), of
+  ``Pendulum-v1`` and of ``CartPole-v1``, by ``benchmark_step``; FlexArm's ratio to each.
+- ``vector``: env-steps/s of ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` for
+  ``CartPole-v1`` and for the FlexArm vector env with each backend (``numpy``, the reference,
+  and ``compiled``, the optional C kernel, skipped with the reason when not built), at each
+  ``--sizes`` N, by ``benchmark_vector_step``; FlexArm's ratio to CartPole.
+- ``zero_action``: the same envs with action 0 and the time of resets left out (no episode of
+  FlexArm ends early with action 0): the cost of a step alone. Labelled as such; never the headline.
+- ``reset``: the cost of one arm's reset (µs) against one arm-step (µs, the ``zero_action``
+  figure), and their ratio (arm-steps per reset): ``env.reset()`` of the single env; for the
+  vector env, ``reset(options={"reset_mask": mask})`` with ``k = max(1, N // 64)`` arms in the
+  mask, and next-step autoreset with ``k`` arms ending every step (episodes cut to
+  ``min(64, N) − 1`` steps and started in turn), charged as the time above the same number of
+  steps without resets, divided by the autoresets counted.
+- ``estimator``: µs per ``update`` of each estimator of ``estimators.available()`` over a
+  recorded ``exp2`` episode, and samples/s of the offline (vectorized) path of those that have one.
 
-Each figure is the best of ``--repeats`` timed runs of about ``--seconds`` each
-(``time.perf_counter``). Writes ``perf.csv`` (tidy, one measurement a row) and ``config.json`` to
-``--out``; with ``--json`` the results go to stdout as JSON and the table to stderr.
+Each figure is the best of ``--repeats`` timed runs of about ``--seconds`` each. Writes
+``perf.csv`` (tidy, one measurement a row) and ``config.json`` to ``--out``; with ``--json``
+the results go to stdout as JSON and the table to stderr. A bad argument exits with status 2
+and one line naming it.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-COLUMNS = ["section", "subject", "num_envs", "metric", "value", "unit", "reference", "ratio"]
+COLUMNS = ["section", "subject", "num_envs", "workload", "metric", "value", "unit", "reference", "ratio", "target"]
+RANDOM = "random actions, resets (Gymnasium benchmark)"
+ZERO = "zero action, resets not timed"
+#: The vector env's reset rows reset ``max(1, N // RESET_SHARE)`` arms at a time.
+RESET_SHARE = 64
+SINGLE_REFERENCES = ("Pendulum-v1", "CartPole-v1")
+VECTOR_REFERENCE = "CartPole-v1"
+#: Targets of issue 14 (printed beside the figures; never used to pass or fail anything).
+TARGETS = {"single": ">= 1.0", "vector": ">= 1.0 (1.5 at N = 1024)", "reset_single": "<= 5", "reset_vector": "<= 10"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,127 +56,308 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
 
 
-def _check_args(args: argparse.Namespace) -> None:
-    if not args.seconds > 0:
-        raise ValueError(f"--seconds must be > 0, got {args.seconds!r}")
+def check_args(args: argparse.Namespace) -> None:
+    """Raise ValueError naming the first bad argument."""
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise ValueError(f"--seconds must be a finite time > 0 s, got {args.seconds!r}")
     if args.repeats < 1:
-        raise ValueError(f"--repeats must be >= 1, got {args.repeats!r}")
+        raise ValueError(f"--repeats must be a whole number >= 1, got {args.repeats!r}")
     bad = [n for n in args.sizes if n < 1]
     if bad:
-        raise ValueError(f"--sizes must be >= 1, got {bad!r}")
+        raise ValueError(f"--sizes must be whole numbers >= 1, got {bad[0]!r}")
 
 
-def best_rate(run_n: Callable[[int], None], seconds: float, repeats: int) -> float:
-    """Best-of-``repeats`` rate (calls/s) of ``run_n(n)``, which performs ``n`` calls.
-
-    ``n`` is calibrated so that one timed run lasts about ``seconds``.
-    """
-    from time import perf_counter
-
+def _calibrate(run_n: Callable[[int], float], seconds: float) -> int:
+    """The ``n`` for which one run of ``run_n(n)`` takes about ``seconds`` (doubling from 1)."""
     n = 1
-    while True:  # calibrate: double until a run takes >= 5 % of the budget
-        t0 = perf_counter()
-        run_n(n)
-        elapsed = perf_counter() - t0
+    while True:
+        elapsed = run_n(n)
         if elapsed >= 0.05 * seconds or n >= 1 << 24:
             break
         n *= 2
-    n = max(1, int(n * seconds / max(elapsed, 1e-9)))
-    best = float("inf")
+    return max(1, int(n * seconds / max(elapsed, 1e-9)))
+
+
+def interleaved_rates(runners: dict[str, Callable[[int], float]], seconds: float, repeats: int) -> dict[str, float]:
+    """Best-of-``repeats`` rates (calls/s) of the runners, their timed runs taken in turn.
+
+    ``run_n(n)`` makes ``n`` calls and returns the time they took (s); ``n`` is calibrated so that
+    one run lasts about ``seconds``. Taking the runs of figures that are compared in turn
+    exposes them to the same load of a shared machine.
+    """
+    ns = {name: _calibrate(run_n, seconds) for name, run_n in runners.items()}
+    best = dict.fromkeys(runners, math.inf)
     for _ in range(repeats):
+        for name, run_n in runners.items():
+            best[name] = min(best[name], run_n(ns[name]))
+    return {name: ns[name] / best[name] for name in runners}
+
+
+def best_rate(run_n: Callable[[int], float], seconds: float, repeats: int) -> float:
+    """Best-of-``repeats`` rate (calls/s) of one runner (see :func:`interleaved_rates`)."""
+    return interleaved_rates({"": run_n}, seconds, repeats)[""]
+
+
+def _gym_rates(benchmark: Callable[..., float], envs: dict[str, Any], seconds: float, repeats: int) -> dict[str, float]:
+    """Best of ``repeats`` runs of a Gymnasium benchmark function (steps/s) per env, seeded, the envs in turn."""
+    best = dict.fromkeys(envs, 0.0)
+    for _ in range(repeats):
+        for name, env in envs.items():
+            env.action_space.seed(0)
+            best[name] = max(best[name], benchmark(env, target_duration=seconds, seed=0))
+    return best
+
+
+def _zero_action_runner(env: Any) -> Callable[[int], float]:
+    """``run_n(n)``: ``n`` steps with action 0, timing the steps only (resets happen untimed between episodes)."""
+    from time import perf_counter
+
+    import numpy as np
+
+    env.reset(seed=0)
+    action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+
+    def run_n(n: int) -> float:
+        step, done_steps, elapsed = env.step, 0, 0.0
+        while done_steps < n:
+            ended = False
+            t0 = perf_counter()
+            while done_steps < n and not ended:
+                _, _, terminated, truncated, _ = step(action)
+                done_steps += 1
+                ended = bool(np.any(terminated) or np.any(truncated))
+            elapsed += perf_counter() - t0
+            if ended:
+                env.reset()
+        return elapsed
+
+    return run_n
+
+
+def _reset_runner(env: Any, options: list[dict[str, Any]] | None = None) -> Callable[[int], float]:
+    """``run_n(n)``: ``n`` calls of ``env.reset()`` (cycling through ``options`` when given)."""
+    from time import perf_counter
+
+    env.reset(seed=0)
+
+    def run_n(n: int) -> float:
+        reset = env.reset
         t0 = perf_counter()
-        run_n(n)
-        best = min(best, perf_counter() - t0)
-    return n / best
-
-
-def _single_env_runner(env: Any) -> Callable[[int], None]:
-    import numpy as np
-
-    env.reset(seed=0)
-    action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
-
-    def run_n(n: int) -> None:
-        step, reset = env.step, env.reset
-        for _ in range(n):
-            _, _, terminated, truncated, _ = step(action)
-            if terminated or truncated:
+        if options is None:
+            for _ in range(n):
                 reset()
+        else:
+            for k in range(n):
+                reset(options=options[k % len(options)])
+        return perf_counter() - t0
 
     return run_n
 
 
-def _vector_env_runner(env: Any) -> Callable[[int], None]:
+def _autoreset_runner(env: Any, groups: int) -> tuple[Callable[[int], float], dict[str, int]]:
+    """``run_n(n)``: ``n`` zero-action steps of ``env`` (episodes of ``groups − 1`` steps) with autoresets.
+
+    The arms start in ``groups`` turns, one a step, so that as many end at every step; the dict
+    returned counts the steps taken and the arms autoreset over all timed runs.
+    """
+    from time import perf_counter
+
     import numpy as np
 
-    env.reset(seed=0)
+    n = env.num_envs
     action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    turn = np.arange(n) % groups
+    env.reset(seed=0)
+    ended = np.zeros(n, dtype=bool)
+    for g in range(1, groups):
+        _, _, terminated, truncated, _ = env.step(action)
+        ended = terminated | truncated
+        if (turn == g).any():
+            env.reset(options={"reset_mask": turn == g})
+            ended &= turn != g
+    counts = {"steps": 0, "resets": 0}
+    state = {"previous": ended}  # arms that ended at the last step: the next step resets them
 
-    def run_n(n: int) -> None:
-        step = env.step
-        for _ in range(n):
-            step(action)
+    def run_n(steps: int) -> float:
+        step, resets, previous = env.step, 0, state["previous"]
+        t0 = perf_counter()
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = step(action)
+            resets += int(np.count_nonzero(previous))
+            previous = terminated | truncated
+        elapsed = perf_counter() - t0
+        state["previous"] = previous
+        counts["steps"] += steps
+        counts["resets"] += resets
+        return elapsed
 
-    return run_n
+    return run_n, counts
 
 
-def measure_envs(seconds: float, repeats: int, sizes: list[int]) -> tuple[list[dict[str, Any]], str | None]:
-    """Rows for the single-env and vector-env sections, and why the compiled backend was skipped (or None)."""
+def measure_single(seconds: float, repeats: int) -> list[dict[str, Any]]:
+    """Rows of the ``single`` headline, its ``zero_action`` twin and the single env's ``reset`` rows."""
     import gymnasium as gym
+    from gymnasium.utils.performance import benchmark_step
+
+    import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+
+    ids = ("FlexArm-v0", *SINGLE_REFERENCES)
+    envs = {env_id: gym.make(env_id) for env_id in ids}
+    random_rates = _gym_rates(benchmark_step, envs, seconds, repeats)
+    zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in envs.items()}, seconds, repeats)
+    # The reset and the step it is compared with, timed in turn in short runs (their ratio is the figure).
+    flex = envs["FlexArm-v0"]
+    pair = interleaved_rates(
+        {"step": _zero_action_runner(flex), "reset": _reset_runner(flex)}, seconds / 10, 10 * repeats
+    )
+    for env in envs.values():
+        env.close()
+    rows: list[dict[str, Any]] = []
+    for section, workload, rates in (("single", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
+        ours = rates["FlexArm-v0"]
+        target = TARGETS["single"] if section == "single" else ""
+        for ref in SINGLE_REFERENCES:
+            rows.append(
+                _row(section, "FlexArm-v0", "", workload, "steps_per_s", ours, "1/s", ref, ours / rates[ref], target)
+            )
+        for ref in SINGLE_REFERENCES:
+            rows.append(_row(section, ref, "", workload, "steps_per_s", rates[ref], "1/s"))
+    step_us, reset_us = 1e6 / pair["step"], 1e6 / pair["reset"]
+    rows.append(_row("reset", "FlexArm-v0 step", "", ZERO, "us_per_arm", step_us, "us"))
+    rows.append(
+        _row(
+            "reset",
+            "FlexArm-v0 reset()",
+            "",
+            "env.reset()",
+            "us_per_arm",
+            reset_us,
+            "us",
+            "FlexArm-v0 step",
+            reset_us / step_us,
+            TARGETS["reset_single"],
+        )
+    )
+    return rows
+
+
+def measure_vector(seconds: float, repeats: int, sizes: list[int]) -> tuple[list[dict[str, Any]], str | None]:
+    """Rows of the ``vector`` headline, its ``zero_action`` twin and the vector env's ``reset`` rows.
+
+    Also returns why the compiled backend was skipped (or None).
+    """
+    import gymnasium as gym
+    from gymnasium.utils.performance import benchmark_vector_step
 
     import flexarm_env  # noqa: F401  (registers FlexArm-v0)
     from flexarm_env import compiled
 
     skipped = None if compiled.available() else f"compiled backend skipped: {compiled.unavailable_reason()}"
     backends = ["numpy"] + (["compiled"] if skipped is None else [])
-
     rows: list[dict[str, Any]] = []
-    rates = {}
-    for env_id in ("FlexArm-v0", "Pendulum-v1"):
-        env = gym.make(env_id)
-        rates[env_id] = best_rate(_single_env_runner(env), seconds, repeats)
-        env.close()
-    rows.append(
-        _row(
-            "single",
-            "FlexArm-v0",
-            1,
-            "steps_per_s",
-            rates["FlexArm-v0"],
-            "1/s",
-            "Pendulum-v1",
-            rates["FlexArm-v0"] / rates["Pendulum-v1"],
-        )
-    )
-    rows.append(_row("single", "Pendulum-v1", 1, "steps_per_s", rates["Pendulum-v1"], "1/s"))
     for n in sizes:
-        vec_rates = {}
-        for subject in ("CartPole-v1", *(f"FlexArm-v0 {backend}" for backend in backends)):
+        envs = {}
+        for subject in (VECTOR_REFERENCE, *(f"FlexArm-v0 {backend}" for backend in backends)):
             env_id, _, backend = subject.partition(" ")
             kwargs = {"backend": backend} if backend else {}
-            env = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-            vec_rates[subject] = n * best_rate(_vector_env_runner(env), seconds, repeats)
+            envs[subject] = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+        random_rates = _gym_rates(benchmark_vector_step, envs, seconds, repeats)
+        zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in envs.items()}, seconds, repeats)
+        zero_rates = {k: n * rate for k, rate in zero_rates.items()}
+        for env in envs.values():
             env.close()
-        for backend in backends:
-            subject = f"FlexArm-v0 {backend}"
-            rows.append(
-                _row(
-                    "vector",
-                    subject,
-                    n,
-                    "env_steps_per_s",
-                    vec_rates[subject],
-                    "1/s",
-                    "CartPole-v1",
-                    vec_rates[subject] / vec_rates["CartPole-v1"],
+        for section, workload, rates in (("vector", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
+            target = TARGETS["vector"] if section == "vector" else ""
+            for backend in backends:
+                subject = f"FlexArm-v0 {backend}"
+                ratio = rates[subject] / rates[VECTOR_REFERENCE]
+                rows.append(
+                    _row(
+                        section,
+                        subject,
+                        n,
+                        workload,
+                        "env_steps_per_s",
+                        rates[subject],
+                        "1/s",
+                        VECTOR_REFERENCE,
+                        ratio,
+                        target,
+                    )
                 )
-            )
-        rows.append(_row("vector", "CartPole-v1", n, "env_steps_per_s", vec_rates["CartPole-v1"], "1/s"))
+            rows.append(_row(section, VECTOR_REFERENCE, n, workload, "env_steps_per_s", rates[VECTOR_REFERENCE], "1/s"))
+        for backend in backends:
+            rows += _vector_reset_rows(n, backend, seconds, repeats)
     return rows, skipped
+
+
+def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> list[dict[str, Any]]:
+    """The vector env's reset rows at size ``n``: ``k`` arms at a time against the step without resets.
+
+    The step, the masked resets and the steps with autoresets are timed in turn in short runs, so
+    that the time above the plain step (the autoreset figure is a difference) sees one load.
+    """
+    import dataclasses
+
+    import gymnasium as gym
+    import numpy as np
+
+    from flexarm_env import make_scenario
+
+    k = max(1, n // RESET_SHARE)
+    groups = min(RESET_SHARE, n) if n > 1 else 2
+    masks = [{"reset_mask": np.arange(n) // k == g} for g in range(n // k)]
+    base = make_scenario("exp1")
+    cut = (groups - 1) * 1e-3  # episodes of groups − 1 samples (1 ms each)
+    short = dataclasses.replace(base, duration=cut, window=(0.0, cut))
+
+    def make(**kwargs: Any) -> Any:
+        return gym.make_vec(
+            "FlexArm-v0", num_envs=n, vectorization_mode="vector_entry_point", backend=backend, **kwargs
+        )
+
+    plain, masked, ending = make(), make(), make(scenario=short)
+    auto_run, counts = _autoreset_runner(ending, groups)
+    rates = interleaved_rates(
+        {"step": _zero_action_runner(plain), "mask": _reset_runner(masked, masks), "auto": auto_run},
+        seconds / 10,
+        10 * repeats,
+    )
+    for env in (plain, masked, ending):
+        env.close()
+    subject = f"FlexArm-v0 {backend}"
+    step_us = 1e6 / rates["step"] / n  # one arm-step: the vector step's time over its N arms
+    mask_us = 1e6 / rates["mask"] / k
+    resets_per_step = counts["resets"] / counts["steps"]
+    extra_us = 1e6 / rates["auto"] - 1e6 / rates["step"]  # per vector step, above the step without resets
+    auto_us = extra_us / resets_per_step if resets_per_step > 0 else math.nan
+    rows = [_row("reset", f"{subject} step", n, ZERO, "us_per_arm", step_us, "us")]
+    for kind, workload, value in (
+        ("reset_mask", f"reset(options={{'reset_mask': mask}}), {k} of {n} arms", mask_us),
+        ("autoreset", f"next-step autoreset, {resets_per_step:.3g} of {n} arms a step", auto_us),
+    ):
+        ratio = value / step_us
+        rows.append(
+            _row(
+                "reset",
+                f"{subject} {kind}",
+                n,
+                workload,
+                "us_per_arm",
+                value,
+                "us",
+                f"{subject} step",
+                ratio,
+                TARGETS["reset_vector"],
+            )
+        )
+    return rows
 
 
 def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any]], str | None]:
     """Rows for the estimator section, or no rows and the reason when ``estimators`` is missing."""
+    from time import perf_counter
+
     try:
         import estimators
     except ImportError as err:
@@ -170,26 +372,41 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
     for name in estimators.available():
         est = estimators.make(name)
 
-        def online(n: int, est: Any = est) -> None:
-            done = 0
+        def online(n: int, est: Any = est) -> float:
+            done, elapsed = 0, 0.0
             while done < n:  # replay the episode from the constructed state as often as needed
                 est.restart()
                 update = est.update
+                t0 = perf_counter()
                 for a, b, c in samples[: n - done]:
                     update(a, b, c)
+                elapsed += perf_counter() - t0
                 done += min(n - done, len(samples))
+            return elapsed
 
         online_rate = best_rate(online, seconds, repeats)
-        rows.append(_row("estimator", name, "", "us_per_update", 1e6 / online_rate, "us"))
+        rows.append(_row("estimator", name, "", "exp2, 60 s", "us_per_update", 1e6 / online_rate, "us"))
         if getattr(est, "batch", None) is not None:
 
-            def offline(n: int, est: Any = est) -> None:
+            def offline(n: int, est: Any = est) -> float:
+                t0 = perf_counter()
                 for _ in range(n):
                     estimators.run(est, t, theta_m, torque)
+                return perf_counter() - t0
 
             rate = best_rate(offline, seconds, repeats) * len(t)
             rows.append(
-                _row("estimator_offline", name, "", "samples_per_s", rate, "1/s", "online update", rate / online_rate)
+                _row(
+                    "estimator_offline",
+                    name,
+                    "",
+                    "exp2, 60 s",
+                    "samples_per_s",
+                    rate,
+                    "1/s",
+                    "online update",
+                    rate / online_rate,
+                )
             )
     return rows, None
 
@@ -198,54 +415,80 @@ def _row(
     section: str,
     subject: str,
     num_envs: int | str,
+    workload: str,
     metric: str,
     value: float,
     unit: str,
     reference: str = "",
     ratio: float | str = "",
+    target: str = "",
 ) -> dict[str, Any]:
     return {
         "section": section,
         "subject": subject,
         "num_envs": num_envs,
+        "workload": workload,
         "metric": metric,
         "value": value,
         "unit": unit,
         "reference": reference,
         "ratio": ratio,
+        "target": target,
     }
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     """The rows as a Markdown table (values to 3 significant figures, ratios to 2 decimals)."""
-    lines = ["| section | subject | N | metric | value | vs | ratio |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| section | subject | N | workload | metric | value | vs | ratio | target |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         ratio = f"{r['ratio']:.2f}" if isinstance(r["ratio"], float) else ""
         lines.append(
-            f"| {r['section']} | {r['subject']} | {r['num_envs']} | {r['metric']} | {r['value']:.3g} | "
-            f"{r['reference']} | {ratio} |"
+            f"| {r['section']} | {r['subject']} | {r['num_envs']} | {r['workload']} | {r['metric']} | "
+            f"{r['value']:.3g} | {r['reference']} | {ratio} | {r['target']} |"
         )
     return "\n".join(lines)
 
 
+def headline_ratios(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """``"subject vs reference (N=…)"`` → ratio, for every row that has a reference."""
+    ratios = {}
+    for r in rows:
+        if r["reference"]:
+            size = f" (N={r['num_envs']})" if r["num_envs"] != "" else ""
+            prefix = "" if r["section"] in ("single", "vector") else f"{r['section']}: "
+            ratios[f"{prefix}{r['subject']} vs {r['reference']}{size}"] = r["ratio"]
+    return ratios
+
+
 def run(args: argparse.Namespace) -> int:
+    """Run ``flexarm perf``; a bad argument prints one line naming it and returns 2."""
     import json
 
     from benchmarks.runinfo import write_config, write_csv
 
-    _check_args(args)
-    rows, skipped_env = measure_envs(args.seconds, args.repeats, list(args.sizes))
-    est_rows, skipped_est = measure_estimators(args.seconds, args.repeats)
-    rows += est_rows
-    skipped = "; ".join(reason for reason in (skipped_env, skipped_est) if reason) or None
     out: Path = args.out
+    try:
+        check_args(args)
+        out.mkdir(parents=True, exist_ok=True)
+    except ValueError as err:
+        print(f"flexarm perf: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"flexarm perf: error: cannot write to --out {str(out)!r}: {err.strerror or err}", file=sys.stderr)
+        return 2
+    rows = measure_single(args.seconds, args.repeats)
+    vector_rows, skipped_env = measure_vector(args.seconds, args.repeats, list(args.sizes))
+    est_rows, skipped_est = measure_estimators(args.seconds, args.repeats)
+    rows += vector_rows + est_rows
+    order = ["single", "vector", "reset", "zero_action", "estimator", "estimator_offline"]
+    rows.sort(key=lambda r: order.index(r["section"]))  # stable: the headline first
+    skipped = "; ".join(reason for reason in (skipped_env, skipped_est) if reason) or None
     write_csv(out / "perf.csv", rows, COLUMNS)
-    ratios = {}
-    for r in rows:
-        if r["reference"]:
-            size = f" (N={r['num_envs']})" if r["section"] == "vector" else ""
-            ratios[f"{r['subject']} vs {r['reference']}{size}"] = r["ratio"]
-    write_config(out, args, ratios=ratios, skipped=skipped)
+    ratios = headline_ratios(rows)
+    write_config(out, args, ratios=ratios, targets=TARGETS, skipped=skipped)
     text = format_table(rows) + "\n\nratios: " + ", ".join(f"{k}: {v:.2f}" for k, v in ratios.items())
     if skipped:
         text += f"\n{skipped}"

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 
-from benchmarks import cli
-from flexarm_env import compiled
+import flexarm_env  # noqa: F401
+from benchmarks import cli, perf
+from flexarm_env import compiled, make_scenario
 
 
 def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -18,26 +22,97 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert status == 0
     result = json.loads(capsys.readouterr().out)
     rows = list(csv.DictReader((out / "perf.csv").open()))
+    assert list(rows[0]) == perf.COLUMNS
     backends = ["numpy"] + (["compiled"] if compiled.available() else [])
-    assert {(r["section"], r["subject"]) for r in rows} >= {
+    subjects = {(r["section"], r["subject"]) for r in rows}
+    assert subjects >= {
         ("single", "FlexArm-v0"),
         ("single", "Pendulum-v1"),
+        ("single", "CartPole-v1"),
         ("vector", "CartPole-v1"),
+        ("zero_action", "FlexArm-v0"),
+        ("reset", "FlexArm-v0 reset()"),
         *(("vector", f"FlexArm-v0 {b}") for b in backends),
+        *(("zero_action", f"FlexArm-v0 {b}") for b in backends),
+        *(("reset", f"FlexArm-v0 {b} {kind}") for b in backends for kind in ("step", "reset_mask", "autoreset")),
     }
+    # the headline rows are Gymnasium's random-action benchmark, first in the table
+    assert rows[0]["section"] == "single" and rows[0]["workload"] == perf.RANDOM
+    assert all(r["workload"] == perf.ZERO for r in rows if r["section"] == "zero_action")
     assert len(result["rows"]) == len(rows)
     assert all(float(r["value"]) > 0 for r in rows)
-    assert set(result["ratios"]) == {
+    assert {
         "FlexArm-v0 vs Pendulum-v1",
-        "algebraic vs online update",
+        "FlexArm-v0 vs CartPole-v1",
+        "estimator_offline: algebraic vs online update",
         *(f"FlexArm-v0 {b} vs CartPole-v1 (N=2)" for b in backends),
-    }
+    } <= set(result["ratios"])
+    # a reset's ratio is its µs over the step's µs, both in the table
+    by_subject = {(r["subject"], r["num_envs"]): r for r in rows if r["section"] == "reset"}
+    single = by_subject[("FlexArm-v0 reset()", "")]
+    step = by_subject[("FlexArm-v0 step", "")]
+    assert float(single["ratio"]) == pytest.approx(float(single["value"]) / float(step["value"]))
     config = json.loads((out / "config.json").read_text())
     assert config["arguments"]["sizes"] == [2] and "versions" in config
 
 
-def test_perf_rejects_bad_arguments(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="seconds"):
-        cli.main(["perf", "--seconds", "0", "--out", str(tmp_path)])
-    with pytest.raises(ValueError, match="sizes"):
-        cli.main(["perf", "--sizes", "0", "--out", str(tmp_path)])
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["--seconds", "0"], "got 0.0"),
+        (["--seconds", "nan"], "got nan"),
+        (["--repeats", "0"], "got 0"),
+        (["--sizes", "64", "-3"], "got -3"),
+    ],
+)
+def test_perf_bad_arguments_exit_2_with_one_line(
+    argv: list[str], named: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["perf", *argv, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and argv[0] in err and named in err, err
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_perf_unwritable_out_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert cli.main(["perf", "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err and str(blocker / "sub") in err
+
+
+@pytest.mark.parametrize("backend", ["numpy"] + (["compiled"] if compiled.available() else []))
+@pytest.mark.parametrize(("n", "groups"), [(8, 4), (3, 3)])
+def test_autoreset_runner_resets_as_many_arms_every_step(backend: str, n: int, groups: int) -> None:
+    """Episodes cut to groups − 1 steps and started in turn: n / groups autoresets at every step."""
+    base = make_scenario("exp1")
+    short = dataclasses.replace(base, duration=(groups - 1) * 1e-3)
+    env = gym.make_vec(
+        "FlexArm-v0", num_envs=n, vectorization_mode="vector_entry_point", backend=backend, scenario=short
+    )
+    run_n, counts = perf._autoreset_runner(env, groups)
+    for steps in (1, 5, 17):
+        run_n(steps)
+    assert counts == {"steps": 23, "resets": 23 * n // groups}
+    env.close()
+
+
+def test_zero_action_runner_times_steps_only() -> None:
+    """Each call makes exactly n steps, resetting (untimed) when an episode ends."""
+    calls = {"step": 0, "reset": 0}
+
+    class Counting(gym.Wrapper):
+        def step(self, action):  # type: ignore[no-untyped-def]
+            calls["step"] += 1
+            return self.env.step(action)
+
+        def reset(self, **kwargs):  # type: ignore[no-untyped-def]
+            calls["reset"] += 1
+            return self.env.reset(**kwargs)
+
+    env = Counting(gym.make("CartPole-v1"))  # action 0 ends an episode within a few dozen steps
+    run_n = perf._zero_action_runner(env)
+    assert run_n(500) > 0
+    assert calls["step"] == 500 and calls["reset"] > 5
+    np.testing.assert_equal(perf.best_rate(lambda n: n * 1e-3, 0.05, 2), 1e3)
