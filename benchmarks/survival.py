@@ -1,0 +1,324 @@
+"""How long a uniformly random policy survives on FlexArm-v0, per scenario and action scaling.
+
+An agent explores with something close to ``action_space.sample()``. If that ends every episode
+at the strain limit within a few control steps, the agent sees almost nothing of the task. This
+command measures, for each scenario and each candidate action scaling:
+
+- ``random``: a new ``action_space.sample()`` every ``control_period`` (the action is held in
+  between, exactly as ``frame_skip`` holds it);
+- ``resonant``: a bad policy, a full-scale square wave at the first natural frequency of the
+  episode's starting payload (``sqrt(c / (m l²))``), which pumps the lightly damped beam mode
+  (damping ratio about 0.002): a scaling under which it survives has made the strain limit
+  unreachable.
+
+Candidate scalings are the servo offset limit (``offset_limit``, rad at ``|a| = 1``) and,
+optionally, a command rate limit as real drives have (``rate_limit``, rad/s on the servo offset,
+applied at every 1 ms sample: the drive ramps to each new command instead of stepping to it).
+The rate limit is emulated here by :class:`CommandRateLimit` between the policy and the env.
+The envs run at ``frame_skip = 1`` (1 ms samples), in the vector env (equal to single envs).
+
+Per episode (one arm of the vector env, one seed), the time it ended (s) and how: ``strain
+limit``, ``non-finite state`` or ``truncated`` (it lasted the whole scenario; its time is then
+censored at the scenario's end). Writes ``survival.csv`` (tidy: one episode a row),
+``survival_summary.csv`` (median and quartiles of the survival time, fraction ended by the
+strain limit), ``survival.md``, ``config.json`` and ``survival.png`` to ``--out``.
+
+Run it as ``python -m benchmarks.survival``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+POLICIES = ("random", "resonant")
+SCENARIOS = ("exp1", "exp2", "exp3", "pick_and_place", "mix")
+ENDS = ("strain limit", "non-finite state", "truncated")
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """One candidate action scaling.
+
+    Parameters
+    ----------
+    offset_limit : float
+        Servo offset at ``|a| = 1`` (rad).
+    control_period : float
+        Time (s) each policy action is held: 0.001 is the env's default ``frame_skip = 1``, 0.01
+        the 100 Hz of ``flexarm train-rl``.
+    rate_limit : float
+        Largest rate of change of the servo offset (rad/s); ``inf`` for none.
+    """
+
+    offset_limit: float
+    control_period: float
+    rate_limit: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name in ("offset_limit", "control_period"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        if not self.rate_limit > 0:
+            raise ValueError(f"rate_limit must be > 0 rad/s (inf for none), got {self.rate_limit!r}")
+
+
+class CommandRateLimit:
+    """The servo offset ramps to each new command at no more than ``rate_limit`` (rad/s).
+
+    Parameters
+    ----------
+    n : int
+        Arms.
+    offset_limit : float
+        Servo offset at ``|a| = 1`` (rad): the env's.
+    rate_limit : float
+        rad/s; ``inf`` passes the command through.
+    dt : float
+        Sample period (s) at which the limit acts.
+    """
+
+    def __init__(self, n: int, offset_limit: float, rate_limit: float, dt: float) -> None:
+        self.step_limit = rate_limit * dt / offset_limit  # largest change of the action per sample
+        self.action = np.zeros(n)
+
+    def __call__(self, command: np.ndarray) -> np.ndarray:
+        """The action to apply this sample for the policy's ``command`` (both in [-1, 1], per arm)."""
+        c = np.clip(np.asarray(command, dtype=float).reshape(-1), -1.0, 1.0)
+        if math.isinf(self.step_limit):
+            self.action = c
+        else:
+            self.action = self.action + np.clip(c - self.action, -self.step_limit, self.step_limit)
+        return self.action
+
+
+def run_episodes(scenario: str, scaling: Scaling, policy: str, episodes: int, seed: int) -> list[dict[str, Any]]:
+    """``episodes`` episodes of ``policy`` on ``scenario`` (seeds ``seed, seed + 1, …``), one row each.
+
+    Returns
+    -------
+    list of dict
+        ``seed``, ``duration`` (s, the scenario's), ``survival`` (s, when it ended; the duration
+        when truncated) and ``end`` (one of :data:`ENDS`).
+    """
+    import gymnasium as gym
+
+    import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
+    env = gym.make_vec(
+        "FlexArm-v0",
+        num_envs=episodes,
+        vectorization_mode="vector_entry_point",
+        scenario=scenario,
+        offset_limit=scaling.offset_limit,
+    )
+    base = env.unwrapped
+    dt = base.sensors.dt
+    hold = max(1, round(scaling.control_period / dt))
+    _, info = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    duration = np.array([s.duration for s in base.scenarios])
+    omega = np.array([base.link.natural_frequency(m) for m in info["payload"]])
+    limiter = CommandRateLimit(episodes, scaling.offset_limit, scaling.rate_limit, dt)
+    alive = np.ones(episodes, dtype=bool)
+    survival = duration.copy()
+    end = np.full(episodes, "truncated", dtype=object)
+    command = np.zeros(episodes)
+    k = 0
+    while alive.any():
+        if k % hold == 0:
+            if policy == "random":
+                command = env.action_space.sample().reshape(-1).astype(float)
+            else:
+                command = np.sign(np.sin(omega * k * dt) + 1e-12)
+        action = limiter(command)
+        _, _, terminated, truncated, info = env.step(action.astype(np.float32).reshape(-1, 1))
+        k += 1
+        ended = alive & (terminated | truncated)
+        if ended.any():
+            survival[ended] = info["time"][ended]
+            failure = info.get("failure")
+            for i in np.flatnonzero(ended & terminated).tolist():
+                end[i] = failure[i] if failure is not None else "strain limit"
+            alive &= ~ended
+    env.close()
+    return [
+        {"seed": seed + i, "duration": float(duration[i]), "survival": float(survival[i]), "end": str(end[i])}
+        for i in range(episodes)
+    ]
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per scenario, scaling and policy: episodes, median and quartiles of the survival (s), fractions by end."""
+    keys = list(dict.fromkeys(_key(r) for r in rows))
+    out = []
+    for key in keys:
+        sel = [r for r in rows if _key(r) == key]
+        t = np.array([r["survival"] for r in sel])
+        q1, med, q3 = np.percentile(t, [25, 50, 75])
+        scenario, offset_limit, control_period, rate_limit, policy = key
+        out.append(
+            {
+                "scenario": scenario,
+                "offset_limit": offset_limit,
+                "control_period": control_period,
+                "rate_limit": rate_limit,
+                "policy": policy,
+                "episodes": len(sel),
+                "median_survival_s": float(med),
+                "q1_s": float(q1),
+                "q3_s": float(q3),
+                "median_duration_s": float(np.median([r["duration"] for r in sel])),
+                "strain_limit_fraction": float(np.mean([r["end"] == "strain limit" for r in sel])),
+                "nonfinite_fraction": float(np.mean([r["end"] == "non-finite state" for r in sel])),
+                "truncated_fraction": float(np.mean([r["end"] == "truncated" for r in sel])),
+            }
+        )
+    return out
+
+
+def _key(r: dict[str, Any]) -> tuple[Any, ...]:
+    return (r["scenario"], r["offset_limit"], r["control_period"], r["rate_limit"], r["policy"])
+
+
+def markdown_table(summary: list[dict[str, Any]]) -> str:
+    """One line per scenario, scaling and policy: median [IQR] survival and the strain-limit fraction."""
+    lines = [
+        "| scenario | offset_limit (rad) | control period (s) | rate limit (rad/s) | policy | median survival (s) "
+        "[IQR] | ended by the strain limit | episode (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for e in summary:
+        rate = "none" if math.isinf(e["rate_limit"]) else f"{e['rate_limit']:g}"
+        lines.append(
+            f"| {e['scenario']} | {e['offset_limit']:g} | {e['control_period']:g} | {rate} | {e['policy']} | "
+            f"{e['median_survival_s']:.3f} [{e['q1_s']:.3f}–{e['q3_s']:.3f}] | {e['strain_limit_fraction']:.0%} | "
+            f"{e['median_duration_s']:g} |"
+        )
+    return "\n".join(lines)
+
+
+def plot(summary: list[dict[str, Any]], out: Path) -> Path:
+    """Median survival of the random policy against the offset limit, per scenario, rate limit and control period."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from benchmarks.runinfo import write_figure
+
+    periods = sorted({e["control_period"] for e in summary})
+    fig, axes = plt.subplots(1, len(periods), figsize=(6 * len(periods), 4), squeeze=False, sharey=True)
+    for ax, period in zip(axes[0], periods):
+        sel = [e for e in summary if e["control_period"] == period and e["policy"] == "random"]
+        for scenario, rate in dict.fromkeys((e["scenario"], e["rate_limit"]) for e in sel):
+            line = sorted(
+                (e["offset_limit"], e["median_survival_s"])
+                for e in sel
+                if (e["scenario"], e["rate_limit"]) == (scenario, rate)
+            )
+            label = f"{scenario}, rate limit " + ("none" if math.isinf(rate) else f"{rate:g} rad/s")
+            ax.plot(*zip(*line), marker="o", label=label, ls="-" if math.isinf(rate) else "--")
+        ax.axhline(1.0, color="k", lw=0.8, ls=":")
+        ax.set(xscale="log", yscale="log", xlabel="offset_limit (rad)", title=f"control period {period:g} s")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("median survival of a random policy (s)")
+    axes[0][-1].legend(fontsize=6)
+    return write_figure(fig, out / "survival.png")
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not value > 0 or math.isnan(value):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from benchmarks.argtypes import positive_int
+
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS, help="scenarios")
+    parser.add_argument(
+        "--offset-limits",
+        nargs="+",
+        type=_positive,
+        default=[0.1, 0.05, 0.02, 0.01, 0.005, 0.002],
+        help="candidate servo offsets at |a| = 1 (rad; 0.1 is the env's default today)",
+    )
+    parser.add_argument(
+        "--control-periods", nargs="+", type=_positive, default=[0.001, 0.01], help="action hold times (s)"
+    )
+    parser.add_argument(
+        "--rate-limits",
+        nargs="+",
+        type=_positive,
+        default=[math.inf],
+        help="command rate limits (rad/s; inf for none)",
+    )
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES, help="policies")
+    parser.add_argument("--episodes", type=positive_int, default=200, help="episodes per case (default 200)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    parser.add_argument("--out", type=Path, default=Path("runs/survival"), help="output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run every case; write the outputs (see the module doc)."""
+    from benchmarks.runinfo import write_config, write_csv
+
+    out: Path = args.out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        print(f"survival: error: cannot write to --out {str(out)!r}: {err.strerror or err}", file=sys.stderr)
+        return 2
+    rows = []
+    for scenario in args.scenarios:
+        for period in args.control_periods:
+            for rate in args.rate_limits:
+                for limit in args.offset_limits:
+                    scaling = Scaling(limit, period, rate)
+                    for policy in args.policies:
+                        for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed):
+                            rows.append(
+                                {
+                                    "scenario": scenario,
+                                    "offset_limit": limit,
+                                    "control_period": period,
+                                    "rate_limit": rate,
+                                    "policy": policy,
+                                    **r,
+                                }
+                            )
+    write_csv(out / "survival.csv", rows)
+    summary = summarise(rows)
+    write_csv(out / "survival_summary.csv", summary)
+    figure = plot(summary, out)
+    text = "# Survival of a random policy\n\n" + markdown_table(summary) + "\n"
+    (out / "survival.md").write_text(text)
+    write_config(out, args, figures=[figure.name])
+    print(text)
+    print(f"wrote {out}/survival.csv, survival_summary.csv, survival.md, survival.png and config.json")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m benchmarks.survival``."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.survival", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

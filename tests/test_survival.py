@@ -1,0 +1,82 @@
+"""The random-policy survival measurement (benchmarks/survival.py) against single envs and by hand."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector.utils import batch_space
+
+import flexarm_env  # noqa: F401
+from benchmarks import survival
+from benchmarks.survival import CommandRateLimit, Scaling, run_episodes
+
+
+def test_rate_limit_ramps_at_the_rate_and_passes_through_without_one() -> None:
+    limiter = CommandRateLimit(2, offset_limit=0.02, rate_limit=0.5, dt=1e-3)  # 0.025 of |a| per sample
+    got = [limiter(np.array([1.0, -0.01])).copy() for _ in range(50)]
+    k = np.arange(1, 51)
+    np.testing.assert_allclose([g[0] for g in got], np.minimum(1.0, 0.025 * k), rtol=0, atol=1e-12)
+    np.testing.assert_allclose([g[1] for g in got], -0.01, rtol=0, atol=1e-12)  # within one step: reached
+    free = CommandRateLimit(1, 0.02, math.inf, 1e-3)
+    assert free(np.array([3.0]))[0] == 1.0 and free(np.array([-0.3]))[0] == -0.3
+
+
+def test_holding_random_actions_equals_frame_skip_in_single_envs() -> None:
+    """Hold 10 ms at 1 ms samples in the vector env = single envs at frame_skip 10, same actions, same seeds."""
+    n, seed = 4, 11
+    rows = run_episodes("exp1", Scaling(0.05, 0.01), "random", n, seed)
+    space = batch_space(gym.spaces.Box(-1.0, 1.0, (1,), np.float32), n)
+    space.seed(seed)
+    envs = [gym.make("FlexArm-v0", scenario="exp1", offset_limit=0.05, frame_skip=10) for _ in range(n)]
+    for i, env in enumerate(envs):
+        env.reset(seed=seed + i)
+    ended = [None] * n
+    while any(e is None for e in ended):
+        actions = space.sample()
+        for i, env in enumerate(envs):
+            if ended[i] is None:
+                _, _, terminated, truncated, info = env.step(actions[i])
+                if terminated or truncated:
+                    ended[i] = (info["time"], info.get("failure", "truncated"))
+    assert [(r["survival"], r["end"]) for r in rows] == [(pytest.approx(t, abs=1e-12), e) for t, e in ended]
+    assert [r["seed"] for r in rows] == [seed + i for i in range(n)]
+
+
+def test_tiny_offsets_survive_and_full_scale_offsets_break_the_beam() -> None:
+    # 0.1 mrad of random offset loads the beam by at most c · 1e-4 ≈ 0.25 N·m: every episode lasts
+    safe = run_episodes("exp1", Scaling(1e-4, 0.01), "random", 3, 0)
+    assert all(r["end"] == "truncated" and r["survival"] == r["duration"] == 3.0 for r in safe)
+    # 0.1 rad (c · 0.1 ≈ 250 N·m) at 100 Hz: the 45 N·m strain limit within half a second, every time
+    broken = run_episodes("exp1", Scaling(0.1, 0.01), "random", 8, 0)
+    assert all(r["end"] == "strain limit" and r["survival"] < 0.5 for r in broken)
+    # the resonant square wave breaks even a 2 mrad offset that random actions do not
+    resonant = run_episodes("exp1", Scaling(0.002, 0.001), "resonant", 2, 0)
+    assert all(r["end"] == "strain limit" for r in resonant)
+
+
+def test_command_writes_tidy_rows_summary_and_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["--scenarios", "exp1", "--offset-limits", "0.05", "--control-periods", "0.01", "--episodes", "3"]
+    assert survival.main([*argv, "--rate-limits", "inf", "0.5", "--out", str(tmp_path)]) == 0
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "survival.csv").open()))
+    assert len(rows) == 2 * 2 * 3  # rate limits × policies × episodes
+    summary = list(csv.DictReader((tmp_path / "survival_summary.csv").open()))
+    first = [float(r["survival"]) for r in rows[:3]]
+    assert float(summary[0]["median_survival_s"]) == pytest.approx(np.median(first))
+    assert json.loads((tmp_path / "config.json").read_text())["arguments"]["episodes"] == 3
+    assert (tmp_path / "survival.png").is_file() and "median survival" in capsys.readouterr().out
+
+
+def test_bad_scaling_is_named() -> None:
+    with pytest.raises(ValueError, match="offset_limit"):
+        Scaling(0.0, 0.01)
+    with pytest.raises(ValueError, match="rate_limit"):
+        Scaling(0.02, 0.01, -1.0)
+    with pytest.raises(ValueError, match="'walk'"):
+        run_episodes("exp1", Scaling(0.02, 0.01), "walk", 1, 0)
