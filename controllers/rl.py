@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -99,8 +99,226 @@ def payload_feature(mass: float) -> float:
     return 0.0 if not math.isfinite(m) else (m - PAYLOAD_CENTER) / PAYLOAD_SCALE
 
 
+def policy_features(
+    env_obs: NDArray[np.float64], deflection_prev: NDArray[np.float64], dt: float, stiffness: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Rows 0–6 of the policy's observation (see the module doc) for a batch of env observations.
+
+    Parameters
+    ----------
+    env_obs : ndarray, shape (n, 6)
+        FlexArm-v0 observations ``[θm, θm', Γ, θref, θref', gripper]`` (rad, rad/s, N·m, rad, rad/s, –).
+    deflection_prev : ndarray, shape (n,)
+        The beam deflection ``Γ / c`` (rad) one control period earlier.
+    dt : float
+        Control period (s).
+    stiffness : float
+        The link's ``c`` (N·m/rad).
+
+    Returns
+    -------
+    features : ndarray, shape (n, 7)
+        Unclipped.
+    deflection : ndarray, shape (n,)
+        ``Γ / c`` now (rad), the next call's ``deflection_prev``.
+    """
+    theta_m, rate, torque, ref, ref_rate, gripper = env_obs.T
+    deflection = torque / stiffness
+    features = np.stack(
+        [
+            (theta_m - ref) / ANGLE_SCALE,
+            rate / RATE_SCALE,
+            deflection / ANGLE_SCALE,
+            ref,
+            ref_rate / RATE_SCALE,
+            gripper,
+            (deflection - deflection_prev) / dt / DEFLECTION_RATE_SCALE,
+        ],
+        axis=1,
+    )
+    return features, deflection
+
+
+class BatchedPolicyObservation:
+    """Builds the policy's observation for ``num_envs`` arms at once, one control step at a time.
+
+    Each arm keeps its own episode: its clock ``t = k · dt`` at its ``k``-th observation, the
+    previous deflection, the gripper flag and (``estimated``) its own online estimator, fed
+    ``(t, θm, Γ)`` at every control step, restarted at each episode start and reset at each grasp
+    or release (gripper flag change). :class:`PolicyObservation` is this class with one arm.
+
+    Parameters
+    ----------
+    obs : str
+        ``"hidden"``, ``"estimated"`` or ``"oracle"`` (see the module doc).
+    dt : float
+        Control period (s): the env's ``sensors.dt · frame_skip``.
+    num_envs : int
+        Arms (>= 1).
+    estimator : str or sequence of Estimator, optional
+        Required for (and only for) ``"estimated"``: a name for :func:`estimators.make` (each arm
+        gets its own), or one estimator per arm.
+    link : LinkParams, optional
+        The link whose stiffness ``c`` turns ``Γ`` into a deflection (default: Table 1).
+
+    Attributes
+    ----------
+    last_estimates : list of Estimate or None
+        Each arm's estimator output at its last step (``estimated`` only).
+    observation_space : gymnasium.spaces.Box
+        One arm's observation space, ``(7,)`` or ``(9,)`` within ``±CLIP``.
+    """
+
+    def __init__(
+        self,
+        obs: str,
+        dt: float,
+        num_envs: int,
+        estimator: str | Sequence[Estimator] | None = None,
+        link: LinkParams | None = None,
+    ) -> None:
+        check_variant(obs)
+        if not (isinstance(dt, (int, float)) and not isinstance(dt, bool) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite control period > 0 s, got {dt!r}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
+        if (estimator is None) == (obs == "estimated"):
+            raise ValueError(
+                f"an estimator is needed for obs='estimated' and only for it; got obs={obs!r}, estimator={estimator!r}"
+            )
+        n = num_envs
+        if isinstance(estimator, str):
+            estimators: list[Estimator] | None = [make_estimator(estimator) for _ in range(n)]
+        elif estimator is not None:
+            estimators = list(estimator)
+            if len(estimators) != n:
+                raise ValueError(f"estimator must be a name or {n} estimators (one per arm), got {len(estimators)}")
+        else:
+            estimators = None
+        self.obs = obs
+        self.dt = float(dt)
+        self.num_envs = n
+        self.estimators = estimators
+        self.link = link or LinkParams()
+        self.size = feature_size(obs)
+        high = np.full(self.size, CLIP, dtype=np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self.last_estimates: list[Estimate | None] = [None] * n
+        self._started = np.zeros(n, dtype=bool)
+        self._k = np.zeros(n, dtype=np.int64)
+        self._deflection_prev = np.zeros(n)
+        self._gripper = np.zeros(n)
+        self._t_origin = np.zeros(n)
+        self._t_last_sample = np.full(n, math.nan)  # the last time fed to each estimator (NaN: none yet)
+
+    def reset(self, mask: Any = None) -> None:
+        """Forget the episodes of the arms in ``mask`` (all by default): their next call starts one at ``t = 0``."""
+        self._started[self._indices(mask)] = False
+
+    def _indices(self, mask: Any) -> NDArray[np.int64]:
+        if mask is None:
+            return np.arange(self.num_envs)
+        m = np.asarray(mask)
+        if m.shape != (self.num_envs,) or m.dtype != np.bool_:
+            raise ValueError(f"mask must be a boolean array of shape ({self.num_envs},), got {mask!r}")
+        return np.flatnonzero(m)
+
+    def _start_estimator(self, i: int) -> None:
+        """New episode of arm ``i``: a fresh estimator (``restart()`` when it has one) whose clock starts at 0.
+
+        An estimator with only ``reset``/``update`` keeps one clock across episodes (its time must
+        increase strictly); the episode then starts a new window one period after the last sample.
+        """
+        assert self.estimators is not None
+        est = self.estimators[i]
+        restart = getattr(est, "restart", None)
+        if callable(restart):
+            restart()
+            self._t_origin[i] = 0.0
+        else:
+            last = self._t_last_sample[i]
+            self._t_origin[i] = 0.0 if math.isnan(last) else last + self.dt
+        est.reset(t0=float(self._t_origin[i]))
+
+    def __call__(self, env_obs: Any, payload: Any = None, start: Any = None, mask: Any = None) -> NDArray[np.float32]:
+        """The policy's observations for one env observation per arm.
+
+        Parameters
+        ----------
+        env_obs : array_like, shape (num_envs, 6)
+            FlexArm-v0 observations ``[θm, θm', Γ, θref, θref', gripper]`` (rad, rad/s, N·m, rad,
+            rad/s, –).
+        payload : array_like, shape (num_envs,), optional
+            The true payloads (kg) from ``info``; required for (and only read by) ``"oracle"``.
+        start : array_like of bool, shape (num_envs,), optional
+            First observation of an episode (also implied by an arm's first call after :meth:`reset`).
+        mask : array_like of bool, shape (num_envs,), optional
+            Only these arms take the step (default all); the others keep their state and get rows of 0.
+
+        Returns
+        -------
+        ndarray of float32, shape (num_envs, 7) or (num_envs, 9)
+        """
+        n = self.num_envs
+        o = np.asarray(env_obs, dtype=float)
+        if o.shape != (n, ENV_OBS_SIZE):
+            raise ValueError(f"env observations must have shape ({n}, {ENV_OBS_SIZE}), got {np.shape(env_obs)}")
+        idx = self._indices(mask)
+        rows = o[idx]
+        new = ~self._started[idx]
+        if start is not None:
+            s = np.asarray(start)
+            if s.shape != (n,) or s.dtype != np.bool_:
+                raise ValueError(f"start must be a boolean array of shape ({n},), got {start!r}")
+            new |= s[idx]
+        payloads = None
+        if self.obs == "oracle":
+            if payload is None:
+                raise ValueError("obs='oracle' needs the true payload from info['payload'] at every step")
+            p = np.asarray(payload, dtype=float).reshape(-1)
+            if p.shape != (n,):
+                raise ValueError(f"payload must have shape ({n},), got {np.shape(payload)}")
+            payloads = p[idx]
+            bad = ~(np.isfinite(payloads) & (payloads > 0))
+            if bad.any():
+                raise ValueError(f"info['payload'] must be a finite mass > 0 kg, got {payloads[bad][0]!r}")
+        begin, going = idx[new], idx[~new]
+        self._k[going] += 1
+        self._k[begin] = 0
+        self._started[begin] = True
+        self._deflection_prev[begin] = rows[new, 2] / self.link.stiffness
+        self._gripper[begin] = rows[new, 5]
+        if self.estimators is not None:
+            for i in begin.tolist():
+                self._start_estimator(i)
+        features, deflection = policy_features(rows, self._deflection_prev[idx], self.dt, self.link.stiffness)
+        self._deflection_prev[idx] = deflection
+        if self.obs == "estimated":
+            extra = np.empty((idx.size, 2))
+            assert self.estimators is not None
+            for j, i in enumerate(idx.tolist()):
+                est = self.estimators[i]
+                t = float(self._t_origin[i] + self._k[i] * self.dt)
+                if rows[j, 5] != self._gripper[i]:  # grasp or release: the old estimate is stale
+                    est.reset(t0=t)
+                e = est.update(t, float(rows[j, 0]), float(rows[j, 2]))
+                self.last_estimates[i] = e
+                self._t_last_sample[i] = t
+                extra[j] = payload_feature(e.mass), 1.0 if e.valid else 0.0
+            features = np.concatenate([features, extra], axis=1)
+        elif payloads is not None:
+            extra = np.stack([(payloads - PAYLOAD_CENTER) / PAYLOAD_SCALE, np.ones(idx.size)], axis=1)
+            features = np.concatenate([features, extra], axis=1)
+        self._gripper[idx] = rows[:, 5]
+        out = np.zeros((n, self.size), dtype=np.float32)
+        out[idx] = np.clip(np.nan_to_num(features, nan=0.0), -CLIP, CLIP)
+        return out
+
+
 class PolicyObservation:
-    """Builds the policy's observation from FlexArm-v0's, one control step at a time.
+    """Builds the policy's observation from FlexArm-v0's, one control step at a time, for one env.
+
+    :class:`BatchedPolicyObservation` with one arm (one implementation for both).
 
     Parameters
     ----------
@@ -125,42 +343,24 @@ class PolicyObservation:
     def __init__(
         self, obs: str, dt: float, estimator: Estimator | str | None = None, link: LinkParams | None = None
     ) -> None:
-        check_variant(obs)
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite control period > 0 s, got {dt!r}")
-        if (estimator is None) == (obs == "estimated"):
-            raise ValueError(
-                f"an estimator is needed for obs='estimated' and only for it; got obs={obs!r}, estimator={estimator!r}"
-            )
-        self.obs = obs
-        self.dt = float(dt)
-        self.estimator: Estimator | None = make_estimator(estimator) if isinstance(estimator, str) else estimator
-        self.link = link or LinkParams()
-        self.size = feature_size(obs)
-        high = np.full(self.size, CLIP, dtype=np.float32)
-        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
-        self.last_estimate: Estimate | None = None
-        self._started = False
+        spec = estimator if isinstance(estimator, str) or estimator is None else [estimator]
+        self._batch = BatchedPolicyObservation(obs, dt, 1, spec, link)
+        self.obs, self.dt, self.link, self.size = obs, self._batch.dt, self._batch.link, self._batch.size
+        self.observation_space = self._batch.observation_space
+        self._true = np.ones(1, dtype=bool)
+
+    @property
+    def estimator(self) -> Estimator | None:
+        """The estimator (``estimated`` only)."""
+        return None if self._batch.estimators is None else self._batch.estimators[0]
+
+    @property
+    def last_estimate(self) -> Estimate | None:
+        return self._batch.last_estimates[0]
 
     def reset(self) -> None:
         """Forget the episode: the next call starts a new one at ``t = 0``."""
-        self._started = False
-
-    def _start_estimator(self) -> None:
-        """New episode: a fresh estimator (``restart()`` when it has one) whose clock starts at 0.
-
-        An estimator with only ``reset``/``update`` keeps one clock across episodes (its time must
-        increase strictly); the episode then starts a new window one period after the last sample.
-        """
-        assert self.estimator is not None
-        restart = getattr(self.estimator, "restart", None)
-        if callable(restart):
-            restart()
-            self._t_origin = 0.0
-        else:
-            last = getattr(self, "_t_last_sample", None)
-            self._t_origin = 0.0 if last is None else last + self.dt
-        self.estimator.reset(t0=self._t_origin)
+        self._batch.reset()
 
     def __call__(self, env_obs: Any, payload: float | None = None, start: bool = False) -> NDArray[np.float32]:
         """The policy's observation for one env observation.
@@ -182,44 +382,9 @@ class PolicyObservation:
         o = np.asarray(env_obs, dtype=float).reshape(-1)
         if o.shape != (ENV_OBS_SIZE,):
             raise ValueError(f"env observation must have {ENV_OBS_SIZE} values, got shape {np.shape(env_obs)}")
-        theta_m, rate, torque, ref, ref_rate, gripper = (float(v) for v in o)
-        deflection = torque / self.link.stiffness
-        if start or not self._started:
-            self._started = True
-            self._t = 0.0
-            self._deflection_prev = deflection
-            self._gripper = gripper
-            if self.estimator is not None:
-                self._start_estimator()
-        else:
-            self._t += self.dt
-        deflection_rate = (deflection - self._deflection_prev) / self.dt
-        self._deflection_prev = deflection
-        features = [
-            (theta_m - ref) / ANGLE_SCALE,
-            rate / RATE_SCALE,
-            deflection / ANGLE_SCALE,
-            ref,
-            ref_rate / RATE_SCALE,
-            gripper,
-            deflection_rate / DEFLECTION_RATE_SCALE,
-        ]
-        if self.obs == "estimated":
-            assert self.estimator is not None
-            t = self._t_origin + self._t
-            if gripper != self._gripper:  # grasp or release: the old estimate is stale
-                self.estimator.reset(t0=t)
-            est = self.estimator.update(t, theta_m, torque)
-            self.last_estimate = est
-            self._t_last_sample = t
-            features += [payload_feature(est.mass), 1.0 if est.valid else 0.0]
-        elif self.obs == "oracle":
-            if payload is None:
-                raise ValueError("obs='oracle' needs the true payload from info['payload'] at every step")
-            features += [payload_feature(check_mass(payload, "info['payload']")), 1.0]
-        self._gripper = gripper
-        out = np.clip(np.nan_to_num(np.array(features), nan=0.0), -CLIP, CLIP)
-        return out.astype(np.float32)
+        if payload is not None and self.obs == "oracle":
+            payload = [check_mass(payload, "info['payload']")]
+        return self._batch(o[None, :], payload, self._true if start else None)[0]
 
 
 class PolicyObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -451,12 +616,14 @@ def from_spec(path: str | None, **kwargs: Any) -> RLPolicy:
 __all__ = [
     "OBS_VARIANTS",
     "SHIPPED_MODEL",
+    "BatchedPolicyObservation",
     "PolicyObservation",
     "PolicyObservationWrapper",
     "RLPolicy",
     "feature_size",
     "from_spec",
     "payload_feature",
+    "policy_features",
     "save_metadata",
     "wrap_env",
 ]
