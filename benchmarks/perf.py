@@ -19,6 +19,10 @@ own next-step autoreset). That is what an exploring agent does. Sections, in one
   mask, and next-step autoreset with ``k`` arms ending every step (episodes cut to
   ``min(64, N) − 1`` steps and started in turn), charged as the time above the same number of
   steps without resets, divided by the autoresets counted.
+- ``rl`` (with ``--rl``): SB3 PPO training steps/s with the hyperparameters and ``n_envs`` of
+  ``flexarm train-rl`` on FlexArm-v0 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (and,
+  for comparison, through SB3's ``DummyVecEnv`` over single envs) against the same PPO on
+  ``CartPole-v1`` (``DummyVecEnv``), in the same process (:func:`measure_rl`).
 - ``estimator``: µs per ``update`` of each estimator of ``estimators.available()`` over a
   recorded ``exp2`` episode, and samples/s of the offline (vectorized) path of those that have one.
 
@@ -31,6 +35,7 @@ and one line naming it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from collections.abc import Callable
@@ -54,6 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector env sizes N (default 64 1024)")
     parser.add_argument("--out", type=Path, default=Path("runs/perf"), help="output folder (default runs/perf)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
+    parser.add_argument(
+        "--rl", action="store_true", help="add the rl section: SB3 PPO training steps/s against CartPole-v1"
+    )
+    parser.add_argument(
+        "--rl-n-envs", type=int, default=None, help="n_envs of the rl section (default: flexarm train-rl's)"
+    )
 
 
 def check_args(args: argparse.Namespace) -> None:
@@ -65,6 +76,8 @@ def check_args(args: argparse.Namespace) -> None:
     bad = [n for n in args.sizes if n < 1]
     if bad:
         raise ValueError(f"--sizes must be whole numbers >= 1, got {bad[0]!r}")
+    if getattr(args, "rl_n_envs", None) is not None and args.rl_n_envs < 1:
+        raise ValueError(f"--rl-n-envs must be a whole number >= 1, got {args.rl_n_envs!r}")
 
 
 def _calibrate(run_n: Callable[[int], float], seconds: float) -> int:
@@ -411,6 +424,65 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
     return rows, None
 
 
+def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, Any]]:
+    """Rows of the ``rl`` section: SB3 PPO training steps/s, FlexArm-v0 against CartPole-v1.
+
+    The same PPO (the hyperparameters of :class:`benchmarks.train_rl.TrainConfig`) and ``n_envs``
+    train on FlexArm-v0 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (the default of
+    ``flexarm train-rl``), on FlexArm-v0 through SB3's ``DummyVecEnv`` over single envs, and on
+    ``CartPole-v1`` through ``DummyVecEnv`` (SB3's ``make_vec_env``). Each timed run is
+    ``model.learn`` over ``rollouts`` rollouts (collection and update), after one untimed; the
+    ``3 · repeats`` runs of each are taken in turn and the best counts (a shared machine's load
+    comes and goes on the scale of one run).
+    """
+    from time import perf_counter
+
+    import torch
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+
+    from benchmarks.train_rl import TrainConfig, build_model, make_vec_env
+
+    config = TrainConfig(n_envs=n_envs, progress=False)
+    torch.set_num_threads(config.torch_threads)
+    envs = {
+        "PPO FlexArm-v0 (FlexArmVecEnv)": make_vec_env(config, n_envs, 0),
+        "PPO FlexArm-v0 (DummyVecEnv)": make_vec_env(dataclasses.replace(config, vec_env="dummy"), n_envs, 0),
+        "PPO CartPole-v1 (DummyVecEnv)": sb3_make_vec_env("CartPole-v1", n_envs=n_envs, seed=0),
+    }
+    models = {name: build_model(config, env, 0) for name, env in envs.items()}
+    steps = rollouts * config.ppo_n_steps * n_envs
+    for model in models.values():  # warm up: the first reset, torch's first calls
+        model.learn(config.ppo_n_steps * n_envs)
+    best = dict.fromkeys(models, 0.0)
+    for _ in range(3 * repeats):
+        for name, model in models.items():
+            t0 = perf_counter()
+            model.learn(steps, reset_num_timesteps=False)
+            best[name] = max(best[name], steps / (perf_counter() - t0))
+    for env in envs.values():
+        env.close()
+    reference = "PPO CartPole-v1 (DummyVecEnv)"
+    workload = f"PPO, TrainConfig hyperparameters, {rollouts} rollouts of {config.ppo_n_steps} x {n_envs} steps"
+    rows = []
+    for name, rate in best.items():
+        ratio: float | str = rate / best[reference] if name != reference else ""
+        rows.append(
+            _row(
+                "rl",
+                name,
+                n_envs,
+                workload,
+                "steps_per_s",
+                rate,
+                "1/s",
+                reference if ratio != "" else "",
+                ratio,
+                ">= 1.0" if name == "PPO FlexArm-v0 (FlexArmVecEnv)" else "",
+            )
+        )
+    return rows
+
+
 def _row(
     section: str,
     subject: str,
@@ -458,7 +530,7 @@ def headline_ratios(rows: list[dict[str, Any]]) -> dict[str, float]:
     for r in rows:
         if r["reference"]:
             size = f" (N={r['num_envs']})" if r["num_envs"] != "" else ""
-            prefix = "" if r["section"] in ("single", "vector") else f"{r['section']}: "
+            prefix = "" if r["section"] in ("single", "vector", "rl") else f"{r['section']}: "
             ratios[f"{prefix}{r['subject']} vs {r['reference']}{size}"] = r["ratio"]
     return ratios
 
@@ -483,7 +555,11 @@ def run(args: argparse.Namespace) -> int:
     vector_rows, skipped_env = measure_vector(args.seconds, args.repeats, list(args.sizes))
     est_rows, skipped_est = measure_estimators(args.seconds, args.repeats)
     rows += vector_rows + est_rows
-    order = ["single", "vector", "reset", "zero_action", "estimator", "estimator_offline"]
+    if args.rl:
+        from benchmarks.train_rl import TrainConfig
+
+        rows += measure_rl(args.repeats, args.rl_n_envs or TrainConfig().n_envs)
+    order = ["single", "vector", "rl", "reset", "zero_action", "estimator", "estimator_offline"]
     rows.sort(key=lambda r: order.index(r["section"]))  # stable: the headline first
     skipped = "; ".join(reason for reason in (skipped_env, skipped_est) if reason) or None
     write_csv(out / "perf.csv", rows, COLUMNS)

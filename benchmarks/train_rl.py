@@ -1,16 +1,24 @@
 """``flexarm train-rl``: train a stable-baselines3 agent on FlexArm-v0 and score it against open loop.
 
-The whole run is one :class:`TrainConfig` (CleanRL style), written to ``OUT/train_config.json``
-(and ``OUT/config.json`` with versions and commit). The agent acts through the servo command
-offset (``control_mode="motor_position"``) at ``1 / (sensors.dt · frame_skip)`` (100 Hz by
-default) on ``pick_and_place`` episodes with random grasped masses, and sees the observation of
-:mod:`controllers.rl` (``--obs hidden|estimated|oracle``). The run writes:
+The whole run is one :class:`TrainConfig` (CleanRL style): its fields *are* the command's
+arguments (``--field-name``, generated from the dataclass with the help text of its docstring),
+and it is written to ``OUT/train_config.json`` (and ``OUT/config.json`` with versions and commit).
+The agent acts through the servo command offset (``control_mode="motor_position"``) at
+``1 / (sensors.dt · frame_skip)`` (100 Hz by default), trains and is scored on the same env
+(the env's own action scaling and 45 N·m strain limit unless ``--offset-limit`` says otherwise),
+and sees the observation of :mod:`controllers.rl` (``--obs hidden|estimated|oracle``). By default
+it trains on :class:`controllers.rl_vec_env.FlexArmVecEnv`, the native vector env.
+
+Each seed of ``--seeds`` is one training run; with several seeds each writes to ``OUT/seed_<s>``
+and ``OUT/seeds.csv`` / ``OUT/seeds_summary.json`` give the mean and the 95 % confidence interval
+over seeds (Student's t; three seeds are too few for a bootstrap). A run writes:
 
 - ``final_model.zip`` and ``best_model.zip`` (best periodic evaluation), each with the JSON that
   :class:`controllers.rl.RLPolicy` needs to score it (``rl:OUT/best_model.zip``);
 - ``evaluations.csv``: the periodic evaluations (mean and std of the episode reward);
-- ``score.csv``: the best model and open loop (action 0) on fixed-seed episodes: mean and RMS tip
-  error ``|θt − θref|`` (rad), episode reward, peak coupling torque (N·m), failures;
+- ``score.csv``: the best and final models and open loop (action 0) on fixed-seed episodes
+  (:func:`benchmarks.rollout.run_episode`): mean and RMS tip error ``|θt − θref|`` (rad), episode
+  reward, peak base torque (N·m), failures;
 - ``timing.json``: training steps, wall time (s) and steps/s.
 """
 
@@ -20,13 +28,16 @@ import argparse
 import dataclasses
 import json
 import math
+import re
 import sys
 import time
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-VEC_ENVS = ("dummy", "subproc")
+VEC_ENVS = ("native", "dummy", "subproc")
+SCORE_METRICS = ("tip_error_mean", "tip_error_rms", "reward", "peak_torque", "failed")
 
 
 @dataclass(frozen=True)
@@ -36,53 +47,62 @@ class TrainConfig:
     Parameters
     ----------
     algo : str
-        ``"ppo"`` or ``"sac"``.
+        ``ppo`` or ``sac``.
     steps : int
-        Training environment steps (control steps, summed over the vectorized envs).
-    seed : int
-        Seed of the agent (torch, numpy) and of the training envs (env ``i`` gets ``seed + i``).
+        Training env steps (control steps, summed over the vectorized envs).
+    seeds : tuple of int
+        One training run per seed: the agent's (torch, numpy) and the training envs' (env ``i``
+        gets ``seed + i``).
     obs : str
-        Observation variant of :mod:`controllers.rl`: ``hidden``, ``estimated``, ``oracle``.
+        Observation variant of :mod:`controllers.rl`: ``hidden``, ``estimated`` or ``oracle``.
     estimator : str
-        Estimator of :func:`estimators.available` for ``obs="estimated"`` (ignored otherwise).
+        Estimator of :func:`estimators.available` for ``--obs estimated`` (ignored otherwise).
     out : str
         Output directory.
+    preset : str
+        The env's tier: ``paper``, ``rig`` or ``hard``.
     scenario : str
-        Training and scoring scenario.
+        Training and scoring scenario (``mix``: pick_and_place, exp1 or exp2 per episode, random payload).
     frame_skip : int
         Sensor samples (1 ms each) per control step: 10 gives 100 Hz.
-    offset_limit : float
-        Servo offset at ``|a| = 1`` (rad). 0.02 rad covers the largest static sag to compensate
-        (``m g l cos θ / c`` ≈ 12 mrad for 2.93 kg near horizontal) with room for vibration
-        damping, while keeping exploration noise small: the beam's damping ratio is 0.002, so
-        white noise on the command pumps its mode, and a full-scale jump of 0.1 rad (the env's
-        default) would load the beam by ``c · 0.1`` ≈ 250 N·m, far past the 45 N·m strain limit.
-    train_strain_limit : float
-        Strain limit (N·m) of the *training* envs. Even 2 mrad of random command noise trips
-        the env's 45 N·m limit within an episode through the lightly damped mode, and with
-        all-negative rewards an early termination would be a reward; so training runs with a
-        loose limit and the vibration term of the reward, while evaluation and scoring use the
-        env's 45 N·m.
+    offset_limit : float, optional
+        Servo offset at ``|a| = 1`` (rad); by default the env's. 0.02 was this trainer's scaling
+        before the env's default changed, 0.1 the env's old default.
     reward_tracking, reward_vibration, reward_effort : float
-        :class:`flexarm_env.env.RewardParams` weights (tip error, deflection rate, action).
+        Weights of the env's reward terms (tip error, deflection rate, action).
     noise : bool
         Sensor noise on (as on the rig).
     n_envs : int
         Vectorized training envs.
     vec_env : str
-        ``"dummy"`` (one process) or ``"subproc"`` (one process per env).
+        ``native`` (the vector env, one process), ``dummy`` (single envs, one process) or
+        ``subproc`` (single envs, one process each).
     net_arch : tuple of int
-        Hidden layers of the policy and value MLPs (64x64 keeps the saved model ~100 kB).
-    learning_rate, gamma : float
-        Adam step size and discount (0.99: a horizon of ~1 s at 100 Hz).
-    ppo_n_steps, ppo_batch_size, ppo_n_epochs : int
-        PPO rollout length per env, minibatch size, epochs per update.
-    ppo_gae_lambda, ppo_clip_range, ppo_ent_coef : float
-        PPO's GAE λ, clip range and entropy coefficient.
+        Hidden layers of the policy and value MLPs (64 64 keeps the saved model ~100 kB).
+    learning_rate : float
+        Adam step size.
+    gamma : float
+        Discount (0.99: a horizon of ~1 s at 100 Hz).
+    ppo_n_steps : int
+        PPO rollout length per env (the rollout holds n_envs × ppo_n_steps steps).
+    ppo_batch_size : int
+        PPO minibatch size.
+    ppo_n_epochs : int
+        PPO epochs per update.
+    ppo_gae_lambda : float
+        PPO's GAE lambda.
+    ppo_clip_range : float
+        PPO's clip range.
+    ppo_ent_coef : float
+        PPO's entropy coefficient.
     ppo_log_std_init : float
-        Initial log standard deviation of PPO's Gaussian policy (−1.5: std 0.22).
-    sac_buffer_size, sac_batch_size, sac_learning_starts : int
-        SAC replay buffer size, minibatch size and warm-up steps.
+        Initial log standard deviation of PPO's Gaussian policy (-1.5: std 0.22).
+    sac_buffer_size : int
+        SAC replay buffer size.
+    sac_batch_size : int
+        SAC minibatch size.
+    sac_learning_starts : int
+        SAC warm-up steps.
     eval_freq : int
         Periodic evaluation every this many training steps (summed over envs).
     eval_episodes : int
@@ -90,9 +110,9 @@ class TrainConfig:
     eval_seed : int
         Seed of the evaluation episodes.
     score_episodes : int
-        Fixed-seed episodes of the final score (best model against open loop).
+        Fixed-seed episodes of the final score.
     score_seed : int
-        Seed of the first scoring episode (episode ``k`` uses ``score_seed + k``).
+        Seed of the first scoring episode (episode k uses score_seed + k).
     torch_threads : int
         torch CPU threads (1: the machine is shared).
     progress : bool
@@ -101,27 +121,27 @@ class TrainConfig:
 
     algo: str = "ppo"
     steps: int = 200_000
-    seed: int = 0
+    seeds: tuple[int, ...] = (0,)
     obs: str = "hidden"
     estimator: str = "algebraic"
     out: str = "runs/train_rl"
     # environment
-    scenario: str = "pick_and_place"
+    preset: str = "paper"
+    scenario: str = "mix"
     frame_skip: int = 10
-    offset_limit: float = 0.02
-    train_strain_limit: float = 1000.0
+    offset_limit: float | None = None
     reward_tracking: float = 1.0
     reward_vibration: float = 0.1
     reward_effort: float = 0.01
     noise: bool = True
     # vectorization
-    n_envs: int = 2
-    vec_env: str = "dummy"
+    n_envs: int = 16
+    vec_env: str = "native"
     # algorithm
     net_arch: tuple[int, ...] = (64, 64)
     learning_rate: float = 3e-4
     gamma: float = 0.99
-    ppo_n_steps: int = 1024
+    ppo_n_steps: int = 128
     ppo_batch_size: int = 256
     ppo_n_epochs: int = 10
     ppo_gae_lambda: float = 0.95
@@ -142,6 +162,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         from controllers.rl import ALGOS, OBS_VARIANTS
+        from flexarm_env import presets
 
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
@@ -149,6 +170,8 @@ class TrainConfig:
             raise ValueError(f"obs must be one of {OBS_VARIANTS}, got {self.obs!r}")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
+        if self.preset not in presets.names():
+            raise ValueError(f"preset must be one of {presets.names()}, got {self.preset!r}")
         for name in (
             "steps",
             "frame_skip",
@@ -163,108 +186,138 @@ class TrainConfig:
             "score_episodes",
             "torch_threads",
         ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
-        for name in ("offset_limit", "train_strain_limit", "learning_rate"):
+            _check_whole(getattr(self, name), name, 1)
+        for name in ("sac_learning_starts", "eval_seed", "score_seed"):
+            _check_whole(getattr(self, name), name, 0)
+        seeds = tuple(self.seeds) if isinstance(self.seeds, (list, tuple)) else (self.seeds,)
+        if not seeds:
+            raise ValueError("seeds must name at least one seed")
+        for seed in seeds:
+            _check_whole(seed, "each seed", 0)
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"seeds must differ, got {self.seeds!r}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        for name in ("learning_rate", "ppo_gae_lambda", "ppo_clip_range"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        for name in ("reward_tracking", "reward_vibration", "reward_effort", "ppo_ent_coef"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not math.isfinite(self.ppo_log_std_init):
+            raise ValueError(f"ppo_log_std_init must be finite, got {self.ppo_log_std_init!r}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
-        if not self.net_arch or any(int(n) != n or n < 1 for n in self.net_arch):
+        if not self.net_arch or any(isinstance(n, bool) or int(n) != n or n < 1 for n in self.net_arch):
             raise ValueError(f"net_arch must be whole layer sizes >= 1, got {self.net_arch!r}")
+        object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
+        if self.algo == "ppo" and self.n_envs * self.ppo_n_steps < 2:
+            raise ValueError(f"PPO needs n_envs × ppo_n_steps >= 2, got {self.n_envs} × {self.ppo_n_steps}")
         if self.obs == "estimated":
             import estimators
 
             if self.estimator not in estimators.available():
                 raise ValueError(f"unknown estimator {self.estimator!r}; choose one of {estimators.available()}")
+        self.env_config()  # the env's own checks (scenario, offset_limit, …), with their messages
 
     @property
     def estimator_name(self) -> str | None:
         """The estimator actually used (None unless ``obs == "estimated"``)."""
         return self.estimator if self.obs == "estimated" else None
 
-    def env_kwargs(self, strain_limit: float | None = None) -> dict[str, Any]:
-        """Keyword arguments of ``gym.make("FlexArm-v0", ...)`` (the env's 45 N·m limit by default)."""
-        from flexarm_env.env import RewardParams
+    def env_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``gym.make("FlexArm-v0", ...)``, for training, evaluation and scoring alike."""
+        from flexarm_env.params import RewardParams
 
         kwargs: dict[str, Any] = {
+            "preset": self.preset,
             "scenario": self.scenario,
             "control_mode": "motor_position",
             "frame_skip": self.frame_skip,
-            "offset_limit": self.offset_limit,
             "noise": self.noise,
             "reward_weights": RewardParams(self.reward_tracking, self.reward_vibration, self.reward_effort),
         }
-        if strain_limit is not None:
-            kwargs["strain_limit"] = strain_limit
+        if self.offset_limit is not None:
+            kwargs["offset_limit"] = self.offset_limit
         return kwargs
 
+    def env_config(self) -> Any:
+        """The env's validated :class:`flexarm_env.config.EnvConfig`."""
+        from flexarm_env.config import build_config
 
-def make_env(config: TrainConfig, strain_limit: float | None = None) -> Any:
+        kwargs = self.env_kwargs()
+        return build_config(preset=kwargs.pop("preset"), **kwargs)
+
+    @property
+    def action_scale(self) -> float:
+        """The servo offset at ``|a| = 1`` (rad) of the env trained on."""
+        return float(self.env_config().offset_limit)
+
+
+def _check_whole(value: Any, name: str, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+
+
+# ---------------------------------------------------------------------- envs
+def make_env(config: TrainConfig) -> Any:
     """One FlexArm-v0 env seen through the policy's observation (:func:`controllers.rl.wrap_env`)."""
     import gymnasium as gym
 
     import flexarm_env  # noqa: F401  (registers FlexArm-v0)
     from controllers.rl import wrap_env
 
-    env = gym.make("FlexArm-v0", **config.env_kwargs(strain_limit))
+    env = gym.make("FlexArm-v0", **config.env_kwargs())
     return wrap_env(env, config.obs, config.estimator_name)
 
 
-def _make_training_env(config: TrainConfig) -> Any:
-    return make_env(config, config.train_strain_limit)
+def make_vec_env(config: TrainConfig, n_envs: int, seed: int) -> Any:
+    """``n_envs`` training (or evaluation) envs of ``config.vec_env``, with SB3's episode statistics."""
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    if config.vec_env == "native":
+        from controllers.rl_vec_env import FlexArmVecEnv
+
+        venv = VecMonitor(FlexArmVecEnv(n_envs, config.obs, config.estimator_name, **config.env_kwargs()))
+        venv.seed(seed)
+        return venv
+    vec_cls = SubprocVecEnv if config.vec_env == "subproc" else DummyVecEnv
+    return sb3_make_vec_env(make_env, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls, env_kwargs={"config": config})
 
 
-def _make_eval_env(config: TrainConfig) -> Any:
-    return make_env(config)
-
-
+# ---------------------------------------------------------------------- scoring
 def score_episode(predictor: Any, config: TrainConfig, seed: int) -> dict[str, float]:
-    """Run ``predictor`` (SB3 predictor protocol, env's raw observation) on one scoring episode.
+    """Run ``predictor`` (SB3 predictor protocol, the env's raw observation) on one scoring episode.
 
     Returns
     -------
     dict
         ``tip_error_mean`` and ``tip_error_rms`` (rad, ``θt − θref``), ``reward`` (the env's, summed),
-        ``peak_torque`` (N·m, true coupling torque), ``steps`` and ``failed`` (0 or 1).
+        ``peak_torque`` (N·m, true base torque), ``steps`` and ``failed`` (0 or 1).
     """
     import gymnasium as gym
     import numpy as np
 
     import flexarm_env  # noqa: F401
+    from benchmarks.rollout import run_episode
 
     env = gym.make("FlexArm-v0", **config.env_kwargs())
-    limit = getattr(predictor, "offset_limit", config.offset_limit)
-    if not math.isclose(limit, config.offset_limit):
-        raise ValueError(f"predictor offset_limit {limit!r} rad differs from the env's {config.offset_limit!r} rad")
-    obs, info = env.reset(seed=seed)
-    if hasattr(predictor, "reset"):
-        predictor.reset()
-    observe = getattr(predictor, "observe_info", None)
-    errors, total, peak, start, failed = [], 0.0, 0.0, True, False
-    while True:
-        if observe is not None:
-            observe(info)
-        action, _ = predictor.predict(obs, episode_start=np.array([start]), deterministic=True)
-        start = False
-        obs, reward, terminated, truncated, info = env.step(action)
-        errors.append(info["theta_t"] - float(obs[3]))
-        total += reward
-        peak = max(peak, abs(info["torque_true"]))
-        if terminated or truncated:
-            failed = bool(terminated)
-            break
+    scale = config.action_scale
+    limit = getattr(predictor, "offset_limit", scale)
+    if not math.isclose(limit, scale):
+        raise ValueError(f"predictor offset_limit {limit!r} rad differs from the env's {scale!r} rad")
+    episode = run_episode(predictor, env, seed=seed)
     env.close()
-    e = np.asarray(errors)
+    e = episode.tip_error[1:]
     return {
         "tip_error_mean": float(np.mean(np.abs(e))),
         "tip_error_rms": float(np.sqrt(np.mean(e**2))),
-        "reward": float(total),
-        "peak_torque": float(peak),
-        "steps": int(e.size),
-        "failed": int(failed),
+        "reward": episode.total_reward,
+        "peak_torque": float(np.max(np.abs(episode.torque[1:]))),
+        "steps": episode.steps,
+        "failed": int(episode.meta["terminated"]),
     }
 
 
@@ -282,8 +335,9 @@ class ZeroAction:
         return np.zeros(1, dtype=np.float32), state
 
 
-def build_model(config: TrainConfig, env: Any) -> Any:
-    """The SB3 model of ``config`` on the vectorized ``env``."""
+# ---------------------------------------------------------------------- training
+def build_model(config: TrainConfig, env: Any, seed: int) -> Any:
+    """The SB3 model of ``config`` on the vectorized ``env``, seeded with ``seed``."""
     from stable_baselines3 import PPO, SAC
 
     net = list(config.net_arch)
@@ -300,7 +354,7 @@ def build_model(config: TrainConfig, env: Any) -> Any:
             clip_range=config.ppo_clip_range,
             ent_coef=config.ppo_ent_coef,
             policy_kwargs={"net_arch": {"pi": net, "vf": net}, "log_std_init": config.ppo_log_std_init},
-            seed=config.seed,
+            seed=seed,
             device="cpu",
             verbose=0,
         )
@@ -313,13 +367,13 @@ def build_model(config: TrainConfig, env: Any) -> Any:
         learning_starts=config.sac_learning_starts,
         gamma=config.gamma,
         policy_kwargs={"net_arch": net},
-        seed=config.seed,
+        seed=seed,
         device="cpu",
         verbose=0,
     )
 
 
-def _callbacks(config: TrainConfig, out: Path, eval_env: Any) -> list[Any]:
+def _callbacks(config: TrainConfig, out: Path, eval_env: Any, seed: int) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
     from tqdm.auto import tqdm
 
@@ -338,7 +392,7 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any) -> list[Any]:
             self.bar = tqdm(
                 total=config.steps,
                 unit="step",
-                desc=f"train {config.algo}/{config.obs}",
+                desc=f"train {config.algo}/{config.obs} seed {seed}",
                 file=sys.stderr,
                 dynamic_ncols=True,
                 mininterval=0.5 if sys.stderr.isatty() else 30.0,
@@ -387,54 +441,57 @@ def _evaluations_rows(out: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def train(config: TrainConfig) -> dict[str, Any]:
-    """Train, save, score; return the timing and the score rows (also written to ``config.out``)."""
+def run_dirs(config: TrainConfig) -> dict[int, Path]:
+    """Each seed's output directory: ``out`` for a single seed, ``out/seed_<s>`` for several."""
+    out = Path(config.out)
+    if len(config.seeds) == 1:
+        return {config.seeds[0]: out}
+    return {s: out / f"seed_{s}" for s in config.seeds}
+
+
+def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
+    """Train one seed, save, score; return its timing, score rows and summary (also written to ``out``)."""
     import numpy as np
     import torch
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from benchmarks.runinfo import write_config, write_csv
     from controllers.rl import RLPolicy, save_metadata
 
-    out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "train_config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2) + "\n")
-    write_config(out, dataclasses.asdict(config), train_config=dataclasses.asdict(config))
+    settings = {**dataclasses.asdict(config), "seed": seed}
+    (out / "train_config.json").write_text(json.dumps(settings, indent=2) + "\n")
+    write_config(out, settings, train_config=settings)
     torch.set_num_threads(config.torch_threads)
 
-    vec_cls = SubprocVecEnv if config.vec_env == "subproc" else DummyVecEnv
-    env = make_vec_env(
-        _make_training_env, n_envs=config.n_envs, seed=config.seed, vec_env_cls=vec_cls, env_kwargs={"config": config}
-    )
-    eval_env = make_vec_env(_make_eval_env, n_envs=1, seed=config.eval_seed, env_kwargs={"config": config})
-    model = build_model(config, env)
-    dt = float(env.get_attr("dt")[0])
+    env = make_vec_env(config, config.n_envs, seed)
+    eval_env = make_vec_env(config, 1, config.eval_seed)
+    model = build_model(config, env, seed)
     command = " ".join(["flexarm", *sys.argv[1:]]) if sys.argv and "train-rl" in sys.argv else None
     meta = {
         "algo": config.algo,
         "obs": config.obs,
         "estimator": config.estimator_name,
-        "dt": dt,
-        "offset_limit": config.offset_limit,
+        "dt": float(env.get_attr("dt")[0]),
+        "offset_limit": config.action_scale,
         "frame_skip": config.frame_skip,
+        "preset": config.preset,
         "scenario": config.scenario,
-        "seed": config.seed,
+        "seed": seed,
         "steps": config.steps,
         "command": command,
-        "train_config": dataclasses.asdict(config),
+        "train_config": settings,
     }
 
     start = time.perf_counter()
-    model.learn(total_timesteps=config.steps, callback=_callbacks(config, out, eval_env))
+    model.learn(total_timesteps=config.steps, callback=_callbacks(config, out, eval_env, seed))
     wall = time.perf_counter() - start
     env.close()
     eval_env.close()
     model.save(out / "final_model.zip")
-    save_metadata(out / "final_model.zip", **meta, model="final")
+    save_metadata(out / "final_model.zip", **meta, model="final", wall_time_s=wall)
     if not (out / "best_model.zip").exists():  # no evaluation happened: the final model is the best known
         model.save(out / "best_model.zip")
-    save_metadata(out / "best_model.zip", **meta, model="best periodic evaluation")
+    save_metadata(out / "best_model.zip", **meta, model="best periodic evaluation", wall_time_s=wall)
     timing = {
         "steps": int(model.num_timesteps),
         "wall_time_s": wall,
@@ -449,102 +506,154 @@ def train(config: TrainConfig) -> dict[str, Any]:
     rows = []
     predictors = {
         "open_loop": ZeroAction(),
-        "best_model": RLPolicy(out / "best_model.zip", offset_limit=config.offset_limit),
-        "final_model": RLPolicy(out / "final_model.zip", offset_limit=config.offset_limit),
+        "best_model": RLPolicy(out / "best_model.zip", offset_limit=config.action_scale),
+        "final_model": RLPolicy(out / "final_model.zip", offset_limit=config.action_scale),
     }
     for name, predictor in predictors.items():
         for k in range(config.score_episodes):
-            rows.append(
-                {
-                    "policy": name,
-                    "seed": config.score_seed + k,
-                    **score_episode(predictor, config, config.score_seed + k),
-                }
-            )
+            episode_seed = config.score_seed + k
+            rows.append({"policy": name, "seed": episode_seed, **score_episode(predictor, config, episode_seed)})
     write_csv(out / "score.csv", rows)
-    summary = {}
-    for name in predictors:
-        sel = [r for r in rows if r["policy"] == name]
-        summary[name] = {
-            key: float(np.mean([r[key] for r in sel]))
-            for key in ("tip_error_mean", "tip_error_rms", "reward", "peak_torque", "failed")
-        }
+    summary = {
+        name: {key: float(np.mean([r[key] for r in rows if r["policy"] == name])) for key in SCORE_METRICS}
+        for name in predictors
+    }
     (out / "score_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return {"timing": timing, "summary": summary}
+    return {"seed": seed, "out": str(out), "timing": timing, "summary": summary}
 
 
-# ---------------------------------------------------------------------- CLI
+def mean_ci(values: Any, level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and the ``level`` confidence interval of the mean (Student's t); NaN bounds for a single value."""
+    import numpy as np
+    from scipy import stats
+
+    x = np.asarray(values, dtype=float)
+    mean = float(np.mean(x))
+    if x.size < 2:
+        return mean, math.nan, math.nan
+    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * np.std(x, ddof=1) / math.sqrt(x.size))
+    return mean, mean - half, mean + half
+
+
+def summarise_seeds(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per policy and score metric: the mean over seeds and its 95 % confidence interval; the total wall time."""
+    policies = list(results[0]["summary"])
+    summary: dict[str, Any] = {}
+    for policy in policies:
+        summary[policy] = {}
+        for key in SCORE_METRICS:
+            mean, low, high = mean_ci([r["summary"][policy][key] for r in results])
+            summary[policy][key] = {"mean": mean, "ci95": [low, high]}
+    steps_per_s = [r["timing"]["steps_per_s"] for r in results]
+    return {
+        "seeds": [r["seed"] for r in results],
+        "policies": summary,
+        "wall_time_s": float(sum(r["timing"]["wall_time_s"] for r in results)),
+        "steps_per_s": {"mean": float(sum(steps_per_s) / len(steps_per_s))},
+    }
+
+
+def train(config: TrainConfig) -> dict[str, Any]:
+    """Train and score every seed of ``config``; with several, also write the summary over seeds.
+
+    Returns
+    -------
+    dict
+        ``runs`` (one result of :func:`train_seed` per seed) and, for several seeds, ``seeds_summary``;
+        for a single seed also its ``timing`` and ``summary`` at the top level.
+    """
+    from benchmarks.runinfo import write_config, write_csv
+
+    runs = [train_seed(config, seed, out) for seed, out in run_dirs(config).items()]
+    result: dict[str, Any] = {"runs": runs}
+    if len(runs) == 1:
+        result.update(timing=runs[0]["timing"], summary=runs[0]["summary"])
+        return result
+    out = Path(config.out)
+    rows = [{"seed": r["seed"], "policy": p, **values} for r in runs for p, values in r["summary"].items()]
+    write_csv(out / "seeds.csv", rows)
+    summary = summarise_seeds(runs)
+    (out / "seeds_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_config(out, dataclasses.asdict(config), seeds_summary=summary)
+    result["seeds_summary"] = summary
+    return result
+
+
+# ---------------------------------------------------------------------- CLI, generated from TrainConfig
+def field_help() -> dict[str, str]:
+    """Each field's description from :class:`TrainConfig`'s numpydoc Parameters section."""
+    doc = TrainConfig.__doc__ or ""
+    section = doc.split("Parameters\n    ----------\n", 1)[1]
+    out: dict[str, str] = {}
+    names: list[str] = []
+    for line in section.splitlines():
+        header = re.match(r"^    (\w+(?:, \w+)*) : ", line)
+        if header:
+            names = header.group(1).split(", ")
+            for name in names:
+                out[name] = ""
+        elif line.startswith("        ") and names:
+            for name in names:
+                out[name] = (out[name] + " " + line.strip()).strip()
+    # plain text for the terminal: ``x`` and :role:`x` become x
+    return {k: re.sub(r"(?::\w+:)?`+([^`]+)`+", r"\1", v) for k, v in out.items()}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``flexarm train-rl`` (the main fields of :class:`TrainConfig`)."""
-    d = TrainConfig.__dataclass_fields__
-    parser.add_argument("--algo", default=d["algo"].default, help="ppo or sac (default %(default)s)")
-    parser.add_argument("--steps", type=int, default=d["steps"].default, help="training steps (default %(default)s)")
-    parser.add_argument("--seed", type=int, default=d["seed"].default, help="seed (default %(default)s)")
-    parser.add_argument("--obs", default=d["obs"].default, help="hidden, estimated or oracle (default %(default)s)")
-    parser.add_argument(
-        "--estimator", default=d["estimator"].default, help="estimator for --obs estimated (default %(default)s)"
-    )
-    parser.add_argument("--out", type=Path, default=Path(d["out"].default), help="output directory")
-    parser.add_argument("--n-envs", type=int, default=d["n_envs"].default, help="vectorized envs (default %(default)s)")
-    parser.add_argument("--vec-env", default=d["vec_env"].default, help="dummy or subproc (default %(default)s)")
-    parser.add_argument(
-        "--offset-limit",
-        type=float,
-        default=d["offset_limit"].default,
-        help="servo offset at |a| = 1, rad (default %(default)s)",
-    )
-    parser.add_argument(
-        "--frame-skip",
-        type=int,
-        default=d["frame_skip"].default,
-        help="1 ms samples per control step (default %(default)s: 100 Hz)",
-    )
-    parser.add_argument(
-        "--eval-freq",
-        type=int,
-        default=d["eval_freq"].default,
-        help="evaluate every this many steps (default %(default)s)",
-    )
-    parser.add_argument(
-        "--score-episodes",
-        type=int,
-        default=d["score_episodes"].default,
-        help="fixed-seed scoring episodes (default %(default)s)",
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    """One ``--field-name`` argument per :class:`TrainConfig` field: its type, default and docstring help."""
+    hints = typing.get_type_hints(TrainConfig)
+    helps = field_help()
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        kind = hints[f.name]
+        text = helps.get(f.name, "").replace("%", "%%")
+        if kind is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=text)
+            continue
+        default_text = " ".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
+        text += f" (default: {default_text})"
+        if typing.get_origin(kind) is tuple:
+            element = typing.get_args(kind)[0]
+            parser.add_argument(flag, type=element, nargs="+", default=f.default, metavar="N", help=text)
+        else:
+            options = [a for a in typing.get_args(kind) if a is not type(None)] or [kind]
+            parser.add_argument(flag, type=options[0], default=f.default, help=text)
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The :class:`TrainConfig` of parsed ``train-rl`` arguments (ValueError names a bad value)."""
+    values = {}
+    for f in dataclasses.fields(TrainConfig):
+        value = getattr(args, f.name)
+        values[f.name] = tuple(value) if isinstance(value, list) else (str(value) if f.name == "out" else value)
+    return TrainConfig(**values)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``flexarm train-rl``; a bad value prints a message naming it and returns 2."""
+    """Run ``flexarm train-rl``; a bad value prints one line naming it and returns 2."""
     try:
-        config = TrainConfig(
-            algo=args.algo,
-            steps=args.steps,
-            seed=args.seed,
-            obs=args.obs,
-            estimator=args.estimator,
-            out=str(args.out),
-            n_envs=args.n_envs,
-            vec_env=args.vec_env,
-            offset_limit=args.offset_limit,
-            frame_skip=args.frame_skip,
-            eval_freq=args.eval_freq,
-            score_episodes=args.score_episodes,
-            progress=not args.no_progress,
-        )
+        config = config_from_args(args)
     except ValueError as err:
         print(f"flexarm train-rl: error: {err}", file=sys.stderr)
         return 2
     result = train(config)
-    t = result["timing"]
-    print(
-        f"trained {t['steps']} steps in {t['wall_time_s']:.1f} s ({t['steps_per_s']:.0f} steps/s); "
-        f"model {t['model_bytes'] / 1024:.0f} kB in {config.out}"
-    )
-    print("policy        tip error mean (mrad)  rms (mrad)  reward   peak torque (N·m)  failed")
-    for name, s in result["summary"].items():
+    for r in result["runs"]:
+        t = r["timing"]
         print(
-            f"{name:12s}  {1e3 * s['tip_error_mean']:21.3f}  {1e3 * s['tip_error_rms']:10.3f}  "
-            f"{s['reward']:7.1f}  {s['peak_torque']:17.1f}  {s['failed']:.2f}"
+            f"seed {r['seed']}: trained {t['steps']} steps in {t['wall_time_s']:.1f} s ({t['steps_per_s']:.0f} "
+            f"steps/s); model {t['model_bytes'] / 1024:.0f} kB in {r['out']}"
         )
+        print("policy        tip error mean (mrad)  rms (mrad)  reward   peak torque (N·m)  failed")
+        for name, s in r["summary"].items():
+            print(
+                f"{name:12s}  {1e3 * s['tip_error_mean']:21.3f}  {1e3 * s['tip_error_rms']:10.3f}  "
+                f"{s['reward']:7.1f}  {s['peak_torque']:17.1f}  {s['failed']:.2f}"
+            )
+    if "seeds_summary" in result:
+        s = result["seeds_summary"]
+        print(f"over seeds {s['seeds']} (mean [95 % CI]), {s['wall_time_s']:.0f} s of training in all:")
+        for name, metrics in s["policies"].items():
+            m = metrics["tip_error_mean"]
+            low, high = (1e3 * v for v in m["ci95"])
+            print(f"{name:12s}  tip error mean {1e3 * m['mean']:.3f} [{low:.3f}, {high:.3f}] mrad")
     return 0

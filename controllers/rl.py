@@ -122,20 +122,15 @@ def policy_features(
     deflection : ndarray, shape (n,)
         ``Γ / c`` now (rad), the next call's ``deflection_prev``.
     """
-    theta_m, rate, torque, ref, ref_rate, gripper = env_obs.T
-    deflection = torque / stiffness
-    features = np.stack(
-        [
-            (theta_m - ref) / ANGLE_SCALE,
-            rate / RATE_SCALE,
-            deflection / ANGLE_SCALE,
-            ref,
-            ref_rate / RATE_SCALE,
-            gripper,
-            (deflection - deflection_prev) / dt / DEFLECTION_RATE_SCALE,
-        ],
-        axis=1,
-    )
+    deflection = env_obs[:, 2] / stiffness
+    features = np.empty((env_obs.shape[0], 7))
+    features[:, 0] = (env_obs[:, 0] - env_obs[:, 3]) / ANGLE_SCALE
+    features[:, 1] = env_obs[:, 1] / RATE_SCALE
+    features[:, 2] = deflection / ANGLE_SCALE
+    features[:, 3] = env_obs[:, 3]
+    features[:, 4] = env_obs[:, 4] / RATE_SCALE
+    features[:, 5] = env_obs[:, 5]
+    features[:, 6] = (deflection - deflection_prev) / dt / DEFLECTION_RATE_SCALE
     return features, deflection
 
 
@@ -310,8 +305,12 @@ class BatchedPolicyObservation:
             extra = np.stack([(payloads - PAYLOAD_CENTER) / PAYLOAD_SCALE, np.ones(idx.size)], axis=1)
             features = np.concatenate([features, extra], axis=1)
         self._gripper[idx] = rows[:, 5]
+        features[np.isnan(features)] = 0.0  # ±inf land on ±CLIP
+        np.clip(features, -CLIP, CLIP, out=features)
+        if idx.size == n:
+            return features.astype(np.float32)
         out = np.zeros((n, self.size), dtype=np.float32)
-        out[idx] = np.clip(np.nan_to_num(features, nan=0.0), -CLIP, CLIP)
+        out[idx] = features
         return out
 
 
@@ -465,8 +464,8 @@ class RLPolicy:
         by a whole factor ``n`` (e.g. the 1 kHz env of ``flexarm vibration`` for a 100 Hz
         policy) gets the policy's action held for ``n`` calls, exactly what ``frame_skip = n``
         does: the policy sees every ``n``-th observation.
-    offset_limit : float
-        The caller's env ``offset_limit`` (rad; default 0.1, FlexArm-v0's). The action is
+    offset_limit : float, optional
+        The caller's env ``offset_limit`` (rad; default FlexArm-v0's default). The action is
         rescaled so that the servo offset in rad is the one the policy was trained to give.
     estimator : Estimator or str, optional
         Override the estimator named in the JSON (``estimated`` only).
@@ -490,7 +489,7 @@ class RLPolicy:
         path: str | Path | None = None,
         *,
         dt: float | None = None,
-        offset_limit: float = 0.1,
+        offset_limit: float | None = None,
         estimator: Estimator | str | None = None,
         name: str | None = None,
     ) -> None:
@@ -516,7 +515,11 @@ class RLPolicy:
             )
         self.hold = int(round(hold))
         self.trained_offset_limit = float(self.metadata["offset_limit"])
-        if not (math.isfinite(offset_limit) and offset_limit > 0):
+        if offset_limit is None:
+            from flexarm_env.config import EnvConfig
+
+            offset_limit = EnvConfig().offset_limit
+        if not (isinstance(offset_limit, (int, float)) and math.isfinite(offset_limit) and offset_limit > 0):
             raise ValueError(f"offset_limit must be finite and > 0 rad, got {offset_limit!r}")
         self.offset_limit = float(offset_limit)
         self._action_scale = self.trained_offset_limit / self.offset_limit

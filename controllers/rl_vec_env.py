@@ -23,7 +23,7 @@ With ``obs="estimated"`` each sub-env runs its own online estimator.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -143,25 +143,29 @@ class FlexArmVecEnv(VecEnv):
         return [None] * self.num_envs if frames is None else list(frames)
 
 
-def _unbatch(info: dict[str, Any], n: int, rows: Iterable[bool] | np.ndarray | None = None) -> list[dict[str, Any]]:
+def _unbatch(info: dict[str, Any], n: int, rows: np.ndarray | None = None) -> list[dict[str, Any]]:
     """The per-sub-env dicts of a batched Gymnasium info (a key only where its ``_key`` mask is True).
 
     With ``rows`` (a boolean mask), only the dicts of those sub-envs, in order.
     """
-    out: list[dict[str, Any]] = [{} for _ in range(n)]
+    keys, columns, partial = [], [], []
     for key, value in info.items():
         if key.startswith("_"):
             continue
         values = value.tolist() if isinstance(value, np.ndarray) else list(value)
         mask = info.get(f"_{key}")
-        if mask is None or bool(np.all(mask)):
-            for entry, v in zip(out, values):
-                entry[key] = v
+        if mask is None or mask.all():
+            keys.append(key)
+            columns.append(values)
         else:
-            for i in np.flatnonzero(mask).tolist():
+            partial.append((key, values, np.asarray(mask).tolist()))
+    out = [dict(zip(keys, entry)) for entry in zip(*columns)] if columns else [{} for _ in range(n)]
+    for key, values, flags in partial:
+        for i, flag in enumerate(flags):
+            if flag:
                 out[i][key] = values[i]
     if rows is not None:
-        return [out[i] for i in np.flatnonzero(np.asarray(rows)).tolist()]
+        return [out[i] for i in np.flatnonzero(rows).tolist()]
     return out
 
 

@@ -63,6 +63,7 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
         (["--seconds", "nan"], "got nan"),
         (["--repeats", "0"], "got 0"),
         (["--sizes", "64", "-3"], "got -3"),
+        (["--rl-n-envs", "0"], "got 0"),
     ],
 )
 def test_perf_bad_arguments_exit_2_with_one_line(
@@ -116,3 +117,15 @@ def test_zero_action_runner_times_steps_only() -> None:
     assert run_n(500) > 0
     assert calls["step"] == 500 and calls["reset"] > 5
     np.testing.assert_equal(perf.best_rate(lambda n: n * 1e-3, 0.05, 2), 1e3)
+
+
+def test_rl_section_rows() -> None:
+    pytest.importorskip("stable_baselines3")
+    rows = perf.measure_rl(repeats=1, n_envs=2)
+    by = {r["subject"]: r for r in rows}
+    ours, old, ref = (
+        by[f"PPO {s}"] for s in ("FlexArm-v0 (FlexArmVecEnv)", "FlexArm-v0 (DummyVecEnv)", "CartPole-v1 (DummyVecEnv)")
+    )
+    assert all(r["section"] == "rl" and r["num_envs"] == 2 and r["value"] > 0 for r in rows)
+    assert ours["reference"] == old["reference"] == "PPO CartPole-v1 (DummyVecEnv)" and ref["ratio"] == ""
+    assert ours["ratio"] == pytest.approx(ours["value"] / ref["value"]) and ours["target"] == ">= 1.0"

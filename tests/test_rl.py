@@ -176,15 +176,20 @@ def test_cli_names_a_bad_value(capsys):
     assert "'dqn'" in capsys.readouterr().err
 
 
-def test_smoke_training_saves_loads_and_acts(tmp_path):
+@pytest.mark.parametrize("vec_env", ["native", "dummy"])
+def test_smoke_training_saves_loads_and_acts(tmp_path, vec_env):
     from stable_baselines3.common.evaluation import evaluate_policy
 
     config = TrainConfig(
         steps=2048,
-        seed=1,
+        seeds=(1,),
         obs="oracle",
+        scenario="pick_and_place",
+        offset_limit=0.02,
         out=str(tmp_path),
-        ppo_n_steps=512,
+        n_envs=4,
+        vec_env=vec_env,
+        ppo_n_steps=128,
         ppo_batch_size=128,
         ppo_n_epochs=2,
         eval_freq=1024,
@@ -232,7 +237,10 @@ def test_predictor_builds_the_same_observation_as_the_training_wrapper(tmp_path)
     config = TrainConfig(
         steps=64,
         obs="hidden",
+        scenario="pick_and_place",
+        offset_limit=0.02,
         out=str(tmp_path),
+        n_envs=2,
         ppo_n_steps=32,
         ppo_batch_size=32,
         ppo_n_epochs=1,
@@ -284,7 +292,7 @@ def test_shipped_model_is_small_and_beats_open_loop():
     meta = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
     for key in ("command", "seed", "steps", "obs", "algo"):
         assert meta[key] is not None, key
-    config = TrainConfig(**{**meta["train_config"], "net_arch": tuple(meta["train_config"]["net_arch"])})
+    config = TrainConfig(scenario=meta["scenario"], frame_skip=meta["frame_skip"], offset_limit=meta["offset_limit"])
     policy = RLPolicy(offset_limit=config.offset_limit)
     seed = 4242  # not a training, evaluation or scoring seed of the run
     rl = score_episode(policy, config, seed)
@@ -309,3 +317,103 @@ def test_estimator_clock_across_episodes():
         first = [builder(np.array([0.1 * k, 0, 20.0, 0, 0, 0]), start=k == 0) for k in range(20)]
         again = [builder(np.array([0.1 * k, 0, 20.0, 0, 0, 0]), start=k == 0) for k in range(20)]
         np.testing.assert_array_equal(first, again)
+
+
+def test_cli_is_generated_from_every_train_config_field():
+    import argparse
+    import dataclasses
+
+    parser = argparse.ArgumentParser()
+    train_rl.add_arguments(parser)
+    helps = train_rl.field_help()
+    flags = {a.dest: a for a in parser._actions if a.dest != "help"}
+    names = [f.name for f in dataclasses.fields(TrainConfig)]
+    assert sorted(flags) == sorted(names)
+    assert all(helps[name] for name in names), [n for n in names if not helps.get(n)]
+    assert train_rl.config_from_args(parser.parse_args([])) == TrainConfig()
+    argv = [
+        "--algo=sac",
+        "--steps=5000",
+        "--seeds",
+        "3",
+        "4",
+        "--obs=estimated",
+        "--offset-limit=0.03",
+        "--net-arch",
+        "32",
+        "16",
+        "--no-noise",
+        "--no-progress",
+        "--vec-env=dummy",
+        "--learning-rate=1e-3",
+        "--out=somewhere",
+    ]
+    config = train_rl.config_from_args(parser.parse_args(argv))
+    assert config == dataclasses.replace(
+        TrainConfig(),
+        algo="sac",
+        steps=5000,
+        seeds=(3, 4),
+        obs="estimated",
+        offset_limit=0.03,
+        net_arch=(32, 16),
+        noise=False,
+        progress=False,
+        vec_env="dummy",
+        learning_rate=1e-3,
+        out="somewhere",
+    )
+
+
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["--offset-limit", "-0.1"], "-0.1"),
+        (["--preset", "lab"], "'lab'"),
+        (["--seeds", "1", "1"], "(1, 1)"),
+        (["--vec-env", "ray"], "'ray'"),
+        (["--scenario", "exp9"], "'exp9'"),
+    ],
+)
+def test_cli_bad_values_exit_2_with_one_line(argv, named, capsys):
+    from benchmarks.cli import main
+
+    assert main(["train-rl", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and named in err, err
+
+
+def test_mean_and_confidence_interval_over_seeds():
+    mean, low, high = train_rl.mean_ci([1.0, 2.0, 3.0])
+    half = 4.302652729911275 * 1.0 / math.sqrt(3)  # t(0.975, 2) · s / √n with s = 1
+    assert (mean, low, high) == (2.0, pytest.approx(2.0 - half), pytest.approx(2.0 + half))
+    assert math.isnan(train_rl.mean_ci([5.0])[1])
+
+
+def test_several_seeds_write_one_run_each_and_a_summary(tmp_path):
+    config = TrainConfig(
+        steps=64,
+        seeds=(0, 1),
+        scenario="exp1",
+        out=str(tmp_path),
+        n_envs=2,
+        ppo_n_steps=32,
+        ppo_batch_size=32,
+        ppo_n_epochs=1,
+        eval_freq=10_000,
+        score_episodes=1,
+        progress=False,
+    )
+    result = train_rl.train(config)
+    assert [r["seed"] for r in result["runs"]] == [0, 1]
+    for seed in (0, 1):
+        assert (tmp_path / f"seed_{seed}" / "best_model.zip").is_file()
+        assert json.loads((tmp_path / f"seed_{seed}" / "best_model.json").read_text())["seed"] == seed
+    summary = json.loads((tmp_path / "seeds_summary.json").read_text())
+    per_seed = [r["summary"]["best_model"]["reward"] for r in result["runs"]]
+    entry = summary["policies"]["best_model"]["reward"]
+    assert entry["mean"] == pytest.approx(np.mean(per_seed))
+    assert entry["ci95"][0] <= entry["mean"] <= entry["ci95"][1]
+    # open loop is the same two episodes for both seeds: a zero-width interval
+    ol = summary["policies"]["open_loop"]["reward"]
+    assert ol["ci95"][0] == pytest.approx(ol["mean"]) == pytest.approx(ol["ci95"][1])
