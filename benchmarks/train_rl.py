@@ -70,6 +70,12 @@ class TrainConfig:
         before the env's default changed, 0.1 the env's old default.
     reward_tracking, reward_vibration, reward_effort : float
         Weights of the env's reward terms (tip error, deflection rate, action).
+    termination_penalty : float
+        Subtracted from the training reward of a step that ends the episode at the strain limit
+        (or a non-finite state). The env's rewards are all negative, so without it breaking the
+        beam early would pay; with 100 it costs more than any continuation (the discounted
+        cost of ~100 steps of open-loop tracking error). Evaluation picks the best model with
+        it too; scores report the env's own reward and the failures.
     noise : bool
         Sensor noise on (as on the rig).
     n_envs : int
@@ -133,6 +139,7 @@ class TrainConfig:
     reward_tracking: float = 1.0
     reward_vibration: float = 0.1
     reward_effort: float = 0.01
+    termination_penalty: float = 100.0
     noise: bool = True
     # vectorization
     n_envs: int = 16
@@ -201,7 +208,7 @@ class TrainConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        for name in ("reward_tracking", "reward_vibration", "reward_effort", "ppo_ent_coef"):
+        for name in ("reward_tracking", "reward_vibration", "reward_effort", "termination_penalty", "ppo_ent_coef"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
@@ -262,14 +269,14 @@ def _check_whole(value: Any, name: str, low: int) -> None:
 
 # ---------------------------------------------------------------------- envs
 def make_env(config: TrainConfig) -> Any:
-    """One FlexArm-v0 env seen through the policy's observation (:func:`controllers.rl.wrap_env`)."""
+    """One FlexArm-v0 env with the policy's observation and training reward (:func:`controllers.rl.wrap_env`)."""
     import gymnasium as gym
 
     import flexarm_env  # noqa: F401  (registers FlexArm-v0)
     from controllers.rl import wrap_env
 
     env = gym.make("FlexArm-v0", **config.env_kwargs())
-    return wrap_env(env, config.obs, config.estimator_name)
+    return wrap_env(env, config.obs, config.estimator_name, config.termination_penalty)
 
 
 def make_vec_env(config: TrainConfig, n_envs: int, seed: int) -> Any:
@@ -280,7 +287,10 @@ def make_vec_env(config: TrainConfig, n_envs: int, seed: int) -> Any:
     if config.vec_env == "native":
         from controllers.rl_vec_env import FlexArmVecEnv
 
-        venv = VecMonitor(FlexArmVecEnv(n_envs, config.obs, config.estimator_name, **config.env_kwargs()))
+        base = FlexArmVecEnv(
+            n_envs, config.obs, config.estimator_name, config.termination_penalty, **config.env_kwargs()
+        )
+        venv = VecMonitor(base)
         venv.seed(seed)
         return venv
     vec_cls = SubprocVecEnv if config.vec_env == "subproc" else DummyVecEnv

@@ -386,6 +386,13 @@ class PolicyObservation:
         return self._batch(o[None, :], payload, self._true if start else None)[0]
 
 
+def check_penalty(value: Any) -> float:
+    """``value`` as a float if it is a finite number >= 0 (a termination penalty); ValueError naming it otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"termination_penalty must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
 class PolicyObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """FlexArm-v0 seen through :class:`PolicyObservation`: the policy's training env.
 
@@ -399,18 +406,27 @@ class PolicyObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     estimator : Estimator or str, optional
         For ``"estimated"``: an estimator or a name for :func:`estimators.make`. Give a name
         when the env is to be re-created from its spec (each copy then builds its own).
+    termination_penalty : float
+        Subtracted from the reward of a step that terminates the episode (the strain limit or a
+        non-finite state); 0 leaves the env's reward as it is. The env's rewards are all
+        negative, so without a penalty an agent is paid to end the episode early.
 
     Attributes
     ----------
     builder : PolicyObservation
     """
 
-    def __init__(self, env: gym.Env, obs: str, estimator: Estimator | str | None = None) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, obs=obs, estimator=estimator)
+    def __init__(
+        self, env: gym.Env, obs: str, estimator: Estimator | str | None = None, termination_penalty: float = 0.0
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, obs=obs, estimator=estimator, termination_penalty=termination_penalty
+        )
         super().__init__(env)
         base = env.unwrapped
         self.builder = PolicyObservation(obs, float(base.dt), estimator, getattr(base, "link", None))  # type: ignore[attr-defined]
         self.observation_space = self.builder.observation_space
+        self.termination_penalty = check_penalty(termination_penalty)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
@@ -419,16 +435,21 @@ class PolicyObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
+        if terminated:
+            reward = float(reward) - self.termination_penalty
         return self.builder(obs, info.get("payload")), reward, terminated, truncated, info
 
 
-def wrap_env(env: gym.Env, obs: str, estimator: Estimator | str | None = None) -> PolicyObservationWrapper:
+def wrap_env(
+    env: gym.Env, obs: str, estimator: Estimator | str | None = None, termination_penalty: float = 0.0
+) -> PolicyObservationWrapper:
     """Wrap a FlexArm-v0 env so that it returns the policy's observation of variant ``obs``.
 
     The one place where the training observation is built; :class:`RLPolicy` builds the same
-    :class:`PolicyObservation` at scoring time.
+    :class:`PolicyObservation` at scoring time. ``termination_penalty``: see
+    :class:`PolicyObservationWrapper`.
     """
-    return PolicyObservationWrapper(env, obs, estimator)
+    return PolicyObservationWrapper(env, obs, estimator, termination_penalty)
 
 
 def metadata_path(model_path: str | Path) -> Path:

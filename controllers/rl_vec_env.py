@@ -16,7 +16,9 @@ observation that :class:`controllers.rl.RLPolicy` builds at scoring time). It fo
   ``failure`` when it terminated);
 - ``seed(s)`` then ``reset()`` seeds sub-env ``i`` with ``s + i``; ``set_options`` passes reset
   options (the same for every sub-env);
-- rewards are float32, observations float32 of shape ``(N, 7)`` or ``(N, 9)``.
+- rewards are float32 (the env's, less ``termination_penalty`` at a step that terminates, as
+  :class:`controllers.rl.PolicyObservationWrapper` does), observations float32 of shape
+  ``(N, 7)`` or ``(N, 9)``.
 
 With ``obs="estimated"`` each sub-env runs its own online estimator.
 """
@@ -30,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from controllers.rl import BatchedPolicyObservation, check_variant
+from controllers.rl import BatchedPolicyObservation, check_penalty, check_variant
 
 
 class FlexArmVecEnv(VecEnv):
@@ -44,6 +46,8 @@ class FlexArmVecEnv(VecEnv):
         Observation variant of :mod:`controllers.rl`: ``"hidden"``, ``"estimated"`` or ``"oracle"``.
     estimator : str, optional
         For ``"estimated"``: the estimator name (:func:`estimators.available`); each sub-env gets one.
+    termination_penalty : float
+        Subtracted from the reward of a step that terminates a sub-env's episode (>= 0).
     **env_kwargs
         Arguments of FlexArm-v0's vector env (those of ``gym.make("FlexArm-v0", ...)`` and
         ``backend``).
@@ -56,10 +60,18 @@ class FlexArmVecEnv(VecEnv):
         The policy's observation, one row per sub-env.
     """
 
-    def __init__(self, num_envs: int, obs: str = "hidden", estimator: str | None = None, **env_kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        obs: str = "hidden",
+        estimator: str | None = None,
+        termination_penalty: float = 0.0,
+        **env_kwargs: Any,
+    ) -> None:
         import flexarm_env  # noqa: F401  (registers FlexArm-v0)
 
         check_variant(obs)
+        self.termination_penalty = check_penalty(termination_penalty)
         self.venv = gym.make_vec("FlexArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
         base = self.venv.unwrapped
         self.builder = BatchedPolicyObservation(
@@ -91,6 +103,9 @@ class FlexArmVecEnv(VecEnv):
         n = self.num_envs
         obs, rewards, terminated, truncated, info = self.venv.step(actions.reshape(n, -1))
         features = self.builder(obs, info.get("payload"))
+        if self.termination_penalty and terminated.any():
+            rewards = np.where(terminated, rewards - self.termination_penalty, rewards)
+        rewards = rewards.astype(np.float32)
         dones = terminated | truncated
         infos = _unbatch(info, n)
         for i, flag in enumerate((truncated & ~terminated).tolist()):
@@ -102,7 +117,7 @@ class FlexArmVecEnv(VecEnv):
             features[dones] = self.builder(obs, reset_info.get("payload"), dones, mask=dones)[dones]
             for i, entry in zip(np.flatnonzero(dones).tolist(), _unbatch(reset_info, n, dones)):
                 self.reset_infos[i] = entry
-        return features, rewards.astype(np.float32), dones, infos
+        return features, rewards, dones, infos
 
     def _common_options(self) -> dict[str, Any] | None:
         first = self._options[0]

@@ -39,9 +39,12 @@ def _actions(k: int, rng: np.random.Generator) -> np.ndarray:
     return a
 
 
+PENALTY = 50.0
+
+
 def _dummy(obs: str, estimator: str | None) -> DummyVecEnv:
     def make() -> gym.Env:
-        return wrap_env(gym.make("FlexArm-v0", **ENV), obs, estimator)
+        return wrap_env(gym.make("FlexArm-v0", **ENV), obs, estimator, PENALTY)
 
     return DummyVecEnv([make for _ in range(N)])
 
@@ -60,7 +63,7 @@ def _assert_info_equal(got: dict, want: dict) -> None:
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize(("obs", "estimator"), VARIANTS)
 def test_equals_dummy_vec_env_over_single_envs_through_resets(backend: str, obs: str, estimator: str | None) -> None:
-    ours = FlexArmVecEnv(N, obs, estimator, backend=backend, **ENV)
+    ours = FlexArmVecEnv(N, obs, estimator, PENALTY, backend=backend, **ENV)
     ref = _dummy(obs, estimator)
     assert ours.observation_space == ref.observation_space and ours.action_space == ref.action_space
     for venv in (ours, ref):
@@ -135,6 +138,27 @@ def test_features_by_hand() -> None:
     o = b(np.array([1.003, -0.4, 7.5, 1.001, -0.5, 1.0]))
     want = [(1.003 - 1.001) / 0.01, -0.4, 7.5 / c / 0.01, 1.001, -0.5, 1.0, (7.5 - 5.0) / c / 0.01 / 0.1]
     np.testing.assert_allclose(o, np.array(want, dtype=np.float32), rtol=1e-6)
+
+
+def test_termination_penalty_only_at_terminations() -> None:
+    runs = []
+    for penalty in (0.0, 25.0):
+        venv = FlexArmVecEnv(N, "hidden", None, penalty, **ENV)
+        venv.seed(4)
+        venv.reset()
+        rng = np.random.default_rng(3)
+        runs.append([venv.step(_actions(k, rng)) for k in range(200)])
+    ends = {"terminated": 0, "truncated": 0}
+    for (_, r0, d0, infos), (_, r1, _, _) in zip(*runs):
+        for i in range(N):
+            truncated = infos[i]["TimeLimit.truncated"]
+            terminated = d0[i] and not truncated
+            ends["terminated"] += terminated
+            ends["truncated"] += truncated
+            assert r1[i] == pytest.approx(r0[i] - (25.0 if terminated else 0.0), abs=1e-4)
+    assert ends["terminated"] > 0 and ends["truncated"] > 0
+    with pytest.raises(ValueError, match="termination_penalty"):
+        FlexArmVecEnv(2, "hidden", None, -1.0)
 
 
 def test_seeds_and_options_act_once_as_in_sb3() -> None:
