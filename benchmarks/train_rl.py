@@ -589,6 +589,63 @@ def train(config: TrainConfig) -> dict[str, Any]:
     return result
 
 
+# ---------------------------------------------------------------------- scores in the vibration benchmark
+def vibration_scores(
+    summary_csv: str | Path, specs: list[str], metrics: tuple[str, ...] = ("steady_error", "itae")
+) -> list[dict[str, Any]]:
+    """Normalized scores ``(open_loop − c) / (open_loop − oracle)`` of controllers in a ``flexarm vibration`` run.
+
+    Read from its ``vibration_summary.csv`` (medians over seeds and moves, as its own table of the
+    oracle's share). The controllers of ``specs`` (e.g. one RL policy per training seed) give
+    the mean and the 95 % confidence interval over them (Student's t).
+
+    Returns
+    -------
+    list of dict
+        Per scenario and metric: ``open_loop`` and ``oracle`` medians, ``scores`` (one per spec),
+        ``mean``, ``ci95_low``, ``ci95_high``, and ``oracle_2x`` (the oracle at least 2× better than
+        open loop: where the score is well conditioned; the vibration table shows n/a elsewhere).
+    """
+    import csv
+
+    with Path(summary_csv).open() as f:
+        rows = list(csv.DictReader(f))
+    median = {(r["scenario"], r["controller"], r["metric"]): float(r["median"]) for r in rows}
+    missing = [c for c in ("open_loop", "oracle", *specs) if not any(k[1] == c for k in median)]
+    if missing:
+        raise ValueError(f"controllers {missing} are not in {str(summary_csv)!r}")
+    out = []
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        for metric in metrics:
+            ol, orc = median[(scenario, "open_loop", metric)], median[(scenario, "oracle", metric)]
+            scores = [(ol - median[(scenario, c, metric)]) / (ol - orc) for c in specs]
+            mean, low, high = mean_ci(scores)
+            out.append(
+                {
+                    "scenario": scenario,
+                    "metric": metric,
+                    "open_loop": ol,
+                    "oracle": orc,
+                    "oracle_2x": ol >= 2.0 * orc,
+                    "scores": scores,
+                    "mean": mean,
+                    "ci95_low": low,
+                    "ci95_high": high,
+                }
+            )
+    return out
+
+
+def format_scores(scores: list[dict[str, Any]]) -> str:
+    """The normalized scores as a Markdown table: mean [95 % CI] and each controller's."""
+    lines = ["| scenario | metric | mean [95 % CI] | per controller | oracle ≥ 2× better |", "|---|---|---|---|---|"]
+    for s in scores:
+        each = ", ".join(f"{v:.2f}" for v in s["scores"])
+        ci = f" [{s['ci95_low']:.2f}, {s['ci95_high']:.2f}]" if math.isfinite(s["ci95_low"]) else ""
+        lines.append(f"| {s['scenario']} | {s['metric']} | {s['mean']:.2f}{ci} | {each} | {s['oracle_2x']} |")
+    return "\n".join(lines)
+
+
 # ---------------------------------------------------------------------- CLI, generated from TrainConfig
 def field_help() -> dict[str, str]:
     """Each field's description from :class:`TrainConfig`'s numpydoc Parameters section."""

@@ -417,3 +417,25 @@ def test_several_seeds_write_one_run_each_and_a_summary(tmp_path):
     # open loop is the same two episodes for both seeds: a zero-width interval
     ol = summary["policies"]["open_loop"]["reward"]
     assert ol["ci95"][0] == pytest.approx(ol["mean"]) == pytest.approx(ol["ci95"][1])
+
+
+def test_vibration_scores_from_a_summary(tmp_path):
+    import csv
+
+    medians = {"open_loop": 4.0, "oracle": 1.0, "rl:a": 1.6, "rl:b": 2.2, "rl:c": 1.0}
+    path = tmp_path / "vibration_summary.csv"
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, ["scenario", "controller", "metric", "median"])
+        w.writeheader()
+        for metric, scale in (("steady_error", 1.0), ("itae", 10.0)):
+            for c, m in medians.items():
+                w.writerow({"scenario": "exp1 m1", "controller": c, "metric": metric, "median": m * scale})
+    rows = train_rl.vibration_scores(path, ["rl:a", "rl:b", "rl:c"])
+    assert [(r["scenario"], r["metric"]) for r in rows] == [("exp1 m1", "steady_error"), ("exp1 m1", "itae")]
+    for r in rows:
+        assert r["scores"] == pytest.approx([0.8, 0.6, 1.0]) and r["mean"] == pytest.approx(0.8)
+        assert (r["ci95_low"], r["ci95_high"]) == pytest.approx(train_rl.mean_ci([0.8, 0.6, 1.0])[1:])
+        assert r["oracle_2x"]
+    assert "0.80 [" in train_rl.format_scores(rows)
+    with pytest.raises(ValueError, match="rl:d"):
+        train_rl.vibration_scores(path, ["rl:d"])
