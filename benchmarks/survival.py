@@ -99,8 +99,10 @@ class CommandRateLimit:
         return self.action
 
 
-def run_episodes(scenario: str, scaling: Scaling, policy: str, episodes: int, seed: int) -> list[dict[str, Any]]:
-    """``episodes`` episodes of ``policy`` on ``scenario`` (seeds ``seed, seed + 1, …``), one row each.
+def run_episodes(
+    scenario: str, scaling: Scaling, policy: str, episodes: int, seed: int, preset: str = "paper"
+) -> list[dict[str, Any]]:
+    """``episodes`` episodes of ``policy`` on ``scenario`` of tier ``preset`` (seeds ``seed, seed + 1, …``).
 
     Returns
     -------
@@ -120,6 +122,7 @@ def run_episodes(scenario: str, scaling: Scaling, policy: str, episodes: int, se
         vectorization_mode="vector_entry_point",
         scenario=scenario,
         offset_limit=scaling.offset_limit,
+        preset=preset,
     )
     base = env.unwrapped
     dt = base.sensors.dt
@@ -270,14 +273,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES, help="policies")
     parser.add_argument("--episodes", type=positive_int, default=200, help="episodes per case (default 200)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    parser.add_argument("--preset", default="paper", help="the env's tier: paper, rig or hard (default paper)")
     parser.add_argument("--out", type=Path, default=Path("runs/survival"), help="output folder")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run every case; write the outputs (see the module doc)."""
     from benchmarks.runinfo import write_config, write_csv
+    from flexarm_env import presets
 
     out: Path = args.out
+    if args.preset not in presets.names():
+        print(f"survival: error: --preset must be one of {presets.names()}, got {args.preset!r}", file=sys.stderr)
+        return 2
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -290,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
                 for limit in args.offset_limits:
                     scaling = Scaling(limit, period, rate)
                     for policy in args.policies:
-                        for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed):
+                        for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed, args.preset):
                             rows.append(
                                 {
                                     "scenario": scenario,

@@ -54,6 +54,9 @@ def test_tiny_offsets_survive_and_full_scale_offsets_break_the_beam() -> None:
     # 0.1 rad (c · 0.1 ≈ 250 N·m) at 100 Hz: the 45 N·m strain limit within half a second, every time
     broken = run_episodes("exp1", Scaling(0.1, 0.01), "random", 8, 0)
     assert all(r["end"] == "strain limit" and r["survival"] < 0.5 for r in broken)
+    # on the rig tier too (its beam has mass and higher modes)
+    rig = run_episodes("exp1", Scaling(0.1, 0.01), "random", 2, 0, preset="rig")
+    assert all(r["end"] == "strain limit" and r["survival"] < 0.5 for r in rig)
     # the resonant square wave breaks even a 2 mrad offset that random actions do not
     resonant = run_episodes("exp1", Scaling(0.002, 0.001), "resonant", 2, 0)
     assert all(r["end"] == "strain limit" for r in resonant)
