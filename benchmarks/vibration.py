@@ -37,17 +37,16 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import positive_int
-from benchmarks.parallel import run_ordered
+from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
+from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
 from benchmarks.runinfo import write_figure
 
 METRICS: dict[str, str] = {
@@ -94,16 +93,19 @@ class Trace:
 
 
 # ---------------------------------------------------------------------------- rollouts
-def rollout(spec: str, case: Case) -> tuple[Trace, Any]:
+def rollout(spec: str, case: Case, config: Any = None) -> tuple[Trace, Any]:
     """Run controller ``spec`` on the episode of ``case``; returns the trace and the scenario.
 
-    The controller is built with ``controllers.make(spec, dt=env.dt)``; one that declares
-    ``needs_info`` gets every ``info`` through ``observe_info`` (the oracle).
+    The controller is built with ``controllers.make(spec, dt=env.dt)`` (it assumes Table 1); one
+    that declares ``needs_info`` gets every ``info`` through ``observe_info`` (the oracle).
+    ``config`` (an :class:`~flexarm_env.config.EnvConfig`, default the paper tier) is the plant.
     """
     import controllers
     from flexarm_env.env import FlexArmEnv
 
-    env = FlexArmEnv(scenario=case.scenario, payload=case.payload, scenario_kwargs=dict(case.scenario_kwargs))
+    env = FlexArmEnv(
+        scenario=case.scenario, payload=case.payload, scenario_kwargs=dict(case.scenario_kwargs), config=config
+    )
     ctrl = controllers.make(spec, dt=env.dt)
     feed = getattr(ctrl, "observe_info", None) if getattr(ctrl, "needs_info", False) else None
     obs, info = env.reset(seed=case.seed)
@@ -232,11 +234,6 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]
     return rows, (traces if case.keep_traces else None)
 
 
-def run_cases(cases: list[Case], jobs: int, progress: bool) -> list[tuple[list[dict[str, Any]], Any]]:
-    """Run cases in order, in ``jobs`` processes; the results do not depend on ``jobs``."""
-    return run_ordered(run_case, cases, jobs, progress, "vibration", unit="episode")
-
-
 # ---------------------------------------------------------------------------- summary
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Median, quartiles and counts per controller, scenario and metric, over seeds and moves."""
@@ -355,51 +352,94 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated controller specs of controllers.make (default: every one of controllers.available())",
     )
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="subset of pick_and_place,exp1")
-    parser.add_argument("--seeds", type=positive_int, default=10, help="seeds per scenario (default 10)")
+    parser.add_argument(
+        "--seeds", type=seed_count, default=10, help=f"seeds per scenario (default 10, at most {MAX_SEEDS})"
+    )
     parser.add_argument("--cycles", type=positive_int, default=2, help="pick-and-place cycles (default 2)")
     parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="settling band on the tip error (mrad)")
-    parser.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
-    parser.add_argument("--out", type=Path, default=Path("runs/vibration"), help="output folder")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--out", type=out_dir, default=Path("runs/vibration"), help="output folder")
+    add_executor_arguments(parser)
 
 
-def build_cases(names: Sequence[str], scenarios: Sequence[str], seeds: int, cycles: int, band: float) -> list[Case]:
-    """The benchmark's episodes: pick_and_place per seed, exp1 per Table 1 payload and seed."""
-    cases = []
+def build_cases(names: Sequence[str], scenarios: Sequence[str], seeds: int, cycles: int, band: float) -> Iterator[Case]:
+    """The benchmark's episodes, streamed: pick_and_place per seed, exp1 per Table 1 payload and seed."""
     for scen in scenarios:
         for seed in range(seeds):
             if scen == "pick_and_place":
-                cases.append(
-                    Case("pick_and_place", scen, None, seed, tuple(names), band, (("cycles", cycles),), seed == 0)
-                )
+                yield Case("pick_and_place", scen, None, seed, tuple(names), band, (("cycles", cycles),), seed == 0)
             else:
                 for pay in EXP1_PAYLOADS:
-                    cases.append(Case(f"exp1 {pay}", scen, pay, seed, tuple(names), band, (), seed == 0))
-    return cases
+                    yield Case(f"exp1 {pay}", scen, pay, seed, tuple(names), band, (), seed == 0)
+
+
+def count_cases(scenarios: Sequence[str], seeds: int) -> int:
+    """How many cases :func:`build_cases` yields."""
+    return seeds * sum(1 if scen == "pick_and_place" else len(EXP1_PAYLOADS) for scen in scenarios)
+
+
+def check_controllers(names: Sequence[str]) -> None:
+    """Build every controller once here, so that a bad spec (an ``rl:`` path that does not exist)
+    is a :class:`UsageError` before any output folder is made or any case is sent to a worker."""
+    import zipfile
+
+    import controllers
+    from flexarm_env.env import FlexArmEnv
+
+    if not names:
+        raise UsageError("--controllers is empty")
+    dt = FlexArmEnv().dt
+    for spec in names:
+        try:
+            controllers.make(spec, dt=dt)
+        except (ValueError, OSError, KeyError, zipfile.BadZipFile) as err:
+            raise UsageError(f"--controllers {spec!r}: {err}") from None
 
 
 def run(args: argparse.Namespace) -> int:
     import controllers
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import staged_output
 
-    names = tuple(s.strip() for s in (args.controllers or ",".join(controllers.available())).split(",") if s.strip())
+    text = ",".join(controllers.available()) if args.controllers is None else args.controllers
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
     scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
     bad = [s for s in scenarios if s not in SCENARIOS]
-    try:
-        if bad or not scenarios:
-            raise ValueError(f"unknown scenarios {bad or args.scenarios!r}; choose from {', '.join(SCENARIOS)}")
-        if not names:
-            raise ValueError("--controllers is empty")
-        for spec in names:
-            controllers.parse(spec)
-    except ValueError as err:
-        print(f"flexarm vibration: error: {err}")
-        return 2
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    if bad or not scenarios:
+        raise UsageError(f"--scenarios: unknown {bad or args.scenarios!r}; choose from {', '.join(SCENARIOS)}")
+    if len(set(names)) < len(names):
+        raise UsageError(f"--controllers names a controller twice: {','.join(names)!r}")
+    check_controllers(names)
+    spec = executor_from_args(args)
     started = time.perf_counter()
+    total = count_cases(scenarios, args.seeds)
+    with open_workers(spec, total) as workers, staged_output(args.out) as stage:
+        results = run_cases(
+            run_case,
+            build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3),
+            workers,
+            total=total,
+            out=args.out,
+            resume=args.resume,
+            progress=not args.no_progress,
+            desc="vibration",
+            unit="episode",
+        )
+        text = write_outputs(stage, args, names, scenarios, results, started)
+    print(text)  # once the files are in place
+    return 0
+
+
+def write_outputs(
+    out: Path,
+    args: argparse.Namespace,
+    names: Sequence[str],
+    scenarios: Sequence[str],
+    results: Sequence[Any],
+    started: float,
+) -> str:
+    """The benchmark's files into ``out`` (the staged folder) from the results in case order; returns the report."""
+    from benchmarks.runinfo import write_config, write_csv
+
     cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3)
-    results = run_cases(cases, args.jobs, not args.no_progress)
     rows = [row for r, _ in results for row in r]
     write_csv(out / "vibration.csv", rows)
     summary = summarise(rows)
@@ -426,15 +466,20 @@ def run(args: argparse.Namespace) -> int:
         scenarios=list(scenarios),
         metrics=METRICS,
         elapsed_s=round(elapsed, 1),
+        executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures],
     )
-    print(text)
-    print(f"wrote {out}/vibration.md, vibration.csv, vibration_summary.csv, config.json and {len(figures)} figures")
-    return 0
+    return (
+        text
+        + f"\nwrote {args.out}/vibration.md, vibration.csv, vibration_summary.csv, config.json"
+        + f" and {len(figures)} figures"
+    )
 
 
 def _argv(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
     parts = ["vibration", "--controllers", ",".join(names), "--seeds", str(args.seeds), "--jobs", str(args.jobs)]
+    if args.scheduler:
+        parts += ["--scheduler", args.scheduler]
     if args.scenarios != ",".join(SCENARIOS):
         parts += ["--scenarios", args.scenarios]
     if args.cycles != 2:
