@@ -6,11 +6,13 @@ from ``action_space.sample()`` every step, and a reset whenever an episode ends 
 own next-step autoreset). That is what an exploring agent does. Sections, in one process:
 
 - ``single``: steps/s of ``gym.make("FlexArm-v0")`` (defaults: noise on, 1 ms step), of
-  ``Pendulum-v1`` and of ``CartPole-v1``, by ``benchmark_step``; FlexArm's ratio to each.
+  ``Pendulum-v1`` and of ``CartPole-v1``, by ``benchmark_step``; FlexArm's ratio to each. Each
+  tier of ``--presets`` other than ``paper`` (the default tier) adds a ``FlexArm-v0 <preset>`` row.
 - ``vector``: env-steps/s of ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` for
   ``CartPole-v1`` and for the FlexArm vector env with each backend (``numpy``, the reference,
   and ``compiled``, the optional C kernel, skipped with the reason when not built), at each
-  ``--sizes`` N, by ``benchmark_vector_step``; FlexArm's ratio to CartPole.
+  ``--sizes`` N, by ``benchmark_vector_step``; FlexArm's ratio to CartPole. Each other tier of
+  ``--presets`` adds a ``FlexArm-v0 <preset> numpy`` row (the compiled kernel runs ``paper`` only).
 - ``zero_action``: the same envs with action 0 and the time of resets left out (no episode of
   FlexArm ends early with action 0): the cost of a step alone. Labelled as such; never the headline.
 - ``reset``: the cost of one arm's reset (µs) against one arm-step (µs, the ``zero_action``
@@ -57,6 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=1.0, help="time per timed run (s, default 1.0)")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best counts (default 3)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector env sizes N (default 64 1024)")
+    parser.add_argument(
+        "--presets", nargs="+", default=["paper", "rig"], help="tiers in the headline (default paper rig)"
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/perf"), help="output folder (default runs/perf)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
     parser.add_argument(
@@ -76,6 +81,11 @@ def check_args(args: argparse.Namespace) -> None:
     bad = [n for n in args.sizes if n < 1]
     if bad:
         raise ValueError(f"--sizes must be whole numbers >= 1, got {bad[0]!r}")
+    from flexarm_env import presets
+
+    bad = [p for p in args.presets if p not in presets.names()]
+    if bad:
+        raise ValueError(f"--presets must be tiers of {presets.names()}, got {bad[0]!r}")
     if getattr(args, "rl_n_envs", None) is not None and args.rl_n_envs < 1:
         raise ValueError(f"--rl-n-envs must be a whole number >= 1, got {args.rl_n_envs!r}")
 
@@ -207,8 +217,12 @@ def _autoreset_runner(env: Any, groups: int) -> tuple[Callable[[int], float], di
     return run_n, counts
 
 
-def measure_single(seconds: float, repeats: int) -> list[dict[str, Any]]:
-    """Rows of the ``single`` headline, its ``zero_action`` twin and the single env's ``reset`` rows."""
+def measure_single(seconds: float, repeats: int, presets: tuple[str, ...] = ("paper",)) -> list[dict[str, Any]]:
+    """Rows of the ``single`` headline, its ``zero_action`` twin and the single env's ``reset`` rows.
+
+    ``FlexArm-v0`` is the default (``paper``) tier; each other tier of ``presets`` adds a
+    ``FlexArm-v0 <preset>`` row to the headline.
+    """
     import gymnasium as gym
     from gymnasium.utils.performance import benchmark_step
 
@@ -216,23 +230,24 @@ def measure_single(seconds: float, repeats: int) -> list[dict[str, Any]]:
 
     ids = ("FlexArm-v0", *SINGLE_REFERENCES)
     envs = {env_id: gym.make(env_id) for env_id in ids}
-    random_rates = _gym_rates(benchmark_step, envs, seconds, repeats)
+    tiers = {f"FlexArm-v0 {p}": gym.make("FlexArm-v0", preset=p) for p in presets if p != "paper"}
+    random_rates = _gym_rates(benchmark_step, {**envs, **tiers}, seconds, repeats)
     zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in envs.items()}, seconds, repeats)
     # The reset and the step it is compared with, timed in turn in short runs (their ratio is the figure).
     flex = envs["FlexArm-v0"]
     pair = interleaved_rates(
         {"step": _zero_action_runner(flex), "reset": _reset_runner(flex)}, seconds / 10, 10 * repeats
     )
-    for env in envs.values():
+    for env in (*envs.values(), *tiers.values()):
         env.close()
     rows: list[dict[str, Any]] = []
     for section, workload, rates in (("single", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
-        ours = rates["FlexArm-v0"]
         target = TARGETS["single"] if section == "single" else ""
-        for ref in SINGLE_REFERENCES:
-            rows.append(
-                _row(section, "FlexArm-v0", "", workload, "steps_per_s", ours, "1/s", ref, ours / rates[ref], target)
-            )
+        for subject in ("FlexArm-v0", *(tiers if section == "single" else ())):
+            ours = rates[subject]
+            for ref in SINGLE_REFERENCES:
+                ratio = ours / rates[ref]
+                rows.append(_row(section, subject, "", workload, "steps_per_s", ours, "1/s", ref, ratio, target))
         for ref in SINGLE_REFERENCES:
             rows.append(_row(section, ref, "", workload, "steps_per_s", rates[ref], "1/s"))
     step_us, reset_us = 1e6 / pair["step"], 1e6 / pair["reset"]
@@ -254,10 +269,14 @@ def measure_single(seconds: float, repeats: int) -> list[dict[str, Any]]:
     return rows
 
 
-def measure_vector(seconds: float, repeats: int, sizes: list[int]) -> tuple[list[dict[str, Any]], str | None]:
+def measure_vector(
+    seconds: float, repeats: int, sizes: list[int], presets: tuple[str, ...] = ("paper",)
+) -> tuple[list[dict[str, Any]], str | None]:
     """Rows of the ``vector`` headline, its ``zero_action`` twin and the vector env's ``reset`` rows.
 
-    Also returns why the compiled backend was skipped (or None).
+    ``FlexArm-v0 <backend>`` is the default (``paper``) tier; each other tier of ``presets`` adds
+    a ``FlexArm-v0 <preset> numpy`` row to the headline (the compiled kernel runs the paper tier
+    only). Also returns why the compiled backend was skipped (or None).
     """
     import gymnasium as gym
     from gymnasium.utils.performance import benchmark_vector_step
@@ -274,15 +293,22 @@ def measure_vector(seconds: float, repeats: int, sizes: list[int]) -> tuple[list
             env_id, _, backend = subject.partition(" ")
             kwargs = {"backend": backend} if backend else {}
             envs[subject] = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-        random_rates = _gym_rates(benchmark_vector_step, envs, seconds, repeats)
+        tiers = {
+            f"FlexArm-v0 {p} numpy": gym.make_vec(
+                "FlexArm-v0", num_envs=n, vectorization_mode="vector_entry_point", preset=p, backend="numpy"
+            )
+            for p in presets
+            if p != "paper"
+        }
+        random_rates = _gym_rates(benchmark_vector_step, {**envs, **tiers}, seconds, repeats)
         zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in envs.items()}, seconds, repeats)
         zero_rates = {k: n * rate for k, rate in zero_rates.items()}
-        for env in envs.values():
+        for env in (*envs.values(), *tiers.values()):
             env.close()
         for section, workload, rates in (("vector", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
             target = TARGETS["vector"] if section == "vector" else ""
-            for backend in backends:
-                subject = f"FlexArm-v0 {backend}"
+            subjects = [f"FlexArm-v0 {backend}" for backend in backends] + (list(tiers) if section == "vector" else [])
+            for subject in subjects:
                 ratio = rates[subject] / rates[VECTOR_REFERENCE]
                 rows.append(
                     _row(
@@ -551,8 +577,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as err:
         print(f"flexarm perf: error: cannot write to --out {str(out)!r}: {err.strerror or err}", file=sys.stderr)
         return 2
-    rows = measure_single(args.seconds, args.repeats)
-    vector_rows, skipped_env = measure_vector(args.seconds, args.repeats, list(args.sizes))
+    tiers = tuple(dict.fromkeys(args.presets))
+    rows = measure_single(args.seconds, args.repeats, tiers)
+    vector_rows, skipped_env = measure_vector(args.seconds, args.repeats, list(args.sizes), tiers)
     est_rows, skipped_est = measure_estimators(args.seconds, args.repeats)
     rows += vector_rows + est_rows
     if args.rl:

@@ -29,7 +29,9 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
         ("single", "FlexArm-v0"),
         ("single", "Pendulum-v1"),
         ("single", "CartPole-v1"),
+        ("single", "FlexArm-v0 rig"),
         ("vector", "CartPole-v1"),
+        ("vector", "FlexArm-v0 rig numpy"),
         ("zero_action", "FlexArm-v0"),
         ("reset", "FlexArm-v0 reset()"),
         *(("vector", f"FlexArm-v0 {b}") for b in backends),
@@ -45,6 +47,8 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
         "FlexArm-v0 vs Pendulum-v1",
         "FlexArm-v0 vs CartPole-v1",
         "estimator_offline: algebraic vs online update",
+        "FlexArm-v0 rig vs Pendulum-v1",
+        "FlexArm-v0 rig numpy vs CartPole-v1 (N=2)",
         *(f"FlexArm-v0 {b} vs CartPole-v1 (N=2)" for b in backends),
     } <= set(result["ratios"])
     # a reset's ratio is its µs over the step's µs, both in the table
@@ -64,6 +68,7 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
         (["--repeats", "0"], "got 0"),
         (["--sizes", "64", "-3"], "got -3"),
         (["--rl-n-envs", "0"], "got 0"),
+        (["--presets", "paper", "lab"], "'lab'"),
     ],
 )
 def test_perf_bad_arguments_exit_2_with_one_line(
