@@ -123,15 +123,18 @@ def test_a_two_axis_grid_with_three_estimators_writes_its_csv_summary_and_figure
     assert "### convergence_time (s): median over seeds [95 % CI]" in (out / "sweep.md").read_text()
 
 
-def test_more_noise_makes_the_algebraic_estimate_worse(grid_run):
-    """The same seeds at every point: noise ×16 raises the final error of every seed."""
-    _, out = grid_run
-    with (out / "sweep.csv").open() as f:
-        rows = [r for r in csv.DictReader(f) if r["method"] == "algebraic" and r["metric"] == "final_abs_error"]
-    by = {(r["sensors.torque_noise_std"], r["link.stiffness_error"], r["seed"]): float(r["value"]) for r in rows}
-    for (noise, err, seed), value in by.items():
-        if noise == "0.025":
-            assert by[("0.4", err, seed)] > value
+def test_the_noise_axis_reaches_the_strain_gauge():
+    """A grid point's σ is the recording's: second differences of white noise have variance 6 σ²."""
+    from benchmarks.grid import point_config
+    from flexarm_env import record
+
+    for sigma in (0.1, 0.4):
+        config = point_config("paper", (("sensors.torque_noise_std", sigma),))
+        assert config.sensors.torque_noise_std == sigma
+        rec = record("exp3", payload="m2", seed=0, config=config, motor="ideal")
+        rest = rec.t < 0.19  # at rest before the hit: the signal's own second differences are nil
+        d = np.diff(rec.torque[rest], 2)
+        assert np.sqrt(np.mean(d**2) / 6) == pytest.approx(sigma, rel=0.1)
 
 
 def test_controllers_are_scored_with_vibrations_metrics(tmp_path):
