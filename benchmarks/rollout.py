@@ -9,6 +9,7 @@ it acts (the oracle); one with a ``scheduled_payload`` attribute has it recorded
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -162,4 +163,113 @@ def run_episode(
     )
 
 
-__all__ = ["Episode", "run_episode"]
+def run_episodes(
+    predictors: Sequence[Any],
+    envs: Any,
+    seeds: Sequence[int | None],
+    options: dict[str, Any] | None = None,
+    deterministic: bool = True,
+) -> list[Episode]:
+    """:func:`run_episode` of one predictor per arm of a FlexArm vector env, side by side.
+
+    Arm ``k`` runs ``predictors[k]`` on the episode a single env would run with ``seeds[k]`` (the
+    vector env equals single envs), until it ends; arms that end first wait (their autoresets are
+    not recorded). Same rows and meta as :func:`run_episode`.
+
+    Parameters
+    ----------
+    predictors : sequence of objects
+        One per arm, as for :func:`run_episode`.
+    envs : FlexArmVectorEnv
+        With ``num_envs == len(predictors)``.
+    seeds : sequence of int or None
+        One reset seed per arm.
+    options : dict, optional
+        Options of the vector env's reset (``payload``, ``scenario``).
+    deterministic : bool
+        Passed to ``predict``.
+    """
+    base = envs.unwrapped
+    n = base.num_envs
+    if len(predictors) != n or len(seeds) != n:
+        raise ValueError(f"need one predictor and one seed per arm ({n}), got {len(predictors)} and {len(seeds)}")
+    offset_limit = float(base.offset_limit)
+    feeds = [p.observe_info if getattr(p, "needs_info", False) else None for p in predictors]
+    obs, info = envs.reset(seed=list(seeds), options=options)
+    scenarios = list(base.scenarios)
+    rows: list[list[tuple[float, ...]]] = [[] for _ in range(n)]
+    done = np.zeros(n, dtype=bool)
+    ends: list[tuple[Any, bool, bool]] = [(None, False, False)] * n
+    states: list[Any] = [None] * n
+    keys = ("time", "theta_t", "theta_m_true", "torque_true", "payload")
+
+    def record(k: int, action: float, reward: float) -> None:
+        scheduled = getattr(predictors[k], "scheduled_payload", None)
+        t, theta_t, theta_m, torque, payload = (float(info[key][k]) for key in keys)
+        rows[k].append(
+            (
+                t,
+                theta_t,
+                theta_m,
+                torque,
+                action * offset_limit,
+                action,
+                reward,
+                payload,
+                math.nan if scheduled is None else float(scheduled),
+            )
+        )
+
+    for k in range(n):
+        record(k, 0.0, math.nan)
+    start = True
+    actions = np.zeros((n, 1), dtype=np.float32)
+    while not done.all():
+        for k in np.flatnonzero(~done).tolist():
+            if feeds[k] is not None:
+                feeds[k]({key: info[key][k] for key in info if not key.startswith("_")})
+            action, states[k] = predictors[k].predict(
+                obs[k], state=states[k], episode_start=np.array([start]), deterministic=deterministic
+            )
+            actions[k, 0] = float(np.clip(np.asarray(action, dtype=float).reshape(-1)[0], -1.0, 1.0))
+        start = False
+        obs, rewards, terminated, truncated, info = envs.step(actions)
+        for k in np.flatnonzero(~done).tolist():
+            record(k, float(actions[k, 0]), float(rewards[k]))
+            if terminated[k] or truncated[k]:
+                failure = info["failure"][k] if "failure" in info else None
+                ends[k] = (failure, bool(terminated[k]), bool(truncated[k]))
+                done[k] = True
+                actions[k, 0] = 0.0
+    out = []
+    for k in range(n):
+        data = np.array(rows[k], dtype=float)
+        q, _, _ = scenarios[k].reference(data[:, 0])
+        failure, terminated, truncated = ends[k]
+        out.append(
+            Episode(
+                t=data[:, 0],
+                theta_t=data[:, 1],
+                theta_ref=np.asarray(q, dtype=float),
+                theta_m=data[:, 2],
+                torque=data[:, 3],
+                offset=data[:, 4],
+                action=data[:, 5],
+                reward=data[:, 6],
+                payload=data[:, 7],
+                scheduled=data[:, 8],
+                meta={
+                    "failure": failure,
+                    "terminated": terminated,
+                    "truncated": truncated,
+                    "dt": float(base.dt),
+                    "offset_limit": offset_limit,
+                    "seed": seeds[k],
+                    "scenario": scenarios[k].name,
+                },
+            )
+        )
+    return out
+
+
+__all__ = ["Episode", "run_episode", "run_episodes"]

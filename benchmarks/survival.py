@@ -14,7 +14,7 @@ command measures, for each scenario and each candidate action scaling:
 Candidate scalings are the servo offset limit (``offset_limit``, rad at ``|a| = 1``) and,
 optionally, a command rate limit as real drives have (``rate_limit``, rad/s on the servo offset,
 applied at every 1 ms sample: the drive ramps to each new command instead of stepping to it).
-The rate limit is emulated here by :class:`CommandRateLimit` between the policy and the env.
+The rate limit is the env's own (``offset_rate``, :func:`flexarm_env.dynamics.slew_offset`).
 The envs run at ``frame_skip = 1`` (1 ms samples), in the vector env (equal to single envs).
 
 Per episode (one arm of the vector env, one seed), the time it ended (s) and how: ``strain
@@ -70,35 +70,6 @@ class Scaling:
             raise ValueError(f"rate_limit must be > 0 rad/s (inf for none), got {self.rate_limit!r}")
 
 
-class CommandRateLimit:
-    """The servo offset ramps to each new command at no more than ``rate_limit`` (rad/s).
-
-    Parameters
-    ----------
-    n : int
-        Arms.
-    offset_limit : float
-        Servo offset at ``|a| = 1`` (rad): the env's.
-    rate_limit : float
-        rad/s; ``inf`` passes the command through.
-    dt : float
-        Sample period (s) at which the limit acts.
-    """
-
-    def __init__(self, n: int, offset_limit: float, rate_limit: float, dt: float) -> None:
-        self.step_limit = rate_limit * dt / offset_limit  # largest change of the action per sample
-        self.action = np.zeros(n)
-
-    def __call__(self, command: np.ndarray) -> np.ndarray:
-        """The action to apply this sample for the policy's ``command`` (both in [-1, 1], per arm)."""
-        c = np.clip(np.asarray(command, dtype=float).reshape(-1), -1.0, 1.0)
-        if math.isinf(self.step_limit):
-            self.action = c
-        else:
-            self.action = self.action + np.clip(c - self.action, -self.step_limit, self.step_limit)
-        return self.action
-
-
 def run_episodes(
     scenario: str, scaling: Scaling, policy: str, episodes: int, seed: int, preset: str = "paper"
 ) -> list[dict[str, Any]]:
@@ -122,6 +93,7 @@ def run_episodes(
         vectorization_mode="vector_entry_point",
         scenario=scenario,
         offset_limit=scaling.offset_limit,
+        offset_rate=scaling.rate_limit,
         preset=preset,
     )
     base = env.unwrapped
@@ -131,7 +103,6 @@ def run_episodes(
     env.action_space.seed(seed)
     duration = np.array([s.duration for s in base.scenarios])
     omega = np.array([base.link.natural_frequency(m) for m in info["payload"]])
-    limiter = CommandRateLimit(episodes, scaling.offset_limit, scaling.rate_limit, dt)
     alive = np.ones(episodes, dtype=bool)
     survival = duration.copy()
     end = np.full(episodes, "truncated", dtype=object)
@@ -143,8 +114,7 @@ def run_episodes(
                 command = env.action_space.sample().reshape(-1).astype(float)
             else:
                 command = np.sign(np.sin(omega * k * dt) + 1e-12)
-        action = limiter(command)
-        _, _, terminated, truncated, info = env.step(action.astype(np.float32).reshape(-1, 1))
+        _, _, terminated, truncated, info = env.step(command.astype(np.float32).reshape(-1, 1))
         k += 1
         ended = alive & (terminated | truncated)
         if ended.any():

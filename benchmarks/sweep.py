@@ -110,7 +110,9 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
     from benchmarks.vibration import METRICS, Case, move_metrics, rollout
 
     scenario_name = case.scenario.split()[0]  # "exp1 m2" -> exp1
-    episode = Case(case.scenario, scenario_name, case.payload, case.seed, case.methods, case.band, case.scenario_kwargs)
+    episode = Case(
+        case.scenario, scenario_name, case.payload, (case.seed,), case.methods, case.band, case.scenario_kwargs
+    )
     for spec in case.methods:
         trace, scenario = rollout(spec, episode, config=config)
         moves = move_metrics(trace, scenario, case.band)

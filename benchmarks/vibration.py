@@ -54,7 +54,7 @@ import argparse
 import math
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +62,7 @@ import numpy as np
 
 from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
 from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
+from benchmarks.rollout import Episode, run_episodes
 from benchmarks.runinfo import write_figure
 
 METRICS: dict[str, str] = {
@@ -80,14 +81,18 @@ EXP1_PAYLOADS = ("m1", "m2", "m3")
 DEFAULT_BAND = 1.0  # mrad
 
 
+#: Seeds run together in one case, by default (``--seeds-per-case``).
+CHUNK = 10
+
+
 @dataclass(frozen=True)
 class Case:
-    """One episode, run by every controller: scenario, initial payload, seed and scenario options."""
+    """Episodes of one scenario, initial payload and tier for some seeds, run by every controller."""
 
     label: str
     scenario: str
     payload: float | str | None
-    seed: int
+    seeds: tuple[int, ...]
     controllers: tuple[str, ...]
     band: float = DEFAULT_BAND * 1e-3
     scenario_kwargs: tuple[tuple[str, Any], ...] = ()
@@ -95,79 +100,48 @@ class Case:
     preset: str = "paper"
 
 
-@dataclass
-class Trace:
-    """One rollout, one row per sample (the reset sample first); SI units."""
-
-    t: np.ndarray
-    theta_t: np.ndarray
-    theta_ref: np.ndarray
-    theta_m: np.ndarray
-    torque: np.ndarray
-    offset: np.ndarray
-    payload: np.ndarray
-    scheduled: np.ndarray
-    meta: dict[str, Any] = field(default_factory=dict)
+#: One rollout's rows (:class:`benchmarks.rollout.Episode`).
+Trace = Episode
 
 
 # ---------------------------------------------------------------------------- rollouts
-def rollout(spec: str, case: Case, config: Any = None) -> tuple[Trace, Any]:
-    """Run controller ``spec`` on the episode of ``case``; returns the trace and the scenario.
+def rollouts(spec: str, case: Case, config: Any = None) -> list[tuple[Trace, Any]]:
+    """Run controller ``spec`` on the episodes of ``case``, one per seed; the traces and scenarios.
 
-    The controller is built with ``controllers.make(spec, dt=env.dt)`` (it assumes Table 1); one
-    that declares ``needs_info`` gets every ``info`` through ``observe_info`` (the oracle).
-    ``config`` (an :class:`~flexarm_env.config.EnvConfig`, default the paper tier) is the plant.
+    One controller per seed is built with ``controllers.make(spec, dt=env.dt,
+    offset_limit=env.offset_limit)`` (it assumes Table 1); one that declares ``needs_info`` gets
+    every ``info`` through ``observe_info`` (the oracle). The seeds run side by side in one vector
+    env (:func:`benchmarks.rollout.run_episodes`), which equals single envs. ``config`` (an
+    :class:`~flexarm_env.config.EnvConfig`, default the case's tier) is the plant.
     """
     import controllers
-    from flexarm_env.env import FlexArmEnv
+    from flexarm_env import presets
+    from flexarm_env.vector_env import FlexArmVectorEnv
 
-    env = FlexArmEnv(
-        scenario=case.scenario, payload=case.payload, scenario_kwargs=dict(case.scenario_kwargs), config=config
+    base = presets.get(case.preset) if config is None else config
+    envs = FlexArmVectorEnv(
+        len(case.seeds),
+        config=base.replace(scenario=case.scenario, payload=case.payload, scenario_kwargs=dict(case.scenario_kwargs)),
     )
-    ctrl = controllers.make(spec, dt=env.dt)
-    feed = getattr(ctrl, "observe_info", None) if getattr(ctrl, "needs_info", False) else None
-    obs, info = env.reset(seed=case.seed)
-    scenario = env.scenario
-    rows = []
+    predictors = [controllers.make(spec, dt=envs.dt, offset_limit=envs.offset_limit) for _ in case.seeds]
+    episodes = run_episodes(predictors, envs, list(case.seeds))
+    return [(e, scenario) for e, scenario in zip(episodes, envs.scenarios)]
 
-    def record(info: dict[str, Any], offset: float) -> None:
-        rows.append(
-            (
-                info["time"],
-                info["theta_t"],
-                info["theta_m_true"],
-                info["torque_true"],
-                offset,
-                info["payload"],
-                getattr(ctrl, "scheduled_payload", None) or math.nan,
-            )
-        )
 
-    record(info, 0.0)
-    start, done = True, False
-    while not done:
-        if feed is not None:
-            feed(info)
-        action, _ = ctrl.predict(obs, state=None, episode_start=np.array([start]), deterministic=True)
-        start = False
-        a = float(np.clip(np.asarray(action, dtype=float).reshape(-1)[0], -1.0, 1.0))
-        obs, _, terminated, truncated, info = env.step(np.array([a], dtype=np.float32))
-        record(info, a * env.offset_limit)
-        done = terminated or truncated
-    data = np.array(rows, dtype=float)
-    q, _, _ = scenario.reference(data[:, 0])
-    trace = Trace(
-        t=data[:, 0],
-        theta_t=data[:, 1],
-        theta_ref=np.asarray(q, float),
-        theta_m=data[:, 2],
-        torque=data[:, 3],
-        offset=data[:, 4],
-        payload=data[:, 5],
-        scheduled=data[:, 6],
-        meta={"failure": info.get("failure"), "dt": env.dt},
+def rollout(spec: str, case: Case, config: Any = None) -> tuple[Trace, Any]:
+    """:func:`rollouts` of the case's first seed: its trace and scenario."""
+    first = Case(
+        case.label,
+        case.scenario,
+        case.payload,
+        case.seeds[:1],
+        case.controllers,
+        case.band,
+        case.scenario_kwargs,
+        case.keep_traces,
+        case.preset,
     )
-    return trace, scenario
+    return rollouts(spec, first, config)[0]
 
 
 def move_windows(scenario: Any) -> list[tuple[float, float, float]]:
@@ -243,32 +217,30 @@ def _trapezoid(y: np.ndarray, x: np.ndarray) -> float:
 
 
 def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]:
-    """Every controller on one episode: tidy rows, and the traces when ``keep_traces``."""
-    from flexarm_env import presets
-
+    """Every controller on the case's episodes: tidy rows, and the first seed's traces when ``keep_traces``."""
     rows: list[dict[str, Any]] = []
     traces: dict[str, Trace] = {}
-    config = presets.get(case.preset)
     for spec in case.controllers:
-        trace, scenario = rollout(spec, case, config)
-        for k, m in enumerate(move_metrics(trace, scenario, case.band)):
-            for metric, unit in METRICS.items():
-                rows.append(
-                    {
-                        "preset": case.preset,
-                        "controller": spec,
-                        "scenario": case.label,
-                        "seed": case.seed,
-                        "move": k,
-                        "payload_kg": round(m["payload_kg"], 6),
-                        "metric": metric,
-                        "value": m[metric],
-                        "unit": unit,
-                        "failure": trace.meta["failure"] or "",
-                    }
-                )
-        if case.keep_traces:
-            traces[spec] = trace
+        for k, (trace, scenario) in enumerate(rollouts(spec, case)):
+            seed = case.seeds[k]
+            for j, m in enumerate(move_metrics(trace, scenario, case.band)):
+                for metric, unit in METRICS.items():
+                    rows.append(
+                        {
+                            "preset": case.preset,
+                            "controller": spec,
+                            "scenario": case.label,
+                            "seed": seed,
+                            "move": j,
+                            "payload_kg": round(m["payload_kg"], 6),
+                            "metric": metric,
+                            "value": m[metric],
+                            "unit": unit,
+                            "failure": trace.meta["failure"] or "",
+                        }
+                    )
+            if case.keep_traces and k == 0:
+                traces[spec] = trace
     return rows, (traces if case.keep_traces else None)
 
 
@@ -483,6 +455,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--seeds", type=seed_count, default=10, help=f"seeds per scenario (default 10, at most {MAX_SEEDS})"
     )
     parser.add_argument("--cycles", type=positive_int, default=2, help="pick-and-place cycles (default 2)")
+    parser.add_argument(
+        "--seeds-per-case",
+        type=positive_int,
+        default=CHUNK,
+        help=f"seeds run together in one vector env (default {CHUNK}); smaller cases spread over more workers",
+    )
     parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="settling band on the tip error (mrad)")
     parser.add_argument("--out", type=out_dir, default=Path("runs/vibration"), help="output folder")
     add_executor_arguments(parser)
@@ -495,23 +473,26 @@ def build_cases(
     cycles: int,
     band: float,
     presets: Sequence[str] = ("paper",),
+    size: int = CHUNK,
 ) -> Iterator[Case]:
-    """The benchmark's episodes, streamed: per tier, pick_and_place per seed, exp1 per Table 1 payload and seed."""
+    """The benchmark's episodes, streamed: per tier, pick_and_place and exp1 per Table 1 payload, in chunks of seeds."""
     for preset in presets:
         for scen in scenarios:
-            for seed in range(seeds):
+            for first in range(0, seeds, size):
+                chunk = tuple(range(first, min(seeds, first + size)))
+                keep = first == 0
                 if scen == "pick_and_place":
-                    yield Case(
-                        "pick_and_place", scen, None, seed, tuple(names), band, (("cycles", cycles),), seed == 0, preset
-                    )
+                    kwargs = (("cycles", cycles),)
+                    yield Case("pick_and_place", scen, None, chunk, tuple(names), band, kwargs, keep, preset)
                 else:
                     for pay in EXP1_PAYLOADS:
-                        yield Case(f"exp1 {pay}", scen, pay, seed, tuple(names), band, (), seed == 0, preset)
+                        yield Case(f"exp1 {pay}", scen, pay, chunk, tuple(names), band, (), keep, preset)
 
 
-def count_cases(scenarios: Sequence[str], seeds: int, presets: Sequence[str] = ("paper",)) -> int:
+def count_cases(scenarios: Sequence[str], seeds: int, presets: Sequence[str] = ("paper",), size: int = CHUNK) -> int:
     """How many cases :func:`build_cases` yields."""
-    return len(presets) * seeds * sum(1 if scen == "pick_and_place" else len(EXP1_PAYLOADS) for scen in scenarios)
+    per_chunk = sum(1 if scen == "pick_and_place" else len(EXP1_PAYLOADS) for scen in scenarios)
+    return len(presets) * math.ceil(seeds / size) * per_chunk
 
 
 def check_controllers(names: Sequence[str]) -> None:
@@ -553,11 +534,11 @@ def run(args: argparse.Namespace) -> int:
     check_controllers(names)
     spec = executor_from_args(args)
     started = time.perf_counter()
-    total = count_cases(scenarios, args.seeds, tiers)
+    total = count_cases(scenarios, args.seeds, tiers, args.seeds_per_case)
     with open_workers(spec, total) as workers, staged_output(args.out) as stage:
         results = run_cases(
             run_case,
-            build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers),
+            build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case),
             workers,
             total=total,
             out=args.out,
@@ -583,7 +564,7 @@ def write_outputs(
     """The benchmark's files into ``out`` (the staged folder) from the results in case order; returns the report."""
     from benchmarks.runinfo import write_config, write_csv
 
-    cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers)
+    cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case)
     rows = [row for r, _ in results for row in r]
     write_csv(out / "vibration.csv", rows)
     summary = summarise(rows)
@@ -659,4 +640,6 @@ def _argv(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
         parts += ["--cycles", str(args.cycles)]
     if args.band != DEFAULT_BAND:
         parts += ["--band", f"{args.band:g}"]
+    if args.seeds_per_case != CHUNK:
+        parts += ["--seeds-per-case", str(args.seeds_per_case)]
     return parts

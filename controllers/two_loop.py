@@ -110,8 +110,9 @@ class TwoLoopController:
     params : TwoLoopParams, optional
     link, motor : LinkParams, MotorParams, optional
         The model the controller is designed on (defaults: Table 1, documented motor).
-    offset_limit : float
-        The env's ``offset_limit`` (rad): action ``a = δ / offset_limit``, clipped to ±1.
+    offset_limit : float, optional
+        The env's ``offset_limit`` (rad): action ``a = δ / offset_limit``, clipped to ±1; default
+        FlexArm-v0's default.
     name : str, optional
         Label used by the benchmarks (default: ``payload_source``).
 
@@ -130,14 +131,18 @@ class TwoLoopController:
         params: TwoLoopParams | None = None,
         link: LinkParams | None = None,
         motor: MotorParams | None = None,
-        offset_limit: float = 0.1,
+        offset_limit: float | None = None,
         name: str | None = None,
     ) -> None:
         if payload_source not in PAYLOAD_SOURCES:
             raise ValueError(f"payload_source must be one of {PAYLOAD_SOURCES}, got {payload_source!r}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite control period > 0 s, got {dt!r}")
-        if not (math.isfinite(offset_limit) and offset_limit > 0):
+        if offset_limit is None:
+            from flexarm_env.config import EnvConfig
+
+            offset_limit = EnvConfig().offset_limit
+        if not (isinstance(offset_limit, (int, float)) and math.isfinite(offset_limit) and offset_limit > 0):
             raise ValueError(f"offset_limit must be finite and > 0 rad, got {offset_limit!r}")
         if (estimator is None) == (payload_source == "adaptive"):
             raise ValueError(

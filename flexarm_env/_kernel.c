@@ -55,7 +55,7 @@ typedef struct {
     double dt, stiffness, damping, gravity, length, length2;
     double inertia, viscous, coulomb, coulomb_velocity, torque_limit, kp, kd, ki;
     double encoder_resolution, torque_lsb, torque_full_scale, rate_alpha;
-    double offset_limit, strain_limit, noise_std;
+    double offset_limit, offset_step, strain_limit, noise_std;
     double w_tracking, w_vibration, w_effort, tracking_scale, vibration_scale;
     double obs_low[6], obs_high[6];
     double *x; /* 4 rows of n: theta_m, theta_m', theta_t, theta_t' (rad, rad/s) */
@@ -74,10 +74,11 @@ typedef struct {
     const double *stage;   /* ideal motor: 3 rows of stage_len, the reference at the RK4 stage times */
     int64_t stage_len;
     const int64_t *stage_base; /* ideal motor: arm i's sample k starts at stage_base[i] + k (3 substeps + 1) */
+    double *offset;            /* the drive's command offset (rad), slewed towards a * offset_limit */
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 5
+#define FLEXARM_KERNEL_VERSION 6
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -116,14 +117,24 @@ static inline __attribute__((always_inline)) double clip(double v, double low, d
     return (v > high) ? high : v;
 }
 
-/* dynamics.servo_torque (mode 0), or the torque command (mode 1): sets motor_torque[i], integral[i]. */
+/* dynamics.slew_offset: the offset moved towards a * offset_limit by at most offset_step (inf: at once). */
+static inline __attribute__((always_inline)) double slew(const Batch *restrict b, int64_t i, double a) {
+    double target = a * b->offset_limit;
+    double off = b->offset[i];
+    double step = b->offset_step;
+    return (step == INFINITY) ? target : off + clip(target - off, -step, step);
+}
+
+/* dynamics.servo_torque (mode 0) on the slewed offset, or the torque command (mode 1): sets motor_torque[i],
+ * integral[i] and, in mode 0, offset[i]. */
 static inline __attribute__((always_inline)) void drive_one(const Batch *restrict b, int64_t i, double a) {
     const int64_t n = b->n;
     double x0 = b->x[i], x1 = b->x[n + i];
     double integral = b->integral[i];
     /* both modes evaluated and selected: keeps the loop branch-free */
     int64_t k = b->base[i] + b->step[i];
-    double command = b->ref[k] + a * b->offset_limit;
+    double offset = slew(b, i, a);
+    double command = b->ref[k] + offset;
     double error = command - x0;
     double raw = b->inertia * b->ref[2 * b->ref_len + k] + b->kp * error + b->kd * (b->ref[b->ref_len + k] - x1) +
                  b->ki * integral;
@@ -134,6 +145,7 @@ static inline __attribute__((always_inline)) void drive_one(const Batch *restric
     double servo_integral = integral + (error * b->dt) * (1.0 - saturated);
     b->motor_torque[i] = (b->mode == 0) ? clipped : a * b->torque_limit;
     b->integral[i] = (b->mode == 0) ? servo_integral : integral;
+    b->offset[i] = (b->mode == 0) ? offset : b->offset[i];
 }
 
 /* dynamics._rk4 of dynamics._free_motor over h (s), motor torque held. */
@@ -161,7 +173,7 @@ static inline __attribute__((always_inline)) void prescribed_rk4_one(const Batch
     const int64_t n = b->n;
     double *x = b->x;
     double x0 = x[i], x2 = x[2 * n + i], x3 = x[3 * n + i];
-    double m = b->mass[i], offset = a * b->offset_limit;
+    double m = b->mass[i], offset = b->offset[i]; /* slewed by prescribed_slew_one before the substeps */
     int64_t j = b->stage_base[i] + b->step[i] * (3 * b->substeps + 1) + 3 * s;
     double u0 = b->stage[j] + offset, u_half = b->stage[j + 1] + offset, u1 = b->stage[j + 2] + offset;
     double half = 0.5 * h;
@@ -176,13 +188,18 @@ static inline __attribute__((always_inline)) void prescribed_rk4_one(const Batch
     x[3 * n + i] = x3 + sixth * (ka.d3 + 2.0 * kb.d3 + 2.0 * kc.d3 + kd.d3);
 }
 
+/* Ideal motor, start of the sample: the offset slewed once (dynamics.slew_offset). */
+static inline __attribute__((always_inline)) void prescribed_slew_one(const Batch *restrict b, int64_t i, double a) {
+    b->offset[i] = slew(b, i, a);
+}
+
 /* Ideal motor, end of the sample: the motor on its path at t + dt, and the torque the path implies
  * (dynamics.ideal_motor_torque, with the reference acceleration at the next sample). */
 static inline __attribute__((always_inline)) void prescribed_end_one(const Batch *restrict b, int64_t i, double a) {
     const int64_t n = b->n;
     double *x = b->x;
     int64_t end = b->stage_base[i] + b->step[i] * (3 * b->substeps + 1) + 3 * b->substeps;
-    double theta_m = b->stage[end] + a * b->offset_limit, theta_m_dot = b->stage[b->stage_len + end];
+    double theta_m = b->stage[end] + b->offset[i], theta_m_dot = b->stage[b->stage_len + end];
     x[i] = theta_m;
     x[n + i] = theta_m_dot;
     double gamma = b->stiffness * (theta_m - x[2 * n + i]);
@@ -248,6 +265,8 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
     const int64_t n = b->n;
     const double h = b->dt / (double)b->substeps;
     if (b->mode == 2 && live == 0) {
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) prescribed_slew_one(b, i, action[i]);
         for (int64_t s = 0; s < b->substeps; s++) {
 #pragma omp simd
             for (int64_t i = 0; i < n; i++) prescribed_rk4_one(b, i, action[i], s, h);
@@ -258,6 +277,8 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
         for (int64_t i = 0; i < n; i++) sense_one(b, i);
         for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
     } else if (b->mode == 2) {
+        for (int64_t i = 0; i < n; i++)
+            if (live[i]) prescribed_slew_one(b, i, action[i]);
         for (int64_t s = 0; s < b->substeps; s++)
             for (int64_t i = 0; i < n; i++)
                 if (live[i]) prescribed_rk4_one(b, i, action[i], s, h);

@@ -23,13 +23,13 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 5
+KERNEL_VERSION = 6
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
 
 _DOUBLES = (
     "dt stiffness damping gravity length length2 inertia viscous coulomb coulomb_velocity torque_limit kp kd ki "
-    "encoder_resolution torque_lsb torque_full_scale rate_alpha offset_limit strain_limit noise_std "
+    "encoder_resolution torque_lsb torque_full_scale rate_alpha offset_limit offset_step strain_limit noise_std "
     "w_tracking w_vibration w_effort tracking_scale vibration_scale"
 ).split()
 _P = ctypes.c_void_p
@@ -49,7 +49,7 @@ class _Batch(ctypes.Structure):
         + [("ref_len", ctypes.c_int64)]
         + [(name, _P) for name in ("base", "step", "noise", "noise_offset", "cursor")]
         + [("noise_advance", ctypes.c_int64), ("scratch", _P), ("info", _P)]
-        + [("stage", _P), ("stage_len", ctypes.c_int64), ("stage_base", _P)]
+        + [("stage", _P), ("stage_len", ctypes.c_int64), ("stage_base", _P), ("offset", _P)]
     )
 
 
@@ -131,8 +131,9 @@ class Kernel:
     substeps : int
         RK4 steps per sensor sample.
     link, motor, sensors : LinkParams, MotorParams, SensorParams
-    offset_limit, strain_limit : float
-        Largest offset command (rad) and the strain limit (N·m) of the env.
+    offset_limit, offset_rate, strain_limit : float
+        Largest offset command (rad), its rate limit (rad/s, inf for none) and the strain limit
+        (N·m) of the env.
     reward_weights : RewardParams
     obs_low, obs_high : ndarray, shape (6,)
         Bounds of the observation.
@@ -147,6 +148,7 @@ class Kernel:
         motor: MotorParams,
         sensors: SensorParams,
         offset_limit: float,
+        offset_rate: float,
         strain_limit: float,
         reward_weights: Any,
         obs_low: np.ndarray,
@@ -160,6 +162,7 @@ class Kernel:
             motor,
             sensors,
             offset_limit,
+            offset_rate,
             strain_limit,
             reward_weights,
             obs_low,
@@ -194,6 +197,7 @@ class Kernel:
             "torque_full_scale": sensors.torque_full_scale,
             "rate_alpha": sensors.dt / (sensors.rate_filter_tau + sensors.dt),
             "offset_limit": offset_limit,
+            "offset_step": offset_rate * sensors.dt,
             "strain_limit": strain_limit,
             "noise_std": sensors.torque_noise_std,
             "w_tracking": reward_weights.tracking,
@@ -239,13 +243,13 @@ class Kernel:
         """Point the kernel at the env's arrays (kept alive here until the next bind).
 
         ``arrays`` maps ``x`` (4, n), ``mass``, ``integral``, ``motor_torque``, ``theta_read``,
-        ``rate``, ``torque_read``, ``bias``, ``gripper`` (float64, n), ``ref`` (3, length),
+        ``rate``, ``torque_read``, ``bias``, ``gripper``, ``offset`` (float64, n), ``ref`` (3, length),
         ``base``, ``step``, ``cursor`` (int64, n), and for the ideal motor ``stage`` (3, length)
-        and ``stage_base`` (int64, n). ``noise`` is the flat block of noise draws (None without
-        noise); sample ``i`` reads ``noise[noise_offset[i] + cursor[i]]``.
+        and ``stage_base`` (int64, n). ``noise`` is the flat block of standard normals (None without
+        noise); sample ``i`` reads ``noise_std * noise[noise_offset[i] + cursor[i]]``.
         """
         n = self._batch.n
-        floats = ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper")
+        floats = ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper", "offset")
         shapes = {"x": (4, n), **{name: (n,) for name in (*floats, "base", "step", "cursor")}}
         for name, shape in shapes.items():  # check everything before changing anything
             if arrays[name].shape != shape:

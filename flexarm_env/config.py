@@ -94,7 +94,14 @@ class EnvConfig:
     link, motor_params, sensors, faults, reward_weights
         The parameter dataclasses of :mod:`flexarm_env.params`.
     offset_limit : float
-        Drive command offset at ``|a| = 1`` (rad), ``control_mode="motor_position"``.
+        Drive command offset at ``|a| = 1`` (rad), ``control_mode="motor_position"``: the action asks
+        the drive for ``θcmd = θref + a · offset_limit``.
+    offset_rate : float
+        Fastest change of that offset (rad/s), the drive's rate limit on the correction: the
+        offset moves towards ``a · offset_limit`` by at most ``offset_rate · dt`` per sample;
+        ``inf`` for none. The defaults (0.025 rad, 0.2 rad/s) keep a uniformly random policy alive
+        for about a second at 100 Hz while a bad one still breaks the beam (docs/environment.md);
+        ``offset_limit=0.1, offset_rate=inf`` is the first version's scaling.
     strain_limit : float
         The episode terminates when the true base torque exceeds it (N·m).
     substeps : int, optional
@@ -120,7 +127,8 @@ class EnvConfig:
     sensors: SensorParams = field(default_factory=SensorParams)
     faults: FaultParams = field(default_factory=FaultParams)
     reward_weights: RewardParams = field(default_factory=RewardParams)
-    offset_limit: float = 0.1
+    offset_limit: float = 0.025
+    offset_rate: float = 0.2
     strain_limit: float = 45.0
     substeps: int | None = None
     scenario_kwargs: Mapping[str, Any] = field(default_factory=dict)
@@ -156,6 +164,10 @@ class EnvConfig:
                 raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
         object.__setattr__(self, "offset_limit", _positive(self.offset_limit, "offset_limit", "rad"))
         object.__setattr__(self, "strain_limit", _positive(self.strain_limit, "strain_limit", "N·m"))
+        rate = self.offset_rate
+        if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not rate > 0 or math.isnan(rate):
+            raise ValueError(f"offset_rate must be a number > 0 rad/s (inf for no limit), got {rate!r}")
+        object.__setattr__(self, "offset_rate", float(rate))
         if self.render_mode is not None and self.render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {self.render_mode!r}")
         for name in ("scenario_kwargs", "scenario_defaults"):

@@ -25,6 +25,7 @@ tests share one copy of the equations.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from types import ModuleType
 from typing import Any
@@ -210,6 +211,21 @@ def ideal_motor_torque(theta_m_dot: Any, theta_m_ddot: Any, gamma: Any, motor: M
 
 
 # --------------------------------------------------------------------------- servo drive
+def slew_offset(offset: Any, target: Any, max_step: float, xp: ModuleType = np) -> Any:
+    """The drive's command offset moved towards ``target`` by at most ``max_step`` (rad) in one sample.
+
+    The env's action asks for an offset ``target = a · offset_limit`` of the drive's command from
+    the reference; a real drive's profile limits the rate of such a correction to
+    ``offset_rate`` rad/s, i.e. ``max_step = offset_rate · dt`` per sample (``inf``: no limit).
+    """
+    if math.isinf(max_step):
+        return target
+    step = target - offset
+    if xp is np:
+        return offset + np.minimum(np.maximum(step, -max_step), max_step)
+    return offset + min(max(step, -max_step), max_step)
+
+
 def servo_torque(
     command: Any,
     command_rate: Any,
@@ -446,6 +462,7 @@ __all__ = [
     "step_prescribed_components",
     "step_prescribed_stages",
     "servo_torque",
+    "slew_offset",
     "derivatives",
     "rk4_step",
     "rk4_step_prescribed",

@@ -162,6 +162,8 @@ class FlexArmEnv(gym.Env):
         self.motor, self.control_mode, self.noise = cfg.motor, cfg.control_mode, cfg.noise
         self.frame_skip, self.substeps = cfg.frame_skip, cfg.rk4_substeps
         self.offset_limit, self.strain_limit = cfg.offset_limit, cfg.strain_limit
+        self.offset_rate = cfg.offset_rate
+        self._max_step = cfg.offset_rate * cfg.sensors.dt  # the offset's largest change per sample (rad)
         self.render_mode = cfg.render_mode
         self.dt = cfg.dt
         low, high = observation_bounds(self.sensors)
@@ -262,6 +264,7 @@ class FlexArmEnv(gym.Env):
         self._step = 0
         self._gripper = 0.0
         self._ramp_until, self._ramp_rate = -1, 0.0
+        self._offset = 0.0
         # the tare bias: the sensor stream's next value, in units of its standard deviation
         self._bias = self.sensors.torque_bias_std * self._noise.take_one(sensor_rng) if self.noise else 0.0
         self._theta_read = sensor_model.read_encoder(self._x[0], self.sensors, math)
@@ -344,8 +347,9 @@ class FlexArmEnv(gym.Env):
                 self._x, self._mass, torque, dt, self.link, motor, self.substeps, math
             )
         elif self.motor == "servo":
+            self._offset = dynamics.slew_offset(self._offset, a * self.offset_limit, self._max_step, math)
             torque, self._integral = dynamics.servo_torque(
-                self._ref[i] + a * self.offset_limit,
+                self._ref[i] + self._offset,
                 self._ref_rate[i],
                 self._ref_accel[i],
                 self._x[0],
@@ -359,13 +363,14 @@ class FlexArmEnv(gym.Env):
                 self._x, self._mass, torque, dt, self.link, motor, self.substeps, math
             )
         else:
+            self._offset = dynamics.slew_offset(self._offset, a * self.offset_limit, self._max_step, math)
             self._x = dynamics.step_prescribed_stages(
                 self._x,
                 self._mass,
                 self._stage_angle,
                 self._stage_rate,
                 i * (3 * self.substeps + 1),
-                a * self.offset_limit,
+                self._offset,
                 dt,
                 self.link,
                 self.substeps,

@@ -157,6 +157,8 @@ class FlexArmVectorEnv(VectorEnv):
         self.motor, self.control_mode, self.noise = cfg.motor, cfg.control_mode, cfg.noise
         self.frame_skip, self.substeps = cfg.frame_skip, cfg.rk4_substeps
         self.offset_limit, self.strain_limit = cfg.offset_limit, cfg.strain_limit
+        self.offset_rate = cfg.offset_rate
+        self._max_step = cfg.offset_rate * cfg.sensors.dt  # the offset's largest change per sample (rad)
         self.render_mode = cfg.render_mode
         self.dt = cfg.dt
         self.plant = make_plant(cfg.link, cfg.motor_params, prescribed=cfg.motor == "ideal")
@@ -199,7 +201,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._stage_of: list[np.ndarray | None] = [None] * n
 
         self._x: tuple[np.ndarray, ...] = tuple(np.zeros(n) for _ in range(self.plant.n_state))
-        self._mass, self._integral, self._gripper, self._bias = (np.zeros(n) for _ in range(4))
+        self._mass, self._integral, self._gripper, self._bias, self._offset = (np.zeros(n) for _ in range(5))
         self._data: Any = None  # the plant's per-arm data (payload_data), from the first reset
         self._theta_read, self._rate, self._torque_read, self._motor_torque, self._gamma = (
             np.zeros(n) for _ in range(5)
@@ -240,6 +242,7 @@ class FlexArmVectorEnv(VectorEnv):
                 self.motor_params,
                 self.sensors,
                 self.offset_limit,
+                self.offset_rate,
                 self.strain_limit,
                 self.reward_weights,
                 self._obs_low,
@@ -379,6 +382,7 @@ class FlexArmVectorEnv(VectorEnv):
         for component, value in zip(self._x, state):
             component[idx] = value
         self._mass[idx], self._integral[idx], self._gripper[idx] = scenario.payload, integral, 0.0
+        self._offset[idx] = 0.0
         self._step[idx] = 0
         self._env_steps[idx] = 0
         self._ramp_until[idx] = -1
@@ -679,13 +683,14 @@ class FlexArmVectorEnv(VectorEnv):
             new_x = plant.step(x, self._data, dt, self.substeps, torque=torque)
         elif self.motor == "servo":
             ref = self._ref[:, index]
+            offset = dynamics.slew_offset(self._offset, a * self.offset_limit, self._max_step, np)
             torque, integral = dynamics.servo_torque(
-                ref[0] + a * self.offset_limit, ref[1], ref[2], x[0], x[1], integral, dt, motor, np
+                ref[0] + offset, ref[1], ref[2], x[0], x[1], integral, dt, motor, np
             )
             new_x = plant.step(x, self._data, dt, self.substeps, torque=torque)
         else:
             start = self._stage_base + self._step * (3 * self.substeps + 1)
-            offset = a * self.offset_limit
+            offset = dynamics.slew_offset(self._offset, a * self.offset_limit, self._max_step, np)
             new_x = plant.step(x, self._data, dt, self.substeps, stages=self._stage, start=start, offset=offset)
             end = start + 3 * self.substeps
             path = (self._stage[0, end] + offset, self._stage[1, end], self._stage[2, end])
@@ -702,12 +707,16 @@ class FlexArmVectorEnv(VectorEnv):
             torque_read = sensor_model.read_torque(gamma, self._bias, white, sensors, np)
         else:
             torque_read = self.channel.read(gamma, step, draws, live)
+        if self.control_mode == "torque":
+            offset = self._offset
         if live is None:
             self._x, self._integral, self._motor_torque, self._gamma = new_x, integral, torque, gamma
+            self._offset = offset
             self._theta_read, self._rate, self._torque_read = theta_read, rate, torque_read
         else:
             self._x = tuple(np.where(live, new, old) for new, old in zip(new_x, x))
             self._integral = np.where(live, integral, self._integral)
+            self._offset = np.where(live, offset, self._offset)
             self._motor_torque = np.where(live, torque, self._motor_torque)
             self._gamma = np.where(live, gamma, self._gamma)
             self._theta_read = np.where(live, theta_read, self._theta_read)
@@ -724,7 +733,17 @@ class FlexArmVectorEnv(VectorEnv):
         x = np.array(self._x, dtype=float)  # (4, n), a fresh copy
         self._x = (x[0], x[1], x[2], x[3])
         arrays = {"x": x}
-        for name in ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper"):
+        for name in (
+            "mass",
+            "integral",
+            "motor_torque",
+            "theta_read",
+            "rate",
+            "torque_read",
+            "bias",
+            "gripper",
+            "offset",
+        ):
             value = np.array(getattr(self, f"_{name}"), dtype=float)
             setattr(self, f"_{name}", value)
             arrays[name] = value

@@ -95,6 +95,7 @@ def _params() -> tuple[Any, ...]:
         env.motor_params,
         env.sensors,
         env.offset_limit,
+        env.offset_rate,
         env.strain_limit,
         env.reward_weights,
         env._obs_low,
@@ -144,7 +145,17 @@ def test_bind_checks_every_array_before_changing_anything() -> None:
     kernel = compiled.Kernel(3, "servo", 1, *_params())
     good = {
         name: np.zeros(3)
-        for name in ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper")
+        for name in (
+            "mass",
+            "integral",
+            "motor_torque",
+            "theta_read",
+            "rate",
+            "torque_read",
+            "bias",
+            "gripper",
+            "offset",
+        )
     }
     good.update(
         x=np.zeros((4, 3)),

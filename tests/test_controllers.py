@@ -123,8 +123,9 @@ def test_closed_loop_matrix_matches_the_simulated_env():
     """The linear model's predicted tip decay matches the env (noise off) after a hammer hit."""
     m = 1.69
     tau = TwoLoopParams().rate_tau
-    env = gym.make("FlexArm-v0", scenario="exp3", payload=m, noise=False).unwrapped
-    ctrl = controllers.make("fixed", dt=env.dt)
+    # the linear model has no rate limit on the drive's offset: the env runs without one here
+    env = gym.make("FlexArm-v0", scenario="exp3", payload=m, noise=False, offset_rate=float("inf")).unwrapped
+    ctrl = controllers.make("fixed", dt=env.dt, offset_limit=env.offset_limit)
     obs, _ = env.reset(seed=0)
     tip = []
     for k in range(600):

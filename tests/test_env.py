@@ -255,3 +255,19 @@ def test_mix_draws_each_kind_with_payloads_in_range():
     assert same[0] == same[1]
     with pytest.raises(ValueError, match="exp3"):
         make_scenario("mix", kinds=("exp3",))
+
+
+def test_the_drives_offset_slews_at_its_rate_limit():
+    # Ideal motor, reference held at 0, ideal sensors: the motor angle is the drive's offset itself.
+    env = FlexArmEnv("exp3", motor="ideal", noise=False, offset_limit=0.02, offset_rate=0.5)
+    env.reset(seed=0)
+    angles = [env.step(np.ones(1, np.float32))[4]["theta_m_true"] for _ in range(60)]
+    k = np.arange(1, 61)
+    np.testing.assert_allclose(angles, np.minimum(0.02, 0.5e-3 * k), rtol=0, atol=1e-15)  # 0.5 rad/s, then held
+    back = env.step(np.array([-0.01], np.float32))[4]["theta_m_true"]
+    assert back == pytest.approx(0.02 - 0.5e-3)  # one sample's worth towards −0.2 mrad
+    free = FlexArmEnv("exp3", motor="ideal", noise=False, offset_limit=0.02, offset_rate=float("inf"))
+    free.reset(seed=0)
+    assert free.step(np.ones(1, np.float32))[4]["theta_m_true"] == 0.02  # no limit: at once
+    with pytest.raises(ValueError, match="offset_rate"):
+        FlexArmEnv(offset_rate=0.0)

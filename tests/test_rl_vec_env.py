@@ -26,7 +26,14 @@ from flexarm_env import compiled  # noqa: E402
 N = 4
 STEPS = 320
 #: pick_and_place at 100 Hz, cut to 1.2 s (past the first grasp at 0.75 s), 0.05 rad of offset.
-ENV = {"scenario": "pick_and_place", "frame_skip": 10, "offset_limit": 0.05, "max_episode_steps": 120}
+# Large unlimited offsets (the first version's kind of scaling), so that episodes end at the strain limit often.
+ENV = {
+    "scenario": "pick_and_place",
+    "frame_skip": 10,
+    "offset_limit": 0.05,
+    "offset_rate": float("inf"),
+    "max_episode_steps": 120,
+}
 BACKENDS = ["numpy"] + (["compiled"] if compiled.available() else [])
 VARIANTS = [("hidden", None), ("oracle", None), ("estimated", "algebraic")]
 

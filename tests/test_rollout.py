@@ -22,12 +22,15 @@ from flexarm_env.env import FlexArmEnv
     ],
 )
 def test_records_what_vibration_rollout_records(spec: str, scenario: str, payload: str | None, kwargs: tuple) -> None:
-    case = vibration.Case("x", scenario, payload, 3, (spec,), 1e-3, kwargs)
-    trace, _ = vibration.rollout(spec, case)
+    case = vibration.Case("x", scenario, payload, (3, 4), (spec,), 1e-3, kwargs)
+    (trace, _), (other, _) = vibration.rollouts(spec, case)  # two seeds side by side in the vector env
     env = FlexArmEnv(scenario=scenario, payload=payload, scenario_kwargs=dict(kwargs))
     episode = run_episode(controllers.make(spec, dt=env.dt), env, seed=3)
-    for name in ("t", "theta_t", "theta_ref", "theta_m", "torque", "offset", "payload", "scheduled"):
+    for name in ("t", "theta_ref", "offset", "payload"):
         np.testing.assert_array_equal(getattr(episode, name), getattr(trace, name), err_msg=name)
+    for name in ("theta_t", "theta_m", "torque", "scheduled"):  # the vector env's states: to rounding
+        np.testing.assert_allclose(getattr(episode, name), getattr(trace, name), rtol=1e-9, atol=1e-9, err_msg=name)
+    assert other.meta["seed"] == 4 and trace.meta["seed"] == 3
     assert episode.meta["failure"] == trace.meta["failure"] and episode.meta["dt"] == trace.meta["dt"]
     assert episode.meta["truncated"] and not episode.meta["terminated"]
     assert episode.steps == round(env.scenario.duration / env.dt)
@@ -79,7 +82,8 @@ def test_a_terminated_episode_says_why() -> None:
         def predict(self, observation, state=None, episode_start=None, deterministic=True):  # type: ignore[no-untyped-def]
             return np.ones(1, dtype=np.float32), state
 
-    env = gym.make("FlexArm-v0", scenario="exp1", offset_limit=0.1)  # c · 0.1 ≈ 250 N·m ≫ 45 N·m
+    # the first version's scaling: a 0.1 rad step of the command, c · 0.1 ≈ 250 N·m ≫ 45 N·m
+    env = gym.make("FlexArm-v0", scenario="exp1", offset_limit=0.1, offset_rate=float("inf"))
     episode = run_episode(FullScale(), env, seed=0)
     assert episode.meta["terminated"] and episode.meta["failure"] == "strain limit"
     assert abs(episode.torque[-1]) > 45.0 and np.all(np.abs(episode.torque[:-1]) <= 45.0)

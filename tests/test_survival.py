@@ -13,17 +13,7 @@ from gymnasium.vector.utils import batch_space
 
 import flexarm_env  # noqa: F401
 from benchmarks import survival
-from benchmarks.survival import CommandRateLimit, Scaling, run_episodes
-
-
-def test_rate_limit_ramps_at_the_rate_and_passes_through_without_one() -> None:
-    limiter = CommandRateLimit(2, offset_limit=0.02, rate_limit=0.5, dt=1e-3)  # 0.025 of |a| per sample
-    got = [limiter(np.array([1.0, -0.01])).copy() for _ in range(50)]
-    k = np.arange(1, 51)
-    np.testing.assert_allclose([g[0] for g in got], np.minimum(1.0, 0.025 * k), rtol=0, atol=1e-12)
-    np.testing.assert_allclose([g[1] for g in got], -0.01, rtol=0, atol=1e-12)  # within one step: reached
-    free = CommandRateLimit(1, 0.02, math.inf, 1e-3)
-    assert free(np.array([3.0]))[0] == 1.0 and free(np.array([-0.3]))[0] == -0.3
+from benchmarks.survival import Scaling, run_episodes
 
 
 def test_holding_random_actions_equals_frame_skip_in_single_envs() -> None:
@@ -32,7 +22,10 @@ def test_holding_random_actions_equals_frame_skip_in_single_envs() -> None:
     rows = run_episodes("exp1", Scaling(0.05, 0.01), "random", n, seed)
     space = batch_space(gym.spaces.Box(-1.0, 1.0, (1,), np.float32), n)
     space.seed(seed)
-    envs = [gym.make("FlexArm-v0", scenario="exp1", offset_limit=0.05, frame_skip=10) for _ in range(n)]
+    envs = [
+        gym.make("FlexArm-v0", scenario="exp1", offset_limit=0.05, offset_rate=math.inf, frame_skip=10)
+        for _ in range(n)
+    ]
     for i, env in enumerate(envs):
         env.reset(seed=seed + i)
     ended = [None] * n

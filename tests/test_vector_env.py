@@ -60,7 +60,8 @@ def assert_infos_match(a: dict[str, Any], b: dict[str, Any]) -> None:
     [
         (SHORT_PNP, 800, 0.02),
         ({**SHORT_PNP, "motor": "ideal", "frame_skip": 3}, 400, 0.02),
-        ({"scenario": "exp3"}, 600, 0.5),  # large commands: strain-limit terminations
+        # large commands at the first version's scaling (no rate limit): strain-limit terminations
+        ({"scenario": "exp3", "offset_limit": 0.1, "offset_rate": float("inf")}, 600, 0.5),
         ({"scenario": SHORT_HIT, "control_mode": "torque"}, 700, 0.3),
         ({**SHORT_PNP, "noise": False, "substeps": 2}, 700, 0.02),
     ],

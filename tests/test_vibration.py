@@ -22,7 +22,7 @@ SHORT = dict(
     label="short",
     scenario="pick_and_place",
     payload=1.15,
-    seed=0,
+    seeds=(0,),
     scenario_kwargs=(("cycles", 1), ("payload_range", (2.93, 2.93))),
 )
 SPECS = ("open_loop", "fixed", "oracle", "adaptive:algebraic")
@@ -40,6 +40,11 @@ def short_episode() -> dict[str, list[dict[str, float]]]:
     return {spec: _metrics(spec, **SHORT) for spec in SPECS}
 
 
+def _trace(t, theta_t, theta_ref, theta_m, torque, offset, payload):  # type: ignore[no-untyped-def]
+    nan = np.full_like(t, np.nan)
+    return Trace(t, theta_t, theta_ref, theta_m, torque, offset, offset, nan, payload, nan)
+
+
 # ---------------------------------------------------------------------------- metrics on known signals
 def test_metrics_of_a_known_signal():
     """A decaying sinusoid about a constant offset: every metric has a closed form."""
@@ -52,7 +57,7 @@ def test_metrics_of_a_known_signal():
     after = np.clip(t - 1.0, 0.0, None)
     tip = ref + offset + np.where(t > 1.0 + 1e-9, amp * np.exp(-decay * after) * np.cos(w * after), 0.0)
     ones = np.ones_like(t)
-    trace = Trace(t, tip, ref, tip + 0.01, 25.0 * np.sin(t), 1e-3 * ones, 1.0 * ones, np.nan * ones)
+    trace = _trace(t, tip, ref, tip + 0.01, 25.0 * np.sin(t), 1e-3 * ones, 1.0 * ones)
     (m,) = move_metrics(trace, scenario, band=1e-3)
     tail = (t >= 1.75) & (t <= 2.5)
     final = np.mean(tip[tail])
@@ -74,7 +79,7 @@ def test_settling_is_nan_when_the_tip_never_enters_the_band():
     t = np.arange(0, 2.0 + 1e-9, 1e-3)
     ref, _, _ = scenario.reference(t)
     ones = np.ones_like(t)
-    trace = Trace(t, ref + 5e-3, ref, ref, ones, 0 * ones, ones, np.nan * ones)
+    trace = _trace(t, ref + 5e-3, ref, ref, ones, 0 * ones, ones)
     (m,) = move_metrics(trace, scenario, band=1e-3)
     assert math.isnan(m["settling_time"])
     assert_allclose(m["steady_error"], 5.0)
@@ -101,7 +106,7 @@ def test_fixed_is_clearly_worse_than_adaptive_far_from_nominal(short_episode):
     assert fixed["payload_kg"] == adaptive["payload_kg"] == 2.93
     assert fixed["steady_error"] > 10.0 * adaptive["steady_error"]
     assert fixed["itae"] > 5.0 * adaptive["itae"]
-    case = dict(label="exp1 m3", scenario="exp1", payload="m3", seed=1)
+    case = dict(label="exp1 m3", scenario="exp1", payload="m3", seeds=(1,))
     (f,), (a,) = _metrics("fixed", **case), _metrics("adaptive:algebraic", **case)
     assert f["steady_error"] > 10.0 * a["steady_error"]
     assert f["itae"] > 5.0 * a["itae"]
@@ -110,7 +115,7 @@ def test_fixed_is_clearly_worse_than_adaptive_far_from_nominal(short_episode):
 
 # ---------------------------------------------------------------------------- the command
 def test_jobs_do_not_change_the_results():
-    cases = [Case(f"exp1 {p}", "exp1", p, seed, ("open_loop", "fixed")) for p, seed in (("m1", 0), ("m3", 1))]
+    cases = [Case(f"exp1 {p}", "exp1", p, (seed,), ("open_loop", "fixed")) for p, seed in (("m1", 0), ("m3", 1))]
     one = [row for rows, _ in run_cases(run_case, cases, ExecutorSpec(jobs=1), progress=False) for row in rows]
     two = [row for rows, _ in run_cases(run_case, cases, ExecutorSpec(jobs=2), progress=False) for row in rows]
     assert [{k: v for k, v in r.items() if k != "value"} for r in one] == [
@@ -156,8 +161,9 @@ def test_vibration_command_writes_its_outputs(tmp_path):
     for r in score_rows:
         if math.isfinite(float(r["score"])):
             assert float(r["ci_low"]) <= float(r["score"]) <= float(r["ci_high"]), r
-        else:  # undefined where the oracle is no better than open loop (e.g. exp1's residual peak)
-            assert math.isnan(float(r["score"]))
+        else:  # undefined where the oracle is no better than open loop (e.g. exp1's residual peak),
+            # or −∞ where the controller's episodes ended at the strain limit (the worst)
+            assert math.isnan(float(r["score"])) or float(r["score"]) == -math.inf
     paper = {(r["scenario"], r["metric"]): float(r["score"]) for r in score_rows if r["preset"] == "paper"}
     assert all(math.isfinite(paper[(f"exp1 {p}", m)]) for p in ("m1", "m3") for m in ("steady_error", "itae"))
     text = (out / "vibration.md").read_text()
