@@ -204,15 +204,25 @@ class ScenarioCache:
         self.size = size
         self._cache: dict[Any, Scenario] = {}
 
-    def get(self, spec: Any, payload: Any, rng: np.random.Generator, kwargs: dict[str, Any]) -> Scenario:
-        """The scenario of these arguments, drawing from ``rng`` as :func:`make_scenario` does."""
-        from flexarm_env.scenarios import make_scenario
-
+    @staticmethod
+    def _key(spec: Any, payload: Any, kwargs: dict[str, Any]) -> Any:
         try:
             key: Any = (spec, payload, tuple(sorted(kwargs.items())))
             hash(key)
         except TypeError:
-            key = None
+            return None
+        return key
+
+    def cached(self, spec: Any, payload: Any, kwargs: dict[str, Any]) -> Scenario | None:
+        """The scenario of these arguments if it is known to draw nothing (then every reset gets it), else None."""
+        key = self._key(spec, payload, kwargs)
+        return None if key is None else self._cache.get(key)
+
+    def get(self, spec: Any, payload: Any, rng: np.random.Generator, kwargs: dict[str, Any]) -> Scenario:
+        """The scenario of these arguments, drawing from ``rng`` as :func:`make_scenario` does."""
+        from flexarm_env.scenarios import make_scenario
+
+        key = self._key(spec, payload, kwargs)
         if key is not None and key in self._cache:
             return self._cache[key]
         before = rng.bit_generator.state

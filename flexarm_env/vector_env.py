@@ -342,13 +342,17 @@ class FlexArmVectorEnv(VectorEnv):
         for i in indices.tolist():  # new generators only now: nothing above can fail on their account
             if seeds[i] is not None or self._rngs[i] is None:
                 self._seed_arm(i, seeds[i])
-        groups: dict[int, tuple[Scenario, Any, list[int]]] = {}
-        for i in indices.tolist():
-            scenario = self._scenarios.get(spec, payload, self._rngs[i], kwargs)  # type: ignore[arg-type]
-            plan = plan_episode(scenario, self.sensors.dt)
-            groups.setdefault(id(plan), (scenario, plan, []))[2].append(i)
-        for scenario, plan, members in groups.values():
-            self._start_group(np.array(members, dtype=np.int64), scenario, plan)
+        cached = self._scenarios.cached(spec, payload, kwargs)
+        if cached is not None:  # a scenario that draws nothing: one group, no per-arm work
+            self._start_group(indices, cached, plan_episode(cached, self.sensors.dt))
+        else:
+            groups: dict[int, tuple[Scenario, Any, list[int]]] = {}
+            for i in indices.tolist():
+                scenario = self._scenarios.get(spec, payload, self._rngs[i], kwargs)  # type: ignore[arg-type]
+                plan = plan_episode(scenario, self.sensors.dt)
+                groups.setdefault(id(plan), (scenario, plan, []))[2].append(i)
+            for scenario, plan, members in groups.values():
+                self._start_group(np.array(members, dtype=np.int64), scenario, plan)
         if self._data is None:
             self._data = self.plant.payload_data(self._mass.copy())
         else:
