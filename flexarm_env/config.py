@@ -60,8 +60,12 @@ def _positive(value: Any, name: str, unit: str) -> float:
     return float(value)
 
 
-def check_payload(payload: Any, name: str = "payload") -> float | str | None:
-    """``payload`` if it is None, a Table 1 name or a mass in kg; ValueError naming it otherwise."""
+def check_payload(payload: Any, name: str = "payload", link: LinkParams | None = None) -> float | str | None:
+    """``payload`` if it is None, a Table 1 name or a mass in kg; ValueError naming it otherwise.
+
+    With ``link``, a mass must also be one the beam can hold at rest (``m g l < c``) and, on a beam
+    with mass, exceed ``Mb/2`` (the payload is the static-equivalent tip mass ``M + Mb/2``).
+    """
     if payload is None:
         return None
     if isinstance(payload, str):
@@ -70,7 +74,18 @@ def check_payload(payload: Any, name: str = "payload") -> float | str | None:
         return payload
     if isinstance(payload, bool) or not isinstance(payload, numbers.Real):
         raise ValueError(f"{name} must be a mass in kg or a Table 1 name, got {payload!r}")
-    return check_mass(payload, name)
+    mass = check_mass(payload, name)
+    if link is not None:
+        if mass * link.gravity * link.length >= link.stiffness:
+            raise ValueError(
+                f"{name} {payload!r} kg is too heavy for the beam to hold at rest "
+                f"(m g l >= c = {link.stiffness} N·m/rad)"
+            )
+        if mass <= 0.5 * link.beam_mass:
+            raise ValueError(
+                f"{name} {payload!r} kg leaves no tip mass on a beam of {link.beam_mass} kg (it must exceed Mb/2)"
+            )
+    return mass
 
 
 @dataclass(frozen=True)
@@ -140,7 +155,7 @@ class EnvConfig:
         if not isinstance(self.scenario, Scenario):
             if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
                 raise ValueError(f"unknown scenario {self.scenario!r}; choose one of {sorted(SCENARIOS)}")
-        check_payload(self.payload)
+        check_payload(self.payload, link=self.link if isinstance(self.link, LinkParams) else None)
         if self.motor not in MOTOR_MODELS:
             raise ValueError(f"motor must be one of {MOTOR_MODELS}, got {self.motor!r}")
         if self.control_mode not in CONTROL_MODES:
@@ -163,6 +178,14 @@ class EnvConfig:
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
         object.__setattr__(self, "offset_limit", _positive(self.offset_limit, "offset_limit", "rad"))
+        if isinstance(self.payload, numbers.Real) and not isinstance(self.payload, bool):
+            # the tip mode's frequency sqrt(c / (m l²)) must stay within reach of the RK4 step (ω h < 2.8)
+            omega = math.sqrt(self.link.stiffness / (float(self.payload) * self.link.length**2))
+            if omega * self.sensors.dt / self.rk4_substeps > 2.5:
+                raise ValueError(
+                    f"payload {self.payload!r} kg is too light for the integrator: its tip mode at {omega:.3g} rad/s "
+                    f"needs more than {self.rk4_substeps} RK4 substeps per {self.sensors.dt} s sample"
+                )
         object.__setattr__(self, "strain_limit", _positive(self.strain_limit, "strain_limit", "N·m"))
         rate = self.offset_rate
         if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not rate > 0 or math.isnan(rate):

@@ -174,7 +174,12 @@ class FlexArmEnv(gym.Env):
         if cfg.lumped and cfg.paper_sensors:
             # The paper tier on Python floats: the kernels of dynamics.py with xp=math.
             self._batch = None
-            make_scenario(cfg.scenario, cfg.payload, np.random.default_rng(0), **cfg.scenario_arguments(cfg.scenario))
+            probe = make_scenario(
+                cfg.scenario, cfg.payload, np.random.default_rng(0), **cfg.scenario_arguments(cfg.scenario)
+            )
+            initial_conditions(
+                float(plan_episode(probe, self.sensors.dt).table[0, 0]), probe.payload, self.link, self.motor_params
+            )  # ValueError now, if the beam cannot hold the payload at rest
             self._sigma = self.sensors.torque_noise_std
             self._sensor_rng: np.random.Generator | None = None
             self._scenarios = ScenarioCache()
@@ -220,7 +225,7 @@ class FlexArmEnv(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; use 'payload' and 'scenario'")
         if "payload" in options:
-            check_payload(options["payload"])
+            check_payload(options["payload"], link=self.link)
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ValueError(f"seed must be None or a whole number >= 0, got {seed!r}")
         if self._batch is not None:
@@ -232,19 +237,21 @@ class FlexArmEnv(gym.Env):
         spec = options.get("scenario", cfg.scenario)
         payload = options.get("payload", cfg.payload)
         kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
-        if seed is not None or self._np_random is None:
+        fresh = seed is not None or self._np_random is None
+        if fresh:
             rng, new_seed = seeding.np_random(None if seed is None else int(seed))
             sensor_rng = sensor_generator(rng)
-            scenario = self._scenarios.get(spec, payload, rng, kwargs)  # a fresh generator: nothing to undo
         else:
             rng, new_seed, sensor_rng = self._np_random, self._np_random_seed, self._sensor_rng
             state = rng.bit_generator.state
-            try:
-                scenario = self._scenarios.get(spec, payload, rng, kwargs)
-            except Exception:
+        try:
+            scenario = self._scenarios.get(spec, payload, rng, kwargs)
+            plan = plan_episode(scenario, self.sensors.dt)
+            start = initial_conditions(plan.lists[0][0], scenario.payload, self.link, self.motor_params)
+        except Exception:
+            if not fresh:
                 rng.bit_generator.state = state  # a failing reset changes nothing
-                raise
-        plan = plan_episode(scenario, self.sensors.dt)
+            raise
         if sensor_rng is not self._sensor_rng:
             self._sensor_rng = sensor_rng
             self._noise.restart(0)
@@ -260,7 +267,7 @@ class FlexArmEnv(gym.Env):
             )
 
         self._mass = scenario.payload
-        self._x, self._integral, gamma0 = initial_conditions(self._ref[0], self._mass, self.link, self.motor_params)
+        self._x, self._integral, gamma0 = start
         self._step = 0
         self._gripper = 0.0
         self._ramp_until, self._ramp_rate = -1, 0.0

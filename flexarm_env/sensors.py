@@ -25,7 +25,7 @@ def clip(value: Any, low: float, high: float, xp: ModuleType = np) -> Any:
 
 def read_encoder(theta_m: Any, sensors: SensorParams, xp: ModuleType = np) -> Any:
     """Encoder reading of the motor angle (rad): rounded to whole counts when quantizing."""
-    if not sensors.quantize:
+    if not sensors.quantize or (xp is not np and not math.isfinite(theta_m)):  # a diverged state reads as is
         return theta_m
     step = sensors.encoder_resolution
     return step * xp.floor(theta_m / step + 0.5)
@@ -44,7 +44,7 @@ def read_torque(gamma: Any, bias: Any, noise: Any, sensors: SensorParams, xp: Mo
         White-noise sample already scaled to N·m.
     """
     value = gamma + bias + noise
-    if sensors.quantize:
+    if sensors.quantize and (xp is np or math.isfinite(value)):
         step = sensors.torque_lsb
         value = step * xp.floor(value / step + 0.5)
     return clip(value, -sensors.torque_full_scale, sensors.torque_full_scale, xp)

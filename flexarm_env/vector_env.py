@@ -36,7 +36,7 @@ from flexarm_env.env import observation_bounds, reward
 from flexarm_env.episode import ScenarioCache, plan_episode, stage_table
 from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.plant import make_plant
-from flexarm_env.scenarios import Scenario, make_scenario
+from flexarm_env.scenarios import Scenario
 
 #: The info keys with their ``_key`` masks, in the order :meth:`FlexArmVectorEnv._infos` fills them.
 _INFO_KEYS = tuple((key, f"_{key}") for key in (*compiled.INFO_ROWS, "payload_changed", "event"))
@@ -179,8 +179,6 @@ class FlexArmVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
         self._obs_low, self._obs_high = low, high
-        # Validate the scenario arguments now rather than at the first reset.
-        make_scenario(cfg.scenario, cfg.payload, np.random.default_rng(0), **cfg.scenario_arguments(cfg.scenario))
 
         # Per sub-env episode data.
         self._rngs: list[np.random.Generator | None] = [None] * n  # episode generators (np_random)
@@ -231,6 +229,8 @@ class FlexArmVectorEnv(VectorEnv):
         self._stale = True  # the compiled kernel must be re-bound: arrays were replaced
         self._every: np.ndarray | None = None
         self._scenarios = ScenarioCache()
+        # Validate the scenario arguments now rather than at the first reset.
+        self._check_scenario(cfg.scenario, cfg.payload, cfg.scenario_arguments(cfg.scenario))
         self._no_event: np.ndarray | None = None
         if backend == "compiled":
             mode = "torque" if self.control_mode == "torque" else self.motor
@@ -312,7 +312,7 @@ class FlexArmVectorEnv(VectorEnv):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; use 'payload', 'scenario' and 'reset_mask'")
         if "payload" in options:
-            check_payload(options["payload"])
+            check_payload(options["payload"], link=self.link)
         if not self._has_reset and not mask.all():
             raise ValueError("the first reset must reset every sub-env (no reset_mask)")
         self._reset_envs(np.flatnonzero(mask), seeds, options)
@@ -320,6 +320,11 @@ class FlexArmVectorEnv(VectorEnv):
         self._any_autoreset = bool(self._autoreset.any())
         self._has_reset = True
         return self._observations(), self._infos(mask, np.zeros(n, dtype=bool), None, None)
+
+    def _check_scenario(self, spec: Any, payload: Any, kwargs: dict[str, Any]) -> None:
+        """Build the scenario once with a throwaway generator and solve its start: ValueError if it cannot be run."""
+        probe = self._scenarios.get(spec, payload, np.random.default_rng(0), kwargs)
+        self.plant.equilibrium(float(plan_episode(probe, self.sensors.dt).table[0, 0]), probe.payload)
 
     def _seed_arm(self, i: int, seed: int | None) -> None:
         """Give sub-env ``i`` fresh generators from ``seed`` (random when None): episode and sensor stream."""
@@ -338,7 +343,7 @@ class FlexArmVectorEnv(VectorEnv):
         payload = options.get("payload", cfg.payload)
         kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
         if (spec, payload) != (cfg.scenario, cfg.payload):  # the constructor checked its own arguments
-            self._scenarios.get(spec, payload, np.random.default_rng(0), kwargs)
+            self._check_scenario(spec, payload, kwargs)
         for i in indices.tolist():  # new generators only now: nothing above can fail on their account
             if seeds[i] is not None or self._rngs[i] is None:
                 self._seed_arm(i, seeds[i])
