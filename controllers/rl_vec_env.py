@@ -83,7 +83,10 @@ class FlexArmVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ stepping
     def reset(self) -> VecEnvObs:
-        """Reset every sub-env (with the seeds of :meth:`seed` and the options of :meth:`set_options`, once)."""
+        """Reset every sub-env, with the seeds of :meth:`VecEnv.seed` and the options of :meth:`VecEnv.set_options`.
+
+        Both apply to this reset only, as in SB3's ``VecEnv``.
+        """
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
         options = self._common_options()
         obs, info = self.venv.reset(seed=seeds, options=options)
