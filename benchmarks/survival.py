@@ -228,7 +228,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         type=_positive,
         default=[0.1, 0.05, 0.02, 0.01, 0.005, 0.002],
-        help="candidate servo offsets at |a| = 1 (rad; 0.1 is the env's default today)",
+        help="candidate servo offsets at |a| = 1 (rad; the env's default is 0.025, the first version's 0.1)",
     )
     parser.add_argument(
         "--control-periods", nargs="+", type=_positive, default=[0.001, 0.01], help="action hold times (s)"
