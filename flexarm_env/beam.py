@@ -257,8 +257,8 @@ class BeamModel:
         if base_prescribed:
             mass = mass[1:, 1:]
         if mass.ndim == 2:
-            return np.linalg.inv(mass)
-        return np.ascontiguousarray(np.moveaxis(np.linalg.inv(np.moveaxis(mass, -1, 0)), 0, -1))
+            return np.asarray(np.linalg.inv(mass), dtype=np.float64)
+        return np.ascontiguousarray(np.moveaxis(np.linalg.inv(np.moveaxis(mass, -1, 0)), 0, -1), dtype=np.float64)
 
 
 # --------------------------------------------------------------------------- equations of motion
@@ -412,7 +412,7 @@ def rk4_step(
     h = dt / substeps
     for k in range(substeps):
         if stages is None:
-            paths = (None, None, None)
+            paths: tuple[Any, ...] = (None, None, None)
         else:
             j = 3 * k
             paths = tuple((stages[0][j + i] + offset, stages[1][j + i], stages[2][j + i]) for i in range(3))
@@ -489,8 +489,8 @@ def hammer_hit(model: BeamModel, x: Array, tip_mass: Any, impulse: Any) -> Array
 
 def _inverse(mass: Array) -> Array:
     if mass.ndim == 2:
-        return np.linalg.inv(mass)
-    return np.moveaxis(np.linalg.inv(np.moveaxis(mass, -1, 0)), 0, -1)
+        return np.asarray(np.linalg.inv(mass), dtype=np.float64)
+    return np.moveaxis(np.asarray(np.linalg.inv(np.moveaxis(mass, -1, 0)), dtype=np.float64), 0, -1)
 
 
 def equilibrium(model: BeamModel, theta_m0: float, tip_mass: float) -> tuple[tuple[float, ...], float]:

@@ -257,15 +257,15 @@ class Kernel:
         if self._batch.mode == 2:
             if arrays.get("stage_base") is None or arrays["stage_base"].shape != (n,):
                 raise ValueError(f"the ideal motor's kernel array 'stage_base' must have shape ({n},)")
-            tables = ("ref", "stage")
+            tables: tuple[str, ...] = ("ref", "stage")
         else:
             arrays = {**arrays, "stage": np.zeros((3, 1)), "stage_base": np.zeros(n, dtype=np.int64)}
             tables = ("ref",)
         for name in tables:
             table = arrays.get(name)
             if table is None or table.ndim != 2 or table.shape[0] != 3:
-                shape = None if table is None else table.shape
-                raise ValueError(f"kernel array {name!r} must have 3 rows, got {shape}")
+                got = None if table is None else table.shape
+                raise ValueError(f"kernel array {name!r} must have 3 rows, got {got}")
         if noise is None:
             noise, noise_offset, advance = np.zeros(1), np.zeros(n, dtype=np.int64), 0
         else:

@@ -9,7 +9,6 @@ parameter by its dotted path (``"sensors.torque_noise_std"``), as sweeps do.
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -27,6 +26,10 @@ from flexarm_env.params import (
 )
 from flexarm_env.scenarios import SCENARIOS, Scenario
 
+#: What counts as a whole number and as a real number in an argument (``bool`` is excluded where
+#: checked): Python's and numpy's, as the ``numbers`` ABCs register them, in a form type checkers follow.
+INTEGER_TYPES = (int, np.integer)
+REAL_TYPES = (int, float, np.integer, np.floating)
 MOTOR_MODELS = ("servo", "ideal")
 CONTROL_MODES = ("motor_position", "torque")
 RENDER_MODES = ("rgb_array",)
@@ -45,7 +48,7 @@ PARAMETER_GROUPS = {
 def _whole(value: Any, name: str, low: int = 1) -> int:
     if (
         isinstance(value, bool)
-        or not isinstance(value, numbers.Integral)
+        or not isinstance(value, INTEGER_TYPES)
         and not (isinstance(value, float) and value.is_integer())
     ):
         raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
@@ -55,7 +58,7 @@ def _whole(value: Any, name: str, low: int = 1) -> int:
 
 
 def _positive(value: Any, name: str, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
+    if isinstance(value, bool) or not isinstance(value, REAL_TYPES) or not (math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
     return float(value)
 
@@ -68,7 +71,7 @@ def check_payload(payload: Any, name: str = "payload") -> float | str | None:
         if payload not in TABLE1_PAYLOADS:
             raise ValueError(f"{name} name must be one of {sorted(TABLE1_PAYLOADS)}, got {payload!r}")
         return payload
-    if isinstance(payload, bool) or not isinstance(payload, numbers.Real):
+    if isinstance(payload, bool) or not isinstance(payload, REAL_TYPES):
         raise ValueError(f"{name} must be a mass in kg or a Table 1 name, got {payload!r}")
     return check_mass(payload, name)
 
@@ -165,7 +168,7 @@ class EnvConfig:
         object.__setattr__(self, "offset_limit", _positive(self.offset_limit, "offset_limit", "rad"))
         object.__setattr__(self, "strain_limit", _positive(self.strain_limit, "strain_limit", "N·m"))
         rate = self.offset_rate
-        if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not rate > 0 or math.isnan(rate):
+        if isinstance(rate, bool) or not isinstance(rate, REAL_TYPES) or not rate > 0 or math.isnan(rate):
             raise ValueError(f"offset_rate must be a number > 0 rad/s (inf for no limit), got {rate!r}")
         object.__setattr__(self, "offset_rate", float(rate))
         if self.render_mode is not None and self.render_mode not in RENDER_MODES:

@@ -238,6 +238,8 @@ class FlexArmEnv(gym.Env):
             sensor_rng = sensor_generator(rng)
             scenario = self._scenarios.get(spec, payload, rng, kwargs)  # a fresh generator: nothing to undo
         else:
+            # Set with self._np_random, which is not None here.
+            assert self._np_random_seed is not None and self._sensor_rng is not None
             rng, new_seed, sensor_rng = self._np_random, self._np_random_seed, self._sensor_rng
             state = rng.bit_generator.state
             try:
@@ -292,8 +294,8 @@ class FlexArmEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         a = action_value(action)
         if self._batch is not None:
-            obs, rewards, terminated, truncated, info = self._batch.step(np.array([[a]]))
-            return obs[0], float(rewards[0]), bool(terminated[0]), bool(truncated[0]), self._unbatch(info)
+            obs, rewards, ended, cut, info = self._batch.step(np.array([[a]]))
+            return obs[0], float(rewards[0]), bool(ended[0]), bool(cut[0]), self._unbatch(info)
         changed = False
         event_kind = None
         failure = None
@@ -388,8 +390,11 @@ class FlexArmEnv(gym.Env):
 
     def _read_torque(self) -> float:
         gamma = dynamics.coupling_torque(self._x[0], self._x[2], self.link)
-        noise = self._sigma * self._noise.take_one(self._sensor_rng) if self.noise else 0.0  # type: ignore[arg-type]
-        return sensor_model.read_torque(gamma, self._bias, noise, self.sensors, math)  # type: ignore[no-any-return]
+        if not self.noise:
+            return sensor_model.read_torque(gamma, self._bias, 0.0, self.sensors, math)
+        assert self._sensor_rng is not None  # drawn at every reset
+        noise = self._sigma * self._noise.take_one(self._sensor_rng)
+        return sensor_model.read_torque(gamma, self._bias, noise, self.sensors, math)
 
     # ------------------------------------------------------------------ outputs
     @property

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 #: Payload masses of the paper's Table 1 (kg), by name.
 TABLE1_PAYLOADS: dict[str, float] = {"m1": 1.150, "m2": 1.690, "m3": 2.930}
@@ -50,7 +51,7 @@ def _check(
             raise ValueError(f"{name_of}.{f.name} must be >= 0, got {value!r}")
 
 
-def check_mass(mass: float, name: str = "payload") -> float:
+def check_mass(mass: Any, name: str = "payload") -> float:
     """Return ``mass`` as a float, or raise ValueError if it is not finite and > 0 (kg)."""
     try:
         value = float(mass)

@@ -19,13 +19,14 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 from flexarm_env.config import EnvConfig
 from flexarm_env.params import FaultParams, LinkParams, MotorParams, SensorParams
 
 #: The rig tier's values beyond the paper's Table 1. The fitted ones (``flexarm calibrate``) are
 #: marked; see docs/tiers.md for each value's justification.
-RIG = {
+RIG: dict[str, Any] = {
     "link": LinkParams(beam_mass=0.8, n_modes=3, mode_damping=0.01),  # beam_mass: fitted
     "motor_params": MotorParams(backlash=0.004, gear_stiffness=2.0e4, gear_damping=5.0, hub_inertia=0.02),
     "sensors": SensorParams(
@@ -43,8 +44,13 @@ RIG = {
 HARD_FAULTS = FaultParams(
     dropout_rate=0.5, dropout_duration=0.01, stuck_rate=0.2, stuck_duration=0.05, bias_jump_rate=0.1, bias_jump_std=0.3
 )
-_HARD_PICK_AND_PLACE = {"poses_deg": (80.0, 55.0), "motion_swaps": 0.5, "blind_swaps": 0.5, "leaks": 0.3}
-HARD_EPISODES = {
+_HARD_PICK_AND_PLACE: dict[str, Any] = {
+    "poses_deg": (80.0, 55.0),
+    "motion_swaps": 0.5,
+    "blind_swaps": 0.5,
+    "leaks": 0.3,
+}
+HARD_EPISODES: dict[str, dict[str, Any]] = {
     "pick_and_place": {"payload_range": (0.5, 5.0), **_HARD_PICK_AND_PLACE},
     "mix": {"payload_range": (0.5, 5.0), "pick_and_place_kwargs": _HARD_PICK_AND_PLACE},
 }

@@ -225,4 +225,5 @@ def _record_single(env: Any, seed: int | None, duration: float | None) -> Record
             _, _, terminated, _, info = env.step(zero)
             if terminated:
                 raise RuntimeError(f"recording ended early at t = {info['time']:.3f} s: {info.get('failure')}")
-    return Recording(*(rows[:, j].copy() for j in range(8)), scenario=env.scenario)
+    t, theta_m, torque, torque_true, theta_t, payload, theta_ref, gripper = (rows[:, j].copy() for j in range(8))
+    return Recording(t, theta_m, torque, torque_true, theta_t, payload, theta_ref, gripper, scenario=env.scenario)

@@ -117,7 +117,7 @@ class TorqueChannel:
     def noise_scales(self) -> tuple[float, ...]:
         """Standard deviations of the noise-stream draws of one sample: white noise and, with drift, its increment."""
         s = self.sensors
-        scales = (s.torque_noise_std,)
+        scales: tuple[float, ...] = (s.torque_noise_std,)
         if s.torque_drift > 0:
             scales += (s.torque_drift * math.sqrt(s.dt),)
         return scales

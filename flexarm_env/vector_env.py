@@ -21,7 +21,6 @@ the same kernels on Python floats; observations agree bit for bit, the float64 s
 from __future__ import annotations
 
 import math
-import numbers
 from typing import Any
 
 import numpy as np
@@ -31,7 +30,7 @@ from gymnasium.vector.utils import batch_space
 
 from flexarm_env import compiled, dynamics
 from flexarm_env import sensors as sensor_model
-from flexarm_env.config import EnvConfig, build_config, check_payload
+from flexarm_env.config import INTEGER_TYPES, EnvConfig, build_config, check_payload
 from flexarm_env.env import observation_bounds, reward
 from flexarm_env.episode import ScenarioCache, plan_episode, stage_table
 from flexarm_env.noise import NoiseStreams, sensor_generator
@@ -50,7 +49,7 @@ def check_seed(seed: Any, name: str = "seed") -> int | None:
     """``seed`` as an int >= 0, or None; ValueError naming it otherwise."""
     if seed is None:
         return None
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or int(seed) < 0:
+    if isinstance(seed, bool) or not isinstance(seed, INTEGER_TYPES) or int(seed) < 0:
         raise ValueError(f"{name} must be None or a whole number >= 0, got {seed!r}")
     return int(seed)
 
@@ -129,11 +128,11 @@ class FlexArmVectorEnv(VectorEnv):
     ) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-        if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, INTEGER_TYPES) or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         if max_episode_steps is not None and (
             isinstance(max_episode_steps, bool)
-            or not isinstance(max_episode_steps, numbers.Integral)
+            or not isinstance(max_episode_steps, INTEGER_TYPES)
             or max_episode_steps < 1
         ):
             raise ValueError(f"max_episode_steps must be None or a whole number >= 1, got {max_episode_steps!r}")
@@ -291,7 +290,7 @@ class FlexArmVectorEnv(VectorEnv):
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
-        elif isinstance(seed, numbers.Integral) and not isinstance(seed, bool):
+        elif isinstance(seed, INTEGER_TYPES) and not isinstance(seed, bool):
             first = check_seed(seed)
             seeds = [first + i for i in range(n)]  # type: ignore[operator]
         elif isinstance(seed, (list, tuple, np.ndarray)):
@@ -348,7 +347,7 @@ class FlexArmVectorEnv(VectorEnv):
         else:
             groups: dict[int, tuple[Scenario, Any, list[int]]] = {}
             for i in indices.tolist():
-                scenario = self._scenarios.get(spec, payload, self._rngs[i], kwargs)  # type: ignore[arg-type]
+                scenario = self._scenarios.get(spec, payload, self._rngs[i], kwargs)
                 plan = plan_episode(scenario, self.sensors.dt)
                 groups.setdefault(id(plan), (scenario, plan, []))[2].append(i)
             for scenario, plan, members in groups.values():
@@ -399,7 +398,7 @@ class FlexArmVectorEnv(VectorEnv):
             self._bias[idx] = bias
         else:
             for i in idx.tolist():
-                self.channel.start(i, self._rngs[i], plan.n_steps, self.noise)  # type: ignore[arg-type]
+                self.channel.start(i, self._rngs[i], plan.n_steps, self.noise)
             self.channel.bias[idx] += bias
 
     def _read_reset_torque(self, indices: np.ndarray) -> None:
@@ -511,10 +510,17 @@ class FlexArmVectorEnv(VectorEnv):
             self.noise_streams.refill_in -= 1
             self._event_countdown -= 1
             self._countdown -= 1
-            obs, rewards, info_values = kernel.outputs()
-            changed = np.zeros(n, dtype=bool)
+            fast_obs, fast_rewards, fast_values = kernel.outputs()
             return self._end_step(
-                obs, rewards, info_values, kernel.nonfinite, kernel.strained, flagged > 0, None, changed, None
+                fast_obs,
+                fast_rewards,
+                fast_values,
+                kernel.nonfinite,
+                kernel.strained,
+                flagged > 0,
+                None,
+                np.zeros(n, dtype=bool),
+                None,
             )
         elif not kernel.start(a):  # clips them, or refuses them unchanged
             raise ValueError(f"actions must be finite, got {actions!r}")
@@ -543,7 +549,7 @@ class FlexArmVectorEnv(VectorEnv):
             if self._event_countdown <= 0 or not all_live:  # some sub-env may have an event at this sample
                 due = self._step == self._next_event
                 if not all_live:
-                    due &= live  # type: ignore[operator]
+                    due &= live
                 if due.any():
                     kinds = self._apply_events(np.flatnonzero(due), changed, kinds)
                 self._event_countdown = int(np.min(self._next_event - self._step))
@@ -564,8 +570,8 @@ class FlexArmVectorEnv(VectorEnv):
                 strain = np.abs(self._gamma)
             over = ~bad & (strain > self.strain_limit)
             if not all_live:
-                bad &= live  # type: ignore[operator]
-                over &= live  # type: ignore[operator]
+                bad &= live
+                over &= live
             nonfinite |= bad
             strained |= over
             flagged = flagged or bool(bad.any() or over.any())
@@ -805,7 +811,9 @@ class FlexArmVectorEnv(VectorEnv):
                 np.array(self._gamma, dtype=float),
                 np.array(self._motor_torque, dtype=float),
             ]
-        values += [changed, self._no_event if kinds is None else kinds]
+        no_event = self._no_event
+        assert no_event is not None  # set with self._every above
+        values += [changed, no_event if kinds is None else kinds]
         info: dict[str, Any] = {}
         for (key, flag), value in zip(_INFO_KEYS, values):
             if mask is not None and value.dtype != object:
