@@ -290,7 +290,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:  # type: ignore[no-untyped-def]
+def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:
     lines = ["# Calibration of the rig tier against Table 2", ""]
     lines += ["Fitted values:", "", "| parameter | value |", "|---|---|"]
     lines += [f"| `{n}` | {fitted.value(n):.4g} |" for n in names]

@@ -344,7 +344,7 @@ def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> 
     for r in rows:
         times.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), {})[r["seed"]] = r["time_s"]
     pairs = [(a, b) for i, a in enumerate(estimator_names) for b in estimator_names[i + 1 :]]
-    tests = []
+    tests: list[dict[str, Any]] = []
     for a, b in pairs:
         for cell in sorted({k[1:] for k in times}):
             ta, tb = times.get((a, *cell), {}), times.get((b, *cell), {})
@@ -395,7 +395,9 @@ def paper_match(rows: list[dict[str, Any]]) -> str:
                 value = cell_time(np.array(sel, dtype=float))
                 if thr == 0.05:
                     five[(exp, pay)] = value
-                ratios.append((value if math.isfinite(value) else WINDOWS[exp]) / paper_time(pay, exp, thr))
+                paper = paper_time(pay, exp, thr)
+                assert paper is not None  # Table 2 has every cell of EXPERIMENTS × PAYLOADS × THRESHOLDS
+                ratios.append((value if math.isfinite(value) else WINDOWS[exp]) / paper)
     if not ratios:
         return ""
     r = np.abs(np.log(ratios))

@@ -56,7 +56,7 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -256,7 +256,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for (preset, scen, ctrl, metric), sel in groups.items():
         values = np.array(sel, dtype=float)
         ok = values[~np.isnan(values)]  # +inf (a move not reached) counts, as the worst
-        method = "linear" if np.all(np.isfinite(ok)) else "lower"  # no interpolation towards inf
+        method: Literal["linear", "lower"] = "linear" if np.all(np.isfinite(ok)) else "lower"  # no interpolation to inf
         q1, med, q3 = np.percentile(ok, [25, 50, 75], method=method) if ok.size else (math.nan,) * 3
         out.append(
             {
@@ -306,8 +306,8 @@ def per_seed(rows: list[dict[str, Any]]) -> dict[tuple[str, str, str, str], dict
             key = (r.get("preset", "paper"), r["scenario"], r["controller"], r["metric"], int(r["seed"]))
             sums.setdefault(key, []).append(float(r["value"]))
     out: dict[tuple[str, str, str, str], dict[int, float]] = {}
-    for (*key, seed), values in sums.items():
-        out.setdefault(tuple(key), {})[seed] = float(np.mean(values))  # type: ignore[index]
+    for (preset, scenario, controller, metric, seed), values in sums.items():
+        out.setdefault((preset, scenario, controller, metric), {})[seed] = float(np.mean(values))
     return out
 
 
@@ -367,7 +367,7 @@ def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) 
 
     values = {k[1:]: v for k, v in per_seed(rows).items() if k[0] == preset}
     pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
-    tests = []
+    tests: list[dict[str, Any]] = []
     for a, b in pairs:
         for scen in dict.fromkeys(k[0] for k in values):
             for metric in SCORED:
