@@ -48,6 +48,7 @@ import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from benchmarks.argtypes import UsageError, out_dir, positive_float
 from benchmarks.runinfo import write_figure
@@ -166,7 +167,7 @@ def read_log(
         raise LogError(f"{path}: line {reader.line_num}: {err}") from None
 
 
-def _read_rows(path: Path, reader, wanted: list[str], has_events: bool, sep: str, encoding: str) -> Log:  # type: ignore[no-untyped-def]
+def _read_rows(path: Path, reader, wanted: list[str], has_events: bool, sep: str, encoding: str) -> Log:
     try:
         header = next(reader)
     except StopIteration:
@@ -301,11 +302,8 @@ def run(args: argparse.Namespace) -> int:
     from flexarm_env.params import LinkParams
 
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
-    unknown = [n for n in names if n not in estimators.available()]
     if not names:
         raise UsageError("--estimators is empty")
-    if unknown:
-        raise UsageError(f"--estimators: unknown {unknown}; choose from {list(estimators.available())}")
     try:
         defaults = LinkParams()
         link = LinkParams(
@@ -361,7 +359,7 @@ def run(args: argparse.Namespace) -> int:
         )
         write_csv(stage / "estimates.csv", rows, ["t", "estimator", "mass", "damping", "valid", "rejected", "reset"])
         bench = _bench(ests, t_arr, th_arr, g_arr) if args.bench else {}
-        summary = {}
+        summary: dict[str, dict[str, Any]] = {}
         for n, s in results.items():
             last_valid = np.flatnonzero(s.valid)
             summary[n] = {
@@ -393,7 +391,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench(ests: dict, t, th, g) -> dict[str, float]:  # type: ignore[type-arg]
+def _bench(ests: dict[str, Any], t, th, g) -> dict[str, float]:
     """µs per ``update`` of each estimator (best of 3 over up to 5000 samples) and the offline speed-up."""
     import time
 
@@ -426,7 +424,7 @@ def _bench(ests: dict, t, th, g) -> dict[str, float]:  # type: ignore[type-arg]
     return out
 
 
-def _plot(path: Path, results: dict, title: str) -> None:  # type: ignore[type-arg]
+def _plot(path: Path, results: dict[str, Any], title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

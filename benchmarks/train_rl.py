@@ -224,8 +224,7 @@ class TrainConfig:
         if self.obs == "estimated":
             import estimators
 
-            if self.estimator not in estimators.available():
-                raise ValueError(f"unknown estimator {self.estimator!r}; choose one of {estimators.available()}")
+            estimators.make(self.estimator)  # ValueError naming an unknown name
         self.env_config()  # the env's own checks (scenario, offset_limit, …), with their messages
 
     @property
@@ -689,7 +688,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """The :class:`TrainConfig` of parsed ``train-rl`` arguments (ValueError names a bad value)."""
-    values = {}
+    values: dict[str, Any] = {}
     for f in dataclasses.fields(TrainConfig):
         value = getattr(args, f.name)
         values[f.name] = tuple(value) if isinstance(value, list) else (str(value) if f.name == "out" else value)

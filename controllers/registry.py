@@ -84,7 +84,7 @@ def make(spec: str, **kwargs: Any) -> Predictor:
 
 def available() -> tuple[str, ...]:
     """Every spec that :func:`make` builds without a free-form argument (adaptive per estimator)."""
-    out = []
+    out: list[str] = []
     for family, (_, takes) in _FAMILIES.items():
         if family == "adaptive":
             out.extend(f"adaptive:{name}" for name in _estimator_names())
@@ -112,10 +112,9 @@ def _two_loop(source: str) -> Factory:
 def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> Predictor:
     import estimators
 
-    names = tuple(estimators.available())
-    if argument not in names:
-        raise ValueError(f"unknown estimator {argument!r} in 'adaptive:{argument}'; choose one of {names}")
-    estimator = estimators.make(argument, **(estimator_kwargs or {}))
+    if argument is None:  # parse() ensures the argument; say so to the type checker too
+        raise ValueError("'adaptive' needs an estimator: 'adaptive:<estimator>'")
+    estimator = estimators.make(argument, **(estimator_kwargs or {}))  # ValueError names a bad name
     kwargs.setdefault("name", f"adaptive:{argument}")
     return TwoLoopController("adaptive", estimator=estimator, **kwargs)
 

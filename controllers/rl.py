@@ -32,7 +32,7 @@ import json
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -40,6 +40,9 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from flexarm_env.params import LinkParams, check_mass
+
+if TYPE_CHECKING:
+    from estimators.base import Estimate, Estimator
 
 OBS_VARIANTS = ("hidden", "estimated", "oracle")
 ALGOS = ("ppo", "sac")
@@ -55,21 +58,6 @@ CLIP = 100.0
 SHIPPED_MODEL = Path(__file__).resolve().parent.parent / "benchmarks" / "data" / "ppo_flexarm.zip"
 
 
-class Estimate(Protocol):
-    """What an estimator returns: payload (kg) and validity."""
-
-    mass: float
-    valid: bool
-
-
-class Estimator(Protocol):
-    """The online payload estimator interface of :mod:`estimators`."""
-
-    def reset(self, t0: float | None = None) -> None: ...
-
-    def update(self, t: float, theta_m: float, torque: float) -> Estimate: ...
-
-
 def feature_size(obs: str) -> int:
     """Length of the policy's observation for variant ``obs``."""
     check_variant(obs)
@@ -81,16 +69,6 @@ def check_variant(obs: str) -> str:
     if obs not in OBS_VARIANTS:
         raise ValueError(f"obs must be one of {OBS_VARIANTS}, got {obs!r}")
     return obs
-
-
-def make_estimator(name: str, **kwargs: Any) -> Estimator:
-    """Build estimator ``name`` through :func:`estimators.make`, with a message naming bad names."""
-    import estimators
-
-    names = tuple(estimators.available())
-    if name not in names:
-        raise ValueError(f"unknown estimator {name!r}; choose one of {names}")
-    return estimators.make(name, **kwargs)  # type: ignore[no-any-return]
 
 
 def payload_feature(mass: float) -> float:
@@ -183,7 +161,9 @@ class BatchedPolicyObservation:
             )
         n = num_envs
         if isinstance(estimator, str):
-            estimators: list[Estimator] | None = [make_estimator(estimator) for _ in range(n)]
+            import estimators as registry  # estimators.make raises ValueError naming a bad name
+
+            estimators: list[Estimator] | None = [registry.make(estimator) for _ in range(n)]
         elif estimator is not None:
             estimators = list(estimator)
             if len(estimators) != n:
@@ -381,9 +361,8 @@ class PolicyObservation:
         o = np.asarray(env_obs, dtype=float).reshape(-1)
         if o.shape != (ENV_OBS_SIZE,):
             raise ValueError(f"env observation must have {ENV_OBS_SIZE} values, got shape {np.shape(env_obs)}")
-        if payload is not None and self.obs == "oracle":
-            payload = [check_mass(payload, "info['payload']")]
-        return self._batch(o[None, :], payload, self._true if start else None)[0]
+        payloads = [check_mass(payload, "info['payload']")] if payload is not None and self.obs == "oracle" else None
+        return self._batch(o[None, :], payloads, self._true if start else None)[0]
 
 
 def check_penalty(value: Any) -> float:
@@ -433,7 +412,7 @@ class PolicyObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.builder.reset()
         return self.builder(obs, info.get("payload"), start=True), info
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         if terminated:
             reward = float(reward) - self.termination_penalty

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,24 +32,12 @@ from controllers.schedule import DEFAULT_GRID, GainSchedule
 from flexarm_env import dynamics
 from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, check_mass
 
+if TYPE_CHECKING:
+    from estimators.base import Estimate, Estimator
+
 PAYLOAD_SOURCES = ("open_loop", "fixed", "oracle", "adaptive")
 INVALID_PAYLOAD = ("hold", "nominal")
 OBS_SIZE = 6
-
-
-class Estimate(Protocol):
-    """What an estimator returns: payload (kg), damping (N·m·s/rad), validity."""
-
-    mass: float
-    valid: bool
-
-
-class Estimator(Protocol):
-    """The online payload estimator interface of :mod:`estimators` (``restart()`` used when present)."""
-
-    def reset(self, t0: float | None = None) -> None: ...
-
-    def update(self, t: float, theta_m: float, torque: float, event: bool = False) -> Estimate: ...
 
 
 @dataclass(frozen=True)
@@ -104,7 +92,7 @@ class TwoLoopController:
     dt : float
         Control period (s): the env's ``dt = sensors.dt · frame_skip``. The controller
         keeps its own clock, ``t = k · dt`` after the ``k``-th observation of an episode.
-    estimator : Estimator, optional
+    estimator : estimators.base.Estimator, optional
         Required for (and only for) ``"adaptive"``; reset at each episode start and at each
         grasp or release (the observed gripper flag changes).
     params : TwoLoopParams, optional
@@ -230,11 +218,7 @@ class TwoLoopController:
         self._gripper = gripper
         if self.estimator is not None:
             # A new episode restarts the clock at 0: the estimator forgets everything.
-            restart = getattr(self.estimator, "restart", None)
-            if restart is not None:
-                restart()
-            else:
-                self.estimator.reset(t0=0.0)
+            self.estimator.restart()
             self.last_estimate = None
             self._window_mass: float | None = None
 
@@ -300,4 +284,4 @@ class TwoLoopController:
         return min(max(offset / self.offset_limit, -1.0), 1.0)
 
 
-__all__ = ["PAYLOAD_SOURCES", "Estimate", "Estimator", "TwoLoopParams", "TwoLoopController"]
+__all__ = ["PAYLOAD_SOURCES", "TwoLoopParams", "TwoLoopController"]
