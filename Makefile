@@ -10,7 +10,6 @@ OUT ?= runs/table2
 $(VENV)/.installed: pyproject.toml setup.py flexarm_env/_kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e ".[rl,dev,dist,docs]"
 	touch $@
 
@@ -19,9 +18,11 @@ setup: $(VENV)/.installed
 bench: setup
 	$(VENV)/bin/flexarm table2 --out $(OUT)
 
+# ruff (lint and format) over the tree; mypy over the packages of [tool.mypy] files in pyproject.toml.
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 # The whole suite but the tests marked slow (one-hour recordings through RLS and the EKF, ~10 min).
 test: lint

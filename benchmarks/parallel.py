@@ -481,11 +481,11 @@ def run_cases(
             exhausted = False
             while running or not exhausted:
                 while not exhausted and len(running) < window:
-                    item = next(stream, None)
-                    if item is None:
+                    pending = next(stream, None)
+                    if pending is None:
                         exhausted = True
                         break
-                    running[workers.executor.submit(_call, fn, item.case)] = item
+                    running[workers.executor.submit(_call, fn, pending.case)] = pending
                 if not running:
                     break
                 finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)

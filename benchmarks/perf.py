@@ -291,7 +291,7 @@ def measure_vector(
         envs = {}
         for subject in (VECTOR_REFERENCE, *(f"FlexArm-v0 {backend}" for backend in backends)):
             env_id, _, backend = subject.partition(" ")
-            kwargs = {"backend": backend} if backend else {}
+            kwargs: dict[str, Any] = {"backend": backend} if backend else {}
             envs[subject] = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
         tiers = {
             f"FlexArm-v0 {p} numpy": gym.make_vec(

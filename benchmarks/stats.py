@@ -113,7 +113,7 @@ def normalized_score(open_loop: ArrayLike, method: ArrayLike, oracle: ArrayLike,
     if not np.median(samples[0]) > np.median(samples[2]):
         return Interval(math.nan, math.nan, math.nan)
     low, high = _bootstrap(samples, _score, seed)
-    return Interval(float(_score(*samples)), low, high)
+    return Interval(float(_score(samples[0], samples[1], samples[2])), low, high)
 
 
 @dataclass(frozen=True)

@@ -96,12 +96,18 @@ def run_episodes(
         offset_rate=scaling.rate_limit,
         preset=preset,
     )
+    from flexarm_env.vector_env import FlexArmVectorEnv
+
     base = env.unwrapped
+    if not isinstance(base, FlexArmVectorEnv):
+        raise TypeError(f"FlexArm-v0's vector entry point gave {type(base).__name__}, not FlexArmVectorEnv")
     dt = base.sensors.dt
     hold = max(1, round(scaling.control_period / dt))
     _, info = env.reset(seed=seed)
     env.action_space.seed(seed)
-    duration = np.array([s.duration for s in base.scenarios])
+    scenarios = [s for s in base.scenarios if s is not None]
+    assert len(scenarios) == episodes  # every arm has just been reset
+    duration = np.array([s.duration for s in scenarios])
     omega = np.array([base.link.natural_frequency(m) for m in info["payload"]])
     alive = np.ones(episodes, dtype=bool)
     survival = duration.copy()

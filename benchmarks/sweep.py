@@ -350,10 +350,10 @@ class Plan:
                                 point, self.preset, "estimator", exp, pay, seed, self.estimators, self.threshold
                             )
             if self.controllers:
-                for label, pay, kwargs in self.episodes():
+                for label, payload, kwargs in self.episodes():
                     for seed in range(self.seeds):
                         yield SweepCase(
-                            point, self.preset, "controller", label, pay, seed, self.controllers,
+                            point, self.preset, "controller", label, payload, seed, self.controllers,
                             band=self.band, scenario_kwargs=kwargs,
                         )  # fmt: skip
 

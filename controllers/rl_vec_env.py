@@ -69,17 +69,20 @@ class FlexArmVecEnv(VecEnv):
         **env_kwargs: Any,
     ) -> None:
         import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+        from flexarm_env.vector_env import FlexArmVectorEnv
 
         check_variant(obs)
         self.termination_penalty = check_penalty(termination_penalty)
-        self.venv = gym.make_vec("FlexArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
-        base = self.venv.unwrapped
+        venv = gym.make_vec("FlexArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
+        if not isinstance(venv, FlexArmVectorEnv):  # the registration's vector entry point, unwrapped
+            raise TypeError(f"FlexArm-v0's vector entry point gave {type(venv).__name__}, not FlexArmVectorEnv")
+        self.venv = venv
         self.builder = BatchedPolicyObservation(
-            obs, float(base.dt), num_envs, estimator if obs == "estimated" else None, base.link
+            obs, float(venv.dt), num_envs, estimator if obs == "estimated" else None, venv.link
         )
         self.obs_variant = obs
         self._actions: np.ndarray | None = None
-        super().__init__(num_envs, self.builder.observation_space, base.single_action_space)
+        super().__init__(num_envs, self.builder.observation_space, venv.single_action_space)
 
     # ------------------------------------------------------------------ stepping
     def reset(self) -> VecEnvObs:
@@ -158,7 +161,7 @@ class FlexArmVecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         frames = self.venv.render()
-        return [None] * self.num_envs if frames is None else list(frames)
+        return [None] * self.num_envs if frames is None else [frame for frame in frames]
 
 
 def _unbatch(info: dict[str, Any], n: int, rows: np.ndarray | None = None) -> list[dict[str, Any]]:
