@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from flexarm_env import dynamics
@@ -139,15 +138,6 @@ def design_gain(
 
 
 # --------------------------------------------------------------------------- closed loop
-def _zoh(a: Array, b: Array, dt: float) -> tuple[Array, Array]:
-    """Zero-order-hold discretization of ``x' = a x + b u`` over ``dt`` (s)."""
-    n, m = a.shape[0], b.shape[1]
-    big = np.zeros((n + m, n + m))
-    big[:n, :n], big[:n, n:] = a, b
-    e = scipy.linalg.expm(big * dt)
-    return e[:n, :n], e[:n, n:]
-
-
 def closed_loop_matrix(
     plant_mass: float,
     gain: Array,
@@ -195,14 +185,11 @@ def closed_loop_matrix(
     k = np.asarray(gain, float).reshape(2)
     state = dynamics.equilibrium_state(theta, m, link)
     state[1] = motor_rate
-    a, b = dynamics.linearize(state, m, 0.0, link, motor)
-    phi, gam = _zoh(a, b, sample_dt)
-    # One sample of drive + plant on s = [x(4), z] with the command offset δ as input.
-    servo_x = np.array([-motor.kp, -motor.kd, 0.0, 0.0])  # u = Kp(δ − θm) − Kd θm' + Ki z
-    s_a = np.zeros((5, 5))
-    s_a[:4, :4] = phi + gam @ servo_x[None, :]
-    s_a[:4, 4] = gam[:, 0] * motor.ki
-    s_a[4, 0], s_a[4, 4] = -sample_dt, 1.0
+    # One sample of drive + plant on s = [x(4), z] with the command offset δ as input: the drive's
+    # loop with a zero command (dynamics.servo_loop_matrix), and the command's own path,
+    # u = Kp δ + …, z ← z + δ dt, through the same zero-order hold.
+    s_a = dynamics.servo_loop_matrix(state, m, link, motor, sample_dt)
+    _, gam = dynamics.zoh(*dynamics.linearize(state, m, 0.0, link, motor), sample_dt)
     s_b = np.zeros((5, 1))
     s_b[:4, 0] = gam[:, 0] * motor.kp
     s_b[4, 0] = sample_dt

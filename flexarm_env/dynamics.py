@@ -391,6 +391,19 @@ def linearize(
     return a, b
 
 
+def zoh(a: ArrayLike, b: ArrayLike, dt: float) -> tuple[Array, Array]:
+    """Zero-order-hold discretization of ``x' = a x + b u`` over ``dt`` (s): ``(Φ, Γ)`` of ``x⁺ = Φ x + Γ u``.
+
+    :func:`scipy.signal.cont2discrete` with ``method="zoh"``, the one discretization the servo loop,
+    the controllers' closed-loop checks and the estimators' filters share.
+    """
+    from scipy.signal import cont2discrete
+
+    a, b = np.atleast_2d(np.asarray(a, float)), np.asarray(b, float).reshape(len(a), -1)
+    phi, gamma, *_ = cont2discrete((a, b, np.eye(len(a)), np.zeros_like(b)), dt, method="zoh")
+    return np.asarray(phi, dtype=np.float64), np.asarray(gamma, dtype=np.float64)
+
+
 def servo_loop_matrix(state: ArrayLike, mass: float, link: LinkParams, motor: MotorParams, dt: float) -> Array:
     """Discrete closed-loop matrix of the drive's PID and the linearized link, as the env runs them.
 
@@ -400,11 +413,8 @@ def servo_loop_matrix(state: ArrayLike, mass: float, link: LinkParams, motor: Mo
     matrix is ``[δθm, δθm', δθt, δθt', ∫e]``; the loop is stable when every eigenvalue lies
     inside the unit circle.
     """
-    from scipy.linalg import expm
-
     a, b = linearize(state, mass, 0.0, link, motor)
-    zoh = expm(np.block([[a, b], [np.zeros((1, 5))]]) * dt)
-    ad, bd = zoh[:4, :4], zoh[:4, 4:]
+    ad, bd = zoh(a, b, dt)
     closed = np.zeros((5, 5))
     closed[:4, :4] = ad
     closed[4, 4] = 1.0
@@ -471,6 +481,7 @@ __all__ = [
     "equilibrium_state",
     "small_oscillation_frequency",
     "linearize",
+    "zoh",
     "servo_loop_matrix",
     "total_energy",
     "swap_payload",
