@@ -235,9 +235,6 @@ static inline __attribute__((always_inline)) void check_one(const Batch *restric
     strained[i] |= (uint8_t)(!bad && fabs(b->stiffness * (x0 - x2)) > b->strain_limit);
 }
 
-/* One sensor sample of every arm (live == NULL) or of the arms where live[i] != 0: drive, RK4
- * (substeps steps, dynamics.step_torque_components), sensors. The arm loops carry no branch, so
- * that they vectorize; the substeps loop is outside them. */
 /* Start an env step: action[i] = clip(given[i], -1, 1), the flags cleared. Returns the number of
  * non-finite given actions (nothing is written then), so that the env can refuse them unchanged. */
 int64_t flexarm_start(const Batch *restrict batch, const double *restrict given, double *restrict action,
@@ -255,7 +252,10 @@ int64_t flexarm_start(const Batch *restrict batch, const double *restrict given,
     return 0;
 }
 
-/* Returns the number of arms with a nonfinite or strained flag after the sample. */
+/* One sensor sample of every arm (live == NULL) or of the arms where live[i] != 0: drive, RK4
+ * (substeps steps, dynamics.step_torque_components), sensors. The arm loops carry no branch, so
+ * that they vectorize; the substeps loop is outside them. Returns the number of arms with a
+ * nonfinite or strained flag after the sample. */
 FLEXARM_TARGETS
 int64_t flexarm_advance(const Batch *restrict batch, const double *restrict action, const uint8_t *restrict live,
                         uint8_t *restrict nonfinite, uint8_t *restrict strained) {
