@@ -31,7 +31,7 @@ def test_static_equilibrium_torque_is_gravity_torque(theta_m):
 
 
 def test_static_sag_matches_design_figures():
-    # DESIGN.md: the static sag m g l / c is 4.7-12 mrad at horizontal.
+    # docs/model.md: the static sag m g l / c is 4.7-12 mrad at horizontal.
     x = d.equilibrium_state(0.0, MASSES, LINK)
     sag = x[:, 0] - x[:, 2]
     np.testing.assert_allclose(sag, MASSES * LINK.gravity * LINK.length / LINK.stiffness, rtol=0.02)
@@ -83,7 +83,7 @@ def test_servo_loop_is_stable_over_payloads_and_poses():
         for th in np.linspace(-0.3, math.pi / 2, 7)
     )
     assert worst < 1.0
-    # The integrator time matters: Ti = 0.05 s destabilises the flexible mode (see README).
+    # The integrator time matters: Ti = 0.05 s destabilises the flexible mode (docs/model.md).
     fast = MotorParams(servo_integral_time=0.05)
     x0 = d.equilibrium_state(math.pi / 4, 1.69, LINK)
     assert np.max(np.abs(np.linalg.eigvals(d.servo_loop_matrix(x0, 1.69, LINK, fast, 1e-3)))) > 1.0

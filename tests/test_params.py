@@ -10,7 +10,7 @@ from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, SensorP
 def test_table1_defaults_and_frequencies():
     link = LinkParams()
     assert (link.length, link.stiffness, link.damping, link.gravity) == (1.045, 2498.2, 0.2, 9.81)
-    # DESIGN.md: 44.6, 36.8 and 27.9 rad/s for the three payloads of Table 1.
+    # docs/model.md: 44.6, 36.8 and 27.9 rad/s for the three payloads of Table 1.
     got = [link.natural_frequency(m) for m in TABLE1_PAYLOADS.values()]
     assert got == pytest.approx([44.6, 36.8, 27.9], abs=0.05)
 
