@@ -181,7 +181,7 @@ class EnvConfig:
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
         object.__setattr__(self, "offset_limit", _positive(self.offset_limit, "offset_limit", "rad"))
-        if isinstance(self.payload, numbers.Real) and not isinstance(self.payload, bool):
+        if isinstance(self.payload, REAL_TYPES) and not isinstance(self.payload, bool):
             # the tip mode's frequency sqrt(c / (m l²)) must stay within reach of the RK4 step (ω h < 2.8)
             omega = math.sqrt(self.link.stiffness / (float(self.payload) * self.link.length**2))
             if omega * self.sensors.dt / self.rk4_substeps > 2.5:

@@ -244,7 +244,7 @@ class FlexArmEnv(gym.Env):
             sensor_rng = sensor_generator(rng)
         else:
             # Set with self._np_random, which is not None here.
-            assert self._np_random_seed is not None and self._sensor_rng is not None
+            assert self._np_random is not None and self._np_random_seed is not None and self._sensor_rng is not None
             rng, new_seed, sensor_rng = self._np_random, self._np_random_seed, self._sensor_rng
             state = rng.bit_generator.state
         try:
