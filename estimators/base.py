@@ -51,6 +51,9 @@ class Estimate:
     reset : bool
         True when the estimator reset its window or covariance at this sample (event, period,
         change detector or ``reset()``).
+    std : float
+        Standard error of ``mass`` (kg); held with ``mass`` while ``valid`` is False (NaN before
+        the first valid estimate).
     """
 
     t: float
@@ -59,6 +62,7 @@ class Estimate:
     valid: bool
     rejected: bool = False
     reset: bool = False
+    std: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,8 @@ class EstimateSeries:
         Damping estimates (N·m·s/rad).
     valid, rejected, reset : ndarray of bool, shape (n,)
         Flags of :class:`Estimate`.
+    std : ndarray, shape (n,)
+        Standard errors of ``mass`` (kg); all NaN when not given.
     """
 
     t: FloatArray
@@ -83,6 +89,11 @@ class EstimateSeries:
     valid: BoolArray
     rejected: BoolArray
     reset: BoolArray
+    std: FloatArray = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.std is None:
+            object.__setattr__(self, "std", np.full(np.shape(self.t), np.nan))
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -95,6 +106,7 @@ class EstimateSeries:
             bool(self.valid[k]),
             bool(self.rejected[k]),
             bool(self.reset[k]),
+            float(self.std[k]),
         )
 
     @classmethod
@@ -107,6 +119,7 @@ class EstimateSeries:
             np.array([e.valid for e in estimates], dtype=bool),
             np.array([e.rejected for e in estimates], dtype=bool),
             np.array([e.reset for e in estimates], dtype=bool),
+            np.array([e.std for e in estimates], dtype=float),
         )
 
 
@@ -213,7 +226,7 @@ class Estimator(ABC):
             if event:
                 self.reset()
             last = self._last
-            self._last = Estimate(t, last.mass, last.damping, False, True, False)
+            self._last = Estimate(t, last.mass, last.damping, False, True, False, last.std)
             return self._last
         if self._t_prev is not None and t <= self._t_prev:
             raise ValueError(f"t must increase strictly: got t={t!r} after t={self._t_prev!r}")
@@ -223,12 +236,13 @@ class Estimator(ABC):
             self._reset_window(t if t0 is None else min(t0, t))
             self._pending_reset = False
             self._t0 = None
-        mass, damping, valid, auto_reset = self._step(t, theta_m, torque)
+        mass, damping, valid, auto_reset, std = self._step(t, theta_m, torque)
         self._t_prev = t
         last = self._last
         if not valid:
-            mass, damping = last.mass, (last.damping if math.isfinite(last.damping) else damping)
-        self._last = Estimate(t, mass, damping, valid, False, reset or auto_reset)
+            mass, std = last.mass, last.std
+            damping = last.damping if math.isfinite(last.damping) else damping
+        self._last = Estimate(t, mass, damping, valid, False, reset or auto_reset, std)
         return self._last
 
     # ------------------------------------------------------------------ for subclasses
@@ -237,8 +251,8 @@ class Estimator(ABC):
         """Reset at window origin ``t0`` (s), before the sample at ``t >= t0`` is used."""
 
     @abstractmethod
-    def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool]:
-        """Use one finite sample; return ``(mass, damping, valid, reset_here)``."""
+    def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
+        """Use one accepted sample; return ``(mass, damping, valid, reset_here, std)``."""
 
     @abstractmethod
     def _restart(self) -> None:

@@ -1,12 +1,22 @@
 """Blind change detection: decide from the data alone that the payload changed.
 
-:class:`ChangeDetector` holds the tuning of a threshold-and-confirm test on a residual in
-N·m: an alarm is raised at the ``confirm``-th consecutive sample whose residual exceeds
-``threshold`` while the test is active. The algebraic estimator feeds it the normalised
-residual of the paper's eq. (10) (see :mod:`estimators.algebraic`); the EKF feeds it its
-normalised innovation. The same rule is implemented sample by sample (:meth:`ChangeDetector.step`)
-and over whole arrays (:meth:`ChangeDetector.first_alarm`) so that the offline path of the
-algebraic estimator equals its online path.
+:class:`ChangeDetector` holds the tuning of a threshold-and-confirm test, the same for every
+estimator: an alarm is raised at the ``confirm``-th consecutive sample whose statistic exceeds
+``threshold`` in magnitude while the test is active. The test is active while the estimator's
+previous estimate was valid and at least ``min_window`` after its last reset (a fit that is
+still settling, or one that does not identify the payload, is not tested). Each estimator
+decides what it tests:
+
+- the algebraic estimator: the residual of eq. (10) with the previous sample's estimate,
+  divided by its expected noise level (:mod:`estimators.algebraic`, ``docs/estimators.md``);
+- RLS: its a-priori residual divided by the residual's predicted standard deviation
+  (:mod:`estimators.rls`);
+- the EKF: the exponentially weighted mean of its normalised innovations ``e / √S``, divided by
+  that mean's standard deviation for white innovations (:mod:`estimators.ekf`).
+
+On an alarm the estimator resets (a new window, or the covariance and the mass state) at that
+sample and reports no valid estimate until the new fit identifies the payload. The algebraic
+offline path applies the same rule to whole arrays with :meth:`ChangeDetector.count_runs`.
 """
 
 from __future__ import annotations
@@ -20,13 +30,13 @@ from numpy.typing import NDArray
 
 @dataclass(frozen=True)
 class ChangeDetector:
-    """Threshold-and-confirm test on a residual.
+    """Threshold-and-confirm test on a normalised statistic.
 
     Parameters
     ----------
     threshold : float
-        Alarm level of ``|residual|`` (units of the residual: N·m for the algebraic estimator's
-        normalised eq. (10) residual, dimensionless ``|innovation| / sqrt(S)`` for the EKF).
+        Alarm level of ``|statistic|`` (dimensionless: the statistics are normalised by their
+        noise level).
     confirm : int
         Consecutive samples above ``threshold`` needed for an alarm (>= 1).
     min_window : float
@@ -45,33 +55,17 @@ class ChangeDetector:
         if not (math.isfinite(self.min_window) and self.min_window >= 0):
             raise ValueError(f"ChangeDetector.min_window must be finite and >= 0 s, got {self.min_window!r}")
 
-    def step(self, count: int, residual: float, active: bool) -> tuple[int, bool]:
-        """One sample: the updated count of consecutive exceedances and whether it alarms."""
-        return self.step_exceedance(count, active and abs(residual) > self.threshold)
-
     def step_exceedance(self, count: int, over: bool) -> tuple[int, bool]:
-        """:meth:`step` on an exceedance decided by the caller (``|residual| > threshold`` while active)."""
+        """One sample: the count of consecutive exceedances after it, and whether it alarms.
+
+        ``over`` is the caller's ``active and |statistic| > threshold``.
+        """
         count = count + 1 if over else 0
         return count, count >= self.confirm
 
-    def counts(self, residual: NDArray[np.float64], active: NDArray[np.bool_], start: int = 0) -> NDArray[np.int64]:
-        """Consecutive-exceedance count after each sample: :meth:`step` over arrays from ``count = start``."""
-        return self.count_runs(active & (np.abs(residual) > self.threshold), start)
-
     @staticmethod
     def count_runs(over: NDArray[np.bool_], start: int = 0) -> NDArray[np.int64]:
-        """Consecutive-exceedance count after each sample from the exceedances ``over`` themselves.
-
-        ``start`` is the count before the first sample (a run carried over from earlier samples).
-        """
+        """:meth:`step_exceedance`'s count after each sample of ``over``, from ``count = start``."""
         k = np.arange(over.size)
         last_not_over = np.maximum.accumulate(np.where(over, -1 - start, k)) if over.size else k
         return k - last_not_over
-
-    def first_alarm(
-        self, residual: NDArray[np.float64], active: NDArray[np.bool_], start: int = 0
-    ) -> tuple[int, NDArray[np.int64]]:
-        """The index of the first alarm over arrays (or -1), and the counts of :meth:`counts`."""
-        c = self.counts(residual, active, start)
-        hits = np.flatnonzero(c >= self.confirm)
-        return (int(hits[0]) if hits.size else -1), c

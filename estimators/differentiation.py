@@ -6,9 +6,14 @@ and second derivatives, obtained without differentiating the noise. Applied with
 filter to every signal of a linear-in-the-parameters model such as paper eq. (5), it keeps
 the model exact: ``F Γ = m (l² s²F θ + g l F cos θ) + ν s F θ``.
 
-Discretization: exact zero-order-hold (the matrix exponential of the companion matrix, computed
-once per sample period and cached). The ZOH delays every channel by half a sample alike, so
-the filtered signals stay consistent with each other to second order in the sample period.
+Discretization: exact for an input linear between samples (first-order hold, the matrix
+exponential of the companion matrix augmented with the input and its slope, computed once per
+sample period and cached)::
+
+    x_k = Φ x_{k−1} + Γ₀ u_{k−1} + Γ₁ (u_k − u_{k−1})
+
+so the filtered signals follow the samples without the half-sample delay of a zero-order hold,
+with an error second order in the sample period.
 """
 
 from __future__ import annotations
@@ -42,16 +47,18 @@ class StateVariableFilter:
         self._cache: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         self.x: NDArray[np.float64] | None = None  # (3, channels): value, rate, acceleration
 
-    def _discrete(self, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _discrete(self, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``Φ``, ``Γ₀`` and ``Γ₁`` for a step of ``h`` (s)."""
         key = round(h, 12)
         if key not in self._cache:
-            m = np.zeros((4, 4))
+            m = np.zeros((5, 5))
             m[:3, :3] = self._a * h
             m[:3, 3] = self._b * h
+            m[3, 4] = 1.0  # the input's slope over the step, in units of the step
             e = expm(m)
             if len(self._cache) > 64:
                 self._cache.clear()
-            self._cache[key] = (e[:3, :3].copy(), e[:3, 3].copy())
+            self._cache[key] = (e[:3, :3].copy(), e[:3, 3].copy(), e[:3, 4].copy())
         return self._cache[key]
 
     def reset(self, u: NDArray[np.float64]) -> None:
@@ -59,8 +66,8 @@ class StateVariableFilter:
         self.x = np.zeros((3, self.channels))
         self.x[0] = u
 
-    def step(self, h: float, u_prev: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Advance by ``h`` (s) with the input held at ``u_prev`` over the interval (ZOH)."""
-        phi, gam = self._discrete(h)
-        self.x = phi @ self.x + np.outer(gam, u_prev)  # type: ignore[operator]
+    def step(self, h: float, u_prev: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Advance by ``h`` (s) with the input linear from ``u_prev`` to ``u`` over the interval."""
+        phi, gam0, gam1 = self._discrete(h)
+        self.x = phi @ self.x + np.outer(gam0, u_prev) + np.outer(gam1, u - u_prev)  # type: ignore[operator]
         return self.x

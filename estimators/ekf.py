@@ -1,41 +1,39 @@
-"""Extended Kalman filter on the augmented state ``[θt, θt', m]`` (optionally ``ν``): a baseline.
+"""Extended Kalman filter on ``[θt, θt', μ = ln m (, ν), b]``: a baseline.
 
 Model
 -----
-Process: the tip dynamics of paper eq. (1) with the measured motor angle ``θm`` as the input
-(interpolated linearly between samples), integrated over each sample period by the physics
-module's RK4 step (:func:`flexarm_env.dynamics.step_prescribed_components`, which evaluates
-:func:`flexarm_env.dynamics.tip_acceleration`); ``m`` (and ``ν``) follow random walks so that a
-payload change can be followed. Measurement: the strain gauge, eq. (3), ``Γ = c (θm − θt)``.
+Process: the tip dynamics of paper eq. (1) driven by the measured coupling torque, eq. (3),
+corrected by the strain gauge's offset ``b`` and interpolated linearly between samples::
+
+    m l² θt'' = (Γ − b) − ν θt' − m g l cos θt
+
+integrated over each sample period by RK4 on :func:`flexarm_env.dynamics.tip_acceleration`. The
+payload is carried as its logarithm ``μ = ln m``, so that ``m = e^μ > 0`` in every state and
+``∂/∂μ = m ∂/∂m`` never vanishes; ``μ`` is projected onto ``[ln min_mass, ln max_mass]`` after
+each update (the bounds keep the RK4 step stable). ``μ`` (and ``ν``) follow random walks; ``b``
+is a constant. Measurement: the tip angle of eq. (4), ``y = θm − Γ/c = θt − b/c + e − n/c``, with
+the encoder's error ``e`` (``σθ``) and the torque noise ``n`` (``σΓ``). The encoder error thus enters
+the measurement only and the torque noise the process (through ``Γ``) and, ``c`` times smaller,
+the measurement: the model's noises are the sensors' own.
 
 Filter
 ------
 Predict ``x⁻ = F(x)``, ``P⁻ = Φ P Φᵀ + Q`` with ``Φ = ∂F/∂x`` by central finite differences of
-the RK4 step (``jacobian="fd"``) or by the exact tangent of the RK4 stages (``"analytic"``; the
-two agree to about 1e-7, tested); ``Q = diag(0, q_ω² h + (c σθ h / (m l²))², q_m² h[, q_ν² h])``. Update with the
-innovation ``e = Γ − c (θm − θt⁻)``, its variance ``S = H P⁻ Hᵀ + R``, the gain ``K = P⁻ Hᵀ / S``
-and the Joseph form ``P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ``. The innovation, ``S``, the gain and
-``Φ`` of the last sample stay visible as attributes. A reset (``reset()``, ``event=True``) sets
-the mass (and damping) variance back to its initial value, keeping the estimate.
+the RK4 step (``jacobian="fd"``) or by the exact tangent of the RK4 stages (``"analytic"``; the two
+agree to about 1e-7, tested); ``Q = diag(0, q_ω² h + (σΓ h / (m l²))², (q_m / m)² h[, q_ν² h], 0)``.
+Update with the innovation ``e = y − (θt⁻ − b⁻/c)``, its variance ``S = H P⁻ Hᵀ + R`` with
+``R = σθ² + (σΓ / c)²``, ``σΓ = max(torque_noise_std, σ̂Γ)`` (``σ̂Γ`` estimated from the data), the
+gain ``K = P⁻ Hᵀ / S`` and the Joseph form ``P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ``. The
+innovation, ``S``, the gain and ``Φ`` of the last sample stay visible as attributes.
 
-Accuracy on the rig's data (exp2, servo drive, default noise)
---------------------------------------------------------------
-The EKF ends exp2 about -2.4 / -3.1 / +0.5 % off for m1 / m2 / m3 (seeds 0-2: ±0.1 %), with
-the same sign for every seed. Measured cause: the encoder quantization of ``θm`` (0.314 mrad
-per count). Quantizing the noise-free servo recording alone gives -2.21 / -2.86 / +0.51 %; the
-noise-free recording gives +0.01 %, the noise and bias without quantization -0.20 / -0.19 /
-+0.03 %, a white dither of the quantization's variance -0.04 / -0.28 / -0.01 %. The error is set
-by the trajectory (the same for every seed) and is not white while the arm slows down (on the
-quantized noise-free recording the error reaches 1.4-2.9 % at each stop); exp2 ends at rest
-pointing up, where neither gravity (``cos 90° = 0``) nor inertia identifies ``m``, so the
-random walk on ``m`` lets the estimate drift after the last motion. It is not a bias outside
-the model's uncertainty: the filter's own standard deviation of ``m`` at the end is 3.4 / 2.6 /
-1.3 %, and the error stays within 3σ (tested). Neither taking ``θm`` as a state measured by the
-encoder nor a Gauss-Markov state for the quantization error removed it (tried; m2 still ends
--2.8 / -2.3 %). A slower random walk shrinks it (``mass_random_walk=0.02`` on the quantized
-noise-free recording: +0.20 / -0.50 / +0.13 %, σ 1.2 / 1.0 / 0.5 %) at the cost of following a
-payload step more slowly (back within 5 % of the 1.15 -> 2.93 kg step in 0.70 s instead of
-0.22 s); the default is kept.
+``mass = e^μ`` and ``std = m sqrt(P_μμ)``, the standard error of ``m`` to first order.
+
+Change detection
+----------------
+A payload change biases the innovations. The detector tests their exponentially weighted mean
+``ē ← ē + α (e/√S − ē)``, ``α = 1 − exp(−h / innovation_window)``, divided by its standard
+deviation for white unit innovations, ``sqrt(α / (2 − α))``. An alarm, ``reset()`` and
+``event=True`` re-initialise the mass state and the tip's covariance (see :meth:`EKFEstimator._reset_window`).
 """
 
 from __future__ import annotations
@@ -45,40 +43,49 @@ from dataclasses import replace
 
 import numpy as np
 
-from estimators.base import Estimator, check_positive
+from estimators.base import Estimator, check_optional_positive, check_positive
+from estimators.detectors import ChangeDetector
+from estimators.noise import EncoderSpan, TorqueNoise
 from flexarm_env import dynamics
-from flexarm_env.params import LinkParams, MotorParams
+from flexarm_env.params import LinkParams, SensorParams
 
 JACOBIANS = ("fd", "analytic")
-_MOTOR = MotorParams()  # only for dynamics.linearize's link rows; the motor rows are not used
+
+
+def _tip_with_torque(
+    _a: float, _b: float, theta_t: float, theta_t_dot: float, gamma: float, c: float, mass: float, link: LinkParams
+) -> tuple[float, float, float, float]:
+    """Kernel of :func:`flexarm_env.dynamics._rk4` for the tip driven by the coupling torque ``Γ`` (N·m)."""
+    return 0.0, 0.0, theta_t_dot, dynamics.tip_acceleration(theta_t + gamma / c, theta_t, theta_t_dot, mass, link, math)
 
 
 class EKFEstimator(Estimator):
-    """EKF on ``[θt, θt', m]`` (``[θt, θt', m, ν]`` with ``estimate_damping``).
+    """EKF on ``[θt, θt', ln m, b]`` (``[θt, θt', ln m, ν, b]`` with ``estimate_damping``).
 
     Parameters
     ----------
     link : LinkParams, optional
         ``l``, ``c``, ``g`` and the known (or initial) ``ν`` (default Table 1).
     mass_prior : float
-        Initial mass estimate (kg).
+        Initial mass estimate (kg), and the value a reset restores.
     mass_std : float
-        Initial mass standard deviation (kg); also the value a reset restores.
+        Initial mass standard deviation (kg): ``P_μμ = (mass_std / mass_prior)²``; also restored
+        by a reset.
     angle_std : float
         Initial standard deviation of ``θt`` (rad) around ``θm − Γ/c``.
     rate_std : float
         Initial standard deviation of ``θt'`` (rad/s) around 0.
     torque_noise_std : float
-        Strain-gauge noise (N·m).
+        Strain-gauge noise (N·m): the least ``σΓ``; it enters the process (``σΓ / (m l²)`` on the
+        tip acceleration, held over each sample) and the measurement (``σΓ / c``).
     angle_noise_std : float
         Noise of the encoder reading of ``θm`` (rad; default the quantization of a 20000-count
-        encoder, ``2π / 20000 / sqrt(12)``). ``θm`` is the model's input, so this noise enters
-        the measurement, ``R = σΓ² + (c σθ)²``, and the process, as a tip-acceleration noise of
-        ``c σθ / (m l²)`` held over each sample.
+        encoder, ``2π / 20000 / sqrt(12)``): the measurement's, ``R = σθ² + (σΓ / c)²``.
     rate_noise : float
-        Process noise on ``θt'`` (rad/s/√s): unmodelled torques, the interpolation of ``θm``.
+        Process noise on ``θt'`` (rad/s/√s): unmodelled torques, the interpolation of ``Γ``.
     mass_random_walk : float
-        Random walk of ``m`` (kg/√s): sets how fast a payload change is followed.
+        Random walk of ``m`` (kg/√s): how fast a slow change is followed (a sudden one is the
+        detector's).
     estimate_damping : bool
         Augment the state with ``ν`` (initial value ``link.damping``).
     damping_std : float
@@ -89,10 +96,25 @@ class EKFEstimator(Estimator):
         ``"fd"`` (central finite differences of the RK4 step) or ``"analytic"``.
     fd_step : float
         Relative finite-difference step, scaled by each state's initial standard deviation.
-    max_mass_std : float
-        ``valid`` when the mass standard deviation is below this (kg).
-    min_mass : float
-        Floor of the mass used in the process model (kg), which divides by ``m``.
+    max_mass_std : float, optional
+        If given, ``valid`` also needs ``std`` below this (kg).
+    min_mass, max_mass : float
+        Bounds of the mass state (kg), applied by projection.
+    max_relative_std : float
+        ``valid`` when ``std / mass`` is at most this (dimensionless).
+    torque_bias_std : float
+        Initial standard deviation of the tare-bias state (N·m); default
+        ``SensorParams().torque_bias_std``.
+    detector : ChangeDetector or None
+        Threshold-and-confirm test on the normalised mean innovation (dimensionless); None
+        disables it.
+    innovation_window : float
+        Time constant (s) of the innovations' exponentially weighted mean seen by the detector.
+    encoder_resolution : float
+        Angle of one encoder count (rad); default ``SensorParams().encoder_resolution``.
+    quantization_correlation, max_quantization_span : float
+        ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
+        the encoder's variance in ``R`` is ``σθ²`` times the span.
     """
 
     name = "ekf"
@@ -107,15 +129,23 @@ class EKFEstimator(Estimator):
         rate_std: float = 0.05,
         torque_noise_std: float = 0.025,
         angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
-        rate_noise: float = 0.01,
-        mass_random_walk: float = 0.1,
+        rate_noise: float = 0.001,
+        mass_random_walk: float = 0.002,
         estimate_damping: bool = False,
         damping_std: float = 0.2,
         damping_random_walk: float = 0.01,
         jacobian: str = "fd",
         fd_step: float = 1e-4,
-        max_mass_std: float = 0.1,
+        max_mass_std: float | None = None,
         min_mass: float = 0.05,
+        max_mass: float = 1000.0,
+        max_relative_std: float = 0.02,
+        torque_bias_std: float = SensorParams().torque_bias_std,
+        detector: ChangeDetector | None = ChangeDetector(threshold=12.0, confirm=3, min_window=0.2),  # noqa: B008
+        innovation_window: float = 0.02,
+        encoder_resolution: float = SensorParams().encoder_resolution,
+        quantization_correlation: float = 0.2,
+        max_quantization_span: float = 50.0,
     ) -> None:
         super().__init__()
         self.link = link if link is not None else LinkParams()
@@ -123,6 +153,8 @@ class EKFEstimator(Estimator):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
         if jacobian not in JACOBIANS:
             raise ValueError(f"jacobian must be one of {JACOBIANS}, got {jacobian!r}")
+        if detector is not None and not isinstance(detector, ChangeDetector):
+            raise ValueError(f"detector must be a ChangeDetector or None, got {detector!r}")
         self.mass_prior = check_positive(mass_prior, "mass_prior")
         self.mass_std = check_positive(mass_std, "mass_std")
         self.angle_std = check_positive(angle_std, "angle_std")
@@ -136,31 +168,76 @@ class EKFEstimator(Estimator):
         self.damping_random_walk = check_positive(damping_random_walk, "damping_random_walk", allow_zero=True)
         self.jacobian = jacobian
         self.fd_step = check_positive(fd_step, "fd_step")
-        self.max_mass_std = check_positive(max_mass_std, "max_mass_std")
+        self.max_mass_std = check_optional_positive(max_mass_std, "max_mass_std")
         self.min_mass = check_positive(min_mass, "min_mass")
-        self.n = 4 if self.estimate_damping else 3
-        stds = [self.angle_std, self.rate_std, self.mass_std] + ([self.damping_std] if self.estimate_damping else [])
+        self.max_mass = check_positive(max_mass, "max_mass")
+        if not self.max_mass > self.min_mass:
+            raise ValueError(f"max_mass must exceed min_mass, got {max_mass!r} <= {min_mass!r}")
+        if not self.min_mass <= self.mass_prior <= self.max_mass:
+            raise ValueError(f"mass_prior must lie in [min_mass, max_mass], got {mass_prior!r}")
+        self.max_relative_std = check_positive(max_relative_std, "max_relative_std")
+        self.torque_bias_std = check_positive(torque_bias_std, "torque_bias_std", allow_zero=True)
+        self.detector = detector
+        self.innovation_window = check_positive(innovation_window, "innovation_window")
+        self.encoder_resolution = check_positive(encoder_resolution, "encoder_resolution")
+        self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
+        self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
+        self.n = 5 if self.estimate_damping else 4
+        self.i_bias = self.n - 1
+        self._mu_bounds = (math.log(self.min_mass), math.log(self.max_mass))
+        stds = [self.angle_std, self.rate_std, self.mass_std / self.mass_prior]
+        stds += [self.damping_std] if self.estimate_damping else []
+        stds += [self.torque_bias_std]
         self._p0 = np.diag(np.square(stds))
-        self._fd = self.fd_step * np.array(stds)
+        # finite-difference steps, scaled by each state's initial standard deviation (1 mN·m for a fixed bias)
+        self._fd = self.fd_step * np.array(stds[:-1] + [self.torque_bias_std or 1e-3])
         self._restart()
 
     # ------------------------------------------------------------------ state
     def _restart(self) -> None:
-        self.x = np.array([0.0, 0.0, self.mass_prior] + ([self.link.damping] if self.estimate_damping else []))
+        x = [0.0, 0.0, math.log(self.mass_prior)] + ([self.link.damping] if self.estimate_damping else []) + [0.0]
+        self.x = np.array(x)
         self.P = self._p0.copy()
         self.F = np.eye(self.n)
         self.innovation = math.nan
         self.innovation_var = math.nan
         self.gain = np.zeros(self.n)
-        self._prev: tuple[float, float] | None = None  # (t, θm) of the previous sample
+        self.mean_innovation = 0.0  # ē, the detector's input before normalisation
+        self.statistic = 0.0  # ē normalised: what the detector tests
+        self.count = 0  # detector: consecutive exceedances
+        self.fresh = False  # the previous sample gave a valid estimate
+        self.noise = TorqueNoise()
+        self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
+        self._since_reset: float | None = None  # time of the last (re)initialisation of the mass state
+        self._reinit_tip = False  # take the tip angle from the next sample
+        self._prev: tuple[float, float] | None = None  # (t, Γ) of the previous sample
 
     def _reset_window(self, t0: float) -> None:
+        """Re-initialise the mass (and damping) state and the tip's covariance; keep ``b``.
+
+        A payload change also changes the tip rate (the angular momentum is conserved), so the
+        tip angle and rate get their initial covariance back, uncorrelated, and the tip angle is
+        taken from the next sample's eq. (4) (:meth:`_step`).
+        """
+        self.x[2] = math.log(self.mass_prior)
+        if self.estimate_damping:
+            self.x[3] = self.link.damping
         P = self.P.copy()
-        for i in range(2, self.n):
+        for i in range(self.n - 1):
             P[i, :] = 0.0
             P[:, i] = 0.0
             P[i, i] = self._p0[i, i]
         self.P = P
+        self.mean_innovation = 0.0
+        self.count = 0
+        self.fresh = False
+        self._since_reset = t0
+        self._reinit_tip = True
+
+    @property
+    def mass(self) -> float:
+        """The mass state ``e^μ`` (kg)."""
+        return math.exp(float(self.x[2]))
 
     # ------------------------------------------------------------------ model
     def _link(self, x: np.ndarray) -> LinkParams:
@@ -168,104 +245,154 @@ class EKFEstimator(Estimator):
             return self.link
         return replace(self.link, damping=max(float(x[3]), 0.0))
 
-    def transition(self, x: np.ndarray, t: float, h: float, theta_m0: float, theta_m1: float) -> np.ndarray:
-        """The process model: ``x`` advanced by ``h`` (s) with ``θm`` linear from ``θm0`` to ``θm1`` (rad)."""
-        slope = (theta_m1 - theta_m0) / h
+    def _mass_of(self, x: np.ndarray) -> float:
+        lo, hi = self._mu_bounds
+        return math.exp(min(max(float(x[2]), lo), hi))
 
-        def path(s: float) -> tuple[float, float, float]:
-            return theta_m0 + slope * (s - t), slope, 0.0
-
-        mass = max(float(x[2]), self.min_mass)
-        out = dynamics.step_prescribed_components(
-            (theta_m0, slope, float(x[0]), float(x[1])), mass, path, t, h, self._link(x), 1, math
+    def transition(self, x: np.ndarray, t: float, h: float, torque0: float, torque1: float) -> np.ndarray:
+        """The process model: ``x`` advanced by ``h`` (s) with ``Γ`` linear from ``torque0`` to ``torque1`` (N·m)."""
+        c = self.link.stiffness
+        b = float(x[self.i_bias])
+        g0, g1 = torque0 - b, torque1 - b
+        # the tip of eq. (1) with the coupling torque prescribed: θm = θt + Γ/c in the shared kernel
+        out = dynamics._rk4(
+            _tip_with_torque,
+            (0.0, 0.0, float(x[0]), float(x[1])),
+            h,
+            g0,
+            0.5 * (g0 + g1),
+            g1,
+            (c, self._mass_of(x), self._link(x)),
         )
         y = x.copy()
         y[0], y[1] = out[2], out[3]
         return y
 
-    def jacobian_fd(self, x: np.ndarray, t: float, h: float, theta_m0: float, theta_m1: float) -> np.ndarray:
+    def jacobian_fd(self, x: np.ndarray, t: float, h: float, torque0: float, torque1: float) -> np.ndarray:
         """``∂F/∂x`` by central finite differences of :meth:`transition`."""
         J = np.empty((self.n, self.n))
         for i in range(self.n):
             d = np.zeros(self.n)
             d[i] = self._fd[i]
-            up = self.transition(x + d, t, h, theta_m0, theta_m1)
-            down = self.transition(x - d, t, h, theta_m0, theta_m1)
+            up = self.transition(x + d, t, h, torque0, torque1)
+            down = self.transition(x - d, t, h, torque0, torque1)
             J[:, i] = (up - down) / (2.0 * self._fd[i])
         return J
 
-    def _rates(self, x: np.ndarray, theta_m: float, link: LinkParams) -> tuple[np.ndarray, np.ndarray]:
-        """``f(x)`` and ``∂f/∂x`` of the continuous tip dynamics at one RK4 stage."""
-        mass = max(float(x[2]), self.min_mass)
-        accel = dynamics.tip_acceleration(theta_m, x[0], x[1], mass, link, math)
-        a_lin, _ = dynamics.linearize([theta_m, 0.0, x[0], x[1]], mass, 0.0, link, _MOTOR)
+    def _rates(self, x: np.ndarray, gamma: float, link: LinkParams) -> tuple[np.ndarray, np.ndarray]:
+        """``f(x)`` and ``∂f/∂x`` of the continuous tip dynamics at one RK4 stage (``Γ`` without bias)."""
+        mass = self._mass_of(x)
         ml2 = mass * link.length**2
+        accel = dynamics.tip_acceleration(x[0] + gamma / link.stiffness, x[0], x[1], mass, link, math)
         f = np.zeros(self.n)
         f[0], f[1] = x[1], accel
         A = np.zeros((self.n, self.n))
         A[0, 1] = 1.0
-        A[1, 0], A[1, 1] = a_lin[3, 2], a_lin[3, 3]
-        if x[2] > self.min_mass:  # ∂θt''/∂m from m l² θt'' = Γ − ν θt' − m g l cos θt
-            A[1, 2] = -(link.length**2 * accel + link.gravity * link.length * math.cos(x[0])) / ml2
+        A[1, 0] = link.gravity * math.sin(x[0]) / link.length  # ∂θt''/∂θt
+        A[1, 1] = -link.damping / ml2
+        A[1, 2] = -(accel + link.gravity * math.cos(x[0]) / link.length)  # m ∂θt''/∂m
         if self.estimate_damping and x[3] > 0:
             A[1, 3] = -x[1] / ml2
+        A[1, self.i_bias] = -1.0 / ml2
         return f, A
 
-    def jacobian_analytic(self, x: np.ndarray, t: float, h: float, theta_m0: float, theta_m1: float) -> np.ndarray:
+    def jacobian_analytic(self, x: np.ndarray, t: float, h: float, torque0: float, torque1: float) -> np.ndarray:
         """``∂F/∂x``: the exact tangent of the RK4 step, stage by stage."""
         link = self._link(x)
-        slope = (theta_m1 - theta_m0) / h
+        b = float(x[self.i_bias])
+        g0, g1 = torque0 - b, torque1 - b
+        gm = 0.5 * (g0 + g1)
         eye = np.eye(self.n)
-        f1, A1 = self._rates(x, theta_m0, link)
+        f1, A1 = self._rates(x, g0, link)
         J1 = A1
         x2 = x + 0.5 * h * f1
-        f2, A2 = self._rates(x2, theta_m0 + 0.5 * h * slope, link)
+        f2, A2 = self._rates(x2, gm, link)
         J2 = A2 @ (eye + 0.5 * h * J1)
         x3 = x + 0.5 * h * f2
-        f3, A3 = self._rates(x3, theta_m0 + 0.5 * h * slope, link)
+        f3, A3 = self._rates(x3, gm, link)
         J3 = A3 @ (eye + 0.5 * h * J2)
         x4 = x + h * f3
-        _, A4 = self._rates(x4, theta_m1, link)
+        _, A4 = self._rates(x4, g1, link)
         J4 = A4 @ (eye + h * J3)
         return eye + h / 6.0 * (J1 + 2.0 * J2 + 2.0 * J3 + J4)
 
     # ------------------------------------------------------------------ one sample
-    def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool]:
+    def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
         c = self.link.stiffness
+        ib = self.i_bias
+        self.noise.update(t, torque)
+        y = theta_m - torque / c  # eq. (4)
         if self._prev is None:
-            self.x[0] = theta_m - torque / c  # eq. (4)
+            self.x[0] = y + self.x[ib] / c
             self.x[1] = 0.0
-            self._prev = (t, theta_m)
-            return float(self.x[2]), self._damping(), False, False
-        t0, th0 = self._prev
+            self._prev = (t, torque)
+            self.encoder.update(theta_m)
+            self._since_reset = t
+            return self.mass, self._damping(), False, False, math.nan
+        t0, g0 = self._prev
         h = t - t0
         jac = self.jacobian_fd if self.jacobian == "fd" else self.jacobian_analytic
-        F = jac(self.x, t0, h, th0, theta_m)
-        x = self.transition(self.x, t0, h, th0, theta_m)
+        F = jac(self.x, t0, h, g0, torque)
+        x = self.transition(self.x, t0, h, g0, torque)
+        sigma2 = max(self.torque_noise_std**2, self.noise.variance)
+        m_prior = self._mass_of(self.x)
         q = np.zeros(self.n)
-        ml2 = max(float(self.x[2]), self.min_mass) * self.link.length**2
-        q[1] = self.rate_noise**2 * h + (c * self.angle_noise_std / ml2 * h) ** 2
-        q[2] = self.mass_random_walk**2 * h
+        q[1] = self.rate_noise**2 * h + (math.sqrt(sigma2) / (m_prior * self.link.length**2) * h) ** 2
+        q[2] = (self.mass_random_walk / m_prior) ** 2 * h
         if self.estimate_damping:
             q[3] = self.damping_random_walk**2 * h
         P = F @ self.P @ F.T + np.diag(q)
-        # measurement Γ = c (θm − θt): H = [−c, 0, 0(, 0)]
+        if self._reinit_tip:  # after a reset: the tip angle from eq. (4), as at the first sample
+            x[0] = y + x[ib] / c
+            P[0, :] = 0.0
+            P[:, 0] = 0.0
+            P[0, 0] = self._p0[0, 0]
+            self._reinit_tip = False
+        # measurement y = θt − b/c: H = [1, 0, 0(, 0), −1/c]
         H = np.zeros(self.n)
-        H[0] = -c
-        R = self.torque_noise_std**2 + (c * self.angle_noise_std) ** 2
-        e = torque - c * (theta_m - x[0])
+        H[0], H[ib] = 1.0, -1.0 / c
+        # the quantization error is correlated over a fraction of the time per count: as white
+        # noise, its variance counts the samples it spans (its long-run variance), up to a cap
+        R = self.angle_noise_std**2 * self.encoder.update(theta_m) + sigma2 / (c * c)
+        e = y - (x[0] - x[ib] / c)
         PH = P @ H
         S = float(H @ PH + R)
         K = PH / S
         x = x + K * e
+        x[2] = min(max(x[2], self._mu_bounds[0]), self._mu_bounds[1])  # projection onto the mass bounds
         I_KH = np.eye(self.n) - np.outer(K, H)
         P = I_KH @ P @ I_KH.T + R * np.outer(K, K)
         self.x, self.P, self.F = x, 0.5 * (P + P.T), F
         self.innovation, self.innovation_var, self.gain = float(e), S, K
-        self._prev = (t, theta_m)
-        mass = float(x[2])
-        valid = math.sqrt(max(self.P[2, 2], 0.0)) <= self.max_mass_std and mass > 0 and math.isfinite(mass)
-        return mass, self._damping(), valid, False
+        self._prev = (t, torque)
+        alarm = self._detect(t, h, float(e) / math.sqrt(S))
+        if alarm:
+            self._reset_window(t)
+        mass = self.mass
+        std = mass * math.sqrt(max(self.P[2, 2], 0.0))
+        valid = (
+            not alarm
+            and std <= self.max_relative_std * mass
+            and (self.max_mass_std is None or std <= self.max_mass_std)
+        )
+        self.fresh = valid
+        return mass, self._damping(), valid, alarm, std
+
+    def _detect(self, t: float, h: float, z: float) -> bool:
+        """Feed the normalised innovation ``z`` to the detector; True on an alarm.
+
+        The test is active while the previous estimate was valid and at least ``min_window``
+        after the last reset.
+        """
+        alpha = 1.0 - math.exp(-h / self.innovation_window)
+        self.mean_innovation += alpha * (z - self.mean_innovation)
+        det = self.detector
+        if det is None:
+            return False
+        self.statistic = self.mean_innovation / math.sqrt(alpha / (2.0 - alpha))
+        active = self.fresh and t - self._since_reset >= det.min_window  # type: ignore[operator]
+        self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
+        return alarm
 
     def _damping(self) -> float:
         return float(self.x[3]) if self.estimate_damping else self.link.damping

@@ -7,20 +7,34 @@ With ``θ = θm − Γ/c`` (eq. 4) and every signal passed through the same caus
 
     Γ_f = m (l² θ''_f + g l (cos θ)_f) + ν θ'_f  =  φᵀ [m, ν]
 
-so ``y = Γ_f`` and ``φ = [l² θ''_f + g l (cos θ)_f, θ'_f]``. The filter gives the derivatives of
-``θ`` without differentiating its noise; its ZOH discretization delays all channels alike.
+so ``y = Γ_f`` and ``φ = [l² θ''_f + g l (cos θ)_f, θ'_f]``.
 
-Update (Kalman form, measurement noise variance ``R = torque_noise_std²``)::
+Update (Kalman form, ``R = torque_noise_std²``, ``r = y − φᵀ θ̂`` the a-priori residual)::
 
     λ = exp(−h / memory)
     K = P φ / (λ R + φᵀ P φ)
-    [m, ν] ← [m, ν] + K (y − φᵀ [m, ν])
+    θ̂ ← θ̂ + K r
     P ← (P − K φᵀ P) / λ       (not divided by λ while trace(P) exceeds that of P0: no wind-up)
 
-``P`` is then the covariance of ``[m, ν]`` (kg², (N·m·s/rad)²). ``valid`` when the mass standard
-deviation ``sqrt(P[0, 0])`` is below ``max_mass_std``. A reset (``reset()``, ``event=True``)
-sets ``P`` back to ``P0`` and keeps the estimate as the new prior; the forgetting alone follows
-an unannounced payload change.
+A reset (``reset()``, ``event=True``, a detector alarm) makes the estimate invalid at once and,
+once the filter has settled (``warmup`` later), sets ``P`` back to ``P0`` and keeps the estimate
+as the new prior.
+
+Standard error
+--------------
+``P`` is the covariance of ``θ̂`` only if the residual were white with variance ``R``; it is not
+(``F`` colours it, and the regressor carries the differentiated encoder noise). The error
+``ε = θ̂ − θ`` obeys, linearised about the truth, ``ε ← (I − K φᵀ) ε + K (C ξ + b)``, where ``ξ``
+are the states of ``F`` driven by the white torque noise ``n`` (``σ̂Γ``, estimated from the data),
+by the tip-angle noise ``δθ = e − n/c`` (encoder, ``σθ``) and by ``−sin θ δθ`` (the ``cos θ``
+channel), ``C = [1 | −ν̂ s, −m̂ l² s² | −m̂ g l]`` picks the residual out of them and ``b`` is the
+tare bias (``σb``). The covariance ``Z`` of ``[ε, ξ, b]`` (12 × 12) is propagated exactly with the
+filter's own gains, so ``Z_εε`` is the covariance of ``θ̂`` under that noise model. Where the
+residual shows more than the model predicts (``ρ``, the ratio of the forgotten means of ``r²``
+and of its predicted variance, above 1: model error, structured quantization, a payload change),
+the standard error is scaled by ``sqrt(ρ)``::
+
+    std = sqrt(Z_mm · max(1, ρ))
 """
 
 from __future__ import annotations
@@ -29,9 +43,13 @@ import math
 
 import numpy as np
 
-from estimators.base import Estimator, check_positive
+from estimators.base import Estimator, check_optional_positive, check_positive
+from estimators.detectors import ChangeDetector
 from estimators.differentiation import StateVariableFilter
-from flexarm_env.params import LinkParams
+from estimators.noise import EncoderSpan, TorqueNoise
+from flexarm_env.params import LinkParams, SensorParams
+
+_E, _N, _T, _C, _B, _W = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11), 11, slice(12, 14)  # blocks of Z
 
 
 class RLSEstimator(Estimator):
@@ -54,11 +72,31 @@ class RLSEstimator(Estimator):
     damping_std : float
         Initial damping standard deviation (N·m·s/rad); 0 keeps ``ν`` fixed at its prior.
     torque_noise_std : float
-        Measurement noise of the filtered torque (N·m), scales ``P``.
-    max_mass_std : float
-        ``valid`` when ``sqrt(P[0, 0])`` is below this (kg).
+        Measurement noise of the filtered torque (N·m) in the gain: a tuning value. The standard
+        error uses the noise estimated from the data instead.
+    max_mass_std : float, optional
+        If given, ``valid`` also needs ``std`` below this (kg).
     warmup : float
-        No valid estimate before this long (s) after the first sample: the filter's start-up.
+        No valid estimate before this long (s) after the first sample and after every reset: the
+        state-variable filter still holds the data from before it (its impulse response falls to
+        5 % in about ``7 / filter_bandwidth``).
+    angle_noise_std : float
+        White noise of the tip-angle estimate (rad) in the standard error; default the quantization
+        of a 20000-count encoder, ``2π / 20000 / sqrt(12)``.
+    torque_bias_std : float
+        Standard deviation of the strain gauge's offset after taring (N·m) in the standard error;
+        default ``SensorParams().torque_bias_std``.
+    max_relative_std : float
+        ``valid`` when ``std / mass`` is at most this (dimensionless).
+    detector : ChangeDetector or None
+        Threshold-and-confirm test on the normalised a-priori residual ``r / sqrt(v max(1, ρ))``
+        (dimensionless, ``v`` its predicted variance); an alarm makes the estimate invalid and
+        resets ``P`` once the filter has settled. None disables it.
+    encoder_resolution : float
+        Angle of one encoder count (rad); default ``SensorParams().encoder_resolution``.
+    quantization_correlation, max_quantization_span : float
+        ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
+        the encoder's variance in the standard error is ``angle_noise_std²`` times the span.
     """
 
     name = "rls"
@@ -74,8 +112,15 @@ class RLSEstimator(Estimator):
         damping_prior: float | None = None,
         damping_std: float = 0.5,
         torque_noise_std: float = 0.025,
-        max_mass_std: float = 0.02,
-        warmup: float = 0.05,
+        max_mass_std: float | None = None,
+        warmup: float = 0.1,
+        angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
+        torque_bias_std: float = SensorParams().torque_bias_std,
+        max_relative_std: float = 0.02,
+        detector: ChangeDetector | None = ChangeDetector(threshold=8.0, confirm=3, min_window=0.2),  # noqa: B008
+        encoder_resolution: float = SensorParams().encoder_resolution,
+        quantization_correlation: float = 0.2,
+        max_quantization_span: float = 50.0,
     ) -> None:
         super().__init__()
         self.link = link if link is not None else LinkParams()
@@ -89,8 +134,17 @@ class RLSEstimator(Estimator):
         self.damping_prior = check_positive(prior, "damping_prior", allow_zero=True)
         self.damping_std = check_positive(damping_std, "damping_std", allow_zero=True)
         self.torque_noise_std = check_positive(torque_noise_std, "torque_noise_std")
-        self.max_mass_std = check_positive(max_mass_std, "max_mass_std")
+        self.max_mass_std = check_optional_positive(max_mass_std, "max_mass_std")
         self.warmup = check_positive(warmup, "warmup", allow_zero=True)
+        self.angle_noise_std = check_positive(angle_noise_std, "angle_noise_std", allow_zero=True)
+        self.torque_bias_std = check_positive(torque_bias_std, "torque_bias_std", allow_zero=True)
+        self.max_relative_std = check_positive(max_relative_std, "max_relative_std")
+        if detector is not None and not isinstance(detector, ChangeDetector):
+            raise ValueError(f"detector must be a ChangeDetector or None, got {detector!r}")
+        self.detector = detector
+        self.encoder_resolution = check_positive(encoder_resolution, "encoder_resolution")
+        self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
+        self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
         self._p0 = np.diag([self.mass_std**2, self.damping_std**2])
         self._restart()
 
@@ -99,47 +153,146 @@ class RLSEstimator(Estimator):
         self.theta_hat = np.array([self.mass_prior, self.damping_prior])
         self.P = self._p0.copy()
         self.phi = np.zeros(2)
-        self.residual = math.nan
+        self.residual = math.nan  # the last a-priori residual r (N·m)
+        self.residual_var = math.nan  # its predicted variance under the noise model (N·m²)
         self.gain = np.zeros(2)
+        self.Z = np.zeros((14, 14))  # covariance of [ε, ξ_n, ξ_δθ, ξ_cos, b, w_prev]
+        self.Z[_E, _E] = self._p0
+        self.Z[_B, _B] = self.torque_bias_std**2
+        self.rho_num = 0.0  # forgotten sums of r² and of its predicted variance
+        self.rho_den = 0.0
+        self.noise = TorqueNoise()
+        self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
+        self.statistic = 0.0  # the normalised residual the detector tests
+        self.count = 0  # detector: consecutive exceedances
+        self.fresh = False  # the previous sample gave a valid estimate
+        self._since_reset: float | None = None
+        self._restart_at: float | None = None  # time of the pending covariance reset (s)
         self._u_prev: np.ndarray | None = None
+        self._sin_prev = 0.0
         self._t_start: float | None = None
         self._t_last: float | None = None
 
     def _reset_window(self, t0: float) -> None:
-        self.P = self._p0.copy()
+        """A change at ``t0`` (s): invalid at once; ``P`` back to ``P0`` once the filter has settled.
 
-    def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool]:
+        The state-variable filter holds the data from before the change for about ``warmup``:
+        the covariance is reset then, so that the new fit starts on data of the new payload.
+        """
+        self.count = 0
+        self.fresh = False
+        self._since_reset = t0
+        self._restart_at = t0 + self.warmup
+
+    def _restart_fit(self) -> None:
+        """``P`` back to ``P0`` (the estimate kept as the new prior), ``Z``'s estimate rows with it."""
+        self.P = self._p0.copy()
+        Z = self.Z
+        Z[_E, :] = 0.0
+        Z[:, _E] = 0.0
+        Z[_E, _E] = self._p0
+        self.rho_num = self.rho_den = 0.0
+        self._restart_at = None
+
+    @property
+    def rho(self) -> float:
+        """Observed over predicted residual variance, forgotten with the estimator's memory."""
+        return self.rho_num / self.rho_den if self.rho_den > 0.0 else 1.0
+
+    def _propagate_noise(self, h: float, sigma2: float, sin_now: float, var_theta: float) -> None:
+        """``Z`` over one sample: the filter states of the noise sources advance (inputs linear between samples).
+
+        ``ξ_k = Φ ξ_{k−1} + (Γ₀ − Γ₁) w_{k−1} + Γ₁ w_k`` for the white inputs ``w = (n, e)`` (torque
+        and encoder noise), so the previous sample's ``w`` is carried in ``Z`` too.
+        """
+        phi, gam0, gam1 = self.svf._discrete(h)
+        c = self.link.stiffness
+        Z = self.Z
+
+        def inputs(gam: np.ndarray, s: float) -> np.ndarray:
+            G = np.zeros((14, 2))  # how (n, e) of one sample enters ξ
+            G[_N, 0] = gam
+            G[_T, 0], G[_T, 1] = -gam / c, gam
+            G[_C, 0], G[_C, 1] = gam * (s / c), -gam * s
+            return G
+
+        A = np.eye(14)
+        A[_N, _N] = A[_T, _T] = A[_C, _C] = phi
+        A[:, _W] = inputs(gam0 - gam1, self._sin_prev)  # w_{k−1} into ξ, and out of its slot
+        A[_W, _W] = 0.0
+        G = inputs(gam1, sin_now)
+        G[_W, :] = np.eye(2)  # w_k becomes the next step's w_{k−1}
+        q = np.array([sigma2, var_theta])
+        self.Z = A @ Z @ A.T + (G * q) @ G.T
+
+    def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
         link = self.link
+        self.noise.update(t, torque)
         theta = theta_m - torque / link.stiffness  # eq. (4)
         u = np.array([theta, torque, math.cos(theta)])
         if self._u_prev is None:
             self.svf.reset(u)
-            self._u_prev, self._t_start, self._t_last = u, t, t
-            return self.mass_prior, self.damping_prior, False, False
+            self._u_prev, self._sin_prev, self._t_start, self._t_last = u, math.sin(theta), t, t
+            self.encoder.update(theta_m)
+            self._since_reset = t
+            return self.mass_prior, self.damping_prior, False, False, math.nan
         h = t - self._t_last  # type: ignore[operator]
-        x = self.svf.step(h, self._u_prev)
-        self._u_prev, self._t_last = u, t
-        theta_f, rate_f, accel_f = x[0, 0], x[1, 0], x[2, 0]
-        del theta_f
+        if self._restart_at is not None and t >= self._restart_at:
+            self._restart_fit()
+        x = self.svf.step(h, self._u_prev, u)
+        sin_now = math.sin(theta)
+        var_theta = self.angle_noise_std**2 * self.encoder.update(theta_m)
+        self._propagate_noise(h, max(self.noise.variance, 0.0), sin_now, var_theta)
+        self._u_prev, self._sin_prev, self._t_last = u, sin_now, t
         y = x[0, 1]
-        phi = np.array([link.length**2 * accel_f + link.gravity * link.length * x[0, 2], rate_f])
+        phi = np.array([link.length**2 * x[2, 0] + link.gravity * link.length * x[0, 2], x[1, 0]])
         lam = math.exp(-h / self.memory)
+        m_hat, nu_hat = self.theta_hat
+        # the a-priori residual r = C ξ + b − φᵀ ε and its predicted variance
+        C = np.zeros(14)
+        C[0], C[1] = -phi[0], -phi[1]
+        C[2] = 1.0
+        C[6], C[7] = -nu_hat, -m_hat * link.length**2
+        C[8] = -m_hat * link.gravity * link.length
+        C[_B] = 1.0
+        Z = self.Z
+        ZC = Z @ C
+        v = float(C @ ZC)
         P = self.P
-        r = self.torque_noise_std**2
         pphi = P @ phi
-        k = pphi / (lam * r + phi @ pphi)
-        self.residual = float(y - phi @ self.theta_hat)
-        self.theta_hat = self.theta_hat + k * self.residual
+        k = pphi / (lam * self.torque_noise_std**2 + phi @ pphi)
+        r = float(y - phi @ self.theta_hat)
+        self.theta_hat = self.theta_hat + k * r
         P = P - np.outer(k, pphi)
         P = 0.5 * (P + P.T)
         if np.trace(P) / lam <= np.trace(self._p0):
             P = P / lam
-        self.P, self.phi, self.gain = P, phi, k
+        # ε ← ε + K (C ξ + b − φᵀ ε) = ε + K (C·z): Z ← T Z Tᵀ with T = I + K ⊗ C on the ε rows
+        KZC = np.outer(k, ZC)  # K (C Z)
+        Z[_E, :] += KZC
+        Z[:, _E] += KZC.T
+        Z[_E, _E] += v * np.outer(k, k)
+        self.statistic = r / math.sqrt(v * max(1.0, self.rho)) if v > 0.0 else 0.0
+        self.rho_num = lam * self.rho_num + r * r
+        self.rho_den = lam * self.rho_den + v
+        self.P, self.phi, self.gain, self.residual, self.residual_var = P, phi, k, r, v
+        alarm = False
+        det = self.detector
+        if det is not None:  # active while the previous estimate was valid, min_window after a reset
+            active = self.fresh and t - self._since_reset >= det.min_window  # type: ignore[operator]
+            self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
+            if alarm:
+                self._reset_window(t)
         mass, damping = float(self.theta_hat[0]), float(self.theta_hat[1])
+        std = math.sqrt(max(self.Z[0, 0], 0.0) * max(1.0, self.rho))
         valid = (
-            t - self._t_start >= self.warmup  # type: ignore[operator]
-            and math.sqrt(max(P[0, 0], 0.0)) <= self.max_mass_std
+            not alarm
+            and self._restart_at is None
+            and t - self._since_reset >= self.warmup  # type: ignore[operator]
             and mass > 0
             and math.isfinite(mass)
+            and std <= self.max_relative_std * mass
+            and (self.max_mass_std is None or std <= self.max_mass_std)
         )
-        return mass, damping, valid, False
+        self.fresh = valid
+        return mass, damping, valid, alarm, std

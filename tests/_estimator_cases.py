@@ -77,3 +77,42 @@ def swap_cycle_scenario(period: float = 5.0, cycles: int = 6, seed: int = 0) -> 
         mass = float(rng.uniform(1.15, 2.93)) if k % 2 == 0 else 1.15
         events.append(PayloadEvent(t, mass, "grasp" if k % 2 == 0 else "release"))
     return Scenario("swap_cycle", 2 * cycles * period, reference, 1.15, tuple(events))
+
+
+# ---------------------------------------------------------------------- calibration of std
+PAPER_CASES = tuple((s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3"))
+
+
+def calibration(name: str, episodes: int, first_seed: int = 0, **kwargs: object) -> dict[str, object]:
+    """Coverage of ``|m̂ − m| <= 2 std`` over the valid samples of seeded noisy paper-tier episodes.
+
+    Episode ``i`` runs the paper case ``PAPER_CASES[i % 9]`` with seed ``first_seed + i`` (its own
+    noise and tare bias), the rig's sensors (servo, noise, bias, quantization). Returns the
+    overall coverage, the coverage per case and the number of valid samples.
+    """
+    import estimators
+
+    inside = {c: 0 for c in PAPER_CASES}
+    count = {c: 0 for c in PAPER_CASES}
+    for i in range(episodes):
+        case = PAPER_CASES[i % len(PAPER_CASES)]
+        rec = record(case[0], payload=case[1], seed=first_seed + i)
+        s = estimators.run(estimators.make(name, **kwargs), rec.t, rec.theta_m, rec.torque)
+        v = s.valid
+        inside[case] += int((v & (np.abs(s.mass - rec.payload) <= 2.0 * s.std)).sum())
+        count[case] += int(v.sum())
+    total = sum(count.values())
+    return {
+        "coverage": sum(inside.values()) / max(total, 1),
+        "per_case": {f"{c[0]}/{c[1]}": inside[c] / max(count[c], 1) for c in PAPER_CASES},
+        "valid_samples": total,
+    }
+
+
+if __name__ == "__main__":  # python tests/_estimator_cases.py [episodes] [estimator ...]
+    import json
+    import sys
+
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 200
+    for est_name in sys.argv[2:] or ("algebraic", "rls", "ekf"):
+        print(json.dumps({"estimator": est_name, "episodes": n, **calibration(est_name, n)}), flush=True)

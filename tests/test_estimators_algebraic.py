@@ -8,7 +8,8 @@ from _estimator_cases import STEP_TIME, exact, exact_dt, noisy, step_scenario, s
 
 import estimators
 from estimators import ChangeDetector
-from estimators.algebraic import AlgebraicEstimator, _window_arrays
+from estimators.algebraic import AlgebraicEstimator, Window
+from estimators.algebraic_offline import advance
 from flexarm_env import record
 from flexarm_env.params import LinkParams, SensorParams
 
@@ -16,17 +17,18 @@ CASES = [(s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3")]
 
 
 @pytest.mark.parametrize("scenario,payload", CASES)
-def test_exact_data_within_half_percent_by_quarter_second_and_tenth_of_percent_at_end(scenario, payload):
+def test_exact_data_within_half_percent_once_valid_and_tenth_of_percent_at_end(scenario, payload):
     rec = exact(scenario, payload)
     series = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
     err = np.abs(series.mass / rec.payload[0] - 1.0)
-    late = rec.t >= 0.25
-    # the reported mass (fresh, or held after the hammer-hit reset of exp3) stays within 0.5 %
-    assert err[late].max() < 0.005
+    first = int(np.flatnonzero(series.valid)[0])
+    # exp1 starts at rest pointing up (identified once it moves, by 0.31 s); the others by 0.14 s
+    assert rec.t[first] < (0.35 if scenario == "exp1" else 0.15)
+    assert err[first:].max() < 0.005  # the reported mass (fresh, or held) from the first valid estimate on
     assert err[-1] < 0.001
     assert series.valid[-1]
-    # only exp3 re-identifies after its detector reset (one min_window, 50 ms)
-    assert series.valid[late].mean() > (0.97 if scenario == "exp3" else 0.9999)
+    # only exp3 re-identifies after its detector reset at the hammer hit
+    assert series.valid[first:].mean() > (0.95 if scenario == "exp3" else 0.999)
 
 
 def test_exp1_is_not_identified_at_rest_pointing_up():
@@ -44,7 +46,9 @@ def test_at_rest_mass_comes_from_gravity_with_damping_at_its_prior():
     rec = exact("exp3", "m3")
     est = estimators.make("algebraic", damping_prior=0.35)
     series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
-    before = (rec.t >= 0.05) & (rec.t < 0.2)
+    first = int(np.flatnonzero(series.valid)[0])
+    assert rec.t[first] < 0.12  # identified at rest (the encoder standing still counts as one correlated error)
+    before = slice(first, int(np.searchsorted(rec.t, 0.2)))
     assert series.valid[before].all()
     np.testing.assert_allclose(series.mass[before], rec.payload[0], rtol=1e-9)
     assert (series.damping[before] == 0.35).all()
@@ -55,7 +59,17 @@ def test_eq10_holds_on_exact_data():
     rec = exact("exp2", "m2")
     link = LinkParams()
     theta = rec.theta_m - rec.torque / link.stiffness
-    arr = _window_arrays(rec.t - rec.t[0], theta, rec.torque, link.length**2, link.gravity * link.length)
+    arr = advance(
+        Window(0.0),
+        rec.t - rec.t[0],
+        theta,
+        rec.torque,
+        np.cos(theta),
+        np.sin(theta),
+        0.0,
+        link.length**2,
+        link.gravity * link.length,
+    )
     resid = arr["q"] - rec.payload[0] * arr["a"] - link.damping * arr["e"]
     k = rec.t > 0.5
     # divided by ∫⁽²⁾τ² = τ⁴/12 the residual is a torque: below 0.1 mN·m (Γ is up to 20 N·m)
@@ -72,6 +86,14 @@ def test_discretization_is_second_order():
         errors.append(abs(series.mass[-1] / rec.payload[0] - 1.0))
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     np.testing.assert_allclose(ratios, 4.0, rtol=0.05)
+
+
+def assert_same_series(a, b):
+    """Offline and online outputs agree: mass, damping and std to 1e-9 relative, the flags exactly."""
+    for name in ("mass", "damping", "std"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=0, err_msg=name)
+    for name in ("valid", "rejected", "reset"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
 def corrupted(rec):
@@ -102,10 +124,7 @@ def test_offline_path_equals_online_path(kwargs):
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
     b = estimators.run(est_b, t, th, g, events, vectorized=False)
-    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
-    for name in ("valid", "rejected", "reset"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert_same_series(a, b)
     assert a.reset.sum() >= 4  # the events, at least
     # both leave the estimator in the same state: the next samples give the same estimates
     for k in range(200):
@@ -114,6 +133,7 @@ def test_offline_path_equals_online_path(kwargs):
         eb = est_b.update(tk, rec.theta_m[-1], rec.torque[-1])
         assert ea.valid == eb.valid and ea.reset == eb.reset
         assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+        assert ea.std == pytest.approx(eb.std, rel=1e-9, nan_ok=True)
 
 
 def test_offline_path_equals_online_path_through_detector_resets_on_clean_input():
@@ -123,10 +143,7 @@ def test_offline_path_equals_online_path_through_detector_resets_on_clean_input(
     a = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
     b = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque, vectorized=False)
     assert a.reset.sum() >= 5
-    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
-    for name in ("valid", "rejected", "reset"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert_same_series(a, b)
 
 
 def test_events_periodic_and_explicit_resets():
@@ -137,7 +154,7 @@ def test_events_periodic_and_explicit_resets():
     # after each reset the estimate is held (last valid value) until the new window identifies it
     k = int(np.flatnonzero(series.reset)[0])
     assert not series.valid[k] and series.mass[k] == series.mass[k - 1]
-    assert series.valid[k + 60]
+    assert series.valid[k + 150]
     # an event flag and reset() do the same
     est = estimators.make("algebraic", detector=None)
     for i in range(1000):
@@ -207,10 +224,15 @@ def test_loud_strain_gauge_raises_no_false_alarms_and_ends_as_without_detector(s
 
 
 def test_fixed_floor_alone_alarms_on_loud_strain_gauge():
-    # noise_floor_factor=0 is the fixed floor: the false alarms the adaptive floor removes.
+    # noise_floor_factor=0 is the fixed floor: the false alarms the adaptive floor removes. The
+    # detector only tests valid estimates; at 64x the noise they are rarely within 2 %, so the
+    # validity bound is opened here to keep the detector testing.
     rec = record("exp2", payload="m2", seed=0, sensors=LOUD)
-    series = estimators.run(AlgebraicEstimator(noise_floor_factor=0.0), rec.t, rec.theta_m, rec.torque)
-    assert series.reset.sum() > 20
+    fixed = estimators.run(
+        AlgebraicEstimator(noise_floor_factor=0.0, max_relative_std=1.0), rec.t, rec.theta_m, rec.torque
+    )
+    adaptive = estimators.run(AlgebraicEstimator(max_relative_std=1.0), rec.t, rec.theta_m, rec.torque)
+    assert fixed.reset.sum() > 20 and adaptive.reset.sum() <= 2
 
 
 def test_payload_step_is_detected_within_one_second_on_loud_strain_gauge():
@@ -228,15 +250,12 @@ def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
     # floor only), rejected samples and events: the two paths still agree, and leave the same state.
     rec = record("pick_and_place", seed=3, sensors=LOUD)
     t, th, g, events, _ = corrupted(rec)
-    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)}
+    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05), "max_relative_std": 1.0}
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
     b = estimators.run(est_b, t, th, g, events, vectorized=False)
     assert a.reset.sum() > events.sum() + 20  # detector alarms, not only the events
-    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
-    for name in ("valid", "rejected", "reset"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert_same_series(a, b)
     noise = np.random.default_rng(1).normal(0.0, 1.6, 3000)
     for k in range(3000):
         tk = rec.t[-1] + (k + 1) * 1e-3
@@ -244,6 +263,7 @@ def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
         eb = est_b.update(tk, rec.theta_m[-1], rec.torque[-1] + noise[k])
         assert ea.valid == eb.valid and ea.reset == eb.reset
         assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+        assert ea.std == pytest.approx(eb.std, rel=1e-9, nan_ok=True)
 
 
 def test_bad_arguments_name_the_value():

@@ -127,10 +127,12 @@ def test_payload_step_is_followed_within_one_second_without_an_oracle(name, nois
 def test_ekf_analytic_jacobian_agrees_with_finite_differences():
     for augmented in (False, True):
         ekf = estimators.make("ekf", estimate_damping=augmented)
-        x = np.array([0.3, 0.2, 1.7] + ([0.25] if augmented else []))
-        fd = ekf.jacobian_fd(x, 0.0, 1e-3, 0.31, 0.3102)
-        an = ekf.jacobian_analytic(x, 0.0, 1e-3, 0.31, 0.3102)
+        x = np.array([0.3, 0.2, math.log(1.7)] + ([0.25] if augmented else []) + [0.01])
+        fd = ekf.jacobian_fd(x, 0.0, 1e-3, 17.3, 17.4)
+        an = ekf.jacobian_analytic(x, 0.0, 1e-3, 17.3, 17.4)
         np.testing.assert_allclose(an, fd, rtol=1e-6, atol=1e-8)
+        # the bias enters through the torque and the mass through ln m: neither column is zero
+        assert abs(an[1, ekf.i_bias]) > 1e-4 and abs(an[1, 2]) > 1e-4
     rec = exact("exp3", "m2")
     a = estimators.run(estimators.make("ekf", jacobian="analytic"), rec.t, rec.theta_m, rec.torque)
     b = estimators.run(estimators.make("ekf"), rec.t, rec.theta_m, rec.torque)
@@ -142,17 +144,19 @@ def test_ekf_internals_are_visible_and_joseph_form_keeps_p_symmetric_positive():
     ekf = estimators.make("ekf", estimate_damping=True)
     for k in range(600):
         ekf.update(rec.t[k], rec.theta_m[k], rec.torque[k])
-    assert np.isfinite(ekf.innovation) and ekf.innovation_var > 0 and ekf.gain.shape == (4,)
+    assert np.isfinite(ekf.innovation) and ekf.innovation_var > 0 and ekf.gain.shape == (5,)
     np.testing.assert_array_equal(ekf.P, ekf.P.T)
     assert np.all(np.linalg.eigvalsh(ekf.P) > 0)
-    # a reset restores the mass variance and keeps the estimate
-    m = ekf.x[2]
+    assert abs(ekf.mass / 1.69 - 1) < 0.02 and ekf.P[2, 2] < 1e-3
+    # a reset re-initialises the mass state and its variance, uncorrelated with the rest
     ekf.reset()
-    ekf.update(rec.t[600], rec.theta_m[600], rec.torque[600])
-    assert ekf.P[2, 2] > 0.5 and abs(ekf.x[2] - m) < 0.1
+    e = ekf.update(rec.t[600], rec.theta_m[600], rec.torque[600])
+    assert e.reset and not e.valid
+    assert ekf.P[2, 2] == pytest.approx((ekf.mass_std / ekf.mass_prior) ** 2, rel=0.05)
+    assert abs(ekf.mass / ekf.mass_prior - 1) < 0.1
 
 
-def test_rls_covariance_reset_on_event():
+def test_rls_covariance_reset_on_event_once_the_filter_has_settled():
     rec = exact("exp2", "m2")
     rls = estimators.make("rls")
     for k in range(1000):
@@ -160,4 +164,11 @@ def test_rls_covariance_reset_on_event():
     p_before = rls.P[0, 0]
     assert p_before < 1e-4
     e = rls.update(rec.t[1000], rec.theta_m[1000], rec.torque[1000], event=True)
-    assert e.reset and not e.valid and rls.P[0, 0] > 100 * p_before
+    assert e.reset and not e.valid
+    # invalid at once; P back to P0 once the state-variable filter has forgotten the old payload
+    settle = int(round(rls.warmup / 1e-3))
+    for k in range(1001, 1000 + settle):
+        assert not rls.update(rec.t[k], rec.theta_m[k], rec.torque[k]).valid
+        assert rls.P[0, 0] < 100 * p_before
+    rls.update(rec.t[1000 + settle], rec.theta_m[1000 + settle], rec.torque[1000 + settle])
+    assert rls.P[0, 0] > 100 * p_before

@@ -1,21 +1,10 @@
-"""The EKF on the rig's exp2 data: its end error is the quantization it reports, not a bias.
-
-``flexarm table2`` shows the EKF ending exp2 about -2.4 / -3.1 / +0.5 % off for m1 / m2 / m3
-with the same sign for every seed. The cause, measured: the encoder quantization of θm (0.314
-mrad per count). Quantizing the noise-free servo recording alone reproduces those numbers; a
-white dither of the same variance, or the noise and bias without quantization, leave 0.3 % at
-most. The quantization error is set by the trajectory (hence the same for every seed) and is not
-white while the arm slows down, and exp2 ends at rest pointing up, where nothing identifies m, so
-the random walk on m lets the estimate drift after the last motion. The filter knows this: its own
-standard deviation of m at the end is 3.4 / 2.6 / 1.3 %, and the errors lie inside it. These
-tests check that consistency, with the 3-sigma bound of a Gaussian error (99.7 %).
-"""
+"""The EKF: log-mass state, the tare-bias state, its own uncertainty on the rig's data."""
 
 import math
 
 import numpy as np
 import pytest
-from _estimator_cases import noisy
+from _estimator_cases import exact, noisy
 
 import estimators
 
@@ -23,15 +12,39 @@ import estimators
 @pytest.mark.parametrize("payload", ["m1", "m2", "m3"])
 def test_ekf_on_noisy_exp2_stays_within_its_own_three_sigma(payload):
     rec = noisy("exp2", payload)
-    est = estimators.make("ekf")
-    err = np.empty(rec.t.size)
-    sigma = np.empty(rec.t.size)
-    for k, (t, th, g) in enumerate(zip(rec.t.tolist(), rec.theta_m.tolist(), rec.torque.tolist())):
-        err[k] = est.update(t, th, g).mass - rec.payload[k]
-        sigma[k] = math.sqrt(est.P[2, 2])
-    z = np.abs(err) / sigma
-    late = rec.t > 1.0  # after the prior (2 ± 1 kg) has been replaced by data
-    assert z[-1] < 3.0
+    s = estimators.run(estimators.make("ekf"), rec.t, rec.theta_m, rec.torque)
+    z = np.abs(s.mass - rec.payload) / s.std
+    late = s.valid & (rec.t > 1.0)
+    assert late.mean() > 0.85
     assert np.mean(z[late] < 3.0) > 0.997
-    # and it is not consistent by claiming to know nothing: valid (sigma <= max_mass_std) at the end
-    assert est.estimate.valid and sigma[-1] <= est.max_mass_std
+    assert s.valid[-1] and z[-1] < 3.0 and abs(s.mass[-1] / rec.payload[-1] - 1) < 0.01
+
+
+def test_the_mass_state_is_its_logarithm_and_std_its_first_order_error():
+    rec = exact("exp3", "m2")
+    ekf = estimators.make("ekf")
+    for k in range(150):
+        e = ekf.update(rec.t[k], rec.theta_m[k], rec.torque[k])
+    assert ekf.mass == pytest.approx(math.exp(ekf.x[2]))
+    assert e.std == pytest.approx(ekf.mass * math.sqrt(ekf.P[2, 2]))
+    assert e.valid and abs(e.mass / 1.69 - 1) < 1e-3
+
+
+def test_the_tare_bias_is_estimated_where_gravity_changes():
+    # exp2 swings between 45° and 90°: m g l cos θ and a constant offset separate.
+    rec = noisy("exp2", "m2", seed=3)
+    bias = float(np.mean(rec.torque - rec.torque_true))
+    ekf = estimators.make("ekf")
+    estimators.run(ekf, rec.t, rec.theta_m, rec.torque)
+    sigma_b = math.sqrt(ekf.P[ekf.i_bias, ekf.i_bias])
+    assert sigma_b < 0.5 * ekf.torque_bias_std  # learnt from the data
+    assert abs(ekf.x[ekf.i_bias] - bias) < 3 * sigma_b
+
+
+def test_bad_arguments_name_the_value():
+    with pytest.raises(ValueError, match="mass_prior"):
+        estimators.make("ekf", mass_prior=2000.0)
+    with pytest.raises(ValueError, match="max_mass"):
+        estimators.make("ekf", min_mass=2.0, max_mass=1.0)
+    with pytest.raises(ValueError, match="jacobian"):
+        estimators.make("ekf", jacobian="complex-step")

@@ -1,0 +1,439 @@
+"""The algebraic estimator's offline path: a whole recording at once, equal to the online path.
+
+:func:`batch` computes what :meth:`AlgebraicEstimator.update <estimators.algebraic.AlgebraicEstimator.update>`
+gives sample by sample (to 1e-9 relative, tested, ``std`` included), with cumulative sums over runs
+of samples instead of a Python loop. Each integral of :mod:`estimators.algebraic` is evaluated by
+the same functions (:func:`~estimators.algebraic.level1` … :func:`~estimators.algebraic.level4`) on
+arrays, and advanced by one sequential ``np.cumsum`` per level, which adds in the same order as the
+online loop.
+
+A run ends at the next known reset (event, period); a detector alarm is only found once the run is
+computed, so a window's runs start short and double (2048 up to 16384 samples), which bounds the
+samples computed past an alarm and thrown away. The cost is O(n), the memory O(n).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from estimators.algebraic import Window, level1, level2, level3, level4, regressors, source_variance
+from estimators.base import BoolArray, Estimate, EstimateSeries, FloatArray
+
+if TYPE_CHECKING:
+    from estimators.algebraic import AlgebraicEstimator
+
+RUN_MIN = 2048  # samples of the first run of a window
+RUN_MAX = 16384  # and of the longest
+
+
+def _trapezoid(z0: list[float], p0: list[float], c: FloatArray, hh: FloatArray) -> FloatArray:
+    """Running trapezoidal integrals ``z_k = z_{k−1} + hh_k (c_{k−1} + c_k)`` of the rows of ``c``.
+
+    ``z0`` and ``p0`` are the integrals and integrands before the run's first sample.
+    """
+    inc = np.empty((c.shape[0], c.shape[1] + 1))
+    inc[:, 0] = z0
+    inc[:, 1] = p0
+    inc[:, 2:] = c[:, :-1]
+    inc[:, 1:] += c
+    inc[:, 1:] *= hh
+    return np.cumsum(inc, axis=1)[:, 1:]
+
+
+def _running(z0: list[float], c: FloatArray) -> FloatArray:
+    """Running sums ``z_k = z_{k−1} + c_k`` of the rows of ``c``, from ``z0``."""
+    inc = np.empty((c.shape[0], c.shape[1] + 1))
+    inc[:, 0] = z0
+    inc[:, 1:] = c
+    return np.cumsum(inc, axis=1)[:, 1:]
+
+
+def advance(
+    w: Window,
+    tau: FloatArray,
+    theta: FloatArray,
+    gamma: FloatArray,
+    cos: FloatArray,
+    sin: FloatArray,
+    var_theta: FloatArray | float,
+    l2: float,
+    gl: float,
+) -> dict[str, FloatArray]:
+    """:meth:`Window.advance` over a run of samples of one window; ``w`` ends at the run's last sample.
+
+    Returns ``q``, ``a``, ``e`` (shape (n,)), the trapezoidal sums ``s3`` (shape (11, n)) and the
+    standard-error sums ``s4`` (shape (20, n)) after each sample.
+    """
+    tau_prev = tau[0] if w.tau is None else w.tau
+    h = np.empty(tau.size)
+    h[0] = tau[0] - tau_prev
+    np.subtract(tau[1:], tau[:-1], out=h[1:])
+    hh = 0.5 * h
+    c1 = np.array(level1(tau, theta, gamma, cos))
+    z1 = _trapezoid(w.z1, w.p1, c1, hh)
+    c2 = np.array(level2(tau, theta, z1[0], z1[1], z1[2], z1[3]))
+    z2 = _trapezoid(w.z2, w.p2, c2, hh)
+    q, a, e = regressors(l2, gl, tau, theta, z2[0], z2[1], z2[2], z2[3])
+    c3 = np.array(level3(tau, q, a, e))
+    s3 = _trapezoid(w.s3, w.p3, c3, hh)
+    c4 = np.array(level4(l2, gl, h, tau, sin, a, e, s3[5], s3[6], s3[7], s3[8], var_theta))
+    s4 = _running(w.s4, c4)
+    w.tau = float(tau[-1])
+    w.p1, w.z1 = c1[:, -1].tolist(), z1[:, -1].tolist()
+    w.p2, w.z2 = c2[:, -1].tolist(), z2[:, -1].tolist()
+    w.p3, w.s3 = c3[:, -1].tolist(), s3[:, -1].tolist()
+    w.s4 = s4[:, -1].tolist()
+    w.q, w.a, w.e = float(q[-1]), float(a[-1]), float(e[-1])
+    return {"tau": tau, "q": q, "a": a, "e": e, "s3": s3, "s4": s4}
+
+
+def fit_arrays(
+    est: AlgebraicEstimator, tau: FloatArray, s3: FloatArray, s4: FloatArray, sigma2: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, BoolArray]:
+    """:meth:`AlgebraicEstimator.fit` over a run: ``(mass, damping, std, fitted, excited)`` arrays."""
+    prior = est.damping_prior
+    saa, sae, see, saq, seq = s3[:5]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ok = (tau > 0.0) & (tau >= est.min_window) & (saa > 0.0)
+        w9 = tau * tau
+        w9 = w9 * w9
+        w9 = w9 * w9 * tau
+        mass = (saq - prior * sae) / saa
+        gd = sae / saa
+        var = _variance(est, 1.0 / saa, 0.0, mass, s3, s4, sigma2) + est.damping_prior_std**2 * gd * gd
+        det = saa * see - sae * sae
+        m2 = (see * saq - sae * seq) / det
+        n2 = (saa * seq - sae * saq) / det
+        use2 = (det > 0.0) & (det >= est.c_damp * w9 * saa) & (m2 > 0) & (n2 >= 0) & (m2 < math.inf) & (n2 < math.inf)
+        use2 &= est.fit_damping
+        var2 = _variance(est, see / det, -sae / det, m2, s3, s4, sigma2)
+        use2 &= var2 < var
+        mass = np.where(use2, m2, mass)
+        damping = np.where(use2, n2, prior)
+        var = np.where(use2, var2, var)
+        fitted = ok & (mass > 0.0) & (mass < math.inf)
+        std = np.where(var > 0.0, np.sqrt(np.maximum(var, 0.0)), 0.0)
+        excited = fitted & (saa >= est.c_mass * w9)
+    mass[~fitted] = math.nan
+    damping[~fitted] = prior
+    std[~fitted] = math.nan
+    return mass, damping, std, fitted, excited
+
+
+def _variance(
+    est: AlgebraicEstimator,
+    ga: FloatArray | float,
+    ge: FloatArray | float,
+    mass: FloatArray,
+    s3: FloatArray,
+    s4: FloatArray,
+    sigma2: FloatArray,
+) -> FloatArray:
+    """:meth:`AlgebraicEstimator._variance` over a run."""
+    xa, xe, ya, ye, fa, fe = s3[5:]
+    gx = ga * xa + ge * xe
+    gy = ga * ya + ge * ye
+    gf = ga * fa + ge * fe
+    vq = source_variance(ga, ge, gx, gy, tuple(s4[:10]))
+    vt = source_variance(ga, ge, gx, gy, tuple(s4[10:]))
+    return sigma2 * vq + mass * mass * vt + est.torque_bias_std**2 * gf * gf
+
+
+def noise_sums(G: FloatArray) -> FloatArray:
+    """The running sum of squared second differences of the accepted torques, at every sample.
+
+    Sample ``j`` (from 0) has ``Σ_{2<=i<=j} ((Γ_i − Γ_{i−1}) − (Γ_{i−1} − Γ_{i−2}))²`` (0 for ``j < 2``),
+    summed in order as :meth:`estimators.noise.TorqueNoise.update` does.
+    """
+    D = np.zeros(G.size)
+    if G.size >= 3:
+        d1 = G[1:] - G[:-1]
+        d = d1[1:] - d1[:-1]
+        D[2:] = np.cumsum(d * d)
+    return D
+
+
+def encoder_spans(est: AlgebraicEstimator, TM: FloatArray) -> FloatArray:
+    """:meth:`estimators.noise.EncoderSpan.update` at every accepted sample, from the encoder readings ``TM``."""
+    enc = est.encoder
+    window = enc.steps.maxlen or 1
+    n = TM.size
+    steps = np.zeros(n)
+    steps[1:] = np.abs(np.diff(TM))
+    cum = np.cumsum(steps)
+    k = np.arange(n)
+    lo = np.maximum(k - window, 0)
+    moved = cum - cum[lo]  # the last min(k, window) steps
+    count = k - lo
+    with np.errstate(divide="ignore", invalid="ignore"):
+        span = 2.0 * enc.correlation * enc.resolution * count / moved
+    return np.where(moved > 0.0, np.clip(span, 1.0, enc.max_span), enc.max_span)
+
+
+def _exceedances(
+    est: AlgebraicEstimator,
+    arr: dict[str, FloatArray],
+    mass: FloatArray,
+    damping: FloatArray,
+    valid: BoolArray,
+    prev: tuple[bool, float, float],
+    T: FloatArray,
+    D: FloatArray,
+    lo: int,
+) -> BoolArray:
+    """The detector test of :meth:`AlgebraicEstimator._exceeds` at every sample of a run.
+
+    ``prev`` is ``(fresh, m_prev, nu_prev)`` before the run's first sample, ``T`` the recording's
+    accepted times, ``D`` :func:`noise_sums` over them and ``lo`` the index of the run's first sample.
+    """
+    det = est.detector
+    assert det is not None
+    tau = arr["tau"]
+    fresh_p = np.concatenate(([prev[0]], valid[:-1]))
+    m_p = np.concatenate(([prev[1]], mass[:-1]))
+    nu_p = np.concatenate(([prev[2]], damping[:-1]))
+    with np.errstate(invalid="ignore"):
+        resid = np.abs(arr["q"] - m_p * arr["a"] - nu_p * arr["e"])
+        tau2 = tau * tau
+        fixed = est.c_floor * tau2
+        angle = est.c_angle * m_p
+        over = fresh_p & (tau >= det.min_window) & (tau > 0.0) & (resid > tau2 * (fixed + angle))
+    j = np.flatnonzero(over) + lo  # the samples' indices in the recording
+    j = j[j >= 2]  # before, σ̂ = 0: the fixed floor
+    if j.size:  # the noise-adaptive floor, >= the fixed one, only where the fixed floor is exceeded
+        k = j - lo
+        var = D[j] / (6.0 * (j - 1))
+        pw = var * ((T[j] - T[0]) / j)
+        t2 = tau2[k]
+        mu = est.u * m_p[k]
+        noise = est.c_noise * np.sqrt(pw * (t2 * tau[k]) / 105.0 + var * (mu * mu))
+        over[k] = resid[k] > t2 * (np.maximum(fixed[k], noise) + angle[k])
+    return over
+
+
+def _period_end(T: FloatArray, origin: float, period: float, i: int) -> int:
+    """The first index ``k >= i`` with ``T[k] − origin >= period`` (``T.size`` if none): the online test."""
+    k = max(int(np.searchsorted(T, origin + period, side="left")), i)
+    while k > i and T[k - 1] - origin >= period:
+        k -= 1
+    while k < T.size and not T[k] - origin >= period:
+        k += 1
+    return k
+
+
+def _accepted(
+    t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray
+) -> tuple[FloatArray | None, BoolArray]:
+    """Indices of the accepted (finite) samples (None: all) and the events moved onto them.
+
+    An event flagged on a rejected sample takes effect at the next accepted one.
+    """
+    ok = np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque)
+    if ok.all():
+        return None, events
+    idx = np.flatnonzero(ok)
+    ev_cum = np.cumsum(events)
+    ev = np.zeros(idx.size, dtype=bool)
+    if idx.size:
+        before = np.concatenate(([0], ev_cum[idx[:-1]]))
+        ev = (ev_cum[idx] - before) > 0
+    return idx, ev
+
+
+def batch(
+    est: AlgebraicEstimator,
+    t: FloatArray,
+    theta_m: FloatArray,
+    torque: FloatArray,
+    events: BoolArray | None = None,
+) -> EstimateSeries:
+    """Vectorized offline path over a whole recording; equals ``est.update`` sample by sample.
+
+    The estimator must be freshly restarted (``estimators.run`` does that). On return it holds the
+    same state as after the same samples fed to ``update``.
+
+    Parameters
+    ----------
+    est : AlgebraicEstimator
+    t, theta_m, torque : ndarray, shape (n,)
+        Times (s), motor angle (rad), torque (N·m); non-finite samples are rejected.
+    events : ndarray of bool, shape (n,), optional
+        Grasp/release flags.
+
+    Returns
+    -------
+    EstimateSeries
+    """
+    t, theta_m, torque = (np.asarray(a, dtype=float) for a in (t, theta_m, torque))
+    n_all = t.size
+    ev_all = np.zeros(n_all, dtype=bool) if events is None else np.asarray(events, dtype=bool)
+    idx, ev = _accepted(t, theta_m, torque, ev_all)
+    T, G, TM = (t, torque, theta_m) if idx is None else (t[idx], torque[idx], theta_m[idx])
+    if T.size > 1 and not (T[1:] > T[:-1]).all():
+        k = int(np.flatnonzero(T[1:] <= T[:-1])[0])
+        raise ValueError(f"t must increase strictly: got t={T[k + 1]!r} after t={T[k]!r}")
+    TH = TM - G / est.c  # eq. (4)
+    COS, SIN = np.cos(TH), np.sin(TH)
+    D = noise_sums(G)
+    n = T.size
+    j = np.arange(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        SIGMA2 = np.where(j >= 2, D / (6.0 * (j - 1)), 0.0)
+    VT = est.angle_noise_std**2 * encoder_spans(est, TM) + SIGMA2 / (est.c * est.c)
+    mass, damping, std = np.empty(n), np.empty(n), np.empty(n)
+    valid = np.zeros(n, dtype=bool)
+    reset = np.zeros(n, dtype=bool)
+    det = est.detector
+    period = est.reset_period
+    ev_idx = np.flatnonzero(ev)
+    cand = -1  # last valid sample outside an exceedance run
+    alarms: list[tuple[int, int]] = []  # (sample, held source) of each detector alarm
+    w = Window(T[0]) if n else None
+    prev = (False, math.nan, math.nan)  # (fresh, m_prev, nu_prev) before the run
+    count = 0
+    run = RUN_MIN
+    i = 0
+    while i < n:
+        assert w is not None
+        if w.tau is not None and (ev[i] or (period is not None and T[i] - w.origin >= period)):
+            w = Window(T[i])  # an event or the period starts a new window at this sample
+            reset[i] = True
+            prev, count, run = (False, math.nan, math.nan), 0, RUN_MIN
+        e = min(n, i + run)
+        k_ev = int(np.searchsorted(ev_idx, i, side="right"))
+        if k_ev < ev_idx.size:
+            e = min(e, int(ev_idx[k_ev]))  # the next event starts the next window
+        if period is not None:
+            e = min(e, _period_end(T, w.origin, period, i + 1))
+        sl = slice(i, e)
+        arr = advance(w, T[sl] - w.origin, TH[sl], G[sl], COS[sl], SIN[sl], VT[sl], est.l2, est.gl)
+        m, d, s, fitted, excited = fit_arrays(est, arr["tau"], arr["s3"], arr["s4"], SIGMA2[sl])
+        excited = np.logical_or.accumulate(excited | w.excited)
+        v = fitted & excited & (s <= est.max_relative_std * m)
+        d[~v] = est.damping_prior
+        stop = e - i  # local index of the first sample of the next window
+        alarm = False
+        if det is not None:
+            over = _exceedances(est, arr, m, d, v, prev, T, D, i)
+            c = det.count_runs(over, count)
+            hits = np.flatnonzero(c >= det.confirm)
+            if hits.size:
+                stop, alarm = int(hits[0]), True
+            good = np.flatnonzero(v[:stop] & (c[:stop] == 0))
+            if good.size:
+                cand = i + int(good[-1])
+            count = int(c[stop - 1]) if stop > 0 else count
+        mass[i : i + stop], damping[i : i + stop], std[i : i + stop] = m[:stop], d[:stop], s[:stop]
+        valid[i : i + stop] = v[:stop]
+        if stop > 0:
+            w.excited = bool(excited[stop - 1])
+            prev = (bool(v[stop - 1]), float(m[stop - 1]), float(d[stop - 1]))
+        if alarm:  # sample i + stop is the alarm: the first of a new window, invalid, holding cand
+            k = i + stop
+            w = Window(T[k])
+            one = slice(k, k + 1)
+            advance(w, T[one] - T[k], TH[one], G[one], COS[one], SIN[one], VT[one], est.l2, est.gl)
+            mass[k], damping[k], std[k], valid[k], reset[k] = math.nan, est.damping_prior, math.nan, False, True
+            alarms.append((k, cand))
+            prev, count, run = (False, math.nan, est.damping_prior), 0, RUN_MIN
+            i = k + 1
+        else:
+            run = min(2 * run, RUN_MAX)
+            i = e
+    if n:
+        reset[0] = bool(ev[0])
+        last_fit = (bool(valid[-1]), float(mass[-1]), float(damping[-1]))
+    m_out, d_out, s_out = _held(est, mass, damping, std, valid, alarms)
+    out = _expand(t, idx, m_out, d_out, s_out, valid, reset)
+    # leave the online state where the loop would have left it
+    if n:
+        est.window = w
+        est.fresh, est.m_prev, est.nu_prev = last_fit
+        est.count = count
+        if cand >= 0:
+            est.cand = (float(mass[cand]), float(damping[cand]), float(std[cand]))
+        est._t_prev = float(T[-1])
+        noise = est.noise
+        noise.n, noise.t_first, noise.d2 = n, float(T[0]), float(D[-1])
+        enc = est.encoder
+        enc.steps.clear()
+        enc.steps.extend(np.abs(np.diff(TM[-enc.steps.maxlen - 1 :])).tolist())  # type: ignore[operator]
+        enc.theta_prev = float(TM[-1])
+        noise.g_1 = float(G[-1])
+        noise.g_2 = float(G[-2]) if n >= 2 else math.nan
+        k = n_all - 1 if idx is None else int(idx[-1])
+        est._last = out[k]
+    if n_all and out.rejected[-1]:
+        est._last = out[n_all - 1]
+        tail = ev_all[idx[-1] + 1 :] if idx is not None and idx.size else ev_all
+        if tail.any():
+            est._pending_reset = True
+    return out
+
+
+def _held(
+    est: AlgebraicEstimator,
+    mass: FloatArray,
+    damping: FloatArray,
+    std: FloatArray,
+    valid: BoolArray,
+    alarms: list[tuple[int, int]],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The outputs of ``update``, in place: each sample's own estimate if valid, else the held one.
+
+    An invalid sample holds the last valid estimate before its run of invalid samples, or, after a
+    detector alarm inside the run, the value the alarm reverted to (``alarms`` gives each alarm's
+    sample and the valid sample it reverts to, -1 for none).
+    """
+    inv = np.flatnonzero(~valid)
+    if not inv.size:
+        return mass, damping, std
+    j = np.arange(inv.size)
+    is_start = np.ones(inv.size, dtype=bool)
+    is_start[1:] = inv[1:] != inv[:-1] + 1  # first sample of a run of invalid samples
+    src_at = inv - 1  # a run's start holds the valid sample before it (-1: none)
+    if alarms:
+        pos = np.searchsorted(inv, [k for k, _ in alarms])  # alarm samples are invalid: they are in inv
+        src_at[pos] = [c for _, c in alarms]
+        is_start[pos] = True
+    src = src_at[np.maximum.accumulate(np.where(is_start, j, 0))]
+    held = src >= 0
+    back = np.maximum(src, 0)
+    mass[inv] = np.where(held, mass[back], np.nan)
+    damping[inv] = np.where(held, damping[back], est.damping_prior)
+    std[inv] = np.where(held, std[back], np.nan)
+    return mass, damping, std
+
+
+def _expand(
+    t: FloatArray,
+    idx: FloatArray | None,
+    mass: FloatArray,
+    damping: FloatArray,
+    std: FloatArray,
+    valid: BoolArray,
+    reset: BoolArray,
+) -> EstimateSeries:
+    """Outputs over every sample: a rejected sample repeats the previous output, invalid (NaN before any)."""
+    n_all = t.size
+    if idx is None:
+        return EstimateSeries(t.copy(), mass, damping, valid, np.zeros(n_all, dtype=bool), reset, std)
+    rej = np.ones(n_all, dtype=bool)
+    rej[idx] = False
+    prev = np.maximum.accumulate(np.where(rej, -1, np.arange(n_all)))
+    back = idx.searchsorted(np.maximum(prev, 0)) if idx.size else np.zeros(n_all, dtype=int)
+    has = prev >= 0
+
+    def spread(a: FloatArray) -> FloatArray:
+        return np.where(has, a[np.minimum(back, max(a.size - 1, 0))], np.nan) if a.size else np.full(n_all, np.nan)
+
+    out_valid = np.zeros(n_all, dtype=bool)
+    out_reset = np.zeros(n_all, dtype=bool)
+    out_valid[idx], out_reset[idx] = valid, reset
+    return EstimateSeries(t.copy(), spread(mass), spread(damping), out_valid, rej, out_reset, spread(std))
+
+
+__all__ = ["Estimate", "advance", "batch", "fit_arrays", "noise_sums"]
