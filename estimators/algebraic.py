@@ -38,6 +38,15 @@ sample of period ``h``: ``α = h τ²``, ``β = −h τ³``, ``d = 0`` (torque, 
 ``β`` and ``ξ``). ``V`` expands into ten running sums per source, so the cost stays O(1) per sample.
 The derivation, and the Monte Carlo checks that it is calibrated, are in ``docs/estimators.md``.
 
+Two staggered windows
+---------------------
+Window A starts at a pair reset (the first sample, an event, ``reset()``, a detector alarm), B
+half a ``reset_period`` later; each restarts every ``reset_period``. The estimate is the valid
+fit of smallest ``std`` of the two, so that a periodic reset hands over to a window already
+identified. Each window has its own detector test; an alarm in either resets the pair: the
+estimate is invalid at once (holding the last valid value before the exceedance run) and valid
+again as soon as the new window A identifies the payload.
+
 The offline (vectorized) path that gives the same numbers is :mod:`estimators.algebraic_offline`.
 """
 
@@ -166,9 +175,27 @@ def source_variance(ga: Any, ge: Any, gx: Any, gy: Any, s: tuple[Any, ...]) -> A
 
 # ---------------------------------------------------------------------- one window
 class Window:
-    """The running states of one window since its origin (s): filters, sums and detector state."""
+    """The running states of one window since its origin (s): filters, sums and its detector's state."""
 
-    __slots__ = ("origin", "tau", "p1", "z1", "p2", "z2", "p3", "s3", "s4", "q", "a", "e", "excited")
+    __slots__ = (
+        "origin",
+        "tau",
+        "p1",
+        "z1",
+        "p2",
+        "z2",
+        "p3",
+        "s3",
+        "s4",
+        "q",
+        "a",
+        "e",
+        "excited",
+        "fresh",
+        "m_prev",
+        "nu_prev",
+        "count",
+    )
 
     def __init__(self, origin: float) -> None:
         self.origin = origin
@@ -182,6 +209,10 @@ class Window:
         self.s4 = [0.0] * len(STD_SUMS)  # level 4 (plain sums)
         self.q = self.a = self.e = 0.0
         self.excited = False  # the mass excitation test has passed in this window
+        self.fresh = False  # the previous sample's fit was valid (the detector tests only then)
+        self.m_prev = math.nan  # the previous sample's fit (the detector's residual uses it)
+        self.nu_prev = math.nan
+        self.count = 0  # detector: consecutive exceedances
 
     def advance(
         self,
@@ -238,7 +269,9 @@ class AlgebraicEstimator(Estimator):
     damping_prior : float, optional
         ``ν`` used when it is not fitted (N·m·s/rad); default ``link.damping``.
     reset_period : float, optional
-        Reset the window every this many seconds (s); None never resets on time.
+        Each of the two staggered windows restarts every this many seconds (s), the second half a
+        period after the first: at a periodic reset the other window, already identified, takes
+        over. None: one window, never reset on time.
     detector : ChangeDetector or None
         Blind payload-change detector on the eq. (10) residual divided by its noise level
         (dimensionless; see ``docs/estimators.md``); None disables it.
@@ -276,7 +309,7 @@ class AlgebraicEstimator(Estimator):
         fit_damping: bool = True,
         min_damping_excitation: float = 0.02,
         damping_prior: float | None = None,
-        reset_period: float | None = None,
+        reset_period: float | None = 2.0,
         detector: ChangeDetector | None = ChangeDetector(threshold=4.0, confirm=3, min_window=0.1),  # noqa: B008
         residual_floor: float = 0.0125,
         angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
@@ -327,20 +360,19 @@ class AlgebraicEstimator(Estimator):
 
     # ------------------------------------------------------------------ state
     def _restart(self) -> None:
-        self.window: Window | None = None  # None before the first sample
-        self.fresh = False  # the previous sample in this window gave a valid estimate
-        self.m_prev = math.nan  # the previous sample's fit (the detector's residual uses it)
-        self.nu_prev = math.nan
-        self.count = 0  # detector: consecutive exceedances
+        #: the two staggered windows: [A, B]; B is None until half a period after a pair reset
+        self.windows: list[Window | None] = [None, None]
+        self.pair_origin: float | None = None  # time of the last pair reset (s); None before the first sample
         # last valid estimate outside an exceedance run (held after an alarm): mass, damping, std
         self.cand = (math.nan, math.nan, math.nan)
+        self.alarm_times: list[float] = []  # the detector's alarms since the restart (s)
         self.noise = TorqueNoise()  # the strain gauge's noise, kept across resets
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
 
     def _reset_window(self, t0: float) -> None:
-        self.window = Window(t0)
-        self.fresh = False
-        self.count = 0
+        """A pair reset (start, event, ``reset()``, alarm): window A starts at ``t0``, B half a period later."""
+        self.windows = [Window(t0), None]
+        self.pair_origin = t0
 
     # ------------------------------------------------------------------ one sample
     def fit(
@@ -390,46 +422,63 @@ class AlgebraicEstimator(Estimator):
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
         self.noise.update(t, torque)
         auto = False
-        if self.window is None:
+        if self.pair_origin is None:
             self._reset_window(t)
-        elif self.reset_period is not None and t - self.window.origin >= self.reset_period:
-            self._reset_window(t)
-            auto = True
-        w = self.window
-        assert w is not None
+        period = self.reset_period
+        windows = self.windows
+        if period is not None:  # the periodic resets, each window on its own clock, B's first start
+            a, b = windows
+            if a is not None and t - a.origin >= period:
+                windows[0], auto = Window(t), True
+            if b is None:
+                if t - self.pair_origin >= 0.5 * period:  # type: ignore[operator]
+                    windows[1], auto = Window(t), True
+            elif t - b.origin >= period:
+                windows[1], auto = Window(t), True
         theta = theta_m - torque / self.c  # eq. (4)
         sigma2 = self.noise.variance
         var_theta = self.angle_noise_std**2 * self.encoder.update(theta_m) + sigma2 / (self.c * self.c)
         cos, sin = math.cos(theta), math.sin(theta)
-        w.advance(t - w.origin, theta, torque, cos, sin, var_theta, self.l2, self.gl)
-        mass, damping, std, fitted, excited = self.fit(w.tau, w.s3, w.s4, sigma2)  # type: ignore[arg-type]
-        w.excited = w.excited or excited
-        valid = fitted and w.excited and std <= self.max_relative_std * mass
-        if not valid:
-            damping = self.damping_prior
-        if self.detector is not None:
-            det = self.detector
-            tau = w.tau
-            over = False
-            if self.fresh and tau >= det.min_window and tau > 0.0:  # type: ignore[operator]
-                over = self._exceeds(w, t, tau, sigma2)  # type: ignore[arg-type]
-            self.count, alarm = det.step_exceedance(self.count, over)
-            if alarm:  # this sample becomes the first of a new window
-                self._reset_window(t)
-                self.window.advance(0.0, theta, torque, cos, sin, var_theta, self.l2, self.gl)  # type: ignore[union-attr]
-                mass, damping, std, valid, auto = math.nan, self.damping_prior, math.nan, False, True
-                last = self._last
-                self._last = Estimate(last.t, *self.cand[:2], last.valid, last.rejected, last.reset, self.cand[2])
-            elif self.count == 0 and valid:
-                self.cand = (mass, damping, std)
-        self.fresh = valid
-        self.m_prev, self.nu_prev = mass, damping
-        return mass, damping, valid, auto, std
+        det = self.detector
+        best: tuple[float, float, float] | None = None  # the valid fit of smallest std
+        alarm, quiet = False, True
+        for w in windows:
+            if w is None:
+                continue
+            w.advance(t - w.origin, theta, torque, cos, sin, var_theta, self.l2, self.gl)
+            mass, damping, std, fitted, excited = self.fit(w.tau, w.s3, w.s4, sigma2)  # type: ignore[arg-type]
+            w.excited = w.excited or excited
+            valid = fitted and w.excited and std <= self.max_relative_std * mass
+            if not valid:
+                damping = self.damping_prior
+            elif best is None or std < best[2]:
+                best = (mass, damping, std)
+            if det is not None:
+                over = False
+                if w.fresh and w.tau >= det.min_window and w.tau > 0.0:  # type: ignore[operator]
+                    over = self._exceeds(w, t, w.tau, sigma2)  # type: ignore[arg-type]
+                w.count, hit = det.step_exceedance(w.count, over)
+                alarm = alarm or hit
+                quiet = quiet and w.count == 0
+            w.fresh = valid
+            w.m_prev, w.nu_prev = mass, damping
+        if alarm:  # this sample becomes the first of a new pair of windows
+            self.alarm_times.append(t)
+            self._reset_window(t)
+            self.windows[0].advance(0.0, theta, torque, cos, sin, var_theta, self.l2, self.gl)  # type: ignore[union-attr]
+            last = self._last
+            self._last = Estimate(last.t, *self.cand[:2], last.valid, last.rejected, last.reset, self.cand[2])
+            return math.nan, self.damping_prior, False, True, math.nan
+        if best is None:
+            return math.nan, self.damping_prior, False, auto, math.nan
+        if det is not None and quiet:
+            self.cand = best
+        return best[0], best[1], True, auto, best[2]
 
     def _exceeds(self, w: Window, t: float, tau: float, sigma2: float) -> bool:
         """The detector test of this sample: ``|r| > threshold · s(τ)`` multiplied out by ``τ⁴/12``."""
-        m_prev = self.m_prev
-        resid = abs(w.q - m_prev * w.a - self.nu_prev * w.e)
+        m_prev = w.m_prev
+        resid = abs(w.q - m_prev * w.a - w.nu_prev * w.e)
         tau2 = tau * tau
         fixed, angle = self.c_floor * tau2, self.c_angle * m_prev
         over = resid > tau2 * (fixed + angle)

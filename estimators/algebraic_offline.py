@@ -142,6 +142,39 @@ def _variance(
     return sigma2 * vq + mass * mass * vt + est.torque_bias_std**2 * gf * gf
 
 
+def _window_run(
+    est: AlgebraicEstimator,
+    w: Window,
+    sl: slice,
+    T: FloatArray,
+    TH: FloatArray,
+    G: FloatArray,
+    COS: FloatArray,
+    SIN: FloatArray,
+    VT: FloatArray,
+    SIGMA2: FloatArray,
+    D: FloatArray,
+) -> dict[str, FloatArray | int]:
+    """One window over the samples ``sl`` (``w`` advanced to their last): its fits and detector counts.
+
+    ``hit`` is the local index of the window's first alarm in the run (-1: none).
+    """
+    arr = advance(w, T[sl] - w.origin, TH[sl], G[sl], COS[sl], SIN[sl], VT[sl], est.l2, est.gl)
+    m, d, s, fitted, excited = fit_arrays(est, arr["tau"], arr["s3"], arr["s4"], SIGMA2[sl])
+    excited = np.logical_or.accumulate(excited | w.excited)
+    v = fitted & excited & (s <= est.max_relative_std * m)
+    d[~v] = est.damping_prior
+    count = np.zeros(m.size, dtype=np.int64)
+    hit = -1
+    det = est.detector
+    if det is not None:
+        over = _exceedances(est, arr, m, d, v, (w.fresh, w.m_prev, w.nu_prev), T, D, sl.start)
+        count = det.count_runs(over, w.count)
+        hits = np.flatnonzero(count >= det.confirm)
+        hit = int(hits[0]) if hits.size else -1
+    return {"mass": m, "damping": d, "std": s, "valid": v, "excited": excited, "count": count, "hit": hit}
+
+
 def noise_sums(G: FloatArray) -> FloatArray:
     """The running sum of squared second differences of the accepted torques, at every sample.
 
@@ -288,71 +321,79 @@ def batch(
     reset = np.zeros(n, dtype=bool)
     det = est.detector
     period = est.reset_period
+    half = None if period is None else 0.5 * period
     ev_idx = np.flatnonzero(ev)
-    cand = -1  # last valid sample outside an exceedance run
+    cand = -1  # last valid output with no exceedance run in progress
     alarms: list[tuple[int, int]] = []  # (sample, held source) of each detector alarm
-    w = Window(T[0]) if n else None
-    prev = (False, math.nan, math.nan)  # (fresh, m_prev, nu_prev) before the run
-    count = 0
+    windows: list[Window | None] = [Window(T[0]) if n else None, None]  # A and B
+    t0 = float(T[0]) if n else math.nan  # the last pair reset
     run = RUN_MIN
     i = 0
     while i < n:
-        assert w is not None
-        if w.tau is not None and (ev[i] or (period is not None and T[i] - w.origin >= period)):
-            w = Window(T[i])  # an event or the period starts a new window at this sample
+        if i > 0 and ev[i]:  # an event: a pair reset at this sample
+            windows, t0, run = [Window(T[i]), None], float(T[i]), RUN_MIN
             reset[i] = True
-            prev, count, run = (False, math.nan, math.nan), 0, RUN_MIN
+        if period is not None:  # the periodic resets and B's first start, as in the online step
+            a, b = windows
+            if a is not None and T[i] - a.origin >= period:
+                windows[0], run, reset[i] = Window(T[i]), RUN_MIN, True
+            if b is None:
+                if T[i] - t0 >= half:
+                    windows[1], run, reset[i] = Window(T[i]), RUN_MIN, True
+            elif T[i] - b.origin >= period:
+                windows[1], run, reset[i] = Window(T[i]), RUN_MIN, True
         e = min(n, i + run)
         k_ev = int(np.searchsorted(ev_idx, i, side="right"))
         if k_ev < ev_idx.size:
-            e = min(e, int(ev_idx[k_ev]))  # the next event starts the next window
+            e = min(e, int(ev_idx[k_ev]))  # the next event starts the next run
         if period is not None:
-            e = min(e, _period_end(T, w.origin, period, i + 1))
+            for w in windows:
+                if w is not None:
+                    e = min(e, _period_end(T, w.origin, period, i + 1))
+            if windows[1] is None:
+                e = min(e, _period_end(T, t0, half, i + 1))  # type: ignore[arg-type]
         sl = slice(i, e)
-        arr = advance(w, T[sl] - w.origin, TH[sl], G[sl], COS[sl], SIN[sl], VT[sl], est.l2, est.gl)
-        m, d, s, fitted, excited = fit_arrays(est, arr["tau"], arr["s3"], arr["s4"], SIGMA2[sl])
-        excited = np.logical_or.accumulate(excited | w.excited)
-        v = fitted & excited & (s <= est.max_relative_std * m)
-        d[~v] = est.damping_prior
-        stop = e - i  # local index of the first sample of the next window
-        alarm = False
+        runs = [_window_run(est, w, sl, T, TH, G, COS, SIN, VT, SIGMA2, D) if w is not None else None for w in windows]
+        stop = min([e - i] + [r["hit"] for r in runs if r is not None and r["hit"] >= 0])
+        alarm = stop < e - i
+        # the output: the valid fit of smallest std (A first, B where strictly better)
+        ra, rb = runs
+        assert ra is not None
+        m, d, sd, v = ra["mass"], ra["damping"], ra["std"], ra["valid"]
+        quiet = ra["count"] == 0
+        if rb is not None:
+            use_b = rb["valid"] & (~v | (rb["std"] < sd))
+            m, d, sd = np.where(use_b, rb["mass"], m), np.where(use_b, rb["damping"], d), np.where(use_b, rb["std"], sd)
+            v = v | rb["valid"]
+            quiet = quiet & (rb["count"] == 0)
+        keep = slice(i, i + stop)
+        mass[keep], damping[keep], std[keep], valid[keep] = m[:stop], d[:stop], sd[:stop], v[:stop]
         if det is not None:
-            over = _exceedances(est, arr, m, d, v, prev, T, D, i)
-            c = det.count_runs(over, count)
-            hits = np.flatnonzero(c >= det.confirm)
-            if hits.size:
-                stop, alarm = int(hits[0]), True
-            good = np.flatnonzero(v[:stop] & (c[:stop] == 0))
+            good = np.flatnonzero(v[:stop] & quiet[:stop])
             if good.size:
                 cand = i + int(good[-1])
-            count = int(c[stop - 1]) if stop > 0 else count
-        mass[i : i + stop], damping[i : i + stop], std[i : i + stop] = m[:stop], d[:stop], s[:stop]
-        valid[i : i + stop] = v[:stop]
-        if stop > 0:
-            w.excited = bool(excited[stop - 1])
-            prev = (bool(v[stop - 1]), float(m[stop - 1]), float(d[stop - 1]))
-        if alarm:  # sample i + stop is the alarm: the first of a new window, invalid, holding cand
+        if alarm:  # sample i + stop is the alarm: a pair reset there, invalid, holding cand
             k = i + stop
-            w = Window(T[k])
-            one = slice(k, k + 1)
-            advance(w, T[one] - T[k], TH[one], G[one], COS[one], SIN[one], VT[one], est.l2, est.gl)
+            windows, t0, run = [Window(T[k]), None], float(T[k]), RUN_MIN
+            _window_run(est, windows[0], slice(k, k + 1), T, TH, G, COS, SIN, VT, SIGMA2, D)  # type: ignore[arg-type]
             mass[k], damping[k], std[k], valid[k], reset[k] = math.nan, est.damping_prior, math.nan, False, True
             alarms.append((k, cand))
-            prev, count, run = (False, math.nan, est.damping_prior), 0, RUN_MIN
             i = k + 1
-        else:
-            run = min(2 * run, RUN_MAX)
-            i = e
+            continue
+        for w, r in zip(windows, runs):
+            if w is not None and r is not None:  # the window's state after the run's last sample
+                w.excited, w.fresh = bool(r["excited"][-1]), bool(r["valid"][-1])
+                w.m_prev, w.nu_prev, w.count = float(r["mass"][-1]), float(r["damping"][-1]), int(r["count"][-1])
+        run = min(2 * run, RUN_MAX)
+        i = e
     if n:
         reset[0] = bool(ev[0])
-        last_fit = (bool(valid[-1]), float(mass[-1]), float(damping[-1]))
     m_out, d_out, s_out = _held(est, mass, damping, std, valid, alarms)
     out = _expand(t, idx, m_out, d_out, s_out, valid, reset)
     # leave the online state where the loop would have left it
     if n:
-        est.window = w
-        est.fresh, est.m_prev, est.nu_prev = last_fit
-        est.count = count
+        est.windows, est.pair_origin = windows, t0
+        est.alarm_times = [float(T[k]) for k, _ in alarms]
         if cand >= 0:
             est.cand = (float(mass[cand]), float(damping[cand]), float(std[cand]))
         est._t_prev = float(T[-1])

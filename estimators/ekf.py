@@ -205,6 +205,7 @@ class EKFEstimator(Estimator):
         self.mean_innovation = 0.0  # ē, the detector's input before normalisation
         self.statistic = 0.0  # ē normalised: what the detector tests
         self.count = 0  # detector: consecutive exceedances
+        self.alarm_times: list[float] = []  # the detector's alarms since the restart (s)
         self.fresh = False  # the previous sample gave a valid estimate
         self.noise = TorqueNoise()
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
@@ -367,6 +368,7 @@ class EKFEstimator(Estimator):
         self._prev = (t, torque)
         alarm = self._detect(t, h, float(e) / math.sqrt(S))
         if alarm:
+            self.alarm_times.append(t)
             self._reset_window(t)
         mass = self.mass
         std = mass * math.sqrt(max(self.P[2, 2], 0.0))

@@ -165,6 +165,7 @@ class RLSEstimator(Estimator):
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
         self.statistic = 0.0  # the normalised residual the detector tests
         self.count = 0  # detector: consecutive exceedances
+        self.alarm_times: list[float] = []  # the detector's alarms since the restart (s)
         self.fresh = False  # the previous sample gave a valid estimate
         self._since_reset: float | None = None
         self._restart_at: float | None = None  # time of the pending covariance reset (s)
@@ -282,6 +283,7 @@ class RLSEstimator(Estimator):
             active = self.fresh and t - self._since_reset >= det.min_window  # type: ignore[operator]
             self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
             if alarm:
+                self.alarm_times.append(t)
                 self._reset_window(t)
         mass, damping = float(self.theta_hat[0]), float(self.theta_hat[1])
         std = math.sqrt(max(self.Z[0, 0], 0.0) * max(1.0, self.rho))

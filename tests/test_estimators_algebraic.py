@@ -113,6 +113,7 @@ def corrupted(rec):
     [
         {},
         {"reset_period": 1.3},
+        {"reset_period": None},
         {"detector": None},
         {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)},
     ],
@@ -126,6 +127,7 @@ def test_offline_path_equals_online_path(kwargs):
     b = estimators.run(est_b, t, th, g, events, vectorized=False)
     assert_same_series(a, b)
     assert a.reset.sum() >= 4  # the events, at least
+    np.testing.assert_allclose(est_a.alarm_times, est_b.alarm_times, rtol=0, atol=0)
     # both leave the estimator in the same state: the next samples give the same estimates
     for k in range(200):
         tk = rec.t[-1] + (k + 1) * 1e-3
@@ -150,18 +152,19 @@ def test_events_periodic_and_explicit_resets():
     rec = exact("exp2", "m2")
     est = estimators.make("algebraic", reset_period=2.0, detector=None)
     series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
-    np.testing.assert_allclose(rec.t[series.reset], [2.0, 4.0, 6.0, 8.0], atol=1.5e-3)
-    # after each reset the estimate is held (last valid value) until the new window identifies it
-    k = int(np.flatnonzero(series.reset)[0])
-    assert not series.valid[k] and series.mass[k] == series.mass[k - 1]
-    assert series.valid[k + 150]
-    # an event flag and reset() do the same
+    # window B starts at 1 s, then each window restarts every 2 s: a new window every second
+    np.testing.assert_allclose(rec.t[series.reset], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], atol=1.5e-3)
+    # the other window, already identified, takes over: no gap at a periodic reset
+    first = int(np.flatnonzero(series.valid)[0])
+    assert series.valid[first:].all()
+    # an event flag and reset() restart the pair: invalid until the new window identifies it
     est = estimators.make("algebraic", detector=None)
     for i in range(1000):
         est.update(rec.t[i], rec.theta_m[i], rec.torque[i])
     held = est.estimate.mass
     e = est.update(rec.t[1000], rec.theta_m[1000], rec.torque[1000], event=True)
     assert e.reset and not e.valid and e.mass == held
+    assert est.windows[1] is None and est.windows[0].origin == rec.t[1000]
     est.reset()
     e = est.update(rec.t[1001], rec.theta_m[1001], rec.torque[1001])
     assert e.reset and not e.valid
@@ -171,8 +174,9 @@ def test_blind_detector_catches_the_hammer_hit():
     # The hit is an external impulse that eq. (5) does not contain: the window spanning it is
     # biased (about -10 % without a reset for m1); the detector restarts the window after it.
     rec = exact("exp3", "m1")
-    with_det = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
-    without = estimators.run(estimators.make("algebraic", detector=None), rec.t, rec.theta_m, rec.torque)
+    one = {"reset_period": None}  # one window: every reset is the detector's
+    with_det = estimators.run(estimators.make("algebraic", **one), rec.t, rec.theta_m, rec.torque)
+    without = estimators.run(estimators.make("algebraic", detector=None, **one), rec.t, rec.theta_m, rec.torque)
     assert with_det.reset.sum() == 1 and 0.2 < rec.t[with_det.reset][0] < 0.22
     assert np.max(np.abs(without.mass[rec.t > 0.25] / rec.payload[0] - 1)) > 0.05
     assert np.max(np.abs(with_det.mass[rec.t > 0.25] / rec.payload[0] - 1)) < 0.005
@@ -215,8 +219,8 @@ def test_loud_strain_gauge_raises_no_false_alarms_and_ends_as_without_detector(s
     # exp2); the noise-adaptive floor scales with σ̂. The error bound is the physics': without a
     # detector the same recordings end within 0.8 % (seeds 0-9), and within 2 % here.
     rec = record("exp2", payload="m2", seed=seed, sensors=LOUD)
-    with_det = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
-    without = estimators.run(AlgebraicEstimator(detector=None), rec.t, rec.theta_m, rec.torque)
+    with_det = estimators.run(AlgebraicEstimator(reset_period=None), rec.t, rec.theta_m, rec.torque)
+    without = estimators.run(AlgebraicEstimator(detector=None, reset_period=None), rec.t, rec.theta_m, rec.torque)
     assert abs(without.mass[-1] / rec.payload[-1] - 1.0) < 0.02
     assert with_det.reset.sum() <= 2
     assert with_det.valid[-1]
@@ -228,10 +232,9 @@ def test_fixed_floor_alone_alarms_on_loud_strain_gauge():
     # detector only tests valid estimates; at 64x the noise they are rarely within 2 %, so the
     # validity bound is opened here to keep the detector testing.
     rec = record("exp2", payload="m2", seed=0, sensors=LOUD)
-    fixed = estimators.run(
-        AlgebraicEstimator(noise_floor_factor=0.0, max_relative_std=1.0), rec.t, rec.theta_m, rec.torque
-    )
-    adaptive = estimators.run(AlgebraicEstimator(max_relative_std=1.0), rec.t, rec.theta_m, rec.torque)
+    one = {"max_relative_std": 1.0, "reset_period": None}  # one window: every reset is the detector's
+    fixed = estimators.run(AlgebraicEstimator(noise_floor_factor=0.0, **one), rec.t, rec.theta_m, rec.torque)
+    adaptive = estimators.run(AlgebraicEstimator(**one), rec.t, rec.theta_m, rec.torque)
     assert fixed.reset.sum() > 20 and adaptive.reset.sum() <= 2
 
 
@@ -239,7 +242,7 @@ def test_payload_step_is_detected_within_one_second_on_loud_strain_gauge():
     # 1.15 -> 2.93 kg mid-move at σ = 1.6 N·m: no alarm before the step, the first within 1 s of it
     # (measured 0.19 s, seeds 0-9).
     rec = record(step_scenario(), seed=0, sensors=LOUD)
-    series = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
+    series = estimators.run(AlgebraicEstimator(reset_period=None), rec.t, rec.theta_m, rec.torque)
     t_reset = rec.t[series.reset]
     assert not (t_reset < STEP_TIME).any()
     assert t_reset.size and t_reset[0] - STEP_TIME < 1.0

@@ -26,16 +26,18 @@ def test_threshold_and_confirm_semantics():
             ChangeDetector(**bad)
 
 
-@pytest.mark.parametrize("name", ["rls", "ekf"])
+@pytest.mark.parametrize("name", NAMES)
 def test_blind_swap_is_detected_within_a_fifth_of_a_second(name):
     # 1.15 -> 2.93 kg in the middle of a 75° -> 60° move, no gripper signal given.
     for seed in (0, 1, 2):
         rec = step(True, seed)
-        s = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
-        alarms = rec.t[s.reset]
-        assert alarms.size == 1 and 0.0 < alarms[0] - STEP_TIME < 0.2, alarms
-        # invalid at once, then back within 5 % of the new payload (measured 0.11 s EKF, 0.17 s RLS)
-        k = int(np.flatnonzero(s.reset)[0])
+        est = estimators.make(name)
+        s = estimators.run(est, rec.t, rec.theta_m, rec.torque)
+        alarms = est.alarm_times
+        assert len(alarms) == 1 and 0.0 < alarms[0] - STEP_TIME < 0.2, alarms
+        # invalid at once, then back within 5 % of the new payload (measured: algebraic 0.12 s,
+        # EKF 0.11 s, RLS 0.17 s)
+        k = int(np.searchsorted(rec.t, alarms[0]))
         assert not s.valid[k]
         mass = np.where(s.valid, s.mass, np.nan)
         assert recovery_time(rec.t, mass, rec.payload, STEP_TIME, 0.05) < 0.5
@@ -56,8 +58,9 @@ def test_no_false_alarm_on_twenty_swap_free_noisy_episodes(name):
             rec = record(sc, seed=seed, scenario_kwargs={"payload_range": (1.15, 1.15)})
         else:
             rec = record(sc, payload=payload, seed=seed)
-        s = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
-        alarms += [(sc, payload, seed, float(t)) for t in rec.t[s.reset]]
+        est = estimators.make(name)
+        estimators.run(est, rec.t, rec.theta_m, rec.torque)
+        alarms += [(sc, payload, seed, t) for t in est.alarm_times]
     assert alarms == []
 
 

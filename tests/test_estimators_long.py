@@ -34,16 +34,18 @@ def test_algebraic_follows_an_hour_of_swaps_blind(hour):
     series = estimators.run(estimators.make("algebraic"), t, th, g)  # the offline path (equal to online)
     assert np.isfinite(series.mass[series.valid]).all()
     assert series.valid.mean() > 0.95
-    # 720 changes; the detector resets on most (a change of a few per cent, e.g. 1.15 -> 1.18 kg,
-    # can pass unnoticed and needs no reset), and the estimate is within 5 % most of the time
-    assert 360 < series.reset.sum() < 1000
-    assert np.mean(np.abs(series.mass / payload - 1) < 0.05) > 0.9
+    # valid and within 5 % most of the time (96 % on one 60 s copy)
+    assert np.mean(series.valid & (np.abs(series.mass / payload - 1) < 0.05)) > 0.9
+    # 720 changes; with one window (no periodic reset) the detector alone resets, on most of
+    # them (a change of a few per cent, e.g. 1.15 -> 1.18 kg, can pass unnoticed)
+    one = estimators.run(estimators.make("algebraic", reset_period=None), t, th, g)
+    assert 360 < one.reset.sum() < 1000
 
 
 def test_algebraic_without_resets_stays_finite_over_an_hour(hour):
     # No reset for 3600 s: filters ~τ⁴ ~ 1e15, sums ~τ⁹ ~ 1e32, still finite and well conditioned.
     t, th, g, payload = hour
-    series = estimators.run(estimators.make("algebraic", detector=None), t, th, g)
+    series = estimators.run(estimators.make("algebraic", detector=None, reset_period=None), t, th, g)
     assert np.isfinite(series.mass[series.valid]).all() and series.valid[-1]
     assert 1.15 < series.mass[-1] < 2.93  # a long-run average of the payloads
 
