@@ -66,6 +66,7 @@ from estimators.base import (
 )
 from estimators.detectors import ChangeDetector
 from estimators.noise import EncoderSpan, TorqueNoise
+from estimators.robust import OutlierGate
 from flexarm_env.params import LinkParams, SensorParams
 
 #: Names of the running sums of the trapezoidal rule (level 3) and of the standard error (level 4).
@@ -296,6 +297,11 @@ class AlgebraicEstimator(Estimator):
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in ``std`` is ``angle_noise_std²`` times the span.
+    torque_full_scale : float
+        Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
+        default ``SensorParams().torque_full_scale``.
+    outlier_gate : OutlierGate or None
+        The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     """
 
     name = "algebraic"
@@ -320,8 +326,11 @@ class AlgebraicEstimator(Estimator):
         encoder_resolution: float = SensorParams().encoder_resolution,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
+        torque_full_scale: float = SensorParams().torque_full_scale,
+        outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
     ) -> None:
         super().__init__()
+        self._configure_inputs(torque_full_scale, outlier_gate)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")

@@ -21,6 +21,7 @@ import numpy as np
 
 from estimators.algebraic import Window, level1, level2, level3, level4, regressors, source_variance
 from estimators.base import BoolArray, Estimate, EstimateSeries, FloatArray
+from estimators.robust import gate_array
 
 if TYPE_CHECKING:
     from estimators.algebraic import AlgebraicEstimator
@@ -258,22 +259,33 @@ def _period_end(T: FloatArray, origin: float, period: float, i: int) -> int:
 
 
 def _accepted(
-    t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray
-) -> tuple[FloatArray | None, BoolArray]:
-    """Indices of the accepted (finite) samples (None: all) and the events moved onto them.
+    est: AlgebraicEstimator, t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray
+) -> tuple[FloatArray | None, BoolArray, FloatArray]:
+    """The accepted samples, as the base class screens them, and the events moved onto them.
 
-    An event flagged on a rejected sample takes effect at the next accepted one.
+    Returns the indices of the accepted samples (None: all), their events (an event flagged on a
+    rejected sample takes effect at the next accepted one) and the indices of the in-range
+    samples (finite and below full scale), the outlier gate's input.
     """
-    ok = np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque)
+    finite = np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque)
+    tf = t[finite]
+    if tf.size > 1 and not (tf[1:] > tf[:-1]).all():
+        k = int(np.flatnonzero(tf[1:] <= tf[:-1])[0])
+        raise ValueError(f"t must increase strictly: got t={tf[k + 1]!r} after t={tf[k]!r}")
+    with np.errstate(invalid="ignore"):
+        ok = finite & (np.abs(torque) < est.torque_full_scale)
+    in_range = np.flatnonzero(ok)
+    if est.outlier_gate is not None:
+        ok[in_range] = gate_array(est.outlier_gate, t[in_range], torque[in_range])
     if ok.all():
-        return None, events
+        return None, events, in_range
     idx = np.flatnonzero(ok)
     ev_cum = np.cumsum(events)
     ev = np.zeros(idx.size, dtype=bool)
     if idx.size:
         before = np.concatenate(([0], ev_cum[idx[:-1]]))
         ev = (ev_cum[idx] - before) > 0
-    return idx, ev
+    return idx, ev, in_range
 
 
 def batch(
@@ -303,11 +315,8 @@ def batch(
     t, theta_m, torque = (np.asarray(a, dtype=float) for a in (t, theta_m, torque))
     n_all = t.size
     ev_all = np.zeros(n_all, dtype=bool) if events is None else np.asarray(events, dtype=bool)
-    idx, ev = _accepted(t, theta_m, torque, ev_all)
+    idx, ev, in_range = _accepted(est, t, theta_m, torque, ev_all)
     T, G, TM = (t, torque, theta_m) if idx is None else (t[idx], torque[idx], theta_m[idx])
-    if T.size > 1 and not (T[1:] > T[:-1]).all():
-        k = int(np.flatnonzero(T[1:] <= T[:-1])[0])
-        raise ValueError(f"t must increase strictly: got t={T[k + 1]!r} after t={T[k]!r}")
     TH = TM - G / est.c  # eq. (4)
     COS, SIN = np.cos(TH), np.sin(TH)
     D = noise_sums(G)
@@ -397,6 +406,7 @@ def batch(
         if cand >= 0:
             est.cand = (float(mass[cand]), float(damping[cand]), float(std[cand]))
         est._t_prev = float(T[-1])
+        _leave_gate(est, t, torque, in_range, idx)
         noise = est.noise
         noise.n, noise.t_first, noise.d2 = n, float(T[0]), float(D[-1])
         enc = est.encoder
@@ -407,12 +417,35 @@ def batch(
         noise.g_2 = float(G[-2]) if n >= 2 else math.nan
         k = n_all - 1 if idx is None else int(idx[-1])
         est._last = out[k]
+    finite = np.flatnonzero(np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque))
+    if finite.size:
+        est._t_seen = float(t[finite[-1]])
+        if not n:
+            _leave_gate(est, t, torque, in_range, idx)
     if n_all and out.rejected[-1]:
         est._last = out[n_all - 1]
         tail = ev_all[idx[-1] + 1 :] if idx is not None and idx.size else ev_all
         if tail.any():
             est._pending_reset = True
     return out
+
+
+def _leave_gate(
+    est: AlgebraicEstimator, t: FloatArray, torque: FloatArray, in_range: FloatArray, idx: FloatArray | None
+) -> None:
+    """The outlier gate's state as the online screening leaves it after the recording."""
+    gate = est._gate
+    if gate is None:
+        return
+    kept = np.arange(t.size) if idx is None else idx
+    gate.raw = [(float(t[k]), float(torque[k])) for k in in_range[-2:]]
+    gate.kept = [(float(t[k]), float(torque[k])) for k in kept[-2:]]
+    gate.spread.clear()
+    r = in_range[-(gate.gate.window + 2) :]
+    if r.size >= 3:
+        tr, gr = t[r], torque[r]
+        pred = gr[1:-1] + (gr[1:-1] - gr[:-2]) * ((tr[2:] - tr[1:-1]) / (tr[1:-1] - tr[:-2]))
+        gate.spread.extend(np.abs(gr[2:] - pred).tolist())
 
 
 def _held(

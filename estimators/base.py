@@ -10,10 +10,11 @@ Conventions shared by every estimator
   new window identifies it. While ``valid`` is False, ``mass`` is the **last valid value** (the
   estimate a controller should keep using), or NaN before the first valid estimate; the same
   holds for ``damping``.
-- A sample with a non-finite ``t``, ``θm`` or ``Γ`` is **rejected**: the estimator's state is not
-  touched, and the returned estimate is the previous one with ``valid=False`` and
-  ``rejected=True``.
-- Time must increase strictly from one accepted sample to the next; a sample at or before the
+- A sample is **rejected** when ``t``, ``θm`` or ``Γ`` is not finite, when ``|Γ|`` is at or beyond
+  the strain gauge's full scale (a saturated reading), or when the outlier gate finds ``Γ`` a
+  single-sample outlier (:mod:`estimators.robust`). The estimator's state is not touched, and
+  the returned estimate is the previous one with ``valid=False`` and ``rejected=True``.
+- Time must increase strictly from one finite sample to the next; a sample at or before the
   previous time raises ValueError (a logging error, not noise) and changes nothing.
 - ``update(..., event=True)`` tells the estimator of a grasp or release (the gripper is known to
   the robot): it resets its window or covariance *before* using the sample.
@@ -27,6 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from estimators.robust import GateState, OutlierGate
+from flexarm_env.params import SensorParams
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -165,9 +169,15 @@ class Estimator(ABC):
     """An online payload estimator (paper eq. 5's ``m`` and ``ν``) fed one sample at a time.
 
     Subclasses implement :meth:`_reset_window` (what a reset does), :meth:`_step` (one accepted
-    sample) and :meth:`_restart` (back to the constructed state). The base class validates the
-    inputs, rejects non-finite samples and keeps the last estimate.
+    sample) and :meth:`_restart` (back to the constructed state), and call
+    :meth:`_configure_inputs` from their constructor. The base class validates the inputs,
+    rejects non-finite, saturated and outlying samples and keeps the last estimate.
     """
+
+    #: ``|Γ|`` at or beyond this is a saturated reading (N·m), see :meth:`_configure_inputs`.
+    torque_full_scale: float = SensorParams().torque_full_scale
+    #: The outlier test on the torque (None: none).
+    outlier_gate: OutlierGate | None = OutlierGate()
 
     #: Name under which :func:`estimators.make` builds the estimator.
     name: str = ""
@@ -177,6 +187,16 @@ class Estimator(ABC):
         self._t_prev: float | None = None
         self._pending_reset: bool = False
         self._t0: float | None = None
+        self._t_seen: float | None = None  # time of the last finite sample
+        self._gate: GateState | None = None if self.outlier_gate is None else GateState(self.outlier_gate)
+
+    def _configure_inputs(self, torque_full_scale: float, outlier_gate: OutlierGate | None) -> None:
+        """Validate and keep the input screening of the constructor's arguments."""
+        self.torque_full_scale = check_positive(torque_full_scale, "torque_full_scale")
+        if outlier_gate is not None and not isinstance(outlier_gate, OutlierGate):
+            raise ValueError(f"outlier_gate must be an OutlierGate or None, got {outlier_gate!r}")
+        self.outlier_gate = outlier_gate
+        self._gate = None if outlier_gate is None else GateState(outlier_gate)
 
     # ------------------------------------------------------------------ public API
     @property
@@ -222,14 +242,21 @@ class Estimator(ABC):
         Estimate
         """
         t, theta_m, torque = float(t), float(theta_m), float(torque)
-        if not (math.isfinite(t) and math.isfinite(theta_m) and math.isfinite(torque)):
+        finite = math.isfinite(t) and math.isfinite(theta_m) and math.isfinite(torque)
+        if finite and self._t_seen is not None and t <= self._t_seen:
+            raise ValueError(f"t must increase strictly: got t={t!r} after t={self._t_seen!r}")
+        if finite:
+            self._t_seen = t
+        if (
+            not finite
+            or abs(torque) >= self.torque_full_scale
+            or not (self._gate is None or self._gate.accept(t, torque))
+        ):
             if event:
                 self.reset()
             last = self._last
             self._last = Estimate(t, last.mass, last.damping, False, True, False, last.std)
             return self._last
-        if self._t_prev is not None and t <= self._t_prev:
-            raise ValueError(f"t must increase strictly: got t={t!r} after t={self._t_prev!r}")
         reset = bool(event) or self._pending_reset
         t0 = self._t0 if self._pending_reset else None
         if reset:

@@ -46,6 +46,7 @@ import numpy as np
 from estimators.base import Estimator, check_optional_positive, check_positive
 from estimators.detectors import ChangeDetector
 from estimators.noise import EncoderSpan, TorqueNoise
+from estimators.robust import OutlierGate
 from flexarm_env import dynamics
 from flexarm_env.params import LinkParams, SensorParams
 
@@ -115,6 +116,14 @@ class EKFEstimator(Estimator):
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in ``R`` is ``σθ²`` times the span.
+    max_innovation_mean : float
+        ``valid`` also needs the detector's statistic (the normalised mean innovation) within
+        this (dimensionless): a filter whose innovations are biased is not consistent with the data.
+    torque_full_scale : float
+        Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
+        default ``SensorParams().torque_full_scale``.
+    outlier_gate : OutlierGate or None
+        The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     """
 
     name = "ekf"
@@ -146,8 +155,12 @@ class EKFEstimator(Estimator):
         encoder_resolution: float = SensorParams().encoder_resolution,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
+        max_innovation_mean: float = 12.0,
+        torque_full_scale: float = SensorParams().torque_full_scale,
+        outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
     ) -> None:
         super().__init__()
+        self._configure_inputs(torque_full_scale, outlier_gate)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
@@ -179,6 +192,7 @@ class EKFEstimator(Estimator):
         self.torque_bias_std = check_positive(torque_bias_std, "torque_bias_std", allow_zero=True)
         self.detector = detector
         self.innovation_window = check_positive(innovation_window, "innovation_window")
+        self.max_innovation_mean = check_positive(max_innovation_mean, "max_innovation_mean")
         self.encoder_resolution = check_positive(encoder_resolution, "encoder_resolution")
         self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
         self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
@@ -206,7 +220,7 @@ class EKFEstimator(Estimator):
         self.statistic = 0.0  # ē normalised: what the detector tests
         self.count = 0  # detector: consecutive exceedances
         self.alarm_times: list[float] = []  # the detector's alarms since the restart (s)
-        self.fresh = False  # the previous sample gave a valid estimate
+        self.fresh = False  # the previous sample's estimate was identified (std small enough)
         self.noise = TorqueNoise()
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
         self._since_reset: float | None = None  # time of the last (re)initialisation of the mass state
@@ -224,10 +238,11 @@ class EKFEstimator(Estimator):
         if self.estimate_damping:
             self.x[3] = self.link.damping
         P = self.P.copy()
-        for i in range(self.n - 1):
+        for i in range(self.i_bias):
             P[i, :] = 0.0
             P[:, i] = 0.0
             P[i, i] = self._p0[i, i]
+        P[1, 1] += float(self.x[1]) ** 2  # the swap scales θt' by m_old / m_new: unknown, as large as θt'
         self.P = P
         self.mean_innovation = 0.0
         self.count = 0
@@ -372,12 +387,13 @@ class EKFEstimator(Estimator):
             self._reset_window(t)
         mass = self.mass
         std = mass * math.sqrt(max(self.P[2, 2], 0.0))
-        valid = (
+        identified = (
             not alarm
             and std <= self.max_relative_std * mass
             and (self.max_mass_std is None or std <= self.max_mass_std)
         )
-        self.fresh = valid
+        self.fresh = identified  # the detector tests an identified estimate, consistent or not
+        valid = identified and abs(self.statistic) <= self.max_innovation_mean  # consistent with the data
         return mass, self._damping(), valid, alarm, std
 
     def _detect(self, t: float, h: float, z: float) -> bool:
@@ -388,10 +404,10 @@ class EKFEstimator(Estimator):
         """
         alpha = 1.0 - math.exp(-h / self.innovation_window)
         self.mean_innovation += alpha * (z - self.mean_innovation)
+        self.statistic = self.mean_innovation / math.sqrt(alpha / (2.0 - alpha))
         det = self.detector
         if det is None:
             return False
-        self.statistic = self.mean_innovation / math.sqrt(alpha / (2.0 - alpha))
         active = self.fresh and t - self._since_reset >= det.min_window  # type: ignore[operator]
         self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
         return alarm

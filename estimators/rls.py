@@ -47,6 +47,7 @@ from estimators.base import Estimator, check_optional_positive, check_positive
 from estimators.detectors import ChangeDetector
 from estimators.differentiation import StateVariableFilter
 from estimators.noise import EncoderSpan, TorqueNoise
+from estimators.robust import OutlierGate
 from flexarm_env.params import LinkParams, SensorParams
 
 _E, _N, _T, _C, _B, _W = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11), 11, slice(12, 14)  # blocks of Z
@@ -77,9 +78,10 @@ class RLSEstimator(Estimator):
     max_mass_std : float, optional
         If given, ``valid`` also needs ``std`` below this (kg).
     warmup : float
-        No valid estimate before this long (s) after the first sample and after every reset: the
-        state-variable filter still holds the data from before it (its impulse response falls to
-        5 % in about ``7 / filter_bandwidth``).
+        No valid estimate before this long (s) after the first sample and after every reset, and
+        ``P`` is reset this long after a change: the state-variable filter still holds the data
+        from before it (its impulse response falls to 1 % in about ``10 / filter_bandwidth``,
+        0.16 s), and the change itself sets the beam swinging.
     angle_noise_std : float
         White noise of the tip-angle estimate (rad) in the standard error; default the quantization
         of a 20000-count encoder, ``2π / 20000 / sqrt(12)``.
@@ -97,6 +99,11 @@ class RLSEstimator(Estimator):
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in the standard error is ``angle_noise_std²`` times the span.
+    torque_full_scale : float
+        Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
+        default ``SensorParams().torque_full_scale``.
+    outlier_gate : OutlierGate or None
+        The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     """
 
     name = "rls"
@@ -113,7 +120,7 @@ class RLSEstimator(Estimator):
         damping_std: float = 0.5,
         torque_noise_std: float = 0.025,
         max_mass_std: float | None = None,
-        warmup: float = 0.1,
+        warmup: float = 0.2,
         angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
         torque_bias_std: float = SensorParams().torque_bias_std,
         max_relative_std: float = 0.02,
@@ -121,8 +128,11 @@ class RLSEstimator(Estimator):
         encoder_resolution: float = SensorParams().encoder_resolution,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
+        torque_full_scale: float = SensorParams().torque_full_scale,
+        outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
     ) -> None:
         super().__init__()
+        self._configure_inputs(torque_full_scale, outlier_gate)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
@@ -273,7 +283,7 @@ class RLSEstimator(Estimator):
         Z[_E, :] += KZC
         Z[:, _E] += KZC.T
         Z[_E, _E] += v * np.outer(k, k)
-        self.statistic = r / math.sqrt(v * max(1.0, self.rho)) if v > 0.0 else 0.0
+        self.statistic = r / math.sqrt(v) if v > 0.0 else 0.0
         self.rho_num = lam * self.rho_num + r * r
         self.rho_den = lam * self.rho_den + v
         self.P, self.phi, self.gain, self.residual, self.residual_var = P, phi, k, r, v

@@ -116,3 +116,41 @@ if __name__ == "__main__":  # python tests/_estimator_cases.py [episodes] [estim
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 200
     for est_name in sys.argv[2:] or ("algebraic", "rls", "ekf"):
         print(json.dumps({"estimator": est_name, "episodes": n, **calibration(est_name, n)}), flush=True)
+
+
+def longest_stale_valid(
+    t: np.ndarray, series: object, truth: np.ndarray, tol: float = 0.10, grace: float = 0.0
+) -> float:
+    """Longest stretch (s) flagged valid while more than ``tol`` off ``truth``.
+
+    Samples less than ``grace`` s after a change of ``truth`` are left out (the documented window
+    after a blind change, in which the detector has not yet seen it).
+    """
+    valid = np.asarray(series.valid)  # type: ignore[attr-defined]
+    mass = np.asarray(series.mass)  # type: ignore[attr-defined]
+    with np.errstate(invalid="ignore"):
+        bad = valid & ~(np.abs(mass / truth - 1.0) <= tol)
+    if grace > 0.0:
+        changes = t[1:][np.diff(truth) != 0]
+        for tc in changes:
+            bad &= ~((t >= tc) & (t < tc + grace))
+    if not bad.any():
+        return 0.0
+    edges = np.diff(np.r_[0, bad.astype(int), 0])
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return float(np.max(t[ends - 1] - t[starts]) + (t[1] - t[0]))
+
+
+def swaps_every(every: float, duration: float = 8.0, masses: tuple[float, float] = STEP_MASSES) -> Scenario:
+    """Slow moves between 75° and 45° (4 s each) with the payload alternating between ``masses``
+    every ``every`` s, from ``every`` on (blind swaps during motion; exp2's faster motion breaks
+    the 45 N·m strain limit when a heavy payload lands mid-move)."""
+    a, b = math.radians(75.0), math.radians(45.0)
+    reference = point_to_point((a, b, a), duration / 2, 0.0)
+    events = []
+    k, t = 0, every
+    while t < duration - 1e-9:
+        events.append(PayloadEvent(t, masses[(k + 1) % 2], "grasp" if k % 2 == 0 else "release"))
+        k += 1
+        t += every
+    return Scenario("swaps", duration, reference, masses[0], tuple(events))

@@ -280,3 +280,30 @@ def test_bad_arguments_name_the_value():
         ChangeDetector(threshold=0.0)
     with pytest.raises(ValueError, match="confirm"):
         ChangeDetector(confirm=1.5)
+
+
+def test_offline_path_equals_online_path_through_outliers_and_saturation():
+    # Finite outliers (the gate), readings at full scale, non-finite samples, events on rejected
+    # samples, periodic resets and alarms: the same outputs and the same state after.
+    rec = record(swap_cycle_scenario(period=5.0, cycles=2), seed=2)
+    t, th, g, events, bad = corrupted(rec)
+    rng = np.random.default_rng(3)
+    spikes = rng.choice(t.size, 12, replace=False)
+    g[spikes[:6]] += rng.choice([-1, 1], 6) * rng.uniform(2.0, 40.0, 6)  # in range: the gate's
+    g[spikes[6:9]] = 50.0  # the rail
+    g[spikes[9:]] = -1e6
+    events[spikes[:2]] = True
+    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05), "reset_period": 1.3}
+    est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
+    a = estimators.run(est_a, t, th, g, events)
+    b = estimators.run(est_b, t, th, g, events, vectorized=False)
+    assert_same_series(a, b)
+    assert a.rejected[spikes].all() and len(est_a.alarm_times) >= 1
+    assert est_a.alarm_times == pytest.approx(est_b.alarm_times)
+    for k in range(300):  # the gate, the windows and the noise estimates continue alike
+        tk = rec.t[-1] + (k + 1) * 1e-3
+        gk = rec.torque[-1] + (30.0 if k == 100 else 0.0)
+        ea, eb = est_a.update(tk, rec.theta_m[-1], gk), est_b.update(tk, rec.theta_m[-1], gk)
+        assert (ea.valid, ea.rejected, ea.reset) == (eb.valid, eb.rejected, eb.reset)
+        assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+        assert ea.std == pytest.approx(eb.std, rel=1e-9, nan_ok=True)
