@@ -160,8 +160,13 @@ def level4(
 
 
 def source_variance(ga: Any, ge: Any, gx: Any, gy: Any, s: tuple[Any, ...]) -> Any:
-    """``Σ_j (gᵀ(α_j X + β_j Y − Z_j))²`` from one source's ten sums ``s`` and ``gᵀX``, ``gᵀY``."""
+    """``Σ_j (gᵀ(α_j X + β_j Y − Z_j))²`` from one source's ten sums ``s`` and ``gᵀX``, ``gᵀY``.
+
+    ``ge`` is the float 0 for the fit of ``m`` alone: its terms, exactly zero, are left out.
+    """
     saa, sbb, sab, aza, aze, bza, bze, zaa, zae, zee = s
+    if isinstance(ge, float) and ge == 0.0:
+        return saa * gx * gx + sbb * gy * gy + 2.0 * sab * gx * gy - 2.0 * ga * (gx * aza + gy * bza) + ga * ga * zaa
     return (
         saa * gx * gx
         + sbb * gy * gy
@@ -421,9 +426,12 @@ class AlgebraicEstimator(Estimator):
     def _variance(self, ga: float, ge: float, mass: float, s3: list[float], s4: list[float], sigma2: float) -> float:
         """``var(m̂)`` of the fit ``m̂ = gᵀ ∫ φ q`` (kg²): torque noise, tip-angle noise, tare bias."""
         xa, xe, ya, ye, fa, fe = s3[5:]
-        gx = ga * xa + ge * xe
-        gy = ga * ya + ge * ye
-        gf = ga * fa + ge * fe
+        if ge == 0.0:  # the fit of m alone
+            gx, gy, gf = ga * xa, ga * ya, ga * fa
+        else:
+            gx = ga * xa + ge * xe
+            gy = ga * ya + ge * ye
+            gf = ga * fa + ge * fe
         vq = source_variance(ga, ge, gx, gy, s4[:10])
         vt = source_variance(ga, ge, gx, gy, s4[10:])
         return sigma2 * vq + mass * mass * vt + self.torque_bias_std**2 * gf * gf

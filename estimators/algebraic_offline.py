@@ -135,9 +135,12 @@ def _variance(
 ) -> FloatArray:
     """:meth:`AlgebraicEstimator._variance` over a run."""
     xa, xe, ya, ye, fa, fe = s3[5:]
-    gx = ga * xa + ge * xe
-    gy = ga * ya + ge * ye
-    gf = ga * fa + ge * fe
+    if isinstance(ge, float) and ge == 0.0:  # the fit of m alone
+        gx, gy, gf = ga * xa, ga * ya, ga * fa
+    else:
+        gx = ga * xa + ge * xe
+        gy = ga * ya + ge * ye
+        gf = ga * fa + ge * fe
     vq = source_variance(ga, ge, gx, gy, tuple(s4[:10]))
     vt = source_variance(ga, ge, gx, gy, tuple(s4[10:]))
     return sigma2 * vq + mass * mass * vt + est.torque_bias_std**2 * gf * gf
