@@ -2,7 +2,7 @@
 
 >>> import estimators
 >>> est = estimators.make("algebraic")          # Table 1 link; every tuning value a keyword
->>> e = est.update(0.0, 0.0, 17.3)               # t (s), θm (rad), Γ (N·m) -> Estimate
+>>> e = est.update(0.0, 0.0, 17.3)               # t (s), θm (rad), Γ (N·m) -> Estimate(…, valid, …, std)
 >>> series = estimators.run(est, t, theta_m, torque)   # doctest: +SKIP
 
 ``estimators`` needs only the link parameters of :mod:`flexarm_env.params` and, for the EKF's
@@ -16,8 +16,9 @@ from typing import Any
 from estimators.base import Estimate, EstimateSeries, Estimator, run
 from estimators.detectors import ChangeDetector
 from estimators.registry import available, make
+from estimators.robust import OutlierGate
 
-__all__ = ["Estimate", "EstimateSeries", "Estimator", "ChangeDetector", "available", "make", "run"]
+__all__ = ["Estimate", "EstimateSeries", "Estimator", "ChangeDetector", "OutlierGate", "available", "make", "run"]
 
 
 def __getattr__(name: str) -> Any:

@@ -22,7 +22,8 @@ Predict ``x⁻ = F(x)``, ``P⁻ = Φ P Φᵀ + Q`` with ``Φ = ∂F/∂x`` by ce
 the RK4 step (``jacobian="fd"``) or by the exact tangent of the RK4 stages (``"analytic"``; the two
 agree to about 1e-7, tested); ``Q = diag(0, q_ω² h + (σΓ h / (m l²))², (q_m / m)² h[, q_ν² h], 0)``.
 Update with the innovation ``e = y − (θt⁻ − b⁻/c)``, its variance ``S = H P⁻ Hᵀ + R`` with
-``R = σθ² + (σΓ / c)²``, ``σΓ = max(torque_noise_std, σ̂Γ)`` (``σ̂Γ`` estimated from the data), the
+``R = σθ² span + (σΓ / c)²``, ``σΓ = max(torque_noise_std, σ̂Γ)`` (``σ̂Γ`` estimated from the data,
+``span`` the samples the encoder's quantization error spans, :class:`estimators.noise.EncoderSpan`), the
 gain ``K = P⁻ Hᵀ / S`` and the Joseph form ``P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ``. The
 innovation, ``S``, the gain and ``Φ`` of the last sample stay visible as attributes.
 
@@ -34,6 +35,9 @@ A payload change biases the innovations. The detector tests their exponentially 
 ``ē ← ē + α (e/√S − ē)``, ``α = 1 − exp(−h / innovation_window)``, divided by its standard
 deviation for white unit innovations, ``sqrt(α / (2 − α))``. An alarm, ``reset()`` and
 ``event=True`` re-initialise the mass state and the tip's covariance (see :meth:`EKFEstimator._reset_window`).
+``valid`` needs ``std / mass <= max_relative_std`` and that statistic within
+``max_innovation_mean``: a filter whose innovations are biased is not consistent with the data.
+The derivations and the checks are in ``docs/estimators.md``.
 """
 
 from __future__ import annotations
@@ -81,7 +85,7 @@ class EKFEstimator(Estimator):
         tip acceleration, held over each sample) and the measurement (``σΓ / c``).
     angle_noise_std : float
         Noise of the encoder reading of ``θm`` (rad; default the quantization of a 20000-count
-        encoder, ``2π / 20000 / sqrt(12)``): the measurement's, ``R = σθ² + (σΓ / c)²``.
+        encoder, ``2π / 20000 / sqrt(12)``): the measurement's, ``R = σθ² span + (σΓ / c)²``.
     rate_noise : float
         Process noise on ``θt'`` (rad/s/√s): unmodelled torques, the interpolation of ``Γ``.
     mass_random_walk : float

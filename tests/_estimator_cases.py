@@ -109,13 +109,46 @@ def calibration(name: str, episodes: int, first_seed: int = 0, **kwargs: object)
     }
 
 
-if __name__ == "__main__":  # python tests/_estimator_cases.py [episodes] [estimator ...]
+def valid_gaps(valid: np.ndarray, t: np.ndarray) -> tuple[float, float, int, int]:
+    """First valid time (s), valid fraction from it on, number and longest (samples) of the gaps after it."""
+    first = int(np.flatnonzero(valid)[0]) if valid.any() else valid.size
+    inv = ~valid[first:]
+    edges = np.diff(np.r_[0, inv.astype(int), 0])
+    lens = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+    t_first = float(t[first]) if first < t.size else math.nan
+    return t_first, float(valid[first:].mean()), int(lens.size), int(lens.max()) if lens.size else 0
+
+
+def print_gaps(**kwargs: object) -> None:
+    """Valid stretches of the algebraic estimator (seed 0): exp1-exp3 and the payload step."""
+    import estimators
+
+    for scenario, payload in PAPER_CASES:
+        rec = noisy(scenario, payload)
+        s = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+        first, frac, n, longest = valid_gaps(s.valid, rec.t)
+        print(f"{scenario}/{payload}: first valid {first:.3f} s, valid after it {100 * frac:.1f} %,", end=" ")
+        print(f"gaps {n}, longest {longest} ms")
+    rec = step(True)
+    s = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+    first, frac, n, longest = valid_gaps(s.valid, rec.t)
+    back = recovery_time(rec.t, np.where(s.valid, s.mass, np.nan), rec.payload, STEP_TIME, 0.05)
+    print(f"payload step: valid after first {100 * frac:.1f} %, gaps {n}, longest {longest} ms,", end=" ")
+    print(f"back valid within 5 % after {back:.3f} s")
+
+
+if __name__ == "__main__":
+    # python tests/_estimator_cases.py calibrate [episodes] [estimator ...]  |  gaps [reset_period]
     import json
     import sys
 
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 200
-    for est_name in sys.argv[2:] or ("algebraic", "rls", "ekf"):
-        print(json.dumps({"estimator": est_name, "episodes": n, **calibration(est_name, n)}), flush=True)
+    if sys.argv[1:2] == ["gaps"]:
+        print_gaps(**({"reset_period": float(sys.argv[2])} if len(sys.argv) > 2 else {}))
+    else:
+        args = sys.argv[2:] if sys.argv[1:2] == ["calibrate"] else sys.argv[1:]
+        n = int(args[0]) if args else 200
+        for est_name in args[1:] or ("algebraic", "rls", "ekf"):
+            print(json.dumps({"estimator": est_name, "episodes": n, **calibration(est_name, n)}), flush=True)
 
 
 def longest_stale_valid(

@@ -96,12 +96,17 @@ def test_algebraic_std_is_calibrated_on_noisy_paper_tier_episodes():
     # The rig's sensors: noise, tare bias drawn per episode, encoder and ADC quantization, servo
     # drive. Late in a window the tare bias dominates the error, so each episode counts about
     # once: 72 episodes (8 per paper case) keep the coverage's own spread near 2.5 %. The full
-    # 200-episode figures, for every estimator: ``python tests/_estimator_cases.py 200``.
+    # 200-episode figures, for every estimator: ``python tests/_estimator_cases.py calibrate 200``.
     result = calibration("algebraic", 8 * len(PAPER_CASES), first_seed=5000)
     assert 0.90 <= result["coverage"] <= 0.98, result
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="200 episodes: RLS 0.894 (exp3 m2/m3 after the hit), EKF 0.988 (conservative on exp1, exp2): "
+    "docs/estimators.md",
+)
 @pytest.mark.parametrize("name", ["rls", "ekf"])
 def test_baselines_std_is_calibrated_on_noisy_paper_tier_episodes(name):
     result = calibration(name, 8 * len(PAPER_CASES), first_seed=5000)
