@@ -77,3 +77,113 @@ def swap_cycle_scenario(period: float = 5.0, cycles: int = 6, seed: int = 0) -> 
         mass = float(rng.uniform(1.15, 2.93)) if k % 2 == 0 else 1.15
         events.append(PayloadEvent(t, mass, "grasp" if k % 2 == 0 else "release"))
     return Scenario("swap_cycle", 2 * cycles * period, reference, 1.15, tuple(events))
+
+
+# ---------------------------------------------------------------------- calibration of std
+PAPER_CASES = tuple((s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3"))
+
+
+def calibration(name: str, episodes: int, first_seed: int = 0, **kwargs: object) -> dict[str, object]:
+    """Coverage of ``|m̂ − m| <= 2 std`` over the valid samples of seeded noisy paper-tier episodes.
+
+    Episode ``i`` runs the paper case ``PAPER_CASES[i % 9]`` with seed ``first_seed + i`` (its own
+    noise and tare bias), the rig's sensors (servo, noise, bias, quantization). Returns the
+    overall coverage, the coverage per case and the number of valid samples.
+    """
+    import estimators
+
+    inside = {c: 0 for c in PAPER_CASES}
+    count = {c: 0 for c in PAPER_CASES}
+    for i in range(episodes):
+        case = PAPER_CASES[i % len(PAPER_CASES)]
+        rec = record(case[0], payload=case[1], seed=first_seed + i)
+        s = estimators.run(estimators.make(name, **kwargs), rec.t, rec.theta_m, rec.torque)
+        v = s.valid
+        inside[case] += int((v & (np.abs(s.mass - rec.payload) <= 2.0 * s.std)).sum())
+        count[case] += int(v.sum())
+    total = sum(count.values())
+    return {
+        "coverage": sum(inside.values()) / max(total, 1),
+        "per_case": {f"{c[0]}/{c[1]}": inside[c] / max(count[c], 1) for c in PAPER_CASES},
+        "valid_samples": total,
+    }
+
+
+def valid_gaps(valid: np.ndarray, t: np.ndarray) -> tuple[float, float, int, int]:
+    """First valid time (s), valid fraction from it on, number and longest (samples) of the gaps after it."""
+    first = int(np.flatnonzero(valid)[0]) if valid.any() else valid.size
+    inv = ~valid[first:]
+    edges = np.diff(np.r_[0, inv.astype(int), 0])
+    lens = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+    t_first = float(t[first]) if first < t.size else math.nan
+    return t_first, float(valid[first:].mean()), int(lens.size), int(lens.max()) if lens.size else 0
+
+
+def print_gaps(**kwargs: object) -> None:
+    """Valid stretches of the algebraic estimator (seed 0): exp1-exp3 and the payload step."""
+    import estimators
+
+    for scenario, payload in PAPER_CASES:
+        rec = noisy(scenario, payload)
+        s = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+        first, frac, n, longest = valid_gaps(s.valid, rec.t)
+        print(f"{scenario}/{payload}: first valid {first:.3f} s, valid after it {100 * frac:.1f} %,", end=" ")
+        print(f"gaps {n}, longest {longest} ms")
+    rec = step(True)
+    s = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+    first, frac, n, longest = valid_gaps(s.valid, rec.t)
+    back = recovery_time(rec.t, np.where(s.valid, s.mass, np.nan), rec.payload, STEP_TIME, 0.05)
+    print(f"payload step: valid after first {100 * frac:.1f} %, gaps {n}, longest {longest} ms,", end=" ")
+    print(f"back valid within 5 % after {back:.3f} s")
+
+
+if __name__ == "__main__":
+    # python tests/_estimator_cases.py calibrate [episodes] [estimator ...]  |  gaps [reset_period]
+    import json
+    import sys
+
+    if sys.argv[1:2] == ["gaps"]:
+        print_gaps(**({"reset_period": float(sys.argv[2])} if len(sys.argv) > 2 else {}))
+    else:
+        args = sys.argv[2:] if sys.argv[1:2] == ["calibrate"] else sys.argv[1:]
+        n = int(args[0]) if args else 200
+        for est_name in args[1:] or ("algebraic", "rls", "ekf"):
+            print(json.dumps({"estimator": est_name, "episodes": n, **calibration(est_name, n)}), flush=True)
+
+
+def longest_stale_valid(
+    t: np.ndarray, series: object, truth: np.ndarray, tol: float = 0.10, grace: float = 0.0
+) -> float:
+    """Longest stretch (s) flagged valid while more than ``tol`` off ``truth``.
+
+    Samples less than ``grace`` s after a change of ``truth`` are left out (the documented window
+    after a blind change, in which the detector has not yet seen it).
+    """
+    valid = np.asarray(series.valid)  # type: ignore[attr-defined]
+    mass = np.asarray(series.mass)  # type: ignore[attr-defined]
+    with np.errstate(invalid="ignore"):
+        bad = valid & ~(np.abs(mass / truth - 1.0) <= tol)
+    if grace > 0.0:
+        changes = t[1:][np.diff(truth) != 0]
+        for tc in changes:
+            bad &= ~((t >= tc) & (t < tc + grace))
+    if not bad.any():
+        return 0.0
+    edges = np.diff(np.r_[0, bad.astype(int), 0])
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return float(np.max(t[ends - 1] - t[starts]) + (t[1] - t[0]))
+
+
+def swaps_every(every: float, duration: float = 8.0, masses: tuple[float, float] = STEP_MASSES) -> Scenario:
+    """Slow moves between 75° and 45° (4 s each) with the payload alternating between ``masses``
+    every ``every`` s, from ``every`` on (blind swaps during motion; exp2's faster motion breaks
+    the 45 N·m strain limit when a heavy payload lands mid-move)."""
+    a, b = math.radians(75.0), math.radians(45.0)
+    reference = point_to_point((a, b, a), duration / 2, 0.0)
+    events = []
+    k, t = 0, every
+    while t < duration - 1e-9:
+        events.append(PayloadEvent(t, masses[(k + 1) % 2], "grasp" if k % 2 == 0 else "release"))
+        k += 1
+        t += every
+    return Scenario("swaps", duration, reference, masses[0], tuple(events))

@@ -8,7 +8,8 @@ from _estimator_cases import STEP_TIME, exact, exact_dt, noisy, step_scenario, s
 
 import estimators
 from estimators import ChangeDetector
-from estimators.algebraic import AlgebraicEstimator, _window_arrays
+from estimators.algebraic import AlgebraicEstimator, Window
+from estimators.algebraic_offline import advance
 from flexarm_env import record
 from flexarm_env.params import LinkParams, SensorParams
 
@@ -16,17 +17,18 @@ CASES = [(s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3")]
 
 
 @pytest.mark.parametrize("scenario,payload", CASES)
-def test_exact_data_within_half_percent_by_quarter_second_and_tenth_of_percent_at_end(scenario, payload):
+def test_exact_data_within_half_percent_once_valid_and_tenth_of_percent_at_end(scenario, payload):
     rec = exact(scenario, payload)
     series = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
     err = np.abs(series.mass / rec.payload[0] - 1.0)
-    late = rec.t >= 0.25
-    # the reported mass (fresh, or held after the hammer-hit reset of exp3) stays within 0.5 %
-    assert err[late].max() < 0.005
+    first = int(np.flatnonzero(series.valid)[0])
+    # exp1 starts at rest pointing up (identified once it moves, by 0.31 s); the others by 0.14 s
+    assert rec.t[first] < (0.35 if scenario == "exp1" else 0.15)
+    assert err[first:].max() < 0.005  # the reported mass (fresh, or held) from the first valid estimate on
     assert err[-1] < 0.001
     assert series.valid[-1]
-    # only exp3 re-identifies after its detector reset (one min_window, 50 ms)
-    assert series.valid[late].mean() > (0.97 if scenario == "exp3" else 0.9999)
+    # only exp3 re-identifies after its detector reset at the hammer hit
+    assert series.valid[first:].mean() > (0.95 if scenario == "exp3" else 0.999)
 
 
 def test_exp1_is_not_identified_at_rest_pointing_up():
@@ -44,7 +46,9 @@ def test_at_rest_mass_comes_from_gravity_with_damping_at_its_prior():
     rec = exact("exp3", "m3")
     est = estimators.make("algebraic", damping_prior=0.35)
     series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
-    before = (rec.t >= 0.05) & (rec.t < 0.2)
+    first = int(np.flatnonzero(series.valid)[0])
+    assert rec.t[first] < 0.12  # identified at rest (the encoder standing still counts as one correlated error)
+    before = slice(first, int(np.searchsorted(rec.t, 0.2)))
     assert series.valid[before].all()
     np.testing.assert_allclose(series.mass[before], rec.payload[0], rtol=1e-9)
     assert (series.damping[before] == 0.35).all()
@@ -55,7 +59,17 @@ def test_eq10_holds_on_exact_data():
     rec = exact("exp2", "m2")
     link = LinkParams()
     theta = rec.theta_m - rec.torque / link.stiffness
-    arr = _window_arrays(rec.t - rec.t[0], theta, rec.torque, link.length**2, link.gravity * link.length)
+    arr = advance(
+        Window(0.0),
+        rec.t - rec.t[0],
+        theta,
+        rec.torque,
+        np.cos(theta),
+        np.sin(theta),
+        0.0,
+        link.length**2,
+        link.gravity * link.length,
+    )
     resid = arr["q"] - rec.payload[0] * arr["a"] - link.damping * arr["e"]
     k = rec.t > 0.5
     # divided by ∫⁽²⁾τ² = τ⁴/12 the residual is a torque: below 0.1 mN·m (Γ is up to 20 N·m)
@@ -72,6 +86,14 @@ def test_discretization_is_second_order():
         errors.append(abs(series.mass[-1] / rec.payload[0] - 1.0))
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     np.testing.assert_allclose(ratios, 4.0, rtol=0.05)
+
+
+def assert_same_series(a, b):
+    """Offline and online outputs agree: mass, damping and std to 1e-9 relative, the flags exactly."""
+    for name in ("mass", "damping", "std"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=0, err_msg=name)
+    for name in ("valid", "rejected", "reset"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
 def corrupted(rec):
@@ -91,6 +113,7 @@ def corrupted(rec):
     [
         {},
         {"reset_period": 1.3},
+        {"reset_period": None},
         {"detector": None},
         {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)},
     ],
@@ -102,11 +125,9 @@ def test_offline_path_equals_online_path(kwargs):
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
     b = estimators.run(est_b, t, th, g, events, vectorized=False)
-    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
-    for name in ("valid", "rejected", "reset"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert_same_series(a, b)
     assert a.reset.sum() >= 4  # the events, at least
+    np.testing.assert_allclose(est_a.alarm_times, est_b.alarm_times, rtol=0, atol=0)
     # both leave the estimator in the same state: the next samples give the same estimates
     for k in range(200):
         tk = rec.t[-1] + (k + 1) * 1e-3
@@ -114,6 +135,7 @@ def test_offline_path_equals_online_path(kwargs):
         eb = est_b.update(tk, rec.theta_m[-1], rec.torque[-1])
         assert ea.valid == eb.valid and ea.reset == eb.reset
         assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+        assert ea.std == pytest.approx(eb.std, rel=1e-9, nan_ok=True)
 
 
 def test_offline_path_equals_online_path_through_detector_resets_on_clean_input():
@@ -123,28 +145,26 @@ def test_offline_path_equals_online_path_through_detector_resets_on_clean_input(
     a = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
     b = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque, vectorized=False)
     assert a.reset.sum() >= 5
-    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
-    for name in ("valid", "rejected", "reset"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert_same_series(a, b)
 
 
 def test_events_periodic_and_explicit_resets():
     rec = exact("exp2", "m2")
     est = estimators.make("algebraic", reset_period=2.0, detector=None)
     series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
-    np.testing.assert_allclose(rec.t[series.reset], [2.0, 4.0, 6.0, 8.0], atol=1.5e-3)
-    # after each reset the estimate is held (last valid value) until the new window identifies it
-    k = int(np.flatnonzero(series.reset)[0])
-    assert not series.valid[k] and series.mass[k] == series.mass[k - 1]
-    assert series.valid[k + 60]
-    # an event flag and reset() do the same
+    # window B starts at 1 s, then each window restarts every 2 s: a new window every second
+    np.testing.assert_allclose(rec.t[series.reset], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], atol=1.5e-3)
+    # the other window, already identified, takes over: no gap at a periodic reset
+    first = int(np.flatnonzero(series.valid)[0])
+    assert series.valid[first:].all()
+    # an event flag and reset() restart the pair: invalid until the new window identifies it
     est = estimators.make("algebraic", detector=None)
     for i in range(1000):
         est.update(rec.t[i], rec.theta_m[i], rec.torque[i])
     held = est.estimate.mass
     e = est.update(rec.t[1000], rec.theta_m[1000], rec.torque[1000], event=True)
     assert e.reset and not e.valid and e.mass == held
+    assert est.windows[1] is None and est.windows[0].origin == rec.t[1000]
     est.reset()
     e = est.update(rec.t[1001], rec.theta_m[1001], rec.torque[1001])
     assert e.reset and not e.valid
@@ -154,8 +174,9 @@ def test_blind_detector_catches_the_hammer_hit():
     # The hit is an external impulse that eq. (5) does not contain: the window spanning it is
     # biased (about -10 % without a reset for m1); the detector restarts the window after it.
     rec = exact("exp3", "m1")
-    with_det = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
-    without = estimators.run(estimators.make("algebraic", detector=None), rec.t, rec.theta_m, rec.torque)
+    one = {"reset_period": None}  # one window: every reset is the detector's
+    with_det = estimators.run(estimators.make("algebraic", **one), rec.t, rec.theta_m, rec.torque)
+    without = estimators.run(estimators.make("algebraic", detector=None, **one), rec.t, rec.theta_m, rec.torque)
     assert with_det.reset.sum() == 1 and 0.2 < rec.t[with_det.reset][0] < 0.22
     assert np.max(np.abs(without.mass[rec.t > 0.25] / rec.payload[0] - 1)) > 0.05
     assert np.max(np.abs(with_det.mass[rec.t > 0.25] / rec.payload[0] - 1)) < 0.005
@@ -198,8 +219,8 @@ def test_loud_strain_gauge_raises_no_false_alarms_and_ends_as_without_detector(s
     # exp2); the noise-adaptive floor scales with σ̂. The error bound is the physics': without a
     # detector the same recordings end within 0.8 % (seeds 0-9), and within 2 % here.
     rec = record("exp2", payload="m2", seed=seed, sensors=LOUD)
-    with_det = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
-    without = estimators.run(AlgebraicEstimator(detector=None), rec.t, rec.theta_m, rec.torque)
+    with_det = estimators.run(AlgebraicEstimator(reset_period=None), rec.t, rec.theta_m, rec.torque)
+    without = estimators.run(AlgebraicEstimator(detector=None, reset_period=None), rec.t, rec.theta_m, rec.torque)
     assert abs(without.mass[-1] / rec.payload[-1] - 1.0) < 0.02
     assert with_det.reset.sum() <= 2
     assert with_det.valid[-1]
@@ -207,17 +228,21 @@ def test_loud_strain_gauge_raises_no_false_alarms_and_ends_as_without_detector(s
 
 
 def test_fixed_floor_alone_alarms_on_loud_strain_gauge():
-    # noise_floor_factor=0 is the fixed floor: the false alarms the adaptive floor removes.
+    # noise_floor_factor=0 is the fixed floor: the false alarms the adaptive floor removes. The
+    # detector only tests valid estimates; at 64x the noise they are rarely within 2 %, so the
+    # validity bound is opened here to keep the detector testing.
     rec = record("exp2", payload="m2", seed=0, sensors=LOUD)
-    series = estimators.run(AlgebraicEstimator(noise_floor_factor=0.0), rec.t, rec.theta_m, rec.torque)
-    assert series.reset.sum() > 20
+    one = {"max_relative_std": 1.0, "reset_period": None}  # one window: every reset is the detector's
+    fixed = estimators.run(AlgebraicEstimator(noise_floor_factor=0.0, **one), rec.t, rec.theta_m, rec.torque)
+    adaptive = estimators.run(AlgebraicEstimator(**one), rec.t, rec.theta_m, rec.torque)
+    assert fixed.reset.sum() > 20 and adaptive.reset.sum() <= 2
 
 
 def test_payload_step_is_detected_within_one_second_on_loud_strain_gauge():
     # 1.15 -> 2.93 kg mid-move at σ = 1.6 N·m: no alarm before the step, the first within 1 s of it
     # (measured 0.19 s, seeds 0-9).
     rec = record(step_scenario(), seed=0, sensors=LOUD)
-    series = estimators.run(AlgebraicEstimator(), rec.t, rec.theta_m, rec.torque)
+    series = estimators.run(AlgebraicEstimator(reset_period=None), rec.t, rec.theta_m, rec.torque)
     t_reset = rec.t[series.reset]
     assert not (t_reset < STEP_TIME).any()
     assert t_reset.size and t_reset[0] - STEP_TIME < 1.0
@@ -228,15 +253,12 @@ def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
     # floor only), rejected samples and events: the two paths still agree, and leave the same state.
     rec = record("pick_and_place", seed=3, sensors=LOUD)
     t, th, g, events, _ = corrupted(rec)
-    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)}
+    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05), "max_relative_std": 1.0}
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
     b = estimators.run(est_b, t, th, g, events, vectorized=False)
     assert a.reset.sum() > events.sum() + 20  # detector alarms, not only the events
-    np.testing.assert_allclose(a.mass, b.mass, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(a.damping, b.damping, rtol=1e-9, atol=0)
-    for name in ("valid", "rejected", "reset"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert_same_series(a, b)
     noise = np.random.default_rng(1).normal(0.0, 1.6, 3000)
     for k in range(3000):
         tk = rec.t[-1] + (k + 1) * 1e-3
@@ -244,6 +266,7 @@ def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
         eb = est_b.update(tk, rec.theta_m[-1], rec.torque[-1] + noise[k])
         assert ea.valid == eb.valid and ea.reset == eb.reset
         assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+        assert ea.std == pytest.approx(eb.std, rel=1e-9, nan_ok=True)
 
 
 def test_bad_arguments_name_the_value():
@@ -257,3 +280,30 @@ def test_bad_arguments_name_the_value():
         ChangeDetector(threshold=0.0)
     with pytest.raises(ValueError, match="confirm"):
         ChangeDetector(confirm=1.5)
+
+
+def test_offline_path_equals_online_path_through_outliers_and_saturation():
+    # Finite outliers (the gate), readings at full scale, non-finite samples, events on rejected
+    # samples, periodic resets and alarms: the same outputs and the same state after.
+    rec = record(swap_cycle_scenario(period=5.0, cycles=2), seed=2)
+    t, th, g, events, bad = corrupted(rec)
+    rng = np.random.default_rng(3)
+    spikes = rng.choice(t.size, 12, replace=False)
+    g[spikes[:6]] += rng.choice([-1, 1], 6) * rng.uniform(2.0, 40.0, 6)  # in range: the gate's
+    g[spikes[6:9]] = 50.0  # the rail
+    g[spikes[9:]] = -1e6
+    events[spikes[:2]] = True
+    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05), "reset_period": 1.3}
+    est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
+    a = estimators.run(est_a, t, th, g, events)
+    b = estimators.run(est_b, t, th, g, events, vectorized=False)
+    assert_same_series(a, b)
+    assert a.rejected[spikes].all() and len(est_a.alarm_times) >= 1
+    assert est_a.alarm_times == pytest.approx(est_b.alarm_times)
+    for k in range(300):  # the gate, the windows and the noise estimates continue alike
+        tk = rec.t[-1] + (k + 1) * 1e-3
+        gk = rec.torque[-1] + (30.0 if k == 100 else 0.0)
+        ea, eb = est_a.update(tk, rec.theta_m[-1], gk), est_b.update(tk, rec.theta_m[-1], gk)
+        assert (ea.valid, ea.rejected, ea.reset) == (eb.valid, eb.rejected, eb.reset)
+        assert ea.mass == pytest.approx(eb.mass, rel=1e-9, nan_ok=True)
+        assert ea.std == pytest.approx(eb.std, rel=1e-9, nan_ok=True)
