@@ -159,7 +159,9 @@ def record_batch(
             mask[members] = True
             options["reset_mask"] = mask
         envs.reset(seed=seeds, options=options)
-    steps = np.array([episode_steps(s.duration, dt) for s in envs.scenarios])  # type: ignore[union-attr]
+    # Taken now: an arm whose episode ends before the longest autoresets to the first case's scenario.
+    scenarios = list(envs.scenarios)
+    steps = np.array([episode_steps(s.duration, dt) for s in scenarios])  # type: ignore[union-attr]
     if duration is not None:
         steps = np.minimum(steps, int(round(duration / dt)))
     n = int(steps.max())
@@ -201,7 +203,7 @@ def record_batch(
                 r[:, 5].copy(),
                 r[:, 6].copy(),
                 r[:, 7].copy(),
-                scenario=envs.scenarios[j],  # type: ignore[arg-type]
+                scenario=scenarios[j],  # type: ignore[arg-type]
             )
         )
     return out

@@ -262,3 +262,5 @@ def test_recordings_on_the_rig_equal_single_env_recordings():
         single = record(scenario, payload=payload, seed=seed, preset="rig", duration=3.5)
         for name in ("t", "theta_m", "torque", "torque_true", "theta_t", "payload", "theta_ref", "gripper"):
             np.testing.assert_allclose(getattr(rec, name), getattr(single, name), rtol=1e-9, atol=1e-9, err_msg=name)
+        # the recording's scenario is its case's, not the one its arm autoreset to after the episode
+        assert rec.scenario == single.scenario
