@@ -78,6 +78,13 @@ def _bootstrap(
         low = value
     if math.isnan(high):
         high = value
+    # Resamples that repeat the data give the statistic again, summed in another order: an endpoint
+    # off the estimate by rounding alone (a few ulps) is the estimate.
+    tol = 1e-12 * max(1.0, abs(value)) if math.isfinite(value) else 0.0
+    if value < low <= value + tol:
+        low = value
+    if value - tol <= high < value:
+        high = value
     return low, high
 
 

@@ -49,3 +49,18 @@ def test_paired_difference_and_holm():
     noisy = stats.paired_difference(a, a + rng.normal(0, 0.2, 15))
     assert noisy.p_value > 0.05 or not noisy.difference.excludes_zero
     assert stats.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+
+
+def test_an_interval_holds_its_estimate_when_resamples_only_reorder_the_sum():
+    # Two seeds (from a rig run) where the resample that repeats the data sums in another order: the
+    # upper endpoint came out 2 ulps below the score itself.
+    open_loop = [1.413572378596073, 1.413572378596073]
+    method = [1.2312214141352307, 0.8261543529270998]
+    oracle = [1.0119320430177492, 1.7402530213841416]
+    score = stats.normalized_score(open_loop, method, oracle)
+    assert score.low <= score.value <= score.high
+    assert score.high == score.value and score.low < 0.0
+    # a genuinely spread sample keeps its spread interval
+    rng = np.random.default_rng(3)
+    spread = stats.median_ci(rng.normal(size=40))
+    assert spread.high - spread.low > 0.2
