@@ -17,8 +17,9 @@ nav:
   - Home: index.md
   - Model and assumptions: model.md
   - Scenarios and tiers: tiers.md
+  - The rig tier: rig.md
   - Environment: environment.md
-  # The estimators' page comes with the estimators rewrite (docs/estimators.md): add it here.
+  - Estimators: estimators.md
   - Controllers: controllers.md
   - Benchmarks:
       - benchmarks.md
