@@ -17,6 +17,11 @@ applied at every 1 ms sample: the drive ramps to each new command instead of ste
 The rate limit is the env's own (``offset_rate``, :func:`flexarm_env.dynamics.slew_offset`).
 The envs run at ``frame_skip = 1`` (1 ms samples), in the vector env (equal to single envs).
 
+A policy may also be a controller spec of :func:`controllers.make` (``oracle``, ``fixed``,
+``adaptive:algebraic``, ...): it acts at every 1 ms sample, as in ``flexarm vibration``, and
+shows what an action scaling costs a good controller (its rows carry the env's control period,
+0.001 s, whatever ``--control-periods`` says).
+
 Per episode (one arm of the vector env, one seed), the time it ended (s) and how: ``strain
 limit``, ``non-finite state`` or ``truncated`` (it lasted the whole scenario; its time is then
 censored at the scenario's end). Writes ``survival.csv`` (tidy: one episode a row),
@@ -86,7 +91,7 @@ def run_episodes(
     import flexarm_env  # noqa: F401  (registers FlexArm-v0)
 
     if policy not in POLICIES:
-        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
+        return _controller_episodes(scenario, scaling, policy, episodes, seed, preset)
     env = gym.make_vec(
         "FlexArm-v0",
         num_envs=episodes,
@@ -134,6 +139,45 @@ def run_episodes(
         {"seed": seed + i, "duration": float(duration[i]), "survival": float(survival[i]), "end": str(end[i])}
         for i in range(episodes)
     ]
+
+
+def check_policy(policy: str) -> str:
+    """``policy`` if it is one of :data:`POLICIES` or a controller spec, else ValueError naming it."""
+    if policy in POLICIES:
+        return policy
+    from controllers.registry import parse
+
+    try:
+        parse(policy)
+    except ValueError as err:
+        raise ValueError(f"policy must be one of {POLICIES} or a controller spec, got {policy!r} ({err})") from None
+    return policy
+
+
+def _controller_episodes(
+    scenario: str, scaling: Scaling, spec: str, episodes: int, seed: int, preset: str
+) -> list[dict[str, Any]]:
+    """:func:`run_episodes` for a controller: one per arm, acting at every sample."""
+    import controllers
+    from benchmarks.rollout import run_episodes as rollouts
+    from flexarm_env import presets
+    from flexarm_env.vector_env import FlexArmVectorEnv
+
+    check_policy(spec)
+    config = presets.get(preset).replace(
+        scenario=scenario, offset_limit=scaling.offset_limit, offset_rate=scaling.rate_limit
+    )
+    envs = FlexArmVectorEnv(episodes, config=config)
+    predictors = [controllers.make(spec, dt=envs.dt, offset_limit=envs.offset_limit) for _ in range(episodes)]
+    seeds = [seed + i for i in range(episodes)]
+    out = []
+    for i, (episode, s) in enumerate(zip(rollouts(predictors, envs, seeds), envs.scenarios)):
+        assert s is not None
+        failure = episode.meta["failure"]
+        end = "truncated" if not episode.meta["terminated"] else (failure or "strain limit")
+        survival = s.duration if end == "truncated" else float(episode.t[-1])
+        out.append({"seed": seeds[i], "duration": float(s.duration), "survival": survival, "end": str(end)})
+    return out
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -246,7 +290,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[math.inf],
         help="command rate limits (rad/s; inf for none)",
     )
-    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES, help="policies")
+    parser.add_argument(
+        "--policies",
+        nargs="+",
+        default=list(POLICIES),
+        help=f"policies: {', '.join(POLICIES)} or controller specs (oracle, fixed, adaptive:algebraic, ...)",
+    )
     parser.add_argument("--episodes", type=positive_int, default=200, help="episodes per case (default 200)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
     parser.add_argument("--preset", default="paper", help="the env's tier: paper, rig or hard (default paper)")
@@ -263,23 +312,36 @@ def run(args: argparse.Namespace) -> int:
         print(f"survival: error: --preset must be one of {presets.names()}, got {args.preset!r}", file=sys.stderr)
         return 2
     try:
+        for policy in args.policies:
+            check_policy(policy)
+    except ValueError as err:
+        print(f"survival: error: --policies: {err}", file=sys.stderr)
+        return 2
+    try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         print(f"survival: error: cannot write to --out {str(out)!r}: {err.strerror or err}", file=sys.stderr)
         return 2
     rows = []
+    dt = presets.get(args.preset).sensors.dt
     for scenario in args.scenarios:
         for period in args.control_periods:
             for rate in args.rate_limits:
                 for limit in args.offset_limits:
                     scaling = Scaling(limit, period, rate)
                     for policy in args.policies:
+                        if policy not in POLICIES:  # a controller acts every sample: once, at the env's period
+                            if period != args.control_periods[0]:
+                                continue
+                            period_of_row = dt
+                        else:
+                            period_of_row = period
                         for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed, args.preset):
                             rows.append(
                                 {
                                     "scenario": scenario,
                                     "offset_limit": limit,
-                                    "control_period": period,
+                                    "control_period": period_of_row,
                                     "rate_limit": rate,
                                     "policy": policy,
                                     **r,
@@ -289,7 +351,7 @@ def run(args: argparse.Namespace) -> int:
     summary = summarise(rows)
     write_csv(out / "survival_summary.csv", summary)
     figure = plot(summary, out)
-    text = "# Survival of a random policy\n\n" + markdown_table(summary) + "\n"
+    text = "# Survival of random and controlled policies\n\n" + markdown_table(summary) + "\n"
     (out / "survival.md").write_text(text)
     write_config(out, args, figures=[figure.name])
     print(text)

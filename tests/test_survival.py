@@ -76,3 +76,19 @@ def test_bad_scaling_is_named() -> None:
         Scaling(0.02, 0.01, -1.0)
     with pytest.raises(ValueError, match="'walk'"):
         run_episodes("exp1", Scaling(0.02, 0.01), "walk", 1, 0)
+
+
+def test_a_controller_is_a_policy_and_acts_at_every_sample(tmp_path: Path) -> None:
+    # The oracle holds exp3's arm (hammer hit at the largest gravity torque) to the end, where the
+    # random policy under the same scaling ends at the strain limit.
+    rows = run_episodes("exp3", Scaling(0.025, 0.01), "oracle", 2, 0)
+    assert [(r["end"], r["survival"]) for r in rows] == [("truncated", 3.0)] * 2
+    broken = run_episodes("exp3", Scaling(0.025, 0.01), "random", 4, 0)
+    assert all(r["end"] == "strain limit" for r in broken)
+    argv = ["--scenarios", "exp1", "--offset-limits", "0.025", "--control-periods", "0.01", "0.02"]
+    assert survival.main([*argv, "--policies", "oracle", "--episodes", "1", "--out", str(tmp_path)]) == 0
+    import csv
+
+    (row,) = list(csv.DictReader((tmp_path / "survival.csv").open()))  # once, not once per control period
+    assert float(row["control_period"]) == 0.001 and row["end"] == "truncated"
+    assert survival.main([*argv, "--policies", "walk", "--out", str(tmp_path)]) == 2
