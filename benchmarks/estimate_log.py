@@ -105,7 +105,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--gravity", type=positive_float, default=None, help="gravity g, m/s² (default 9.81)")
     parser.add_argument(
-        "--reset-period", type=positive_float, default=None, help="algebraic: periodic reset, s (default none)"
+        "--reset-period",
+        type=positive_float,
+        default=None,
+        help="algebraic: each window's periodic reset, s (default the estimator's, 2 s, as online)",
     )
     parser.add_argument("--bench", action="store_true", help="also time µs per update and the offline speed-up")
     parser.add_argument(
@@ -311,7 +314,8 @@ def run(args: argparse.Namespace) -> int:
             stiffness=defaults.stiffness if args.stiffness is None else args.stiffness,
             gravity=defaults.gravity if args.gravity is None else args.gravity,
         )
-        kwargs = {"algebraic": {"reset_period": args.reset_period}}
+        # only what the command line sets: the rest are the estimators' defaults, as online
+        kwargs = {"algebraic": {"reset_period": args.reset_period}} if args.reset_period is not None else {}
         ests = {n: estimators.make(n, link=link, **kwargs.get(n, {})) for n in names}
     except ValueError as err:
         raise UsageError(str(err)) from None

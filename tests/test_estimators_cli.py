@@ -214,3 +214,20 @@ def test_a_gap_and_radians_given_as_degrees_are_warned_about(tmp_path, rec, caps
     status, out = _estimate(tmp_path, "rad.csv", "\n".join(_lines(rec, angle=lambda a, t: a / 100)) + "\n", "--degrees")
     assert status == 0
     assert "every angle is below 0.5° with --degrees: is the column in rad?" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, kwargs", [([], {}), (["--reset-period", "0.5"], {"reset_period": 0.5})])
+def test_a_log_is_estimated_as_online_with_the_same_defaults(tmp_path, extra, kwargs):
+    # exp2 runs 8 s: the default 2 s periodic resets happen in it, so a CLI default that differs
+    # from the estimator's (it once disabled them) changes the estimates.
+    import estimators
+
+    rec = noisy("exp2", "m1")
+    rows = [(repr(float(t)), repr(float(a)), repr(float(g)), 0) for t, a, g in zip(rec.t, rec.theta_m, rec.torque)]
+    log = _write(tmp_path / "rig.csv", rows)
+    out = tmp_path / "out"
+    assert main(["estimate", str(log), "--out", str(out), "--estimators", "algebraic", *extra]) == 0
+    with (out / "estimates.csv").open() as f:
+        mass = np.array([float(r["mass"]) if r["mass"] else np.nan for r in csv.DictReader(f)])
+    online = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+    np.testing.assert_allclose(mass, online.mass, rtol=1e-9, equal_nan=True)
