@@ -60,7 +60,7 @@ JACOBIANS = ("fd", "analytic")
 def _tip_with_torque(
     _a: float, _b: float, theta_t: float, theta_t_dot: float, gamma: float, c: float, mass: float, link: LinkParams
 ) -> tuple[float, float, float, float]:
-    """Kernel of :func:`flexarm_env.dynamics._rk4` for the tip driven by the coupling torque ``Γ`` (N·m)."""
+    """Kernel of :func:`flexarm_env.dynamics.rk4` for the tip driven by the coupling torque ``Γ`` (N·m)."""
     return 0.0, 0.0, theta_t_dot, dynamics.tip_acceleration(theta_t + gamma / c, theta_t, theta_t_dot, mass, link, math)
 
 
@@ -275,7 +275,7 @@ class EKFEstimator(Estimator):
         b = float(x[self.i_bias])
         g0, g1 = torque0 - b, torque1 - b
         # the tip of eq. (1) with the coupling torque prescribed: θm = θt + Γ/c in the shared kernel
-        out = dynamics._rk4(
+        out = dynamics.rk4(
             _tip_with_torque,
             (0.0, 0.0, float(x[0]), float(x[1])),
             h,

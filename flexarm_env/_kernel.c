@@ -6,7 +6,7 @@
  * operation and in the same order:
  *
  *   flexarm_env/dynamics.py  coupling_torque, tip_acceleration (paper eq. 1), motor_acceleration,
- *                            _free_motor, _prescribed_motor, _rk4, step_torque_components,
+ *                            _free_motor, _prescribed_motor, rk4, step_torque_components,
  *                            step_prescribed_stages, ideal_motor_torque, servo_torque
  *   flexarm_env/sensors.py   read_encoder, filter_rate, read_torque, clip
  *   flexarm_env/env.py       reward
@@ -148,7 +148,7 @@ static inline __attribute__((always_inline)) void drive_one(const Batch *restric
     b->offset[i] = (b->mode == 0) ? offset : b->offset[i];
 }
 
-/* dynamics._rk4 of dynamics._free_motor over h (s), motor torque held. */
+/* dynamics.rk4 of dynamics._free_motor over h (s), motor torque held. */
 static inline __attribute__((always_inline)) void rk4_one(const Batch *restrict b, int64_t i, double h) {
     const int64_t n = b->n;
     double *x = b->x;
@@ -166,7 +166,7 @@ static inline __attribute__((always_inline)) void rk4_one(const Batch *restrict 
     x[3 * n + i] = x3 + sixth * (ka.d3 + 2.0 * kb.d3 + 2.0 * kc.d3 + kd.d3);
 }
 
-/* Ideal motor, substep s: dynamics._rk4 of dynamics._prescribed_motor over h (s), the motor angle
+/* Ideal motor, substep s: dynamics.rk4 of dynamics._prescribed_motor over h (s), the motor angle
  * prescribed at the stage times (dynamics.step_prescribed_stages); only the tip is integrated. */
 static inline __attribute__((always_inline)) void prescribed_rk4_one(const Batch *restrict b, int64_t i, double a,
                                                                      int64_t s, double h) {

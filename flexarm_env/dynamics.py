@@ -96,7 +96,7 @@ def _prescribed_motor(
     return 0.0, 0.0, theta_t_dot, tip_acceleration(theta_m, theta_t, theta_t_dot, mass, link, xp)
 
 
-def _rk4(
+def rk4(
     f: Callable[..., Components], x: Components, h: float, u0: Any, u_half: Any, u1: Any, args: tuple[Any, ...]
 ) -> Components:
     """One classical Runge-Kutta step of ``x' = f(θm, θm', θt, θt', u, *args)`` over ``h`` (s).
@@ -134,7 +134,7 @@ def step_torque_components(
     h = dt / substeps
     args = (mass, link, motor, xp)
     for _ in range(substeps):
-        x = _rk4(_free_motor, x, h, torque, torque, torque, args)
+        x = rk4(_free_motor, x, h, torque, torque, torque, args)
     return x
 
 
@@ -157,7 +157,7 @@ def step_prescribed_components(
     args = (mass, link, xp)
     for k in range(substeps):
         s = t + k * h
-        x = _rk4(_prescribed_motor, x, h, motor_path(s)[0], motor_path(s + 0.5 * h)[0], motor_path(s + h)[0], args)
+        x = rk4(_prescribed_motor, x, h, motor_path(s)[0], motor_path(s + 0.5 * h)[0], motor_path(s + h)[0], args)
     theta_m, theta_m_dot, _ = motor_path(t + dt)
     return (theta_m, theta_m_dot, x[2], x[3])
 
@@ -191,7 +191,7 @@ def step_prescribed_stages(
     args = (mass, link, xp)
     for k in range(substeps):
         j = start + 3 * k
-        x = _rk4(_prescribed_motor, x, h, angles[j] + offset, angles[j + 1] + offset, angles[j + 2] + offset, args)
+        x = rk4(_prescribed_motor, x, h, angles[j] + offset, angles[j + 1] + offset, angles[j + 2] + offset, args)
     end = start + 3 * substeps
     return (angles[end] + offset, rates[end], x[2], x[3])
 
@@ -474,6 +474,7 @@ __all__ = [
     "servo_torque",
     "slew_offset",
     "derivatives",
+    "rk4",
     "rk4_step",
     "rk4_step_prescribed",
     "static_tip_angle",
