@@ -117,9 +117,11 @@ class EnvConfig:
     offset_rate : float
         Fastest change of that offset (rad/s), the drive's rate limit on the correction: the
         offset moves towards ``a · offset_limit`` by at most ``offset_rate · dt`` per sample;
-        ``inf`` for none. The defaults (0.025 rad, 0.2 rad/s) keep a uniformly random policy alive
-        for about a second at 100 Hz while a bad one still breaks the beam (docs/environment.md);
-        ``offset_limit=0.1, offset_rate=inf`` is the first version's scaling.
+        ``inf`` for none. The default 2 rad/s lets a full-scale correction follow the first mode
+        of the lightest payload (``ω1 · offset_limit ≈ 67 rad/s · 0.025 rad ≈ 1.7 rad/s`` at
+        0.5 kg); 0.2 rad/s keeps a uniformly random policy alive for about a second at 100 Hz but
+        makes every controller, the oracle included, lose the beam on large payload swaps
+        (docs/environment.md). ``offset_limit=0.1, offset_rate=inf`` is the first version's scaling.
     strain_limit : float
         The episode terminates when the true base torque exceeds it (N·m).
     substeps : int, optional
@@ -146,7 +148,7 @@ class EnvConfig:
     faults: FaultParams = field(default_factory=FaultParams)
     reward_weights: RewardParams = field(default_factory=RewardParams)
     offset_limit: float = 0.025
-    offset_rate: float = 0.2
+    offset_rate: float = 2.0
     strain_limit: float = 45.0
     substeps: int | None = None
     scenario_kwargs: Mapping[str, Any] = field(default_factory=dict)

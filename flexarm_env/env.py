@@ -77,7 +77,7 @@ class FlexArmEnv(gym.Env):
 
     - ``control_mode="motor_position"``: the drive's angle command relative to the scenario's
       reference, ``θcmd = θref + δ``, the offset ``δ`` moving towards ``a · offset_limit``
-      (``offset_limit`` rad, default 0.025) by at most ``offset_rate`` (rad/s, default 0.2). With
+      (``offset_limit`` rad, default 0.025) by at most ``offset_rate`` (rad/s, default 2). With
       ``a = 0`` the arm runs the scenario open loop.
     - ``control_mode="torque"``: motor torque ``u = a · u_max`` (N·m), bypassing the drive's
       position loop (needs ``motor="servo"``, i.e. motor dynamics).
