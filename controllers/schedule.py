@@ -17,8 +17,9 @@ from flexarm_env.params import LinkParams, MotorParams, check_mass
 
 Array = NDArray[np.float64]
 
-#: Default payload grid (kg): 1.0 to 3.0 kg in 0.25 kg steps, covering Table 1's 1.15–2.93 kg.
-DEFAULT_GRID: tuple[float, ...] = tuple(float(m) for m in np.linspace(1.0, 3.0, 9))
+#: Default payload grid (kg): 0.5 to 5.0 kg in 0.25 kg steps, covering every tier's payloads (Table 1's
+#: 1.15–2.93 kg, the hard tier's 0.5–5 kg).
+DEFAULT_GRID: tuple[float, ...] = tuple(float(m) for m in np.linspace(0.5, 5.0, 19))
 
 
 @dataclass(frozen=True)

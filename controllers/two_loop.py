@@ -149,6 +149,7 @@ class TwoLoopController:
         self.needs_info = payload_source == "oracle"
         self._alpha = self.dt / (self.params.rate_tau + self.dt)
         self._oracle_payload: float | None = None
+        self._torque_held: float | None = None  # the last torque reading (N·m): a dropout holds it
         self._started = False
         #: Payload (kg) the last action was scheduled on (None for open_loop); for logging.
         self.scheduled_payload: float | None = None
@@ -201,8 +202,10 @@ class TwoLoopController:
         batched = obs.ndim == 2
         if obs.shape not in ((OBS_SIZE,), (1, OBS_SIZE)):
             raise ValueError(f"observation must have shape (6,) or (1, 6), got {obs.shape}")
-        if not np.all(np.isfinite(obs)):
-            raise ValueError(f"observation must be finite, got {observation!r}")
+        finite = np.isfinite(obs.reshape(OBS_SIZE))
+        # A strain-gauge dropout (the hard tier's NaN torque) is the one non-finite value allowed.
+        if not (finite.all() or (finite.sum() == OBS_SIZE - 1 and np.isnan(obs.reshape(OBS_SIZE)[2]))):
+            raise ValueError(f"observation must be finite (a NaN torque, a dropout, aside), got {observation!r}")
         start = bool(np.any(episode_start)) if episode_start is not None else False
         a = self._act(obs.reshape(OBS_SIZE), start or not self._started)
         action = np.array([a], dtype=np.float32)
@@ -255,7 +258,13 @@ class TwoLoopController:
     def _act(self, obs: NDArray[np.float64], start: bool) -> float:
         theta_m, _, torque, ref, ref_rate, gripper = (float(v) for v in obs)
         link = self.link
-        theta_t = theta_m - torque / link.stiffness  # paper eq. (4)
+        if math.isnan(torque):  # a dropout: the tip is estimated from the last reading; the estimator rejects it
+            if start or self._torque_held is None:
+                raise ValueError("the first observation of an episode needs a torque reading, got a dropout (NaN)")
+            reading = self._torque_held
+        else:
+            reading = self._torque_held = torque
+        theta_t = theta_m - reading / link.stiffness  # paper eq. (4)
         if start:
             self._start(theta_t, ref_rate, gripper)
         else:

@@ -186,6 +186,40 @@ def test_bad_input_names_the_value():
         c.predict(np.full(6, np.nan))
 
 
+@pytest.mark.parametrize("spec", ["fixed", "adaptive:algebraic"])
+def test_a_torque_dropout_holds_the_last_reading(spec):
+    """A NaN torque (the hard tier's dropout) acts as the last reading held; the estimator rejects it."""
+    env = gym.make("FlexArm-v0", scenario="exp1", payload="m2").unwrapped
+    obs, _ = env.reset(seed=0)
+    rows = [obs]
+    for _ in range(300):
+        obs, *_ = env.step(np.array([0.0], dtype=np.float32))
+        rows.append(obs)
+    k = 200
+    dropped = [r.copy() for r in rows]
+    dropped[k][2] = np.nan
+    held = [r.copy() for r in rows]
+    held[k][2] = rows[k - 1][2]
+    runs, rejected = {}, {}
+    for name, seq in (("dropped", dropped), ("held", held)):
+        ctrl = controllers.make(spec, dt=env.dt)
+        runs[name], rejected[name] = [], []
+        for j, r in enumerate(seq):
+            runs[name].append(float(ctrl.predict(r, episode_start=j == 0)[0][0]))
+            rejected[name].append(ctrl.last_estimate.rejected if ctrl.last_estimate is not None else None)
+    assert runs["dropped"][: k + 1] == runs["held"][: k + 1]
+    if spec.startswith("adaptive"):  # the estimator saw the NaN, not the held value
+        assert rejected["dropped"][k] is True and rejected["held"][k] is False
+    assert all(math.isfinite(a) for a in runs["dropped"])
+    ctrl = controllers.make(spec, dt=env.dt)
+    with pytest.raises(ValueError, match="dropout"):
+        ctrl.predict(dropped[k], episode_start=True)  # nothing to hold at an episode's first observation
+    bad = rows[1].copy()
+    bad[0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        ctrl.predict(bad)
+
+
 def test_oracle_refuses_to_run_without_info():
     c = controllers.make("oracle", dt=1e-3)
     with pytest.raises(RuntimeError, match="observe_info"):
