@@ -216,7 +216,7 @@ class RLSEstimator(Estimator):
         ``ξ_k = Φ ξ_{k−1} + (Γ₀ − Γ₁) w_{k−1} + Γ₁ w_k`` for the white inputs ``w = (n, e)`` (torque
         and encoder noise), so the previous sample's ``w`` is carried in ``Z`` too.
         """
-        phi, gam0, gam1 = self.svf._discrete(h)
+        phi, gam0, gam1 = self.svf.discrete(h)
         c = self.link.stiffness
         Z = self.Z
 
