@@ -53,6 +53,7 @@ The offline (vectorized) path that gives the same numbers is :mod:`estimators.al
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 from estimators.base import (
@@ -159,7 +160,7 @@ def level4(
     )
 
 
-def source_variance(ga: Any, ge: Any, gx: Any, gy: Any, s: tuple[Any, ...]) -> Any:
+def source_variance(ga: Any, ge: Any, gx: Any, gy: Any, s: Sequence[Any]) -> Any:
     """``Σ_j (gᵀ(α_j X + β_j Y − Z_j))²`` from one source's ten sums ``s`` and ``gᵀX``, ``gᵀY``.
 
     ``ge`` is the float 0 for the fit of ``m`` alone: its terms, exactly zero, are left out.
@@ -232,12 +233,14 @@ class Window:
         gl: float,
     ) -> None:
         """One trapezoidal step of every integral to ``τ`` (s); ``var_theta`` the tip-angle noise (rad²)."""
-        if self.tau is None:
+        tau_prev = self.tau
+        if tau_prev is None:
             if tau > 0.0:  # origin before the first sample: the first sample held back to τ = 0
                 self.advance(0.0, theta, gamma, cos_theta, sin_theta, var_theta, l2, gl)
+                tau_prev = 0.0
             else:
-                self.tau = tau
-        h = tau - self.tau  # type: ignore[operator]
+                tau_prev = tau
+        h = tau - tau_prev
         hh = 0.5 * h
         c1 = level1(tau, theta, gamma, cos_theta)
         self.z1 = z1 = [z + hh * (p + c) for z, p, c in zip(self.z1, self.p1, c1)]
@@ -439,8 +442,10 @@ class AlgebraicEstimator(Estimator):
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
         self.noise.update(t, torque)
         auto = False
-        if self.pair_origin is None:
+        pair_origin = self.pair_origin
+        if pair_origin is None:
             self._reset_window(t)
+            pair_origin = t
         period = self.reset_period
         windows = self.windows
         if period is not None:  # the periodic resets, each window on its own clock, B's first start
@@ -448,7 +453,7 @@ class AlgebraicEstimator(Estimator):
             if a is not None and t - a.origin >= period:
                 windows[0], auto = Window(t), True
             if b is None:
-                if t - self.pair_origin >= 0.5 * period:  # type: ignore[operator]
+                if t - pair_origin >= 0.5 * period:
                     windows[1], auto = Window(t), True
             elif t - b.origin >= period:
                 windows[1], auto = Window(t), True
@@ -462,8 +467,9 @@ class AlgebraicEstimator(Estimator):
         for w in windows:
             if w is None:
                 continue
-            w.advance(t - w.origin, theta, torque, cos, sin, var_theta, self.l2, self.gl)
-            mass, damping, std, fitted, excited = self.fit(w.tau, w.s3, w.s4, sigma2)  # type: ignore[arg-type]
+            tau = t - w.origin
+            w.advance(tau, theta, torque, cos, sin, var_theta, self.l2, self.gl)  # w.tau is now tau
+            mass, damping, std, fitted, excited = self.fit(tau, w.s3, w.s4, sigma2)
             w.excited = w.excited or excited
             valid = fitted and w.excited and std <= self.max_relative_std * mass
             if not valid:
@@ -472,8 +478,8 @@ class AlgebraicEstimator(Estimator):
                 best = (mass, damping, std)
             if det is not None:
                 over = False
-                if w.fresh and w.tau >= det.min_window and w.tau > 0.0:  # type: ignore[operator]
-                    over = self._exceeds(w, t, w.tau, sigma2)  # type: ignore[arg-type]
+                if w.fresh and tau >= det.min_window and tau > 0.0:
+                    over = self._exceeds(w, t, tau, sigma2)
                 w.count, hit = det.step_exceedance(w.count, over)
                 alarm = alarm or hit
                 quiet = quiet and w.count == 0
@@ -482,7 +488,9 @@ class AlgebraicEstimator(Estimator):
         if alarm:  # this sample becomes the first of a new pair of windows
             self.alarm_times.append(t)
             self._reset_window(t)
-            self.windows[0].advance(0.0, theta, torque, cos, sin, var_theta, self.l2, self.gl)  # type: ignore[union-attr]
+            first = self.windows[0]
+            assert first is not None  # a pair reset starts window A
+            first.advance(0.0, theta, torque, cos, sin, var_theta, self.l2, self.gl)
             last = self._last
             self._last = Estimate(last.t, *self.cand[:2], last.valid, last.rejected, last.reset, self.cand[2])
             return math.nan, self.damping_prior, False, True, math.nan

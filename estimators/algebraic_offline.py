@@ -15,9 +15,11 @@ samples computed past an alarm and thrown away. The cost is O(n), the memory O(n
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from estimators.algebraic import Window, level1, level2, level3, level4, regressors, source_variance
 from estimators.base import BoolArray, Estimate, EstimateSeries, FloatArray
@@ -28,6 +30,8 @@ if TYPE_CHECKING:
 
 RUN_MIN = 2048  # samples of the first run of a window
 RUN_MAX = 16384  # and of the longest
+
+IndexArray = NDArray[np.intp]
 
 
 def _trapezoid(z0: list[float], p0: list[float], c: FloatArray, hh: FloatArray) -> FloatArray:
@@ -146,6 +150,19 @@ def _variance(
     return sigma2 * vq + mass * mass * vt + est.torque_bias_std**2 * gf * gf
 
 
+@dataclass(frozen=True)
+class _Run:
+    """One window's fits over a run of samples (:func:`_window_run`)."""
+
+    mass: FloatArray
+    damping: FloatArray
+    std: FloatArray
+    valid: BoolArray
+    excited: BoolArray  # the mass excitation test has passed by each sample
+    count: NDArray[np.int64]  # the detector's consecutive exceedances at each sample
+    hit: int  # local index of the window's first alarm in the run (-1: none)
+
+
 def _window_run(
     est: AlgebraicEstimator,
     w: Window,
@@ -158,11 +175,8 @@ def _window_run(
     VT: FloatArray,
     SIGMA2: FloatArray,
     D: FloatArray,
-) -> dict[str, FloatArray | int]:
-    """One window over the samples ``sl`` (``w`` advanced to their last): its fits and detector counts.
-
-    ``hit`` is the local index of the window's first alarm in the run (-1: none).
-    """
+) -> _Run:
+    """One window over the samples ``sl`` (``w`` advanced to their last): its fits and detector counts."""
     arr = advance(w, T[sl] - w.origin, TH[sl], G[sl], COS[sl], SIN[sl], VT[sl], est.l2, est.gl)
     m, d, s, fitted, excited = fit_arrays(est, arr["tau"], arr["s3"], arr["s4"], SIGMA2[sl])
     excited = np.logical_or.accumulate(excited | w.excited)
@@ -176,7 +190,7 @@ def _window_run(
         count = det.count_runs(over, w.count)
         hits = np.flatnonzero(count >= det.confirm)
         hit = int(hits[0]) if hits.size else -1
-    return {"mass": m, "damping": d, "std": s, "valid": v, "excited": excited, "count": count, "hit": hit}
+    return _Run(m, d, s, v, excited, count, hit)
 
 
 def noise_sums(G: FloatArray) -> FloatArray:
@@ -196,7 +210,7 @@ def noise_sums(G: FloatArray) -> FloatArray:
 def encoder_spans(est: AlgebraicEstimator, TM: FloatArray) -> FloatArray:
     """:meth:`estimators.noise.EncoderSpan.update` at every accepted sample, from the encoder readings ``TM``."""
     enc = est.encoder
-    window = enc.steps.maxlen or 1
+    window = enc.window
     n = TM.size
     steps = np.zeros(n)
     steps[1:] = np.abs(np.diff(TM))
@@ -263,7 +277,7 @@ def _period_end(T: FloatArray, origin: float, period: float, i: int) -> int:
 
 def _accepted(
     est: AlgebraicEstimator, t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray
-) -> tuple[FloatArray | None, BoolArray, FloatArray]:
+) -> tuple[IndexArray | None, BoolArray, IndexArray]:
     """The accepted samples, as the base class screens them, and the events moved onto them.
 
     Returns the indices of the accepted samples (None: all), their events (an event flagged on a
@@ -283,8 +297,8 @@ def _accepted(
     if ok.all():
         return None, events, in_range
     idx = np.flatnonzero(ok)
-    ev_cum = np.cumsum(events)
-    ev = np.zeros(idx.size, dtype=bool)
+    ev_cum: NDArray[np.int_] = np.cumsum(events)  # events up to and including each sample
+    ev: BoolArray = np.zeros(idx.size, dtype=bool)
     if idx.size:
         before = np.concatenate(([0], ev_cum[idx[:-1]]))
         ev = (ev_cum[idx] - before) > 0
@@ -358,26 +372,26 @@ def batch(
         k_ev = int(np.searchsorted(ev_idx, i, side="right"))
         if k_ev < ev_idx.size:
             e = min(e, int(ev_idx[k_ev]))  # the next event starts the next run
-        if period is not None:
+        if period is not None and half is not None:
             for w in windows:
                 if w is not None:
                     e = min(e, _period_end(T, w.origin, period, i + 1))
             if windows[1] is None:
-                e = min(e, _period_end(T, t0, half, i + 1))  # type: ignore[arg-type]
+                e = min(e, _period_end(T, t0, half, i + 1))
         sl = slice(i, e)
         runs = [_window_run(est, w, sl, T, TH, G, COS, SIN, VT, SIGMA2, D) if w is not None else None for w in windows]
-        stop = min([e - i] + [r["hit"] for r in runs if r is not None and r["hit"] >= 0])
+        stop = min([e - i] + [r.hit for r in runs if r is not None and r.hit >= 0])
         alarm = stop < e - i
         # the output: the valid fit of smallest std (A first, B where strictly better)
         ra, rb = runs
         assert ra is not None
-        m, d, sd, v = ra["mass"], ra["damping"], ra["std"], ra["valid"]
-        quiet = ra["count"] == 0
+        m, d, sd, v = ra.mass, ra.damping, ra.std, ra.valid
+        quiet = ra.count == 0
         if rb is not None:
-            use_b = rb["valid"] & (~v | (rb["std"] < sd))
-            m, d, sd = np.where(use_b, rb["mass"], m), np.where(use_b, rb["damping"], d), np.where(use_b, rb["std"], sd)
-            v = v | rb["valid"]
-            quiet = quiet & (rb["count"] == 0)
+            use_b = rb.valid & (~v | (rb.std < sd))
+            m, d, sd = np.where(use_b, rb.mass, m), np.where(use_b, rb.damping, d), np.where(use_b, rb.std, sd)
+            v = v | rb.valid
+            quiet = quiet & (rb.count == 0)
         keep = slice(i, i + stop)
         mass[keep], damping[keep], std[keep], valid[keep] = m[:stop], d[:stop], sd[:stop], v[:stop]
         if det is not None:
@@ -386,16 +400,17 @@ def batch(
                 cand = i + int(good[-1])
         if alarm:  # sample i + stop is the alarm: a pair reset there, invalid, holding cand
             k = i + stop
-            windows, t0, run = [Window(T[k]), None], float(T[k]), RUN_MIN
-            _window_run(est, windows[0], slice(k, k + 1), T, TH, G, COS, SIN, VT, SIGMA2, D)  # type: ignore[arg-type]
+            first = Window(T[k])
+            windows, t0, run = [first, None], float(T[k]), RUN_MIN
+            _window_run(est, first, slice(k, k + 1), T, TH, G, COS, SIN, VT, SIGMA2, D)
             mass[k], damping[k], std[k], valid[k], reset[k] = math.nan, est.damping_prior, math.nan, False, True
             alarms.append((k, cand))
             i = k + 1
             continue
         for w, r in zip(windows, runs):
             if w is not None and r is not None:  # the window's state after the run's last sample
-                w.excited, w.fresh = bool(r["excited"][-1]), bool(r["valid"][-1])
-                w.m_prev, w.nu_prev, w.count = float(r["mass"][-1]), float(r["damping"][-1]), int(r["count"][-1])
+                w.excited, w.fresh = bool(r.excited[-1]), bool(r.valid[-1])
+                w.m_prev, w.nu_prev, w.count = float(r.mass[-1]), float(r.damping[-1]), int(r.count[-1])
         run = min(2 * run, RUN_MAX)
         i = e
     if n:
@@ -414,7 +429,7 @@ def batch(
         noise.n, noise.t_first, noise.d2 = n, float(T[0]), float(D[-1])
         enc = est.encoder
         enc.steps.clear()
-        enc.steps.extend(np.abs(np.diff(TM[-enc.steps.maxlen - 1 :])).tolist())  # type: ignore[operator]
+        enc.steps.extend(np.abs(np.diff(TM[-enc.window - 1 :])).tolist())
         enc.theta_prev = float(TM[-1])
         noise.g_1 = float(G[-1])
         noise.g_2 = float(G[-2]) if n >= 2 else math.nan
@@ -434,7 +449,7 @@ def batch(
 
 
 def _leave_gate(
-    est: AlgebraicEstimator, t: FloatArray, torque: FloatArray, in_range: FloatArray, idx: FloatArray | None
+    est: AlgebraicEstimator, t: FloatArray, torque: FloatArray, in_range: IndexArray, idx: IndexArray | None
 ) -> None:
     """The outlier gate's state as the online screening leaves it after the recording."""
     gate = est._gate
@@ -487,7 +502,7 @@ def _held(
 
 def _expand(
     t: FloatArray,
-    idx: FloatArray | None,
+    idx: IndexArray | None,
     mass: FloatArray,
     damping: FloatArray,
     std: FloatArray,

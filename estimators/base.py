@@ -93,6 +93,8 @@ class EstimateSeries:
     valid: BoolArray
     rejected: BoolArray
     reset: BoolArray
+    # None means "not given": __post_init__ replaces it with NaNs of t's shape, so after construction the
+    # field is always an array (a dataclass cannot default to an array: it is mutable).
     std: FloatArray = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
@@ -323,6 +325,6 @@ def run(
     est.restart()
     batch = getattr(est, "batch", None)
     if vectorized and batch is not None:
-        return batch(t_arr, th, gam, ev)  # type: ignore[no-any-return]
+        return batch(t_arr, th, gam, ev)
     out = [est.update(a, b, c, bool(e)) for a, b, c, e in zip(t_arr.tolist(), th.tolist(), gam.tolist(), ev.tolist())]
     return EstimateSeries.from_estimates(out)

@@ -227,7 +227,7 @@ class EKFEstimator(Estimator):
         self.fresh = False  # the previous sample's estimate was identified (std small enough)
         self.noise = TorqueNoise()
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
-        self._since_reset: float | None = None  # time of the last (re)initialisation of the mass state
+        self._since_reset = math.nan  # time of the last (re)initialisation of the mass state (s); NaN: none yet
         self._reinit_tip = False  # take the tip angle from the next sample
         self._prev: tuple[float, float] | None = None  # (t, Γ) of the previous sample
 
@@ -412,7 +412,7 @@ class EKFEstimator(Estimator):
         det = self.detector
         if det is None:
             return False
-        active = self.fresh and t - self._since_reset >= det.min_window  # type: ignore[operator]
+        active = self.fresh and t - self._since_reset >= det.min_window
         self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
         return alarm
 

@@ -58,12 +58,13 @@ class EncoderSpan:
     toggles between two counts (the motor held while the beam swings) or rests.
     """
 
-    __slots__ = ("resolution", "correlation", "max_span", "steps", "theta_prev")
+    __slots__ = ("resolution", "correlation", "max_span", "window", "steps", "theta_prev")
 
     def __init__(self, resolution: float, correlation: float, max_span: float, window: int = 20) -> None:
         self.resolution = resolution
         self.correlation = correlation
         self.max_span = max_span
+        self.window = window  # sample intervals averaged over
         self.steps: deque[float] = deque(maxlen=window)  # the last |Δθm| (rad)
         self.theta_prev = math.nan
 

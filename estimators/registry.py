@@ -20,13 +20,16 @@ def available() -> list[str]:
     return list(_REGISTRY)
 
 
+def _load(name: str) -> type[Estimator]:
+    """The class registered under ``name`` (its module imported on first use)."""
+    module, cls = _REGISTRY[name]
+    klass: type[Estimator] = getattr(importlib.import_module(module), cls)
+    return klass
+
+
 def classes() -> dict[str, type[Estimator]]:
     """The estimator classes by name."""
-    out = {}
-    for name in available():
-        module, cls = _REGISTRY[name]
-        out[name] = getattr(importlib.import_module(module), cls)
-    return out
+    return {name: _load(name) for name in available()}
 
 
 def make(name: str, **kwargs: Any) -> Estimator:
@@ -47,9 +50,8 @@ def make(name: str, **kwargs: Any) -> Estimator:
     names = available()
     if name not in names:
         raise ValueError(f"unknown estimator {name!r}; choose one of {names}")
-    module, cls = _REGISTRY[name]
-    klass = getattr(importlib.import_module(module), cls)
+    klass = _load(name)
     try:
-        return klass(**kwargs)  # type: ignore[no-any-return]
+        return klass(**kwargs)
     except TypeError as err:
         raise ValueError(f"bad arguments for estimator {name!r}: {err}") from None

@@ -177,7 +177,7 @@ class RLSEstimator(Estimator):
         self.count = 0  # detector: consecutive exceedances
         self.alarm_times: list[float] = []  # the detector's alarms since the restart (s)
         self.fresh = False  # the previous sample gave a valid estimate
-        self._since_reset: float | None = None
+        self._since_reset = math.nan  # time of the last reset (s); NaN before the first sample
         self._restart_at: float | None = None  # time of the pending covariance reset (s)
         self._u_prev: np.ndarray | None = None
         self._sin_prev = 0.0
@@ -241,13 +241,13 @@ class RLSEstimator(Estimator):
         self.noise.update(t, torque)
         theta = theta_m - torque / link.stiffness  # eq. (4)
         u = np.array([theta, torque, math.cos(theta)])
-        if self._u_prev is None:
+        if self._u_prev is None or self._t_last is None:  # the first sample (both are set together)
             self.svf.reset(u)
             self._u_prev, self._sin_prev, self._t_start, self._t_last = u, math.sin(theta), t, t
             self.encoder.update(theta_m)
             self._since_reset = t
             return self.mass_prior, self.damping_prior, False, False, math.nan
-        h = t - self._t_last  # type: ignore[operator]
+        h = t - self._t_last
         if self._restart_at is not None and t >= self._restart_at:
             self._restart_fit()
         x = self.svf.step(h, self._u_prev, u)
@@ -290,7 +290,7 @@ class RLSEstimator(Estimator):
         alarm = False
         det = self.detector
         if det is not None:  # active while the previous estimate was valid, min_window after a reset
-            active = self.fresh and t - self._since_reset >= det.min_window  # type: ignore[operator]
+            active = self.fresh and t - self._since_reset >= det.min_window
             self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
             if alarm:
                 self.alarm_times.append(t)
@@ -300,7 +300,7 @@ class RLSEstimator(Estimator):
         valid = (
             not alarm
             and self._restart_at is None
-            and t - self._since_reset >= self.warmup  # type: ignore[operator]
+            and t - self._since_reset >= self.warmup
             and mass > 0
             and math.isfinite(mass)
             and std <= self.max_relative_std * mass

@@ -138,7 +138,7 @@ def gate_array(gate: OutlierGate, t: NDArray[np.float64], torque: NDArray[np.flo
 
 def _last_two_kept(keep: NDArray[np.bool_], j: int) -> tuple[int, int]:
     """The two latest kept indices before ``j`` (newest first; -1 where there are not two)."""
-    found = []
+    found: list[int] = []
     k = j - 1
     while k >= 0 and len(found) < 2:
         if keep[k]:
