@@ -89,11 +89,20 @@ def test_servo_loop_is_stable_over_payloads_and_poses():
     assert np.max(np.abs(np.linalg.eigvals(d.servo_loop_matrix(x0, 1.69, LINK, fast, 1e-3)))) > 1.0
 
 
-@pytest.mark.parametrize("substeps", [2])
+@pytest.mark.parametrize("substeps", [1, 2])
 def test_energy_conserved_without_damping_motor_held(substeps):
+    """RK4 loses the oscillation energy at its known rate, ``1 − |R(iωh)|^(2N)``, and nothing else.
+
+    On an undamped oscillator RK4 multiplies the mode's amplitude by ``R(iωh)`` each step, with
+    ``R(z) = 1 + z + z²/2 + z³/6 + z⁴/24`` and ``|R(iy)|² = 1 − y⁶/72 + y⁸/576``: the energy loses
+    ``N y⁶/72`` in ``N`` steps. Measured over 10 s at 1 ms (m1 / m2 / m3): substeps=1 (the paper tier's
+    default) 1.093e-6 / 3.445e-7 / 6.613e-8 of the oscillation energy, substeps=2 3.417e-8 / 1.077e-8 /
+    2.067e-9, each within 0.1 % of the formula.
+    """
     link = LinkParams(damping=0.0)
     x = d.equilibrium_state(0.0, MASSES, link)
     e_rest = d.total_energy(x, MASSES, link, MOTOR)
+    y = d.small_oscillation_frequency(x[:, 2], MASSES, link) * 1e-3 / substeps
     x = d.hammer_hit(x, 0.2, MASSES, link)
     e0 = d.total_energy(x, MASSES, link, MOTOR)
 
@@ -105,9 +114,10 @@ def test_energy_conserved_without_damping_motor_held(substeps):
         x = d.rk4_step_prescribed(x, MASSES, held, k * 1e-3, 1e-3, link, substeps)
         if k % 500 == 499:
             drift = np.maximum(drift, np.abs(d.total_energy(x, MASSES, link, MOTOR) - e0))
-    # Relative to the oscillation energy, the strictest meaningful reference.
-    assert np.all(drift / (e0 - e_rest) < 1e-6)
-    assert np.all(drift / np.abs(e0) < 1e-6)
+    loss = (e0 - d.total_energy(x, MASSES, link, MOTOR)) / (e0 - e_rest)  # of the oscillation energy
+    r2 = (1 - y**2 / 2 + y**4 / 24) ** 2 + (y - y**3 / 6) ** 2  # |R(iy)|²
+    np.testing.assert_allclose(loss, 1 - r2 ** (10_000 * substeps), rtol=1e-2)
+    assert np.all(drift / (e0 - e_rest) <= 1.01 * loss)  # a steady loss: no checkpoint is further off
 
 
 @settings(max_examples=40, deadline=None)
@@ -147,9 +157,15 @@ def test_rk4_matches_solve_ivp_on_exp1_ideal_motor(mass):
         return [y[1], (c * (theta_m - y[0]) - nu * y[1] - mass * g * l * math.cos(y[0])) / (mass * l**2)]
 
     y0 = [rec.theta_t[0], 0.0]
-    sol = solve_ivp(link_ode, (0.0, rec.t[-1]), y0, method="DOP853", t_eval=rec.t, rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(link_ode, (0.0, rec.t[-1]), y0, method="DOP853", t_eval=rec.t, rtol=1e-13, atol=1e-15)
     assert sol.success
-    assert np.max(np.abs(sol.y[0] - rec.theta_t)) < 1e-6
+    # Measured against this reference (m1 / m2 / m3): 5.1e-11 / 3.9e-11 / 3.5e-11 rad at 1 ms, and with
+    # 2 substeps 3.3e-12 / 2.5e-12 / 2.2e-12 rad, 15.4-15.8x less: RK4's fourth order (16x), not the
+    # reference's error (rtol 1e-12 instead of 1e-13 moves the 1 ms figures by under 3 %).
+    error = np.max(np.abs(sol.y[0] - rec.theta_t))
+    assert error < 1e-10
+    finer = record("exp1", payload=mass, motor="ideal", noise=False, substeps=2)
+    assert 12.0 < error / np.max(np.abs(sol.y[0] - finer.theta_t)) < 20.0
     np.testing.assert_allclose(rec.theta_m, reference(rec.t)[0], atol=1e-12)
 
 
