@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import math
 
-import control
 import gymnasium as gym
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from scipy.linalg import solve_continuous_lyapunov
 
 import controllers
 import flexarm_env  # noqa: F401 (registers FlexArm-v0)
@@ -55,11 +55,39 @@ def test_placed_poles_are_where_asked(mass):
     assert_allclose(poles, expected, rtol=1e-9)
 
 
-def test_lqr_design_is_control_lqr():
-    params = DesignParams(method="lqr", q_angle=4.0, q_rate=1e-3, r_offset=0.5)
-    a, b = tip_model(2.0, LINK, MOTOR)
-    k_ref, _, _ = control.lqr(a, b, np.diag([4.0, 1e-3]), np.array([[0.5]]))
-    assert_allclose(design_gain(2.0, params, LINK, MOTOR), np.asarray(k_ref).reshape(2))
+def _stationarity_and_residual(a, b, q, r, k):
+    """``P`` of the gain ``k`` (its cost-to-go) and how far ``k`` and ``P`` are from the LQR optimum.
+
+    ``P`` solves the closed-loop Lyapunov equation ``(A − BK)ᵀP + P(A − BK) + Q + KᵀRK = 0`` (scipy,
+    independent of python-control). ``K`` is the LQR gain exactly when ``K = R⁻¹BᵀP``; then ``P``
+    solves the CARE ``AᵀP + PA − PBR⁻¹BᵀP + Q = 0``. Returns ``P``, the relative deviation of ``K``
+    from ``R⁻¹BᵀP`` and the CARE residual relative to the size of its terms.
+    """
+    p = solve_continuous_lyapunov((a - b @ k).T, -(q + k.T @ r @ k))
+    gain = np.linalg.solve(r, b.T @ p)
+    quad = p @ b @ gain
+    residual = a.T @ p + p @ a - quad + q
+    scale = 2 * np.linalg.norm(a.T @ p) + np.linalg.norm(quad) + np.linalg.norm(q)
+    return p, np.abs(gain - k).max() / np.abs(k).max(), np.linalg.norm(residual) / scale
+
+
+@pytest.mark.parametrize("mass", [1.15, 1.69, 2.93])
+@pytest.mark.parametrize(("q_angle", "q_rate", "r_offset"), [(1.0, 1e-3, 1.0), (4.0, 1e-3, 0.5), (100.0, 0.1, 0.01)])
+def test_lqr_gain_solves_the_riccati_equation(mass, q_angle, q_rate, r_offset):
+    # Measured: K = R⁻¹BᵀP to 6e-13 relative, the CARE residual 1.2e-14 of its terms at most.
+    params = DesignParams(method="lqr", q_angle=q_angle, q_rate=q_rate, r_offset=r_offset)
+    a, b = tip_model(mass, LINK, MOTOR)
+    q, r = np.diag([q_angle, q_rate]), np.array([[r_offset]])
+    k = design_gain(mass, params, LINK, MOTOR)[None, :]
+    assert np.all(np.linalg.eigvals(a - b @ k).real < 0)
+    p, gain_error, residual = _stationarity_and_residual(a, b, q, r, k)
+    assert_allclose(p, p.T, rtol=0, atol=1e-12 * np.abs(p).max())
+    assert np.all(np.linalg.eigvalsh(0.5 * (p + p.T)) > 0)
+    assert gain_error < 1e-10 and residual < 1e-12
+    # and the check tells a stabilising gain that is not the optimum: 10 % more of it is far off
+    # (measured: K off R⁻¹BᵀP by 8.7-9.0 %, the residual 8e-4 to 4e-3 of its terms)
+    _, gain_error, residual = _stationarity_and_residual(a, b, q, r, 1.1 * k)
+    assert gain_error > 1e-2 and residual > 1e-6
 
 
 @pytest.mark.parametrize("params", [DesignParams(), DesignParams(zeta=0.5, ratio=1.2), DesignParams(method="lqr")])
