@@ -20,6 +20,7 @@ import pytest
 
 import flexarm_env  # noqa: F401  (registers FlexArm-v0)
 from flexarm_env import compiled
+from flexarm_env.env import observation_bounds
 from flexarm_env.vector_env import FlexArmVectorEnv
 
 REQUIRED = os.environ.get("FLEXARM_REQUIRE_COMPILED") == "1"
@@ -90,6 +91,7 @@ def test_kernel_tanh_within_4_ulp_of_numpy() -> None:
 
 def _params() -> tuple[Any, ...]:
     env = FlexArmVectorEnv(1)
+    low, high = observation_bounds(env.sensors)  # the bounds the env clips its observation to
     return (
         env.link,
         env.motor_params,
@@ -98,8 +100,8 @@ def _params() -> tuple[Any, ...]:
         env.offset_rate,
         env.strain_limit,
         env.reward_weights,
-        env._obs_low,
-        env._obs_high,
+        low,
+        high,
     )
 
 

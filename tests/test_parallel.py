@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 from benchmarks.cli import main
-from benchmarks.parallel import ExecutorSpec, SweepFailed, Workers, open_workers, run_cases
+from benchmarks.parallel import ExecutorSpec, SweepFailed, Workers, case_key, open_workers, run_cases
 from benchmarks.table2 import Case, run_case
 
 distributed = pytest.importorskip("distributed")
@@ -89,23 +89,27 @@ def test_a_case_that_raises_is_reported_with_its_key_and_traceback_and_the_other
     assert sorted(json.loads(line)["key"].split('"seeds":[')[1][0] for line in lines[1:]) == ["0", "1", "2", "3"]
 
 
-def test_resume_runs_only_the_cases_not_journaled(tmp_path, monkeypatch):
+def test_resume_runs_only_the_cases_not_journaled(tmp_path):
     cases = _cases(range(3))
     first = run_cases(run_case, cases, ExecutorSpec(), out=tmp_path, progress=False)
     calls = []
-    import benchmarks.parallel as parallel
 
-    real = parallel._call
-    monkeypatch.setattr(parallel, "_call", lambda fn, case: calls.append(case) or real(fn, case))
+    def counted(case):  # run_case, counting its calls; journaled under run_case's keys
+        calls.append(case)
+        return run_case(case)
+
+    def key(case):
+        return case_key(run_case, case)
+
     more = _cases(range(5))
-    resumed = run_cases(run_case, more, ExecutorSpec(), out=tmp_path, resume=True, progress=False)
+    resumed = run_cases(counted, more, ExecutorSpec(), key=key, out=tmp_path, resume=True, progress=False)
     assert [c.seeds for c in calls] == [(3,), (4,)]
     assert resumed[:3] == first
     fresh = run_cases(run_case, more, ExecutorSpec(), out=tmp_path / "fresh", progress=False)
     assert resumed == fresh
     # without --resume the journal starts again
     calls.clear()
-    run_cases(run_case, cases[:1], ExecutorSpec(), out=tmp_path, progress=False)
+    run_cases(counted, cases[:1], ExecutorSpec(), key=key, out=tmp_path, progress=False)
     assert len(calls) == 1 and len((tmp_path / "cases.jsonl").read_text().splitlines()) == 2
 
 

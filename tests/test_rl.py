@@ -123,7 +123,7 @@ def test_estimated_wrapper_matches_the_algebraic_estimator_run_by_hand():
     obs, _ = env.reset(seed=5)
     got = [obs]
     for _ in range(300):
-        obs, *_ = env.step(np.zeros(1))
+        obs, _, _, _, info = env.step(np.zeros(1))
         got.append(obs)
     est = estimators.make("algebraic")
     est.reset(t0=0.0)
@@ -135,7 +135,7 @@ def test_estimated_wrapper_matches_the_algebraic_estimator_run_by_hand():
         gripper = r[5]
         e = est.update(k * dt, r[0], r[2])
         assert o[7] == np.float32(payload_feature(e.mass)) and o[8] == float(e.valid)
-    assert got[-1][8] == 1.0 and abs(got[-1][7] + 2.0 - env.unwrapped._mass) < 0.05  # identified
+    assert got[-1][8] == 1.0 and abs(got[-1][7] + 2.0 - info["payload"]) < 0.05  # identified
 
 
 def test_oracle_wrapper_appends_the_true_payload():
