@@ -83,12 +83,15 @@ def swap_cycle_scenario(period: float = 5.0, cycles: int = 6, seed: int = 0) -> 
 PAPER_CASES = tuple((s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3"))
 
 
-def calibration(name: str, episodes: int, first_seed: int = 0, **kwargs: object) -> dict[str, object]:
-    """Coverage of ``|m̂ − m| <= 2 std`` over the valid samples of seeded noisy paper-tier episodes.
+def calibration(
+    name: str, episodes: int, first_seed: int = 0, preset: str = "paper", **kwargs: object
+) -> dict[str, object]:
+    """Coverage of ``|m̂ − m| <= 2 std`` over the valid samples of seeded noisy episodes of a tier.
 
     Episode ``i`` runs the paper case ``PAPER_CASES[i % 9]`` with seed ``first_seed + i`` (its own
-    noise and tare bias), the rig's sensors (servo, noise, bias, quantization). Returns the
-    overall coverage, the coverage per case and the number of valid samples.
+    noise and tare bias) on ``preset`` (the paper tier: the rig's sensors, servo, noise, bias,
+    quantization; the rig tier adds the beam's mass, backlash and drift). Returns the overall
+    coverage, the coverage per case and the number of valid samples.
     """
     import estimators
 
@@ -96,7 +99,7 @@ def calibration(name: str, episodes: int, first_seed: int = 0, **kwargs: object)
     count = {c: 0 for c in PAPER_CASES}
     for i in range(episodes):
         case = PAPER_CASES[i % len(PAPER_CASES)]
-        rec = record(case[0], payload=case[1], seed=first_seed + i)
+        rec = record(case[0], payload=case[1], seed=first_seed + i, preset=preset)
         s = estimators.run(estimators.make(name, **kwargs), rec.t, rec.theta_m, rec.torque)
         v = s.valid
         inside[case] += int((v & (np.abs(s.mass - rec.payload) <= 2.0 * s.std)).sum())
@@ -139,6 +142,8 @@ def print_gaps(**kwargs: object) -> None:
 
 if __name__ == "__main__":
     # python tests/_estimator_cases.py calibrate [episodes] [estimator ...]  |  gaps [reset_period]
+    # FLEXARM_PRESET=rig selects the tier of the calibration episodes (default paper)
+    import os
     import json
     import sys
 
@@ -148,7 +153,7 @@ if __name__ == "__main__":
         args = sys.argv[2:] if sys.argv[1:2] == ["calibrate"] else sys.argv[1:]
         n = int(args[0]) if args else 200
         for est_name in args[1:] or ("algebraic", "rls", "ekf"):
-            print(json.dumps({"estimator": est_name, "episodes": n, **calibration(est_name, n)}), flush=True)
+            print(json.dumps({"estimator": est_name, "episodes": n, **calibration(est_name, n, preset=os.environ.get("FLEXARM_PRESET", "paper"))}), flush=True)
 
 
 def longest_stale_valid(
