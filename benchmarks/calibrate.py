@@ -292,7 +292,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:
     lines = ["# Calibration of the rig tier against Table 2", ""]
-    lines += ["Fitted values:", "", "| parameter | value |", "|---|---|"]
+    what = "Values evaluated (`--no-fit`: the start preset's, not refitted)" if args.no_fit else "Fitted values"
+    label = "preset" if args.no_fit else "fitted"
+    lines += [f"{what}:", "", "| parameter | value |", "|---|---|"]
     lines += [f"| `{n}` | {fitted.value(n):.4g} |" for n in names]
     lines += [
         "",
@@ -305,7 +307,7 @@ def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:
             f"{b['within_1_5x']}/27 | {b['geometric_mean_ratio']:.2f} | {b['exp12_over_exp3_5pct']:.1f} |"
         )
     lines.append(
-        f"| **rig, fitted** | **{m.within_2x}/27** | **{m.within_1_5x}/27** | **{m.geometric_mean_ratio:.2f}** | "
+        f"| **rig, {label}** | **{m.within_2x}/27** | **{m.within_1_5x}/27** | **{m.geometric_mean_ratio:.2f}** | "
         f"**{m.large_over_quasistatic:.1f}** |"
     )
     lines += ["", "Per cell (s), median over seeds; ratio = sim / paper:", ""]
@@ -327,7 +329,8 @@ def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:
         )
     lines += [
         "",
-        f"Made by `flexarm calibrate --seeds {args.seeds} --params {','.join(names)} --start {args.start}` "
+        f"Made by `flexarm calibrate --seeds {args.seeds} --params {','.join(names)} --start {args.start}"
+        f"{' --no-fit' if args.no_fit else f' --max-evaluations {args.max_evaluations}'}` "
         f"in {elapsed:.0f} s.",
     ]
     return "\n".join(lines) + "\n"

@@ -24,15 +24,17 @@ from typing import Any
 from flexarm_env.config import EnvConfig
 from flexarm_env.params import FaultParams, LinkParams, MotorParams, SensorParams
 
-#: The rig tier's values beyond the paper's Table 1. The fitted ones (``flexarm calibrate``) are
-#: marked; see docs/tiers.md for each value's justification.
+#: The rig tier's values beyond the paper's Table 1. The fitted ones are marked: ``flexarm
+#: calibrate --seeds 10`` (least squares on Table 2's 27 log times), rounded to two digits. Table 2
+#: does not identify the drift or the backlash (halving or doubling either changes no cell); see
+#: docs/rig.md for the fit, its sensitivity and each value's justification.
 RIG: dict[str, Any] = {
-    "link": LinkParams(beam_mass=0.8, n_modes=3, mode_damping=0.01),  # beam_mass: fitted
-    "motor_params": MotorParams(backlash=0.004, gear_stiffness=2.0e4, gear_damping=5.0, hub_inertia=0.02),
+    "link": LinkParams(beam_mass=0.30, n_modes=3, mode_damping=0.01),  # beam_mass: fitted
+    "motor_params": MotorParams(backlash=2.0e-4, gear_stiffness=2.0e4, gear_damping=5.0, hub_inertia=0.02),  # fitted
     "sensors": SensorParams(
-        torque_noise_std=0.1,  # fitted
+        torque_noise_std=0.33,  # fitted
         torque_bias_std=0.05,
-        torque_drift=0.02,  # fitted
+        torque_drift=1.3e-3,  # fitted
         mains_amplitude=0.05,
         mains_frequency=50.0,
         torque_bandwidth=200.0,
