@@ -292,13 +292,15 @@ def test_shipped_model_is_small_and_beats_open_loop():
     meta = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
     for key in ("command", "seed", "steps", "obs", "algo"):
         assert meta[key] is not None, key
-    config = TrainConfig(scenario=meta["scenario"], frame_skip=meta["frame_skip"], offset_limit=meta["offset_limit"])
+    config = TrainConfig(
+        preset=meta["preset"], scenario=meta["scenario"], frame_skip=meta["frame_skip"], offset_limit=meta["offset_limit"]
+    )
     policy = RLPolicy(offset_limit=config.offset_limit)
     seed = 4242  # not a training, evaluation or scoring seed of the run
     rl = score_episode(policy, config, seed)
     open_loop = score_episode(ZeroAction(), config, seed)
     assert not rl["failed"]
-    # measured: 0.54 mrad against 4.58 mrad (reward -17.6 against -587)
+    # measured (rig tier, mix episode): 0.51 mrad against 5.66 mrad (reward -2.0 against -128)
     assert rl["tip_error_mean"] < 0.3 * open_loop["tip_error_mean"], (rl, open_loop)
     assert rl["reward"] > open_loop["reward"], (rl, open_loop)
 
