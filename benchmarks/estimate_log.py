@@ -4,8 +4,9 @@ The log is a CSV file with a header row. Three columns are needed, named by opti
 (s), the motor/link-base angle from the encoder (rad, or degrees with ``--degrees``) and the
 strain-gauge torque at the link base (N·m). An optional grasp/release column (0/1 or a gripper
 state whose changes are events) resets the estimators when told. Writes ``estimates.csv`` (one
-row per sample and estimator: t, estimator, mass (kg), damping (N·m·s/rad), valid, rejected,
-reset), ``estimates.png`` and ``config.json`` into ``--out``. ``--bench`` also times one
+row per sample and estimator: t, estimator, mass (kg), std (kg, the standard error of mass),
+damping (N·m·s/rad), valid, rejected, reset), ``estimates.png`` (the valid estimates, m̂ with its
+shaded ±2·std band) and ``config.json`` into ``--out``. ``--bench`` also times one
 ``update`` of each estimator (µs per sample) and the algebraic estimator's offline path.
 
 What the reader takes, and what it refuses (exit 2, naming the file and line):
@@ -353,6 +354,7 @@ def run(args: argparse.Namespace) -> int:
                 "t": float(s.t[k]),
                 "estimator": n,
                 "mass": float(s.mass[k]),
+                "std": float(s.std[k]),
                 "damping": float(s.damping[k]),
                 "valid": int(s.valid[k]),
                 "rejected": int(s.rejected[k]),
@@ -361,7 +363,8 @@ def run(args: argparse.Namespace) -> int:
             for n, s in results.items()
             for k in range(len(s))
         )
-        write_csv(stage / "estimates.csv", rows, ["t", "estimator", "mass", "damping", "valid", "rejected", "reset"])
+        columns = ["t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset"]
+        write_csv(stage / "estimates.csv", rows, columns)
         bench = _bench(ests, t_arr, th_arr, g_arr) if args.bench else {}
         summary: dict[str, dict[str, Any]] = {}
         for n, s in results.items():
@@ -429,6 +432,7 @@ def _bench(ests: dict[str, Any], t, th, g) -> dict[str, float]:
 
 
 def _plot(path: Path, results: dict[str, Any], title: str) -> None:
+    """The valid estimates against time: m̂ with its shaded m̂ ± 2·std band (where finite), and ν."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -437,9 +441,13 @@ def _plot(path: Path, results: dict[str, Any], title: str) -> None:
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for n, s in results.items():
-        axes[0].plot(s.t, np.where(s.valid, s.mass, np.nan), label=n)
+        (line,) = axes[0].plot(s.t, np.where(s.valid, s.mass, np.nan), label=n)
+        band = s.valid & np.isfinite(s.mass) & np.isfinite(s.std)
+        axes[0].fill_between(
+            s.t, s.mass - 2 * s.std, s.mass + 2 * s.std, where=band, color=line.get_color(), alpha=0.25, lw=0, gid=n
+        )
         axes[1].plot(s.t, np.where(s.valid, s.damping, np.nan), label=n)
-    axes[0].set_ylabel("payload m (kg)")
+    axes[0].set_ylabel("payload m (kg), ±2σ shaded")
     axes[1].set_ylabel("damping ν (N·m·s/rad)")
     axes[1].set_xlabel("time (s)")
     axes[0].legend()

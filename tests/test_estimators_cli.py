@@ -231,3 +231,45 @@ def test_a_log_is_estimated_as_online_with_the_same_defaults(tmp_path, extra, kw
         mass = np.array([float(r["mass"]) if r["mass"] else np.nan for r in csv.DictReader(f)])
     online = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
     np.testing.assert_allclose(mass, online.mass, rtol=1e-9, equal_nan=True)
+
+
+def test_the_csv_carries_std_and_the_figure_its_two_sigma_band(tmp_path, monkeypatch):
+    # issue 12, part 6: `std` (kg) next to `mass`, as an independent estimators.run gives it, and
+    # the shaded m̂ ± 2·std band around each valid estimate in estimates.png.
+    from matplotlib.collections import PolyCollection
+
+    import benchmarks.estimate_log as estimate_log
+    import estimators
+
+    figures = []
+    real = estimate_log.write_figure
+    monkeypatch.setattr(estimate_log, "write_figure", lambda fig, path: (figures.append(fig), real(fig, path))[1])
+    rec = noisy("exp3", "m2")
+    rows = [(repr(float(t)), repr(float(a)), repr(float(g))) for t, a, g in zip(rec.t, rec.theta_m, rec.torque)]
+    log = _write(tmp_path / "rig.csv", rows, header=("t", "theta_m", "torque"))
+    out = tmp_path / "out"
+    names = ("algebraic", "rls", "ekf")
+    assert main(["estimate", str(log), "--out", str(out), "--estimators", ",".join(names)]) == 0
+    with (out / "estimates.csv").open() as f:
+        reader = csv.DictReader(f)
+        table = list(reader)
+    assert reader.fieldnames == ["t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset"]
+    (fig,) = figures
+    bands = {c.get_gid(): c for c in fig.axes[0].collections if isinstance(c, PolyCollection)}
+    assert set(bands) == set(names)
+    for name in names:
+        mine = [r for r in table if r["estimator"] == name]
+        mass = np.array([float(r["mass"]) for r in mine])
+        std = np.array([float(r["std"]) for r in mine])
+        valid = np.array([r["valid"] == "1" for r in mine])
+        online = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
+        np.testing.assert_array_equal(std, online.std)  # the CSV's floats round-trip exactly
+        np.testing.assert_array_equal(np.isnan(std), np.isnan(mass))
+        ok = valid & np.isfinite(std)
+        assert ok.sum() > len(mine) // 2 and np.all(std[ok] > 0)
+        # the band spans m̂ ± 2·std over the valid samples, and only over them
+        vertices = np.concatenate([p.vertices for p in bands[name].get_paths()])
+        assert vertices.size > 0
+        assert set(vertices[:, 0]) <= set(rec.t[ok])
+        assert vertices[:, 1].max() == pytest.approx(np.max(mass[ok] + 2 * std[ok]), abs=1e-12)
+        assert vertices[:, 1].min() == pytest.approx(np.min(mass[ok] - 2 * std[ok]), abs=1e-12)
