@@ -145,7 +145,8 @@ def score_estimators(
         (convergence time from the estimator's start, NaN when never), ``final_error`` (signed,
         relative), ``estimator_start_s``, ``window_start``, ``window_end`` (s).
     outputs : dict
-        ``name -> (t, mass, valid)`` with ``t`` the recording's time from the estimator's start on.
+        ``name -> (t, mass, std, valid)`` with ``t`` the recording's time from the estimator's start on,
+        ``mass`` and its standard error ``std`` in kg (:class:`estimators.EstimateSeries`).
     """
     import estimators
 
@@ -173,7 +174,7 @@ def score_estimators(
                     "window_end": window[1],
                 }
             )
-        outputs[name] = (t + start, out.mass, out.valid)
+        outputs[name] = (rec.t[keep], out.mass, out.std, out.valid)
     return rows, outputs
 
 
@@ -207,12 +208,13 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
         if case.keep_series and seed == case.seeds[0]:
             first = next(iter(outputs.values()), None)
             series = {
+                "seed": seed,
                 "t": rec.t,
                 "theta_m": rec.theta_m,
                 "torque": rec.torque,
                 "payload": rec.payload,
                 "t_est": first[0] if first is not None else rec.t,
-                "est": {name: (mass, valid) for name, (_, mass, valid) in outputs.items()},
+                "est": {name: (mass, std, valid) for name, (_, mass, std, valid) in outputs.items()},
             }
     return rows, series
 
@@ -455,6 +457,36 @@ def sweep_table(summary: list[dict[str, Any]], estimator_names: Sequence[str]) -
 
 
 # ---------------------------------------------------------------------------- figures
+#: The columns of ``table2_estimates.csv``.
+ESTIMATE_COLUMNS = ["preset", "experiment", "payload", "payload_kg", "seed", "estimator", "t", "mass", "std", "valid"]
+
+
+def estimate_rows(series: dict[str, dict[tuple[str, str], dict[str, Any]]]) -> Iterator[dict[str, Any]]:
+    """The data of Figs. 4/6/8, tidy: one row per tier, experiment, payload, estimator and sample.
+
+    ``t`` is the recording's time (s), for its samples from the estimator's start on (in exp3, by
+    default, from the hammer hit); ``mass`` and ``std`` (its standard error) in kg, as
+    :func:`estimators.run` returns them (NaN before the first valid estimate); ``valid`` 0/1.
+    """
+    for preset, by_case in series.items():
+        for (exp, pay), s in by_case.items():
+            payload_kg = float(s["payload"][0])
+            for name, (mass, std, valid) in s["est"].items():
+                for k in range(len(s["t_est"])):
+                    yield {
+                        "preset": preset,
+                        "experiment": exp,
+                        "payload": pay,
+                        "payload_kg": payload_kg,
+                        "seed": s["seed"],
+                        "estimator": name,
+                        "t": float(s["t_est"][k]),
+                        "mass": float(mass[k]),
+                        "std": float(std[k]),
+                        "valid": int(valid[k]),
+                    }
+
+
 def plot_figures(
     series: dict[tuple[str, str], dict[str, Any]],
     estimator_names: Sequence[str],
@@ -463,6 +495,9 @@ def plot_figures(
     tier: str = "paper",
 ) -> list[Path]:
     """Paper Figs. 3/5/7 (θm and Γ for m2) and 4/6/8 (estimates of the three payloads with bands), one tier.
+
+    Each valid estimate m̂ is drawn with its shaded m̂ ± 2·std band (where finite), over the fixed
+    ±2/5/10 % bands around the true payload.
 
     The files are ``fig3_exp1_sensors{suffix}.png`` …; the paper tier's have no suffix.
     """
@@ -498,13 +533,24 @@ def plot_figures(
                 m = float(sp["payload"][0])
                 for band, alpha in ((0.10, 0.08), (0.05, 0.12), (0.02, 0.2)):
                     ax.axhspan(m * (1 - band), m * (1 + band), color=colors[p], alpha=alpha, lw=0)
-                mass, valid = sp["est"][name]
+                mass, std, valid = sp["est"][name]
                 ax.plot(sp["t_est"], np.where(valid, mass, np.nan), color=colors[p], lw=1, label=f"{p} = {m:.3f} kg")
+                band = valid & np.isfinite(mass) & np.isfinite(std)
+                ax.fill_between(
+                    sp["t_est"],
+                    mass - 2 * std,
+                    mass + 2 * std,
+                    where=band,
+                    color=colors[p],
+                    alpha=0.35,
+                    lw=0,
+                    gid=f"{name}:{p}",
+                )
             ax.set_ylim(0, 4)
             ax.set_ylabel(f"{name}\nm̂ (kg)")
             ax.legend(loc="upper right", fontsize=7)
         axes[-1, 0].set_xlabel("time (s)")
-        fig.suptitle(f"Fig. {fig_no + 1} ({exp}, tier {tier}): payload estimation, bands ±2/5/10 %")
+        fig.suptitle(f"Fig. {fig_no + 1} ({exp}, tier {tier}): payload estimation, m̂ ± 2σ shaded, bands ±2/5/10 %")
         paths.append(write_figure(fig, out / f"fig{fig_no + 1}_{exp}_estimates{suffix}.png"))
     return paths
 
@@ -601,6 +647,7 @@ def write_outputs(
         if s is not None:
             series.setdefault(c.preset, {})[(c.experiment, c.payload)] = s
     write_csv(out / "table2.csv", rows)
+    write_csv(out / "table2_estimates.csv", estimate_rows(series), ESTIMATE_COLUMNS)
     summary = summarise(rows)
     write_csv(out / "table2_summary.csv", summary)
     figures: list[Path] = []
@@ -667,7 +714,8 @@ def write_outputs(
     )
     return (
         text
-        + f"\nwrote {args.out}/table2.md, table2.csv, table2_summary.csv, config.json and {len(figures)} figures"
+        + f"\nwrote {args.out}/table2.md, table2.csv, table2_summary.csv, table2_estimates.csv, config.json"
+        + f" and {len(figures)} figures"
         + (", sweep_noise.png" if sweep_path else "")
     )
 

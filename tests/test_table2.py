@@ -11,28 +11,40 @@ from benchmarks.cli import main
 
 @pytest.fixture(scope="module")
 def table2_run(tmp_path_factory):
+    """The run's status, its folder and its figures by file name (closed, their artists still readable)."""
+    import benchmarks.table2 as table2
+
     out = tmp_path_factory.mktemp("table2")
-    status = main(
-        [
-            "table2",
-            "--preset",
-            "paper,rig",
-            "--seeds",
-            "2",
-            "--payloads",
-            "m1,m3",
-            "--jobs",
-            "2",
-            "--no-progress",
-            "--out",
-            str(out),
-        ]
-    )
-    return status, out
+    figures = {}
+    real = table2.write_figure
+
+    def keep(fig, path):
+        figures[path.name] = fig
+        return real(fig, path)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(table2, "write_figure", keep)
+        status = main(
+            [
+                "table2",
+                "--preset",
+                "paper,rig",
+                "--seeds",
+                "2",
+                "--payloads",
+                "m1,m3",
+                "--jobs",
+                "2",
+                "--no-progress",
+                "--out",
+                str(out),
+            ]
+        )
+    return status, out, figures
 
 
 def test_writes_tidy_csv_config_table_and_figures(table2_run):
-    status, out = table2_run
+    status, out, _ = table2_run
     assert status == 0
     with (out / "table2.csv").open() as f:
         rows = list(csv.DictReader(f))
@@ -62,8 +74,65 @@ def test_writes_tidy_csv_config_table_and_figures(table2_run):
         assert (out / f"{fig}_rig.png").stat().st_size > 10_000
 
 
+@pytest.mark.parametrize("preset, experiment, payload", [("paper", "exp3", "m3"), ("rig", "exp1", "m1")])
+def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(table2_run, preset, experiment, payload):
+    # issue 12, part 6: the data of Figs. 4/6/8 with `std` (kg) next to `mass`, as an independent
+    # estimators.run on the same recording gives them, and the shaded m̂ ± 2·std band in the figures.
+    from matplotlib.collections import PolyCollection
+
+    import estimators
+    from benchmarks.grid import point_config
+    from benchmarks.table2 import SENSOR_FIGURES, noise_point
+    from flexarm_env import record_batch
+
+    _, out, figures = table2_run
+    names = ("algebraic", "rls", "ekf")
+    with (out / "table2_estimates.csv").open() as f:
+        reader = csv.DictReader(f)
+        table = list(reader)
+    columns = ["preset", "experiment", "payload", "payload_kg", "seed", "estimator", "t", "mass", "std", "valid"]
+    assert reader.fieldnames == columns
+    # seed 0 of every tier, experiment, payload and estimator
+    groups = {(r["preset"], r["experiment"], r["payload"], r["estimator"]) for r in table}
+    assert len(groups) == 2 * 3 * 2 * 3 and {r["seed"] for r in table} == {"0"}
+    mass_all = np.array([float(r["mass"]) for r in table])
+    assert np.array_equal(np.isnan(np.array([float(r["std"]) for r in table])), np.isnan(mass_all))
+
+    (rec, _) = record_batch(
+        [(experiment, payload, 0), (experiment, payload, 1)], config=point_config(preset, noise_point(1.0, preset))
+    )
+    start = rec.scenario.hits[0].time if experiment == "exp3" else 0.0  # the estimators start at the hammer hit
+    keep = rec.t >= start - 1e-9
+    fig_no = SENSOR_FIGURES[experiment] + 1
+    fig = figures[f"fig{fig_no}_{experiment}_estimates{'' if preset == 'paper' else '_' + preset}.png"]
+    for ax, name in zip(fig.axes, names):
+        mine = [
+            r
+            for r in table
+            if (r["preset"], r["experiment"], r["payload"], r["estimator"]) == (preset, experiment, payload, name)
+        ]
+        t = np.array([float(r["t"]) for r in mine])
+        mass = np.array([float(r["mass"]) for r in mine])
+        std = np.array([float(r["std"]) for r in mine])
+        valid = np.array([r["valid"] == "1" for r in mine])
+        online = estimators.run(estimators.make(name), rec.t[keep] - start, rec.theta_m[keep], rec.torque[keep])
+        np.testing.assert_array_equal(t, rec.t[keep])
+        np.testing.assert_array_equal(mass, online.mass)  # the CSV's floats round-trip exactly
+        np.testing.assert_array_equal(std, online.std)
+        np.testing.assert_array_equal(valid, online.valid)
+        ok = valid & np.isfinite(std)
+        assert ok.sum() > len(mine) // 2 and np.all(std[ok] > 0)
+        # one band per payload in the estimator's panel; this payload's spans m̂ ± 2·std where valid
+        bands = {c.get_gid(): c for c in ax.collections if isinstance(c, PolyCollection)}
+        assert set(bands) == {f"{name}:m1", f"{name}:m3"}
+        vertices = np.concatenate([p.vertices for p in bands[f"{name}:{payload}"].get_paths()])
+        assert vertices.size > 0 and set(vertices[:, 0]) <= set(t[ok])
+        assert vertices[:, 1].max() == pytest.approx(np.max(mass[ok] + 2 * std[ok]), abs=1e-12)
+        assert vertices[:, 1].min() == pytest.approx(np.min(mass[ok] - 2 * std[ok]), abs=1e-12)
+
+
 def test_algebraic_converges_to_5_percent_on_every_case(table2_run):
-    _, out = table2_run
+    _, out, _ = table2_run
     with (out / "table2.csv").open() as f:
         rows = [
             r
