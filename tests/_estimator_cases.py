@@ -140,20 +140,110 @@ def print_gaps(**kwargs: object) -> None:
     print(f"back valid within 5 % after {back:.3f} s")
 
 
+# ---------------------------------------------------------------------- detection on the rig tiers
+def _swap_windows(rec: Recording) -> list[tuple[float, float, bool, bool]]:
+    """Each payload change of ``rec``: (time, next change or the end, blind, during motion)."""
+    events = [e for e in rec.scenario.events if e.kind in ("grasp", "release")]
+    times = [e.time for e in rec.scenario.events] + [float(rec.t[-1])]
+    rate = np.gradient(rec.theta_ref, rec.t)
+    out = []
+    for e in events:
+        k = int(np.searchsorted(rec.t, e.time))
+        nxt = min(t for t in times if t > e.time)
+        out.append((e.time, nxt, e.blind, bool(abs(rate[min(k, rate.size - 1)]) > 1e-6)))
+    return out
+
+
+def detection(name: str, episodes: int, first_seed: int = 0) -> dict[str, object]:
+    """Issue 12 part 5 on the rig tiers, each estimator at its defaults.
+
+    - ``rig_false_alarms``: detector alarms on the 20 swap-free noisy ``rig`` episodes of the
+      detection tests (exp1 and exp2 for m1-m3, seeds 0-2, and two pick-and-place runs whose grasps
+      and releases change nothing);
+    - on ``hard`` pick-and-place (seeds ``first_seed`` on), for every blind grasp or release during
+      motion: the delay of the first alarm after it (s, inf when none before the next change) and
+      the time until the valid estimate is within 5 % of the payload and stays there until the
+      next change (inf when never); the gripper flag's changes are given as events;
+    - ``hard_garbage_s``: time flagged valid while more than 10 % off, outside the first 0.6 s
+      after each change (dropouts, stuck readings and bias jumps included).
+    """
+    import estimators
+
+    false_alarms = []
+    for sc, payload, seed in [(sc, p, s) for sc in ("exp1", "exp2") for p in ("m1", "m2", "m3") for s in (0, 1, 2)] + [
+        ("pick_and_place", None, 0),
+        ("pick_and_place", None, 1),
+    ]:
+        kwargs = {"scenario_kwargs": {"payload_range": (1.15, 1.15)}} if payload is None else {"payload": payload}
+        rec = record(sc, seed=seed, preset="rig", **kwargs)  # type: ignore[arg-type]
+        est = estimators.make(name)
+        estimators.run(est, rec.t, rec.theta_m, rec.torque)
+        false_alarms += [(sc, payload, seed, round(t, 3)) for t in est.alarm_times]
+    from flexarm_env.recording import record_batch
+
+    recs = record_batch([("pick_and_place", None, first_seed + i) for i in range(episodes)], preset="hard")
+    delays, back, garbage, blind_motion = [], [], 0.0, 0
+    dt = 1e-3
+    for rec in recs:
+        events = np.r_[False, np.diff(rec.gripper) != 0]
+        est = estimators.make(name)
+        s = estimators.run(est, rec.t, rec.theta_m, rec.torque, events)
+        alarms = np.asarray(est.alarm_times)
+        with np.errstate(invalid="ignore"):
+            good = s.valid & (np.abs(s.mass / rec.payload - 1.0) <= 0.05)
+            bad = s.valid & ~(np.abs(s.mass / rec.payload - 1.0) <= 0.10)
+        grace = np.zeros(rec.t.size, dtype=bool)
+        for t0, t1, blind, motion in _swap_windows(rec):
+            grace |= (rec.t >= t0) & (rec.t < t0 + 0.6)
+            if not (blind and motion):
+                continue
+            blind_motion += 1
+            hit = alarms[(alarms > t0) & (alarms < t1)]
+            delays.append(float(hit[0] - t0) if hit.size else math.inf)
+            win = (rec.t > t0) & (rec.t < t1)
+            idx = np.flatnonzero(win)
+            miss = idx[~good[idx]]
+            if miss.size == 0:
+                back.append(0.0)
+            elif miss[-1] == idx[-1]:
+                back.append(math.inf)
+            else:
+                back.append(float(rec.t[miss[-1]] + dt - t0))
+        garbage += float((bad & ~grace).sum()) * dt
+    d, b = np.array(delays), np.array(back)
+    return {
+        "rig_false_alarms": false_alarms,
+        "hard_episodes": episodes,
+        "hard_blind_swaps_in_motion": blind_motion,
+        "detected_within_0.3s": int(np.sum(d <= 0.3)),
+        "detect_delay_median_s": float(np.median(d)) if d.size else math.nan,
+        "back_within_5pct_within_0.6s": int(np.sum(b <= 0.6)),
+        "back_median_s": float(np.median(b)) if b.size else math.nan,
+        "hard_garbage_s": garbage,
+    }
+
+
 if __name__ == "__main__":
     # python tests/_estimator_cases.py calibrate [episodes] [estimator ...]  |  gaps [reset_period]
     # FLEXARM_PRESET=rig selects the tier of the calibration episodes (default paper)
-    import os
     import json
+    import os
     import sys
 
-    if sys.argv[1:2] == ["gaps"]:
+    if sys.argv[1:2] == ["detect"]:
+        # python tests/_estimator_cases.py detect [hard episodes] [estimator ...]
+        n = int(sys.argv[2]) if len(sys.argv) > 2 else 20
+        for est_name in sys.argv[3:] or ("algebraic", "rls", "ekf"):
+            print(json.dumps({"estimator": est_name, **detection(est_name, n)}), flush=True)
+    elif sys.argv[1:2] == ["gaps"]:
         print_gaps(**({"reset_period": float(sys.argv[2])} if len(sys.argv) > 2 else {}))
     else:
         args = sys.argv[2:] if sys.argv[1:2] == ["calibrate"] else sys.argv[1:]
         n = int(args[0]) if args else 200
         for est_name in args[1:] or ("algebraic", "rls", "ekf"):
-            print(json.dumps({"estimator": est_name, "episodes": n, **calibration(est_name, n, preset=os.environ.get("FLEXARM_PRESET", "paper"))}), flush=True)
+            preset = os.environ.get("FLEXARM_PRESET", "paper")
+            result = calibration(est_name, n, preset=preset)
+            print(json.dumps({"estimator": est_name, "preset": preset, "episodes": n, **result}), flush=True)
 
 
 def longest_stale_valid(

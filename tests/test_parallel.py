@@ -222,14 +222,16 @@ def test_a_sweep_killed_mid_run_resumes_to_the_same_tables(tmp_path, capsys):
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
-            if journal.exists() and len(journal.read_bytes().splitlines()) >= 1 + 3:
+            if journal.exists() and journal.read_bytes().count(b"\n") >= 1 + 3:
                 break
             time.sleep(0.01)
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
-    done = len(journal.read_bytes().splitlines()) - 1
+    # finished cases: complete lines after the header (a kill mid-write leaves a partial last line,
+    # which --resume drops)
+    done = journal.read_bytes().count(b"\n") - 1
     assert 3 <= done < 12
     assert not (out / "table2.csv").exists() and list(out.glob(".incomplete-*"))  # nothing half-written in place
     capsys.readouterr()
