@@ -20,7 +20,6 @@ in cases of up to ``--seeds-per-case`` seeds (default :data:`CHUNK`).
 from __future__ import annotations
 
 import argparse
-import itertools
 import math
 import time
 from collections.abc import Iterator, Sequence
@@ -33,7 +32,7 @@ import numpy as np
 from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
 from benchmarks.convergence import convergence_time, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
-from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
+from benchmarks.parallel import add_executor_arguments, case_key, executor_from_args, open_workers, run_cases
 from benchmarks.runinfo import write_figure
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
@@ -601,22 +600,29 @@ def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     size = args.seeds_per_case
     total = count_table_cases(tiers, experiments, payloads, args.seeds, size)
-    sweep_total = len(SWEEP_SCALES) * len(experiments) * math.ceil(args.seeds / size) if args.sweep_noise else 0
-    cases = table_cases(tiers, experiments, payloads, args.seeds, args.noise, names, args.exp3_start, size)
+    cases = list(table_cases(tiers, experiments, payloads, args.seeds, args.noise, names, args.exp3_start, size))
     if args.sweep_noise:
-        cases = itertools.chain(cases, sweep_cases(experiments, args.seeds, names, args.exp3_start, size))
-    with open_workers(spec, total + sweep_total) as workers, staged_output(out) as stage:
-        everything = run_cases(
+        cases += sweep_cases(experiments, args.seeds, names, args.exp3_start, size)
+    # The sweep's cases at the table's own noise repeat some of the table's (paper tier, m2): each
+    # distinct case runs once and its result serves both.
+    keys = [case_key(run_case, c) for c in cases]
+    unique: dict[str, Case] = {}
+    for k, c in zip(keys, cases):
+        unique.setdefault(k, c)
+    with open_workers(spec, len(unique)) as workers, staged_output(out) as stage:
+        distinct = run_cases(
             run_case,
-            cases,
+            list(unique.values()),
             workers,
-            total=total + sweep_total,
+            total=len(unique),
             out=out,
             resume=args.resume,
             progress=not args.no_progress,
             desc="table2",
             unit="case",
         )
+        by_key = dict(zip(unique, distinct))
+        everything = [by_key[k] for k in keys]
         text = write_outputs(
             stage, args, names, tiers, experiments, payloads, everything[:total], everything[total:], started
         )

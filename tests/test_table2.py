@@ -203,3 +203,19 @@ def test_noise_sweep_writes_its_table_and_figure(tmp_path):
     assert sorted(float(r["noise_scale"]) for r in rows) == sorted(SWEEP_SCALES)
     assert (tmp_path / "sweep_noise.png").stat().st_size > 10_000
     assert "Noise sweep" in (tmp_path / "table2.md").read_text()
+
+
+def test_noise_sweep_shares_the_cases_it_has_in_common_with_the_table(tmp_path):
+    # With more seeds than one case holds, the sweep at the table's own noise (paper tier, m2)
+    # repeats a table case; that run of make bench's size raised "two cases have the same key"
+    # after every case had run. Each distinct case now runs once and serves both tables.
+    args = ["table2", "--preset", "paper", "--seeds", "2", "--seeds-per-case", "1", "--experiments", "exp3"]
+    args += ["--payloads", "m2", "--no-progress", "--estimators", "algebraic", "--sweep-noise", "--out", str(tmp_path)]
+    assert main(args) == 0
+    with (tmp_path / "table2.csv").open() as f:
+        table = {(r["seed"], r["threshold"]): r["time_s"] for r in csv.DictReader(f)}
+    with (tmp_path / "sweep_noise.csv").open() as f:
+        sweep = [r for r in csv.DictReader(f) if float(r["noise_scale"]) == 1.0]
+    assert {r["seed"] for r in sweep} == {"0", "1"}
+    for r in sweep:
+        assert r["time_s"] == table[(r["seed"], r["threshold"])]
