@@ -447,7 +447,9 @@ def sweep_table(summary: list[dict[str, Any]], estimator_names: Sequence[str]) -
         for e in experiments:
             for name in estimator_names:
                 r = next(r for r in summary if (r["noise_scale"], r["experiment"], r["estimator"]) == (scale, e, name))
-                text = "never" if not r["converged"] else f"{r['median_s']:.3f}"
+                # the median counts a seed that never converges as the slowest: ∞ once half never do
+                median = r["median_s"] if math.isfinite(r["median_s"]) else math.inf
+                text = "never" if not r["converged"] else ("∞" if math.isinf(median) else f"{median:.3f}")
                 if 0 < r["converged"] < r["seeds"]:
                     text += f" ({r['converged']}/{r['seeds']})"
                 cells.append(text)
@@ -749,4 +751,6 @@ def _argv(args: argparse.Namespace) -> list[str]:
         parts += ["--seeds-per-case", str(args.seeds_per_case)]
     if args.sweep_noise:
         parts.append("--sweep-noise")
+    if args.resume:
+        parts.append("--resume")  # the time is then this run's, the journaled cases not counted
     return parts
