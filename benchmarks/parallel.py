@@ -7,8 +7,8 @@ the case alone, so the results do not depend on where or in which order the case
 Where they run (:func:`add_executor_arguments` adds the options, :func:`executor_from_args`
 reads them):
 
-- ``--jobs N`` (default): ``N`` local processes (``concurrent.futures.ProcessPoolExecutor``),
-  ``N = 1`` in this process; capped at the number of cases.
+- ``--jobs N`` (default): ``N`` local processes (``concurrent.futures.ProcessPoolExecutor``,
+  started by a fork server), ``N = 1`` in this process; capped at the number of cases.
 - ``--scheduler ADDRESS``: the workers of a running Dask distributed cluster, through
   ``distributed.Client(ADDRESS).get_executor()`` (a ``concurrent.futures.Executor``);
   ``ADDRESS`` is ``tcp://host:8786`` or a scheduler file (``dask scheduler --scheduler-file``).
@@ -40,6 +40,7 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import multiprocessing
 import os
 import pickle
 import shutil
@@ -158,7 +159,13 @@ def open_workers(spec: ExecutorSpec, n_cases: int, log: Callable[[str], None] | 
         if jobs == 1:
             yield Workers(None, 1, "this process")
             return
-        with cf.ProcessPoolExecutor(max_workers=jobs) as pool:
+        # forkserver, not fork: a forked worker inherits a parent whose OpenMP or BLAS threads
+        # (torch's, once an rl: policy is loaded to check it) do not exist in the child, and the
+        # first parallel op in the worker waits on them for ever.
+        context = multiprocessing.get_context(
+            "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        )
+        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
             yield Workers(pool, jobs, f"{jobs} local processes")
         return
     _require_distributed()

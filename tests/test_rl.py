@@ -441,3 +441,19 @@ def test_vibration_scores_from_a_summary(tmp_path):
     assert "0.80 [" in train_rl.format_scores(rows)
     with pytest.raises(ValueError, match="rl:d"):
         train_rl.vibration_scores(path, ["rl:d"])
+
+
+def test_a_policy_scores_on_worker_processes(tmp_path):
+    # The command loads the policy in its own process to check the rl: path, which starts torch's
+    # OpenMP threads; workers forked from it waited for ever on those threads at their first
+    # parallel op (a vibration run of make bench's size with rl: hung with no CPU used). Workers
+    # start from a fork server now; the run must finish, and score as on --jobs 1.
+    import subprocess
+    import sys
+
+    args = ["vibration", "--preset", "paper", "--scenarios", "exp1", "--seeds", "2", "--no-progress"]
+    args += ["--controllers", f"open_loop,rl:{SHIPPED_MODEL}"]
+    for jobs in ("2", "1"):
+        cmd = [sys.executable, "-m", "benchmarks.cli", *args, "--jobs", jobs, "--out", str(tmp_path / jobs)]
+        subprocess.run(cmd, check=True, timeout=300, stdout=subprocess.DEVNULL, start_new_session=True)
+    assert (tmp_path / "2" / "vibration.csv").read_bytes() == (tmp_path / "1" / "vibration.csv").read_bytes()
