@@ -39,7 +39,8 @@ Atari's human-normalized score: 1 is as good as the oracle, 0 no better than ope
 medians over seeds of each episode's mean over its moves, with a 95 % paired bootstrap interval
 over the seeds (:func:`benchmarks.stats.normalized_score`); and, for every pair of controllers,
 whether they differ significantly on those per-seed values (Wilcoxon signed-rank, Holm-corrected
-over the tier's scenarios, metrics and pairs).
+per pair over the tier's scenarios and metrics; with 10 seeds the smallest two-sided p is 0.002,
+so only cells where every seed agrees can pass: more seeds give more power).
 
 Outputs in ``--out``: ``vibration.md`` (median [interquartile range] over seeds and moves, the
 scores and the significant differences), ``vibration.csv`` (tidy: one row per tier, controller,
@@ -359,7 +360,7 @@ def score_table(score_rows: list[dict[str, Any]], preset: str) -> str:
 def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -> tuple[list[dict[str, Any]], str]:
     """Pairwise differences between controllers on each episode's mean metric, paired over the seeds.
 
-    Wilcoxon signed-rank, Holm-corrected over every scenario, metric and pair of the tier. Returns
+    Wilcoxon signed-rank, Holm-corrected per pair over its scenarios and metrics. Returns
     the tidy rows and a table: per pair, on how many (scenario, metric) cells each is significantly
     better (lower), and on how many they cannot be told apart.
     """
@@ -389,8 +390,13 @@ def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) 
                         "p_value": cmp.p_value,
                     }
                 )
-    for t, p in zip(tests, holm([t["p_value"] for t in tests])):
-        t["p_holm"], t["significant"] = p, bool(p < ALPHA)
+    # Each pair is its own question: Holm over its (scenario, metric) cells. Over every pair of the
+    # tier at once (21 pairs × 16 cells) nothing could pass with 10 seeds, whose smallest exact
+    # two-sided Wilcoxon p is 2/2¹⁰ ≈ 0.002 against 0.05/336.
+    for a, b in pairs:
+        sel = [t for t in tests if (t["a"], t["b"]) == (a, b)]
+        for t, p in zip(sel, holm([t["p_value"] for t in sel])):
+            t["p_holm"], t["significant"] = p, bool(p < ALPHA)
     lines = ["| a | b | a better | b better | not told apart |", "|---|---|---|---|---|"]
     for a, b in pairs:
         sel = [t for t in tests if (t["a"], t["b"]) == (a, b)]
@@ -593,7 +599,7 @@ def write_outputs(
             )
             + (
                 "\n\nPairwise differences on each episode's mean over its moves (lower is better; Wilcoxon "
-                "signed-rank over the seeds, Holm-corrected over the tier's scenarios, metrics and pairs, 5 %): "
+                "signed-rank over the seeds, Holm-corrected per pair over the tier's scenarios and metrics, 5 %): "
                 f"the (scenario, metric) cells of {', '.join(SCORED)} where one controller is better:\n\n" + pair_table
                 if len(names) > 1
                 else ""

@@ -170,3 +170,35 @@ def test_vibration_command_writes_its_outputs(tmp_path):
     assert "## Tier `rig`" in text and "| exp1 m3 | oracle |" in text and "Normalized score" in text
     assert "flexarm vibration --preset paper,rig --controllers open_loop,fixed,oracle" in text
     assert cli.main(["vibration", "--controllers", "bogus", "--out", str(out)]) == 2
+
+
+def test_a_controller_better_on_every_seed_is_significant_among_seven():
+    # Seven controllers, 4 scenarios, 10 seeds: "b" is worse than "a" on every seed and metric, the
+    # others differ at random. Per pair, Holm over its 16 (scenario, metric) cells: a/b is told apart
+    # on all 16 (exact Wilcoxon p = 2/1024 each); over all 21 pairs at once nothing could be.
+    from benchmarks.vibration import SCORED, significance
+
+    rng = np.random.default_rng(0)
+    names = ["a", "b", "c", "d", "e", "f", "g"]
+    rows = []
+    for scen in ("s1", "s2", "s3", "s4"):
+        for metric in SCORED:
+            base = rng.uniform(1.0, 2.0, 10)
+            for name in names:
+                shift = 1.0 if name == "b" else rng.normal(0.0, 0.3, 10)
+                for seed in range(10):
+                    value = base[seed] + (shift if np.isscalar(shift) else shift[seed])
+                    rows.append(
+                        {
+                            "preset": "paper",
+                            "scenario": scen,
+                            "controller": name,
+                            "metric": metric,
+                            "seed": seed,
+                            "value": value,
+                        }
+                    )
+    tests, table = significance(rows, names, "paper")
+    ab = [t for t in tests if (t["a"], t["b"]) == ("a", "b")]
+    assert len(ab) == 16 and all(t["significant"] and t["median_difference"] < 0 for t in ab)
+    assert "| a | b | 16 | 0 | 0 |" in table
