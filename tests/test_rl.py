@@ -292,9 +292,8 @@ def test_shipped_model_is_small_and_beats_open_loop():
     meta = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
     for key in ("command", "seed", "steps", "obs", "algo"):
         assert meta[key] is not None, key
-    config = TrainConfig(
-        preset=meta["preset"], scenario=meta["scenario"], frame_skip=meta["frame_skip"], offset_limit=meta["offset_limit"]
-    )
+    keys = ("preset", "scenario", "frame_skip", "offset_limit")
+    config = TrainConfig(**{k: meta[k] for k in keys})
     policy = RLPolicy(offset_limit=config.offset_limit)
     seed = 4242  # not a training, evaluation or scoring seed of the run
     rl = score_episode(policy, config, seed)
