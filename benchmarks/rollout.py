@@ -58,6 +58,28 @@ class Episode:
     scheduled: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
 
+    @classmethod
+    def from_rows(cls, rows: Sequence[Sequence[float]], scenario: Any, meta: dict[str, Any]) -> Episode:
+        """An episode from its rows ``[t, θt, θm, Γ, δ, a, reward, payload, scheduled]``.
+
+        ``θref`` is the scenario's reference at the rows' times; ``meta`` gets the scenario's name.
+        """
+        data = np.array(rows, dtype=float)
+        q, _, _ = scenario.reference(data[:, 0])
+        return cls(
+            t=data[:, 0],
+            theta_t=data[:, 1],
+            theta_ref=np.asarray(q, dtype=float),
+            theta_m=data[:, 2],
+            torque=data[:, 3],
+            offset=data[:, 4],
+            action=data[:, 5],
+            reward=data[:, 6],
+            payload=data[:, 7],
+            scheduled=data[:, 8],
+            meta={**meta, "scenario": scenario.name},
+        )
+
     @property
     def steps(self) -> int:
         """Env steps taken (rows after the reset)."""
@@ -138,27 +160,16 @@ def run_episode(
         a = float(np.clip(np.asarray(action, dtype=float).reshape(-1)[0], -1.0, 1.0))
         obs, reward, terminated, truncated, info = env.step(np.array([a], dtype=np.float32))
         record(info, a, float(reward))
-    data = np.array(rows, dtype=float)
-    q, _, _ = scenario.reference(data[:, 0])
-    return Episode(
-        t=data[:, 0],
-        theta_t=data[:, 1],
-        theta_ref=np.asarray(q, dtype=float),
-        theta_m=data[:, 2],
-        torque=data[:, 3],
-        offset=data[:, 4],
-        action=data[:, 5],
-        reward=data[:, 6],
-        payload=data[:, 7],
-        scheduled=data[:, 8],
-        meta={
+    return Episode.from_rows(
+        rows,
+        scenario,
+        {
             "failure": info.get("failure"),
             "terminated": bool(terminated),
             "truncated": bool(truncated),
             "dt": float(base.dt),
             "offset_limit": offset_limit,
             "seed": seed,
-            "scenario": scenario.name,
         },
     )
 
@@ -243,32 +254,16 @@ def run_episodes(
                 actions[k, 0] = 0.0
     out = []
     for k in range(n):
-        data = np.array(rows[k], dtype=float)
-        q, _, _ = scenarios[k].reference(data[:, 0])
         failure, terminated, truncated = ends[k]
-        out.append(
-            Episode(
-                t=data[:, 0],
-                theta_t=data[:, 1],
-                theta_ref=np.asarray(q, dtype=float),
-                theta_m=data[:, 2],
-                torque=data[:, 3],
-                offset=data[:, 4],
-                action=data[:, 5],
-                reward=data[:, 6],
-                payload=data[:, 7],
-                scheduled=data[:, 8],
-                meta={
-                    "failure": failure,
-                    "terminated": terminated,
-                    "truncated": truncated,
-                    "dt": float(base.dt),
-                    "offset_limit": offset_limit,
-                    "seed": seeds[k],
-                    "scenario": scenarios[k].name,
-                },
-            )
-        )
+        meta = {
+            "failure": failure,
+            "terminated": terminated,
+            "truncated": truncated,
+            "dt": float(base.dt),
+            "offset_limit": offset_limit,
+            "seed": seeds[k],
+        }
+        out.append(Episode.from_rows(rows[k], scenarios[k], meta))
     return out
 
 
