@@ -33,6 +33,8 @@ _DOUBLES = (
     "w_tracking w_vibration w_effort tracking_scale vibration_scale"
 ).split()
 _P = ctypes.c_void_p
+#: The per-arm float64 arrays (n,) that :meth:`Kernel.bind` points the kernel at, besides ``x`` (4, n).
+ARM_FLOATS = ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper", "offset")
 #: The rows of :attr:`Kernel.info`: the float values of the env's info (s, kg, rad, rad/s, rad, N·m, N·m).
 INFO_ROWS = ("time", "payload", "theta_t", "theta_t_dot", "theta_m_true", "torque_true", "motor_torque")
 
@@ -249,8 +251,7 @@ class Kernel:
         noise); sample ``i`` reads ``noise_std * noise[noise_offset[i] + cursor[i]]``.
         """
         n = self._batch.n
-        floats = ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper", "offset")
-        shapes = {"x": (4, n), **{name: (n,) for name in (*floats, "base", "step", "cursor")}}
+        shapes = {"x": (4, n), **{name: (n,) for name in (*ARM_FLOATS, "base", "step", "cursor")}}
         for name, shape in shapes.items():  # check everything before changing anything
             if arrays[name].shape != shape:
                 raise ValueError(f"kernel array {name!r} must have shape {shape}, got {arrays[name].shape}")
@@ -270,7 +271,7 @@ class Kernel:
             noise, noise_offset, advance = np.zeros(1), np.zeros(n, dtype=np.int64), 0
         else:
             advance = 1
-        pointers = {name: _pointer(arrays[name], np.float64, name) for name in ("x", *floats, "ref", "stage")}
+        pointers = {name: _pointer(arrays[name], np.float64, name) for name in ("x", *ARM_FLOATS, "ref", "stage")}
         pointers.update(
             {name: _pointer(arrays[name], np.int64, name) for name in ("base", "step", "cursor", "stage_base")}
         )

@@ -748,17 +748,7 @@ class FlexArmVectorEnv(VectorEnv):
         x = np.array(self._x, dtype=float)  # (4, n), a fresh copy
         self._x = (x[0], x[1], x[2], x[3])
         arrays = {"x": x}
-        for name in (
-            "mass",
-            "integral",
-            "motor_torque",
-            "theta_read",
-            "rate",
-            "torque_read",
-            "bias",
-            "gripper",
-            "offset",
-        ):
+        for name in compiled.ARM_FLOATS:
             value = np.array(getattr(self, f"_{name}"), dtype=float)
             setattr(self, f"_{name}", value)
             arrays[name] = value
