@@ -524,7 +524,10 @@ def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
             rows.append({"policy": name, "seed": episode_seed, **score_episode(predictor, config, episode_seed)})
     write_csv(out / "score.csv", rows)
     summary = {
-        name: {key: float(np.mean([r[key] for r in rows if r["policy"] == name])) for key in SCORE_METRICS}
+        name: {
+            key: float(np.mean(np.array([r[key] for r in rows if r["policy"] == name], dtype=float)))
+            for key in SCORE_METRICS
+        }
         for name in predictors
     }
     (out / "score_summary.json").write_text(json.dumps(summary, indent=2) + "\n")

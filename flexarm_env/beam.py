@@ -66,6 +66,7 @@ from scipy.optimize import brentq
 from flexarm_env.params import LinkParams, MotorParams
 
 Array = NDArray[np.float64]
+Index = NDArray[np.int64]
 #: Gauss–Legendre nodes for the shape-function integrals (exact for the polynomials, ~1e-15 for the modes).
 _QUADRATURE_NODES = 96
 
@@ -177,8 +178,8 @@ class BeamModel:
     damping_vector: Array = field(init=False, repr=False)
     gravity_vector: Array = field(init=False, repr=False)
     mean_vector: Array = field(init=False, repr=False)
-    link_positions: Array | None = field(init=False, repr=False)
-    acceleration_rows: Array = field(init=False, repr=False)
+    link_positions: Index | None = field(init=False, repr=False)
+    acceleration_rows: Index = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         link, motor = self.link, self.motor
