@@ -33,6 +33,8 @@ REAL_TYPES = (int, float, np.integer, np.floating)
 MOTOR_MODELS = ("servo", "ideal")
 CONTROL_MODES = ("motor_position", "torque")
 RENDER_MODES = ("rgb_array",)
+#: The most RK4 steps one ``step()`` may take (``frame_skip × substeps``): the bound on the work per step.
+MAX_INTEGRATION_STEPS = 10_000
 #: The parameter dataclasses of a config, by the name a dotted path starts with.
 PARAMETER_GROUPS = {
     "link": "link",
@@ -204,6 +206,12 @@ class EnvConfig:
                 raise ValueError(f"{name} must be a mapping, got {value!r}")
         object.__setattr__(self, "scenario_kwargs", dict(self.scenario_kwargs))
         object.__setattr__(self, "scenario_defaults", {str(k): dict(v) for k, v in self.scenario_defaults.items()})
+        work = self.frame_skip * self.rk4_substeps
+        if work > MAX_INTEGRATION_STEPS:
+            raise ValueError(
+                f"frame_skip × substeps = {self.frame_skip} × {self.rk4_substeps} = {work} RK4 steps per env step; "
+                f"at most {MAX_INTEGRATION_STEPS} are allowed"
+            )
         if self.motor_params.backlash > 0 and self.motor_params.hub_inertia <= 0 and self.link.beam_mass <= 0:
             raise ValueError(
                 "motor_params.backlash > 0 needs hub_inertia > 0 or link.beam_mass > 0 (the hub's inertia)"
@@ -327,4 +335,4 @@ def build_config(config: EnvConfig | None = None, preset: str | None = None, **a
     return base.replace(**given) if given else base
 
 
-__all__ = ["CONTROL_MODES", "MOTOR_MODELS", "EnvConfig", "build_config", "check_payload"]
+__all__ = ["CONTROL_MODES", "MAX_INTEGRATION_STEPS", "MOTOR_MODELS", "EnvConfig", "build_config", "check_payload"]

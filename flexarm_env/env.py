@@ -14,7 +14,7 @@ from gymnasium.utils import seeding
 from flexarm_env import dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.config import EnvConfig, build_config, check_payload
-from flexarm_env.episode import ScenarioCache, initial_conditions, plan_episode, stage_lists
+from flexarm_env.episode import ScenarioCache, check_frame_skip, initial_conditions, plan_episode, stage_lists
 from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.params import RewardParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
@@ -178,8 +178,10 @@ class FlexArmEnv(gym.Env):
             probe = make_scenario(
                 cfg.scenario, cfg.payload, np.random.default_rng(0), **cfg.scenario_arguments(cfg.scenario)
             )
+            probe_plan = plan_episode(probe, self.sensors.dt)
+            check_frame_skip(probe_plan, self.frame_skip, probe, self.sensors.dt)
             initial_conditions(
-                float(plan_episode(probe, self.sensors.dt).table[0, 0]), probe.payload, self.link, self.motor_params
+                float(probe_plan.table[0, 0]), probe.payload, self.link, self.motor_params
             )  # ValueError now, if the beam cannot hold the payload at rest
             self._sigma = self.sensors.torque_noise_std
             self._sensor_rng: np.random.Generator | None = None
@@ -250,6 +252,7 @@ class FlexArmEnv(gym.Env):
         try:
             scenario = self._scenarios.get(spec, payload, rng, kwargs)
             plan = plan_episode(scenario, self.sensors.dt)
+            check_frame_skip(plan, self.frame_skip, scenario, self.sensors.dt)
             start = initial_conditions(plan.lists[0][0], scenario.payload, self.link, self.motor_params)
         except Exception:
             if not fresh:

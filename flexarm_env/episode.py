@@ -136,6 +136,19 @@ def plan_episode(scenario: Scenario, dt: float) -> EpisodePlan:
     )
 
 
+def check_frame_skip(plan: EpisodePlan, frame_skip: int, scenario: Scenario, dt: float) -> None:
+    """ValueError if one env step of ``frame_skip`` samples of period ``dt`` (s) is longer than the episode.
+
+    Checked at every reset that builds a scenario, since ``reset(options={"scenario": ...})`` can
+    change it under a fixed ``frame_skip``.
+    """
+    if frame_skip > plan.n_steps:
+        raise ValueError(
+            f"frame_skip {frame_skip} makes one env step ({frame_skip * dt:.6g} s) longer than the episode of "
+            f"scenario {scenario.name!r} ({scenario.duration:.6g} s, {plan.n_steps} samples)"
+        )
+
+
 @lru_cache(maxsize=1024)
 def initial_conditions(
     theta_m0: float, mass: float, link: LinkParams, motor: MotorParams
@@ -241,6 +254,7 @@ __all__ = [
     "stage_table",
     "EpisodePlan",
     "plan_episode",
+    "check_frame_skip",
     "initial_conditions",
     "apply_events",
 ]

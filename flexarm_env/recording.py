@@ -136,7 +136,9 @@ def record_batch(
     if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
     cfg = build_config(config, preset, scenario=cases[0][0], motor=motor, noise=noise, **env_kwargs)
-    cfg = cfg.replace(control_mode="motor_position", frame_skip=1)
+    if cfg.frame_skip != 1:
+        raise ValueError(f"a recording holds every sensor sample: frame_skip must be 1, got {cfg.frame_skip!r}")
+    cfg = cfg.replace(control_mode="motor_position")
     dt = cfg.sensors.dt
     if backend == "single":
         return [

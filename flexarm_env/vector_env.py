@@ -32,7 +32,7 @@ from flexarm_env import compiled, dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.config import INTEGER_TYPES, EnvConfig, build_config, check_payload
 from flexarm_env.env import observation_bounds, reward
-from flexarm_env.episode import ScenarioCache, plan_episode, stage_table
+from flexarm_env.episode import ScenarioCache, check_frame_skip, plan_episode, stage_table
 from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.plant import make_plant
 from flexarm_env.scenarios import Scenario
@@ -323,7 +323,9 @@ class FlexArmVectorEnv(VectorEnv):
     def _check_scenario(self, spec: Any, payload: Any, kwargs: dict[str, Any]) -> None:
         """Build the scenario once with a throwaway generator and solve its start: ValueError if it cannot be run."""
         probe = self._scenarios.get(spec, payload, np.random.default_rng(0), kwargs)
-        self.plant.equilibrium(float(plan_episode(probe, self.sensors.dt).table[0, 0]), probe.payload)
+        plan = plan_episode(probe, self.sensors.dt)
+        check_frame_skip(plan, self.frame_skip, probe, self.sensors.dt)
+        self.plant.equilibrium(float(plan.table[0, 0]), probe.payload)
 
     def _seed_arm(self, i: int, seed: int | None) -> None:
         """Give sub-env ``i`` fresh generators from ``seed`` (random when None): episode and sensor stream."""
@@ -354,6 +356,7 @@ class FlexArmVectorEnv(VectorEnv):
             for i in indices.tolist():
                 scenario = self._scenarios.get(spec, payload, self._rngs[i], kwargs)
                 plan = plan_episode(scenario, self.sensors.dt)
+                check_frame_skip(plan, self.frame_skip, scenario, self.sensors.dt)
                 groups.setdefault(id(plan), (scenario, plan, []))[2].append(i)
             for scenario, plan, members in groups.values():
                 self._start_group(np.array(members, dtype=np.int64), scenario, plan)

@@ -21,7 +21,7 @@ from flexarm_env.vector_env import FlexArmVectorEnv
 ANYTHING = st.one_of(
     st.none(),
     st.booleans(),
-    st.integers(-5, 1000),  # (a frame_skip or substeps of a million is slow, not wrong)
+    st.integers(-5, 1000),  # frame_skip × substeps up to 10⁶: refused above MAX_INTEGRATION_STEPS
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=6),
     st.just("m2"),
