@@ -53,8 +53,9 @@ test-all: lint
 test-lowest: setup
 	rm -rf $(LOWEST_VENV)
 	$(PYTHON) -m venv $(LOWEST_VENV)
+	grep '^torch==' $(LOCK) > $(LOWEST_VENV)/cpu-torch.txt  # the lowest of torch==2.13.0 is PyPI's CUDA build
 	$(BUILD_REQUIRES) | $(VENV)/bin/uv pip compile pyproject.toml - $(UV_TARGET) \
-		--resolution lowest-direct -o $(LOWEST_VENV)/requirements.txt
+		--resolution lowest-direct --override $(LOWEST_VENV)/cpu-torch.txt -o $(LOWEST_VENV)/requirements.txt
 	$(LOWEST_VENV)/bin/python -m pip install -q --no-deps -r $(LOWEST_VENV)/requirements.txt
 	$(LOWEST_VENV)/bin/python -m pip install -q --no-deps --no-build-isolation -e .
 	FLEXARM_REQUIRE_COMPILED=1 $(LOWEST_VENV)/bin/python $(PYTEST) -m "not slow"
