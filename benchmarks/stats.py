@@ -8,14 +8,20 @@
 - :func:`paired_difference`: the paired bootstrap interval of a difference between two methods
   over the same seeds and the Wilcoxon signed-rank test's p-value; :func:`holm` adjusts a family of
   p-values for multiple comparisons (Holm–Bonferroni), which decides "significant" in the tables.
+- :func:`run_scores` and :func:`aggregate`: scores aggregated over scenarios and seeds the way RL
+  researchers read them (Agarwal et al., 2021, through ``rliable``): the interquartile mean with a
+  stratified-bootstrap interval, performance profiles, and the probability of improvement of each
+  method over each other.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from itertools import combinations
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -175,4 +181,150 @@ def holm(p_values: Sequence[float]) -> list[float]:
     return adjusted.tolist()
 
 
-__all__ = ["ALPHA", "Comparison", "Interval", "holm", "median_ci", "normalized_score", "paired_difference"]
+def run_scores(open_loop: ArrayLike, method: ArrayLike, oracle: ArrayLike) -> NDArray[np.float64]:
+    """One normalized score per seed: ``(median(open_loop) − method) / (median(open_loop) − median(oracle))``.
+
+    As Atari's human-normalized score, every run of a task is normalized by the same two reference
+    figures of that task (here the medians over seeds of open loop and of the oracle, for a
+    lower-is-better metric): 1 is the oracle's typical run, 0 open loop's. NaN where the oracle's
+    median is no better than open loop's; a non-finite metric (a lost beam) scores −inf.
+    """
+    ol, m, orc = (np.asarray(v, dtype=float) for v in (open_loop, method, oracle))
+    if m.ndim != 1 or ol.shape != m.shape or orc.shape != m.shape:
+        raise ValueError("open_loop, method and oracle need one value per seed, on the same seeds")
+    top, best = float(np.median(ol)), float(np.median(orc))
+    if not top > best:
+        return np.full(m.shape, math.nan)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(m), (top - m) / (top - best), -np.inf)
+
+
+@dataclass(frozen=True)
+class Aggregate:
+    """Aggregates of normalized scores over tasks and runs, per method, with 95 % stratified-bootstrap intervals.
+
+    Attributes
+    ----------
+    iqm : dict of str to Interval
+        The interquartile mean of every run of every task (the mean of the middle 50 %).
+    thresholds : ndarray
+        The scores τ at which the profiles are evaluated.
+    profile : dict of str to (ndarray, ndarray, ndarray)
+        The performance profile: the share of runs scoring above each τ, and its interval's low and
+        high ends.
+    improvement : dict of (str, str) to Interval
+        ``P(X > Y)`` for each ordered pair ``(x, y)`` of methods: the probability that a run of ``x``
+        scores above a run of ``y`` on the same task (ties count half), averaged over tasks.
+    """
+
+    iqm: dict[str, Interval]
+    thresholds: NDArray[np.float64]
+    profile: dict[str, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
+    improvement: dict[tuple[str, str], Interval]
+
+
+def aggregate(
+    scores: Mapping[str, ArrayLike], thresholds: ArrayLike | None = None, seed: int = 0, resamples: int = RESAMPLES
+) -> Aggregate:
+    """Interquartile mean, performance profile and probability of improvement, with ``rliable``.
+
+    Parameters
+    ----------
+    scores : mapping of str to array of shape (runs, tasks)
+        Normalized scores (higher is better, 1 the oracle) of each method: one row per seed, one
+        column per task (a tier's scenarios). Every method has the same shape. A lost beam is −inf:
+        it ranks last and falls below every threshold.
+    thresholds : array, optional
+        The τ of the performance profiles (default 0 to 1.2 in steps of 0.05).
+    seed : int
+        Seed of the bootstrap.
+    resamples : int
+        Bootstrap resamples.
+
+    Returns
+    -------
+    Aggregate
+    """
+    data = {name: np.asarray(v, dtype=float) for name, v in scores.items()}
+    shapes = {v.shape for v in data.values()}
+    if len(data) < 1 or len(shapes) != 1 or len(shape := shapes.pop()) != 2 or min(shape) < 1:
+        raise ValueError(
+            "scores need one (runs, tasks) array per method, all of one shape; got shapes "
+            f"{ {name: v.shape for name, v in data.items()} }"
+        )
+    if any(np.isnan(v).any() for v in data.values()):
+        raise ValueError("a score is NaN (undefined): leave that task out of the aggregate")
+    taus = np.arange(0.0, 1.2 + 1e-9, 0.05) if thresholds is None else np.asarray(thresholds, dtype=float)
+
+    def rng() -> np.random.RandomState:
+        # rliable draws its resamples from numpy's global generator (the RandomState it passes to
+        # arch is not used for them): seeded here, and restored below.
+        np.random.seed(seed)  # noqa: NPY002  (rliable's generator is the global one)
+        return np.random.RandomState(seed)
+
+    state = np.random.get_state()  # noqa: NPY002
+    try:
+        return _rliable_estimates(data, taus, resamples, rng)
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
+def _rliable_estimates(
+    data: dict[str, NDArray[np.float64]],
+    taus: NDArray[np.float64],
+    resamples: int,
+    rng: Callable[[], np.random.RandomState],
+) -> Aggregate:
+    from rliable import library as rly
+    from rliable import metrics
+
+    def interval(estimate: Mapping[Any, np.ndarray], bounds: Mapping[Any, np.ndarray], key: Any) -> Interval:
+        return Interval(float(estimate[key][0]), float(bounds[key][0, 0]), float(bounds[key][1, 0]))
+
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        # arch deprecates the RandomState argument that rliable passes on
+        warnings.simplefilter("ignore", FutureWarning)
+        value, bounds = rly.get_interval_estimates(
+            data,
+            lambda x: np.array([metrics.aggregate_iqm(x)]),
+            reps=resamples,
+            confidence_interval_size=CONFIDENCE,
+            random_state=rng(),
+        )
+        iqm = {name: interval(value, bounds, name) for name in data}
+        value, bounds = rly.get_interval_estimates(
+            data,
+            lambda x: rly.score_distributions(x, taus),
+            reps=resamples,
+            confidence_interval_size=CONFIDENCE,
+            random_state=rng(),
+        )
+        profile = {name: (value[name], bounds[name][0], bounds[name][1]) for name in data}
+        pairs = {(x, y): (data[x], data[y]) for x, y in combinations(data, 2)}
+        value, bounds = rly.get_interval_estimates(
+            pairs,
+            lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
+            reps=resamples,
+            confidence_interval_size=CONFIDENCE,
+            random_state=rng(),
+        )
+    improvement = {}
+    for x, y in pairs:  # P(Y > X) = 1 − P(X > Y): one bootstrap per unordered pair
+        forward = interval(value, bounds, (x, y))
+        improvement[x, y] = forward
+        improvement[y, x] = Interval(1.0 - forward.value, 1.0 - forward.high, 1.0 - forward.low)
+    return Aggregate(iqm, taus, profile, improvement)
+
+
+__all__ = [
+    "ALPHA",
+    "Aggregate",
+    "Comparison",
+    "Interval",
+    "aggregate",
+    "holm",
+    "median_ci",
+    "normalized_score",
+    "paired_difference",
+    "run_scores",
+]

@@ -64,3 +64,50 @@ def test_an_interval_holds_its_estimate_when_resamples_only_reorder_the_sum():
     rng = np.random.default_rng(3)
     spread = stats.median_ci(rng.normal(size=40))
     assert spread.high - spread.low > 0.2
+
+
+# ---------------------------------------------------------------------------- rliable aggregates
+def test_run_scores_put_the_oracle_median_at_one_open_loop_at_zero_and_a_lost_beam_last():
+    from benchmarks.stats import run_scores
+
+    open_loop, oracle = np.array([10.0, 12.0, 11.0]), np.array([1.0, 3.0, 2.0])
+    np.testing.assert_allclose(run_scores(open_loop, oracle, oracle), [10 / 9, 8 / 9, 1.0])
+    np.testing.assert_allclose(run_scores(open_loop, open_loop, oracle), [1 / 9, -1 / 9, 0.0])
+    lost = run_scores(open_loop, np.array([np.nan, 2.0, np.inf]), oracle)
+    assert lost[0] == -np.inf and lost[2] == -np.inf and lost[1] == 1.0
+    assert np.isnan(run_scores(oracle, open_loop, open_loop)).all()  # the "oracle" no better: undefined
+
+
+def test_aggregates_equal_their_definitions():
+    from scipy.stats import mannwhitneyu, trim_mean
+
+    from benchmarks.stats import aggregate
+
+    rng = np.random.default_rng(4)
+    a = rng.normal(0.9, 0.1, (8, 2))
+    b = rng.normal(0.7, 0.2, (8, 2))
+    b[0, 0] = -np.inf  # a lost beam
+    taus = np.array([0.0, 0.5, 0.8, 1.0])
+    out = aggregate({"a": a, "b": b}, thresholds=taus, resamples=40)
+    assert out.iqm["a"].value == pytest.approx(trim_mean(a.ravel(), 0.25), rel=1e-12)
+    assert out.iqm["a"].low < out.iqm["a"].value < out.iqm["a"].high
+    for name, x in (("a", a), ("b", b)):
+        np.testing.assert_allclose(out.profile[name][0], [(x > t).mean() for t in taus])
+        assert np.all(out.profile[name][1] <= out.profile[name][0] + 1e-12)
+        assert np.all(out.profile[name][0] <= out.profile[name][2] + 1e-12)
+    # P(a > b) per task is the Mann–Whitney U statistic over n·m pairs (ties count half), averaged over tasks
+    u = np.mean([mannwhitneyu(a[:, k], b[:, k]).statistic / (8 * 8) for k in range(2)])
+    assert out.improvement[("a", "b")].value == pytest.approx(u, rel=1e-12)
+    assert out.improvement[("a", "b")].value + out.improvement[("b", "a")].value == pytest.approx(1.0)
+
+
+def test_aggregates_are_reproducible_and_refuse_ragged_or_undefined_scores():
+    from benchmarks.stats import aggregate
+
+    x = np.random.default_rng(0).random((5, 2))
+    one, two = aggregate({"x": x, "y": 1 - x}, resamples=20), aggregate({"x": x, "y": 1 - x}, resamples=20)
+    assert one.iqm == two.iqm and one.improvement == two.improvement
+    with pytest.raises(ValueError, match="one shape"):
+        aggregate({"x": x, "y": x[:4]})
+    with pytest.raises(ValueError, match="NaN"):
+        aggregate({"x": np.where(x > 0.5, np.nan, x)})
