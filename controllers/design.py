@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import control
 import numpy as np
@@ -221,3 +222,329 @@ def closed_loop_matrix(
 def spectral_radius(matrix: Array) -> float:
     """Largest eigenvalue magnitude of ``matrix`` (< 1 means the discrete loop is stable)."""
     return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+
+
+# --------------------------------------------------------------------------- design on the tier's model
+#: Candidate damping targets ``ζt`` (the rate gain ``2 ζt / ω1``) and roll-off ratios ``β`` (the rate
+#: filter's corner ``β ω1``) that :func:`design_rate_loop` chooses from.
+RATE_TARGETS: tuple[float, ...] = (0.1, 0.12, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
+ROLL_OFFS: tuple[float, ...] = (6.0, 8.0, 10.0, 14.0)
+
+
+@dataclass(frozen=True)
+class RateLoop:
+    """The tip loop designed on the tier's model at one payload: rate feedback, rolled off.
+
+    ``δ = −K0 (θt_e − θt_ref) − K1 r``, with ``θt_e = θm − Γ/c`` (eq. 4, from the encoder and the
+    gauge) and ``r`` its backward difference through ``stages`` first-order low-passes of time
+    constant ``tau`` (s).
+
+    Attributes
+    ----------
+    k0 : float
+        Angle gain (rad/rad).
+    k1 : float
+        Rate gain (rad·s/rad).
+    tau : float
+        Time constant of each low-pass stage on the rate (s).
+    stages : int
+        Number of low-pass stages.
+    """
+
+    k0: float
+    k1: float
+    tau: float
+    stages: int = 2
+
+    @property
+    def row(self) -> Array:
+        """``[K0, K1, tau]``, a row of a :class:`~controllers.schedule.GainSchedule`."""
+        return np.array([self.k0, self.k1, self.tau])
+
+
+def tip_loop_system(loop: RateLoop, stiffness: float, dt: float) -> control.StateSpace:
+    """The tip loop as a discrete system from ``[encoder, gauge]`` (rad, N·m) to ``u = −δ`` (rad).
+
+    As :class:`controllers.two_loop.TwoLoopController` runs it every control period ``dt`` (s) on
+    the observation's ``θm`` and ``Γ`` with the link's ``stiffness`` ``c`` (N·m/rad); the
+    reference is left out (a deviation model). States: the previous tip estimate and the filter
+    stages.
+    """
+    alpha = dt / (loop.tau + dt)
+    n = 1 + loop.stages
+    tip = np.array([1.0, -1.0 / stiffness])  # θt_e = θm − Γ/c
+    a = np.zeros((n, n))
+    b = np.zeros((n, 2))
+    b[0] = tip  # y_prev ← y
+    a[1, 1], a[1, 0], b[1] = 1.0 - alpha, -alpha / dt, (alpha / dt) * tip  # r1 ← r1 + α((y − y_prev)/dt − r1)
+    for k in range(2, n):  # rk ← rk + α (r(k−1) − rk), with r(k−1) already updated
+        a[k] = alpha * a[k - 1]
+        a[k, k] += 1.0 - alpha
+        b[k] = alpha * b[k - 1]
+    c = loop.k1 * a[n - 1 : n]
+    d = loop.k1 * b[n - 1 : n] + loop.k0 * tip[None, :]
+    return control.ss(a, b, c, d, dt, inputs=["encoder", "gauge"], outputs=["u"])
+
+
+@dataclass(frozen=True)
+class LoopCheck:
+    """Margins and damping of a tip loop on a design model, the loop broken at the offset.
+
+    Attributes
+    ----------
+    gain_margin_db : float
+        The smallest gain margin, either way, over every phase crossover (dB; ``inf`` without one).
+    phase_margin : float
+        The smallest phase margin, either way, over every gain crossover (degrees; ``inf`` without one).
+    damping : float
+        Damping ratio of the closed loop's first mode (the oscillatory pole nearest the open
+        loop's first mode in frequency).
+    stable : bool
+        Every closed-loop pole strictly inside the unit circle.
+    """
+
+    gain_margin_db: float
+    phase_margin: float
+    damping: float
+    stable: bool
+
+    def meets(self, gain_margin_db: float, phase_margin: float, damping: float) -> bool:
+        """True if stable with at least these margins (dB, degrees) and first-mode damping."""
+        return (
+            self.stable
+            and self.gain_margin_db >= gain_margin_db
+            and self.phase_margin >= phase_margin
+            and self.damping >= damping
+        )
+
+
+def _plant_io(model: Any) -> tuple[Array, Array, Array]:
+    """The design model's ``(A, B, C)`` from the offset to ``[encoder, gauge]`` (its ``D`` is zero)."""
+    from flexarm_env.linearization import OUTPUTS
+
+    lin = model.linear
+    rows = [OUTPUTS.index("encoder"), OUTPUTS.index("gauge")]
+    return lin.a, lin.b, lin.c[rows]
+
+
+def _loop_matrices(model: Any, loop: RateLoop, stiffness: float) -> tuple[Array, Array, Array]:
+    """``(A, B, C)`` of ``L = K P`` (offset in, ``u = −δ`` out; ``D = 0``): the plant, then the tip loop."""
+    ap, bp, cp = _plant_io(model)
+    k = tip_loop_system(loop, stiffness, model.dt)
+    ak, bk, ck, dk = (np.asarray(m, dtype=float) for m in (k.A, k.B, k.C, k.D))
+    n, q = len(ap), len(ak)
+    a = np.zeros((n + q, n + q))
+    a[:n, :n] = ap
+    a[n:, :n] = bk @ cp
+    a[n:, n:] = ak
+    b = np.concatenate([bp, np.zeros((q, 1))])
+    c = np.concatenate([dk @ cp, ck], axis=1)
+    return a, b, c
+
+
+def loop_transfer(model: Any, loop: RateLoop, stiffness: float) -> control.StateSpace:
+    """``L = K P``: the loop broken at the offset (negative feedback, ``δ = −u``), SISO, discrete.
+
+    Parameters
+    ----------
+    model : controllers.design_model.DesignModel
+        The plant.
+    loop : RateLoop
+        The tip loop.
+    stiffness : float
+        ``c`` of the tip estimate the controller uses (N·m/rad).
+    """
+    a, b, c = _loop_matrices(model, loop, stiffness)
+    return control.ss(a, b, c, np.zeros((1, 1)), model.dt, inputs=["offset"], outputs=["u"])
+
+
+class LoopChecker:
+    """Margins at every crossover and the first mode's damping of tip loops closed on one design model.
+
+    The margins are the distances, at every crossover on a log grid from ``ω1/100`` to just below
+    Nyquist (``points`` frequencies, crossings interpolated), to the critical point: ``180° − |∠L|``
+    where ``|L| = 1`` and ``|20 log10 |L||`` where ``∠L = 180°``, with ``L = K P`` the loop broken
+    at the offset. They are the values ``control.stability_margins(L, returnall=True)`` lists
+    (tested), each taken either way and minimized over the crossovers. The plant's response is
+    computed once; each loop adds its own small one.
+
+    Parameters
+    ----------
+    model : controllers.design_model.DesignModel
+        The plant.
+    stiffness : float
+        ``c`` of the tip estimate the controllers use (N·m/rad).
+    points : int
+        Frequencies of the grid.
+    """
+
+    def __init__(self, model: Any, stiffness: float, points: int = 2000) -> None:
+        self.model, self.stiffness = model, float(stiffness)
+        ap, bp, cp = _plant_io(model)
+        self.first_mode = model.first_mode()[0]
+        self.omega = np.geomspace(self.first_mode / 100.0, 0.999 * math.pi / model.dt, points)
+        self._z = np.exp(1j * self.omega * model.dt)
+        x = np.linalg.solve(self._z[:, None, None] * np.eye(len(ap)) - ap, np.broadcast_to(bp, (points,) + bp.shape))
+        self.plant_response = (cp @ x)[:, :, 0]  # (points, 2): encoder, gauge per rad of offset
+
+    def __call__(self, loop: RateLoop) -> LoopCheck:
+        """The margins and first-mode damping of ``loop``."""
+        k = tip_loop_system(loop, self.stiffness, self.model.dt)
+        ak, bk, ck, dk = (np.asarray(m, dtype=float) for m in (k.A, k.B, k.C, k.D))
+        xk = np.linalg.solve(
+            self._z[:, None, None] * np.eye(len(ak)) - ak, np.broadcast_to(bk, (len(self._z),) + bk.shape)
+        )
+        gain = (ck @ xk)[:, 0, :] + dk[0]  # (points, 2)
+        values = np.sum(gain * self.plant_response, axis=1)
+        magnitude = np.abs(values)
+        phase_margins = []
+        above = magnitude >= 1.0
+        for i in np.flatnonzero(above[1:] != above[:-1]):
+            f = math.log(magnitude[i]) / (math.log(magnitude[i]) - math.log(magnitude[i + 1]))
+            value = values[i] + f * (values[i + 1] - values[i])
+            phase_margins.append(180.0 - abs(math.degrees(np.angle(value))))
+        gain_margins = []
+        imag = values.imag
+        for i in np.flatnonzero(np.sign(imag[1:]) != np.sign(imag[:-1])):
+            f = imag[i] / (imag[i] - imag[i + 1])
+            value = values[i] + f * (values[i + 1] - values[i])
+            if value.real < 0:
+                gain_margins.append(abs(20.0 * math.log10(abs(value.real))))
+        a, b, c = _loop_matrices(self.model, loop, self.stiffness)
+        poles = np.linalg.eigvals(a - b @ c)
+        stable = bool(np.max(np.abs(poles)) < 1.0)
+        s = np.log(poles[(np.abs(poles) > 0) & (poles.imag > 1e-12)]) / self.model.dt
+        nearest = s[np.argmin(np.abs(np.log(np.abs(s) / self.first_mode)))] if s.size else complex(0.0, 1.0)
+        return LoopCheck(
+            gain_margin_db=min(gain_margins, default=math.inf),
+            phase_margin=min(phase_margins, default=math.inf),
+            damping=float(-nearest.real / abs(nearest)),
+            stable=stable,
+        )
+
+
+def check_loop(model: Any, loop: RateLoop, stiffness: float, points: int = 2000) -> LoopCheck:
+    """:class:`LoopChecker` of ``model`` applied to one ``loop``."""
+    return LoopChecker(model, stiffness, points)(loop)
+
+
+@dataclass(frozen=True)
+class LoopRequirements:
+    """What a tip loop designed on the tier's model must meet, with the loop broken at the offset.
+
+    Parameters
+    ----------
+    gain_margin_db : float
+        Least gain margin, either way (dB).
+    phase_margin : float
+        Least phase margin, either way (degrees).
+    damping : float
+        Least damping ratio of the closed loop's first mode.
+    """
+
+    gain_margin_db: float = 6.0
+    phase_margin: float = 35.0
+    damping: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("gain_margin_db", "phase_margin", "damping"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"LoopRequirements.{name} must be a finite number >= 0, got {value!r}")
+        if self.phase_margin >= 90 or self.damping >= 1:
+            raise ValueError(
+                "LoopRequirements needs phase_margin < 90° and damping < 1, got "
+                f"{self.phase_margin!r}, {self.damping!r}"
+            )
+
+
+#: The requirements a design aims at on its grid: above the checked ones, so that the loops
+#: between grid points and held beyond its ends (0.4 and 5.5 kg) still meet them.
+DESIGN_TARGETS = LoopRequirements(gain_margin_db=6.5, phase_margin=37.0, damping=0.105)
+
+
+def rate_loop(first_mode: float, target: float, roll_off: float, stages: int = 2) -> RateLoop:
+    """Rate feedback that would damp a mode at ``first_mode`` (rad/s) to ``target`` through an ideal drive.
+
+    With the motor following the offset and the tip ``θt'' = ω1² (θm − θt)``, the offset
+    ``δ = −K1 θt'`` adds ``2 ζ ω1 = K1 ω1²``: ``K1 = 2 target / ω1``. The rate is rolled off by
+    ``stages`` low-passes at ``roll_off · ω1`` (``tau = 1 / (roll_off ω1)``), above the first mode
+    and below the beam's higher modes and the gear's.
+    """
+    return RateLoop(0.0, 2.0 * target / first_mode, 1.0 / (roll_off * first_mode), stages)
+
+
+def design_rate_schedule(
+    config: Any,
+    grid: tuple[float, ...],
+    theta: float = 0.0,
+    targets: LoopRequirements = DESIGN_TARGETS,
+    span: tuple[float, float] = (0.4, 5.5),
+) -> tuple[RateLoop, ...]:
+    """The tip loops of a gain schedule over ``grid`` (kg), designed on ``config``'s own model.
+
+    One rule for the whole grid, :func:`rate_loop` on the design model's first mode at each
+    payload: the damping target and the roll-off of :data:`RATE_TARGETS` × :data:`ROLL_OFFS`
+    whose loops meet ``targets`` at every grid payload, and with the end loops held at the ends of
+    ``span``, with the largest least first-mode damping. A rule scales with the first mode, so the
+    loops between grid points, interpolated, follow it.
+
+    Parameters
+    ----------
+    config : EnvConfig
+        The tier (servo drive, ``motor_position``).
+    grid : tuple of float
+        Payloads (kg), increasing.
+    theta : float
+        Pose (rad) of the design models.
+    targets : LoopRequirements
+        What each loop must meet on its model.
+    span : tuple of float
+        Payloads (kg) below and above the grid where the end loops must still meet ``targets``.
+
+    Returns
+    -------
+    tuple of RateLoop
+        One per grid payload.
+
+    Raises
+    ------
+    ValueError
+        If no candidate meets ``targets`` everywhere.
+    """
+    from controllers.design_model import design_model
+
+    points = [(m, m) for m in grid]
+    if span[0] < grid[0]:
+        points.insert(0, (span[0], grid[0]))
+    if span[1] > grid[-1]:
+        points.append((span[1], grid[-1]))
+    modes = {m: design_model(config, m, theta).first_mode()[0] for m in grid}
+    checkers = [
+        (LoopChecker(design_model(config, plant, theta), config.link.stiffness, 1200), design)
+        for plant, design in points
+    ]
+    # The payloads that fail first: the grid's ends, then the rest.
+    order = sorted(range(len(checkers)), key=lambda i: min(i, len(checkers) - 1 - i))
+    best: tuple[float, float, float] | None = None
+    for roll_off in ROLL_OFFS:
+        for target in RATE_TARGETS:
+            worst, robust = math.inf, True
+            for i in order:
+                checker, design = checkers[i]
+                result = checker(rate_loop(modes[design], target, roll_off))
+                robust = result.meets(targets.gain_margin_db, targets.phase_margin, 0.0)
+                if not robust:
+                    break
+                worst = min(worst, result.damping)
+            if not robust:
+                break  # more rate gain only lowers the margins
+            if worst >= targets.damping and (best is None or worst > best[0]):
+                best = (worst, target, roll_off)
+    if best is None:
+        raise ValueError(
+            f"no rate loop of the candidates meets {targets} on every payload of {grid[0]}–{grid[-1]} kg "
+            f"for preset {config.preset!r}"
+        )
+    _, target, roll_off = best
+    return tuple(rate_loop(modes[m], target, roll_off) for m in grid)

@@ -5,12 +5,21 @@ the controller acts through the command offset ``δ = a · offset_limit`` (``con
 "motor_position"``). Tip loop, every control period ``dt``:
 
 - tip estimate from the sensors only (paper eq. 4): ``θt_e = θm − Γ / c`` and its rate ``r``
-  (backward difference through a first-order low-pass of time constant ``rate_tau``);
+  (backward difference through low-pass stages);
 - feed-forward: the motor angle that makes the reference the tip's own trajectory under
   paper eq. (1) at the scheduled payload ``m̂`` — static sag ``m̂ g l cos θref / c`` plus the
   inertial and damping terms (``θref''`` by differencing the observed ``θref'``);
   solved through :func:`flexarm_env.dynamics.tip_acceleration`, not re-derived;
 - feedback: ``−K(m̂) · [θt_e − θref, r − θref']`` with ``K`` from the gain schedule.
+
+Given the env's ``config``, the gains are designed on that tier's own model (``model_design``,
+the default): at every grid payload the rate loop of
+:func:`controllers.design.design_rate_schedule` on the
+:func:`~controllers.design_model.design_model` of ``config`` (the beam with its mass and modes,
+the gear, the drive, the gauge channel), rolled off by two low-pass stages and checked for its
+margins with the loop broken at the offset. Without a config, or with ``model_design=False``, the
+paper's own design: the tip rows of eq. (1) (:func:`controllers.design.design_gain`) and one
+low-pass stage of ``rate_tau``.
 
 Where ``m̂`` comes from names the variant: ``open_loop`` (no tip loop: action 0), ``fixed``
 (the nominal payload), ``oracle`` (the true payload from the env's ``info`` — an oracle,
@@ -22,15 +31,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.design import DesignParams
+from controllers.design import DESIGN_TARGETS, DesignParams, LoopRequirements, design_rate_schedule
 from controllers.schedule import DEFAULT_GRID, GainSchedule
 from flexarm_env import dynamics
-from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, check_mass
+from flexarm_env.config import EnvConfig
+from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, SensorParams, check_mass
 
 if TYPE_CHECKING:
     from estimators.base import Estimate, Estimator
@@ -38,6 +49,9 @@ if TYPE_CHECKING:
 PAYLOAD_SOURCES = ("open_loop", "fixed", "oracle", "adaptive")
 INVALID_PAYLOAD = ("hold", "nominal")
 OBS_SIZE = 6
+#: Observation lengths accepted: without and with the ``torque_fresh`` flag (index 6), whose 0 marks
+#: a held torque reading, taken as a dropout.
+OBS_SIZES = (6, 7)
 
 
 @dataclass(frozen=True)
@@ -47,14 +61,16 @@ class TwoLoopParams:
     Parameters
     ----------
     design : DesignParams
-        How the tip-loop gain is designed at each grid payload.
+        How the tip-loop gain is designed at each grid payload with ``model_design=False`` (the
+        paper's model); its ``theta`` is the pose of the tier's design models too.
     grid : tuple of float
         Payload grid (kg) of the gain schedule; scheduled payloads are also clipped to its
         range before the feed-forward uses them.
     nominal_payload : float
         Payload (kg) of ``fixed``, and of ``adaptive`` while its estimate is not valid.
     rate_tau : float
-        Time constant (s) of the low-pass on the tip-rate estimate (>= 0).
+        Time constant (s) of the low-pass on the tip-rate estimate with ``model_design=False``
+        (>= 0); the tier's design schedules its own.
     dynamic_feedforward : bool
         Include the inertial and damping terms of eq. (1) in the feed-forward (else the
         static sag only).
@@ -62,6 +78,13 @@ class TwoLoopParams:
         What ``adaptive`` schedules on while the estimate is not valid: ``"hold"`` (the last
         valid estimate since the episode start or the last grasp or release, the nominal
         payload before one) or ``"nominal"`` (always the nominal payload).
+    model_design : bool
+        With a ``config``, design the tip loop on that tier's own model (True) or on the paper's
+        massless link (False); without one the controller does not know the tier and designs as
+        the paper would.
+    targets : LoopRequirements
+        What the tier's design meets at every grid payload (margins with the loop broken at the
+        offset, first-mode damping).
     """
 
     design: DesignParams = field(default_factory=DesignParams)
@@ -70,6 +93,8 @@ class TwoLoopParams:
     rate_tau: float = 0.005
     dynamic_feedforward: bool = True
     invalid_payload: str = "hold"
+    model_design: bool = True
+    targets: LoopRequirements = field(default_factory=lambda: DESIGN_TARGETS)
 
     def __post_init__(self) -> None:
         if self.invalid_payload not in INVALID_PAYLOAD:
@@ -97,10 +122,15 @@ class TwoLoopController:
         grasp or release (the observed gripper flag changes).
     params : TwoLoopParams, optional
     link, motor : LinkParams, MotorParams, optional
-        The model the controller is designed on (defaults: Table 1, documented motor).
+        The model the controller is designed on (defaults: Table 1, documented motor), when no
+        ``config`` is given.
     offset_limit : float, optional
         The env's ``offset_limit`` (rad): action ``a = δ / offset_limit``, clipped to ±1; default
-        FlexArm-v0's default.
+        the ``config``'s (FlexArm-v0's default without one).
+    config : EnvConfig, optional
+        The env's configuration (``env.config``): the tier whose model the tip loop is designed
+        on (``dt`` must be a whole number of its sensor samples, the design model's
+        ``frame_skip``). Without it, the paper's design on ``link`` and ``motor``.
     name : str, optional
         Label used by the benchmarks (default: ``payload_source``).
 
@@ -121,15 +151,18 @@ class TwoLoopController:
         motor: MotorParams | None = None,
         offset_limit: float | None = None,
         name: str | None = None,
+        config: EnvConfig | None = None,
     ) -> None:
         if payload_source not in PAYLOAD_SOURCES:
             raise ValueError(f"payload_source must be one of {PAYLOAD_SOURCES}, got {payload_source!r}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite control period > 0 s, got {dt!r}")
+        if config is not None and not isinstance(config, EnvConfig):
+            raise ValueError(f"config must be an EnvConfig, got {config!r}")
+        if config is not None and (link is not None or motor is not None):
+            raise ValueError("give either config= or link=/motor=, not both")
         if offset_limit is None:
-            from flexarm_env.config import EnvConfig
-
-            offset_limit = EnvConfig().offset_limit
+            offset_limit = (config or EnvConfig()).offset_limit
         if not (isinstance(offset_limit, (int, float)) and math.isfinite(offset_limit) and offset_limit > 0):
             raise ValueError(f"offset_limit must be finite and > 0 rad, got {offset_limit!r}")
         if (estimator is None) == (payload_source == "adaptive"):
@@ -141,13 +174,38 @@ class TwoLoopController:
         self.dt = float(dt)
         self.estimator = estimator
         self.params = params or TwoLoopParams()
-        self.link = link or LinkParams()
-        self.motor = motor or MotorParams()
+        self.link = config.link if config is not None else link or LinkParams()
+        self.motor = config.motor_params if config is not None else motor or MotorParams()
         self.offset_limit = float(offset_limit)
         self.name = name or payload_source
-        self.schedule = GainSchedule.tip_loop(self.params.grid, self.params.design, self.link, self.motor)
+        p = self.params
+        if p.model_design and config is not None and payload_source != "open_loop":  # open loop acts 0
+            sensors = config.sensors
+            skip = round(self.dt / sensors.dt)
+            if skip < 1 or abs(skip * sensors.dt - self.dt) > 1e-9 * self.dt:
+                raise ValueError(
+                    f"dt must be a whole number of sensor samples ({sensors.dt} s) to design on the tier's model, "
+                    f"got {dt!r}"
+                )
+            rows = _model_schedule(
+                self.link,
+                self.motor,
+                sensors,
+                int(skip),
+                float(self.offset_limit),
+                float(config.offset_rate),
+                p.grid,
+                p.design.theta,
+                p.targets,
+            )
+            self.schedule = GainSchedule(p.grid, rows)
+            self._stages = 2
+        else:
+            paper = GainSchedule.tip_loop(p.grid, p.design, self.link, self.motor)
+            taus = np.full((len(p.grid), 1), p.rate_tau)
+            self.schedule = GainSchedule(p.grid, np.concatenate([paper.gains, taus], axis=1))
+            self._stages = 1
         self.needs_info = payload_source == "oracle"
-        self._alpha = self.dt / (self.params.rate_tau + self.dt)
         self._oracle_payload: float | None = None
         self._torque_held: float | None = None  # the last torque reading (N·m): a dropout holds it
         self._started = False
@@ -182,8 +240,8 @@ class TwoLoopController:
 
         Parameters
         ----------
-        observation : array_like, shape (6,) or (1, 6)
-            FlexArm-v0 observation ``[θm, θm', Γ, θref, θref', gripper]``.
+        observation : array_like, shape (6,), (7,), (1, 6) or (1, 7)
+            FlexArm-v0 observation ``[θm, θm', Γ, θref, θref', gripper(, torque_fresh)]``.
         state : any
             Recurrent state; unused (returned as is).
         episode_start : bool or array_like of one bool, optional
@@ -200,14 +258,19 @@ class TwoLoopController:
         """
         obs = np.asarray(observation, dtype=float)
         batched = obs.ndim == 2
-        if obs.shape not in ((OBS_SIZE,), (1, OBS_SIZE)):
-            raise ValueError(f"observation must have shape (6,) or (1, 6), got {obs.shape}")
-        finite = np.isfinite(obs.reshape(OBS_SIZE))
+        size = obs.shape[-1] if obs.ndim in (1, 2) else 0
+        if size not in OBS_SIZES or obs.shape not in ((size,), (1, size)):
+            raise ValueError(f"observation must have shape (6,), (7,), (1, 6) or (1, 7), got {obs.shape}")
+        flat = obs.reshape(size)
+        finite = np.isfinite(flat)
         # A strain-gauge dropout (the hard tier's NaN torque) is the one non-finite value allowed.
-        if not (finite.all() or (finite.sum() == OBS_SIZE - 1 and np.isnan(obs.reshape(OBS_SIZE)[2]))):
+        if not (finite.all() or (finite.sum() == size - 1 and np.isnan(flat[2]))):
             raise ValueError(f"observation must be finite (a NaN torque, a dropout, aside), got {observation!r}")
+        if size == 7 and flat[6] == 0:  # the torque is the last reading held: no new sample, as a dropout
+            flat = flat.copy()
+            flat[2] = np.nan
         start = bool(np.any(episode_start)) if episode_start is not None else False
-        a = self._act(obs.reshape(OBS_SIZE), start or not self._started)
+        a = self._act(flat[:OBS_SIZE], start or not self._started)
         action = np.array([a], dtype=np.float32)
         return (action.reshape(1, 1) if batched else action), state
 
@@ -216,7 +279,8 @@ class TwoLoopController:
         self._started = True
         self._t = 0.0
         self._y_prev = theta_t
-        self._rate = ref_rate
+        self._rates = [ref_rate] * self._stages
+        self._slope = ref_rate
         self._ref_rate_prev = ref_rate
         self._gripper = gripper
         if self.estimator is not None:
@@ -269,8 +333,7 @@ class TwoLoopController:
             self._start(theta_t, ref_rate, gripper)
         else:
             self._t += self.dt
-            slope = (theta_t - self._y_prev) / self.dt
-            self._rate += self._alpha * (slope - self._rate)
+            self._slope = (theta_t - self._y_prev) / self.dt
         self._y_prev = theta_t
         ref_accel = 0.0 if start else (ref_rate - self._ref_rate_prev) / self.dt
         self._ref_rate_prev = ref_rate
@@ -279,6 +342,13 @@ class TwoLoopController:
             return 0.0
         mass = self._payload(theta_m, torque, gripper)
         self._gripper = gripper
+        k = self.schedule(mass)
+        if not start:  # the rate's low-pass stages, of the scheduled time constant
+            alpha = self.dt / (k[2] + self.dt)
+            value = self._slope
+            for i in range(self._stages):
+                self._rates[i] += alpha * (value - self._rates[i])
+                value = self._rates[i]
         self.scheduled_payload = mass
         # Feed-forward: θm such that eq. (1) gives the tip the reference's acceleration.
         if self.params.dynamic_feedforward:
@@ -288,9 +358,35 @@ class TwoLoopController:
         free = dynamics.tip_acceleration(ref, ref, tip_rate, mass, link, math)  # at θm = θref
         slope = dynamics.tip_acceleration(ref + 1.0, ref, tip_rate, mass, link, math) - free  # c/(m l²)
         offset = (accel - free) / slope
-        k = self.schedule(mass)
-        offset -= k[0] * (theta_t - ref) + k[1] * (self._rate - ref_rate)
+        offset -= k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate)
         return min(max(offset / self.offset_limit, -1.0), 1.0)
 
 
 __all__ = ["PAYLOAD_SOURCES", "TwoLoopParams", "TwoLoopController"]
+
+
+@lru_cache(maxsize=32)
+def _model_schedule(
+    link: LinkParams,
+    motor: MotorParams,
+    sensors: SensorParams,
+    frame_skip: int,
+    offset_limit: float,
+    offset_rate: float,
+    grid: tuple[float, ...],
+    theta: float,
+    targets: LoopRequirements,
+) -> NDArray[np.float64]:
+    """Rows ``[K0, K1, tau]`` of the tier's rate loops over ``grid`` (cached: the design takes seconds)."""
+    config = EnvConfig(
+        link=link,
+        motor_params=motor,
+        sensors=sensors,
+        frame_skip=frame_skip,
+        offset_limit=offset_limit,
+        offset_rate=offset_rate,
+    )
+    loops = design_rate_schedule(config, grid, theta, targets)
+    rows = np.array([loop.row for loop in loops])
+    rows.setflags(write=False)
+    return rows
