@@ -544,7 +544,8 @@ def design_rate_schedule(
     if best is None:
         raise ValueError(
             f"no rate loop of the candidates meets {targets} on every payload of {grid[0]}–{grid[-1]} kg "
-            f"for preset {config.preset!r}"
+            f"for preset {config.preset!r} at the control period {config.dt!r} s (frame_skip {config.frame_skip}); "
+            "a shorter period, or TwoLoopParams(model_design=False) for the paper's design"
         )
     _, target, roll_off = best
     return tuple(rate_loop(modes[m], target, roll_off) for m in grid)

@@ -19,7 +19,7 @@ import pytest
 
 from controllers.design import LoopChecker, RateLoop, loop_transfer, tip_loop_system
 from controllers.design_model import design_model
-from controllers.two_loop import TwoLoopController
+from controllers.two_loop import TwoLoopController, TwoLoopParams
 from flexarm_env import presets
 from flexarm_env.env import FlexArmEnv
 
@@ -115,3 +115,11 @@ def test_the_rig_oracle_holds_the_beam_where_open_loop_does(payload: float) -> N
         ended = terminated or truncated
         failure = info.get("failure")
     assert failure is None and truncated
+
+
+def test_a_period_too_long_for_the_requirements_is_refused() -> None:
+    """At 10 ms the sample delay at the light payloads' first mode leaves no candidate the margins and damping."""
+    config = presets.get("paper").replace(frame_skip=10)
+    with pytest.raises(ValueError, match="frame_skip 10"):
+        TwoLoopController("oracle", config.dt, config=config)
+    assert TwoLoopController("oracle", config.dt, config=config, params=TwoLoopParams(model_design=False))
