@@ -5,14 +5,14 @@ The headline figures are Gymnasium's own benchmark functions,
 from ``action_space.sample()`` every step, and a reset whenever an episode ends (the vector env's
 own next-step autoreset). That is what an exploring agent does. Sections, in one process:
 
-- ``single``: steps/s of ``gym.make("FlexArm-v0")`` (defaults: noise on, 1 ms step), of
+- ``single``: steps/s of ``gym.make("FlexArm-v1")`` (defaults: noise on, 1 ms step), of
   ``Pendulum-v1`` and of ``CartPole-v1``, by ``benchmark_step``; FlexArm's ratio to each. Each
-  tier of ``--presets`` other than ``paper`` (the default tier) adds a ``FlexArm-v0 <preset>`` row.
+  tier of ``--presets`` other than ``paper`` (the default tier) adds a ``FlexArm-v1 <preset>`` row.
 - ``vector``: env-steps/s of ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` for
   ``CartPole-v1`` and for the FlexArm vector env with each backend (``numpy``, the reference,
   and ``compiled``, the optional C kernel, skipped with the reason when not built), at each
   ``--sizes`` N, by ``benchmark_vector_step``; FlexArm's ratio to CartPole. Each other tier of
-  ``--presets`` adds a ``FlexArm-v0 <preset> numpy`` row (the compiled kernel runs ``paper`` only).
+  ``--presets`` adds a ``FlexArm-v1 <preset> numpy`` row (the compiled kernel runs ``paper`` only).
 - ``zero_action``: the same envs with action 0 and the time of resets left out (no episode of
   FlexArm ends early with action 0): the cost of a step alone. Labelled as such; never the headline.
 - ``reset``: the cost of one arm's reset (µs) against one arm-step (µs, the ``zero_action``
@@ -22,7 +22,7 @@ own next-step autoreset). That is what an exploring agent does. Sections, in one
   ``min(64, N) − 1`` steps and started in turn), charged as the time above the same number of
   steps without resets, divided by the autoresets counted.
 - ``rl`` (with ``--rl``): SB3 PPO training steps/s with the hyperparameters and ``n_envs`` of
-  ``flexarm train-rl`` on FlexArm-v0 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (and,
+  ``flexarm train-rl`` on FlexArm-v1 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (and,
   for comparison, through SB3's ``DummyVecEnv`` over single envs) against the same PPO on
   ``CartPole-v1`` (``DummyVecEnv``), in the same process (:func:`measure_rl`).
 - ``estimator``: µs per ``update`` of each estimator of ``estimators.available()`` over a
@@ -220,21 +220,21 @@ def _autoreset_runner(env: Any, groups: int) -> tuple[Callable[[int], float], di
 def measure_single(seconds: float, repeats: int, presets: tuple[str, ...] = ("paper",)) -> list[dict[str, Any]]:
     """Rows of the ``single`` headline, its ``zero_action`` twin and the single env's ``reset`` rows.
 
-    ``FlexArm-v0`` is the default (``paper``) tier; each other tier of ``presets`` adds a
-    ``FlexArm-v0 <preset>`` row to the headline.
+    ``FlexArm-v1`` is the default (``paper``) tier; each other tier of ``presets`` adds a
+    ``FlexArm-v1 <preset>`` row to the headline.
     """
     import gymnasium as gym
     from gymnasium.utils.performance import benchmark_step
 
-    import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 
-    ids = ("FlexArm-v0", *SINGLE_REFERENCES)
+    ids = ("FlexArm-v1", *SINGLE_REFERENCES)
     envs = {env_id: gym.make(env_id) for env_id in ids}
-    tiers = {f"FlexArm-v0 {p}": gym.make("FlexArm-v0", preset=p) for p in presets if p != "paper"}
+    tiers = {f"FlexArm-v1 {p}": gym.make("FlexArm-v1", preset=p) for p in presets if p != "paper"}
     random_rates = _gym_rates(benchmark_step, {**envs, **tiers}, seconds, repeats)
     zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in envs.items()}, seconds, repeats)
     # The reset and the step it is compared with, timed in turn in short runs (their ratio is the figure).
-    flex = envs["FlexArm-v0"]
+    flex = envs["FlexArm-v1"]
     pair = interleaved_rates(
         {"step": _zero_action_runner(flex), "reset": _reset_runner(flex)}, seconds / 10, 10 * repeats
     )
@@ -243,7 +243,7 @@ def measure_single(seconds: float, repeats: int, presets: tuple[str, ...] = ("pa
     rows: list[dict[str, Any]] = []
     for section, workload, rates in (("single", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
         target = TARGETS["single"] if section == "single" else ""
-        for subject in ("FlexArm-v0", *(tiers if section == "single" else ())):
+        for subject in ("FlexArm-v1", *(tiers if section == "single" else ())):
             ours = rates[subject]
             for ref in SINGLE_REFERENCES:
                 ratio = ours / rates[ref]
@@ -251,17 +251,17 @@ def measure_single(seconds: float, repeats: int, presets: tuple[str, ...] = ("pa
         for ref in SINGLE_REFERENCES:
             rows.append(_row(section, ref, "", workload, "steps_per_s", rates[ref], "1/s"))
     step_us, reset_us = 1e6 / pair["step"], 1e6 / pair["reset"]
-    rows.append(_row("reset", "FlexArm-v0 step", "", ZERO, "us_per_arm", step_us, "us"))
+    rows.append(_row("reset", "FlexArm-v1 step", "", ZERO, "us_per_arm", step_us, "us"))
     rows.append(
         _row(
             "reset",
-            "FlexArm-v0 reset()",
+            "FlexArm-v1 reset()",
             "",
             "env.reset()",
             "us_per_arm",
             reset_us,
             "us",
-            "FlexArm-v0 step",
+            "FlexArm-v1 step",
             reset_us / step_us,
             TARGETS["reset_single"],
         )
@@ -274,14 +274,14 @@ def measure_vector(
 ) -> tuple[list[dict[str, Any]], str | None]:
     """Rows of the ``vector`` headline, its ``zero_action`` twin and the vector env's ``reset`` rows.
 
-    ``FlexArm-v0 <backend>`` is the default (``paper``) tier; each other tier of ``presets`` adds
-    a ``FlexArm-v0 <preset> numpy`` row to the headline (the compiled kernel runs the paper tier
+    ``FlexArm-v1 <backend>`` is the default (``paper``) tier; each other tier of ``presets`` adds
+    a ``FlexArm-v1 <preset> numpy`` row to the headline (the compiled kernel runs the paper tier
     only). Also returns why the compiled backend was skipped (or None).
     """
     import gymnasium as gym
     from gymnasium.utils.performance import benchmark_vector_step
 
-    import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
     from flexarm_env import compiled
 
     skipped = None if compiled.available() else f"compiled backend skipped: {compiled.unavailable_reason()}"
@@ -289,13 +289,13 @@ def measure_vector(
     rows: list[dict[str, Any]] = []
     for n in sizes:
         envs = {}
-        for subject in (VECTOR_REFERENCE, *(f"FlexArm-v0 {backend}" for backend in backends)):
+        for subject in (VECTOR_REFERENCE, *(f"FlexArm-v1 {backend}" for backend in backends)):
             env_id, _, backend = subject.partition(" ")
             kwargs: dict[str, Any] = {"backend": backend} if backend else {}
             envs[subject] = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
         tiers = {
-            f"FlexArm-v0 {p} numpy": gym.make_vec(
-                "FlexArm-v0", num_envs=n, vectorization_mode="vector_entry_point", preset=p, backend="numpy"
+            f"FlexArm-v1 {p} numpy": gym.make_vec(
+                "FlexArm-v1", num_envs=n, vectorization_mode="vector_entry_point", preset=p, backend="numpy"
             )
             for p in presets
             if p != "paper"
@@ -307,7 +307,7 @@ def measure_vector(
             env.close()
         for section, workload, rates in (("vector", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
             target = TARGETS["vector"] if section == "vector" else ""
-            subjects = [f"FlexArm-v0 {backend}" for backend in backends] + (list(tiers) if section == "vector" else [])
+            subjects = [f"FlexArm-v1 {backend}" for backend in backends] + (list(tiers) if section == "vector" else [])
             for subject in subjects:
                 ratio = rates[subject] / rates[VECTOR_REFERENCE]
                 rows.append(
@@ -352,7 +352,7 @@ def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> li
 
     def make(**kwargs: Any) -> Any:
         return gym.make_vec(
-            "FlexArm-v0", num_envs=n, vectorization_mode="vector_entry_point", backend=backend, **kwargs
+            "FlexArm-v1", num_envs=n, vectorization_mode="vector_entry_point", backend=backend, **kwargs
         )
 
     plain, masked, ending = make(), make(), make(scenario=short)
@@ -364,7 +364,7 @@ def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> li
     )
     for env in (plain, masked, ending):
         env.close()
-    subject = f"FlexArm-v0 {backend}"
+    subject = f"FlexArm-v1 {backend}"
     step_us = 1e6 / rates["step"] / n  # one arm-step: the vector step's time over its N arms
     mask_us = 1e6 / rates["mask"] / k
     resets_per_step = counts["resets"] / counts["steps"]
@@ -451,11 +451,11 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
 
 
 def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, Any]]:
-    """Rows of the ``rl`` section: SB3 PPO training steps/s, FlexArm-v0 against CartPole-v1.
+    """Rows of the ``rl`` section: SB3 PPO training steps/s, FlexArm-v1 against CartPole-v1.
 
     The same PPO (the hyperparameters of :class:`benchmarks.train_rl.TrainConfig`) and ``n_envs``
-    train on FlexArm-v0 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (the default of
-    ``flexarm train-rl``), on FlexArm-v0 through SB3's ``DummyVecEnv`` over single envs, and on
+    train on FlexArm-v1 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (the default of
+    ``flexarm train-rl``), on FlexArm-v1 through SB3's ``DummyVecEnv`` over single envs, and on
     ``CartPole-v1`` through ``DummyVecEnv`` (SB3's ``make_vec_env``). Each timed run is
     ``model.learn`` over ``rollouts`` rollouts (collection and update), after one untimed; the
     ``3 · repeats`` runs of each are taken in turn and the best counts (a shared machine's load
@@ -471,8 +471,8 @@ def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, A
     config = TrainConfig(n_envs=n_envs, progress=False)
     torch.set_num_threads(config.torch_threads)
     envs = {
-        "PPO FlexArm-v0 (FlexArmVecEnv)": make_vec_env(config, n_envs, 0),
-        "PPO FlexArm-v0 (DummyVecEnv)": make_vec_env(dataclasses.replace(config, vec_env="dummy"), n_envs, 0),
+        "PPO FlexArm-v1 (FlexArmVecEnv)": make_vec_env(config, n_envs, 0),
+        "PPO FlexArm-v1 (DummyVecEnv)": make_vec_env(dataclasses.replace(config, vec_env="dummy"), n_envs, 0),
         "PPO CartPole-v1 (DummyVecEnv)": sb3_make_vec_env("CartPole-v1", n_envs=n_envs, seed=0),
     }
     models = {name: build_model(config, env, 0) for name, env in envs.items()}
@@ -503,7 +503,7 @@ def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, A
                 "1/s",
                 reference if ratio != "" else "",
                 ratio,
-                ">= 1.0" if name == "PPO FlexArm-v0 (FlexArmVecEnv)" else "",
+                ">= 1.0" if name == "PPO FlexArm-v1 (FlexArmVecEnv)" else "",
             )
         )
     return rows

@@ -1,4 +1,4 @@
-"""One rollout loop for every benchmark: :func:`run_episode` runs a predictor on one FlexArm-v0 episode.
+"""One rollout loop for every benchmark: :func:`run_episode` runs a predictor on one FlexArm-v1 episode.
 
 A predictor is anything with SB3's ``predict(observation, state, episode_start, deterministic)``
 (every controller of :func:`controllers.make`, an :class:`controllers.rl.RLPolicy`, SB3 models).
@@ -103,7 +103,7 @@ def run_episode(
     options: dict[str, Any] | None = None,
     deterministic: bool = True,
 ) -> Episode:
-    """Run ``predictor`` on one episode of ``env`` (a FlexArm-v0 env, possibly wrapped) until it ends.
+    """Run ``predictor`` on one episode of ``env`` (a FlexArm-v1 env, possibly wrapped) until it ends.
 
     Parameters
     ----------
@@ -112,7 +112,7 @@ def run_episode(
         recurrent ``state`` is carried from step to step. Optional: ``needs_info`` with
         ``observe_info(info)``, and ``scheduled_payload``.
     env : gymnasium.Env
-        FlexArm-v0 (its ``info`` and ``unwrapped.scenario`` are read).
+        FlexArm-v1 (its ``info`` and ``unwrapped.scenario`` are read).
     seed : int, optional
         Seed of ``env.reset``.
     options : dict, optional

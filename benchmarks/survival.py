@@ -1,4 +1,4 @@
-"""How long a uniformly random policy survives on FlexArm-v0, per scenario and action scaling.
+"""How long a uniformly random policy survives on FlexArm-v1, per scenario and action scaling.
 
 An agent explores with something close to ``action_space.sample()``. If that ends every episode
 at the strain limit within a few control steps, the agent sees almost nothing of the task. This
@@ -88,12 +88,12 @@ def run_episodes(
     """
     import gymnasium as gym
 
-    import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 
     if policy not in POLICIES:
         return _controller_episodes(scenario, scaling, policy, episodes, seed, preset)
     env = gym.make_vec(
-        "FlexArm-v0",
+        "FlexArm-v1",
         num_envs=episodes,
         vectorization_mode="vector_entry_point",
         scenario=scenario,
@@ -105,7 +105,7 @@ def run_episodes(
 
     base = env.unwrapped
     if not isinstance(base, FlexArmVectorEnv):
-        raise TypeError(f"FlexArm-v0's vector entry point gave {type(base).__name__}, not FlexArmVectorEnv")
+        raise TypeError(f"FlexArm-v1's vector entry point gave {type(base).__name__}, not FlexArmVectorEnv")
     dt = base.sensors.dt
     hold = max(1, round(scaling.control_period / dt))
     _, info = env.reset(seed=seed)

@@ -1,4 +1,4 @@
-"""``flexarm train-rl``: train a stable-baselines3 agent on FlexArm-v0 and score it against open loop.
+"""``flexarm train-rl``: train a stable-baselines3 agent on FlexArm-v1 and score it against open loop.
 
 The whole run is one :class:`TrainConfig` (CleanRL style): its fields *are* the command's
 arguments (``--field-name``, generated from the dataclass with the help text of its docstring),
@@ -233,7 +233,7 @@ class TrainConfig:
         return self.estimator if self.obs == "estimated" else None
 
     def env_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``gym.make("FlexArm-v0", ...)``, for training, evaluation and scoring alike."""
+        """Keyword arguments of ``gym.make("FlexArm-v1", ...)``, for training, evaluation and scoring alike."""
         from flexarm_env.params import RewardParams
 
         kwargs: dict[str, Any] = {
@@ -268,13 +268,13 @@ def _check_whole(value: Any, name: str, low: int) -> None:
 
 # ---------------------------------------------------------------------- envs
 def make_env(config: TrainConfig) -> Any:
-    """One FlexArm-v0 env with the policy's observation and training reward (:func:`controllers.rl.wrap_env`)."""
+    """One FlexArm-v1 env with the policy's observation and training reward (:func:`controllers.rl.wrap_env`)."""
     import gymnasium as gym
 
-    import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
     from controllers.rl import wrap_env
 
-    env = gym.make("FlexArm-v0", **config.env_kwargs())
+    env = gym.make("FlexArm-v1", **config.env_kwargs())
     return wrap_env(env, config.obs, config.estimator_name, config.termination_penalty)
 
 
@@ -312,7 +312,7 @@ def score_episode(predictor: Any, config: TrainConfig, seed: int) -> dict[str, f
     import flexarm_env  # noqa: F401
     from benchmarks.rollout import run_episode
 
-    env = gym.make("FlexArm-v0", **config.env_kwargs())
+    env = gym.make("FlexArm-v1", **config.env_kwargs())
     scale = config.action_scale
     limit = getattr(predictor, "offset_limit", scale)
     if not math.isclose(limit, scale):

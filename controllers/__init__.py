@@ -1,4 +1,4 @@
-"""Payload-scheduled controllers for FlexArm-v0, all stable-baselines3 predictors.
+"""Payload-scheduled controllers for FlexArm-v1, all stable-baselines3 predictors.
 
 ``controllers.make(spec, dt=env.dt)`` with ``spec`` one of :func:`available`:
 ``open_loop``, ``fixed``, ``oracle`` and ``adaptive:<estimator>``; :func:`register` adds

@@ -1,6 +1,6 @@
 """Reinforcement-learning baseline: the policy's observation and a saved-policy predictor.
 
-One class, :class:`PolicyObservation`, turns what FlexArm-v0 observes into what the policy sees;
+One class, :class:`PolicyObservation`, turns what FlexArm-v1 observes into what the policy sees;
 the training wrapper (:class:`PolicyObservationWrapper`, built by :func:`wrap_env`) and the
 scoring predictor (:class:`RLPolicy`) both call it, so training and scoring cannot disagree.
 
@@ -11,19 +11,22 @@ The policy's observation, row by row (dimensionless; ``e0 = 0.01 rad``, ``w0 = 1
 |-----|----------------------------------|-------------------------------------------------|
 | 0   | ``(θm − θref) / e0``             | encoder, reference                              |
 | 1   | ``θm' / w0``                     | encoder rate                                    |
-| 2   | ``(Γ / c) / e0``                 | strain gauge: the beam deflection ``θm − θt``   |
+| 2   | ``(Γ / c) / e0``                 | strain gauge (held in a dropout): ``θm − θt``   |
 | 3   | ``θref`` (rad)                   | reference                                       |
 | 4   | ``θref' / w0``                   | reference rate                                  |
-| 5   | ``gripper``                      | 1 after a grasp, 0 after a release              |
+| 5   | ``gripper``                      | the gripper's commanded state                   |
 | 6   | ``d(Γ/c)/dt / v0``               | backward difference over the control period     |
 | 7   | ``(m̂ − m0) / s0``               | ``estimated`` / ``oracle`` only: the payload    |
 | 8   | ``valid``                        | ``estimated``: the estimate's validity; ``oracle``: 1 |
 
-Everything is clipped to ``±CLIP``. Variants (``obs``): ``hidden`` (rows 0–6, the payload is
-not observed), ``estimated`` (an online estimator of :func:`estimators.available` runs on ``θm``
-and ``Γ`` at the control rate, reset at each grasp or release seen on the gripper flag; row 7 is
-0 before its first valid estimate) and ``oracle`` (the true payload from the env's ``info`` — an
-oracle, named as such).
+The env's ``torque_fresh`` flag is not a feature (the shipped policy was trained without it):
+during a gauge dropout rows 2 and 6 see the env's held reading (row 6 is 0 while it stays held),
+and the ``estimated`` variant's estimator is fed NaN for the torque, the raw channel, which it
+rejects. Everything is clipped to ``±CLIP`` (NaN, only from a non-finite state, to 0). Variants
+(``obs``): ``hidden`` (rows 0–6, the payload is not observed), ``estimated`` (an online
+estimator of :func:`estimators.available` runs on ``θm`` and ``Γ`` at the control rate, reset at
+each grasp or release seen on the gripper flag; row 7 is 0 before its first valid estimate) and
+``oracle`` (the true payload from the env's ``info`` — an oracle, named as such).
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ if TYPE_CHECKING:
 
 OBS_VARIANTS = ("hidden", "estimated", "oracle")
 ALGOS = ("ppo", "sac")
-ENV_OBS_SIZE = 6
+ENV_OBS_SIZE = 7
 #: Scales of the features (see the module doc): rad, rad/s, rad/s, kg, kg.
 ANGLE_SCALE = 0.01
 RATE_SCALE = 1.0
@@ -84,8 +87,9 @@ def policy_features(
 
     Parameters
     ----------
-    env_obs : ndarray, shape (n, 6)
-        FlexArm-v0 observations ``[θm, θm', Γ, θref, θref', gripper]`` (rad, rad/s, N·m, rad, rad/s, –).
+    env_obs : ndarray, shape (n, 7)
+        FlexArm-v1 observations ``[θm, θm', Γ, θref, θref', gripper, torque_fresh]`` (rad, rad/s,
+        N·m, rad, rad/s, –, –); the held ``Γ`` of a dropout is used as a reading.
     deflection_prev : ndarray, shape (n,)
         The beam deflection ``Γ / c`` (rad) one control period earlier.
     dt : float
@@ -220,9 +224,9 @@ class BatchedPolicyObservation:
 
         Parameters
         ----------
-        env_obs : array_like, shape (num_envs, 6)
-            FlexArm-v0 observations ``[θm, θm', Γ, θref, θref', gripper]`` (rad, rad/s, N·m, rad,
-            rad/s, –).
+        env_obs : array_like, shape (num_envs, 7)
+            FlexArm-v1 observations ``[θm, θm', Γ, θref, θref', gripper, torque_fresh]`` (rad,
+            rad/s, N·m, rad, rad/s, –, –).
         payload : array_like, shape (num_envs,), optional
             The true payloads (kg) from ``info``; required for (and only read by) ``"oracle"``.
         start : array_like of bool, shape (num_envs,), optional
@@ -276,7 +280,8 @@ class BatchedPolicyObservation:
                 t = float(self._t_origin[i] + self._k[i] * self.dt)
                 if rows[j, 5] != self._gripper[i]:  # grasp or release: the old estimate is stale
                     est.reset(t0=t)
-                e = est.update(t, float(rows[j, 0]), float(rows[j, 2]))
+                torque = float(rows[j, 2]) if rows[j, 6] else math.nan  # a held reading is no sample
+                e = est.update(t, float(rows[j, 0]), torque)
                 self.last_estimates[i] = e
                 self._t_last_sample[i] = t
                 extra[j] = payload_feature(e.mass), 1.0 if e.valid else 0.0
@@ -295,7 +300,7 @@ class BatchedPolicyObservation:
 
 
 class PolicyObservation:
-    """Builds the policy's observation from FlexArm-v0's, one control step at a time, for one env.
+    """Builds the policy's observation from FlexArm-v1's, one control step at a time, for one env.
 
     :class:`BatchedPolicyObservation` with one arm (one implementation for both).
 
@@ -346,9 +351,9 @@ class PolicyObservation:
 
         Parameters
         ----------
-        env_obs : array_like, shape (6,)
-            FlexArm-v0 observation ``[θm, θm', Γ, θref, θref', gripper]`` (rad, rad/s, N·m, rad,
-            rad/s, –).
+        env_obs : array_like, shape (7,)
+            FlexArm-v1 observation ``[θm, θm', Γ, θref, θref', gripper, torque_fresh]`` (rad,
+            rad/s, N·m, rad, rad/s, –, –).
         payload : float, optional
             The true payload (kg) from ``info``; required for (and only read by) ``"oracle"``.
         start : bool
@@ -373,12 +378,12 @@ def check_penalty(value: Any) -> float:
 
 
 class PolicyObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """FlexArm-v0 seen through :class:`PolicyObservation`: the policy's training env.
+    """FlexArm-v1 seen through :class:`PolicyObservation`: the policy's training env.
 
     Parameters
     ----------
     env : gymnasium.Env
-        A FlexArm-v0 env (any wrappers that keep its 6-value observation and ``info["payload"]``);
+        A FlexArm-v1 env (any wrappers that keep its 7-value observation and ``info["payload"]``);
         its ``dt`` (control period, s) and ``link`` set the builder's.
     obs : str
         ``"hidden"``, ``"estimated"`` or ``"oracle"``.
@@ -422,7 +427,7 @@ class PolicyObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 def wrap_env(
     env: gym.Env, obs: str, estimator: Estimator | str | None = None, termination_penalty: float = 0.0
 ) -> PolicyObservationWrapper:
-    """Wrap a FlexArm-v0 env so that it returns the policy's observation of variant ``obs``.
+    """Wrap a FlexArm-v1 env so that it returns the policy's observation of variant ``obs``.
 
     The one place where the training observation is built; :class:`RLPolicy` builds the same
     :class:`PolicyObservation` at scoring time. ``termination_penalty``: see
@@ -449,11 +454,11 @@ def save_metadata(model_path: str | Path, **fields: Any) -> Path:
 
 
 class RLPolicy:
-    """A saved stable-baselines3 policy as a FlexArm-v0 controller (SB3's predictor protocol).
+    """A saved stable-baselines3 policy as a FlexArm-v1 controller (SB3's predictor protocol).
 
     Loads ``PATH.zip`` and its ``PATH.json`` (algorithm, observation variant, estimator, control
     period, offset limit) and feeds the model the observation that :class:`PolicyObservation`
-    builds from the env's raw 6-value observation.
+    builds from the env's raw 7-value observation.
 
     Parameters
     ----------
@@ -465,7 +470,7 @@ class RLPolicy:
         policy) gets the policy's action held for ``n`` calls, exactly what ``frame_skip = n``
         does: the policy sees every ``n``-th observation.
     offset_limit : float, optional
-        The caller's env ``offset_limit`` (rad; default FlexArm-v0's default). The action is
+        The caller's env ``offset_limit`` (rad; default FlexArm-v1's default). The action is
         rescaled so that the servo offset in rad is the one the policy was trained to give.
     estimator : Estimator or str, optional
         Override the estimator named in the JSON (``estimated`` only).
@@ -555,8 +560,8 @@ class RLPolicy:
 
         Parameters
         ----------
-        observation : array_like, shape (6,) or (1, 6)
-            FlexArm-v0 observation ``[θm, θm', Γ, θref, θref', gripper]``.
+        observation : array_like, shape (7,) or (1, 7)
+            FlexArm-v1 observation ``[θm, θm', Γ, θref, θref', gripper, torque_fresh]``.
         state : any
             Recurrent state; unused (returned as is).
         episode_start : bool or array_like of one bool, optional
@@ -573,7 +578,7 @@ class RLPolicy:
         """
         obs = np.asarray(observation, dtype=float)
         if obs.shape not in ((ENV_OBS_SIZE,), (1, ENV_OBS_SIZE)):
-            raise ValueError(f"observation must have shape (6,) or (1, 6), got {obs.shape}")
+            raise ValueError(f"observation must have shape ({ENV_OBS_SIZE},) or (1, {ENV_OBS_SIZE}), got {obs.shape}")
         start = bool(np.any(episode_start)) if episode_start is not None else False
         if start:
             self.reset()

@@ -1,6 +1,6 @@
-"""A stable-baselines3 ``VecEnv`` over FlexArm-v0's native vector env, seen through the policy's observation.
+"""A stable-baselines3 ``VecEnv`` over FlexArm-v1's native vector env, seen through the policy's observation.
 
-:class:`FlexArmVecEnv` steps ``gym.make_vec("FlexArm-v0", num_envs=N,
+:class:`FlexArmVecEnv` steps ``gym.make_vec("FlexArm-v1", num_envs=N,
 vectorization_mode="vector_entry_point")`` — N arms in one batch — and turns its observations
 into the policy's (:class:`controllers.rl.BatchedPolicyObservation`, the batched form of the
 observation that :class:`controllers.rl.RLPolicy` builds at scoring time). It follows SB3's
@@ -36,7 +36,7 @@ from controllers.rl import BatchedPolicyObservation, check_penalty, check_varian
 
 
 class FlexArmVecEnv(VecEnv):
-    """``num_envs`` FlexArm-v0 arms as one SB3 ``VecEnv`` (see the module doc).
+    """``num_envs`` FlexArm-v1 arms as one SB3 ``VecEnv`` (see the module doc).
 
     Parameters
     ----------
@@ -49,7 +49,7 @@ class FlexArmVecEnv(VecEnv):
     termination_penalty : float
         Subtracted from the reward of a step that terminates a sub-env's episode (>= 0).
     **env_kwargs
-        Arguments of FlexArm-v0's vector env (those of ``gym.make("FlexArm-v0", ...)`` and
+        Arguments of FlexArm-v1's vector env (those of ``gym.make("FlexArm-v1", ...)`` and
         ``backend``).
 
     Attributes
@@ -68,14 +68,14 @@ class FlexArmVecEnv(VecEnv):
         termination_penalty: float = 0.0,
         **env_kwargs: Any,
     ) -> None:
-        import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+        import flexarm_env  # noqa: F401  (registers FlexArm-v1)
         from flexarm_env.vector_env import FlexArmVectorEnv
 
         check_variant(obs)
         self.termination_penalty = check_penalty(termination_penalty)
-        venv = gym.make_vec("FlexArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
+        venv = gym.make_vec("FlexArm-v1", num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
         if not isinstance(venv, FlexArmVectorEnv):  # the registration's vector entry point, unwrapped
-            raise TypeError(f"FlexArm-v0's vector entry point gave {type(venv).__name__}, not FlexArmVectorEnv")
+            raise TypeError(f"FlexArm-v1's vector entry point gave {type(venv).__name__}, not FlexArmVectorEnv")
         self.venv = venv
         self.builder = BatchedPolicyObservation(
             obs, float(venv.dt), num_envs, estimator if obs == "estimated" else None, venv.link

@@ -1,6 +1,6 @@
-"""flexarm_env: the gravity-loaded flexible link, its actuator, sensors, scenarios and FlexArm-v0.
+"""flexarm_env: the gravity-loaded flexible link, its actuator, sensors, scenarios and FlexArm-v1.
 
-``import flexarm_env`` registers ``FlexArm-v0`` with Gymnasium (lazy string entry point).
+``import flexarm_env`` registers ``FlexArm-v1`` with Gymnasium (lazy string entry point).
 """
 
 from gymnasium.envs.registration import register
@@ -12,7 +12,7 @@ from flexarm_env.recording import Recording, record, record_batch
 from flexarm_env.scenarios import SCENARIOS, HammerHit, PayloadEvent, Scenario, make_scenario
 
 register(
-    id="FlexArm-v0",
+    id="FlexArm-v1",
     entry_point="flexarm_env.env:FlexArmEnv",
     vector_entry_point="flexarm_env.vector_env:FlexArmVectorEnv",
 )

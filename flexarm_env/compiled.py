@@ -35,6 +35,9 @@ _DOUBLES = (
 _P = ctypes.c_void_p
 #: The per-arm float64 arrays (n,) that :meth:`Kernel.bind` points the kernel at, besides ``x`` (4, n).
 ARM_FLOATS = ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper", "offset")
+#: Entries of the env's observation, and those the kernel computes (all but ``torque_fresh``, the last).
+OBS_SIZE = 7
+KERNEL_OBS_SIZE = 6
 #: The rows of :attr:`Kernel.info`: the float values of the env's info (s, kg, rad, rad/s, rad, N·m, N·m).
 INFO_ROWS = ("time", "payload", "theta_t", "theta_t_dot", "theta_m_true", "torque_true", "motor_torque")
 
@@ -45,7 +48,7 @@ class _Batch(ctypes.Structure):
     _fields_ = (
         [(name, ctypes.c_int64) for name in ("n", "substeps", "mode", "quantize")]
         + [(name, ctypes.c_double) for name in _DOUBLES]
-        + [("obs_low", ctypes.c_double * 6), ("obs_high", ctypes.c_double * 6)]
+        + [("obs_low", ctypes.c_double * KERNEL_OBS_SIZE), ("obs_high", ctypes.c_double * KERNEL_OBS_SIZE)]
         + [(name, _P) for name in ("x", "mass", "integral", "motor_torque", "theta_read", "rate", "torque_read")]
         + [(name, _P) for name in ("bias", "gripper", "ref")]
         + [("ref_len", ctypes.c_int64)]
@@ -137,8 +140,9 @@ class Kernel:
         Largest offset command (rad), its rate limit (rad/s, inf for none) and the strain limit
         (N·m) of the env.
     reward_weights : RewardParams
-    obs_low, obs_high : ndarray, shape (6,)
-        Bounds of the observation.
+    obs_low, obs_high : ndarray, shape (7,)
+        Bounds of the observation. The kernel computes its first six entries; the seventh,
+        ``torque_fresh``, is 1 in every row (the paper tier's gauge never drops out).
     """
 
     def __init__(
@@ -210,8 +214,10 @@ class Kernel:
         }
         for name in _DOUBLES:
             setattr(b, name, float(values[name]))
-        b.obs_low[:] = [float(v) for v in obs_low]
-        b.obs_high[:] = [float(v) for v in obs_high]
+        if np.shape(obs_low) != (OBS_SIZE,) or np.shape(obs_high) != (OBS_SIZE,):
+            raise ValueError(f"obs_low and obs_high must have shape ({OBS_SIZE},), got {np.shape(obs_low)}")
+        b.obs_low[:] = [float(v) for v in obs_low[:KERNEL_OBS_SIZE]]
+        b.obs_high[:] = [float(v) for v in obs_high[:KERNEL_OBS_SIZE]]
         self._batch = b
         self._ref = ctypes.byref(b)
         self._bound: tuple[np.ndarray, ...] = ()
@@ -219,7 +225,7 @@ class Kernel:
         self.action = np.zeros(n)
         self.nonfinite = np.zeros(n, dtype=bool)
         self.strained = np.zeros(n, dtype=bool)
-        self.obs = np.zeros((n, 6), dtype=np.float32)
+        self.obs = np.zeros((n, KERNEL_OBS_SIZE), dtype=np.float32)
         self.reward = np.zeros(n)
         self._action_p, self._nonfinite_p, self._strained_p = (
             self.action.ctypes.data,
@@ -320,11 +326,17 @@ class Kernel:
         )
 
     def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Copies of the observations, rewards and info values written by the last :meth:`finish` or :meth:`step`."""
-        return self.obs.copy(), self.reward.copy(), self.info.copy()
+        """The observations (n, 7), rewards and info values of the last :meth:`finish` or :meth:`step`, new arrays.
+
+        The observations are the kernel's six columns and ``torque_fresh``, 1.
+        """
+        obs = np.empty((self._batch.n, OBS_SIZE), dtype=np.float32)
+        obs[:, :KERNEL_OBS_SIZE] = self.obs
+        obs[:, KERNEL_OBS_SIZE] = 1.0
+        return obs, self.reward.copy(), self.info.copy()
 
     def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The float32 observations (n, 6), rewards (n,) and info values (:data:`INFO_ROWS`, n), new arrays."""
+        """The float32 observations (n, 7), rewards (n,) and info values (:data:`INFO_ROWS`, n), new arrays."""
         self._library.flexarm_finish(self._ref, self._action_p, self._obs_p, self._reward_p)
         return self.outputs()
 

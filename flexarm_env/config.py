@@ -1,4 +1,4 @@
-"""One validated configuration for FlexArm-v0 and its vector env: :class:`EnvConfig`.
+"""One validated configuration for FlexArm-v1 and its vector env: :class:`EnvConfig`.
 
 Both envs take the same arguments; they are checked once here, with errors that name the bad
 value, and held in one frozen object. A tier (``paper``, ``rig``, ``hard``) is a named
@@ -95,7 +95,7 @@ def check_payload(payload: Any, name: str = "payload", link: LinkParams | None =
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Everything FlexArm-v0 (single or vector) is built from.
+    """Everything FlexArm-v1 (single or vector) is built from.
 
     Parameters
     ----------

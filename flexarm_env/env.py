@@ -1,4 +1,4 @@
-"""The FlexArm-v0 Gymnasium environment: a thin shell around the plant, the sensors and the scenarios."""
+"""The FlexArm-v1 Gymnasium environment: a thin shell around the plant, the sensors and the scenarios."""
 
 from __future__ import annotations
 
@@ -19,15 +19,15 @@ from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.params import RewardParams, SensorParams
 from flexarm_env.scenarios import Scenario, make_scenario
 
-OBS_NAMES = ("theta_m", "theta_m_rate", "torque", "theta_ref", "theta_ref_rate", "gripper")
+OBS_NAMES = ("theta_m", "theta_m_rate", "torque", "theta_ref", "theta_ref_rate", "gripper", "torque_fresh")
 
 
 def observation_bounds(sensors: SensorParams) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bounds of the observation (float64, units of :data:`OBS_NAMES`)."""
     fs = sensors.torque_full_scale
-    high = np.array([2 * math.pi, 100.0, fs, 2 * math.pi, 100.0, 1.0])
+    high = np.array([2 * math.pi, 100.0, fs, 2 * math.pi, 100.0, 1.0, 1.0])
     low = -high
-    low[5] = 0.0
+    low[5] = low[6] = 0.0
     return low, high
 
 
@@ -84,16 +84,29 @@ class FlexArmEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(float32, (6,))``, what the rig measures plus the reference, each clipped to its bounds:
+    ``Box(float32, (7,))``, what the rig measures plus the reference, each clipped to its
+    bounds; every observation lies in the space, on every tier:
 
-    | Num | Observation      | Unit  | Bounds         | Source                                     |
-    |-----|------------------|-------|----------------|--------------------------------------------|
-    | 0   | ``theta_m``      | rad   | ±2π            | outer encoder (link base), quantized       |
-    | 1   | ``theta_m_rate`` | rad/s | ±100           | encoder backward difference, low-pass      |
-    | 2   | ``torque``       | N·m   | ±full scale    | strain gauge Γ (NaN during a dropout)      |
-    | 3   | ``theta_ref``    | rad   | ±2π            | scenario reference                         |
-    | 4   | ``theta_ref_rate`` | rad/s | ±100         | scenario reference rate                    |
-    | 5   | ``gripper``      | –     | [0, 1]         | 1 after a grasp, 0 after a release         |
+    | Num | Observation        | Unit  | Bounds      | Source                                         |
+    |-----|--------------------|-------|-------------|------------------------------------------------|
+    | 0   | ``theta_m``        | rad   | ±2π         | outer encoder (link base), quantized           |
+    | 1   | ``theta_m_rate``   | rad/s | ±100        | encoder backward difference, low-pass          |
+    | 2   | ``torque``         | N·m   | ±full scale | strain gauge Γ, sample-and-hold (see below)    |
+    | 3   | ``theta_ref``      | rad   | ±2π         | scenario reference                             |
+    | 4   | ``theta_ref_rate`` | rad/s | ±100        | scenario reference rate                        |
+    | 5   | ``gripper``        | –     | [0, 1]      | the gripper as commanded, 0 or 1 (see below)   |
+    | 6   | ``torque_fresh``   | –     | [0, 1]      | 1 when ``torque`` is a new reading, 0 when held |
+
+    ``torque`` reads the strain gauge through a sample-and-hold, as a DAQ does: during a dropout
+    of the gauge's channel (the ``hard`` tier's faults) it holds the last reading before the
+    dropout and ``torque_fresh`` is 0. An estimator must not take a held value for a sample:
+    :class:`~flexarm_env.Recording` and ``record`` keep the raw channel, NaN during a dropout.
+    A stuck reading (another fault) is fresh: the DAQ cannot tell it.
+
+    ``gripper`` is the gripper's state as commanded: 1 while it holds a payload it took (from a
+    shown grasp to the release that follows), 0 otherwise. A grasp or release that is not
+    ``blind`` changes it; a blind one (an object taken or put down without the gripper, see
+    :func:`~flexarm_env.scenarios.pick_and_place`) does not. A leak never changes it.
 
     ## Rewards
 
@@ -117,7 +130,7 @@ class FlexArmEnv(gym.Env):
 
     ## Arguments
 
-    ``gym.make("FlexArm-v0", scenario="exp1", payload=None, motor="servo",
+    ``gym.make("FlexArm-v1", scenario="exp1", payload=None, motor="servo",
     control_mode="motor_position", noise=True, frame_skip=1, preset="paper")``; or
     ``config=EnvConfig(...)``; and any other :class:`~flexarm_env.config.EnvConfig` field
     (``link``, ``motor_params``, ``sensors``, ``faults``, ``reward_weights``, ``offset_limit``,
@@ -127,6 +140,11 @@ class FlexArmEnv(gym.Env):
 
     ## Version History
 
+    - v1: the observation has a seventh entry, ``torque_fresh``, and its torque holds the last
+      reading during a gauge dropout (it was NaN, outside the observation space). The ``hard``
+      tier's blind swaps hide an object from the gripper flag from its grasp to its release (a
+      grasp and its release were blind independently, so that a shown release could leave the
+      flag at 0 and a blind one at 1 with no payload).
     - v0: initial version.
     """
 
@@ -409,26 +427,23 @@ class FlexArmEnv(gym.Env):
     # ------------------------------------------------------------------ outputs
     @property
     def measurements(self) -> np.ndarray:
-        """The current observation in float64, before the cast to the float32 space (units as the table)."""
+        """The current observation in float64, before the cast to the float32 space (units as the table).
+
+        Its torque is held during a dropout, as the observation's is: where ``torque_fresh``
+        (entry 6) is 0, the raw gauge reading is NaN.
+        """
         if self._batch is not None:
             b = self._batch
-            index = b._base[0] + b._step[0]
-            values = [
-                b._theta_read[0],
-                b._rate[0],
-                b._torque_read[0],
-                b._ref[0, index],
-                b._ref[1, index],
-                b._gripper[0],
-            ]
-            low, high = np.array(self._obs_bounds).T
-            return np.minimum(np.maximum(np.array(values, dtype=float), low), high)
+            x = b.state[0]
+            nonfinite = None if np.isfinite(x).all() else np.ones(1, dtype=bool)
+            return b._observation_values(nonfinite)[0]
         return np.array(self._measurement_values())
 
     def _measurement_values(self) -> list[float]:
         # Python floats, clipped to the bounds (inf lands on a bound); NaN (a non-finite state) -> 0.
+        # The paper tier's gauge never drops out: its torque is always fresh.
         i = self._step
-        (l0, h0), (l1, h1), (l2, h2), (l3, h3), (l4, h4), (l5, h5) = self._obs_bounds
+        (l0, h0), (l1, h1), (l2, h2), (l3, h3), (l4, h4), (l5, h5), _ = self._obs_bounds
         m, r, g = self._theta_read, self._rate, self._torque_read
         q, dq, grip = self._ref[i], self._ref_rate[i], self._gripper
         values = [
@@ -438,6 +453,7 @@ class FlexArmEnv(gym.Env):
             h3 if q > h3 else (l3 if q < l3 else q),
             h4 if dq > h4 else (l4 if dq < l4 else dq),
             h5 if grip > h5 else (l5 if grip < l5 else grip),
+            1.0,
         ]
         if m != m or r != r or g != g:
             values = [0.0 if v != v else v for v in values]

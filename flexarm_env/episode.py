@@ -1,4 +1,4 @@
-"""Episode bookkeeping shared by FlexArm-v0 and its vector env: pure functions, no physics.
+"""Episode bookkeeping shared by FlexArm-v1 and its vector env: pure functions, no physics.
 
 A scenario gives times in seconds; the envs run on the sensor sample grid ``k dt``. These
 functions turn a scenario into what both envs index per sample (the reference table and the
@@ -182,14 +182,15 @@ def apply_events(
     """Apply one sample's hammer hits, then its payload swaps, to one arm.
 
     Hits change the tip rate by ``I / (m l)`` (:func:`dynamics.hammer_hit`); swaps conserve
-    tip angular momentum (:func:`dynamics.swap_payload`) and set the gripper flag unless blind.
+    tip angular momentum (:func:`dynamics.swap_payload`) and set the gripper flag, the gripper's
+    commanded state, unless blind (a blind swap happens without the gripper).
     A leak only starts here (its payload ramp is the env's): nothing jumps.
 
     Returns
     -------
     theta_t_dot, mass, gripper, kind
-        New tip rate (rad/s), payload (kg), gripper flag (1 after a grasp, 0 after a release)
-        and the kind of the last swap (None without one).
+        New tip rate (rad/s), payload (kg), gripper flag (1 after a shown grasp, 0 after a shown
+        release, unchanged by a blind swap or a leak) and the kind of the last swap (None without one).
     """
     x = np.array([0.0, 0.0, 0.0, theta_t_dot])
     kind = None

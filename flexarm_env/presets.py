@@ -9,10 +9,11 @@
   defaults; only the plant is fitted); the others are physical figures, justified in the docs.
 - ``hard``: ``rig`` plus sensor faults (dropouts, stuck readings, bias jumps) and harder
   pick-and-place episodes: swaps during motion as well as at rest, blind swaps that the gripper
-  flag does not show, leaking payloads, and payloads across 0.5–5 kg (poses 80°/55°, so that the
-  heaviest payload stays below the 45 N·m strain limit open loop).
+  flag does not show (an object's grasp and release alike), leaking payloads, and payloads
+  across 0.5–5 kg (poses 80°/55°, so that the heaviest payload stays below the 45 N·m strain
+  limit open loop).
 
-``gym.make("FlexArm-v0", preset="rig")``, ``gym.make_vec(..., preset="rig")``,
+``gym.make("FlexArm-v1", preset="rig")``, ``gym.make_vec(..., preset="rig")``,
 ``record(..., preset="rig")`` and ``--preset`` on the benchmark commands select a tier.
 """
 

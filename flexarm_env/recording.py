@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -25,7 +26,8 @@ class Recording:
     theta_m : ndarray
         Encoder reading of the motor angle (rad).
     torque : ndarray
-        Strain-gauge reading Γ (N·m): noise, bias and quantization when ``noise=True``.
+        Strain-gauge reading Γ (N·m): noise, bias and quantization when ``noise=True``; the raw
+        channel, NaN during a dropout (the observation holds the last reading there instead).
     torque_true : ndarray
         True coupling torque ``c (θm − θt)`` (N·m): oracle.
     theta_t : ndarray
@@ -35,7 +37,8 @@ class Recording:
     theta_ref : ndarray
         Motor reference (rad).
     gripper : ndarray
-        Gripper flag (1 after a grasp, 0 after a release): known to the robot.
+        Gripper flag, the gripper's state as commanded (1 while it holds a payload it took, 0
+        otherwise; blind swaps leave it): known to the robot.
     scenario : Scenario
         The scenario that was run (with its drawn masses).
     """
@@ -224,7 +227,8 @@ def _record_single(env: Any, seed: int | None, duration: float | None) -> Record
     zero = np.zeros(1, dtype=np.float32)
     for k in range(n + 1):
         m = env.measurements  # float64: the float32 observation would round the readings
-        rows[k] = (info["time"], m[0], m[2], info["torque_true"], info["theta_t"], info["payload"], m[3], m[5])
+        torque = m[2] if m[6] else math.nan  # the raw channel: a dropout (a held reading) is NaN
+        rows[k] = (info["time"], m[0], torque, info["torque_true"], info["theta_t"], info["payload"], m[3], m[5])
         if k < n:
             _, _, terminated, _, info = env.step(zero)
             if terminated:

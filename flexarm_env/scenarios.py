@@ -33,11 +33,13 @@ class PayloadEvent:
         The payload after it (kg).
     kind : str
         ``"grasp"`` or ``"release"``: the payload becomes ``mass`` at once (tip angular momentum
-        conserved) and the gripper flag says so; ``"leak"``: the payload changes linearly to
-        ``mass`` over ``duration`` (a leaking container: the lost mass takes its momentum along,
-        the velocities do not jump), the gripper flag unchanged.
+        conserved) and the gripper flag, the gripper's commanded state, becomes 1 or 0;
+        ``"leak"``: the payload changes linearly to ``mass`` over ``duration`` (a leaking
+        container: the lost mass takes its momentum along, the velocities do not jump), the
+        gripper flag unchanged.
     blind : bool
-        A grasp or release that the gripper flag does not show (only the data can tell).
+        A grasp or release without the gripper, which the gripper flag does not show (only the
+        data can tell).
     duration : float
         Length of a leak (s), > 0; 0 for grasps and releases.
     """
@@ -236,20 +238,25 @@ def pick_and_place(
     becomes a total drawn uniformly from ``payload_range`` with ``rng``; in the middle of each
     dwell at B it releases it and the tip mass returns to ``payload``.
 
-    The ``hard`` tier's options, each a probability per swap (0 by default):
+    The ``hard`` tier's options, each a probability per swap, or per object for ``blind_swaps``
+    (0 by default):
     ``motion_swaps`` moves the swap from the dwell into the move that follows it (an object taken
     or dropped on the fly as the arm leaves the pose), at a fraction of the move drawn uniformly in
     ``motion_window``: early, where the arm still moves slowly and is still near the pose (grasping
     a 5 kg object at the move's peak speed, or near the lower pose, where its weight acts with a
-    larger lever, would load the beam far past its strain limit); ``blind_swaps`` hides it
-    from the gripper flag;
+    larger lever, would load the beam far past its strain limit); ``blind_swaps`` hides an
+    object from the gripper flag, its grasp and its release (one taken and put down without the
+    gripper, say set on the tool and lifted off by hand: the flag, the gripper's commanded
+    state, stays 0 throughout), so that each shown swap changes the flag and no blind one does;
     ``leaks`` makes a grasped object leak during the move that carries it: the payload falls by a
     fraction drawn in ``leak_fraction`` of the grasped object's mass, linearly over the move.
 
     Draw order, per swap: the grasped mass (grasps only), then, where the option is non-zero, the
     motion-swap coin (and its fraction), the blind coin, and for grasps the leak coin (and
-    fraction). The default ``move_time`` of 2 s keeps every payload of ``payload_range`` below the
-    45 N·m strain limit open loop (tested over 1024 seeds); 1.5 s does not.
+    fraction). A grasp's blind coin decides for its object; a release draws one too and does
+    not use it (it is blind when its grasp was), so that every swap makes the same draws. The
+    default ``move_time`` of 2 s keeps every payload of ``payload_range`` below the 45 N·m strain
+    limit open loop (tested over 1024 seeds); 1.5 s does not.
     """
     lo, hi = (check_mass(m, "payload_range") for m in payload_range)
     if hi < lo:
@@ -271,6 +278,7 @@ def pick_and_place(
     waypoints = (a,) + (b, a) * int(cycles)
     reference = point_to_point(waypoints, move_time, dwell, t_start=dwell)
     events = []
+    blind = False
     for k in range(2 * int(cycles)):
         t = k * (move_time + dwell) + 0.5 * dwell
         grasp = k % 2 == 0
@@ -278,7 +286,9 @@ def pick_and_place(
         move_start = t + 0.5 * dwell  # the move after this dwell
         if motion_swaps and rng.uniform() < motion_swaps:
             t = move_start + float(rng.uniform(*motion_window)) * move_time
-        blind = bool(blind_swaps and rng.uniform() < blind_swaps)
+        coin = bool(blind_swaps and rng.uniform() < blind_swaps)
+        if grasp:
+            blind = coin  # the release that follows puts down the same object
         events.append(PayloadEvent(t, mass, "grasp" if grasp else "release", blind))
         if grasp and leaks and rng.uniform() < leaks:
             lost = float(rng.uniform(f_lo, f_hi)) * (mass - base)

@@ -75,6 +75,11 @@ class TorqueChannel:
        (:func:`read_torque` with no bias);
     5. faults: a stuck reading repeats the last reading; a dropout is NaN.
 
+    :meth:`read` returns the raw channel, NaN during a dropout (estimators reject such samples).
+    The observation reads it through a sample-and-hold, as a DAQ does: :attr:`held` is the last
+    reading outside a dropout and :attr:`fresh` is 1 where the last sample's reading is a new one,
+    0 where a dropout holds the previous one. A stuck reading is fresh: the DAQ cannot tell it.
+
     Episode draws from the arm's episode generator at :meth:`start`, in order: (with mains pickup)
     the amplitude factor ``U(0.5, 1.5)`` and the phase ``U(0, 2π)``, then (with faults) each kind's
     Poisson count over the episode and its start times ``U(0, T)``, and the bias jumps' sizes. The
@@ -105,6 +110,8 @@ class TorqueChannel:
         self.filtered = np.zeros(n)
         self.history = np.zeros((n, self.size))
         self.last = np.zeros(n)
+        self.held = np.zeros(n)  # the last reading outside a dropout (N·m)
+        self.fresh = np.ones(n)  # 1 where the last reading is new, 0 where a dropout holds ``held``
         self.stuck = np.zeros(n)  # the value a stuck reading repeats
         self.stuck_until = np.full(n, -1, dtype=np.int64)
         self.dropout_until = np.full(n, -1, dtype=np.int64)
@@ -199,13 +206,21 @@ class TorqueChannel:
         value = read_torque(delayed, 0.0, white, s, np)
         if self.faults.active:
             value = np.where(step < self.stuck_until, self.stuck, value)
-            value = np.where(step < self.dropout_until, np.nan, value)
+            dropout = step < self.dropout_until
+            value = np.where(dropout, np.nan, value)
+            held = np.where(dropout, self.held, value)
+            fresh = np.where(dropout, 0.0, 1.0)
+        else:
+            held, fresh = value, np.ones(value.shape)
         if live is None:
             self.drift, self.filtered, self.last = drift, filtered, value
+            self.held, self.fresh = held, fresh
         else:
             self.drift = np.where(live, drift, self.drift)
             self.filtered = np.where(live, filtered, self.filtered)
             self.history = np.where(live[:, None], history, self.history)
             value = np.where(live, value, self.last)
             self.last = value
+            self.held = np.where(live, held, self.held)
+            self.fresh = np.where(live, fresh, self.fresh)
         return value

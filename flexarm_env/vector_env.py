@@ -1,6 +1,6 @@
-"""A native batched FlexArm-v0: N arms stepped together by the batched kernels of the plant.
+"""A native batched FlexArm-v1: N arms stepped together by the batched kernels of the plant.
 
-``gym.make_vec("FlexArm-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds a
+``gym.make_vec("FlexArm-v1", num_envs=N, vectorization_mode="vector_entry_point")`` builds a
 :class:`FlexArmVectorEnv`. Its configuration is an :class:`~flexarm_env.config.EnvConfig` (a tier of
 :mod:`flexarm_env.presets` plus explicit arguments), the same as the single env's. It runs the
 plant of :mod:`flexarm_env.plant`, the sensors of :mod:`flexarm_env.sensors`, the noise streams of
@@ -55,7 +55,7 @@ def check_seed(seed: Any, name: str = "seed") -> int | None:
 
 
 class FlexArmVectorEnv(VectorEnv):
-    """``num_envs`` FlexArm-v0 arms in one batch, with next-step autoreset.
+    """``num_envs`` FlexArm-v1 arms in one batch, with next-step autoreset.
 
     ## Description
 
@@ -70,7 +70,9 @@ class FlexArmVectorEnv(VectorEnv):
 
     ## Observation Space
 
-    ``Box(float32, (num_envs, 6))``: the rows of the single env's observation.
+    ``Box(float32, (num_envs, 7))``: the rows of the single env's observation (the gauge's
+    torque through a sample-and-hold and its ``torque_fresh`` flag; the gripper's commanded
+    state).
 
     ## Autoreset
 
@@ -105,6 +107,8 @@ class FlexArmVectorEnv(VectorEnv):
 
     ## Version History
 
+    - v1: as :class:`~flexarm_env.env.FlexArmEnv`'s v1: seven observation entries, the torque
+      held during a dropout, blind swaps blind from an object's grasp to its release.
     - v0: initial version.
     """
 
@@ -285,7 +289,7 @@ class FlexArmVectorEnv(VectorEnv):
         Returns
         -------
         observations, infos
-            ``(num_envs, 6)`` float32 and the batched info of the reset sub-envs.
+            ``(num_envs, 7)`` float32 and the batched info of the reset sub-envs.
         """
         n = self.num_envs
         if seed is None:
@@ -486,7 +490,7 @@ class FlexArmVectorEnv(VectorEnv):
         Returns
         -------
         observations, rewards, terminations, truncations, infos
-            ``(num_envs, 6)`` float32, ``(num_envs,)`` float64, bool, bool and the batched info.
+            ``(num_envs, 7)`` float32, ``(num_envs,)`` float64, bool, bool and the batched info.
         """
         if not self._has_reset:
             raise RuntimeError("call reset() before step()")
@@ -767,16 +771,29 @@ class FlexArmVectorEnv(VectorEnv):
         self._stale = False
 
     # ------------------------------------------------------------------ outputs
-    def _observations(self, nonfinite: np.ndarray | None = None) -> np.ndarray:
-        """The observations; the readings of sub-envs whose state is not finite are 0 (a dropout stays NaN)."""
+    def _observation_values(self, nonfinite: np.ndarray | None = None) -> np.ndarray:
+        """The observations in float64, shape ``(num_envs, 7)``, clipped to the bounds.
+
+        The torque is the gauge's reading through a sample-and-hold: during a dropout it is the
+        last reading before it, and ``torque_fresh`` is 0 (the raw channel, NaN there, is
+        ``_torque_read``). The readings of sub-envs whose state is not finite (``nonfinite``) are 0.
+        """
         index = self._base + self._step
+        if self.channel is None:  # the paper tier's gauge never drops out
+            torque, fresh = self._torque_read, np.ones(self.num_envs)
+        else:
+            torque, fresh = self.channel.held, self.channel.fresh
         obs = np.stack(
-            [self._theta_read, self._rate, self._torque_read, self._ref[0, index], self._ref[1, index], self._gripper],
+            [self._theta_read, self._rate, torque, self._ref[0, index], self._ref[1, index], self._gripper, fresh],
             axis=1,
         )
         if nonfinite is not None:
             obs[nonfinite] = np.nan_to_num(obs[nonfinite], nan=0.0)
-        return np.minimum(np.maximum(obs, self._obs_low), self._obs_high).astype(np.float32)
+        return np.minimum(np.maximum(obs, self._obs_low), self._obs_high)
+
+    def _observations(self, nonfinite: np.ndarray | None = None) -> np.ndarray:
+        """The float32 observations of :meth:`_observation_values`."""
+        return self._observation_values(nonfinite).astype(np.float32)
 
     def _infos(
         self,

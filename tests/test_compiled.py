@@ -1,7 +1,7 @@
 """The optional compiled kernel (``FlexArmVectorEnv(backend="compiled")``) against the numpy reference.
 
 tests/test_vector_env.py runs every vector-env test with both backends, among them the comparison
-with N single FlexArm-v0 envs (Gymnasium's SyncVectorEnv) step for step: the same float32
+with N single FlexArm-v1 envs (Gymnasium's SyncVectorEnv) step for step: the same float32
 observations, episode ends and events, rewards and infos to 1e-9. Here: the compiled backend
 against the numpy one over many episodes, its handling of a diverged arm and of bad actions, its
 tanh, and how it refuses to run when it cannot.
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from flexarm_env import compiled
 from flexarm_env.env import observation_bounds
 from flexarm_env.vector_env import FlexArmVectorEnv

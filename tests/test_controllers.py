@@ -11,7 +11,7 @@ from numpy.testing import assert_allclose
 from scipy.linalg import solve_continuous_lyapunov
 
 import controllers
-import flexarm_env  # noqa: F401 (registers FlexArm-v0)
+import flexarm_env  # noqa: F401 (registers FlexArm-v1)
 from controllers import (
     DEFAULT_GRID,
     DesignParams,
@@ -152,7 +152,7 @@ def test_closed_loop_matrix_matches_the_simulated_env():
     m = 1.69
     tau = TwoLoopParams().rate_tau
     # the linear model has no rate limit on the drive's offset: the env runs without one here
-    env = gym.make("FlexArm-v0", scenario="exp3", payload=m, noise=False, offset_rate=float("inf")).unwrapped
+    env = gym.make("FlexArm-v1", scenario="exp3", payload=m, noise=False, offset_rate=float("inf")).unwrapped
     ctrl = controllers.make("fixed", dt=env.dt, offset_limit=env.offset_limit)
     obs, _ = env.reset(seed=0)
     tip = []
@@ -217,7 +217,7 @@ def test_bad_input_names_the_value():
 @pytest.mark.parametrize("spec", ["fixed", "adaptive:algebraic"])
 def test_a_torque_dropout_holds_the_last_reading(spec):
     """A NaN torque (the hard tier's dropout) acts as the last reading held; the estimator rejects it."""
-    env = gym.make("FlexArm-v0", scenario="exp1", payload="m2").unwrapped
+    env = gym.make("FlexArm-v1", scenario="exp1", payload="m2").unwrapped
     obs, _ = env.reset(seed=0)
     rows = [obs]
     for _ in range(300):
@@ -279,7 +279,7 @@ def _episode_actions(ctrl, env, seed):
 @pytest.mark.parametrize("spec", ["fixed", "oracle", "adaptive:algebraic"])
 def test_episode_start_resets_the_controller(spec):
     """A second episode with the same seed gives the same actions: clock, filters, estimator reset."""
-    env = gym.make("FlexArm-v0", scenario="exp1", payload="m3", scenario_kwargs={}).unwrapped
+    env = gym.make("FlexArm-v1", scenario="exp1", payload="m3", scenario_kwargs={}).unwrapped
     ctrl = controllers.make(spec, dt=env.dt)
     first = _episode_actions(ctrl, env, seed=3)
     second = _episode_actions(ctrl, env, seed=3)
@@ -289,7 +289,7 @@ def test_episode_start_resets_the_controller(spec):
 
 def test_clock_follows_the_control_period():
     """With frame_skip = 4 the controller's clock advances by env.dt = 4 ms per observation."""
-    env = gym.make("FlexArm-v0", scenario="exp1", frame_skip=4).unwrapped
+    env = gym.make("FlexArm-v1", scenario="exp1", frame_skip=4).unwrapped
     ctrl = controllers.make("adaptive:algebraic", dt=env.dt)
     obs, info = env.reset(seed=0)
     for k in range(50):
@@ -307,7 +307,7 @@ def test_evaluate_policy_scores_the_controllers():
 
     scores = {}
     for spec in ("open_loop", "fixed", "oracle", "adaptive:algebraic"):
-        env = gym.make("FlexArm-v0", scenario="exp1", payload="m3")
+        env = gym.make("FlexArm-v1", scenario="exp1", payload="m3")
         ctrl = controllers.make(spec, dt=env.unwrapped.dt)
         wrapped = Monitor(OracleInfo(env, ctrl) if ctrl.needs_info else env)
         mean, std = evaluate_policy(ctrl, wrapped, n_eval_episodes=1, deterministic=True)

@@ -1,4 +1,4 @@
-"""FlexArm-v0: API checks, determinism, pickling, sensors, events and bad input."""
+"""FlexArm-v1: API checks, determinism, pickling, sensors, events and bad input."""
 
 import math
 import pickle
@@ -26,7 +26,7 @@ MODES = ("motor_position", "torque")
 def test_gymnasium_and_sb3_env_checkers(scenario, control_mode):
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    env = gym.make("FlexArm-v0", scenario=scenario, control_mode=control_mode)
+    env = gym.make("FlexArm-v1", scenario=scenario, control_mode=control_mode)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped, skip_render_check=True)
@@ -34,7 +34,7 @@ def test_gymnasium_and_sb3_env_checkers(scenario, control_mode):
 
 
 def _rollout(seed, scenario="pick_and_place", steps=800, **kwargs):
-    env = gym.make("FlexArm-v0", scenario=scenario, **kwargs)
+    env = gym.make("FlexArm-v1", scenario=scenario, **kwargs)
     obs, info = env.reset(seed=seed)
     actions = np.random.default_rng(99).uniform(-1, 1, size=(steps, 1)).astype(np.float32)
     out = [obs]
@@ -77,12 +77,12 @@ def test_observation_is_what_the_rig_measures():
     env = FlexArmEnv("exp3", noise=False, payload="m3")
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
-    theta_m, rate, torque, ref, ref_rate, gripper = env.measurements
+    theta_m, rate, torque, ref, ref_rate, gripper, fresh = env.measurements
     mass = info["payload"]
     assert mass == 2.930
     # At rest the strain gauge reads the gravity torque m g l cos θt (static equilibrium).
     assert torque == pytest.approx(mass * 9.81 * 1.045 * math.cos(info["theta_t"]), rel=1e-12)
-    assert theta_m == 0.0 and rate == 0.0 and ref == 0.0 and gripper == 0.0
+    assert theta_m == 0.0 and rate == 0.0 and ref == 0.0 and gripper == 0.0 and fresh == 1.0
     for key in ("payload", "theta_t", "theta_t_dot", "time", "payload_changed"):
         assert key in info
     # Neither the payload nor the tip angle is in the observation.

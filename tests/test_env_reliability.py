@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from flexarm_env.env import FlexArmEnv
 from flexarm_env.scenarios import make_scenario
 from flexarm_env.vector_env import FlexArmVectorEnv
@@ -85,8 +85,8 @@ def test_reference_tables_stay_bounded_for_many_distinct_scenarios():
 
 def test_max_episode_steps_and_seeds_as_sync_vector_env():
     kwargs = {"scenario": "exp1", "max_episode_steps": 50}
-    native = gym.make_vec("FlexArm-v0", num_envs=3, vectorization_mode="vector_entry_point", **kwargs)
-    sync = gym.make_vec("FlexArm-v0", num_envs=3, vectorization_mode="sync", **kwargs)
+    native = gym.make_vec("FlexArm-v1", num_envs=3, vectorization_mode="vector_entry_point", **kwargs)
+    sync = gym.make_vec("FlexArm-v1", num_envs=3, vectorization_mode="sync", **kwargs)
     for env in (native, sync):
         env.reset(seed=0)
     assert native.unwrapped.np_random_seed == sync.np_random_seed == (0, 1, 2)

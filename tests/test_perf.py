@@ -26,17 +26,17 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
     backends = ["numpy"] + (["compiled"] if compiled.available() else [])
     subjects = {(r["section"], r["subject"]) for r in rows}
     assert subjects >= {
-        ("single", "FlexArm-v0"),
+        ("single", "FlexArm-v1"),
         ("single", "Pendulum-v1"),
         ("single", "CartPole-v1"),
-        ("single", "FlexArm-v0 rig"),
+        ("single", "FlexArm-v1 rig"),
         ("vector", "CartPole-v1"),
-        ("vector", "FlexArm-v0 rig numpy"),
-        ("zero_action", "FlexArm-v0"),
-        ("reset", "FlexArm-v0 reset()"),
-        *(("vector", f"FlexArm-v0 {b}") for b in backends),
-        *(("zero_action", f"FlexArm-v0 {b}") for b in backends),
-        *(("reset", f"FlexArm-v0 {b} {kind}") for b in backends for kind in ("step", "reset_mask", "autoreset")),
+        ("vector", "FlexArm-v1 rig numpy"),
+        ("zero_action", "FlexArm-v1"),
+        ("reset", "FlexArm-v1 reset()"),
+        *(("vector", f"FlexArm-v1 {b}") for b in backends),
+        *(("zero_action", f"FlexArm-v1 {b}") for b in backends),
+        *(("reset", f"FlexArm-v1 {b} {kind}") for b in backends for kind in ("step", "reset_mask", "autoreset")),
     }
     # the headline rows are Gymnasium's random-action benchmark, first in the table
     assert rows[0]["section"] == "single" and rows[0]["workload"] == perf.RANDOM
@@ -44,17 +44,17 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert len(result["rows"]) == len(rows)
     assert all(float(r["value"]) > 0 for r in rows)
     assert {
-        "FlexArm-v0 vs Pendulum-v1",
-        "FlexArm-v0 vs CartPole-v1",
+        "FlexArm-v1 vs Pendulum-v1",
+        "FlexArm-v1 vs CartPole-v1",
         "estimator_offline: algebraic vs online update",
-        "FlexArm-v0 rig vs Pendulum-v1",
-        "FlexArm-v0 rig numpy vs CartPole-v1 (N=2)",
-        *(f"FlexArm-v0 {b} vs CartPole-v1 (N=2)" for b in backends),
+        "FlexArm-v1 rig vs Pendulum-v1",
+        "FlexArm-v1 rig numpy vs CartPole-v1 (N=2)",
+        *(f"FlexArm-v1 {b} vs CartPole-v1 (N=2)" for b in backends),
     } <= set(result["ratios"])
     # a reset's ratio is its µs over the step's µs, both in the table
     by_subject = {(r["subject"], r["num_envs"]): r for r in rows if r["section"] == "reset"}
-    single = by_subject[("FlexArm-v0 reset()", "")]
-    step = by_subject[("FlexArm-v0 step", "")]
+    single = by_subject[("FlexArm-v1 reset()", "")]
+    step = by_subject[("FlexArm-v1 step", "")]
     assert float(single["ratio"]) == pytest.approx(float(single["value"]) / float(step["value"]))
     config = json.loads((out / "config.json").read_text())
     assert config["arguments"]["sizes"] == [2] and "versions" in config
@@ -95,7 +95,7 @@ def test_autoreset_runner_resets_as_many_arms_every_step(backend: str, n: int, g
     base = make_scenario("exp1")
     short = dataclasses.replace(base, duration=(groups - 1) * 1e-3)
     env = gym.make_vec(
-        "FlexArm-v0", num_envs=n, vectorization_mode="vector_entry_point", backend=backend, scenario=short
+        "FlexArm-v1", num_envs=n, vectorization_mode="vector_entry_point", backend=backend, scenario=short
     )
     run_n, counts = perf._autoreset_runner(env, groups)
     for steps in (1, 5, 17):
@@ -129,7 +129,7 @@ def test_rl_section_rows() -> None:
     rows = perf.measure_rl(repeats=1, n_envs=2)
     by = {r["subject"]: r for r in rows}
     ours, old, ref = (
-        by[f"PPO {s}"] for s in ("FlexArm-v0 (FlexArmVecEnv)", "FlexArm-v0 (DummyVecEnv)", "CartPole-v1 (DummyVecEnv)")
+        by[f"PPO {s}"] for s in ("FlexArm-v1 (FlexArmVecEnv)", "FlexArm-v1 (DummyVecEnv)", "CartPole-v1 (DummyVecEnv)")
     )
     assert all(r["section"] == "rl" and r["num_envs"] == 2 and r["value"] > 0 for r in rows)
     assert ours["reference"] == old["reference"] == "PPO CartPole-v1 (DummyVecEnv)" and ref["ratio"] == ""

@@ -35,12 +35,14 @@ def _estimator_names():
 
 
 HAVE_ALGEBRAIC = "algebraic" in _estimator_names()
+#: An env observation of zeros with a fresh torque reading (``torque_fresh`` = 1).
+FRESH_ZEROS = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 VARIANTS = ["hidden", "oracle"] + (["estimated"] if HAVE_ALGEBRAIC else [])
 
 
 def _env(**kwargs):
     base = {"scenario": "pick_and_place", "frame_skip": 10, "offset_limit": 0.02}
-    return gym.make("FlexArm-v0", **{**base, **kwargs})
+    return gym.make("FlexArm-v1", **{**base, **kwargs})
 
 
 @pytest.mark.parametrize("obs", VARIANTS)
@@ -80,7 +82,7 @@ class SpyEstimator:
 
 
 class RawObs(gym.ObservationWrapper):
-    """Keeps the raw FlexArm-v0 observations the policy wrapper receives."""
+    """Keeps the raw FlexArm-v1 observations the policy wrapper receives."""
 
     def __init__(self, env):
         super().__init__(env)
@@ -156,7 +158,7 @@ def test_bad_input_is_named():
     with pytest.raises(ValueError, match="dt"):
         PolicyObservation("hidden", -1.0)
     with pytest.raises(ValueError, match="payload"):
-        PolicyObservation("oracle", 0.01)(np.zeros(6))
+        PolicyObservation("oracle", 0.01)(FRESH_ZEROS)
     with pytest.raises(ValueError, match="shape"):
         PolicyObservation("hidden", 0.01)(np.zeros(5))
     with pytest.raises(ValueError, match="'dqn'"):
@@ -273,7 +275,7 @@ def test_a_faster_caller_gets_the_action_held_like_frame_skip():
     meta = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
     runs = []
     for frame_skip, offset_limit in ((meta["frame_skip"], meta["offset_limit"]), (1, 0.1)):
-        env = gym.make("FlexArm-v0", scenario="pick_and_place", frame_skip=frame_skip, offset_limit=offset_limit)
+        env = gym.make("FlexArm-v1", scenario="pick_and_place", frame_skip=frame_skip, offset_limit=offset_limit)
         policy = RLPolicy(dt=env.unwrapped.dt, offset_limit=offset_limit)
         obs, info = env.reset(seed=7)
         tip = []
@@ -309,14 +311,14 @@ def test_estimator_clock_across_episodes():
     spy = SpyEstimator()
     builder = PolicyObservation("estimated", 0.01, spy)
     for _ in range(2):
-        builder(np.zeros(6), start=True)
-        builder(np.zeros(6))
+        builder(FRESH_ZEROS, start=True)
+        builder(FRESH_ZEROS)
     assert [t for t, _, _ in spy.inputs] == pytest.approx([0.0, 0.01, 0.02, 0.03])
     assert spy.resets == pytest.approx([0.0, 0.02])
     if HAVE_ALGEBRAIC:
         builder = PolicyObservation("estimated", 0.01, "algebraic")
-        first = [builder(np.array([0.1 * k, 0, 20.0, 0, 0, 0]), start=k == 0) for k in range(20)]
-        again = [builder(np.array([0.1 * k, 0, 20.0, 0, 0, 0]), start=k == 0) for k in range(20)]
+        first = [builder(np.array([0.1 * k, 0, 20.0, 0, 0, 0, 1]), start=k == 0) for k in range(20)]
+        again = [builder(np.array([0.1 * k, 0, 20.0, 0, 0, 0, 1]), start=k == 0) for k in range(20)]
         np.testing.assert_array_equal(first, again)
 
 

@@ -1,7 +1,7 @@
 """The SB3 VecEnv over the native vector env: the batched policy observation and SB3's semantics.
 
 References: the scalar :class:`PolicyObservation` per arm, and SB3's own ``DummyVecEnv`` over
-single FlexArm-v0 envs wrapped by :func:`controllers.rl.wrap_env`, with the same seeds and actions.
+single FlexArm-v1 envs wrapped by :func:`controllers.rl.wrap_env`, with the same seeds and actions.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ PENALTY = 50.0
 
 def _dummy(obs: str, estimator: str | None) -> DummyVecEnv:
     def make() -> gym.Env:
-        return wrap_env(gym.make("FlexArm-v0", **ENV), obs, estimator, PENALTY)
+        return wrap_env(gym.make("FlexArm-v1", **ENV), obs, estimator, PENALTY)
 
     return DummyVecEnv([make for _ in range(N)])
 
@@ -103,7 +103,7 @@ def test_equals_dummy_vec_env_over_single_envs_through_resets(backend: str, obs:
 @pytest.mark.parametrize(("obs", "estimator"), VARIANTS)
 def test_batched_observation_equals_the_scalar_builder_per_arm(obs: str, estimator: str | None) -> None:
     """Arms that start episodes at different steps and grasp/release at different times, step by step."""
-    venv = gym.make_vec("FlexArm-v0", num_envs=N, vectorization_mode="vector_entry_point", **ENV)
+    venv = gym.make_vec("FlexArm-v1", num_envs=N, vectorization_mode="vector_entry_point", **ENV)
     dt = venv.unwrapped.dt
     batched = BatchedPolicyObservation(obs, dt, N, estimator)
     scalars = [PolicyObservation(obs, dt, estimator) for _ in range(N)]
@@ -127,7 +127,8 @@ def test_batched_observation_equals_the_scalar_builder_per_arm(obs: str, estimat
 
 def test_masked_call_touches_only_the_masked_arms() -> None:
     b = BatchedPolicyObservation("hidden", 0.01, 3)
-    obs = np.zeros((3, 6))
+    obs = np.zeros((3, 7))
+    obs[:, 6] = 1.0  # fresh torque readings
     b(obs)
     obs[:, 2] = 2.4982  # deflection 1 mrad on every arm
     out = b(obs, mask=np.array([False, True, False]))
@@ -141,8 +142,8 @@ def test_features_by_hand() -> None:
     """Rows 0–6 against the module doc's formulas, from one observation and the one before."""
     b = PolicyObservation("hidden", 0.01)
     c = b.link.stiffness
-    b(np.array([1.0, 0.0, 5.0, 1.0, 0.0, 0.0]), start=True)
-    o = b(np.array([1.003, -0.4, 7.5, 1.001, -0.5, 1.0]))
+    b(np.array([1.0, 0.0, 5.0, 1.0, 0.0, 0.0, 1.0]), start=True)
+    o = b(np.array([1.003, -0.4, 7.5, 1.001, -0.5, 1.0, 1.0]))
     want = [(1.003 - 1.001) / 0.01, -0.4, 7.5 / c / 0.01, 1.001, -0.5, 1.0, (7.5 - 5.0) / c / 0.01 / 0.1]
     np.testing.assert_allclose(o, np.array(want, dtype=np.float32), rtol=1e-6)
 
@@ -172,7 +173,7 @@ def test_seeds_and_options_act_once_as_in_sb3() -> None:
     ours = FlexArmVecEnv(2, "oracle", scenario="exp1", frame_skip=10, offset_limit=0.05)
 
     def make() -> gym.Env:
-        return wrap_env(gym.make("FlexArm-v0", scenario="exp1", frame_skip=10, offset_limit=0.05), "oracle")
+        return wrap_env(gym.make("FlexArm-v1", scenario="exp1", frame_skip=10, offset_limit=0.05), "oracle")
 
     ref = DummyVecEnv([make, make])
     for venv in (ours, ref):
@@ -191,7 +192,7 @@ def test_sb3_checkers_stay_clean() -> None:
     for obs, estimator in VARIANTS:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "wrapped env" notices
-            check_env(wrap_env(gym.make("FlexArm-v0", **ENV), obs, estimator))
+            check_env(wrap_env(gym.make("FlexArm-v1", **ENV), obs, estimator))
         venv = VecCheckNan(VecMonitor(FlexArmVecEnv(N, obs, estimator, **ENV)), raise_exception=True)
         venv.seed(0)
         venv.reset()
@@ -216,7 +217,7 @@ def test_bad_arguments_are_named() -> None:
     with pytest.raises(ValueError, match="shape"):
         BatchedPolicyObservation("hidden", 0.01, 2)(np.zeros((3, 6)))
     with pytest.raises(ValueError, match="info\\['payload'\\]"):
-        BatchedPolicyObservation("oracle", 0.01, 2)(np.zeros((2, 6)), [1.0, math.nan])
+        BatchedPolicyObservation("oracle", 0.01, 2)(np.zeros((2, 7)), [1.0, math.nan])
     venv = FlexArmVecEnv(2, "hidden", scenario="exp1")
     with pytest.raises(ValueError, match="every sub-env"):
         venv.set_attr("offset_limit", 0.01, indices=[0])

@@ -57,7 +57,7 @@ class Recorder:
 
 
 def test_protocol_state_info_rewards_and_offsets() -> None:
-    env = gym.make("FlexArm-v0", scenario="exp1", frame_skip=10, offset_limit=0.02)
+    env = gym.make("FlexArm-v1", scenario="exp1", frame_skip=10, offset_limit=0.02)
     rec = Recorder()
     episode = run_episode(rec, env, seed=1)
     steps = episode.steps
@@ -83,7 +83,7 @@ def test_a_terminated_episode_says_why() -> None:
             return np.ones(1, dtype=np.float32), state
 
     # the first version's scaling: a 0.1 rad step of the command, c · 0.1 ≈ 250 N·m ≫ 45 N·m
-    env = gym.make("FlexArm-v0", scenario="exp1", offset_limit=0.1, offset_rate=float("inf"))
+    env = gym.make("FlexArm-v1", scenario="exp1", offset_limit=0.1, offset_rate=float("inf"))
     episode = run_episode(FullScale(), env, seed=0)
     assert episode.meta["terminated"] and episode.meta["failure"] == "strain limit"
     assert abs(episode.torque[-1]) > 45.0 and np.all(np.abs(episode.torque[:-1]) <= 45.0)

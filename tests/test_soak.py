@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import controllers
-import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from flexarm_env.scenarios import pick_and_place
 
 HOUR_CYCLES = 360  # 2 swaps per cycle, one every move_time + dwell = 5 s: 720 swaps, 3603 s
@@ -41,7 +41,7 @@ def soak(estimator: str, cycles: int = HOUR_CYCLES, seed: int = 0) -> dict[str, 
     scenario = pick_and_place(
         rng=np.random.default_rng(seed), cycles=cycles, move_time=2.0, dwell=3.0, payload_range=(1.15, 2.93)
     )
-    env = gym.make("FlexArm-v0", scenario=scenario, max_episode_steps=None).unwrapped
+    env = gym.make("FlexArm-v1", scenario=scenario, max_episode_steps=None).unwrapped
     ctrl = controllers.make(f"adaptive:{estimator}", dt=env.dt, offset_limit=env.offset_limit)
     obs, info = env.reset(seed=seed)
     swaps = [e.time for e in scenario.events]

@@ -23,7 +23,7 @@ def test_holding_random_actions_equals_frame_skip_in_single_envs() -> None:
     space = batch_space(gym.spaces.Box(-1.0, 1.0, (1,), np.float32), n)
     space.seed(seed)
     envs = [
-        gym.make("FlexArm-v0", scenario="exp1", offset_limit=0.05, offset_rate=math.inf, frame_skip=10)
+        gym.make("FlexArm-v1", scenario="exp1", offset_limit=0.05, offset_rate=math.inf, frame_skip=10)
         for _ in range(n)
     ]
     for i, env in enumerate(envs):

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from flexarm_env import presets, record
 from flexarm_env.config import EnvConfig
 from flexarm_env.env import FlexArmEnv
@@ -38,11 +38,11 @@ def test_presets_are_named_configs_and_bad_names_are_refused():
     with pytest.raises(ValueError, match="'lab'"):
         presets.get("lab")
     with pytest.raises(ValueError, match="'lab'"):
-        gym.make("FlexArm-v0", preset="lab")
+        gym.make("FlexArm-v1", preset="lab")
     with pytest.raises(ValueError, match="sensors.noise_level"):
         rig.with_values({"sensors.noise_level": 1.0})
     assert rig.with_values({"sensors.torque_noise_std": 0.4}).sensors.torque_noise_std == 0.4
-    env = gym.make("FlexArm-v0", preset="rig", scenario="exp2")
+    env = gym.make("FlexArm-v1", preset="rig", scenario="exp2")
     assert env.unwrapped.config.preset == "rig" and env.unwrapped.substeps == rig.min_substeps
 
 

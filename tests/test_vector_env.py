@@ -1,4 +1,4 @@
-"""FlexArmVectorEnv against N single FlexArm-v0 envs, Gymnasium's vector-env conventions and bad input."""
+"""FlexArmVectorEnv against N single FlexArm-v1 envs, Gymnasium's vector-env conventions and bad input."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import data_equivalence
 from gymnasium.vector import AutoresetMode
 
-import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from flexarm_env import compiled
 from flexarm_env.scenarios import HammerHit, Scenario
 from flexarm_env.trajectories import Trajectory
@@ -37,11 +37,11 @@ SHORT_HIT = Scenario("short_hit", 0.3, Trajectory(0.0), 1.69, hits=(HammerHit(0.
 
 
 def make_pair(num_envs: int, backend: str, **kwargs: Any) -> tuple[gym.vector.VectorEnv, gym.vector.VectorEnv]:
-    """The native vector env and Gymnasium's SyncVectorEnv of single FlexArm-v0 envs, same arguments."""
+    """The native vector env and Gymnasium's SyncVectorEnv of single FlexArm-v1 envs, same arguments."""
     native = gym.make_vec(
-        "FlexArm-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend, **kwargs
+        "FlexArm-v1", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend, **kwargs
     )
-    sync = gym.make_vec("FlexArm-v0", num_envs=num_envs, vectorization_mode="sync", **kwargs)
+    sync = gym.make_vec("FlexArm-v1", num_envs=num_envs, vectorization_mode="sync", **kwargs)
     return native, sync
 
 
@@ -89,15 +89,15 @@ def test_matches_single_envs_step_for_step(kwargs: dict[str, Any], steps: int, s
 
 
 def test_registration_spaces_and_metadata() -> None:
-    envs = gym.make_vec("FlexArm-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    envs = gym.make_vec("FlexArm-v1", num_envs=4, vectorization_mode="vector_entry_point")
     assert isinstance(envs.unwrapped, FlexArmVectorEnv)
     assert envs.unwrapped.backend == ("compiled" if compiled.available() else "numpy")  # backend="auto"
-    assert envs.spec is not None and envs.spec.id == "FlexArm-v0"
+    assert envs.spec is not None and envs.spec.id == "FlexArm-v1"
     assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    single = gym.make("FlexArm-v0")
+    single = gym.make("FlexArm-v1")
     assert envs.single_observation_space == single.observation_space
     assert envs.single_action_space == single.action_space
-    assert envs.observation_space.shape == (4, 6) and envs.observation_space.dtype == np.float32
+    assert envs.observation_space.shape == (4, 7) and envs.observation_space.dtype == np.float32
     assert envs.action_space.shape == (4, 1) and envs.action_space.dtype == np.float32
 
 
@@ -138,7 +138,7 @@ def test_per_env_payload_schedules_equal_single_env_draws(backend: str) -> None:
     grasped = [s.events[0].mass for s in envs.scenarios]  # type: ignore[union-attr]
     assert len(set(grasped)) == 4
     for i, scenario in enumerate(envs.scenarios):
-        single = gym.make("FlexArm-v0", **SHORT_PNP)
+        single = gym.make("FlexArm-v1", **SHORT_PNP)
         single.reset(seed=3 + i)
         assert single.unwrapped.scenario == scenario
     # the payload in info follows each sub-env's own schedule
@@ -168,7 +168,7 @@ def test_autoreset_next_step(backend: str) -> None:
     # a new episode, with new masses drawn from the continuing generators, as a single env's reset() draws them
     after = [s.events[0].mass for s in envs.scenarios]  # type: ignore[union-attr]
     assert after[0] != before[0] and after[1] != before[1]
-    single = gym.make("FlexArm-v0", **SHORT_PNP)
+    single = gym.make("FlexArm-v1", **SHORT_PNP)
     single.reset(seed=1)
     for _ in range(650):
         single.step(zero[0])

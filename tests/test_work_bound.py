@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import flexarm_env  # noqa: F401  (registers FlexArm-v0)
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from benchmarks.cli import main
 from flexarm_env import record
 from flexarm_env.config import MAX_INTEGRATION_STEPS
@@ -38,8 +38,8 @@ BAD = [
     "build",
     [
         lambda kw: FlexArmEnv(**kw),
-        lambda kw: gym.make("FlexArm-v0", **kw),
-        lambda kw: gym.make_vec("FlexArm-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw),
+        lambda kw: gym.make("FlexArm-v1", **kw),
+        lambda kw: gym.make_vec("FlexArm-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw),
         lambda kw: FlexArmVectorEnv(2, preset="rig", **kw),
         lambda kw: record(kw.pop("scenario", "exp1"), payload="m2", **kw),
     ],
