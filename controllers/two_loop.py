@@ -42,6 +42,7 @@ from controllers.schedule import DEFAULT_GRID, GainSchedule
 from flexarm_env import dynamics
 from flexarm_env.config import EnvConfig
 from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, SensorParams, check_mass
+from flexarm_env.plant import make_plant
 
 if TYPE_CHECKING:
     from estimators.base import Estimate, Estimator
@@ -200,11 +201,14 @@ class TwoLoopController:
             )
             self.schedule = GainSchedule(p.grid, rows)
             self._stages = 2
+            self._half_backlash = 0.5 * self.motor.backlash
         else:
             paper = GainSchedule.tip_loop(p.grid, p.design, self.link, self.motor)
-            taus = np.full((len(p.grid), 1), p.rate_tau)
-            self.schedule = GainSchedule(p.grid, np.concatenate([paper.gains, taus], axis=1))
+            columns = np.zeros((len(p.grid), 2))
+            columns[:, 0] = p.rate_tau
+            self.schedule = GainSchedule(p.grid, np.concatenate([paper.gains, columns], axis=1))
             self._stages = 1
+            self._half_backlash = 0.0
         self.needs_info = payload_source == "oracle"
         self._oracle_payload: float | None = None
         self._torque_held: float | None = None  # the last torque reading (N·m): a dropout holds it
@@ -358,6 +362,9 @@ class TwoLoopController:
         free = dynamics.tip_acceleration(ref, ref, tip_rate, mass, link, math)  # at θm = θref
         slope = dynamics.tip_acceleration(ref + 1.0, ref, tip_rate, mass, link, math) - free  # c/(m l²)
         offset = (accel - free) / slope
+        # The tier's static sag beyond eq. (1)'s: the gear's compression and backlash, the beam's own weight.
+        cos = math.cos(ref)
+        offset += k[3] * cos + math.copysign(self._half_backlash, cos)
         offset -= k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate)
         return min(max(offset / self.offset_limit, -1.0), 1.0)
 
@@ -377,7 +384,13 @@ def _model_schedule(
     theta: float,
     targets: LoopRequirements,
 ) -> NDArray[np.float64]:
-    """Rows ``[K0, K1, tau]`` of the tier's rate loops over ``grid`` (cached: the design takes seconds)."""
+    """Rows ``[K0, K1, tau, sag]`` of the tier's tip loops over ``grid`` (cached: the design takes seconds).
+
+    ``sag`` (rad) is the tier's static sag of the tip below the motor, horizontal, beyond eq. (1)'s
+    ``m g l / c`` and half the backlash: the gear's compression and the beam's own weight, from the
+    simulation's own equilibrium. The feed-forward adds ``sag cos θref`` and the backlash's half
+    width on the side gravity loads.
+    """
     config = EnvConfig(
         link=link,
         motor_params=motor,
@@ -387,6 +400,12 @@ def _model_schedule(
         offset_rate=offset_rate,
     )
     loops = design_rate_schedule(config, grid, theta, targets)
-    rows = np.array([loop.row for loop in loops])
+    plant = make_plant(link, motor)
+    sags = []
+    for m in grid:
+        state, _, _ = plant.equilibrium(0.0, m)
+        loaded = (state[0] - state[2] - 0.5 * motor.backlash) / math.cos(state[2])  # per unit of cos θt
+        sags.append(loaded - m * link.gravity * link.length / link.stiffness)
+    rows = np.concatenate([np.array([loop.row for loop in loops]), np.array(sags)[:, None]], axis=1)
     rows.setflags(write=False)
     return rows

@@ -22,6 +22,7 @@ from controllers.design_model import design_model
 from controllers.two_loop import TwoLoopController, TwoLoopParams
 from flexarm_env import presets
 from flexarm_env.env import FlexArmEnv
+from flexarm_env.plant import make_plant
 
 PAYLOADS = np.linspace(0.4, 5.5, 50)
 
@@ -33,7 +34,7 @@ def _oracle(tier: str) -> TwoLoopController:
 
 def _loop(ctrl: TwoLoopController, mass: float) -> RateLoop:
     lo, hi = ctrl.schedule.bounds
-    k0, k1, tau = ctrl.schedule(min(max(mass, lo), hi))  # the controller clips the payload to its grid
+    k0, k1, tau, _ = ctrl.schedule(min(max(mass, lo), hi))  # the controller clips the payload to its grid
     return RateLoop(float(k0), float(k1), float(tau))
 
 
@@ -123,3 +124,27 @@ def test_a_period_too_long_for_the_requirements_is_refused() -> None:
     with pytest.raises(ValueError, match="frame_skip 10"):
         TwoLoopController("oracle", config.dt, config=config)
     assert TwoLoopController("oracle", config.dt, config=config, params=TwoLoopParams(model_design=False))
+
+
+@pytest.mark.parametrize(("theta", "payload"), [(0.3, 4.0), (1.2, 0.8), (-0.4, 1.69)])
+def test_the_feed_forward_holds_the_tip_on_the_reference_at_rest(theta: float, payload: float) -> None:
+    """rig: the command of the tier's design puts the tip of the simulation's equilibrium at the reference.
+
+    The paper's eq. (1) misses the gear's compression and backlash and the beam's own weight:
+    its command leaves the tip 0.2–2 mrad low.
+    """
+    config = presets.get("rig")
+    plant = make_plant(config.link, config.motor_params)
+    errors = {}
+    for design in (True, False):
+        ctrl = TwoLoopController(
+            "oracle", config.dt, config=config, params=TwoLoopParams(model_design=design), offset_limit=1.0
+        )
+        ctrl.observe_info({"payload": payload})
+        state, _, torque = plant.equilibrium(theta, payload)  # any rest: the loop acts on rates only
+        obs = np.array([state[plant.base_index], 0.0, torque, theta, 0.0, 0.0])
+        action, _ = ctrl.predict(obs, episode_start=True)
+        rest, _, _ = plant.equilibrium(theta + float(action[0]) * ctrl.offset_limit, payload)
+        errors[design] = abs(rest[2] - theta)
+    assert errors[True] < 5e-6
+    assert errors[False] > 20 * 5e-6  # the case is not trivial
