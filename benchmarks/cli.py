@@ -6,8 +6,10 @@ and keeps heavy imports inside ``run`` so that ``flexarm --help`` stays fast.
 Exit status: 0 on success; 2 for a mistake in the arguments or the inputs, printed as one line
 ``flexarm CMD: error: ...`` that names the bad value (argparse errors and
 :class:`benchmarks.argtypes.UsageError`); 1 when cases of a sweep raised (each is printed with its
-key and traceback; the others finished and are journaled for ``--resume``). SIGTERM stops a
-command like Ctrl-C does, so that it cleans up its temporary output folder.
+key and traceback, or on one line when its error says all; the others finished and are
+journaled for ``--resume``); 130 after Ctrl-C, printed as one line. SIGTERM stops a command like
+Ctrl-C does (exit 143), so that it cleans up its temporary output folder; a command killed outright
+(SIGKILL) takes its worker processes with it (:mod:`benchmarks.lifeline`).
 """
 
 from __future__ import annotations
@@ -85,8 +87,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except SweepFailed as err:
         print(f"flexarm {args.command}: error: {err.report()}", file=sys.stderr)
-        print(f"flexarm {args.command}: the finished cases are journaled; --resume runs the rest", file=sys.stderr)
+        if not err.plain:  # after a traceback, the way on; a plain failure's one line says all
+            print(f"flexarm {args.command}: the finished cases are journaled; --resume runs the rest", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        journaled = "; the finished cases are journaled, --resume runs the rest" if hasattr(args, "resume") else ""
+        print(f"flexarm {args.command}: interrupted{journaled}", file=sys.stderr)
+        return 128 + signal.SIGINT
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

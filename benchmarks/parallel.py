@@ -24,7 +24,9 @@ arrays — is pickled to ``OUT/cases/<digest>.pickle`` and the line names the fi
 ``resume=True`` the cases already in the journal are not run again; without it a new journal
 replaces the old one. A case that raises is reported with its key and traceback
 (:class:`SweepFailed`) once every other case has finished; it is not journaled, so ``--resume``
-runs it again.
+runs it again. A journal line that is not of this journal's shape, or a result the command's
+``check`` refuses (one of an older format), stops the command with an error naming the file and
+the line. Local workers die with the command, however it dies (:mod:`benchmarks.lifeline`).
 
 Example
 -------
@@ -41,6 +43,7 @@ import dataclasses
 import hashlib
 import json
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import pickle
 import shutil
@@ -51,6 +54,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from benchmarks import lifeline
 from benchmarks.argtypes import UsageError, positive_int
 
 T = TypeVar("T")
@@ -165,8 +169,20 @@ def open_workers(spec: ExecutorSpec, n_cases: int, log: Callable[[str], None] | 
         context = multiprocessing.get_context(
             "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
         )
-        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        if context.get_start_method() == "forkserver":
+            # The fork server arms its lifeline on import (benchmarks.lifeline): it, and through
+            # it the workers, die with this process even when it is killed with SIGKILL.
+            context.set_forkserver_preload(["__main__", "benchmarks.lifeline"])
+            with lifeline.named_parent():
+                multiprocessing.forkserver.ensure_running()
+        pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=lifeline.worker_started)
+        try:
             yield Workers(pool, jobs, f"{jobs} local processes")
+        except BaseException:  # Ctrl-C, SIGTERM, a failure: the cases in flight are not waited for
+            _terminate(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
         return
     _require_distributed()
     import distributed
@@ -201,6 +217,17 @@ def open_workers(spec: ExecutorSpec, n_cases: int, log: Callable[[str], None] | 
         yield Workers(client.get_executor(pure=False), max(1, threads), description, dashboard)
 
 
+def _terminate(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop the workers of ``pool`` now, in the middle of their cases."""
+    stop = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if stop is not None:
+        stop()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):  # no public way before 3.14
+        with contextlib.suppress(OSError, ValueError):
+            process.terminate()
+
+
 def _log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
@@ -215,6 +242,11 @@ class CaseFailure:
     traceback: str
 
 
+class CaseError(Exception):
+    """A case that cannot be scored, for a reason its message states in full (naming the case):
+    it is reported on one line, without the worker's traceback."""
+
+
 class SweepFailed(RuntimeError):
     """Some cases raised; every other case finished (and is journaled)."""
 
@@ -223,11 +255,20 @@ class SweepFailed(RuntimeError):
         self.total = total
         super().__init__(f"{len(failures)} of {total} cases failed; first: {failures[0].key}: {failures[0].error}")
 
+    @property
+    def plain(self) -> bool:
+        """Every failure is a :class:`CaseError`: its message says all, no traceback is needed."""
+        return all(not f.traceback for f in self.failures)
+
     def report(self) -> str:
-        """Every failure with its key and traceback, for the command to print."""
-        parts = [f"{len(self.failures)} of {self.total} cases failed (the others finished):"]
+        """Every failure with its key and traceback, for the command to print (one line per
+        :class:`CaseError`)."""
+        head = f"{len(self.failures)} of {self.total} cases failed (the others finished)"
+        if self.plain:
+            return head + ": " + "\n".join(f.error for f in self.failures)
+        parts = [head + ":"]
         for f in self.failures:
-            parts.append(f"--- case {f.key}\n{f.traceback.rstrip()}")
+            parts.append(f"--- case {f.key}\n{f.traceback.rstrip()}" if f.traceback else f"--- {f.error}")
         return "\n".join(parts)
 
 
@@ -241,6 +282,8 @@ def _call(fn: Callable[[T], R], case: T) -> R | _Raised:
     """Run one case on a worker; an exception comes back as a value with its traceback text."""
     try:
         return fn(case)
+    except CaseError as err:
+        return _Raised(str(err), "")
     except Exception as err:  # reported with the case's key by run_cases
         return _Raised(f"{type(err).__name__}: {err}", traceback.format_exc())
 
@@ -299,6 +342,8 @@ class Journal:
 
     out: Path
     done: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: The journal's line of each finished case (for error messages).
+    lines: dict[str, int] = field(default_factory=dict)
 
     @property
     def path(self) -> Path:
@@ -321,7 +366,7 @@ class Journal:
         except OSError as err:
             raise UsageError(f"--out {str(out)!r}: cannot write the case journal: {err.strerror or err}") from None
         if resume:
-            log(f"resuming: {len(journal.done)} finished cases in {journal.path}")
+            log(f"resuming from {journal.path}")
         return journal
 
     def _read(self, log: Callable[[str], None]) -> None:
@@ -337,21 +382,52 @@ class Journal:
             except ValueError:
                 log(f"{self.path}: line {number} is not JSON; ignored")
                 continue
-            if number == 1 and entry.get("journal") == _JOURNAL_FORMAT:
+            if isinstance(entry, dict) and "journal" in entry and "key" not in entry:
+                if entry["journal"] != _JOURNAL_FORMAT:
+                    raise UsageError(f"{self.path}:{number}: not a {_JOURNAL_FORMAT!r}; {_START_OVER}")
                 commit, now = entry.get("git_commit"), _commit()
-                if commit != now:
+                if number == 1 and commit != now:
                     log(f"warning: resuming cases computed at commit {commit} with the code at {now}")
                 continue
             if isinstance(entry, dict) and "key" in entry:
+                self._check_entry(entry, number)
                 self.done[entry["key"]] = entry
+                self.lines[entry["key"]] = number
+            else:
+                raise UsageError(f"{self.path}:{number}: not a case of the journal (no key); {_START_OVER}")
 
-    def result(self, key: str) -> Any:
-        """The stored result of a finished case."""
+    def _check_entry(self, entry: dict[str, Any], number: int) -> None:
+        """UsageError naming the line unless ``entry`` is ``{"key": str, "result": ...}`` or a pickle's."""
+        where = f"{self.path}:{number}"
+        if not isinstance(entry["key"], str):
+            raise UsageError(f"{where}: the case key is not a string; {_START_OVER}")
+        if ("result" in entry) == ("pickle" in entry) or set(entry) - {"key", "result", "pickle"}:
+            raise UsageError(f"{where}: expected a key with a result or a pickle, got {sorted(entry)}; {_START_OVER}")
+        name = entry.get("pickle")
+        if "pickle" in entry and not (
+            isinstance(name, str) and name.startswith(f"{PICKLES}/") and "/" not in name[len(PICKLES) + 1 :]
+        ):
+            raise UsageError(f"{where}: {name!r} is not a pickle of this journal; {_START_OVER}")
+
+    def result(self, key: str, check: Callable[[Any], None] | None = None) -> Any:
+        """The stored result of a finished case; UsageError naming the line when it cannot be read
+        or ``check(result)`` refuses it (raises ValueError, TypeError, KeyError or IndexError)."""
         entry = self.done[key]
+        where = f"{self.path}:{self.lines.get(key, '?')}"
         if "pickle" in entry:
-            with (self.out / entry["pickle"]).open("rb") as f:
-                return pickle.load(f)  # written by this module, in the user's own output folder
-        return entry["result"]
+            try:
+                with (self.out / entry["pickle"]).open("rb") as f:
+                    value = pickle.load(f)  # written by this module, in the user's own output folder
+            except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, IndexError) as err:
+                raise UsageError(f"{where}: cannot read {entry['pickle']}: {err}; {_START_OVER}") from None
+        else:
+            value = entry["result"]
+        if check is not None:
+            try:
+                check(value)
+            except (ValueError, TypeError, KeyError, IndexError) as err:
+                raise UsageError(f"{where}: not a result of this command: {err}; {_START_OVER}") from None
+        return value
 
     def add(self, key: str, result: Any) -> Any:
         """Journal one finished case; returns the result as a later resume reads it back."""
@@ -377,6 +453,37 @@ class Journal:
             f.write(line)
             f.flush()
             os.fsync(f.fileno())
+
+
+_START_OVER = "run without --resume to start a new journal"
+
+
+def check_rows(rows: Any, columns: Iterable[str], numbers: Iterable[str] = ()) -> None:
+    """Raise ValueError unless ``rows`` is a list of dicts that hold every key of ``columns``,
+    with a number (or None) at every key of ``numbers``: the check of a command's journaled rows."""
+    if not isinstance(rows, list):
+        raise ValueError(f"expected a list of rows, got {type(rows).__name__}")
+    columns, numbers = tuple(columns), tuple(numbers)
+    for row in rows:
+        if not isinstance(row, dict):
+            raise ValueError(f"expected rows as objects, got {type(row).__name__}")
+        missing = [c for c in columns if c not in row]
+        if missing:
+            raise ValueError(f"a row has no {', '.join(missing)}")
+        for name in numbers:
+            value = row[name]
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise ValueError(f"a row's {name} is not a number: {value!r}")
+
+
+def check_pair(result: Any, rows: Callable[[Any], None], extra: type | tuple[type, ...]) -> None:
+    """Raise ValueError unless ``result`` is ``(rows, extra)``: ``rows(result[0])`` passes and
+    ``result[1]`` is None or of type ``extra`` (the results of table2's and vibration's cases)."""
+    if not isinstance(result, (list, tuple)) or len(result) != 2:
+        raise ValueError(f"expected a pair (rows, extra), got {type(result).__name__}")
+    rows(result[0])
+    if result[1] is not None and not isinstance(result[1], extra):
+        raise ValueError(f"expected None or {extra} beside the rows, got {type(result[1]).__name__}")
 
 
 def _commit() -> str | None:
@@ -406,6 +513,7 @@ def run_cases(
     desc: str = "cases",
     unit: str = "case",
     journal: Journal | None = None,
+    check: Callable[[Any], None] | None = None,
 ) -> list[R]:
     """``[fn(case) for case in cases]`` on ``executor``, in case order, with a tqdm bar.
 
@@ -430,6 +538,10 @@ def run_cases(
         Show the tqdm bar.
     journal : Journal, optional
         An open journal to share between several sweeps of one command (instead of ``out``).
+    check : callable, optional
+        ``check(result)`` raises ValueError or TypeError unless a result read back from the
+        journal has the shape ``fn`` returns (:func:`check_rows`); a journaled result it refuses
+        is a UsageError naming the journal's line.
 
     Returns
     -------
@@ -442,6 +554,8 @@ def run_cases(
     ------
     SweepFailed
         After every other case finished, when some cases raised.
+    UsageError
+        A journaled result cannot be read back or ``check`` refuses it.
     """
     from tqdm import tqdm
 
@@ -450,8 +564,10 @@ def run_cases(
             raise TypeError("run_cases needs total= when cases has no len()")
         total = len(cases)
     key = key or (lambda case: case_key(fn, case))
+    own_journal = journal is None and out is not None
     if journal is None and out is not None:
         journal = Journal.open(out, resume)
+    resumed = 0
     results: dict[int, Any] = {}
     failures: list[CaseFailure] = []
     seen: set[str] = set()
@@ -467,13 +583,15 @@ def run_cases(
             bar.update()
 
         def todo() -> Iterator[_Pending[T]]:
+            nonlocal resumed
             for index, case in enumerate(cases):
                 k = key(case)
                 if k in seen:
                     raise ValueError(f"two cases have the same key {k!r}")
                 seen.add(k)
                 if journal is not None and k in journal.done:
-                    results[index] = journal.result(k)
+                    results[index] = journal.result(k, check)
+                    resumed += 1
                     bar.update()
                     continue
                 yield _Pending(index, k, case)
@@ -503,6 +621,12 @@ def run_cases(
                     except Exception as err:  # the worker itself died (killed, out of memory)
                         value = _Raised(f"{type(err).__name__}: {err}", "".join(traceback.format_exception(err)))
                     finish(item, value)
+    if resume and journal is not None:
+        others = len(set(journal.done) - seen) if own_journal else 0
+        _log(
+            f"resumed {resumed} of {total} cases from {journal.path}"
+            + (f" ({others} journaled cases are not cases of this run)" if others else "")
+        )
     if len(seen) != total:
         raise ValueError(f"run_cases was told total={total} but got {len(seen)} cases")
     if failures:
@@ -511,6 +635,7 @@ def run_cases(
 
 
 __all__ = [
+    "CaseError",
     "CaseFailure",
     "ExecutorSpec",
     "Journal",
@@ -518,6 +643,8 @@ __all__ = [
     "Workers",
     "add_executor_arguments",
     "case_key",
+    "check_pair",
+    "check_rows",
     "executor_from_args",
     "open_workers",
     "run_cases",

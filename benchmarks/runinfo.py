@@ -7,6 +7,11 @@ run's outputs untouched; after a hard kill (SIGKILL, power loss) its partial fil
 ``.incomplete-…`` folder, which the next run into the same ``OUT`` removes. ``config.json``
 lists the files of its run (``files``), so that files of an older run that the new one does not
 write (a figure of an option not given this time) are removed rather than left beside it.
+
+One run at a time writes into an ``OUT``: :func:`staged_output` holds an exclusive ``flock`` on
+the folder for as long as the command runs (its case journal included), and a second run into the
+same folder is refused at once (``another run (pid N) is writing to OUT``). The kernel drops the
+lock when its holder dies, however it dies, so that ``--resume`` after a SIGKILL is never refused.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import fcntl
 import json
 import os
 import platform
@@ -107,10 +113,20 @@ def write_config(out: Path, args: argparse.Namespace | Mapping[str, Any], **extr
 
 
 def write_csv(path: Path, rows: Iterable[Mapping[str, Any]], columns: list[str] | None = None) -> Path:
-    """Write tidy rows (one observation each) to ``path``; columns default to the first row's keys."""
+    """Write tidy rows (one observation each) to ``path``; columns default to the first row's keys.
+
+    Raises
+    ------
+    ValueError
+        Two columns have one name (a reader would keep only one of them), or a row has a key
+        that is not a column.
+    """
     rows = list(rows)
     if columns is None:
         columns = list(rows[0]) if rows else []
+    twice = sorted({c for c in columns if columns.count(c) > 1})
+    if twice:
+        raise ValueError(f"{path.name}: two columns named {', '.join(map(repr, twice))}")
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
@@ -151,19 +167,41 @@ def staged_output(out: Path) -> Iterator[Path]:
     Raises
     ------
     UsageError
-        ``out`` cannot be created or written (before the command does any work).
+        ``out`` cannot be created or written, or another run is writing to it (before the
+        command does any work).
     """
     try:
         out.mkdir(parents=True, exist_ok=True)
-        _remove_stale(out)
-        tmp = Path(tempfile.mkdtemp(prefix=f"{INCOMPLETE}{os.getpid()}-", dir=out))
+        lock = os.open(out, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))  # not inherited by workers
     except OSError as err:
         raise UsageError(f"--out {str(out)!r} cannot be written: {err.strerror or err}") from None
     try:
-        yield tmp
-        _move_into_place(tmp, out)
+        _lock(lock, out)
+        try:
+            _remove_stale(out)
+            tmp = Path(tempfile.mkdtemp(prefix=f"{INCOMPLETE}{os.getpid()}-", dir=out))
+        except OSError as err:
+            raise UsageError(f"--out {str(out)!r} cannot be written: {err.strerror or err}") from None
+        try:
+            yield tmp
+            _move_into_place(tmp, out)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        os.close(lock)  # releases the flock
+
+
+def _lock(fd: int, out: Path) -> None:
+    """Take the exclusive lock of ``out`` (its open folder ``fd``) or raise UsageError naming its holder."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holders = [p.name[len(INCOMPLETE) :].split("-", 1)[0] for p in out.glob(f"{INCOMPLETE}*") if p.is_dir()]
+        alive = sorted(h for h in holders if h.isdigit() and _alive(int(h)))
+        who = f"pid {', '.join(alive)}" if alive else "pid unknown"
+        raise UsageError(
+            f"another run ({who}) is writing to {out}; wait for it to finish or choose another --out"
+        ) from None
 
 
 def _remove_stale(out: Path) -> None:

@@ -177,6 +177,21 @@ def score_estimators(
     return rows, outputs
 
 
+#: What every row of a case's result holds (:func:`check_result`), and the numbers among them.
+ROW_KEYS = (
+    *("preset", "estimator", "experiment", "payload", "payload_kg", "seed", "noise_scale", "threshold"),
+    *("time_s", "final_error"),
+)
+ROW_NUMBERS = ("payload_kg", "seed", "noise_scale", "threshold", "time_s", "final_error")
+
+
+def check_result(result: Any) -> None:
+    """Raise ValueError unless ``result`` has the shape :func:`run_case` returns (a journaled result)."""
+    from benchmarks.parallel import check_pair, check_rows
+
+    check_pair(result, lambda rows: check_rows(rows, ROW_KEYS, ROW_NUMBERS), dict)
+
+
 def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     """Record one case's seeds, run every estimator on each recording and score it. Pure in its inputs."""
     from benchmarks.grid import point_config
@@ -622,6 +637,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             desc="table2",
             unit="case",
+            check=check_result,
         )
         by_key = dict(zip(unique, distinct))
         everything = [by_key[k] for k in keys]

@@ -236,7 +236,7 @@ def test_a_sweep_killed_mid_run_resumes_to_the_same_tables(tmp_path, capsys):
     assert not (out / "table2.csv").exists() and list(out.glob(".incomplete-*"))  # nothing half-written in place
     capsys.readouterr()
     assert main([*KILLED, "--jobs", "1", "--no-progress", "--resume", "--out", str(out)]) == 0
-    assert f"resuming: {done} finished cases" in capsys.readouterr().err
+    assert f"resumed {done} of 12 cases from" in capsys.readouterr().err
     assert not list(out.glob(".incomplete-*"))
     fresh = tmp_path / "fresh"
     assert main([*KILLED, "--jobs", "2", "--no-progress", "--out", str(fresh)]) == 0
@@ -259,6 +259,8 @@ def test_the_command_exits_non_zero_on_a_failed_case_and_resume_reruns_it(tmp_pa
             raise RuntimeError("injected failure in seed 1")
         return real(case)
 
+    # a case's journal key names its function: flaky's cases must be run_case's for resume to reuse them
+    flaky.__module__, flaky.__qualname__ = real.__module__, real.__qualname__
     monkeypatch.setattr(table2, "run_case", flaky)
     assert main([*args, "--jobs", "1", "--no-progress", "--out", str(out)]) == 1
     err = capsys.readouterr().err
@@ -269,7 +271,7 @@ def test_the_command_exits_non_zero_on_a_failed_case_and_resume_reruns_it(tmp_pa
     assert len((out / "cases.jsonl").read_text().splitlines()) == 1 + 2
     monkeypatch.setattr(table2, "run_case", real)
     assert main([*args, "--jobs", "1", "--no-progress", "--resume", "--out", str(out)]) == 0
-    assert "resuming: 2 finished cases" in capsys.readouterr().err
+    assert "resumed 2 of 3 cases from" in capsys.readouterr().err
     assert (out / "table2.csv").read_bytes() == before["table2.csv"]
 
 
