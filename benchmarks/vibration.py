@@ -29,9 +29,12 @@ metric                 definition                                               
                        ``[t0, te]``
 =====================  ==========================================================  ========
 
-A move whose window the episode did not reach (it ended at the strain limit) scores ``+inf`` on
-the residuals, the steady error and the ITAE (the worst: a median over seeds counts it last), NaN
-on the settling time, and what was reached on the peak torque and the effort.
+A move whose window the episode did not reach (it ended at the strain limit: the beam was lost)
+scores ``+inf`` on the residuals, the steady error and the ITAE (the worst: a median over seeds
+counts it last), NaN on the settling time, and what was reached on the peak torque and the effort
+(NaN when the move never started); its row has ``lost = 1`` and the payload its window was
+scheduled to carry. ``vibration_summary.csv`` counts per cell the moves (``n``), the finite values
+(``finite``) and the lost moves (``lost``); ``vibration.md`` marks lost moves in every column.
 
 Scores that rank: per tier, scenario, controller and metric (``residual_rms``, ``residual_peak``,
 ``steady_error``, ``itae``), the normalized score ``(open_loop − c) / (open_loop − oracle)`` (as
@@ -172,7 +175,9 @@ def move_metrics(trace: Trace, scenario: Any, band: float) -> list[dict[str, flo
                     "t0": t0,
                     "t1": t1,
                     "te": te,
-                    "payload_kg": float(np.median(trace.payload[whole])) if reached else math.nan,
+                    "lost": 1.0,
+                    # the payload the window would have carried, as the scenario schedules it
+                    "payload_kg": float(scenario.payload_at(0.5 * (t1 + te))),
                     **{m: math.inf for m in ("residual_peak", "residual_rms", "steady_error", "itae")},
                     "settling_time": math.nan,
                     "peak_torque": float(np.max(np.abs(trace.torque[whole]))) if reached else math.nan,
@@ -199,6 +204,7 @@ def move_metrics(trace: Trace, scenario: Any, band: float) -> list[dict[str, flo
                 "t0": t0,
                 "t1": t1,
                 "te": te,
+                "lost": 0.0,
                 "payload_kg": float(np.median(trace.payload[after])),
                 "residual_peak": 1e3 * float(np.max(np.abs(dev))),
                 "residual_rms": 1e3 * float(np.sqrt(np.mean(dev**2))),
@@ -217,29 +223,48 @@ def _trapezoid(y: np.ndarray, x: np.ndarray) -> float:
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x))) if y.size > 1 else 0.0
 
 
+def episode_rows(spec: str, case: Case, seed: int, trace: Trace, scenario: Any) -> list[dict[str, Any]]:
+    """The tidy rows of one episode: one per move and metric (``lost`` = 1 for a move the episode never finished)."""
+    rows = []
+    for j, m in enumerate(move_metrics(trace, scenario, case.band)):
+        for metric, unit in METRICS.items():
+            rows.append(
+                {
+                    "preset": case.preset,
+                    "controller": spec,
+                    "scenario": case.label,
+                    "seed": seed,
+                    "move": j,
+                    "payload_kg": round(m["payload_kg"], 6),
+                    "metric": metric,
+                    "value": m[metric],
+                    "unit": unit,
+                    "lost": int(m["lost"]),
+                    "failure": trace.meta["failure"] or "",
+                }
+            )
+    return rows
+
+
+#: What every row of an episode holds (:func:`episode_rows`), and the numbers among them.
+ROW_KEYS = ("preset", "controller", "scenario", "seed", "move", "payload_kg", "metric", "value", "unit", "lost")
+ROW_NUMBERS = ("seed", "move", "payload_kg", "value", "lost")
+
+
+def check_result(result: Any) -> None:
+    """Raise ValueError unless ``result`` has the shape :func:`run_case` returns (a journaled result)."""
+    from benchmarks.parallel import check_pair, check_rows
+
+    check_pair(result, lambda rows: check_rows(rows, ROW_KEYS, ROW_NUMBERS), dict)
+
+
 def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]:
     """Every controller on the case's episodes: tidy rows, and the first seed's traces when ``keep_traces``."""
     rows: list[dict[str, Any]] = []
     traces: dict[str, Trace] = {}
     for spec in case.controllers:
         for k, (trace, scenario) in enumerate(rollouts(spec, case)):
-            seed = case.seeds[k]
-            for j, m in enumerate(move_metrics(trace, scenario, case.band)):
-                for metric, unit in METRICS.items():
-                    rows.append(
-                        {
-                            "preset": case.preset,
-                            "controller": spec,
-                            "scenario": case.label,
-                            "seed": seed,
-                            "move": j,
-                            "payload_kg": round(m["payload_kg"], 6),
-                            "metric": metric,
-                            "value": m[metric],
-                            "unit": unit,
-                            "failure": trace.meta["failure"] or "",
-                        }
-                    )
+            rows += episode_rows(spec, case, case.seeds[k], trace, scenario)
             if case.keep_traces and k == 0:
                 traces[spec] = trace
     return rows, (traces if case.keep_traces else None)
@@ -248,14 +273,14 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Trace] | None]
 # ---------------------------------------------------------------------------- summary
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Median, quartiles and counts per controller, scenario and metric, over seeds and moves."""
-    groups: dict[tuple[str, str, str, str], list[float]] = {}
+    groups: dict[tuple[str, str, str, str], list[tuple[float, int]]] = {}
     for r in rows:
         groups.setdefault((r.get("preset", "paper"), r["scenario"], r["controller"], r["metric"]), []).append(
-            r["value"]
+            (r["value"], int(r.get("lost", 0)))
         )
     out = []
     for (preset, scen, ctrl, metric), sel in groups.items():
-        values = np.array(sel, dtype=float)
+        values = np.array([v for v, _ in sel], dtype=float)
         ok = values[~np.isnan(values)]  # +inf (a move not reached) counts, as the worst
         method: Literal["linear", "lower"] = "linear" if np.all(np.isfinite(ok)) else "lower"  # no interpolation to inf
         q1, med, q3 = np.percentile(ok, [25, 50, 75], method=method) if ok.size else (math.nan,) * 3
@@ -267,7 +292,8 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "metric": metric,
                 "unit": METRICS[metric],
                 "n": int(values.size),
-                "finite": int(ok.size),
+                "finite": int(np.isfinite(values).sum()),
+                "lost": sum(lost for _, lost in sel),
                 "median": float(med),
                 "q1": float(q1),
                 "q3": float(q3),
@@ -277,13 +303,19 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _cell(entry: dict[str, Any]) -> str:
-    if entry["finite"] == 0:
-        return f"never (0/{entry['n']})"
-    digits = 3 if entry["metric"] == "settling_time" else (1 if entry["metric"] == "peak_torque" else 3)
+    """``median [q1–q3]``; ``(settled/moves)`` for a settling time not every move reached; moves
+    whose window the episode never reached (a lost beam) as ``lost/moves lost``, in every metric."""
+    n, lost = entry["n"], entry.get("lost", 0)
+    lost_note = f"{lost}/{n} lost" if lost else ""
+    if lost == n:
+        return f"lost ({n}/{n})"
+    if math.isnan(entry["median"]):  # every move that was reached has no value: a settling time never settled
+        return f"never (0/{n}" + (f"; {lost_note})" if lost else ")")
+    digits = 1 if entry["metric"] == "peak_torque" else 3
     text = f"{entry['median']:.{digits}f} [{entry['q1']:.{digits}f}–{entry['q3']:.{digits}f}]"
-    if entry["finite"] < entry["n"]:
-        text += f" ({entry['finite']}/{entry['n']})"
-    return text
+    notes = [f"{entry['finite']}/{n}"] if entry["metric"] == "settling_time" and entry["finite"] < n else []
+    notes += [lost_note] if lost else []
+    return text + (f" ({'; '.join(notes)})" if notes else "")
 
 
 def markdown_table(summary: list[dict[str, Any]], preset: str = "paper") -> str:
@@ -552,6 +584,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             desc="vibration",
             unit="episode",
+            check=check_result,
         )
         text = write_outputs(stage, args, names, scenarios, results, started, tiers)
     print(text)  # once the files are in place
@@ -612,7 +645,8 @@ def write_outputs(
     text = (
         f"# Vibration benchmark\n\nPer move: median [interquartile range] over {args.seeds} seeds"
         + (f" and {2 * args.cycles} moves per pick-and-place episode" if "pick_and_place" in scenarios else "")
-        + f"; settling band ±{args.band:g} mrad on the tip error, (settled/moves) when not all settle.\n\n"
+        + f"; settling band ±{args.band:g} mrad on the tip error, (settled/moves) when not all settle; "
+        "(lost/moves lost): moves whose window the episode never reached, the beam lost at the strain limit.\n\n"
         + "\n\n".join(sections)
         + f"\n\nMade by `flexarm {' '.join(_argv(args, names))}` in {elapsed:.0f} s.\n"
     )
