@@ -10,15 +10,22 @@ plant's ``PATH`` differ from the preset's value by the fraction ``x``
 preset's), while the estimators and controllers keep assuming the paper's Table 1 — they are
 built with their defaults, whatever the plant.
 
+Each command declares, per kind of score, the axes that can change what it scores
+(:class:`Scored`: :data:`ESTIMATORS`, :data:`CONTROLLERS`); :func:`check_scored` refuses any other
+axis before anything runs, so that no two rows of a table are labelled as different points while
+the same thing was scored at both.
+
 :func:`point_config` is the one place where a grid point becomes an env configuration.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import itertools
 import math
 import re
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 from benchmarks.argtypes import UsageError
@@ -92,12 +99,13 @@ def point_config(preset: str, point: Point | Mapping[str, Any]) -> Any:
 def check_axes(preset: str, axes: Sequence[tuple[str, Sequence[Any]]]) -> None:
     """Build the config of every value of every axis once; UsageError names the first bad one."""
     names = [name for name, _ in axes]
-    for name in names:
-        base = name[: -len(ERROR_SUFFIX)] if name.endswith(ERROR_SUFFIX) else name
-        if base in names and base != name:
-            raise UsageError(f"--grid {name} and --grid {base} both set {base}")
     if len(set(names)) < len(names):
         raise UsageError(f"--grid names an axis twice: {names}")
+    first: dict[str, str] = {}
+    for name in names:
+        other = first.setdefault(canonical(name), name)
+        if other != name:
+            raise UsageError(f"--grid {other} and --grid {name} both set {canonical(name)}")
     for name, values in axes:
         for value in values:
             try:
@@ -106,4 +114,89 @@ def check_axes(preset: str, axes: Sequence[tuple[str, Sequence[Any]]]) -> None:
                 raise UsageError(f"--grid {name}={value!r}: {err}") from None
 
 
-__all__ = ["ERROR_SUFFIX", "Point", "check_axes", "parse_axis", "point_config", "points"]
+#: Spellings of a parameter group that name the same group (:meth:`EnvConfig.with_values`).
+_GROUP_ALIASES = {"motor_params": "motor", "reward_weights": "reward"}
+
+
+def canonical(path: str) -> str:
+    """The parameter an axis sets, in one spelling: ``PATH_error`` as ``PATH``, ``motor_params.x`` as ``motor.x``."""
+    base = path[: -len(ERROR_SUFFIX)] if path.endswith(ERROR_SUFFIX) else path
+    head, dot, name = base.partition(".")
+    return f"{_GROUP_ALIASES.get(head, head)}{dot}{name}"
+
+
+@dataclass(frozen=True)
+class Scored:
+    """What one kind of score can vary: the axes that change what it scores.
+
+    Parameters
+    ----------
+    name : str
+        The option that asks for this kind of score (``"estimators"``, ``"controllers"``).
+    accepts : tuple of str
+        :func:`canonical` paths it accepts, ``group.*`` for every field of a parameter group.
+    why_not : mapping of str to str
+        For paths (or ``group.*``) a user may well try, why they cannot change this score.
+    """
+
+    name: str
+    accepts: tuple[str, ...]
+    why_not: Mapping[str, str] = field(default_factory=dict)
+
+    def refusal(self, path: str) -> str | None:
+        """None when the axis ``path`` can change this score, else the reason it cannot."""
+        key = canonical(path)
+        if any(fnmatch.fnmatchcase(key, pattern) for pattern in self.accepts):
+            return None
+        for pattern, reason in self.why_not.items():
+            if fnmatch.fnmatchcase(key, pattern):
+                return reason
+        return "it is not a parameter of the plant"
+
+
+_PLANT = ("link.*", "motor.*", "sensors.*", "faults.*", "substeps")
+_NOT_SCORED = {
+    "reward.*": "the reward is not scored",
+    "payload": "the payload is set per case (--payloads for estimators, each scenario's own for controllers)",
+}
+
+#: Table 2's metrics on open-loop recordings through the drive (sweep --estimators).
+ESTIMATORS = Scored(
+    "estimators",
+    _PLANT,
+    {
+        **_NOT_SCORED,
+        "frame_skip": "the estimators read every sensor sample of a recording, so frame_skip stays 1",
+        "strain_limit": "a recording runs open loop: the strain limit cannot change it, only cut it short",
+        "offset_*": "a recording runs open loop, with no command offset",
+    },
+)
+#: The vibration benchmark's metrics in closed loop (sweep --controllers).
+CONTROLLERS = Scored("controllers", (*_PLANT, "strain_limit", "offset_limit", "offset_rate", "frame_skip"), _NOT_SCORED)
+
+
+def check_scored(axes: Sequence[tuple[str, Sequence[Any]]], scored: Sequence[Scored]) -> None:
+    """Refuse an axis that cannot change every one of the scores run at each point (UsageError names it)."""
+    for name, _ in axes:
+        for kind in scored:
+            reason = kind.refusal(name)
+            if reason is not None:
+                accepted = ", ".join(kind.accepts)
+                raise UsageError(
+                    f"--grid {name}: not an axis for --{kind.name} ({reason}); --{kind.name} take {accepted}"
+                )
+
+
+__all__ = [
+    "CONTROLLERS",
+    "ERROR_SUFFIX",
+    "ESTIMATORS",
+    "Point",
+    "Scored",
+    "canonical",
+    "check_axes",
+    "check_scored",
+    "parse_axis",
+    "point_config",
+    "points",
+]

@@ -9,6 +9,11 @@ Each ``--grid PATH=v1,v2,...`` is an axis (:mod:`benchmarks.grid`): a dotted par
 preset's :class:`~flexarm_env.config.EnvConfig`, or ``PATH_error``, the fraction by which the
 plant's ``PATH`` differs from the preset's while the estimators and controllers assume Table 1
 (their model error). Every point of the grid (the axes' Cartesian product) runs the same seeds.
+An axis must be able to change every score that runs at its points (:data:`benchmarks.grid.ESTIMATORS`,
+:data:`benchmarks.grid.CONTROLLERS`): the plant's ``link.*``, ``motor.*``, ``sensors.*``,
+``faults.*`` and ``substeps`` for both, and for the controllers alone the closed loop's
+``strain_limit``, ``offset_limit``, ``offset_rate`` and ``frame_skip``. Any other axis (the reward's
+weights, the payload that ``--payloads`` and the scenarios set) is refused before anything runs.
 
 - ``--estimators``: Table 2's metrics (:func:`benchmarks.table2.score_estimators`) on each
   ``--experiments`` × ``--payloads`` recording through the drive, open loop.
@@ -53,8 +58,15 @@ from typing import Any
 import numpy as np
 
 from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
-from benchmarks.grid import Point, check_axes, parse_axis, point_config, points
-from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
+from benchmarks.grid import CONTROLLERS, ESTIMATORS, Point, check_axes, check_scored, parse_axis, point_config, points
+from benchmarks.parallel import (
+    CaseError,
+    add_executor_arguments,
+    check_rows,
+    executor_from_args,
+    open_workers,
+    run_cases,
+)
 from benchmarks.runinfo import write_figure
 
 ESTIMATOR_METRICS = {"convergence_time": "s", "converged": "1", "final_abs_error": "%"}
@@ -99,7 +111,12 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
         from benchmarks.table2 import score_estimators
         from flexarm_env import record
 
-        rec = record(case.scenario, payload=case.payload, seed=case.seed, config=config)
+        try:
+            rec = record(case.scenario, payload=case.payload, seed=case.seed, config=config)
+        except RuntimeError as err:  # the plant of this point ends the recording (strain limit)
+            raise CaseError(
+                f"--grid {_point_text(case.point)}: {case.scenario} {case.payload} seed {case.seed}: {err}"
+            ) from None
         scored, _ = score_estimators(rec, case.methods, case.exp3_start, thresholds=(case.threshold,))
         for r in scored:
             cap = r["window_end"] - r["estimator_start_s"]
@@ -123,6 +140,19 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
                 values = [m["te"] - m["t1"] if c else v for m, v, c in zip(moves, values, censored)]
             add(spec, metric, float(np.mean(values)), unit, any(censored))
     return rows
+
+
+def _point_text(point: Point) -> str:
+    return ", ".join(f"{path}={value:g}" for path, value in point)
+
+
+#: What every row of a case's result holds (:func:`run_point`), besides the grid's axes.
+ROW_KEYS = ("kind", "method", "scenario", "payload", "seed", "metric", "value", "unit", "censored")
+
+
+def check_result(result: Any) -> None:
+    """Raise ValueError unless ``result`` has the shape :func:`run_point` returns (a journaled result)."""
+    check_rows(result, ROW_KEYS, ("seed", "value", "censored"))
 
 
 # ---------------------------------------------------------------------------- statistics
@@ -387,6 +417,7 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
     names = _names(default, tuple(estimators.available()), "estimators")
     if controllers:
         check_controllers(controllers)
+    check_scored(axes, [kind for kind, asked in ((ESTIMATORS, names), (CONTROLLERS, controllers)) if asked])
     plan = Plan(
         preset=args.preset,
         axes=axes,
@@ -433,6 +464,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             desc="sweep",
             unit="case",
+            check=check_result,
         )
         axes = [name for name, _ in plan.axes]
         rows = [row for case_rows in results for row in case_rows]
@@ -447,7 +479,15 @@ def run(args: argparse.Namespace) -> int:
             + "; ".join(f"`{name}` = {', '.join(f'{v:g}' for v in values)}" for name, values in plan.axes)
             + f". {plan.seeds} seeds per point and scenario (the same at every point). Statistic over seeds "
             "with a 95 % percentile-bootstrap confidence interval; censored: seeds that never converged or "
-            "settled, counted as the whole window.\n\n"
+            "settled, counted as the whole window."
+            + (
+                f" Estimators: converged within ±{100 * plan.threshold:g} % of the payload "
+                f"(`--threshold {plan.threshold:g}`)."
+                if plan.estimators
+                else ""
+            )
+            + (f" Controllers: settling band ±{1e3 * plan.band:g} mrad on the tip error." if plan.controllers else "")
+            + "\n\n"
             + markdown(summary, axes)
             + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
         )
@@ -476,5 +516,11 @@ def _argv(args: argparse.Namespace) -> list[str]:
     for name in ("estimators", "controllers"):
         if getattr(args, name):
             parts += [f"--{name}", getattr(args, name)]
+    if args.controllers is None or args.estimators is not None:
+        parts += ["--experiments", args.experiments, "--payloads", args.payloads, "--threshold", f"{args.threshold:g}"]
+    if args.controllers is not None:
+        parts += ["--scenarios", args.scenarios, "--band", f"{args.band:g}"]
+        if "pick_and_place" in args.scenarios:
+            parts += ["--cycles", str(args.cycles)]
     parts += ["--seeds", str(args.seeds)]
     return parts
