@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import positive_int
+from benchmarks.argtypes import UsageError, out_dir, positive_int
 from benchmarks.paper import TABLE2, THRESHOLDS
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
@@ -60,15 +60,28 @@ class Metrics:
     within_1_5x: int
     geometric_mean_ratio: float
     large_over_quasistatic: float
+    #: The cells of that ratio (5 % band) that never converge, ``"exp3 m1"`` …: the ratio is then NaN.
+    never_5pct: tuple[str, ...] = ()
 
-    def row(self) -> dict[str, float]:
+    def row(self) -> dict[str, Any]:
         """As CSV columns."""
         return {
             "within_2x": self.within_2x,
             "within_1_5x": self.within_1_5x,
             "geometric_mean_ratio": round(self.geometric_mean_ratio, 4),
             "exp12_over_exp3_5pct": round(self.large_over_quasistatic, 3),
+            "never_5pct": ";".join(self.never_5pct),
         }
+
+
+def ratio_text(ratio: float, never: Sequence[str], bold: bool = False) -> str:
+    """The exp1/2 ÷ exp3 ratio as a table cell: ``"2.3"``, or which cells never converge when it has no value."""
+    if math.isfinite(ratio):
+        text = f"{ratio:.1f}"
+        return f"**{text}**" if bold else text
+    if never:
+        return f"– ({', '.join(never)} never)"
+    return "–"
 
 
 def cells() -> list[tuple[str, str, float]]:
@@ -132,11 +145,13 @@ def metrics(medians: dict[tuple[str, str, float], float], window: dict[str, floa
     large = [medians[(e, p, 0.05)] for e in ("exp1", "exp2") for p in PAYLOADS]
     quasi = [medians[("exp3", p, 0.05)] for p in PAYLOADS]
     ratio = float(np.mean(large) / np.mean(quasi)) if np.all(np.isfinite(large + quasi)) else math.nan
+    never = tuple(f"{e} {p}" for e in EXPERIMENTS for p in PAYLOADS if not math.isfinite(medians[(e, p, 0.05)]))
     return Metrics(
         int(np.sum(np.abs(r) <= math.log(2.0))),
         int(np.sum(np.abs(r) <= math.log(1.5))),
         float(np.exp(np.mean(np.abs(r)))),
         ratio,
+        never,
     )
 
 
@@ -208,28 +223,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-evaluations", type=positive_int, default=40, help="plant evaluations (default 40)")
     parser.add_argument("--diff-step", type=float, default=0.15, help="finite-difference step in log parameters")
     parser.add_argument("--no-fit", action="store_true", help="evaluate the start preset only (and the noise-only bar)")
-    parser.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output folder")
+    parser.add_argument("--out", type=out_dir, default=Path("runs/calibrate"), help="output folder")
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import staged_output
     from flexarm_env import presets
 
     names = tuple(s.strip() for s in args.params.split(",") if s.strip())
     try:
         base = presets.get(args.start)
-        if not names or len(names) > 4:
-            raise ValueError(f"--params takes 1 to 4 parameters, got {args.params!r}")
-        bad = [n for n in names if n not in BOUNDS]
-        if bad:
-            raise ValueError(f"cannot fit {bad}; choose from {sorted(BOUNDS)}")
-        if not (math.isfinite(args.diff_step) and 0 < args.diff_step < 1):
-            raise ValueError(f"--diff-step must be in (0, 1), got {args.diff_step!r}")
     except ValueError as err:
-        print(f"flexarm calibrate: error: {err}")
-        return 2
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+        raise UsageError(f"--start: {err}") from None
+    if not names or len(names) > 4:
+        raise UsageError(f"--params takes 1 to 4 parameters, got {args.params!r}")
+    bad = [n for n in names if n not in BOUNDS]
+    if bad:
+        raise UsageError(f"--params: cannot fit {bad}; choose from {sorted(BOUNDS)}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise UsageError(f"--params names {', '.join(twice)} twice (least squares would fit one value twice)")
+    if not (math.isfinite(args.diff_step) and 0 < args.diff_step < 1):
+        raise UsageError(f"--diff-step must be in (0, 1), got {args.diff_step!r}")
+    with staged_output(args.out) as stage:
+        text = _calibrate(args, names, base, stage)
+    print(text)
+    return 0
+
+
+def _calibrate(args: argparse.Namespace, names: tuple[str, ...], base: Any, out: Path) -> str:
+    """The whole calibration, its files written into ``out`` (the staged folder); returns the report."""
+    from benchmarks.runinfo import write_config, write_csv
+    from flexarm_env import presets
+
     started = time.perf_counter()
     # The bar to beat: the paper plant with today's strain-gauge noise and bias scaled.
     paper_cfg = presets.get("paper")
@@ -286,8 +312,7 @@ def run(args: argparse.Namespace) -> int:
         elapsed_s=round(elapsed, 1),
         figures=[figure.name],
     )
-    print(text)
-    return 0
+    return text
 
 
 def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:
@@ -304,11 +329,11 @@ def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:
     for b in bar:
         lines.append(
             f"| paper plant, noise ×{b['noise_scale']:g} (σ = {b['torque_noise_std']:.2g} N·m) | {b['within_2x']}/27 | "
-            f"{b['within_1_5x']}/27 | {b['geometric_mean_ratio']:.2f} | {b['exp12_over_exp3_5pct']:.1f} |"
+            f"{b['within_1_5x']}/27 | {b['geometric_mean_ratio']:.2f} | {_bar_ratio(b)} |"
         )
     lines.append(
         f"| **rig, {label}** | **{m.within_2x}/27** | **{m.within_1_5x}/27** | **{m.geometric_mean_ratio:.2f}** | "
-        f"**{m.large_over_quasistatic:.1f}** |"
+        f"{ratio_text(m.large_over_quasistatic, m.never_5pct, bold=True)} |"
     )
     lines += ["", "Per cell (s), median over seeds; ratio = sim / paper:", ""]
     lines += ["| experiment | payload | threshold | paper | sim | ratio |", "|---|---|---|---|---|---|"]
@@ -325,7 +350,7 @@ def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:
     for s in sensitivity:
         lines.append(
             f"| `{s['parameter']}` | ×{s['factor']:g} | {s['value']:.4g} | {s['within_2x']}/27 | "
-            f"{s['within_1_5x']}/27 | {s['geometric_mean_ratio']:.2f} | {s['exp12_over_exp3_5pct']:.1f} |"
+            f"{s['within_1_5x']}/27 | {s['geometric_mean_ratio']:.2f} | {_bar_ratio(s)} |"
         )
     lines += [
         "",
@@ -334,6 +359,11 @@ def _markdown(names, fitted, m, rows, bar, sensitivity, args, elapsed) -> str:
         f"in {elapsed:.0f} s.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _bar_ratio(row: dict[str, Any]) -> str:
+    """:func:`ratio_text` of a row of :meth:`Metrics.row`."""
+    return ratio_text(row["exp12_over_exp3_5pct"], [c for c in row["never_5pct"].split(";") if c])
 
 
 def _plot(rows: list[dict[str, Any]], out: Path) -> Path:
