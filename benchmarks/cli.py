@@ -32,7 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "vibration": ("benchmarks.vibration", "score controllers on vibration suppression"),
     "sweep": ("benchmarks.sweep", "sweep a grid of plant parameters and model errors over estimators and controllers"),
     "overhead": ("benchmarks.overhead", "measure the executor layer's overhead per case: --jobs against Dask"),
-    "train-rl": ("benchmarks.train_rl", "train a stable-baselines3 agent on FlexArm-v0"),
+    "train-rl": ("benchmarks.train_rl", "train a stable-baselines3 agent on FlexArm-v1"),
     "perf": ("benchmarks.perf", "measure simulation and estimator speed against Gymnasium references"),
     "calibrate": ("benchmarks.calibrate", "fit the rig tier's free plant values to the paper's Table 2"),
 }

@@ -1,7 +1,7 @@
 """``flexarm vibration``: controllers scored on vibration suppression and tip accuracy.
 
 Every controller (a spec of :func:`controllers.make`) runs the same episodes — same seed, hence
-the same payloads and the same sensor noise — through FlexArm-v0 (servo drive,
+the same payloads and the same sensor noise — through FlexArm-v1 (servo drive,
 ``control_mode="motor_position"``) on each tier of ``--preset`` (paper, rig, hard):
 
 - ``pick_and_place``: two pick-and-place cycles between 75° and 15° (the hard tier: 80° and 55°)

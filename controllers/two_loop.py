@@ -127,7 +127,7 @@ class TwoLoopController:
         ``config`` is given.
     offset_limit : float, optional
         The env's ``offset_limit`` (rad): action ``a = δ / offset_limit``, clipped to ±1; default
-        the ``config``'s (FlexArm-v0's default without one).
+        the ``config``'s (FlexArm-v1's default without one).
     config : EnvConfig, optional
         The env's configuration (``env.config``): the tier whose model the tip loop is designed
         on (``dt`` must be a whole number of its sensor samples, the design model's
@@ -245,7 +245,7 @@ class TwoLoopController:
         Parameters
         ----------
         observation : array_like, shape (6,), (7,), (1, 6) or (1, 7)
-            FlexArm-v0 observation ``[θm, θm', Γ, θref, θref', gripper(, torque_fresh)]``.
+            FlexArm-v1 observation ``[θm, θm', Γ, θref, θref', gripper(, torque_fresh)]``.
         state : any
             Recurrent state; unused (returned as is).
         episode_start : bool or array_like of one bool, optional
