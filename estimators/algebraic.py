@@ -67,7 +67,7 @@ from estimators.base import (
 )
 from estimators.detectors import ChangeDetector
 from estimators.noise import EncoderSpan, TorqueNoise
-from estimators.robust import OutlierGate
+from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env.params import LinkParams, SensorParams
 
 #: Names of the running sums of the trapezoidal rule (level 3) and of the standard error (level 4).
@@ -310,6 +310,9 @@ class AlgebraicEstimator(Estimator):
         default ``SensorParams().torque_full_scale``.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
+    gauge_screen : GaugeScreen or None
+        The tests of the gauge channel (:class:`estimators.robust.GaugeScreen`: frozen readings,
+        offset steps); None disables them, as for noise-free data, which repeat at rest.
     """
 
     name = "algebraic"
@@ -336,9 +339,10 @@ class AlgebraicEstimator(Estimator):
         max_quantization_span: float = 50.0,
         torque_full_scale: float = SensorParams().torque_full_scale,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
+        gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
     ) -> None:
         super().__init__()
-        self._configure_inputs(torque_full_scale, outlier_gate)
+        self._configure_inputs(torque_full_scale, outlier_gate, gauge_screen)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
@@ -382,7 +386,6 @@ class AlgebraicEstimator(Estimator):
         self.pair_origin: float | None = None  # time of the last pair reset (s); None before the first sample
         # last valid estimate outside an exceedance run (held after an alarm): mass, damping, std
         self.cand = (math.nan, math.nan, math.nan)
-        self.alarm_times: list[float] = []  # the detector's alarms since the restart (s)
         self.noise = TorqueNoise()  # the strain gauge's noise, kept across resets
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
 
@@ -486,7 +489,7 @@ class AlgebraicEstimator(Estimator):
             w.fresh = valid
             w.m_prev, w.nu_prev = mass, damping
         if alarm:  # this sample becomes the first of a new pair of windows
-            self.alarm_times.append(t)
+            self._raise_alarm(t)
             self._reset_window(t)
             first = self.windows[0]
             assert first is not None  # a pair reset starts window A

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from estimators.algebraic import Window, level1, level2, level3, level4, regressors, source_variance
 from estimators.base import BoolArray, Estimate, EstimateSeries, FloatArray
-from estimators.robust import gate_array
+from estimators.robust import ScreenState, screen_array
 
 if TYPE_CHECKING:
     from estimators.algebraic import AlgebraicEstimator
@@ -277,12 +277,14 @@ def _period_end(T: FloatArray, origin: float, period: float, i: int) -> int:
 
 def _accepted(
     est: AlgebraicEstimator, t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray
-) -> tuple[IndexArray | None, BoolArray, IndexArray]:
+) -> tuple[IndexArray | None, BoolArray, IndexArray, FloatArray, ScreenState | None]:
     """The accepted samples, as the base class screens them, and the events moved onto them.
 
     Returns the indices of the accepted samples (None: all), their events (an event flagged on a
-    rejected sample takes effect at the next accepted one) and the indices of the in-range
-    samples (finite and below full scale), the outlier gate's input.
+    rejected sample takes effect at the next accepted one; a gauge that moves again after a frozen
+    reading counts as one), the indices of the in-range samples (finite and below full scale),
+    the readings less the gauge offset found, and the screening's final state (None where only
+    the outlier gate acted: :func:`_leave_gate` rebuilds it).
     """
     finite = np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque)
     tf = t[finite]
@@ -292,17 +294,22 @@ def _accepted(
     with np.errstate(invalid="ignore"):
         ok = finite & (np.abs(torque) < est.torque_full_scale)
     in_range = np.flatnonzero(ok)
-    if est.outlier_gate is not None:
-        ok[in_range] = gate_array(est.outlier_gate, t[in_range], torque[in_range])
+    kept, value, resume, state = screen_array(est.gauge_screen, est.outlier_gate, t[in_range], torque[in_range])
+    ok[in_range] = kept
+    corrected = torque.copy()
+    corrected[in_range] = value
+    if resume.any():
+        events = events.copy()
+        events[in_range[resume]] = True
     if ok.all():
-        return None, events, in_range
+        return None, events, in_range, corrected, state
     idx = np.flatnonzero(ok)
     ev_cum: NDArray[np.int_] = np.cumsum(events)  # events up to and including each sample
     ev: BoolArray = np.zeros(idx.size, dtype=bool)
     if idx.size:
         before = np.concatenate(([0], ev_cum[idx[:-1]]))
         ev = (ev_cum[idx] - before) > 0
-    return idx, ev, in_range
+    return idx, ev, in_range, corrected, state
 
 
 def batch(
@@ -332,8 +339,8 @@ def batch(
     t, theta_m, torque = (np.asarray(a, dtype=float) for a in (t, theta_m, torque))
     n_all = t.size
     ev_all = np.zeros(n_all, dtype=bool) if events is None else np.asarray(events, dtype=bool)
-    idx, ev, in_range = _accepted(est, t, theta_m, torque, ev_all)
-    T, G, TM = (t, torque, theta_m) if idx is None else (t[idx], torque[idx], theta_m[idx])
+    idx, ev, in_range, corrected, screened = _accepted(est, t, theta_m, torque, ev_all)
+    T, G, TM = (t, corrected, theta_m) if idx is None else (t[idx], corrected[idx], theta_m[idx])
     TH = TM - G / est.c  # eq. (4)
     COS, SIN = np.cos(TH), np.sin(TH)
     D = noise_sums(G)
@@ -345,6 +352,7 @@ def batch(
     mass, damping, std = np.empty(n), np.empty(n), np.empty(n)
     valid = np.zeros(n, dtype=bool)
     reset = np.zeros(n, dtype=bool)
+    alarmed = np.zeros(n, dtype=bool)  # the detector's alarms
     det = est.detector
     period = est.reset_period
     half = None if period is None else 0.5 * period
@@ -404,6 +412,7 @@ def batch(
             windows, t0, run = [first, None], float(T[k]), RUN_MIN
             _window_run(est, first, slice(k, k + 1), T, TH, G, COS, SIN, VT, SIGMA2, D)
             mass[k], damping[k], std[k], valid[k], reset[k] = math.nan, est.damping_prior, math.nan, False, True
+            alarmed[k] = True
             alarms.append((k, cand))
             i = k + 1
             continue
@@ -416,7 +425,7 @@ def batch(
     if n:
         reset[0] = bool(ev[0])
     m_out, d_out, s_out = _held(est, mass, damping, std, valid, alarms)
-    out = _expand(t, idx, m_out, d_out, s_out, valid, reset)
+    out = _expand(t, idx, m_out, d_out, s_out, valid, reset, alarmed)
     # leave the online state where the loop would have left it
     if n:
         est.windows, est.pair_origin = windows, t0
@@ -424,7 +433,7 @@ def batch(
         if cand >= 0:
             est.cand = (float(mass[cand]), float(damping[cand]), float(std[cand]))
         est._t_prev = float(T[-1])
-        _leave_gate(est, t, torque, in_range, idx)
+        _leave_gate(est, t, torque, in_range, idx, screened)
         noise = est.noise
         noise.n, noise.t_first, noise.d2 = n, float(T[0]), float(D[-1])
         enc = est.encoder
@@ -439,7 +448,7 @@ def batch(
     if finite.size:
         est._t_seen = float(t[finite[-1]])
         if not n:
-            _leave_gate(est, t, torque, in_range, idx)
+            _leave_gate(est, t, torque, in_range, idx, screened)
     if n_all and out.rejected[-1]:
         est._last = out[n_all - 1]
         tail = ev_all[idx[-1] + 1 :] if idx is not None and idx.size else ev_all
@@ -449,13 +458,36 @@ def batch(
 
 
 def _leave_gate(
-    est: AlgebraicEstimator, t: FloatArray, torque: FloatArray, in_range: IndexArray, idx: IndexArray | None
+    est: AlgebraicEstimator,
+    t: FloatArray,
+    torque: FloatArray,
+    in_range: IndexArray,
+    idx: IndexArray | None,
+    screened: ScreenState | None,
 ) -> None:
-    """The outlier gate's state as the online screening leaves it after the recording."""
-    gate = est._gate
+    """The screening's state as the online path leaves it after the recording.
+
+    ``screened`` is the state :func:`estimators.robust.screen_array` ran to, if it ran; else only
+    the outlier gate acted, on the raw readings, and its state is rebuilt from them.
+    """
+    if screened is not None:
+        est._screen = screened
+        return
+    state = est._screen
+    if state.screen is not None and in_range.size:
+        g = torque[in_range]
+        same = np.flatnonzero(g != g[-1])
+        state.same = int(g.size - 1 - same[-1]) if same.size else int(g.size)
+        state.last_raw = float(g[-1])
+    gate = state.gate
     if gate is None:
         return
     kept = np.arange(t.size) if idx is None else idx
+    if state.screen is not None and state.screen.retare:
+        keep = np.zeros(t.size, dtype=bool)
+        keep[kept] = True
+        state.history.clear()
+        state.history.extend((float(t[k]), float(torque[k]), bool(keep[k])) for k in in_range[-5:])
     gate.raw = [(float(t[k]), float(torque[k])) for k in in_range[-2:]]
     gate.kept = [(float(t[k]), float(torque[k])) for k in kept[-2:]]
     gate.spread.clear()
@@ -508,11 +540,12 @@ def _expand(
     std: FloatArray,
     valid: BoolArray,
     reset: BoolArray,
+    alarm: BoolArray,
 ) -> EstimateSeries:
     """Outputs over every sample: a rejected sample repeats the previous output, invalid (NaN before any)."""
     n_all = t.size
     if idx is None:
-        return EstimateSeries(t.copy(), mass, damping, valid, np.zeros(n_all, dtype=bool), reset, std)
+        return EstimateSeries(t.copy(), mass, damping, valid, np.zeros(n_all, dtype=bool), reset, std, alarm)
     rej = np.ones(n_all, dtype=bool)
     rej[idx] = False
     prev = np.maximum.accumulate(np.where(rej, -1, np.arange(n_all)))
@@ -524,8 +557,9 @@ def _expand(
 
     out_valid = np.zeros(n_all, dtype=bool)
     out_reset = np.zeros(n_all, dtype=bool)
-    out_valid[idx], out_reset[idx] = valid, reset
-    return EstimateSeries(t.copy(), spread(mass), spread(damping), out_valid, rej, out_reset, spread(std))
+    out_alarm = np.zeros(n_all, dtype=bool)
+    out_valid[idx], out_reset[idx], out_alarm[idx] = valid, reset, alarm
+    return EstimateSeries(t.copy(), spread(mass), spread(damping), out_valid, rej, out_reset, spread(std), out_alarm)
 
 
 __all__ = ["Estimate", "advance", "batch", "fit_arrays", "noise_sums"]

@@ -16,8 +16,15 @@ Conventions shared by every estimator
   the returned estimate is the previous one with ``valid=False`` and ``rejected=True``.
 - Time must increase strictly from one finite sample to the next; a sample at or before the
   previous time raises ValueError (a logging error, not noise) and changes nothing.
+- The channel itself is screened (:class:`~estimators.robust.GaugeScreen`): a reading frozen for
+  ``stuck_samples`` samples (a stuck or dead gauge) is rejected until it moves again, and the
+  estimator starts over there (``reset``); a step of the gauge's offset (a bias jump, a burst) is
+  taken out of every later reading.
 - ``update(..., event=True)`` tells the estimator of a grasp or release (the gripper is known to
   the robot): it resets its window or covariance *before* using the sample.
+- ``alarm`` marks a change found by the estimator's own detector, and only that; ``reset`` marks
+  every restart (event, ``reset()``, the period of a window, a resumed gauge, an alarm). The
+  alarms' times are :attr:`Estimator.alarm_times`.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimators.robust import GateState, OutlierGate
+from estimators.robust import GaugeScreen, OutlierGate, ScreenState
 from flexarm_env.params import SensorParams
 
 FloatArray = NDArray[np.float64]
@@ -54,10 +61,13 @@ class Estimate:
         True when the sample was rejected (non-finite input) and the state left untouched.
     reset : bool
         True when the estimator reset its window or covariance at this sample (event, period,
-        change detector or ``reset()``).
+        change detector, a gauge that moves again after a frozen reading, or ``reset()``).
     std : float
         Standard error of ``mass`` (kg); held with ``mass`` while ``valid`` is False (NaN before
         the first valid estimate).
+    alarm : bool
+        True when the estimator's change detector found a change of the payload at this sample
+        (it also resets there): a detected change, told apart from the scheduled resets.
     """
 
     t: float
@@ -67,6 +77,7 @@ class Estimate:
     rejected: bool = False
     reset: bool = False
     std: float = math.nan
+    alarm: bool = False
 
 
 @dataclass(frozen=True)
@@ -85,6 +96,8 @@ class EstimateSeries:
         Flags of :class:`Estimate`.
     std : ndarray, shape (n,)
         Standard errors of ``mass`` (kg); all NaN when not given.
+    alarm : ndarray of bool, shape (n,)
+        :attr:`Estimate.alarm`; all False when not given.
     """
 
     t: FloatArray
@@ -96,10 +109,13 @@ class EstimateSeries:
     # None means "not given": __post_init__ replaces it with NaNs of t's shape, so after construction the
     # field is always an array (a dataclass cannot default to an array: it is mutable).
     std: FloatArray = None  # type: ignore[assignment]
+    alarm: BoolArray = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         if self.std is None:
             object.__setattr__(self, "std", np.full(np.shape(self.t), np.nan))
+        if self.alarm is None:
+            object.__setattr__(self, "alarm", np.zeros(np.shape(self.t), dtype=bool))
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -113,6 +129,7 @@ class EstimateSeries:
             bool(self.rejected[k]),
             bool(self.reset[k]),
             float(self.std[k]),
+            bool(self.alarm[k]),
         )
 
     @classmethod
@@ -126,6 +143,7 @@ class EstimateSeries:
             np.array([e.rejected for e in estimates], dtype=bool),
             np.array([e.reset for e in estimates], dtype=bool),
             np.array([e.std for e in estimates], dtype=float),
+            np.array([e.alarm for e in estimates], dtype=bool),
         )
 
 
@@ -173,13 +191,17 @@ class Estimator(ABC):
     Subclasses implement :meth:`_reset_window` (what a reset does), :meth:`_step` (one accepted
     sample) and :meth:`_restart` (back to the constructed state), and call
     :meth:`_configure_inputs` from their constructor. The base class validates the inputs,
-    rejects non-finite, saturated and outlying samples and keeps the last estimate.
+    rejects non-finite, saturated and outlying samples, screens the gauge (frozen readings,
+    offset steps) and keeps the last estimate. A detector's alarm is raised through
+    :meth:`_raise_alarm`, the same way in every estimator.
     """
 
     #: ``|Γ|`` at or beyond this is a saturated reading (N·m), see :meth:`_configure_inputs`.
     torque_full_scale: float = SensorParams().torque_full_scale
     #: The outlier test on the torque (None: none).
     outlier_gate: OutlierGate | None = OutlierGate()
+    #: The tests of the gauge channel (None: none).
+    gauge_screen: GaugeScreen | None = GaugeScreen()
 
     #: Name under which :func:`estimators.make` builds the estimator.
     name: str = ""
@@ -190,15 +212,28 @@ class Estimator(ABC):
         self._pending_reset: bool = False
         self._t0: float | None = None
         self._t_seen: float | None = None  # time of the last finite sample
-        self._gate: GateState | None = None if self.outlier_gate is None else GateState(self.outlier_gate)
+        self._screen = ScreenState(self.gauge_screen, self.outlier_gate)
+        #: times of the change detector's alarms since the restart (s)
+        self.alarm_times: list[float] = []
+        self._alarm_now = False
 
-    def _configure_inputs(self, torque_full_scale: float, outlier_gate: OutlierGate | None) -> None:
+    def _configure_inputs(
+        self, torque_full_scale: float, outlier_gate: OutlierGate | None, gauge_screen: GaugeScreen | None
+    ) -> None:
         """Validate and keep the input screening of the constructor's arguments."""
         self.torque_full_scale = check_positive(torque_full_scale, "torque_full_scale")
         if outlier_gate is not None and not isinstance(outlier_gate, OutlierGate):
             raise ValueError(f"outlier_gate must be an OutlierGate or None, got {outlier_gate!r}")
+        if gauge_screen is not None and not isinstance(gauge_screen, GaugeScreen):
+            raise ValueError(f"gauge_screen must be a GaugeScreen or None, got {gauge_screen!r}")
         self.outlier_gate = outlier_gate
-        self._gate = None if outlier_gate is None else GateState(outlier_gate)
+        self.gauge_screen = gauge_screen
+        self._screen = ScreenState(gauge_screen, outlier_gate)
+
+    @property
+    def torque_offset(self) -> float:
+        """The sum of the gauge offset steps found so far (N·m), subtracted from every reading."""
+        return self._screen.offset
 
     # ------------------------------------------------------------------ public API
     @property
@@ -249,11 +284,12 @@ class Estimator(ABC):
             raise ValueError(f"t must increase strictly: got t={t!r} after t={self._t_seen!r}")
         if finite:
             self._t_seen = t
-        if (
-            not finite
-            or abs(torque) >= self.torque_full_scale
-            or not (self._gate is None or self._gate.accept(t, torque))
-        ):
+        keep, resume = False, False
+        if finite and abs(torque) < self.torque_full_scale:
+            keep, torque, resume = self._screen.accept(t, torque)
+        if resume:
+            self.reset()
+        if not keep:
             if event:
                 self.reset()
             last = self._last
@@ -265,14 +301,20 @@ class Estimator(ABC):
             self._reset_window(t if t0 is None else min(t0, t))
             self._pending_reset = False
             self._t0 = None
+        self._alarm_now = False
         mass, damping, valid, auto_reset, std = self._step(t, theta_m, torque)
         self._t_prev = t
         last = self._last
         if not valid:
             mass, std = last.mass, last.std
             damping = last.damping if math.isfinite(last.damping) else damping
-        self._last = Estimate(t, mass, damping, valid, False, reset or auto_reset, std)
+        self._last = Estimate(t, mass, damping, valid, False, reset or auto_reset, std, self._alarm_now)
         return self._last
+
+    def _raise_alarm(self, t: float) -> None:
+        """The change detector found a change at ``t`` (s): marked ``alarm`` in this sample's estimate."""
+        self.alarm_times.append(t)
+        self._alarm_now = True
 
     # ------------------------------------------------------------------ for subclasses
     @abstractmethod

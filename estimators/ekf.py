@@ -50,7 +50,7 @@ import numpy as np
 from estimators.base import Estimator, check_optional_positive, check_positive
 from estimators.detectors import ChangeDetector
 from estimators.noise import EncoderSpan, TorqueNoise
-from estimators.robust import OutlierGate
+from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env import dynamics
 from flexarm_env.params import LinkParams, SensorParams
 
@@ -128,6 +128,9 @@ class EKFEstimator(Estimator):
         default ``SensorParams().torque_full_scale``.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
+    gauge_screen : GaugeScreen or None
+        The tests of the gauge channel (:class:`estimators.robust.GaugeScreen`: frozen readings,
+        offset steps); None disables them, as for noise-free data, which repeat at rest.
     """
 
     name = "ekf"
@@ -162,9 +165,10 @@ class EKFEstimator(Estimator):
         max_innovation_mean: float = 12.0,
         torque_full_scale: float = SensorParams().torque_full_scale,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
+        gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
     ) -> None:
         super().__init__()
-        self._configure_inputs(torque_full_scale, outlier_gate)
+        self._configure_inputs(torque_full_scale, outlier_gate, gauge_screen)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
@@ -223,7 +227,6 @@ class EKFEstimator(Estimator):
         self.mean_innovation = 0.0  # ē, the detector's input before normalisation
         self.statistic = 0.0  # ē normalised: what the detector tests
         self.count = 0  # detector: consecutive exceedances
-        self.alarm_times: list[float] = []  # the detector's alarms since the restart (s)
         self.fresh = False  # the previous sample's estimate was identified (std small enough)
         self.noise = TorqueNoise()
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
@@ -387,7 +390,7 @@ class EKFEstimator(Estimator):
         self._prev = (t, torque)
         alarm = self._detect(t, h, float(e) / math.sqrt(S))
         if alarm:
-            self.alarm_times.append(t)
+            self._raise_alarm(t)
             self._reset_window(t)
         mass = self.mass
         std = mass * math.sqrt(max(self.P[2, 2], 0.0))

@@ -47,7 +47,7 @@ from estimators.base import Estimator, check_optional_positive, check_positive
 from estimators.detectors import ChangeDetector
 from estimators.differentiation import StateVariableFilter
 from estimators.noise import EncoderSpan, TorqueNoise
-from estimators.robust import OutlierGate
+from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env.params import LinkParams, SensorParams
 
 _E, _N, _T, _C, _B, _W = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11), 11, slice(12, 14)  # blocks of Z
@@ -104,6 +104,9 @@ class RLSEstimator(Estimator):
         default ``SensorParams().torque_full_scale``.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
+    gauge_screen : GaugeScreen or None
+        The tests of the gauge channel (:class:`estimators.robust.GaugeScreen`: frozen readings,
+        offset steps); None disables them, as for noise-free data, which repeat at rest.
     """
 
     name = "rls"
@@ -130,9 +133,10 @@ class RLSEstimator(Estimator):
         max_quantization_span: float = 50.0,
         torque_full_scale: float = SensorParams().torque_full_scale,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
+        gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
     ) -> None:
         super().__init__()
-        self._configure_inputs(torque_full_scale, outlier_gate)
+        self._configure_inputs(torque_full_scale, outlier_gate, gauge_screen)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
@@ -175,7 +179,6 @@ class RLSEstimator(Estimator):
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
         self.statistic = 0.0  # the normalised residual the detector tests
         self.count = 0  # detector: consecutive exceedances
-        self.alarm_times: list[float] = []  # the detector's alarms since the restart (s)
         self.fresh = False  # the previous sample gave a valid estimate
         self._since_reset = math.nan  # time of the last reset (s); NaN before the first sample
         self._restart_at: float | None = None  # time of the pending covariance reset (s)
@@ -293,7 +296,7 @@ class RLSEstimator(Estimator):
             active = self.fresh and t - self._since_reset >= det.min_window
             self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
             if alarm:
-                self.alarm_times.append(t)
+                self._raise_alarm(t)
                 self._reset_window(t)
         mass, damping = float(self.theta_hat[0]), float(self.theta_hat[1])
         std = math.sqrt(max(self.Z[0, 0], 0.0) * max(1.0, self.rho))

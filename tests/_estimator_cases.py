@@ -13,6 +13,10 @@ from flexarm_env.recording import Recording
 from flexarm_env.scenarios import PayloadEvent, Scenario
 from flexarm_env.trajectories import Move, Trajectory, point_to_point
 
+#: Estimator arguments for noise-free data: a noise-free gauge at rest repeats its reading bit for
+#: bit, which the gauge screen would take for a stuck channel (exact exp3 before the hit).
+NOISE_FREE = {"gauge_screen": None}
+
 STEP_TIME = 1.5  # s
 STEP_MASSES = (1.15, 2.93)  # kg
 

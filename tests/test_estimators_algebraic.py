@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from _estimator_cases import STEP_TIME, exact, exact_dt, noisy, step_scenario, swap_cycle_scenario
+from _estimator_cases import NOISE_FREE, STEP_TIME, exact, exact_dt, noisy, step_scenario, swap_cycle_scenario
 
 import estimators
 from estimators import ChangeDetector
@@ -19,7 +19,7 @@ CASES = [(s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3")]
 @pytest.mark.parametrize("scenario,payload", CASES)
 def test_exact_data_within_half_percent_once_valid_and_tenth_of_percent_at_end(scenario, payload):
     rec = exact(scenario, payload)
-    series = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
+    series = estimators.run(estimators.make("algebraic", **NOISE_FREE), rec.t, rec.theta_m, rec.torque)
     err = np.abs(series.mass / rec.payload[0] - 1.0)
     first = int(np.flatnonzero(series.valid)[0])
     # exp1 starts at rest pointing up (identified once it moves, by 0.31 s); the others by 0.14 s
@@ -44,7 +44,7 @@ def test_at_rest_mass_comes_from_gravity_with_damping_at_its_prior():
     # exp3 before the hammer hit: the arm is at rest at 0°, eq. (9) reduces to the static
     # gravity balance; ν is not identifiable and the fit falls back to m alone with ν = prior.
     rec = exact("exp3", "m3")
-    est = estimators.make("algebraic", damping_prior=0.35)
+    est = estimators.make("algebraic", damping_prior=0.35, **NOISE_FREE)
     series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
     first = int(np.flatnonzero(series.valid)[0])
     assert rec.t[first] < 0.12  # identified at rest (the encoder standing still counts as one correlated error)
@@ -92,7 +92,7 @@ def assert_same_series(a, b):
     """Offline and online outputs agree: mass, damping and std to 1e-9 relative, the flags exactly."""
     for name in ("mass", "damping", "std"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=0, err_msg=name)
-    for name in ("valid", "rejected", "reset"):
+    for name in ("valid", "rejected", "reset", "alarm"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
@@ -174,10 +174,10 @@ def test_blind_detector_catches_the_hammer_hit():
     # The hit is an external impulse that eq. (5) does not contain: the window spanning it is
     # biased (about -10 % without a reset for m1); the detector restarts the window after it.
     rec = exact("exp3", "m1")
-    one = {"reset_period": None}  # one window: every reset is the detector's
+    one = {"reset_period": None, **NOISE_FREE}  # one window: every reset is the detector's
     with_det = estimators.run(estimators.make("algebraic", **one), rec.t, rec.theta_m, rec.torque)
     without = estimators.run(estimators.make("algebraic", detector=None, **one), rec.t, rec.theta_m, rec.torque)
-    assert with_det.reset.sum() == 1 and 0.2 < rec.t[with_det.reset][0] < 0.22
+    assert with_det.alarm.sum() == 1 and 0.2 < rec.t[with_det.alarm][0] < 0.22
     assert np.max(np.abs(without.mass[rec.t > 0.25] / rec.payload[0] - 1)) > 0.05
     assert np.max(np.abs(with_det.mass[rec.t > 0.25] / rec.payload[0] - 1)) < 0.005
 
@@ -203,7 +203,10 @@ def test_large_windows_stay_well_conditioned():
     gamma = m * link.gravity * link.length * math.cos(theta_t)
     t = np.arange(0.0, 2000.0, 0.01)
     series = estimators.run(
-        estimators.make("algebraic", detector=None), t, np.full(t.size, math.radians(30.0)), np.full(t.size, gamma)
+        estimators.make("algebraic", detector=None, **NOISE_FREE),
+        t,
+        np.full(t.size, math.radians(30.0)),
+        np.full(t.size, gamma),
     )
     assert series.valid[-1]
     assert series.mass[-1] == pytest.approx(m, rel=1e-9)
@@ -222,7 +225,7 @@ def test_loud_strain_gauge_raises_no_false_alarms_and_ends_as_without_detector(s
     with_det = estimators.run(AlgebraicEstimator(reset_period=None), rec.t, rec.theta_m, rec.torque)
     without = estimators.run(AlgebraicEstimator(detector=None, reset_period=None), rec.t, rec.theta_m, rec.torque)
     assert abs(without.mass[-1] / rec.payload[-1] - 1.0) < 0.02
-    assert with_det.reset.sum() <= 2
+    assert with_det.alarm.sum() <= 2
     assert with_det.valid[-1]
     assert abs(with_det.mass[-1] / rec.payload[-1] - 1.0) < 0.02
 
@@ -235,7 +238,7 @@ def test_fixed_floor_alone_alarms_on_loud_strain_gauge():
     one = {"max_relative_std": 1.0, "reset_period": None}  # one window: every reset is the detector's
     fixed = estimators.run(AlgebraicEstimator(noise_floor_factor=0.0, **one), rec.t, rec.theta_m, rec.torque)
     adaptive = estimators.run(AlgebraicEstimator(**one), rec.t, rec.theta_m, rec.torque)
-    assert fixed.reset.sum() > 20 and adaptive.reset.sum() <= 2
+    assert fixed.alarm.sum() > 20 and adaptive.alarm.sum() <= 2
 
 
 def test_payload_step_is_detected_within_one_second_on_loud_strain_gauge():
@@ -243,9 +246,9 @@ def test_payload_step_is_detected_within_one_second_on_loud_strain_gauge():
     # (measured 0.19 s, seeds 0-9).
     rec = record(step_scenario(), seed=0, sensors=LOUD)
     series = estimators.run(AlgebraicEstimator(reset_period=None), rec.t, rec.theta_m, rec.torque)
-    t_reset = rec.t[series.reset]
-    assert not (t_reset < STEP_TIME).any()
-    assert t_reset.size and t_reset[0] - STEP_TIME < 1.0
+    t_alarm = rec.t[series.alarm]
+    assert not (t_alarm < STEP_TIME).any()
+    assert t_alarm.size and t_alarm[0] - STEP_TIME < 1.0
 
 
 def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
@@ -257,7 +260,7 @@ def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
     b = estimators.run(est_b, t, th, g, events, vectorized=False)
-    assert a.reset.sum() > events.sum() + 20  # detector alarms, not only the events
+    assert a.alarm.sum() > 20  # detector alarms, not only the events
     assert_same_series(a, b)
     noise = np.random.default_rng(1).normal(0.0, 1.6, 3000)
     for k in range(3000):

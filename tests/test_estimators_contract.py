@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _estimator_cases import STEP_MASSES, STEP_TIME, exact, noisy, recovery_time, step
+from _estimator_cases import NOISE_FREE, STEP_MASSES, STEP_TIME, exact, noisy, recovery_time, step
 
 import estimators
 from estimators import Estimate, EstimateSeries
@@ -25,7 +25,7 @@ def test_registry_lists_the_three_estimators():
 
 
 def test_estimators_package_imports_no_gymnasium():
-    # flexarm_env/__init__.py registers FlexArm-v0 and so imports gymnasium whenever
+    # flexarm_env/__init__.py registers FlexArm-v1 and so imports gymnasium whenever
     # flexarm_env.params is imported; the estimators themselves must not import it.
     root = Path(estimators.__file__).parent
     for path in root.glob("*.py"):
@@ -100,7 +100,7 @@ def test_non_finite_samples_are_rejected_without_corrupting_the_state(name):
 @pytest.mark.parametrize("payload", ["m1", "m2", "m3"])
 def test_baselines_on_exact_data_within_three_percent_at_the_end(name, scenario, payload):
     rec = exact(scenario, payload)
-    series = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
+    series = estimators.run(estimators.make(name, **NOISE_FREE), rec.t, rec.theta_m, rec.torque)
     assert series.valid[-1]
     assert abs(series.mass[-1] / rec.payload[0] - 1.0) < 0.03
 
@@ -134,8 +134,8 @@ def test_ekf_analytic_jacobian_agrees_with_finite_differences():
         # the bias enters through the torque and the mass through ln m: neither column is zero
         assert abs(an[1, ekf.i_bias]) > 1e-4 and abs(an[1, 2]) > 1e-4
     rec = exact("exp3", "m2")
-    a = estimators.run(estimators.make("ekf", jacobian="analytic"), rec.t, rec.theta_m, rec.torque)
-    b = estimators.run(estimators.make("ekf"), rec.t, rec.theta_m, rec.torque)
+    a = estimators.run(estimators.make("ekf", jacobian="analytic", **NOISE_FREE), rec.t, rec.theta_m, rec.torque)
+    b = estimators.run(estimators.make("ekf", **NOISE_FREE), rec.t, rec.theta_m, rec.torque)
     np.testing.assert_allclose(a.mass, b.mass, rtol=1e-5)
 
 

@@ -39,6 +39,9 @@ def test_blind_swap_is_detected_within_a_fifth_of_a_second(name):
         # EKF 0.11 s, RLS 0.17 s)
         k = int(np.searchsorted(rec.t, alarms[0]))
         assert not s.valid[k]
+        # the alarm is marked on its sample, and on no other: every other reset is scheduled
+        np.testing.assert_array_equal(np.flatnonzero(s.alarm), [k])
+        assert s.reset[k] and not est.estimate.alarm
         mass = np.where(s.valid, s.mass, np.nan)
         assert recovery_time(rec.t, mass, rec.payload, STEP_TIME, 0.05) < 0.5
         assert rec.payload[-1] == STEP_MASSES[1]
@@ -70,7 +73,8 @@ def test_the_ekf_resets_after_the_hammer_hit():
     # error as spanning many samples; its std covers the transient instead.)
     rec = record("exp3", payload="m2", seed=0)
     s = estimators.run(estimators.make("ekf"), rec.t, rec.theta_m, rec.torque)
-    alarms = rec.t[s.reset]
+    alarms = rec.t[s.alarm]
+    assert s.reset[s.alarm].all()
     assert alarms.size >= 1 and 0.2 < alarms[0] < 0.25
 
 
@@ -78,6 +82,18 @@ def test_the_ekf_resets_after_the_hammer_hit():
 def test_detector_none_disables_it(name):
     rec = step(True, 0)
     s = estimators.run(estimators.make(name, detector=None), rec.t, rec.theta_m, rec.torque)
-    assert not s.reset.any()
+    assert not s.reset.any() and not s.alarm.any()
     with pytest.raises(ValueError, match="detector"):
         estimators.make(name, detector="yes")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_scheduled_resets_and_events_are_not_alarms(name):
+    # pick-and-place with its gripper events given and no detector: resets at every event (and
+    # the algebraic windows' periodic restarts), never an alarm
+    rec = record("pick_and_place", seed=0)
+    events = np.r_[False, np.diff(rec.gripper) != 0]
+    est = estimators.make(name, detector=None)
+    s = estimators.run(est, rec.t, rec.theta_m, rec.torque, events)
+    assert s.reset[events].all() and s.reset.sum() >= events.sum()
+    assert not s.alarm.any() and est.alarm_times == []

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from _estimator_cases import exact, noisy
+from _estimator_cases import NOISE_FREE, exact, noisy
 
 import estimators
 
@@ -22,7 +22,7 @@ def test_ekf_on_noisy_exp2_stays_within_its_own_three_sigma(payload):
 
 def test_the_mass_state_is_its_logarithm_and_std_its_first_order_error():
     rec = exact("exp3", "m2")
-    ekf = estimators.make("ekf")
+    ekf = estimators.make("ekf", **NOISE_FREE)
     for k in range(150):
         e = ekf.update(rec.t[k], rec.theta_m[k], rec.torque[k])
     assert ekf.mass == pytest.approx(math.exp(ekf.x[2]))

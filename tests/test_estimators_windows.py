@@ -41,7 +41,8 @@ def test_a_detected_change_is_invalid_at_once_and_the_new_window_takes_over():
     rec = step(True, 0)
     s = estimators.run(estimators.make("algebraic"), rec.t, rec.theta_m, rec.torque)
     after = rec.t >= STEP_TIME
-    alarm = int(np.flatnonzero(s.reset & after)[0])
+    alarm = int(np.flatnonzero(s.alarm & after)[0])
+    assert s.reset[alarm]  # an alarm restarts the windows
     # the younger window (restarted at 1.0 s) sees the change within 20 ms
     assert rec.t[alarm] - STEP_TIME < 0.05
     assert not s.valid[alarm]
