@@ -117,7 +117,10 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
             raise CaseError(
                 f"--grid {_point_text(case.point)}: {case.scenario} {case.payload} seed {case.seed}: {err}"
             ) from None
-        scored, _ = score_estimators(rec, case.methods, case.exp3_start, thresholds=(case.threshold,))
+        noise_free = not config.noise or config.sensors.torque_noise_std == 0
+        scored, _ = score_estimators(
+            rec, case.methods, case.exp3_start, thresholds=(case.threshold,), noise_free=noise_free
+        )
         for r in scored:
             cap = r["window_end"] - r["estimator_start_s"]
             add(r["estimator"], "convergence_time", r["time_s"] if r["converged"] else cap, "s", not r["converged"])

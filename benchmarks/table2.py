@@ -133,9 +133,16 @@ def noise_point(scale: float, preset: str = "paper") -> tuple[tuple[str, float],
 
 
 def score_estimators(
-    rec: Any, names: Sequence[str], exp3_start: str = "hit", thresholds: Sequence[float] = THRESHOLDS
+    rec: Any,
+    names: Sequence[str],
+    exp3_start: str = "hit",
+    thresholds: Sequence[float] = THRESHOLDS,
+    noise_free: bool = False,
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run every estimator (built with its defaults: it assumes Table 1) on a recording and score it.
+
+    ``noise_free``: the recording's gauge has no white noise, so it repeats its reading at rest,
+    which the estimators' stuck-gauge screen cannot tell from a stuck gauge; the screen is off.
 
     Returns
     -------
@@ -156,7 +163,7 @@ def score_estimators(
     rows: list[dict[str, Any]] = []
     outputs: dict[str, Any] = {}
     for name in names:
-        est = estimators.make(name)
+        est = estimators.make(name, gauge_screen=None) if noise_free else estimators.make(name)
         out = estimators.run(est, t, theta_m, torque)
         err = final_error(out.mass, truth)
         for threshold in thresholds:
@@ -202,7 +209,7 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     rows: list[dict[str, Any]] = []
     series: dict[str, Any] | None = None
     for seed, rec in zip(case.seeds, recordings):
-        scored, outputs = score_estimators(rec, case.estimators, case.exp3_start)
+        scored, outputs = score_estimators(rec, case.estimators, case.exp3_start, noise_free=case.noise_scale == 0)
         rows += [
             {
                 "preset": case.preset,

@@ -219,3 +219,21 @@ def test_noise_sweep_shares_the_cases_it_has_in_common_with_the_table(tmp_path):
     assert {r["seed"] for r in sweep} == {"0", "1"}
     for r in sweep:
         assert r["time_s"] == table[(r["seed"], r["threshold"])]
+
+
+def test_noise_free_recordings_converge_on_every_experiment(tmp_path):
+    """A noise-free gauge repeats its reading at rest: table2 --noise off must not take it for a stuck gauge.
+
+    Exact data give the true payload (DESIGN: test estimators on data with a known answer), so every
+    cell converges, and the final error is below 0.1 %.
+    """
+    import csv
+
+    out = tmp_path / "off"
+    argv = ["table2", "--preset", "paper", "--seeds", "1", "--payloads", "m2", "--noise", "off"]
+    assert main([*argv, "--estimators", "algebraic", "--jobs", "1", "--no-progress", "--out", str(out)]) == 0
+    with open(out / "table2.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["experiment"] for r in rows} == {"exp1", "exp2", "exp3"}
+    assert all(r["converged"] == "True" for r in rows), [r for r in rows if r["converged"] != "True"]
+    assert all(abs(float(r["final_error"])) < 1e-3 for r in rows)
