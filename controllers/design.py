@@ -226,7 +226,7 @@ def spectral_radius(matrix: Array) -> float:
 
 # --------------------------------------------------------------------------- design on the tier's model
 #: Candidate damping targets ``ζt`` (the rate gain ``2 ζt / ω1``) and roll-off ratios ``β`` (the rate
-#: filter's corner ``β ω1``) that :func:`design_rate_loop` chooses from.
+#: filter's corner ``β ω1``) that :func:`design_rate_schedule` chooses from.
 RATE_TARGETS: tuple[float, ...] = (0.1, 0.12, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
 ROLL_OFFS: tuple[float, ...] = (6.0, 8.0, 10.0, 14.0)
 

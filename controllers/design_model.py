@@ -34,8 +34,8 @@ class DesignModel:
     ----------
     system : control.StateSpace
         Discrete (``dt`` = the env's control period, s); input ``"offset"`` (rad), outputs
-        :data:`~flexarm_env.linearization.OUTPUTS` (N·m, N·m, rad, rad/s, rad, rad), states
-        :attr:`LinearModel.states`.
+        :data:`~flexarm_env.linearization.OUTPUTS` (N·m, N·m, rad, rad/s, rad, rad), states the
+        ``states`` of :class:`~flexarm_env.linearization.LinearModel`.
     linear : LinearModel
         The numpy matrices and the operating point it was built from.
     """
