@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_cli import _log
 
 from benchmarks.cli import main
 from benchmarks.vibration import Case, Trace, _cell, episode_rows, markdown_table, summarise
@@ -103,14 +104,6 @@ def test_write_csv_refuses_two_columns_of_one_name(tmp_path):
     assert not (tmp_path / "x.csv").exists()
 
 
-def _log(path: Path, n: int) -> Path:
-    t = np.arange(n) * 1e-3
-    theta = np.full(n, np.pi / 4)
-    torque = np.full(n, 1.69 * 9.81 * 1.045 * np.cos(np.pi / 4)) + 0.01 * np.sin(40 * t)
-    np.savetxt(path, np.column_stack([t, theta, torque]), delimiter=",", header="t,theta_m,torque", comments="")
-    return path
-
-
 def test_no_command_writes_a_csv_with_two_columns_of_one_name(tmp_path):
     runs = {
         "demo": ["demo", "--scenario", "exp3"],
@@ -140,11 +133,16 @@ def test_no_command_writes_a_csv_with_two_columns_of_one_name(tmp_path):
 
 
 # ---------------------------------------------------------------------------- vibration: lost beams
+def _two_moves() -> Scenario:
+    """Two moves of 1 s, at 0 s and 4 s, with 1 kg; a grasp at 2.5 s schedules 2 kg for the second."""
+    moves = (Move(0.0, 1.0, 0.5), Move(4.0, 1.0, -0.5))
+    return Scenario("two", 7.0, Trajectory(0.0, moves), 1.0, (PayloadEvent(2.5, 2.0, "grasp"),))
+
+
 def _lost_episode() -> tuple[Trace, Scenario]:
     """Two moves; the episode ends at 2 s, inside the first move's window [1, 2.5] s: both are lost,
     the second one before it started. The grasp at 2.5 s schedules 2 kg for the second window."""
-    moves = (Move(0.0, 1.0, 0.5), Move(4.0, 1.0, -0.5))
-    scenario = Scenario("two", 7.0, Trajectory(0.0, moves), 1.0, (PayloadEvent(2.5, 2.0, "grasp"),))
+    scenario = _two_moves()
     t = np.arange(0, 2.0 + 1e-9, 1e-3)
     ref, _, _ = scenario.reference(t)
     ones = np.ones_like(t)
@@ -155,8 +153,7 @@ def _lost_episode() -> tuple[Trace, Scenario]:
 
 
 def _finished_episode() -> tuple[Trace, Scenario]:
-    moves = (Move(0.0, 1.0, 0.5), Move(4.0, 1.0, -0.5))
-    scenario = Scenario("two", 7.0, Trajectory(0.0, moves), 1.0, (PayloadEvent(2.5, 2.0, "grasp"),))
+    scenario = _two_moves()
     t = np.arange(0, 7.0 + 1e-9, 1e-3)
     ref, _, _ = scenario.reference(t)
     ones = np.ones_like(t)
