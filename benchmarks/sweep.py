@@ -108,7 +108,7 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
         )
 
     if case.kind == "estimator":
-        from benchmarks.table2 import score_estimators
+        from benchmarks.table2 import noise_free, score_estimators
         from flexarm_env import record
 
         try:
@@ -117,9 +117,8 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
             raise CaseError(
                 f"--grid {_point_text(case.point)}: {case.scenario} {case.payload} seed {case.seed}: {err}"
             ) from None
-        noise_free = not config.noise or config.sensors.torque_noise_std == 0
         scored, _ = score_estimators(
-            rec, case.methods, case.exp3_start, thresholds=(case.threshold,), noise_free=noise_free
+            rec, case.methods, case.exp3_start, thresholds=(case.threshold,), noise_free=noise_free(config)
         )
         for r in scored:
             cap = r["window_end"] - r["estimator_start_s"]

@@ -132,6 +132,11 @@ def noise_point(scale: float, preset: str = "paper") -> tuple[tuple[str, float],
     )
 
 
+def noise_free(config: Any) -> bool:
+    """True when the config's strain gauge has no white noise (it then repeats its reading at rest)."""
+    return not config.noise or config.sensors.torque_noise_std == 0
+
+
 def score_estimators(
     rec: Any,
     names: Sequence[str],
@@ -209,7 +214,7 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     rows: list[dict[str, Any]] = []
     series: dict[str, Any] | None = None
     for seed, rec in zip(case.seeds, recordings):
-        scored, outputs = score_estimators(rec, case.estimators, case.exp3_start, noise_free=case.noise_scale == 0)
+        scored, outputs = score_estimators(rec, case.estimators, case.exp3_start, noise_free=noise_free(config))
         rows += [
             {
                 "preset": case.preset,
