@@ -273,8 +273,9 @@ class Kernel:
             if table is None or table.ndim != 2 or table.shape[0] != 3:
                 got = None if table is None else table.shape
                 raise ValueError(f"kernel array {name!r} must have 3 rows, got {got}")
-        if noise is None:
+        if noise is None:  # one 0.0 read at index 0 by every arm: offsets and cursors of its own, all 0
             noise, noise_offset, advance = np.zeros(1), np.zeros(n, dtype=np.int64), 0
+            arrays = {**arrays, "cursor": np.zeros(n, dtype=np.int64)}
         else:
             advance = 1
         pointers = {name: _pointer(arrays[name], np.float64, name) for name in ("x", *ARM_FLOATS, "ref", "stage")}

@@ -105,7 +105,12 @@ class NoiseStreams:
         """The next sample (standard normals) of each arm (``live``: a boolean mask or indices; None: all), (width, k).
 
         Arms outside a boolean ``live`` mask do not advance (their row holds a value to ignore).
+        Streams that draw nothing (``width == 0``) never advance: their cursors stay 0, the
+        compiled kernel's only valid index into its one-value stand-in block.
         """
+        if not self.active:
+            indexed = live is not None and live.dtype != np.bool_
+            return np.zeros((0, live.size if indexed else self.cursor.size))  # type: ignore[union-attr]
         self.ready(rngs)
         if live is None or live.dtype == np.bool_:
             index = self.offset + self.cursor * self.width

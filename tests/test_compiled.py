@@ -21,6 +21,7 @@ import pytest
 import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from flexarm_env import compiled
 from flexarm_env.env import observation_bounds
+from flexarm_env.noise import NoiseStreams
 from flexarm_env.vector_env import FlexArmVectorEnv
 
 REQUIRED = os.environ.get("FLEXARM_REQUIRE_COMPILED") == "1"
@@ -161,3 +162,28 @@ def test_bind_checks_every_array_before_changing_anything() -> None:
         with pytest.raises(ValueError, match=name):
             kernel.bind({**good, name: bad}, None, np.zeros(3, np.int64))
         assert [getattr(kernel._batch, name) for name in scalars] == before
+
+
+def test_streams_that_draw_nothing_never_advance() -> None:
+    # A noise-free env still asks for draws at every reset; the cursors must stay 0 there, the only
+    # index the compiled kernel's one-value stand-in block has.
+    streams = NoiseStreams(3, ())
+    rngs = [np.random.default_rng(i) for i in range(3)]
+    assert streams.take(rngs).shape == (0, 3)
+    assert streams.take(rngs, np.array([True, False, True])).shape == (0, 3)
+    assert streams.take(rngs, np.array([2])).shape == (0, 1)
+    assert streams.cursor.tolist() == [0, 0, 0]
+
+
+@needs_kernel
+def test_a_noise_free_kernel_reads_only_its_own_zero_block() -> None:
+    # Whatever cursor the caller binds, a kernel without noise reads its one 0.0 at index 0: a
+    # cursor of 2**40 would be an address far outside any allocation (a crash, or garbage read as NaN).
+    envs = {b: FlexArmVectorEnv(3, backend=b, noise=False) for b in ("numpy", "compiled")}
+    for env in envs.values():
+        env.reset(seed=0)
+    envs["compiled"].noise_streams.cursor[:] = 2**40
+    envs["compiled"]._stale = True  # rebind with that cursor
+    for _ in range(5):
+        obs = {b: env.step(np.full((3, 1), 0.1))[0] for b, env in envs.items()}
+        assert np.array_equal(obs["compiled"], obs["numpy"])
