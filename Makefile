@@ -16,8 +16,9 @@ UV_TARGET := --all-extras --python-version 3.11 --python-platform linux --find-l
 # The build-system requirements of pyproject.toml, so that the lock pins the build backend too.
 BUILD_REQUIRES = $(PYTHON) -c "import tomllib; print(*tomllib.load(open('pyproject.toml', 'rb'))['build-system']['requires'], sep='\n')"
 # The test command: the suite without the tests marked slow, on both cores, each test under a
-# timeout (a hang fails with a traceback), the slowest listed.
-PYTEST := -m pytest -q -n 2 --timeout 300 --durations=15
+# timeout (a hang fails with a traceback), the slowest listed; tests marked with one xdist_group
+# (those sharing an expensive module fixture) run on one worker, so that the fixture runs once.
+PYTEST := -m pytest -q -n 2 --dist loadgroup --timeout 300 --durations=15
 
 .PHONY: setup bench test test-all test-lowest lint lock docs clean
 

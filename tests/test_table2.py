@@ -8,13 +8,22 @@ import pytest
 
 from benchmarks.cli import main
 
+# Each tier's run is one module fixture; `make test` (--dist loadgroup) keeps the tests of one
+# run on one xdist worker, so that a run is made once, and the two runs go to both workers.
+PAPER = pytest.mark.xdist_group("table2_paper")
+RIG = pytest.mark.xdist_group("table2_rig")
+FIGURES = ("fig3_exp1_sensors", "fig4_exp1_estimates", "fig5_exp2_sensors", "fig6_exp2_estimates")
+FIGURES += ("fig7_exp3_sensors", "fig8_exp3_estimates")
 
-@pytest.fixture(scope="module")
-def table2_run(tmp_path_factory):
-    """The run's status, its folder and its figures by file name (closed, their artists still readable)."""
+
+def _run(tmp_path_factory, preset, experiments):
+    """A table2 run of one tier at 2 seeds and payloads m1, m3: its status, folder and figures by file name.
+
+    The figures are closed when returned, their artists still readable.
+    """
     import benchmarks.table2 as table2
 
-    out = tmp_path_factory.mktemp("table2")
+    out = tmp_path_factory.mktemp(f"table2_{preset}")
     figures = {}
     real = table2.write_figure
 
@@ -22,62 +31,83 @@ def table2_run(tmp_path_factory):
         figures[path.name] = fig
         return real(fig, path)
 
+    argv = ["table2", "--preset", preset, "--seeds", "2", "--payloads", "m1,m3", "--experiments", experiments]
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(table2, "write_figure", keep)
-        status = main(
-            [
-                "table2",
-                "--preset",
-                "paper,rig",
-                "--seeds",
-                "2",
-                "--payloads",
-                "m1,m3",
-                "--jobs",
-                "2",
-                "--no-progress",
-                "--out",
-                str(out),
-            ]
-        )
+        status = main([*argv, "--jobs", "1", "--no-progress", "--out", str(out)])
     return status, out, figures
 
 
-def test_writes_tidy_csv_config_table_and_figures(table2_run):
-    status, out, _ = table2_run
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory):
+    """The paper tier on all three experiments."""
+    return _run(tmp_path_factory, "paper", "exp1,exp2,exp3")
+
+
+@pytest.fixture(scope="module")
+def rig_run(tmp_path_factory):
+    """The rig tier on exp1 and exp3 (its exp2, 8 s of the same code path as the paper's, is left out)."""
+    return _run(tmp_path_factory, "rig", "exp1,exp3")
+
+
+def _check_outputs(run, preset, experiments):
+    status, out, _ = run
     assert status == 0
     with (out / "table2.csv").open() as f:
         rows = list(csv.DictReader(f))
-    # one row per tier, estimator, experiment, payload, seed and threshold
-    assert len(rows) == 2 * 3 * 3 * 2 * 2 * 3
+    # one row per estimator, experiment, payload, seed and threshold
+    assert len(rows) == 3 * len(experiments) * 2 * 2 * 3
     keys = {(r["preset"], r["estimator"], r["experiment"], r["payload"], r["seed"], r["threshold"]) for r in rows}
-    assert len(keys) == len(rows)
+    assert len(keys) == len(rows) and {r["preset"] for r in rows} == {preset}
     config = json.loads((out / "config.json").read_text())
     assert config["arguments"]["seeds"] == 2 and "numpy" in config["versions"] and "git_commit" in config
     table = (out / "table2.md").read_text()
     # the paper's figures stand beside ours for the algebraic estimator
-    for paper_value in ("0.570", "0.770", "1.080", "0.048", "0.050", "0.196"):
-        assert paper_value in table
-    assert "## Tier `paper`" in table and "## Tier `rig`" in table and "within a factor 2" in table
+    paper_cells = {"exp1": ("0.570", "0.770", "1.080"), "exp2": ("0.680", "0.840", "1.240"), "exp3": ("0.048", "0.196")}
+    for experiment in experiments:
+        for paper_value in paper_cells[experiment]:
+            assert paper_value in table
+    assert f"## Tier `{preset}`" in table and "within a factor 2" in table
     with (out / "table2_significance.csv").open() as f:
         tests = list(csv.DictReader(f))
-    assert {t["preset"] for t in tests} == {"paper", "rig"} and all(0 <= float(t["p_holm"]) <= 1 for t in tests)
-    for fig in (
-        "fig3_exp1_sensors",
-        "fig4_exp1_estimates",
-        "fig5_exp2_sensors",
-        "fig6_exp2_estimates",
-        "fig7_exp3_sensors",
-        "fig8_exp3_estimates",
-    ):
-        assert (out / f"{fig}.png").stat().st_size > 10_000
-        assert (out / f"{fig}_rig.png").stat().st_size > 10_000
+    assert {t["preset"] for t in tests} == {preset} and all(0 <= float(t["p_holm"]) <= 1 for t in tests)
+    suffix = "" if preset == "paper" else f"_{preset}"
+    for fig in FIGURES:
+        path = out / f"{fig}{suffix}.png"
+        if fig.split("_")[1] in experiments:
+            assert path.stat().st_size > 10_000
+        else:
+            assert not path.exists()
 
 
-@pytest.mark.parametrize("preset, experiment, payload", [("paper", "exp3", "m3"), ("rig", "exp1", "m1")])
-def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(table2_run, preset, experiment, payload):
-    # issue 12, part 6: the data of Figs. 4/6/8 with `std` (kg) next to `mass`, as an independent
-    # estimators.run on the same recording gives them, and the shaded m̂ ± 2·std band in the figures.
+@PAPER
+def test_writes_tidy_csv_config_table_and_figures_paper(paper_run):
+    _check_outputs(paper_run, "paper", ("exp1", "exp2", "exp3"))
+
+
+@RIG
+def test_writes_tidy_csv_config_table_and_figures_rig(rig_run):
+    _check_outputs(rig_run, "rig", ("exp1", "exp3"))
+
+
+def test_one_run_of_two_tiers_writes_a_section_per_tier(tmp_path):
+    argv = ["table2", "--preset", "paper,rig", "--seeds", "1", "--experiments", "exp3", "--payloads", "m2"]
+    argv += ["--estimators", "algebraic", "--jobs", "1", "--no-progress", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    with (tmp_path / "table2.csv").open() as f:
+        assert {r["preset"] for r in csv.DictReader(f)} == {"paper", "rig"}
+    table = (tmp_path / "table2.md").read_text()
+    assert table.index("## Tier `paper`") < table.index("## Tier `rig`")
+    assert (tmp_path / "fig7_exp3_sensors.png").exists() and (tmp_path / "fig7_exp3_sensors_rig.png").exists()
+
+
+@pytest.mark.parametrize(
+    "preset, experiment, payload",
+    [pytest.param("paper", "exp3", "m3", marks=PAPER), pytest.param("rig", "exp1", "m1", marks=RIG)],
+)
+def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(request, preset, experiment, payload):
+    # The data of Figs. 4/6/8 with `std` (kg) next to `mass`, as an independent estimators.run on
+    # the same recording gives them, and the shaded m̂ ± 2·std band in the figures.
     from matplotlib.collections import PolyCollection
 
     import estimators
@@ -85,16 +115,17 @@ def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(table2_run
     from benchmarks.table2 import SENSOR_FIGURES, noise_point
     from flexarm_env import record_batch
 
-    _, out, figures = table2_run
+    _, out, figures = request.getfixturevalue(f"{preset}_run")
     names = ("algebraic", "rls", "ekf")
     with (out / "table2_estimates.csv").open() as f:
         reader = csv.DictReader(f)
         table = list(reader)
     columns = ["preset", "experiment", "payload", "payload_kg", "seed", "estimator", "t", "mass", "std", "valid"]
     assert reader.fieldnames == columns
-    # seed 0 of every tier, experiment, payload and estimator
-    groups = {(r["preset"], r["experiment"], r["payload"], r["estimator"]) for r in table}
-    assert len(groups) == 2 * 3 * 2 * 3 and {r["seed"] for r in table} == {"0"}
+    # seed 0 of every experiment, payload and estimator
+    groups = {(r["experiment"], r["payload"], r["estimator"]) for r in table}
+    experiments = {r["experiment"] for r in table}
+    assert len(groups) == len(experiments) * 2 * 3 and {r["seed"] for r in table} == {"0"}
     mass_all = np.array([float(r["mass"]) for r in table])
     assert np.array_equal(np.isnan(np.array([float(r["std"]) for r in table])), np.isnan(mass_all))
 
@@ -131,14 +162,11 @@ def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(table2_run
         assert vertices[:, 1].min() == pytest.approx(np.min(mass[ok] - 2 * std[ok]), abs=1e-12)
 
 
-def test_algebraic_converges_to_5_percent_on_every_case(table2_run):
-    _, out, _ = table2_run
+@PAPER
+def test_algebraic_converges_to_5_percent_on_every_case(paper_run):
+    _, out, _ = paper_run
     with (out / "table2.csv").open() as f:
-        rows = [
-            r
-            for r in csv.DictReader(f)
-            if r["estimator"] == "algebraic" and float(r["threshold"]) == 0.05 and r["preset"] == "paper"
-        ]
+        rows = [r for r in csv.DictReader(f) if r["estimator"] == "algebraic" and float(r["threshold"]) == 0.05]
     assert len(rows) == 3 * 2 * 2
     assert all(r["converged"] == "True" for r in rows)
     times = np.array([float(r["time_s"]) for r in rows])
