@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flexarm_env.scenarios import Scenario
+from flexarm_env.task import observation_bounds
 
 if TYPE_CHECKING:
     from flexarm_env.config import EnvConfig
@@ -170,20 +171,20 @@ def record_batch(
     if duration is not None:
         steps = np.minimum(steps, int(round(duration / dt)))
     n = int(steps.max())
-    info = envs._infos(None, np.zeros(n_arms, dtype=bool), None, None)
+    # The engine's public read API: the readings, the reference and the info of the current sample.
+    info = envs.current_info()
     rows = np.full((n + 1, n_arms, 8), np.nan)
     zero = np.zeros((n_arms, 1), dtype=np.float32)
     for k in range(n + 1):
-        index = envs._base + envs._step
         values = (
             info["time"],
-            envs._theta_read,
-            envs._torque_read,
+            envs.encoder_reading,
+            envs.gauge_reading,
             info["torque_true"],
             info["theta_t"],
             info["payload"],
-            envs._ref[0, index],
-            envs._gripper,
+            envs.reference[0],
+            envs.measurements[:, 5],  # the gripper flag, 0 or 1 (its bounds)
         )
         rows[k] = np.stack(values, axis=1)
         if k < n:
@@ -194,7 +195,7 @@ def record_batch(
                 raise RuntimeError(
                     f"recording ended early at t = {info['time'][j]:.3f} s: {info['failure'][j]} (case {cases[j]!r})"
                 )
-    low, high = envs._obs_low, envs._obs_high
+    low, high = observation_bounds(envs.sensors)
     out = []
     for j in range(n_arms):
         r = rows[: steps[j] + 1, j]

@@ -8,9 +8,12 @@ plant of :mod:`flexarm_env.plant`, the sensors of :mod:`flexarm_env.sensors`, th
 ``(N,)``, so its trajectories equal those of N single envs with the same seeds: sub-env ``i`` owns a
 generator seeded as ``FlexArmEnv.reset(seed=seed + i)`` seeds it, exactly as Gymnasium's
 ``SyncVectorEnv`` does, and draws from it in the same order (scenario draws, the sensors'
-per-episode draws, one noise sample per sensor sample). On the ``paper`` tier the single env runs
-the same kernels on Python floats; observations agree bit for bit, the float64 state, reward and
-``info`` to rounding. On the other tiers the single env *is* this env with one arm.
+per-episode draws, one noise sample per sensor sample). It is the engine of the single env too:
+:class:`~flexarm_env.env.FlexArmEnv` is this env with one arm, on every tier. Recordings and
+rollouts read it through its public read API (:attr:`~FlexArmVectorEnv.measurements`,
+:attr:`~FlexArmVectorEnv.encoder_reading`, :attr:`~FlexArmVectorEnv.gauge_reading`,
+:attr:`~FlexArmVectorEnv.reference`, :attr:`~FlexArmVectorEnv.sample_index`,
+:meth:`~FlexArmVectorEnv.current_info`), never its private fields.
 
 ``backend="compiled"`` (what the default ``"auto"`` picks where the kernel is built, on the
 ``paper`` plant and sensors) replaces the numpy kernels of a sample step by the optional C kernel of
@@ -31,11 +34,11 @@ from gymnasium.vector.utils import batch_space
 from flexarm_env import compiled, dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.config import INTEGER_TYPES, EnvConfig, build_config, check_payload
-from flexarm_env.env import observation_bounds, reward
 from flexarm_env.episode import ScenarioCache, check_frame_skip, plan_episode, stage_table
 from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.plant import make_plant
 from flexarm_env.scenarios import Scenario
+from flexarm_env.task import observation_bounds, reward
 
 #: The info keys with their ``_key`` masks, in the order :meth:`FlexArmVectorEnv._infos` fills them.
 _INFO_KEYS = tuple((key, f"_{key}") for key in (*compiled.INFO_ROWS, "payload_changed", "event"))
@@ -218,6 +221,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._countdown = 0  # samples before the first sub-env can be truncated (0: check)
         self._event_countdown = 0  # samples before the next payload event or hit (0: check)
         self._has_reset = False
+        self._one_action = np.zeros(1)  # step_arm's action
 
         if backend == "auto":
             backend = "compiled" if compiled.available() and self._kernel_allowed else "numpy"
@@ -255,6 +259,23 @@ class FlexArmVectorEnv(VectorEnv):
     @property
     def _kernel_allowed(self) -> bool:
         return self.config.lumped and self.config.paper_sensors
+
+    def generator(self, i: int) -> np.random.Generator:
+        """Sub-env ``i``'s episode generator (its ``np_random``), a fresh one if it has none yet."""
+        rng = self._rngs[i]
+        if rng is None:
+            self._seed_arm(i, None)
+            rng = self._rngs[i]
+        assert rng is not None  # set by _seed_arm
+        return rng
+
+    def set_generator(self, i: int, rng: np.random.Generator) -> None:
+        """Give sub-env ``i`` the episode generator ``rng`` (its seed then reads -1) and a sensor stream from it."""
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"the generator must be a numpy Generator, got {rng!r}")
+        self._rngs[i], self._seeds[i] = rng, None
+        self._sensor_rngs[i] = sensor_generator(rng)
+        self.noise_streams.restart(i)
 
     @property
     def np_random_seed(self) -> tuple[int, ...]:  # type: ignore[override]
@@ -492,6 +513,44 @@ class FlexArmVectorEnv(VectorEnv):
         observations, rewards, terminations, truncations, infos
             ``(num_envs, 7)`` float32, ``(num_envs,)`` float64, bool, bool and the batched info.
         """
+        obs, rewards, terminated, truncated, values, changed, kinds, failure = self._step_batch(actions)
+        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure, values)
+
+    def step_arm(self, action: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """:meth:`step` of a one-arm env, its outputs unbatched: what :class:`~flexarm_env.env.FlexArmEnv` returns.
+
+        Parameters
+        ----------
+        action : float
+            The arm's action, already checked finite and clipped to [-1, 1].
+
+        Returns
+        -------
+        observation, reward, terminated, truncated, info
+            ``(7,)`` float32, and the single env's info: Python floats, ``payload_changed``, ``event``
+            and, at a termination, ``failure``.
+        """
+        if self.num_envs != 1:
+            raise ValueError(f"step_arm steps a one-arm env, this one has num_envs={self.num_envs}")
+        self._one_action[0] = action
+        obs, rewards, terminated, truncated, values, changed, kinds, failure = self._step_batch(self._one_action)
+        if isinstance(values, np.ndarray):
+            floats = values[:, 0].tolist()
+        else:
+            floats = [float(v[0]) for v in self._info_values(values)]
+        info: dict[str, Any] = dict(zip(compiled.INFO_ROWS, floats))
+        info["payload_changed"] = bool(changed[0])
+        info["event"] = None if kinds is None else kinds[0]
+        if failure is not None and failure[0] is not None:
+            info["failure"] = failure[0]
+        return obs[0], float(rewards[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def _step_batch(self, actions: Any) -> tuple[Any, ...]:
+        """The step itself: observations, rewards, flags, the info's float values and its events.
+
+        The info's float values are the compiled kernel's block (:data:`compiled.INFO_ROWS`, n) or
+        None (:meth:`_info_values` computes them).
+        """
         if not self._has_reset:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
@@ -615,8 +674,8 @@ class FlexArmVectorEnv(VectorEnv):
         resetting: np.ndarray | None,
         changed: np.ndarray,
         kinds: np.ndarray | None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Episode ends, failure reasons, autoreset flags and info of a step (``obs`` None: compute it)."""
+    ) -> tuple[Any, ...]:
+        """Episode ends, failure reasons, autoreset flags of a step (``obs`` None: compute it): :meth:`_step_batch`."""
         n = self.num_envs
         any_nonfinite = flagged and bool(nonfinite.any())
         if any_nonfinite:
@@ -644,7 +703,7 @@ class FlexArmVectorEnv(VectorEnv):
             failure[nonfinite] = "non-finite state"
         if obs is None:
             obs = self._observations(nonfinite if any_nonfinite else None)
-        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure, info_values)
+        return obs, rewards, terminated, truncated, info_values, changed, kinds, failure
 
     def _apply_events(self, due: np.ndarray, changed: np.ndarray, kinds: np.ndarray | None) -> np.ndarray | None:
         x = [c.copy() for c in self._x]
@@ -770,6 +829,59 @@ class FlexArmVectorEnv(VectorEnv):
         self._kernel.bind(arrays, streams.flat if streams.active else None, streams.offset)  # type: ignore[union-attr]
         self._stale = False
 
+    # ------------------------------------------------------------------ public read API
+    @property
+    def measurements(self) -> np.ndarray:
+        """The current observations in float64, before the cast to float32, shape ``(num_envs, 7)``.
+
+        Units as :data:`flexarm_env.task.OBS_NAMES`, clipped to the bounds; the readings of an arm
+        whose state is not finite are 0. The torque is held during a dropout (see
+        :attr:`gauge_reading` for the raw channel). A new array.
+        """
+        finite = np.isfinite(sum(self._x[1:], self._x[0]))
+        return self._observation_values(None if finite.all() else ~finite)
+
+    @property
+    def encoder_reading(self) -> np.ndarray:
+        """The encoder's current reading of each arm (rad), unclipped, shape ``(num_envs,)``; a new array."""
+        return np.array(self._theta_read, dtype=float)
+
+    @property
+    def gauge_reading(self) -> np.ndarray:
+        """The strain gauge's raw current reading of each arm (N·m), NaN during a dropout, shape ``(num_envs,)``.
+
+        Unclipped to the observation's bounds (the ADC saturates it at full scale); a new array.
+        """
+        return np.array(self._torque_read, dtype=float)
+
+    @property
+    def reference(self) -> np.ndarray:
+        """The scenario's reference at each arm's current sample, shape ``(3, num_envs)``; a new array.
+
+        Rows: angle (rad), rate (rad/s), acceleration (rad/s²).
+        """
+        return self._ref[:, self._base + self._step]
+
+    @property
+    def sample_index(self) -> np.ndarray:
+        """Sensor samples since each arm's episode started (its time is ``sample_index * dt``); a new array."""
+        return np.array(self._step, dtype=np.int64)
+
+    def current_info(self) -> dict[str, Any]:
+        """The batched info of the current sample, as a step without events would report it.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first :meth:`reset`.
+        """
+        if not self._has_reset:
+            raise RuntimeError("call reset() before current_info()")
+        info = self._infos(None, np.zeros(self.num_envs, dtype=bool), None, None)
+        if self._kernel is not None:  # the kernel writes the true torque to its info block, not to _gamma
+            info["torque_true"] = np.asarray(self.plant.gauge(self._x, self._data), dtype=float)
+        return info
+
     # ------------------------------------------------------------------ outputs
     def _observation_values(self, nonfinite: np.ndarray | None = None) -> np.ndarray:
         """The observations in float64, shape ``(num_envs, 7)``, clipped to the bounds.
@@ -809,23 +921,11 @@ class FlexArmVectorEnv(VectorEnv):
         (the compiled kernel writes them); without it they are computed here.
         """
         n = self.num_envs
-        x = self._x
         if self._every is None:  # shared, read-only: every sub-env reports / no event
             self._every, self._no_event = np.ones(n, dtype=bool), np.full(n, None, dtype=object)
             self._every.flags.writeable = self._no_event.flags.writeable = False
         every = self._every if mask is None else mask
-        if values_block is not None:
-            values: list[np.ndarray] = list(values_block)
-        else:
-            values = [
-                self._step * self.sensors.dt,
-                self._mass.copy(),
-                x[2].copy(),
-                x[3].copy(),
-                x[self.plant.base_index].copy(),
-                np.array(self._gamma, dtype=float),
-                np.array(self._motor_torque, dtype=float),
-            ]
+        values = self._info_values(values_block)
         no_event = self._no_event
         assert no_event is not None  # set with self._every above
         values += [changed, no_event if kinds is None else kinds]
@@ -838,6 +938,21 @@ class FlexArmVectorEnv(VectorEnv):
         if failure is not None:
             info["failure"], info["_failure"] = failure, failure != None  # noqa: E711
         return info
+
+    def _info_values(self, values_block: np.ndarray | None) -> list[np.ndarray]:
+        """The info's float values (:data:`flexarm_env.compiled.INFO_ROWS`): the kernel's block, or computed."""
+        if values_block is not None:
+            return list(values_block)
+        x = self._x
+        return [
+            self._step * self.sensors.dt,
+            self._mass.copy(),
+            x[2].copy(),
+            x[3].copy(),
+            x[self.plant.base_index].copy(),
+            np.array(self._gamma, dtype=float),
+            np.array(self._motor_torque, dtype=float),
+        ]
 
     @property
     def state(self) -> np.ndarray:

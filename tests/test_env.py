@@ -121,7 +121,9 @@ def test_payload_swap_in_env_conserves_momentum_and_flags_the_step():
     link = LinkParams()
     move = Move(0.0, 1.0, -0.5)
     scenario = Scenario("swap", 1.0, Trajectory(1.2, (move,)), 1.15, events=(PayloadEvent(0.5, 2.93, "grasp"),))
-    env = FlexArmEnv(scenario, motor="ideal", noise=False)
+    # The 2.93 kg arm passes the 45 N·m strain limit at 0.616 s; the limit is raised so that the
+    # episode runs to its end (a step after the end stays ended and no longer integrates).
+    env = FlexArmEnv(scenario, motor="ideal", noise=False, strain_limit=1e3)
     obs, info = env.reset(seed=0)
     flags, x_manual = [], d.equilibrium_state(1.2, 1.15, link)
 
@@ -153,10 +155,13 @@ def test_hammer_hit_in_env():
 
 def test_actions_clipped_and_non_finite_rejected():
     def first_obs(action):
-        env = FlexArmEnv("exp1", noise=False)
+        # strain_limit raised: a full offset command strains the beam past 45 N·m at 17 ms, and the
+        # 20 steps compared here must all move the arm
+        env = FlexArmEnv("exp1", noise=False, strain_limit=1e3)
         env.reset(seed=0)
         for _ in range(20):
-            obs, *_ = env.step(action)
+            obs, _, terminated, truncated, _ = env.step(action)
+            assert not (terminated or truncated)
         return obs
 
     np.testing.assert_array_equal(first_obs(np.array([5.0])), first_obs(np.array([1.0])))
@@ -259,7 +264,9 @@ def test_mix_draws_each_kind_with_payloads_in_range():
 
 def test_the_drives_offset_slews_at_its_rate_limit():
     # Ideal motor, reference held at 0, ideal sensors: the motor angle is the drive's offset itself.
-    env = FlexArmEnv("exp3", motor="ideal", noise=False, offset_limit=0.02, offset_rate=0.5)
+    # The offset's step onto the beam at rest passes the 45 N·m strain limit at 27 ms; the limit is
+    # raised so that the episode runs on (a step after the end stays ended and no longer moves).
+    env = FlexArmEnv("exp3", motor="ideal", noise=False, offset_limit=0.02, offset_rate=0.5, strain_limit=1e3)
     env.reset(seed=0)
     angles = [env.step(np.ones(1, np.float32))[4]["theta_m_true"] for _ in range(60)]
     k = np.arange(1, 61)
@@ -271,3 +278,114 @@ def test_the_drives_offset_slews_at_its_rate_limit():
     assert free.step(np.ones(1, np.float32))[4]["theta_m_true"] == 0.02  # no limit: at once
     with pytest.raises(ValueError, match="offset_rate"):
         FlexArmEnv(offset_rate=0.0)
+
+
+# ---------------------------------------------------------------------------- one engine on every tier
+SHORT_HELD = Scenario("short_held", 0.02, Trajectory(0.3), 1.69)  # 20 samples, motor held
+TIERS = ("paper", "rig", "hard")
+
+
+@pytest.mark.parametrize("preset", TIERS)
+@pytest.mark.parametrize(
+    "kwargs", [{}, {"motor": "ideal"}, {"control_mode": "torque"}], ids=["servo", "ideal", "torque"]
+)
+def test_a_step_after_the_end_warns_once_and_stays_ended_on_every_tier(preset, kwargs):
+    env = FlexArmEnv(SHORT_HELD, preset=preset, **kwargs)
+    env.reset(seed=0)
+    for k in range(20):
+        obs, _, terminated, truncated, info = env.step(np.zeros(1, np.float32))
+        assert not terminated and truncated == (k == 19)
+    state = env.state.copy()
+    with pytest.warns(UserWarning, match="already returned terminated = True or truncated = True") as caught:
+        after = [env.step(np.array([0.5], np.float32)) for _ in range(3)]
+    assert len(caught) == 1  # once per episode
+    for obs2, reward, terminated2, truncated2, info2 in after:
+        assert np.array_equal(obs2, obs) and reward == 0.0
+        assert (terminated2, truncated2) == (False, True)
+        assert info2 == info and info2["time"] == pytest.approx(0.02)  # no new episode at t = 0
+    np.testing.assert_array_equal(env.state, state)  # the arm did not move
+    obs3, info3 = env.reset(seed=0)  # a reset starts a new episode, which warns again once it ends
+    assert info3["time"] == 0.0
+    for _ in range(20):
+        env.step(np.zeros(1, np.float32))
+    with pytest.warns(UserWarning, match="already returned"):
+        env.step(np.zeros(1, np.float32))
+
+
+@pytest.mark.parametrize("preset", TIERS)
+def test_a_step_after_a_termination_stays_terminated(preset):
+    env = FlexArmEnv("exp3", preset=preset, strain_limit=1.0)  # the beam at rest already strains past 1 N·m
+    env.reset(seed=0)
+    obs, _, terminated, truncated, info = env.step(np.zeros(1, np.float32))
+    assert terminated and not truncated and info["failure"] == "strain limit"
+    with pytest.warns(UserWarning, match="already returned"):
+        obs2, reward, terminated2, truncated2, info2 = env.step(np.zeros(1, np.float32))
+    assert np.array_equal(obs2, obs) and reward == 0.0 and (terminated2, truncated2) == (True, False)
+    assert info2["failure"] == "strain limit" and info2["time"] == info["time"]
+
+
+@pytest.mark.parametrize("preset", TIERS)
+def test_the_single_env_is_the_engine_with_one_arm_on_every_tier(preset):
+    from flexarm_env import compiled
+    from flexarm_env.vector_env import FlexArmVectorEnv
+
+    env = FlexArmEnv("exp1", preset=preset)
+    assert isinstance(env.engine, FlexArmVectorEnv) and env.engine.num_envs == 1
+    expected = "compiled" if preset == "paper" and compiled.available() else "numpy"
+    assert env.backend == env.engine.backend == expected
+    assert env.observation_space == env.engine.single_observation_space
+    # the single env's episode is the one-arm vector env's, step for step
+    vec = FlexArmVectorEnv(1, "exp1", preset=preset, backend=env.backend)
+    obs, info = env.reset(seed=3)
+    obs_v, info_v = vec.reset(seed=3)
+    assert np.array_equal(obs, obs_v[0]) and info["payload"] == info_v["payload"][0]
+    actions = np.random.default_rng(1).uniform(-1, 1, size=(200, 1)).astype(np.float32)
+    for a in actions:
+        obs, reward, _, _, info = env.step(a)
+        obs_v, rewards_v, _, _, info_v = vec.step(a[None])
+        assert np.array_equal(obs, obs_v[0]) and reward == rewards_v[0]
+        assert info["theta_t"] == info_v["theta_t"][0] and info["torque_true"] == info_v["torque_true"][0]
+
+
+def test_env_and_vector_env_do_not_import_each_other_and_env_holds_no_simulator():
+    import ast
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = "import sys, flexarm_env.vector_env; print('flexarm_env.env' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"  # the vector env (the engine) does not import the single env
+    package = Path(flexarm_env.__file__).parent
+    tree = ast.parse((package / "env.py").read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    # no physics, sensors, noise or episode bookkeeping of its own: the engine runs the episode
+    for module in ("dynamics", "sensors", "noise", "episode", "plant", "beam"):
+        assert f"flexarm_env.{module}" not in imported, module
+
+
+@pytest.mark.parametrize("preset", TIERS)
+def test_the_engines_read_api_agrees_with_its_steps(preset):
+    from flexarm_env.task import observation_bounds
+    from flexarm_env.vector_env import FlexArmVectorEnv
+
+    envs = FlexArmVectorEnv(3, "pick_and_place", preset=preset, strain_limit=1e3)
+    with pytest.raises(RuntimeError, match="reset"):
+        envs.current_info()
+    obs, info = envs.reset(seed=2)
+    low, high = observation_bounds(envs.sensors)
+    rng = np.random.default_rng(0)
+    for k in range(300):
+        assert np.array_equal(envs.measurements.astype(np.float32), obs)
+        np.testing.assert_array_equal(envs.measurements[:, 0], np.clip(envs.encoder_reading, low[0], high[0]))
+        fresh = obs[:, 6] == 1.0
+        raw = np.clip(envs.gauge_reading, low[2], high[2])
+        np.testing.assert_array_equal(envs.measurements[fresh, 2], raw[fresh])
+        assert np.isnan(envs.gauge_reading[~fresh]).all()  # a dropout: the raw channel is NaN
+        np.testing.assert_array_equal(envs.reference[:2].T, envs.measurements[:, 3:5])
+        current = envs.current_info()
+        for key in ("time", "payload", "theta_t", "theta_t_dot", "theta_m_true", "torque_true", "motor_torque"):
+            np.testing.assert_array_equal(current[key], info[key], err_msg=f"{key} at step {k}")
+        np.testing.assert_allclose(envs.sample_index * envs.sensors.dt, info["time"], rtol=0, atol=1e-12)
+        obs, _, _, _, info = envs.step(rng.uniform(-0.05, 0.05, size=(3, 1)))

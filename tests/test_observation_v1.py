@@ -130,7 +130,7 @@ def test_a_dropout_holds_the_last_reading_and_the_recording_keeps_its_nan():
 def _first_dropout(env: FlexArmEnv, seed: int) -> tuple[int, int] | None:
     """The first dropout's samples ``(start, end)`` of the episode of ``seed``, if it ends before sample 2500."""
     env.reset(seed=seed)
-    channel = env._batch.channel  # type: ignore[union-attr]
+    channel = env.engine.channel
     for start, end, kind, _ in channel.schedule[0]:
         if kind == "dropout":
             return (start, end) if 50 < start and end < 2500 else None
