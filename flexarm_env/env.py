@@ -207,11 +207,11 @@ class FlexArmEnv(gym.Env):
             check_payload(options["payload"], link=self.link)
         seed = check_seed(seed)
         engine = self.engine
-        obs, info = engine.reset(seed=None if seed is None else [seed], options=options)
+        obs, info = engine.reset_arm(seed, options)
         self._np_random, self._np_random_seed = engine.generator(0), engine.np_random_seed[0]
         self.scenario = engine.scenarios[0]
         self._ended, self._warned = None, False
-        return obs[0], _unbatch(info)
+        return obs, info
 
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -235,7 +235,8 @@ class FlexArmEnv(gym.Env):
         """The current observation in float64, before the cast to the float32 space (units as the table).
 
         Its torque is held during a dropout, as the observation's is: where ``torque_fresh``
-        (entry 6) is 0, the raw gauge reading (:attr:`FlexArmVectorEnv.gauge_reading`) is NaN.
+        (entry 6) is 0, the raw gauge reading
+        (:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.gauge_reading`) is NaN.
         """
         return self.engine.measurements[0]
 
@@ -248,19 +249,6 @@ class FlexArmEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         return self.engine.render()[0]  # type: ignore[index]
-
-
-def _unbatch(info: dict[str, Any]) -> dict[str, Any]:
-    """The single env's info from the one-arm engine's batched info (masks dropped, no ``failure`` None)."""
-    out = {}
-    for key, value in info.items():
-        if key[0] == "_":
-            continue
-        item = value[0]
-        if item is None and key == "failure":
-            continue
-        out[key] = item.item() if isinstance(item, np.generic) else item
-    return out
 
 
 __all__ = ["OBS_NAMES", "FlexArmEnv", "RewardParams", "action_value", "observation_bounds", "reward"]

@@ -59,6 +59,55 @@ def filter_rate(rate: Any, theta_read: Any, theta_read_prev: Any, dt: float, sen
     return rate + alpha * ((theta_read - theta_read_prev) / dt - rate)
 
 
+# --------------------------------------------------------------------------- the paper's strain-gauge channel
+class PaperChannel:
+    """The strain-gauge channel of N arms on the paper tier, with :class:`TorqueChannel`'s interface.
+
+    The reading of a sample is :func:`read_torque` of the true base torque ``Γ``: ``Γ + b + w``,
+    the tare bias ``b`` of the episode (:attr:`bias`, set by the env after :meth:`start`) and white
+    noise ``w`` from the noise stream, quantized to the ADC and saturated at full scale. No drift,
+    mains, bandwidth, delay or faults: the channel has no state of its own but the bias, and its
+    gauge never drops out (:meth:`observed` is the reading itself, always fresh).
+
+    Parameters
+    ----------
+    n : int
+        Number of arms.
+    sensors : SensorParams
+    """
+
+    def __init__(self, n: int, sensors: SensorParams) -> None:
+        self.sensors = sensors
+        self.bias = np.zeros(n)  # the tare bias of each arm's episode (N·m); the compiled kernel reads it in place
+        self._fresh = np.ones(n)
+        self._fresh.flags.writeable = False
+
+    @property
+    def noise_scales(self) -> tuple[float, ...]:
+        """Standard deviations of the noise-stream draws of one sample: the white noise only."""
+        return (self.sensors.torque_noise_std,)
+
+    def start(self, i: int, rng: np.random.Generator, n_steps: int, noise: bool) -> None:
+        """Arm ``i`` starts an episode: its bias is cleared (the env adds the tare bias); nothing is drawn."""
+        self.bias[i] = 0.0
+
+    def prime(self, index: Any, gamma: Any) -> None:
+        """Nothing to set at rest: the channel has no filter or delay line."""
+
+    def read(self, gamma: Any, step: NDArray[np.int64], draws: NDArray[np.float64], live: Any = None) -> Any:
+        """The readings (N·m) of every arm from the true torques ``gamma`` (N·m) and this sample's ``draws``.
+
+        ``draws`` are the noise stream's standard normals, shape (1, N), or (0, N) without noise.
+        The channel keeps no reading: the env keeps those of the arms outside ``live``.
+        """
+        white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
+        return read_torque(gamma, self.bias, white, self.sensors, np)
+
+    def observed(self, raw: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The observation's torque and ``torque_fresh`` from the raw readings ``raw``: ``raw`` itself, fresh."""
+        return raw, self._fresh
+
+
 # --------------------------------------------------------------------------- the rig's strain-gauge channel
 class TorqueChannel:
     """The strain-gauge channel of N arms on the rig tier: per-episode errors, filter, delay, ADC, faults.
@@ -165,6 +214,13 @@ class TorqueChannel:
         u = gamma + self.bias[index] + self.amplitude[index] * np.sin(self.phase[index])
         self.filtered[index] = u
         self.history[index] = np.asarray(u)[..., None] if np.ndim(u) else u
+
+    def observed(self, raw: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The observation's torque and ``torque_fresh``: the sample-and-hold :attr:`held` and :attr:`fresh`.
+
+        ``raw`` (the last :meth:`read`) is not needed: the channel holds its own readings.
+        """
+        return self.held, self.fresh
 
     def _apply_faults(self, step: NDArray[np.int64]) -> None:
         for i in np.flatnonzero(step >= self.next_fault).tolist():

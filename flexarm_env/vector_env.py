@@ -10,10 +10,13 @@ generator seeded as ``FlexArmEnv.reset(seed=seed + i)`` seeds it, exactly as Gym
 ``SyncVectorEnv`` does, and draws from it in the same order (scenario draws, the sensors'
 per-episode draws, one noise sample per sensor sample). It is the engine of the single env too:
 :class:`~flexarm_env.env.FlexArmEnv` is this env with one arm, on every tier. Recordings and
-rollouts read it through its public read API (:attr:`~FlexArmVectorEnv.measurements`,
-:attr:`~FlexArmVectorEnv.encoder_reading`, :attr:`~FlexArmVectorEnv.gauge_reading`,
-:attr:`~FlexArmVectorEnv.reference`, :attr:`~FlexArmVectorEnv.sample_index`,
-:meth:`~FlexArmVectorEnv.current_info`), never its private fields.
+rollouts read it through its public read API, never its private fields:
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.measurements`,
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.encoder_reading`,
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.gauge_reading`,
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.reference`,
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.sample_index` and
+:meth:`~flexarm_env.vector_env.FlexArmVectorEnv.current_info`.
 
 ``backend="compiled"`` (what the default ``"auto"`` picks where the kernel is built, on the
 ``paper`` plant and sensors) replaces the numpy kernels of a sample step by the optional C kernel of
@@ -169,13 +172,13 @@ class FlexArmVectorEnv(VectorEnv):
         self.dt = cfg.dt
         self.plant = make_plant(cfg.link, cfg.motor_params, prescribed=cfg.motor == "ideal")
         self._ideal = cfg.motor == "ideal"
-        # The strain-gauge channel: the paper's (white noise, bias, ADC) or the rig's (TorqueChannel).
-        self.channel = None if cfg.paper_sensors else sensor_model.TorqueChannel(n, self.sensors, cfg.faults)
-        if self.channel is None:
-            scales: tuple[float, ...] = (self.sensors.torque_noise_std,) if cfg.noise else ()
-        else:
-            scales = self.channel.noise_scales if cfg.noise else ()
-        self.noise_streams = NoiseStreams(n, scales)
+        # The strain-gauge channel: the paper's (white noise, bias, ADC) or the rig's; one interface.
+        self.channel: sensor_model.PaperChannel | sensor_model.TorqueChannel = (
+            sensor_model.PaperChannel(n, self.sensors)
+            if cfg.paper_sensors
+            else sensor_model.TorqueChannel(n, self.sensors, cfg.faults)
+        )
+        self.noise_streams = NoiseStreams(n, self.channel.noise_scales if cfg.noise else ())
 
         low, high = observation_bounds(self.sensors)
         from gymnasium import spaces
@@ -205,7 +208,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._stage_of: list[np.ndarray | None] = [None] * n
 
         self._x: tuple[np.ndarray, ...] = tuple(np.zeros(n) for _ in range(self.plant.n_state))
-        self._mass, self._integral, self._gripper, self._bias, self._offset = (np.zeros(n) for _ in range(5))
+        self._mass, self._integral, self._gripper, self._offset = (np.zeros(n) for _ in range(4))
         self._data: Any = None  # the plant's per-arm data (payload_data), from the first reset
         self._theta_read, self._rate, self._torque_read, self._motor_torque, self._gamma = (
             np.zeros(n) for _ in range(5)
@@ -312,6 +315,38 @@ class FlexArmVectorEnv(VectorEnv):
         observations, infos
             ``(num_envs, 7)`` float32 and the batched info of the reset sub-envs.
         """
+        mask = self._reset_checked(seed, options)
+        return self._observations(), self._infos(mask, np.zeros(self.num_envs, dtype=bool), None, None)
+
+    def reset_arm(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """:meth:`reset` of a one-arm env, its outputs unbatched: what :class:`~flexarm_env.env.FlexArmEnv` returns.
+
+        Parameters
+        ----------
+        seed : int or None
+            The arm's seed (None keeps its generator).
+        options : dict, optional
+            ``"payload"`` and ``"scenario"`` as for :meth:`reset`.
+
+        Returns
+        -------
+        observation, info
+            ``(7,)`` float32 and the single env's info (Python floats, ``payload_changed``, ``event``).
+        """
+        if self.num_envs != 1:
+            raise ValueError(f"reset_arm resets a one-arm env, this one has num_envs={self.num_envs}")
+        if options and "reset_mask" in options:
+            raise ValueError("reset_arm takes no 'reset_mask': it resets the one arm")
+        self._reset_checked(None if seed is None else [seed], options)
+        floats = [float(v[0]) for v in self._info_values(None)]
+        info: dict[str, Any] = dict(zip(compiled.INFO_ROWS, floats))
+        info["payload_changed"], info["event"] = False, None
+        return self._observations()[0], info
+
+    def _reset_checked(self, seed: Any, options: dict[str, Any] | None) -> np.ndarray:
+        """Check the arguments of :meth:`reset`, then reset the sub-envs; returns the mask of those reset."""
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
@@ -343,7 +378,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._autoreset[mask] = False
         self._any_autoreset = bool(self._autoreset.any())
         self._has_reset = True
-        return self._observations(), self._infos(mask, np.zeros(n, dtype=bool), None, None)
+        return mask
 
     def _check_scenario(self, spec: Any, payload: Any, kwargs: dict[str, Any]) -> None:
         """Build the scenario once with a throwaway generator and solve its start: ValueError if it cannot be run."""
@@ -427,12 +462,9 @@ class FlexArmVectorEnv(VectorEnv):
         self._motor_torque[idx] = torque0
         # the tare bias: the sensor stream's next value, times its standard deviation
         bias = self.sensors.torque_bias_std * self.noise_streams.take(self._sensor_rngs, idx)[0] if self.noise else 0.0
-        if self.channel is None:
-            self._bias[idx] = bias
-        else:
-            for i in idx.tolist():
-                self.channel.start(i, self._rngs[i], plan.n_steps, self.noise)
-            self.channel.bias[idx] += bias
+        for i in idx.tolist():
+            self.channel.start(i, self._rngs[i], plan.n_steps, self.noise)
+        self.channel.bias[idx] += bias
 
     def _read_reset_torque(self, indices: np.ndarray) -> None:
         """The strain gauge's first reading of the reset sub-envs, at rest (held motor torque)."""
@@ -445,16 +477,13 @@ class FlexArmVectorEnv(VectorEnv):
             gamma = self.plant.gauge(x, data, torque=self._motor_torque[indices])
         self._gamma[indices] = gamma
         draws = self.noise_streams.take(self._sensor_rngs, indices)
-        if self.channel is None:
-            white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
-            self._torque_read[indices] = sensor_model.read_torque(gamma, self._bias[indices], white, self.sensors, np)
-        else:
-            self.channel.prime(indices, gamma)
-            full = np.zeros((draws.shape[0], self.num_envs))
-            full[:, indices] = draws
-            live = np.zeros(self.num_envs, dtype=bool)
-            live[indices] = True
-            self._torque_read[:] = self.channel.read(self._gamma, self._step, full, live)
+        self.channel.prime(indices, gamma)
+        full = np.zeros((draws.shape[0], self.num_envs))
+        full[:, indices] = draws
+        live = np.zeros(self.num_envs, dtype=bool)
+        live[indices] = True
+        # in place (a bound kernel stays bound), the reset arms only: the others keep their readings
+        self._torque_read[indices] = self.channel.read(self._gamma, self._step, full, live)[indices]
 
     def _data_of(self, indices: np.ndarray) -> Any:
         data = self._data
@@ -783,11 +812,7 @@ class FlexArmVectorEnv(VectorEnv):
         rate = sensor_model.filter_rate(self._rate, theta_read, self._theta_read, dt, sensors)
         step = self._step + (1 if live is None else live)
         draws = self.noise_streams.take(self._sensor_rngs, live)
-        if self.channel is None:
-            white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
-            torque_read = sensor_model.read_torque(gamma, self._bias, white, sensors, np)
-        else:
-            torque_read = self.channel.read(gamma, step, draws, live)
+        torque_read = self.channel.read(gamma, step, draws, live)
         if self.control_mode == "torque":
             offset = self._offset
         if live is None:
@@ -815,6 +840,9 @@ class FlexArmVectorEnv(VectorEnv):
         self._x = (x[0], x[1], x[2], x[3])
         arrays = {"x": x}
         for name in compiled.ARM_FLOATS:
+            if name == "bias":  # the gauge channel's own array, updated in place at resets
+                arrays[name] = self.channel.bias
+                continue
             value = np.array(getattr(self, f"_{name}"), dtype=float)
             setattr(self, f"_{name}", value)
             arrays[name] = value
@@ -891,10 +919,7 @@ class FlexArmVectorEnv(VectorEnv):
         ``_torque_read``). The readings of sub-envs whose state is not finite (``nonfinite``) are 0.
         """
         index = self._base + self._step
-        if self.channel is None:  # the paper tier's gauge never drops out
-            torque, fresh = self._torque_read, np.ones(self.num_envs)
-        else:
-            torque, fresh = self.channel.held, self.channel.fresh
+        torque, fresh = self.channel.observed(self._torque_read)
         obs = np.stack(
             [self._theta_read, self._rate, torque, self._ref[0, index], self._ref[1, index], self._gripper, fresh],
             axis=1,

@@ -264,3 +264,47 @@ def test_recordings_on_the_rig_equal_single_env_recordings():
             np.testing.assert_allclose(getattr(rec, name), getattr(single, name), rtol=1e-9, atol=1e-9, err_msg=name)
         # the recording's scenario is its case's, not the one its arm autoreset to after the episode
         assert rec.scenario == single.scenario
+
+
+def test_the_paper_and_rig_gauge_channels_share_one_interface():
+    from flexarm_env.sensors import PaperChannel, read_torque
+
+    paper = FlexArmVectorEnv(2, preset="paper", backend="numpy").channel
+    rig = FlexArmVectorEnv(2, preset="rig").channel
+    assert isinstance(paper, PaperChannel) and isinstance(rig, TorqueChannel)
+    for channel in (paper, rig):
+        for name in ("noise_scales", "bias", "start", "prime", "read", "observed"):
+            assert hasattr(channel, name), (type(channel).__name__, name)
+    sensors = SensorParams()
+    channel = PaperChannel(3, sensors)
+    assert channel.noise_scales == (sensors.torque_noise_std,)
+    channel.bias[:] = [0.1, -0.2, 0.0]
+    channel.start(1, np.random.default_rng(0), 100, True)  # a new episode clears arm 1's bias, draws nothing
+    assert channel.bias.tolist() == [0.1, 0.0, 0.0]
+    gamma, draws = np.array([1.0, 2.0, 1e4]), np.array([[0.5, -1.0, 0.0]])
+    raw = channel.read(gamma, np.array([5, 5, 5]), draws)
+    expected = read_torque(gamma, channel.bias, sensors.torque_noise_std * draws[0], sensors, np)
+    np.testing.assert_array_equal(raw, expected)
+    assert raw[2] == sensors.torque_full_scale  # saturated by the ADC
+    torque, fresh = channel.observed(raw)
+    assert torque is raw and fresh.tolist() == [1.0, 1.0, 1.0]  # the paper's gauge never drops out
+    noiseless = channel.read(gamma, np.array([5, 5, 5]), np.zeros((0, 3)))
+    np.testing.assert_array_equal(noiseless, read_torque(gamma, channel.bias, 0.0, sensors, np))
+
+
+def test_a_partial_reset_leaves_the_other_arms_gauge_readings_on_every_backend():
+    from flexarm_env import compiled
+
+    for backend in ["numpy"] + (["compiled"] if compiled.available() else []):
+        envs = FlexArmVectorEnv(4, "exp1", backend=backend)
+        envs.reset(seed=0)
+        for _ in range(30):
+            envs.step(np.full((4, 1), 0.3))
+        before = envs.gauge_reading
+        mask = np.array([False, True, False, False])
+        envs.reset(seed=[None, 9, None, None], options={"reset_mask": mask})
+        after = envs.gauge_reading
+        np.testing.assert_array_equal(after[~mask], before[~mask])
+        single = FlexArmEnv("exp1", backend=backend)
+        single.reset(seed=9)
+        assert after[1] == single.engine.gauge_reading[0]  # the reset arm reads as a fresh env seeded alike
