@@ -9,7 +9,7 @@
  *                            _free_motor, _prescribed_motor, rk4, step_torque_components,
  *                            step_prescribed_stages, ideal_motor_torque, servo_torque
  *   flexarm_env/sensors.py   read_encoder, filter_rate, read_torque, clip
- *   flexarm_env/env.py       reward
+ *   flexarm_env/task.py      reward
  *
  * Those Python functions are the reference: tests/test_vector_env.py (both backends against single
  * envs) and tests/test_compiled.py (against the numpy backend) check that this kernel follows

@@ -3,7 +3,7 @@
 ``_kernel.c`` (built by ``setup.py`` at install time when a C compiler is present) steps N arms
 by one sensor sample in one call: the drive, RK4, the sensors and the env's checks, then the
 reward and the observations. It transcribes the reference Python kernels of
-:mod:`flexarm_env.dynamics`, :mod:`flexarm_env.sensors` and :func:`flexarm_env.env.reward`
+:mod:`flexarm_env.dynamics`, :mod:`flexarm_env.sensors` and :func:`flexarm_env.task.reward`
 operation by operation; ``tests/test_compiled.py`` holds it to them. On x86-64 Linux it calls
 glibc's vector math (libmvec) for ``cos`` and ``tanh``, whose last bits may differ from numpy's.
 

@@ -19,7 +19,7 @@ Actuator, reflected to the link side (the paper gives no motor model)::
 
 Every function here is pure. The kernels whose names start with ``_`` take the four state
 components separately and a math namespace ``xp`` (``numpy`` for arrays, :mod:`math` for
-Python floats), so that the single env, the vector env, the EKF's process model and the
+Python floats), so that the envs' engine, the EKF's process model, the controllers and the
 tests share one copy of the equations.
 """
 

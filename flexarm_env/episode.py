@@ -4,7 +4,7 @@ A scenario gives times in seconds; the envs run on the sensor sample grid ``k dt
 functions turn a scenario into what both envs index per sample (the reference table and the
 samples at which payload events and hammer hits take effect), apply those events to one
 arm's state through :mod:`flexarm_env.dynamics`, and give the starting state. The reward is
-:func:`flexarm_env.env.reward`; the equations are in :mod:`flexarm_env.dynamics`.
+:func:`flexarm_env.task.reward`; the equations are in :mod:`flexarm_env.dynamics`.
 """
 
 from __future__ import annotations
@@ -77,13 +77,6 @@ def stage_table(reference: Trajectory, n_steps: int, dt: float, substeps: int) -
     return table
 
 
-@lru_cache(maxsize=64)
-def stage_lists(reference: Trajectory, n_steps: int, dt: float, substeps: int) -> tuple[list[float], list[float]]:
-    """:func:`stage_table`'s angle and rate rows as Python floats, for the single env (cached)."""
-    table = stage_table(reference, n_steps, dt, substeps)
-    return table[0].tolist(), table[1].tolist()
-
-
 @dataclass(frozen=True)
 class EpisodePlan:
     """A scenario on the sample grid.
@@ -109,12 +102,6 @@ class EpisodePlan:
     def event_steps(self) -> tuple[int, ...]:
         """Sorted sample indices at which anything happens (a swap or a hit)."""
         return tuple(sorted(set(self.events) | set(self.hits)))
-
-    @cached_property
-    def lists(self) -> tuple[list[float], list[float], list[float]]:
-        """The reference table's rows as Python floats (the single env reads them sample by sample)."""
-        q, dq, ddq = self.table.tolist()
-        return q, dq, ddq
 
 
 def _by_step(items: Iterable[PayloadEvent | HammerHit], dt: float) -> dict[int, tuple]:
@@ -248,7 +235,6 @@ class ScenarioCache:
 
 __all__ = [
     "ScenarioCache",
-    "stage_lists",
     "event_step",
     "episode_steps",
     "reference_table",

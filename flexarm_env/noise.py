@@ -67,8 +67,6 @@ class NoiseStreams:
         self.offset = np.arange(n_arms, dtype=np.int64) * self.block * self.width
         #: Reads before some arm's block may run out (a lower bound; 0: check).
         self.refill_in = 0
-        self._list: list[float] = []  # arm 0's block as Python floats, for take_one
-        self._pos = 0  # take_one's cursor in it
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -83,8 +81,6 @@ class NoiseStreams:
         """Arm ``i``'s sensor generator was replaced (a new seed): its block drawn ahead is dropped."""
         self.cursor[i] = self.length[i] = 0
         self.refill_in = 0
-        if i == 0:
-            self._list, self._pos = [], 0
 
     def refill(self, i: int, rng: np.random.Generator) -> None:
         """Draw arm ``i``'s next block of standard normals from its sensor generator ``rng``."""
@@ -119,13 +115,3 @@ class NoiseStreams:
             index = self.offset[live] + self.cursor[live] * self.width
             self.cursor[live] += 1
         return self.flat[index[None, :] + np.arange(self.width)[:, None]]
-
-    def take_one(self, rng: np.random.Generator) -> float:
-        """The next standard normal of arm 0 with ``width == 1``, as a float: the single env's fast read."""
-        j = self._pos
-        if j >= len(self._list):
-            self.refill(0, rng)
-            self._list = self.values[0].tolist()
-            j = 0
-        self._pos = j + 1
-        return self._list[j]
