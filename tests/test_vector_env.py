@@ -37,11 +37,15 @@ SHORT_HIT = Scenario("short_hit", 0.3, Trajectory(0.0), 1.69, hits=(HammerHit(0.
 
 
 def make_pair(num_envs: int, backend: str, **kwargs: Any) -> tuple[gym.vector.VectorEnv, gym.vector.VectorEnv]:
-    """The native vector env and Gymnasium's SyncVectorEnv of single FlexArm-v1 envs, same arguments."""
+    """The native vector env and Gymnasium's SyncVectorEnv of single FlexArm-v1 envs, same arguments.
+
+    The single envs run the numpy backend, the reference: a native compiled env is held to it
+    across backends, a native numpy env across batch sizes (one arm against N).
+    """
     native = gym.make_vec(
         "FlexArm-v1", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend, **kwargs
     )
-    sync = gym.make_vec("FlexArm-v1", num_envs=num_envs, vectorization_mode="sync", **kwargs)
+    sync = gym.make_vec("FlexArm-v1", num_envs=num_envs, vectorization_mode="sync", backend="numpy", **kwargs)
     return native, sync
 
 
