@@ -8,9 +8,15 @@ plant of :mod:`flexarm_env.plant`, the sensors of :mod:`flexarm_env.sensors`, th
 ``(N,)``, so its trajectories equal those of N single envs with the same seeds: sub-env ``i`` owns a
 generator seeded as ``FlexArmEnv.reset(seed=seed + i)`` seeds it, exactly as Gymnasium's
 ``SyncVectorEnv`` does, and draws from it in the same order (scenario draws, the sensors'
-per-episode draws, one noise sample per sensor sample). On the ``paper`` tier the single env runs
-the same kernels on Python floats; observations agree bit for bit, the float64 state, reward and
-``info`` to rounding. On the other tiers the single env *is* this env with one arm.
+per-episode draws, one noise sample per sensor sample). It is the engine of the single env too:
+:class:`~flexarm_env.env.FlexArmEnv` is this env with one arm, on every tier. Recordings and
+rollouts read it through its public read API, never its private fields:
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.measurements`,
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.encoder_reading`,
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.gauge_reading`,
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.reference`,
+:attr:`~flexarm_env.vector_env.FlexArmVectorEnv.sample_index` and
+:meth:`~flexarm_env.vector_env.FlexArmVectorEnv.current_info`.
 
 ``backend="compiled"`` (what the default ``"auto"`` picks where the kernel is built, on the
 ``paper`` plant and sensors) replaces the numpy kernels of a sample step by the optional C kernel of
@@ -31,11 +37,11 @@ from gymnasium.vector.utils import batch_space
 from flexarm_env import compiled, dynamics
 from flexarm_env import sensors as sensor_model
 from flexarm_env.config import INTEGER_TYPES, EnvConfig, build_config, check_payload
-from flexarm_env.env import observation_bounds, reward
 from flexarm_env.episode import ScenarioCache, check_frame_skip, plan_episode, stage_table
 from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.plant import make_plant
 from flexarm_env.scenarios import Scenario
+from flexarm_env.task import observation_bounds, reward
 
 #: The info keys with their ``_key`` masks, in the order :meth:`FlexArmVectorEnv._infos` fills them.
 _INFO_KEYS = tuple((key, f"_{key}") for key in (*compiled.INFO_ROWS, "payload_changed", "event"))
@@ -166,13 +172,13 @@ class FlexArmVectorEnv(VectorEnv):
         self.dt = cfg.dt
         self.plant = make_plant(cfg.link, cfg.motor_params, prescribed=cfg.motor == "ideal")
         self._ideal = cfg.motor == "ideal"
-        # The strain-gauge channel: the paper's (white noise, bias, ADC) or the rig's (TorqueChannel).
-        self.channel = None if cfg.paper_sensors else sensor_model.TorqueChannel(n, self.sensors, cfg.faults)
-        if self.channel is None:
-            scales: tuple[float, ...] = (self.sensors.torque_noise_std,) if cfg.noise else ()
-        else:
-            scales = self.channel.noise_scales if cfg.noise else ()
-        self.noise_streams = NoiseStreams(n, scales)
+        # The strain-gauge channel: the paper's (white noise, bias, ADC) or the rig's; one interface.
+        self.channel: sensor_model.PaperChannel | sensor_model.TorqueChannel = (
+            sensor_model.PaperChannel(n, self.sensors)
+            if cfg.paper_sensors
+            else sensor_model.TorqueChannel(n, self.sensors, cfg.faults)
+        )
+        self.noise_streams = NoiseStreams(n, self.channel.noise_scales if cfg.noise else ())
 
         low, high = observation_bounds(self.sensors)
         from gymnasium import spaces
@@ -202,7 +208,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._stage_of: list[np.ndarray | None] = [None] * n
 
         self._x: tuple[np.ndarray, ...] = tuple(np.zeros(n) for _ in range(self.plant.n_state))
-        self._mass, self._integral, self._gripper, self._bias, self._offset = (np.zeros(n) for _ in range(5))
+        self._mass, self._integral, self._gripper, self._offset = (np.zeros(n) for _ in range(4))
         self._data: Any = None  # the plant's per-arm data (payload_data), from the first reset
         self._theta_read, self._rate, self._torque_read, self._motor_torque, self._gamma = (
             np.zeros(n) for _ in range(5)
@@ -218,6 +224,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._countdown = 0  # samples before the first sub-env can be truncated (0: check)
         self._event_countdown = 0  # samples before the next payload event or hit (0: check)
         self._has_reset = False
+        self._one_action = np.zeros(1)  # step_arm's action
 
         if backend == "auto":
             backend = "compiled" if compiled.available() and self._kernel_allowed else "numpy"
@@ -256,6 +263,23 @@ class FlexArmVectorEnv(VectorEnv):
     def _kernel_allowed(self) -> bool:
         return self.config.lumped and self.config.paper_sensors
 
+    def generator(self, i: int) -> np.random.Generator:
+        """Sub-env ``i``'s episode generator (its ``np_random``), a fresh one if it has none yet."""
+        rng = self._rngs[i]
+        if rng is None:
+            self._seed_arm(i, None)
+            rng = self._rngs[i]
+        assert rng is not None  # set by _seed_arm
+        return rng
+
+    def set_generator(self, i: int, rng: np.random.Generator) -> None:
+        """Give sub-env ``i`` the episode generator ``rng`` (its seed then reads -1) and a sensor stream from it."""
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"the generator must be a numpy Generator, got {rng!r}")
+        self._rngs[i], self._seeds[i] = rng, None
+        self._sensor_rngs[i] = sensor_generator(rng)
+        self.noise_streams.restart(i)
+
     @property
     def np_random_seed(self) -> tuple[int, ...]:  # type: ignore[override]
         """The seed of each sub-env's generator, as ``SyncVectorEnv`` reports them (-1 for an assigned one)."""
@@ -291,6 +315,38 @@ class FlexArmVectorEnv(VectorEnv):
         observations, infos
             ``(num_envs, 7)`` float32 and the batched info of the reset sub-envs.
         """
+        mask = self._reset_checked(seed, options)
+        return self._observations(), self._infos(mask, np.zeros(self.num_envs, dtype=bool), None, None)
+
+    def reset_arm(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """:meth:`reset` of a one-arm env, its outputs unbatched: what :class:`~flexarm_env.env.FlexArmEnv` returns.
+
+        Parameters
+        ----------
+        seed : int or None
+            The arm's seed (None keeps its generator).
+        options : dict, optional
+            ``"payload"`` and ``"scenario"`` as for :meth:`reset`.
+
+        Returns
+        -------
+        observation, info
+            ``(7,)`` float32 and the single env's info (Python floats, ``payload_changed``, ``event``).
+        """
+        if self.num_envs != 1:
+            raise ValueError(f"reset_arm resets a one-arm env, this one has num_envs={self.num_envs}")
+        if options and "reset_mask" in options:
+            raise ValueError("reset_arm takes no 'reset_mask': it resets the one arm")
+        self._reset_checked(None if seed is None else [seed], options)
+        floats = [float(v[0]) for v in self._info_values(None)]
+        info: dict[str, Any] = dict(zip(compiled.INFO_ROWS, floats))
+        info["payload_changed"], info["event"] = False, None
+        return self._observations()[0], info
+
+    def _reset_checked(self, seed: Any, options: dict[str, Any] | None) -> np.ndarray:
+        """Check the arguments of :meth:`reset`, then reset the sub-envs; returns the mask of those reset."""
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
@@ -322,7 +378,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._autoreset[mask] = False
         self._any_autoreset = bool(self._autoreset.any())
         self._has_reset = True
-        return self._observations(), self._infos(mask, np.zeros(n, dtype=bool), None, None)
+        return mask
 
     def _check_scenario(self, spec: Any, payload: Any, kwargs: dict[str, Any]) -> None:
         """Build the scenario once with a throwaway generator and solve its start: ValueError if it cannot be run."""
@@ -406,12 +462,9 @@ class FlexArmVectorEnv(VectorEnv):
         self._motor_torque[idx] = torque0
         # the tare bias: the sensor stream's next value, times its standard deviation
         bias = self.sensors.torque_bias_std * self.noise_streams.take(self._sensor_rngs, idx)[0] if self.noise else 0.0
-        if self.channel is None:
-            self._bias[idx] = bias
-        else:
-            for i in idx.tolist():
-                self.channel.start(i, self._rngs[i], plan.n_steps, self.noise)
-            self.channel.bias[idx] += bias
+        for i in idx.tolist():
+            self.channel.start(i, self._rngs[i], plan.n_steps, self.noise)
+        self.channel.bias[idx] += bias
 
     def _read_reset_torque(self, indices: np.ndarray) -> None:
         """The strain gauge's first reading of the reset sub-envs, at rest (held motor torque)."""
@@ -424,16 +477,13 @@ class FlexArmVectorEnv(VectorEnv):
             gamma = self.plant.gauge(x, data, torque=self._motor_torque[indices])
         self._gamma[indices] = gamma
         draws = self.noise_streams.take(self._sensor_rngs, indices)
-        if self.channel is None:
-            white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
-            self._torque_read[indices] = sensor_model.read_torque(gamma, self._bias[indices], white, self.sensors, np)
-        else:
-            self.channel.prime(indices, gamma)
-            full = np.zeros((draws.shape[0], self.num_envs))
-            full[:, indices] = draws
-            live = np.zeros(self.num_envs, dtype=bool)
-            live[indices] = True
-            self._torque_read[:] = self.channel.read(self._gamma, self._step, full, live)
+        self.channel.prime(indices, gamma)
+        full = np.zeros((draws.shape[0], self.num_envs))
+        full[:, indices] = draws
+        live = np.zeros(self.num_envs, dtype=bool)
+        live[indices] = True
+        # in place (a bound kernel stays bound), the reset arms only: the others keep their readings
+        self._torque_read[indices] = self.channel.read(self._gamma, self._step, full, live)[indices]
 
     def _data_of(self, indices: np.ndarray) -> Any:
         data = self._data
@@ -491,6 +541,44 @@ class FlexArmVectorEnv(VectorEnv):
         -------
         observations, rewards, terminations, truncations, infos
             ``(num_envs, 7)`` float32, ``(num_envs,)`` float64, bool, bool and the batched info.
+        """
+        obs, rewards, terminated, truncated, values, changed, kinds, failure = self._step_batch(actions)
+        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure, values)
+
+    def step_arm(self, action: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """:meth:`step` of a one-arm env, its outputs unbatched: what :class:`~flexarm_env.env.FlexArmEnv` returns.
+
+        Parameters
+        ----------
+        action : float
+            The arm's action, already checked finite and clipped to [-1, 1].
+
+        Returns
+        -------
+        observation, reward, terminated, truncated, info
+            ``(7,)`` float32, and the single env's info: Python floats, ``payload_changed``, ``event``
+            and, at a termination, ``failure``.
+        """
+        if self.num_envs != 1:
+            raise ValueError(f"step_arm steps a one-arm env, this one has num_envs={self.num_envs}")
+        self._one_action[0] = action
+        obs, rewards, terminated, truncated, values, changed, kinds, failure = self._step_batch(self._one_action)
+        if isinstance(values, np.ndarray):
+            floats = values[:, 0].tolist()
+        else:
+            floats = [float(v[0]) for v in self._info_values(values)]
+        info: dict[str, Any] = dict(zip(compiled.INFO_ROWS, floats))
+        info["payload_changed"] = bool(changed[0])
+        info["event"] = None if kinds is None else kinds[0]
+        if failure is not None and failure[0] is not None:
+            info["failure"] = failure[0]
+        return obs[0], float(rewards[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def _step_batch(self, actions: Any) -> tuple[Any, ...]:
+        """The step itself: observations, rewards, flags, the info's float values and its events.
+
+        The info's float values are the compiled kernel's block (:data:`compiled.INFO_ROWS`, n) or
+        None (:meth:`_info_values` computes them).
         """
         if not self._has_reset:
             raise RuntimeError("call reset() before step()")
@@ -615,8 +703,8 @@ class FlexArmVectorEnv(VectorEnv):
         resetting: np.ndarray | None,
         changed: np.ndarray,
         kinds: np.ndarray | None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Episode ends, failure reasons, autoreset flags and info of a step (``obs`` None: compute it)."""
+    ) -> tuple[Any, ...]:
+        """Episode ends, failure reasons, autoreset flags of a step (``obs`` None: compute it): :meth:`_step_batch`."""
         n = self.num_envs
         any_nonfinite = flagged and bool(nonfinite.any())
         if any_nonfinite:
@@ -644,7 +732,7 @@ class FlexArmVectorEnv(VectorEnv):
             failure[nonfinite] = "non-finite state"
         if obs is None:
             obs = self._observations(nonfinite if any_nonfinite else None)
-        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure, info_values)
+        return obs, rewards, terminated, truncated, info_values, changed, kinds, failure
 
     def _apply_events(self, due: np.ndarray, changed: np.ndarray, kinds: np.ndarray | None) -> np.ndarray | None:
         x = [c.copy() for c in self._x]
@@ -724,11 +812,7 @@ class FlexArmVectorEnv(VectorEnv):
         rate = sensor_model.filter_rate(self._rate, theta_read, self._theta_read, dt, sensors)
         step = self._step + (1 if live is None else live)
         draws = self.noise_streams.take(self._sensor_rngs, live)
-        if self.channel is None:
-            white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
-            torque_read = sensor_model.read_torque(gamma, self._bias, white, sensors, np)
-        else:
-            torque_read = self.channel.read(gamma, step, draws, live)
+        torque_read = self.channel.read(gamma, step, draws, live)
         if self.control_mode == "torque":
             offset = self._offset
         if live is None:
@@ -756,6 +840,9 @@ class FlexArmVectorEnv(VectorEnv):
         self._x = (x[0], x[1], x[2], x[3])
         arrays = {"x": x}
         for name in compiled.ARM_FLOATS:
+            if name == "bias":  # the gauge channel's own array, updated in place at resets
+                arrays[name] = self.channel.bias
+                continue
             value = np.array(getattr(self, f"_{name}"), dtype=float)
             setattr(self, f"_{name}", value)
             arrays[name] = value
@@ -770,6 +857,59 @@ class FlexArmVectorEnv(VectorEnv):
         self._kernel.bind(arrays, streams.flat if streams.active else None, streams.offset)  # type: ignore[union-attr]
         self._stale = False
 
+    # ------------------------------------------------------------------ public read API
+    @property
+    def measurements(self) -> np.ndarray:
+        """The current observations in float64, before the cast to float32, shape ``(num_envs, 7)``.
+
+        Units as :data:`flexarm_env.task.OBS_NAMES`, clipped to the bounds; the readings of an arm
+        whose state is not finite are 0. The torque is held during a dropout (see
+        :attr:`gauge_reading` for the raw channel). A new array.
+        """
+        finite = np.isfinite(sum(self._x[1:], self._x[0]))
+        return self._observation_values(None if finite.all() else ~finite)
+
+    @property
+    def encoder_reading(self) -> np.ndarray:
+        """The encoder's current reading of each arm (rad), unclipped, shape ``(num_envs,)``; a new array."""
+        return np.array(self._theta_read, dtype=float)
+
+    @property
+    def gauge_reading(self) -> np.ndarray:
+        """The strain gauge's raw current reading of each arm (N·m), NaN during a dropout, shape ``(num_envs,)``.
+
+        Unclipped to the observation's bounds (the ADC saturates it at full scale); a new array.
+        """
+        return np.array(self._torque_read, dtype=float)
+
+    @property
+    def reference(self) -> np.ndarray:
+        """The scenario's reference at each arm's current sample, shape ``(3, num_envs)``; a new array.
+
+        Rows: angle (rad), rate (rad/s), acceleration (rad/s²).
+        """
+        return self._ref[:, self._base + self._step]
+
+    @property
+    def sample_index(self) -> np.ndarray:
+        """Sensor samples since each arm's episode started (its time is ``sample_index * dt``); a new array."""
+        return np.array(self._step, dtype=np.int64)
+
+    def current_info(self) -> dict[str, Any]:
+        """The batched info of the current sample, as a step without events would report it.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first :meth:`reset`.
+        """
+        if not self._has_reset:
+            raise RuntimeError("call reset() before current_info()")
+        info = self._infos(None, np.zeros(self.num_envs, dtype=bool), None, None)
+        if self._kernel is not None:  # the kernel writes the true torque to its info block, not to _gamma
+            info["torque_true"] = np.asarray(self.plant.gauge(self._x, self._data), dtype=float)
+        return info
+
     # ------------------------------------------------------------------ outputs
     def _observation_values(self, nonfinite: np.ndarray | None = None) -> np.ndarray:
         """The observations in float64, shape ``(num_envs, 7)``, clipped to the bounds.
@@ -779,10 +919,7 @@ class FlexArmVectorEnv(VectorEnv):
         ``_torque_read``). The readings of sub-envs whose state is not finite (``nonfinite``) are 0.
         """
         index = self._base + self._step
-        if self.channel is None:  # the paper tier's gauge never drops out
-            torque, fresh = self._torque_read, np.ones(self.num_envs)
-        else:
-            torque, fresh = self.channel.held, self.channel.fresh
+        torque, fresh = self.channel.observed(self._torque_read)
         obs = np.stack(
             [self._theta_read, self._rate, torque, self._ref[0, index], self._ref[1, index], self._gripper, fresh],
             axis=1,
@@ -809,23 +946,11 @@ class FlexArmVectorEnv(VectorEnv):
         (the compiled kernel writes them); without it they are computed here.
         """
         n = self.num_envs
-        x = self._x
         if self._every is None:  # shared, read-only: every sub-env reports / no event
             self._every, self._no_event = np.ones(n, dtype=bool), np.full(n, None, dtype=object)
             self._every.flags.writeable = self._no_event.flags.writeable = False
         every = self._every if mask is None else mask
-        if values_block is not None:
-            values: list[np.ndarray] = list(values_block)
-        else:
-            values = [
-                self._step * self.sensors.dt,
-                self._mass.copy(),
-                x[2].copy(),
-                x[3].copy(),
-                x[self.plant.base_index].copy(),
-                np.array(self._gamma, dtype=float),
-                np.array(self._motor_torque, dtype=float),
-            ]
+        values = self._info_values(values_block)
         no_event = self._no_event
         assert no_event is not None  # set with self._every above
         values += [changed, no_event if kinds is None else kinds]
@@ -838,6 +963,21 @@ class FlexArmVectorEnv(VectorEnv):
         if failure is not None:
             info["failure"], info["_failure"] = failure, failure != None  # noqa: E711
         return info
+
+    def _info_values(self, values_block: np.ndarray | None) -> list[np.ndarray]:
+        """The info's float values (:data:`flexarm_env.compiled.INFO_ROWS`): the kernel's block, or computed."""
+        if values_block is not None:
+            return list(values_block)
+        x = self._x
+        return [
+            self._step * self.sensors.dt,
+            self._mass.copy(),
+            x[2].copy(),
+            x[3].copy(),
+            x[self.plant.base_index].copy(),
+            np.array(self._gamma, dtype=float),
+            np.array(self._motor_torque, dtype=float),
+        ]
 
     @property
     def state(self) -> np.ndarray:
