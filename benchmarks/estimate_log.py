@@ -5,7 +5,8 @@ The log is a CSV file with a header row. Three columns are needed, named by opti
 strain-gauge torque at the link base (N·m). An optional grasp/release column (0/1 or a gripper
 state whose changes are events) resets the estimators when told. Writes ``estimates.csv`` (one
 row per sample and estimator: t, estimator, mass (kg), std (kg, the standard error of mass),
-damping (N·m·s/rad), valid, rejected, reset), ``estimates.png`` (the valid estimates, m̂ with its
+damping (N·m·s/rad), valid, rejected, reset, alarm: a change found by the estimator's own detector, told
+apart from ``reset``, which also marks scheduled restarts), ``estimates.png`` (the valid estimates, m̂ with its
 shaded ±2·std band) and ``config.json`` into ``--out``. ``--bench`` also times one
 ``update`` of each estimator (µs per sample) and the algebraic estimator's offline path.
 
@@ -359,11 +360,12 @@ def run(args: argparse.Namespace) -> int:
                 "valid": int(s.valid[k]),
                 "rejected": int(s.rejected[k]),
                 "reset": int(s.reset[k]),
+                "alarm": int(s.alarm[k]),
             }
             for n, s in results.items()
             for k in range(len(s))
         )
-        columns = ["t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset"]
+        columns = ["t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset", "alarm"]
         write_csv(stage / "estimates.csv", rows, columns)
         bench = _bench(ests, t_arr, th_arr, g_arr) if args.bench else {}
         summary: dict[str, dict[str, Any]] = {}
@@ -375,6 +377,7 @@ def run(args: argparse.Namespace) -> int:
                 "first_valid_s": float(s.t[last_valid[0]]) if last_valid.size else None,
                 "rejected": int(s.rejected.sum()),
                 "resets": int(s.reset.sum()),
+                "alarms": int(s.alarm.sum()),
             }
         _plot(stage / "estimates.png", results, args.log.name)
         write_config(

@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from _estimator_cases import noisy
+from _estimator_cases import STEP_TIME, noisy, step
 
 from benchmarks.cli import main
 
@@ -253,7 +253,7 @@ def test_the_csv_carries_std_and_the_figure_its_two_sigma_band(tmp_path, monkeyp
     with (out / "estimates.csv").open() as f:
         reader = csv.DictReader(f)
         table = list(reader)
-    assert reader.fieldnames == ["t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset"]
+    assert reader.fieldnames == ["t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset", "alarm"]
     (fig,) = figures
     bands = {c.get_gid(): c for c in fig.axes[0].collections if isinstance(c, PolyCollection)}
     assert set(bands) == set(names)
@@ -273,3 +273,32 @@ def test_the_csv_carries_std_and_the_figure_its_two_sigma_band(tmp_path, monkeyp
         assert set(vertices[:, 0]) <= set(rec.t[ok])
         assert vertices[:, 1].max() == pytest.approx(np.max(mass[ok] + 2 * std[ok]), abs=1e-12)
         assert vertices[:, 1].min() == pytest.approx(np.min(mass[ok] - 2 * std[ok]), abs=1e-12)
+
+
+def test_the_csv_marks_a_detected_change_as_alarm_apart_from_the_scheduled_resets(tmp_path):
+    # issue 21, item 4: a blind 1.15 -> 2.93 kg swap mid-move (no gripper column) is found by each
+    # estimator's detector; the `alarm` column carries that sample only, as Estimate.alarm does,
+    # while `reset` also marks the algebraic windows' periodic restarts.
+    import estimators
+
+    rec = step(True, 0)
+    rows = [(repr(float(t)), repr(float(a)), repr(float(g))) for t, a, g in zip(rec.t, rec.theta_m, rec.torque)]
+    log = _write(tmp_path / "swap.csv", rows, header=("t", "theta_m", "torque"))
+    out = tmp_path / "out"
+    names = ("algebraic", "rls", "ekf")
+    assert main(["estimate", str(log), "--out", str(out), "--estimators", ",".join(names)]) == 0
+    with (out / "estimates.csv").open() as f:
+        table = list(csv.DictReader(f))
+    summary = json.loads((out / "config.json").read_text())["summary"]
+    for name in names:
+        mine = [r for r in table if r["estimator"] == name]
+        alarm = np.array([int(r["alarm"]) for r in mine])
+        reset = np.array([int(r["reset"]) for r in mine])
+        online = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
+        np.testing.assert_array_equal(alarm.astype(bool), online.alarm)
+        (k,) = np.flatnonzero(alarm)  # one alarm, within 0.2 s after the swap
+        assert 0.0 < rec.t[k] - STEP_TIME < 0.2
+        assert reset[k] == 1  # an alarm restarts the estimator too
+        assert summary[name]["alarms"] == 1
+    algebraic = np.array([int(r["reset"]) for r in table if r["estimator"] == "algebraic"])
+    assert algebraic.sum() > 1  # the periodic restarts (every 1 s, staggered), none of them an alarm
