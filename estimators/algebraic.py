@@ -48,6 +48,17 @@ estimate is invalid at once (holding the last valid value before the exceedance 
 again as soon as the new window A identifies the payload.
 
 The offline (vectorized) path that gives the same numbers is :mod:`estimators.algebraic_offline`.
+
+Given the model
+---------------
+``AlgebraicEstimator(model=presets.get("rig"))`` fits the beam with mass: ``q`` is replaced by
+``q + kθ β(θ) − km β(θm)``, where ``β(x)`` is the transform of ``x''`` (``z3 + τ² x``, with ``x``
+through the filters of ``z4`` and ``z3``) and ``kθ``, ``km`` are the beam's known terms
+(:class:`estimators.beam_model.BeamTerms`); ``θm`` is first put through the gauge channel's
+low-pass and delay. ``m`` is then the static payload ``M + Mb/2``. The standard error keeps the
+expressions above, with the tip-angle noise weighted by ``m̂²`` (the extra terms weight it by
+``(m̂ − Mb/6)²``, less: that part is overstated by at most the factor ``m̂ / (m̂ − Mb/6)``, 1.045 at
+1.15 kg on ``rig``; the encoder's share through ``km β(θm)`` is left out, ``km / (m̂ l²) ≈ 3 %`` of it).
 """
 
 from __future__ import annotations
@@ -65,6 +76,7 @@ from estimators.base import (
     check_optional_positive,
     check_positive,
 )
+from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
@@ -202,10 +214,20 @@ class Window:
         "m_prev",
         "nu_prev",
         "count",
+        "k_theta",
+        "k_motor",
+        "pm1",
+        "zm1",
+        "pm2",
+        "zm2",
     )
 
-    def __init__(self, origin: float) -> None:
+    def __init__(self, origin: float, k_theta: float = 0.0, k_motor: float = 0.0) -> None:
         self.origin = origin
+        # the beam with mass (estimators.beam_model.BeamTerms, kg·m²): q + kθ β(θ) − km β(θm) replaces q
+        self.k_theta, self.k_motor = k_theta, k_motor
+        self.pm1 = self.zm1 = 0.0  # β(θm)'s filters: z4's integrand 2 θm and integral (level 1)
+        self.pm2 = self.zm2 = 0.0  # z3's integrand z4 − 4 τ θm and integral (level 2)
         self.tau: float | None = None  # τ of the last sample (None: no sample yet)
         self.p1 = [0.0] * 4  # last integrands of level 1 (z2, z4, z6, z8) and their integrals
         self.z1 = [0.0] * 4
@@ -231,12 +253,16 @@ class Window:
         var_theta: float,
         l2: float,
         gl: float,
+        theta_m: float = 0.0,
     ) -> None:
-        """One trapezoidal step of every integral to ``τ`` (s); ``var_theta`` the tip-angle noise (rad²)."""
+        """One trapezoidal step of every integral to ``τ`` (s); ``var_theta`` the tip-angle noise (rad²).
+
+        ``theta_m`` (rad), the motor angle, enters only through the beam's terms (``k_motor``).
+        """
         tau_prev = self.tau
         if tau_prev is None:
             if tau > 0.0:  # origin before the first sample: the first sample held back to τ = 0
-                self.advance(0.0, theta, gamma, cos_theta, sin_theta, var_theta, l2, gl)
+                self.advance(0.0, theta, gamma, cos_theta, sin_theta, var_theta, l2, gl, theta_m)
                 tau_prev = 0.0
             else:
                 tau_prev = tau
@@ -247,6 +273,14 @@ class Window:
         c2 = level2(tau, theta, z1[0], z1[1], z1[2], z1[3])
         self.z2 = z2 = [z + hh * (p + c) for z, p, c in zip(self.z2, self.p2, c2)]
         q, a, e = regressors(l2, gl, tau, theta, z2[0], z2[1], z2[2], z2[3])
+        if self.k_theta or self.k_motor:  # the beam's known terms, β = z3 + τ² θ of θ and of θm
+            p1 = 2.0 * theta_m
+            self.zm1 = zm1 = self.zm1 + hh * (self.pm1 + p1)
+            p2 = zm1 - 4.0 * tau * theta_m
+            self.zm2 = self.zm2 + hh * (self.pm2 + p2)
+            self.pm1, self.pm2 = p1, p2
+            tau2 = tau * tau
+            q = q + self.k_theta * (z2[1] + tau2 * theta) - self.k_motor * (self.zm2 + tau2 * theta_m)
         c3 = level3(tau, q, a, e)
         self.s3 = s3 = [s + hh * (p + c) for s, p, c in zip(self.s3, self.p3, c3)]
         c4 = level4(l2, gl, h, tau, sin_theta, a, e, s3[5], s3[6], s3[7], s3[8], var_theta)
@@ -262,7 +296,18 @@ class AlgebraicEstimator(Estimator):
     ----------
     link : LinkParams, optional
         Link length ``l``, stiffness ``c`` and gravity ``g`` (default: Table 1). Its ``damping``
-        is the default prior of ``ν``.
+        is the default prior of ``ν``. The paper's massless model: a ``beam_mass`` is not used.
+    model : EnvConfig, optional
+        The model-aware estimator: the tier's own ``link`` (with ``beam_mass``) and ``sensors``
+        (:mod:`estimators.beam_model`). The fit takes the beam's two known terms (static mass
+        ``M + Mb/2``, the payload it estimates, and dynamic mass ``M + α Mb``), the encoder is put on
+        the gauge's time base (its bandwidth and delay), and the sensor figures of ``std`` and of
+        the input screening (tare bias, encoder resolution, full scale) are the model's. Not with
+        ``link``. Without it the estimator is the paper's, with the paper tier's sensors. Runs
+        sample by sample (no vectorized path).
+    payload_hint : float
+        Payload (kg) at which ``α`` is taken before the first valid estimate; every later window
+        takes it at the last valid estimate. Only with ``model``.
     min_window : float
         No estimate before this long (s) after a reset: the trapezoidal filters' relative error
         is about ``(h/τ)²`` and the fit needs a few samples.
@@ -286,28 +331,28 @@ class AlgebraicEstimator(Estimator):
         (dimensionless; see ``docs/estimators.md``); None disables it.
     residual_floor : float
         Noise level of the normalised residual at long windows (N·m): torque noise, bias, model error.
-    angle_noise_std : float
-        Noise of the tip-angle estimate, dominated by the encoder (rad); the default is the
-        quantization of a 20000-count encoder, ``2π / 20000 / sqrt(12)``.
+    angle_noise_std : float, optional
+        Noise of the tip-angle estimate, dominated by the encoder (rad); default the encoder's
+        quantization, ``encoder_resolution / sqrt(12)`` (20000 counts: ``2π / 20000 / sqrt(12)``).
     noise_floor_factor : float
         ``k`` of the detector's noise-adaptive floor ``max(residual_floor, k σ̂ w(τ))``
         (dimensionless); 0 gives the fixed floor alone.
-    torque_bias_std : float
+    torque_bias_std : float, optional
         Standard deviation of the strain gauge's offset after taring (N·m), a term of ``std``;
-        default ``SensorParams().torque_bias_std``.
+        default the sensors' (``model.sensors``, else ``SensorParams()``).
     max_relative_std : float
         ``valid`` when ``std / mass`` is at most this (dimensionless).
     damping_prior_std : float
         Standard deviation of ``ν`` about its prior (N·m·s/rad): a term of ``std`` while ``m`` is
         fitted alone, ``(N_aη / N_aa)² σν²``.
-    encoder_resolution : float
-        Angle of one encoder count (rad); default ``SensorParams().encoder_resolution``.
+    encoder_resolution : float, optional
+        Angle of one encoder count (rad); default the sensors'.
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in ``std`` is ``angle_noise_std²`` times the span.
-    torque_full_scale : float
+    torque_full_scale : float, optional
         Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
-        default ``SensorParams().torque_full_scale``.
+        default the sensors'.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -321,6 +366,8 @@ class AlgebraicEstimator(Estimator):
         self,
         link: LinkParams | None = None,
         *,
+        model: Any = None,
+        payload_hint: float = 1.69,
         min_window: float = 0.05,
         min_mass_excitation: float = 0.2,
         fit_damping: bool = True,
@@ -329,23 +376,38 @@ class AlgebraicEstimator(Estimator):
         reset_period: float | None = 2.0,
         detector: ChangeDetector | None = ChangeDetector(threshold=4.0, confirm=3, min_window=0.1),  # noqa: B008
         residual_floor: float = 0.0125,
-        angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
+        angle_noise_std: float | None = None,
         noise_floor_factor: float = 1.0,
-        torque_bias_std: float = SensorParams().torque_bias_std,
+        torque_bias_std: float | None = None,
         max_relative_std: float = 0.02,
         damping_prior_std: float = 0.1,
-        encoder_resolution: float = SensorParams().encoder_resolution,
+        encoder_resolution: float | None = None,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
-        torque_full_scale: float = SensorParams().torque_full_scale,
+        torque_full_scale: float | None = None,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
     ) -> None:
         super().__init__()
-        self._configure_inputs(torque_full_scale, outlier_gate, gauge_screen)
+        if model is not None:
+            if link is not None:
+                raise ValueError(f"give link or model, not both: link={link!r} with model={model!r}")
+            link = getattr(model, "link", None)
+            sensors = getattr(model, "sensors", None)
+            if not isinstance(link, LinkParams) or not isinstance(sensors, SensorParams):
+                raise ValueError(f"model must be an EnvConfig (with .link and .sensors), got {model!r}")
+        else:
+            sensors = SensorParams()  # the paper tier's, which the massless defaults assume
+        #: the gauge channel the estimator assumes (model-aware: the model's; else the paper tier's)
+        self.sensors = sensors
+        #: True when built from a model: the beam's mass and the gauge channel's lag are known
+        self.model_aware = model is not None
+        full_scale = sensors.torque_full_scale if torque_full_scale is None else torque_full_scale
+        self._configure_inputs(full_scale, outlier_gate, gauge_screen)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
+        self.payload_hint = check_positive(payload_hint, "payload_hint")
         if detector is not None and not isinstance(detector, ChangeDetector):
             raise ValueError(f"detector must be a ChangeDetector or None, got {detector!r}")
         self.min_window = check_positive(min_window, "min_window", allow_zero=True)
@@ -357,6 +419,12 @@ class AlgebraicEstimator(Estimator):
         self.reset_period = check_optional_positive(reset_period, "reset_period")
         self.detector = detector
         self.residual_floor = check_positive(residual_floor, "residual_floor")
+        if encoder_resolution is None:
+            encoder_resolution = sensors.encoder_resolution
+        if angle_noise_std is None:
+            angle_noise_std = float(encoder_resolution) / math.sqrt(12.0)
+        if torque_bias_std is None:
+            torque_bias_std = sensors.torque_bias_std
         self.angle_noise_std = check_positive(angle_noise_std, "angle_noise_std", allow_zero=True)
         self.noise_floor_factor = check_positive(noise_floor_factor, "noise_floor_factor", allow_zero=True)
         self.torque_bias_std = check_positive(torque_bias_std, "torque_bias_std", allow_zero=True)
@@ -381,6 +449,10 @@ class AlgebraicEstimator(Estimator):
 
     # ------------------------------------------------------------------ state
     def _restart(self) -> None:
+        #: the encoder's angle through the gauge channel's filter and delay (model-aware only)
+        self.alignment = ChannelAlignment(self.sensors) if self.model_aware else None
+        #: the beam's known terms of the current windows (estimators.beam_model.BeamTerms)
+        self.beam_terms = BeamTerms.of(self.link, self.payload_hint) if self.model_aware else None
         #: the two staggered windows: [A, B]; B is None until half a period after a pair reset
         self.windows: list[Window | None] = [None, None]
         self.pair_origin: float | None = None  # time of the last pair reset (s); None before the first sample
@@ -391,8 +463,18 @@ class AlgebraicEstimator(Estimator):
 
     def _reset_window(self, t0: float) -> None:
         """A pair reset (start, event, ``reset()``, alarm): window A starts at ``t0``, B half a period later."""
-        self.windows = [Window(t0), None]
+        self.windows = [self._window(t0), None]
         self.pair_origin = t0
+
+    def _window(self, origin: float) -> Window:
+        """A new window at ``origin`` (s); model-aware, with the beam's terms at the last valid payload."""
+        terms = self.beam_terms
+        if terms is None or terms.beam_mass == 0.0:
+            return Window(origin)
+        mass = self._last.mass
+        if self._last.valid and math.isfinite(mass):
+            terms = self.beam_terms = BeamTerms.of(self.link, mass)
+        return Window(origin, terms.k_theta, terms.k_motor)
 
     # ------------------------------------------------------------------ one sample
     def fit(
@@ -454,12 +536,14 @@ class AlgebraicEstimator(Estimator):
         if period is not None:  # the periodic resets, each window on its own clock, B's first start
             a, b = windows
             if a is not None and t - a.origin >= period:
-                windows[0], auto = Window(t), True
+                windows[0], auto = self._window(t), True
             if b is None:
                 if t - pair_origin >= 0.5 * period:
-                    windows[1], auto = Window(t), True
+                    windows[1], auto = self._window(t), True
             elif t - b.origin >= period:
-                windows[1], auto = Window(t), True
+                windows[1], auto = self._window(t), True
+        if self.alignment is not None:  # the encoder on the gauge's time base (estimators.beam_model)
+            theta_m = self.alignment.update(theta_m)
         theta = theta_m - torque / self.c  # eq. (4)
         sigma2 = self.noise.variance
         var_theta = self.angle_noise_std**2 * self.encoder.update(theta_m) + sigma2 / (self.c * self.c)
@@ -471,7 +555,7 @@ class AlgebraicEstimator(Estimator):
             if w is None:
                 continue
             tau = t - w.origin
-            w.advance(tau, theta, torque, cos, sin, var_theta, self.l2, self.gl)  # w.tau is now tau
+            w.advance(tau, theta, torque, cos, sin, var_theta, self.l2, self.gl, theta_m)  # w.tau is now tau
             mass, damping, std, fitted, excited = self.fit(tau, w.s3, w.s4, sigma2)
             w.excited = w.excited or excited
             valid = fitted and w.excited and std <= self.max_relative_std * mass
@@ -493,7 +577,7 @@ class AlgebraicEstimator(Estimator):
             self._reset_window(t)
             first = self.windows[0]
             assert first is not None  # a pair reset starts window A
-            first.advance(0.0, theta, torque, cos, sin, var_theta, self.l2, self.gl)
+            first.advance(0.0, theta, torque, cos, sin, var_theta, self.l2, self.gl, theta_m)
             last = self._last
             self._last = Estimate(last.t, *self.cand[:2], last.valid, last.rejected, last.reset, self.cand[2])
             return math.nan, self.damping_prior, False, True, math.nan
@@ -523,7 +607,14 @@ class AlgebraicEstimator(Estimator):
     def batch(
         self, t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray | None = None
     ) -> EstimateSeries:
-        """The offline path over a whole recording (:func:`estimators.algebraic_offline.batch`)."""
+        """The offline path over a whole recording (:func:`estimators.algebraic_offline.batch`).
+
+        A model-aware estimator has no vectorized path: it runs sample by sample.
+        """
+        if self.model_aware:
+            ev = [False] * len(t) if events is None else [bool(e) for e in events]
+            rows = zip(t.tolist(), theta_m.tolist(), torque.tolist(), ev)
+            return EstimateSeries.from_estimates([self.update(a, b, c, e) for a, b, c, e in rows])
         from estimators.algebraic_offline import batch
 
         return batch(self, t, theta_m, torque, events)

@@ -95,12 +95,14 @@ def calibration(
     Episode ``i`` runs the paper case ``PAPER_CASES[i % 9]`` with seed ``first_seed + i`` (its own
     noise and tare bias) on ``preset`` (the paper tier: the rig's sensors, servo, noise, bias,
     quantization; the rig tier adds the beam's mass, backlash and drift). Returns the overall
-    coverage, the coverage per case and the number of valid samples.
+    coverage, the coverage per case, the number of valid samples and the valid share of the
+    samples from 0.5 s on (``valid_share``).
     """
     import estimators
 
     inside = {c: 0 for c in PAPER_CASES}
     count = {c: 0 for c in PAPER_CASES}
+    late, late_valid = 0, 0
     for i in range(episodes):
         case = PAPER_CASES[i % len(PAPER_CASES)]
         rec = record(case[0], payload=case[1], seed=first_seed + i, preset=preset)
@@ -108,12 +110,26 @@ def calibration(
         v = s.valid
         inside[case] += int((v & (np.abs(s.mass - rec.payload) <= 2.0 * s.std)).sum())
         count[case] += int(v.sum())
+        after = rec.t >= 0.5
+        late += int(after.sum())
+        late_valid += int((v & after).sum())
     total = sum(count.values())
     return {
         "coverage": sum(inside.values()) / max(total, 1),
         "per_case": {f"{c[0]}/{c[1]}": inside[c] / max(count[c], 1) for c in PAPER_CASES},
         "valid_samples": total,
+        "valid_share": late_valid / max(late, 1),
     }
+
+
+def estimator_spec(spec: str, preset: str) -> tuple[str, dict[str, object]]:
+    """``"algebraic"`` (the paper's massless estimator) or ``"algebraic+model"`` (given the tier's model)."""
+    from flexarm_env import presets
+
+    name, _, option = spec.partition("+")
+    if option not in ("", "model"):
+        raise ValueError(f"estimator spec {spec!r}: the option after '+' must be 'model'")
+    return name, ({"model": presets.get(preset)} if option else {})
 
 
 def valid_gaps(valid: np.ndarray, t: np.ndarray) -> tuple[float, float, int, int]:
@@ -158,12 +174,13 @@ def _swap_windows(rec: Recording) -> list[tuple[float, float, bool, bool]]:
     return out
 
 
-def detection(name: str, episodes: int, first_seed: int = 0) -> dict[str, object]:
+def detection(name: str, episodes: int, first_seed: int = 0, **kwargs: object) -> dict[str, object]:
     """Issue 12 part 5 on the rig tiers, each estimator at its defaults.
 
     - ``rig_false_alarms``: detector alarms on the 20 swap-free noisy ``rig`` episodes of the
       detection tests (exp1 and exp2 for m1-m3, seeds 0-2, and two pick-and-place runs whose grasps
-      and releases change nothing);
+      and releases change nothing); with ``model=...`` in ``kwargs`` the estimator is given each
+      tier's own model (``rig`` there, ``hard`` below);
     - on ``hard`` pick-and-place (seeds ``first_seed`` on), for every blind grasp or release during
       motion: the delay of the first alarm after it (s, inf when none before the next change) and
       the time until the valid estimate is within 5 % of the payload and stays there until the
@@ -172,6 +189,7 @@ def detection(name: str, episodes: int, first_seed: int = 0) -> dict[str, object
       after each change (dropouts, stuck readings and bias jumps included).
     """
     import estimators
+    from flexarm_env import presets
 
     false_alarms = []
     for sc, payload, seed in [(sc, p, s) for sc in ("exp1", "exp2") for p in ("m1", "m2", "m3") for s in (0, 1, 2)] + [
@@ -180,7 +198,7 @@ def detection(name: str, episodes: int, first_seed: int = 0) -> dict[str, object
     ]:
         kwargs = {"scenario_kwargs": {"payload_range": (1.15, 1.15)}} if payload is None else {"payload": payload}
         rec = record(sc, seed=seed, preset="rig", **kwargs)  # type: ignore[arg-type]
-        est = estimators.make(name)
+        est = estimators.make(name, **({"model": presets.get("rig")} if "model" in kwargs else kwargs))
         estimators.run(est, rec.t, rec.theta_m, rec.torque)
         false_alarms += [(sc, payload, seed, round(t, 3)) for t in est.alarm_times]
     from flexarm_env.recording import record_batch
@@ -190,7 +208,7 @@ def detection(name: str, episodes: int, first_seed: int = 0) -> dict[str, object
     dt = 1e-3
     for rec in recs:
         events = np.r_[False, np.diff(rec.gripper) != 0]
-        est = estimators.make(name)
+        est = estimators.make(name, **({"model": presets.get("hard")} if "model" in kwargs else kwargs))
         s = estimators.run(est, rec.t, rec.theta_m, rec.torque, events)
         alarms = np.asarray(est.alarm_times)
         with np.errstate(invalid="ignore"):
@@ -229,6 +247,7 @@ def detection(name: str, episodes: int, first_seed: int = 0) -> dict[str, object
 
 if __name__ == "__main__":
     # python tests/_estimator_cases.py calibrate [episodes] [estimator ...]  |  gaps [reset_period]
+    # an estimator is a name (the paper's massless one) or NAME+model (given the tier's model)
     # FLEXARM_PRESET=rig selects the tier of the calibration episodes (default paper)
     import json
     import os
@@ -237,17 +256,20 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["detect"]:
         # python tests/_estimator_cases.py detect [hard episodes] [estimator ...]
         n = int(sys.argv[2]) if len(sys.argv) > 2 else 20
-        for est_name in sys.argv[3:] or ("algebraic", "rls", "ekf"):
-            print(json.dumps({"estimator": est_name, **detection(est_name, n)}), flush=True)
+        # an estimator "NAME+model" is given each tier's model (estimator_spec)
+        for spec in sys.argv[3:] or ("algebraic", "rls", "ekf"):
+            est_name, est_kwargs = estimator_spec(spec, "rig")
+            print(json.dumps({"estimator": spec, **detection(est_name, n, **est_kwargs)}), flush=True)
     elif sys.argv[1:2] == ["gaps"]:
         print_gaps(**({"reset_period": float(sys.argv[2])} if len(sys.argv) > 2 else {}))
     else:
         args = sys.argv[2:] if sys.argv[1:2] == ["calibrate"] else sys.argv[1:]
         n = int(args[0]) if args else 200
-        for est_name in args[1:] or ("algebraic", "rls", "ekf"):
+        for spec in args[1:] or ("algebraic", "rls", "ekf"):
             preset = os.environ.get("FLEXARM_PRESET", "paper")
-            result = calibration(est_name, n, preset=preset)
-            print(json.dumps({"estimator": est_name, "preset": preset, "episodes": n, **result}), flush=True)
+            est_name, est_kwargs = estimator_spec(spec, preset)
+            result = calibration(est_name, n, preset=preset, **est_kwargs)
+            print(json.dumps({"estimator": spec, "preset": preset, "episodes": n, **result}), flush=True)
 
 
 def longest_stale_valid(
