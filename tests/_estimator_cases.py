@@ -248,7 +248,8 @@ def detection(name: str, episodes: int, first_seed: int = 0, **kwargs: object) -
 if __name__ == "__main__":
     # python tests/_estimator_cases.py calibrate [episodes] [estimator ...]  |  gaps [reset_period]
     # an estimator is a name (the paper's massless one) or NAME+model (given the tier's model)
-    # FLEXARM_PRESET=rig selects the tier of the calibration episodes (default paper)
+    # FLEXARM_PRESET=rig selects the tier of the calibration episodes (default paper), FLEXARM_FIRST_SEED
+    # the first episode's seed (default 0)
     import json
     import os
     import sys
@@ -268,8 +269,10 @@ if __name__ == "__main__":
         for spec in args[1:] or ("algebraic", "rls", "ekf"):
             preset = os.environ.get("FLEXARM_PRESET", "paper")
             est_name, est_kwargs = estimator_spec(spec, preset)
-            result = calibration(est_name, n, preset=preset, **est_kwargs)
-            print(json.dumps({"estimator": spec, "preset": preset, "episodes": n, **result}), flush=True)
+            first = int(os.environ.get("FLEXARM_FIRST_SEED", "0"))
+            result = calibration(est_name, n, first_seed=first, preset=preset, **est_kwargs)
+            head = {"estimator": spec, "preset": preset, "episodes": n, "first_seed": first}
+            print(json.dumps({**head, **result}), flush=True)
 
 
 def longest_stale_valid(

@@ -186,3 +186,35 @@ def test_a_change_of_payload_renews_alpha_from_the_last_valid_estimate():
     # the windows' periodic restarts take α at the payload identified (1.15 kg), not the hint
     assert est.beam_terms.alpha == pytest.approx(first_mode_alpha(1.15 - MB / 2, MB), rel=1e-4)
     assert not math.isclose(est.beam_terms.alpha, first_mode_alpha(4.0 - MB / 2, MB), rel_tol=1e-4)
+
+
+# ---------------------------------------------------------------------- honest std on the rig (issue 21, item 2)
+@pytest.mark.parametrize("scenario", ["exp1", "exp2", "exp3"])
+def test_on_a_rig_episode_the_massless_std_misses_and_the_model_aware_one_covers(scenario):
+    # One noisy rig episode per experiment (m2, seed 0), both kinds side by side: the share of
+    # valid samples within 2 std. Measured: massless 0.318 / 0.698 / 0.115 (exp1 / exp2 / exp3),
+    # model-aware 1.000 / 0.997 / 1.000: the cost of the paper's assumption. (Valid from 0.5 s on:
+    # massless 0.877 / 0.949 / 1.000, model-aware 0.798 / 0.926 / 1.000; the valid-share target is
+    # over many episodes, in the slow test below.)
+    rec = record(scenario, payload="m2", seed=0, preset="rig")
+    share = {}
+    for model in (False, True):
+        kwargs = {"model": RIG} if model else {}
+        s = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+        v = s.valid
+        assert v.sum() > 0.5 * v.size, (model, v.mean())
+        share[model] = float(np.mean(np.abs(s.mass - rec.payload)[v] <= 2 * s.std[v]))
+    assert share[True] >= 0.90 and share[False] < 0.80, share
+
+
+@pytest.mark.slow
+def test_the_model_aware_std_is_calibrated_on_rig_episodes():
+    # 27 rig episodes (3 per paper case, seeds 5000-5026, none of those of the docs' figures):
+    # coverage in 0.90-0.98 and valid for >= 90 % of the samples from 0.5 s on (the paper cases
+    # have no payload change). Docs' figures: ``FLEXARM_PRESET=rig python tests/_estimator_cases.py
+    # calibrate 27 algebraic algebraic+model``.
+    from _estimator_cases import calibration
+
+    result = calibration("algebraic", 27, first_seed=5000, preset="rig", model=RIG)
+    assert 0.90 <= result["coverage"] <= 0.98, result
+    assert result["valid_share"] >= 0.90, result
