@@ -2,7 +2,9 @@ r"""``flexarm estimate LOG.csv``: run the payload estimators offline on a record
 
 The log is a CSV file with a header row. Three columns are needed, named by options: the time
 (s), the motor/link-base angle from the encoder (rad, or degrees with ``--degrees``) and the
-strain-gauge torque at the link base (N·m). An optional grasp/release column (0/1 or a gripper
+strain-gauge torque at the link base (N·m). ``--estimators algebraic,algebraic+model --model rig``
+runs the paper's estimator beside the one given the ``rig`` tier's model (its beam with mass and its
+gauge channel; see ``docs/estimators.md``). An optional grasp/release column (0/1 or a gripper
 state whose changes are events) resets the estimators when told. Writes ``estimates.csv`` (one
 row per sample and estimator: t, estimator, mass (kg), std (kg, the standard error of mass),
 damping (N·m·s/rad), valid, rejected, reset, alarm: a change found by the estimator's own detector, told
@@ -100,7 +102,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-unit-check", action="store_true", help="skip the plausibility checks of the units (see the module doc)"
     )
-    parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated names (default all)")
+    parser.add_argument(
+        "--estimators",
+        default="algebraic,rls,ekf",
+        help="comma-separated names (default all); NAME+model is NAME given the --model tier's model",
+    )
+    parser.add_argument(
+        "--model",
+        default=None,
+        metavar="TIER",
+        help="the tier (paper, rig, hard) whose model the NAME+model estimators are given (its link and sensors)",
+    )
     parser.add_argument("--length", type=positive_float, default=None, help="link length l, m (default Table 1: 1.045)")
     parser.add_argument(
         "--stiffness", type=positive_float, default=None, help="link stiffness c, N·m/rad (default 2498.2)"
@@ -318,7 +330,7 @@ def run(args: argparse.Namespace) -> int:
         )
         # only what the command line sets: the rest are the estimators' defaults, as online
         kwargs = {"algebraic": {"reset_period": args.reset_period}} if args.reset_period is not None else {}
-        ests = {n: estimators.make(n, link=link, **kwargs.get(n, {})) for n in names}
+        ests = {n: _make(n, link, args.model, kwargs) for n in names}
     except ValueError as err:
         raise UsageError(str(err)) from None
     try:
@@ -401,6 +413,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _make(spec: str, link: Any, tier: str | None, kwargs: dict[str, dict[str, Any]]) -> Any:
+    """The estimator of ``NAME`` (the paper's, on ``link``) or ``NAME+model`` (given ``tier``'s model)."""
+    import estimators
+    from flexarm_env import presets
+
+    name, plus, option = spec.partition("+")
+    extra = kwargs.get(name, {})
+    if not plus:
+        return estimators.make(name, link=link, **extra)
+    if option != "model":
+        raise ValueError(f"estimator {spec!r}: the only option after '+' is 'model' (NAME+model)")
+    if tier is None:
+        raise ValueError(f"estimator {spec!r} needs --model TIER (paper, rig or hard)")
+    return estimators.make(name, model=presets.get(tier), **extra)
+
+
 def _bench(ests: dict[str, Any], t, th, g) -> dict[str, float]:
     """µs per ``update`` of each estimator (best of 3 over up to 5000 samples) and the offline speed-up."""
     import time
@@ -418,7 +446,7 @@ def _bench(ests: dict[str, Any], t, th, g) -> dict[str, float]:
                 est.update(t[k], th[k], g[k])
             best = min(best, time.perf_counter() - start)
         out[f"{name}_us_per_update"] = 1e6 * best / n
-    if "algebraic" in ests:
+    if "algebraic" in ests:  # the paper's, which has the vectorized path
         est = ests["algebraic"]
         online = offline = math.inf
         for _ in range(3):

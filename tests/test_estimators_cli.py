@@ -302,3 +302,33 @@ def test_the_csv_marks_a_detected_change_as_alarm_apart_from_the_scheduled_reset
         assert summary[name]["alarms"] == 1
     algebraic = np.array([int(r["reset"]) for r in table if r["estimator"] == "algebraic"])
     assert algebraic.sum() > 1  # the periodic restarts (every 1 s, staggered), none of them an alarm
+
+
+def test_the_model_aware_estimator_runs_beside_the_paper_one(tmp_path, capsys):
+    # issue 21, item 1: NAME+model is NAME given the --model tier's model; both kinds in one CSV
+    import estimators
+    from flexarm_env import presets, record
+
+    rec = record("exp3", payload="m2", seed=0, preset="rig")
+    rows = [(repr(float(t)), repr(float(a)), repr(float(g))) for t, a, g in zip(rec.t, rec.theta_m, rec.torque)]
+    log = _write(tmp_path / "rig.csv", rows, header=("t", "theta_m", "torque"))
+    out = tmp_path / "out"
+    args = ["estimate", str(log), "--out", str(out), "--estimators", "algebraic,algebraic+model", "--model", "rig"]
+    assert main(args) == 0
+    with (out / "estimates.csv").open() as f:
+        table = list(csv.DictReader(f))
+    for spec, kwargs in (("algebraic", {}), ("algebraic+model", {"model": presets.get("rig")})):
+        mass = np.array([float(r["mass"]) if r["mass"] else np.nan for r in table if r["estimator"] == spec])
+        online = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+        np.testing.assert_array_equal(mass, online.mass)
+    # the two differ: the rig's beam and gauge channel are in one of them only
+    summary = json.loads((out / "config.json").read_text())["summary"]
+    assert summary["algebraic"]["final_mass_kg"] != summary["algebraic+model"]["final_mass_kg"]
+    capsys.readouterr()
+    assert main(["estimate", str(log), "--out", str(tmp_path / "o2"), "--estimators", "algebraic+model"]) != 0
+    assert "needs --model TIER" in capsys.readouterr().err
+    bad = ["estimate", str(log), "--out", str(tmp_path / "o3"), "--estimators", "algebraic+beam", "--model", "rig"]
+    assert main(bad) != 0
+    assert "the only option after '+' is 'model'" in capsys.readouterr().err
+    assert main([*bad[:5], "algebraic+model", "--model", "moon"]) != 0
+    assert "unknown preset 'moon'" in capsys.readouterr().err
