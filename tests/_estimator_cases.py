@@ -174,12 +174,12 @@ def _swap_windows(rec: Recording) -> list[tuple[float, float, bool, bool]]:
     return out
 
 
-def detection(name: str, episodes: int, first_seed: int = 0, **kwargs: object) -> dict[str, object]:
+def detection(name: str, episodes: int, first_seed: int = 0, **est_kwargs: object) -> dict[str, object]:
     """Issue 12 part 5 on the rig tiers, each estimator at its defaults.
 
     - ``rig_false_alarms``: detector alarms on the 20 swap-free noisy ``rig`` episodes of the
       detection tests (exp1 and exp2 for m1-m3, seeds 0-2, and two pick-and-place runs whose grasps
-      and releases change nothing); with ``model=...`` in ``kwargs`` the estimator is given each
+      and releases change nothing); with ``model=...`` in ``est_kwargs`` the estimator is given each
       tier's own model (``rig`` there, ``hard`` below);
     - on ``hard`` pick-and-place (seeds ``first_seed`` on), for every blind grasp or release during
       motion: the delay of the first alarm after it (s, inf when none before the next change) and
@@ -198,7 +198,7 @@ def detection(name: str, episodes: int, first_seed: int = 0, **kwargs: object) -
     ]:
         kwargs = {"scenario_kwargs": {"payload_range": (1.15, 1.15)}} if payload is None else {"payload": payload}
         rec = record(sc, seed=seed, preset="rig", **kwargs)  # type: ignore[arg-type]
-        est = estimators.make(name, **({"model": presets.get("rig")} if "model" in kwargs else kwargs))
+        est = estimators.make(name, **({"model": presets.get("rig")} if "model" in est_kwargs else est_kwargs))
         estimators.run(est, rec.t, rec.theta_m, rec.torque)
         false_alarms += [(sc, payload, seed, round(t, 3)) for t in est.alarm_times]
     from flexarm_env.recording import record_batch
@@ -208,7 +208,7 @@ def detection(name: str, episodes: int, first_seed: int = 0, **kwargs: object) -
     dt = 1e-3
     for rec in recs:
         events = np.r_[False, np.diff(rec.gripper) != 0]
-        est = estimators.make(name, **({"model": presets.get("hard")} if "model" in kwargs else kwargs))
+        est = estimators.make(name, **({"model": presets.get("hard")} if "model" in est_kwargs else est_kwargs))
         s = estimators.run(est, rec.t, rec.theta_m, rec.torque, events)
         alarms = np.asarray(est.alarm_times)
         with np.errstate(invalid="ignore"):
