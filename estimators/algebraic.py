@@ -302,7 +302,10 @@ class AlgebraicEstimator(Estimator):
         (:mod:`estimators.beam_model`). The fit takes the beam's two known terms (static mass
         ``M + Mb/2``, the payload it estimates, and dynamic mass ``M + α Mb``), the encoder is put on
         the gauge's time base (its bandwidth and delay), and the sensor figures of ``std`` and of
-        the input screening (tare bias, encoder resolution, full scale) are the model's. Not with
+        the input screening (tare bias, encoder resolution, full scale) are the model's; its bias
+        jumps (``model.faults``, permanent offset steps of ``N(0, bias_jump_std²)`` at
+        ``bias_jump_rate``) widen the offset's variance in ``std`` by ``rate · std²`` per second
+        since the first sample, as they accumulate. Not with
         ``link``. Without it the estimator is the paper's, with the paper tier's sensors. Runs
         sample by sample (no vectorized path).
     payload_hint : float
@@ -402,6 +405,11 @@ class AlgebraicEstimator(Estimator):
         self.sensors = sensors
         #: True when built from a model: the beam's mass and the gauge channel's lag are known
         self.model_aware = model is not None
+        faults = getattr(model, "faults", None)
+        #: growth of the gauge offset's variance from the model's bias jumps, ``rate · std²`` (N·m²/s)
+        self.bias_jump_variance_rate = (
+            float(faults.bias_jump_rate) * float(faults.bias_jump_std) ** 2 if faults is not None else 0.0
+        )
         full_scale = sensors.torque_full_scale if torque_full_scale is None else torque_full_scale
         self._configure_inputs(full_scale, outlier_gate, gauge_screen)
         self.link = link if link is not None else LinkParams()
@@ -459,6 +467,8 @@ class AlgebraicEstimator(Estimator):
         # last valid estimate outside an exceedance run (held after an alarm): mass, damping, std
         self.cand = (math.nan, math.nan, math.nan)
         self.noise = TorqueNoise()  # the strain gauge's noise, kept across resets
+        self._bias_var = self.torque_bias_std**2  # variance of the gauge's offset (N·m²)
+        self.t_start = math.nan  # time of the first accepted sample (s)
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
 
     def _reset_window(self, t0: float) -> None:
@@ -522,10 +532,12 @@ class AlgebraicEstimator(Estimator):
             gf = ga * fa + ge * fe
         vq = source_variance(ga, ge, gx, gy, s4[:10])
         vt = source_variance(ga, ge, gx, gy, s4[10:])
-        return sigma2 * vq + mass * mass * vt + self.torque_bias_std**2 * gf * gf
+        return sigma2 * vq + mass * mass * vt + self._bias_var * gf * gf
 
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
         self.noise.update(t, torque)
+        if self.t_start != self.t_start:
+            self.t_start = t
         auto = False
         pair_origin = self.pair_origin
         if pair_origin is None:
@@ -546,6 +558,8 @@ class AlgebraicEstimator(Estimator):
             theta_m = self.alignment.update(theta_m)
         theta = theta_m - torque / self.c  # eq. (4)
         sigma2 = self.noise.variance
+        if self.bias_jump_variance_rate:  # the offset's variance: tare bias and the jumps since the start
+            self._bias_var = self.torque_bias_std**2 + self.bias_jump_variance_rate * (t - self.t_start)
         var_theta = self.angle_noise_std**2 * self.encoder.update(theta_m) + sigma2 / (self.c * self.c)
         cos, sin = math.cos(theta), math.sin(theta)
         det = self.detector

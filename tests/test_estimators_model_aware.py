@@ -218,3 +218,29 @@ def test_the_model_aware_std_is_calibrated_on_rig_episodes():
     result = calibration("algebraic", 27, first_seed=5000, preset="rig", model=RIG)
     assert 0.90 <= result["coverage"] <= 0.98, result
     assert result["valid_share"] >= 0.90, result
+
+
+def test_the_hard_tiers_bias_jumps_widen_the_std_as_they_accumulate():
+    # The hard tier's gauge takes permanent offset steps N(0, s²) at rate r: after t seconds the
+    # offset's variance has grown by r s² t. At rest and horizontal a constant offset b moves the
+    # fit of m by b / (g l) (q gains b τ⁴/12, the gravity regressor g l τ⁴/12), so the mass
+    # variance grows by r s² t / (g l)² over the rig's (same recording, same link and sensors).
+    hard = presets.get("hard")
+    faults = hard.faults
+    assert faults.bias_jump_rate > 0
+    rec = _exact("exp3", "m2")
+    runs = {}
+    for name, config in (("rig", RIG), ("hard", hard)):
+        est = estimators.make("algebraic", model=config, **NOISE_FREE)
+        runs[name] = estimators.run(est, rec.t, rec.theta_m, rec.torque)
+    k = int(np.searchsorted(rec.t, 0.15))  # at rest before the hit, horizontal, in the first window
+    assert runs["rig"].valid[k] and runs["hard"].valid[k]
+    gl = RIG.link.gravity * RIG.link.length
+    theta = rec.theta_m[k] - rec.torque[k] / RIG.link.stiffness
+    expected = faults.bias_jump_rate * faults.bias_jump_std**2 * (rec.t[k] - rec.t[0]) / (gl * math.cos(theta)) ** 2
+    grown = runs["hard"].std[k] ** 2 - runs["rig"].std[k] ** 2
+    assert grown == pytest.approx(expected, rel=0.01)
+    # the rig has no bias jumps: its std is the one of the model without faults
+    no_faults = replace(hard, faults=FaultParams())
+    est = estimators.make("algebraic", model=no_faults, **NOISE_FREE)
+    np.testing.assert_array_equal(estimators.run(est, rec.t, rec.theta_m, rec.torque).std, runs["rig"].std)
