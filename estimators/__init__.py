@@ -4,6 +4,10 @@
 >>> est = estimators.make("algebraic")          # Table 1 link; every tuning value a keyword
 >>> e = est.update(0.0, 0.0, 17.3)               # t (s), θm (rad), Γ (N·m) -> Estimate(…, valid, …, std)
 >>> series = estimators.run(est, t, theta_m, torque)   # doctest: +SKIP
+>>> aware = estimators.make("algebraic", model=presets.get("rig"))  # doctest: +SKIP
+
+``model=`` gives the algebraic estimator a tier's own model (the beam with mass, the gauge
+channel): :mod:`estimators.beam_model`. Without it every estimator is the paper's, massless.
 
 ``estimators`` needs only the link parameters of :mod:`flexarm_env.params` and, for the EKF's
 process model, the physics kernels of :mod:`flexarm_env.dynamics`; it imports no Gymnasium itself.
