@@ -18,9 +18,10 @@ The rate limit is the env's own (``offset_rate``, :func:`flexarm_env.dynamics.sl
 The envs run at ``frame_skip = 1`` (1 ms samples), in the vector env (equal to single envs).
 
 A policy may also be a controller spec of :func:`controllers.make` (``oracle``, ``fixed``,
-``adaptive:algebraic``, ...): it acts at every 1 ms sample, as in ``flexarm vibration``, and
-shows what an action scaling costs a good controller (its rows carry the env's control period,
-0.001 s, whatever ``--control-periods`` says).
+``adaptive:algebraic``, ...): it acts at every 1 ms sample, as in ``flexarm vibration``, is
+designed on the tier's own model at the candidate's offset limit and rate limit
+(``config=env.config``), and shows what an action scaling costs a good controller (its rows carry
+the env's control period, 0.001 s, whatever ``--control-periods`` says).
 
 Per episode (one arm of the vector env, one seed), the time it ended (s) and how: ``strain
 limit``, ``non-finite state`` or ``truncated`` (it lasted the whole scenario; its time is then
@@ -168,7 +169,9 @@ def _controller_episodes(
         scenario=scenario, offset_limit=scaling.offset_limit, offset_rate=scaling.rate_limit
     )
     envs = FlexArmVectorEnv(episodes, config=config)
-    predictors = [controllers.make(spec, dt=envs.dt, offset_limit=envs.offset_limit) for _ in range(episodes)]
+    predictors = [
+        controllers.make(spec, dt=envs.dt, offset_limit=envs.offset_limit, config=envs.config) for _ in range(episodes)
+    ]
     seeds = [seed + i for i in range(episodes)]
     out = []
     for i, (episode, s) in enumerate(zip(rollouts(predictors, envs, seeds), envs.scenarios)):

@@ -133,7 +133,10 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
         case.scenario, scenario_name, case.payload, (case.seed,), case.methods, case.band, case.scenario_kwargs
     )
     for spec in case.methods:
-        trace, scenario = rollout(spec, episode, config=config)
+        try:
+            trace, scenario = rollout(spec, episode, config=config)
+        except ValueError as err:  # no design of the tier's model meets its margins at this point
+            raise CaseError(f"--grid {_point_text(case.point)}: {spec}: {err}") from None
         moves = move_metrics(trace, scenario, case.band)
         for metric, unit in METRICS.items():
             values = [m[metric] for m in moves]

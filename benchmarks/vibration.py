@@ -113,9 +113,11 @@ def rollouts(spec: str, case: Case, config: Any = None) -> list[tuple[Trace, Any
     """Run controller ``spec`` on the episodes of ``case``, one per seed; the traces and scenarios.
 
     One controller per seed is built with ``controllers.make(spec, dt=env.dt,
-    offset_limit=env.offset_limit)`` (it assumes Table 1); one that declares ``needs_info`` gets
-    every ``info`` through ``observe_info`` (the oracle). The seeds run side by side in one vector
-    env (:func:`benchmarks.rollout.run_episodes`), which equals single envs. ``config`` (an
+    offset_limit=env.offset_limit, config=env.config)``: the classical ones are designed on the
+    plant's own model (the tier's design; a ValueError where none exists at the env's control
+    period); one that declares ``needs_info`` gets every ``info`` through ``observe_info`` (the
+    oracle). The seeds run side by side in one vector env
+    (:func:`benchmarks.rollout.run_episodes`), which equals single envs. ``config`` (an
     :class:`~flexarm_env.config.EnvConfig`, default the case's tier) is the plant.
     """
     import controllers
@@ -127,7 +129,9 @@ def rollouts(spec: str, case: Case, config: Any = None) -> list[tuple[Trace, Any
         len(case.seeds),
         config=base.replace(scenario=case.scenario, payload=case.payload, scenario_kwargs=dict(case.scenario_kwargs)),
     )
-    predictors = [controllers.make(spec, dt=envs.dt, offset_limit=envs.offset_limit) for _ in case.seeds]
+    predictors = [
+        controllers.make(spec, dt=envs.dt, offset_limit=envs.offset_limit, config=envs.config) for _ in case.seeds
+    ]
     episodes = run_episodes(predictors, envs, list(case.seeds))
     return [(e, scenario) for e, scenario in zip(episodes, envs.scenarios)]
 

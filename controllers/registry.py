@@ -75,8 +75,9 @@ def make(spec: str, **kwargs: Any) -> Predictor:
         registered family.
     **kwargs
         Passed to the family's factory; for the built-ins, those of
-        :class:`controllers.two_loop.TwoLoopController` (``dt`` required), and for
-        ``adaptive`` also ``estimator_kwargs`` (a dict for :func:`estimators.make`).
+        :class:`controllers.two_loop.TwoLoopController` (``dt`` required; ``config=env.config``
+        designs on the env's own model), and for ``adaptive`` also ``estimator_kwargs`` (a dict
+        for :func:`estimators.make`). ``rl:PATH`` accepts ``config`` and ignores it.
     """
     family, argument = parse(spec)
     return _FAMILIES[family][0](argument, **kwargs)
@@ -122,4 +123,15 @@ def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None =
 for _source in ("open_loop", "fixed", "oracle"):
     register(_source, _two_loop(_source))
 register("adaptive", _adaptive, takes_argument=True)
-register("rl", lambda path, **kw: __import__("controllers.rl").rl.from_spec(path, **kw), takes_argument=True)
+
+
+def _rl(path: str | None, *, config: Any = None, **kwargs: Any) -> Predictor:
+    """``rl:PATH``: a saved policy acts as trained; an env's ``config`` (the benchmarks pass one to
+    every family) designs nothing for it and is not used."""
+    from controllers.rl import from_spec
+
+    return from_spec(path, **kwargs)
+
+
+register("rl", _rl, takes_argument=True)
+

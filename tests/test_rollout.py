@@ -25,7 +25,7 @@ def test_records_what_vibration_rollout_records(spec: str, scenario: str, payloa
     case = vibration.Case("x", scenario, payload, (3, 4), (spec,), 1e-3, kwargs)
     (trace, _), (other, _) = vibration.rollouts(spec, case)  # two seeds side by side in the vector env
     env = FlexArmEnv(scenario=scenario, payload=payload, scenario_kwargs=dict(kwargs))
-    episode = run_episode(controllers.make(spec, dt=env.dt), env, seed=3)
+    episode = run_episode(controllers.make(spec, dt=env.dt, config=env.config), env, seed=3)  # as vibration builds it
     for name in ("t", "theta_ref", "offset", "payload"):
         np.testing.assert_array_equal(getattr(episode, name), getattr(trace, name), err_msg=name)
     for name in ("theta_t", "theta_m", "torque", "scheduled"):  # the vector env's states: to rounding
