@@ -396,31 +396,49 @@ class LoopChecker:
         )
         gain = (ck @ xk)[:, 0, :] + dk[0]  # (points, 2)
         values = np.sum(gain * self.plant_response, axis=1)
-        magnitude = np.abs(values)
-        phase_margins = []
-        above = magnitude >= 1.0
-        for i in np.flatnonzero(above[1:] != above[:-1]):
-            f = math.log(magnitude[i]) / (math.log(magnitude[i]) - math.log(magnitude[i + 1]))
-            value = values[i] + f * (values[i + 1] - values[i])
-            phase_margins.append(180.0 - abs(math.degrees(np.angle(value))))
-        gain_margins = []
-        imag = values.imag
-        for i in np.flatnonzero(np.sign(imag[1:]) != np.sign(imag[:-1])):
-            f = imag[i] / (imag[i] - imag[i + 1])
-            value = values[i] + f * (values[i + 1] - values[i])
-            if value.real < 0:
-                gain_margins.append(abs(20.0 * math.log10(abs(value.real))))
         a, b, c = _loop_matrices(self.model, loop, self.stiffness)
-        poles = np.linalg.eigvals(a - b @ c)
-        stable = bool(np.max(np.abs(poles)) < 1.0)
-        s = np.log(poles[(np.abs(poles) > 0) & (poles.imag > 1e-12)]) / self.model.dt
-        nearest = s[np.argmin(np.abs(np.log(np.abs(s) / self.first_mode)))] if s.size else complex(0.0, 1.0)
-        return LoopCheck(
-            gain_margin_db=min(gain_margins, default=math.inf),
-            phase_margin=min(phase_margins, default=math.inf),
-            damping=float(-nearest.real / abs(nearest)),
-            stable=stable,
-        )
+        return loop_check(values, np.linalg.eigvals(a - b @ c), self.first_mode, self.model.dt)
+
+
+def loop_check(values: NDArray[Any], poles: NDArray[Any], first_mode: float, dt: float) -> LoopCheck:
+    """:class:`LoopCheck` of a loop from its response and its closed-loop poles.
+
+    Parameters
+    ----------
+    values : ndarray of complex
+        ``L(e^{jωdt})`` on an increasing grid of frequencies (the loop broken at the offset,
+        negative feedback).
+    poles : ndarray of complex
+        The closed loop's poles (discrete).
+    first_mode : float
+        The open loop's first-mode frequency (rad/s): the damping is of the closed-loop pole
+        nearest it in log-frequency.
+    dt : float
+        Control period (s).
+    """
+    magnitude = np.abs(values)
+    phase_margins = []
+    above = magnitude >= 1.0
+    for i in np.flatnonzero(above[1:] != above[:-1]):
+        f = math.log(magnitude[i]) / (math.log(magnitude[i]) - math.log(magnitude[i + 1]))
+        value = values[i] + f * (values[i + 1] - values[i])
+        phase_margins.append(180.0 - abs(math.degrees(np.angle(value))))
+    gain_margins = []
+    imag = values.imag
+    for i in np.flatnonzero(np.sign(imag[1:]) != np.sign(imag[:-1])):
+        f = imag[i] / (imag[i] - imag[i + 1])
+        value = values[i] + f * (values[i + 1] - values[i])
+        if value.real < 0:
+            gain_margins.append(abs(20.0 * math.log10(abs(value.real))))
+    stable = bool(np.max(np.abs(poles)) < 1.0)
+    s = np.log(poles[(np.abs(poles) > 0) & (poles.imag > 1e-12)]) / dt
+    nearest = s[np.argmin(np.abs(np.log(np.abs(s) / first_mode)))] if s.size else complex(0.0, 1.0)
+    return LoopCheck(
+        gain_margin_db=min(gain_margins, default=math.inf),
+        phase_margin=min(phase_margins, default=math.inf),
+        damping=float(-nearest.real / abs(nearest)),
+        stable=stable,
+    )
 
 
 def check_loop(model: Any, loop: RateLoop, stiffness: float, points: int = 2000) -> LoopCheck:

@@ -135,3 +135,12 @@ def _rl(path: str | None, *, config: Any = None, **kwargs: Any) -> Predictor:
 
 register("rl", _rl, takes_argument=True)
 
+
+def _oracle_lqg(argument: str | None, **kwargs: Any) -> Predictor:
+    """``oracle_lqg``: LQG on the env's own model at the true payload (:mod:`controllers.lqg`)."""
+    from controllers.lqg import LQGController
+
+    return LQGController(**kwargs)
+
+
+register("oracle_lqg", _oracle_lqg)

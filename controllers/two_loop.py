@@ -354,6 +354,25 @@ class TwoLoopController:
                 self._rates[i] += alpha * (value - self._rates[i])
                 value = self._rates[i]
         self.scheduled_payload = mass
+        offset = self._feedforward(ref, ref_rate, ref_accel, mass, k)
+        offset -= k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate)
+        return min(max(offset / self.offset_limit, -1.0), 1.0)
+
+    def feedforward(self, ref: float, ref_rate: float, ref_accel: float, mass: float) -> float:
+        """The feed-forward offset (rad) for the reference ``ref`` (rad), its rate (rad/s) and
+        acceleration (rad/s²) at payload ``mass`` (kg, clipped to the grid as the schedule is).
+
+        The motor angle above ``θref`` that makes eq. (1) give the tip the reference's acceleration
+        (the static sag ``m g l cos θref / c`` alone with ``dynamic_feedforward=False``), plus, on
+        the tier's design, the sag eq. (1) misses (the gear's compression and backlash, the beam's
+        own weight).
+        """
+        lo, hi = self.schedule.bounds
+        mass = min(max(check_mass(mass), lo), hi)
+        return self._feedforward(float(ref), float(ref_rate), float(ref_accel), mass, self.schedule(mass))
+
+    def _feedforward(self, ref: float, ref_rate: float, ref_accel: float, mass: float, k: NDArray[np.float64]) -> float:
+        link = self.link
         # Feed-forward: θm such that eq. (1) gives the tip the reference's acceleration.
         if self.params.dynamic_feedforward:
             tip_rate, accel = ref_rate, ref_accel
@@ -364,9 +383,7 @@ class TwoLoopController:
         offset = (accel - free) / slope
         # The tier's static sag beyond eq. (1)'s: the gear's compression and backlash, the beam's own weight.
         cos = math.cos(ref)
-        offset += k[3] * cos + math.copysign(self._half_backlash, cos)
-        offset -= k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate)
-        return min(max(offset / self.offset_limit, -1.0), 1.0)
+        return float(offset + (k[3] * cos + math.copysign(self._half_backlash, cos)))
 
 
 __all__ = ["PAYLOAD_SOURCES", "TwoLoopParams", "TwoLoopController"]

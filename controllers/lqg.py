@@ -1,0 +1,460 @@
+"""LQG on the tier's design model: the ``oracle_lqg`` controller (true payload, true model, the sensors).
+
+The oracle that the others are scored under. It knows what no estimator does, the true payload
+(``info["payload"]``, fed through :meth:`LQGController.observe_info`) and the tier's own model
+(:func:`controllers.design_model.design_model` of the env's ``config``), and it sees only what every
+controller sees: the encoder's angle and rate and the strain-gauge reading of the observation. It
+does not know the faults.
+
+Design at a payload, on the design model ``z⁺ = A z + B δ``, ``y = C z`` with ``y`` the measured
+outputs ``[encoder, encoder_rate, gauge]``:
+
+- regulator: ``δ = −K ẑ`` from ``control.dlqr(A, B, Q, R)``, ``Q`` weighting the tip angle and the
+  tip rate (the performance outputs; the tip is not measured), ``R`` the offset;
+- Kalman filter: the stationary filter of ``control.dlqe(A, G, C, QN, RN)``, process noise entering
+  with the offset (``G = B``, a disturbance of the drive's command) plus a small white term on every
+  state, and sensor noise ``RN`` from :class:`~flexarm_env.params.SensorParams` (the gauge's white
+  noise, the encoder's quantization, the rate filter's differenced quantization). Run in its
+  filtered form: ``ẑ[k|k] = ẑ[k|k−1] + M (ỹ[k] − C ẑ[k|k−1])``, ``ẑ[k+1|k] = A ẑ[k|k] + B δ̃[k]``,
+  whose predictor gain ``A M`` is ``dlqe``'s ``L`` (tested).
+
+The model is of deviations about rest; the controller runs it about the reference. The feed-forward
+of :class:`controllers.two_loop.TwoLoopController` (the tier's static sag and eq. (1)'s inertial
+terms, at the true payload) moves the operating point with ``θref``; the measurements are taken
+relative to what the tier's model gives for a tip resting on the reference (``Γ_ref = Γ0 cos θref``
+plus eq. (1)'s inertial and damping terms, the encoder ``θref + Γ_ref / c_b`` with ``c_b`` the
+model's base compliance at rest, its rate ``θref'``), and the filter's input is the offset beyond
+the feed-forward, as applied after the action's clip.
+
+Designs are made at the true payload rounded to :attr:`LQGParams.payload_step` and at the reference's
+pose rounded to :attr:`LQGParams.pose_step` (about 0.1 s each, cached): a payload that changes during
+the episode, and a move, get their own design at each step they cross. The filter's state carries
+over from one design to the next (one configuration's models share their states).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from typing import Any
+
+import control
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.design import LoopCheck, loop_check
+from controllers.design_model import DesignModel, design_model
+from controllers.two_loop import OBS_SIZE, OBS_SIZES, TwoLoopController, TwoLoopParams
+from flexarm_env.config import EnvConfig
+from flexarm_env.linearization import OUTPUTS
+from flexarm_env.params import check_mass
+
+Array = NDArray[np.float64]
+
+#: The outputs the filter measures, as :data:`flexarm_env.linearization.OUTPUTS` names them.
+MEASURED = ("encoder", "encoder_rate", "gauge")
+
+
+@dataclass(frozen=True)
+class LQGParams:
+    """Weights and noise levels of the LQG design.
+
+    Parameters
+    ----------
+    q_tip : float
+        Weight on the tip angle's deviation from the reference (1/rad²), > 0.
+    q_tip_rate : float
+        Weight on the tip rate's deviation (s²/rad²), >= 0.
+    r_offset : float
+        Weight on the command offset beyond the feed-forward (1/rad²), > 0.
+    input_noise : float
+        Standard deviation of the process noise entering with the offset, per control period (rad).
+    state_noise : float
+        Standard deviation of the small white process noise on every state (state units), > 0: it
+        keeps every mode of the filter observable-weighted.
+    bias_rate : float
+        How fast the gauge's bias wanders (N·m/√s), > 0: the filter's bias state is a random walk
+        of step ``bias_rate √dt``. A bias is what the gauge reads beyond the model at rest.
+    encoder_bias_rate : float
+        The same for the encoder (rad/√s), > 0: its quantization and the gear's backlash leave a
+        static offset the linear model does not hold. With both biases the compensator has no gain
+        at rest: the tip's static position is the feed-forward's, and the loop damps and tracks.
+    payload_step : float
+        Resolution (kg) of the payloads :class:`LQGController` designs at.
+    pose_step : float
+        Resolution (rad) of the poses :class:`LQGController` designs at (the reference's, rounded):
+        gravity's stiffness and the static relation between the gauge and the tip depend on it.
+    theta : float
+        Pose (rad) of :func:`lqg_design`'s model.
+    """
+
+    q_tip: float = 1.0e6
+    q_tip_rate: float = 1.0e2
+    r_offset: float = 1.0e5
+    input_noise: float = 1.0e-4
+    state_noise: float = 1.0e-7
+    bias_rate: float = 0.01
+    encoder_bias_rate: float = 3.0e-6
+    payload_step: float = 0.01
+    pose_step: float = math.radians(5.0)
+    theta: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "q_tip",
+            "q_tip_rate",
+            "r_offset",
+            "input_noise",
+            "state_noise",
+            "bias_rate",
+            "encoder_bias_rate",
+            "payload_step",
+            "pose_step",
+            "theta",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"LQGParams.{name} must be a finite number, got {value!r}")
+        for name in (
+            "q_tip",
+            "r_offset",
+            "state_noise",
+            "bias_rate",
+            "encoder_bias_rate",
+            "payload_step",
+            "pose_step",
+        ):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"LQGParams.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("q_tip_rate", "input_noise"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"LQGParams.{name} must be >= 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class LQGDesign:
+    """The LQG design at one payload.
+
+    Attributes
+    ----------
+    model : DesignModel
+        The plant it is designed on.
+    k : ndarray, shape (n + 2,)
+        Regulator gain (rad per unit state) on the filter's state: ``δ = −k · ẑ``; ``control.dlqr``'s
+        on the model's ``n`` states, 0 on the biases.
+    m : ndarray, shape (n + 2, 3)
+        Filter (measurement-update) gain on :data:`MEASURED`.
+    l : ndarray, shape (n + 2, 3)
+        Predictor gain ``A m``, as ``control.dlqe`` returns it.
+    a, b, c : ndarray, shapes (n + 2, n + 2), (n + 2,), (3, n + 2)
+        The filter's model (:func:`augmented`): the design model with the biases of :data:`BIASED`.
+    regulator_poles, estimator_poles : ndarray
+        Eigenvalues of ``A − B k`` (the model's) and of ``A − l c`` (the filter's), per control period.
+    gauge_rest : float
+        Gauge reading at rest horizontal (N·m) at this payload: ``Γ_ref = gauge_rest · cos θref``.
+    compliance : float
+        Encoder angle above the tip per N·m of base torque at rest (rad/(N·m)).
+    """
+
+    model: DesignModel
+    k: Array = field(repr=False)
+    m: Array = field(repr=False)
+    l: Array = field(repr=False)  # noqa: E741 - python-control's name
+    a: Array = field(repr=False)
+    b: Array = field(repr=False)
+    c: Array = field(repr=False)
+    regulator_poles: Array = field(repr=False)
+    estimator_poles: Array = field(repr=False)
+    gauge_rest: float = 0.0
+    compliance: float = 0.0
+
+    def controller(self) -> control.StateSpace:
+        """The LQG compensator as a discrete system from :data:`MEASURED` to the offset ``δ`` (rad)."""
+        a, b = self.a, self.b[:, None]
+        eye = np.eye(len(a))
+        abk = a - b @ self.k[None, :]
+        ac = abk @ (eye - self.m @ self.c)
+        bc = abk @ self.m
+        cc = -self.k[None, :] @ (eye - self.m @ self.c)
+        dc = -self.k[None, :] @ self.m
+        return control.ss(ac, bc, cc, dc, self.model.dt, inputs=list(MEASURED), outputs=["offset"])
+
+    def closed_loop_poles(self) -> Array:
+        """Poles of the design model closed by :meth:`controller` (discrete, per control period)."""
+        lin = self.model.linear
+        comp = self.controller()
+        ac, bc, cc, dc = (np.asarray(x, dtype=float) for x in (comp.A, comp.B, comp.C, comp.D))
+        cp = lin.c[[OUTPUTS.index(name) for name in MEASURED]]
+        top = np.concatenate([lin.a + lin.b @ dc @ cp, lin.b @ cc], axis=1)
+        bottom = np.concatenate([bc @ cp, ac], axis=1)
+        return np.linalg.eigvals(np.concatenate([top, bottom]))
+
+    def check(self, points: int = 2000) -> LoopCheck:
+        """Margins at every crossover and the first mode's damping, the loop broken at the offset.
+
+        As :class:`controllers.design.LoopChecker` gives them for the rate loops: ``L = −C_lqg P``
+        on a log grid of ``points`` frequencies from ``ω1/100`` to just below Nyquist, and the
+        damping of the closed-loop pole nearest the open loop's first mode.
+        """
+        model = self.model
+        first = model.first_mode()[0]
+        omega = np.geomspace(first / 100.0, 0.999 * math.pi / model.dt, points)
+        plant = np.stack([model.frequency_response(name, omega) for name in MEASURED], axis=1)
+        comp = self.controller()
+        ac, bc, cc, dc = (np.asarray(x, dtype=float) for x in (comp.A, comp.B, comp.C, comp.D))
+        z = np.exp(1j * omega * model.dt)
+        x = np.linalg.solve(z[:, None, None] * np.eye(len(ac)) - ac, np.broadcast_to(bc, (points,) + bc.shape))
+        gain = (cc @ x)[:, 0, :] + dc[0]
+        values = -np.sum(gain * plant, axis=1)
+        return loop_check(values, self.closed_loop_poles(), first, model.dt)
+
+    def loop_transfer(self) -> control.StateSpace:
+        """``L = −C_lqg P``: the loop broken at the offset (negative-feedback convention), SISO."""
+        rows = [OUTPUTS.index(name) for name in MEASURED]
+        plant = self.model.system[rows, 0]
+        return -control.series(plant, self.controller())
+
+
+def sensor_noise(config: EnvConfig) -> Array:
+    """Covariance ``RN`` (3×3, diagonal) of :data:`MEASURED`'s noise on ``config``'s sensors.
+
+    The encoder's quantization step ``q = 2π / counts`` gives ``q²/12`` (rad²) on the angle and, through
+    the rate filter's backward difference, ``2 (q²/12) / dt²`` times the filter's white-noise gain
+    ``α / (2 − α)`` on the rate ((rad/s)²); the gauge its white noise ``torque_noise_std²`` (N·m²),
+    with the ADC's quantization added, and at least ``(1e-3 N·m)²``.
+    """
+    s = config.sensors
+    q = 2.0 * math.pi / s.encoder_counts
+    angle = q * q / 12.0
+    alpha = s.dt / (s.rate_filter_tau + s.dt)
+    rate = 2.0 * angle / s.dt**2 * alpha / (2.0 - alpha)
+    adc = (2.0 * s.torque_full_scale / 2**s.adc_bits) ** 2 / 12.0 if s.quantize else 0.0
+    gauge = max(s.torque_noise_std**2 + adc, 1e-6)
+    return np.diag([angle, rate, gauge])
+
+
+#: The measured outputs whose static offsets the filter estimates, as the last states of its model.
+BIASED = ("encoder", "gauge")
+
+
+def augmented(a: Array, b: Array, c: Array) -> tuple[Array, Array, Array]:
+    """The filter's model: ``(A, B, C)`` of :data:`MEASURED` with a bias of each output of
+    :data:`BIASED` appended as a constant state (a random walk through its process noise)."""
+    n, extra = len(a), len(BIASED)
+    a_f = np.eye(n + extra)
+    a_f[:n, :n] = a
+    b_f = np.concatenate([b, np.zeros((extra, 1))])
+    c_f = np.concatenate([c, np.zeros((len(c), extra))], axis=1)
+    for j, name in enumerate(BIASED):
+        c_f[MEASURED.index(name), n + j] = 1.0
+    return a_f, b_f, c_f
+
+
+def bias_noise(config: EnvConfig, params: LQGParams) -> Array:
+    """Standard deviations of the biases' steps per control period, in :data:`BIASED`'s order: the
+    encoder's ``params.encoder_bias_rate`` (rad/√s) and the gauge's ``params.bias_rate`` (N·m/√s),
+    times ``√dt``."""
+    return np.array([params.encoder_bias_rate, params.bias_rate]) * math.sqrt(config.dt)
+
+
+def lqg_design(config: EnvConfig, payload: float, params: LQGParams | None = None) -> LQGDesign:
+    """The LQG design on ``config``'s design model at ``payload`` (kg).
+
+    Parameters
+    ----------
+    config : EnvConfig
+        The tier (servo drive, ``motor_position``), at the env's ``frame_skip``.
+    payload : float
+        Payload (kg), ``info["payload"]``'s convention.
+    params : LQGParams, optional
+
+    Returns
+    -------
+    LQGDesign
+    """
+    params = params or LQGParams()
+    model = design_model(config, payload, params.theta)
+    lin = model.linear
+    a, b = lin.a, lin.b
+    n = len(a)
+    tip, tip_rate = lin.states.index("theta_t"), lin.states.index("theta_t_dot")
+    q = np.zeros((n, n))
+    q[tip, tip], q[tip_rate, tip_rate] = params.q_tip, params.q_tip_rate
+    k, _, regulator_poles = control.dlqr(a, b, q, np.array([[params.r_offset]]))
+    # The filter's model: the plant and the gauge's bias, a random walk added to the gauge reading.
+    a_f, b_f, c_f = augmented(lin.a, lin.b, lin.c[[OUTPUTS.index(name) for name in MEASURED]])
+    extra = len(BIASED)
+    g = np.concatenate([b_f, np.eye(n + extra)], axis=1)
+    qn = np.diag(
+        np.concatenate([[params.input_noise**2], [params.state_noise**2] * n, bias_noise(config, params) ** 2])
+    )
+    rn = sensor_noise(config)
+    l_pred, p, estimator_poles = control.dlqe(a_f, g, c_f, qn, rn)
+    m = p @ c_f.T @ np.linalg.inv(c_f @ p @ c_f.T + rn)  # the filter's gain; A m is dlqe's predictor gain
+    # The static relations at rest, horizontal, where gravity loads the beam most.
+    flat = lin if params.theta == 0.0 else design_model(config, payload, 0.0).linear
+    rest = flat.operating_point
+    base = flat.states.index("theta_b") if "theta_b" in flat.states else flat.states.index("theta_m")
+    compliance = (rest[base] - rest[tip]) / flat.gauge if flat.gauge else 0.0
+    return LQGDesign(
+        model=model,
+        k=np.concatenate([np.asarray(k, dtype=float).reshape(n), np.zeros(extra)]),
+        m=np.asarray(m, dtype=float),
+        l=np.asarray(l_pred, dtype=float),
+        a=a_f,
+        b=b_f[:, 0],
+        c=c_f,
+        regulator_poles=np.asarray(regulator_poles),
+        estimator_poles=np.asarray(estimator_poles),
+        gauge_rest=float(flat.gauge),
+        compliance=float(compliance),
+    )
+
+
+@lru_cache(maxsize=1024)
+def _cached_design(parts: tuple[Any, ...], payload: float, params: LQGParams) -> LQGDesign:
+    link, motor, sensors, frame_skip, offset_limit, offset_rate = parts
+    config = EnvConfig(
+        link=link,
+        motor_params=motor,
+        sensors=sensors,
+        frame_skip=frame_skip,
+        offset_limit=offset_limit,
+        offset_rate=offset_rate,
+    )
+    return lqg_design(config, payload, params)
+
+
+class LQGController:
+    """LQG on the tier's model at the true payload, around the two-loop controller's feed-forward.
+
+    A stable-baselines3 predictor; an oracle (it reads ``info["payload"]``, ``needs_info = True``).
+
+    Parameters
+    ----------
+    dt : float
+        Control period (s), the env's ``dt``; must equal ``config.dt``.
+    config : EnvConfig
+        The env's configuration (``env.config``): the model designed on.
+    params : LQGParams, optional
+    offset_limit : float, optional
+        The env's ``offset_limit`` (rad); default the config's.
+    name : str, optional
+        Label (default ``"oracle_lqg"``).
+    """
+
+    needs_info = True
+
+    def __init__(
+        self,
+        dt: float,
+        *,
+        config: EnvConfig | None = None,
+        params: LQGParams | None = None,
+        offset_limit: float | None = None,
+        name: str | None = None,
+    ) -> None:
+        if not isinstance(config, EnvConfig):
+            raise ValueError(f"oracle_lqg is designed on the env's model: config must be an EnvConfig, got {config!r}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and abs(dt - config.dt) <= 1e-9 * config.dt):
+            raise ValueError(f"dt must be the config's control period {config.dt!r} s, got {dt!r}")
+        self.params = params or LQGParams()
+        # The two-loop oracle supplies the feed-forward (the tier's sag, eq. (1)'s inertial terms).
+        self._ff = TwoLoopController(
+            "oracle", dt, config=config, offset_limit=offset_limit, params=TwoLoopParams(), name="feedforward"
+        )
+        self.config = config
+        # Only what the design model reads (hashable, the key of the cache of designs).
+        self._parts = (
+            config.link,
+            config.motor_params,
+            config.sensors,
+            config.frame_skip,
+            self._ff.offset_limit,
+            config.offset_rate,
+        )
+        self.dt = float(dt)
+        self.offset_limit = self._ff.offset_limit
+        self.name = name or "oracle_lqg"
+        self._payload: float | None = None
+        self._started = False
+        self._torque_held: float | None = None
+        #: Payload (kg) the last action was designed at; for logging.
+        self.scheduled_payload: float | None = None
+
+    def design(self, payload: float, pose: float = 0.0) -> LQGDesign:
+        """The design used at ``payload`` (kg) and the reference ``pose`` (rad): at the payload rounded
+        to ``payload_step`` and the pose to ``pose_step``."""
+        step = self.params.payload_step
+        rounded = max(step, round(check_mass(payload) / step) * step)
+        at = round(round(float(pose) / self.params.pose_step) * self.params.pose_step, 9)
+        return _cached_design(self._parts, round(rounded, 9), replace(self.params, theta=at))
+
+    def observe_info(self, info: dict[str, Any]) -> None:
+        """The env's ``info`` after ``reset`` or ``step``: the true payload (oracle access)."""
+        self._payload = check_mass(info["payload"], "info['payload']")
+
+    def reset(self) -> None:
+        """Forget the episode."""
+        self._started = False
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[NDArray[np.float32], Any]:
+        """Action for one observation (stable-baselines3's predictor protocol); see
+        :meth:`controllers.two_loop.TwoLoopController.predict`."""
+        obs = np.asarray(observation, dtype=float)
+        batched = obs.ndim == 2
+        size = obs.shape[-1] if obs.ndim in (1, 2) else 0
+        if size not in OBS_SIZES or obs.shape not in ((size,), (1, size)):
+            raise ValueError(f"observation must have shape (6,), (7,), (1, 6) or (1, 7), got {obs.shape}")
+        flat = obs.reshape(size).copy()
+        finite = np.isfinite(flat)
+        if not (finite.all() or (finite.sum() == size - 1 and np.isnan(flat[2]))):
+            raise ValueError(f"observation must be finite (a NaN torque, a dropout, aside), got {observation!r}")
+        if size == 7 and flat[6] == 0:
+            flat[2] = np.nan
+        start = bool(np.any(episode_start)) if episode_start is not None else False
+        a = self._act(flat[:OBS_SIZE], start or not self._started)
+        action = np.array([a], dtype=np.float32)
+        return (action.reshape(1, 1) if batched else action), state
+
+    def _act(self, obs: Array, start: bool) -> float:
+        if self._payload is None:
+            raise RuntimeError(
+                "oracle_lqg needs the env's info: call observe_info(info) after reset and every step "
+                "(or wrap the env in controllers.OracleInfo)"
+            )
+        theta_m, rate, torque, ref, ref_rate, _ = (float(v) for v in obs)
+        design = self.design(self._payload, ref)
+        if start:
+            self._started = True
+            self._z = np.zeros(len(design.a))
+            self._ref_rate_prev = ref_rate
+            self._design = design
+        elif design is not self._design:
+            self._design = design  # the state's layout is the same at every payload of one config
+        ref_accel = 0.0 if start else (ref_rate - self._ref_rate_prev) / self.dt
+        self._ref_rate_prev = ref_rate
+        mass = self._payload
+        ff = self._ff.feedforward(ref, ref_rate, ref_accel, mass)
+        link = self.config.link
+        inertial = mass * link.length**2 * ref_accel + link.damping * ref_rate
+        gauge_ref = design.gauge_rest * math.cos(ref) + inertial
+        encoder_ref = ref + design.compliance * gauge_ref
+        measured = np.array([theta_m - encoder_ref, rate - ref_rate, 0.0 if math.isnan(torque) else torque - gauge_ref])
+        c, m = design.c, design.m
+        innovation = measured - c @ self._z
+        if math.isnan(torque):  # a dropout: no gauge update
+            innovation[2] = 0.0
+        z = self._z + m @ innovation
+        feedback = -float(design.k @ z)
+        action = min(max((ff + feedback) / self.offset_limit, -1.0), 1.0)
+        applied = action * self.offset_limit - ff  # the offset beyond the feed-forward, after the clip
+        self._z = design.a @ z + design.b * applied
+        self.scheduled_payload = mass
+        return action
+
+
+__all__ = ["MEASURED", "LQGController", "LQGDesign", "LQGParams", "lqg_design", "sensor_noise"]
