@@ -8,7 +8,8 @@ the same payloads and the same sensor noise — through FlexArm-v1 (servo drive,
   with a payload swap in the middle of every dwell (grasp: total mass uniform in [1.15, 2.93] kg,
   the hard tier 0.5–5 kg, drawn from the seed; the hard tier also swaps during moves, blind and
   leaking);
-- ``exp1`` with each Table 1 payload (m1, m2, m3): the paper's 90° → 45° move in 2 s.
+- ``exp1`` with each Table 1 payload (m1, m2, m3), or those of ``--payloads`` (names or kg): the
+  paper's 90° → 45° move in 2 s.
 
 Per move, with ``[t0, t1]`` the move and ``[t1, te]`` the window after it (until the next
 payload event, the next move or the end of the episode), from the true tip angle ``θt`` (an
@@ -485,6 +486,26 @@ def _band(text: str) -> float:
     return value
 
 
+def _payloads(text: str) -> tuple[str | float, ...]:
+    out: list[str | float] = []
+    for item in (s.strip() for s in text.split(",")):
+        if item in EXP1_PAYLOADS:
+            out.append(item)
+            continue
+        try:
+            value = float(item)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(
+                f"--payloads takes Table 1's names (m1, m2, m3) or masses > 0 in kg, got {item!r} in {text!r}"
+            )
+        out.append(value)
+    if len(set(out)) < len(out):
+        raise argparse.ArgumentTypeError(f"--payloads names a payload twice: {text!r}")
+    return tuple(out)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--controllers",
@@ -504,6 +525,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"seeds run together in one vector env (default {CHUNK}); smaller cases spread over more workers",
     )
     parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="settling band on the tip error (mrad)")
+    parser.add_argument(
+        "--payloads",
+        type=_payloads,
+        default=EXP1_PAYLOADS,
+        help="comma-separated exp1 payloads: Table 1's names (m1, m2, m3) or kg (default m1,m2,m3)",
+    )
     parser.add_argument("--out", type=out_dir, default=Path("runs/vibration"), help="output folder")
     add_executor_arguments(parser)
 
@@ -516,8 +543,10 @@ def build_cases(
     band: float,
     presets: Sequence[str] = ("paper",),
     size: int = CHUNK,
+    payloads: Sequence[str | float] = EXP1_PAYLOADS,
 ) -> Iterator[Case]:
-    """The benchmark's episodes, streamed: per tier, pick_and_place and exp1 per Table 1 payload, in chunks of seeds."""
+    """The benchmark's episodes, streamed: per tier, pick_and_place and exp1 per payload (Table 1's by
+    default, names or kg), in chunks of seeds."""
     for preset in presets:
         for scen in scenarios:
             for first in range(0, seeds, size):
@@ -527,13 +556,20 @@ def build_cases(
                     kwargs = (("cycles", cycles),)
                     yield Case("pick_and_place", scen, None, chunk, tuple(names), band, kwargs, keep, preset)
                 else:
-                    for pay in EXP1_PAYLOADS:
-                        yield Case(f"exp1 {pay}", scen, pay, chunk, tuple(names), band, (), keep, preset)
+                    for pay in payloads:
+                        label = f"exp1 {pay}" if isinstance(pay, str) else f"exp1 {pay:g} kg"
+                        yield Case(label, scen, pay, chunk, tuple(names), band, (), keep, preset)
 
 
-def count_cases(scenarios: Sequence[str], seeds: int, presets: Sequence[str] = ("paper",), size: int = CHUNK) -> int:
+def count_cases(
+    scenarios: Sequence[str],
+    seeds: int,
+    presets: Sequence[str] = ("paper",),
+    size: int = CHUNK,
+    payloads: Sequence[str | float] = EXP1_PAYLOADS,
+) -> int:
     """How many cases :func:`build_cases` yields."""
-    per_chunk = sum(1 if scen == "pick_and_place" else len(EXP1_PAYLOADS) for scen in scenarios)
+    per_chunk = sum(1 if scen == "pick_and_place" else len(payloads) for scen in scenarios)
     return len(presets) * math.ceil(seeds / size) * per_chunk
 
 
@@ -576,11 +612,13 @@ def run(args: argparse.Namespace) -> int:
     check_controllers(names)
     spec = executor_from_args(args)
     started = time.perf_counter()
-    total = count_cases(scenarios, args.seeds, tiers, args.seeds_per_case)
+    total = count_cases(scenarios, args.seeds, tiers, args.seeds_per_case, args.payloads)
     with open_workers(spec, total) as workers, staged_output(args.out) as stage:
         results = run_cases(
             run_case,
-            build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case),
+            build_cases(
+                names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case, args.payloads
+            ),
             workers,
             total=total,
             out=args.out,
@@ -607,7 +645,9 @@ def write_outputs(
     """The benchmark's files into ``out`` (the staged folder) from the results in case order; returns the report."""
     from benchmarks.runinfo import write_config, write_csv
 
-    cases = build_cases(names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case)
+    cases = build_cases(
+        names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case, args.payloads
+    )
     rows = [row for r, _ in results for row in r]
     write_csv(out / "vibration.csv", rows)
     summary = summarise(rows)
@@ -686,4 +726,6 @@ def _argv(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
         parts += ["--band", f"{args.band:g}"]
     if args.seeds_per_case != CHUNK:
         parts += ["--seeds-per-case", str(args.seeds_per_case)]
+    if tuple(args.payloads) != EXP1_PAYLOADS:
+        parts += ["--payloads", ",".join(p if isinstance(p, str) else f"{p:g}" for p in args.payloads)]
     return parts
