@@ -583,10 +583,10 @@ def check_controllers(names: Sequence[str]) -> None:
 
     if not names:
         raise UsageError("--controllers is empty")
-    dt = FlexArmEnv().dt
+    env = FlexArmEnv()
     for spec in names:
         try:
-            controllers.make(spec, dt=dt)
+            controllers.make(spec, dt=env.dt, config=env.config)  # as rollouts() builds them
         except (ValueError, OSError, KeyError, zipfile.BadZipFile) as err:
             raise UsageError(f"--controllers {spec!r}: {err}") from None
 
