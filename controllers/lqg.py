@@ -43,7 +43,7 @@ import control
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.design import LoopCheck, loop_check
+from controllers.design import DESIGN_TARGETS, LoopCheck, LoopRequirements, loop_check
 from controllers.design_model import DesignModel, design_model
 from controllers.two_loop import OBS_SIZE, OBS_SIZES, TwoLoopController, TwoLoopParams
 from flexarm_env.config import EnvConfig
@@ -180,9 +180,9 @@ class LQGDesign:
         dc = -self.k[None, :] @ self.m
         return control.ss(ac, bc, cc, dc, self.model.dt, inputs=list(MEASURED), outputs=["offset"])
 
-    def closed_loop_poles(self) -> Array:
-        """Poles of the design model closed by :meth:`controller` (discrete, per control period)."""
-        lin = self.model.linear
+    def closed_loop_poles(self, model: DesignModel | None = None) -> Array:
+        """Poles of ``model`` (default: the one designed on) closed by :meth:`controller` (discrete)."""
+        lin = (model or self.model).linear
         comp = self.controller()
         ac, bc, cc, dc = (np.asarray(x, dtype=float) for x in (comp.A, comp.B, comp.C, comp.D))
         cp = lin.c[[OUTPUTS.index(name) for name in MEASURED]]
@@ -191,13 +191,17 @@ class LQGDesign:
         return np.linalg.eigvals(np.concatenate([top, bottom]))
 
     def check(self, points: int = 2000) -> LoopCheck:
-        """Margins at every crossover and the first mode's damping, the loop broken at the offset.
+        """:meth:`check_on` the model designed on."""
+        return self.check_on(self.model, points)
+
+    def check_on(self, model: DesignModel, points: int = 2000) -> LoopCheck:
+        """Margins at every crossover and the first mode's damping, the loop broken at the offset,
+        of this compensator closed on ``model`` (any payload's, of the same configuration).
 
         As :class:`controllers.design.LoopChecker` gives them for the rate loops: ``L = −C_lqg P``
         on a log grid of ``points`` frequencies from ``ω1/100`` to just below Nyquist, and the
         damping of the closed-loop pole nearest the open loop's first mode.
         """
-        model = self.model
         first = model.first_mode()[0]
         omega = np.geomspace(first / 100.0, 0.999 * math.pi / model.dt, points)
         plant = np.stack([model.frequency_response(name, omega) for name in MEASURED], axis=1)
@@ -207,7 +211,7 @@ class LQGDesign:
         x = np.linalg.solve(z[:, None, None] * np.eye(len(ac)) - ac, np.broadcast_to(bc, (points,) + bc.shape))
         gain = (cc @ x)[:, 0, :] + dc[0]
         values = -np.sum(gain * plant, axis=1)
-        return loop_check(values, self.closed_loop_poles(), first, model.dt)
+        return loop_check(values, self.closed_loop_poles(model), first, model.dt)
 
     def loop_transfer(self) -> control.StateSpace:
         """``L = −C_lqg P``: the loop broken at the offset (negative-feedback convention), SISO."""
@@ -326,6 +330,103 @@ def _cached_design(parts: tuple[Any, ...], payload: float, params: LQGParams) ->
     return lqg_design(config, payload, params)
 
 
+#: Candidates of :func:`robust_design`: design payload (kg), ``r_offset`` (1/rad²); ``q_tip_rate``
+#: 1e3 s²/rad² throughout.
+ROBUST_CANDIDATES: tuple[tuple[float, float], ...] = tuple((m, r) for m in (1.0, 0.7, 1.5, 2.5) for r in (3.0e4, 1.0e5))
+
+
+def robust_design(
+    config: EnvConfig, span: tuple[float, float] = (0.5, 5.0), targets: LoopRequirements = DESIGN_TARGETS
+) -> LQGDesign:
+    """One LQG design that meets ``targets`` on the design model of every payload over ``span`` (kg).
+
+    For a controller that does not know the payload (an estimate not yet valid, a change just
+    detected). Of :data:`ROBUST_CANDIDATES`, each designed at its payload on ``config``'s model,
+    the one with the largest least first-mode damping among those that meet ``targets`` (margins
+    with the loop broken at the offset, first-mode damping) on the models at 8 payloads spread
+    geometrically over ``span``, its ends included. :data:`~controllers.design.DESIGN_TARGETS` lie
+    above the checked requirements, so the payloads between meet those.
+
+    Raises
+    ------
+    ValueError
+        If no candidate meets ``targets`` everywhere, naming the tier.
+    """
+    parts = (
+        config.link,
+        config.motor_params,
+        config.sensors,
+        config.frame_skip,
+        config.offset_limit,
+        config.offset_rate,
+    )
+    return _robust_design(parts, (float(span[0]), float(span[1])), targets)
+
+
+@lru_cache(maxsize=8)
+def _robust_design(parts: tuple[Any, ...], span: tuple[float, float], targets: LoopRequirements) -> LQGDesign:
+    link, motor, sensors, frame_skip, offset_limit, offset_rate = parts
+    config = EnvConfig(
+        link=link,
+        motor_params=motor,
+        sensors=sensors,
+        frame_skip=frame_skip,
+        offset_limit=offset_limit,
+        offset_rate=offset_rate,
+    )
+    models = [design_model(config, float(m)) for m in np.geomspace(span[0], span[1], 8)]
+    best: tuple[float, LQGDesign] | None = None
+    for payload, r in ROBUST_CANDIDATES:
+        design = lqg_design(config, payload, LQGParams(r_offset=r, q_tip_rate=1.0e3))
+        worst = math.inf
+        for model in models:
+            check = design.check_on(model, 1200)
+            if not check.meets(targets.gain_margin_db, targets.phase_margin, targets.damping):
+                worst = -math.inf
+                break
+            worst = min(worst, check.damping)
+        if worst > -math.inf and (best is None or worst > best[0]):
+            best = (worst, design)
+    if best is None:
+        raise ValueError(
+            f"no LQG of the robust candidates meets {targets} on every payload of {span[0]}–{span[1]} kg for this "
+            f"configuration (control period {config.dt!r} s, frame_skip {config.frame_skip})"
+        )
+    return best[1]
+
+
+def rest_relation(config: EnvConfig, payload: float) -> tuple[float, float]:
+    """``(gauge_rest, compliance)`` of ``config`` at ``payload`` (kg), rounded to 0.01 kg (cached): the
+    gauge at rest horizontal (N·m) and the encoder's angle above the tip per N·m at rest (rad/(N·m))."""
+    parts = (
+        config.link,
+        config.motor_params,
+        config.sensors,
+        config.frame_skip,
+        config.offset_limit,
+        config.offset_rate,
+    )
+    return _rest_relation(parts, round(max(0.01, round(check_mass(payload) / 0.01) * 0.01), 9))
+
+
+@lru_cache(maxsize=1024)
+def _rest_relation(parts: tuple[Any, ...], payload: float) -> tuple[float, float]:
+    link, motor, sensors, frame_skip, offset_limit, offset_rate = parts
+    config = EnvConfig(
+        link=link,
+        motor_params=motor,
+        sensors=sensors,
+        frame_skip=frame_skip,
+        offset_limit=offset_limit,
+        offset_rate=offset_rate,
+    )
+    lin = design_model(config, payload, 0.0).linear
+    rest = lin.operating_point
+    base = lin.states.index("theta_b") if "theta_b" in lin.states else lin.states.index("theta_m")
+    tip = lin.states.index("theta_t")
+    return float(lin.gauge), float((rest[base] - rest[tip]) / lin.gauge if lin.gauge else 0.0)
+
+
 class LQGController:
     """LQG on the tier's model at the true payload, around the two-loop controller's feed-forward.
 
@@ -427,34 +528,94 @@ class LQGController:
                 "(or wrap the env in controllers.OracleInfo)"
             )
         theta_m, rate, torque, ref, ref_rate, _ = (float(v) for v in obs)
-        design = self.design(self._payload, ref)
         if start:
             self._started = True
-            self._z = np.zeros(len(design.a))
-            self._ref_rate_prev = ref_rate
-            self._design = design
-        elif design is not self._design:
-            self._design = design  # the state's layout is the same at every payload of one config
-        ref_accel = 0.0 if start else (ref_rate - self._ref_rate_prev) / self.dt
-        self._ref_rate_prev = ref_rate
+            self._filter = LQGFilter(self.config.link, self.dt)
         mass = self._payload
+        ref_accel = self._filter.reference_acceleration(ref_rate, start)
         ff = self._ff.feedforward(ref, ref_rate, ref_accel, mass)
-        link = self.config.link
-        inertial = mass * link.length**2 * ref_accel + link.damping * ref_rate
-        gauge_ref = design.gauge_rest * math.cos(ref) + inertial
-        encoder_ref = ref + design.compliance * gauge_ref
-        measured = np.array([theta_m - encoder_ref, rate - ref_rate, 0.0 if math.isnan(torque) else torque - gauge_ref])
-        c, m = design.c, design.m
-        innovation = measured - c @ self._z
-        if math.isnan(torque):  # a dropout: no gauge update
-            innovation[2] = 0.0
-        z = self._z + m @ innovation
-        feedback = -float(design.k @ z)
+        design = self.design(mass, ref)
+        rest = (design.gauge_rest, design.compliance)
+        feedback = self._filter.feedback(design, rest, theta_m, rate, torque, ref, ref_rate, ref_accel, mass)
         action = min(max((ff + feedback) / self.offset_limit, -1.0), 1.0)
-        applied = action * self.offset_limit - ff  # the offset beyond the feed-forward, after the clip
-        self._z = design.a @ z + design.b * applied
+        self._filter.applied(design, action * self.offset_limit - ff)  # beyond the feed-forward, after the clip
         self.scheduled_payload = mass
         return action
 
 
-__all__ = ["MEASURED", "LQGController", "LQGDesign", "LQGParams", "lqg_design", "sensor_noise"]
+class LQGFilter:
+    """The LQG compensator's state and its update, one control period at a time.
+
+    ``feedback`` takes the measurements relative to the reference (see the module doc) and returns
+    the offset ``−k ẑ[k|k]`` (rad); ``applied`` then predicts with the offset actually applied
+    beyond the feed-forward. The state's layout is the same for every design of one configuration,
+    so the design may change from one step to the next.
+
+    Parameters
+    ----------
+    link : LinkParams
+        The link (its length and damping give eq. (1)'s inertial terms of the reference).
+    dt : float
+        Control period (s).
+    """
+
+    def __init__(self, link: Any, dt: float) -> None:
+        self.link, self.dt = link, float(dt)
+        self.z: Array | None = None
+        self._z_now: Array | None = None
+        self._ref_rate_prev = 0.0
+
+    def reference_acceleration(self, ref_rate: float, start: bool) -> float:
+        """The reference's acceleration (rad/s²), by differencing its rate; 0 at the episode's start."""
+        accel = 0.0 if start else (ref_rate - self._ref_rate_prev) / self.dt
+        self._ref_rate_prev = ref_rate
+        return accel
+
+    def feedback(
+        self,
+        design: LQGDesign,
+        rest: tuple[float, float],
+        theta_m: float,
+        rate: float,
+        torque: float,
+        ref: float,
+        ref_rate: float,
+        ref_accel: float,
+        mass: float,
+    ) -> float:
+        """The feedback offset (rad) of ``design`` for one observation; ``rest`` is the static relation
+        ``(gauge_rest, compliance)`` (:attr:`LQGDesign.gauge_rest`, :attr:`LQGDesign.compliance`) at
+        the payload ``mass`` (kg) the reference is taken at."""
+        if self.z is None:
+            self.z = np.zeros(len(design.a))
+        inertial = mass * self.link.length**2 * ref_accel + self.link.damping * ref_rate
+        gauge_ref = rest[0] * math.cos(ref) + inertial
+        encoder_ref = ref + rest[1] * gauge_ref
+        dropout = math.isnan(torque)
+        measured = np.array([theta_m - encoder_ref, rate - ref_rate, 0.0 if dropout else torque - gauge_ref])
+        innovation = measured - design.c @ self.z
+        if dropout:  # no gauge reading: no gauge update
+            innovation[2] = 0.0
+        self._z_now = self.z + design.m @ innovation
+        return -float(design.k @ self._z_now)
+
+    def applied(self, design: LQGDesign, offset: float) -> None:
+        """Predict the next state with the ``offset`` (rad) applied beyond the feed-forward."""
+        if self._z_now is None:
+            raise RuntimeError("LQGFilter.applied before feedback")
+        self.z = design.a @ self._z_now + design.b * offset
+        self._z_now = None
+
+
+__all__ = [
+    "MEASURED",
+    "ROBUST_CANDIDATES",
+    "LQGController",
+    "LQGDesign",
+    "LQGFilter",
+    "LQGParams",
+    "lqg_design",
+    "rest_relation",
+    "robust_design",
+    "sensor_noise",
+]

@@ -12,9 +12,10 @@ deterministic) -> (action, state)``); one that reads the env's ``info`` says so 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any, Protocol
 
-from controllers.two_loop import TwoLoopController
+from controllers.two_loop import TwoLoopController, TwoLoopParams
 
 
 class Predictor(Protocol):
@@ -120,9 +121,17 @@ def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None =
     return TwoLoopController("adaptive", estimator=estimator, **kwargs)
 
 
+def _adaptive_robust(argument: str | None, *, params: TwoLoopParams | None = None, **kwargs: Any) -> Predictor:
+    """``adaptive_robust:<estimator>``: ``adaptive`` with the robust compensator while the estimate is not
+    valid and just after a detected change (``TwoLoopParams.robust_while_invalid``)."""
+    kwargs.setdefault("name", f"adaptive_robust:{argument}")
+    return _adaptive(argument, params=replace(params or TwoLoopParams(), robust_while_invalid=True), **kwargs)
+
+
 for _source in ("open_loop", "fixed", "oracle"):
     register(_source, _two_loop(_source))
 register("adaptive", _adaptive, takes_argument=True)
+register("adaptive_robust", _adaptive_robust, takes_argument=True)
 
 
 def _rl(path: str | None, *, config: Any = None, **kwargs: Any) -> Predictor:

@@ -86,6 +86,14 @@ class TwoLoopParams:
     targets : LoopRequirements
         What the tier's design meets at every grid payload (margins with the loop broken at the
         offset, first-mode damping).
+    robust_while_invalid : bool
+        ``adaptive`` on the tier's design only: while the estimate is not valid, and for
+        ``robust_hold`` after a detected change (``Estimate.alarm``) or a grasp or release, act with
+        :func:`controllers.lqg.robust_design`'s compensator, which meets the margins and the damping
+        floor at every payload over 0.5–5 kg, instead of the schedule's loop at a payload not known.
+        The feed-forward stays at the scheduled payload. The compensator's filter runs at every step.
+    robust_hold : float
+        Time (s) after a detected change or a gripper event during which the robust compensator acts.
     """
 
     design: DesignParams = field(default_factory=DesignParams)
@@ -96,8 +104,12 @@ class TwoLoopParams:
     invalid_payload: str = "hold"
     model_design: bool = True
     targets: LoopRequirements = field(default_factory=lambda: DESIGN_TARGETS)
+    robust_while_invalid: bool = False
+    robust_hold: float = 0.5
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.robust_hold) and self.robust_hold >= 0):
+            raise ValueError(f"TwoLoopParams.robust_hold must be finite and >= 0 s, got {self.robust_hold!r}")
         if self.invalid_payload not in INVALID_PAYLOAD:
             raise ValueError(
                 f"TwoLoopParams.invalid_payload must be one of {INVALID_PAYLOAD}, got {self.invalid_payload!r}"
@@ -209,6 +221,20 @@ class TwoLoopController:
             self.schedule = GainSchedule(p.grid, np.concatenate([paper.gains, columns], axis=1))
             self._stages = 1
             self._half_backlash = 0.0
+        self._robust: Any = None
+        if p.robust_while_invalid:
+            if payload_source != "adaptive" or config is None or not p.model_design:
+                raise ValueError(
+                    "robust_while_invalid needs payload_source='adaptive' and the tier's design (config=, "
+                    f"model_design=True); got {payload_source!r}, config={'given' if config else None}, "
+                    f"model_design={p.model_design!r}"
+                )
+            from controllers.lqg import robust_design
+
+            self._config = config.replace(offset_limit=self.offset_limit)
+            self._robust = robust_design(self._config)
+        #: True when the last action came from the robust compensator (``robust_while_invalid``).
+        self.robust_active = False
         self.needs_info = payload_source == "oracle"
         self._oracle_payload: float | None = None
         self._torque_held: float | None = None  # the last torque reading (N·m): a dropout holds it
@@ -292,6 +318,12 @@ class TwoLoopController:
             self.estimator.restart()
             self.last_estimate = None
             self._window_mass: float | None = None
+            self._changed_at = 0.0  # the last detected change or gripper event (s): the episode's start
+        if self._robust is not None:
+            from controllers.lqg import LQGFilter
+
+            self._robust_filter = LQGFilter(self.link, self.dt)
+            self._robust_filter.reference_acceleration(ref_rate, True)
 
     def _payload(self, theta_m: float, torque: float, gripper: float) -> float:
         p = self.params
@@ -310,6 +342,11 @@ class TwoLoopController:
             self.last_estimate = estimate
             if event:
                 self._window_mass = None
+            if event or estimate.alarm:
+                self._changed_at = self._t
+            self.robust_active = self._robust is not None and (
+                not estimate.valid or self._t - self._changed_at < p.robust_hold
+            )
             usable = math.isfinite(estimate.mass) and estimate.mass > 0
             if usable and estimate.valid:
                 self._window_mass = float(estimate.mass)
@@ -354,9 +391,22 @@ class TwoLoopController:
                 self._rates[i] += alpha * (value - self._rates[i])
                 value = self._rates[i]
         self.scheduled_payload = mass
-        offset = self._feedforward(ref, ref_rate, ref_accel, mass, k)
-        offset -= k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate)
-        return min(max(offset / self.offset_limit, -1.0), 1.0)
+        feedforward = self._feedforward(ref, ref_rate, ref_accel, mass, k)
+        offset = feedforward - (k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate))
+        if self._robust is None:
+            return min(max(offset / self.offset_limit, -1.0), 1.0)
+        from controllers.lqg import rest_relation
+
+        robust = self._robust_filter
+        robust.reference_acceleration(ref_rate, start)
+        theta_rate = float(obs[1])
+        rest = rest_relation(self._config, mass)
+        fb = robust.feedback(self._robust, rest, theta_m, theta_rate, torque, ref, ref_rate, ref_accel, mass)
+        if self.robust_active:
+            offset = feedforward + fb
+        action = min(max(offset / self.offset_limit, -1.0), 1.0)
+        robust.applied(self._robust, action * self.offset_limit - feedforward)
+        return action
 
     def feedforward(self, ref: float, ref_rate: float, ref_accel: float, mass: float) -> float:
         """The feed-forward offset (rad) for the reference ``ref`` (rad), its rate (rad/s) and

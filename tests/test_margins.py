@@ -148,3 +148,19 @@ def test_the_feed_forward_holds_the_tip_on_the_reference_at_rest(theta: float, p
         errors[design] = abs(rest[2] - theta)
     assert errors[True] < 5e-6
     assert errors[False] > 20 * 5e-6  # the case is not trivial
+
+
+@pytest.mark.parametrize("tier", ["paper", "rig", "hard"])
+def test_the_robust_compensator_meets_the_margins_over_the_whole_range(tier: str) -> None:
+    """Item 3: the one compensator adaptive_robust runs while its estimate is not valid meets the margins
+    and the damping floor on the design model of every payload over 0.5–5 kg (50 payloads)."""
+    from controllers.lqg import robust_design
+
+    config = presets.get(tier)
+    design = robust_design(config)
+    failures = []
+    for m in np.linspace(0.5, 5.0, 50):
+        check = design.check_on(design_model(config, float(m)), 1200)
+        if not check.meets(6.0, 35.0, 0.1):
+            failures.append((round(float(m), 3), check))
+    assert not failures, failures
