@@ -29,10 +29,10 @@ class Predictor(Protocol):
 #: A family factory: ``factory(argument, **kwargs)`` with the text after the colon (or None).
 Factory = Callable[..., Predictor]
 
-_FAMILIES: dict[str, tuple[Factory, bool]] = {}
+_FAMILIES: dict[str, tuple[Factory, bool, bool]] = {}
 
 
-def register(family: str, factory: Factory, takes_argument: bool = False) -> None:
+def register(family: str, factory: Factory, takes_argument: bool = False, listed: bool = True) -> None:
     """Add a controller family: ``make("family[:argument]", **kwargs)`` calls ``factory(argument, **kwargs)``.
 
     Parameters
@@ -43,12 +43,14 @@ def register(family: str, factory: Factory, takes_argument: bool = False) -> Non
         ``factory(argument, **kwargs) -> Predictor``.
     takes_argument : bool
         The spec must carry ``:argument`` (True) or must not (False).
+    listed : bool
+        Whether :func:`available` (the benchmarks' default set) names it.
     """
     if not family or not family.replace("_", "").isalnum():
         raise ValueError(f"family must be a non-empty name of letters, digits and '_', got {family!r}")
     if family in _FAMILIES:
         raise ValueError(f"controller family {family!r} is already registered")
-    _FAMILIES[family] = (factory, bool(takes_argument))
+    _FAMILIES[family] = (factory, bool(takes_argument), bool(listed))
 
 
 def parse(spec: str) -> tuple[str, str | None]:
@@ -87,7 +89,9 @@ def make(spec: str, **kwargs: Any) -> Predictor:
 def available() -> tuple[str, ...]:
     """Every spec that :func:`make` builds without a free-form argument (adaptive per estimator)."""
     out: list[str] = []
-    for family, (_, takes) in _FAMILIES.items():
+    for family, (_, takes, listed) in _FAMILIES.items():
+        if not listed:
+            continue
         if family == "adaptive":
             out.extend(f"adaptive:{name}" for name in _estimator_names())
         elif not takes:
@@ -128,10 +132,24 @@ def _adaptive_robust(argument: str | None, *, params: TwoLoopParams | None = Non
     return _adaptive(argument, params=replace(params or TwoLoopParams(), robust_while_invalid=True), **kwargs)
 
 
+def _shaped(source: str) -> Factory:
+    def factory(argument: str | None, *, params: TwoLoopParams | None = None, **kwargs: Any) -> Predictor:
+        shaped = replace(params or TwoLoopParams(), shaping="zvd")
+        if source == "adaptive":
+            kwargs.setdefault("name", f"adaptive_zvd:{argument}")
+            return _adaptive(argument, params=shaped, **kwargs)
+        kwargs.setdefault("name", f"{source}_zvd")
+        return TwoLoopController(source, params=shaped, **kwargs)
+
+    return factory
+
+
 for _source in ("open_loop", "fixed", "oracle"):
     register(_source, _two_loop(_source))
 register("adaptive", _adaptive, takes_argument=True)
 register("adaptive_robust", _adaptive_robust, takes_argument=True)
+register("oracle_zvd", _shaped("oracle"), listed=False)
+register("adaptive_zvd", _shaped("adaptive"), takes_argument=True)
 
 
 def _rl(path: str | None, *, config: Any = None, **kwargs: Any) -> Predictor:
@@ -152,4 +170,4 @@ def _oracle_lqg(argument: str | None, **kwargs: Any) -> Predictor:
     return LQGController(**kwargs)
 
 
-register("oracle_lqg", _oracle_lqg)
+register("oracle_lqg", _oracle_lqg, listed=False)

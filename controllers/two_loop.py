@@ -37,8 +37,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.design import DESIGN_TARGETS, DesignParams, LoopRequirements, design_rate_schedule
+from controllers.design import DESIGN_TARGETS, DesignParams, LoopRequirements, design_rate_schedule, tip_model
 from controllers.schedule import DEFAULT_GRID, GainSchedule
+from controllers.shaping import ReferenceShaper, zvd
 from flexarm_env import dynamics
 from flexarm_env.config import EnvConfig
 from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, SensorParams, check_mass
@@ -49,6 +50,7 @@ if TYPE_CHECKING:
 
 PAYLOAD_SOURCES = ("open_loop", "fixed", "oracle", "adaptive")
 INVALID_PAYLOAD = ("hold", "nominal")
+SHAPINGS = ("none", "zvd")
 OBS_SIZE = 6
 #: Observation lengths accepted: without and with the ``torque_fresh`` flag (index 6), whose 0 marks
 #: a held torque reading, taken as a dropout.
@@ -94,6 +96,10 @@ class TwoLoopParams:
         The feed-forward stays at the scheduled payload. The compensator's filter runs at every step.
     robust_hold : float
         Time (s) after a detected change or a gripper event during which the robust compensator acts.
+    shaping : str
+        ``"none"`` or ``"zvd"``: shape the observed reference with the ZVD shaper
+        (:func:`controllers.shaping.zvd`) of the first mode at the scheduled payload
+        (:meth:`TwoLoopController.first_mode`) before the feed-forward and the loop follow it.
     """
 
     design: DesignParams = field(default_factory=DesignParams)
@@ -106,8 +112,11 @@ class TwoLoopParams:
     targets: LoopRequirements = field(default_factory=lambda: DESIGN_TARGETS)
     robust_while_invalid: bool = False
     robust_hold: float = 0.5
+    shaping: str = "none"
 
     def __post_init__(self) -> None:
+        if self.shaping not in SHAPINGS:
+            raise ValueError(f"TwoLoopParams.shaping must be one of {SHAPINGS}, got {self.shaping!r}")
         if not (math.isfinite(self.robust_hold) and self.robust_hold >= 0):
             raise ValueError(f"TwoLoopParams.robust_hold must be finite and >= 0 s, got {self.robust_hold!r}")
         if self.invalid_payload not in INVALID_PAYLOAD:
@@ -233,6 +242,12 @@ class TwoLoopController:
 
             self._config = config.replace(offset_limit=self.offset_limit)
             self._robust = robust_design(self._config)
+        self._design_config = config
+        self._shaped_rate_prev = 0.0
+        self._shaper: ReferenceShaper | None = None
+        if p.shaping == "zvd" and payload_source != "open_loop":
+            slowest = self.first_mode(p.grid[-1])[0]
+            self._shaper = ReferenceShaper(self.dt, 1.5 * 2.0 * math.pi / slowest)
         #: True when the last action came from the robust compensator (``robust_while_invalid``).
         self.robust_active = False
         self.needs_info = payload_source == "oracle"
@@ -313,6 +328,8 @@ class TwoLoopController:
         self._slope = ref_rate
         self._ref_rate_prev = ref_rate
         self._gripper = gripper
+        if self._shaper is not None:
+            self._shaper.reset()
         if self.estimator is not None:
             # A new episode restarts the clock at 0: the estimator forgets everything.
             self.estimator.restart()
@@ -383,6 +400,11 @@ class TwoLoopController:
             return 0.0
         mass = self._payload(theta_m, torque, gripper)
         self._gripper = gripper
+        if self._shaper is not None:  # the reference, shaped at the scheduled payload's first mode
+            amplitudes, times = zvd(*self.first_mode(mass))
+            ref, ref_rate = self._shaper(ref, ref_rate, amplitudes, times)
+            ref_accel = 0.0 if start else (ref_rate - self._shaped_rate_prev) / self.dt
+            self._shaped_rate_prev = ref_rate
         k = self.schedule(mass)
         if not start:  # the rate's low-pass stages, of the scheduled time constant
             alpha = self.dt / (k[2] + self.dt)
@@ -407,6 +429,20 @@ class TwoLoopController:
         action = min(max(offset / self.offset_limit, -1.0), 1.0)
         robust.applied(self._robust, action * self.offset_limit - feedforward)
         return action
+
+    def first_mode(self, mass: float) -> tuple[float, float]:
+        """The first mode (rad/s, damping ratio) at payload ``mass`` (kg) that the shaper is tuned to:
+        the tier's design model's (:meth:`~controllers.design_model.DesignModel.first_mode`, at the
+        design pose, rounded to 0.05 kg) with a ``config``; without, eq. (1)'s ``sqrt(c / (m l²))``
+        at the paper's damping."""
+        m = check_mass(mass)
+        config = self._design_config
+        if config is None or not self.params.model_design:
+            a, _ = tip_model(m, self.link, self.motor, self.params.design.theta)
+            w = math.sqrt(-a[1, 0])
+            return w, min(max(-a[1, 1] / (2.0 * w), 0.0), 0.99)
+        parts = (config.link, config.motor_params, config.sensors, config.frame_skip, self.offset_limit)
+        return _first_mode(parts, round(max(0.05, round(m / 0.05) * 0.05), 9), float(self.params.design.theta))
 
     def feedforward(self, ref: float, ref_rate: float, ref_accel: float, mass: float) -> float:
         """The feed-forward offset (rad) for the reference ``ref`` (rad), its rate (rad/s) and
@@ -437,6 +473,15 @@ class TwoLoopController:
 
 
 __all__ = ["PAYLOAD_SOURCES", "TwoLoopParams", "TwoLoopController"]
+
+
+@lru_cache(maxsize=512)
+def _first_mode(parts: tuple[Any, ...], mass: float, theta: float) -> tuple[float, float]:
+    from controllers.design_model import design_model
+
+    link, motor, sensors, frame_skip, offset_limit = parts
+    config = EnvConfig(link=link, motor_params=motor, sensors=sensors, frame_skip=frame_skip, offset_limit=offset_limit)
+    return design_model(config, mass, theta).first_mode()
 
 
 @lru_cache(maxsize=32)
