@@ -80,6 +80,11 @@ class LQGParams:
         The same for the encoder (rad/√s), > 0: its quantization and the gear's backlash leave a
         static offset the linear model does not hold. With both biases the compensator has no gain
         at rest: the tip's static position is the feed-forward's, and the loop damps and tracks.
+    rest_encoder_bias_rate : float
+        The encoder's bias rate (rad/√s), > 0, that :class:`LQGController` designs with while the
+        reference is at rest: at rest the quantization error is a constant, which the filter then
+        takes as the bias it is within a fraction of a second instead of as a tip offset; in
+        motion it is not, and the slower ``encoder_bias_rate`` keeps the filter tracking.
     payload_step : float
         Resolution (kg) of the payloads :class:`LQGController` designs at.
     pose_step : float
@@ -96,6 +101,7 @@ class LQGParams:
     state_noise: float = 1.0e-7
     bias_rate: float = 0.01
     encoder_bias_rate: float = 3.0e-6
+    rest_encoder_bias_rate: float = 1.0e-4
     payload_step: float = 0.01
     pose_step: float = math.radians(5.0)
     theta: float = 0.0
@@ -109,6 +115,7 @@ class LQGParams:
             "state_noise",
             "bias_rate",
             "encoder_bias_rate",
+            "rest_encoder_bias_rate",
             "payload_step",
             "pose_step",
             "theta",
@@ -122,6 +129,7 @@ class LQGParams:
             "state_noise",
             "bias_rate",
             "encoder_bias_rate",
+            "rest_encoder_bias_rate",
             "payload_step",
             "pose_step",
         ):
@@ -484,13 +492,17 @@ class LQGController:
         #: Payload (kg) the last action was designed at; for logging.
         self.scheduled_payload: float | None = None
 
-    def design(self, payload: float, pose: float = 0.0) -> LQGDesign:
+    def design(self, payload: float, pose: float = 0.0, moving: bool = True) -> LQGDesign:
         """The design used at ``payload`` (kg) and the reference ``pose`` (rad): at the payload rounded
-        to ``payload_step`` and the pose to ``pose_step``."""
+        to ``payload_step`` and the pose to ``pose_step``; with ``rest_encoder_bias_rate`` when the
+        reference is not ``moving``."""
         step = self.params.payload_step
         rounded = max(step, round(check_mass(payload) / step) * step)
         at = round(round(float(pose) / self.params.pose_step) * self.params.pose_step, 9)
-        return _cached_design(self._parts, round(rounded, 9), replace(self.params, theta=at))
+        params = replace(self.params, theta=at)
+        if not moving:
+            params = replace(params, encoder_bias_rate=params.rest_encoder_bias_rate)
+        return _cached_design(self._parts, round(rounded, 9), params)
 
     def observe_info(self, info: dict[str, Any]) -> None:
         """The env's ``info`` after ``reset`` or ``step``: the true payload (oracle access)."""
@@ -534,7 +546,7 @@ class LQGController:
         mass = self._payload
         ref_accel = self._filter.reference_acceleration(ref_rate, start)
         ff = self._ff.feedforward(ref, ref_rate, ref_accel, mass)
-        design = self.design(mass, ref)
+        design = self.design(mass, ref, moving=ref_rate != 0.0 or ref_accel != 0.0)
         rest = (design.gauge_rest, design.compliance)
         feedback = self._filter.feedback(design, rest, theta_m, rate, torque, ref, ref_rate, ref_accel, mass)
         action = min(max((ff + feedback) / self.offset_limit, -1.0), 1.0)

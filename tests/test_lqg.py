@@ -107,7 +107,7 @@ def test_runtime_filter_is_the_designed_compensator():
     equals control.forced_response of :meth:`LQGDesign.controller` plus the feed-forward."""
     cfg = presets.get("rig")
     ctl = LQGController(cfg.dt, config=cfg)
-    d = ctl.design(1.69)
+    d = ctl.design(1.69, 0.0, moving=False)  # the reference at rest: the design of rest_encoder_bias_rate
     ref = 0.0
     ff = ctl._ff.feedforward(ref, 0.0, 0.0, 1.69)
     gauge_ref = d.gauge_rest * math.cos(ref)
@@ -125,6 +125,19 @@ def test_runtime_filter_is_the_designed_compensator():
         got.append(float(action[0]) * ctl.offset_limit - ff)
     assert np.max(np.abs(expected)) < 0.5 * ctl.offset_limit  # never clipped
     assert_allclose(got, expected, rtol=1e-4, atol=1e-7)
+
+
+def test_the_design_at_rest_differs_only_in_the_encoders_bias_rate():
+    cfg = presets.get("rig")
+    ctl = LQGController(cfg.dt, config=cfg)
+    moving, rest = ctl.design(1.69, 0.3), ctl.design(1.69, 0.3, moving=False)
+    assert_allclose(moving.k, rest.k)  # one regulator
+    assert not np.allclose(moving.m, rest.m)  # two filters
+    assert rest.model.theta == pytest.approx(math.radians(15.0))  # the pose, rounded to 5°
+    quick = lqg_design(
+        cfg, 1.69, LQGParams(theta=math.radians(15.0), encoder_bias_rate=LQGParams().rest_encoder_bias_rate)
+    )
+    assert_allclose(rest.m, quick.m)
 
 
 def test_spec_and_bad_input():
