@@ -135,7 +135,7 @@ class BeamTerms:
 
 
 class ChannelAlignment:
-    """The encoder's ``θm`` through the gauge channel's low-pass and delay (the :class:`TorqueChannel` ones).
+    """The encoder's ``θm`` through the gauge's low-pass and delay (:class:`flexarm_env.sensors.TorqueChannel`'s).
 
     ``y ← y + a (θm − y)``, ``a = 1 − exp(−2π fc dt)``, then ``y(t − τ)`` interpolated linearly between
     samples; one call of :meth:`update` per sensor sample of period ``dt``. The filter starts at the
