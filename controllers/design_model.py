@@ -24,6 +24,38 @@ import numpy as np
 
 from flexarm_env.config import EnvConfig
 from flexarm_env.linearization import OUTPUTS, LinearModel, linear_model
+from flexarm_env.params import LinkParams, MotorParams, SensorParams
+
+#: What a design reads of an :class:`~flexarm_env.config.EnvConfig`, hashable (the configs are not,
+#: their scenario arguments being a dict): link, motor, sensors, ``frame_skip``, ``offset_limit``
+#: (rad) and ``offset_rate`` (rad/s). The key of the design caches.
+DesignKey = tuple[LinkParams, MotorParams, SensorParams, int, float, float]
+
+
+def design_key(config: EnvConfig, offset_limit: float | None = None) -> DesignKey:
+    """The :data:`DesignKey` of ``config``; ``offset_limit`` (rad) replaces the config's if given."""
+    limit = config.offset_limit if offset_limit is None else offset_limit
+    return (
+        config.link,
+        config.motor_params,
+        config.sensors,
+        int(config.frame_skip),
+        float(limit),
+        float(config.offset_rate),
+    )
+
+
+def design_config(key: DesignKey) -> EnvConfig:
+    """The config a design sees for ``key``: its fields, every other one at its default."""
+    link, motor, sensors, frame_skip, offset_limit, offset_rate = key
+    return EnvConfig(
+        link=link,
+        motor_params=motor,
+        sensors=sensors,
+        frame_skip=frame_skip,
+        offset_limit=offset_limit,
+        offset_rate=offset_rate,
+    )
 
 
 @dataclass(frozen=True)
@@ -142,4 +174,4 @@ def design_model(config: EnvConfig, payload: float, theta: float = 0.0, motor_ra
     return DesignModel(system, lin)
 
 
-__all__ = ["DesignModel", "design_model"]
+__all__ = ["DesignKey", "DesignModel", "design_config", "design_key", "design_model"]

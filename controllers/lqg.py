@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.design import DESIGN_TARGETS, LoopCheck, LoopRequirements, loop_check
-from controllers.design_model import DesignModel, design_model
+from controllers.design_model import DesignKey, DesignModel, design_config, design_key, design_model
 from controllers.two_loop import OBS_SIZE, OBS_SIZES, TwoLoopController, TwoLoopParams
 from flexarm_env.config import EnvConfig
 from flexarm_env.linearization import OUTPUTS
@@ -325,16 +325,8 @@ def lqg_design(config: EnvConfig, payload: float, params: LQGParams | None = Non
 
 
 @lru_cache(maxsize=1024)
-def _cached_design(parts: tuple[Any, ...], payload: float, params: LQGParams) -> LQGDesign:
-    link, motor, sensors, frame_skip, offset_limit, offset_rate = parts
-    config = EnvConfig(
-        link=link,
-        motor_params=motor,
-        sensors=sensors,
-        frame_skip=frame_skip,
-        offset_limit=offset_limit,
-        offset_rate=offset_rate,
-    )
+def _cached_design(parts: DesignKey, payload: float, params: LQGParams) -> LQGDesign:
+    config = design_config(parts)
     return lqg_design(config, payload, params)
 
 
@@ -360,28 +352,13 @@ def robust_design(
     ValueError
         If no candidate meets ``targets`` everywhere, naming the tier.
     """
-    parts = (
-        config.link,
-        config.motor_params,
-        config.sensors,
-        config.frame_skip,
-        config.offset_limit,
-        config.offset_rate,
-    )
+    parts = design_key(config)
     return _robust_design(parts, (float(span[0]), float(span[1])), targets)
 
 
 @lru_cache(maxsize=8)
-def _robust_design(parts: tuple[Any, ...], span: tuple[float, float], targets: LoopRequirements) -> LQGDesign:
-    link, motor, sensors, frame_skip, offset_limit, offset_rate = parts
-    config = EnvConfig(
-        link=link,
-        motor_params=motor,
-        sensors=sensors,
-        frame_skip=frame_skip,
-        offset_limit=offset_limit,
-        offset_rate=offset_rate,
-    )
+def _robust_design(parts: DesignKey, span: tuple[float, float], targets: LoopRequirements) -> LQGDesign:
+    config = design_config(parts)
     models = [design_model(config, float(m)) for m in np.geomspace(span[0], span[1], 8)]
     best: tuple[float, LQGDesign] | None = None
     for payload, r in ROBUST_CANDIDATES:
@@ -406,28 +383,13 @@ def _robust_design(parts: tuple[Any, ...], span: tuple[float, float], targets: L
 def rest_relation(config: EnvConfig, payload: float) -> tuple[float, float]:
     """``(gauge_rest, compliance)`` of ``config`` at ``payload`` (kg), rounded to 0.01 kg (cached): the
     gauge at rest horizontal (N·m) and the encoder's angle above the tip per N·m at rest (rad/(N·m))."""
-    parts = (
-        config.link,
-        config.motor_params,
-        config.sensors,
-        config.frame_skip,
-        config.offset_limit,
-        config.offset_rate,
-    )
+    parts = design_key(config)
     return _rest_relation(parts, round(max(0.01, round(check_mass(payload) / 0.01) * 0.01), 9))
 
 
 @lru_cache(maxsize=1024)
-def _rest_relation(parts: tuple[Any, ...], payload: float) -> tuple[float, float]:
-    link, motor, sensors, frame_skip, offset_limit, offset_rate = parts
-    config = EnvConfig(
-        link=link,
-        motor_params=motor,
-        sensors=sensors,
-        frame_skip=frame_skip,
-        offset_limit=offset_limit,
-        offset_rate=offset_rate,
-    )
+def _rest_relation(parts: DesignKey, payload: float) -> tuple[float, float]:
+    config = design_config(parts)
     lin = design_model(config, payload, 0.0).linear
     rest = lin.operating_point
     base = lin.states.index("theta_b") if "theta_b" in lin.states else lin.states.index("theta_m")
@@ -475,14 +437,7 @@ class LQGController:
         )
         self.config = config
         # Only what the design model reads (hashable, the key of the cache of designs).
-        self._parts = (
-            config.link,
-            config.motor_params,
-            config.sensors,
-            config.frame_skip,
-            self._ff.offset_limit,
-            config.offset_rate,
-        )
+        self._parts = design_key(config, self._ff.offset_limit)
         self.dt = float(dt)
         self.offset_limit = self._ff.offset_limit
         self.name = name or "oracle_lqg"

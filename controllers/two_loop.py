@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.design import DESIGN_TARGETS, DesignParams, LoopRequirements, design_rate_schedule, tip_model
+from controllers.design_model import DesignKey, design_config, design_key, design_model
 from controllers.schedule import DEFAULT_GRID, GainSchedule
 from controllers.shaping import ReferenceShaper, zvd
 from flexarm_env import dynamics
@@ -441,7 +442,7 @@ class TwoLoopController:
             a, _ = tip_model(m, self.link, self.motor, self.params.design.theta)
             w = math.sqrt(-a[1, 0])
             return w, min(max(-a[1, 1] / (2.0 * w), 0.0), 0.99)
-        parts = (config.link, config.motor_params, config.sensors, config.frame_skip, self.offset_limit)
+        parts = design_key(config, self.offset_limit)
         return _first_mode(parts, round(max(0.05, round(m / 0.05) * 0.05), 9), float(self.params.design.theta))
 
     def feedforward(self, ref: float, ref_rate: float, ref_accel: float, mass: float) -> float:
@@ -476,12 +477,8 @@ __all__ = ["PAYLOAD_SOURCES", "TwoLoopParams", "TwoLoopController"]
 
 
 @lru_cache(maxsize=512)
-def _first_mode(parts: tuple[Any, ...], mass: float, theta: float) -> tuple[float, float]:
-    from controllers.design_model import design_model
-
-    link, motor, sensors, frame_skip, offset_limit = parts
-    config = EnvConfig(link=link, motor_params=motor, sensors=sensors, frame_skip=frame_skip, offset_limit=offset_limit)
-    return design_model(config, mass, theta).first_mode()
+def _first_mode(parts: DesignKey, mass: float, theta: float) -> tuple[float, float]:
+    return design_model(design_config(parts), mass, theta).first_mode()
 
 
 @lru_cache(maxsize=32)
