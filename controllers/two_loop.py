@@ -43,7 +43,7 @@ from controllers.schedule import DEFAULT_GRID, GainSchedule
 from controllers.shaping import ReferenceShaper, zvd
 from flexarm_env import dynamics
 from flexarm_env.config import EnvConfig
-from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, SensorParams, check_mass
+from flexarm_env.params import TABLE1_PAYLOADS, LinkParams, MotorParams, check_mass
 from flexarm_env.plant import make_plant
 
 if TYPE_CHECKING:
@@ -210,17 +210,8 @@ class TwoLoopController:
                     f"dt must be a whole number of sensor samples ({sensors.dt} s) to design on the tier's model, "
                     f"got {dt!r}"
                 )
-            rows = _model_schedule(
-                self.link,
-                self.motor,
-                sensors,
-                int(skip),
-                float(self.offset_limit),
-                float(config.offset_rate),
-                p.grid,
-                p.design.theta,
-                p.targets,
-            )
+            key = (self.link, self.motor, sensors, int(skip), float(self.offset_limit), float(config.offset_rate))
+            rows = _model_schedule(key, p.grid, p.design.theta, p.targets)
             self.schedule = GainSchedule(p.grid, rows)
             self._stages = 2
             self._half_backlash = 0.5 * self.motor.backlash
@@ -483,15 +474,7 @@ def _first_mode(parts: DesignKey, mass: float, theta: float) -> tuple[float, flo
 
 @lru_cache(maxsize=32)
 def _model_schedule(
-    link: LinkParams,
-    motor: MotorParams,
-    sensors: SensorParams,
-    frame_skip: int,
-    offset_limit: float,
-    offset_rate: float,
-    grid: tuple[float, ...],
-    theta: float,
-    targets: LoopRequirements,
+    key: DesignKey, grid: tuple[float, ...], theta: float, targets: LoopRequirements
 ) -> NDArray[np.float64]:
     """Rows ``[K0, K1, tau, sag]`` of the tier's tip loops over ``grid`` (cached: the design takes seconds).
 
@@ -500,14 +483,8 @@ def _model_schedule(
     simulation's own equilibrium. The feed-forward adds ``sag cos θref`` and the backlash's half
     width on the side gravity loads.
     """
-    config = EnvConfig(
-        link=link,
-        motor_params=motor,
-        sensors=sensors,
-        frame_skip=frame_skip,
-        offset_limit=offset_limit,
-        offset_rate=offset_rate,
-    )
+    config = design_config(key)
+    link, motor = config.link, config.motor_params
     loops = design_rate_schedule(config, grid, theta, targets)
     plant = make_plant(link, motor)
     sags = []
