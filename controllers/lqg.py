@@ -48,7 +48,7 @@ from controllers.design_model import DesignKey, DesignModel, design_config, desi
 from controllers.two_loop import OBS_SIZE, OBS_SIZES, TwoLoopController, TwoLoopParams
 from flexarm_env.config import EnvConfig
 from flexarm_env.linearization import OUTPUTS
-from flexarm_env.params import check_mass
+from flexarm_env.params import check_fields, check_mass
 
 Array = NDArray[np.float64]
 
@@ -107,37 +107,8 @@ class LQGParams:
     theta: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in (
-            "q_tip",
-            "q_tip_rate",
-            "r_offset",
-            "input_noise",
-            "state_noise",
-            "bias_rate",
-            "encoder_bias_rate",
-            "rest_encoder_bias_rate",
-            "payload_step",
-            "pose_step",
-            "theta",
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"LQGParams.{name} must be a finite number, got {value!r}")
-        for name in (
-            "q_tip",
-            "r_offset",
-            "state_noise",
-            "bias_rate",
-            "encoder_bias_rate",
-            "rest_encoder_bias_rate",
-            "payload_step",
-            "pose_step",
-        ):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"LQGParams.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("q_tip_rate", "input_noise"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"LQGParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        positive = ("q_tip", "r_offset", "state_noise", "bias_rate", "encoder_bias_rate", "rest_encoder_bias_rate")
+        check_fields(self, positive=(*positive, "payload_step", "pose_step"), nonnegative=("q_tip_rate", "input_noise"))
 
 
 @dataclass(frozen=True)

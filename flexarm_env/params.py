@@ -17,7 +17,7 @@ TABLE1_PAYLOADS: dict[str, float] = {"m1": 1.150, "m2": 1.690, "m3": 2.930}
 MAX_MODES = 8
 
 
-def _check(
+def check_fields(
     obj: object,
     positive: tuple[str, ...] = (),
     nonnegative: tuple[str, ...] = (),
@@ -97,7 +97,7 @@ class LinkParams:
     mode_damping: float = 0.01
 
     def __post_init__(self) -> None:
-        _check(
+        check_fields(
             self,
             positive=("length", "stiffness", "n_modes"),
             nonnegative=("damping", "gravity", "beam_mass", "mode_damping"),
@@ -181,7 +181,7 @@ class MotorParams:
     hub_inertia: float = 0.0
 
     def __post_init__(self) -> None:
-        _check(
+        check_fields(
             self,
             positive=("inertia", "coulomb_velocity", "torque_limit", "servo_bandwidth", "gear_stiffness"),
             nonnegative=(
@@ -267,7 +267,7 @@ class SensorParams:
     torque_delay: float = 0.0
 
     def __post_init__(self) -> None:
-        _check(
+        check_fields(
             self,
             positive=("dt", "encoder_counts", "torque_full_scale", "adc_bits", "mains_frequency", "torque_bandwidth"),
             nonnegative=(
@@ -349,7 +349,7 @@ class FaultParams:
     bias_jump_std: float = 0.2
 
     def __post_init__(self) -> None:
-        _check(
+        check_fields(
             self,
             positive=("dropout_duration", "stuck_duration"),
             nonnegative=("dropout_rate", "stuck_rate", "bias_jump_rate", "bias_jump_std"),
@@ -385,4 +385,6 @@ class RewardParams:
     vibration_scale: float = 0.1
 
     def __post_init__(self) -> None:
-        _check(self, positive=("tracking_scale", "vibration_scale"), nonnegative=("tracking", "vibration", "effort"))
+        check_fields(
+            self, positive=("tracking_scale", "vibration_scale"), nonnegative=("tracking", "vibration", "effort")
+        )
