@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from scipy.optimize import brentq
 
 from flexarm_env.params import LinkParams, SensorParams
+from flexarm_env.sensors import channel_filter
 
 #: ``α`` of a payload much heavier than the beam: the static tip-load shape's Rayleigh quotient.
 HEAVY_ALPHA = 33.0 / 140.0
@@ -150,12 +151,7 @@ class ChannelAlignment:
     def __init__(self, sensors: SensorParams) -> None:
         if not isinstance(sensors, SensorParams):
             raise ValueError(f"sensors must be a SensorParams, got {sensors!r}")
-        dt = sensors.dt
-        bandwidth = sensors.torque_bandwidth
-        self.a = 1.0 if math.isinf(bandwidth) else -math.expm1(-2 * math.pi * bandwidth * dt)
-        lag = sensors.torque_delay / dt
-        self.lag = int(math.floor(lag))
-        self.frac = lag - self.lag
+        self.a, self.lag, self.frac = channel_filter(sensors)
         self.identity = self.a == 1.0 and self.lag == 0 and self.frac == 0.0
         self.restart()
 

@@ -109,6 +109,21 @@ class PaperChannel:
 
 
 # --------------------------------------------------------------------------- the rig's strain-gauge channel
+def channel_filter(sensors: SensorParams) -> tuple[float, int, float]:
+    """The gauge channel's discretized filter: ``(a, lag, frac)``.
+
+    ``a = 1 − exp(−2π fc dt)`` is the one-pole low-pass's coefficient per sample
+    (``y ← y + a (x − y)``; 1 with an infinite bandwidth ``fc``, Hz), and the delay ``τ`` (s) is
+    ``lag + frac`` samples of ``dt``: ``lag`` whole ones and a fraction ``frac`` in [0, 1), read
+    by linear interpolation.
+    """
+    dt, bandwidth = sensors.dt, sensors.torque_bandwidth
+    a = 1.0 if math.isinf(bandwidth) else -math.expm1(-2 * math.pi * bandwidth * dt)
+    delay = sensors.torque_delay / dt
+    lag = int(math.floor(delay))
+    return a, lag, delay - lag
+
+
 class TorqueChannel:
     """The strain-gauge channel of N arms on the rig tier: per-episode errors, filter, delay, ADC, faults.
 
@@ -145,12 +160,7 @@ class TorqueChannel:
 
     def __init__(self, n: int, sensors: SensorParams, faults: Any) -> None:
         self.sensors, self.faults = sensors, faults
-        dt = sensors.dt
-        bandwidth = sensors.torque_bandwidth
-        self.alpha = 1.0 if math.isinf(bandwidth) else -math.expm1(-2 * math.pi * bandwidth * dt)
-        lag = sensors.torque_delay / dt
-        self.lag = int(math.floor(lag))
-        self.frac = lag - self.lag
+        self.alpha, self.lag, self.frac = channel_filter(sensors)
         self.size = self.lag + 2  # ring buffer of the filter's outputs
         self.bias = np.zeros(n)
         self.drift = np.zeros(n)
@@ -167,7 +177,7 @@ class TorqueChannel:
         self.schedule: list[list[tuple[int, int, str, float]]] = [[] for _ in range(n)]  # (start, end, kind, value)
         self.next_fault = np.full(n, np.iinfo(np.int64).max)
         self._omega = 2 * math.pi * sensors.mains_frequency
-        self._drift_scale = sensors.torque_drift * math.sqrt(dt)
+        self._drift_scale = sensors.torque_drift * math.sqrt(sensors.dt)
 
     @property
     def noise_scales(self) -> tuple[float, ...]:
