@@ -1,12 +1,12 @@
 # Quick start: `make bench` (set up + Table 2 reproduction), `make test` (set up + all tests),
 # `make docs` (set up + the documentation site in site/).
-# The development setup installs exactly the versions of requirements.lock; `make lock` refreshes
+# The development setup installs exactly the versions of requirements-dev.txt; `make lock` refreshes
 # it from the ranges in pyproject.toml (upgrade: `make lock`, then `make test`, then commit both).
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= runs/table2
-LOCK := requirements.lock
+LOCK := requirements-dev.txt
 # The lowest versions the ranges of pyproject.toml allow, in a venv of their own.
 LOWEST_VENV ?= .venv-lowest
 # What both resolutions target: CPython 3.11 on Linux, torch's CPU build from pip's find-links.

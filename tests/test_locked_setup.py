@@ -1,4 +1,4 @@
-"""The development setup is exactly the lock: every package that ``requirements.lock`` names is
+"""The development setup is exactly the lock: every package that ``requirements-dev.txt`` names is
 installed at the lock's version, and the lock itself names versions only (no index, no path).
 
 The version check runs only in the locked setup: ``make test`` sets ``FLEXARM_LOCK`` to the lock
@@ -35,7 +35,7 @@ def _pins(path: Path) -> dict[str, str]:
 
 
 def test_the_lock_names_exact_versions_only():
-    lock = ROOT / "requirements.lock"
+    lock = ROOT / "requirements-dev.txt"
     text = lock.read_text()
     assert not re.search(r"^\s*-", text, re.MULTILINE), "the lock carries an option line (index URL, find-links)"
     assert "file:" not in text and "://" not in text, "the lock carries a path or a URL"
