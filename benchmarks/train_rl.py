@@ -60,7 +60,9 @@ class TrainConfig:
     out : str
         Output directory.
     preset : str
-        The env's tier: ``paper``, ``rig`` or ``hard``.
+        The env's tier, ``paper``, ``rig`` or ``hard``, or a comma list of tiers (``rig,hard``): the
+        training envs are split evenly between them (native vec env only), and evaluation and
+        scoring run every tier.
     scenario : str
         Training and scoring scenario (``mix``: pick_and_place, exp1 or exp2 per episode, random payload).
     frame_skip : int
@@ -116,7 +118,7 @@ class TrainConfig:
     eval_seed : int
         Seed of the evaluation episodes.
     score_episodes : int
-        Fixed-seed episodes of the final score.
+        Fixed-seed episodes of the final score, on each tier.
     score_seed : int
         Seed of the first scoring episode (episode k uses score_seed + k).
     torch_threads : int
@@ -177,8 +179,7 @@ class TrainConfig:
             raise ValueError(f"obs must be one of {OBS_VARIANTS}, got {self.obs!r}")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
-        if self.preset not in presets.names():
-            raise ValueError(f"preset must be one of {presets.names()}, got {self.preset!r}")
+        object.__setattr__(self, "preset", ",".join(presets.parse(self.preset)))
         for name in (
             "steps",
             "frame_skip",
@@ -225,19 +226,35 @@ class TrainConfig:
             import estimators
 
             estimators.make(self.estimator)  # ValueError naming an unknown name
-        self.env_config()  # the env's own checks (scenario, offset_limit, …), with their messages
+        tiers = self.presets
+        if len(tiers) > 1 and self.vec_env != "native":
+            raise ValueError(f"a mix of tiers ({self.preset}) trains on vec_env='native', got {self.vec_env!r}")
+        if self.n_envs % len(tiers):
+            raise ValueError(f"n_envs must be a multiple of the {len(tiers)} tiers {self.preset}, got {self.n_envs}")
+        scales = {tier: self.env_config(tier).offset_limit for tier in tiers}  # each tier's own checks
+        if len(set(scales.values())) > 1:
+            raise ValueError(f"the tiers of a mix must share the action scale (offset_limit), got {scales}")
+
+    @property
+    def presets(self) -> tuple[str, ...]:
+        """The tiers trained, evaluated and scored on, in order."""
+        return tuple(self.preset.split(","))
 
     @property
     def estimator_name(self) -> str | None:
         """The estimator actually used (None unless ``obs == "estimated"``)."""
         return self.estimator if self.obs == "estimated" else None
 
-    def env_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``gym.make("FlexArm-v1", ...)``, for training, evaluation and scoring alike."""
+    def env_kwargs(self, preset: str | None = None) -> dict[str, Any]:
+        """Keyword arguments of ``gym.make("FlexArm-v1", ...)``, for training, evaluation and scoring alike.
+
+        ``preset`` picks one tier of a mix (default: ``self.preset``, all of them, which only the
+        native vec env takes).
+        """
         from flexarm_env.params import RewardParams
 
         kwargs: dict[str, Any] = {
-            "preset": self.preset,
+            "preset": self.preset if preset is None else preset,
             "scenario": self.scenario,
             "control_mode": "motor_position",
             "frame_skip": self.frame_skip,
@@ -248,11 +265,11 @@ class TrainConfig:
             kwargs["offset_limit"] = self.offset_limit
         return kwargs
 
-    def env_config(self) -> Any:
-        """The env's validated :class:`flexarm_env.config.EnvConfig`."""
+    def env_config(self, preset: str | None = None) -> Any:
+        """The validated :class:`flexarm_env.config.EnvConfig` of tier ``preset`` (default the first)."""
         from flexarm_env.config import build_config
 
-        kwargs = self.env_kwargs()
+        kwargs = self.env_kwargs(self.presets[0] if preset is None else preset)
         return build_config(preset=kwargs.pop("preset"), **kwargs)
 
     @property
@@ -297,8 +314,10 @@ def make_vec_env(config: TrainConfig, n_envs: int, seed: int) -> Any:
 
 
 # ---------------------------------------------------------------------- scoring
-def score_episode(predictor: Any, config: TrainConfig, seed: int) -> dict[str, float]:
+def score_episode(predictor: Any, config: TrainConfig, seed: int, preset: str | None = None) -> dict[str, float]:
     """Run ``predictor`` (SB3 predictor protocol, the env's raw observation) on one scoring episode.
+
+    ``preset`` is the tier of a mix to score on (default the first).
 
     Returns
     -------
@@ -312,7 +331,7 @@ def score_episode(predictor: Any, config: TrainConfig, seed: int) -> dict[str, f
     import flexarm_env  # noqa: F401
     from benchmarks.rollout import run_episode
 
-    env = gym.make("FlexArm-v1", **config.env_kwargs())
+    env = gym.make("FlexArm-v1", **config.env_kwargs(config.presets[0] if preset is None else preset))
     scale = config.action_scale
     limit = getattr(predictor, "offset_limit", scale)
     if not math.isclose(limit, scale):
@@ -473,7 +492,7 @@ def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
     torch.set_num_threads(config.torch_threads)
 
     env = make_vec_env(config, config.n_envs, seed)
-    eval_env = make_vec_env(config, 1, config.eval_seed)
+    eval_env = make_vec_env(config, len(config.presets), config.eval_seed)  # one arm per tier
     model = build_model(config, env, seed)
     command = " ".join(["flexarm", *sys.argv[1:]]) if sys.argv and "train-rl" in sys.argv else None
     meta = {
@@ -519,9 +538,11 @@ def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
         "final_model": RLPolicy(out / "final_model.zip", offset_limit=config.action_scale),
     }
     for name, predictor in predictors.items():
-        for k in range(config.score_episodes):
-            episode_seed = config.score_seed + k
-            rows.append({"policy": name, "seed": episode_seed, **score_episode(predictor, config, episode_seed)})
+        for tier in config.presets:
+            for k in range(config.score_episodes):
+                episode_seed = config.score_seed + k
+                score = score_episode(predictor, config, episode_seed, tier)
+                rows.append({"policy": name, "preset": tier, "seed": episode_seed, **score})
     write_csv(out / "score.csv", rows)
     summary = {
         name: {

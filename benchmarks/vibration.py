@@ -603,10 +603,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--scenarios: unknown {bad or args.scenarios!r}; choose from {', '.join(SCENARIOS)}")
     from flexarm_env import presets as tier_presets
 
-    tiers = tuple(s.strip() for s in args.preset.split(",") if s.strip())
-    bad = [t for t in tiers if t not in tier_presets.names()]
-    if bad or not tiers:
-        raise UsageError(f"--preset: unknown {bad or args.preset!r}; choose from {', '.join(tier_presets.names())}")
+    try:
+        tiers = tier_presets.parse(args.preset)
+    except ValueError as err:
+        raise UsageError(f"--preset: {err}") from None
     if len(set(names)) < len(names):
         raise UsageError(f"--controllers names a controller twice: {','.join(names)!r}")
     check_controllers(names)

@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -86,4 +87,21 @@ def get(name: str) -> EnvConfig:
     return _BUILDERS[name]()
 
 
-__all__ = ["HARD_EPISODES", "HARD_FAULTS", "RIG", "get", "names"]
+def parse(preset: str | Sequence[str]) -> tuple[str, ...]:
+    """The tiers that ``preset`` names: one name, a comma list (``"rig,hard"``) or a sequence of names.
+
+    Raises
+    ------
+    ValueError
+        Naming an unknown tier, or when ``preset`` names none or one twice.
+    """
+    items = [p.strip() for p in preset.split(",")] if isinstance(preset, str) else list(preset)
+    bad = [p for p in items if not isinstance(p, str) or p not in _BUILDERS]
+    if bad or not items:
+        raise ValueError(f"unknown preset {bad or preset!r}; choose from {', '.join(_BUILDERS)}")
+    if len(set(items)) != len(items):
+        raise ValueError(f"preset names a tier twice: {preset!r}")
+    return tuple(items)
+
+
+__all__ = ["HARD_EPISODES", "HARD_FAULTS", "RIG", "get", "names", "parse"]

@@ -169,6 +169,13 @@ def test_bad_input_is_named():
         TrainConfig(obs="estimated", estimator="nope")
     with pytest.raises(ValueError, match="no saved model"):
         RLPolicy("does/not/exist.zip")
+    with pytest.raises(ValueError, match="'bogus'"):
+        TrainConfig(preset="rig,bogus")
+    with pytest.raises(ValueError, match="native"):
+        TrainConfig(preset="rig,hard", vec_env="dummy")
+    with pytest.raises(ValueError, match="multiple of the 2 tiers"):
+        TrainConfig(preset="rig,hard", n_envs=5)
+    assert TrainConfig(preset=" rig, hard").presets == ("rig", "hard")
 
 
 def test_cli_names_a_bad_value(capsys):

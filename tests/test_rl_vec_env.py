@@ -221,5 +221,43 @@ def test_bad_arguments_are_named() -> None:
     venv = FlexArmVecEnv(2, "hidden", scenario="exp1")
     with pytest.raises(ValueError, match="every sub-env"):
         venv.set_attr("offset_limit", 0.01, indices=[0])
-    assert venv.get_attr("dt") == [venv.venv.unwrapped.dt] * 2
+    assert venv.get_attr("dt") == [venv.venvs[0].unwrapped.dt] * 2
     assert venv.env_is_wrapped(gym.Wrapper) == [False, False]
+
+
+def test_a_mix_of_tiers_is_each_tier_side_by_side_through_resets() -> None:
+    """``preset="rig,hard"`` splits the sub-envs between the tiers: equal to one FlexArmVecEnv per tier.
+
+    Sub-env ``i`` is seeded ``s + i`` across the whole mix, so the hard block starts at ``s + N/2``.
+    """
+    kwargs = {**ENV, "max_episode_steps": 60}
+    mix = FlexArmVecEnv(N, "estimated", "algebraic", PENALTY, preset="rig,hard", **kwargs)
+    tiers = [FlexArmVecEnv(N // 2, "estimated", "algebraic", PENALTY, preset=p, **kwargs) for p in ("rig", "hard")]
+    assert mix.presets == ("rig", "rig", "hard", "hard")
+    mix.seed(5)
+    tiers[0].seed(5)
+    tiers[1].seed(5 + N // 2)
+    np.testing.assert_array_equal(mix.reset(), np.concatenate([t.reset() for t in tiers]))
+    rng = np.random.default_rng(1)
+    done_in = {"rig": 0, "hard": 0}
+    for k in range(150):
+        actions = _actions(k, rng)
+        got = mix.step(actions)
+        want = [t.step(actions[2 * j : 2 * j + 2]) for j, t in enumerate(tiers)]
+        for part in range(3):
+            np.testing.assert_array_equal(got[part], np.concatenate([w[part] for w in want]), err_msg=f"step {k}")
+        for a, b in zip(got[3], want[0][3] + want[1][3]):
+            _assert_info_equal(a, b)
+        done_in["rig"] += int(got[2][:2].sum())
+        done_in["hard"] += int(got[2][2:].sum())
+    assert done_in["rig"] >= 2 and done_in["hard"] >= 2, done_in  # resets in either block, apart and together
+    assert [c.preset for c in mix.get_attr("config")] == ["rig", "rig", "hard", "hard"]
+
+
+def test_a_mix_of_tiers_is_refused_where_it_cannot_be_split() -> None:
+    with pytest.raises(ValueError, match="multiple of the 2 tiers"):
+        FlexArmVecEnv(3, "hidden", preset="rig,hard")
+    with pytest.raises(ValueError, match="'bogus'"):
+        FlexArmVecEnv(2, "hidden", preset="rig,bogus")
+    with pytest.raises(ValueError, match="twice"):
+        FlexArmVecEnv(2, "hidden", preset="rig,rig")
