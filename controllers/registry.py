@@ -125,13 +125,6 @@ def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None =
     return TwoLoopController("adaptive", estimator=estimator, **kwargs)
 
 
-def _adaptive_robust(argument: str | None, *, params: TwoLoopParams | None = None, **kwargs: Any) -> Predictor:
-    """``adaptive_robust:<estimator>``: ``adaptive`` with the robust compensator while the estimate is not
-    valid and just after a detected change (``TwoLoopParams.robust_while_invalid``)."""
-    kwargs.setdefault("name", f"adaptive_robust:{argument}")
-    return _adaptive(argument, params=replace(params or TwoLoopParams(), robust_while_invalid=True), **kwargs)
-
-
 def _shaped(source: str) -> Factory:
     def factory(argument: str | None, *, params: TwoLoopParams | None = None, **kwargs: Any) -> Predictor:
         shaped = replace(params or TwoLoopParams(), shaping="zvd")
@@ -147,7 +140,6 @@ def _shaped(source: str) -> Factory:
 for _source in ("open_loop", "fixed", "oracle"):
     register(_source, _two_loop(_source))
 register("adaptive", _adaptive, takes_argument=True)
-register("adaptive_robust", _adaptive_robust, takes_argument=True)
 register("oracle_zvd", _shaped("oracle"), listed=False)
 register("adaptive_zvd", _shaped("adaptive"), takes_argument=True)
 

@@ -89,8 +89,9 @@ class TwoLoopParams:
     targets : LoopRequirements
         What the tier's design meets at every grid payload (margins with the loop broken at the
         offset, first-mode damping).
-    robust_while_invalid : bool
-        ``adaptive`` on the tier's design only: while the estimate is not valid, and for
+    robust_while_invalid : bool, optional
+        ``adaptive`` on the tier's design only (None, the default: wherever that is the design;
+        True: required, ValueError otherwise; False: never): while the estimate is not valid, and for
         ``robust_hold`` after a detected change (``Estimate.alarm``) or a grasp or release, act with
         :func:`controllers.lqg.robust_design`'s compensator, which meets the margins and the damping
         floor at every payload over 0.5–5 kg, instead of the schedule's loop at a payload not known.
@@ -111,7 +112,7 @@ class TwoLoopParams:
     invalid_payload: str = "hold"
     model_design: bool = True
     targets: LoopRequirements = field(default_factory=lambda: DESIGN_TARGETS)
-    robust_while_invalid: bool = False
+    robust_while_invalid: bool | None = None
     robust_hold: float = 0.5
     shaping: str = "none"
 
@@ -223,8 +224,9 @@ class TwoLoopController:
             self._stages = 1
             self._half_backlash = 0.0
         self._robust: Any = None
-        if p.robust_while_invalid:
-            if payload_source != "adaptive" or config is None or not p.model_design:
+        tier_adaptive = payload_source == "adaptive" and config is not None and p.model_design
+        if p.robust_while_invalid or (p.robust_while_invalid is None and tier_adaptive):
+            if not tier_adaptive:
                 raise ValueError(
                     "robust_while_invalid needs payload_source='adaptive' and the tier's design (config=, "
                     f"model_design=True); got {payload_source!r}, config={'given' if config else None}, "
@@ -232,6 +234,7 @@ class TwoLoopController:
                 )
             from controllers.lqg import robust_design
 
+            assert config is not None
             self._config = config.replace(offset_limit=self.offset_limit)
             self._robust = robust_design(self._config)
         self._design_config = config

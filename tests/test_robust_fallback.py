@@ -1,4 +1,4 @@
-"""adaptive_robust: the robust compensator acts while the estimate is not valid and just after a change."""
+"""adaptive on the tier's design: the robust compensator acts while the estimate is invalid and just after a change."""
 
 from __future__ import annotations
 
@@ -46,7 +46,8 @@ def test_the_robust_compensator_acts_while_invalid_and_for_the_hold_after_an_ala
     script = [(k >= 60, k == 120) for k in range(steps)]
     params = TwoLoopParams(robust_while_invalid=True, robust_hold=hold)
     ctrl = TwoLoopController("adaptive", cfg.dt, estimator=Scripted(script), params=params, config=cfg)  # type: ignore[arg-type]
-    plain = TwoLoopController("adaptive", cfg.dt, estimator=Scripted(script), config=cfg)  # type: ignore[arg-type]
+    off = TwoLoopParams(robust_while_invalid=False)
+    plain = TwoLoopController("adaptive", cfg.dt, estimator=Scripted(script), params=off, config=cfg)  # type: ignore[arg-type]
     got = _run(ctrl, steps, np.random.default_rng(1))
     ref = _run(plain, steps, np.random.default_rng(1))
     active = np.array([a for _, a, _ in got])
@@ -76,12 +77,18 @@ def test_the_robust_compensator_acts_while_invalid_and_for_the_hold_after_an_ala
 
 def test_spec_and_bad_input():
     cfg = presets.get("rig")
-    ctrl = controllers.make("adaptive_robust:algebraic", dt=cfg.dt, config=cfg)
-    assert ctrl.name == "adaptive_robust:algebraic" and ctrl.params.robust_while_invalid  # type: ignore[attr-defined]
+    # on the tier's design adaptive is robust while unsure by default; without a tier, or when told, it is not
+    assert controllers.make("adaptive:algebraic", dt=cfg.dt, config=cfg)._robust is not None  # type: ignore[attr-defined]
+    assert controllers.make("adaptive:algebraic", dt=cfg.dt)._robust is None  # type: ignore[attr-defined]
+    off = TwoLoopParams(robust_while_invalid=False)
+    assert controllers.make("adaptive:algebraic", dt=cfg.dt, config=cfg, params=off)._robust is None  # type: ignore[attr-defined]
+    assert controllers.make("oracle", dt=cfg.dt, config=cfg)._robust is None  # type: ignore[attr-defined]
     with pytest.raises(ValueError, match="robust_while_invalid"):
         TwoLoopController("oracle", cfg.dt, config=cfg, params=TwoLoopParams(robust_while_invalid=True))
     with pytest.raises(ValueError, match="robust_while_invalid"):
-        controllers.make("adaptive_robust:algebraic", dt=cfg.dt)  # no config: no tier model to be robust on
+        controllers.make("adaptive:algebraic", dt=cfg.dt, params=TwoLoopParams(robust_while_invalid=True))  # no tier
+    with pytest.raises(ValueError, match="adaptive_robust"):
+        controllers.make("adaptive_robust:algebraic", dt=cfg.dt, config=cfg)  # one name: adaptive is the robust one
     with pytest.raises(ValueError, match="robust_hold"):
         TwoLoopParams(robust_hold=-1.0)
     with pytest.raises(ValueError, match="robust_hold"):
