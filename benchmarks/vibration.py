@@ -394,6 +394,107 @@ def score_table(score_rows: list[dict[str, Any]], preset: str) -> str:
     return "\n".join(lines)
 
 
+def tier_scores(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -> tuple[dict[str, Any], list[str]]:
+    """Per controller (the references aside), its normalized score on every seed (rows) and task (columns).
+
+    A task is one scenario and one scored metric of the tier; each run's score is
+    :func:`benchmarks.stats.run_scores` (normalized by that task's open-loop and oracle medians, −inf
+    for a lost beam), on the seeds every controller ran. Tasks where the oracle's median is no
+    better than open loop's have no score and are left out. Returns the arrays and the task labels.
+    """
+    from benchmarks.stats import run_scores
+
+    values = {k[1:]: v for k, v in per_seed(rows).items() if k[0] == preset}
+    methods = [n for n in names if n not in ("open_loop", "oracle")]
+    if not methods or "open_loop" not in names or "oracle" not in names:
+        return {}, []
+    columns: dict[str, list[np.ndarray]] = {m: [] for m in methods}
+    tasks = []
+    for scen in dict.fromkeys(k[0] for k in values):
+        for metric in SCORED:
+            per = {c: values.get((scen, c, metric), {}) for c in ("open_loop", "oracle", *methods)}
+            seeds = sorted(set.intersection(*(set(v) for v in per.values())))
+            if len(seeds) < 2:
+                continue
+            ol, orc = ([per[x][s] for s in seeds] for x in ("open_loop", "oracle"))
+            runs = {m: run_scores(ol, [per[m][s] for s in seeds], orc) for m in methods}
+            if any(np.isnan(r).any() for r in runs.values()) or (
+                columns[methods[0]] and len(seeds) != len(columns[methods[0]][0])
+            ):
+                continue
+            for m in methods:
+                columns[m].append(runs[m])
+            tasks.append(f"{scen}/{metric}")
+    if not tasks:
+        return {}, []
+    return {m: np.column_stack(columns[m]) for m in methods}, tasks
+
+
+def aggregate_report(
+    rows: list[dict[str, Any]], names: Sequence[str], preset: str, out: Path
+) -> tuple[list[dict[str, Any]], str, Path | None]:
+    """The tier's scores aggregated as RL researchers read them (:func:`benchmarks.stats.aggregate`).
+
+    Over the tier's tasks (scenario × scored metric) and seeds: the interquartile mean with its 95 %
+    stratified-bootstrap interval, the probability that each controller scores above each other,
+    and the performance profiles, drawn to ``out/vibration_<tier>_profiles.png``. Returns the tidy
+    rows, a markdown section and the figure's path (no section without open_loop, oracle and a
+    third controller).
+    """
+    from benchmarks.runinfo import write_figure
+    from benchmarks.stats import aggregate
+
+    data, tasks = tier_scores(rows, names, preset)
+    if not data:
+        return [], "", None
+    agg = aggregate(data)
+    runs, _ = next(iter(data.values())).shape
+    tidy: list[dict[str, Any]] = []
+    lines = [
+        f"Aggregate over {len(tasks)} tasks (scenario × metric) and {runs} seeds (rliable; 95 % stratified "
+        "bootstrap): interquartile mean of the normalized scores, and the probability that the row's controller "
+        "scores above the column's on a task:",
+        "",
+        "| controller | IQM | " + " | ".join(f"P(> {m})" for m in data) + " |",
+        "|---|---|" + "---|" * len(data),
+    ]
+    for m in data:
+        iqm = agg.iqm[m]
+        tidy.append({"preset": preset, "controller": m, "statistic": "iqm", "versus": "", **_interval(iqm)})
+        cells = []
+        for other in data:
+            if other == m:
+                cells.append("–")
+                continue
+            p = agg.improvement[m, other]
+            tidy.append(
+                {"preset": preset, "controller": m, "statistic": "p_improvement", "versus": other, **_interval(p)}
+            )
+            cells.append(p.text(2))
+        lines.append(f"| {m} | {iqm.text(2)} | " + " | ".join(cells) + " |")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for m, (share, low, high) in agg.profile.items():
+        line = ax.plot(agg.thresholds, share, label=m)[0]
+        ax.fill_between(agg.thresholds, low, high, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_xlabel("normalized score τ (1: the oracle, 0: open loop)")
+    ax.set_ylabel("share of runs scoring > τ")
+    ax.set_title(f"tier {preset}: performance profiles over {len(tasks)} tasks × {runs} seeds")
+    ax.set_ylim(0, 1.02)
+    ax.legend(fontsize=8)
+    figure = write_figure(fig, out / f"vibration_{preset}_profiles.png")
+    lines += ["", f"Performance profiles: `{figure.name}`. Tasks: {', '.join(tasks)}."]
+    return tidy, "\n".join(lines), figure
+
+
+def _interval(x: Any) -> dict[str, float]:
+    return {"value": x.value, "ci_low": x.low, "ci_high": x.high}
+
+
 def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -> tuple[list[dict[str, Any]], str]:
     """Pairwise differences between controllers on each episode's mean metric, paired over the seeds.
 
@@ -656,11 +757,15 @@ def write_outputs(
     score_rows = scores(rows, names)
     if score_rows:
         write_csv(out / "vibration_scores.csv", score_rows)
-    sections, tests = [], []
+    sections, tests, aggregates = [], [], []
     for tier in tiers:
         tier_rows = [r for r in rows if r["preset"] == tier]
         tier_tests, pair_table = significance(tier_rows, names, tier)
         tests += tier_tests
+        tier_aggregate, aggregate_text, profile = aggregate_report(tier_rows, names, tier, out)
+        aggregates += tier_aggregate
+        if profile is not None:
+            figures.append(profile)
         failures = sorted(
             {(r["controller"], r["scenario"], r["seed"], r["failure"]) for r in tier_rows if r["failure"]}
         )
@@ -674,6 +779,7 @@ def write_outputs(
                 if score_rows
                 else ""
             )
+            + (f"\n\n{aggregate_text}" if aggregate_text else "")
             + (
                 "\n\nPairwise differences on each episode's mean over its moves (lower is better; Wilcoxon "
                 "signed-rank over the seeds, Holm-corrected per pair over the tier's scenarios and metrics, 5 %): "
@@ -685,6 +791,8 @@ def write_outputs(
         )
     if tests:
         write_csv(out / "vibration_significance.csv", tests)
+    if aggregates:
+        write_csv(out / "vibration_aggregate.csv", aggregates)
     elapsed = time.perf_counter() - started
     text = (
         f"# Vibration benchmark\n\nPer move: median [interquartile range] over {args.seeds} seeds"

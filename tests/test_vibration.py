@@ -202,3 +202,42 @@ def test_a_controller_better_on_every_seed_is_significant_among_seven():
     ab = [t for t in tests if (t["a"], t["b"]) == ("a", "b")]
     assert len(ab) == 16 and all(t["significant"] and t["median_difference"] < 0 for t in ab)
     assert "| a | b | 16 | 0 | 0 |" in table
+
+
+def test_the_tier_aggregate_is_the_iqm_and_improvement_of_the_run_scores(tmp_path):
+    """rliable's aggregate of the vibration scores, against the interquartile mean and P(X > Y) by hand."""
+    from scipy.stats import trim_mean
+
+    from benchmarks.vibration import SCORED, aggregate_report, tier_scores
+
+    rng = np.random.default_rng(3)
+    level = {"open_loop": 10.0, "oracle": 1.0, "a": 2.0, "b": 4.0}
+    rows = [
+        {"preset": "rig", "scenario": scen, "controller": c, "metric": metric, "seed": seed, "value": v}
+        for scen in ("exp1", "exp2")
+        for metric in SCORED
+        for c, mean in level.items()
+        for seed in range(8)
+        for v in [mean * (1 + 0.2 * rng.standard_normal())]
+    ]
+    rows[-1] = {**rows[-1], "value": math.inf}  # one lost beam of b: scores -inf, ranks last
+    data, tasks = tier_scores(rows, ["open_loop", "oracle", "a", "b"], "rig")
+    assert len(tasks) == 2 * len(SCORED) and data["a"].shape == (8, len(tasks))
+    assert np.isneginf(data["b"][-1, -1]) and np.isfinite(data["b"][:-1]).all()
+    tidy, text, figure = aggregate_report(rows, ["open_loop", "oracle", "a", "b"], "rig", tmp_path)
+    assert figure is not None and figure.exists()
+    by = {(r["controller"], r["statistic"], r["versus"]): r for r in tidy}
+    for m in ("a", "b"):
+        iqm = by[m, "iqm", ""]
+        assert iqm["value"] == pytest.approx(trim_mean(np.sort(data[m].ravel()), 0.25), rel=1e-12)
+        assert iqm["ci_low"] <= iqm["value"] <= iqm["ci_high"]
+    # P(a > b): over tasks, the share of run pairs where a scores above b (ties half)
+    x, y = data["a"], data["b"]
+    p = np.mean(
+        [np.mean((x[:, t, None] > y[None, :, t]) + 0.5 * (x[:, t, None] == y[None, :, t])) for t in range(len(tasks))]
+    )
+    assert by["a", "p_improvement", "b"]["value"] == pytest.approx(p, rel=1e-12)
+    assert by["b", "p_improvement", "a"]["value"] == pytest.approx(1 - p, rel=1e-12)
+    assert p > 0.9 and "| a |" in text  # a (2 against b's 4, between oracle 1 and open loop 10) is the better
+    # without the references there is nothing to normalize by
+    assert aggregate_report(rows, ["a", "b"], "rig", tmp_path) == ([], "", None)
