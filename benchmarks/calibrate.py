@@ -48,7 +48,7 @@ BOUNDS = {
     "motor.backlash": (1e-4, 0.05),
     "motor.gear_stiffness": (1e3, 1e6),
 }
-#: The bar to beat (issue 11): today's strain-gauge noise and bias scaled, nothing else changed.
+#: The bar to beat: today's strain-gauge noise and bias scaled, nothing else changed.
 NOISE_SCALES = (16.0, 32.0, 48.0)
 
 

@@ -403,7 +403,7 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
         return [], f"estimators not importable ({err}); estimator section skipped"
     from flexarm_env import record
 
-    # A 60 s rig-like recording (issue 3 measures the offline speed-up on 60 s): exp2, 15 periods.
+    # A 60 s rig-like recording (the offline speed-up is measured on 60 s): exp2, 15 periods.
     rec = record("exp2", payload="m2", seed=0, scenario_kwargs={"periods": 15})
     t, theta_m, torque = rec.t, rec.theta_m, rec.torque
     samples = list(zip(t.tolist(), theta_m.tolist(), torque.tolist()))

@@ -406,7 +406,7 @@ def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> 
 
 
 def paper_match(rows: list[dict[str, Any]]) -> str:
-    """How close the algebraic estimator's medians come to the paper's cells (issue 11's calibration figures)."""
+    """How close the algebraic estimator's medians come to the paper's cells (the calibration's figures)."""
     from benchmarks.calibrate import WINDOWS, cell_time
 
     ratios, five = [], {}

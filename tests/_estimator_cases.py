@@ -175,7 +175,7 @@ def _swap_windows(rec: Recording) -> list[tuple[float, float, bool, bool]]:
 
 
 def detection(name: str, episodes: int, first_seed: int = 0, **est_kwargs: object) -> dict[str, object]:
-    """Issue 12 part 5 on the rig tiers, each estimator at its defaults.
+    """Change detection on the rig tiers, each estimator at its defaults.
 
     - ``rig_false_alarms``: detector alarms on the 20 swap-free noisy ``rig`` episodes of the
       detection tests (exp1 and exp2 for m1-m3, seeds 0-2, and two pick-and-place runs whose grasps

@@ -1,4 +1,4 @@
-"""Issue 13's env defects, each reproduced: nothing half-changed, bounded memory, SyncVectorEnv's conventions."""
+"""The env's defects a probe found, each reproduced: nothing half-changed, bounded memory, SyncVectorEnv."""
 
 from __future__ import annotations
 

@@ -234,7 +234,7 @@ def test_a_log_is_estimated_as_online_with_the_same_defaults(tmp_path, extra, kw
 
 
 def test_the_csv_carries_std_and_the_figure_its_two_sigma_band(tmp_path, monkeypatch):
-    # issue 12, part 6: `std` (kg) next to `mass`, as an independent estimators.run gives it, and
+    # `std` (kg) next to `mass`, as an independent estimators.run gives it, and
     # the shaded m̂ ± 2·std band around each valid estimate in estimates.png.
     from matplotlib.collections import PolyCollection
 
@@ -276,7 +276,7 @@ def test_the_csv_carries_std_and_the_figure_its_two_sigma_band(tmp_path, monkeyp
 
 
 def test_the_csv_marks_a_detected_change_as_alarm_apart_from_the_scheduled_resets(tmp_path):
-    # issue 21, item 4: a blind 1.15 -> 2.93 kg swap mid-move (no gripper column) is found by each
+    # a blind 1.15 -> 2.93 kg swap mid-move (no gripper column) is found by each
     # estimator's detector; the `alarm` column carries that sample only, as Estimate.alarm does,
     # while `reset` also marks the algebraic windows' periodic restarts.
     import estimators
@@ -305,7 +305,7 @@ def test_the_csv_marks_a_detected_change_as_alarm_apart_from_the_scheduled_reset
 
 
 def test_the_model_aware_estimator_runs_beside_the_paper_one(tmp_path, capsys):
-    # issue 21, item 1: NAME+model is NAME given the --model tier's model; both kinds in one CSV
+    # NAME+model is NAME given the --model tier's model; both kinds in one CSV
     import estimators
     from flexarm_env import presets, record
 

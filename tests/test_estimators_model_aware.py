@@ -1,4 +1,4 @@
-"""Issue 21, item 1: the algebraic estimator given the tier's model (``model=presets.get("rig")``).
+"""The algebraic estimator given the tier's model (``model=presets.get("rig")``).
 
 Against theory: the first mode's ``α`` against the frequency equation's limits and the plant's
 own assumed-modes eigenvalue; the static and dynamic masses on noise-free recordings of the beam
@@ -188,7 +188,7 @@ def test_a_change_of_payload_renews_alpha_from_the_last_valid_estimate():
     assert not math.isclose(est.beam_terms.alpha, first_mode_alpha(4.0 - MB / 2, MB), rel_tol=1e-4)
 
 
-# ---------------------------------------------------------------------- honest std on the rig (issue 21, item 2)
+# ---------------------------------------------------------------------- honest std on the rig
 @pytest.mark.parametrize("scenario", ["exp1", "exp2", "exp3"])
 def test_on_a_rig_episode_the_massless_std_misses_and_the_model_aware_one_covers(scenario):
     # One noisy rig episode per experiment (m2, seed 0), both kinds side by side: the share of

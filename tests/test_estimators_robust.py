@@ -1,4 +1,4 @@
-"""Estimators never claim what they do not know: the cases of issue 13, one test each.
+"""Estimators never claim what they do not know: one test per case found by an adversarial probe.
 
 Through each, no estimate may be flagged valid while more than 10 % off for more than 50 ms,
 outside the documented window after a blind change: 0.2 s, in which the detector has not yet

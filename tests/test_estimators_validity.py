@@ -30,7 +30,7 @@ class Cosine:
 
 @pytest.mark.parametrize("noise", [False, True])
 def test_valid_does_not_switch_off_where_gravity_and_inertia_cancel(noise):
-    # Issue 12: on this sinusoid the weighted-RMS excitation test flagged the estimate invalid
+    # On this sinusoid the weighted-RMS excitation test flagged the estimate invalid
     # from 0.70 s to 0.755 s, where gravity and inertia torques cancel, while it was 0.004 % off.
     # The information about m only grows there: once identified, the estimate stays valid.
     rec = record(Scenario("cosine", 8.0, Cosine(), 1.69), seed=0, noise=noise)

@@ -1,6 +1,6 @@
 """Soak: one hour at 1 kHz of pick-and-place, every estimator in the adaptive controller's loop.
 
-Issue 13's soak: 3.6 million closed-loop steps with a payload swap every 5 s (720 swaps), through
+The soak: 3.6 million closed-loop steps with a payload swap every 5 s (720 swaps), through
 each estimator in ``adaptive:<estimator>``. No non-finite observation, action or valid estimate;
 every swap re-identified (a valid estimate within 5 % of the new payload) within 1 s; and the
 process's resident memory flat once warm (a leak of one small object per step, ~50 B × 3.6e6,

@@ -244,7 +244,7 @@ def test_tare_drift_is_a_random_walk():
 
 @pytest.mark.parametrize("preset", ["paper", "rig", "hard"])
 def test_pick_and_place_is_feasible_open_loop(preset: str):
-    # Every payload of the range stays below the 45 N·m strain limit with action 0 (issue 13: 1.5 s moves did not).
+    # Every payload of the range stays below the 45 N·m strain limit with action 0 (1.5 s moves did not).
     n = 1024 if preset == "paper" else 128
     env = FlexArmVectorEnv(n, preset=preset, scenario="pick_and_place")
     env.reset(seed=0)
