@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.argtypes import UsageError, out_dir, positive_int
+from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start
 from benchmarks.paper import TABLE2, THRESHOLDS
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
@@ -103,8 +104,6 @@ def convergence_times(
     All 9 experiment × payload cases and their seeds run as one batch of the vector env.
     """
     import estimators
-    from benchmarks.convergence import convergence_time
-    from benchmarks.table2 import estimator_start
     from flexarm_env import record_batch
 
     cases = [(exp, pay, seed) for exp in EXPERIMENTS for pay in PAYLOADS for seed in range(seeds)]
@@ -119,13 +118,6 @@ def convergence_times(
             tc = convergence_time(t, est.mass, est.valid, rec.payload[keep], thr, (0.0, float(t[-1])))
             out.setdefault((exp, pay, thr), []).append(tc)
     return {cell: np.array(v) for cell, v in out.items()}
-
-
-def cell_time(times: np.ndarray) -> float:
-    """A cell's simulated time: the median over seeds (a seed that never converges counts as slowest), NaN
-    when that median does not converge."""
-    median = float(np.median(np.where(np.isfinite(times), times, np.inf)))
-    return median if math.isfinite(median) else math.nan
 
 
 def residuals(medians: dict[tuple[str, str, float], float], window: dict[str, float]) -> np.ndarray:
@@ -153,9 +145,6 @@ def metrics(medians: dict[tuple[str, str, float], float], window: dict[str, floa
         ratio,
         never,
     )
-
-
-WINDOWS = {"exp1": 3.0, "exp2": 8.0, "exp3": 2.8}  # the recordings' lengths from the estimator's start (s)
 
 
 def evaluate(config: Any, seeds: int) -> tuple[dict[tuple[str, str, float], float], Metrics]:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
-from benchmarks.convergence import convergence_time, final_error
+from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start, final_error
 from benchmarks.paper import THRESHOLDS, paper_time
 from benchmarks.parallel import add_executor_arguments, case_key, executor_from_args, open_workers, run_cases
 from benchmarks.runinfo import write_figure
@@ -114,13 +114,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 # ---------------------------------------------------------------------------- one run
-def estimator_start(scenario: Any, exp3_start: str = "hit") -> float:
-    """When the estimators start (s): t = 0, or the first hammer hit of exp3 with ``exp3_start="hit"``."""
-    if scenario.name == "exp3" and exp3_start == "hit" and scenario.hits:
-        return float(scenario.hits[0].time)
-    return 0.0
-
-
 def noise_point(scale: float, preset: str = "paper") -> tuple[tuple[str, float], ...]:
     """The grid point of a strain-gauge noise scale: the tier's noise σ and tare-bias σ, both × ``scale``."""
     from flexarm_env import presets
@@ -407,8 +400,6 @@ def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> 
 
 def paper_match(rows: list[dict[str, Any]]) -> str:
     """How close the algebraic estimator's medians come to the paper's cells (the calibration's figures)."""
-    from benchmarks.calibrate import WINDOWS, cell_time
-
     ratios, five = [], {}
     for exp in EXPERIMENTS:
         for pay in PAYLOADS:

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from controllers.design import DESIGN_TARGETS, DesignParams, LoopRequirements, design_rate_schedule, tip_model
 from controllers.design_model import DesignKey, design_config, design_key, design_model
+from controllers.lqg_design import LQGFilter, rest_relation, robust_design
 from controllers.schedule import DEFAULT_GRID, GainSchedule
 from controllers.shaping import ReferenceShaper, zvd
 from flexarm_env import dynamics
@@ -93,7 +94,7 @@ class TwoLoopParams:
         ``adaptive`` on the tier's design only (None, the default: wherever that is the design;
         True: required, ValueError otherwise; False: never): while the estimate is not valid, and for
         ``robust_hold`` after a detected change (``Estimate.alarm``) or a grasp or release, act with
-        :func:`controllers.lqg.robust_design`'s compensator, which meets the margins and the damping
+        :func:`controllers.lqg_design.robust_design`'s compensator, which meets the margins and the damping
         floor at every payload over 0.5–5 kg, instead of the schedule's loop at a payload not known.
         The feed-forward stays at the scheduled payload. The compensator's filter runs at every step.
     robust_hold : float
@@ -232,8 +233,6 @@ class TwoLoopController:
                     f"model_design=True); got {payload_source!r}, config={'given' if config else None}, "
                     f"model_design={p.model_design!r}"
                 )
-            from controllers.lqg import robust_design
-
             assert config is not None
             self._config = config.replace(offset_limit=self.offset_limit)
             self._robust = robust_design(self._config)
@@ -332,8 +331,6 @@ class TwoLoopController:
             self._window_mass: float | None = None
             self._changed_at = 0.0  # the last detected change or gripper event (s): the episode's start
         if self._robust is not None:
-            from controllers.lqg import LQGFilter
-
             self._robust_filter = LQGFilter(self.link, self.dt)
             self._robust_filter.reference_acceleration(ref_rate, True)
 
@@ -412,8 +409,6 @@ class TwoLoopController:
         offset = feedforward - (k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate))
         if self._robust is None:
             return min(max(offset / self.offset_limit, -1.0), 1.0)
-        from controllers.lqg import rest_relation
-
         robust = self._robust_filter
         robust.reference_acceleration(ref_rate, start)
         theta_rate = float(obs[1])

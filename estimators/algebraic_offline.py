@@ -3,7 +3,7 @@
 :func:`batch` computes what :meth:`AlgebraicEstimator.update <estimators.algebraic.AlgebraicEstimator.update>`
 gives sample by sample (to 1e-9 relative, tested, ``std`` included), with cumulative sums over runs
 of samples instead of a Python loop. Each integral of :mod:`estimators.algebraic` is evaluated by
-the same functions (:func:`~estimators.algebraic.level1` … :func:`~estimators.algebraic.level4`) on
+the same functions (:func:`~estimators.algebraic_equations.level1` … :func:`~estimators.algebraic_equations.level4`) on
 arrays, and advanced by one sequential ``np.cumsum`` per level, which adds in the same order as the
 online loop.
 
@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from estimators.algebraic import Window, level1, level2, level3, level4, regressors, source_variance
+from estimators.algebraic_equations import Window, level1, level2, level3, level4, regressors, source_variance
 from estimators.base import BoolArray, Estimate, EstimateSeries, FloatArray
 from estimators.robust import ScreenState, screen_array
 

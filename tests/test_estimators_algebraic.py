@@ -8,7 +8,8 @@ from _estimator_cases import NOISE_FREE, STEP_TIME, exact, exact_dt, noisy, step
 
 import estimators
 from estimators import ChangeDetector
-from estimators.algebraic import AlgebraicEstimator, Window
+from estimators.algebraic import AlgebraicEstimator
+from estimators.algebraic_equations import Window
 from estimators.algebraic_offline import advance
 from flexarm_env import record
 from flexarm_env.params import LinkParams, SensorParams

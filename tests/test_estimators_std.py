@@ -7,7 +7,7 @@ import pytest
 from _estimator_cases import PAPER_CASES, calibration
 
 import estimators
-from estimators.algebraic import Window
+from estimators.algebraic_equations import Window
 from estimators.algebraic_offline import advance
 from flexarm_env import record
 from flexarm_env.params import LinkParams

@@ -10,7 +10,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 import controllers
-from controllers.lqg import BIASED, MEASURED, LQGController, LQGParams, augmented, lqg_design, sensor_noise
+from controllers.lqg import LQGController
+from controllers.lqg_design import BIASED, MEASURED, LQGParams, augmented, lqg_design, sensor_noise
 from flexarm_env import presets
 from flexarm_env.linearization import OUTPUTS
 

@@ -154,7 +154,7 @@ def test_the_feed_forward_holds_the_tip_on_the_reference_at_rest(theta: float, p
 def test_the_robust_compensator_meets_the_margins_over_the_whole_range(tier: str) -> None:
     """Item 3: the one compensator adaptive runs while its estimate is not valid meets the margins
     and the damping floor on the design model of every payload over 0.5–5 kg (50 payloads)."""
-    from controllers.lqg import robust_design
+    from controllers.lqg_design import robust_design
 
     config = presets.get(tier)
     design = robust_design(config)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import controllers
-from controllers.lqg import LQGFilter, rest_relation, robust_design
+from controllers.lqg_design import LQGFilter, rest_relation, robust_design
 from controllers.two_loop import TwoLoopController, TwoLoopParams
 from estimators.base import Estimate
 from flexarm_env import presets
