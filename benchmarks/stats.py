@@ -1,7 +1,10 @@
 """Statistics that make benchmark tables rank methods: bootstrap confidence intervals and paired tests.
 
-- :func:`median_ci`: a median over seeds with its 95 % bootstrap interval (``scipy.stats.bootstrap``,
-  percentile method; a run that never converges counts as ``+inf``, the slowest).
+- :func:`median_ci` and :func:`mean_ci`: a median (a run that never converges counts as ``+inf``,
+  the slowest) or a mean over seeds with its 95 % bootstrap interval (``scipy.stats.bootstrap``,
+  percentile method, 2000 resamples, ``numpy.random.default_rng(seed)``);
+- :func:`mean_t_ci`: a mean over a few training seeds with its Student-t interval (a bootstrap of
+  three values cannot give an interval);
 - :func:`normalized_score`: ``(open_loop − method) / (open_loop − oracle)`` on the medians over
   seeds, as Atari's human-normalized score (1: as good as the oracle, 0: no better than open loop),
   with a paired bootstrap interval over seeds (the same episodes resampled for the three).
@@ -76,7 +79,7 @@ def _bootstrap(
             confidence_level=CONFIDENCE,
             n_resamples=RESAMPLES,
             method="percentile",
-            random_state=seed,
+            rng=np.random.default_rng(seed),
         )
     low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
     value = float(statistic(*samples, axis=-1))
@@ -101,9 +104,36 @@ def _median(x: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
 def median_ci(values: ArrayLike, seed: int = 0) -> Interval:
     """The median over seeds and its 95 % bootstrap interval; NaN (never converged) counts as +inf."""
     x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        return Interval(math.nan, math.nan, math.nan)
     x = np.where(np.isnan(x), np.inf, x)
     low, high = _bootstrap([x], _median, seed)
     return Interval(float(np.median(x)), low, high)
+
+
+def mean_ci(values: ArrayLike, seed: int = 0) -> Interval:
+    """The mean over seeds and its 95 % bootstrap interval (NaN for no values)."""
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        return Interval(math.nan, math.nan, math.nan)
+    low, high = _bootstrap([x], _mean, seed)
+    return Interval(float(np.mean(x)), low, high)
+
+
+def _mean(x: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
+    return np.mean(x, axis=axis)
+
+
+def mean_t_ci(values: ArrayLike, level: float = CONFIDENCE) -> Interval:
+    """The mean and its ``level`` confidence interval (Student's t); NaN bounds for a single value."""
+    from scipy import stats
+
+    x = np.asarray(values, dtype=float)
+    mean = float(np.mean(x))
+    if x.size < 2:
+        return Interval(mean, math.nan, math.nan)
+    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * np.std(x, ddof=1) / math.sqrt(x.size))
+    return Interval(mean, mean - half, mean + half)
 
 
 def _score(
@@ -323,6 +353,8 @@ __all__ = [
     "Interval",
     "aggregate",
     "holm",
+    "mean_ci",
+    "mean_t_ci",
     "median_ci",
     "normalized_score",
     "paired_difference",

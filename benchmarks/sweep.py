@@ -68,13 +68,12 @@ from benchmarks.parallel import (
     run_cases,
 )
 from benchmarks.runinfo import write_figure
+from benchmarks.stats import CONFIDENCE, mean_ci, median_ci
 
 ESTIMATOR_METRICS = {"convergence_time": "s", "converged": "1", "final_abs_error": "%"}
 CENSORED = ("convergence_time", "settling_time")
 MEAN_METRICS = ("converged",)
 PLOTTED = ("convergence_time", "final_abs_error", "residual_rms", "settling_time", "steady_error")
-CONFIDENCE = 0.95
-RESAMPLES = 2000
 
 
 @dataclass(frozen=True)
@@ -167,22 +166,12 @@ def statistic(metric: str) -> str:
 
 
 def bootstrap_ci(values: np.ndarray, metric: str, seed: int = 0) -> tuple[float, float, float]:
-    """The statistic of ``values`` over seeds and its 95 % percentile-bootstrap interval (NaN for < 2 seeds)."""
-    from scipy.stats import bootstrap
+    """The statistic of ``values`` over seeds (:func:`statistic`) and its 95 % bootstrap interval.
 
-    fn = np.mean if statistic(metric) == "mean" else np.median
-    value = float(fn(values))
-    if values.size < 2 or np.all(values == values[0]):
-        return value, (value if values.size else math.nan), (value if values.size else math.nan)
-    res = bootstrap(
-        (values,),
-        fn,
-        confidence_level=CONFIDENCE,
-        n_resamples=RESAMPLES,
-        method="percentile",
-        rng=np.random.default_rng(seed),
-    )
-    return value, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    :func:`benchmarks.stats.mean_ci` or :func:`benchmarks.stats.median_ci`; NaN for no values.
+    """
+    ci = (mean_ci if statistic(metric) == "mean" else median_ci)(values, seed)
+    return ci.value, ci.low, ci.high
 
 
 def summarise(rows: list[dict[str, Any]], axes: Sequence[str]) -> list[dict[str, Any]]:

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from benchmarks.stats import mean_t_ci
+
 VEC_ENVS = ("native", "dummy", "subproc")
 SCORE_METRICS = ("tip_error_mean", "tip_error_rms", "reward", "peak_torque", "failed")
 
@@ -555,19 +557,6 @@ def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
     return {"seed": seed, "out": str(out), "timing": timing, "summary": summary}
 
 
-def mean_ci(values: Any, level: float = 0.95) -> tuple[float, float, float]:
-    """Mean and the ``level`` confidence interval of the mean (Student's t); NaN bounds for a single value."""
-    import numpy as np
-    from scipy import stats
-
-    x = np.asarray(values, dtype=float)
-    mean = float(np.mean(x))
-    if x.size < 2:
-        return mean, math.nan, math.nan
-    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * np.std(x, ddof=1) / math.sqrt(x.size))
-    return mean, mean - half, mean + half
-
-
 def summarise_seeds(results: list[dict[str, Any]]) -> dict[str, Any]:
     """Per policy and score metric: the mean over seeds and its 95 % confidence interval; the total wall time."""
     policies = list(results[0]["summary"])
@@ -575,7 +564,8 @@ def summarise_seeds(results: list[dict[str, Any]]) -> dict[str, Any]:
     for policy in policies:
         summary[policy] = {}
         for key in SCORE_METRICS:
-            mean, low, high = mean_ci([r["summary"][policy][key] for r in results])
+            ci = mean_t_ci([r["summary"][policy][key] for r in results])
+            mean, low, high = ci.value, ci.low, ci.high
             summary[policy][key] = {"mean": mean, "ci95": [low, high]}
     steps_per_s = [r["timing"]["steps_per_s"] for r in results]
     return {
@@ -642,7 +632,8 @@ def vibration_scores(
         for metric in metrics:
             ol, orc = median[(scenario, "open_loop", metric)], median[(scenario, "oracle", metric)]
             scores = [(ol - median[(scenario, c, metric)]) / (ol - orc) for c in specs]
-            mean, low, high = mean_ci(scores)
+            ci = mean_t_ci(scores)
+            mean, low, high = ci.value, ci.low, ci.high
             out.append(
                 {
                     "scenario": scenario,

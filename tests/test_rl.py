@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 import flexarm_env  # noqa: F401
 from benchmarks import train_rl
+from benchmarks.stats import mean_t_ci
 from benchmarks.train_rl import TrainConfig, ZeroAction, score_episode
 from controllers.rl import (
     SHIPPED_MODEL,
@@ -394,10 +395,10 @@ def test_cli_bad_values_exit_2_with_one_line(argv, named, capsys):
 
 
 def test_mean_and_confidence_interval_over_seeds():
-    mean, low, high = train_rl.mean_ci([1.0, 2.0, 3.0])
+    ci = mean_t_ci([1.0, 2.0, 3.0])
     half = 4.302652729911275 * 1.0 / math.sqrt(3)  # t(0.975, 2) · s / √n with s = 1
-    assert (mean, low, high) == (2.0, pytest.approx(2.0 - half), pytest.approx(2.0 + half))
-    assert math.isnan(train_rl.mean_ci([5.0])[1])
+    assert (ci.value, ci.low, ci.high) == (2.0, pytest.approx(2.0 - half), pytest.approx(2.0 + half))
+    assert math.isnan(mean_t_ci([5.0]).low)
 
 
 def test_several_seeds_write_one_run_each_and_a_summary(tmp_path):
@@ -444,7 +445,8 @@ def test_vibration_scores_from_a_summary(tmp_path):
     assert [(r["scenario"], r["metric"]) for r in rows] == [("exp1 m1", "steady_error"), ("exp1 m1", "itae")]
     for r in rows:
         assert r["scores"] == pytest.approx([0.8, 0.6, 1.0]) and r["mean"] == pytest.approx(0.8)
-        assert (r["ci95_low"], r["ci95_high"]) == pytest.approx(train_rl.mean_ci([0.8, 0.6, 1.0])[1:])
+        ci = mean_t_ci([0.8, 0.6, 1.0])
+        assert (r["ci95_low"], r["ci95_high"]) == pytest.approx((ci.low, ci.high))
         assert r["oracle_2x"]
     assert "0.80 [" in train_rl.format_scores(rows)
     with pytest.raises(ValueError, match="rl:d"):

@@ -111,3 +111,22 @@ def test_aggregates_are_reproducible_and_refuse_ragged_or_undefined_scores():
         aggregate({"x": x, "y": x[:4]})
     with pytest.raises(ValueError, match="NaN"):
         aggregate({"x": np.where(x > 0.5, np.nan, x)})
+
+
+def test_every_bootstrap_interval_is_scipys_percentile_bootstrap_from_one_seeded_generator():
+    """median_ci and mean_ci (and so the sweep's bootstrap_ci) are scipy.stats.bootstrap, percentile, 2000
+    resamples, drawn from numpy.random.default_rng(seed): one definition for every table."""
+    from scipy.stats import bootstrap
+
+    from benchmarks.stats import mean_ci, median_ci
+    from benchmarks.sweep import bootstrap_ci
+
+    x = np.random.default_rng(11).normal(3.0, 1.0, 25)
+    for ours, fn in ((median_ci(x, seed=4), np.median), (mean_ci(x, seed=4), np.mean)):
+        ref = bootstrap(
+            (x,), fn, n_resamples=2000, confidence_level=0.95, method="percentile", rng=np.random.default_rng(4)
+        )
+        assert (ours.value, ours.low, ours.high) == (fn(x), ref.confidence_interval.low, ref.confidence_interval.high)
+    assert bootstrap_ci(x, "converged", seed=4) == tuple(vars(mean_ci(x, seed=4)).values())
+    assert bootstrap_ci(x, "residual_rms", seed=4) == tuple(vars(median_ci(x, seed=4)).values())
+    assert all(math.isnan(v) for v in vars(mean_ci([])).values())
