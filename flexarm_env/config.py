@@ -123,7 +123,8 @@ class EnvConfig:
         of the lightest payload (``ω1 · offset_limit ≈ 67 rad/s · 0.025 rad ≈ 1.7 rad/s`` at
         0.5 kg); 0.2 rad/s keeps a uniformly random policy alive for about a second at 100 Hz but
         makes every controller, the oracle included, lose the beam on large payload swaps
-        (docs/environment.md). ``offset_limit=0.1, offset_rate=inf`` is the first version's scaling.
+        (docs/environment.md). ``offset_limit=0.1, offset_rate=inf`` gives large unlimited corrections (about 250 N·m of
+        gauge torque at full scale, far past the strain limit).
     strain_limit : float
         The episode terminates when the true base torque exceeds it (N·m).
     substeps : int, optional

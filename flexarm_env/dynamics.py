@@ -1,4 +1,6 @@
-"""The one physics module: the gravity-loaded flexible link and its actuator.
+"""The paper's lumped model: the gravity-loaded flexible link of eq. (1) and its actuator.
+
+The beam with mass of the ``rig`` and ``hard`` tiers is :mod:`flexarm_env.beam`.
 
 State ``x = [θm, θm', θt, θt']`` (rad, rad/s) with a leading batch axis, shape ``(N, 4)``.
 Angles are measured from the horizontal, positive upward (``θ = π/2`` points straight up).

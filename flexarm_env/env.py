@@ -1,4 +1,4 @@
-"""The FlexArm-v1 Gymnasium environment: a thin shell, the one-arm view of the engine.
+"""The FlexArm-v1 Gymnasium environment: the one-arm view of the engine.
 
 The engine is :class:`~flexarm_env.vector_env.FlexArmVectorEnv` (plant, sensors, scenarios,
 episode bookkeeping, with a numpy and a compiled sample step); the task (observation bounds,
