@@ -51,8 +51,26 @@ ZERO = "zero action, resets not timed"
 RESET_SHARE = 64
 SINGLE_REFERENCES = ("Pendulum-v1", "CartPole-v1")
 VECTOR_REFERENCE = "CartPole-v1"
-#: Targets of issue 14 (printed beside the figures; never used to pass or fail anything).
-TARGETS = {"single": ">= 1.0", "vector": ">= 1.0 (1.5 at N = 1024)", "reset_single": "<= 5", "reset_vector": "<= 10"}
+#: What the figures aim at, printed beside them (never used to pass or fail anything): the single
+#: env against Pendulum-v1 on every tier; the vector env against CartPole-v1 at N = 64 and 1024 per
+#: tier; random actions against zero action (what resets and terminations cost) at N = 1024; PPO
+#: training through the native vec env against PPO on CartPole-v1.
+TARGETS: dict[str, Any] = {
+    "single": ">= 1.0",
+    "vector": {"paper": {64: ">= 1.5", 1024: ">= 1.0"}, "rig": {64: ">= 0.5", 1024: ">= 0.3"}},
+    "random_vs_zero": {1024: ">= 0.7"},
+    "rl": ">= 1.0",
+}
+
+
+def target(section: str, tier: str = "paper", n: int | None = None) -> str:
+    """The aim printed beside a figure of ``section`` on ``tier`` at ``N = n`` ("" where there is none)."""
+    aim = TARGETS.get(section, "")
+    if section == "vector":
+        aim = aim.get(tier, aim["rig"])
+    if isinstance(aim, dict):
+        return str(aim.get(n, ""))
+    return str(aim)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -242,12 +260,12 @@ def measure_single(seconds: float, repeats: int, presets: tuple[str, ...] = ("pa
         env.close()
     rows: list[dict[str, Any]] = []
     for section, workload, rates in (("single", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
-        target = TARGETS["single"] if section == "single" else ""
         for subject in ("FlexArm-v1", *(tiers if section == "single" else ())):
             ours = rates[subject]
             for ref in SINGLE_REFERENCES:
                 ratio = ours / rates[ref]
-                rows.append(_row(section, subject, "", workload, "steps_per_s", ours, "1/s", ref, ratio, target))
+                aim = target(section) if ref == "Pendulum-v1" else ""
+                rows.append(_row(section, subject, "", workload, "steps_per_s", ours, "1/s", ref, ratio, aim))
         for ref in SINGLE_REFERENCES:
             rows.append(_row(section, ref, "", workload, "steps_per_s", rates[ref], "1/s"))
     step_us, reset_us = 1e6 / pair["step"], 1e6 / pair["reset"]
@@ -263,7 +281,6 @@ def measure_single(seconds: float, repeats: int, presets: tuple[str, ...] = ("pa
             "us",
             "FlexArm-v1 step",
             reset_us / step_us,
-            TARGETS["reset_single"],
         )
     )
     return rows
@@ -306,10 +323,11 @@ def measure_vector(
         for env in (*envs.values(), *tiers.values()):
             env.close()
         for section, workload, rates in (("vector", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
-            target = TARGETS["vector"] if section == "vector" else ""
             subjects = [f"FlexArm-v1 {backend}" for backend in backends] + (list(tiers) if section == "vector" else [])
             for subject in subjects:
                 ratio = rates[subject] / rates[VECTOR_REFERENCE]
+                tier = subject.split()[1] if subject.count(" ") == 2 else "paper"
+                aim = target(section, tier, n)
                 rows.append(
                     _row(
                         section,
@@ -321,10 +339,25 @@ def measure_vector(
                         "1/s",
                         VECTOR_REFERENCE,
                         ratio,
-                        target,
+                        aim,
                     )
                 )
             rows.append(_row(section, VECTOR_REFERENCE, n, workload, "env_steps_per_s", rates[VECTOR_REFERENCE], "1/s"))
+        for subject in (f"FlexArm-v1 {backend}" for backend in backends):
+            rows.append(
+                _row(
+                    "random_vs_zero",
+                    subject,
+                    n,
+                    "random actions with resets ÷ zero action without",
+                    "env_steps_per_s",
+                    random_rates[subject],
+                    "1/s",
+                    f"{subject}, zero action",
+                    random_rates[subject] / zero_rates[subject],
+                    target("random_vs_zero", n=n),
+                )
+            )
         for backend in backends:
             rows += _vector_reset_rows(n, backend, seconds, repeats)
     return rows, skipped
@@ -387,7 +420,6 @@ def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> li
                 "us",
                 f"{subject} step",
                 ratio,
-                TARGETS["reset_vector"],
             )
         )
     return rows
@@ -503,7 +535,7 @@ def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, A
                 "1/s",
                 reference if ratio != "" else "",
                 ratio,
-                ">= 1.0" if name == "PPO FlexArm-v1 (FlexArmVecEnv)" else "",
+                target("rl") if name == "PPO FlexArm-v1 (FlexArmVecEnv)" else "",
             )
         )
     return rows
@@ -586,7 +618,7 @@ def run(args: argparse.Namespace) -> int:
         from benchmarks.train_rl import TrainConfig
 
         rows += measure_rl(args.repeats, args.rl_n_envs or TrainConfig().n_envs)
-    order = ["single", "vector", "rl", "reset", "zero_action", "estimator", "estimator_offline"]
+    order = ["single", "vector", "random_vs_zero", "rl", "reset", "zero_action", "estimator", "estimator_offline"]
     rows.sort(key=lambda r: order.index(r["section"]))  # stable: the headline first
     skipped = "; ".join(reason for reason in (skipped_env, skipped_est) if reason) or None
     write_csv(out / "perf.csv", rows, COLUMNS)
