@@ -9,7 +9,9 @@ the same payloads and the same sensor noise — through FlexArm-v1 (servo drive,
   the hard tier 0.5–5 kg, drawn from the seed; the hard tier also swaps during moves, blind and
   leaking);
 - ``exp1`` with each Table 1 payload (m1, m2, m3), or those of ``--payloads`` (names or kg): the
-  paper's 90° → 45° move in 2 s.
+  paper's 90° → 45° move in 2 s, then 1 s at rest;
+- ``exp2`` at the same payloads: the paper's two periods of 90° ↔ 45° (4 s each, no rest between
+  the moves, so they are scored as one motion), then :data:`EXP2_REST` (1 s) at rest.
 
 Per move, with ``[t0, t1]`` the move and ``[t1, te]`` the window after it (until the next
 payload event, the next move or the end of the episode), from the true tip angle ``θt`` (an
@@ -79,7 +81,9 @@ METRICS: dict[str, str] = {
     "peak_torque": "N·m",
     "effort": "mrad",
 }
-SCENARIOS = ("pick_and_place", "exp1")
+SCENARIOS = ("pick_and_place", "exp1", "exp2")
+#: The rest after exp2's last period (s), as exp1 has one: the window that scores the stop.
+EXP2_REST = 1.0
 #: The metrics the normalized score is given for (lower is better, always finite).
 SCORED = ("residual_rms", "residual_peak", "steady_error", "itae")
 EXP1_PAYLOADS = ("m1", "m2", "m3")
@@ -154,15 +158,24 @@ def rollout(spec: str, case: Case, config: Any = None) -> tuple[Trace, Any]:
 
 
 def move_windows(scenario: Any) -> list[tuple[float, float, float]]:
-    """``(t0, t1, te)`` per move of the scenario's reference: move start, end, end of the window after it (s)."""
-    moves = scenario.reference.moves
+    """``(t0, t1, te)`` per motion of the scenario's reference: its start, end, end of the window after it (s).
+
+    Moves that follow each other with no rest between them and no payload event (exp2's periods)
+    are one motion.
+    """
     events = sorted(e.time for e in scenario.events)
-    out = []
-    for k, move in enumerate(moves):
+    motions: list[list[float]] = []
+    for move in scenario.reference.moves:
         t0, t1 = move.t0, move.t0 + move.duration
+        if motions and t0 <= motions[-1][1] + 1e-9 and not any(motions[-1][1] - 1e-9 <= e <= t0 + 1e-9 for e in events):
+            motions[-1][1] = t1
+        else:
+            motions.append([t0, t1])
+    out = []
+    for k, (t0, t1) in enumerate(motions):
         ends = [scenario.duration] + [e for e in events if e > t1 + 1e-9]
-        if k + 1 < len(moves):
-            ends.append(moves[k + 1].t0)
+        if k + 1 < len(motions):
+            ends.append(motions[k + 1][0])
         out.append((t0, t1, min(ends)))
     return out
 
@@ -614,7 +627,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated controller specs of controllers.make (default: every one of controllers.available())",
     )
     parser.add_argument("--preset", default="paper", help="comma-separated tiers: paper, rig, hard (default paper)")
-    parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="subset of pick_and_place,exp1")
+    parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="subset of pick_and_place,exp1,exp2")
     parser.add_argument(
         "--seeds", type=seed_count, default=10, help=f"seeds per scenario (default 10, at most {MAX_SEEDS})"
     )
@@ -630,7 +643,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--payloads",
         type=_payloads,
         default=EXP1_PAYLOADS,
-        help="comma-separated exp1 payloads: Table 1's names (m1, m2, m3) or kg (default m1,m2,m3)",
+        help="comma-separated exp1 and exp2 payloads: Table 1's names (m1, m2, m3) or kg (default m1,m2,m3)",
     )
     parser.add_argument("--out", type=out_dir, default=Path("runs/vibration"), help="output folder")
     add_executor_arguments(parser)
@@ -646,8 +659,8 @@ def build_cases(
     size: int = CHUNK,
     payloads: Sequence[str | float] = EXP1_PAYLOADS,
 ) -> Iterator[Case]:
-    """The benchmark's episodes, streamed: per tier, pick_and_place and exp1 per payload (Table 1's by
-    default, names or kg), in chunks of seeds."""
+    """The benchmark's episodes, streamed: per tier, pick_and_place, and exp1 and exp2 per payload (Table 1's
+    by default, names or kg), in chunks of seeds."""
     for preset in presets:
         for scen in scenarios:
             for first in range(0, seeds, size):
@@ -657,9 +670,10 @@ def build_cases(
                     kwargs = (("cycles", cycles),)
                     yield Case("pick_and_place", scen, None, chunk, tuple(names), band, kwargs, keep, preset)
                 else:
+                    extra = (("rest", EXP2_REST),) if scen == "exp2" else ()
                     for pay in payloads:
-                        label = f"exp1 {pay}" if isinstance(pay, str) else f"exp1 {pay:g} kg"
-                        yield Case(label, scen, pay, chunk, tuple(names), band, (), keep, preset)
+                        label = f"{scen} {pay}" if isinstance(pay, str) else f"{scen} {pay:g} kg"
+                        yield Case(label, scen, pay, chunk, tuple(names), band, extra, keep, preset)
 
 
 def count_cases(

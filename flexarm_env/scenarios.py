@@ -177,14 +177,24 @@ def exp1(payload: float | str | None = None, rng: np.random.Generator | None = N
     )
 
 
-def exp2(payload: float | str | None = None, rng: np.random.Generator | None = None, periods: int = 2) -> Scenario:
-    """Paper experiment 2: periodic 90° ↔ 45°, period 4 s, trapezoidal velocity profile."""
+def exp2(
+    payload: float | str | None = None, rng: np.random.Generator | None = None, periods: int = 2, rest: float = 0.0
+) -> Scenario:
+    """Paper experiment 2: periodic 90° ↔ 45°, period 4 s, trapezoidal velocity profile.
+
+    ``periods`` periods, then ``rest`` seconds at rest at 90° (the paper's has none; the vibration
+    benchmark adds 1 s, as exp1 has, to score the stop).
+    """
+    if isinstance(periods, bool) or not isinstance(periods, int) or periods < 1:
+        raise ValueError(f"exp2 periods must be a whole number >= 1, got {periods!r}")
+    if not (isinstance(rest, (int, float)) and math.isfinite(rest) and rest >= 0):
+        raise ValueError(f"exp2 rest must be a finite time >= 0 s, got {rest!r}")
     up, low = math.radians(90.0), math.radians(45.0)
     moves = []
     for k in range(periods):
         moves.append(Move(4.0 * k, 2.0, low - up, "trapezoidal"))
         moves.append(Move(4.0 * k + 2.0, 2.0, up - low, "trapezoidal"))
-    duration = 4.0 * periods
+    duration = 4.0 * periods + float(rest)
     return Scenario(
         "exp2",
         duration,

@@ -241,3 +241,21 @@ def test_the_tier_aggregate_is_the_iqm_and_improvement_of_the_run_scores(tmp_pat
     assert p > 0.9 and "| a |" in text  # a (2 against b's 4, between oracle 1 and open loop 10) is the better
     # without the references there is nothing to normalize by
     assert aggregate_report(rows, ["a", "b"], "rig", tmp_path) == ([], "", None)
+
+
+def test_exp2_is_one_motion_then_a_rest_and_exp1_keeps_its_move():
+    """exp2's four moves follow each other with no rest: one motion over [0, 8] s, scored after it on the 1 s rest."""
+    from benchmarks.vibration import EXP2_REST
+    from flexarm_env import make_scenario
+
+    assert move_windows(make_scenario("exp2", payload="m2", rest=EXP2_REST)) == [(0.0, 8.0, 9.0)]
+    assert move_windows(make_scenario("exp2", payload="m2")) == [(0.0, 8.0, 8.0)]  # the paper's: no window after
+    assert move_windows(make_scenario("exp1", payload="m2")) == [(0.0, 2.0, 3.0)]
+    pick = make_scenario("pick_and_place", rng=np.random.default_rng(0))
+    windows = move_windows(pick)
+    assert len(windows) == len(pick.reference.moves)  # dwells between its moves: none merged
+    for bad in (-1.0, math.inf):
+        with pytest.raises(ValueError, match="rest"):
+            make_scenario("exp2", rest=bad)
+    with pytest.raises(ValueError, match="periods"):
+        make_scenario("exp2", periods=0)
