@@ -299,6 +299,24 @@ def aggregate(
         np.random.set_state(state)  # noqa: NPY002
 
 
+def probability_of_improvement(x: ArrayLike, y: ArrayLike) -> float:
+    """``P(X > Y)``: over tasks, the mean share of run pairs in which ``x`` scores above ``y`` (ties count half).
+
+    ``rliable.metrics.probability_of_improvement`` (the Mann–Whitney U over ``n·m`` per task,
+    averaged over tasks) in one numpy expression: rliable's calls scipy once per task, which its
+    bootstrap repeats thousands of times per pair (tested equal).
+
+    Parameters
+    ----------
+    x, y : array of shape (runs, tasks)
+        Two methods' scores; the runs may differ in number, the tasks not.
+    """
+    a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    above = a[:, None, :] > b[None, :, :]
+    ties = a[:, None, :] == b[None, :, :]
+    return float(np.mean(above.mean(axis=(0, 1)) + 0.5 * ties.mean(axis=(0, 1))))
+
+
 def _rliable_estimates(
     data: dict[str, NDArray[np.float64]],
     taus: NDArray[np.float64],
@@ -333,7 +351,7 @@ def _rliable_estimates(
         pairs = {(x, y): (data[x], data[y]) for x, y in combinations(data, 2)}
         value, bounds = rly.get_interval_estimates(
             pairs,
-            lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
+            lambda x, y: np.array([probability_of_improvement(x, y)]),
             reps=resamples,
             confidence_interval_size=CONFIDENCE,
             random_state=rng(),
@@ -358,5 +376,6 @@ __all__ = [
     "median_ci",
     "normalized_score",
     "paired_difference",
+    "probability_of_improvement",
     "run_scores",
 ]

@@ -130,3 +130,14 @@ def test_every_bootstrap_interval_is_scipys_percentile_bootstrap_from_one_seeded
     assert bootstrap_ci(x, "converged", seed=4) == tuple(vars(mean_ci(x, seed=4)).values())
     assert bootstrap_ci(x, "residual_rms", seed=4) == tuple(vars(median_ci(x, seed=4)).values())
     assert all(math.isnan(v) for v in vars(mean_ci([])).values())
+
+
+def test_probability_of_improvement_is_rliables():
+    from rliable import metrics
+
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(0.9, 0.1, (20, 6)), rng.normal(0.85, 0.1, (15, 6))
+    x[0, 0] = y[0, 0]  # a tie counts half
+    x[3, 2] = -np.inf  # a lost beam ranks last
+    assert stats.probability_of_improvement(x, y) == pytest.approx(metrics.probability_of_improvement(x, y), rel=1e-12)
+    assert stats.probability_of_improvement(x, x) == pytest.approx(0.5)
