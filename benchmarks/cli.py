@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train-rl": ("benchmarks.train_rl", "train a stable-baselines3 agent on FlexArm-v1"),
     "perf": ("benchmarks.perf", "measure simulation and estimator speed against Gymnasium references"),
     "calibrate": ("benchmarks.calibrate", "fit the rig tier's free plant values to the paper's Table 2"),
+    "survival": ("benchmarks.survival", "how long random and controlled policies survive per action scaling"),
 }
 
 

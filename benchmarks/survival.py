@@ -29,19 +29,20 @@ censored at the scenario's end). Writes ``survival.csv`` (tidy: one episode a ro
 ``survival_summary.csv`` (median and quartiles of the survival time, fraction ended by the
 strain limit), ``survival.md``, ``config.json`` and ``survival.png`` to ``--out``.
 
-Run it as ``python -m benchmarks.survival``.
+Run it as ``flexarm survival``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from benchmarks.argtypes import UsageError, out_dir, positive_int
 
 POLICIES = ("random", "resonant")
 SCENARIOS = ("exp1", "exp2", "exp3", "pick_and_place", "mix")
@@ -273,7 +274,6 @@ def _positive(text: str) -> float:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from benchmarks.argtypes import positive_int
 
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS, help="scenarios")
     parser.add_argument(
@@ -302,31 +302,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=positive_int, default=200, help="episodes per case (default 200)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
     parser.add_argument("--preset", default="paper", help="the env's tier: paper, rig or hard (default paper)")
-    parser.add_argument("--out", type=Path, default=Path("runs/survival"), help="output folder")
+    parser.add_argument("--out", type=out_dir, default=Path("runs/survival"), help="output folder")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run every case; write the outputs (see the module doc)."""
-    from benchmarks.runinfo import write_config, write_csv
+    """Run every case; write the outputs (see the module doc) through :func:`benchmarks.runinfo.staged_output`."""
+    from benchmarks.runinfo import staged_output, write_config, write_csv
     from flexarm_env import presets
 
-    out: Path = args.out
-    if args.preset not in presets.names():
-        print(f"survival: error: --preset must be one of {presets.names()}, got {args.preset!r}", file=sys.stderr)
-        return 2
+    try:
+        tiers = presets.parse(args.preset)
+    except ValueError as err:
+        raise UsageError(f"--preset: {err}") from None
+    if len(tiers) != 1:
+        raise UsageError(f"--preset: survival runs one tier, got {args.preset!r}")
     try:
         for policy in args.policies:
             check_policy(policy)
     except ValueError as err:
-        print(f"survival: error: --policies: {err}", file=sys.stderr)
-        return 2
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        print(f"survival: error: cannot write to --out {str(out)!r}: {err.strerror or err}", file=sys.stderr)
-        return 2
+        raise UsageError(f"--policies: {err}") from None
     rows = []
-    dt = presets.get(args.preset).sensors.dt
+    dt = presets.get(tiers[0]).sensors.dt
     for scenario in args.scenarios:
         for period in args.control_periods:
             for rate in args.rate_limits:
@@ -339,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
                             period_of_row = dt
                         else:
                             period_of_row = period
-                        for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed, args.preset):
+                        for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed, tiers[0]):
                             rows.append(
                                 {
                                     "scenario": scenario,
@@ -350,24 +346,14 @@ def run(args: argparse.Namespace) -> int:
                                     **r,
                                 }
                             )
-    write_csv(out / "survival.csv", rows)
     summary = summarise(rows)
-    write_csv(out / "survival_summary.csv", summary)
-    figure = plot(summary, out)
     text = "# Survival of random and controlled policies\n\n" + markdown_table(summary) + "\n"
-    (out / "survival.md").write_text(text)
-    write_config(out, args, figures=[figure.name])
+    with staged_output(args.out) as stage:
+        write_csv(stage / "survival.csv", rows)
+        write_csv(stage / "survival_summary.csv", summary)
+        figure = plot(summary, stage)
+        (stage / "survival.md").write_text(text)
+        write_config(stage, args, figures=[figure.name])
     print(text)
-    print(f"wrote {out}/survival.csv, survival_summary.csv, survival.md, survival.png and config.json")
+    print(f"wrote {args.out}/survival.csv, survival_summary.csv, survival.md, survival.png and config.json")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m benchmarks.survival``."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.survival", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -12,7 +12,7 @@ import pytest
 from gymnasium.vector.utils import batch_space
 
 import flexarm_env  # noqa: F401
-from benchmarks import survival
+from benchmarks.cli import main
 from benchmarks.survival import Scaling, run_episodes
 
 
@@ -57,7 +57,7 @@ def test_tiny_offsets_survive_and_full_scale_offsets_break_the_beam() -> None:
 
 def test_command_writes_tidy_rows_summary_and_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["--scenarios", "exp1", "--offset-limits", "0.05", "--control-periods", "0.01", "--episodes", "3"]
-    assert survival.main([*argv, "--rate-limits", "inf", "0.5", "--out", str(tmp_path)]) == 0
+    assert main(["survival", *argv, "--rate-limits", "inf", "0.5", "--out", str(tmp_path)]) == 0
     import csv
 
     rows = list(csv.DictReader((tmp_path / "survival.csv").open()))
@@ -86,9 +86,10 @@ def test_a_controller_is_a_policy_and_acts_at_every_sample(tmp_path: Path) -> No
     broken = run_episodes("exp3", Scaling(0.025, 0.01), "random", 4, 0)
     assert all(r["end"] == "strain limit" for r in broken)
     argv = ["--scenarios", "exp1", "--offset-limits", "0.025", "--control-periods", "0.01", "0.02"]
-    assert survival.main([*argv, "--policies", "oracle", "--episodes", "1", "--out", str(tmp_path)]) == 0
+    assert main(["survival", *argv, "--policies", "oracle", "--episodes", "1", "--out", str(tmp_path)]) == 0
     import csv
 
     (row,) = list(csv.DictReader((tmp_path / "survival.csv").open()))  # once, not once per control period
     assert float(row["control_period"]) == 0.001 and row["end"] == "truncated"
-    assert survival.main([*argv, "--policies", "walk", "--out", str(tmp_path)]) == 2
+    assert main(["survival", *argv, "--policies", "walk", "--out", str(tmp_path)]) == 2
+    assert main(["survival", *argv, "--preset", "rig,hard", "--out", str(tmp_path)]) == 2
