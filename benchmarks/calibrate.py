@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, out_dir, positive_int
+from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
 from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start
 from benchmarks.paper import TABLE2, THRESHOLDS
 
@@ -202,7 +202,7 @@ def fit(
 
 # ---------------------------------------------------------------------------- command
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seeds", type=positive_int, default=5, help="seeds per cell (default 5)")
+    parser.add_argument("--seeds", type=seed_count, default=5, help=f"seeds per cell (default 5, at most {MAX_SEEDS})")
     parser.add_argument(
         "--params",
         default=",".join(DEFAULT_PARAMETERS),

@@ -44,6 +44,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from benchmarks.argtypes import out_dir
+
 COLUMNS = ["section", "subject", "num_envs", "workload", "metric", "value", "unit", "reference", "ratio", "target"]
 RANDOM = "random actions, resets (Gymnasium benchmark)"
 ZERO = "zero action, resets not timed"
@@ -80,7 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--presets", nargs="+", default=["paper", "rig"], help="tiers in the headline (default paper rig)"
     )
-    parser.add_argument("--out", type=Path, default=Path("runs/perf"), help="output folder (default runs/perf)")
+    parser.add_argument("--out", type=out_dir, default=Path("runs/perf"), help="output folder (default runs/perf)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
     parser.add_argument(
         "--rl", action="store_true", help="add the rl section: SB3 PPO training steps/s against CartPole-v1"
