@@ -43,7 +43,11 @@ Scores that rank: per tier, scenario, controller and metric (``residual_rms``, `
 ``steady_error``, ``itae``), the normalized score ``(open_loop − c) / (open_loop − oracle)`` (as
 Atari's human-normalized score: 1 is as good as the oracle, 0 no better than open loop) on the
 medians over seeds of each episode's mean over its moves, with a 95 % paired bootstrap interval
-over the seeds (:func:`benchmarks.stats.normalized_score`); and, for every pair of controllers,
+over the seeds (:func:`benchmarks.stats.normalized_score`). The oracle is, per cell, the better
+(lower median) of the oracles that ran, ``oracle`` (two-loop) and ``oracle_lqg`` (:data:`ORACLES`):
+neither bounds the other everywhere, and the reference must be the best the suite can do knowing
+the payload. Per tier, those scores aggregated over its cells and seeds (rliable): interquartile
+mean, probability of improvement, performance profiles. And, for every pair of controllers,
 whether they differ significantly on those per-seed values (Wilcoxon signed-rank, Holm-corrected
 per pair over the tier's scenarios and metrics; with 10 seeds the smallest two-sided p is 0.002,
 so only cells where every seed agrees can pass: more seeds give more power).
@@ -362,18 +366,38 @@ def per_seed(rows: list[dict[str, Any]]) -> dict[tuple[str, str, str, str], dict
     return out
 
 
+#: The controllers that know the true payload; per task the better of those in the run (the lower
+#: median over seeds) is the scores' upper reference, so that no oracle scores above 1.
+ORACLES = ("oracle", "oracle_lqg")
+
+
+def best_oracle(per: dict[str, dict[int, float]]) -> str | None:
+    """Of the oracles in ``per`` (controller -> {seed: value} of one task), the one of lowest median (None: none)."""
+    present = [o for o in ORACLES if per.get(o)]
+    if not present:
+        return None
+    return min(present, key=lambda o: float(np.median(np.array(list(per[o].values()), dtype=float))))
+
+
 def scores(rows: list[dict[str, Any]], names: Sequence[str]) -> list[dict[str, Any]]:
-    """The normalized score of every controller but the references, per tier, scenario and metric, with its interval."""
+    """The normalized score of every controller but open loop, per tier, scenario and metric, with its interval.
+
+    The reference is, per task, the better oracle (:func:`best_oracle`); its own score is 1.
+    """
     from benchmarks.stats import normalized_score
 
-    if "open_loop" not in names or "oracle" not in names:
+    if "open_loop" not in names or not any(o in names for o in ORACLES):
         return []
     values = per_seed(rows)
     out = []
     for preset, scen, ctrl, metric in values:
-        if ctrl in ("open_loop", "oracle"):
+        if ctrl == "open_loop":
             continue
-        ol, orc, c = (values.get((preset, scen, x, metric), {}) for x in ("open_loop", "oracle", ctrl))
+        per = {c: values.get((preset, scen, c, metric), {}) for c in names}
+        ref = best_oracle(per)
+        if ref is None:
+            continue
+        ol, orc, c = per["open_loop"], per[ref], per[ctrl]
         seeds = sorted(set(ol) & set(orc) & set(c))
         ci = normalized_score([ol[s] for s in seeds], [c[s] for s in seeds], [orc[s] for s in seeds])
         out.append(
@@ -382,6 +406,7 @@ def scores(rows: list[dict[str, Any]], names: Sequence[str]) -> list[dict[str, A
                 "scenario": scen,
                 "controller": ctrl,
                 "metric": metric,
+                "reference": ref,
                 "seeds": len(seeds),
                 "score": ci.value,
                 "ci_low": ci.low,
@@ -408,28 +433,30 @@ def score_table(score_rows: list[dict[str, Any]], preset: str) -> str:
 
 
 def tier_scores(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -> tuple[dict[str, Any], list[str]]:
-    """Per controller (the references aside), its normalized score on every seed (rows) and task (columns).
+    """Per controller but open loop, its normalized score on every seed (rows) and task (columns).
 
     A task is one scenario and one scored metric of the tier; each run's score is
-    :func:`benchmarks.stats.run_scores` (normalized by that task's open-loop and oracle medians, −inf
-    for a lost beam), on the seeds every controller ran. Tasks where the oracle's median is no
-    better than open loop's have no score and are left out. Returns the arrays and the task labels.
+    :func:`benchmarks.stats.run_scores` (normalized by that task's open-loop median and the better
+    oracle's, :func:`best_oracle`; −inf for a lost beam), on the seeds every controller ran. Tasks
+    where that oracle's median is no better than open loop's have no score and are left out.
+    Returns the arrays and the task labels.
     """
     from benchmarks.stats import run_scores
 
     values = {k[1:]: v for k, v in per_seed(rows).items() if k[0] == preset}
-    methods = [n for n in names if n not in ("open_loop", "oracle")]
-    if not methods or "open_loop" not in names or "oracle" not in names:
+    methods = [n for n in names if n != "open_loop"]
+    if len(methods) < 2 or "open_loop" not in names or not any(o in names for o in ORACLES):
         return {}, []
     columns: dict[str, list[np.ndarray]] = {m: [] for m in methods}
     tasks = []
     for scen in dict.fromkeys(k[0] for k in values):
         for metric in SCORED:
-            per = {c: values.get((scen, c, metric), {}) for c in ("open_loop", "oracle", *methods)}
+            per = {c: values.get((scen, c, metric), {}) for c in ("open_loop", *methods)}
             seeds = sorted(set.intersection(*(set(v) for v in per.values())))
-            if len(seeds) < 2:
+            ref = best_oracle(per)
+            if len(seeds) < 2 or ref is None:
                 continue
-            ol, orc = ([per[x][s] for s in seeds] for x in ("open_loop", "oracle"))
+            ol, orc = ([per[x][s] for s in seeds] for x in ("open_loop", ref))
             runs = {m: run_scores(ol, [per[m][s] for s in seeds], orc) for m in methods}
             if any(np.isnan(r).any() for r in runs.values()) or (
                 columns[methods[0]] and len(seeds) != len(columns[methods[0]][0])
@@ -788,7 +815,8 @@ def write_outputs(
             + markdown_table(summary, tier)
             + (
                 "\n\nNormalized score (open_loop − c)/(open_loop − oracle) on the medians over seeds of each "
-                "episode's mean over its moves, [95 % paired bootstrap interval] (1: the oracle's, 0: open loop's):"
+                "episode's mean over its moves, [95 % paired bootstrap interval] (1: the oracle's, 0: open loop's; "
+                "the oracle is, per cell, the better of oracle and oracle_lqg where both ran):"
                 "\n\n" + score_table(score_rows, tier)
                 if score_rows
                 else ""

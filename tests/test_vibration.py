@@ -259,3 +259,24 @@ def test_exp2_is_one_motion_then_a_rest_and_exp1_keeps_its_move():
             make_scenario("exp2", rest=bad)
     with pytest.raises(ValueError, match="periods"):
         make_scenario("exp2", periods=0)
+
+
+def test_the_scores_reference_is_the_better_oracle_of_each_cell():
+    """Where oracle_lqg has the lower median it is the reference (score 1) and the two-loop oracle scores below 1."""
+    from benchmarks.vibration import best_oracle, scores
+
+    level = {
+        "exp1": {"open_loop": 10.0, "oracle": 2.0, "oracle_lqg": 1.0},
+        "exp2": {"open_loop": 10.0, "oracle": 1.0, "oracle_lqg": 4.0},
+    }
+    rows = [
+        {"preset": "rig", "scenario": scen, "controller": c, "metric": "itae", "seed": seed, "value": v + 0.01 * seed}
+        for scen, by in level.items()
+        for c, v in by.items()
+        for seed in range(6)
+    ]
+    got = {(r["scenario"], r["controller"]): r for r in scores(rows, ["open_loop", "oracle", "oracle_lqg"])}
+    assert got["exp1", "oracle_lqg"]["reference"] == "oracle_lqg" and got["exp1", "oracle_lqg"]["score"] == 1.0
+    assert got["exp1", "oracle"]["score"] == pytest.approx((10.025 - 2.025) / (10.025 - 1.025))
+    assert got["exp2", "oracle"]["reference"] == "oracle" and got["exp2", "oracle_lqg"]["score"] < 1
+    assert best_oracle({"open_loop": {0: 1.0}}) is None
