@@ -68,14 +68,14 @@ class LQGParams:
         static offset the linear model does not hold. With both biases the compensator has no gain
         at rest: the tip's static position is the feed-forward's, and the loop damps and tracks.
     rest_encoder_bias_rate : float
-        The encoder's bias rate (rad/√s), > 0, that :class:`LQGController` designs with while the
+        The encoder's bias rate (rad/√s), > 0, that :class:`~controllers.lqg.LQGController` designs with while the
         reference is at rest: at rest the quantization error is a constant, which the filter then
         takes as the bias it is within a fraction of a second instead of as a tip offset; in
         motion it is not, and the slower ``encoder_bias_rate`` keeps the filter tracking.
     payload_step : float
-        Resolution (kg) of the payloads :class:`LQGController` designs at.
+        Resolution (kg) of the payloads :class:`~controllers.lqg.LQGController` designs at.
     pose_step : float
-        Resolution (rad) of the poses :class:`LQGController` designs at (the reference's, rounded):
+        Resolution (rad) of the poses :class:`~controllers.lqg.LQGController` designs at (the reference's, rounded):
         gravity's stiffness and the static relation between the gauge and the tip depend on it.
     theta : float
         Pose (rad) of :func:`lqg_design`'s model.
