@@ -156,8 +156,13 @@ def test_vibration_command_writes_its_outputs(tmp_path):
     assert config["controllers"] == ["open_loop", "fixed", "oracle"] and config["presets"] == ["paper", "rig"]
     with (out / "vibration_scores.csv").open() as f:
         score_rows = list(csv.DictReader(f))
-    # fixed is scored against the references on every tier, scenario and scored metric, with an interval
-    assert len(score_rows) == 2 * 3 * 4 and {r["controller"] for r in score_rows} == {"fixed"}
+    # fixed and the oracle are scored against the references on every tier, scenario and scored metric,
+    # with an interval; the oracle, the only one in the run, is every cell's reference: 1 where defined
+    assert len(score_rows) == 2 * 3 * 4 * 2 and {r["controller"] for r in score_rows} == {"fixed", "oracle"}
+    assert {r["reference"] for r in score_rows} == {"oracle"}
+    assert all(
+        float(r["score"]) == 1.0 or math.isnan(float(r["score"])) for r in score_rows if r["controller"] == "oracle"
+    )
     for r in score_rows:
         if math.isfinite(float(r["score"])):
             assert float(r["ci_low"]) <= float(r["score"]) <= float(r["ci_high"]), r
