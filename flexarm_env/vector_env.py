@@ -786,6 +786,12 @@ class FlexArmVectorEnv(VectorEnv):
         """One sensor sample of the live sub-envs (all when ``live`` is None): drive, RK4, sensors."""
         dt, motor, sensors, plant = self.sensors.dt, self.motor_params, self.sensors, self.plant
         index = self._base + self._step
+        step_of_table = self._step
+        if live is not None:
+            # The arms that do not run are computed and discarded; an arm at its episode's end would read its
+            # tables past their last entry (an IndexError at the last table): they read their first samples.
+            index = np.where(live, index, self._base)
+            step_of_table = np.where(live, self._step, 0)
         x, integral = self._x, self._integral
         path = None
         if self.control_mode == "torque":
@@ -799,7 +805,7 @@ class FlexArmVectorEnv(VectorEnv):
             )
             new_x = plant.step(x, self._data, dt, self.substeps, torque=torque)
         else:
-            start = self._stage_base + self._step * (3 * self.substeps + 1)
+            start = self._stage_base + step_of_table * (3 * self.substeps + 1)
             offset = dynamics.slew_offset(self._offset, a * self.offset_limit, self._max_step, np)
             new_x = plant.step(x, self._data, dt, self.substeps, stages=self._stage, start=start, offset=offset)
             end = start + 3 * self.substeps
