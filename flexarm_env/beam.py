@@ -333,8 +333,21 @@ def _link_forces(model: BeamModel, x: Any, tip_mass: Any, theta_b: Any = None) -
     if mbgl:
         cos_b = np.cos(y[0])
         forces -= (mbgl * model.gravity_vector).reshape((-1,) + (1,) * (y.ndim - 1)) * cos_b
-        forces[0] += mbgl * np.sin(y[0]) * (model.mean_vector @ y)
+        forces[0] += mbgl * np.sin(y[0]) * _mean_deflection(model, y)
     return forces
+
+
+def _mean_deflection(model: BeamModel, y: Any) -> Any:
+    """``w̄ = mean_vector · y``, summed term by term in order.
+
+    Not ``mean_vector @ y``: numpy hands that product to BLAS (dgemv), whose summation order
+    depends on the batch size and the BLAS build, so that an arm's trajectory would differ in its
+    last bits between a single env and a vector env, and the compiled kernel could not follow it.
+    """
+    w = model.mean_vector[0] * y[0]
+    for k in range(1, model.dofs):
+        w = w + model.mean_vector[k] * y[k]
+    return w
 
 
 def _friction(theta_m_dot: Any, motor: MotorParams) -> Any:
