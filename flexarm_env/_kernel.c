@@ -8,16 +8,19 @@
  *   flexarm_env/dynamics.py  coupling_torque, tip_acceleration (paper eq. 1), motor_acceleration,
  *                            _free_motor, _prescribed_motor, rk4, step_torque_components,
  *                            step_prescribed_stages, ideal_motor_torque, servo_torque
- *   flexarm_env/sensors.py   read_encoder, filter_rate, read_torque, clip
+ *   flexarm_env/beam.py      the beam with mass and the gear with backlash (see the beam's section)
+ *   flexarm_env/sensors.py   read_encoder, filter_rate, read_torque, clip, TorqueChannel.read
  *   flexarm_env/task.py      reward
  *
  * Those Python functions are the reference: tests/test_vector_env.py (both backends against single
  * envs) and tests/test_compiled.py (against the numpy backend) check that this kernel follows
  * them sample by sample. Built with -ffp-contract=off (no fused multiply-adds, so every rounding
- * is numpy's) and without -ffast-math (NaN and inf keep their IEEE meaning). The only intended
- * differences are cos and tanh: the arm loops are vectorized with OpenMP SIMD and call glibc's
- * libmvec (documented error <= 4 ulp) for cos and expm1 (tanh is computed from expm1) where
- * numpy calls its own routines.
+ * is numpy's; the few fma() calls below reproduce BLAS's fused sums on purpose) and without -ffast-math
+ * (NaN and inf keep their IEEE meaning). The only intended differences are cos and tanh: on the lumped
+ * plant the arm loops are vectorized with OpenMP SIMD and call glibc's libmvec (documented error
+ * <= 4 ulp) for cos and expm1 (tanh is computed from expm1) where numpy calls glibc's scalar cos and its
+ * own tanh; on the beam the kernel calls glibc's scalar cos and sin (numpy's bits) and tanh (within an
+ * ulp of numpy's), because there the gear's stiff contact amplifies a few ulp to more than 1e-12.
  */
 #include <math.h>
 #include <stdint.h>
@@ -57,7 +60,7 @@ typedef struct {
     double encoder_resolution, torque_lsb, torque_full_scale, rate_alpha;
     double offset_limit, offset_step, strain_limit, noise_std;
     double w_tracking, w_vibration, w_effort, tracking_scale, vibration_scale;
-    double obs_low[6], obs_high[6];
+    double obs_low[7], obs_high[7];
     double *x; /* 4 rows of n: theta_m, theta_m', theta_t, theta_t' (rad, rad/s) */
     double *mass, *integral, *motor_torque, *theta_read, *rate, *torque_read;
     const double *bias, *gripper;
@@ -69,16 +72,40 @@ typedef struct {
     const int64_t *noise_offset;
     int64_t *cursor;
     int64_t noise_advance; /* 1, or 0 without sensor noise (then noise is one 0.0) */
-    float *scratch;        /* 6 rows of n: the observation by column, before it is interleaved */
+    float *scratch;        /* 7 rows of n: the observation by column, before it is interleaved */
     double *info;          /* 7 rows of n: time, payload, theta_t, theta_t', theta_m, torque_true, motor_torque */
     const double *stage;   /* ideal motor: 3 rows of stage_len, the reference at the RK4 stage times */
     int64_t stage_len;
     const int64_t *stage_base; /* ideal motor: arm i's sample k starts at stage_base[i] + k (3 substeps + 1) */
     double *offset;            /* the drive's command offset (rad), slewed towards a * offset_limit */
+    /* Version 7: the plant (lumped, or the beam and gear of flexarm_env/beam.py), the true gauge torque,
+     * and the strain-gauge channel (the paper's, or the rig's of flexarm_env/sensors.py:TorqueChannel). */
+    int64_t plant;                  /* 0: the lumped plant (dynamics.py), 1: beam.BeamModel */
+    int64_t n_state, dofs, backlash; /* x has n_state rows; the link coordinates y = [θb, θt, r2 …] are dofs */
+    int64_t base_row, mode_row;     /* rows of θb (0 without backlash) and of r2 */
+    const int64_t *positions;       /* dofs: y[j] = x[2 positions[j]], y'[j] = x[2 positions[j] + 1] */
+    const double *stiffness_matrix; /* dofs x dofs, BeamModel.stiffness_matrix */
+    const double *damping_vector;   /* dofs */
+    const double *gravity_scaled;   /* dofs: mbgl * BeamModel.gravity_vector */
+    const double *mean_vector;      /* dofs */
+    const double *base_column;      /* dofs - 1: BeamModel.base_mass[1:, 0] (a prescribed base) */
+    const double *inertia_rows;     /* dofs */
+    const double *mean;             /* dofs - 1: BeamModel.mean */
+    double mbgl, ml2, half_backlash, gear_stiffness, gear_damping;
+    const double *tip;     /* n: tip masses M (kg) */
+    const double *inverse; /* (f x f) x n, f = dofs or dofs - 1 (a prescribed base): the inverse mass matrices */
+    double *gamma;         /* n: the true gauge torque of the last sample (N·m) */
+    int64_t channel;       /* 0: the paper's channel, 1: the rig's (drift, mains, low-pass, delay, faults) */
+    int64_t noise_width;   /* draws per sample in the noise block: 0 (none), 1 (white), 2 (white, drift) */
+    int64_t faults, ring, lag;
+    double alpha, frac, omega, drift_scale;
+    double *drift, *filtered, *history, *last, *held, *fresh, *stuck;
+    const double *amplitude, *phase;
+    const int64_t *stuck_until, *dropout_until;
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 6
+#define FLEXARM_KERNEL_VERSION 7
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -218,7 +245,8 @@ static inline __attribute__((always_inline)) void sense_one(const Batch *restric
     b->rate[i] = rate + b->rate_alpha * ((theta_read - b->theta_read[i]) / b->dt - rate);
     b->theta_read[i] = theta_read;
     double gamma = b->stiffness * (x0 - x2);
-    double value = gamma + b->bias[i] + b->noise_std * b->noise[b->noise_offset[i] + b->cursor[i]];
+    b->gamma[i] = gamma;
+    double value = gamma + b->bias[i] + b->noise_std * b->noise[b->noise_offset[i] + b->cursor[i] * b->noise_width];
     b->cursor[i] += b->noise_advance;
     double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
     b->torque_read[i] = clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);
@@ -229,10 +257,276 @@ static inline __attribute__((always_inline)) void sense_one(const Batch *restric
 static inline __attribute__((always_inline)) void check_one(const Batch *restrict b, int64_t i,
                                                             uint8_t *restrict nonfinite, uint8_t *restrict strained) {
     const int64_t n = b->n;
-    double x0 = b->x[i], x2 = b->x[2 * n + i];
-    int bad = !isfinite(x0 + b->x[n + i] + x2 + b->x[3 * n + i]);
+    /* the env's sum(x[1:], x[0]) in its order: a sum that overflows is non-finite there too */
+    double sum = b->x[i];
+    for (int64_t r = 1; r < b->n_state; r++) sum += b->x[r * n + i];
+    int bad = !isfinite(sum);
     nonfinite[i] |= (uint8_t)bad;
-    strained[i] |= (uint8_t)(!bad && fabs(b->stiffness * (x0 - x2)) > b->strain_limit);
+    strained[i] |= (uint8_t)(!bad && fabs(b->gamma[i]) > b->strain_limit);
+}
+
+/* ---------------------------------------------------------------------------------------------------
+ * The beam with mass and the gear with backlash (flexarm_env/beam.py), and the rig's gauge channel
+ * (flexarm_env/sensors.py:TorqueChannel). Transcribed in numpy's order of operations:
+ *
+ *   beam._link_forces, gear_torque, _friction, derivatives, _solve, rk4_step, gauge_torque
+ *   plant.BeamPlant.step and gauge, vector_env._advance
+ *   sensors.TorqueChannel.read (its faults are applied by the env before the sample, as read does first)
+ *
+ * The products with BeamModel.stiffness_matrix are numpy's matmul, which calls BLAS dgemm: OpenBLAS sums
+ * them in order with fused multiply-adds, so they are written here with explicit fma() (correctly
+ * rounded everywhere, so the same bits in every target clone). The product with mean_vector is numpy's
+ * BLAS dgemv, whose order depends on the batch size: here it is a plain sum in order. _solve is numpy's
+ * einsum: a plain sum in order, as here.
+ * --------------------------------------------------------------------------------------------------- */
+#define FLEXARM_MAX_DOFS 9  /* params.MAX_MODES + 1 */
+#define FLEXARM_MAX_STATE 20 /* 2 (MAX_MODES + 1) + 2 */
+#define AI __attribute__((always_inline))
+
+/* glibc's scalar cos, sin and tanh under names of their own, without the vector variants declared above: numpy's
+ * cos and sin are glibc's, so the beam's and the channel's calls give numpy's bits; numpy's tanh is its own
+ * routine, glibc's is within 1 ulp of it (tests/test_compiled.py measures what that leaves). */
+double scalar_cos(double) __asm__("cos");
+double scalar_sin(double) __asm__("sin");
+double scalar_tanh(double) __asm__("tanh");
+
+/* np.sign */
+static inline AI double sign_of(double v) { return (v > 0.0) ? 1.0 : ((v < 0.0) ? -1.0 : ((v == 0.0) ? 0.0 : v)); }
+
+/* np.maximum(v, 0.0): NaN kept */
+static inline AI double max0(double v) { return (v >= 0.0 || v != v) ? v : 0.0; }
+
+/* beam.gear_torque: the teeth's torque on the hub at deflection delta = θm − θb and its rate. */
+static inline AI double gear_torque(const Batch *restrict b, double delta, double delta_rate) {
+    double s = sign_of(delta);
+    double penetration = fabs(delta) - b->half_backlash;
+    double force = b->gear_stiffness * penetration + b->gear_damping * s * delta_rate;
+    return s * max0(force) * ((penetration > 0.0) ? 1.0 : 0.0);
+}
+
+/* beam.derivatives of the state xs (n_state values) of arm i with D link coordinates: the motor driven by
+ * torque (prescribed == 0), or prescribed on the path (p0, p1, p2) (angle, rate, acceleration). */
+static inline AI void beam_derivatives(const Batch *restrict b, const int64_t D, const int64_t backlash,
+                                       const int64_t prescribed, const double *restrict xs, double tip,
+                                       const double *restrict inv, double torque, double p0, double p1, double p2,
+                                       double *restrict dx) {
+    const int64_t n = b->n, S = 2 * D + (backlash ? 2 : 0);
+    const int64_t base_prescribed = prescribed && !backlash;
+    double y[FLEXARM_MAX_DOFS], v[FLEXARM_MAX_DOFS], f[FLEXARM_MAX_DOFS];
+    for (int64_t j = 0; j < D; j++) {
+        int64_t q = backlash ? b->positions[j] : j;
+        y[j] = xs[2 * q];
+        v[j] = xs[2 * q + 1];
+    }
+    if (base_prescribed) y[0] = p0;
+    /* _link_forces */
+    for (int64_t r = 0; r < D; r++) {
+        double acc = 0.0;
+        for (int64_t c = 0; c < D; c++) acc = fma(b->stiffness_matrix[r * D + c], y[c], acc);
+        f[r] = -acc - b->damping_vector[r] * v[r];
+    }
+    f[1] = f[1] - tip * b->gravity * b->length * scalar_cos(y[1]);
+    if (b->mbgl != 0.0) {
+        double cos_b = scalar_cos(y[0]);
+        for (int64_t r = 0; r < D; r++) f[r] = f[r] - b->gravity_scaled[r] * cos_b;
+        double w = b->mean_vector[0] * y[0]; /* beam._mean_deflection */
+        for (int64_t c = 1; c < D; c++) w = w + b->mean_vector[c] * y[c];
+        f[0] = f[0] + b->mbgl * scalar_sin(y[0]) * w;
+    }
+    /* derivatives */
+    for (int64_t r = 0; r < S; r += 2) dx[r] = xs[r + 1];
+    if (!prescribed) {
+        double friction = b->viscous * xs[1] + b->coulomb * scalar_tanh(xs[1] / b->coulomb_velocity);
+        if (backlash) {
+            double tau = gear_torque(b, xs[0] - xs[4], xs[1] - xs[5]);
+            dx[1] = (torque - friction - tau) / b->inertia;
+            f[0] = f[0] + tau;
+        } else {
+            f[0] = f[0] + (torque - friction);
+        }
+    } else {
+        dx[0] = p1;
+        dx[1] = p2;
+        if (backlash) f[0] = f[0] + gear_torque(b, p0 - xs[4], p1 - xs[5]);
+    }
+    if (base_prescribed) { /* the free coordinates [θt, r …], driven by the base's acceleration */
+        const int64_t F = D - 1;
+        double g[FLEXARM_MAX_DOFS];
+        for (int64_t r = 0; r < F; r++) g[r] = f[r + 1] - b->base_column[r] * p2;
+        for (int64_t r = 0; r < F; r++) {
+            double acc = 0.0;
+            for (int64_t c = 0; c < F; c++) acc = acc + inv[(r * F + c) * n] * g[c];
+            dx[2 * (r + 1) + 1] = acc; /* acceleration_rows[1:] without backlash */
+        }
+        return;
+    }
+    for (int64_t r = 0; r < D; r++) {
+        double acc = 0.0;
+        for (int64_t c = 0; c < D; c++) acc = acc + inv[(r * D + c) * n] * f[c];
+        dx[2 * (backlash ? b->positions[r] : r) + 1] = acc; /* acceleration_rows */
+    }
+}
+
+/* beam.gauge_torque: the base bending moment at the state xs with its derivative dx. */
+static inline AI double beam_gauge(const Batch *restrict b, const int64_t D, const int64_t backlash,
+                                   const double *restrict xs, const double *restrict dx, double tip) {
+    const int64_t base = backlash ? 4 : 0, mode = backlash ? 6 : 4;
+    double acc[FLEXARM_MAX_DOFS];
+    acc[0] = dx[base + 1];
+    acc[1] = dx[3];
+    for (int64_t k = 0; k < D - 2; k++) acc[k + 2] = dx[mode + 2 * k + 1];
+    double theta_b = xs[base], theta_t = xs[2];
+    double gamma = tip * (b->length2) * acc[1] + tip * b->gravity * b->length * scalar_cos(theta_t);
+    gamma = gamma + b->damping * xs[3];
+    if (b->ml2 != 0.0) {
+        double inertial = b->inertia_rows[0] * acc[0];
+        for (int64_t k = 1; k < D; k++) inertial = inertial + b->inertia_rows[k] * acc[k];
+        double w_bar = b->mean[0] * (theta_t - theta_b);
+        for (int64_t k = 0; k < D - 2; k++) w_bar = w_bar + b->mean[k + 1] * xs[mode + 2 * k];
+        double weight = 0.5 * scalar_cos(theta_b) - scalar_sin(theta_b) * w_bar;
+        gamma = gamma + b->ml2 * inertial + b->mbgl * weight;
+    }
+    return gamma;
+}
+
+/* One sample of arm i on the beam: RK4 (beam.rk4_step) over the substeps with the drive's torque held
+ * (drive_one ran before) or on the ideal motor's path (prescribed_slew_one ran before), then the true gauge
+ * torque (plant.BeamPlant.gauge) and, for the ideal motor, the torque its path implies. */
+static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const int64_t D, const int64_t backlash,
+                                      const int64_t prescribed, double h) {
+    const int64_t n = b->n, S = 2 * D + (backlash ? 2 : 0);
+    double xs[FLEXARM_MAX_STATE], k1[FLEXARM_MAX_STATE], k2[FLEXARM_MAX_STATE], k3[FLEXARM_MAX_STATE],
+        k4[FLEXARM_MAX_STATE], t[FLEXARM_MAX_STATE];
+    for (int64_t r = 0; r < S; r++) xs[r] = b->x[r * n + i];
+    const double tip = b->tip[i], torque = b->motor_torque[i], offset = b->offset[i];
+    const double *inv = b->inverse + i;
+    const double half = 0.5 * h, sixth = h / 6.0;
+    const int64_t width = 3 * b->substeps + 1, len = b->stage_len;
+    const int64_t first = prescribed ? b->stage_base[i] + b->step[i] * width : 0;
+    for (int64_t s = 0; s < b->substeps; s++) {
+        double a0 = 0.0, a1 = 0.0, a2 = 0.0, m0 = 0.0, m1 = 0.0, m2 = 0.0, e0 = 0.0, e1 = 0.0, e2 = 0.0;
+        if (prescribed) {
+            int64_t j = first + 3 * s;
+            a0 = b->stage[j] + offset, a1 = b->stage[len + j], a2 = b->stage[2 * len + j];
+            m0 = b->stage[j + 1] + offset, m1 = b->stage[len + j + 1], m2 = b->stage[2 * len + j + 1];
+            e0 = b->stage[j + 2] + offset, e1 = b->stage[len + j + 2], e2 = b->stage[2 * len + j + 2];
+        }
+        beam_derivatives(b, D, backlash, prescribed, xs, tip, inv, torque, a0, a1, a2, k1);
+        for (int64_t r = 0; r < S; r++) t[r] = xs[r] + half * k1[r];
+        beam_derivatives(b, D, backlash, prescribed, t, tip, inv, torque, m0, m1, m2, k2);
+        for (int64_t r = 0; r < S; r++) t[r] = xs[r] + half * k2[r];
+        beam_derivatives(b, D, backlash, prescribed, t, tip, inv, torque, m0, m1, m2, k3);
+        for (int64_t r = 0; r < S; r++) t[r] = xs[r] + h * k3[r];
+        beam_derivatives(b, D, backlash, prescribed, t, tip, inv, torque, e0, e1, e2, k4);
+        for (int64_t r = 0; r < S; r++) xs[r] = xs[r] + sixth * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r]);
+    }
+    double gamma;
+    if (prescribed) {
+        int64_t end = first + 3 * b->substeps;
+        double p0 = b->stage[end] + offset, p1 = b->stage[len + end], p2 = b->stage[2 * len + end];
+        xs[0] = p0;
+        xs[1] = p1;
+        beam_derivatives(b, D, backlash, prescribed, xs, tip, inv, 0.0, p0, p1, p2, k1);
+        gamma = beam_gauge(b, D, backlash, xs, k1, tip);
+        /* dynamics.ideal_motor_torque with the reference acceleration at the next sample */
+        int64_t k = b->base[i] + b->step[i] + 1;
+        b->motor_torque[i] = gamma + b->inertia * b->ref[2 * b->ref_len + k] + b->viscous * p1 +
+                             b->coulomb * scalar_tanh(p1 / b->coulomb_velocity);
+    } else {
+        beam_derivatives(b, D, backlash, prescribed, xs, tip, inv, torque, 0.0, 0.0, 0.0, k1);
+        gamma = beam_gauge(b, D, backlash, xs, k1, tip);
+    }
+    for (int64_t r = 0; r < S; r++) b->x[r * n + i] = xs[r];
+    b->gamma[i] = gamma;
+}
+
+/* Python's k % m (m > 0): never negative. */
+static inline AI int64_t modulo(int64_t k, int64_t m) {
+    int64_t r = k % m;
+    return (r < 0) ? r + m : r;
+}
+
+/* sensors.read_encoder and filter_rate on the link base, the gauge channel's reading of the true torque
+ * gamma[i] (the paper's: read_torque; the rig's: TorqueChannel.read), and the sample counter. */
+static inline AI void beam_sense_one(const Batch *restrict b, int64_t i) {
+    const int64_t n = b->n;
+    double xb = b->x[b->base_row * n + i];
+    double counts = b->encoder_resolution * floor(xb / b->encoder_resolution + 0.5);
+    double theta_read = b->quantize ? counts : xb;
+    double rate = b->rate[i];
+    b->rate[i] = rate + b->rate_alpha * ((theta_read - b->theta_read[i]) / b->dt - rate);
+    b->theta_read[i] = theta_read;
+    const double gamma = b->gamma[i];
+    const int64_t draw = b->noise_offset[i] + b->cursor[i] * b->noise_width; /* 0 in the one-value stand-in */
+    b->cursor[i] += b->noise_advance;
+    const int64_t k = b->step[i] + 1;
+    if (b->channel == 0) {
+        double value = gamma + b->bias[i] + b->noise_std * b->noise[draw];
+        double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
+        b->torque_read[i] = clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);
+    } else {
+        /* 1. drift (a random walk), 2. bias, drift and mains through the low-pass, 3. the delay, 4. white
+         * noise and the ADC, 5. faults (their schedule applied by the env before the sample) */
+        double drift = (b->noise_width > 1) ? b->drift[i] + b->drift_scale * b->noise[draw + 1] : b->drift[i];
+        double u = gamma + b->bias[i] + drift + b->amplitude[i] * scalar_sin(b->omega * ((double)k * b->dt) + b->phase[i]);
+        double filtered = b->filtered[i] + b->alpha * (u - b->filtered[i]);
+        double *history = b->history + i * b->ring;
+        history[modulo(k, b->ring)] = filtered;
+        double delayed = history[modulo(k - b->lag, b->ring)];
+        if (b->frac != 0.0)
+            delayed = (1.0 - b->frac) * delayed + b->frac * history[modulo(k - b->lag - 1, b->ring)];
+        double white = (b->noise_width > 0) ? b->noise_std * b->noise[draw] : 0.0;
+        double value = delayed + 0.0 + white;
+        double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
+        value = clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);
+        double held = value, fresh = 1.0;
+        if (b->faults) {
+            value = (k < b->stuck_until[i]) ? b->stuck[i] : value;
+            int dropout = k < b->dropout_until[i];
+            value = dropout ? NAN : value;
+            held = dropout ? b->held[i] : value;
+            fresh = dropout ? 0.0 : 1.0;
+        }
+        b->drift[i] = drift;
+        b->filtered[i] = filtered;
+        b->last[i] = value;
+        b->held[i] = held;
+        b->fresh[i] = fresh;
+        b->torque_read[i] = value;
+    }
+    b->step[i] = k;
+}
+
+/* One sample of the live arms on the beam plant: drive, RK4, gauge, sensors, checks. */
+static inline AI void beam_advance(const Batch *restrict b, const double *restrict action,
+                                   const uint8_t *restrict live, uint8_t *restrict nonfinite,
+                                   uint8_t *restrict strained, const int64_t D, const int64_t backlash) {
+    const int64_t n = b->n;
+    const double h = b->dt / (double)b->substeps;
+    const int64_t prescribed = b->mode == 2;
+    if (live == 0) {
+        if (prescribed) {
+#pragma omp simd
+            for (int64_t i = 0; i < n; i++) prescribed_slew_one(b, i, action[i]);
+        } else {
+#pragma omp simd
+            for (int64_t i = 0; i < n; i++) drive_one(b, i, action[i]);
+        }
+        for (int64_t i = 0; i < n; i++) beam_sample_one(b, i, D, backlash, prescribed, h); /* scalar libm */
+        for (int64_t i = 0; i < n; i++) beam_sense_one(b, i);
+        for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
+    } else {
+        for (int64_t i = 0; i < n; i++)
+            if (live[i]) {
+                if (prescribed)
+                    prescribed_slew_one(b, i, action[i]);
+                else
+                    drive_one(b, i, action[i]);
+                beam_sample_one(b, i, D, backlash, prescribed, h);
+                beam_sense_one(b, i);
+                check_one(b, i, nonfinite, strained);
+            }
+    }
 }
 
 /* Start an env step: action[i] = clip(given[i], -1, 1), the flags cleared. Returns the number of
@@ -264,7 +558,13 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
     const Batch *restrict b = &local;
     const int64_t n = b->n;
     const double h = b->dt / (double)b->substeps;
-    if (b->mode == 2 && live == 0) {
+    if (b->plant == 1) {
+        /* the rig's beam (3 modes) with backlash with its sizes known to the compiler; any other beam generic */
+        if (b->dofs == 4 && b->backlash)
+            beam_advance(b, action, live, nonfinite, strained, 4, 1);
+        else
+            beam_advance(b, action, live, nonfinite, strained, b->dofs, b->backlash);
+    } else if (b->mode == 2 && live == 0) {
 #pragma omp simd
         for (int64_t i = 0; i < n; i++) prescribed_slew_one(b, i, action[i]);
         for (int64_t s = 0; s < b->substeps; s++) {
@@ -317,14 +617,14 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
 
 /* env.reward, the clipped float32 observation and the float values of the info of every arm, at the arms'
  * current samples. */
-static inline __attribute__((always_inline)) float observe(double value, double low, double high) {
-    /* env._observations: NaN (only in a non-finite arm) read as 0, clipped to the bounds, float32 */
-    return (float)clip(isnan(value) ? 0.0 : value, low, high);
+static inline __attribute__((always_inline)) float observe(double value, int bad, double low, double high) {
+    /* env._observations: NaN read as 0 in a non-finite arm (bad), clipped to the bounds (NaN kept), float32 */
+    return (float)clip((bad && isnan(value)) ? 0.0 : value, low, high);
 }
 
 FLEXARM_TARGETS
-void flexarm_finish(const Batch *restrict batch, const double *restrict action, float *restrict obs,
-                    double *restrict reward) {
+void flexarm_finish(const Batch *restrict batch, const double *restrict action, const uint8_t *restrict nonfinite,
+                    float *restrict obs, double *restrict reward) {
     const Batch local = *batch;
     const Batch *restrict b = &local;
     const int64_t n = b->n, len = b->ref_len;
@@ -333,31 +633,35 @@ void flexarm_finish(const Batch *restrict batch, const double *restrict action, 
                  lo4 = b->obs_low[4], lo5 = b->obs_low[5];
     const double hi0 = b->obs_high[0], hi1 = b->obs_high[1], hi2 = b->obs_high[2], hi3 = b->obs_high[3],
                  hi4 = b->obs_high[4], hi5 = b->obs_high[5];
+    const double lo6 = b->obs_low[6], hi6 = b->obs_high[6];
+    const int64_t base = b->base_row * n; /* the link base θb: the encoder's and the deflection rate's */
     float *restrict column = b->scratch;
 #pragma omp simd
     for (int64_t i = 0; i < n; i++) {
         int64_t k = b->base[i] + b->step[i];
         double e = (x[2 * n + i] - b->ref[k]) / b->tracking_scale;
-        double v = (x[n + i] - x[3 * n + i]) / b->vibration_scale;
+        double v = (x[base + n + i] - x[3 * n + i]) / b->vibration_scale;
         double a = action[i];
         reward[i] = -(b->w_tracking * (e * e) + b->w_vibration * (v * v) + b->w_effort * (a * a));
-        column[i] = observe(b->theta_read[i], lo0, hi0);
-        column[n + i] = observe(b->rate[i], lo1, hi1);
-        column[2 * n + i] = observe(b->torque_read[i], lo2, hi2);
-        column[3 * n + i] = observe(b->ref[k], lo3, hi3);
-        column[4 * n + i] = observe(b->ref[len + k], lo4, hi4);
-        column[5 * n + i] = observe(b->gripper[i], lo5, hi5);
+        int bad = nonfinite[i];
+        column[i] = observe(b->theta_read[i], bad, lo0, hi0);
+        column[n + i] = observe(b->rate[i], bad, lo1, hi1);
+        column[2 * n + i] = observe(b->held[i], bad, lo2, hi2); /* the gauge through the sample-and-hold */
+        column[3 * n + i] = observe(b->ref[k], bad, lo3, hi3);
+        column[4 * n + i] = observe(b->ref[len + k], bad, lo4, hi4);
+        column[5 * n + i] = observe(b->gripper[i], bad, lo5, hi5);
+        column[6 * n + i] = observe(b->fresh[i], bad, lo6, hi6);
         double *info = b->info;
         info[i] = (double)b->step[i] * b->dt;
         info[n + i] = b->mass[i];
         info[2 * n + i] = x[2 * n + i];
         info[3 * n + i] = x[3 * n + i];
-        info[4 * n + i] = x[i];
-        info[5 * n + i] = b->stiffness * (x[i] - x[2 * n + i]);
+        info[4 * n + i] = x[base + i];
+        info[5 * n + i] = b->gamma[i];
         info[6 * n + i] = b->motor_torque[i];
     }
     for (int64_t i = 0; i < n; i++)
-        for (int j = 0; j < 6; j++) obs[6 * i + j] = column[j * n + i];
+        for (int j = 0; j < 7; j++) obs[7 * i + j] = column[j * n + i];
 }
 
 /* flexarm_start, flexarm_advance of every arm and flexarm_finish in one call: an env step of one
@@ -368,6 +672,6 @@ int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, 
                      double *restrict reward) {
     if (flexarm_start(batch, given, action, nonfinite, strained)) return -1;
     int64_t flagged = flexarm_advance(batch, action, 0, nonfinite, strained);
-    flexarm_finish(batch, action, obs, reward);
+    flexarm_finish(batch, action, nonfinite, obs, reward);
     return flagged;
 }

@@ -2,10 +2,15 @@
 
 ``_kernel.c`` (built by ``setup.py`` at install time when a C compiler is present) steps N arms
 by one sensor sample in one call: the drive, RK4, the sensors and the env's checks, then the
-reward and the observations. It transcribes the reference Python kernels of
-:mod:`flexarm_env.dynamics`, :mod:`flexarm_env.sensors` and :func:`flexarm_env.task.reward`
-operation by operation; ``tests/test_compiled.py`` holds it to them. On x86-64 Linux it calls
-glibc's vector math (libmvec) for ``cos`` and ``tanh``, whose last bits may differ from numpy's.
+reward and the observations, on every tier. It transcribes the reference Python kernels
+operation by operation: :mod:`flexarm_env.dynamics` (the paper's lumped plant),
+:mod:`flexarm_env.beam` (the beam with mass and the gear with backlash),
+:mod:`flexarm_env.sensors` (the paper's gauge channel, and the rig's with drift, mains, low-pass,
+delay and the ``hard`` tier's faults) and :func:`flexarm_env.task.reward`;
+``tests/test_compiled.py`` holds it to them on every tier. On the lumped plant it calls glibc's
+vector math (libmvec) for ``cos`` and ``tanh`` on x86-64 Linux, whose last bits may differ from
+numpy's; on the beam it calls glibc's scalar ``cos`` and ``sin`` (numpy's own) and ``tanh``
+(within an ulp of numpy's).
 
 This module only loads the library and lays the batch out for it (:class:`Kernel`); the
 vector env owns the arrays.
@@ -23,7 +28,7 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 6
+KERNEL_VERSION = 7
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
 
@@ -33,11 +38,26 @@ _DOUBLES = (
     "w_tracking w_vibration w_effort tracking_scale vibration_scale"
 ).split()
 _P = ctypes.c_void_p
+#: The beam's constant arrays in the batch: ``positions`` (int64), then float64 ones from :class:`~flexarm_env.beam.BeamModel`.
+_BEAM_ARRAYS = (
+    "positions",
+    "stiffness_matrix",
+    "damping_vector",
+    "gravity_scaled",
+    "mean_vector",
+    "base_column",
+    "inertia_rows",
+    "mean",
+)
 #: The per-arm float64 arrays (n,) that :meth:`Kernel.bind` points the kernel at, besides ``x`` (4, n).
 ARM_FLOATS = ("mass", "integral", "motor_torque", "theta_read", "rate", "torque_read", "bias", "gripper", "offset")
-#: Entries of the env's observation, and those the kernel computes (all but ``torque_fresh``, the last).
+#: Entries of the env's observation, all computed by the kernel.
 OBS_SIZE = 7
-KERNEL_OBS_SIZE = 6
+KERNEL_OBS_SIZE = 7
+#: The rig channel's per-arm arrays (attributes of :class:`~flexarm_env.sensors.TorqueChannel`) the kernel
+#: reads and updates in place: float64 (n,), ``history`` (n, ring), the two int64 fault windows (n,).
+CHANNEL_FLOATS = ("drift", "filtered", "last", "held", "fresh", "stuck", "amplitude", "phase")
+CHANNEL_INTS = ("stuck_until", "dropout_until")
 #: The rows of :attr:`Kernel.info`: the float values of the env's info (s, kg, rad, rad/s, rad, N·m, N·m).
 INFO_ROWS = ("time", "payload", "theta_t", "theta_t_dot", "theta_m_true", "torque_true", "motor_torque")
 
@@ -55,6 +75,14 @@ class _Batch(ctypes.Structure):
         + [(name, _P) for name in ("base", "step", "noise", "noise_offset", "cursor")]
         + [("noise_advance", ctypes.c_int64), ("scratch", _P), ("info", _P)]
         + [("stage", _P), ("stage_len", ctypes.c_int64), ("stage_base", _P), ("offset", _P)]
+        + [(name, ctypes.c_int64) for name in ("plant", "n_state", "dofs", "backlash", "base_row", "mode_row")]
+        + [(name, _P) for name in _BEAM_ARRAYS]
+        + [(name, ctypes.c_double) for name in ("mbgl", "ml2", "half_backlash", "gear_stiffness", "gear_damping")]
+        + [(name, _P) for name in ("tip", "inverse", "gamma")]
+        + [(name, ctypes.c_int64) for name in ("channel", "noise_width", "faults", "ring", "lag")]
+        + [(name, ctypes.c_double) for name in ("alpha", "frac", "omega", "drift_scale")]
+        + [(name, _P) for name in ("drift", "filtered", "history", "last", "held", "fresh", "stuck")]
+        + [(name, _P) for name in ("amplitude", "phase", "stuck_until", "dropout_until")]
     )
 
 
@@ -95,7 +123,7 @@ def load() -> ctypes.CDLL | None:
         library.flexarm_start.restype = ctypes.c_int64
         library.flexarm_advance.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
         library.flexarm_advance.restype = ctypes.c_int64
-        library.flexarm_finish.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P]
+        library.flexarm_finish.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
         library.flexarm_finish.restype = None
         library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P, _P, _P]
         library.flexarm_step.restype = ctypes.c_int64
@@ -141,8 +169,13 @@ class Kernel:
         (N·m) of the env.
     reward_weights : RewardParams
     obs_low, obs_high : ndarray, shape (7,)
-        Bounds of the observation. The kernel computes its first six entries; the seventh,
-        ``torque_fresh``, is 1 in every row (the paper tier's gauge never drops out).
+        Bounds of the observation.
+    model : BeamModel, optional
+        The beam-and-gear plant (:class:`flexarm_env.plant.BeamPlant`'s ``model``); None for the
+        lumped plant of :mod:`flexarm_env.dynamics`. Its matrices are the kernel's constants.
+    channel : TorqueChannel, optional
+        The rig's strain-gauge channel, whose filter, delay, mains, drift and faults the kernel
+        runs on the channel's own arrays; None for the paper's channel.
     """
 
     def __init__(
@@ -159,6 +192,8 @@ class Kernel:
         reward_weights: Any,
         obs_low: np.ndarray,
         obs_high: np.ndarray,
+        model: Any = None,
+        channel: Any = None,
     ) -> None:
         self._args = (
             n,
@@ -173,6 +208,8 @@ class Kernel:
             reward_weights,
             obs_low,
             obs_high,
+            model,
+            channel,
         )
         modes = {"servo": 0, "torque": 1, "ideal": 2}
         if mode not in modes:
@@ -216,8 +253,12 @@ class Kernel:
             setattr(b, name, float(values[name]))
         if np.shape(obs_low) != (OBS_SIZE,) or np.shape(obs_high) != (OBS_SIZE,):
             raise ValueError(f"obs_low and obs_high must have shape ({OBS_SIZE},), got {np.shape(obs_low)}")
-        b.obs_low[:] = [float(v) for v in obs_low[:KERNEL_OBS_SIZE]]
-        b.obs_high[:] = [float(v) for v in obs_high[:KERNEL_OBS_SIZE]]
+        b.obs_low[:] = [float(v) for v in obs_low]
+        b.obs_high[:] = [float(v) for v in obs_high]
+        self._constants = self._set_plant(b, model, link, motor)
+        self._set_channel(b, channel)
+        self.n_state = int(b.n_state)
+        self.rig_channel = channel is not None
         self._batch = b
         self._ref = ctypes.byref(b)
         self._bound: tuple[np.ndarray, ...] = ()
@@ -233,12 +274,51 @@ class Kernel:
             self.strained.ctypes.data,
         )
         self._obs_p, self._reward_p = self.obs.ctypes.data, self.reward.ctypes.data
-        self._scratch = np.zeros((6, n), dtype=np.float32)
+        self._scratch = np.zeros((KERNEL_OBS_SIZE, n), dtype=np.float32)
         b.scratch = self._scratch.ctypes.data
         self.given = np.zeros(n)
         self._given_p = self.given.ctypes.data
         self.info = np.zeros((len(INFO_ROWS), n))
         b.info = self.info.ctypes.data
+        self._fresh = np.ones(n)  # the paper channel's torque_fresh: always 1
+
+    @staticmethod
+    def _set_plant(b: _Batch, model: Any, link: LinkParams, motor: MotorParams) -> tuple[np.ndarray, ...]:
+        """The plant's constants in the batch; returns the arrays it points at (to keep alive)."""
+        if model is None:
+            b.plant, b.n_state, b.dofs, b.backlash, b.base_row, b.mode_row = 0, 4, 2, 0, 0, 4
+            return ()
+        dofs = int(model.dofs)
+        mbgl = link.beam_mass * link.gravity * link.length  # as beam._link_forces forms it
+        positions = np.arange(dofs) if model.link_positions is None else model.link_positions
+        arrays = {
+            "positions": np.ascontiguousarray(positions, dtype=np.int64),
+            "stiffness_matrix": np.ascontiguousarray(model.stiffness_matrix, dtype=np.float64),
+            "damping_vector": np.ascontiguousarray(model.damping_vector, dtype=np.float64),
+            "gravity_scaled": np.ascontiguousarray(mbgl * model.gravity_vector, dtype=np.float64),
+            "mean_vector": np.ascontiguousarray(model.mean_vector, dtype=np.float64),
+            "base_column": np.ascontiguousarray(model.base_mass[1:, 0], dtype=np.float64),
+            "inertia_rows": np.ascontiguousarray(model.inertia_rows, dtype=np.float64),
+            "mean": np.ascontiguousarray(model.mean, dtype=np.float64),
+        }
+        b.plant, b.n_state, b.dofs, b.backlash = 1, int(model.n_state), dofs, int(model.backlash)
+        b.base_row, b.mode_row = int(model.base_index), int(model.mode_index)
+        for name in _BEAM_ARRAYS:
+            setattr(b, name, arrays[name].ctypes.data)
+        b.mbgl, b.ml2 = float(mbgl), float(link.beam_mass * link.length**2)
+        b.half_backlash = float(0.5 * motor.backlash)
+        b.gear_stiffness, b.gear_damping = float(motor.gear_stiffness), float(motor.gear_damping)
+        return tuple(arrays.values())
+
+    @staticmethod
+    def _set_channel(b: _Batch, channel: Any) -> None:
+        """The rig channel's constants in the batch (its own, :func:`flexarm_env.sensors.channel_filter`'s)."""
+        if channel is None:
+            b.channel, b.faults, b.ring, b.lag = 0, 0, 1, 0
+            return
+        b.channel, b.faults, b.ring, b.lag = 1, int(channel.faults.active), int(channel.size), int(channel.lag)
+        b.alpha, b.frac = float(channel.alpha), float(channel.frac)
+        b.omega, b.drift_scale = float(channel.omega), float(channel.drift_scale)
 
     def __getstate__(self) -> dict[str, Any]:
         # The library and the C struct hold addresses: pickle the arguments and rebuild from them.
@@ -247,21 +327,42 @@ class Kernel:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(*state["args"])  # type: ignore[misc]
 
-    def bind(self, arrays: dict[str, np.ndarray], noise: np.ndarray | None, noise_offset: np.ndarray) -> None:
+    def bind(
+        self, arrays: dict[str, np.ndarray], noise: np.ndarray | None, noise_offset: np.ndarray, noise_width: int = 1
+    ) -> None:
         """Point the kernel at the env's arrays (kept alive here until the next bind).
 
-        ``arrays`` maps ``x`` (4, n), ``mass``, ``integral``, ``motor_torque``, ``theta_read``,
-        ``rate``, ``torque_read``, ``bias``, ``gripper``, ``offset`` (float64, n), ``ref`` (3, length),
-        ``base``, ``step``, ``cursor`` (int64, n), and for the ideal motor ``stage`` (3, length)
-        and ``stage_base`` (int64, n). ``noise`` is the flat block of standard normals (None without
-        noise); sample ``i`` reads ``noise_std * noise[noise_offset[i] + cursor[i]]``.
+        ``arrays`` maps ``x`` (n_state, n), ``mass``, ``integral``, ``motor_torque``, ``theta_read``,
+        ``rate``, ``torque_read``, ``bias``, ``gripper``, ``offset``, ``gamma`` (float64, n), ``ref``
+        (3, length), ``base``, ``step``, ``cursor`` (int64, n), and for the ideal motor ``stage``
+        (3, length) and ``stage_base`` (int64, n). On the beam, ``tip`` (n) and ``inverse`` (f, f, n)
+        (:meth:`flexarm_env.plant.BeamPlant.payload_data`); with the rig's channel, the arrays of
+        :data:`CHANNEL_FLOATS` and :data:`CHANNEL_INTS` (n) and ``history`` (n, ring). ``noise`` is the
+        flat block of standard normals (None without noise); sample ``i`` reads its ``noise_width``
+        values from ``noise[noise_offset[i] + cursor[i] * noise_width]`` on.
         """
-        n = self._batch.n
-        shapes = {"x": (4, n), **{name: (n,) for name in (*ARM_FLOATS, "base", "step", "cursor")}}
+        b = self._batch
+        n = b.n
+        shapes: dict[str, tuple[int, ...]] = {
+            "x": (self.n_state, n),
+            **{name: (n,) for name in (*ARM_FLOATS, "gamma", "base", "step", "cursor")},
+        }
+        if b.plant == 1:
+            free = b.dofs - (1 if b.mode == 2 and not b.backlash else 0)  # a prescribed base: the free block
+            shapes.update(tip=(n,), inverse=(free, free, n))
+        else:
+            arrays = {**arrays, "tip": np.zeros(n), "inverse": np.zeros(1)}
+        if b.channel == 1:
+            shapes.update({name: (n,) for name in (*CHANNEL_FLOATS, *CHANNEL_INTS)}, history=(n, b.ring))
+        else:  # the paper's channel: the observation's torque is the reading itself, always fresh
+            unused = {name: np.zeros(n) for name in CHANNEL_FLOATS}
+            unused.update({name: np.zeros(n, dtype=np.int64) for name in CHANNEL_INTS}, history=np.zeros((n, 1)))
+            arrays = {**unused, **arrays, "held": arrays["torque_read"], "fresh": self._fresh}
         for name, shape in shapes.items():  # check everything before changing anything
-            if arrays[name].shape != shape:
-                raise ValueError(f"kernel array {name!r} must have shape {shape}, got {arrays[name].shape}")
-        if self._batch.mode == 2:
+            if name not in arrays or arrays[name].shape != shape:
+                got = arrays[name].shape if name in arrays else None
+                raise ValueError(f"kernel array {name!r} must have shape {shape}, got {got}")
+        if b.mode == 2:
             if arrays.get("stage_base") is None or arrays["stage_base"].shape != (n,):
                 raise ValueError(f"the ideal motor's kernel array 'stage_base' must have shape ({n},)")
             tables: tuple[str, ...] = ("ref", "stage")
@@ -274,21 +375,23 @@ class Kernel:
                 got = None if table is None else table.shape
                 raise ValueError(f"kernel array {name!r} must have 3 rows, got {got}")
         if noise is None:  # one 0.0 read at index 0 by every arm: offsets and cursors of its own, all 0
-            noise, noise_offset, advance = np.zeros(1), np.zeros(n, dtype=np.int64), 0
+            noise, noise_offset, advance, noise_width = np.zeros(1), np.zeros(n, dtype=np.int64), 0, 0
             arrays = {**arrays, "cursor": np.zeros(n, dtype=np.int64)}
         else:
+            if noise_width < 1 or (b.channel == 0 and noise_width != 1) or noise_width > 2:
+                raise ValueError(f"noise_width must be 1 (or 2 on the rig's channel), got {noise_width!r}")
             advance = 1
-        pointers = {name: _pointer(arrays[name], np.float64, name) for name in ("x", *ARM_FLOATS, "ref", "stage")}
-        pointers.update(
-            {name: _pointer(arrays[name], np.int64, name) for name in ("base", "step", "cursor", "stage_base")}
-        )
+        floats = ("x", *ARM_FLOATS, "gamma", "ref", "stage", "tip", "inverse", "history", *CHANNEL_FLOATS)
+        pointers = {name: _pointer(arrays[name], np.float64, name) for name in floats}
+        ints = ("base", "step", "cursor", "stage_base", *CHANNEL_INTS)
+        pointers.update({name: _pointer(arrays[name], np.int64, name) for name in ints})
         pointers.update(
             noise=_pointer(noise, np.float64, "noise"), noise_offset=_pointer(noise_offset, np.int64, "noise_offset")
         )
-        b = self._batch
         for name, pointer in pointers.items():
             setattr(b, name, pointer)
         b.ref_len, b.stage_len, b.noise_advance = arrays["ref"].shape[1], arrays["stage"].shape[1], advance
+        b.noise_width = noise_width
         kept = (noise, noise_offset)
         self._bound = (*arrays.values(), *kept)
 
@@ -327,18 +430,12 @@ class Kernel:
         )
 
     def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The observations (n, 7), rewards and info values of the last :meth:`finish` or :meth:`step`, new arrays.
-
-        The observations are the kernel's six columns and ``torque_fresh``, 1.
-        """
-        obs = np.empty((self._batch.n, OBS_SIZE), dtype=np.float32)
-        obs[:, :KERNEL_OBS_SIZE] = self.obs
-        obs[:, KERNEL_OBS_SIZE] = 1.0
-        return obs, self.reward.copy(), self.info.copy()
+        """The observations (n, 7), rewards and info values of the last :meth:`finish` or :meth:`step`, new arrays."""
+        return self.obs.copy(), self.reward.copy(), self.info.copy()
 
     def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The float32 observations (n, 7), rewards (n,) and info values (:data:`INFO_ROWS`, n), new arrays."""
-        self._library.flexarm_finish(self._ref, self._action_p, self._obs_p, self._reward_p)
+        self._library.flexarm_finish(self._ref, self._action_p, self._nonfinite_p, self._obs_p, self._reward_p)
         return self.outputs()
 
     def tanh(self, z: np.ndarray) -> np.ndarray:

@@ -176,8 +176,10 @@ class TorqueChannel:
         self.dropout_until = np.full(n, -1, dtype=np.int64)
         self.schedule: list[list[tuple[int, int, str, float]]] = [[] for _ in range(n)]  # (start, end, kind, value)
         self.next_fault = np.full(n, np.iinfo(np.int64).max)
-        self._omega = 2 * math.pi * sensors.mains_frequency
-        self._drift_scale = sensors.torque_drift * math.sqrt(sensors.dt)
+        #: The mains pickup's angular frequency (rad/s) and the drift increment's standard deviation per
+        #: sample (N·m); read by the compiled kernel too, so that there is one copy of these coefficients.
+        self.omega = 2 * math.pi * sensors.mains_frequency
+        self.drift_scale = sensors.torque_drift * math.sqrt(sensors.dt)
 
     @property
     def noise_scales(self) -> tuple[float, ...]:
@@ -258,8 +260,8 @@ class TorqueChannel:
         s = self.sensors
         if self.faults.active:
             self._apply_faults(step if live is None else np.where(live, step, -1))
-        drift = self.drift + self._drift_scale * draws[1] if draws.shape[0] > 1 else self.drift
-        u = gamma + self.bias + drift + self.amplitude * np.sin(self._omega * (step * s.dt) + self.phase)
+        drift = self.drift + self.drift_scale * draws[1] if draws.shape[0] > 1 else self.drift
+        u = gamma + self.bias + drift + self.amplitude * np.sin(self.omega * (step * s.dt) + self.phase)
         filtered = self.filtered + self.alpha * (u - self.filtered)
         slot = step % self.size
         rows = np.arange(filtered.size)

@@ -18,10 +18,10 @@ rollouts read it through its public read API, never its private fields:
 :attr:`~flexarm_env.vector_env.FlexArmVectorEnv.sample_index` and
 :meth:`~flexarm_env.vector_env.FlexArmVectorEnv.current_info`.
 
-``backend="compiled"`` (what the default ``"auto"`` picks where the kernel is built, on the
-``paper`` plant and sensors) replaces the numpy kernels of a sample step by the optional C kernel of
-:mod:`flexarm_env.compiled` (a transcription of the same functions, held to them by
-``tests/test_compiled.py``); the bookkeeping, seeding and noise streams are the same.
+``backend="compiled"`` (what the default ``"auto"`` picks where the kernel is built, on every tier)
+replaces the numpy kernels of a sample step by the optional C kernel of :mod:`flexarm_env.compiled`
+(a transcription of the same functions, held to them by ``tests/test_compiled.py``); the
+bookkeeping, seeding, noise streams, events and the gauge's fault schedules are the same.
 """
 
 from __future__ import annotations
@@ -104,12 +104,14 @@ class FlexArmVectorEnv(VectorEnv):
 
     - ``"numpy"``: the reference, the plant's batched kernels; every tier.
     - ``"compiled"``: the optional C kernel of :mod:`flexarm_env.compiled` for the sample step
-      (drive, RK4, sensors, reward, observation) of the ``paper`` plant and sensors, for every
-      motor and control mode. Its observations, episode ends and events equal the numpy
-      backend's; states, rewards and infos agree to rounding (its ``cos`` and ``tanh`` are
-      glibc's vector ones): ``tests/test_compiled.py`` measures how closely.
-    - ``"auto"`` (default): ``"compiled"`` where it is built and the tier allows, else
-      ``"numpy"``. The attribute ``backend`` tells which one runs.
+      (drive, RK4, sensors, reward, observation) of both plants (the paper's lumped one, the
+      beam with mass and the gear with backlash) and both gauge channels (the paper's, the
+      rig's with its faults), for every motor and control mode. Its observations, episode
+      ends and events equal the numpy backend's; states, rewards and infos agree to rounding
+      (its ``tanh``, and on the lumped plant its ``cos``, are not numpy's):
+      ``tests/test_compiled.py`` measures how closely.
+    - ``"auto"`` (default): ``"compiled"`` where it is built and covers the configuration
+      (every configuration today), else ``"numpy"``. The attribute ``backend`` tells which one runs.
 
     ## Version History
 
@@ -223,15 +225,17 @@ class FlexArmVectorEnv(VectorEnv):
         self._any_autoreset = False
         self._countdown = 0  # samples before the first sub-env can be truncated (0: check)
         self._event_countdown = 0  # samples before the next payload event or hit (0: check)
+        self._faults = isinstance(self.channel, sensor_model.TorqueChannel) and self.channel.faults.active
+        self._fault_countdown = 0 if self._faults else _NEVER  # samples before a gauge fault may start (0: check)
         self._has_reset = False
         self._one_action = np.zeros(1)  # step_arm's action
 
+        uncovered = self._kernel_uncovered()
         if backend == "auto":
-            backend = "compiled" if compiled.available() and self._kernel_allowed else "numpy"
-        elif backend == "compiled" and not self._kernel_allowed:
+            backend = "compiled" if compiled.available() and uncovered is None else "numpy"
+        elif backend == "compiled" and uncovered is not None:
             raise ValueError(
-                f"backend='compiled' runs the paper tier's plant and sensors only; preset {cfg.preset!r} needs "
-                "backend='numpy' (or 'auto')"
+                f"backend='compiled' does not cover {uncovered} (preset {cfg.preset!r}); use backend='numpy' (or 'auto')"
             )
         #: The backend in use: ``"numpy"`` or ``"compiled"``.
         self.backend = backend
@@ -257,11 +261,17 @@ class FlexArmVectorEnv(VectorEnv):
                 self.reward_weights,
                 self._obs_low,
                 self._obs_high,
+                model=getattr(self.plant, "model", None),  # the BeamPlant's BeamModel; None for the lumped plant
+                channel=self.channel if isinstance(self.channel, sensor_model.TorqueChannel) else None,
             )
 
-    @property
-    def _kernel_allowed(self) -> bool:
-        return self.config.lumped and self.config.paper_sensors
+    def _kernel_uncovered(self) -> str | None:
+        """What of this configuration the compiled kernel does not run (None: it runs all of it).
+
+        The kernel covers both plants (the lumped one and the beam with any number of modes, with
+        or without backlash), every motor and control mode, both gauge channels with their faults.
+        """
+        return None
 
     def generator(self, i: int) -> np.random.Generator:
         """Sub-env ``i``'s episode generator (its ``np_random``), a fresh one if it has none yet."""
@@ -428,6 +438,11 @@ class FlexArmVectorEnv(VectorEnv):
         self._read_reset_torque(indices)
         self._countdown = int(np.min(self._n_steps - self._step))
         self._event_countdown = 0
+        if self._faults:
+            self._fault_countdown = 0
+        if self._kernel is not None and (self._kernel.n_state != 4 or self._kernel.rig_channel):
+            # the beam's update_data and the rig channel's read at rest replace their arrays: point the kernel anew
+            self._stale = True
         self._compact_tables()
 
     def _start_group(self, idx: np.ndarray, scenario: Scenario, plan: Any) -> None:
@@ -603,13 +618,15 @@ class FlexArmVectorEnv(VectorEnv):
             and not self._any_ramp
             and (not self.noise or self.noise_streams.refill_in > 0)
             and self.max_episode_steps is None
-        ):  # the common step: one sample, no reset, no event, no noise to draw: one call to the kernel
+            and self._fault_countdown > 0
+        ):  # the common step: one sample, no reset, event, fault or noise to draw: one call to the kernel
             flagged = kernel.step(a)
             if flagged < 0:
                 raise ValueError(f"actions must be finite, got {actions!r}")
             self.noise_streams.refill_in -= 1
             self._event_countdown -= 1
             self._countdown -= 1
+            self._fault_countdown -= 1
             fast_obs, fast_rewards, fast_values = kernel.outputs()
             return self._end_step(
                 fast_obs,
@@ -659,6 +676,12 @@ class FlexArmVectorEnv(VectorEnv):
             self._event_countdown -= 1
             self._countdown = self._countdown - 1 if all_live else 0
             if kernel is not None:
+                if self._faults:  # the gauge faults due at this sample, as TorqueChannel.read applies them first
+                    if self._fault_countdown <= 0:
+                        due_step = self._step + 1 if all_live else np.where(live, self._step + 1, -1)
+                        self.channel._apply_faults(due_step)  # type: ignore[union-attr]
+                        self._fault_countdown = int(np.min(self.channel.next_fault - self._step)) - 1  # type: ignore[union-attr]
+                    self._fault_countdown -= 1
                 if self._stale:
                     self._bind_kernel()
                 self.noise_streams.ready(self._sensor_rngs)
@@ -842,17 +865,30 @@ class FlexArmVectorEnv(VectorEnv):
 
     def _bind_kernel(self) -> None:
         """Give the compiled kernel contiguous arrays it may update in place, and point it at them."""
-        x = np.array(self._x, dtype=float)  # (4, n), a fresh copy
-        self._x = (x[0], x[1], x[2], x[3])
+        x = np.array(self._x, dtype=float)  # (n_state, n), a fresh copy
+        self._x = tuple(x)
         arrays = {"x": x}
-        for name in compiled.ARM_FLOATS:
+        for name in (*compiled.ARM_FLOATS, "gamma"):
             if name == "bias":  # the gauge channel's own array, updated in place at resets
                 arrays[name] = self.channel.bias
                 continue
             value = np.array(getattr(self, f"_{name}"), dtype=float)
             setattr(self, f"_{name}", value)
             arrays[name] = value
-        self._data = self._mass  # the lumped plant's data is the payload itself
+        if isinstance(self._data, tuple):  # the beam's tip masses and inverse mass matrices
+            tip, inverse = (np.ascontiguousarray(d, dtype=float) for d in self._data)
+            self._data = (tip, inverse)
+            arrays.update(tip=tip, inverse=inverse)
+        else:
+            self._data = self._mass  # the lumped plant's data is the payload itself
+        if isinstance(self.channel, sensor_model.TorqueChannel):  # its state, updated in place by the kernel
+            channel = self.channel
+            for name in (*compiled.CHANNEL_FLOATS, "history"):
+                setattr(channel, name, np.ascontiguousarray(getattr(channel, name), dtype=float))
+            for name in compiled.CHANNEL_INTS:
+                setattr(channel, name, np.ascontiguousarray(getattr(channel, name), dtype=np.int64))
+            arrays.update({name: getattr(channel, name) for name in (*compiled.CHANNEL_FLOATS, "history")})
+            arrays.update({name: getattr(channel, name) for name in compiled.CHANNEL_INTS})
         self._ref = np.ascontiguousarray(self._ref, dtype=float)
         self._step = np.array(self._step, dtype=np.int64)
         streams = self.noise_streams
@@ -860,7 +896,9 @@ class FlexArmVectorEnv(VectorEnv):
         if self._ideal and self.control_mode != "torque":
             self._stage = np.ascontiguousarray(self._stage, dtype=float)
             arrays.update(stage=self._stage, stage_base=self._stage_base)
-        self._kernel.bind(arrays, streams.flat if streams.active else None, streams.offset)  # type: ignore[union-attr]
+        self._kernel.bind(  # type: ignore[union-attr]
+            arrays, streams.flat if streams.active else None, streams.offset, streams.width
+        )
         self._stale = False
 
     # ------------------------------------------------------------------ public read API
@@ -911,10 +949,7 @@ class FlexArmVectorEnv(VectorEnv):
         """
         if not self._has_reset:
             raise RuntimeError("call reset() before current_info()")
-        info = self._infos(None, np.zeros(self.num_envs, dtype=bool), None, None)
-        if self._kernel is not None:  # the kernel writes the true torque to its info block, not to _gamma
-            info["torque_true"] = np.asarray(self.plant.gauge(self._x, self._data), dtype=float)
-        return info
+        return self._infos(None, np.zeros(self.num_envs, dtype=bool), None, None)
 
     # ------------------------------------------------------------------ outputs
     def _observation_values(self, nonfinite: np.ndarray | None = None) -> np.ndarray:

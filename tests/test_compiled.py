@@ -146,7 +146,7 @@ def test_library_of_another_version_is_refused(monkeypatch: pytest.MonkeyPatch) 
 @needs_kernel
 def test_bind_checks_every_array_before_changing_anything() -> None:
     kernel = compiled.Kernel(3, "servo", 1, *_params())
-    good = {name: np.zeros(3) for name in compiled.ARM_FLOATS}
+    good = {name: np.zeros(3) for name in (*compiled.ARM_FLOATS, "gamma")}
     good.update(
         x=np.zeros((4, 3)),
         ref=np.zeros((3, 10)),
