@@ -351,7 +351,19 @@ def _mean_deflection(model: BeamModel, y: Any) -> Any:
 
 
 def _friction(theta_m_dot: Any, motor: MotorParams) -> Any:
-    return motor.viscous * theta_m_dot + motor.coulomb * np.tanh(theta_m_dot / motor.coulomb_velocity)
+    return motor.viscous * theta_m_dot + motor.coulomb * _tanh(theta_m_dot / motor.coulomb_velocity)
+
+
+def _tanh(z: Any) -> Any:
+    """``tanh z`` from ``expm1``: ``−e / (e + 2)``, ``e = expm1(−2|z|)``, with the sign of ``z`` (within 2 ulp).
+
+    Not ``np.tanh``: numpy's tanh is its own vectorized routine, which no other implementation
+    reproduces, while its ``expm1`` is the C library's. Through the gear's stiff contact an ulp of
+    the friction grows to 1e-12 of the beam's mode rates, so the compiled kernel, which computes
+    this same formula with the C library's ``expm1``, could only follow numpy that far.
+    """
+    e = np.expm1(-2.0 * np.abs(z))
+    return np.copysign(-e / (e + 2.0), z)
 
 
 def derivatives(
