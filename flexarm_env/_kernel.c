@@ -283,12 +283,20 @@ static inline __attribute__((always_inline)) void check_one(const Batch *restric
 #define FLEXARM_MAX_STATE 20 /* 2 (MAX_MODES + 1) + 2 */
 #define AI __attribute__((always_inline))
 
-/* glibc's scalar cos, sin and tanh under names of their own, without the vector variants declared above: numpy's
- * cos and sin are glibc's, so the beam's and the channel's calls give numpy's bits; numpy's tanh is its own
- * routine, glibc's is within 1 ulp of it (tests/test_compiled.py measures what that leaves). */
+/* glibc's scalar cos, sin, expm1 and tanh under names of their own, without the vector variants declared above:
+ * numpy's cos, sin and expm1 are glibc's, so the beam's and the channel's calls give numpy's bits. numpy's tanh is
+ * its own routine: the beam's friction computes tanh from expm1 (beam._tanh) in both; the ideal motor's recorded
+ * torque (dynamics.ideal_motor_torque, numpy's tanh) calls glibc's tanh, within an ulp of numpy's. */
 double scalar_cos(double) __asm__("cos");
 double scalar_sin(double) __asm__("sin");
 double scalar_tanh(double) __asm__("tanh");
+double scalar_expm1(double) __asm__("expm1");
+
+/* beam._tanh: tanh from glibc's scalar expm1 (numpy's expm1), the beam's friction in numpy's bits. */
+static inline AI double beam_tanh(double z) {
+    double e = scalar_expm1(-2.0 * fabs(z));
+    return copysign(-e / (e + 2.0), z);
+}
 
 /* np.sign */
 static inline AI double sign_of(double v) { return (v > 0.0) ? 1.0 : ((v < 0.0) ? -1.0 : ((v == 0.0) ? 0.0 : v)); }
@@ -336,7 +344,7 @@ static inline AI void beam_derivatives(const Batch *restrict b, const int64_t D,
     /* derivatives */
     for (int64_t r = 0; r < S; r += 2) dx[r] = xs[r + 1];
     if (!prescribed) {
-        double friction = b->viscous * xs[1] + b->coulomb * scalar_tanh(xs[1] / b->coulomb_velocity);
+        double friction = b->viscous * xs[1] + b->coulomb * beam_tanh(xs[1] / b->coulomb_velocity); /* beam._friction */
         if (backlash) {
             double tau = gear_torque(b, xs[0] - xs[4], xs[1] - xs[5]);
             dx[1] = (torque - friction - tau) / b->inertia;
