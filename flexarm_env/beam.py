@@ -327,7 +327,7 @@ def _link_forces(model: BeamModel, x: Any, tip_mass: Any, theta_b: Any = None) -
     if theta_b is not None:
         y = np.array(y, dtype=float)
         y[0] = theta_b
-    forces = -(model.stiffness_matrix @ y) - model.damping_vector.reshape((-1,) + (1,) * (y.ndim - 1)) * rates
+    forces = -_stiffness_product(model, y) - model.damping_vector.reshape((-1,) + (1,) * (y.ndim - 1)) * rates
     forces[1] -= tip_mass * link.gravity * link.length * np.cos(y[1])
     mbgl = link.beam_mass * link.gravity * link.length
     if mbgl:
@@ -335,6 +335,25 @@ def _link_forces(model: BeamModel, x: Any, tip_mass: Any, theta_b: Any = None) -
         forces -= (mbgl * model.gravity_vector).reshape((-1,) + (1,) * (y.ndim - 1)) * cos_b
         forces[0] += mbgl * np.sin(y[0]) * _mean_deflection(model, y)
     return forces
+
+
+def _stiffness_product(model: BeamModel, y: Any) -> Array:
+    """``K y`` (``K`` = :attr:`BeamModel.stiffness_matrix`), each row summed over ``K``'s nonzero entries in order.
+
+    Not ``K @ y``: numpy hands that product to BLAS, which sums with fused multiply-adds for a
+    batch and otherwise for one arm (gemv), so that a single env and a vector env differed in
+    their last bits (1.5e-12 of the motor torque over a short pick-and-place), and the result
+    depended on the BLAS build. The compiled kernel sums the same terms in the same order.
+    """
+    rows = []
+    for r in range(model.dofs):
+        row: Any = None
+        for c in range(model.dofs):
+            k = float(model.stiffness_matrix[r, c])
+            if k != 0.0:
+                row = k * y[c] if row is None else row + k * y[c]
+        rows.append(np.zeros_like(y[0]) if row is None else row)
+    return np.array(rows)
 
 
 def _mean_deflection(model: BeamModel, y: Any) -> Any:
@@ -410,10 +429,20 @@ def derivatives(
 
 
 def _solve(inverse_mass: Array, forces: Array) -> Any:
-    """``M⁻¹ Q`` for forces of shape (D, ...)."""
+    """``M⁻¹ Q`` for forces of shape (D, ...); for a batch (``M⁻¹`` of shape (D, D, N)) each row summed in order.
+
+    Not ``einsum``: its summation order for a batch of one differs from a larger batch's, so that a
+    single env and a vector env differed in their last bits. The compiled kernel sums the same way.
+    """
     if inverse_mass.ndim == 2:
         return inverse_mass @ forces
-    return np.einsum("ijn,jn->in", inverse_mass, forces)
+    rows = []
+    for r in range(inverse_mass.shape[0]):
+        row = inverse_mass[r, 0] * forces[0]
+        for c in range(1, inverse_mass.shape[1]):
+            row = row + inverse_mass[r, c] * forces[c]
+        rows.append(row)
+    return np.array(rows)
 
 
 def rk4_step(
