@@ -15,7 +15,7 @@
  * Those Python functions are the reference: tests/test_vector_env.py (both backends against single
  * envs) and tests/test_compiled.py (against the numpy backend) check that this kernel follows
  * them sample by sample. Built with -ffp-contract=off (no fused multiply-adds, so every rounding
- * is numpy's; the few fma() calls below reproduce BLAS's fused sums on purpose) and without -ffast-math
+ * is numpy's) and without -ffast-math
  * (NaN and inf keep their IEEE meaning). The only intended differences are cos and tanh: on the lumped
  * plant the arm loops are vectorized with OpenMP SIMD and call glibc's libmvec (documented error
  * <= 4 ulp) for cos and expm1 (tanh is computed from expm1) where numpy calls glibc's scalar cos and its
@@ -273,11 +273,9 @@ static inline __attribute__((always_inline)) void check_one(const Batch *restric
  *   plant.BeamPlant.step and gauge, vector_env._advance
  *   sensors.TorqueChannel.read (its faults are applied by the env before the sample, as read does first)
  *
- * The products with BeamModel.stiffness_matrix are numpy's matmul, which calls BLAS dgemm: OpenBLAS sums
- * them in order with fused multiply-adds, so they are written here with explicit fma() (correctly
- * rounded everywhere, so the same bits in every target clone). The product with mean_vector is numpy's
- * BLAS dgemv, whose order depends on the batch size: here it is a plain sum in order. _solve is numpy's
- * einsum: a plain sum in order, as here.
+ * The products with BeamModel's stiffness matrix and mean vector are sums in order in beam.py
+ * (_stiffness_product, _mean_deflection: not BLAS, whose order depends on the batch size and the build)
+ * and here, and so is the product with the inverse mass matrix (_solve, not einsum).
  * --------------------------------------------------------------------------------------------------- */
 #define FLEXARM_MAX_DOFS 9  /* params.MAX_MODES + 1 */
 #define FLEXARM_MAX_STATE 20 /* 2 (MAX_MODES + 1) + 2 */
@@ -328,9 +326,16 @@ static inline AI void beam_derivatives(const Batch *restrict b, const int64_t D,
     }
     if (base_prescribed) y[0] = p0;
     /* _link_forces */
-    for (int64_t r = 0; r < D; r++) {
+    for (int64_t r = 0; r < D; r++) { /* beam._stiffness_product: K's nonzero entries of the row, in order */
         double acc = 0.0;
-        for (int64_t c = 0; c < D; c++) acc = fma(b->stiffness_matrix[r * D + c], y[c], acc);
+        int64_t any = 0;
+        for (int64_t c = 0; c < D; c++) {
+            double k = b->stiffness_matrix[r * D + c];
+            if (k != 0.0) {
+                acc = any ? acc + k * y[c] : k * y[c];
+                any = 1;
+            }
+        }
         f[r] = -acc - b->damping_vector[r] * v[r];
     }
     f[1] = f[1] - tip * b->gravity * b->length * scalar_cos(y[1]);
@@ -361,16 +366,16 @@ static inline AI void beam_derivatives(const Batch *restrict b, const int64_t D,
         const int64_t F = D - 1;
         double g[FLEXARM_MAX_DOFS];
         for (int64_t r = 0; r < F; r++) g[r] = f[r + 1] - b->base_column[r] * p2;
-        for (int64_t r = 0; r < F; r++) {
-            double acc = 0.0;
-            for (int64_t c = 0; c < F; c++) acc = acc + inv[(r * F + c) * n] * g[c];
+        for (int64_t r = 0; r < F; r++) { /* beam._solve */
+            double acc = inv[r * F * n] * g[0];
+            for (int64_t c = 1; c < F; c++) acc = acc + inv[(r * F + c) * n] * g[c];
             dx[2 * (r + 1) + 1] = acc; /* acceleration_rows[1:] without backlash */
         }
         return;
     }
-    for (int64_t r = 0; r < D; r++) {
-        double acc = 0.0;
-        for (int64_t c = 0; c < D; c++) acc = acc + inv[(r * D + c) * n] * f[c];
+    for (int64_t r = 0; r < D; r++) { /* beam._solve */
+        double acc = inv[r * D * n] * f[0];
+        for (int64_t c = 1; c < D; c++) acc = acc + inv[(r * D + c) * n] * f[c];
         dx[2 * (backlash ? b->positions[r] : r) + 1] = acc; /* acceleration_rows */
     }
 }

@@ -38,7 +38,8 @@ _DOUBLES = (
     "w_tracking w_vibration w_effort tracking_scale vibration_scale"
 ).split()
 _P = ctypes.c_void_p
-#: The beam's constant arrays in the batch: ``positions`` (int64), then float64 ones from :class:`~flexarm_env.beam.BeamModel`.
+#: The beam's constant arrays in the batch: ``positions`` (int64), then float64 ones of
+#: :class:`~flexarm_env.beam.BeamModel`.
 _BEAM_ARRAYS = (
     "positions",
     "stiffness_matrix",

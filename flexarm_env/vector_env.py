@@ -235,7 +235,8 @@ class FlexArmVectorEnv(VectorEnv):
             backend = "compiled" if compiled.available() and uncovered is None else "numpy"
         elif backend == "compiled" and uncovered is not None:
             raise ValueError(
-                f"backend='compiled' does not cover {uncovered} (preset {cfg.preset!r}); use backend='numpy' (or 'auto')"
+                f"backend='compiled' does not cover {uncovered} (preset {cfg.preset!r}); "
+                "use backend='numpy' (or 'auto')"
             )
         #: The backend in use: ``"numpy"`` or ``"compiled"``.
         self.backend = backend
@@ -678,7 +679,9 @@ class FlexArmVectorEnv(VectorEnv):
             if kernel is not None:
                 if self._faults:  # the gauge faults due at this sample, as TorqueChannel.read applies them first
                     if self._fault_countdown <= 0:
-                        due_step = self._step + 1 if all_live else np.where(live, self._step + 1, -1)
+                        due_step = self._step + 1
+                        if live is not None:  # the arms that do not run have no fault due
+                            due_step = np.where(live, due_step, -1)
                         self.channel._apply_faults(due_step)  # type: ignore[union-attr]
                         self._fault_countdown = int(np.min(self.channel.next_fault - self._step)) - 1  # type: ignore[union-attr]
                     self._fault_countdown -= 1
