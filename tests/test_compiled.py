@@ -1,10 +1,19 @@
 """The optional compiled kernel (``FlexArmVectorEnv(backend="compiled")``) against the numpy reference.
 
 tests/test_vector_env.py runs every vector-env test with both backends, among them the comparison
-with N single FlexArm-v1 envs (Gymnasium's SyncVectorEnv) step for step: the same float32
-observations, episode ends and events, rewards and infos to 1e-9. Here: the compiled backend
-against the numpy one over many episodes, its handling of a diverged arm and of bad actions, its
-tanh, and how it refuses to run when it cannot.
+with N single FlexArm-v1 envs (Gymnasium's SyncVectorEnv) step for step on every tier. Here: the
+compiled backend against the numpy one over many episodes on every tier, its handling of a diverged
+arm and of bad actions, its tanh, and how it refuses to run when it cannot.
+
+How equal the backends are, per quantity (:func:`assert_backends_agree`):
+
+- observations (float32, NaN where numpy has NaN), terminations, truncations, failures, events,
+  ``time`` and ``payload``: bit for bit;
+- rewards, every other info value (``theta_t``, ``theta_t_dot``, ``theta_m_true``, ``torque_true``,
+  ``motor_torque``) and every state component: ``|compiled − numpy| <= 1e-12 × the quantity's
+  largest magnitude over the run``. What differs is a libm function: on the lumped plant the kernel's
+  ``cos`` and ``tanh`` are libmvec's (<= 4 ulp), on the beam its ``tanh`` is glibc's (numpy has its
+  own, about an ulp away); everything else is numpy's arithmetic in numpy's order.
 
 ``make test`` sets ``FLEXARM_REQUIRE_COMPILED=1``: there a kernel that failed to build is a failure,
 not a skip.
@@ -19,7 +28,7 @@ import numpy as np
 import pytest
 
 import flexarm_env  # noqa: F401  (registers FlexArm-v1)
-from flexarm_env import compiled
+from flexarm_env import compiled, presets
 from flexarm_env.env import observation_bounds
 from flexarm_env.noise import NoiseStreams
 from flexarm_env.vector_env import FlexArmVectorEnv
@@ -36,22 +45,129 @@ def test_kernel_is_built_where_required() -> None:
     assert compiled.available(), compiled.unavailable_reason()
 
 
+#: The backends' agreement per quantity, relative to the quantity's largest magnitude over the run.
+RTOL = 1e-12
+#: The quantities that agree bit for bit.
+EXACT = ("obs", "terminated", "truncated", "time", "payload", "payload_changed", "event", "failure")
+
+
+class Agreement:
+    """The quantities of two runs, step by step, checked at the end by :meth:`check`.
+
+    ``obs_ulps``: 0, observations bit for bit; 1 where the kernel's libmvec ``cos`` runs (the lumped
+    plant) and the sensors do not quantize: each entry within :data:`RTOL` of its column's largest
+    magnitude over the run (the float64 reading's agreement) plus one float32 ulp (its rounding).
+    """
+
+    def __init__(self, obs_ulps: int = 0) -> None:
+        self.runs: dict[str, tuple[list[Any], list[Any]]] = {}
+        self.obs_ulps = obs_ulps
+
+    def add(self, name: str, reference: Any, other: Any) -> None:
+        pair = self.runs.setdefault(name, ([], []))
+        pair[0].append(np.asarray(reference))
+        pair[1].append(np.asarray(other))
+
+    def add_step(self, reference: tuple[Any, ...], other: tuple[Any, ...]) -> None:
+        """Both outcomes of one ``step()``: observations, rewards, flags and infos."""
+        for name, a, b in zip(("obs", "reward", "terminated", "truncated"), reference, other):
+            self.add(name, a, b)
+        info_a, info_b = reference[4], other[4]
+        assert info_a.keys() == info_b.keys()
+        for key in info_a:
+            if not key.startswith("_"):
+                self.add(key, info_a[key], info_b[key])
+            else:
+                assert np.array_equal(info_a[key], info_b[key]), key
+
+    def check(self) -> dict[str, float]:
+        """Assert :data:`EXACT` quantities bit for bit, the others to :data:`RTOL`; returns the worst errors."""
+        worst = {}
+        for name, (a_list, b_list) in self.runs.items():
+            a, b = np.stack(a_list), np.stack(b_list)
+            if name in EXACT or a.dtype.kind in "bO":
+                assert a.dtype == b.dtype, name
+                same = a == b
+                if a.dtype.kind == "f":
+                    same |= np.isnan(a) & np.isnan(b)
+                if name == "obs" and self.obs_ulps:
+                    a64, b64 = a.astype(np.float64), b.astype(np.float64)
+                    scale = np.nanmax(np.abs(a64), axis=(0, 1))
+                    same |= np.abs(a64 - b64) <= RTOL * scale + self.obs_ulps * np.spacing(np.abs(a))
+                    worst["obs_entries_off"] = float(np.sum(a != b))
+                assert same.all(), f"{name} differs at (step, ...) {np.argwhere(~same)[:3].tolist()}"
+                continue
+            finite = np.isfinite(a)
+            assert np.array_equal(finite, np.isfinite(b)), name
+            a, b = np.where(finite, a, 0.0), np.where(finite, b, 0.0)
+            scale = np.abs(a).max(axis=(0, 1)) if name == "state" else np.abs(a).max()
+            error = np.abs(a - b).max(axis=(0, 1)) if name == "state" else np.abs(a - b).max()
+            relative = np.max(error / np.where(scale > 0, scale, 1.0))
+            assert relative <= RTOL, f"{name}: relative error {relative:.3g} > {RTOL} (per component: {error / scale})"
+            worst[name] = float(relative)
+        return worst
+
+
+def assert_backends_agree(
+    reference: Any, other: Any, steps: int, actions: Any, obs_ulps: int = 0
+) -> tuple[dict[str, float], int]:
+    """Step two envs with the same ``actions(k)`` and check them with :class:`Agreement` (``obs_ulps``: its own).
+
+    Returns the worst relative errors and the number of episode ends (terminations and truncations).
+    """
+    agreement = Agreement(obs_ulps)
+    ends = 0
+    for k in range(steps):
+        a = actions(k)
+        outcome = reference.step(a)
+        agreement.add_step(outcome, other.step(a))
+        agreement.add("state", reference.unwrapped.state, other.unwrapped.state)
+        ends += int(np.sum(outcome[2]) + np.sum(outcome[3]))
+    return agreement.check(), ends
+
+
 @needs_kernel
+@pytest.mark.parametrize("noise", [True, False], ids=["noise", "noiseless"])
 @pytest.mark.parametrize("motor", ["servo", "ideal"])
-def test_compiled_follows_numpy_backend_over_many_episodes(motor: str) -> None:
-    # 64 arms, 3.3 s of exp1 (3 s episodes): noise blocks, truncation and autoreset of every arm.
-    envs = {b: FlexArmVectorEnv(64, motor=motor, backend=b) for b in ("numpy", "compiled")}
+@pytest.mark.parametrize("preset", ["paper", "rig", "hard"])
+def test_compiled_follows_numpy_backend_over_many_episodes(preset: str, motor: str, noise: bool) -> None:
+    # 3.3 s of exp1 (3 s episodes): noise blocks, the hard tier's gauge faults, truncation and autoreset of
+    # every arm; 64 arms on the paper tier, 8 on the beam (whose numpy step costs the most).
+    n = 64 if preset == "paper" else 8
+    envs = {b: FlexArmVectorEnv(n, preset=preset, motor=motor, noise=noise, backend=b) for b in ("numpy", "compiled")}
+    assert envs["compiled"].backend == "compiled"
     for env in envs.values():
         env.reset(seed=3)
     rng = np.random.default_rng(1)
-    worst = 0.0
-    for _ in range(3300):
-        actions = rng.uniform(-0.3, 0.3, size=(64, 1))
-        (o_n, r_n, te_n, tr_n, _), (o_c, r_c, te_c, tr_c, _) = (env.step(actions) for env in envs.values())
-        assert np.array_equal(o_n, o_c) and np.array_equal(te_n, te_c) and np.array_equal(tr_n, tr_c)
-        np.testing.assert_allclose(r_c, r_n, rtol=1e-9, atol=1e-9)
-        worst = max(worst, float(np.max(np.abs(envs["numpy"].state - envs["compiled"].state))))
-    assert worst < 1e-12  # rad, rad/s: rounding only (measured 1.3e-15 to 2e-14)
+    lumped_unquantized = preset == "paper" and not noise  # libmvec's cos, float32 rounding of unquantized readings
+    worst, ends = assert_backends_agree(
+        envs["numpy"], envs["compiled"], 3300, lambda k: rng.uniform(-0.3, 0.3, size=(n, 1)), int(lumped_unquantized)
+    )
+    assert ends >= n  # every arm's episode ended and was reset
+    if preset != "paper":  # the beam's kernel is numpy's arithmetic with numpy's libm: every bit (measured)
+        assert worst["state"] == 0.0, worst
+    # measured on the paper tier: state 1e-14, rewards 4e-15, infos 3e-15; noiseless, 2 float32 entries in 1.5M off
+
+
+@needs_kernel
+@pytest.mark.parametrize("preset", ["rig", "hard"])
+def test_the_beam_kernel_has_every_plant_variant(preset: str) -> None:
+    # The kernel's generic beam (its sizes not known to the compiler): 2 and 5 modes, no backlash, a
+    # prescribed base (the ideal motor without backlash), against numpy through an autoreset.
+    short = {"scenario": "pick_and_place", "strain_limit": 1e3, "scenario_kwargs": {"move_time": 0.1, "dwell": 0.05}}
+    for values, motor in (
+        ({"link.n_modes": 2}, "servo"),
+        ({"link.n_modes": 5, "motor.backlash": 0.0}, "servo"),
+        ({"motor.backlash": 0.0}, "ideal"),
+        ({"link.n_modes": 1}, "ideal"),
+    ):
+        config = presets.get(preset).with_values({**values, **{k: v for k, v in short.items()}})
+        envs = {b: FlexArmVectorEnv(3, config=config, motor=motor, backend=b) for b in ("numpy", "compiled")}
+        for env in envs.values():
+            env.reset(seed=5)
+        actions = np.random.default_rng(2).uniform(-0.05, 0.05, size=(700, 3, 1))
+        _, ends = assert_backends_agree(envs["numpy"], envs["compiled"], 700, actions.__getitem__)
+        assert ends >= 3, values
 
 
 @needs_kernel

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
 from gymnasium.vector import AutoresetMode
+from test_compiled import Agreement
 
 import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from flexarm_env import compiled
@@ -53,12 +54,13 @@ def assert_infos_match(a: dict[str, Any], b: dict[str, Any]) -> None:
     assert a.keys() == b.keys()
     for key in a:
         x, y = np.asarray(a[key]), np.asarray(b[key])
-        if x.dtype.kind in "bO" or key == "payload":
+        if x.dtype.kind in "bO" or key in ("payload", "time"):
             assert np.array_equal(x, y), key
         else:
-            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12, err_msg=key)
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(y))), err_msg=key)
 
 
+@pytest.mark.parametrize("preset", ["paper", "rig", "hard"])
 @pytest.mark.parametrize(
     ("kwargs", "steps", "scale"),
     [
@@ -71,24 +73,27 @@ def assert_infos_match(a: dict[str, Any], b: dict[str, Any]) -> None:
     ],
     ids=["pick_and_place", "ideal_frame_skip", "strain_terminations", "torque_hammer", "noiseless"],
 )
-def test_matches_single_envs_step_for_step(kwargs: dict[str, Any], steps: int, scale: float, backend: str) -> None:
-    native, sync = make_pair(3, backend, **kwargs)
+def test_matches_single_envs_step_for_step(
+    kwargs: dict[str, Any], steps: int, scale: float, preset: str, backend: str
+) -> None:
+    # Every tier, both backends against single numpy envs: test_compiled.Agreement's tolerances (observations,
+    # flags, events, time and payload bit for bit, every other quantity to 1e-12 of its largest magnitude).
+    native, sync = make_pair(3, backend, preset=preset, **kwargs)
     assert native.unwrapped.backend == backend
     obs_n, info_n = native.reset(seed=11)
     obs_s, info_s = sync.reset(seed=11)
-    assert np.array_equal(obs_n, obs_s)
+    assert np.array_equal(obs_n, obs_s, equal_nan=True)
     assert_infos_match(info_n, info_s)
+    # the lumped plant's compiled cos is libmvec's: without quantization a reading may round to the next float32
+    agreement = Agreement(obs_ulps=int(preset == "paper" and backend == "compiled" and kwargs.get("noise") is False))
     rng = np.random.default_rng(0)
     ends = 0
     for k in range(steps):
         actions = (rng.uniform(-1, 1, size=(3, 1)) * (scale if k % 100 < 50 else 0.0)).astype(np.float32)
-        obs_n, rew_n, term_n, trunc_n, info_n = native.step(actions)
-        obs_s, rew_s, term_s, trunc_s, info_s = sync.step(actions)
-        assert np.array_equal(obs_n, obs_s), k  # float32 observations agree bit for bit
-        np.testing.assert_allclose(rew_n, rew_s, rtol=1e-9, atol=1e-9)
-        assert np.array_equal(term_n, term_s) and np.array_equal(trunc_n, trunc_s), k
-        assert_infos_match(info_n, info_s)
-        ends += int(term_n.sum() + trunc_n.sum())
+        outcome = native.step(actions)
+        agreement.add_step(sync.step(actions), outcome)
+        ends += int(outcome[2].sum() + outcome[3].sum())
+    agreement.check()
     assert ends > 0  # the comparison went through at least one autoreset
 
 
