@@ -39,7 +39,7 @@ from flexarm_env import sensors as sensor_model
 from flexarm_env.config import INTEGER_TYPES, EnvConfig, build_config, check_payload
 from flexarm_env.episode import ScenarioCache, check_frame_skip, plan_episode, stage_table
 from flexarm_env.noise import NoiseStreams, sensor_generator
-from flexarm_env.plant import make_plant
+from flexarm_env.plant import LumpedPlant, make_plant
 from flexarm_env.scenarios import Scenario
 from flexarm_env.task import observation_bounds, reward
 
@@ -269,9 +269,12 @@ class FlexArmVectorEnv(VectorEnv):
     def _kernel_uncovered(self) -> str | None:
         """What of this configuration the compiled kernel does not run (None: it runs all of it).
 
-        The kernel covers both plants (the lumped one and the beam with any number of modes, with
-        or without backlash), every motor and control mode, both gauge channels with their faults.
+        The kernel covers the lumped plant with the paper's gauge channel, and the beam (any number
+        of modes, with or without backlash) with either channel (the rig's with its faults), for
+        every motor and control mode. It does not run the lumped plant with the rig's channel.
         """
+        if isinstance(self.plant, LumpedPlant) and isinstance(self.channel, sensor_model.TorqueChannel):
+            return "the lumped plant with the rig's gauge channel (drift, mains, bandwidth, delay or faults)"
         return None
 
     def generator(self, i: int) -> np.random.Generator:

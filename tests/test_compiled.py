@@ -247,6 +247,18 @@ def test_bad_backend_arguments() -> None:
         compiled.Kernel(2, "stepper", 1, *_params())
 
 
+def test_what_the_kernel_does_not_cover_falls_back_to_numpy() -> None:
+    # The lumped plant with the rig's gauge channel: auto runs numpy, compiled names what is not covered.
+    config = presets.get("paper").with_values({"sensors.torque_drift": 1e-3})
+    assert FlexArmVectorEnv(2, config=config).backend == "numpy"
+    with pytest.raises(ValueError, match="lumped plant with the rig's gauge channel"):
+        FlexArmVectorEnv(2, config=config, backend="compiled")
+    faulty = presets.get("paper").with_values({"faults.dropout_rate": 1.0})
+    assert FlexArmVectorEnv(2, config=faulty).backend == "numpy"
+    for preset in ("paper", "rig", "hard"):  # every tier itself runs compiled where the kernel is built
+        assert FlexArmVectorEnv(2, preset=preset).backend == ("compiled" if compiled.available() else "numpy")
+
+
 def test_library_of_another_version_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     if compiled._library_path() is None:
         pytest.skip("compiled kernel not built")
