@@ -137,7 +137,7 @@ class TorqueChannel:
     3. the delay ``τ`` behind the encoder: ``y(t − τ)``, interpolated linearly between samples;
     4. white noise (from the noise stream), the ADC's quantization and saturation at full scale
        (:func:`read_torque` with no bias);
-    5. faults: a stuck reading repeats the last reading; a dropout is NaN.
+    5. faults: a stuck reading repeats the last reading outside a dropout; a dropout is NaN.
 
     :meth:`read` returns the raw channel, NaN during a dropout (estimators reject such samples).
     The observation reads it through a sample-and-hold, as a DAQ does: :attr:`held` is the last
@@ -243,8 +243,8 @@ class TorqueChannel:
                 if kind == "dropout":
                     self.dropout_until[i] = max(self.dropout_until[i], end)
                 elif kind == "stuck":
-                    if self.stuck_until[i] < k:  # a new stuck reading repeats the last reading
-                        self.stuck[i] = self.last[i]
+                    if self.stuck_until[i] < k:  # a new stuck reading repeats the last good reading
+                        self.stuck[i] = self.held[i]  # (the last is NaN when it starts in a dropout)
                     self.stuck_until[i] = max(self.stuck_until[i], end)
                 else:
                     self.bias[i] += value

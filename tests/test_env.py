@@ -331,7 +331,7 @@ def test_the_single_env_is_the_engine_with_one_arm_on_every_tier(preset):
 
     env = FlexArmEnv("exp1", preset=preset)
     assert isinstance(env.engine, FlexArmVectorEnv) and env.engine.num_envs == 1
-    expected = "compiled" if preset == "paper" and compiled.available() else "numpy"
+    expected = "compiled" if compiled.available() else "numpy"  # the kernel covers every tier
     assert env.backend == env.engine.backend == expected
     assert env.observation_space == env.engine.single_observation_space
     # the single env's episode is the one-arm vector env's, step for step

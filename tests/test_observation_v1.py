@@ -265,3 +265,28 @@ def test_policy_features_use_the_held_torque_and_feed_the_estimator_nan():
     assert spy.torques[0] == 5.0 and math.isnan(spy.torques[1]) and spy.torques[2] == 6.0  # NaN: rejected
     assert out[1][2] == np.float32(5.0 / c / 0.01) and out[1][6] == 0.0  # the held deflection, no rate
     assert out[2][6] == np.float32((6.0 - 5.0) / c / 0.01 / 0.1)
+
+
+def test_a_stuck_reading_that_starts_in_a_dropout_repeats_the_last_good_reading():
+    """A stuck fault that begins while the channel drops out repeats the reading held before the dropout:
+    never the dropout's NaN, which would leave the observation space with torque_fresh = 1."""
+    from flexarm_env import presets
+    from flexarm_env.sensors import TorqueChannel
+
+    cfg = presets.get("hard")
+    channel = TorqueChannel(1, cfg.sensors, cfg.faults)
+    channel.start(0, np.random.default_rng(0), 100, noise=False)
+    channel.schedule[0] = [(10, 20, "dropout", 0.0), (15, 30, "stuck", 0.0)]
+    channel.next_fault[0] = 10
+    channel.prime(np.array([0]), np.array([5.0]))
+    draws = np.zeros((len(channel.noise_scales), 1))
+    readings, held, fresh = [], [], []
+    for k in range(1, 40):
+        readings.append(float(channel.read(np.array([5.0 + 0.01 * k]), np.array([k]), draws)[0]))
+        h, f = channel.observed(np.array(readings[-1:]))
+        held.append(float(h[0]))
+        fresh.append(float(f[0]))
+    before = readings[8]  # step 9, the last reading before the dropout
+    assert all(math.isnan(r) for r in readings[9:19]) and all(f == 0.0 for f in fresh[9:19])
+    assert readings[19:29] == [before] * 10  # stuck to step 29 on the last good reading
+    assert all(math.isfinite(h) for h in held) and fresh[19:] == [1.0] * 20
