@@ -80,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best counts (default 3)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector env sizes N (default 64 1024)")
     parser.add_argument(
-        "--presets", nargs="+", default=["paper", "rig"], help="tiers in the headline (default paper rig)"
+        "--presets", nargs="+", default=["paper", "rig", "hard"], help="tiers in the headline (default paper rig hard)"
     )
     parser.add_argument("--out", type=out_dir, default=Path("runs/perf"), help="output folder (default runs/perf)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
@@ -294,8 +294,8 @@ def measure_vector(
     """Rows of the ``vector`` headline, its ``zero_action`` twin and the vector env's ``reset`` rows.
 
     ``FlexArm-v1 <backend>`` is the default (``paper``) tier; each other tier of ``presets`` adds
-    a ``FlexArm-v1 <preset> numpy`` row to the headline (the compiled kernel runs the paper tier
-    only). Also returns why the compiled backend was skipped (or None).
+    a ``FlexArm-v1 <preset> <backend>`` row per backend to the headline (the compiled kernel runs
+    every tier). Also returns why the compiled backend was skipped (or None).
     """
     import gymnasium as gym
     from gymnasium.utils.performance import benchmark_vector_step
@@ -313,19 +313,21 @@ def measure_vector(
             kwargs: dict[str, Any] = {"backend": backend} if backend else {}
             envs[subject] = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
         tiers = {
-            f"FlexArm-v1 {p} numpy": gym.make_vec(
-                "FlexArm-v1", num_envs=n, vectorization_mode="vector_entry_point", preset=p, backend="numpy"
+            f"FlexArm-v1 {p} {backend}": gym.make_vec(
+                "FlexArm-v1", num_envs=n, vectorization_mode="vector_entry_point", preset=p, backend=backend
             )
             for p in presets
             if p != "paper"
+            for backend in backends
         }
         random_rates = _gym_rates(benchmark_vector_step, {**envs, **tiers}, seconds, repeats)
-        zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in envs.items()}, seconds, repeats)
+        timed = {**envs, **tiers}
+        zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in timed.items()}, seconds, repeats)
         zero_rates = {k: n * rate for k, rate in zero_rates.items()}
         for env in (*envs.values(), *tiers.values()):
             env.close()
         for section, workload, rates in (("vector", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
-            subjects = [f"FlexArm-v1 {backend}" for backend in backends] + (list(tiers) if section == "vector" else [])
+            subjects = [f"FlexArm-v1 {backend}" for backend in backends] + list(tiers)
             for subject in subjects:
                 ratio = rates[subject] / rates[VECTOR_REFERENCE]
                 tier = subject.split()[1] if subject.count(" ") == 2 else "paper"
@@ -345,7 +347,7 @@ def measure_vector(
                     )
                 )
             rows.append(_row(section, VECTOR_REFERENCE, n, workload, "env_steps_per_s", rates[VECTOR_REFERENCE], "1/s"))
-        for subject in (f"FlexArm-v1 {backend}" for backend in backends):
+        for subject in (*(f"FlexArm-v1 {backend}" for backend in backends), *tiers):
             rows.append(
                 _row(
                     "random_vs_zero",
