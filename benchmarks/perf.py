@@ -12,7 +12,7 @@ own next-step autoreset). That is what an exploring agent does. Sections, in one
   ``CartPole-v1`` and for the FlexArm vector env with each backend (``numpy``, the reference,
   and ``compiled``, the optional C kernel, skipped with the reason when not built), at each
   ``--sizes`` N, by ``benchmark_vector_step``; FlexArm's ratio to CartPole. Each other tier of
-  ``--presets`` adds a ``FlexArm-v1 <preset> numpy`` row (the compiled kernel runs ``paper`` only).
+  ``--presets`` adds a ``FlexArm-v1 <preset> <backend>`` row per backend.
 - ``zero_action``: the same envs with action 0 and the time of resets left out (no episode of
   FlexArm ends early with action 0): the cost of a step alone. Labelled as such; never the headline.
 - ``reset``: the cost of one arm's reset (µs) against one arm-step (µs, the ``zero_action``
