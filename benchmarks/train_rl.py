@@ -609,8 +609,10 @@ def vibration_scores(
     """Normalized scores ``(open_loop − c) / (open_loop − oracle)`` of controllers in a ``flexarm vibration`` run.
 
     Read from its ``vibration_summary.csv`` (medians over seeds and moves, as its own table of the
-    oracle's share). The controllers of ``specs`` (e.g. one RL policy per training seed) give
-    the mean and the 95 % confidence interval over them (Student's t).
+    oracle's share); the oracle is, per scenario and metric, the better (lower median) of the
+    oracles the run has (:data:`benchmarks.vibration.ORACLES`). The controllers of ``specs`` (e.g.
+    one RL policy per training seed) give the mean and the 95 % confidence interval over them
+    (Student's t).
 
     Returns
     -------
@@ -621,6 +623,8 @@ def vibration_scores(
     """
     import csv
 
+    from benchmarks.vibration import ORACLES
+
     with Path(summary_csv).open() as f:
         rows = list(csv.DictReader(f))
     median = {(r["scenario"], r["controller"], r["metric"]): float(r["median"]) for r in rows}
@@ -630,7 +634,8 @@ def vibration_scores(
     out = []
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         for metric in metrics:
-            ol, orc = median[(scenario, "open_loop", metric)], median[(scenario, "oracle", metric)]
+            ol = median[(scenario, "open_loop", metric)]
+            orc = min(median[(scenario, o, metric)] for o in ORACLES if (scenario, o, metric) in median)
             scores = [(ol - median[(scenario, c, metric)]) / (ol - orc) for c in specs]
             ci = mean_t_ci(scores)
             mean, low, high = ci.value, ci.low, ci.high
