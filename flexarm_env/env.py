@@ -126,6 +126,11 @@ class FlexArmEnv(gym.Env):
 
     ## Version History
 
+    - v1 (later still): the compiled kernel on every tier; on ``rig`` and ``hard`` the beam's
+      friction and sums are computed in a fixed order (results change below 1e-13 of a state,
+      which closed loops with quantized sensors can carry to the noise level of small metrics);
+      on ``hard`` a stuck reading that starts during a dropout repeats the last good reading (it
+      repeated the dropout's NaN, outside the observation space).
     - v1 (later): one engine on every tier. A step after the episode's end warns and stays
       ended on every tier (on ``rig`` and ``hard`` it silently started a new episode).
     - v1: the observation has a seventh entry, ``torque_fresh``, and its torque holds the last
