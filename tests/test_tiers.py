@@ -138,11 +138,15 @@ def test_hard_faults_dropouts_stuck_readings_and_bias_jumps():
     faults = FaultParams(dropout_rate=20.0, dropout_duration=0.004, stuck_rate=10.0, stuck_duration=0.02)
     env = FlexArmEnv(preset="rig", scenario="exp2", faults=faults)
     env.reset(seed=1)
-    torque = np.array([env.step(np.zeros(1, np.float32))[0][2] for _ in range(4000)])
-    dropped = np.isnan(torque)
+    obs = np.array([env.step(np.zeros(1, np.float32))[0] for _ in range(4000)])
+    torque, fresh = obs[:, 2], obs[:, 6]
+    dropped = fresh == 0.0  # a dropout: the observation holds the last reading, torque_fresh 0
     assert 0.02 < dropped.mean() < 0.15  # about 20/s × 4 ms of 4 s, overlaps aside
-    finite = torque[~dropped]
-    repeats = np.mean(finite[1:] == finite[:-1])
+    assert np.isfinite(torque).all()  # never NaN, a stuck reading that starts in a dropout included
+    held = np.flatnonzero(dropped[1:]) + 1
+    assert np.array_equal(torque[held], torque[held - 1])  # held: the reading before it
+    live = torque[~dropped]
+    repeats = np.mean(live[1:] == live[:-1])
     assert repeats > 0.05  # stuck readings repeat their value (a live reading almost never does)
     jumps = FlexArmEnv(
         preset="rig", scenario="exp3", noise=False, faults=FaultParams(bias_jump_rate=3.0, bias_jump_std=1.0)
