@@ -99,6 +99,15 @@ class TwoLoopParams:
         The feed-forward stays at the scheduled payload. The compensator's filter runs at every step.
     robust_hold : float
         Time (s) after a detected change or a gripper event during which the robust compensator acts.
+    schedule_tau : float
+        ``adaptive`` only: time constant (s) of the first-order lag through which the scheduled
+        payload follows the estimator's (>= 0; 0 for none). An estimate that arrives late jumps
+        by up to the whole payload range; taken in one control period, that jump steps the
+        feed-forward's static sag (``Δm g l cos θref / c``, up to 15 mrad on ``hard``) and
+        rings the beam past the strain limit. The default, 0.05 s, is about ``1/ω1`` of the
+        slowest first mode on ``rig`` and ``hard`` (19.6 rad/s at 5 kg), so the step reaches the
+        plant no faster than that mode can follow. ``oracle`` and ``fixed`` schedule with no lag:
+        their payload changes when the plant's does.
     shaping : str
         ``"none"`` or ``"zvd"``: shape the observed reference with the ZVD shaper
         (:func:`controllers.shaping.zvd`) of the first mode at the scheduled payload
@@ -115,6 +124,7 @@ class TwoLoopParams:
     targets: LoopRequirements = field(default_factory=lambda: DESIGN_TARGETS)
     robust_while_invalid: bool | None = None
     robust_hold: float = 0.5
+    schedule_tau: float = 0.05
     shaping: str = "none"
 
     def __post_init__(self) -> None:
@@ -122,6 +132,8 @@ class TwoLoopParams:
             raise ValueError(f"TwoLoopParams.shaping must be one of {SHAPINGS}, got {self.shaping!r}")
         if not (math.isfinite(self.robust_hold) and self.robust_hold >= 0):
             raise ValueError(f"TwoLoopParams.robust_hold must be finite and >= 0 s, got {self.robust_hold!r}")
+        if not (math.isfinite(self.schedule_tau) and self.schedule_tau >= 0):
+            raise ValueError(f"TwoLoopParams.schedule_tau must be finite and >= 0 s, got {self.schedule_tau!r}")
         if self.invalid_payload not in INVALID_PAYLOAD:
             raise ValueError(
                 f"TwoLoopParams.invalid_payload must be one of {INVALID_PAYLOAD}, got {self.invalid_payload!r}"
@@ -330,6 +342,7 @@ class TwoLoopController:
             self.last_estimate = None
             self._window_mass: float | None = None
             self._changed_at = 0.0  # the last detected change or gripper event (s): the episode's start
+            self._lagged_mass: float | None = None  # the scheduled payload behind schedule_tau's lag (kg)
         if self._robust is not None:
             self._robust_filter = LQGFilter(self.link, self.dt)
             self._robust_filter.reference_acceleration(ref_rate, True)
@@ -364,6 +377,11 @@ class TwoLoopController:
                 mass = self._window_mass
             else:
                 mass = p.nominal_payload
+            if self._lagged_mass is None or p.schedule_tau == 0:
+                self._lagged_mass = mass
+            else:  # bumpless: a late estimate's jump reaches the feed-forward and the gains through a lag
+                self._lagged_mass += self.dt / (p.schedule_tau + self.dt) * (mass - self._lagged_mass)
+            mass = self._lagged_mass
         else:
             mass = p.nominal_payload
         lo, hi = self.schedule.bounds

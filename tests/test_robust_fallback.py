@@ -64,7 +64,9 @@ def test_the_robust_compensator_acts_while_invalid_and_for_the_hold_after_an_ala
     for k, (offset, _, obs) in enumerate(got):
         theta_m, rate, torque, ref_angle, ref_rate, _ = obs
         accel = filt.reference_acceleration(ref_rate, k == 0)
-        mass = 0.8 if k >= 60 else ctrl.params.nominal_payload  # held: the nominal payload until valid
+        # held: the nominal payload until valid, then the estimate through schedule_tau's lag
+        nominal, pole = ctrl.params.nominal_payload, params.schedule_tau / (params.schedule_tau + cfg.dt)
+        mass = 0.8 + (nominal - 0.8) * pole ** (k - 59) if k >= 60 else nominal
         ff = ctrl.feedforward(ref_angle, ref_rate, accel, mass)
         fb = filt.feedback(
             design, rest_relation(ctrl._config, mass), theta_m, rate, torque, ref_angle, ref_rate, accel, mass
