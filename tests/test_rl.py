@@ -309,7 +309,8 @@ def test_shipped_model_is_small_and_beats_open_loop():
     rl = score_episode(policy, config, seed)
     open_loop = score_episode(ZeroAction(), config, seed)
     assert not rl["failed"]
-    # measured (rig tier, mix episode): 0.51 mrad against 5.66 mrad (reward -2.0 against -128)
+    # measured (rig, the first tier of its rig,hard mix; a mix episode): 0.78 mrad against 5.66 mrad
+    # (reward -3.7 against -128)
     assert rl["tip_error_mean"] < 0.3 * open_loop["tip_error_mean"], (rl, open_loop)
     assert rl["reward"] > open_loop["reward"], (rl, open_loop)
 
