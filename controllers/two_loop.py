@@ -51,7 +51,7 @@ if TYPE_CHECKING:
     from estimators.base import Estimate, Estimator
 
 PAYLOAD_SOURCES = ("open_loop", "fixed", "oracle", "adaptive")
-INVALID_PAYLOAD = ("hold", "nominal")
+INVALID_PAYLOAD = ("hold", "nominal", "gauge")
 SHAPINGS = ("none", "zvd")
 OBS_SIZE = 6
 #: Observation lengths accepted: without and with the ``torque_fresh`` flag (index 6), whose 0 marks
@@ -80,9 +80,14 @@ class TwoLoopParams:
         Include the inertial and damping terms of eq. (1) in the feed-forward (else the
         static sag only).
     invalid_payload : str
-        What ``adaptive`` schedules on while the estimate is not valid: ``"hold"`` (the last
-        valid estimate since the episode start or the last grasp or release, the nominal
-        payload before one) or ``"nominal"`` (always the nominal payload).
+        What ``adaptive`` schedules on while the estimate is not valid: ``"gauge"`` (the
+        default: the payload whose static load the gauge reads at the reference's pose,
+        :meth:`TwoLoopController.gauge_payload`, through ``schedule_tau``'s lag, which also
+        smooths the beam's ringing out of it; near vertical, as ``"hold"``), ``"hold"`` (the
+        last valid estimate since the episode start or the last grasp or release, the nominal
+        payload before one) or ``"nominal"`` (always the nominal payload). Before ``"gauge"``,
+        ``adaptive`` on ``rig`` exp1 at 0.5 kg fed the nominal 1.69 kg's sag forward for the
+        1–1.5 s its estimate took to turn valid, 5–7 mrad above the reference in the move.
     model_design : bool
         With a ``config``, design the tip loop on that tier's own model (True) or on the paper's
         massless link (False); without one the controller does not know the tier and designs as
@@ -119,7 +124,7 @@ class TwoLoopParams:
     nominal_payload: float = TABLE1_PAYLOADS["m2"]
     rate_tau: float = 0.005
     dynamic_feedforward: bool = True
-    invalid_payload: str = "hold"
+    invalid_payload: str = "gauge"
     model_design: bool = True
     targets: LoopRequirements = field(default_factory=lambda: DESIGN_TARGETS)
     robust_while_invalid: bool | None = None
@@ -249,6 +254,15 @@ class TwoLoopController:
             self._config = config.replace(offset_limit=self.offset_limit)
             self._robust = robust_design(self._config)
         self._design_config = config
+        # The gauge at rest, horizontal, is affine in the payload: Γ = rest + slope · m (N·m, N·m/kg).
+        if config is not None and p.model_design:
+            lo, hi = self.schedule.bounds
+            tier = config.replace(offset_limit=self.offset_limit)
+            g_lo, g_hi = rest_relation(tier, lo)[0], rest_relation(tier, hi)[0]
+            self._gauge_slope = (g_hi - g_lo) / (hi - lo)
+            self._gauge_rest = g_lo - self._gauge_slope * lo
+        else:  # the paper's massless link: Γ = m g l cos θ
+            self._gauge_slope, self._gauge_rest = self.link.gravity * self.link.length, 0.0
         self._shaped_rate_prev = 0.0
         self._shaper: ReferenceShaper | None = None
         if p.shaping == "zvd" and payload_source != "open_loop":
@@ -347,7 +361,19 @@ class TwoLoopController:
             self._robust_filter = LQGFilter(self.link, self.dt)
             self._robust_filter.reference_acceleration(ref_rate, True)
 
-    def _payload(self, theta_m: float, torque: float, gripper: float) -> float:
+    def gauge_payload(self, reading: float, ref: float) -> float | None:
+        """The payload (kg) whose static load the gauge ``reading`` (N·m) is at the pose ``ref`` (rad).
+
+        The inverse of the gauge at rest, ``Γ = (rest + slope · m) cos θ``, of the tier's design
+        model (the beam's own weight, the gear and hub included; eq. (1)'s ``m g l cos θ`` without
+        a tier). None within 72.5° of vertical (``|cos θ| < 0.3``), where the load says little.
+        """
+        cos = math.cos(ref)
+        if abs(cos) < 0.3:
+            return None
+        return (reading / cos - self._gauge_rest) / self._gauge_slope
+
+    def _payload(self, theta_m: float, torque: float, gripper: float, reading: float, ref: float) -> float:
         p = self.params
         if self.payload_source == "oracle":
             if self._oracle_payload is None:
@@ -373,7 +399,10 @@ class TwoLoopController:
             if usable and estimate.valid:
                 self._window_mass = float(estimate.mass)
                 mass = self._window_mass
-            elif p.invalid_payload == "hold" and self._window_mass is not None:
+            elif p.invalid_payload == "gauge" and (loaded := self.gauge_payload(reading, ref)) is not None:
+                lo, hi = self.schedule.bounds
+                mass = min(max(loaded, lo), hi)
+            elif p.invalid_payload != "nominal" and self._window_mass is not None:
                 mass = self._window_mass
             else:
                 mass = p.nominal_payload
@@ -408,7 +437,7 @@ class TwoLoopController:
         if self.payload_source == "open_loop":
             self._gripper = gripper
             return 0.0
-        mass = self._payload(theta_m, torque, gripper)
+        mass = self._payload(theta_m, torque, gripper, reading, ref)
         self._gripper = gripper
         if self._shaper is not None:  # the reference, shaped at the scheduled payload's first mode
             amplitudes, times = zvd(*self.first_mode(mass))

@@ -44,9 +44,9 @@ def test_the_robust_compensator_acts_while_invalid_and_for_the_hold_after_an_ala
     steps = 200
     # invalid for 60 steps, valid after, an alarm at step 120
     script = [(k >= 60, k == 120) for k in range(steps)]
-    params = TwoLoopParams(robust_while_invalid=True, robust_hold=hold)
+    params = TwoLoopParams(robust_while_invalid=True, robust_hold=hold, invalid_payload="hold")
     ctrl = TwoLoopController("adaptive", cfg.dt, estimator=Scripted(script), params=params, config=cfg)  # type: ignore[arg-type]
-    off = TwoLoopParams(robust_while_invalid=False)
+    off = TwoLoopParams(robust_while_invalid=False, invalid_payload="hold")
     plain = TwoLoopController("adaptive", cfg.dt, estimator=Scripted(script), params=off, config=cfg)  # type: ignore[arg-type]
     got = _run(ctrl, steps, np.random.default_rng(1))
     ref = _run(plain, steps, np.random.default_rng(1))
@@ -82,7 +82,7 @@ def test_spec_and_bad_input():
     # on the tier's design adaptive is robust while unsure by default; without a tier, or when told, it is not
     assert controllers.make("adaptive:algebraic", dt=cfg.dt, config=cfg)._robust is not None  # type: ignore[attr-defined]
     assert controllers.make("adaptive:algebraic", dt=cfg.dt)._robust is None  # type: ignore[attr-defined]
-    off = TwoLoopParams(robust_while_invalid=False)
+    off = TwoLoopParams(robust_while_invalid=False, invalid_payload="hold")
     assert controllers.make("adaptive:algebraic", dt=cfg.dt, config=cfg, params=off)._robust is None  # type: ignore[attr-defined]
     assert controllers.make("oracle", dt=cfg.dt, config=cfg)._robust is None  # type: ignore[attr-defined]
     with pytest.raises(ValueError, match="robust_while_invalid"):
