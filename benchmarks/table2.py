@@ -612,9 +612,12 @@ def run(args: argparse.Namespace) -> int:
         names = _csv_list(args.estimators, _available(), "estimator")
         experiments = _csv_list(args.experiments, EXPERIMENTS, "experiment")
         payloads = _csv_list(args.payloads, PAYLOADS, "payload")
-        tiers = _csv_list(args.preset, tier_presets.names(), "preset")
     except argparse.ArgumentTypeError as err:
         raise UsageError(str(err)) from None
+    try:
+        tiers = tier_presets.parse(args.preset)
+    except ValueError as err:
+        raise UsageError(f"--preset: {err}") from None
     spec = executor_from_args(args)
     out: Path = args.out
     started = time.perf_counter()

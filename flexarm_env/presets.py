@@ -99,8 +99,9 @@ def parse(preset: str | Sequence[str]) -> tuple[str, ...]:
     bad = [p for p in items if not isinstance(p, str) or p not in _BUILDERS]
     if bad or not items:
         raise ValueError(f"unknown preset {bad or preset!r}; choose from {', '.join(_BUILDERS)}")
-    if len(set(items)) != len(items):
-        raise ValueError(f"preset names a tier twice: {preset!r}")
+    twice = sorted({p for p in items if items.count(p) > 1})
+    if twice:
+        raise ValueError(f"preset names {', '.join(map(repr, twice))} twice: {preset!r}")
     return tuple(items)
 
 

@@ -205,6 +205,16 @@ def test_bad_arguments_get_clear_errors(tmp_path, capsys):
     assert line.startswith("flexarm table2: error: argument --noise") and "'-1'" in line
 
 
+def test_a_tier_named_twice_exits_2_with_one_line_naming_it(tmp_path, capsys):
+    # The smallest run, so that a --preset accepting the duplicate fails fast instead of running long.
+    small = ["--seeds", "1", "--experiments", "exp3", "--payloads", "m2", "--estimators", "algebraic"]
+    out = tmp_path / "o"
+    assert main(["table2", "--preset", "paper,paper", *small, "--no-progress", "--out", str(out)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("flexarm table2: error: --preset: ") and "'paper' twice" in line, line
+    assert not out.exists()
+
+
 def test_noise_sweep_writes_its_table_and_figure(tmp_path):
     from benchmarks.table2 import SWEEP_SCALES
 
