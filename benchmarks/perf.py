@@ -312,14 +312,15 @@ def measure_vector(
             env_id, _, backend = subject.partition(" ")
             kwargs: dict[str, Any] = {"backend": backend} if backend else {}
             envs[subject] = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+        others = [(f"FlexArm-v1 {p} {backend}", p, backend) for p in presets if p != "paper" for backend in backends]
         tiers = {
-            f"FlexArm-v1 {p} {backend}": gym.make_vec(
+            label: gym.make_vec(
                 "FlexArm-v1", num_envs=n, vectorization_mode="vector_entry_point", preset=p, backend=backend
             )
-            for p in presets
-            if p != "paper"
-            for backend in backends
+            for label, p, backend in others
         }
+        # Each FlexArm-v1 subject's tier, beside its label: the default subjects are paper's.
+        tier_of = {f"FlexArm-v1 {backend}": "paper" for backend in backends} | {label: p for label, p, _ in others}
         random_rates = _gym_rates(benchmark_vector_step, {**envs, **tiers}, seconds, repeats)
         timed = {**envs, **tiers}
         zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in timed.items()}, seconds, repeats)
@@ -327,10 +328,8 @@ def measure_vector(
         for env in (*envs.values(), *tiers.values()):
             env.close()
         for section, workload, rates in (("vector", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
-            subjects = [f"FlexArm-v1 {backend}" for backend in backends] + list(tiers)
-            for subject in subjects:
+            for subject, tier in tier_of.items():
                 ratio = rates[subject] / rates[VECTOR_REFERENCE]
-                tier = subject.split()[1] if subject.count(" ") == 2 else "paper"
                 aim = target(section, tier, n)
                 rows.append(
                     _row(
@@ -347,7 +346,7 @@ def measure_vector(
                     )
                 )
             rows.append(_row(section, VECTOR_REFERENCE, n, workload, "env_steps_per_s", rates[VECTOR_REFERENCE], "1/s"))
-        for subject in (*(f"FlexArm-v1 {backend}" for backend in backends), *tiers):
+        for subject in tier_of:
             rows.append(
                 _row(
                     "random_vs_zero",
