@@ -604,38 +604,65 @@ def train(config: TrainConfig) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------- scores in the vibration benchmark
 def vibration_scores(
-    summary_csv: str | Path, specs: list[str], metrics: tuple[str, ...] = ("steady_error", "itae")
+    summary_csv: str | Path,
+    specs: list[str],
+    metrics: tuple[str, ...] = ("steady_error", "itae"),
+    tidy_csv: str | Path | None = None,
 ) -> list[dict[str, Any]]:
     """Normalized scores ``(open_loop − c) / (open_loop − oracle)`` of controllers in a ``flexarm vibration`` run.
 
     Read from its ``vibration_summary.csv`` (medians over seeds and moves, as its own table of the
-    oracle's share); the oracle is, per scenario and metric, the better (lower median) of the
-    oracles the run has (:data:`benchmarks.vibration.ORACLES`). The controllers of ``specs`` (e.g.
+    oracle's share). The oracle is, per scenario and metric, the better of the oracles the run has
+    (:data:`benchmarks.vibration.ORACLES`), picked as ``flexarm vibration`` picks it
+    (:func:`benchmarks.vibration.best_oracle`: the lower median over seeds of each episode's mean
+    over its moves, read from the run's tidy ``vibration.csv``). The controllers of ``specs`` (e.g.
     one RL policy per training seed) give the mean and the 95 % confidence interval over them
     (Student's t).
+
+    Parameters
+    ----------
+    summary_csv : str or Path
+        The run's ``vibration_summary.csv``, of one tier.
+    specs : list of str
+        The controllers scored.
+    metrics : tuple of str
+        The metrics scored, of :data:`benchmarks.vibration.METRICS`.
+    tidy_csv : str or Path, optional
+        The run's ``vibration.csv`` (default: the one beside ``summary_csv``).
 
     Returns
     -------
     list of dict
-        Per scenario and metric: ``open_loop`` and ``oracle`` medians, ``scores`` (one per spec),
-        ``mean``, ``ci95_low``, ``ci95_high``, and ``oracle_2x`` (the oracle at least 2× better than
-        open loop: where the score is well conditioned; the vibration table shows n/a elsewhere).
+        Per scenario and metric: ``open_loop`` and ``oracle`` medians, ``reference`` (which oracle),
+        ``scores`` (one per spec), ``mean``, ``ci95_low``, ``ci95_high``, and ``oracle_2x`` (the
+        oracle at least 2× better than open loop: where the score is well conditioned; the vibration
+        table shows n/a elsewhere).
+
+    Raises
+    ------
+    ValueError
+        When open loop, ``oracle`` or a spec is not in the summary, the summary has more than one
+        tier, or a cell has no oracle's values in ``tidy_csv``.
     """
-    import csv
+    from benchmarks.vibration import ORACLES, best_oracle, per_seed
 
-    from benchmarks.vibration import ORACLES
-
-    with Path(summary_csv).open() as f:
-        rows = list(csv.DictReader(f))
+    rows = _read_csv(summary_csv)
+    tiers = sorted({r.get("preset") or "paper" for r in rows})
+    if len(tiers) > 1:
+        raise ValueError(f"{str(summary_csv)!r} has the tiers {tiers}; score one tier at a time")
     median = {(r["scenario"], r["controller"], r["metric"]): float(r["median"]) for r in rows}
     missing = [c for c in ("open_loop", "oracle", *specs) if not any(k[1] == c for k in median)]
     if missing:
         raise ValueError(f"controllers {missing} are not in {str(summary_csv)!r}")
+    tidy = Path(summary_csv).with_name("vibration.csv") if tidy_csv is None else Path(tidy_csv)
+    values = per_seed(_read_csv(tidy), metrics)
     out = []
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         for metric in metrics:
-            ol = median[(scenario, "open_loop", metric)]
-            orc = min(median[(scenario, o, metric)] for o in ORACLES if (scenario, o, metric) in median)
+            ref = best_oracle({o: values.get((tiers[0], scenario, o, metric), {}) for o in ORACLES})
+            if ref is None:
+                raise ValueError(f"no oracle's values for {scenario} {metric} in {str(tidy)!r}")
+            ol, orc = median[(scenario, "open_loop", metric)], median[(scenario, ref, metric)]
             scores = [(ol - median[(scenario, c, metric)]) / (ol - orc) for c in specs]
             ci = mean_t_ci(scores)
             mean, low, high = ci.value, ci.low, ci.high
@@ -645,6 +672,7 @@ def vibration_scores(
                     "metric": metric,
                     "open_loop": ol,
                     "oracle": orc,
+                    "reference": ref,
                     "oracle_2x": ol >= 2.0 * orc,
                     "scores": scores,
                     "mean": mean,
@@ -653,6 +681,14 @@ def vibration_scores(
                 }
             )
     return out
+
+
+def _read_csv(path: str | Path) -> list[dict[str, str]]:
+    """The rows of the CSV file at ``path``, as strings by column."""
+    import csv
+
+    with Path(path).open() as f:
+        return list(csv.DictReader(f))
 
 
 def format_scores(scores: list[dict[str, Any]]) -> str:

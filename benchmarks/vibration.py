@@ -64,7 +64,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -353,11 +353,22 @@ def markdown_table(summary: list[dict[str, Any]], preset: str = "paper") -> str:
     return "\n".join(lines)
 
 
-def per_seed(rows: list[dict[str, Any]]) -> dict[tuple[str, str, str, str], dict[int, float]]:
-    """Each episode's mean over its moves: ``(preset, scenario, controller, metric) -> {seed: value}``."""
+def per_seed(
+    rows: Sequence[Mapping[str, Any]], metrics: Collection[str] = SCORED
+) -> dict[tuple[str, str, str, str], dict[int, float]]:
+    """Each episode's mean over its moves: ``(preset, scenario, controller, metric) -> {seed: value}``.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        Tidy rows as :func:`episode_rows` makes them, or as read back from ``vibration.csv``
+        (strings); a row without ``preset`` is the ``paper`` tier's.
+    metrics : collection of str
+        The metrics kept (default :data:`SCORED`).
+    """
     sums: dict[tuple[str, str, str, str, int], list[float]] = {}
     for r in rows:
-        if r["metric"] in SCORED:
+        if r["metric"] in metrics:
             key = (r.get("preset", "paper"), r["scenario"], r["controller"], r["metric"], int(r["seed"]))
             sums.setdefault(key, []).append(float(r["value"]))
     out: dict[tuple[str, str, str, str], dict[int, float]] = {}
@@ -371,8 +382,12 @@ def per_seed(rows: list[dict[str, Any]]) -> dict[tuple[str, str, str, str], dict
 ORACLES = ("oracle", "oracle_lqg")
 
 
-def best_oracle(per: dict[str, dict[int, float]]) -> str | None:
-    """Of the oracles in ``per`` (controller -> {seed: value} of one task), the one of lowest median (None: none)."""
+def best_oracle(per: Mapping[str, Mapping[int, float]]) -> str | None:
+    """Of the oracles in ``per`` (controller -> {seed: value} of one task), the one of lowest median (None: none).
+
+    The one rule for the better oracle of a cell: the lower median over seeds of each episode's
+    mean over its moves (:func:`per_seed`), as the scores here and ``train_rl.vibration_scores`` use it.
+    """
     present = [o for o in ORACLES if per.get(o)]
     if not present:
         return None

@@ -435,19 +435,24 @@ def test_vibration_scores_from_a_summary(tmp_path):
 
     medians = {"open_loop": 4.0, "oracle": 1.0, "rl:a": 1.6, "rl:b": 2.2, "rl:c": 1.0}
     path = tmp_path / "vibration_summary.csv"
-    with path.open("w", newline="") as f:
+    with path.open("w", newline="") as f, (tmp_path / "vibration.csv").open("w", newline="") as g:
         w = csv.DictWriter(f, ["scenario", "controller", "metric", "median"])
+        tidy = csv.DictWriter(g, ["scenario", "controller", "metric", "seed", "move", "value"])
         w.writeheader()
+        tidy.writeheader()
         for metric, scale in (("steady_error", 1.0), ("itae", 10.0)):
             for c, m in medians.items():
                 w.writerow({"scenario": "exp1 m1", "controller": c, "metric": metric, "median": m * scale})
+                tidy.writerow(
+                    {"scenario": "exp1 m1", "controller": c, "metric": metric, "seed": 0, "move": 0, "value": m * scale}
+                )
     rows = train_rl.vibration_scores(path, ["rl:a", "rl:b", "rl:c"])
     assert [(r["scenario"], r["metric"]) for r in rows] == [("exp1 m1", "steady_error"), ("exp1 m1", "itae")]
     for r in rows:
         assert r["scores"] == pytest.approx([0.8, 0.6, 1.0]) and r["mean"] == pytest.approx(0.8)
         ci = mean_t_ci([0.8, 0.6, 1.0])
         assert (r["ci95_low"], r["ci95_high"]) == pytest.approx((ci.low, ci.high))
-        assert r["oracle_2x"]
+        assert r["oracle_2x"] and r["reference"] == "oracle"
     assert "0.80 [" in train_rl.format_scores(rows)
     with pytest.raises(ValueError, match="rl:d"):
         train_rl.vibration_scores(path, ["rl:d"])

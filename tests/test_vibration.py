@@ -285,3 +285,42 @@ def test_the_scores_reference_is_the_better_oracle_of_each_cell():
     assert got["exp1", "oracle"]["score"] == pytest.approx((10.025 - 2.025) / (10.025 - 1.025))
     assert got["exp2", "oracle"]["reference"] == "oracle" and got["exp2", "oracle_lqg"]["score"] < 1
     assert best_oracle({"open_loop": {0: 1.0}}) is None
+
+
+def test_vibration_and_train_rl_pick_the_same_better_oracle(tmp_path):
+    """One rule for both: the lower median over seeds of each episode's mean over its moves.
+
+    Here the two-loop oracle's per-seed means are 2, 2, 10 (median 2) against oracle_lqg's 3, while
+    the median over seeds and moves is 4 against 3: the summary's medians alone would pick oracle_lqg.
+    """
+    from benchmarks import train_rl
+    from benchmarks.runinfo import write_csv
+    from benchmarks.vibration import scores, summarise
+
+    moves = {
+        "open_loop": [(20.0, 20.0)] * 3,
+        "oracle": [(0.0, 4.0), (0.0, 4.0), (10.0, 10.0)],
+        "oracle_lqg": [(3.0, 3.0)] * 3,
+        "rl:a": [(8.0, 8.0)] * 3,
+    }
+    rows = [
+        {"preset": "rig", "scenario": "exp1", "controller": c, "metric": metric, "seed": seed, "move": k, "value": v}
+        for metric in ("steady_error", "itae")
+        for c, by_seed in moves.items()
+        for seed, values in enumerate(by_seed)
+        for k, v in enumerate(values)
+    ]
+    summary = summarise(rows)
+    median = {(e["controller"], e["metric"]): e["median"] for e in summary}
+    assert median["oracle", "itae"] == 4.0 and median["oracle_lqg", "itae"] == 3.0  # the old rule's pick: lqg
+    write_csv(tmp_path / "vibration.csv", rows)
+    write_csv(tmp_path / "vibration_summary.csv", summary)
+    ours = scores(rows, list(moves))
+    theirs = train_rl.vibration_scores(tmp_path / "vibration_summary.csv", ["rl:a"])
+    assert [r["oracle"] for r in theirs] == [4.0, 4.0]  # the two-loop oracle's median over seeds and moves
+    assert [r["scores"] for r in theirs] == [pytest.approx([(20 - 8) / (20 - 4)])] * 2
+    assert {r["reference"] for r in ours} == {r["reference"] for r in theirs} == {"oracle"}
+    # a summary of two tiers cannot say whose cells it scores
+    write_csv(tmp_path / "two" / "vibration_summary.csv", [*summary, {**summary[0], "preset": "paper"}])
+    with pytest.raises(ValueError, match=r"\['paper', 'rig'\]"):
+        train_rl.vibration_scores(tmp_path / "two" / "vibration_summary.csv", ["rl:a"])
