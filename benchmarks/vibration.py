@@ -455,6 +455,12 @@ def tier_scores(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -
     oracle's, :func:`best_oracle`; −inf for a lost beam), on the seeds every controller ran. Tasks
     where that oracle's median is no better than open loop's have no score and are left out.
     Returns the arrays and the task labels.
+
+    Raises
+    ------
+    ValueError
+        When a task has another number of seeds (that every controller ran) than the tier's first
+        task: the rows of the arrays are the tier's seeds. The message names both tasks and counts.
     """
     from benchmarks.stats import run_scores
 
@@ -464,18 +470,24 @@ def tier_scores(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -
         return {}, []
     columns: dict[str, list[np.ndarray]] = {m: [] for m in methods}
     tasks = []
+    first: tuple[str, int] | None = None  # the first task with an oracle, and its number of seeds
     for scen in dict.fromkeys(k[0] for k in values):
         for metric in SCORED:
             per = {c: values.get((scen, c, metric), {}) for c in ("open_loop", *methods)}
             seeds = sorted(set.intersection(*(set(v) for v in per.values())))
             ref = best_oracle(per)
-            if len(seeds) < 2 or ref is None:
+            if ref is None:
+                continue
+            first = first or (f"{scen}/{metric}", len(seeds))
+            if len(seeds) != first[1]:
+                raise ValueError(
+                    f"tier {preset!r}: task {scen}/{metric} has {len(seeds)} seeds, task {first[0]} {first[1]}"
+                )
+            if len(seeds) < 2:
                 continue
             ol, orc = ([per[x][s] for s in seeds] for x in ("open_loop", ref))
             runs = {m: run_scores(ol, [per[m][s] for s in seeds], orc) for m in methods}
-            if any(np.isnan(r).any() for r in runs.values()) or (
-                columns[methods[0]] and len(seeds) != len(columns[methods[0]][0])
-            ):
+            if any(np.isnan(r).any() for r in runs.values()):
                 continue
             for m in methods:
                 columns[m].append(runs[m])

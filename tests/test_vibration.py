@@ -248,6 +248,25 @@ def test_the_tier_aggregate_is_the_iqm_and_improvement_of_the_run_scores(tmp_pat
     assert aggregate_report(rows, ["a", "b"], "rig", tmp_path) == ([], "", None)
 
 
+def test_a_task_with_another_number_of_seeds_is_an_error_naming_it():
+    """The runs of a tier are its seeds: a task that lacks one (here b's seed 7 on exp2) is refused, not dropped."""
+    from benchmarks.vibration import SCORED, tier_scores
+
+    level = {"open_loop": 10.0, "oracle": 1.0, "a": 2.0, "b": 4.0}
+    rows = [
+        {"preset": "rig", "scenario": scen, "controller": c, "metric": metric, "seed": seed, "value": v + 0.1 * seed}
+        for scen in ("exp1", "exp2")
+        for metric in SCORED
+        for c, v in level.items()
+        for seed in range(8)
+        if not (scen == "exp2" and c == "b" and seed == 7)
+    ]
+    with pytest.raises(ValueError, match=f"tier 'rig': task exp2/{SCORED[0]} has 7 seeds, task exp1/{SCORED[0]} 8"):
+        tier_scores(rows, list(level), "rig")
+    data, tasks = tier_scores([r for r in rows if r["scenario"] == "exp1"], list(level), "rig")
+    assert tasks == [f"exp1/{m}" for m in SCORED] and data["b"].shape == (8, len(SCORED))
+
+
 def test_exp2_is_one_motion_then_a_rest_and_exp1_keeps_its_move():
     """exp2's four moves follow each other with no rest: one motion over [0, 8] s, scored after it on the 1 s rest."""
     from benchmarks.vibration import EXP2_REST
