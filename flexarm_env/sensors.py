@@ -234,7 +234,22 @@ class TorqueChannel:
         """
         return self.held, self.fresh
 
-    def _apply_faults(self, step: NDArray[np.int64]) -> None:
+    def apply_faults(self, step: NDArray[np.int64]) -> None:
+        """Start the scheduled faults due at sample ``step`` of each arm: what :meth:`read` applies first.
+
+        Every fault of an arm's schedule (drawn at :meth:`start`) that starts at or before its
+        ``step`` is taken off the schedule: a dropout extends :attr:`dropout_until`, a stuck reading
+        extends :attr:`stuck_until` (a new one repeats :attr:`held`, the last reading outside a
+        dropout), a bias jump adds its size (N·m) to :attr:`bias` for good. :attr:`next_fault`
+        becomes the sample of the arm's next fault. With the compiled kernel, which runs the rest of
+        the channel, the vector env calls it before the samples where a fault is due.
+
+        Parameters
+        ----------
+        step : ndarray of int64, shape (N,)
+            The sample (count of ``dt``) each arm is about to read; a step below every start, such
+            as -1, leaves an arm as it is.
+        """
         for i in np.flatnonzero(step >= self.next_fault).tolist():
             k = int(step[i])
             schedule = self.schedule[i]
@@ -259,7 +274,7 @@ class TorqueChannel:
         """
         s = self.sensors
         if self.faults.active:
-            self._apply_faults(step if live is None else np.where(live, step, -1))
+            self.apply_faults(step if live is None else np.where(live, step, -1))
         drift = self.drift + self.drift_scale * draws[1] if draws.shape[0] > 1 else self.drift
         u = gamma + self.bias + drift + self.amplitude * np.sin(self.omega * (step * s.dt) + self.phase)
         filtered = self.filtered + self.alpha * (u - self.filtered)

@@ -685,7 +685,7 @@ class FlexArmVectorEnv(VectorEnv):
                         due_step = self._step + 1
                         if live is not None:  # the arms that do not run have no fault due
                             due_step = np.where(live, due_step, -1)
-                        self.channel._apply_faults(due_step)  # type: ignore[union-attr]
+                        self.channel.apply_faults(due_step)  # type: ignore[union-attr]
                         self._fault_countdown = int(np.min(self.channel.next_fault - self._step)) - 1  # type: ignore[union-attr]
                     self._fault_countdown -= 1
                 if self._stale:
