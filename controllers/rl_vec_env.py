@@ -168,21 +168,19 @@ class FlexArmVecEnv(VecEnv):
     def _reset_done(self, dones: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset the sub-envs in ``dones`` (same-step reset); the others keep their rows of ``obs``.
 
-        Returns the observations (the reset rows replaced) and the reset's batched info.
+        Joined as :meth:`_batched` joins a step: a tier with no sub-env done is not reset (its rows
+        of ``obs`` and an empty info stand for it). Returns the observations (the reset rows
+        replaced) and the reset's batched info.
         """
-        if len(self.venvs) == 1:
-            return self.venvs[0].reset(options={"reset_mask": dones})
-        obs = obs.copy()
-        infos, sizes = [], []
-        for venv, rows in zip(self.venvs, self._slices):
+
+        def reset(venv: Any, rows: slice) -> tuple[np.ndarray, dict[str, Any]]:
             mask = dones[rows]
-            info: dict[str, Any] = {}
-            if mask.any():
-                reset_obs, info = venv.reset(options={"reset_mask": mask})
-                obs[rows] = reset_obs
-            infos.append(info)
-            sizes.append(rows.stop - rows.start)
-        return obs, _join_infos(infos, sizes)
+            if not mask.any():
+                return obs[rows], {}
+            return venv.reset(options={"reset_mask": mask})
+
+        joined, info = self._batched(reset)
+        return joined, info
 
     def _common_options(self) -> dict[str, Any] | None:
         first = self._options[0]
