@@ -64,7 +64,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -353,11 +353,22 @@ def markdown_table(summary: list[dict[str, Any]], preset: str = "paper") -> str:
     return "\n".join(lines)
 
 
-def per_seed(rows: list[dict[str, Any]]) -> dict[tuple[str, str, str, str], dict[int, float]]:
-    """Each episode's mean over its moves: ``(preset, scenario, controller, metric) -> {seed: value}``."""
+def per_seed(
+    rows: Sequence[Mapping[str, Any]], metrics: Collection[str] = SCORED
+) -> dict[tuple[str, str, str, str], dict[int, float]]:
+    """Each episode's mean over its moves: ``(preset, scenario, controller, metric) -> {seed: value}``.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        Tidy rows as :func:`episode_rows` makes them, or as read back from ``vibration.csv``
+        (strings); a row without ``preset`` is the ``paper`` tier's.
+    metrics : collection of str
+        The metrics kept (default :data:`SCORED`).
+    """
     sums: dict[tuple[str, str, str, str, int], list[float]] = {}
     for r in rows:
-        if r["metric"] in SCORED:
+        if r["metric"] in metrics:
             key = (r.get("preset", "paper"), r["scenario"], r["controller"], r["metric"], int(r["seed"]))
             sums.setdefault(key, []).append(float(r["value"]))
     out: dict[tuple[str, str, str, str], dict[int, float]] = {}
@@ -371,8 +382,12 @@ def per_seed(rows: list[dict[str, Any]]) -> dict[tuple[str, str, str, str], dict
 ORACLES = ("oracle", "oracle_lqg")
 
 
-def best_oracle(per: dict[str, dict[int, float]]) -> str | None:
-    """Of the oracles in ``per`` (controller -> {seed: value} of one task), the one of lowest median (None: none)."""
+def best_oracle(per: Mapping[str, Mapping[int, float]]) -> str | None:
+    """Of the oracles in ``per`` (controller -> {seed: value} of one task), the one of lowest median (None: none).
+
+    The one rule for the better oracle of a cell: the lower median over seeds of each episode's
+    mean over its moves (:func:`per_seed`), as the scores here and ``train_rl.vibration_scores`` use it.
+    """
     present = [o for o in ORACLES if per.get(o)]
     if not present:
         return None
@@ -440,6 +455,12 @@ def tier_scores(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -
     oracle's, :func:`best_oracle`; −inf for a lost beam), on the seeds every controller ran. Tasks
     where that oracle's median is no better than open loop's have no score and are left out.
     Returns the arrays and the task labels.
+
+    Raises
+    ------
+    ValueError
+        When a task has another number of seeds (that every controller ran) than the tier's first
+        task: the rows of the arrays are the tier's seeds. The message names both tasks and counts.
     """
     from benchmarks.stats import run_scores
 
@@ -449,18 +470,24 @@ def tier_scores(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -
         return {}, []
     columns: dict[str, list[np.ndarray]] = {m: [] for m in methods}
     tasks = []
+    first: tuple[str, int] | None = None  # the first task with an oracle, and its number of seeds
     for scen in dict.fromkeys(k[0] for k in values):
         for metric in SCORED:
             per = {c: values.get((scen, c, metric), {}) for c in ("open_loop", *methods)}
             seeds = sorted(set.intersection(*(set(v) for v in per.values())))
             ref = best_oracle(per)
-            if len(seeds) < 2 or ref is None:
+            if ref is None:
+                continue
+            first = first or (f"{scen}/{metric}", len(seeds))
+            if len(seeds) != first[1]:
+                raise ValueError(
+                    f"tier {preset!r}: task {scen}/{metric} has {len(seeds)} seeds, task {first[0]} {first[1]}"
+                )
+            if len(seeds) < 2:
                 continue
             ol, orc = ([per[x][s] for s in seeds] for x in ("open_loop", ref))
             runs = {m: run_scores(ol, [per[m][s] for s in seeds], orc) for m in methods}
-            if any(np.isnan(r).any() for r in runs.values()) or (
-                columns[methods[0]] and len(seeds) != len(columns[methods[0]][0])
-            ):
+            if any(np.isnan(r).any() for r in runs.values()):
                 continue
             for m in methods:
                 columns[m].append(runs[m])

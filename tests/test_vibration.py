@@ -248,6 +248,25 @@ def test_the_tier_aggregate_is_the_iqm_and_improvement_of_the_run_scores(tmp_pat
     assert aggregate_report(rows, ["a", "b"], "rig", tmp_path) == ([], "", None)
 
 
+def test_a_task_with_another_number_of_seeds_is_an_error_naming_it():
+    """The runs of a tier are its seeds: a task that lacks one (here b's seed 7 on exp2) is refused, not dropped."""
+    from benchmarks.vibration import SCORED, tier_scores
+
+    level = {"open_loop": 10.0, "oracle": 1.0, "a": 2.0, "b": 4.0}
+    rows = [
+        {"preset": "rig", "scenario": scen, "controller": c, "metric": metric, "seed": seed, "value": v + 0.1 * seed}
+        for scen in ("exp1", "exp2")
+        for metric in SCORED
+        for c, v in level.items()
+        for seed in range(8)
+        if not (scen == "exp2" and c == "b" and seed == 7)
+    ]
+    with pytest.raises(ValueError, match=f"tier 'rig': task exp2/{SCORED[0]} has 7 seeds, task exp1/{SCORED[0]} 8"):
+        tier_scores(rows, list(level), "rig")
+    data, tasks = tier_scores([r for r in rows if r["scenario"] == "exp1"], list(level), "rig")
+    assert tasks == [f"exp1/{m}" for m in SCORED] and data["b"].shape == (8, len(SCORED))
+
+
 def test_exp2_is_one_motion_then_a_rest_and_exp1_keeps_its_move():
     """exp2's four moves follow each other with no rest: one motion over [0, 8] s, scored after it on the 1 s rest."""
     from benchmarks.vibration import EXP2_REST
@@ -285,3 +304,42 @@ def test_the_scores_reference_is_the_better_oracle_of_each_cell():
     assert got["exp1", "oracle"]["score"] == pytest.approx((10.025 - 2.025) / (10.025 - 1.025))
     assert got["exp2", "oracle"]["reference"] == "oracle" and got["exp2", "oracle_lqg"]["score"] < 1
     assert best_oracle({"open_loop": {0: 1.0}}) is None
+
+
+def test_vibration_and_train_rl_pick_the_same_better_oracle(tmp_path):
+    """One rule for both: the lower median over seeds of each episode's mean over its moves.
+
+    Here the two-loop oracle's per-seed means are 2, 2, 10 (median 2) against oracle_lqg's 3, while
+    the median over seeds and moves is 4 against 3: the summary's medians alone would pick oracle_lqg.
+    """
+    from benchmarks import train_rl
+    from benchmarks.runinfo import write_csv
+    from benchmarks.vibration import scores, summarise
+
+    moves = {
+        "open_loop": [(20.0, 20.0)] * 3,
+        "oracle": [(0.0, 4.0), (0.0, 4.0), (10.0, 10.0)],
+        "oracle_lqg": [(3.0, 3.0)] * 3,
+        "rl:a": [(8.0, 8.0)] * 3,
+    }
+    rows = [
+        {"preset": "rig", "scenario": "exp1", "controller": c, "metric": metric, "seed": seed, "move": k, "value": v}
+        for metric in ("steady_error", "itae")
+        for c, by_seed in moves.items()
+        for seed, values in enumerate(by_seed)
+        for k, v in enumerate(values)
+    ]
+    summary = summarise(rows)
+    median = {(e["controller"], e["metric"]): e["median"] for e in summary}
+    assert median["oracle", "itae"] == 4.0 and median["oracle_lqg", "itae"] == 3.0  # the old rule's pick: lqg
+    write_csv(tmp_path / "vibration.csv", rows)
+    write_csv(tmp_path / "vibration_summary.csv", summary)
+    ours = scores(rows, list(moves))
+    theirs = train_rl.vibration_scores(tmp_path / "vibration_summary.csv", ["rl:a"])
+    assert [r["oracle"] for r in theirs] == [4.0, 4.0]  # the two-loop oracle's median over seeds and moves
+    assert [r["scores"] for r in theirs] == [pytest.approx([(20 - 8) / (20 - 4)])] * 2
+    assert {r["reference"] for r in ours} == {r["reference"] for r in theirs} == {"oracle"}
+    # a summary of two tiers cannot say whose cells it scores
+    write_csv(tmp_path / "two" / "vibration_summary.csv", [*summary, {**summary[0], "preset": "paper"}])
+    with pytest.raises(ValueError, match=r"\['paper', 'rig'\]"):
+        train_rl.vibration_scores(tmp_path / "two" / "vibration_summary.csv", ["rl:a"])
