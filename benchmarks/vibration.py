@@ -558,6 +558,25 @@ def aggregate_report(
     return tidy, "\n".join(lines), figure
 
 
+def failure_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The episodes that ended early, as a Markdown table: per controller, scenario and failure, the
+    seeds ("" when none ended early)."""
+    ended: dict[tuple[str, str, str], set[int]] = {}
+    seeds: dict[tuple[str, str], set[int]] = {}
+    for r in rows:
+        seeds.setdefault((r["controller"], r["scenario"]), set()).add(int(r["seed"]))
+        if r["failure"]:
+            ended.setdefault((r["controller"], r["scenario"], r["failure"]), set()).add(int(r["seed"]))
+    if not ended:
+        return ""
+    lines = ["| controller | scenario | failure | episodes | seeds |", "|---|---|---|---|---|"]
+    for (controller, scenario, failure), which in ended.items():
+        total = len(seeds[(controller, scenario)])
+        listed = ", ".join(str(s) for s in sorted(which))
+        lines.append(f"| {controller} | {scenario} | {failure} | {len(which)}/{total} | {listed} |")
+    return "\n".join(lines)
+
+
 def _interval(x: Any) -> dict[str, float]:
     return {"value": x.value, "ci_low": x.low, "ci_high": x.high}
 
@@ -834,9 +853,7 @@ def write_outputs(
         aggregates += tier_aggregate
         if profile is not None:
             figures.append(profile)
-        failures = sorted(
-            {(r["controller"], r["scenario"], r["seed"], r["failure"]) for r in tier_rows if r["failure"]}
-        )
+        failures = failure_table(tier_rows)
         sections.append(
             f"## Tier `{tier}`\n\n"
             + markdown_table(summary, tier)
@@ -856,7 +873,7 @@ def write_outputs(
                 if len(names) > 1
                 else ""
             )
-            + (f"\n\nEpisodes that ended early: {failures}" if failures else "")
+            + (f"\n\nEpisodes that ended early:\n\n{failures}" if failures else "")
         )
     if tests:
         write_csv(out / "vibration_significance.csv", tests)

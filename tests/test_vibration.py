@@ -343,3 +343,16 @@ def test_vibration_and_train_rl_pick_the_same_better_oracle(tmp_path):
     write_csv(tmp_path / "two" / "vibration_summary.csv", [*summary, {**summary[0], "preset": "paper"}])
     with pytest.raises(ValueError, match=r"\['paper', 'rig'\]"):
         train_rl.vibration_scores(tmp_path / "two" / "vibration_summary.csv", ["rl:a"])
+
+
+def test_the_episodes_that_ended_early_are_one_row_per_controller_scenario_and_failure():
+    from benchmarks.vibration import failure_table
+
+    rows = [
+        {"controller": c, "scenario": "exp1", "seed": s, "failure": f}
+        for c, s, f in [("a", 0, ""), ("a", 1, "strain limit"), ("a", 1, "strain limit"), ("a", 2, "strain limit")]
+        + [("b", 0, ""), ("b", 1, "")]
+    ]
+    lines = failure_table(rows).splitlines()
+    assert lines[2:] == ["| a | exp1 | strain limit | 2/3 | 1, 2 |"]
+    assert failure_table([r for r in rows if r["controller"] == "b"]) == ""
