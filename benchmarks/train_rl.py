@@ -269,7 +269,7 @@ class TrainConfig:
 
     def env_config(self, preset: str | None = None) -> Any:
         """The validated :class:`flexarm_env.config.EnvConfig` of tier ``preset`` (default the first)."""
-        from flexarm_env.config import build_config
+        from flexarm_env.presets import build_config
 
         kwargs = self.env_kwargs(self.presets[0] if preset is None else preset)
         return build_config(preset=kwargs.pop("preset"), **kwargs)

@@ -311,29 +311,4 @@ class EnvConfig:
         return getattr(getattr(self, PARAMETER_GROUPS[head]), name)
 
 
-def build_config(config: EnvConfig | None = None, preset: str | None = None, **arguments: Any) -> EnvConfig:
-    """The config of an env built with ``config`` or ``preset`` and explicit arguments.
-
-    Parameters
-    ----------
-    config : EnvConfig, optional
-        A complete configuration; cannot be combined with ``preset``.
-    preset : str, optional
-        A tier of :mod:`flexarm_env.presets` (default ``"paper"``).
-    **arguments
-        :class:`EnvConfig` fields; None means "not given" (the preset's value stays). A parameter
-        dataclass given here replaces the preset's whole (use :meth:`EnvConfig.with_values` to
-        change one field).
-    """
-    from flexarm_env import presets
-
-    if config is not None and preset is not None:
-        raise ValueError("give either config= or preset=, not both")
-    if config is not None and not isinstance(config, EnvConfig):
-        raise ValueError(f"config must be an EnvConfig, got {config!r}")
-    base = config if config is not None else presets.get("paper" if preset is None else preset)
-    given = {k: v for k, v in arguments.items() if v is not None}
-    return base.replace(**given) if given else base
-
-
-__all__ = ["CONTROL_MODES", "MAX_INTEGRATION_STEPS", "MOTOR_MODELS", "EnvConfig", "build_config", "check_payload"]
+__all__ = ["CONTROL_MODES", "MAX_INTEGRATION_STEPS", "MOTOR_MODELS", "EnvConfig", "check_payload"]

@@ -13,8 +13,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import logger
 
-from flexarm_env.config import EnvConfig, build_config, check_payload
+from flexarm_env.config import EnvConfig, check_payload
 from flexarm_env.params import RewardParams
+from flexarm_env.presets import build_config
 from flexarm_env.scenarios import Scenario
 from flexarm_env.task import OBS_NAMES, action_value, observation_bounds, reward
 from flexarm_env.vector_env import FlexArmVectorEnv, check_seed

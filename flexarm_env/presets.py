@@ -105,4 +105,27 @@ def parse(preset: str | Sequence[str]) -> tuple[str, ...]:
     return tuple(items)
 
 
-__all__ = ["HARD_EPISODES", "HARD_FAULTS", "RIG", "get", "names", "parse"]
+def build_config(config: EnvConfig | None = None, preset: str | None = None, **arguments: Any) -> EnvConfig:
+    """The config of an env built with ``config`` or ``preset`` and explicit arguments.
+
+    Parameters
+    ----------
+    config : EnvConfig, optional
+        A complete configuration; cannot be combined with ``preset``.
+    preset : str, optional
+        A tier of this module (default ``"paper"``).
+    **arguments
+        :class:`EnvConfig` fields; None means "not given" (the preset's value stays). A parameter
+        dataclass given here replaces the preset's whole (use :meth:`EnvConfig.with_values` to
+        change one field).
+    """
+    if config is not None and preset is not None:
+        raise ValueError("give either config= or preset=, not both")
+    if config is not None and not isinstance(config, EnvConfig):
+        raise ValueError(f"config must be an EnvConfig, got {config!r}")
+    base = config if config is not None else get("paper" if preset is None else preset)
+    given = {k: v for k, v in arguments.items() if v is not None}
+    return base.replace(**given) if given else base
+
+
+__all__ = ["HARD_EPISODES", "HARD_FAULTS", "RIG", "build_config", "get", "names", "parse"]

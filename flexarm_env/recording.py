@@ -129,9 +129,9 @@ def record_batch(
     ends. ``backend`` is the vector env's (``"auto"``, ``"numpy"``, ``"compiled"``), or
     ``"single"`` to run one single env per case.
     """
-    from flexarm_env.config import build_config
     from flexarm_env.env import FlexArmEnv
     from flexarm_env.episode import episode_steps
+    from flexarm_env.presets import build_config
     from flexarm_env.vector_env import FlexArmVectorEnv
 
     cases = [tuple(case) for case in cases]  # type: ignore[misc]

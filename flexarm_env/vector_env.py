@@ -36,10 +36,11 @@ from gymnasium.vector.utils import batch_space
 
 from flexarm_env import compiled, dynamics
 from flexarm_env import sensors as sensor_model
-from flexarm_env.config import INTEGER_TYPES, EnvConfig, build_config, check_payload
+from flexarm_env.config import INTEGER_TYPES, EnvConfig, check_payload
 from flexarm_env.episode import ScenarioCache, check_frame_skip, plan_episode, stage_table
 from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.plant import LumpedPlant, make_plant
+from flexarm_env.presets import build_config
 from flexarm_env.scenarios import Scenario
 from flexarm_env.task import observation_bounds, reward
 
