@@ -24,6 +24,7 @@ from flexarm_env.params import (
     SensorParams,
     check_mass,
 )
+from flexarm_env.plant import fastest_frequency
 from flexarm_env.scenarios import SCENARIOS, Scenario
 
 #: What counts as a whole number and as a real number in an argument (``bool`` is excluded where
@@ -241,8 +242,6 @@ class EnvConfig:
         """The fewest RK4 steps per sample that keep ``ω h <= 1`` for the plant's fastest mode."""
         if self.lumped:
             return 1
-        from flexarm_env.plant import fastest_frequency
-
         omega = fastest_frequency(self.link, self.motor_params)
         return max(1, math.ceil(omega * self.sensors.dt))
 

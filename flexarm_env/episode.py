@@ -19,7 +19,7 @@ import numpy as np
 
 from flexarm_env import dynamics
 from flexarm_env.params import LinkParams, MotorParams
-from flexarm_env.scenarios import HammerHit, PayloadEvent, Scenario
+from flexarm_env.scenarios import HammerHit, PayloadEvent, Scenario, make_scenario
 from flexarm_env.trajectories import Trajectory
 
 
@@ -221,8 +221,6 @@ class ScenarioCache:
 
     def get(self, spec: Any, payload: Any, rng: np.random.Generator, kwargs: dict[str, Any]) -> Scenario:
         """The scenario of these arguments, drawing from ``rng`` as :func:`make_scenario` does."""
-        from flexarm_env.scenarios import make_scenario
-
         key = self._key(spec, payload, kwargs)
         if key is not None and key in self._cache:
             return self._cache[key]

@@ -9,8 +9,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from flexarm_env.env import FlexArmEnv
+from flexarm_env.episode import episode_steps
+from flexarm_env.presets import build_config
 from flexarm_env.scenarios import Scenario
 from flexarm_env.task import observation_bounds
+from flexarm_env.vector_env import FlexArmVectorEnv
 
 if TYPE_CHECKING:
     from flexarm_env.config import EnvConfig
@@ -129,11 +133,6 @@ def record_batch(
     ends. ``backend`` is the vector env's (``"auto"``, ``"numpy"``, ``"compiled"``), or
     ``"single"`` to run one single env per case.
     """
-    from flexarm_env.env import FlexArmEnv
-    from flexarm_env.episode import episode_steps
-    from flexarm_env.presets import build_config
-    from flexarm_env.vector_env import FlexArmVectorEnv
-
     cases = [tuple(case) for case in cases]  # type: ignore[misc]
     if not cases or any(len(case) != 3 for case in cases):
         raise ValueError(f"cases must be a non-empty list of (scenario, payload, seed), got {cases!r}")
@@ -217,8 +216,6 @@ def record_batch(
 
 def _record_single(env: Any, seed: int | None, duration: float | None) -> Recording:
     """One case through a single env (the reference the vector env's recordings are tested against)."""
-    from flexarm_env.episode import episode_steps
-
     _, info = env.reset(seed=seed)
     dt = env.sensors.dt
     n = episode_steps(env.scenario.duration, dt)
