@@ -22,7 +22,7 @@ PYTEST := -m pytest -q -n 2 --dist loadgroup --timeout 300 --durations=15
 
 .PHONY: setup bench test test-all test-lowest lint lock docs clean
 
-$(VENV)/.installed: $(LOCK) pyproject.toml setup.py flexarm_env/_kernel.c
+$(VENV)/.installed: $(LOCK) pyproject.toml setup.py flexarm_env/_kernel.c flexarm_env/_kernel_count.cpp flexarm_env/_flops.h
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --no-deps -r $(LOCK)
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .

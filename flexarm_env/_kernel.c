@@ -21,6 +21,10 @@
  * <= 4 ulp) for cos and expm1 (tanh is computed from expm1) where numpy calls glibc's scalar cos and its
  * own tanh; on the beam the kernel calls glibc's scalar cos and sin (numpy's bits) and tanh (within an
  * ulp of numpy's), because there the gear's stiff contact amplifies a few ulp to more than 1e-12.
+ *
+ * flexarm_env/_kernel_count.cpp compiles this file a second time, as C++ with every double a flop_t that counts
+ * the operations done with it (flexarm_env/_flops.h): flexarm perf's flops of an arm-step. FLEXARM_COUNT_FLOPS
+ * marks the little that build leaves out; this build is untouched by it.
  */
 #include <math.h>
 #include <stdint.h>
@@ -105,7 +109,7 @@ typedef struct {
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 7
+#define FLEXARM_KERNEL_VERSION 8 /* 8: flexarm_fma_loop, the machine peak of flexarm perf */
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -285,10 +289,12 @@ static inline __attribute__((always_inline)) void check_one(const Batch *restric
  * numpy's cos, sin and expm1 are glibc's, so the beam's and the channel's calls give numpy's bits. numpy's tanh is
  * its own routine: the beam's friction computes tanh from expm1 (beam._tanh) in both; the ideal motor's recorded
  * torque (dynamics.ideal_motor_torque, numpy's tanh) calls glibc's tanh, within an ulp of numpy's. */
+#ifndef FLEXARM_COUNT_FLOPS /* the counting build (_flops.h) defines its own, which count */
 double scalar_cos(double) __asm__("cos");
 double scalar_sin(double) __asm__("sin");
 double scalar_tanh(double) __asm__("tanh");
 double scalar_expm1(double) __asm__("expm1");
+#endif
 
 /* beam._tanh: tanh from glibc's scalar expm1 (numpy's expm1), the beam's friction in numpy's bits. */
 static inline AI double beam_tanh(double z) {
@@ -688,3 +694,61 @@ int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, 
     flexarm_finish(batch, action, nonfinite, obs, reward);
     return flagged;
 }
+
+#ifndef FLEXARM_COUNT_FLOPS
+/* ---------------------------------------------------------------------------------------------------
+ * The machine's peak for one core (flexarm_env.compiled.fma_peak, flexarm perf's roofline): `iterations`
+ * rounds of FLEXARM_FMA_CHAINS independent fused multiply-add chains, x = x * multiplier + addend, enough
+ * chains to hide the FMA's latency on two pipes. On x86-64 with AVX2 and FMA (the kernel's x86-64-v3 clone)
+ * each chain is 4 doubles wide; elsewhere it is scalar fma(). Sets *flops (an FMA is 2) and returns the
+ * chains' sum, so that nothing is optimized away.
+ * --------------------------------------------------------------------------------------------------- */
+#define FLEXARM_FMA_CHAINS 12
+#define FLEXARM_FMA_EACH(X) X(0) X(1) X(2) X(3) X(4) X(5) X(6) X(7) X(8) X(9) X(10) X(11)
+
+static double fma_loop_scalar(int64_t iterations, double multiplier, double addend) {
+#define FLEXARM_FMA_START(j) double r##j = 1.0 + 0.001 * j;
+#define FLEXARM_FMA_STEP(j) r##j = fma(r##j, multiplier, addend);
+#define FLEXARM_FMA_SUM(j) sum += r##j;
+    FLEXARM_FMA_EACH(FLEXARM_FMA_START)
+    for (int64_t k = 0; k < iterations; k++) {
+        FLEXARM_FMA_EACH(FLEXARM_FMA_STEP)
+    }
+    double sum = 0.0;
+    FLEXARM_FMA_EACH(FLEXARM_FMA_SUM)
+    return sum;
+}
+
+#if defined(__GNUC__) && defined(__x86_64__)
+#include <immintrin.h>
+#define FLEXARM_FMA_AVX2 1
+__attribute__((target("avx2,fma"))) static double fma_loop_avx2(int64_t iterations, double multiplier,
+                                                                 double addend) {
+#define FLEXARM_FMA_START4(j) __m256d r##j = _mm256_set1_pd(1.0 + 0.001 * j);
+#define FLEXARM_FMA_STEP4(j) r##j = _mm256_fmadd_pd(r##j, m, a);
+#define FLEXARM_FMA_SUM4(j) total = _mm256_add_pd(total, r##j);
+    const __m256d m = _mm256_set1_pd(multiplier), a = _mm256_set1_pd(addend);
+    FLEXARM_FMA_EACH(FLEXARM_FMA_START4)
+    for (int64_t k = 0; k < iterations; k++) {
+        FLEXARM_FMA_EACH(FLEXARM_FMA_STEP4)
+    }
+    __m256d total = _mm256_setzero_pd();
+    FLEXARM_FMA_EACH(FLEXARM_FMA_SUM4)
+    double lanes[4];
+    _mm256_storeu_pd(lanes, total);
+    return lanes[0] + lanes[1] + lanes[2] + lanes[3];
+}
+#endif
+
+double flexarm_fma_loop(int64_t iterations, double multiplier, double addend, int64_t *flops) {
+#ifdef FLEXARM_FMA_AVX2
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
+        *flops = 2 * 4 * FLEXARM_FMA_CHAINS * iterations;
+        return fma_loop_avx2(iterations, multiplier, addend);
+    }
+#endif
+    *flops = 2 * FLEXARM_FMA_CHAINS * iterations;
+    return fma_loop_scalar(iterations, multiplier, addend);
+}
+#endif

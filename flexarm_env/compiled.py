@@ -13,14 +13,22 @@ numpy's; on the beam it calls glibc's scalar ``cos`` and ``sin`` (numpy's own) a
 (within an ulp of numpy's).
 
 This module only loads the library and lays the batch out for it (:class:`Kernel`); the
-vector env owns the arrays.
+vector env owns the arrays. It also measures the distance to the limit that ``flexarm perf``
+prints: :func:`count_flops` runs an env's steps through the kernel's counting build
+(``_kernel_count.cpp``: ``_kernel.c`` compiled as C++ with every double counting its operations,
+``_flops.h``), and :func:`fma_peak` times a fused multiply-add loop of the kernel's library for
+the machine's peak on one core.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import importlib.machinery
+import math
+from collections.abc import Iterator
 from pathlib import Path
+from time import perf_counter
 from typing import Any
 
 import numpy as np
@@ -28,9 +36,13 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 7
+KERNEL_VERSION = 8
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
+_COUNTING: ctypes.CDLL | None = None
+_COUNTING_ERROR: str | None = None
+#: The counting build's counters that are floating-point operations, with their weights (an fma is 2).
+FLOP_WEIGHTS = {"add": 1, "sub": 1, "mul": 1, "div": 1, "fma": 2}
 
 _DOUBLES = (
     "dt stiffness damping gravity length length2 inertia viscous coulomb coulomb_velocity torque_limit kp kd ki "
@@ -87,8 +99,8 @@ class _Batch(ctypes.Structure):
     )
 
 
-def _library_path() -> Path | None:
-    here = Path(__file__).with_name("_kernel")
+def _library_path(name: str = "_kernel") -> Path | None:
+    here = Path(__file__).with_name(name)
     for suffix in importlib.machinery.EXTENSION_SUFFIXES:
         path = here.with_name(here.name + suffix)
         if path.exists():
@@ -120,18 +132,116 @@ def load() -> ctypes.CDLL | None:
                 f"{(KERNEL_VERSION, ctypes.sizeof(_Batch))}): reinstall flexarm (pip install -e .)"
             )
             return None
-        library.flexarm_start.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
-        library.flexarm_start.restype = ctypes.c_int64
-        library.flexarm_advance.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
-        library.flexarm_advance.restype = ctypes.c_int64
-        library.flexarm_finish.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
-        library.flexarm_finish.restype = None
-        library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P, _P, _P]
-        library.flexarm_step.restype = ctypes.c_int64
+        _set_step_types(library)
         library.flexarm_tanh.argtypes = [ctypes.c_int64, _P, _P]
         library.flexarm_tanh.restype = None
+        library.flexarm_fma_loop.argtypes = [ctypes.c_int64, ctypes.c_double, ctypes.c_double, _P]
+        library.flexarm_fma_loop.restype = ctypes.c_double
         _LIBRARY = library
     return _LIBRARY
+
+
+def _set_step_types(library: ctypes.CDLL) -> None:
+    """The argument and result types of the step entry points, in the kernel and in its counting build."""
+    for name in ("flexarm_start", "flexarm_advance", "flexarm_finish"):
+        getattr(library, name).argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
+    library.flexarm_start.restype = library.flexarm_advance.restype = ctypes.c_int64
+    library.flexarm_finish.restype = None
+    library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P, _P, _P]
+    library.flexarm_step.restype = ctypes.c_int64
+
+
+def load_counting() -> ctypes.CDLL | None:
+    """The kernel's counting build (``_kernel_count``), or None if it was not built (see :func:`counting_reason`)."""
+    global _COUNTING, _COUNTING_ERROR
+    if _COUNTING is None and _COUNTING_ERROR is None:
+        path = _library_path("_kernel_count")
+        if path is None:
+            _COUNTING_ERROR = (
+                "flexarm_env/_kernel_count (the kernel's counting build) was not built: reinstall flexarm with a "
+                "C++ compiler present (pip install -e .)"
+            )
+            return None
+        try:
+            library = ctypes.CDLL(str(path))
+            library.flexarm_kernel_version.restype = library.flexarm_batch_size.restype = ctypes.c_int64
+            built = (library.flexarm_kernel_version(), library.flexarm_batch_size())
+            library.flexarm_flop_names.restype = ctypes.c_char_p
+            library.flexarm_flop_counts.argtypes = [_P, ctypes.c_int64]
+            library.flexarm_flop_counts.restype = None
+        except (OSError, AttributeError) as error:
+            _COUNTING_ERROR = f"cannot load {path}: {error}"
+            return None
+        if built != (KERNEL_VERSION, ctypes.sizeof(_Batch)):
+            _COUNTING_ERROR = (
+                f"{path} was built from another version of _kernel.c (version, batch size {built}, expected "
+                f"{(KERNEL_VERSION, ctypes.sizeof(_Batch))}): reinstall flexarm (pip install -e .)"
+            )
+            return None
+        _set_step_types(library)
+        _COUNTING = library
+    return _COUNTING
+
+
+def counting_reason() -> str | None:
+    """Why :func:`load_counting` returns None (None when the counting build is available)."""
+    load_counting()
+    return _COUNTING_ERROR
+
+
+def fma_peak(seconds: float = 0.2, repeats: int = 5) -> float:
+    """The machine's measured peak for one core (GFLOP/s): the best of ``repeats`` timed runs of a fused
+    multiply-add loop of the kernel's library, about ``seconds`` in all.
+
+    The loop (``flexarm_fma_loop`` in ``_kernel.c``) runs 12 independent FMA chains, 4 doubles wide with
+    AVX2 and FMA (x86-64), scalar elsewhere; an FMA counts as 2 floating-point operations.
+    """
+    if not (math.isfinite(seconds) and seconds > 0) or repeats < 1:
+        raise ValueError(f"seconds must be finite and > 0 and repeats >= 1, got {seconds!r}, {repeats!r}")
+    library = load()
+    if library is None:
+        raise RuntimeError(f"the compiled kernel is not available: {unavailable_reason()}")
+    flops = ctypes.c_int64()
+
+    def run(iterations: int) -> float:
+        t0 = perf_counter()
+        library.flexarm_fma_loop(iterations, 0.999999, 1e-6, ctypes.byref(flops))
+        return perf_counter() - t0
+
+    iterations = 1000
+    while (elapsed := run(iterations)) < 0.02 * seconds and iterations < 1 << 40:
+        iterations *= 2
+    iterations = max(1, int(iterations * seconds / repeats / max(elapsed, 1e-9)))
+    best = min(run(iterations) for _ in range(repeats))
+    return flops.value / best / 1e9
+
+
+def count_flops(env: Any, steps: int = 16) -> dict[str, float]:
+    """The operations of one arm-step of ``env``'s compiled kernel, counted by the kernel's counting build.
+
+    Takes ``steps`` zero-action steps of ``env`` (a :class:`~flexarm_env.vector_env.FlexArmVectorEnv` on the
+    compiled backend, reset before), its kernel's calls going to the counting build of ``_kernel.c``, and
+    divides each counter by the arm-steps (``num_envs × steps × frame_skip``): one sensor sample of one arm
+    with its share of the env step's reward and observation. Returns the counters of ``_flops.h`` (``add``,
+    ``sub``, ``mul``, ``div``, ``fma``; the calls ``sqrt``, ``cos``, ``sin``, ``expm1``, ``tanh``; ``neg``,
+    ``cmp``, ``fabs``, ``copysign``, ``floor``) and ``flops``, the floating-point operations
+    (:data:`FLOP_WEIGHTS`: add, sub, mul, div, and an fma as 2). The env's state advances by those steps.
+    """
+    import numpy as np
+
+    kernel = getattr(env, "kernel", None)
+    if kernel is None:
+        raise ValueError("count_flops needs an env on the compiled backend (env.kernel is None)")
+    if steps < 1:
+        raise ValueError(f"steps must be a whole number >= 1, got {steps!r}")
+    action = np.zeros((env.num_envs, 1), dtype=np.float32)
+    with kernel.counting() as counts:
+        for _ in range(steps):
+            env.step(action)
+    arm_steps = env.num_envs * steps * env.frame_skip
+    per = {name: value / arm_steps for name, value in counts.items()}
+    per["flops"] = sum(weight * per[name] for name, weight in FLOP_WEIGHTS.items())
+    return per
 
 
 def available() -> bool:
@@ -320,6 +430,29 @@ class Kernel:
         b.channel, b.faults, b.ring, b.lag = 1, int(channel.faults.active), int(channel.size), int(channel.lag)
         b.alpha, b.frac = float(channel.alpha), float(channel.frac)
         b.omega, b.drift_scale = float(channel.omega), float(channel.drift_scale)
+
+    @contextlib.contextmanager
+    def counting(self) -> Iterator[dict[str, int]]:
+        """Run this kernel's calls through the counting build inside the ``with`` block.
+
+        Yields a dict that holds, after the block, the operations counted in it by name (see
+        :func:`count_flops`). The counting build computes the same sample as the kernel, without its
+        vector math and vectorization (so not bit for bit).
+        """
+        library = load_counting()
+        if library is None:
+            raise RuntimeError(f"the kernel's counting build is not available: {counting_reason()}")
+        names = library.flexarm_flop_names().decode().split(",")
+        values = (ctypes.c_int64 * len(names))()
+        library.flexarm_flop_counts(values, 1)  # zero the counters
+        counts: dict[str, int] = {}
+        saved, self._library = self._library, library
+        try:
+            yield counts
+        finally:
+            self._library = saved
+            library.flexarm_flop_counts(values, 1)
+            counts.update(zip(names, values))
 
     def __getstate__(self) -> dict[str, Any]:
         # The library and the C struct hold addresses: pickle the arguments and rebuild from them.

@@ -909,6 +909,12 @@ class FlexArmVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ public read API
     @property
+    def kernel(self) -> compiled.Kernel | None:
+        """The compiled kernel that steps the arms (None on the numpy backend), for measuring it
+        (:func:`flexarm_env.compiled.count_flops`); the env owns its arrays."""
+        return self._kernel
+
+    @property
     def measurements(self) -> np.ndarray:
         """The current observations in float64, before the cast to float32, shape ``(num_envs, 7)``.
 

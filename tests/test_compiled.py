@@ -315,3 +315,92 @@ def test_a_noise_free_kernel_reads_only_its_own_zero_block() -> None:
     for _ in range(5):
         obs = {b: env.step(np.full((3, 1), 0.1))[0] for b, env in envs.items()}
         assert np.array_equal(obs["compiled"], obs["numpy"])
+
+
+# ---------------------------------------------------------------------------------------------------
+# The distance to the limit: the counting build's flop counts and the FMA peak (flexarm perf's roofline).
+
+needs_counting = pytest.mark.skipif(
+    compiled.load_counting() is None and not REQUIRED,
+    reason=f"the kernel's counting build not built: {compiled.counting_reason()}",
+)
+
+#: One RK4 step of the lumped plant (rk4_one, counted by hand from _kernel.c): the four evaluations of
+#: free_motor (each add 2, sub 6, mul 10, div 4, neg 1, one cos and one tanh from expm1 with its fabs and
+#: copysign), the three intermediate states (4 × (mul, add) each), half = 0.5 h (mul), sixth = h / 6 (div)
+#: and the four updates x + sixth (k1 + 2 k2 + 2 k3 + k4) (add 4, mul 3 each).
+LUMPED_RK4_STEP = {
+    "add": 4 * 2 + 12 + 16,
+    "sub": 4 * 6,
+    "mul": 4 * 10 + 12 + 1 + 12,
+    "div": 4 * 4 + 1,
+    "fma": 0,
+    "neg": 4,
+    "cos": 4,
+    "expm1": 4,
+    "fabs": 4,
+    "copysign": 4,
+    "sin": 0,
+    "tanh": 0,
+    "sqrt": 0,
+}
+
+
+def _counts(steps: int = 4, n: int = 4, **kwargs: Any) -> dict[str, float]:
+    env = FlexArmVectorEnv(n, backend="compiled", **kwargs)
+    env.reset(seed=0)
+    return compiled.count_flops(env, steps)
+
+
+@needs_kernel
+@needs_counting
+def test_flop_count_of_the_lumped_plant_grows_by_one_hand_counted_rk4_step_per_substep() -> None:
+    by_substeps = {s: _counts(preset="paper", substeps=s) for s in (1, 2, 4)}
+    for s in (2, 4):
+        for name, per_step in LUMPED_RK4_STEP.items():
+            assert by_substeps[s][name] - by_substeps[1][name] == pytest.approx((s - 1) * per_step, abs=1e-9), name
+    flops = by_substeps[1]["flops"]
+    assert flops == pytest.approx(sum(by_substeps[1][k] * w for k, w in compiled.FLOP_WEIGHTS.items()))
+    # the rest of the sample (drive, sensors, checks, reward, observation) is a few dozen operations
+    assert 0 < flops - sum(v for k, v in LUMPED_RK4_STEP.items() if k in compiled.FLOP_WEIGHTS) < 100
+
+
+@needs_kernel
+@needs_counting
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_flop_count_of_the_beam_is_quadratic_in_its_modes(substeps: int) -> None:
+    """The beam's only D × D loop is the product with the dense inverse mass matrix (beam._solve: D² mul and
+    D (D − 1) add), in each of its 4 s + 1 derivatives per sample (four per RK4 substep, one for the gauge);
+    every other loop, the stiffness product among them (K is a 2 × 2 block and a diagonal), is linear in the
+    D = modes + 1 coordinates. So the flops are quadratic in the modes with second difference 4 (4 s + 1)."""
+    rig = presets.get("rig")
+    flops = [
+        _counts(steps=2, n=2, config=rig.with_values({"link.n_modes": m, "substeps": substeps}))["flops"]
+        for m in (1, 2, 3, 4)
+    ]
+    second = np.diff(flops, 2)
+    np.testing.assert_allclose(second, 4 * (4 * substeps + 1), rtol=0, atol=1e-9)
+
+
+@needs_kernel
+@needs_counting
+def test_counting_leaves_the_kernel_as_it_was() -> None:
+    env = FlexArmVectorEnv(2, preset="rig", backend="compiled")
+    env.reset(seed=0)
+    kernel = env.kernel
+    assert kernel is not None
+    library = kernel._library
+    counts = compiled.count_flops(env, 2)
+    assert kernel._library is library and counts["flops"] > counts["add"] > 0
+    assert counts["fma"] == 0  # the kernel is built without contraction (-ffp-contract=off)
+    env.step(np.zeros((2, 1), dtype=np.float32))  # and it still steps
+    with pytest.raises(ValueError, match="compiled backend"):
+        compiled.count_flops(FlexArmVectorEnv(2, backend="numpy"))
+
+
+@needs_kernel
+def test_fma_peak_is_a_plausible_rate_for_one_core() -> None:
+    peak = compiled.fma_peak(0.05)
+    assert np.isfinite(peak) and 0.1 <= peak <= 1000
+    with pytest.raises(ValueError, match="seconds"):
+        compiled.fma_peak(0.0)
