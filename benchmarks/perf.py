@@ -27,6 +27,14 @@ own next-step autoreset). That is what an exploring agent does. Sections, in one
   ``CartPole-v1`` (``DummyVecEnv``), in the same process (:func:`measure_rl`).
 - ``estimator``: µs per ``update`` of each estimator of ``estimators.available()`` over a
   recorded ``exp2`` episode, and samples/s of the offline (vectorized) path of those that have one.
+- ``roofline``: the distance to the limit of each tier's compiled kernel (:func:`measure_roofline`):
+  the machine's peak for one core (GFLOP/s, a fused multiply-add loop,
+  :func:`flexarm_env.compiled.fma_peak`); the floating-point operations of one arm-step (one
+  sensor sample of one arm), counted by the kernel's counting build
+  (:func:`flexarm_env.compiled.count_flops`); the bound they give (peak ÷ flops, in arm-steps/s
+  and in env-steps/s at the env's ``frame_skip``); and at each ``--sizes`` N the ns per arm-step
+  of the ``zero_action`` run and the fraction of the bound that run and the random-action
+  headline reach. Skipped, with the reason, without the kernel or its counting build.
 
 Each figure is the best of ``--repeats`` timed runs of about ``--seconds`` each. Writes
 ``perf.csv`` (tidy, one measurement a row) and ``config.json`` to ``--out``; with ``--json``
@@ -53,26 +61,41 @@ ZERO = "zero action, resets not timed"
 RESET_SHARE = 64
 SINGLE_REFERENCES = ("Pendulum-v1", "CartPole-v1")
 VECTOR_REFERENCE = "CartPole-v1"
+ROOFLINE = "roofline bound"
 #: What the figures aim at, printed beside them (never used to pass or fail anything): the single
 #: env against Pendulum-v1 on every tier; the vector env against CartPole-v1 at N = 64 and 1024 per
 #: tier; random actions against zero action (what resets and terminations cost) at N = 1024; PPO
-#: training through the native vec env against PPO on CartPole-v1.
+#: training through the native vec env against PPO on CartPole-v1. ``vector_roofline``: on ``rig``
+#: and ``hard`` at N = 1024 the vector env's aim is its ``vector`` aim or, if that is lower, this
+#: share of the roofline bound ("within 2× of the printed roofline bound").
 TARGETS: dict[str, Any] = {
     "single": ">= 1.0",
     "vector": {"paper": {64: ">= 1.5", 1024: ">= 1.0"}, "rig": {64: ">= 0.5", 1024: ">= 0.3"}},
+    "vector_roofline": {"rig": {1024: 0.5}},
     "random_vs_zero": {1024: ">= 0.7"},
     "rl": ">= 1.0",
 }
 
 
-def target(section: str, tier: str = "paper", n: int | None = None) -> str:
-    """The aim printed beside a figure of ``section`` on ``tier`` at ``N = n`` ("" where there is none)."""
+def target(section: str, tier: str = "paper", n: int | None = None, bound: float | None = None) -> str:
+    """The aim printed beside a figure of ``section`` on ``tier`` at ``N = n`` ("" where there is none).
+
+    ``bound`` is the roofline bound of the tier's kernel as a ratio to the figure's reference (its
+    env-steps/s over CartPole-v1's), or None when it was not measured: where ``TARGETS["vector_roofline"]``
+    names a share of it, the aim is the lower of the ``vector`` aim and that share of the bound.
+    """
     aim = TARGETS.get(section, "")
     if section == "vector":
         aim = aim.get(tier, aim["rig"])
     if isinstance(aim, dict):
-        return str(aim.get(n, ""))
-    return str(aim)
+        aim = aim.get(n, "")
+    share = TARGETS["vector_roofline"].get(tier, TARGETS["vector_roofline"]["rig"]).get(n) if tier != "paper" else None
+    if section != "vector" or share is None or not aim:
+        return str(aim)
+    if bound is None:
+        return f"{aim} (or >= {share:g} x the {ROOFLINE} if lower)"
+    level = float(str(aim).removeprefix(">= "))
+    return f">= {min(level, share * bound):.2g} (the lower of {level:g} and {share:g} x {ROOFLINE} {bound:.2g})"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -288,14 +311,161 @@ def measure_single(seconds: float, repeats: int, presets: tuple[str, ...] = ("pa
     return rows
 
 
+@dataclasses.dataclass(frozen=True)
+class Roofline:
+    """The limit of one tier's compiled kernel on this machine: its operations per arm-step against the peak.
+
+    Attributes
+    ----------
+    tier : str
+    peak : float
+        The machine's measured peak for one core (GFLOP/s).
+    counts : dict of str to float
+        The operations of one arm-step (one sensor sample of one arm) by name, and ``flops``
+        (:func:`flexarm_env.compiled.count_flops`).
+    frame_skip : int
+        Sensor samples per env step of the tier's env.
+    """
+
+    tier: str
+    peak: float
+    counts: dict[str, float]
+    frame_skip: int
+
+    @property
+    def flops(self) -> float:
+        """Floating-point operations of one arm-step."""
+        return self.counts["flops"]
+
+    @property
+    def arm_steps_per_s(self) -> float:
+        """The bound: arm-steps/s if every operation ran at the peak (peak ÷ flops)."""
+        return self.peak * 1e9 / self.flops
+
+    @property
+    def env_steps_per_s(self) -> float:
+        """The bound in env-steps/s (sub-env steps) at the env's ``frame_skip``."""
+        return self.arm_steps_per_s / self.frame_skip
+
+
+#: The counters of :func:`flexarm_env.compiled.count_flops` that are calls of math functions, given rows.
+NAMED_CALLS = ("sqrt", "cos", "sin", "expm1", "tanh")
+
+
+def measure_roofline(
+    seconds: float, presets: tuple[str, ...] = ("paper",)
+) -> tuple[dict[str, Roofline], list[dict[str, Any]], str | None]:
+    """The ``roofline`` section's peak, flop and bound rows, per tier of ``presets``.
+
+    The peak is the best of 5 runs of the FMA loop, ``min(0.2, seconds)`` in all; the flops are
+    counted over 16 zero-action steps of 8 arms of the tier's vector env (``gym.make_vec`` of
+    ``FlexArm-v1`` with ``preset``, as the ``vector`` section makes it) through the counting build.
+    Returns the tiers' :class:`Roofline`, the rows, and why the section was skipped (or None).
+    """
+    import gymnasium as gym
+
+    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
+    from flexarm_env import compiled
+
+    if not compiled.available():
+        return {}, [], f"roofline skipped: {compiled.unavailable_reason()}"
+    if compiled.load_counting() is None:
+        return {}, [], f"roofline skipped: {compiled.counting_reason()}"
+    peak = compiled.fma_peak(min(0.2, seconds))
+    lanes = "4-wide (AVX2)" if compiled.fma_lanes() == 4 else "scalar"
+    rows = [
+        _row(
+            "roofline",
+            "machine, one core",
+            "",
+            f"FMA loop: 12 independent chains, {lanes}, an FMA = 2 flops",
+            "peak_gflop_per_s",
+            peak,
+            "GFLOP/s",
+        )
+    ]
+    lines: dict[str, Roofline] = {}
+    for tier in presets:
+        env = gym.make_vec("FlexArm-v1", num_envs=8, vectorization_mode="vector_entry_point", preset=tier)
+        base: Any = env.unwrapped
+        if getattr(base, "kernel", None) is None:
+            env.close()
+            continue
+        env.reset(seed=0)
+        counts = compiled.count_flops(base, 16)
+        line = lines[tier] = Roofline(tier, peak, counts, int(base.frame_skip))
+        env.close()
+        subject = f"FlexArm-v1 {tier} kernel"
+        parts = ", ".join(f"{name} {counts[name]:.4g}" for name in compiled.FLOP_WEIGHTS if counts[name])
+        others = ", ".join(f"{name} {counts[name]:.4g}" for name in ("neg", "cmp", "fabs", "copysign", "floor"))
+        counted = f"counted by the kernel's counting build: {parts}; not flops: {others}"
+        rows.append(_row("roofline", subject, "", counted, "flop_per_arm_step", line.flops, "flop"))
+        for name in NAMED_CALLS:
+            if counts[name]:
+                rows.append(
+                    _row(
+                        "roofline",
+                        subject,
+                        "",
+                        "calls (not in the flops)",
+                        f"{name}_per_arm_step",
+                        counts[name],
+                        "calls",
+                    )
+                )
+        bound = f"peak / flops per arm-step, frame_skip {line.frame_skip}"
+        rows.append(_row("roofline", subject, "", bound, "bound_ns_per_arm_step", 1e9 / line.arm_steps_per_s, "ns"))
+        rows.append(_row("roofline", subject, "", bound, "bound_arm_steps_per_s", line.arm_steps_per_s, "1/s"))
+        rows.append(_row("roofline", subject, "", bound, "bound_env_steps_per_s", line.env_steps_per_s, "1/s"))
+    return lines, rows, None
+
+
+def roofline_rows(line: Roofline, subject: str, n: int, random_rate: float, zero_rate: float) -> list[dict[str, Any]]:
+    """The ``roofline`` rows of one compiled vector env at size ``n``: ns per arm-step of its zero-action run,
+    and the fraction of the bound its zero-action and random-action env-steps/s reach."""
+    ns = 1e9 / (zero_rate * line.frame_skip)
+    reference = ROOFLINE
+    return [
+        _row("roofline", subject, n, ZERO, "ns_per_arm_step", ns, "ns"),
+        _row(
+            "roofline",
+            f"{subject}, zero action",
+            n,
+            ZERO,
+            "env_steps_per_s",
+            zero_rate,
+            "1/s",
+            reference,
+            zero_rate / line.env_steps_per_s,
+        ),
+        _row(
+            "roofline",
+            subject,
+            n,
+            RANDOM,
+            "env_steps_per_s",
+            random_rate,
+            "1/s",
+            reference,
+            random_rate / line.env_steps_per_s,
+        ),
+    ]
+
+
 def measure_vector(
-    seconds: float, repeats: int, sizes: list[int], presets: tuple[str, ...] = ("paper",)
+    seconds: float,
+    repeats: int,
+    sizes: list[int],
+    presets: tuple[str, ...] = ("paper",),
+    roofline: dict[str, Roofline] | None = None,
 ) -> tuple[list[dict[str, Any]], str | None]:
     """Rows of the ``vector`` headline, its ``zero_action`` twin and the vector env's ``reset`` rows.
 
     ``FlexArm-v1 <backend>`` is the default (``paper``) tier; each other tier of ``presets`` adds
     a ``FlexArm-v1 <preset> <backend>`` row per backend to the headline (the compiled kernel runs
-    every tier). Also returns why the compiled backend was skipped (or None).
+    every tier). With ``roofline`` (:func:`measure_roofline`), each compiled subject of a tier in it
+    adds its ``roofline`` rows (:func:`roofline_rows`), and the vector aims that depend on the bound
+    are resolved against it. Also returns why the compiled backend was skipped (or None).
     """
     import gymnasium as gym
     from gymnasium.utils.performance import benchmark_vector_step
@@ -327,10 +497,13 @@ def measure_vector(
         zero_rates = {k: n * rate for k, rate in zero_rates.items()}
         for env in (*envs.values(), *tiers.values()):
             env.close()
+        lines = roofline or {}
         for section, workload, rates in (("vector", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):
             for subject, tier in tier_of.items():
                 ratio = rates[subject] / rates[VECTOR_REFERENCE]
-                aim = target(section, tier, n)
+                compiled_line = lines.get(tier) if subject.endswith(" compiled") else None
+                bound = None if compiled_line is None else compiled_line.env_steps_per_s / rates[VECTOR_REFERENCE]
+                aim = target(section, tier, n, bound)
                 rows.append(
                     _row(
                         section,
@@ -361,6 +534,9 @@ def measure_vector(
                     target("random_vs_zero", n=n),
                 )
             )
+        for subject, tier in tier_of.items():
+            if subject.endswith(" compiled") and tier in lines:
+                rows += roofline_rows(lines[tier], subject, n, random_rates[subject], zero_rates[subject])
         for backend in backends:
             rows += _vector_reset_rows(n, backend, seconds, repeats)
     return rows, skipped
@@ -570,14 +746,19 @@ def _row(
     }
 
 
+def _ratio_text(ratio: float) -> str:
+    """A ratio to 2 decimals, or to 2 significant figures below 0.1 (a fraction of the roofline bound)."""
+    return f"{ratio:.2f}" if not abs(ratio) < 0.1 else f"{ratio:.2g}"
+
+
 def format_table(rows: list[dict[str, Any]]) -> str:
-    """The rows as a Markdown table (values to 3 significant figures, ratios to 2 decimals)."""
+    """The rows as a Markdown table (values to 3 significant figures, ratios to 2 decimals, 2 figures below 0.1)."""
     lines = [
         "| section | subject | N | workload | metric | value | vs | ratio | target |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        ratio = f"{r['ratio']:.2f}" if isinstance(r["ratio"], float) else ""
+        ratio = _ratio_text(r["ratio"]) if isinstance(r["ratio"], float) else ""
         lines.append(
             f"| {r['section']} | {r['subject']} | {r['num_envs']} | {r['workload']} | {r['metric']} | "
             f"{r['value']:.3g} | {r['reference']} | {ratio} | {r['target']} |"
@@ -613,21 +794,32 @@ def run(args: argparse.Namespace) -> int:
         print(f"flexarm perf: error: cannot write to --out {str(out)!r}: {err.strerror or err}", file=sys.stderr)
         return 2
     tiers = tuple(dict.fromkeys(args.presets))
+    lines, roofline, skipped_roofline = measure_roofline(args.seconds, tiers)
     rows = measure_single(args.seconds, args.repeats, tiers)
-    vector_rows, skipped_env = measure_vector(args.seconds, args.repeats, list(args.sizes), tiers)
+    vector_rows, skipped_env = measure_vector(args.seconds, args.repeats, list(args.sizes), tiers, lines)
     est_rows, skipped_est = measure_estimators(args.seconds, args.repeats)
-    rows += vector_rows + est_rows
+    rows += roofline + vector_rows + est_rows
     if args.rl:
         from benchmarks.train_rl import TrainConfig
 
         rows += measure_rl(args.repeats, args.rl_n_envs or TrainConfig().n_envs)
-    order = ["single", "vector", "random_vs_zero", "rl", "reset", "zero_action", "estimator", "estimator_offline"]
+    order = [
+        "single",
+        "vector",
+        "random_vs_zero",
+        "roofline",
+        "rl",
+        "reset",
+        "zero_action",
+        "estimator",
+        "estimator_offline",
+    ]
     rows.sort(key=lambda r: order.index(r["section"]))  # stable: the headline first
-    skipped = "; ".join(reason for reason in (skipped_env, skipped_est) if reason) or None
+    skipped = "; ".join(reason for reason in (skipped_env, skipped_roofline, skipped_est) if reason) or None
     write_csv(out / "perf.csv", rows, COLUMNS)
     ratios = headline_ratios(rows)
     write_config(out, args, ratios=ratios, targets=TARGETS, skipped=skipped)
-    text = format_table(rows) + "\n\nratios: " + ", ".join(f"{k}: {v:.2f}" for k, v in ratios.items())
+    text = format_table(rows) + "\n\nratios: " + ", ".join(f"{k}: {_ratio_text(v)}" for k, v in ratios.items())
     if skipped:
         text += f"\n{skipped}"
     text += f"\nwrote {out / 'perf.csv'} and {out / 'config.json'}"

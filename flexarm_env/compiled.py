@@ -216,6 +216,16 @@ def fma_peak(seconds: float = 0.2, repeats: int = 5) -> float:
     return flops.value / best / 1e9
 
 
+def fma_lanes() -> int:
+    """The doubles each chain of :func:`fma_peak`'s loop is wide on this machine: 4 (AVX2 and FMA) or 1."""
+    library = load()
+    if library is None:
+        raise RuntimeError(f"the compiled kernel is not available: {unavailable_reason()}")
+    flops = ctypes.c_int64()
+    library.flexarm_fma_loop(1, 1.0, 0.0, ctypes.byref(flops))
+    return flops.value // (2 * 12)
+
+
 def count_flops(env: Any, steps: int = 16) -> dict[str, float]:
     """The operations of one arm-step of ``env``'s compiled kernel, counted by the kernel's counting build.
 

@@ -58,6 +58,43 @@ def test_perf_runs_and_writes_files(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert float(single["ratio"]) == pytest.approx(float(single["value"]) / float(step["value"]))
     config = json.loads((out / "config.json").read_text())
     assert config["arguments"]["sizes"] == [2] and "versions" in config
+    assert config["targets"]["vector_roofline"] == {"rig": {"1024": 0.5}}
+    if compiled.available() and compiled.load_counting() is not None:
+        _check_roofline_rows(rows)
+
+
+def _check_roofline_rows(rows: list[dict[str, str]]) -> None:
+    """The roofline section: the peak, each tier's counted flops and bound, and per compiled env its figures."""
+    roofline = [r for r in rows if r["section"] == "roofline"]
+    by = {(r["subject"], r["num_envs"], r["workload"], r["metric"]): r for r in roofline}
+    assert all(np.isfinite(float(r["value"])) and float(r["value"]) > 0 for r in roofline)
+    (peak,) = [r for r in roofline if r["metric"] == "peak_gflop_per_s"]
+    assert 0.1 <= float(peak["value"]) <= 1000 and peak["unit"] == "GFLOP/s"
+    for tier, subject in (("paper", "FlexArm-v1 compiled"), ("rig", "FlexArm-v1 rig compiled")):
+        kernel = {r["metric"]: r for r in roofline if r["subject"] == f"FlexArm-v1 {tier} kernel"}
+        flops = float(kernel["flop_per_arm_step"]["value"])
+        assert flops > 100 and float(kernel["cos_per_arm_step"]["value"]) > 0
+        bound = float(kernel["bound_arm_steps_per_s"]["value"])
+        assert bound == pytest.approx(float(peak["value"]) * 1e9 / flops)
+        assert float(kernel["bound_env_steps_per_s"]["value"]) == pytest.approx(bound)  # frame_skip 1
+        assert float(kernel["bound_ns_per_arm_step"]["value"]) == pytest.approx(1e9 / bound)
+        ns = float(by[(subject, "2", perf.ZERO, "ns_per_arm_step")]["value"])
+        zero = by[(f"{subject}, zero action", "2", perf.ZERO, "env_steps_per_s")]
+        random = by[(subject, "2", perf.RANDOM, "env_steps_per_s")]
+        assert float(zero["value"]) == pytest.approx(1e9 / ns)
+        for row in (zero, random):  # the fraction of the bound reached
+            assert row["reference"] == perf.ROOFLINE
+            assert float(row["ratio"]) == pytest.approx(float(row["value"]) / bound)
+
+
+def test_vector_target_on_rig_at_1024_is_the_lower_of_its_aim_and_half_the_roofline_bound() -> None:
+    assert perf.target("vector", "rig", 64, bound=0.1) == ">= 0.5"  # no roofline clause at N = 64
+    assert perf.target("vector", "paper", 1024, bound=0.1) == ">= 1.0"  # nor on paper
+    assert perf.target("vector", "hard", 1024, bound=0.4).startswith(">= 0.2 ")  # half the bound is lower
+    assert perf.target("vector", "rig", 1024, bound=3.0).startswith(">= 0.3 ")  # the aim is lower
+    assert "roofline" in perf.target("vector", "rig", 1024) and perf.target("vector", "rig", 1024).startswith(">= 0.3")
+    assert perf.target("zero_action", "rig", 1024, bound=0.1) == ""
+    assert perf.target("random_vs_zero", "rig", 1024, bound=0.1) == ">= 0.7"
 
 
 @pytest.mark.parametrize(
@@ -134,3 +171,19 @@ def test_rl_section_rows() -> None:
     assert all(r["section"] == "rl" and r["num_envs"] == 2 and r["value"] > 0 for r in rows)
     assert ours["reference"] == old["reference"] == "PPO CartPole-v1 (DummyVecEnv)" and ref["ratio"] == ""
     assert ours["ratio"] == pytest.approx(ours["value"] / ref["value"]) and ours["target"] == ">= 1.0"
+
+
+@pytest.mark.skipif(not compiled.available(), reason="compiled kernel not built")
+def test_vector_rows_resolve_the_roofline_aim_against_the_bound(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled rig env's vector row takes the bound of its tier's kernel (the clause moved to N = 2 here)."""
+    monkeypatch.setitem(perf.TARGETS, "vector", {"paper": {}, "rig": {2: ">= 0.3"}})
+    monkeypatch.setitem(perf.TARGETS, "vector_roofline", {"rig": {2: 0.5}})
+    line = perf.Roofline("rig", peak=1.0, counts={"flops": 1e4}, frame_skip=1)  # a bound of 1e5 env-steps/s
+    rows, _ = perf.measure_vector(0.01, 1, [2], ("rig",), {"rig": line})
+    by = {(r["section"], r["subject"]): r for r in rows if r["workload"] == perf.RANDOM}
+    cartpole = by[("vector", "CartPole-v1")]["value"]
+    bound = 1e5 / cartpole
+    assert by[("vector", "FlexArm-v1 rig compiled")]["target"] == perf.target("vector", "rig", 2, bound)
+    assert "roofline" in by[("vector", "FlexArm-v1 rig numpy")]["target"]  # no bound for numpy: the clause alone
+    fraction = by[("roofline", "FlexArm-v1 rig compiled")]
+    assert fraction["ratio"] == pytest.approx(fraction["value"] / 1e5)
