@@ -44,9 +44,9 @@ Scores that rank: per tier, scenario, controller and metric (``residual_rms``, `
 Atari's human-normalized score: 1 is as good as the oracle, 0 no better than open loop) on the
 medians over seeds of each episode's mean over its moves, with a 95 % paired bootstrap interval
 over the seeds (:func:`benchmarks.stats.normalized_score`). The oracle is, per cell, the better
-(lower median) of the oracles that ran, ``oracle`` (two-loop) and ``oracle_lqg`` (:data:`ORACLES`):
-neither bounds the other everywhere, and the reference must be the best the suite can do knowing
-the payload. Per tier, those scores aggregated over its cells and seeds (rliable): interquartile
+(lower median) of the oracles that ran, ``oracle`` (two-loop), ``oracle_lqg`` and ``oracle_zvd``
+(:data:`ORACLES`): none bounds the others everywhere, and the reference must be the best the suite
+can do knowing the payload. Per tier, those scores aggregated over its cells and seeds (rliable): interquartile
 mean, probability of improvement, performance profiles. And, for every pair of controllers,
 whether they differ significantly on those per-seed values (Wilcoxon signed-rank, Holm-corrected
 per pair over the tier's scenarios and metrics; with 10 seeds the smallest two-sided p is 0.002,
@@ -379,7 +379,7 @@ def per_seed(
 
 #: The controllers that know the true payload; per task the better of those in the run (the lower
 #: median over seeds) is the scores' upper reference, so that no oracle scores above 1.
-ORACLES = ("oracle", "oracle_lqg")
+ORACLES = ("oracle", "oracle_lqg", "oracle_zvd")
 
 
 def best_oracle(per: Mapping[str, Mapping[int, float]]) -> str | None:
@@ -860,7 +860,7 @@ def write_outputs(
             + (
                 "\n\nNormalized score (open_loop − c)/(open_loop − oracle) on the medians over seeds of each "
                 "episode's mean over its moves, [95 % paired bootstrap interval] (1: the oracle's, 0: open loop's; "
-                "the oracle is, per cell, the better of oracle and oracle_lqg where both ran):"
+                "the oracle is, per cell, the best of oracle, oracle_lqg and oracle_zvd that ran):"
                 "\n\n" + score_table(score_rows, tier)
                 if score_rows
                 else ""

@@ -304,6 +304,15 @@ def test_the_scores_reference_is_the_better_oracle_of_each_cell():
     assert got["exp1", "oracle"]["score"] == pytest.approx((10.025 - 2.025) / (10.025 - 1.025))
     assert got["exp2", "oracle"]["reference"] == "oracle" and got["exp2", "oracle_lqg"]["score"] < 1
     assert best_oracle({"open_loop": {0: 1.0}}) is None
+    # the ZVD-shaped oracle knows the payload too: where it is the best, it is the reference
+    shaped = rows + [
+        dict(r, controller="oracle_zvd", value=0.5 + 0.01 * r["seed"]) for r in rows if r["controller"] == "oracle"
+    ]
+    got = {
+        (r["scenario"], r["controller"]): r for r in scores(shaped, ["open_loop", "oracle", "oracle_lqg", "oracle_zvd"])
+    }
+    assert {got[scen, "oracle"]["reference"] for scen in level} == {"oracle_zvd"}
+    assert max(r["score"] for r in got.values()) == 1.0
 
 
 def test_vibration_and_train_rl_pick_the_same_better_oracle(tmp_path):
