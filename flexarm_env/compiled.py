@@ -119,26 +119,33 @@ def load() -> ctypes.CDLL | None:
                 "(pip install -e .) or use backend='numpy'"
             )
             return None
-        try:
-            library = ctypes.CDLL(str(path))
-            library.flexarm_kernel_version.restype = library.flexarm_batch_size.restype = ctypes.c_int64
-            built = (library.flexarm_kernel_version(), library.flexarm_batch_size())
-        except (OSError, AttributeError) as error:
-            _ERROR = f"cannot load {path}: {error}"
+        library, _ERROR = _open(path)
+        if library is None:
             return None
-        if built != (KERNEL_VERSION, ctypes.sizeof(_Batch)):
-            _ERROR = (
-                f"{path} was built from another version of _kernel.c (version, batch size {built}, expected "
-                f"{(KERNEL_VERSION, ctypes.sizeof(_Batch))}): reinstall flexarm (pip install -e .)"
-            )
-            return None
-        _set_step_types(library)
         library.flexarm_tanh.argtypes = [ctypes.c_int64, _P, _P]
         library.flexarm_tanh.restype = None
         library.flexarm_fma_loop.argtypes = [ctypes.c_int64, ctypes.c_double, ctypes.c_double, _P]
         library.flexarm_fma_loop.restype = ctypes.c_double
         _LIBRARY = library
     return _LIBRARY
+
+
+def _open(path: Path) -> tuple[ctypes.CDLL | None, str | None]:
+    """The library at ``path`` with its step entry points typed, if it was built from this version of
+    ``_kernel.c``; else None and the reason."""
+    try:
+        library = ctypes.CDLL(str(path))
+        library.flexarm_kernel_version.restype = library.flexarm_batch_size.restype = ctypes.c_int64
+        built = (library.flexarm_kernel_version(), library.flexarm_batch_size())
+        _set_step_types(library)
+    except (OSError, AttributeError) as error:
+        return None, f"cannot load {path}: {error}"
+    if built != (KERNEL_VERSION, ctypes.sizeof(_Batch)):
+        return None, (
+            f"{path} was built from another version of _kernel.c (version, batch size {built}, expected "
+            f"{(KERNEL_VERSION, ctypes.sizeof(_Batch))}): reinstall flexarm (pip install -e .)"
+        )
+    return library, None
 
 
 def _set_step_types(library: ctypes.CDLL) -> None:
@@ -162,23 +169,16 @@ def load_counting() -> ctypes.CDLL | None:
                 "C++ compiler present (pip install -e .)"
             )
             return None
+        library, _COUNTING_ERROR = _open(path)
+        if library is None:
+            return None
         try:
-            library = ctypes.CDLL(str(path))
-            library.flexarm_kernel_version.restype = library.flexarm_batch_size.restype = ctypes.c_int64
-            built = (library.flexarm_kernel_version(), library.flexarm_batch_size())
             library.flexarm_flop_names.restype = ctypes.c_char_p
             library.flexarm_flop_counts.argtypes = [_P, ctypes.c_int64]
             library.flexarm_flop_counts.restype = None
-        except (OSError, AttributeError) as error:
+        except AttributeError as error:
             _COUNTING_ERROR = f"cannot load {path}: {error}"
             return None
-        if built != (KERNEL_VERSION, ctypes.sizeof(_Batch)):
-            _COUNTING_ERROR = (
-                f"{path} was built from another version of _kernel.c (version, batch size {built}, expected "
-                f"{(KERNEL_VERSION, ctypes.sizeof(_Batch))}): reinstall flexarm (pip install -e .)"
-            )
-            return None
-        _set_step_types(library)
         _COUNTING = library
     return _COUNTING
 
