@@ -85,9 +85,7 @@ class TwoLoopParams:
         :meth:`TwoLoopController.gauge_payload`, through ``schedule_tau``'s lag, which also
         smooths the beam's ringing out of it; near vertical, as ``"hold"``), ``"hold"`` (the
         last valid estimate since the episode start or the last grasp or release, the nominal
-        payload before one) or ``"nominal"`` (always the nominal payload). Before ``"gauge"``,
-        ``adaptive`` on ``rig`` exp1 at 0.5 kg fed the nominal 1.69 kg's sag forward for the
-        1–1.5 s its estimate took to turn valid, 5–7 mrad above the reference in the move.
+        payload before one) or ``"nominal"`` (always the nominal payload).
     model_design : bool
         With a ``config``, design the tip loop on that tier's own model (True) or on the paper's
         massless link (False); without one the controller does not know the tier and designs as
