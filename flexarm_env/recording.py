@@ -9,7 +9,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from flexarm_env.env import FlexArmEnv
 from flexarm_env.episode import episode_steps
 from flexarm_env.presets import build_config
 from flexarm_env.scenarios import Scenario
@@ -144,6 +143,10 @@ def record_batch(
     cfg = cfg.replace(control_mode="motor_position")
     dt = cfg.sensors.dt
     if backend == "single":
+        # Here only: importing the package (which imports this module) must not import the single
+        # env, so that the engine, flexarm_env.vector_env, loads without it.
+        from flexarm_env.env import FlexArmEnv
+
         return [
             _record_single(FlexArmEnv(config=cfg.replace(scenario=s, payload=p)), seed, duration)
             for s, p, seed in cases
