@@ -491,11 +491,11 @@ def measure_vector(
         }
         # Each FlexArm-v1 subject's tier, beside its label: the default subjects are paper's.
         tier_of = {f"FlexArm-v1 {backend}": "paper" for backend in backends} | {label: p for label, p, _ in others}
-        random_rates = _gym_rates(benchmark_vector_step, {**envs, **tiers}, seconds, repeats)
         timed = {**envs, **tiers}
+        random_rates = _gym_rates(benchmark_vector_step, timed, seconds, repeats)
         zero_rates = interleaved_rates({k: _zero_action_runner(env) for k, env in timed.items()}, seconds, repeats)
         zero_rates = {k: n * rate for k, rate in zero_rates.items()}
-        for env in (*envs.values(), *tiers.values()):
+        for env in timed.values():
             env.close()
         lines = roofline or {}
         for section, workload, rates in (("vector", RANDOM, random_rates), ("zero_action", ZERO, zero_rates)):

@@ -179,8 +179,7 @@ class FlexArmVecEnv(VecEnv):
                 return obs[rows], {}
             return venv.reset(options={"reset_mask": mask})
 
-        joined, info = self._batched(reset)
-        return joined, info
+        return self._batched(reset)
 
     def _common_options(self) -> dict[str, Any] | None:
         first = self._options[0]
