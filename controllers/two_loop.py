@@ -115,6 +115,14 @@ class TwoLoopParams:
         ``"none"`` or ``"zvd"``: shape the observed reference with the ZVD shaper
         (:func:`controllers.shaping.zvd`) of the first mode at the scheduled payload
         (:meth:`TwoLoopController.first_mode`) before the feed-forward and the loop follow it.
+        The drive follows ``θref + δ``, so the shaped motion is carried by the offset: ``δ``
+        includes the shaper's lag ``θshaped − θref`` (:attr:`TwoLoopController.shaping_shift`).
+    shaping_budget : float
+        Largest share of ``offset_limit`` that the shaper's lag may take (in (0, 1]); the rest is
+        the feed-forward's and the loop's. A ZVD lag on a ramp is ``rate · T_d / 2`` (``T_d`` the
+        first mode's period): 84 mrad for the paper's 30°/s moves at 5 kg on ``rig``, beyond the
+        whole ±25 mrad offset. Beyond the budget the lag is clipped and the reference followed at
+        its own rate until the shaped one comes back within it.
     """
 
     design: DesignParams = field(default_factory=DesignParams)
@@ -129,10 +137,13 @@ class TwoLoopParams:
     robust_hold: float = 0.5
     schedule_tau: float = 0.05
     shaping: str = "none"
+    shaping_budget: float = 0.5
 
     def __post_init__(self) -> None:
         if self.shaping not in SHAPINGS:
             raise ValueError(f"TwoLoopParams.shaping must be one of {SHAPINGS}, got {self.shaping!r}")
+        if not (math.isfinite(self.shaping_budget) and 0 < self.shaping_budget <= 1):
+            raise ValueError(f"TwoLoopParams.shaping_budget must be in (0, 1], got {self.shaping_budget!r}")
         if not (math.isfinite(self.robust_hold) and self.robust_hold >= 0):
             raise ValueError(f"TwoLoopParams.robust_hold must be finite and >= 0 s, got {self.robust_hold!r}")
         if not (math.isfinite(self.schedule_tau) and self.schedule_tau >= 0):
@@ -266,6 +277,9 @@ class TwoLoopController:
         if p.shaping == "zvd" and payload_source != "open_loop":
             slowest = self.first_mode(p.grid[-1])[0]
             self._shaper = ReferenceShaper(self.dt, 1.5 * 2.0 * math.pi / slowest)
+        #: The shaped reference's lag behind the observed one, ``θshaped − θref`` (rad), in the last
+        #: action's offset (0 without shaping).
+        self.shaping_shift = 0.0
         #: True when the last action came from the robust compensator (``robust_while_invalid``).
         self.robust_active = False
         self.needs_info = payload_source == "oracle"
@@ -437,9 +451,15 @@ class TwoLoopController:
             return 0.0
         mass = self._payload(theta_m, torque, gripper, reading, ref)
         self._gripper = gripper
+        shift = 0.0  # the motor follows θref + δ: a shaped motion needs δ to carry ref_shaped − θref
         if self._shaper is not None:  # the reference, shaped at the scheduled payload's first mode
             amplitudes, times = zvd(*self.first_mode(mass))
-            ref, ref_rate = self._shaper(ref, ref_rate, amplitudes, times)
+            shaped, shaped_rate = self._shaper(ref, ref_rate, amplitudes, times)
+            budget = self.params.shaping_budget * self.offset_limit
+            shift = min(max(shaped - ref, -budget), budget)
+            if shift == shaped - ref:
+                ref_rate = shaped_rate
+            ref = ref + shift
             ref_accel = 0.0 if start else (ref_rate - self._shaped_rate_prev) / self.dt
             self._shaped_rate_prev = ref_rate
         k = self.schedule(mass)
@@ -450,7 +470,8 @@ class TwoLoopController:
                 self._rates[i] += alpha * (value - self._rates[i])
                 value = self._rates[i]
         self.scheduled_payload = mass
-        feedforward = self._feedforward(ref, ref_rate, ref_accel, mass, k)
+        self.shaping_shift = shift
+        feedforward = shift + self._feedforward(ref, ref_rate, ref_accel, mass, k)
         offset = feedforward - (k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate))
         if self._robust is None:
             return min(max(offset / self.offset_limit, -1.0), 1.0)

@@ -84,3 +84,46 @@ def test_the_controller_shapes_at_its_scheduled_first_mode() -> None:
     assert controllers.make("adaptive_zvd:algebraic", dt=cfg.dt, config=cfg).name == "adaptive_zvd:algebraic"
     with pytest.raises(ValueError, match="shaping"):
         TwoLoopParams(shaping="ei")
+
+
+def _ramp_actions(params: TwoLoopParams, rate: float, steps: int) -> tuple[TwoLoopController, list[float]]:
+    """Feed an oracle a reference ramp at ``rate`` (rad/s) from 30° with the tip on it, at m1."""
+    ctrl = TwoLoopController("oracle", 1e-3, params=params)
+    ctrl.observe_info({"payload": 1.15})
+    link, actions = ctrl.link, []
+    for k in range(steps):
+        ref = math.radians(30.0) + rate * k * 1e-3
+        torque = 1.15 * link.gravity * link.length * math.cos(ref)
+        obs = np.array([ref + torque / link.stiffness, rate, torque, ref, rate, 0.0])
+        actions.append(float(ctrl.predict(obs)[0][0]))
+    return ctrl, actions
+
+
+@pytest.mark.parametrize("rate", [0.05, -0.08])
+def test_the_shaped_motion_reaches_the_drive_through_the_offset(rate: float) -> None:
+    """The drive follows θref + δ: a ZVD-shaped ramp lags by r Σ A_i t_i, and δ carries that lag.
+
+    Against an unshaped twin on the same observations, the offset differs by the lag through the
+    motor path and the tip loop's error (1 + K0) plus the feed-forward's change at the shaped angle.
+    """
+    shaped, a_zvd = _ramp_actions(TwoLoopParams(shaping="zvd"), rate, 400)
+    plain, a_none = _ramp_actions(TwoLoopParams(), rate, 400)
+    amplitudes, times = zvd(*shaped.first_mode(1.15))
+    lag = -rate * float(np.dot(amplitudes, times))  # exact for a ramp once t > T_d
+    assert shaped.shaping_shift == pytest.approx(lag, rel=1e-9)
+    assert abs(lag) < 0.5 * shaped.offset_limit  # within the budget: not clipped
+    ref = math.radians(30.0) + rate * 399e-3
+    k0 = shaped.schedule(1.15)[0]
+    ff = shaped.feedforward(ref + lag, rate, 0.0, 1.15) - plain.feedforward(ref, rate, 0.0, 1.15)
+    assert (a_zvd[-1] - a_none[-1]) * shaped.offset_limit == pytest.approx((1.0 + k0) * lag + ff, rel=1e-6)
+
+
+def test_a_lag_beyond_the_budget_is_clipped_to_it() -> None:
+    """A ramp too fast for the offset: the lag is held at the budget's share of the offset limit."""
+    ctrl, _ = _ramp_actions(TwoLoopParams(shaping="zvd", shaping_budget=0.4), 0.5, 400)
+    amplitudes, times = zvd(*ctrl.first_mode(1.15))
+    assert 0.5 * float(np.dot(amplitudes, times)) > 0.4 * ctrl.offset_limit
+    assert ctrl.shaping_shift == pytest.approx(-0.4 * ctrl.offset_limit, rel=1e-12)
+    for bad in (0.0, 1.5, math.nan):
+        with pytest.raises(ValueError, match="shaping_budget"):
+            TwoLoopParams(shaping="zvd", shaping_budget=bad)
