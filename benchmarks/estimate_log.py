@@ -8,7 +8,8 @@ gauge channel; see ``docs/estimators.md``). An optional grasp/release column (0/
 state whose changes are events) resets the estimators when told. Writes ``estimates.csv`` (one
 row per sample and estimator: t, estimator, mass (kg), std (kg, the standard error of mass),
 damping (N·m·s/rad), valid, rejected, reset, alarm: a change found by the estimator's own detector, told
-apart from ``reset``, which also marks scheduled restarts), ``estimates.png`` (the valid estimates, m̂ with its
+apart from ``reset``, which also marks scheduled restarts, raw_mass and raw_std: the fit before the
+validity rule), ``estimates.png`` (the valid estimates, m̂ with its
 shaded ±2·std band) and ``config.json`` into ``--out``. ``--bench`` also times one
 ``update`` of each estimator (µs per sample) and the algebraic estimator's offline path.
 
@@ -373,11 +374,25 @@ def run(args: argparse.Namespace) -> int:
                 "rejected": int(s.rejected[k]),
                 "reset": int(s.reset[k]),
                 "alarm": int(s.alarm[k]),
+                "raw_mass": float(s.raw_mass[k]),
+                "raw_std": float(s.raw_std[k]),
             }
             for n, s in results.items()
             for k in range(len(s))
         )
-        columns = ["t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset", "alarm"]
+        columns = [
+            "t",
+            "estimator",
+            "mass",
+            "std",
+            "damping",
+            "valid",
+            "rejected",
+            "reset",
+            "alarm",
+            "raw_mass",
+            "raw_std",
+        ]
         write_csv(stage / "estimates.csv", rows, columns)
         bench = _bench(ests, t_arr, th_arr, g_arr) if args.bench else {}
         summary: dict[str, dict[str, Any]] = {}

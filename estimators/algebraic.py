@@ -323,6 +323,7 @@ class AlgebraicEstimator(Estimator):
         cos, sin = math.cos(theta), math.sin(theta)
         det = self.detector
         best: tuple[float, float, float] | None = None  # the valid fit of smallest std
+        raw = (math.nan, math.nan)  # without a valid fit: window A's (the raw fit, Estimate.raw_mass)
         alarm, quiet = False, True
         for w in windows:
             if w is None:
@@ -330,6 +331,8 @@ class AlgebraicEstimator(Estimator):
             tau = t - w.origin
             w.advance(tau, theta, torque, cos, sin, var_theta, self.l2, self.gl, theta_m)  # w.tau is now tau
             mass, damping, std, fitted, excited = self.fit(tau, w.s3, w.s4, sigma2)
+            if w is windows[0] and fitted:
+                raw = (mass, std)
             w.excited = w.excited or excited
             valid = fitted and w.excited and std <= self.max_relative_std * mass
             if not valid:
@@ -355,7 +358,7 @@ class AlgebraicEstimator(Estimator):
             self._last = Estimate(last.t, *self.cand[:2], last.valid, last.rejected, last.reset, self.cand[2])
             return math.nan, self.damping_prior, False, True, math.nan
         if best is None:
-            return math.nan, self.damping_prior, False, auto, math.nan
+            return raw[0], self.damping_prior, False, auto, raw[1]
         if det is not None and quiet:
             self.cand = best
         return best[0], best[1], True, auto, best[2]

@@ -424,8 +424,9 @@ def batch(
         i = e
     if n:
         reset[0] = bool(ev[0])
+    raw = (mass.copy(), std.copy())  # the fit before the validity rule (Estimate.raw_mass, raw_std)
     m_out, d_out, s_out = _held(est, mass, damping, std, valid, alarms)
-    out = _expand(t, idx, m_out, d_out, s_out, valid, reset, alarmed)
+    out = _expand(t, idx, m_out, d_out, s_out, valid, reset, alarmed, raw)
     # leave the online state where the loop would have left it
     if n:
         est.windows, est.pair_origin = windows, t0
@@ -541,11 +542,17 @@ def _expand(
     valid: BoolArray,
     reset: BoolArray,
     alarm: BoolArray,
+    raw: tuple[FloatArray, FloatArray],
 ) -> EstimateSeries:
-    """Outputs over every sample: a rejected sample repeats the previous output, invalid (NaN before any)."""
+    """Outputs over every sample: a rejected sample repeats the previous output, invalid (NaN before
+    any), with no raw fit (``raw``: the accepted samples' raw mass and std)."""
     n_all = t.size
     if idx is None:
-        return EstimateSeries(t.copy(), mass, damping, valid, np.zeros(n_all, dtype=bool), reset, std, alarm)
+        return EstimateSeries(
+            t.copy(), mass, damping, valid, np.zeros(n_all, dtype=bool), reset, std, alarm, raw[0], raw[1]
+        )
+    raw_out = np.full((2, n_all), np.nan)
+    raw_out[0, idx], raw_out[1, idx] = raw
     rej = np.ones(n_all, dtype=bool)
     rej[idx] = False
     prev = np.maximum.accumulate(np.where(rej, -1, np.arange(n_all)))
@@ -559,7 +566,18 @@ def _expand(
     out_reset = np.zeros(n_all, dtype=bool)
     out_alarm = np.zeros(n_all, dtype=bool)
     out_valid[idx], out_reset[idx], out_alarm[idx] = valid, reset, alarm
-    return EstimateSeries(t.copy(), spread(mass), spread(damping), out_valid, rej, out_reset, spread(std), out_alarm)
+    return EstimateSeries(
+        t.copy(),
+        spread(mass),
+        spread(damping),
+        out_valid,
+        rej,
+        out_reset,
+        spread(std),
+        out_alarm,
+        raw_out[0],
+        raw_out[1],
+    )
 
 
 __all__ = ["Estimate", "advance", "batch", "fit_arrays", "noise_sums"]

@@ -68,6 +68,13 @@ class Estimate:
     alarm : bool
         True when the estimator's change detector found a change of the payload at this sample
         (it also resets there): a detected change, told apart from the scheduled resets.
+    raw_mass : float
+        The fit's payload at this sample (kg) before the validity rule: what ``mass`` would be if
+        ``valid`` were True (NaN on a rejected sample or before the fit has one). A consumer may
+        apply its own rule to it with ``raw_std`` (the paper's estimator has no ``valid``: Table 2
+        times its raw output).
+    raw_std : float
+        The standard error of ``raw_mass`` (kg) that the estimator computes (NaN where it has none).
     """
 
     t: float
@@ -78,6 +85,8 @@ class Estimate:
     reset: bool = False
     std: float = math.nan
     alarm: bool = False
+    raw_mass: float = math.nan
+    raw_std: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -98,6 +107,8 @@ class EstimateSeries:
         Standard errors of ``mass`` (kg); all NaN when not given.
     alarm : ndarray of bool, shape (n,)
         :attr:`Estimate.alarm`; all False when not given.
+    raw_mass, raw_std : ndarray, shape (n,)
+        :attr:`Estimate.raw_mass` and :attr:`Estimate.raw_std` (kg); all NaN when not given.
     """
 
     t: FloatArray
@@ -110,10 +121,13 @@ class EstimateSeries:
     # field is always an array (a dataclass cannot default to an array: it is mutable).
     std: FloatArray = None  # type: ignore[assignment]
     alarm: BoolArray = None  # type: ignore[assignment]
+    raw_mass: FloatArray = None  # type: ignore[assignment]
+    raw_std: FloatArray = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        if self.std is None:
-            object.__setattr__(self, "std", np.full(np.shape(self.t), np.nan))
+        for name in ("std", "raw_mass", "raw_std"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.full(np.shape(self.t), np.nan))
         if self.alarm is None:
             object.__setattr__(self, "alarm", np.zeros(np.shape(self.t), dtype=bool))
 
@@ -130,6 +144,8 @@ class EstimateSeries:
             bool(self.reset[k]),
             float(self.std[k]),
             bool(self.alarm[k]),
+            float(self.raw_mass[k]),
+            float(self.raw_std[k]),
         )
 
     @classmethod
@@ -144,6 +160,8 @@ class EstimateSeries:
             np.array([e.reset for e in estimates], dtype=bool),
             np.array([e.std for e in estimates], dtype=float),
             np.array([e.alarm for e in estimates], dtype=bool),
+            np.array([e.raw_mass for e in estimates], dtype=float),
+            np.array([e.raw_std for e in estimates], dtype=float),
         )
 
 
@@ -303,12 +321,15 @@ class Estimator(ABC):
             self._t0 = None
         self._alarm_now = False
         mass, damping, valid, auto_reset, std = self._step(t, theta_m, torque)
+        raw_mass, raw_std = mass, std
         self._t_prev = t
         last = self._last
         if not valid:
             mass, std = last.mass, last.std
             damping = last.damping if math.isfinite(last.damping) else damping
-        self._last = Estimate(t, mass, damping, valid, False, reset or auto_reset, std, self._alarm_now)
+        self._last = Estimate(
+            t, mass, damping, valid, False, reset or auto_reset, std, self._alarm_now, raw_mass, raw_std
+        )
         return self._last
 
     def _raise_alarm(self, t: float) -> None:

@@ -91,7 +91,7 @@ def test_discretization_is_second_order():
 
 def assert_same_series(a, b):
     """Offline and online outputs agree: mass, damping and std to 1e-9 relative, the flags exactly."""
-    for name in ("mass", "damping", "std"):
+    for name in ("mass", "damping", "std", "raw_mass", "raw_std"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=0, err_msg=name)
     for name in ("valid", "rejected", "reset", "alarm"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)

@@ -253,7 +253,9 @@ def test_the_csv_carries_std_and_the_figure_its_two_sigma_band(tmp_path, monkeyp
     with (out / "estimates.csv").open() as f:
         reader = csv.DictReader(f)
         table = list(reader)
-    assert reader.fieldnames == ["t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset", "alarm"]
+    assert reader.fieldnames == [
+        *("t", "estimator", "mass", "std", "damping", "valid", "rejected", "reset", "alarm", "raw_mass", "raw_std")
+    ]
     (fig,) = figures
     bands = {c.get_gid(): c for c in fig.axes[0].collections if isinstance(c, PolyCollection)}
     assert set(bands) == set(names)
@@ -264,6 +266,7 @@ def test_the_csv_carries_std_and_the_figure_its_two_sigma_band(tmp_path, monkeyp
         valid = np.array([r["valid"] == "1" for r in mine])
         online = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
         np.testing.assert_array_equal(std, online.std)  # the CSV's floats round-trip exactly
+        np.testing.assert_array_equal([float(r["raw_mass"]) for r in mine], online.raw_mass)
         np.testing.assert_array_equal(np.isnan(std), np.isnan(mass))
         ok = valid & np.isfinite(std)
         assert ok.sum() > len(mine) // 2 and np.all(std[ok] > 0)

@@ -24,6 +24,39 @@ def test_registry_lists_the_three_estimators():
         estimators.make("rls", no_such_option=1.0)
 
 
+def test_specs_name_each_estimator_and_each_one_that_takes_a_model():
+    from flexarm_env import presets
+
+    assert estimators.specs()[:3] == NAMES
+    aware = [s for s in estimators.specs() if s.endswith("+model")]
+    assert "algebraic+model" in aware
+    rig = presets.get("rig")
+    for spec in aware:
+        assert getattr(estimators.from_spec(spec, rig), "model_aware", False), spec
+    assert not estimators.from_spec("algebraic", rig).model_aware  # a name alone: the paper's
+    for bad, match in [("algebraic+modle", "'algebraic\\+modle'"), ("kalman+model", "'kalman'")]:
+        with pytest.raises(ValueError, match=match):
+            estimators.from_spec(bad, rig)
+    with pytest.raises(ValueError, match="needs the env's config"):
+        estimators.from_spec("algebraic+model")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_raw_fit_is_the_mass_where_valid_and_nan_where_rejected(name):
+    rec = noisy("exp1", "m2")
+    torque = rec.torque.copy()
+    torque[1500:1503] = np.nan
+    s = estimators.run(estimators.make(name), rec.t, rec.theta_m, torque)
+    v = s.valid
+    assert v.sum() > 1000
+    np.testing.assert_array_equal(s.raw_mass[v], s.mass[v])
+    np.testing.assert_array_equal(s.raw_std[v], s.std[v])
+    assert np.isnan(s.raw_mass[s.rejected]).all() and s.rejected[1500:1503].all()
+    # before the first valid sample the held mass is NaN, the raw fit is already a number
+    first = int(np.flatnonzero(v)[0])
+    assert np.isnan(s.mass[:first]).all() and np.isfinite(s.raw_mass[first - 50 : first]).all()
+
+
 def test_estimators_package_imports_no_gymnasium():
     # flexarm_env/__init__.py registers FlexArm-v1 and so imports gymnasium whenever
     # flexarm_env.params is imported; the estimators themselves must not import it.
