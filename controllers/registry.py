@@ -1,12 +1,13 @@
 """Controllers by spec string: ``controllers.make("adaptive:rls", dt=env.dt)``.
 
 A spec is ``family`` or ``family:argument``. The built-in families are ``open_loop``,
-``fixed``, ``oracle`` and ``adaptive:<estimator>`` (any name of
-:func:`estimators.available`); other modules add families with :func:`register` — e.g. an
-``rl:PATH`` family that loads a saved stable-baselines3 policy — and the benchmarks need
-nothing else: every controller is a predictor (``predict(obs, state, episode_start,
-deterministic) -> (action, state)``); one that reads the env's ``info`` says so with
-``needs_info = True`` and takes it through ``observe_info(info)``.
+``fixed``, ``oracle`` and ``adaptive:<estimator>``, with any spec of :func:`estimators.specs`
+(``adaptive:algebraic`` runs the paper's massless estimator, ``adaptive:algebraic+model`` the
+same estimator given the env's ``config`` as its model). Other modules add families with
+:func:`register` — e.g. an ``rl:PATH`` family that loads a saved stable-baselines3 policy — and
+the benchmarks need nothing else: every controller is a predictor (``predict(obs, state,
+episode_start, deterministic) -> (action, state)``); one that reads the env's ``info`` says so
+with ``needs_info = True`` and takes it through ``observe_info(info)``.
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ def _estimator_names() -> tuple[str, ...]:
         import estimators
     except ImportError:
         return ()
-    return tuple(estimators.available())
+    return tuple(estimators.specs())
 
 
 def _two_loop(source: str) -> Factory:
@@ -120,7 +121,8 @@ def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None =
 
     if argument is None:  # parse() ensures the argument; say so to the type checker too
         raise ValueError("'adaptive' needs an estimator: 'adaptive:<estimator>'")
-    estimator = estimators.make(argument, **(estimator_kwargs or {}))  # ValueError names a bad name
+    # NAME or NAME+model (the estimator given the env's config as its model); ValueError names a bad spec
+    estimator = estimators.from_spec(argument, kwargs.get("config"), **(estimator_kwargs or {}))
     kwargs.setdefault("name", f"adaptive:{argument}")
     return TwoLoopController("adaptive", estimator=estimator, **kwargs)
 

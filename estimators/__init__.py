@@ -19,10 +19,21 @@ from typing import Any
 
 from estimators.base import Estimate, EstimateSeries, Estimator, run
 from estimators.detectors import ChangeDetector
-from estimators.registry import available, make
+from estimators.registry import available, from_spec, make, specs
 from estimators.robust import OutlierGate
 
-__all__ = ["Estimate", "EstimateSeries", "Estimator", "ChangeDetector", "OutlierGate", "available", "make", "run"]
+__all__ = [
+    "Estimate",
+    "EstimateSeries",
+    "Estimator",
+    "ChangeDetector",
+    "OutlierGate",
+    "available",
+    "from_spec",
+    "make",
+    "run",
+    "specs",
+]
 
 
 def __getattr__(name: str) -> Any:

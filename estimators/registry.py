@@ -1,8 +1,14 @@
-"""``make(name, **kwargs)`` and ``available()``: the estimators by name."""
+"""``make(name, **kwargs)``, ``available()`` and ``from_spec``: the estimators by name.
+
+A spec is a name (the paper's massless estimator, ``"algebraic"``) or ``NAME+model`` (the same
+estimator given a tier's own model, ``make(NAME, model=config)``): :func:`from_spec`,
+:func:`specs`.
+"""
 
 from __future__ import annotations
 
 import importlib
+import inspect
 from typing import Any
 
 from estimators.base import Estimator
@@ -55,3 +61,45 @@ def make(name: str, **kwargs: Any) -> Estimator:
         return klass(**kwargs)
     except TypeError as err:
         raise ValueError(f"bad arguments for estimator {name!r}: {err}") from None
+
+
+def accepts_model(name: str) -> bool:
+    """Whether the estimator ``name`` takes a tier's model (``make(name, model=config)``)."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown estimator {name!r}; choose one of {available()}")
+    return "model" in inspect.signature(_load(name)).parameters
+
+
+def specs() -> list[str]:
+    """Every spec: each name, then ``NAME+model`` for each estimator that accepts a model."""
+    return available() + [f"{name}+model" for name in available() if accepts_model(name)]
+
+
+def parse_spec(spec: str) -> tuple[str, bool]:
+    """``"NAME"`` -> ``(NAME, False)``; ``"NAME+model"`` -> ``(NAME, True)``; ValueError naming a bad spec."""
+    if not isinstance(spec, str):
+        raise ValueError(f"estimator spec must be a string, got {spec!r}")
+    name, sep, option = spec.partition("+")
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown estimator {name!r} in {spec!r}; choose one of {available()}")
+    if sep and option != "model":
+        raise ValueError(f"estimator spec {spec!r}: the only option after '+' is 'model'")
+    if sep and not accepts_model(name):
+        raise ValueError(f"estimator {name!r} takes no model: {spec!r}; choose one of {specs()}")
+    return name, bool(sep)
+
+
+def from_spec(spec: str, config: Any = None, **kwargs: Any) -> Estimator:
+    """Build the estimator of ``spec``; ``NAME+model`` is given ``config`` (an EnvConfig) as its model.
+
+    Raises
+    ------
+    ValueError
+        For a bad spec, or ``NAME+model`` without a ``config``.
+    """
+    name, aware = parse_spec(spec)
+    if aware:
+        if config is None:
+            raise ValueError(f"estimator spec {spec!r} needs the env's config for its model")
+        kwargs = {**kwargs, "model": config}
+    return make(name, **kwargs)
