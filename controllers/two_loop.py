@@ -86,6 +86,15 @@ class TwoLoopParams:
         smooths the beam's ringing out of it; near vertical, as ``"hold"``), ``"hold"`` (the
         last valid estimate since the episode start or the last grasp or release, the nominal
         payload before one) or ``"nominal"`` (always the nominal payload).
+    raw_fit_rel_std : float, optional
+        ``adaptive`` only: while the estimate is not valid, schedule on the estimator's raw fit
+        (:attr:`estimators.base.Estimate.raw_mass`) once its relative standard error
+        ``raw_std / raw_mass`` is at most this, before ``invalid_payload``'s rule (None: never).
+        The estimators' ``valid`` asks for 2 %, which a fit reaches only after the motion has
+        excited it (1–1.4 s into exp1 at 0.5 kg on ``rig``); a schedule needs far less: the
+        default, 0.2, errs by a fifth of the payload where the nominal errs by up to 3.4× (1.69
+        against 0.5 kg). The raw fit replaces the nominal in the first period of motion and the
+        gauge's static inversion where the motion's inertia loads the gauge.
     model_design : bool
         With a ``config``, design the tip loop on that tier's own model (True) or on the paper's
         massless link (False); without one the controller does not know the tier and designs as
@@ -131,6 +140,7 @@ class TwoLoopParams:
     rate_tau: float = 0.005
     dynamic_feedforward: bool = True
     invalid_payload: str = "gauge"
+    raw_fit_rel_std: float | None = 0.2
     model_design: bool = True
     targets: LoopRequirements = field(default_factory=lambda: DESIGN_TARGETS)
     robust_while_invalid: bool | None = None
@@ -152,6 +162,10 @@ class TwoLoopParams:
             raise ValueError(
                 f"TwoLoopParams.invalid_payload must be one of {INVALID_PAYLOAD}, got {self.invalid_payload!r}"
             )
+        if self.raw_fit_rel_std is not None and not (
+            math.isfinite(self.raw_fit_rel_std) and 0 < self.raw_fit_rel_std < 1
+        ):
+            raise ValueError(f"TwoLoopParams.raw_fit_rel_std must be in (0, 1) or None, got {self.raw_fit_rel_std!r}")
         check_mass(self.nominal_payload, "nominal_payload")
         if not (math.isfinite(self.rate_tau) and self.rate_tau >= 0):
             raise ValueError(f"TwoLoopParams.rate_tau must be finite and >= 0 s, got {self.rate_tau!r}")
@@ -367,6 +381,7 @@ class TwoLoopController:
             self.estimator.restart()
             self.last_estimate = None
             self._window_mass: float | None = None
+            self._raw_fit = (math.nan, math.nan)  # the last raw fit of an accepted sample (kg, kg)
             self._changed_at = 0.0  # the last detected change or gripper event (s): the episode's start
             self._lagged_mass: float | None = None  # the scheduled payload behind schedule_tau's lag (kg)
         if self._robust is not None:
@@ -402,15 +417,21 @@ class TwoLoopController:
             self.last_estimate = estimate
             if event:
                 self._window_mass = None
+                self._raw_fit = (math.nan, math.nan)
+            if not estimate.rejected:  # a rejected sample (a dropout) has no fit: the last one holds
+                self._raw_fit = (estimate.raw_mass, estimate.raw_std)
             if event or estimate.alarm:
                 self._changed_at = self._t
             self.robust_active = self._robust is not None and (
                 not estimate.valid or self._t - self._changed_at < p.robust_hold
             )
             usable = math.isfinite(estimate.mass) and estimate.mass > 0
+            raw, raw_std = self._raw_fit
             if usable and estimate.valid:
                 self._window_mass = float(estimate.mass)
                 mass = self._window_mass
+            elif p.raw_fit_rel_std is not None and raw > 0 and raw_std <= p.raw_fit_rel_std * raw:
+                mass = float(raw)  # NaN fails both comparisons
             elif p.invalid_payload == "gauge" and (loaded := self.gauge_payload(reading, ref)) is not None:
                 lo, hi = self.schedule.bounds
                 mass = min(max(loaded, lo), hi)

@@ -53,12 +53,13 @@ def test_the_lag_must_be_finite_and_not_negative():
 def test_a_late_estimate_after_a_blind_swap_no_longer_loses_the_beam_on_hard():
     # hard pick-and-place, seed 10: a blind swap 0.5 -> 4.8 kg in motion; RLS turns valid at 4.6 kg
     # 0.9 s later. Scheduled at once, the feed-forward's sag steps by 15 mrad and the beam passes
-    # the strain limit; through the lag it holds.
+    # the strain limit; through the lag it holds. (Scheduling on the raw fit, the default, the
+    # estimate arrives early and the jump is smaller: without it the lag alone is tested.)
     config = presets.get("hard").replace(scenario="pick_and_place")
     failures = {}
     for tau in (0.0, TwoLoopParams().schedule_tau):
         envs = FlexArmVectorEnv(1, config=config)
-        params = TwoLoopParams(schedule_tau=tau)
+        params = TwoLoopParams(schedule_tau=tau, raw_fit_rel_std=None)  # the lag alone, as before the raw fit
         ctrl = controllers.make(
             "adaptive:rls", dt=envs.dt, offset_limit=envs.offset_limit, config=envs.config, params=params
         )
@@ -106,3 +107,62 @@ def test_while_unsure_adaptive_schedules_the_gauge_payload_through_the_lag():
     )
     hold.predict(np.array([0.0, 0.0, torque * np.cos(0.4), 0.4, 0.0, 0.0]), episode_start=True)
     assert hold.scheduled_payload == TwoLoopParams().nominal_payload
+
+
+class Unsure:
+    """An estimator never valid whose raw fit is ``raw`` ± ``std`` (kg)."""
+
+    def __init__(self, raw: float, std: float) -> None:
+        self.raw, self.std = raw, std
+
+    def restart(self) -> None:
+        pass
+
+    def update(self, t: float, theta_m: float, torque: float, event: bool = False) -> Estimate:
+        return Estimate(t, float("nan"), 0.01, False, raw_mass=self.raw, raw_std=self.std)
+
+
+@pytest.mark.parametrize(
+    ("raw", "std", "expected"),
+    [
+        (2.5, 0.4, 2.5),  # 16 %: within raw_fit_rel_std's 20 %, scheduled on
+        (2.5, 0.6, 1.69),  # 24 %: too loose, the nominal ("nominal" rule)
+        (-0.3, 0.01, 1.69),  # a negative fit is no payload
+        (float("nan"), float("nan"), 1.69),  # no fit yet
+    ],
+)
+def test_an_invalid_estimate_schedules_on_its_raw_fit_when_it_is_precise_enough(raw, std, expected):
+    cfg = presets.get("rig")
+    params = TwoLoopParams(schedule_tau=0.0, robust_while_invalid=False, invalid_payload="nominal")
+    ctrl = TwoLoopController("adaptive", cfg.dt, estimator=Unsure(raw, std), params=params, config=cfg)
+    for k in range(3):
+        ctrl.predict(np.array([0.3, 0.0, 12.0, 0.3, 0.0, 0.0]), episode_start=k == 0)
+    assert ctrl.scheduled_payload == pytest.approx(expected, rel=1e-12)
+    for bad in (0.0, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="raw_fit_rel_std"):
+            TwoLoopParams(raw_fit_rel_std=bad)
+
+
+def test_the_raw_fit_cuts_the_tracking_error_before_the_estimate_is_valid_on_rig():
+    # rig exp1 at 0.5 kg from vertical, seed 0: the EKF turns valid after about 1 s of the 2 s move;
+    # the nominal 1.69 kg before it (the gauge reads no weight near vertical) makes the tip lag and
+    # overshoot. On the raw fit the ITAE of the move falls at least threefold (0.50 -> 0.090 mrad·s²
+    # when written; the oracle: 0.092).
+    from benchmarks.vibration import Case, move_metrics
+
+    case = Case("exp1 0.5 kg", "exp1", 0.5, (0,), ("adaptive:ekf",), preset="rig")
+    itae = {}
+    for rule in (None, TwoLoopParams().raw_fit_rel_std):
+        cfg = presets.get("rig").replace(scenario="exp1", payload=0.5)
+        envs = FlexArmVectorEnv(1, config=cfg)
+        ctrl = controllers.make(
+            "adaptive:ekf",
+            dt=envs.dt,
+            offset_limit=envs.offset_limit,
+            config=envs.config,
+            params=TwoLoopParams(raw_fit_rel_std=rule),
+        )
+        (episode,) = run_episodes([ctrl], envs, [0])
+        (metrics,) = move_metrics(episode, envs.scenarios[0], case.band)
+        itae[rule] = metrics["itae"]
+    assert itae[TwoLoopParams().raw_fit_rel_std] < itae[None] / 3.0, itae

@@ -216,7 +216,11 @@ def test_bad_input_names_the_value():
 
 @pytest.mark.parametrize("spec", ["fixed", "adaptive:algebraic"])
 def test_a_torque_dropout_holds_the_last_reading(spec):
-    """A NaN torque (the hard tier's dropout) acts as the last reading held; the estimator rejects it."""
+    """A NaN torque (the hard tier's dropout) acts as the last reading held; the estimator rejects it.
+
+    (The schedule's raw-fit rule is off: the estimator fed the held value has a new raw fit, the
+    one that rejected the NaN keeps its last, and the two differ by design.)
+    """
     env = gym.make("FlexArm-v1", scenario="exp1", payload="m2").unwrapped
     obs, _ = env.reset(seed=0)
     rows = [obs]
@@ -230,7 +234,7 @@ def test_a_torque_dropout_holds_the_last_reading(spec):
     held[k][2] = rows[k - 1][2]
     runs, rejected = {}, {}
     for name, seq in (("dropped", dropped), ("held", held)):
-        ctrl = controllers.make(spec, dt=env.dt)
+        ctrl = controllers.make(spec, dt=env.dt, params=TwoLoopParams(raw_fit_rel_std=None))
         runs[name], rejected[name] = [], []
         for j, r in enumerate(seq):
             runs[name].append(float(ctrl.predict(r, episode_start=j == 0)[0][0]))
