@@ -72,8 +72,9 @@ What it leaves out, and why it is still a lower bound
   ``[F⁻¹]_mm``. So the bound stays a valid lower bound with them left out; it is only tight where
   they are small against the white noise (rig: drift 1.3 mN·m/√s, mains 0.05 N·m, against
   σ = 0.33 N·m per sample).
-- **Quantization and saturation** are functions of the reading: by the data-processing
-  inequality they cannot add information.
+- **Quantization, saturation, dropouts and stuck readings** (the hard tier's faults) make the
+  reading a function of the reading above and of a fault process independent of ``m``: by the
+  data-processing inequality they cannot add information.
 - **The channel's bandwidth and delay** are in the model (``H`` above), not left out.
 - **The motion is given.** The bound is the information that the gauge gives about ``m`` through
   eq. (5) when the tip angle is known exactly. The equation-error estimators (the algebraic one,

@@ -1,6 +1,7 @@
 """The Cramér–Rao bound on the payload's standard error (:mod:`estimators.bound`), against theory."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -112,6 +113,17 @@ def test_bound_along_a_recording_never_increases_and_is_finite_from_the_start(ex
     s = config.sensors
     cos0 = math.cos(exp3.theta_t[0])
     assert bound[0] == pytest.approx(math.hypot(s.torque_noise_std, s.torque_bias_std) / (GL * cos0), rel=1e-9)
+
+
+def test_the_tier_gives_the_noise_bias_prior_and_channel():
+    """On the rig tier (σ = 0.33, σb = 0.05 N·m, 200 Hz, 0.5 ms), at rest: the analytic rest bound."""
+    config = presets.get("rig")
+    t, theta = _rest(300, math.radians(20.0))
+    bound = mass_std_bound(SimpleNamespace(t=t, theta_t=theta), config)
+    n = np.arange(1, t.size + 1)
+    s, gl = config.sensors, config.link.gravity * config.link.length
+    expected = np.sqrt(s.torque_noise_std**2 / n + s.torque_bias_std**2) / (gl * math.cos(math.radians(20.0)))
+    np.testing.assert_allclose(bound, expected, rtol=1e-9)
 
 
 def test_with_a_free_bias_the_recording_identifies_m_once_the_hit_moves_the_arm(exp3):
