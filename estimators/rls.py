@@ -35,15 +35,45 @@ and of its predicted variance, above 1: model error, structured quantization, a 
 the standard error is scaled by ``sqrt(ρ)``::
 
     std = sqrt(Z_mm · max(1, ρ))
+
+Given the model
+---------------
+``RLSEstimator(model=presets.get("rig"))`` fits the beam with mass (:mod:`estimators.beam_model`)::
+
+    Γ + kθ θ'' − km θm'' = m (l² θ'' + g l cos θ) + ν θ'
+
+with ``m`` the static payload ``M + Mb/2``. ``θm`` is first put through the gauge channel's low-pass
+and delay (:class:`~estimators.beam_model.ChannelAlignment`) and ``θ`` taken from it. Since
+``θm = θ + Γ/c`` (eq. 4, exact by the definition of ``θ``), ``θm'' = θ'' + Γ''/c`` and the filtered
+target is::
+
+    y = Γ_f + (kθ − km) θ''_f − (km / c) Γ''_f
+
+from the filter's own channels; ``φ`` is unchanged. ``kθ``, ``km``
+(:class:`~estimators.beam_model.BeamTerms`) are taken at the mass prior, then at the last valid
+estimate at every covariance reset. In the standard error the torque noise enters ``y`` also
+through ``−(km/c) n''_f`` and the tip-angle noise with ``kθ − km`` beside ``−m̂ l²``::
+
+    C = [1 − (km/c) s² | −ν̂ s − (m̂ l² − (kθ − km)) s² | −m̂ g l]
+
+(``m̂ l² − (kθ − km) = (m̂ − Mb/6) l²``, the rigid arm's inertia at the static mass ``m̂``; the
+encoder's noise through the alignment filter is still taken as white, as without the model). The
+model's bias jumps (``model.faults``: permanent offset steps ``N(0, bias_jump_std²)`` at
+``bias_jump_rate``) make ``b`` a compound Poisson process, whose increments are independent with
+variance ``rate · std² · h`` per sample: ``b`` becomes a random walk in ``Z`` with that variance, the
+same second moments (the filter's transient after a jump, about ``warmup``, is left out; ``b``
+enters ``y`` at once).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 from estimators.base import Estimator, check_optional_positive, check_positive
+from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.differentiation import StateVariableFilter
 from estimators.noise import EncoderSpan, TorqueNoise
@@ -59,7 +89,16 @@ class RLSEstimator(Estimator):
     Parameters
     ----------
     link : LinkParams, optional
-        ``l``, ``c``, ``g`` (default Table 1); ``link.damping`` is the default prior of ``ν``.
+        ``l``, ``c``, ``g`` (default Table 1); ``link.damping`` is the default prior of ``ν``. The
+        paper's massless model: a ``beam_mass`` is not used.
+    model : EnvConfig, optional
+        The model-aware estimator: the tier's own ``link`` (with ``beam_mass``) and ``sensors``
+        (module doc, :mod:`estimators.beam_model`). The regression takes the beam's two known
+        terms (``m`` is then the static payload ``M + Mb/2``), the encoder is put on the gauge's
+        time base (its bandwidth and delay), and the sensor figures (torque noise, tare bias,
+        encoder resolution, full scale) are the model's; its bias jumps (``model.faults``) widen
+        the offset's variance in the standard error by ``rate · std²`` per second. Not with
+        ``link``. Without it the estimator is the paper's, with the paper tier's sensors.
     memory : float
         Forgetting time constant (s): ``λ = exp(−h / memory)`` per sample of period ``h``.
     filter_bandwidth : float
@@ -72,9 +111,10 @@ class RLSEstimator(Estimator):
         Initial damping estimate (N·m·s/rad); default ``link.damping``.
     damping_std : float
         Initial damping standard deviation (N·m·s/rad); 0 keeps ``ν`` fixed at its prior.
-    torque_noise_std : float
-        Measurement noise of the filtered torque (N·m) in the gain: a tuning value. The standard
-        error uses the noise estimated from the data instead.
+    torque_noise_std : float, optional
+        Measurement noise of the filtered torque (N·m) in the gain: a tuning value; default the
+        sensors' (``model.sensors``, else ``SensorParams()``: 0.025). The standard error uses the
+        noise estimated from the data instead.
     max_mass_std : float, optional
         If given, ``valid`` also needs ``std`` below this (kg).
     warmup : float
@@ -82,26 +122,27 @@ class RLSEstimator(Estimator):
         ``P`` is reset this long after a change: the state-variable filter still holds the data
         from before it (its impulse response falls to 1 % in about ``10 / filter_bandwidth``,
         0.16 s), and the change itself sets the beam swinging.
-    angle_noise_std : float
+    angle_noise_std : float, optional
         White noise of the tip-angle estimate (rad) in the standard error; default the quantization
-        of a 20000-count encoder, ``2π / 20000 / sqrt(12)``.
-    torque_bias_std : float
+        of the sensors' encoder, ``sensors.encoder_resolution / sqrt(12)`` (20000 counts:
+        ``2π / 20000 / sqrt(12)``).
+    torque_bias_std : float, optional
         Standard deviation of the strain gauge's offset after taring (N·m) in the standard error;
-        default ``SensorParams().torque_bias_std``.
+        default the sensors'.
     max_relative_std : float
         ``valid`` when ``std / mass`` is at most this (dimensionless).
     detector : ChangeDetector or None
         Threshold-and-confirm test on the normalised a-priori residual ``r / sqrt(v max(1, ρ))``
         (dimensionless, ``v`` its predicted variance); an alarm makes the estimate invalid and
         resets ``P`` once the filter has settled. None disables it.
-    encoder_resolution : float
-        Angle of one encoder count (rad); default ``SensorParams().encoder_resolution``.
+    encoder_resolution : float, optional
+        Angle of one encoder count (rad); default the sensors'.
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in the standard error is ``angle_noise_std²`` times the span.
-    torque_full_scale : float
+    torque_full_scale : float, optional
         Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
-        default ``SensorParams().torque_full_scale``.
+        default the sensors'.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -115,28 +156,56 @@ class RLSEstimator(Estimator):
         self,
         link: LinkParams | None = None,
         *,
+        model: Any = None,
         memory: float = 0.25,
         filter_bandwidth: float = 2 * math.pi * 10.0,
         mass_prior: float = 2.0,
         mass_std: float = 2.0,
         damping_prior: float | None = None,
         damping_std: float = 0.5,
-        torque_noise_std: float = 0.025,
+        torque_noise_std: float | None = None,
         max_mass_std: float | None = None,
         warmup: float = 0.2,
-        angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
-        torque_bias_std: float = SensorParams().torque_bias_std,
+        angle_noise_std: float | None = None,
+        torque_bias_std: float | None = None,
         max_relative_std: float = 0.02,
         detector: ChangeDetector | None = ChangeDetector(threshold=8.0, confirm=3, min_window=0.2),  # noqa: B008
-        encoder_resolution: float = SensorParams().encoder_resolution,
+        encoder_resolution: float | None = None,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
-        torque_full_scale: float = SensorParams().torque_full_scale,
+        torque_full_scale: float | None = None,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
     ) -> None:
         super().__init__()
-        self._configure_inputs(torque_full_scale, outlier_gate, gauge_screen)
+        if model is not None:
+            if link is not None:
+                raise ValueError(f"give link or model, not both: link={link!r} with model={model!r}")
+            link = getattr(model, "link", None)
+            sensors = getattr(model, "sensors", None)
+            if not isinstance(link, LinkParams) or not isinstance(sensors, SensorParams):
+                raise ValueError(f"model must be an EnvConfig (with .link and .sensors), got {model!r}")
+        else:
+            sensors = SensorParams()  # the paper tier's, which the massless defaults assume
+        #: the gauge channel the estimator assumes (model-aware: the model's; else the paper tier's)
+        self.sensors = sensors
+        #: True when built from a model: the beam's mass and the gauge channel's lag are known
+        self.model_aware = model is not None
+        faults = getattr(model, "faults", None)
+        #: growth of the gauge offset's variance from the model's bias jumps, ``rate · std²`` (N·m²/s)
+        self.bias_jump_variance_rate = (
+            float(faults.bias_jump_rate) * float(faults.bias_jump_std) ** 2 if faults is not None else 0.0
+        )
+        if torque_noise_std is None:
+            torque_noise_std = sensors.torque_noise_std
+        if angle_noise_std is None:
+            angle_noise_std = sensors.encoder_resolution / math.sqrt(12.0)
+        if torque_bias_std is None:
+            torque_bias_std = sensors.torque_bias_std
+        if encoder_resolution is None:
+            encoder_resolution = sensors.encoder_resolution
+        full_scale = sensors.torque_full_scale if torque_full_scale is None else torque_full_scale
+        self._configure_inputs(full_scale, outlier_gate, gauge_screen)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
@@ -163,6 +232,10 @@ class RLSEstimator(Estimator):
         self._restart()
 
     def _restart(self) -> None:
+        #: the encoder's angle through the gauge channel's filter and delay (model-aware only)
+        self.alignment = ChannelAlignment(self.sensors) if self.model_aware else None
+        #: the beam's known terms of the current fit (estimators.beam_model.BeamTerms; model-aware only)
+        self.beam_terms = BeamTerms.of(self.link, self.mass_prior) if self.model_aware else None
         self.svf = StateVariableFilter(self.filter_bandwidth, 3)
         self.theta_hat = np.array([self.mass_prior, self.damping_prior])
         self.P = self._p0.copy()
@@ -199,7 +272,14 @@ class RLSEstimator(Estimator):
         self._restart_at = t0 + self.warmup
 
     def _restart_fit(self) -> None:
-        """``P`` back to ``P0`` (the estimate kept as the new prior), ``Z``'s estimate rows with it."""
+        """``P`` back to ``P0`` (the estimate kept as the new prior), ``Z``'s estimate rows with it.
+
+        Model-aware, the beam's terms are taken again at the last valid estimate (the mass prior
+        before one).
+        """
+        if self.beam_terms is not None:
+            mass = self._last.mass  # the last valid value, also while not valid (NaN before one)
+            self.beam_terms = BeamTerms.of(self.link, mass if math.isfinite(mass) else self.mass_prior)
         self.P = self._p0.copy()
         Z = self.Z
         Z[_E, :] = 0.0
@@ -238,10 +318,14 @@ class RLSEstimator(Estimator):
         G[_W, :] = np.eye(2)  # w_k becomes the next step's w_{k−1}
         q = np.array([sigma2, var_theta])
         self.Z = A @ Z @ A.T + (G * q) @ G.T
+        if self.bias_jump_variance_rate:  # the bias jumps: b a random walk of the same variance
+            self.Z[_B, _B] += self.bias_jump_variance_rate * h
 
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
         link = self.link
         self.noise.update(t, torque)
+        if self.alignment is not None:  # the encoder on the gauge's time base (estimators.beam_model)
+            theta_m = self.alignment.update(theta_m)
         theta = theta_m - torque / link.stiffness  # eq. (4)
         u = np.array([theta, torque, math.cos(theta)])
         if self._u_prev is None or self._t_last is None:  # the first sample (both are set together)
@@ -258,7 +342,11 @@ class RLSEstimator(Estimator):
         var_theta = self.angle_noise_std**2 * self.encoder.update(theta_m)
         self._propagate_noise(h, max(self.noise.variance, 0.0), sin_now, var_theta)
         self._u_prev, self._sin_prev, self._t_last = u, sin_now, t
-        y = x[0, 1]
+        y = x[0, 1]  # Γ_f; x[k, j]: the k-th derivative of channel j (θ, Γ, cos θ), filtered
+        terms = self.beam_terms
+        if terms is not None:  # the beam with mass: y = Γ_f + (kθ − km) θ''_f − (km / c) Γ''_f
+            k_motor = terms.k_motor
+            y = y + (terms.k_theta - k_motor) * x[2, 0] - (k_motor / link.stiffness) * x[2, 1]
         phi = np.array([link.length**2 * x[2, 0] + link.gravity * link.length * x[0, 2], x[1, 0]])
         lam = math.exp(-h / self.memory)
         m_hat, nu_hat = self.theta_hat
@@ -267,6 +355,9 @@ class RLSEstimator(Estimator):
         C[0], C[1] = -phi[0], -phi[1]
         C[2] = 1.0
         C[6], C[7] = -nu_hat, -m_hat * link.length**2
+        if terms is not None:  # the torque noise through −(km/c) n''_f, the tip angle's through kθ − km
+            C[4] = -k_motor / link.stiffness
+            C[7] += terms.k_theta - k_motor
         C[8] = -m_hat * link.gravity * link.length
         C[_B] = 1.0
         Z = self.Z
