@@ -6,8 +6,8 @@
 >>> series = estimators.run(est, t, theta_m, torque)   # doctest: +SKIP
 >>> aware = estimators.make("algebraic", model=presets.get("rig"))  # doctest: +SKIP
 
-``model=`` gives the algebraic estimator a tier's own model (the beam with mass, the gauge
-channel): :mod:`estimators.beam_model`. Without it every estimator is the paper's, massless.
+``model=`` gives the algebraic and RLS estimators a tier's own model (the beam with mass, the
+gauge channel): :mod:`estimators.beam_model`. Without it every estimator is the paper's, massless.
 
 ``estimators`` needs only the link parameters of :mod:`flexarm_env.params` and, for the EKF's
 process model, the physics kernels of :mod:`flexarm_env.dynamics`; it imports no Gymnasium itself.
