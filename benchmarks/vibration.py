@@ -39,8 +39,9 @@ counts it last), NaN on the settling time, and what was reached on the peak torq
 scheduled to carry. ``vibration_summary.csv`` counts per cell the moves (``n``), the finite values
 (``finite``) and the lost moves (``lost``); ``vibration.md`` marks lost moves in every column.
 
-Scores that rank: per tier, scenario, controller and metric (``residual_rms``, ``residual_peak``,
-``steady_error``, ``itae``), the normalized score ``(open_loop − c) / (open_loop − oracle)`` (as
+Scores that rank: per tier, scenario, controller and tracking metric (``steady_error``, ``itae``:
+:data:`SCORED`; the oracle is built to bound them, not the residual vibration, which is reported
+raw), the normalized score ``(open_loop − c) / (open_loop − oracle)`` (as
 Atari's human-normalized score: 1 is as good as the oracle, 0 no better than open loop) on the
 medians over seeds of each episode's mean over its moves, with a 95 % paired bootstrap interval
 over the seeds (:func:`benchmarks.stats.normalized_score`). The oracle is, per cell, the better
@@ -48,8 +49,8 @@ over the seeds (:func:`benchmarks.stats.normalized_score`). The oracle is, per c
 (:data:`ORACLES`): none bounds the others everywhere, and the reference must be the best the suite
 can do knowing the payload. Per tier, those scores aggregated over its cells and seeds (rliable): interquartile
 mean, probability of improvement, performance profiles. And, for every pair of controllers,
-whether they differ significantly on those per-seed values (Wilcoxon signed-rank, Holm-corrected
-per pair over the tier's scenarios and metrics; with 10 seeds the smallest two-sided p is 0.002,
+whether they differ significantly on the per-seed values of :data:`COMPARED` (Wilcoxon signed-rank,
+Holm-corrected per pair over the tier's scenarios and metrics; with 10 seeds the smallest two-sided p is 0.002,
 so only cells where every seed agrees can pass: more seeds give more power).
 
 Outputs in ``--out``: ``vibration.md`` (median [interquartile range] over seeds and moves, the
@@ -89,7 +90,12 @@ SCENARIOS = ("pick_and_place", "exp1", "exp2")
 #: The rest after exp2's last period (s), as exp1 has one: the window that scores the stop.
 EXP2_REST = 1.0
 #: The metrics the normalized score is given for (lower is better, always finite).
-SCORED = ("residual_rms", "residual_peak", "steady_error", "itae")
+#: The metrics normalized against the oracle: the tracking ones, which the oracle is designed for and
+#: must bound. The residual vibration is reported beside them (and compared between controllers), not
+#: normalized: no oracle here minimizes it (fixed's residual peak beats every oracle's on some cells).
+SCORED = ("steady_error", "itae")
+#: The metrics on which every pair of controllers is tested (:func:`significance`).
+COMPARED = ("residual_rms", "residual_peak", "steady_error", "itae")
 EXP1_PAYLOADS = ("m1", "m2", "m3")
 DEFAULT_BAND = 1.0  # mrad
 
@@ -590,12 +596,12 @@ def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) 
     """
     from benchmarks.stats import ALPHA, holm, paired_difference
 
-    values = {k[1:]: v for k, v in per_seed(rows).items() if k[0] == preset}
+    values = {k[1:]: v for k, v in per_seed(rows, COMPARED).items() if k[0] == preset}
     pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
     tests: list[dict[str, Any]] = []
     for a, b in pairs:
         for scen in dict.fromkeys(k[0] for k in values):
-            for metric in SCORED:
+            for metric in COMPARED:
                 va, vb = values.get((scen, a, metric), {}), values.get((scen, b, metric), {})
                 seeds = sorted(set(va) & set(vb))
                 if len(seeds) < 2:
@@ -869,7 +875,8 @@ def write_outputs(
             + (
                 "\n\nPairwise differences on each episode's mean over its moves (lower is better; Wilcoxon "
                 "signed-rank over the seeds, Holm-corrected per pair over the tier's scenarios and metrics, 5 %): "
-                f"the (scenario, metric) cells of {', '.join(SCORED)} where one controller is better:\n\n" + pair_table
+                f"the (scenario, metric) cells of {', '.join(COMPARED)} where one controller is better:\n\n"
+                + pair_table
                 if len(names) > 1
                 else ""
             )

@@ -158,7 +158,9 @@ def test_vibration_command_writes_its_outputs(tmp_path):
         score_rows = list(csv.DictReader(f))
     # fixed and the oracle are scored against the references on every tier, scenario and scored metric,
     # with an interval; the oracle, the only one in the run, is every cell's reference: 1 where defined
-    assert len(score_rows) == 2 * 3 * 4 * 2 and {r["controller"] for r in score_rows} == {"fixed", "oracle"}
+    # (2 tiers × 3 scenarios × the 2 scored metrics × 2 controllers: the residual vibration is not normalized)
+    assert len(score_rows) == 2 * 3 * 2 * 2 and {r["controller"] for r in score_rows} == {"fixed", "oracle"}
+    assert {r["metric"] for r in score_rows} == {"steady_error", "itae"}
     assert {r["reference"] for r in score_rows} == {"oracle"}
     assert all(
         float(r["score"]) == 1.0 or math.isnan(float(r["score"])) for r in score_rows if r["controller"] == "oracle"
@@ -166,7 +168,7 @@ def test_vibration_command_writes_its_outputs(tmp_path):
     for r in score_rows:
         if math.isfinite(float(r["score"])):
             assert float(r["ci_low"]) <= float(r["score"]) <= float(r["ci_high"]), r
-        else:  # undefined where the oracle is no better than open loop (e.g. exp1's residual peak),
+        else:  # undefined where the oracle is no better than open loop,
             # or −∞ where the controller's episodes ended at the strain limit (the worst)
             assert math.isnan(float(r["score"])) or float(r["score"]) == -math.inf
     paper = {(r["scenario"], r["metric"]): float(r["score"]) for r in score_rows if r["preset"] == "paper"}
@@ -181,13 +183,13 @@ def test_a_controller_better_on_every_seed_is_significant_among_seven():
     # Seven controllers, 4 scenarios, 10 seeds: "b" is worse than "a" on every seed and metric, the
     # others differ at random. Per pair, Holm over its 16 (scenario, metric) cells: a/b is told apart
     # on all 16 (exact Wilcoxon p = 2/1024 each); over all 21 pairs at once nothing could be.
-    from benchmarks.vibration import SCORED, significance
+    from benchmarks.vibration import COMPARED, significance
 
     rng = np.random.default_rng(0)
     names = ["a", "b", "c", "d", "e", "f", "g"]
     rows = []
     for scen in ("s1", "s2", "s3", "s4"):
-        for metric in SCORED:
+        for metric in COMPARED:
             base = rng.uniform(1.0, 2.0, 10)
             for name in names:
                 shift = 1.0 if name == "b" else rng.normal(0.0, 0.3, 10)
