@@ -29,6 +29,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("benchmarks.demo", "run one scenario open loop and plot its sensor traces"),
     "table2": ("benchmarks.table2", "reproduce the paper's Table 2 and Figures 3-8"),
     "estimate": ("benchmarks.estimate_log", "run estimators offline on a recorded CSV log"),
+    "estimators": (
+        "benchmarks.estimator_scores",
+        "score the payload estimators per tier: std coverage, valid share, change detection, broken gauges",
+    ),
     "vibration": ("benchmarks.vibration", "score controllers on vibration suppression"),
     "sweep": ("benchmarks.sweep", "sweep a grid of plant parameters and model errors over estimators and controllers"),
     "overhead": ("benchmarks.overhead", "measure the executor layer's overhead per case: --jobs against Dask"),

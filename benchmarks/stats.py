@@ -3,6 +3,8 @@
 - :func:`median_ci` and :func:`mean_ci`: a median (a run that never converges counts as ``+inf``,
   the slowest) or a mean over seeds with its 95 % bootstrap interval (``scipy.stats.bootstrap``,
   percentile method, 2000 resamples, ``numpy.random.default_rng(seed)``);
+- :func:`ratio_ci`: a pooled share ``sum(hits) / sum(counts)`` over units of unequal size (the
+  valid samples of episodes) with its 95 % bootstrap interval, the units resampled in pairs;
 - :func:`mean_t_ci`: a mean over a few training seeds with its Student-t interval (a bootstrap of
   three values cannot give an interval);
 - :func:`normalized_score`: ``(open_loop − method) / (open_loop − oracle)`` on the medians over
@@ -122,6 +124,27 @@ def mean_ci(values: ArrayLike, seed: int = 0) -> Interval:
 
 def _mean(x: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
     return np.mean(x, axis=axis)
+
+
+def _ratio(hits: NDArray[np.float64], counts: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sum(hits, axis=axis) / np.sum(counts, axis=axis)
+
+
+def ratio_ci(hits: ArrayLike, counts: ArrayLike, seed: int = 0) -> Interval:
+    """The pooled share ``sum(hits) / sum(counts)`` and its 95 % bootstrap interval over the units.
+
+    One value of each per unit (an episode: its samples that pass, its samples counted); the
+    bootstrap resamples whole units, ``hits`` and ``counts`` together, so that the samples of one
+    episode, which are correlated, move as one. NaN when nothing is counted.
+    """
+    h, c = np.asarray(hits, dtype=float), np.asarray(counts, dtype=float)
+    if h.shape != c.shape or h.ndim != 1:
+        raise ValueError(f"hits and counts need one value per unit, got shapes {h.shape} and {c.shape}")
+    if h.size == 0 or not np.sum(c) > 0:
+        return Interval(math.nan, math.nan, math.nan)
+    low, high = _bootstrap([h, c], _ratio, seed)
+    return Interval(float(_ratio(h, c)), low, high)
 
 
 def mean_t_ci(values: ArrayLike, level: float = CONFIDENCE) -> Interval:
@@ -377,5 +400,6 @@ __all__ = [
     "normalized_score",
     "paired_difference",
     "probability_of_improvement",
+    "ratio_ci",
     "run_scores",
 ]
