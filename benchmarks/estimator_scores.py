@@ -12,16 +12,17 @@ of each tier of ``--preset``, and is scored against the true payload ``info["pay
   (the same and the tier's pick-and-place, with its faults). Pooled over the episodes, with a 95 %
   bootstrap interval that resamples whole episodes (:func:`benchmarks.stats.ratio_ci`).
 - **valid share**: the share of the samples of the same episodes, from :data:`SETTLE` (0.5 s) on
-  and outside :data:`GRACE` (0.6 s) after each payload change (a leak: from its start to
-  0.6 s after its end), that are flagged valid.
-- **detection** (:func:`swap_free_episode`, :func:`swap_scores`): the detector's alarms on
-  ``--detect-episodes`` swap-free episodes of the tier (:data:`SWAP_FREE_CASES` cycled: exp1 and
-  exp2 at m1–m3 and a pick-and-place whose grasps and releases change nothing), per simulated
-  hour; and, on a tier whose pick-and-place has blind swaps (``hard``), over ``--detect-episodes``
-  pick-and-place episodes, every blind grasp or release during motion: found within
-  :data:`DETECT_WITHIN` (0.3 s) by an alarm, back valid within 5 % within :data:`BACK_WITHIN`
-  (0.6 s) and staying there until the next change, and the time flagged valid while more than 10 %
-  off outside the 0.6 s grace after each change (the gripper flag's changes are given as events).
+  and outside :data:`GRACE` (0.6 s) after each grasp or release (:func:`change_grace`; a leak, a
+  continuous change, has no grace), that are flagged valid.
+- **detection** (:func:`swap_free_case`, :func:`swap_scores`): the detector's alarms on
+  ``--detect-episodes`` swap-free episodes of the tier (exp1 and exp2 at m1–m3, seeds 0–2, and
+  two pick-and-place runs whose grasps and releases change nothing, in blocks of 20; no events
+  given), in total and per simulated hour; and, on a tier whose pick-and-place has blind swaps
+  (``hard``), over ``--detect-episodes`` pick-and-place episodes, every blind grasp or release
+  during motion: found within :data:`DETECT_WITHIN` (0.3 s) by an alarm, back valid within 5 %
+  within :data:`BACK_WITHIN` (0.6 s) and staying there until the next change, and the time flagged
+  valid while more than 10 % off outside the 0.6 s grace after each change (the gripper flag's
+  changes are given as events).
 - **broken gauges** (:data:`GAUGE_CASES`): a paper-tier exp2 recording (seed 0) with the torque
   channel replaced (stuck at 10 N·m; constant 5 N·m with the arm at rest at 90°; all zeros on the
   horizontal arm, exp3: the motor held at 0° and the hammer hit; a +1 N·m offset step at 3 s; a
@@ -42,6 +43,7 @@ figure, with its interval), ``config.json``, ``estimators_coverage.png`` and
 from __future__ import annotations
 
 import argparse
+import functools
 import inspect
 import math
 import time
@@ -66,11 +68,9 @@ PAPER_CASES: tuple[tuple[str, str | None], ...] = tuple(
 )
 #: The ``hard`` tier's calibration episodes: the paper's cases and its pick-and-place.
 HARD_CASES: tuple[tuple[str, str | None], ...] = PAPER_CASES + (("pick_and_place", None),)
-#: Swap-free detection episodes, cycled: exp1 and exp2 at m1–m3, and a pick-and-place whose
-#: grasped objects weigh nothing (every grasp and release leaves the payload at 1.15 kg).
-SWAP_FREE_CASES: tuple[tuple[str, str | None], ...] = tuple(
-    (s, p) for s in ("exp1", "exp2") for p in ("m1", "m2", "m3")
-) + (("pick_and_place", None),)
+#: Swap-free detection episodes, in blocks of 20: exp1 and exp2 at m1–m3 with three seeds each,
+#: then two pick-and-place runs whose grasped objects weigh nothing (:func:`swap_free_case`).
+SWAP_FREE_BLOCK = 20
 SWAP_FREE_MASS = 1.15  # kg: the gripper alone, the payload of the swap-free pick-and-place
 
 SETTLE = 0.5  # s: the valid share leaves out the first SETTLE s of an episode
@@ -153,6 +153,19 @@ def calibration_case(tier: str, i: int) -> tuple[str, str | None]:
     return cases[i % len(cases)]
 
 
+def swap_free_case(i: int, first_seed: int = 0) -> tuple[str, str | None, int]:
+    """The (scenario, payload, seed) of swap-free episode ``i``.
+
+    Blocks of :data:`SWAP_FREE_BLOCK`: block ``b`` runs exp1 then exp2, each at m1, m2, m3 with
+    seeds ``first_seed + 3b + 0, 1, 2``, then pick-and-place with seeds ``first_seed + 2b + 0, 1``
+    (the first block is the set of issue 21's table: seeds 0–2 and 0–1).
+    """
+    b, j = divmod(i, SWAP_FREE_BLOCK)
+    if j < 18:
+        return ("exp1", "exp2")[j // 9], ("m1", "m2", "m3")[(j // 3) % 3], first_seed + 3 * b + j % 3
+    return "pick_and_place", None, first_seed + 2 * b + j - 18
+
+
 def record_episodes(
     tier: str, cases: Sequence[tuple[str, str | None]], seeds: Sequence[int], swap_free: bool = False
 ) -> list[Recording]:
@@ -183,11 +196,12 @@ def gripper_events(rec: Recording) -> np.ndarray:
 
 
 def change_grace(rec: Recording, grace: float = GRACE) -> np.ndarray:
-    """Samples within ``grace`` s after a payload change of the scenario (a leak: from its start
-    to ``grace`` after its end), whether or not the gripper shows it."""
+    """Samples within ``grace`` s after a grasp or release of the scenario, whether or not the
+    gripper shows it. A leak has none: a continuous change is to be followed as it happens."""
     mask = np.zeros(rec.t.size, dtype=bool)
     for e in rec.scenario.events:
-        mask |= (rec.t >= e.time) & (rec.t < e.time + e.duration + grace)
+        if e.kind in ("grasp", "release"):
+            mask |= (rec.t >= e.time) & (rec.t < e.time + grace)
     return mask
 
 
@@ -382,12 +396,18 @@ GAUGE_CASES: dict[str, tuple[GaugeCase, Callable[[], Recording], Callable[[Recor
 }
 
 
+@functools.cache
+def gauge_recording(name: str) -> Recording:
+    """The recording of a broken-gauge case (made once per process: every estimator runs on it)."""
+    return GAUGE_CASES[name][1]()
+
+
 def gauge_row(spec: str, name: str) -> dict[str, Any]:
     """One broken-gauge case run through ``estimators.run`` by one estimator (built for the paper tier)."""
     import estimators
 
-    case, recording, channel = GAUGE_CASES[name]
-    rec = recording()
+    case, _, channel = GAUGE_CASES[name]
+    rec = gauge_recording(name)
     torque = channel(rec)
     est = build(spec, "paper")
     s = estimators.run(est, rec.t, rec.theta_m, torque)
@@ -418,13 +438,13 @@ class Case:
     first_seed: int = 0
 
 
-def episodes_of(case: Case) -> list[tuple[str, str | None]]:
-    """The (scenario, payload) of each episode of an episode case."""
+def episodes_of(case: Case) -> list[tuple[str, str | None, int]]:
+    """The (scenario, payload, seed) of each episode of an episode case."""
     if case.kind == "calibration":
-        return [calibration_case(case.tier, i) for i in case.items]
+        return [(*calibration_case(case.tier, i), case.first_seed + i) for i in case.items]
     if case.kind == "swap_free":
-        return [SWAP_FREE_CASES[i % len(SWAP_FREE_CASES)] for i in case.items]
-    return [("pick_and_place", None)] * len(case.items)
+        return [swap_free_case(i, case.first_seed) for i in case.items]
+    return [("pick_and_place", None, case.first_seed + i) for i in case.items]
 
 
 def run_case(case: Case) -> list[list[dict[str, Any]]]:
@@ -434,12 +454,14 @@ def run_case(case: Case) -> list[list[dict[str, Any]]]:
     if case.kind == "gauges":
         return [[gauge_row(case.spec, name) for name in case.items], []]
     cases = episodes_of(case)
-    seeds = [case.first_seed + i for i in case.items]
-    recs = record_episodes(case.tier, cases, seeds, swap_free=case.kind == "swap_free")
+    swap_free = case.kind == "swap_free"
+    recs = _recordings(case.tier, case.kind, case.items, case.first_seed)
     episodes, swaps = [], []
-    for i, (scenario, payload), rec in zip(case.items, cases, recs):
+    for i, (scenario, payload, seed_), rec in zip(case.items, cases, recs):
         est = build(case.spec, case.tier)
-        s = estimators.run(est, rec.t, rec.theta_m, rec.torque, gripper_events(rec))
+        # swap-free: no gripper events, since nothing changes; every alarm is a false one
+        events = None if swap_free else gripper_events(rec)
+        s = estimators.run(est, rec.t, rec.theta_m, rec.torque, events)
         head = {
             "tier": case.tier,
             "estimator": case.spec,
@@ -447,12 +469,20 @@ def run_case(case: Case) -> list[list[dict[str, Any]]]:
             "episode": i,
             "scenario": scenario,
             "payload": payload or f"{rec.payload[0]:.3f}",
-            "seed": case.first_seed + i,
+            "seed": seed_,
         }
         episodes.append({**head, **episode_row(rec, s, est.alarm_times)})
         if case.kind == "swaps":
             swaps += [{**head, **row} for row in swap_scores(rec, s, est.alarm_times)]
     return [episodes, swaps]
+
+
+@functools.lru_cache(maxsize=1)
+def _recordings(tier: str, kind: str, items: tuple[int, ...], first_seed: int) -> list[Recording]:
+    """The recordings of an episode case; kept for the next case, the same episodes for the next
+    estimator (:func:`make_cases` puts them one after the other)."""
+    cases = episodes_of(Case(kind, tier, "", items, first_seed))
+    return record_episodes(tier, [c[:2] for c in cases], [c[2] for c in cases], swap_free=kind == "swap_free")
 
 
 def check_result(result: Any) -> None:
@@ -481,15 +511,15 @@ def _chunks(n: int, size: int) -> Iterator[tuple[int, ...]]:
 def make_cases(
     tiers: Sequence[str], specs: Sequence[str], episodes: int, detect: int, first_seed: int, size: int
 ) -> list[Case]:
-    """Every case of a run, in the order of the report."""
+    """Every case of a run: the estimators of one chunk of episodes one after the other (a worker
+    that runs them in turn records the chunk once), the broken-gauge cases last."""
     cases = []
     for tier in tiers:
-        for spec in specs:
-            cases += [Case("calibration", tier, spec, c, first_seed) for c in _chunks(episodes, size)]
-            cases += [Case("swap_free", tier, spec, c, first_seed) for c in _chunks(detect, size)]
-            if has_blind_swaps(tier):
-                cases += [Case("swaps", tier, spec, c, first_seed) for c in _chunks(detect, size)]
-    cases += [Case("gauges", "paper", spec, (name,)) for spec in specs for name in GAUGE_CASES]
+        kinds = ["calibration", "swap_free"] + (["swaps"] if has_blind_swaps(tier) else [])
+        for kind in kinds:
+            for chunk in _chunks(episodes if kind == "calibration" else detect, size):
+                cases += [Case(kind, tier, spec, chunk, first_seed) for spec in specs]
+    cases += [Case("gauges", "paper", spec, (name,)) for name in GAUGE_CASES for spec in specs]
     return cases
 
 
@@ -630,13 +660,13 @@ def markdown(
                 alarms = "– | –"
             rows.append(f"| `{t}` | {s} | {alarms} | {swaps} |\n")
     text.append(
-        f"## Detection\n\nAlarms on {args.detect_episodes} swap-free episodes per tier (exp1, exp2 at m1–m3 and a "
-        f"pick-and-place whose objects weigh nothing, cycled), and, where the tier has blind swaps, over "
+        f"## Detection\n\nAlarms on {args.detect_episodes} swap-free episodes per tier (exp1, exp2 at m1–m3 with "
+        f"three seeds and two pick-and-place runs whose objects weigh nothing, per block of 20), and, where the "
+        f"tier has blind swaps, over "
         f"{args.detect_episodes} pick-and-place episodes: blind swaps in motion found within {DETECT_WITHIN} s, "
         f"the median delay of the first alarm (s, ∞: none before the next change), back valid within "
         f"{100 * BACK_TOL:.0f} % within {BACK_WITHIN} s, and the time valid while more than {100 * GARBAGE_TOL:.0f} % "
-        f"off outside "
-        f"{GRACE} s after each change (s of the episodes' total):\n\n"
+        f"off outside {GRACE} s after each change (s of the episodes' total):\n\n"
         "| tier | estimator | false alarms | per hour | found ≤ 0.3 s | median delay | back ≤ 0.6 s | "
         "valid and > 10 % off |\n|---|---|---|---|---|---|---|---|\n" + "".join(rows)
     )

@@ -7,6 +7,7 @@ from functools import cache
 
 import numpy as np
 
+from benchmarks import estimator_scores as scores
 from flexarm_env import record
 from flexarm_env.params import SensorParams
 from flexarm_env.recording import Recording
@@ -84,7 +85,10 @@ def swap_cycle_scenario(period: float = 5.0, cycles: int = 6, seed: int = 0) -> 
 
 
 # ---------------------------------------------------------------------- calibration of std
-PAPER_CASES = tuple((s, p) for s in ("exp1", "exp2", "exp3") for p in ("m1", "m2", "m3"))
+# The figures themselves (coverage, valid share, detection, broken gauges) are computed by the
+# package, ``benchmarks.estimator_scores`` (``flexarm estimators``): the helpers below call it, so
+# that each figure has one definition.
+PAPER_CASES = scores.PAPER_CASES
 
 
 def calibration(
@@ -92,44 +96,36 @@ def calibration(
 ) -> dict[str, object]:
     """Coverage of ``|m̂ − m| <= 2 std`` over the valid samples of seeded noisy episodes of a tier.
 
-    Episode ``i`` runs the paper case ``PAPER_CASES[i % 9]`` with seed ``first_seed + i`` (its own
-    noise and tare bias) on ``preset`` (the paper tier: the rig's sensors, servo, noise, bias,
-    quantization; the rig tier adds the beam's mass, backlash and drift). Returns the overall
-    coverage, the coverage per case, the number of valid samples and the valid share of the
-    samples from 0.5 s on (``valid_share``).
+    Episode ``i`` runs :func:`benchmarks.estimator_scores.calibration_case` (on ``paper`` and
+    ``rig`` the paper case ``PAPER_CASES[i % 9]``) with seed ``first_seed + i`` (its own noise and
+    tare bias) on ``preset``, the estimator ``estimators.make(name, **kwargs)``. Returns the overall
+    coverage, the coverage per case, the number of valid samples and the valid share
+    (``flexarm estimators``' figure: from 0.5 s on, outside 0.6 s after each grasp or release).
     """
     import estimators
 
-    inside = {c: 0 for c in PAPER_CASES}
-    count = {c: 0 for c in PAPER_CASES}
-    late, late_valid = 0, 0
-    for i in range(episodes):
-        case = PAPER_CASES[i % len(PAPER_CASES)]
-        rec = record(case[0], payload=case[1], seed=first_seed + i, preset=preset)
-        s = estimators.run(estimators.make(name, **kwargs), rec.t, rec.theta_m, rec.torque)
-        v = s.valid
-        inside[case] += int((v & (np.abs(s.mass - rec.payload) <= 2.0 * s.std)).sum())
-        count[case] += int(v.sum())
-        after = rec.t >= 0.5
-        late += int(after.sum())
-        late_valid += int((v & after).sum())
-    total = sum(count.values())
+    cases = [scores.calibration_case(preset, i) for i in range(episodes)]
+    recs = scores.record_episodes(preset, cases, [first_seed + i for i in range(episodes)])
+    rows = []
+    for (scenario, payload), rec in zip(cases, recs):
+        est = estimators.make(name, **kwargs)
+        s = estimators.run(est, rec.t, rec.theta_m, rec.torque, scores.gripper_events(rec))
+        rows.append({"case": f"{scenario}/{payload}", **scores.episode_row(rec, s, est.alarm_times)})
+    per_case = {}
+    for case in dict.fromkeys(r["case"] for r in rows):
+        part = [r for r in rows if r["case"] == case]
+        per_case[case] = sum(r["inside_2std"] for r in part) / max(sum(r["valid_samples"] for r in part), 1)
     return {
-        "coverage": sum(inside.values()) / max(total, 1),
-        "per_case": {f"{c[0]}/{c[1]}": inside[c] / max(count[c], 1) for c in PAPER_CASES},
-        "valid_samples": total,
-        "valid_share": late_valid / max(late, 1),
+        "coverage": scores.coverage(rows).value if any(r["valid_samples"] for r in rows) else 0.0,
+        "per_case": per_case,
+        "valid_samples": sum(r["valid_samples"] for r in rows),
+        "valid_share": scores.valid_share(rows).value,
     }
 
 
 def estimator_spec(spec: str, preset: str) -> tuple[str, dict[str, object]]:
     """``"algebraic"`` (the paper's massless estimator) or ``"algebraic+model"`` (given the tier's model)."""
-    from flexarm_env import presets
-
-    name, _, option = spec.partition("+")
-    if option not in ("", "model"):
-        raise ValueError(f"estimator spec {spec!r}: the option after '+' must be 'model'")
-    return name, ({"model": presets.get(preset)} if option else {})
+    return scores.spec_kwargs(spec, preset)
 
 
 def valid_gaps(valid: np.ndarray, t: np.ndarray) -> tuple[float, float, int, int]:
@@ -161,118 +157,31 @@ def print_gaps(**kwargs: object) -> None:
 
 
 # ---------------------------------------------------------------------- detection on the rig tiers
-def _swap_windows(rec: Recording) -> list[tuple[float, float, bool, bool]]:
-    """Each payload change of ``rec``: (time, next change or the end, blind, during motion)."""
-    events = [e for e in rec.scenario.events if e.kind in ("grasp", "release")]
-    times = [e.time for e in rec.scenario.events] + [float(rec.t[-1])]
-    rate = np.gradient(rec.theta_ref, rec.t)
-    out = []
-    for e in events:
-        k = int(np.searchsorted(rec.t, e.time))
-        nxt = min(t for t in times if t > e.time)
-        out.append((e.time, nxt, e.blind, bool(abs(rate[min(k, rate.size - 1)]) > 1e-6)))
-    return out
+def detection(spec: str, episodes: int, first_seed: int = 0) -> dict[str, object]:
+    """Change detection on the rig tiers, :func:`benchmarks.estimator_scores.swap_scores` and its set.
 
-
-def detection(name: str, episodes: int, first_seed: int = 0, **est_kwargs: object) -> dict[str, object]:
-    """Change detection on the rig tiers, each estimator at its defaults.
-
-    - ``rig_false_alarms``: detector alarms on the 20 swap-free noisy ``rig`` episodes of the
-      detection tests (exp1 and exp2 for m1-m3, seeds 0-2, and two pick-and-place runs whose grasps
-      and releases change nothing); with ``model=...`` in ``est_kwargs`` the estimator is given each
-      tier's own model (``rig`` there, ``hard`` below);
-    - on ``hard`` pick-and-place (seeds ``first_seed`` on), for every blind grasp or release during
-      motion: the delay of the first alarm after it (s, inf when none before the next change) and
-      the time until the valid estimate is within 5 % of the payload and stays there until the
-      next change (inf when never); the gripper flag's changes are given as events;
-    - ``hard_garbage_s``: time flagged valid while more than 10 % off, outside the first 0.6 s
-      after each change (dropouts, stuck readings and bias jumps included).
+    ``spec`` is a name (the paper's massless estimator) or ``NAME+model`` (each tier's own model):
+    the alarms on the 20 swap-free ``rig`` episodes (``swap_free_case``: exp1 and exp2 for m1-m3,
+    seeds 0-2, two pick-and-place runs whose grasps and releases change nothing), and on ``hard``
+    pick-and-place (seeds ``first_seed`` on) every blind grasp or release during motion, as
+    ``flexarm estimators --preset rig,hard`` counts them.
     """
-    import estimators
-    from flexarm_env import presets
-
-    false_alarms = []
-    for sc, payload, seed in [(sc, p, s) for sc in ("exp1", "exp2") for p in ("m1", "m2", "m3") for s in (0, 1, 2)] + [
-        ("pick_and_place", None, 0),
-        ("pick_and_place", None, 1),
-    ]:
-        kwargs = {"scenario_kwargs": {"payload_range": (1.15, 1.15)}} if payload is None else {"payload": payload}
-        rec = record(sc, seed=seed, preset="rig", **kwargs)  # type: ignore[arg-type]
-        est = estimators.make(name, **({"model": presets.get("rig")} if "model" in est_kwargs else est_kwargs))
-        estimators.run(est, rec.t, rec.theta_m, rec.torque)
-        false_alarms += [(sc, payload, seed, round(t, 3)) for t in est.alarm_times]
-    from flexarm_env.recording import record_batch
-
-    recs = record_batch([("pick_and_place", None, first_seed + i) for i in range(episodes)], preset="hard")
-    delays, back, garbage, blind_motion = [], [], 0.0, 0
-    dt = 1e-3
-    for rec in recs:
-        events = np.r_[False, np.diff(rec.gripper) != 0]
-        est = estimators.make(name, **({"model": presets.get("hard")} if "model" in est_kwargs else est_kwargs))
-        s = estimators.run(est, rec.t, rec.theta_m, rec.torque, events)
-        alarms = np.asarray(est.alarm_times)
-        with np.errstate(invalid="ignore"):
-            good = s.valid & (np.abs(s.mass / rec.payload - 1.0) <= 0.05)
-            bad = s.valid & ~(np.abs(s.mass / rec.payload - 1.0) <= 0.10)
-        grace = np.zeros(rec.t.size, dtype=bool)
-        for t0, t1, blind, motion in _swap_windows(rec):
-            grace |= (rec.t >= t0) & (rec.t < t0 + 0.6)
-            if not (blind and motion):
-                continue
-            blind_motion += 1
-            hit = alarms[(alarms > t0) & (alarms < t1)]
-            delays.append(float(hit[0] - t0) if hit.size else math.inf)
-            win = (rec.t > t0) & (rec.t < t1)
-            idx = np.flatnonzero(win)
-            miss = idx[~good[idx]]
-            if miss.size == 0:
-                back.append(0.0)
-            elif miss[-1] == idx[-1]:
-                back.append(math.inf)
-            else:
-                back.append(float(rec.t[miss[-1]] + dt - t0))
-        garbage += float((bad & ~grace).sum()) * dt
-    d, b = np.array(delays), np.array(back)
+    free = scores.run_case(scores.Case("swap_free", "rig", spec, tuple(range(scores.SWAP_FREE_BLOCK))))[0]
+    hard, swaps = scores.run_case(scores.Case("swaps", "hard", spec, tuple(range(episodes)), first_seed))
+    d = np.array([r["detect_delay_s"] for r in swaps])
+    b = np.array([r["back_s"] for r in swaps])
     return {
-        "rig_false_alarms": false_alarms,
+        "rig_false_alarms": [
+            (r["scenario"], r["payload"], r["seed"], float(a)) for r in free for a in r["alarm_times"].split()
+        ],
         "hard_episodes": episodes,
-        "hard_blind_swaps_in_motion": blind_motion,
-        "detected_within_0.3s": int(np.sum(d <= 0.3)),
+        "hard_blind_swaps_in_motion": len(swaps),
+        "detected_within_0.3s": int(np.sum(d <= scores.DETECT_WITHIN)),
         "detect_delay_median_s": float(np.median(d)) if d.size else math.nan,
-        "back_within_5pct_within_0.6s": int(np.sum(b <= 0.6)),
+        "back_within_5pct_within_0.6s": int(np.sum(b <= scores.BACK_WITHIN)),
         "back_median_s": float(np.median(b)) if b.size else math.nan,
-        "hard_garbage_s": garbage,
+        "hard_garbage_s": sum(r["garbage_s"] for r in hard),
     }
-
-
-if __name__ == "__main__":
-    # python tests/_estimator_cases.py calibrate [episodes] [estimator ...]  |  gaps [reset_period]
-    # an estimator is a name (the paper's massless one) or NAME+model (given the tier's model)
-    # FLEXARM_PRESET=rig selects the tier of the calibration episodes (default paper), FLEXARM_FIRST_SEED
-    # the first episode's seed (default 0)
-    import json
-    import os
-    import sys
-
-    if sys.argv[1:2] == ["detect"]:
-        # python tests/_estimator_cases.py detect [hard episodes] [estimator ...]
-        n = int(sys.argv[2]) if len(sys.argv) > 2 else 20
-        # an estimator "NAME+model" is given each tier's model (estimator_spec)
-        for spec in sys.argv[3:] or ("algebraic", "rls", "ekf"):
-            est_name, est_kwargs = estimator_spec(spec, "rig")
-            print(json.dumps({"estimator": spec, **detection(est_name, n, **est_kwargs)}), flush=True)
-    elif sys.argv[1:2] == ["gaps"]:
-        print_gaps(**({"reset_period": float(sys.argv[2])} if len(sys.argv) > 2 else {}))
-    else:
-        args = sys.argv[2:] if sys.argv[1:2] == ["calibrate"] else sys.argv[1:]
-        n = int(args[0]) if args else 200
-        for spec in args[1:] or ("algebraic", "rls", "ekf"):
-            preset = os.environ.get("FLEXARM_PRESET", "paper")
-            est_name, est_kwargs = estimator_spec(spec, preset)
-            first = int(os.environ.get("FLEXARM_FIRST_SEED", "0"))
-            result = calibration(est_name, n, first_seed=first, preset=preset, **est_kwargs)
-            head = {"estimator": spec, "preset": preset, "episodes": n, "first_seed": first}
-            print(json.dumps({**head, **result}), flush=True)
 
 
 def longest_stale_valid(
@@ -291,11 +200,7 @@ def longest_stale_valid(
         changes = t[1:][np.diff(truth) != 0]
         for tc in changes:
             bad &= ~((t >= tc) & (t < tc + grace))
-    if not bad.any():
-        return 0.0
-    edges = np.diff(np.r_[0, bad.astype(int), 0])
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    return float(np.max(t[ends - 1] - t[starts]) + (t[1] - t[0]))
+    return scores.longest_run(t, bad)
 
 
 def swaps_every(every: float, duration: float = 8.0, masses: tuple[float, float] = STEP_MASSES) -> Scenario:
@@ -311,3 +216,31 @@ def swaps_every(every: float, duration: float = 8.0, masses: tuple[float, float]
         k += 1
         t += every
     return Scenario("swaps", duration, reference, masses[0], tuple(events))
+
+
+if __name__ == "__main__":
+    # python tests/_estimator_cases.py calibrate [episodes] [estimator ...]  |  detect [hard episodes]
+    # [estimator ...]  |  gaps [reset_period]. An estimator is a name (the paper's massless one) or
+    # NAME+model (given the tier's model); FLEXARM_PRESET=rig selects the tier of the calibration
+    # episodes (default paper), FLEXARM_FIRST_SEED the first episode's seed (default 0). The same
+    # figures, with intervals, per tier and for every estimator: ``flexarm estimators``.
+    import json
+    import os
+    import sys
+
+    if sys.argv[1:2] == ["detect"]:
+        n = int(sys.argv[2]) if len(sys.argv) > 2 else 20
+        for spec in sys.argv[3:] or ("algebraic", "rls", "ekf"):
+            print(json.dumps({"estimator": spec, **detection(spec, n)}), flush=True)
+    elif sys.argv[1:2] == ["gaps"]:
+        print_gaps(**({"reset_period": float(sys.argv[2])} if len(sys.argv) > 2 else {}))
+    else:
+        args = sys.argv[2:] if sys.argv[1:2] == ["calibrate"] else sys.argv[1:]
+        n = int(args[0]) if args else 200
+        for spec in args[1:] or ("algebraic", "rls", "ekf"):
+            preset = os.environ.get("FLEXARM_PRESET", "paper")
+            est_name, est_kwargs = estimator_spec(spec, preset)
+            first = int(os.environ.get("FLEXARM_FIRST_SEED", "0"))
+            result = calibration(est_name, n, first_seed=first, preset=preset, **est_kwargs)
+            head = {"estimator": spec, "preset": preset, "episodes": n, "first_seed": first}
+            print(json.dumps({**head, **result}), flush=True)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import estimators
+from benchmarks import estimator_scores as scores
 from estimators.robust import GaugeScreen
 from flexarm_env import record
 from flexarm_env.recording import Recording
@@ -41,16 +42,9 @@ def up() -> Recording:
 
 
 def confident_and_wrong(s: estimators.EstimateSeries, truth: np.ndarray) -> float:
-    """The longest run (s) of samples valid while more than 3 std and more than 5 % off ``truth``."""
-    err = np.abs(s.mass - truth)
-    bad = s.valid & (err > 3.0 * s.std) & (err > 0.05 * truth)
-    idx = np.flatnonzero(bad)
-    if not idx.size:
-        return 0.0
-    cut = np.flatnonzero(np.diff(idx) > 1)
-    starts, ends = np.r_[idx[0], idx[cut + 1]], np.r_[idx[cut], idx[-1]]
-    dt = float(s.t[1] - s.t[0])
-    return float(np.max(s.t[ends] - s.t[starts]) + dt)
+    """The longest run (s) of samples valid while more than 3 std and more than 5 % off ``truth``
+    (``flexarm estimators``' broken-gauge figure)."""
+    return scores.confident_and_wrong(s, truth)
 
 
 def run(name: str, rec: Recording, torque: np.ndarray) -> tuple[estimators.Estimator, estimators.EstimateSeries]:
