@@ -582,12 +582,18 @@ def summarise(
                 add(tier, spec, "swaps_s", sum(r["duration_s"] for r in sw), n=len(sw))
             every = _select(episodes, tier=tier, estimator=spec)
             if tier == "hard" and every:
-                worst = max(r["confident_wrong_s"] for r in every)
-                add(tier, spec, "fault_longest_confident_wrong_s", worst, n=len(every))
-                over = sum(r["confident_wrong_s"] > GAUGE_LIMIT + 1e-9 for r in every)
-                add(tier, spec, "fault_episodes_over_limit", over, n=len(every))
-                share = sum(r["valid_s"] for r in every) / sum(r["duration_s"] for r in every)
-                add(tier, spec, "fault_valid_share", share, n=len(every))
+                # all the tier's episodes, and those in which the payload never changes (there the
+                # faults and the model are all that can make an estimate wrong)
+                still = [r for r in every if r["set"] == "swap_free" or r["scenario"] != "pick_and_place"]
+                for prefix, part in (("fault", every), ("fault_swap_free", still)):
+                    if not part:
+                        continue
+                    worst = max(r["confident_wrong_s"] for r in part)
+                    add(tier, spec, f"{prefix}_longest_confident_wrong_s", worst, n=len(part))
+                    over = sum(r["confident_wrong_s"] > GAUGE_LIMIT + 1e-9 for r in part)
+                    add(tier, spec, f"{prefix}_episodes_over_limit", over, n=len(part))
+                    share = sum(r["valid_s"] for r in part) / sum(r["duration_s"] for r in part)
+                    add(tier, spec, f"{prefix}_valid_share", share, n=len(part))
     return out
 
 
@@ -627,8 +633,8 @@ def markdown(
         + "".join(
             f"| {s} | " + " | ".join(_ci(_figure(summary, t, s, "coverage")) for t in tiers) + " |\n" for s in specs
         ),
-        f"## Valid share\n\nShare of samples flagged valid from {SETTLE} s on and outside {GRACE} s after each payload "
-        f"change (want ≥ {VALID_SHARE_TARGET:.2f} on fault-free `rig` episodes), same episodes:\n\n"
+        f"## Valid share\n\nShare of samples flagged valid from {SETTLE} s on and outside {GRACE} s after each "
+        f"grasp or release (want ≥ {VALID_SHARE_TARGET:.2f} on fault-free `rig` episodes), same episodes:\n\n"
         + head
         + "".join(
             f"| {s} | " + " | ".join(_ci(_figure(summary, t, s, "valid_share")) for t in tiers) + " |\n" for s in specs
@@ -693,21 +699,27 @@ def markdown(
     if "hard" in tiers:
         fault_rows = []
         for s in specs:
-            worst = _figure(summary, "hard", s, "fault_longest_confident_wrong_s")
-            over = _figure(summary, "hard", s, "fault_episodes_over_limit")
-            share = _figure(summary, "hard", s, "fault_valid_share")
-            if worst is None or over is None or share is None:
-                continue
-            fault_rows.append(
-                f"| {s} | {worst['value']:.3f}{'' if worst['value'] <= GAUGE_LIMIT + 1e-9 else ' ✗'} | "
-                f"{over['value']:g}/{over['n']} | {100 * share['value']:.0f} % |\n"
-            )
+            cells = []
+            for prefix in ("fault", "fault_swap_free"):
+                worst = _figure(summary, "hard", s, f"{prefix}_longest_confident_wrong_s")
+                over = _figure(summary, "hard", s, f"{prefix}_episodes_over_limit")
+                share = _figure(summary, "hard", s, f"{prefix}_valid_share")
+                if worst is None or over is None or share is None:
+                    cells.append("– | – | –")
+                    continue
+                cells.append(
+                    f"{worst['value']:.3f}{'' if worst['value'] <= GAUGE_LIMIT + 1e-9 else ' ✗'} | "
+                    f"{over['value']:g}/{over['n']} | {100 * share['value']:.0f} %"
+                )
+            fault_rows.append(f"| {s} | " + " | ".join(cells) + " |\n")
         text.append(
             "## The `hard` tier's faults\n\nEvery `hard` episode above (calibration and detection), with its dropouts, "
             f"stuck readings and bias jumps: the longest stretch valid while more than 3 std and more than 5 % off, "
-            f"outside {GRACE} s after each payload change (limit {GAUGE_LIMIT} s), the episodes over the limit, and "
-            "the share of time valid:\n\n| estimator | longest (s) | episodes over | valid |\n|---|---|---|---|\n"
-            + "".join(fault_rows)
+            f"outside {GRACE} s after each grasp or release (limit {GAUGE_LIMIT} s; on pick-and-place a blind swap "
+            "not yet detected counts too), the episodes over the limit and the share of time valid; then the same "
+            "over the episodes whose payload never changes (exp1–exp3 and the swap-free set):\n\n"
+            "| estimator | longest (s) | episodes over | valid | swap-free: longest (s) | episodes over | valid |\n"
+            "|---|---|---|---|---|---|---|\n" + "".join(fault_rows)
         )
     return "\n\n".join(text)
 
