@@ -24,6 +24,7 @@ nav:
   - Benchmarks:
       - benchmarks.md
       - Results: results.md
+      - Estimator scores: estimator_scores.md
   - Reinforcement learning: rl.md
   - Performance: performance.md
   - Running on a cluster: cluster.md
