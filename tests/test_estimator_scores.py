@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -151,3 +152,37 @@ def test_bad_numbers_exit_2_naming_them(capsys, option, value):
     assert info.value.code == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert f"argument {option}" in line and repr(value) in line, line
+
+
+def _blind_grasp(mass_after: float, good_from: float | None):
+    """3 s of motion with a blind grasp 1 -> ``mass_after`` kg at 1 s and a shown release at 2 s;
+    the estimate valid throughout, right from ``good_from`` s (None: never) until the release."""
+    from flexarm_env.recording import Recording
+    from flexarm_env.scenarios import PayloadEvent, Scenario
+    from flexarm_env.trajectories import Trajectory
+
+    t = np.arange(3001) * 1e-3
+    events = (PayloadEvent(1.0, mass_after, "grasp", blind=True), PayloadEvent(2.0, 1.0, "release"))
+    scenario = Scenario("blind", 3.0, Trajectory(0.5), 1.0, events)
+    payload = np.where((t >= 1.0) & (t < 2.0), mass_after, 1.0)
+    theta_ref = 0.1 * t  # moving throughout
+    zeros = np.zeros(t.size)
+    rec = Recording(t, theta_ref, zeros, zeros, theta_ref, payload, theta_ref, zeros, scenario)
+    mass = np.ones(t.size)
+    if good_from is not None:
+        mass[(t >= good_from) & (t < 2.0)] = mass_after
+    return rec, _series(np.ones(t.size, dtype=bool), mass, np.full(t.size, 0.01))
+
+
+def test_a_blind_swap_in_motion_is_timed_from_the_swap_to_the_alarm_and_to_the_estimate_back():
+    rec, s = _blind_grasp(2.0, good_from=1.25)
+    (row,) = scores.swap_scores(rec, s, [0.5, 1.1, 1.7])  # the shown release is not scored
+    assert row["time_s"] == 1.0 and (row["mass_before"], row["mass_after"]) == (1.0, 2.0)
+    assert row["detect_delay_s"] == pytest.approx(0.1)  # the first alarm after the swap
+    assert row["back_s"] == pytest.approx(0.25)  # within 5 % from 1.25 s to the next change
+    rec, s = _blind_grasp(2.0, good_from=None)
+    (row,) = scores.swap_scores(rec, s, [2.5])  # an alarm after the next change does not count
+    assert row["detect_delay_s"] == math.inf and row["back_s"] == math.inf
+    # garbage (valid and > 10 % off) outside 0.6 s after each change: 1.6-2.0 s
+    episode = scores.episode_row(rec, s, [])
+    assert episode["garbage_s"] == pytest.approx(0.4)

@@ -141,3 +141,18 @@ def test_probability_of_improvement_is_rliables():
     x[3, 2] = -np.inf  # a lost beam ranks last
     assert stats.probability_of_improvement(x, y) == pytest.approx(metrics.probability_of_improvement(x, y), rel=1e-12)
     assert stats.probability_of_improvement(x, x) == pytest.approx(0.5)
+
+
+def test_ratio_interval_is_the_pooled_share_with_whole_units_resampled():
+    ci = stats.ratio_ci([9, 50, 0, 1], [10, 100, 0, 2])
+    assert ci.value == pytest.approx(60 / 112) and ci.low <= ci.value <= ci.high
+    # units that agree give a point
+    assert stats.ratio_ci([5, 50], [10, 100]) == stats.Interval(0.5, 0.5, 0.5)
+    # two units: a resample is both of the first (0), both of the second (1) or one of each
+    # (10/1010), each pair of draws as likely; the 2.5 % and 97.5 % percentiles are 0 and 1. A
+    # bootstrap over samples instead of units would give a narrow interval around 10/1010.
+    ci = stats.ratio_ci([0, 10], [1000, 10])
+    assert ci.value == pytest.approx(10 / 1010) and (ci.low, ci.high) == (0.0, 1.0)
+    assert math.isnan(stats.ratio_ci([0, 0], [0, 0]).value)
+    with pytest.raises(ValueError, match="one value per unit"):
+        stats.ratio_ci([1, 2], [3])
