@@ -18,6 +18,8 @@ from flexarm_env import presets, record
 #: fast estimators, two calibration episodes (exp1 m1 and m2, seeds 0 and 1), one detection episode.
 TINY = ["estimators", "--preset", "hard", "--estimators", "algebraic,algebraic+model", "--episodes", "2"]
 TINY += ["--detect-episodes", "1", "--jobs", "1", "--no-progress"]
+#: The tests of the tiny run share it: `make test` (--dist loadgroup) keeps them on one worker.
+TINY_RUN = pytest.mark.xdist_group("estimator_scores_tiny")
 
 
 def _rows(path):
@@ -32,6 +34,7 @@ def tiny(tmp_path_factory):
     return status, out
 
 
+@TINY_RUN
 def test_a_tiny_run_writes_its_csvs_config_summary_and_figures(tiny, capsys):
     status, out = tiny
     assert status == 0
@@ -54,6 +57,7 @@ def test_a_tiny_run_writes_its_csvs_config_summary_and_figures(tiny, capsys):
     assert {r["case"] for r in gauges} == set(scores.GAUGE_CASES) and len(gauges) == 2 * len(scores.GAUGE_CASES)
 
 
+@TINY_RUN
 def test_coverage_and_valid_share_are_direct_counts_on_the_recordings(tiny):
     # Independently: record each calibration episode with `record` (one env), run the estimator,
     # count; the summary's pooled figures are the sums' ratios.
