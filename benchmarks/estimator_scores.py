@@ -30,7 +30,8 @@ of each tier of ``--preset``, and is scored against the true payload ``info["pay
   default link: the longest stretch valid while more than 3 std and more than 5 % off
   (:func:`confident_and_wrong`) against the issue's limit (50 ms; 0.5 s for a wrong model), and
   the share of time valid. The same criterion on every episode of the ``hard`` tier, outside the
-  grace after each change: its dropouts, stuck readings and bias jumps.
+  grace after each grasp or release (its dropouts, stuck readings and bias jumps, and on
+  pick-and-place any blind swap not yet found), and on those whose payload never changes.
 
 Outputs in ``--out``: ``estimators.md`` (the tables; also printed), ``estimators_episodes.csv``
 (tidy: one row per tier, estimator, set and episode with its sample counts),
