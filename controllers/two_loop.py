@@ -86,6 +86,15 @@ class TwoLoopParams:
         smooths the beam's ringing out of it; near vertical, as ``"hold"``), ``"hold"`` (the
         last valid estimate since the episode start or the last grasp or release, the nominal
         payload before one) or ``"nominal"`` (always the nominal payload).
+    raw_fit_rel_std : float, optional
+        ``adaptive`` only: while the estimate is not valid, schedule on the estimator's raw fit
+        (:attr:`estimators.base.Estimate.raw_mass`) once its relative standard error
+        ``raw_std / raw_mass`` is at most this, before ``invalid_payload``'s rule (None: never).
+        The estimators' ``valid`` asks for 2 %, which a fit reaches only after the motion has
+        excited it (1–1.4 s into exp1 at 0.5 kg on ``rig``); a schedule needs far less: the
+        default, 0.2, errs by a fifth of the payload where the nominal errs by up to 3.4× (1.69
+        against 0.5 kg). The raw fit replaces the nominal in the first period of motion and the
+        gauge's static inversion where the motion's inertia loads the gauge.
     model_design : bool
         With a ``config``, design the tip loop on that tier's own model (True) or on the paper's
         massless link (False); without one the controller does not know the tier and designs as
@@ -115,6 +124,14 @@ class TwoLoopParams:
         ``"none"`` or ``"zvd"``: shape the observed reference with the ZVD shaper
         (:func:`controllers.shaping.zvd`) of the first mode at the scheduled payload
         (:meth:`TwoLoopController.first_mode`) before the feed-forward and the loop follow it.
+        The drive follows ``θref + δ``, so the shaped motion is carried by the offset: ``δ``
+        includes the shaper's lag ``θshaped − θref`` (:attr:`TwoLoopController.shaping_shift`).
+    shaping_budget : float
+        Largest share of ``offset_limit`` that the shaper's lag may take (in (0, 1]); the rest is
+        the feed-forward's and the loop's. A ZVD lag on a ramp is ``rate · T_d / 2`` (``T_d`` the
+        first mode's period): 84 mrad for the paper's 30°/s moves at 5 kg on ``rig``, beyond the
+        whole ±25 mrad offset. Beyond the budget the lag is clipped and the reference followed at
+        its own rate until the shaped one comes back within it.
     """
 
     design: DesignParams = field(default_factory=DesignParams)
@@ -123,16 +140,20 @@ class TwoLoopParams:
     rate_tau: float = 0.005
     dynamic_feedforward: bool = True
     invalid_payload: str = "gauge"
+    raw_fit_rel_std: float | None = 0.2
     model_design: bool = True
     targets: LoopRequirements = field(default_factory=lambda: DESIGN_TARGETS)
     robust_while_invalid: bool | None = None
     robust_hold: float = 0.5
     schedule_tau: float = 0.05
     shaping: str = "none"
+    shaping_budget: float = 0.5
 
     def __post_init__(self) -> None:
         if self.shaping not in SHAPINGS:
             raise ValueError(f"TwoLoopParams.shaping must be one of {SHAPINGS}, got {self.shaping!r}")
+        if not (math.isfinite(self.shaping_budget) and 0 < self.shaping_budget <= 1):
+            raise ValueError(f"TwoLoopParams.shaping_budget must be in (0, 1], got {self.shaping_budget!r}")
         if not (math.isfinite(self.robust_hold) and self.robust_hold >= 0):
             raise ValueError(f"TwoLoopParams.robust_hold must be finite and >= 0 s, got {self.robust_hold!r}")
         if not (math.isfinite(self.schedule_tau) and self.schedule_tau >= 0):
@@ -141,6 +162,10 @@ class TwoLoopParams:
             raise ValueError(
                 f"TwoLoopParams.invalid_payload must be one of {INVALID_PAYLOAD}, got {self.invalid_payload!r}"
             )
+        if self.raw_fit_rel_std is not None and not (
+            math.isfinite(self.raw_fit_rel_std) and 0 < self.raw_fit_rel_std < 1
+        ):
+            raise ValueError(f"TwoLoopParams.raw_fit_rel_std must be in (0, 1) or None, got {self.raw_fit_rel_std!r}")
         check_mass(self.nominal_payload, "nominal_payload")
         if not (math.isfinite(self.rate_tau) and self.rate_tau >= 0):
             raise ValueError(f"TwoLoopParams.rate_tau must be finite and >= 0 s, got {self.rate_tau!r}")
@@ -266,6 +291,9 @@ class TwoLoopController:
         if p.shaping == "zvd" and payload_source != "open_loop":
             slowest = self.first_mode(p.grid[-1])[0]
             self._shaper = ReferenceShaper(self.dt, 1.5 * 2.0 * math.pi / slowest)
+        #: The shaped reference's lag behind the observed one, ``θshaped − θref`` (rad), in the last
+        #: action's offset (0 without shaping).
+        self.shaping_shift = 0.0
         #: True when the last action came from the robust compensator (``robust_while_invalid``).
         self.robust_active = False
         self.needs_info = payload_source == "oracle"
@@ -353,6 +381,7 @@ class TwoLoopController:
             self.estimator.restart()
             self.last_estimate = None
             self._window_mass: float | None = None
+            self._raw_fit = (math.nan, math.nan)  # the last raw fit of an accepted sample (kg, kg)
             self._changed_at = 0.0  # the last detected change or gripper event (s): the episode's start
             self._lagged_mass: float | None = None  # the scheduled payload behind schedule_tau's lag (kg)
         if self._robust is not None:
@@ -388,15 +417,21 @@ class TwoLoopController:
             self.last_estimate = estimate
             if event:
                 self._window_mass = None
+                self._raw_fit = (math.nan, math.nan)
+            if not estimate.rejected:  # a rejected sample (a dropout) has no fit: the last one holds
+                self._raw_fit = (estimate.raw_mass, estimate.raw_std)
             if event or estimate.alarm:
                 self._changed_at = self._t
             self.robust_active = self._robust is not None and (
                 not estimate.valid or self._t - self._changed_at < p.robust_hold
             )
             usable = math.isfinite(estimate.mass) and estimate.mass > 0
+            raw, raw_std = self._raw_fit
             if usable and estimate.valid:
                 self._window_mass = float(estimate.mass)
                 mass = self._window_mass
+            elif p.raw_fit_rel_std is not None and raw > 0 and raw_std <= p.raw_fit_rel_std * raw:
+                mass = float(raw)  # NaN fails both comparisons
             elif p.invalid_payload == "gauge" and (loaded := self.gauge_payload(reading, ref)) is not None:
                 lo, hi = self.schedule.bounds
                 mass = min(max(loaded, lo), hi)
@@ -437,9 +472,15 @@ class TwoLoopController:
             return 0.0
         mass = self._payload(theta_m, torque, gripper, reading, ref)
         self._gripper = gripper
+        shift = 0.0  # the motor follows θref + δ: a shaped motion needs δ to carry ref_shaped − θref
         if self._shaper is not None:  # the reference, shaped at the scheduled payload's first mode
             amplitudes, times = zvd(*self.first_mode(mass))
-            ref, ref_rate = self._shaper(ref, ref_rate, amplitudes, times)
+            shaped, shaped_rate = self._shaper(ref, ref_rate, amplitudes, times)
+            budget = self.params.shaping_budget * self.offset_limit
+            shift = min(max(shaped - ref, -budget), budget)
+            if shift == shaped - ref:
+                ref_rate = shaped_rate
+            ref = ref + shift
             ref_accel = 0.0 if start else (ref_rate - self._shaped_rate_prev) / self.dt
             self._shaped_rate_prev = ref_rate
         k = self.schedule(mass)
@@ -450,7 +491,8 @@ class TwoLoopController:
                 self._rates[i] += alpha * (value - self._rates[i])
                 value = self._rates[i]
         self.scheduled_payload = mass
-        feedforward = self._feedforward(ref, ref_rate, ref_accel, mass, k)
+        self.shaping_shift = shift
+        feedforward = shift + self._feedforward(ref, ref_rate, ref_accel, mass, k)
         offset = feedforward - (k[0] * (theta_t - ref) + k[1] * (self._rates[-1] - ref_rate))
         if self._robust is None:
             return min(max(offset / self.offset_limit, -1.0), 1.0)
