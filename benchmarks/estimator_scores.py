@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import inspect
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -91,38 +90,25 @@ CHUNK = 10
 
 
 # ---------------------------------------------------------------------------- estimator specs
-def accepts_model(name: str) -> bool:
-    """True when estimator ``name``'s constructor takes ``model=`` (a tier's own model)."""
-    from estimators import registry
-
-    return "model" in inspect.signature(registry.classes()[name]).parameters
-
-
 def default_specs() -> tuple[str, ...]:
-    """Every estimator massless, then ``NAME+model`` for each that accepts a model."""
+    """Every estimator massless, then ``NAME+model`` for each that accepts a model (:func:`estimators.specs`)."""
     import estimators
 
-    names = estimators.available()
-    return tuple(names) + tuple(f"{n}+model" for n in names if accepts_model(n))
+    return tuple(estimators.specs())
 
 
 def parse_specs(text: str) -> tuple[str, ...]:
     """The specs of ``--estimators`` (a comma list); UsageError naming a bad one."""
-    import estimators
+    from estimators import registry
 
     items = [s.strip() for s in text.split(",") if s.strip()]
     if not items:
         raise UsageError(f"--estimators: no estimator in {text!r}")
     for spec in items:
-        name, plus, option = spec.partition("+")
-        if name not in estimators.available():
-            raise UsageError(
-                f"--estimators: unknown estimator {name!r} in {spec!r}; choose from {', '.join(estimators.available())}"
-            )
-        if plus and option != "model":
-            raise UsageError(f"--estimators: {spec!r}: the option after '+' must be 'model'")
-        if option and not accepts_model(name):
-            raise UsageError(f"--estimators: {spec!r}: estimator {name!r} takes no model= (yet)")
+        try:
+            registry.parse_spec(spec)
+        except ValueError as err:
+            raise UsageError(f"--estimators: {err}") from None
     twice = sorted({s for s in items if items.count(s) > 1})
     if twice:
         raise UsageError(f"--estimators names {', '.join(map(repr, twice))} twice")
@@ -131,20 +117,19 @@ def parse_specs(text: str) -> tuple[str, ...]:
 
 def spec_kwargs(spec: str, tier: str) -> tuple[str, dict[str, Any]]:
     """``(name, kwargs)`` of ``estimators.make`` for a spec on a tier (``+model``: the tier's model)."""
+    from estimators import registry
     from flexarm_env import presets
 
-    name, _, option = spec.partition("+")
-    if option not in ("", "model"):
-        raise ValueError(f"estimator spec {spec!r}: the option after '+' must be 'model'")
-    return name, ({"model": presets.get(tier)} if option else {})
+    name, aware = registry.parse_spec(spec)
+    return name, ({"model": presets.get(tier)} if aware else {})
 
 
 def build(spec: str, tier: str) -> Estimator:
-    """The estimator of ``spec`` for recordings of ``tier``."""
+    """The estimator of ``spec`` for recordings of ``tier`` (:func:`estimators.from_spec`)."""
     import estimators
+    from flexarm_env import presets
 
-    name, kwargs = spec_kwargs(spec, tier)
-    return estimators.make(name, **kwargs)
+    return estimators.from_spec(spec, presets.get(tier))
 
 
 # ---------------------------------------------------------------------------- episodes

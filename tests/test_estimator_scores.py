@@ -143,10 +143,12 @@ def test_bad_arguments_exit_2_naming_the_bad_value(tmp_path, capsys, argv, named
 
 
 def test_a_model_for_an_estimator_that_takes_none_exits_2(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(scores, "accepts_model", lambda name: False)
+    from estimators import registry
+
+    monkeypatch.setattr(registry, "accepts_model", lambda name: False)
     assert main(["estimators", "--estimators", "ekf+model", "--out", str(tmp_path / "o")]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert "'ekf+model'" in line and "model=" in line, line
+    assert "'ekf+model'" in line and "takes no model" in line, line
 
 
 @pytest.mark.parametrize(("option", "value"), [("--episodes", "0"), ("--detect-episodes", "x"), ("--first-seed", "-1")])
