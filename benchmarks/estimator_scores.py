@@ -82,6 +82,8 @@ GARBAGE_TOL = 0.10  # valid while more than this far off (relative) is counted a
 WRONG_STD, WRONG_REL = 3.0, 0.05  # confident and wrong: more than 3 std and more than 5 % off
 GAUGE_LIMIT = 0.05  # s: the longest confident, wrong stretch a broken gauge may give
 MODEL_LIMIT = 0.5  # s: and a wrong model
+BOUND_REL = 0.02  # time to valid with std/m at most 2 %, against the bound's
+BOUND_SCENARIOS = ("exp1", "exp2", "exp3")
 COVERAGE_BAND = (0.90, 0.98)
 VALID_SHARE_TARGET = 0.90
 DEFAULT_TIERS = "paper,rig,hard"
@@ -239,6 +241,27 @@ def episode_row(rec: Recording, series: EstimateSeries, alarm_times: Sequence[fl
         "garbage_s": round(float(garbage.sum()) * dt, 6),
         "alarms": len(alarm_times),
         "alarm_times": " ".join(f"{a:.3f}" for a in alarm_times),
+    }
+
+
+def bound_times(rec: Recording, series: EstimateSeries, tier: str) -> dict[str, float]:
+    """Time to valid with ``std/m̂ <= 2 %`` and the time the Cramér–Rao bound allows it (s, from 0).
+
+    ``time_to_valid_s``: :func:`estimators.bound.time_to_relative` of the estimator's ``std`` (inf
+    where it is not valid) over its own ``mass``; ``bound_time_s``: the same of
+    :func:`estimators.bound.mass_std_bound` (the tier's noise model, the recording's tip motion)
+    over the true payload. NaN on a recording whose payload changes (the bound takes it constant).
+    """
+    from estimators.bound import mass_std_bound, time_to_relative
+    from flexarm_env import presets
+
+    if np.any(rec.payload != rec.payload[0]):
+        return {"time_to_valid_s": math.nan, "bound_time_s": math.nan}
+    std = np.where(series.valid, series.std, np.inf)
+    bound = mass_std_bound(rec, presets.get(tier))
+    return {
+        "time_to_valid_s": time_to_relative(rec.t, std, series.mass, rel=BOUND_REL),
+        "bound_time_s": time_to_relative(rec.t, bound, rec.payload, rel=BOUND_REL),
     }
 
 
@@ -457,7 +480,10 @@ def run_case(case: Case) -> list[list[dict[str, Any]]]:
             "payload": payload or f"{rec.payload[0]:.3f}",
             "seed": seed_,
         }
-        episodes.append({**head, **episode_row(rec, s, est.alarm_times)})
+        row = {**head, **episode_row(rec, s, est.alarm_times)}
+        if case.kind == "calibration":
+            row.update(bound_times(rec, s, case.tier))
+        episodes.append(row)
         if case.kind == "swaps":
             swaps += [{**head, **row} for row in swap_scores(rec, s, est.alarm_times)]
     return [episodes, swaps]
@@ -532,6 +558,8 @@ def summarise(
     episodes: Sequence[dict[str, Any]], swaps: Sequence[dict[str, Any]], tiers: Sequence[str], specs: Sequence[str]
 ) -> list[dict[str, Any]]:
     """One row per tier, estimator and figure: value, interval (when it has one) and count."""
+    from benchmarks.stats import median_ci
+
     out = []
 
     def add(
@@ -548,6 +576,18 @@ def summarise(
                 c, v = coverage(cal), valid_share(cal)
                 add(tier, spec, "coverage", c.value, c.low, c.high, len(cal))
                 add(tier, spec, "valid_share", v.value, v.low, v.high, len(cal))
+            for sc in BOUND_SCENARIOS:
+                part = [r for r in cal if r["scenario"] == sc and "time_to_valid_s" in r]
+                if not part:
+                    continue
+                dt = min(r["duration_s"] / max(r["samples"], 1) for r in part)
+                est_t = np.array([r["time_to_valid_s"] for r in part], dtype=float)
+                bound_t = np.array([r["bound_time_s"] for r in part], dtype=float)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    ratio = est_t / np.maximum(bound_t, dt)  # one sample period where the bound allows 2 % at once
+                for figure, values in (("time_to_valid", est_t), ("bound_time", bound_t), ("valid_over_bound", ratio)):
+                    ci = median_ci(values)
+                    add(tier, spec, f"{figure}_{sc}", ci.value, ci.low, ci.high, len(part))
             free = _select(episodes, tier=tier, estimator=spec, set="swap_free")
             if free:
                 hours = sum(r["duration_s"] for r in free) / 3600.0
@@ -626,6 +666,37 @@ def markdown(
             f"| {s} | " + " | ".join(_ci(_figure(summary, t, s, "valid_share")) for t in tiers) + " |\n" for s in specs
         ),
     ]
+    bound_rows = []
+    for t in tiers:
+        for sc in BOUND_SCENARIOS:
+            first = next((r for s in specs if (r := _figure(summary, t, s, f"bound_time_{sc}")) is not None), None)
+            if first is None:
+                continue
+            cells = []
+            for s in specs:
+                est = _figure(summary, t, s, f"time_to_valid_{sc}")
+                ratio = _figure(summary, t, s, f"valid_over_bound_{sc}")
+                cells.append(
+                    "–" if est is None or ratio is None else f"{_num(est, '{:.3f}')} ({_num(ratio, '{:.1f}')}×)"
+                )
+            bound_rows.append(
+                f"| `{t}` | {sc} | {first['n']} | {_num(first, '{:.3f}')} | " + " | ".join(cells) + " |\n"
+            )
+    if bound_rows:
+        text.append(
+            f"## Time to valid against the bound\n\nPer tier and experiment (its calibration episodes, all payloads): "
+            f"the time (s, from 0) from which the estimator is valid with std/m̂ ≤ {100 * BOUND_REL:.0f} % to the end, "
+            "against the time from which the Cramér–Rao bound on the recording (`estimators.bound.mass_std_bound`: "
+            "the tier's noise model, the recorded tip motion) is at most that share of the payload; medians over the "
+            "episodes, (the median of the episodes' ratios, the bound's time taken as one sample period where it "
+            "allows it at once; ∞: never valid to the end):\n\n"
+            "| tier | experiment | episodes | bound (s) | "
+            + " | ".join(specs)
+            + " |\n|---|---|---|---|"
+            + "---|" * len(specs)
+            + "\n"
+            + "".join(bound_rows)
+        )
     rows = []
     for t in tiers:
         for s in specs:
@@ -856,7 +927,7 @@ def write_outputs(
     swaps = [row for c, r in zip(cases, results) if c.kind != "gauges" for row in r[1]]
     gauges = [row for c, r in zip(cases, results) if c.kind == "gauges" for row in r[0]]
     summary = summarise(episodes, swaps, tiers, specs)
-    write_csv(out / "estimators_episodes.csv", episodes)
+    write_csv(out / "estimators_episodes.csv", episodes, list(dict.fromkeys(k for r in episodes for k in r)))
     write_csv(out / "estimators_swaps.csv", swaps, list(swaps[0]) if swaps else SWAP_COLUMNS)
     write_csv(out / "estimators_gauges.csv", gauges)
     write_csv(out / "estimators_summary.csv", summary)

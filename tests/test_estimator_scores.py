@@ -46,7 +46,8 @@ def test_a_tiny_run_writes_its_csvs_config_summary_and_figures(tiny, capsys):
     assert config["arguments"]["episodes"] == 2 and config["estimators"] == ["algebraic", "algebraic+model"]
     assert config["git_commit"] and config["versions"]["numpy"]
     text = (out / "estimators.md").read_text()
-    for section in ("## Coverage", "## Valid share", "## Detection", "## Broken gauges", "## The `hard` tier's faults"):
+    sections = ("## Coverage", "## Valid share", "## Time to valid against the bound", "## Detection")
+    for section in (*sections, "## Broken gauges", "## The `hard` tier's faults"):
         assert section in text
     episodes = _rows(out / "estimators_episodes.csv")
     # per estimator: 2 calibration, 1 swap-free and 1 pick-and-place episode
@@ -73,6 +74,10 @@ def test_coverage_and_valid_share_are_direct_counts_on_the_recordings(tiny):
             assert row["scenario"] == "exp1" and row["payload"] == payload
             n_inside = int(np.sum(s.valid & (np.abs(s.mass - rec.payload) <= 2 * s.std)))
             assert int(row["inside_2std"]) == n_inside and int(row["valid_samples"]) == int(s.valid.sum())
+            # time to valid with std/m <= 2 %: the sample after the last one that is not
+            miss = np.flatnonzero(~(s.valid & (s.std / s.mass <= 0.02)))
+            expected = 0.0 if not miss.size else math.inf if miss[-1] == rec.t.size - 1 else rec.t[miss[-1] + 1]
+            assert float(row["time_to_valid_s"]) == pytest.approx(expected)
             inside, valid = inside + n_inside, valid + int(s.valid.sum())
             after = rec.t >= 0.5  # exp1 has no payload change: only the first 0.5 s is left out
             late, late_valid = late + int(after.sum()), late_valid + int((s.valid & after).sum())
