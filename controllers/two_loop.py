@@ -88,7 +88,7 @@ class TwoLoopParams:
         payload before one) or ``"nominal"`` (always the nominal payload).
     raw_fit_rel_std : float, optional
         ``adaptive`` only: while the estimate is not valid, schedule on the estimator's raw fit
-        (:attr:`estimators.base.Estimate.raw_mass`) once its relative standard error
+        (:class:`~estimators.base.Estimate`'s ``raw_mass``) once its relative standard error
         ``raw_std / raw_mass`` is at most this, before ``invalid_payload``'s rule (None: never).
         The estimators' ``valid`` asks for 2 %, which a fit reaches only after the motion has
         excited it (1–1.4 s into exp1 at 0.5 kg on ``rig``); a schedule needs far less: the
