@@ -41,6 +41,19 @@ def test_specs_name_each_estimator_and_each_one_that_takes_a_model():
         estimators.from_spec("algebraic+model")
 
 
+def test_a_model_aware_adaptive_controller_needs_one_observation_per_sensor_sample():
+    import controllers
+    from flexarm_env import presets
+
+    rig = presets.get("rig")
+    ctrl = controllers.make("adaptive:algebraic+model", dt=rig.dt, config=rig)
+    assert ctrl.estimator.model_aware
+    skipped = rig.replace(frame_skip=2)
+    with pytest.raises(ValueError, match="frame_skip=2"):
+        controllers.make("adaptive:algebraic+model", dt=skipped.dt, config=skipped)
+    assert not controllers.make("adaptive:algebraic", dt=skipped.dt, config=skipped).estimator.model_aware
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_the_raw_fit_is_the_mass_where_valid_and_nan_where_rejected(name):
     rec = noisy("exp1", "m2")
