@@ -123,11 +123,12 @@ def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None =
         raise ValueError("'adaptive' needs an estimator: 'adaptive:<estimator>'")
     # NAME or NAME+model (the estimator given the env's config as its model); ValueError names a bad spec
     config = kwargs.get("config")
-    if estimators.registry.parse_spec(argument)[1] and getattr(config, "frame_skip", 1) != 1:
+    frame_skip = getattr(config, "frame_skip", 1)
+    if estimators.registry.parse_spec(argument)[1] and frame_skip != 1:
         # a model-aware estimator puts the encoder through the gauge channel sample by sample
         raise ValueError(
             f"'adaptive:{argument}' needs one observation per sensor sample (frame_skip=1), "
-            f"got frame_skip={config.frame_skip!r}"
+            f"got frame_skip={frame_skip!r}"
         )
     estimator = estimators.from_spec(argument, config, **(estimator_kwargs or {}))
     kwargs.setdefault("name", f"adaptive:{argument}")
