@@ -32,12 +32,13 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState
-from flexarm_env.params import SensorParams
+from flexarm_env.params import LinkParams, SensorParams
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -247,6 +248,34 @@ class Estimator(ABC):
         self.outlier_gate = outlier_gate
         self.gauge_screen = gauge_screen
         self._screen = ScreenState(gauge_screen, outlier_gate)
+
+    def _configure_model(self, link: LinkParams | None, model: Any) -> tuple[LinkParams | None, SensorParams]:
+        """``link`` and the sensors of a constructor's ``link`` / ``model`` arguments; sets
+        :attr:`sensors`, :attr:`model_aware` and :attr:`bias_jump_variance_rate`.
+
+        With a ``model`` (an :class:`~flexarm_env.config.EnvConfig`) its ``link`` and ``sensors``,
+        and its bias jumps (``model.faults``); without, ``link`` as given and the paper tier's
+        sensors, which the massless defaults assume. ValueError for both or a bad model.
+        """
+        if model is not None:
+            if link is not None:
+                raise ValueError(f"give link or model, not both: link={link!r} with model={model!r}")
+            link = getattr(model, "link", None)
+            sensors = getattr(model, "sensors", None)
+            if not isinstance(link, LinkParams) or not isinstance(sensors, SensorParams):
+                raise ValueError(f"model must be an EnvConfig (with .link and .sensors), got {model!r}")
+        else:
+            sensors = SensorParams()
+        #: the gauge channel the estimator assumes (model-aware: the model's; else the paper tier's)
+        self.sensors = sensors
+        #: True when built from a model: the beam's mass and the gauge channel's lag are known
+        self.model_aware = model is not None
+        faults = getattr(model, "faults", None)
+        #: growth of the gauge offset's variance from the model's bias jumps, ``rate · std²`` (N·m²/s)
+        self.bias_jump_variance_rate = (
+            float(faults.bias_jump_rate) * float(faults.bias_jump_std) ** 2 if faults is not None else 0.0
+        )
+        return link, sensors
 
     @property
     def torque_offset(self) -> float:

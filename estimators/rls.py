@@ -78,7 +78,7 @@ from estimators.detectors import ChangeDetector
 from estimators.differentiation import StateVariableFilter
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
-from flexarm_env.params import LinkParams, SensorParams
+from flexarm_env.params import LinkParams
 
 _E, _N, _T, _C, _B, _W = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11), 11, slice(12, 14)  # blocks of Z
 
@@ -178,24 +178,7 @@ class RLSEstimator(Estimator):
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
     ) -> None:
         super().__init__()
-        if model is not None:
-            if link is not None:
-                raise ValueError(f"give link or model, not both: link={link!r} with model={model!r}")
-            link = getattr(model, "link", None)
-            sensors = getattr(model, "sensors", None)
-            if not isinstance(link, LinkParams) or not isinstance(sensors, SensorParams):
-                raise ValueError(f"model must be an EnvConfig (with .link and .sensors), got {model!r}")
-        else:
-            sensors = SensorParams()  # the paper tier's, which the massless defaults assume
-        #: the gauge channel the estimator assumes (model-aware: the model's; else the paper tier's)
-        self.sensors = sensors
-        #: True when built from a model: the beam's mass and the gauge channel's lag are known
-        self.model_aware = model is not None
-        faults = getattr(model, "faults", None)
-        #: growth of the gauge offset's variance from the model's bias jumps, ``rate · std²`` (N·m²/s)
-        self.bias_jump_variance_rate = (
-            float(faults.bias_jump_rate) * float(faults.bias_jump_std) ** 2 if faults is not None else 0.0
-        )
+        link, sensors = self._configure_model(link, model)
         if torque_noise_std is None:
             torque_noise_std = sensors.torque_noise_std
         if angle_noise_std is None:
