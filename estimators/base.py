@@ -251,7 +251,7 @@ class Estimator(ABC):
 
     def _configure_model(self, link: LinkParams | None, model: Any) -> tuple[LinkParams | None, SensorParams]:
         """``link`` and the sensors of a constructor's ``link`` / ``model`` arguments; sets
-        :attr:`sensors`, :attr:`model_aware` and :attr:`bias_jump_variance_rate`.
+        ``sensors``, ``model_aware`` and ``bias_jump_variance_rate``.
 
         With a ``model`` (an :class:`~flexarm_env.config.EnvConfig`) its ``link`` and ``sensors``,
         and its bias jumps (``model.faults``); without, ``link`` as given and the paper tier's
