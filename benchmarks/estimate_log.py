@@ -431,14 +431,13 @@ def run(args: argparse.Namespace) -> int:
 def _make(spec: str, link: Any, tier: str | None, kwargs: dict[str, dict[str, Any]]) -> Any:
     """The estimator of ``NAME`` (the paper's, on ``link``) or ``NAME+model`` (given ``tier``'s model)."""
     import estimators
+    from estimators import registry
     from flexarm_env import presets
 
-    name, plus, option = spec.partition("+")
+    name, aware = registry.parse_spec(spec)  # ValueError naming a bad name or option
     extra = kwargs.get(name, {})
-    if not plus:
+    if not aware:
         return estimators.make(name, link=link, **extra)
-    if option != "model":
-        raise ValueError(f"estimator {spec!r}: the only option after '+' is 'model' (NAME+model)")
     if tier is None:
         raise ValueError(f"estimator {spec!r} needs --model TIER (paper, rig or hard)")
     return estimators.make(name, model=presets.get(tier), **extra)
