@@ -25,18 +25,37 @@ Conventions shared by every estimator
 - ``alarm`` marks a change found by the estimator's own detector, and only that; ``reset`` marks
   every restart (event, ``reset()``, the period of a window, a resumed gauge, an alarm). The
   alarms' times are :attr:`Estimator.alarm_times`.
+- ``std`` is the standard error of ``mass``. A massless estimator (the paper's one-mass model)
+  given a ``link`` whose beam has mass adds the error of its model in quadrature (the model-error
+  term below); ``valid`` is decided on the fit's own standard error, before that term: it says
+  that the data identify the fit, and ``std`` says how far the fit may be from the payload.
+
+The model error of a massless estimator on a beam
+--------------------------------------------------
+On a beam of mass ``Mb`` gravity loads the gauge as the static mass ``m = M + Mb/2``
+(``info["payload"]``), while the first mode's inertia is that of ``M + α Mb``
+(:mod:`estimators.beam_model`). A one-mass fit of eq. (5) weighs the two by the share of gravity
+and of acceleration in its data, so its mass lies between them: up to ``(1/2 − α) Mb`` below the
+static mass (0.26 Mb). With ``std_model = (1/2 − α) Mb / 2`` (``α`` of the beam without payload,
+the larger gap) two standard errors span that gap::
+
+    std = sqrt(std_fit² + std_model²)
+
+The estimator still does not know the gauge channel's lag or the higher modes: those errors are
+not in the term (``NAME+model`` knows them).
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from estimators.beam_model import ChannelAlignment, first_mode_alpha
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState
 from flexarm_env.params import LinkParams, SensorParams
 
@@ -64,8 +83,9 @@ class Estimate:
         True when the estimator reset its window or covariance at this sample (event, period,
         change detector, a gauge that moves again after a frozen reading, or ``reset()``).
     std : float
-        Standard error of ``mass`` (kg); held with ``mass`` while ``valid`` is False (NaN before
-        the first valid estimate).
+        Standard error of ``mass`` (kg), the model-error term of a massless estimator on a beam
+        included (module doc); held with ``mass`` while ``valid`` is False (NaN before the first
+        valid estimate).
     alarm : bool
         True when the estimator's change detector found a change of the payload at this sample
         (it also resets there): a detected change, told apart from the scheduled resets.
@@ -75,7 +95,8 @@ class Estimate:
         apply its own rule to it with ``raw_std`` (the paper's estimator has no ``valid``: Table 2
         times its raw output).
     raw_std : float
-        The standard error of ``raw_mass`` (kg) that the estimator computes (NaN where it has none).
+        The standard error of ``raw_mass`` (kg) that the estimator computes, the model-error term
+        included (NaN where it has none).
     """
 
     t: float
@@ -166,6 +187,16 @@ class EstimateSeries:
         )
 
 
+def model_error_std(beam_mass: float) -> float:
+    """The model-error term of a one-mass fit on a beam of mass ``beam_mass`` (kg): ``(1/2 − α) Mb / 2`` (kg).
+
+    ``α`` of the first mode without payload (:func:`estimators.beam_model.first_mode_alpha`): two
+    of these span the gap between the static and the dynamic mass (module doc). 0 for no beam mass.
+    """
+    mb = float(beam_mass)
+    return 0.5 * (0.5 - first_mode_alpha(0.0, mb)) * mb if mb > 0.0 else 0.0
+
+
 def check_positive(value: float, name: str, allow_zero: bool = False) -> float:
     """Return ``value`` as a float or raise ValueError naming it if not finite and > 0 (>= 0)."""
     try:
@@ -224,6 +255,13 @@ class Estimator(ABC):
 
     #: Name under which :func:`estimators.make` builds the estimator.
     name: str = ""
+    #: The model-error term of ``std`` (kg): 0 unless a massless estimator's link has a beam mass
+    #: (set by :meth:`_configure_model`, module doc).
+    model_error_std: float = 0.0
+    #: The encoder's angle on the gauge's time base (model-aware estimators; None: not aligned). It
+    #: is fed every finite encoder reading, rejected samples included: the gauge channel's filter
+    #: and delay run on whatever the gauge reads.
+    alignment: ChannelAlignment | None = None
 
     def __init__(self) -> None:
         self._last: Estimate = Estimate(math.nan, math.nan, math.nan, False)
@@ -251,11 +289,12 @@ class Estimator(ABC):
 
     def _configure_model(self, link: LinkParams | None, model: Any) -> tuple[LinkParams | None, SensorParams]:
         """``link`` and the sensors of a constructor's ``link`` / ``model`` arguments; sets
-        ``sensors``, ``model_aware`` and ``bias_jump_variance_rate``.
+        ``sensors``, ``model_aware``, ``bias_jump_variance_rate`` and ``model_error_std``.
 
         With a ``model`` (an :class:`~flexarm_env.config.EnvConfig`) its ``link`` and ``sensors``,
         and its bias jumps (``model.faults``); without, ``link`` as given and the paper tier's
-        sensors, which the massless defaults assume. ValueError for both or a bad model.
+        sensors, which the massless defaults assume, and the model-error term of a ``link`` with a
+        ``beam_mass`` (module doc). ValueError for both or a bad model.
         """
         if model is not None:
             if link is not None:
@@ -275,6 +314,8 @@ class Estimator(ABC):
         self.bias_jump_variance_rate = (
             float(faults.bias_jump_rate) * float(faults.bias_jump_std) ** 2 if faults is not None else 0.0
         )
+        beam_mass = link.beam_mass if isinstance(link, LinkParams) else 0.0
+        self.model_error_std = model_error_std(beam_mass) if model is None else 0.0
         return link, sensors
 
     @property
@@ -337,6 +378,8 @@ class Estimator(ABC):
         if resume:
             self.reset()
         if not keep:
+            if self.alignment is not None and math.isfinite(theta_m):
+                self.alignment.update(theta_m)
             if event:
                 self.reset()
             last = self._last
@@ -350,6 +393,8 @@ class Estimator(ABC):
             self._t0 = None
         self._alarm_now = False
         mass, damping, valid, auto_reset, std = self._step(t, theta_m, torque)
+        if self.model_error_std:
+            std = math.hypot(std, self.model_error_std)
         raw_mass, raw_std = mass, std
         self._t_prev = t
         last = self._last
@@ -417,6 +462,14 @@ def run(
     est.restart()
     batch = getattr(est, "batch", None)
     if vectorized and batch is not None:
-        return batch(t_arr, th, gam, ev)
+        series: EstimateSeries = batch(t_arr, th, gam, ev)
+        if est.model_error_std:  # as update() adds it to every sample's std
+            series = replace(
+                series,
+                std=np.hypot(series.std, est.model_error_std),
+                raw_std=np.hypot(series.raw_std, est.model_error_std),
+            )
+            est._last = series[len(series) - 1] if len(series) else est._last
+        return series
     out = [est.update(a, b, c, bool(e)) for a, b, c, e in zip(t_arr.tolist(), th.tolist(), gam.tolist(), ev.tolist())]
     return EstimateSeries.from_estimates(out)

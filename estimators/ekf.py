@@ -29,6 +29,33 @@ innovation, ``S``, the gain and ``Φ`` of the last sample stay visible as attrib
 
 ``mass = e^μ`` and ``std = m sqrt(P_μμ)``, the standard error of ``m`` to first order.
 
+Given the model
+---------------
+``EKFEstimator(model=presets.get("rig"))`` runs on the beam with mass (:mod:`estimators.beam_model`)::
+
+    (m l² − kθ) θ'' + km θm'' = (Γ − b) − ν θ' − m g l cos θ,    θ = θm − (Γ − b)/c
+
+with ``m`` the static payload ``M + Mb/2`` and the known ``kθ = (1/2 − α) Mb l²``,
+``km = (1/3 − α) Mb l²`` (:class:`~estimators.beam_model.BeamTerms`). The motor's acceleration
+``θm''`` is not measured; the state carries instead the inertia-weighted angle::
+
+    ψ = ((m l² − kθ) θ + km θm) / J,    J = m l² − kθ + km = (m − Mb/6) l²
+
+(the rigid arm's inertia at the static mass), whose acceleration is ``J ψ'' = (Γ − b) − ν θ' −
+m g l cos θ``: the same form as without the beam, on ``ψ``. With ``κ = km / J``, ``θ = ψ − κ (Γ − b)/c``
+and ``θ' = ψ' − κ Γ'/c`` (``Γ'`` the slope of ``Γ`` between samples), and the measurement is::
+
+    y = θm − Γ/c = ψ − κ Γ/c − (1 − κ) b/c + e − (1 − κ) n/c
+
+so ``H = [1, 0, m ∂κ/∂m (b − Γ)/c(, 0), −(1 − κ)/c]`` and ``R = σθ² span + ((1 − κ) σΓ / c)²``;
+the process noise on ``ψ'`` is ``σΓ h / J``. ``θm`` is put through the gauge channel's low-pass and
+delay first (:class:`~estimators.beam_model.ChannelAlignment`); the gauge's offset ``b`` is a random
+walk of the model's drift and bias jumps (``q_b = (torque_drift² + rate · std²) h``, the same second
+moments as the compound Poisson jumps); the sensor figures are the model's. ``kθ``, ``km`` are
+taken at the mass prior, then at the last valid estimate at every reset. With ``Mb = 0`` it is
+the massless filter on ``ψ = θt``. The derivative ``m ∂a/∂m`` of the tip's acceleration
+``a = ψ''`` in the analytic Jacobian takes ``∂J/∂m = l²`` and ``∂κ/∂m = −κ l²/J`` into account.
+
 Change detection
 ----------------
 A payload change biases the innovations. The detector tests their exponentially weighted mean
@@ -44,15 +71,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
 from estimators.base import Estimator, check_optional_positive, check_positive
+from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env import dynamics
-from flexarm_env.params import LinkParams, SensorParams
+from flexarm_env.params import LinkParams
 
 JACOBIANS = ("fd", "analytic")
 
@@ -64,13 +93,50 @@ def _tip_with_torque(
     return 0.0, 0.0, theta_t_dot, dynamics.tip_acceleration(theta_t + gamma / c, theta_t, theta_t_dot, mass, link, math)
 
 
+def _beam_accel(
+    psi: float, psi_dot: float, gamma: float, gamma_rate: float, mass: float, link: LinkParams, k_motor: float
+) -> tuple[float, float, float, float, float]:
+    """``(ψ'', θ, θ', J, κ)`` of the beam with mass (module doc).
+
+    ``gamma`` is ``Γ − b`` (N·m), ``gamma_rate`` is ``Γ'`` (N·m/s), ``k_motor`` is ``km`` (kg·m²).
+    """
+    inertia = (mass - link.beam_mass / 6.0) * link.length**2
+    kappa = k_motor / inertia
+    theta = psi - kappa * gamma / link.stiffness
+    theta_dot = psi_dot - kappa * gamma_rate / link.stiffness
+    accel = (gamma - link.damping * theta_dot - mass * link.gravity * link.length * math.cos(theta)) / inertia
+    return accel, theta, theta_dot, inertia, kappa
+
+
+def _psi_with_torque(
+    _a: float,
+    _b: float,
+    psi: float,
+    psi_dot: float,
+    gamma: float,
+    gamma_rate: float,
+    mass: float,
+    link: LinkParams,
+    k_motor: float,
+) -> tuple[float, float, float, float]:
+    """Kernel of :func:`flexarm_env.dynamics.rk4` for ``[ψ, ψ']`` of the beam with mass (module doc)."""
+    return 0.0, 0.0, psi_dot, _beam_accel(psi, psi_dot, gamma, gamma_rate, mass, link, k_motor)[0]
+
+
 class EKFEstimator(Estimator):
     """EKF on ``[θt, θt', ln m, b]`` (``[θt, θt', ln m, ν, b]`` with ``estimate_damping``).
 
     Parameters
     ----------
     link : LinkParams, optional
-        ``l``, ``c``, ``g`` and the known (or initial) ``ν`` (default Table 1).
+        ``l``, ``c``, ``g`` and the known (or initial) ``ν`` (default Table 1). The paper's massless
+        model; a ``beam_mass`` adds its model error to ``std`` (:mod:`estimators.base`).
+    model : EnvConfig, optional
+        The model-aware filter (module doc): the tier's own ``link`` (with ``beam_mass``) and
+        ``sensors``: the state is ``[ψ, ψ', ln m(, ν), b]`` of the beam with mass, the encoder is put
+        on the gauge's time base, the offset ``b`` follows the model's drift and bias jumps, and the
+        sensor figures (torque noise, tare bias, encoder resolution, full scale) are the model's.
+        Not with ``link``. Without it the filter is the paper's, with the paper tier's sensors.
     mass_prior : float
         Initial mass estimate (kg), and the value a reset restores.
     mass_std : float
@@ -80,12 +146,14 @@ class EKFEstimator(Estimator):
         Initial standard deviation of ``θt`` (rad) around ``θm − Γ/c``.
     rate_std : float
         Initial standard deviation of ``θt'`` (rad/s) around 0.
-    torque_noise_std : float
+    torque_noise_std : float, optional
         Strain-gauge noise (N·m): the least ``σΓ``; it enters the process (``σΓ / (m l²)`` on the
-        tip acceleration, held over each sample) and the measurement (``σΓ / c``).
-    angle_noise_std : float
-        Noise of the encoder reading of ``θm`` (rad; default the quantization of a 20000-count
-        encoder, ``2π / 20000 / sqrt(12)``): the measurement's, ``R = σθ² span + (σΓ / c)²``.
+        tip acceleration, held over each sample) and the measurement (``σΓ / c``). Default the
+        sensors' (``model.sensors``, else ``SensorParams()``: 0.025).
+    angle_noise_std : float, optional
+        Noise of the encoder reading of ``θm`` (rad; default the quantization of the sensors'
+        encoder, ``encoder_resolution / sqrt(12)``, 20000 counts: ``2π / 20000 / sqrt(12)``): the
+        measurement's, ``R = σθ² span + (σΓ / c)²``.
     rate_noise : float
         Process noise on ``θt'`` (rad/s/√s): unmodelled torques, the interpolation of ``Γ``.
     mass_random_walk : float
@@ -107,25 +175,24 @@ class EKFEstimator(Estimator):
         Bounds of the mass state (kg), applied by projection.
     max_relative_std : float
         ``valid`` when ``std / mass`` is at most this (dimensionless).
-    torque_bias_std : float
-        Initial standard deviation of the tare-bias state (N·m); default
-        ``SensorParams().torque_bias_std``.
+    torque_bias_std : float, optional
+        Initial standard deviation of the tare-bias state (N·m); default the sensors'.
     detector : ChangeDetector or None
         Threshold-and-confirm test on the normalised mean innovation (dimensionless); None
         disables it.
     innovation_window : float
         Time constant (s) of the innovations' exponentially weighted mean seen by the detector.
-    encoder_resolution : float
-        Angle of one encoder count (rad); default ``SensorParams().encoder_resolution``.
+    encoder_resolution : float, optional
+        Angle of one encoder count (rad); default the sensors'.
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in ``R`` is ``σθ²`` times the span.
     max_innovation_mean : float
         ``valid`` also needs the detector's statistic (the normalised mean innovation) within
         this (dimensionless): a filter whose innovations are biased is not consistent with the data.
-    torque_full_scale : float
+    torque_full_scale : float, optional
         Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
-        default ``SensorParams().torque_full_scale``.
+        default the sensors'.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -139,12 +206,13 @@ class EKFEstimator(Estimator):
         self,
         link: LinkParams | None = None,
         *,
+        model: Any = None,
         mass_prior: float = 2.0,
         mass_std: float = 1.0,
         angle_std: float = 1e-3,
         rate_std: float = 0.05,
-        torque_noise_std: float = 0.025,
-        angle_noise_std: float = 2 * math.pi / 20000 / math.sqrt(12.0),
+        torque_noise_std: float | None = None,
+        angle_noise_std: float | None = None,
         rate_noise: float = 0.001,
         mass_random_walk: float = 0.002,
         estimate_damping: bool = False,
@@ -156,19 +224,29 @@ class EKFEstimator(Estimator):
         min_mass: float = 0.05,
         max_mass: float = 1000.0,
         max_relative_std: float = 0.02,
-        torque_bias_std: float = SensorParams().torque_bias_std,
+        torque_bias_std: float | None = None,
         detector: ChangeDetector | None = ChangeDetector(threshold=12.0, confirm=3, min_window=0.2),  # noqa: B008
         innovation_window: float = 0.02,
-        encoder_resolution: float = SensorParams().encoder_resolution,
+        encoder_resolution: float | None = None,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
         max_innovation_mean: float = 12.0,
-        torque_full_scale: float = SensorParams().torque_full_scale,
+        torque_full_scale: float | None = None,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
     ) -> None:
         super().__init__()
-        self._configure_inputs(torque_full_scale, outlier_gate, gauge_screen)
+        link, sensors = self._configure_model(link, model)
+        if torque_noise_std is None:
+            torque_noise_std = sensors.torque_noise_std
+        if angle_noise_std is None:
+            angle_noise_std = sensors.encoder_resolution / math.sqrt(12.0)
+        if torque_bias_std is None:
+            torque_bias_std = sensors.torque_bias_std
+        if encoder_resolution is None:
+            encoder_resolution = sensors.encoder_resolution
+        full_scale = sensors.torque_full_scale if torque_full_scale is None else torque_full_scale
+        self._configure_inputs(full_scale, outlier_gate, gauge_screen)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
@@ -206,7 +284,15 @@ class EKFEstimator(Estimator):
         self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
         self.n = 5 if self.estimate_damping else 4
         self.i_bias = self.n - 1
-        self._mu_bounds = (math.log(self.min_mass), math.log(self.max_mass))
+        # the beam with mass: the static payload is at least Mb/2 (J > 0 above Mb/6)
+        floor = max(self.min_mass, 0.5 * self.link.beam_mass) if self.model_aware else self.min_mass
+        if self.model_aware and not floor <= self.mass_prior:
+            raise ValueError(f"mass_prior must be at least beam_mass/2 = {floor!r} given a model, got {mass_prior!r}")
+        self._mu_bounds = (math.log(floor), math.log(self.max_mass))
+        #: growth of the offset state's variance (N·m²/s): the model's drift and bias jumps (0 without a model)
+        self.bias_variance_rate = (
+            self.sensors.torque_drift**2 + self.bias_jump_variance_rate if self.model_aware else 0.0
+        )
         stds = [self.angle_std, self.rate_std, self.mass_std / self.mass_prior]
         stds += [self.damping_std] if self.estimate_damping else []
         stds += [self.torque_bias_std]
@@ -233,14 +319,22 @@ class EKFEstimator(Estimator):
         self._since_reset = math.nan  # time of the last (re)initialisation of the mass state (s); NaN: none yet
         self._reinit_tip = False  # take the tip angle from the next sample
         self._prev: tuple[float, float] | None = None  # (t, Γ) of the previous sample
+        #: the encoder's angle through the gauge channel's filter and delay (model-aware only)
+        self.alignment = ChannelAlignment(self.sensors) if self.model_aware else None
+        #: the beam's known terms of the filter's model (estimators.beam_model.BeamTerms; model-aware only)
+        self.beam_terms = BeamTerms.of(self.link, self.mass_prior) if self.model_aware else None
 
     def _reset_window(self, t0: float) -> None:
         """Re-initialise the mass (and damping) state and the tip's covariance; keep ``b``.
 
         A payload change also changes the tip rate (the angular momentum is conserved), so the
         tip angle and rate get their initial covariance back, uncorrelated, and the tip angle is
-        taken from the next sample's eq. (4) (:meth:`_step`).
+        taken from the next sample's eq. (4) (:meth:`_step`). Model-aware, the beam's terms are
+        taken again at the last valid estimate (the mass prior before one).
         """
+        if self.beam_terms is not None:
+            last = self._last.mass  # the last valid value, also while not valid (NaN before one)
+            self.beam_terms = BeamTerms.of(self.link, last if math.isfinite(last) else self.mass_prior)
         self.x[2] = math.log(self.mass_prior)
         if self.estimate_damping:
             self.x[3] = self.link.damping
@@ -277,16 +371,13 @@ class EKFEstimator(Estimator):
         c = self.link.stiffness
         b = float(x[self.i_bias])
         g0, g1 = torque0 - b, torque1 - b
-        # the tip of eq. (1) with the coupling torque prescribed: θm = θt + Γ/c in the shared kernel
-        out = dynamics.rk4(
-            _tip_with_torque,
-            (0.0, 0.0, float(x[0]), float(x[1])),
-            h,
-            g0,
-            0.5 * (g0 + g1),
-            g1,
-            (c, self._mass_of(x), self._link(x)),
-        )
+        state = (0.0, 0.0, float(x[0]), float(x[1]))
+        if self.beam_terms is not None:  # ψ of the beam with mass (module doc)
+            args: tuple[Any, ...] = ((g1 - g0) / h, self._mass_of(x), self._link(x), self.beam_terms.k_motor)
+            out = dynamics.rk4(_psi_with_torque, state, h, g0, 0.5 * (g0 + g1), g1, args)
+        else:  # the tip of eq. (1) with the coupling torque prescribed: θm = θt + Γ/c in the shared kernel
+            args = (c, self._mass_of(x), self._link(x))
+            out = dynamics.rk4(_tip_with_torque, state, h, g0, 0.5 * (g0 + g1), g1, args)
         y = x.copy()
         y[0], y[1] = out[2], out[3]
         return y
@@ -302,21 +393,38 @@ class EKFEstimator(Estimator):
             J[:, i] = (up - down) / (2.0 * self._fd[i])
         return J
 
-    def _rates(self, x: np.ndarray, gamma: float, link: LinkParams) -> tuple[np.ndarray, np.ndarray]:
-        """``f(x)`` and ``∂f/∂x`` of the continuous tip dynamics at one RK4 stage (``Γ`` without bias)."""
+    def _rates(
+        self, x: np.ndarray, gamma: float, link: LinkParams, gamma_rate: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``f(x)`` and ``∂f/∂x`` of the continuous tip dynamics at one RK4 stage (``Γ`` without bias).
+
+        Model-aware, of ``ψ`` on the beam with mass (module doc); ``gamma_rate`` is ``Γ'`` (N·m/s).
+        """
         mass = self._mass_of(x)
-        ml2 = mass * link.length**2
-        accel = dynamics.tip_acceleration(x[0] + gamma / link.stiffness, x[0], x[1], mass, link, math)
+        terms = self.beam_terms
+        if terms is None:
+            inertia, kappa = mass * link.length**2, 0.0
+            theta, theta_dot = float(x[0]), float(x[1])
+            accel = dynamics.tip_acceleration(x[0] + gamma / link.stiffness, x[0], x[1], mass, link, math)
+        else:
+            accel, theta, theta_dot, inertia, kappa = _beam_accel(
+                float(x[0]), float(x[1]), gamma, gamma_rate, mass, link, terms.k_motor
+            )
+        weight = mass * link.gravity * link.length * math.sin(theta)  # −∂(m g l cos θ)/∂θ
+        # m ∂/∂m: J grows by l², κ = km/J shrinks by κ l²/J, which moves θ and θ'
+        dkappa = -kappa * link.length**2 / inertia
+        dtheta, dtheta_dot = -dkappa * gamma / link.stiffness, -dkappa * gamma_rate / link.stiffness
+        dnum = -link.damping * dtheta_dot - link.gravity * link.length * math.cos(theta) + weight * dtheta
         f = np.zeros(self.n)
         f[0], f[1] = x[1], accel
         A = np.zeros((self.n, self.n))
         A[0, 1] = 1.0
-        A[1, 0] = link.gravity * math.sin(x[0]) / link.length  # ∂θt''/∂θt
-        A[1, 1] = -link.damping / ml2
-        A[1, 2] = -(accel + link.gravity * math.cos(x[0]) / link.length)  # m ∂θt''/∂m
+        A[1, 0] = weight / inertia  # ∂ψ''/∂ψ
+        A[1, 1] = -link.damping / inertia
+        A[1, 2] = mass * (dnum - accel * link.length**2) / inertia  # m ∂ψ''/∂m
         if self.estimate_damping and x[3] > 0:
-            A[1, 3] = -x[1] / ml2
-        A[1, self.i_bias] = -1.0 / ml2
+            A[1, 3] = -theta_dot / inertia
+        A[1, self.i_bias] = (-1.0 + weight * kappa / link.stiffness) / inertia
         return f, A
 
     def jacobian_analytic(self, x: np.ndarray, t: float, h: float, torque0: float, torque1: float) -> np.ndarray:
@@ -325,17 +433,18 @@ class EKFEstimator(Estimator):
         b = float(x[self.i_bias])
         g0, g1 = torque0 - b, torque1 - b
         gm = 0.5 * (g0 + g1)
+        rate = (g1 - g0) / h
         eye = np.eye(self.n)
-        f1, A1 = self._rates(x, g0, link)
+        f1, A1 = self._rates(x, g0, link, rate)
         J1 = A1
         x2 = x + 0.5 * h * f1
-        f2, A2 = self._rates(x2, gm, link)
+        f2, A2 = self._rates(x2, gm, link, rate)
         J2 = A2 @ (eye + 0.5 * h * J1)
         x3 = x + 0.5 * h * f2
-        f3, A3 = self._rates(x3, gm, link)
+        f3, A3 = self._rates(x3, gm, link, rate)
         J3 = A3 @ (eye + 0.5 * h * J2)
         x4 = x + h * f3
-        _, A4 = self._rates(x4, g1, link)
+        _, A4 = self._rates(x4, g1, link, rate)
         J4 = A4 @ (eye + h * J3)
         return eye + h / 6.0 * (J1 + 2.0 * J2 + 2.0 * J3 + J4)
 
@@ -344,12 +453,15 @@ class EKFEstimator(Estimator):
         c = self.link.stiffness
         ib = self.i_bias
         self.noise.update(t, torque)
+        encoder = theta_m
+        if self.alignment is not None:  # the encoder on the gauge's time base (estimators.beam_model)
+            theta_m = self.alignment.update(theta_m)
         y = theta_m - torque / c  # eq. (4)
         if self._prev is None:
-            self.x[0] = y + self.x[ib] / c
+            self.x[0] = y - self._measurement(self.x, torque)[0]
             self.x[1] = 0.0
             self._prev = (t, torque)
-            self.encoder.update(theta_m)
+            self.encoder.update(encoder)
             self._since_reset = t
             return self.mass, self._damping(), False, False, math.nan
         t0, g0 = self._prev
@@ -360,24 +472,23 @@ class EKFEstimator(Estimator):
         sigma2 = max(self.torque_noise_std**2, self.noise.variance)
         m_prior = self._mass_of(self.x)
         q = np.zeros(self.n)
-        q[1] = self.rate_noise**2 * h + (math.sqrt(sigma2) / (m_prior * self.link.length**2) * h) ** 2
+        q[1] = self.rate_noise**2 * h + (math.sqrt(sigma2) / self._inertia(m_prior) * h) ** 2
         q[2] = (self.mass_random_walk / m_prior) ** 2 * h
         if self.estimate_damping:
             q[3] = self.damping_random_walk**2 * h
+        q[ib] = self.bias_variance_rate * h
         P = F @ self.P @ F.T + np.diag(q)
         if self._reinit_tip:  # after a reset: the tip angle from eq. (4), as at the first sample
-            x[0] = y + x[ib] / c
+            x[0] = y - self._measurement(x, torque)[0]
             P[0, :] = 0.0
             P[:, 0] = 0.0
             P[0, 0] = self._p0[0, 0]
             self._reinit_tip = False
-        # measurement y = θt − b/c: H = [1, 0, 0(, 0), −1/c]
-        H = np.zeros(self.n)
-        H[0], H[ib] = 1.0, -1.0 / c
+        offset, H, share = self._measurement(x, torque)
         # the quantization error is correlated over a fraction of the time per count: as white
         # noise, its variance counts the samples it spans (its long-run variance), up to a cap
-        R = self.angle_noise_std**2 * self.encoder.update(theta_m) + sigma2 / (c * c)
-        e = y - (x[0] - x[ib] / c)
+        R = self.angle_noise_std**2 * self.encoder.update(encoder) + share**2 * sigma2 / (c * c)
+        e = y - (x[0] + offset)
         PH = P @ H
         S = float(H @ PH + R)
         K = PH / S
@@ -402,6 +513,33 @@ class EKFEstimator(Estimator):
         self.fresh = identified  # the detector tests an identified estimate, consistent or not
         valid = identified and abs(self.statistic) <= self.max_innovation_mean  # consistent with the data
         return mass, self._damping(), valid, alarm, std
+
+    def _inertia(self, mass: float) -> float:
+        """The inertia that ``Γ`` accelerates (kg·m²): ``m l²``, model-aware ``(m − Mb/6) l²`` (module doc)."""
+        link = self.link
+        return (mass - link.beam_mass / 6.0) * link.length**2 if self.beam_terms is not None else mass * link.length**2
+
+    def _measurement(self, x: np.ndarray, torque: float) -> tuple[float, np.ndarray, float]:
+        """The measurement's model: ``θm − Γ/c`` predicted as ``x[0] + offset``; ``(offset, H, 1 − κ)``.
+
+        ``offset`` (rad): massless ``−b/c``, ``H = [1, 0, 0(, 0), −1/c]``; model-aware
+        ``−b/c + κ (b − Γ)/c`` (module doc). ``1 − κ`` is the torque noise's share in the measurement.
+        """
+        c = self.link.stiffness
+        ib = self.i_bias
+        b = float(x[ib])
+        H = np.zeros(self.n)
+        H[0] = 1.0
+        terms = self.beam_terms
+        if terms is None:
+            H[ib] = -1.0 / c
+            return -b / c, H, 1.0
+        mass = self._mass_of(x)
+        inertia = self._inertia(mass)
+        kappa = terms.k_motor / inertia
+        H[2] = -mass * kappa * self.link.length**2 / inertia * (b - torque) / c  # m ∂κ/∂m (b − Γ)/c
+        H[ib] = -(1.0 - kappa) / c
+        return -b / c + kappa * (b - torque) / c, H, 1.0 - kappa
 
     def _detect(self, t: float, h: float, z: float) -> bool:
         """Feed the normalised innovation ``z`` to the detector; True on an alarm.

@@ -90,7 +90,12 @@ def parse_spec(spec: str) -> tuple[str, bool]:
 
 
 def from_spec(spec: str, config: Any = None, **kwargs: Any) -> Estimator:
-    """Build the estimator of ``spec``; ``NAME+model`` is given ``config`` (an EnvConfig) as its model.
+    """Build the estimator of ``spec`` for an env of ``config`` (an EnvConfig).
+
+    ``NAME+model`` is given ``config`` as its model. ``NAME``, the paper's massless method, is given
+    ``config.link`` (unless ``kwargs`` has a ``link``): the one-mass model with the tier's geometry,
+    whose standard error then carries the model error of the beam's mass
+    (:func:`estimators.base.model_error_std`); its sensor model stays the paper tier's.
 
     Raises
     ------
@@ -102,4 +107,6 @@ def from_spec(spec: str, config: Any = None, **kwargs: Any) -> Estimator:
         if config is None:
             raise ValueError(f"estimator spec {spec!r} needs the env's config for its model")
         kwargs = {**kwargs, "model": config}
+    elif config is not None and "link" not in kwargs:
+        kwargs = {**kwargs, "link": config.link}
     return make(name, **kwargs)

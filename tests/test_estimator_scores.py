@@ -65,7 +65,8 @@ def test_coverage_and_valid_share_are_direct_counts_on_the_recordings(tiny):
     _, out = tiny
     episodes = [r for r in _rows(out / "estimators_episodes.csv") if r["set"] == "calibration"]
     summary = _rows(out / "estimators_summary.csv")
-    for spec, kwargs in (("algebraic", {}), ("algebraic+model", {"model": presets.get("hard")})):
+    hard = presets.get("hard")
+    for spec, kwargs in (("algebraic", {"link": hard.link}), ("algebraic+model", {"model": hard})):
         inside = valid = late = late_valid = 0
         for payload, seed in (("m1", 0), ("m2", 1)):
             rec = record("exp1", payload=payload, seed=seed, preset="hard")

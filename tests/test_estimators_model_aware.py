@@ -94,6 +94,26 @@ def test_channel_alignment_is_the_plants_gauge_filter_and_delay():
         ChannelAlignment("rig")  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize("name", ["algebraic", "rls", "ekf"])
+def test_the_alignment_runs_on_through_rejected_samples(name):
+    # The gauge's filter and delay run on whatever the gauge reads: 30 ms of NaN torque (a
+    # dropout), then one saturated reading, in a noisy rig exp1 in motion. The estimator's aligned
+    # angle is that of every encoder sample in a row, not one that skips the rejected ones.
+    rec = record("exp1", payload="m2", seed=4, preset="rig")
+    torque = rec.torque.copy()
+    torque[900:930] = np.nan
+    torque[1200] = 60.0  # beyond the 50 N·m full scale
+    est = estimators.make(name, model=RIG)
+    align = ChannelAlignment(RIG.sensors)
+    for k, (t, th, g) in enumerate(zip(rec.t.tolist(), rec.theta_m.tolist(), torque.tolist())):
+        e = est.update(t, th, g)
+        align.update(th)
+        if k in (929, 1200):  # the last sample of the dropout and the saturated one: rejected
+            assert e.rejected
+            assert est.alignment is not None and est.alignment.history[-1] == align.history[-1]
+    assert est.alignment.y == align.y and est.alignment.history == align.history
+
+
 # ---------------------------------------------------------------------- the estimator
 def test_make_takes_a_model_and_refuses_bad_ones():
     est = estimators.make("algebraic", model=RIG)
