@@ -313,7 +313,7 @@ class EKFEstimator(Estimator):
         self.mean_innovation = 0.0  # ē, the detector's input before normalisation
         self.statistic = 0.0  # ē normalised: what the detector tests
         self.count = 0  # detector: consecutive exceedances
-        self.fresh = False  # the previous sample's estimate was identified (std small enough)
+        self.was_identified = False  # the previous sample's estimate was identified (std small enough)
         self.noise = TorqueNoise()
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
         self._since_reset = math.nan  # time of the last (re)initialisation of the mass state (s); NaN: none yet
@@ -347,7 +347,7 @@ class EKFEstimator(Estimator):
         self.P = P
         self.mean_innovation = 0.0
         self.count = 0
-        self.fresh = False
+        self.was_identified = False
         self._since_reset = t0
         self._reinit_tip = True
 
@@ -510,7 +510,7 @@ class EKFEstimator(Estimator):
             and std <= self.max_relative_std * mass
             and (self.max_mass_std is None or std <= self.max_mass_std)
         )
-        self.fresh = identified  # the detector tests an identified estimate, consistent or not
+        self.was_identified = identified  # the detector tests an identified estimate, consistent or not
         valid = identified and abs(self.statistic) <= self.max_innovation_mean  # consistent with the data
         return mass, self._damping(), valid, alarm, std
 
@@ -553,7 +553,7 @@ class EKFEstimator(Estimator):
         det = self.detector
         if det is None:
             return False
-        active = self.fresh and t - self._since_reset >= det.min_window
+        active = self.was_identified and t - self._since_reset >= det.min_window
         self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
         return alarm
 

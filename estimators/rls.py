@@ -235,7 +235,7 @@ class RLSEstimator(Estimator):
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
         self.statistic = 0.0  # the normalised residual the detector tests
         self.count = 0  # detector: consecutive exceedances
-        self.fresh = False  # the previous sample gave a valid estimate
+        self.was_valid = False  # the previous sample gave a valid estimate
         self._since_reset = math.nan  # time of the last reset (s); NaN before the first sample
         self._restart_at: float | None = None  # time of the pending covariance reset (s)
         self._u_prev: np.ndarray | None = None
@@ -250,7 +250,7 @@ class RLSEstimator(Estimator):
         the covariance is reset then, so that the new fit starts on data of the new payload.
         """
         self.count = 0
-        self.fresh = False
+        self.was_valid = False
         self._since_reset = t0
         self._restart_at = t0 + self.warmup
 
@@ -367,7 +367,7 @@ class RLSEstimator(Estimator):
         alarm = False
         det = self.detector
         if det is not None:  # active while the previous estimate was valid, min_window after a reset
-            active = self.fresh and t - self._since_reset >= det.min_window
+            active = self.was_valid and t - self._since_reset >= det.min_window
             self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
             if alarm:
                 self._raise_alarm(t)
@@ -383,5 +383,5 @@ class RLSEstimator(Estimator):
             and std <= self.max_relative_std * mass
             and (self.max_mass_std is None or std <= self.max_mass_std)
         )
-        self.fresh = valid
+        self.was_valid = valid
         return mass, damping, valid, alarm, std
