@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import flexarm_env  # noqa: F401
-from benchmarks import train_rl
+from benchmarks import dataclass_args, train_rl
 from benchmarks.stats import mean_t_ci
 from benchmarks.train_rl import TrainConfig, ZeroAction, score_episode
 from controllers.rl import (
@@ -179,10 +179,18 @@ def test_bad_input_is_named():
     assert TrainConfig(preset=" rig, hard").presets == ("rig", "hard")
 
 
-def test_cli_names_a_bad_value(capsys):
+def _status(argv: list[str]) -> int:
+    """``flexarm ARGV``'s exit status, argparse's usage errors included."""
     from benchmarks.cli import main
 
-    assert main(["train-rl", "--algo", "dqn", "--steps", "10"]) == 2
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return int(stop.code)
+
+
+def test_cli_names_a_bad_value(capsys):
+    assert _status(["train-rl", "--algo", "dqn", "--steps", "10"]) == 2
     assert "'dqn'" in capsys.readouterr().err
 
 
@@ -337,12 +345,12 @@ def test_cli_is_generated_from_every_train_config_field():
 
     parser = argparse.ArgumentParser()
     train_rl.add_arguments(parser)
-    helps = train_rl.field_help()
+    helps = dataclass_args.field_help(TrainConfig)
     flags = {a.dest: a for a in parser._actions if a.dest != "help"}
     names = [f.name for f in dataclasses.fields(TrainConfig)]
     assert sorted(flags) == sorted(names)
     assert all(helps[name] for name in names), [n for n in names if not helps.get(n)]
-    assert train_rl.config_from_args(parser.parse_args([])) == TrainConfig()
+    assert dataclass_args.config_from_args(TrainConfig, parser.parse_args([])) == TrainConfig()
     argv = [
         "--algo=sac",
         "--steps=5000",
@@ -360,7 +368,7 @@ def test_cli_is_generated_from_every_train_config_field():
         "--learning-rate=1e-3",
         "--out=somewhere",
     ]
-    config = train_rl.config_from_args(parser.parse_args(argv))
+    config = dataclass_args.config_from_args(TrainConfig, parser.parse_args(argv))
     assert config == dataclasses.replace(
         TrainConfig(),
         algo="sac",
@@ -388,9 +396,7 @@ def test_cli_is_generated_from_every_train_config_field():
     ],
 )
 def test_cli_bad_values_exit_2_with_one_line(argv, named, capsys):
-    from benchmarks.cli import main
-
-    assert main(["train-rl", *argv]) == 2
+    assert _status(["train-rl", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and named in err, err
 

@@ -73,7 +73,9 @@ def test_a_reset_to_a_shorter_scenario_than_one_step_is_refused_and_changes_noth
 
 
 def test_the_command_line_refuses_it_in_one_line(tmp_path, capsys):
-    rc = main(["train-rl", "--frame-skip", "20000", "--steps", "64", "--out", str(tmp_path / "rl")])
+    with pytest.raises(SystemExit) as stop:  # argparse's usage error
+        main(["train-rl", "--frame-skip", "20000", "--steps", "64", "--out", str(tmp_path / "rl")])
+    rc = stop.value.code
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "20000" in err, err
     assert not (tmp_path / "rl").exists()
