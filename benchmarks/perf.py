@@ -37,7 +37,8 @@ own next-step autoreset). That is what an exploring agent does. Sections, in one
   headline reach. Skipped, with the reason, without the kernel or its counting build.
 
 Each figure is the best of ``--repeats`` timed runs of about ``--seconds`` each. Writes
-``perf.csv`` (tidy, one measurement a row) and ``config.json`` to ``--out``; with ``--json``
+``perf.csv`` (tidy, one measurement a row) and ``config.json`` to ``--out``, through
+:func:`benchmarks.runinfo.staged_output` (a failed run leaves the previous files); with ``--json``
 the results go to stdout as JSON and the table to stderr. A bad argument exits with status 2
 and one line naming it.
 """
@@ -46,13 +47,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from benchmarks.argtypes import out_dir
+from benchmarks.argtypes import UsageError, out_dir
+from benchmarks.runinfo import staged_output, write_config, write_csv
 
 COLUMNS = ["section", "subject", "num_envs", "workload", "metric", "value", "unit", "reference", "ratio", "target"]
 RANDOM = "random actions, resets (Gymnasium benchmark)"
@@ -778,21 +781,30 @@ def headline_ratios(rows: list[dict[str, Any]]) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``flexarm perf``; a bad argument prints one line naming it and returns 2."""
-    import json
+    """Run ``flexarm perf``, its files written through :func:`benchmarks.runinfo.staged_output`.
 
-    from benchmarks.runinfo import write_config, write_csv
-
-    out: Path = args.out
+    Raises
+    ------
+    UsageError
+        A bad argument (named) or an ``--out`` that cannot be written, before anything is measured.
+    """
     try:
         check_args(args)
-        out.mkdir(parents=True, exist_ok=True)
     except ValueError as err:
-        print(f"flexarm perf: error: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
-        print(f"flexarm perf: error: cannot write to --out {str(out)!r}: {err.strerror or err}", file=sys.stderr)
-        return 2
+        raise UsageError(str(err)) from None
+    with staged_output(args.out) as stage:
+        text, result = _measure(args, stage)
+    text += f"\nwrote {args.out / 'perf.csv'} and {args.out / 'config.json'}"
+    if args.json:
+        print(text, file=sys.stderr)
+        print(json.dumps(result, indent=2))
+    else:
+        print(text)
+    return 0
+
+
+def _measure(args: argparse.Namespace, out: Path) -> tuple[str, dict[str, Any]]:
+    """Every section's measurements, written to ``out`` (the staged folder); returns the table and the JSON."""
     tiers = tuple(dict.fromkeys(args.presets))
     lines, roofline, skipped_roofline = measure_roofline(args.seconds, tiers)
     rows = measure_single(args.seconds, args.repeats, tiers)
@@ -822,10 +834,4 @@ def run(args: argparse.Namespace) -> int:
     text = format_table(rows) + "\n\nratios: " + ", ".join(f"{k}: {_ratio_text(v)}" for k, v in ratios.items())
     if skipped:
         text += f"\n{skipped}"
-    text += f"\nwrote {out / 'perf.csv'} and {out / 'config.json'}"
-    if args.json:
-        print(text, file=sys.stderr)
-        print(json.dumps({"rows": rows, "ratios": ratios, "skipped": skipped}, indent=2))
-    else:
-        print(text)
-    return 0
+    return text, {"rows": rows, "ratios": ratios, "skipped": skipped}

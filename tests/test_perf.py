@@ -117,6 +117,29 @@ def test_perf_bad_arguments_exit_2_with_one_line(
     assert not (tmp_path / "out").exists()  # nothing written
 
 
+def test_a_failed_perf_run_leaves_the_previous_outputs_intact(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Through ``staged_output``: perf.csv of a run that fails before its config.json never reaches ``--out``."""
+    out = tmp_path / "perf"
+    out.mkdir()
+    (out / "perf.csv").write_text("the previous run's\n")
+    row = {c: "" for c in perf.COLUMNS} | {"section": "single", "value": 1.0, "ratio": ""}
+    monkeypatch.setattr(perf, "measure_roofline", lambda seconds, tiers: ({}, [], None))
+    monkeypatch.setattr(perf, "measure_single", lambda seconds, repeats, tiers: [dict(row)])
+    monkeypatch.setattr(perf, "measure_vector", lambda *a: ([], None))
+    monkeypatch.setattr(perf, "measure_estimators", lambda seconds, repeats: ([], None))
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise OSError("disk full (injected)")
+
+    monkeypatch.setattr(perf, "write_config", broken)  # fails after perf.csv is written
+    with pytest.raises(OSError, match="injected"):
+        cli.main(["perf", "--out", str(out)])
+    assert [p.name for p in out.iterdir()] == ["perf.csv"]  # no temporary folder left
+    assert (out / "perf.csv").read_text() == "the previous run's\n"
+
+
 def test_perf_unwritable_out_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("")
