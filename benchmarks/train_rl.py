@@ -12,7 +12,9 @@ it trains on :class:`controllers.rl_vec_env.FlexArmVecEnv`, the native vector en
 
 Each seed of ``--seeds`` is one training run; with several seeds each writes to ``OUT/seed_<s>``
 and ``OUT/seeds.csv`` / ``OUT/seeds_summary.json`` give the mean and the 95 % confidence interval
-over seeds (Student's t; three seeds are too few for a bootstrap). A run writes:
+over seeds (Student's t; three seeds are too few for a bootstrap). Each seed's folder and the
+summary are written through :func:`benchmarks.runinfo.staged_output`: a seed's files appear when
+it has finished, the summary when every seed has. A run writes:
 
 - ``final_model.zip`` and ``best_model.zip`` (best periodic evaluation), each with the JSON that
   :class:`controllers.rl.RLPolicy` needs to score it (``rl:OUT/best_model.zip``);
@@ -36,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks import dataclass_args
+from benchmarks.runinfo import staged_output, write_config, write_csv
 from benchmarks.stats import mean_t_ci
 
 VEC_ENVS = ("native", "dummy", "subproc")
@@ -480,14 +483,23 @@ def run_dirs(config: TrainConfig) -> dict[int, Path]:
 
 
 def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
-    """Train one seed, save, score; return its timing, score rows and summary (also written to ``out``)."""
+    """Train one seed, save, score; return its timing and summary (also written to ``out``).
+
+    The files go to ``out`` through :func:`benchmarks.runinfo.staged_output`: a run that fails or
+    is interrupted leaves the previous run's files there.
+    """
+    with staged_output(out) as stage:
+        result = _train_seed(config, seed, stage)
+    return {**result, "out": str(out)}
+
+
+def _train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
+    """:func:`train_seed` writing every file into ``out`` (the staged folder)."""
     import numpy as np
     import torch
 
-    from benchmarks.runinfo import write_config, write_csv
     from controllers.rl import RLPolicy, save_metadata
 
-    out.mkdir(parents=True, exist_ok=True)
     settings = {**dataclasses.asdict(config), "seed": seed}
     (out / "train_config.json").write_text(json.dumps(settings, indent=2) + "\n")
     write_config(out, settings, train_config=settings)
@@ -554,7 +566,7 @@ def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
         for name in predictors
     }
     (out / "score_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return {"seed": seed, "out": str(out), "timing": timing, "summary": summary}
+    return {"seed": seed, "timing": timing, "summary": summary}
 
 
 def summarise_seeds(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -585,21 +597,19 @@ def train(config: TrainConfig) -> dict[str, Any]:
         ``runs`` (one result of :func:`train_seed` per seed) and, for several seeds, ``seeds_summary``;
         for a single seed also its ``timing`` and ``summary`` at the top level.
     """
-    from benchmarks.runinfo import write_config, write_csv
-
-    runs = [train_seed(config, seed, out) for seed, out in run_dirs(config).items()]
-    result: dict[str, Any] = {"runs": runs}
-    if len(runs) == 1:
-        result.update(timing=runs[0]["timing"], summary=runs[0]["summary"])
-        return result
-    out = Path(config.out)
-    rows = [{"seed": r["seed"], "policy": p, **values} for r in runs for p, values in r["summary"].items()]
-    write_csv(out / "seeds.csv", rows)
-    summary = summarise_seeds(runs)
-    (out / "seeds_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    write_config(out, dataclasses.asdict(config), seeds_summary=summary)
-    result["seeds_summary"] = summary
-    return result
+    dirs = run_dirs(config)
+    if len(dirs) == 1:
+        ((seed, out),) = dirs.items()
+        run = train_seed(config, seed, out)
+        return {"runs": [run], "timing": run["timing"], "summary": run["summary"]}
+    with staged_output(Path(config.out)) as stage:  # each seed's folder is staged on its own
+        runs = [train_seed(config, seed, out) for seed, out in dirs.items()]
+        rows = [{"seed": r["seed"], "policy": p, **values} for r in runs for p, values in r["summary"].items()]
+        write_csv(stage / "seeds.csv", rows)
+        summary = summarise_seeds(runs)
+        (stage / "seeds_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_config(stage, dataclasses.asdict(config), seeds_summary=summary)
+    return {"runs": runs, "seeds_summary": summary}
 
 
 # ---------------------------------------------------------------------- scores in the vibration benchmark

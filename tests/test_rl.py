@@ -401,6 +401,36 @@ def test_cli_bad_values_exit_2_with_one_line(argv, named, capsys):
     assert len(err.splitlines()) == 1 and named in err, err
 
 
+def test_a_failed_seed_leaves_no_half_written_folder_and_no_summary(tmp_path, monkeypatch):
+    """Through ``staged_output``: the finished seed is complete, the failed one and the summary absent."""
+    real = train_rl._evaluations_rows
+
+    def broken(out):
+        if "seed_1" in str(out):  # after seed 1's models and timing.json are written
+            raise OSError("disk full (injected)")
+        return real(out)
+
+    monkeypatch.setattr(train_rl, "_evaluations_rows", broken)
+    config = TrainConfig(
+        steps=64,
+        seeds=(0, 1),
+        scenario="exp1",
+        out=str(tmp_path),
+        n_envs=2,
+        ppo_n_steps=32,
+        ppo_batch_size=32,
+        ppo_n_epochs=1,
+        eval_freq=10_000,
+        score_episodes=1,
+        progress=False,
+    )
+    with pytest.raises(OSError, match="injected"):
+        train_rl.train(config)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seed_0", "seed_1"]  # no summary, no temporary folder
+    assert (tmp_path / "seed_0" / "score.csv").is_file() and (tmp_path / "seed_0" / "config.json").is_file()
+    assert list((tmp_path / "seed_1").iterdir()) == []
+
+
 def test_mean_and_confidence_interval_over_seeds():
     ci = mean_t_ci([1.0, 2.0, 3.0])
     half = 4.302652729911275 * 1.0 / math.sqrt(3)  # t(0.975, 2) · s / √n with s = 1
