@@ -215,6 +215,26 @@ def test_calibrate_refuses_bad_params_at_once_in_one_line(tmp_path, capsys, argv
     assert not captured.out and not out.exists()
 
 
+def test_a_failed_calibration_leaves_the_previous_outputs_intact(tmp_path, monkeypatch):
+    """Through ``staged_output``: the CSV files of a run that fails at its figure never reach ``--out``."""
+    from benchmarks import calibrate
+
+    medians = {cell: calibrate.paper(cell) for cell in calibrate.cells()}
+    monkeypatch.setattr(calibrate, "evaluate", lambda config, seeds: (medians, calibrate.metrics(medians, {})))
+
+    def broken(rows, out):
+        raise OSError("disk full (injected)")
+
+    monkeypatch.setattr(calibrate, "_plot", broken)  # after calibration.csv, sensitivity.csv and noise_bar.csv
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "calibration.csv").write_text("the previous run's\n")
+    with pytest.raises(OSError, match="injected"):
+        main(["calibrate", "--seeds", "1", "--no-fit", "--params", "link.beam_mass", "--out", str(out)])
+    assert [p.name for p in out.iterdir()] == ["calibration.csv"]  # no temporary folder left
+    assert (out / "calibration.csv").read_text() == "the previous run's\n"
+
+
 def test_the_noise_bar_names_the_cells_that_never_converge_instead_of_nan():
     import argparse
 
