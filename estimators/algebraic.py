@@ -44,7 +44,7 @@ from estimators.base import (
 from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.noise import EncoderSpan, TorqueNoise
-from estimators.robust import GaugeScreen, OutlierGate
+from estimators.robust import GaugeScreen, OutlierGate, ScreenState
 from flexarm_env.params import LinkParams
 
 
@@ -212,6 +212,45 @@ class AlgebraicEstimator(Estimator):
         self._bias_var = self.torque_bias_std**2  # variance of the gauge's offset (N·m²)
         self.t_start = math.nan  # time of the first accepted sample (s)
         self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
+
+    def restore_state(
+        self,
+        *,
+        last: Estimate | None = None,
+        t_prev: float | None = None,
+        t_seen: float | None = None,
+        pending_reset: bool = False,
+        screen: ScreenState | None = None,
+    ) -> None:
+        """Set the per-sample state that ``update`` keeps, as the offline path computed it.
+
+        :func:`estimators.algebraic_offline.batch` calls it at the end of a recording, so that the
+        estimator continues from there as if it had been fed the samples one by one. A value left
+        at None (``pending_reset`` at False) is not changed.
+
+        Parameters
+        ----------
+        last : Estimate, optional
+            The last output (:attr:`~estimators.base.Estimator.estimate`).
+        t_prev : float, optional
+            Time of the last accepted sample (s).
+        t_seen : float, optional
+            Time of the last finite sample (s): the next must be later.
+        pending_reset : bool
+            A reset is due at the next accepted sample (an event fell on rejected samples).
+        screen : ScreenState, optional
+            The torque screening's state (:class:`estimators.robust.ScreenState`).
+        """
+        if last is not None:
+            self._last = last
+        if t_prev is not None:
+            self._t_prev = t_prev
+        if t_seen is not None:
+            self._t_seen = t_seen
+        if pending_reset:
+            self._pending_reset = True
+        if screen is not None:
+            self._screen = screen
 
     def _reset_window(self, t0: float) -> None:
         """A pair reset (start, event, ``reset()``, alarm): window A starts at ``t0``, B half a period later."""

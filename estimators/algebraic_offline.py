@@ -16,17 +16,68 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from estimators.algebraic_equations import Window, level1, level2, level3, level4, regressors, source_variance
 from estimators.base import BoolArray, Estimate, EstimateSeries, FloatArray
-from estimators.robust import ScreenState, screen_array
+from estimators.detectors import ChangeDetector
+from estimators.noise import EncoderSpan, TorqueNoise
+from estimators.robust import GaugeScreen, OutlierGate, ScreenState, screen_array
 
-if TYPE_CHECKING:
-    from estimators.algebraic import AlgebraicEstimator
+
+class OnlineEstimator(Protocol):
+    """What the offline path reads of :class:`estimators.algebraic.AlgebraicEstimator` and leaves in it.
+
+    The estimator satisfies it (mypy checks that where its ``batch`` passes itself here); it is
+    named here so that this module does not import the estimator module, which imports this one.
+    Its tuning (see the estimator's parameters) is read; its online state is left where ``update``
+    would have left it: the public attributes directly, the rest by :meth:`restore_state`.
+    """
+
+    # the tuning, as the estimator's constructor set it
+    c: float
+    l2: float
+    gl: float
+    min_window: float
+    fit_damping: bool
+    damping_prior: float
+    damping_prior_std: float
+    max_relative_std: float
+    torque_bias_std: float
+    angle_noise_std: float
+    reset_period: float | None
+    torque_full_scale: float
+    gauge_screen: GaugeScreen | None
+    outlier_gate: OutlierGate | None
+    detector: ChangeDetector | None
+    c_mass: float
+    c_damp: float
+    c_floor: float
+    c_angle: float
+    c_noise: float
+    u: float
+    # the online state
+    windows: list[Window | None]
+    pair_origin: float | None
+    cand: tuple[float, float, float]
+    alarm_times: list[float]
+    noise: TorqueNoise
+    encoder: EncoderSpan
+
+    def restore_state(
+        self,
+        *,
+        last: Estimate | None = None,
+        t_prev: float | None = None,
+        t_seen: float | None = None,
+        pending_reset: bool = False,
+        screen: ScreenState | None = None,
+    ) -> None:
+        """Set the per-sample state ``update`` keeps (None and False: leave it as it is)."""
+
 
 RUN_MIN = 2048  # samples of the first run of a window
 RUN_MAX = 16384  # and of the longest
@@ -96,9 +147,12 @@ def advance(
 
 
 def fit_arrays(
-    est: AlgebraicEstimator, tau: FloatArray, s3: FloatArray, s4: FloatArray, sigma2: FloatArray
+    est: OnlineEstimator, tau: FloatArray, s3: FloatArray, s4: FloatArray, sigma2: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, BoolArray]:
-    """:meth:`AlgebraicEstimator.fit` over a run: ``(mass, damping, std, fitted, excited)`` arrays."""
+    """:meth:`estimators.algebraic.AlgebraicEstimator.fit` over a run.
+
+    Returns ``(mass, damping, std, fitted, excited)`` arrays.
+    """
     prior = est.damping_prior
     saa, sae, see, saq, seq = s3[:5]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -129,7 +183,7 @@ def fit_arrays(
 
 
 def _variance(
-    est: AlgebraicEstimator,
+    est: OnlineEstimator,
     ga: FloatArray | float,
     ge: FloatArray | float,
     mass: FloatArray,
@@ -137,7 +191,7 @@ def _variance(
     s4: FloatArray,
     sigma2: FloatArray,
 ) -> FloatArray:
-    """:meth:`AlgebraicEstimator._variance` over a run."""
+    """``AlgebraicEstimator._variance`` over a run."""
     xa, xe, ya, ye, fa, fe = s3[5:]
     if isinstance(ge, float) and ge == 0.0:  # the fit of m alone
         gx, gy, gf = ga * xa, ga * ya, ga * fa
@@ -164,7 +218,7 @@ class _Run:
 
 
 def _window_run(
-    est: AlgebraicEstimator,
+    est: OnlineEstimator,
     w: Window,
     sl: slice,
     T: FloatArray,
@@ -207,7 +261,7 @@ def noise_sums(G: FloatArray) -> FloatArray:
     return D
 
 
-def encoder_spans(est: AlgebraicEstimator, TM: FloatArray) -> FloatArray:
+def encoder_spans(est: OnlineEstimator, TM: FloatArray) -> FloatArray:
     """:meth:`estimators.noise.EncoderSpan.update` at every accepted sample, from the encoder readings ``TM``."""
     enc = est.encoder
     window = enc.window
@@ -225,7 +279,7 @@ def encoder_spans(est: AlgebraicEstimator, TM: FloatArray) -> FloatArray:
 
 
 def _exceedances(
-    est: AlgebraicEstimator,
+    est: OnlineEstimator,
     arr: dict[str, FloatArray],
     mass: FloatArray,
     damping: FloatArray,
@@ -235,7 +289,7 @@ def _exceedances(
     D: FloatArray,
     lo: int,
 ) -> BoolArray:
-    """The detector test of :meth:`AlgebraicEstimator._exceeds` at every sample of a run.
+    """The detector test of ``AlgebraicEstimator._exceeds`` at every sample of a run.
 
     ``prev`` is ``(fresh, m_prev, nu_prev)`` before the run's first sample, ``T`` the recording's
     accepted times, ``D`` :func:`noise_sums` over them and ``lo`` the index of the run's first sample.
@@ -276,7 +330,7 @@ def _period_end(T: FloatArray, origin: float, period: float, i: int) -> int:
 
 
 def _accepted(
-    est: AlgebraicEstimator, t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray
+    est: OnlineEstimator, t: FloatArray, theta_m: FloatArray, torque: FloatArray, events: BoolArray
 ) -> tuple[IndexArray | None, BoolArray, IndexArray, FloatArray, ScreenState | None]:
     """The accepted samples, as the base class screens them, and the events moved onto them.
 
@@ -284,7 +338,7 @@ def _accepted(
     rejected sample takes effect at the next accepted one; a gauge that moves again after a frozen
     reading counts as one), the indices of the in-range samples (finite and below full scale),
     the readings less the gauge offset found, and the screening's final state (None where only
-    the outlier gate acted: :func:`_leave_gate` rebuilds it).
+    the outlier gate acted: :func:`_left_screen` rebuilds it).
     """
     finite = np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque)
     tf = t[finite]
@@ -313,7 +367,7 @@ def _accepted(
 
 
 def batch(
-    est: AlgebraicEstimator,
+    est: OnlineEstimator,
     t: FloatArray,
     theta_m: FloatArray,
     torque: FloatArray,
@@ -326,7 +380,8 @@ def batch(
 
     Parameters
     ----------
-    est : AlgebraicEstimator
+    est : OnlineEstimator
+        The estimator (:class:`estimators.algebraic.AlgebraicEstimator`), freshly restarted.
     t, theta_m, torque : ndarray, shape (n,)
         Times (s), motor angle (rad), torque (N·m); non-finite samples are rejected.
     events : ndarray of bool, shape (n,), optional
@@ -428,13 +483,16 @@ def batch(
     m_out, d_out, s_out = _held(est, mass, damping, std, valid, alarms)
     out = _expand(t, idx, m_out, d_out, s_out, valid, reset, alarmed, raw)
     # leave the online state where the loop would have left it
+    last: Estimate | None = None
+    t_prev = t_seen = None
+    screen: ScreenState | None = None
     if n:
         est.windows, est.pair_origin = windows, t0
         est.alarm_times = [float(T[k]) for k, _ in alarms]
         if cand >= 0:
             est.cand = (float(mass[cand]), float(damping[cand]), float(std[cand]))
-        est._t_prev = float(T[-1])
-        _leave_gate(est, t, torque, in_range, idx, screened)
+        t_prev = float(T[-1])
+        screen = _left_screen(est, t, torque, in_range, idx, screened)
         noise = est.noise
         noise.n, noise.t_first, noise.d2 = n, float(T[0]), float(D[-1])
         enc = est.encoder
@@ -444,37 +502,38 @@ def batch(
         noise.g_1 = float(G[-1])
         noise.g_2 = float(G[-2]) if n >= 2 else math.nan
         k = n_all - 1 if idx is None else int(idx[-1])
-        est._last = out[k]
+        last = out[k]
     finite = np.flatnonzero(np.isfinite(t) & np.isfinite(theta_m) & np.isfinite(torque))
     if finite.size:
-        est._t_seen = float(t[finite[-1]])
+        t_seen = float(t[finite[-1]])
         if not n:
-            _leave_gate(est, t, torque, in_range, idx, screened)
+            screen = _left_screen(est, t, torque, in_range, idx, screened)
+    pending = False
     if n_all and out.rejected[-1]:
-        est._last = out[n_all - 1]
+        last = out[n_all - 1]
         tail = ev_all[idx[-1] + 1 :] if idx is not None and idx.size else ev_all
-        if tail.any():
-            est._pending_reset = True
+        pending = bool(tail.any())
+    est.restore_state(last=last, t_prev=t_prev, t_seen=t_seen, pending_reset=pending, screen=screen)
     return out
 
 
-def _leave_gate(
-    est: AlgebraicEstimator,
+def _left_screen(
+    est: OnlineEstimator,
     t: FloatArray,
     torque: FloatArray,
     in_range: IndexArray,
     idx: IndexArray | None,
     screened: ScreenState | None,
-) -> None:
+) -> ScreenState:
     """The screening's state as the online path leaves it after the recording.
 
     ``screened`` is the state :func:`estimators.robust.screen_array` ran to, if it ran; else only
-    the outlier gate acted, on the raw readings, and its state is rebuilt from them.
+    the outlier gate acted, on the raw readings, and its state is rebuilt from them, from the
+    fresh state of a restarted estimator.
     """
     if screened is not None:
-        est._screen = screened
-        return
-    state = est._screen
+        return screened
+    state = ScreenState(est.gauge_screen, est.outlier_gate)
     if state.screen is not None and in_range.size:
         g = torque[in_range]
         same = np.flatnonzero(g != g[-1])
@@ -482,7 +541,7 @@ def _leave_gate(
         state.last_raw = float(g[-1])
     gate = state.gate
     if gate is None:
-        return
+        return state
     kept = np.arange(t.size) if idx is None else idx
     if state.screen is not None and state.screen.retare:
         keep = np.zeros(t.size, dtype=bool)
@@ -497,10 +556,11 @@ def _leave_gate(
         tr, gr = t[r], torque[r]
         pred = gr[1:-1] + (gr[1:-1] - gr[:-2]) * ((tr[2:] - tr[1:-1]) / (tr[1:-1] - tr[:-2]))
         gate.spread.extend(np.abs(gr[2:] - pred).tolist())
+    return state
 
 
 def _held(
-    est: AlgebraicEstimator,
+    est: OnlineEstimator,
     mass: FloatArray,
     damping: FloatArray,
     std: FloatArray,
