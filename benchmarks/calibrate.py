@@ -34,6 +34,7 @@ import numpy as np
 from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
 from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start
 from benchmarks.paper import TABLE2, THRESHOLDS
+from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
 PAYLOADS = ("m1", "m2", "m3")
@@ -216,7 +217,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmarks.runinfo import staged_output
     from flexarm_env import presets
 
     names = tuple(s.strip() for s in args.params.split(",") if s.strip())
@@ -242,7 +242,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _calibrate(args: argparse.Namespace, names: tuple[str, ...], base: Any, out: Path) -> str:
     """The whole calibration, its files written into ``out`` (the staged folder); returns the report."""
-    from benchmarks.runinfo import write_config, write_csv
     from flexarm_env import presets
 
     started = time.perf_counter()
@@ -360,8 +359,6 @@ def _plot(rows: list[dict[str, Any]], out: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from benchmarks.runinfo import write_figure
 
     fig, ax = plt.subplots(figsize=(10, 3.8))
     labels = [f"{r['experiment']} {r['payload']} {int(100 * r['threshold'])}%" for r in rows]

@@ -23,12 +23,15 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from benchmarks.argtypes import UsageError, out_dir, positive_float
 from benchmarks.log_files import DELIMITERS, ENCODINGS, LogError, check_units, read_log
-from benchmarks.runinfo import write_figure
+from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -76,12 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import time
-
-    import numpy as np
-
     import estimators
-    from benchmarks.runinfo import staged_output, write_config, write_csv
     from flexarm_env.params import LinkParams
 
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
@@ -210,8 +208,6 @@ def _make(spec: str, link: Any, tier: str | None, kwargs: dict[str, dict[str, An
 
 def _bench(ests: dict[str, Any], t, th, g) -> dict[str, float]:
     """µs per ``update`` of each estimator (best of 3 over up to 5000 samples) and the offline speed-up."""
-    import time
-
     import estimators
 
     n = min(len(t), 5000)
@@ -247,7 +243,6 @@ def _plot(path: Path, results: dict[str, Any], title: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for n, s in results.items():

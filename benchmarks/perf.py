@@ -52,10 +52,14 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from time import perf_counter
 from typing import Any
+
+import numpy as np
 
 from benchmarks.argtypes import UsageError, out_dir
 from benchmarks.runinfo import staged_output, write_config, write_csv
+from benchmarks.train_rl import TrainConfig, build_model, make_vec_env
 
 COLUMNS = ["section", "subject", "num_envs", "workload", "metric", "value", "unit", "reference", "ratio", "target"]
 RANDOM = "random actions, resets (Gymnasium benchmark)"
@@ -179,10 +183,6 @@ def _gym_rates(benchmark: Callable[..., float], envs: dict[str, Any], seconds: f
 
 def _zero_action_runner(env: Any) -> Callable[[int], float]:
     """``run_n(n)``: ``n`` steps with action 0, timing the steps only (resets happen untimed between episodes)."""
-    from time import perf_counter
-
-    import numpy as np
-
     env.reset(seed=0)
     action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
 
@@ -205,8 +205,6 @@ def _zero_action_runner(env: Any) -> Callable[[int], float]:
 
 def _reset_runner(env: Any, options: list[dict[str, Any]] | None = None) -> Callable[[int], float]:
     """``run_n(n)``: ``n`` calls of ``env.reset()`` (cycling through ``options`` when given)."""
-    from time import perf_counter
-
     env.reset(seed=0)
 
     def run_n(n: int) -> float:
@@ -229,10 +227,6 @@ def _autoreset_runner(env: Any, groups: int) -> tuple[Callable[[int], float], di
     The arms start in ``groups`` turns, one a step, so that as many end at every step; the dict
     returned counts the steps taken and the arms autoreset over all timed runs.
     """
-    from time import perf_counter
-
-    import numpy as np
-
     n = env.num_envs
     action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
     turn = np.arange(n) % groups
@@ -551,10 +545,7 @@ def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> li
     The step, the masked resets and the steps with autoresets are timed in turn in short runs, so
     that the time above the plain step (the autoreset figure is a difference) sees one load.
     """
-    import dataclasses
-
     import gymnasium as gym
-    import numpy as np
 
     from flexarm_env import make_scenario
 
@@ -609,8 +600,6 @@ def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> li
 
 def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any]], str | None]:
     """Rows for the estimator section, or no rows and the reason when ``estimators`` is missing."""
-    from time import perf_counter
-
     try:
         import estimators
     except ImportError as err:
@@ -675,12 +664,8 @@ def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, A
     ``3 · repeats`` runs of each are taken in turn and the best counts (a shared machine's load
     comes and goes on the scale of one run).
     """
-    from time import perf_counter
-
     import torch
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-
-    from benchmarks.train_rl import TrainConfig, build_model, make_vec_env
 
     config = TrainConfig(n_envs=n_envs, progress=False)
     torch.set_num_threads(config.torch_threads)
@@ -812,8 +797,6 @@ def _measure(args: argparse.Namespace, out: Path) -> tuple[str, dict[str, Any]]:
     est_rows, skipped_est = measure_estimators(args.seconds, args.repeats)
     rows += roofline + vector_rows + est_rows
     if args.rl:
-        from benchmarks.train_rl import TrainConfig
-
         rows += measure_rl(args.repeats, args.rl_n_envs or TrainConfig().n_envs)
     order = [
         "single",

@@ -28,6 +28,7 @@ it has finished, the summary when every seed has. A run writes:
 from __future__ import annotations
 
 import argparse
+import csv
 import dataclasses
 import json
 import math
@@ -37,7 +38,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from benchmarks import dataclass_args
+from benchmarks.rollout import run_episode
 from benchmarks.runinfo import staged_output, write_config, write_csv
 from benchmarks.stats import mean_t_ci
 
@@ -331,10 +335,8 @@ def score_episode(predictor: Any, config: TrainConfig, seed: int, preset: str | 
         ``peak_torque`` (N·m, true base torque), ``steps`` and ``failed`` (0 or 1).
     """
     import gymnasium as gym
-    import numpy as np
 
     import flexarm_env  # noqa: F401
-    from benchmarks.rollout import run_episode
 
     env = gym.make("FlexArm-v1", **config.env_kwargs(config.presets[0] if preset is None else preset))
     scale = config.action_scale
@@ -363,8 +365,6 @@ class ZeroAction:
         self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
     ) -> tuple[Any, Any]:
         """Action 0 of shape (1,) (SB3 predictor protocol)."""
-        import numpy as np
-
         return np.zeros(1, dtype=np.float32), state
 
 
@@ -455,8 +455,6 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any, seed: int) -> list
 
 
 def _evaluations_rows(out: Path) -> list[dict[str, Any]]:
-    import numpy as np
-
     path = out / "evaluations.npz"
     if not path.exists():
         return []
@@ -495,7 +493,6 @@ def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
 
 def _train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
     """:func:`train_seed` writing every file into ``out`` (the staged folder)."""
-    import numpy as np
     import torch
 
     from controllers.rl import RLPolicy, save_metadata
@@ -695,8 +692,6 @@ def vibration_scores(
 
 def _read_csv(path: str | Path) -> list[dict[str, str]]:
     """The rows of the CSV file at ``path``, as strings by column."""
-    import csv
-
     with Path(path).open() as f:
         return list(csv.DictReader(f))
 
