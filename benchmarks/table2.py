@@ -109,6 +109,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "more workers and resume finer",
     )
     parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
+    parser.add_argument(
+        "--estimates",
+        action="store_true",
+        help="also write table2_estimates.csv, every sample of seed 0's estimates (the data of Figs. 4/6/8; "
+        "about 19 MB for the default run)",
+    )
     parser.add_argument("--out", type=out_dir, default=Path("runs/table2"), help="output folder")
     add_executor_arguments(parser)
 
@@ -677,7 +683,8 @@ def write_outputs(
         if s is not None:
             series.setdefault(c.preset, {})[(c.experiment, c.payload)] = s
     write_csv(out / "table2.csv", rows)
-    write_csv(out / "table2_estimates.csv", estimate_rows(series), ESTIMATE_COLUMNS)
+    if args.estimates:
+        write_csv(out / "table2_estimates.csv", estimate_rows(series), ESTIMATE_COLUMNS)
     summary = summarise(rows)
     write_csv(out / "table2_summary.csv", summary)
     figures: list[Path] = []
@@ -744,7 +751,9 @@ def write_outputs(
     )
     return (
         text
-        + f"\nwrote {args.out}/table2.md, table2.csv, table2_summary.csv, table2_estimates.csv, config.json"
+        + f"\nwrote {args.out}/table2.md, table2.csv, table2_summary.csv, "
+        + ("table2_estimates.csv, " if args.estimates else "")
+        + "config.json"
         + f" and {len(figures)} figures"
         + (", sweep_noise.png" if sweep_path else "")
     )
@@ -773,6 +782,8 @@ def _argv(args: argparse.Namespace) -> list[str]:
         parts += ["--seeds-per-case", str(args.seeds_per_case)]
     if args.sweep_noise:
         parts.append("--sweep-noise")
+    if args.estimates:
+        parts.append("--estimates")
     if args.resume:
         parts.append("--resume")  # the time is then this run's, the journaled cases not counted
     return parts

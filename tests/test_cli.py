@@ -88,6 +88,7 @@ def test_files_of_an_older_run_that_the_new_one_does_not_write_are_removed(tmp_p
     assert not (out / "sweep_noise.png").exists() and not (out / "sweep_noise.csv").exists()
     assert listed == {p.name for p in out.iterdir() if p.is_file()} - {"cases.jsonl", "notes.txt"}
     assert (out / "notes.txt").read_text() == "the user's own file"
+    assert "table2.csv" in listed and "table2_estimates.csv" not in listed  # every sample only with --estimates
 
 
 # ---------------------------------------------------------------------------- one-line errors, exit 2

@@ -34,7 +34,7 @@ def _run(tmp_path_factory, preset, experiments):
     argv = ["table2", "--preset", preset, "--seeds", "2", "--payloads", "m1,m3", "--experiments", experiments]
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(table2, "write_figure", keep)
-        status = main([*argv, "--jobs", "1", "--no-progress", "--out", str(out)])
+        status = main([*argv, "--estimates", "--jobs", "1", "--no-progress", "--out", str(out)])
     return status, out, figures
 
 
