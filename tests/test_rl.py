@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import flexarm_env  # noqa: F401
-from benchmarks import train_rl
+from benchmarks import dataclass_args, train_rl
 from benchmarks.stats import mean_t_ci
 from benchmarks.train_rl import TrainConfig, ZeroAction, score_episode
 from controllers.rl import (
@@ -179,10 +179,18 @@ def test_bad_input_is_named():
     assert TrainConfig(preset=" rig, hard").presets == ("rig", "hard")
 
 
-def test_cli_names_a_bad_value(capsys):
+def _status(argv: list[str]) -> int:
+    """``flexarm ARGV``'s exit status, argparse's usage errors included."""
     from benchmarks.cli import main
 
-    assert main(["train-rl", "--algo", "dqn", "--steps", "10"]) == 2
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return int(stop.code)
+
+
+def test_cli_names_a_bad_value(capsys):
+    assert _status(["train-rl", "--algo", "dqn", "--steps", "10"]) == 2
     assert "'dqn'" in capsys.readouterr().err
 
 
@@ -337,12 +345,12 @@ def test_cli_is_generated_from_every_train_config_field():
 
     parser = argparse.ArgumentParser()
     train_rl.add_arguments(parser)
-    helps = train_rl.field_help()
+    helps = dataclass_args.field_help(TrainConfig)
     flags = {a.dest: a for a in parser._actions if a.dest != "help"}
     names = [f.name for f in dataclasses.fields(TrainConfig)]
     assert sorted(flags) == sorted(names)
     assert all(helps[name] for name in names), [n for n in names if not helps.get(n)]
-    assert train_rl.config_from_args(parser.parse_args([])) == TrainConfig()
+    assert dataclass_args.config_from_args(TrainConfig, parser.parse_args([])) == TrainConfig()
     argv = [
         "--algo=sac",
         "--steps=5000",
@@ -360,7 +368,7 @@ def test_cli_is_generated_from_every_train_config_field():
         "--learning-rate=1e-3",
         "--out=somewhere",
     ]
-    config = train_rl.config_from_args(parser.parse_args(argv))
+    config = dataclass_args.config_from_args(TrainConfig, parser.parse_args(argv))
     assert config == dataclasses.replace(
         TrainConfig(),
         algo="sac",
@@ -388,11 +396,39 @@ def test_cli_is_generated_from_every_train_config_field():
     ],
 )
 def test_cli_bad_values_exit_2_with_one_line(argv, named, capsys):
-    from benchmarks.cli import main
-
-    assert main(["train-rl", *argv]) == 2
+    assert _status(["train-rl", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and named in err, err
+
+
+def test_a_failed_seed_leaves_no_half_written_folder_and_no_summary(tmp_path, monkeypatch):
+    """Through ``staged_output``: the finished seed is complete, the failed one and the summary absent."""
+    real = train_rl._evaluations_rows
+
+    def broken(out):
+        if "seed_1" in str(out):  # after seed 1's models and timing.json are written
+            raise OSError("disk full (injected)")
+        return real(out)
+
+    monkeypatch.setattr(train_rl, "_evaluations_rows", broken)
+    config = TrainConfig(
+        steps=64,
+        seeds=(0, 1),
+        scenario="exp1",
+        out=str(tmp_path),
+        n_envs=2,
+        ppo_n_steps=32,
+        ppo_batch_size=32,
+        ppo_n_epochs=1,
+        eval_freq=10_000,
+        score_episodes=1,
+        progress=False,
+    )
+    with pytest.raises(OSError, match="injected"):
+        train_rl.train(config)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seed_0", "seed_1"]  # no summary, no temporary folder
+    assert (tmp_path / "seed_0" / "score.csv").is_file() and (tmp_path / "seed_0" / "config.json").is_file()
+    assert list((tmp_path / "seed_1").iterdir()) == []
 
 
 def test_mean_and_confidence_interval_over_seeds():
