@@ -28,6 +28,7 @@
  */
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 
 #if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && defined(FLEXARM_CLONES)
 #define FLEXARM_TARGETS __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
@@ -109,7 +110,7 @@ typedef struct {
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 8 /* 8: flexarm_fma_loop, the machine peak of flexarm perf */
+#define FLEXARM_KERNEL_VERSION 9 /* 9: a masked advance of the lumped plant runs its vectorized loops */
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -565,6 +566,74 @@ int64_t flexarm_start(const Batch *restrict batch, const double *restrict given,
     return 0;
 }
 
+int64_t flexarm_advance(const Batch *restrict batch, const double *restrict action, const uint8_t *restrict live,
+                        uint8_t *restrict nonfinite, uint8_t *restrict strained);
+
+#ifndef FLEXARM_COUNT_FLOPS
+/* A masked sample of the lumped plant with most arms live (a step that autoresets a few arms): every arm
+ * runs through the vectorized loops of live == NULL and the arms held out get back what the sample wrote
+ * (state, drive, sensors, channel, counters, flags). A held-out arm runs from its first sample (its step
+ * counter is 0 meanwhile), so that it reads its tables within their bounds, as the numpy backend's arms
+ * outside `live` do. Returns 0 and changes nothing where it does not apply (too many arms held out, no
+ * memory): the masked loops run then. */
+static int advance_held_out(const Batch *restrict b, const double *restrict action, const uint8_t *restrict live,
+                            uint8_t *restrict nonfinite, uint8_t *restrict strained, int64_t *restrict flagged) {
+    const int64_t n = b->n, S = b->n_state, ring = (b->channel == 1) ? b->ring : 0;
+    int64_t held = 0;
+    for (int64_t i = 0; i < n; i++) held += !live[i];
+    if (3 * held > n) return 0; /* the masked loops cost the live arms only: cheaper with a third held out */
+    const int64_t floats = S + 7 + ((b->channel == 1) ? 5 + ring : 0);
+    int64_t *held_index = (int64_t *)malloc((size_t)(held ? held : 1) * 4 * sizeof(int64_t));
+    double *saved = (double *)malloc((size_t)(held ? held : 1) * (size_t)floats * sizeof(double));
+    if (held_index == 0 || saved == 0) {
+        free(held_index);
+        free(saved);
+        return 0;
+    }
+    int64_t *ints = held_index + held; /* step, cursor, nonfinite | strained << 1 per held-out arm */
+    double *const out[] = {b->integral, b->motor_torque, b->theta_read, b->rate, b->torque_read, b->offset,
+                           b->gamma};
+    double *const channel[] = {b->drift, b->filtered, b->last, b->held, b->fresh};
+    for (int64_t i = 0, j = 0; i < n; i++) {
+        if (live[i]) continue;
+        double *row = saved + j * floats;
+        for (int64_t r = 0; r < S; r++) row[r] = b->x[r * n + i];
+        for (int64_t r = 0; r < 7; r++) row[S + r] = out[r][i];
+        if (b->channel == 1) {
+            for (int64_t r = 0; r < 5; r++) row[S + 7 + r] = channel[r][i];
+            for (int64_t r = 0; r < ring; r++) row[S + 12 + r] = b->history[i * ring + r];
+        }
+        held_index[j] = i;
+        ints[3 * j] = b->step[i];
+        ints[3 * j + 1] = b->cursor[i];
+        ints[3 * j + 2] = nonfinite[i] | (strained[i] << 1);
+        b->step[i] = 0;
+        j++;
+    }
+    flexarm_advance(b, action, 0, nonfinite, strained);
+    for (int64_t j = 0; j < held; j++) {
+        const int64_t i = held_index[j];
+        const double *row = saved + j * floats;
+        for (int64_t r = 0; r < S; r++) b->x[r * n + i] = row[r];
+        for (int64_t r = 0; r < 7; r++) out[r][i] = row[S + r];
+        if (b->channel == 1) {
+            for (int64_t r = 0; r < 5; r++) channel[r][i] = row[S + 7 + r];
+            for (int64_t r = 0; r < ring; r++) b->history[i * ring + r] = row[S + 12 + r];
+        }
+        b->step[i] = ints[3 * j];
+        b->cursor[i] = ints[3 * j + 1];
+        nonfinite[i] = (uint8_t)(ints[3 * j + 2] & 1);
+        strained[i] = (uint8_t)(ints[3 * j + 2] >> 1);
+    }
+    free(held_index);
+    free(saved);
+    int64_t count = 0;
+    for (int64_t i = 0; i < n; i++) count += nonfinite[i] | strained[i];
+    *flagged = count;
+    return 1;
+}
+#endif
+
 /* One sensor sample of every arm (live == NULL) or of the arms where live[i] != 0: drive, RK4
  * (substeps steps, dynamics.step_torque_components), sensors. The arm loops carry no branch, so
  * that they vectorize; the substeps loop is outside them. Returns the number of arms with a
@@ -572,6 +641,11 @@ int64_t flexarm_start(const Batch *restrict batch, const double *restrict given,
 FLEXARM_TARGETS
 int64_t flexarm_advance(const Batch *restrict batch, const double *restrict action, const uint8_t *restrict live,
                         uint8_t *restrict nonfinite, uint8_t *restrict strained) {
+#ifndef FLEXARM_COUNT_FLOPS
+    int64_t held_out_flagged = 0;
+    if (live != 0 && batch->plant == 0 && advance_held_out(batch, action, live, nonfinite, strained, &held_out_flagged))
+        return held_out_flagged;
+#endif
     /* A local copy: the arrays' stores cannot alias its scalars, so the loops see them as invariant. */
     const Batch local = *batch;
     const Batch *restrict b = &local;
