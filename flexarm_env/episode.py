@@ -103,6 +103,13 @@ class EpisodePlan:
         """Sorted sample indices at which anything happens (a swap or a hit)."""
         return tuple(sorted(set(self.events) | set(self.hits)))
 
+    @cached_property
+    def event_array(self) -> np.ndarray:
+        """:attr:`event_steps` as a read-only int64 array."""
+        steps = np.array(self.event_steps, dtype=np.int64)
+        steps.flags.writeable = False
+        return steps
+
 
 def _by_step(items: Iterable[PayloadEvent | HammerHit], dt: float) -> dict[int, tuple]:
     out: dict[int, list] = {}

@@ -49,6 +49,13 @@ class LumpedPlant:
         data[index] = payload
         return data
 
+    def put_data(self, data: Any, index: Any, column: Any) -> None:
+        """Write ``column`` into ``data`` at the arms ``index``, in place.
+
+        ``column`` is :meth:`payload_data` of the arms ``index``, or of one arm for all of them.
+        """
+        data[index] = column
+
     def step(
         self,
         x: Components,
@@ -135,6 +142,15 @@ class BeamPlant:
         inverse = inverse.copy()
         inverse[..., index] = self.model.inverse_mass(np.atleast_1d(tip[index]), self._base_prescribed)
         return tip, inverse
+
+    def put_data(self, data: Any, index: Any, column: Any) -> None:
+        """Write ``column`` into ``data`` at the arms ``index``, in place.
+
+        ``column`` is :meth:`payload_data` of the arms ``index``, or of one arm for all of them.
+        """
+        tip, inverse = data
+        tip[index] = column[0]
+        inverse[..., index] = column[1]
 
     def step(
         self,

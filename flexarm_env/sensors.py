@@ -103,6 +103,13 @@ class PaperChannel:
         white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
         return read_torque(gamma, self.bias, white, self.sensors, np)
 
+    def read_arms(
+        self, index: NDArray[np.int64], gamma: Any, step: NDArray[np.int64], draws: NDArray[np.float64]
+    ) -> Any:
+        """:meth:`read` of the arms ``index`` alone: their readings (N·m), ``draws`` of shape (1, k) or (0, k)."""
+        white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
+        return read_torque(gamma, self.bias[index], white, self.sensors, np)
+
     def observed(self, raw: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The observation's torque and ``torque_fresh`` from the raw readings ``raw``: ``raw`` itself, fresh."""
         return raw, self._fresh
@@ -272,29 +279,9 @@ class TorqueChannel:
         noise and, with drift, its increment; arms outside a boolean ``live`` mask keep their state
         and last reading.
         """
-        s = self.sensors
         if self.faults.active:
             self.apply_faults(step if live is None else np.where(live, step, -1))
-        drift = self.drift + self.drift_scale * draws[1] if draws.shape[0] > 1 else self.drift
-        u = gamma + self.bias + drift + self.amplitude * np.sin(self.omega * (step * s.dt) + self.phase)
-        filtered = self.filtered + self.alpha * (u - self.filtered)
-        slot = step % self.size
-        rows = np.arange(filtered.size)
-        history = self.history.copy() if live is not None else self.history
-        history[rows, slot] = filtered
-        delayed = history[rows, (step - self.lag) % self.size]
-        if self.frac:
-            delayed = (1.0 - self.frac) * delayed + self.frac * history[rows, (step - self.lag - 1) % self.size]
-        white = s.torque_noise_std * draws[0] if draws.shape[0] else 0.0
-        value = read_torque(delayed, 0.0, white, s, np)
-        if self.faults.active:
-            value = np.where(step < self.stuck_until, self.stuck, value)
-            dropout = step < self.dropout_until
-            value = np.where(dropout, np.nan, value)
-            held = np.where(dropout, self.held, value)
-            fresh = np.where(dropout, 0.0, 1.0)
-        else:
-            held, fresh = value, np.ones(value.shape)
+        drift, filtered, history, value, held, fresh = self._sample(None, gamma, step, draws, live is not None)
         if live is None:
             self.drift, self.filtered, self.last = drift, filtered, value
             self.held, self.fresh = held, fresh
@@ -307,3 +294,63 @@ class TorqueChannel:
             self.held = np.where(live, held, self.held)
             self.fresh = np.where(live, fresh, self.fresh)
         return value
+
+    def read_arms(
+        self, index: NDArray[np.int64], gamma: Any, step: NDArray[np.int64], draws: NDArray[np.float64]
+    ) -> Any:
+        """:meth:`read` of the arms ``index`` alone, in place: their readings (N·m) of the samples ``step``.
+
+        ``gamma`` and ``step`` hold one value per arm of ``index`` and ``draws`` has shape (width, k);
+        the other arms' state is untouched (what :meth:`read` with ``live`` True at ``index`` gives them).
+        """
+        if self.faults.active:
+            due = np.full(self.bias.size, -1, dtype=np.int64)
+            due[index] = step
+            self.apply_faults(due)
+        drift, filtered, history, value, held, fresh = self._sample(index, gamma, step, draws, False)
+        self.drift[index], self.filtered[index], self.history[index] = drift, filtered, history
+        self.last[index], self.held[index], self.fresh[index] = value, held, fresh
+        return value
+
+    def _sample(
+        self,
+        index: NDArray[np.int64] | None,
+        gamma: Any,
+        step: NDArray[np.int64],
+        draws: NDArray[np.float64],
+        copy: bool,
+    ) -> tuple[Any, ...]:
+        """One sample of the arms ``index`` (None: all) after their faults: drift, filter, delay, noise, ADC, faults.
+
+        Returns the new drift, filter output, delay line (written in place when ``index`` is None and
+        not ``copy``), reading, held reading and ``torque_fresh``.
+        """
+        s = self.sensors
+
+        def arms(values: NDArray[Any]) -> NDArray[Any]:
+            return values if index is None else values[index]
+
+        drift = arms(self.drift)
+        if draws.shape[0] > 1:
+            drift = drift + self.drift_scale * draws[1]
+        phase, previous = arms(self.phase), arms(self.filtered)
+        u = gamma + arms(self.bias) + drift + arms(self.amplitude) * np.sin(self.omega * (step * s.dt) + phase)
+        filtered = previous + self.alpha * (u - previous)
+        slot = step % self.size
+        rows = np.arange(filtered.size)
+        history = self.history[index] if index is not None else self.history.copy() if copy else self.history
+        history[rows, slot] = filtered
+        delayed = history[rows, (step - self.lag) % self.size]
+        if self.frac:
+            delayed = (1.0 - self.frac) * delayed + self.frac * history[rows, (step - self.lag - 1) % self.size]
+        white = s.torque_noise_std * draws[0] if draws.shape[0] else 0.0
+        value = read_torque(delayed, 0.0, white, s, np)
+        if self.faults.active:
+            value = np.where(step < arms(self.stuck_until), arms(self.stuck), value)
+            dropout = step < arms(self.dropout_until)
+            value = np.where(dropout, np.nan, value)
+            held = np.where(dropout, arms(self.held), value)
+            fresh = np.where(dropout, 0.0, 1.0)
+        else:
+            held, fresh = value, np.ones(value.shape)
+        return drift, filtered, history, value, held, fresh

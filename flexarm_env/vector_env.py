@@ -27,6 +27,7 @@ bookkeeping, seeding, noise streams, events and the gauge's fault schedules are 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -49,6 +50,32 @@ _INFO_KEYS = tuple((key, f"_{key}") for key in (*compiled.INFO_ROWS, "payload_ch
 #: Columns of reference tables kept beyond those in use before they are compacted (~2 MB).
 _TABLE_SLACK = 1 << 16
 _NEVER = np.iinfo(np.int64).max
+#: Episode starts (:class:`_EpisodeStart`) a vector env keeps before it forgets them all.
+_STARTS_KEPT = 256
+
+
+@dataclass(frozen=True)
+class _EpisodeStart:
+    """What an episode's start takes from its reference and payload alone, for every arm that starts so.
+
+    ``table`` and ``stages`` are the episode's reference and stage tables (kept, so that the
+    ``id`` of ``table`` keys this start while it lives); ``state``, ``integral`` (rad·s) and
+    ``torque`` (N·m) the plant's rest (:meth:`~flexarm_env.plant.LumpedPlant.equilibrium`);
+    ``theta_read`` the encoder's reading there (rad); ``data`` the plant's per-arm data of one arm
+    of ``payload`` (kg); ``gamma`` the true gauge torque at rest (N·m).
+    """
+
+    table: np.ndarray
+    stages: np.ndarray | None
+    payload: float
+    state: tuple[float, ...]
+    integral: float
+    torque: float
+    theta_read: float
+    data: Any
+    gamma: float
+
+
 BACKENDS = ("auto", "numpy", "compiled")
 
 
@@ -245,6 +272,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._stale = True  # the compiled kernel must be re-bound: arrays were replaced
         self._every: np.ndarray | None = None
         self._scenarios = ScenarioCache()
+        self._starts: dict[tuple[int, float], _EpisodeStart] = {}  # by id(reference table), payload
         # Validate the scenario arguments now rather than at the first reset.
         self._check_scenario(cfg.scenario, cfg.payload, cfg.scenario_arguments(cfg.scenario))
         self._no_event: np.ndarray | None = None
@@ -409,10 +437,14 @@ class FlexArmVectorEnv(VectorEnv):
         self.noise_streams.restart(i)
 
     def _reset_envs(self, indices: np.ndarray, seeds: list[int | None], options: dict[str, Any]) -> None:
-        """Reset the sub-envs ``indices``: everything is checked before anything changes.
+        """Reset the sub-envs ``indices`` in one batched pass: everything is checked before anything changes.
 
-        Sub-envs that get the same plan (a scenario that draws nothing: every autoreset of ``exp1``,
-        say) are reset together, with array operations; only a scenario that draws is built per arm.
+        Only the scenario draws are per arm (each arm draws from its own generator, as a single env
+        would); a scenario that draws nothing (every autoreset of ``exp1``, say) is not built again.
+        Everything an episode's start takes from its reference and its payload alone (the rest state,
+        the plant's data, the true gauge torque at rest: :meth:`_episode_start`) is computed once per
+        reference and payload, and every array is written once for all the arms, in place, so that a
+        bound compiled kernel stays bound.
         """
         cfg = self.config
         spec = options.get("scenario", cfg.scenario)
@@ -420,96 +452,115 @@ class FlexArmVectorEnv(VectorEnv):
         kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
         if (spec, payload) != (cfg.scenario, cfg.payload):  # the constructor checked its own arguments
             self._check_scenario(spec, payload, kwargs)
-        for i in indices.tolist():  # new generators only now: nothing above can fail on their account
+        arms = indices.tolist()
+        for i in arms:  # new generators only now: nothing above can fail on their account
             if seeds[i] is not None or self._rngs[i] is None:
                 self._seed_arm(i, seeds[i])
         cached = self._scenarios.cached(spec, payload, kwargs)
-        if cached is not None:  # a scenario that draws nothing: one group, no per-arm work
-            self._start_group(indices, cached, plan_episode(cached, self.sensors.dt))
+        if cached is not None:  # a scenario that draws nothing: one scenario and one plan for all
+            scenarios = [cached]
+            plans = [plan_episode(cached, self.sensors.dt)]
         else:
-            groups: dict[int, tuple[Scenario, Any, list[int]]] = {}
-            for i in indices.tolist():
-                scenario = self._scenarios.get(spec, payload, self._rngs[i], kwargs)
-                plan = plan_episode(scenario, self.sensors.dt)
+            scenarios = [self._scenarios.get(spec, payload, self._rngs[i], kwargs) for i in arms]
+            plans = [plan_episode(scenario, self.sensors.dt) for scenario in scenarios]
+            for scenario, plan in zip(scenarios, plans):
                 check_frame_skip(plan, self.frame_skip, scenario, self.sensors.dt)
-                groups.setdefault(id(plan), (scenario, plan, []))[2].append(i)
-            for scenario, plan, members in groups.values():
-                self._start_group(np.array(members, dtype=np.int64), scenario, plan)
-        if self._data is None:
-            self._data = self.plant.payload_data(self._mass.copy())
-        else:
-            self._data = self.plant.update_data(self._data, indices, self._mass[indices])
+        self._start_episodes(indices, scenarios, plans)
         self._any_ramp = bool((self._ramp_until > self._step).any())
-        self._read_reset_torque(indices)
         self._countdown = int(np.min(self._n_steps - self._step))
-        self._event_countdown = 0
+        # The reset arms' first event and first fault, into the lower bounds kept for all arms (their step is 0).
+        self._event_countdown = min(self._event_countdown, int(np.min(self._next_event[indices])))
         if self._faults:
-            self._fault_countdown = 0
-        if self._kernel is not None and (self._kernel.n_state != 4 or self._kernel.rig_channel):
-            # the beam's update_data and the rig channel's read at rest replace their arrays: point the kernel anew
-            self._stale = True
+            first_fault = int(np.min(self.channel.next_fault[indices])) - 1  # type: ignore[union-attr]
+            self._fault_countdown = min(self._fault_countdown, first_fault)
         self._compact_tables()
 
-    def _start_group(self, idx: np.ndarray, scenario: Scenario, plan: Any) -> None:
-        """Sub-envs ``idx`` start an episode of ``scenario`` (one plan): in place, so a bound kernel stays bound."""
-        dt = self.sensors.dt
-        for i in idx.tolist():
+    def _episode_start(self, scenario: Scenario, plan: Any) -> _EpisodeStart:
+        """What an episode's start takes from its reference and payload alone; computed once for each."""
+        key = (id(plan.table), scenario.payload)
+        start = self._starts.get(key)
+        if start is not None and start.table is plan.table:
+            return start
+        stages = stage_table(scenario.reference, plan.n_steps, self.sensors.dt, self.substeps) if self._ideal else None
+        state, integral, torque = self.plant.equilibrium(float(plan.table[0, 0]), scenario.payload)
+        data = self.plant.payload_data(np.array([scenario.payload], dtype=float))
+        x = tuple(np.array([value]) for value in state)
+        if stages is not None:
+            gamma = self.plant.gauge(x, data, path=tuple(stages[row, :1] for row in range(3)))
+        else:
+            gamma = self.plant.gauge(x, data, torque=np.array([torque]))
+        theta_read = sensor_model.read_encoder(state[self.plant.base_index], self.sensors, math)
+        if len(self._starts) >= _STARTS_KEPT:
+            self._starts.clear()
+        start = _EpisodeStart(
+            plan.table, stages, scenario.payload, state, integral, torque, theta_read, data, float(np.ravel(gamma)[0])
+        )
+        self._starts[key] = start
+        return start
+
+    def _start_episodes(self, idx: np.ndarray, scenarios: list[Scenario], plans: list[Any]) -> None:
+        """Sub-envs ``idx`` start an episode each, of ``scenarios[k]`` laid out as ``plans[k]`` (one of each: all
+        of them the same one), in one pass over all of them, in place (a bound kernel stays bound).
+
+        Draw order per arm, as a single env's: the tare bias from the sensor stream, the channel's
+        episode draws from the episode generator (:meth:`~flexarm_env.sensors.TorqueChannel.start`),
+        then the first reading's noise sample.
+        """
+        starts = [self._episode_start(scenario, plan) for scenario, plan in zip(scenarios, plans)]
+        arms = idx.tolist()
+        if len(plans) == 1:
+            scenarios, plans, starts = scenarios * len(arms), plans * len(arms), starts * len(arms)
+        one = len({id(start) for start in starts}) == 1  # one start for all: scalars, broadcast
+
+        def values(get: Any, dtype: Any = float) -> Any:
+            return get(starts[0]) if one else np.array([get(start) for start in starts], dtype=dtype)
+
+        for i, scenario, plan, start in zip(arms, scenarios, plans, starts):
             self.scenarios[i], self._plans[i] = scenario, plan
-        self._base[idx] = self._table_offset(plan.table)
+            self._event_at[i] = plan.event_array
+            if start.stages is not None:
+                self._stage_of[i] = start.stages
+        self._base[idx] = values(lambda s: self._table_offset(s.table), np.int64)
         if self._ideal:
-            stages = stage_table(scenario.reference, plan.n_steps, dt, self.substeps)
-            for i in idx.tolist():
-                self._stage_of[i] = stages
-            self._stage_base[idx] = self._stage_offset(stages)
-        limit = plan.n_steps
+            self._stage_base[idx] = values(lambda s: self._stage_offset(s.stages), np.int64)
+        limits = np.array([plan.n_steps for plan in plans], dtype=np.int64)
         if self.max_episode_steps is not None:
-            limit = min(limit, self.max_episode_steps * self.frame_skip)
-        self._n_steps[idx] = limit
-        steps = np.array(plan.event_steps, dtype=np.int64)
-        for i in idx.tolist():
-            self._event_at[i] = steps
-        self._next_event[idx] = steps[0] if steps.size else _NEVER
-        state, integral, torque0 = self.plant.equilibrium(float(plan.table[0, 0]), scenario.payload)
-        for component, value in zip(self._x, state):
-            component[idx] = value
-        self._mass[idx], self._integral[idx], self._gripper[idx] = scenario.payload, integral, 0.0
-        self._offset[idx] = 0.0
-        self._step[idx] = 0
-        self._env_steps[idx] = 0
+            limits = np.minimum(limits, self.max_episode_steps * self.frame_skip)
+        self._n_steps[idx] = limits
+        self._next_event[idx] = [plan.event_steps[0] if plan.event_steps else _NEVER for plan in plans]
+        states = values(lambda s: s.state)
+        for row, component in enumerate(self._x):
+            component[idx] = states[row] if one else states[:, row]
+        self._mass[idx], self._integral[idx] = values(lambda s: s.payload), values(lambda s: s.integral)
+        self._gripper[idx] = self._offset[idx] = 0.0
+        self._step[idx] = self._env_steps[idx] = 0
         self._ramp_until[idx] = -1
-        self._theta_read[idx] = sensor_model.read_encoder(state[self.plant.base_index], self.sensors, math)
-        self._rate[idx] = 0.0
-        self._motor_torque[idx] = torque0
+        self._theta_read[idx], self._rate[idx] = values(lambda s: s.theta_read), 0.0
+        self._motor_torque[idx] = values(lambda s: s.torque)
+        if self._data is None:  # the first reset (of every arm)
+            self._data = self.plant.payload_data(self._mass.copy())
+        elif one:
+            self.plant.put_data(self._data, idx, starts[0].data)
+        else:
+            columns = [start.data for start in starts]
+            if isinstance(columns[0], tuple):  # the beam's tip masses and inverse mass matrices, arms last
+                parts = range(len(columns[0]))
+                self.plant.put_data(self._data, idx, tuple(np.concatenate([c[p] for c in columns], -1) for p in parts))
+            else:
+                self.plant.put_data(self._data, idx, np.concatenate(columns))
+        gamma = values(lambda s: s.gamma)
+        self._gamma[idx] = gamma
         # the tare bias: the sensor stream's next value, times its standard deviation
         bias = self.sensors.torque_bias_std * self.noise_streams.take(self._sensor_rngs, idx)[0] if self.noise else 0.0
-        for i in idx.tolist():
-            self.channel.start(i, self._rngs[i], plan.n_steps, self.noise)
-        self.channel.bias[idx] += bias
-
-    def _read_reset_torque(self, indices: np.ndarray) -> None:
-        """The strain gauge's first reading of the reset sub-envs, at rest (held motor torque)."""
-        x = tuple(c[indices] for c in self._x)
-        data = self._data_of(indices)
-        if self._ideal:
-            path = tuple(self._stage[row, self._stage_base[indices]] for row in range(3))
-            gamma = self.plant.gauge(x, data, path=path)
-        else:
-            gamma = self.plant.gauge(x, data, torque=self._motor_torque[indices])
-        self._gamma[indices] = gamma
-        draws = self.noise_streams.take(self._sensor_rngs, indices)
-        self.channel.prime(indices, gamma)
-        full = np.zeros((draws.shape[0], self.num_envs))
-        full[:, indices] = draws
-        live = np.zeros(self.num_envs, dtype=bool)
-        live[indices] = True
-        # in place (a bound kernel stays bound), the reset arms only: the others keep their readings
-        self._torque_read[indices] = self.channel.read(self._gamma, self._step, full, live)[indices]
-
-    def _data_of(self, indices: np.ndarray) -> Any:
-        data = self._data
-        if isinstance(data, tuple):
-            return tuple(d[..., indices] for d in data)
-        return data[indices]
+        channel = self.channel
+        for i, plan in zip(arms, plans):
+            channel.start(i, self._rngs[i], plan.n_steps, self.noise)
+        channel.bias[idx] += bias
+        # The gauge's first reading, at rest (held motor torque); the other arms keep their readings.
+        gamma_arms = np.full(len(arms), gamma) if one else gamma
+        channel.prime(idx, gamma_arms)
+        draws = self.noise_streams.take(self._sensor_rngs, idx)
+        self._torque_read[idx] = channel.read_arms(idx, gamma_arms, self._step[idx], draws)
 
     def _table_offset(self, table: np.ndarray) -> int:
         key = id(table)
