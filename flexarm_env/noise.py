@@ -97,16 +97,28 @@ class NoiseStreams:
             self.refill_in = int(np.min(self.length - self.cursor))
         self.refill_in -= 1
 
-    def take(self, rngs: list[Any], live: NDArray[Any] | None = None) -> NDArray[np.float64]:
+    def take(self, rngs: list[Any], live: NDArray[Any] | None = None, count: int = 1) -> NDArray[np.float64]:
         """The next sample (standard normals) of each arm (``live``: a boolean mask or indices; None: all), (width, k).
 
         Arms outside a boolean ``live`` mask do not advance (their row holds a value to ignore).
         Streams that draw nothing (``width == 0``) never advance: their cursors stay 0, the
-        compiled kernel's only valid index into its one-value stand-in block.
+        compiled kernel's only valid index into its one-value stand-in block. ``count`` > 1 (with
+        ``live`` indices) takes that many samples of each arm: shape (count · width, k), sample
+        ``j``'s values in rows ``j·width …``, the same as ``count`` calls stacked.
         """
         if not self.active:
             indexed = live is not None and live.dtype != np.bool_
             return np.zeros((0, live.size if indexed else self.cursor.size))  # type: ignore[union-attr]
+        if count > 1:
+            assert live is not None and live.dtype != np.bool_, "several samples are taken of indexed arms only"
+            cursor = self.cursor[live]
+            if int(np.min(self.length[live] - cursor)) < count:  # a block runs out on the way: one at a time
+                return np.concatenate([self.take(rngs, live) for _ in range(count)])
+            self.ready(rngs)  # refills no block of these arms (they hold count samples); counts one read
+            self.refill_in -= count - 1
+            self.cursor[live] = cursor + count
+            index = self.offset[live] + cursor * self.width
+            return self.flat[index[None, :] + np.arange(count * self.width)[:, None]]
         self.ready(rngs)
         if live is None or live.dtype == np.bool_:
             index = self.offset + self.cursor * self.width

@@ -103,9 +103,7 @@ class PaperChannel:
         white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
         return read_torque(gamma, self.bias, white, self.sensors, np)
 
-    def read_arms(
-        self, index: NDArray[np.int64], gamma: Any, step: NDArray[np.int64], draws: NDArray[np.float64]
-    ) -> Any:
+    def read_arms(self, index: NDArray[np.int64], gamma: Any, step: Any, draws: NDArray[np.float64]) -> Any:
         """:meth:`read` of the arms ``index`` alone: their readings (N·m), ``draws`` of shape (1, k) or (0, k)."""
         white = self.sensors.torque_noise_std * draws[0] if draws.shape[0] else 0.0
         return read_torque(gamma, self.bias[index], white, self.sensors, np)
@@ -295,13 +293,12 @@ class TorqueChannel:
             self.fresh = np.where(live, fresh, self.fresh)
         return value
 
-    def read_arms(
-        self, index: NDArray[np.int64], gamma: Any, step: NDArray[np.int64], draws: NDArray[np.float64]
-    ) -> Any:
+    def read_arms(self, index: NDArray[np.int64], gamma: Any, step: Any, draws: NDArray[np.float64]) -> Any:
         """:meth:`read` of the arms ``index`` alone, in place: their readings (N·m) of the samples ``step``.
 
-        ``gamma`` and ``step`` hold one value per arm of ``index`` and ``draws`` has shape (width, k);
-        the other arms' state is untouched (what :meth:`read` with ``live`` True at ``index`` gives them).
+        ``gamma`` and ``step`` hold one value per arm of ``index`` (or one for all of them) and
+        ``draws`` has shape (width, k); the other arms' state is untouched (what :meth:`read` with
+        ``live`` True at ``index`` gives them).
         """
         if self.faults.active:
             due = np.full(self.bias.size, -1, dtype=np.int64)
@@ -313,12 +310,7 @@ class TorqueChannel:
         return value
 
     def _sample(
-        self,
-        index: NDArray[np.int64] | None,
-        gamma: Any,
-        step: NDArray[np.int64],
-        draws: NDArray[np.float64],
-        copy: bool,
+        self, index: NDArray[np.int64] | None, gamma: Any, step: Any, draws: NDArray[np.float64], copy: bool
     ) -> tuple[Any, ...]:
         """One sample of the arms ``index`` (None: all) after their faults: drift, filter, delay, noise, ADC, faults.
 

@@ -508,7 +508,8 @@ class FlexArmVectorEnv(VectorEnv):
         """
         starts = [self._episode_start(scenario, plan) for scenario, plan in zip(scenarios, plans)]
         arms = idx.tolist()
-        if len(plans) == 1:
+        one_plan = len(plans) == 1
+        if one_plan:
             scenarios, plans, starts = scenarios * len(arms), plans * len(arms), starts * len(arms)
         one = len({id(start) for start in starts}) == 1  # one start for all: scalars, broadcast
 
@@ -523,11 +524,11 @@ class FlexArmVectorEnv(VectorEnv):
         self._base[idx] = values(lambda s: self._table_offset(s.table), np.int64)
         if self._ideal:
             self._stage_base[idx] = values(lambda s: self._stage_offset(s.stages), np.int64)
-        limits = np.array([plan.n_steps for plan in plans], dtype=np.int64)
-        if self.max_episode_steps is not None:
-            limits = np.minimum(limits, self.max_episode_steps * self.frame_skip)
-        self._n_steps[idx] = limits
-        self._next_event[idx] = [plan.event_steps[0] if plan.event_steps else _NEVER for plan in plans]
+        limit = None if self.max_episode_steps is None else self.max_episode_steps * self.frame_skip
+        distinct = plans[:1] if one_plan else plans
+        ends = [plan.n_steps if limit is None else min(plan.n_steps, limit) for plan in distinct]
+        firsts = [plan.event_steps[0] if plan.event_steps else _NEVER for plan in distinct]
+        self._n_steps[idx], self._next_event[idx] = (ends[0], firsts[0]) if one_plan else (ends, firsts)
         states = values(lambda s: s.state)
         for row, component in enumerate(self._x):
             component[idx] = states[row] if one else states[:, row]
@@ -550,17 +551,19 @@ class FlexArmVectorEnv(VectorEnv):
                 self.plant.put_data(self._data, idx, np.concatenate(columns))
         gamma = values(lambda s: s.gamma)
         self._gamma[idx] = gamma
-        # the tare bias: the sensor stream's next value, times its standard deviation
-        bias = self.sensors.torque_bias_std * self.noise_streams.take(self._sensor_rngs, idx)[0] if self.noise else 0.0
+        # The sensor stream's next two samples: the first's first value times its standard deviation is the
+        # tare bias, the second is the first reading's (the channel's episode draws come from np_random).
+        streams = self.noise_streams
+        draws = streams.take(self._sensor_rngs, idx, count=2)
+        width = streams.width
+        bias = self.sensors.torque_bias_std * draws[0] if self.noise else 0.0
         channel = self.channel
         for i, plan in zip(arms, plans):
             channel.start(i, self._rngs[i], plan.n_steps, self.noise)
         channel.bias[idx] += bias
-        # The gauge's first reading, at rest (held motor torque); the other arms keep their readings.
-        gamma_arms = np.full(len(arms), gamma) if one else gamma
-        channel.prime(idx, gamma_arms)
-        draws = self.noise_streams.take(self._sensor_rngs, idx)
-        self._torque_read[idx] = channel.read_arms(idx, gamma_arms, self._step[idx], draws)
+        # The gauge's first reading, at rest (held motor torque), at sample 0; the other arms keep their readings.
+        channel.prime(idx, gamma)
+        self._torque_read[idx] = channel.read_arms(idx, gamma, 0, draws[width:])
 
     def _table_offset(self, table: np.ndarray) -> int:
         key = id(table)
@@ -714,12 +717,17 @@ class FlexArmVectorEnv(VectorEnv):
         for sample in range(self.frame_skip):
             if sample == 0 and not any_reset:  # every sub-env runs (those that ended were reset)
                 live, all_live = None, True
+            elif sample == 0:  # the sub-envs reset above sit this sample out; no other one has ended
+                live, all_live = ~resetting, False
+                if not live.any():
+                    break
             else:
                 live = ~(resetting | nonfinite | strained | (self._step >= self._n_steps))
                 all_live = bool(live.all())
                 if not all_live and not live.any():
                     break
-            if self._event_countdown <= 0 or not all_live:  # some sub-env may have an event at this sample
+            # Some sub-env may have an event at this sample (the countdown holds for the sub-envs reset above too).
+            if self._event_countdown <= 0 or (not all_live and sample > 0):
                 due = self._step == self._next_event
                 if not all_live:
                     due &= live

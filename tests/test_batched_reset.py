@@ -122,3 +122,21 @@ def _arm(outcome: tuple[Any, ...], i: int = 0) -> tuple[Any, ...]:
     *arrays, info = outcome
     arm = {key: np.asarray(value)[i : i + 1] for key, value in info.items() if key not in ("failure", "_failure")}
     return (*(a[i : i + 1] for a in arrays), arm)
+
+
+def test_noise_streams_take_several_samples_as_one_at_a_time() -> None:
+    # count=2 (the reset's tare bias and first reading) equals two takes, across block ends too
+    from flexarm_env.noise import NoiseStreams
+
+    def streams() -> tuple[NoiseStreams, list[np.random.Generator]]:
+        return NoiseStreams(4, (1.0, 0.5), block=3), [np.random.default_rng(s) for s in range(4)]
+
+    (a, rngs_a), (b, rngs_b) = streams(), streams()
+    index = np.array([0, 2, 3])
+    for k in range(7):
+        some = index[: 1 + k % 3]
+        together = a.take(rngs_a, some, count=2)
+        apart = np.concatenate([b.take(rngs_b, some), b.take(rngs_b, some)])
+        assert together.shape == (4, some.size) and np.array_equal(together, apart)
+        assert np.array_equal(a.take(rngs_a), b.take(rngs_b))  # every arm, one sample
+        assert np.array_equal(a.cursor, b.cursor)
