@@ -617,7 +617,9 @@ class FlexArmVectorEnv(VectorEnv):
             ``(num_envs, 7)`` float32, ``(num_envs,)`` float64, bool, bool and the batched info.
         """
         obs, rewards, terminated, truncated, values, changed, kinds, failure = self._step_batch(actions)
-        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure, values)
+        # a failure reason is given exactly where a sub-env terminated (flagged; never one reset this step)
+        failed = None if failure is None else terminated.copy()
+        return obs, rewards, terminated, truncated, self._infos(None, changed, kinds, failure, values, failed)
 
     def step_arm(self, action: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """:meth:`step` of a one-arm env, its outputs unbatched: what :class:`~flexarm_env.env.FlexArmEnv` returns.
@@ -1052,11 +1054,13 @@ class FlexArmVectorEnv(VectorEnv):
         kinds: np.ndarray | None,
         failure: np.ndarray | None,
         values_block: np.ndarray | None = None,
+        failed: np.ndarray | None = None,
     ) -> dict[str, Any]:
         """The single env's info batched as ``SyncVectorEnv`` batches it (``mask``: sub-envs reporting).
 
         ``values_block`` holds the float values in the rows of :data:`flexarm_env.compiled.INFO_ROWS`
-        (the compiled kernel writes them); without it they are computed here.
+        (the compiled kernel writes them); without it they are computed here. ``failed`` is
+        ``failure``'s mask of sub-envs with a reason, where the caller knows it (else it is computed).
         """
         n = self.num_envs
         if self._every is None:  # shared, read-only: every sub-env reports / no event
@@ -1074,7 +1078,7 @@ class FlexArmVectorEnv(VectorEnv):
             info[key] = value
             info[flag] = every
         if failure is not None:
-            info["failure"], info["_failure"] = failure, failure != None  # noqa: E711
+            info["failure"], info["_failure"] = failure, failure != None if failed is None else failed  # noqa: E711
         return info
 
     def _info_values(self, values_block: np.ndarray | None) -> list[np.ndarray]:
