@@ -22,6 +22,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
+from benchmarks import runinfo
 from benchmarks.argtypes import UsageError
 
 #: subcommand -> (module, one-line help)
@@ -76,6 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from benchmarks.parallel import SweepFailed
 
     args = build_parser().parse_args(argv)
+    runinfo.mark_start()  # config.json names the code this run imports, not a later checkout
     previous = signal.getsignal(signal.SIGTERM)
     try:
         signal.signal(signal.SIGTERM, _terminate)

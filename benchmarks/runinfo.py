@@ -67,6 +67,24 @@ def git_commit(path: Path | None = None) -> str | None:
     return commit + ("-dirty" if dirty else "")
 
 
+#: the checkout's commit when the running command started (:func:`mark_start`)
+_START: dict[str, str | None] = {}
+
+
+def mark_start() -> None:
+    """Record the checkout's commit now, at a command's start: the code the run imports.
+
+    :func:`write_config` writes it instead of the commit checked out when the run ends (a long run
+    outlives commits made meanwhile). The ``flexarm`` entry point calls it before each command.
+    """
+    _START["commit"] = git_commit()
+
+
+def run_commit() -> str | None:
+    """The commit of :func:`mark_start`, or the checkout's now when no command marked one."""
+    return _START["commit"] if "commit" in _START else git_commit()
+
+
 def versions() -> dict[str, str | None]:
     """Installed versions of the packages a run depends on (None when absent)."""
     out: dict[str, str | None] = {"python": platform.python_version()}
@@ -102,7 +120,7 @@ def write_config(out: Path, args: argparse.Namespace | Mapping[str, Any], **extr
         "arguments": _jsonable(arguments),
         "command": " ".join(["flexarm", *sys.argv[1:]]) if sys.argv else None,
         "versions": versions(),
-        "git_commit": git_commit(),
+        "git_commit": run_commit(),
         "platform": platform.platform(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         **{k: _jsonable(v) for k, v in extra.items()},

@@ -190,3 +190,27 @@ def test_output_piped_into_head_still_leaves_the_files_in_place(tmp_path):
     proc.wait(timeout=120)
     assert "Traceback" not in err
     assert (out / "table2.csv").exists() and (out / "config.json").exists() and not list(out.glob(".incomplete-*"))
+
+
+def test_config_names_the_commit_the_command_started_on(tmp_path, monkeypatch):
+    # A long run outlives commits made meanwhile: config.json names the checkout at the command's
+    # start (the code the run imported), not the one at its end. The checkout moves from "a" to
+    # "b" once the estimators have run.
+    import estimators
+    from benchmarks import runinfo
+
+    checkout = {"commit": "a" * 40}
+    monkeypatch.setattr(runinfo, "git_commit", lambda path=None: checkout["commit"])
+    real_run = estimators.run
+
+    def run_then_commit(*args, **kwargs):
+        series = real_run(*args, **kwargs)
+        checkout["commit"] = "b" * 40
+        return series
+
+    monkeypatch.setattr(estimators, "run", run_then_commit)
+    log = _log(tmp_path / "log.csv", 2000)
+    out = tmp_path / "out"
+    assert main(["estimate", str(log), "--estimators", "algebraic", "--out", str(out)]) == 0
+    assert checkout["commit"] == "b" * 40  # the checkout did move during the run
+    assert json.loads((out / "config.json").read_text())["git_commit"] == "a" * 40
