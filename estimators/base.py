@@ -197,6 +197,30 @@ def model_error_std(beam_mass: float) -> float:
     return 0.5 * (0.5 - first_mode_alpha(0.0, mb)) * mb if mb > 0.0 else 0.0
 
 
+def sensor_figures(
+    sensors: SensorParams,
+    torque_noise_std: float | None,
+    angle_noise_std: float | None,
+    torque_bias_std: float | None,
+    encoder_resolution: float | None,
+    torque_full_scale: float | None,
+) -> tuple[float, float, float, float, float]:
+    """A constructor's sensor figures, each as given or, when None, the ``sensors``' own.
+
+    Returns ``(torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution,
+    torque_full_scale)`` in N·m, rad, N·m, rad and N·m; the angle noise defaults to the quantization
+    of the encoder, ``encoder_resolution / sqrt(12)``. They are checked by the constructor.
+    """
+    resolution = sensors.encoder_resolution if encoder_resolution is None else encoder_resolution
+    return (
+        sensors.torque_noise_std if torque_noise_std is None else torque_noise_std,
+        float(resolution) / math.sqrt(12.0) if angle_noise_std is None else angle_noise_std,
+        sensors.torque_bias_std if torque_bias_std is None else torque_bias_std,
+        resolution,
+        sensors.torque_full_scale if torque_full_scale is None else torque_full_scale,
+    )
+
+
 def check_positive(value: float, name: str, allow_zero: bool = False) -> float:
     """Return ``value`` as a float or raise ValueError naming it if not finite and > 0 (>= 0)."""
     try:

@@ -75,7 +75,7 @@ from typing import Any
 
 import numpy as np
 
-from estimators.base import Estimator, check_optional_positive, check_positive
+from estimators.base import Estimator, check_optional_positive, check_positive, sensor_figures
 from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.noise import EncoderSpan, TorqueNoise
@@ -151,8 +151,8 @@ class EKFEstimator(Estimator):
         tip acceleration, held over each sample) and the measurement (``σΓ / c``). Default the
         sensors' (``model.sensors``, else ``SensorParams()``: 0.025).
     angle_noise_std : float, optional
-        Noise of the encoder reading of ``θm`` (rad; default the quantization of the sensors'
-        encoder, ``encoder_resolution / sqrt(12)``, 20000 counts: ``2π / 20000 / sqrt(12)``): the
+        Noise of the encoder reading of ``θm`` (rad; default the quantization of the encoder,
+        ``encoder_resolution / sqrt(12)``, 20000 counts: ``2π / 20000 / sqrt(12)``): the
         measurement's, ``R = σθ² span + (σΓ / c)²``.
     rate_noise : float
         Process noise on ``θt'`` (rad/s/√s): unmodelled torques, the interpolation of ``Γ``.
@@ -237,15 +237,9 @@ class EKFEstimator(Estimator):
     ) -> None:
         super().__init__()
         link, sensors = self._configure_model(link, model)
-        if torque_noise_std is None:
-            torque_noise_std = sensors.torque_noise_std
-        if angle_noise_std is None:
-            angle_noise_std = sensors.encoder_resolution / math.sqrt(12.0)
-        if torque_bias_std is None:
-            torque_bias_std = sensors.torque_bias_std
-        if encoder_resolution is None:
-            encoder_resolution = sensors.encoder_resolution
-        full_scale = sensors.torque_full_scale if torque_full_scale is None else torque_full_scale
+        torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(
+            sensors, torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, torque_full_scale
+        )
         self._configure_inputs(full_scale, outlier_gate, gauge_screen)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
