@@ -93,6 +93,11 @@ def _tip_with_torque(
     return 0.0, 0.0, theta_t_dot, dynamics.tip_acceleration(theta_t + gamma / c, theta_t, theta_t_dot, mass, link, math)
 
 
+def _rigid_inertia(mass: float, link: LinkParams) -> float:
+    """``J = (m − Mb/6) l²`` (kg·m²): the rigid arm's inertia at the static payload ``m`` (kg), module doc."""
+    return (mass - link.beam_mass / 6.0) * link.length**2
+
+
 def _beam_accel(
     psi: float, psi_dot: float, gamma: float, gamma_rate: float, mass: float, link: LinkParams, k_motor: float
 ) -> tuple[float, float, float, float, float]:
@@ -100,7 +105,7 @@ def _beam_accel(
 
     ``gamma`` is ``Γ − b`` (N·m), ``gamma_rate`` is ``Γ'`` (N·m/s), ``k_motor`` is ``km`` (kg·m²).
     """
-    inertia = (mass - link.beam_mass / 6.0) * link.length**2
+    inertia = _rigid_inertia(mass, link)
     kappa = k_motor / inertia
     theta = psi - kappa * gamma / link.stiffness
     theta_dot = psi_dot - kappa * gamma_rate / link.stiffness
@@ -510,8 +515,7 @@ class EKFEstimator(Estimator):
 
     def _inertia(self, mass: float) -> float:
         """The inertia that ``Γ`` accelerates (kg·m²): ``m l²``, model-aware ``(m − Mb/6) l²`` (module doc)."""
-        link = self.link
-        return (mass - link.beam_mass / 6.0) * link.length**2 if self.beam_terms is not None else mass * link.length**2
+        return _rigid_inertia(mass, self.link) if self.beam_terms is not None else mass * self.link.length**2
 
     def _measurement(self, x: np.ndarray, torque: float) -> tuple[float, np.ndarray, float]:
         """The measurement's model: ``θm − Γ/c`` predicted as ``x[0] + offset``; ``(offset, H, 1 − κ)``.
