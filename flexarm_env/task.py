@@ -9,9 +9,12 @@ kernel of :mod:`flexarm_env.compiled` transcribes :func:`reward`.
 from __future__ import annotations
 
 import math
+from copy import deepcopy
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
 
 from flexarm_env.params import RewardParams, SensorParams
 
@@ -68,6 +71,51 @@ def reward(tip_error: Any, deflection_rate: Any, action: Any, weights: RewardPar
     )
 
 
+class ActionBox(spaces.Box):
+    """The action space: a float :class:`gymnasium.spaces.Box` with finite bounds, equal everywhere.
+
+    :meth:`sample` gives Gymnasium's ``Box.sample`` draw for draw (the same values from the same
+    seed: ``low + (high − low) U`` from one ``uniform`` call) without its masks over the four kinds
+    of interval, about 7× faster (11 µs → 1.5 µs for one action, 70 µs → 10 µs for 1024, measured
+    with ``timeit``): the random-action benchmarks time the env, not the sampler. Its batched space
+    (``gymnasium.vector.utils.batch_space``) is an ``ActionBox`` too.
+
+    Parameters
+    ----------
+    low, high : float
+        The bounds of every entry (finite, ``low < high``).
+    shape : tuple of int
+        The space's shape.
+    dtype : numpy dtype, optional
+        A float dtype (default float32).
+    seed : int or numpy.random.Generator, optional
+        As for ``Box``.
+    """
+
+    def __init__(
+        self, low: float, high: float, shape: tuple[int, ...], dtype: Any = np.float32, seed: Any = None
+    ) -> None:
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ValueError(f"ActionBox needs finite bounds low < high, got low={low!r}, high={high!r}")
+        if np.dtype(dtype).kind != "f":
+            raise ValueError(f"ActionBox needs a float dtype, got {dtype!r}")
+        super().__init__(low, high, shape=shape, dtype=dtype, seed=seed)
+        # The bounds as the dtype holds them, in float64: what Box.sample hands to uniform.
+        self._low, self._high = float(self.low.flat[0]), float(self.high.flat[0])
+
+    def sample(self, mask: None = None, probability: None = None) -> np.ndarray:
+        """A uniform sample in the box, the one ``Box.sample`` gives (masks are refused as by ``Box``)."""
+        if mask is not None or probability is not None:
+            return super().sample(mask, probability)  # Box's error
+        return self.np_random.uniform(self._low, self._high, size=self.shape).astype(self.dtype)
+
+
+@batch_space.register(ActionBox)
+def _batch_action_box(space: ActionBox, n: int = 1) -> ActionBox:
+    """``batch_space`` of an :class:`ActionBox`: an ActionBox of shape ``(n, *shape)``, as for a Box."""
+    return ActionBox(space._low, space._high, (n, *space.shape), space.dtype, seed=deepcopy(space.np_random))
+
+
 def action_value(action: Any) -> float:
     """The one action value as a float clipped to [-1, 1].
 
@@ -88,4 +136,4 @@ def action_value(action: Any) -> float:
     return min(max(value, -1.0), 1.0)
 
 
-__all__ = ["OBS_NAMES", "RATE_BOUND", "action_value", "observation_bounds", "reward"]
+__all__ = ["ActionBox", "OBS_NAMES", "RATE_BOUND", "action_value", "observation_bounds", "reward"]

@@ -43,7 +43,7 @@ from flexarm_env.noise import NoiseStreams, sensor_generator
 from flexarm_env.plant import LumpedPlant, make_plant
 from flexarm_env.presets import build_config
 from flexarm_env.scenarios import Scenario
-from flexarm_env.task import observation_bounds, reward
+from flexarm_env.task import ActionBox, observation_bounds, reward
 
 #: The info keys with their ``_key`` masks, in the order :meth:`FlexArmVectorEnv._infos` fills them.
 _INFO_KEYS = tuple((key, f"_{key}") for key in (*compiled.INFO_ROWS, "payload_changed", "event"))
@@ -214,7 +214,7 @@ class FlexArmVectorEnv(VectorEnv):
         from gymnasium import spaces
 
         self.single_observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.single_action_space = ActionBox(-1.0, 1.0, (1,))
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
         self._obs_low, self._obs_high = low, high
