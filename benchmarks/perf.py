@@ -21,10 +21,13 @@ own next-step autoreset). That is what an exploring agent does. Sections, in one
   mask, and next-step autoreset with ``k`` arms ending every step (episodes cut to
   ``min(64, N) − 1`` steps and started in turn), charged as the time above the same number of
   steps without resets, divided by the autoresets counted.
-- ``rl`` (with ``--rl``): SB3 PPO training steps/s with the hyperparameters and ``n_envs`` of
-  ``flexarm train-rl`` on FlexArm-v1 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (and,
-  for comparison, through SB3's ``DummyVecEnv`` over single envs) against the same PPO on
-  ``CartPole-v1`` (``DummyVecEnv``), in the same process (:func:`measure_rl`).
+- ``rl`` (with ``--rl``): SB3 PPO with the hyperparameters of ``flexarm train-rl`` on FlexArm-v1
+  (tier ``--rl-preset``, default ``rig``; ``--rl-n-envs`` envs, default 8) through
+  :class:`controllers.rl_vec_env.FlexArmVecEnv` (and, for comparison, through SB3's ``DummyVecEnv``
+  over single envs) against the same PPO on ``CartPole-v1`` (``DummyVecEnv``), in the same process
+  (:func:`measure_rl`): ``learn()`` steps/s, and the whole ``flexarm train-rl`` command of
+  ``--rl-steps`` steps (training with its periodic evaluations, saving, scoring) against the same
+  pipeline on CartPole-v1 (:func:`cartpole_command`).
 - ``estimator``: µs per ``update`` of each estimator of ``estimators.available()`` over a
   recorded ``exp2`` episode, and samples/s of the offline (vectorized) path of those that have one.
 - ``roofline``: the distance to the limit of each tier's compiled kernel (:func:`measure_roofline`):
@@ -81,7 +84,11 @@ TARGETS: dict[str, Any] = {
     "vector_roofline": {"rig": {1024: 0.5}},
     "random_vs_zero": {1024: ">= 0.7"},
     "rl": ">= 1.0",
+    "rl_command": ">= 0.7",
 }
+#: Training steps of the rl section's whole-command run: two of train-rl's periodic evaluations (every
+#: ``eval_freq`` = 20 000 steps, as in a default 200 000-step run) and its scoring.
+RL_COMMAND_STEPS = 40_000
 
 
 def target(section: str, tier: str = "paper", n: int | None = None, bound: float | None = None) -> str:
@@ -117,8 +124,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--rl", action="store_true", help="add the rl section: SB3 PPO training steps/s against CartPole-v1"
     )
+    parser.add_argument("--rl-preset", default="rig", help="tier of the rl section (default rig)")
+    parser.add_argument("--rl-n-envs", type=int, default=8, help="n_envs of the rl section (default 8)")
     parser.add_argument(
-        "--rl-n-envs", type=int, default=None, help="n_envs of the rl section (default: flexarm train-rl's)"
+        "--rl-steps",
+        type=int,
+        default=RL_COMMAND_STEPS,
+        help=f"training steps of the rl section's whole-command run (default {RL_COMMAND_STEPS})",
     )
 
 
@@ -136,8 +148,12 @@ def check_args(args: argparse.Namespace) -> None:
     bad = [p for p in args.presets if p not in presets.names()]
     if bad:
         raise ValueError(f"--presets must be tiers of {presets.names()}, got {bad[0]!r}")
-    if getattr(args, "rl_n_envs", None) is not None and args.rl_n_envs < 1:
+    if getattr(args, "rl_n_envs", 1) < 1:
         raise ValueError(f"--rl-n-envs must be a whole number >= 1, got {args.rl_n_envs!r}")
+    if getattr(args, "rl_steps", 1) < 1:
+        raise ValueError(f"--rl-steps must be a whole number >= 1, got {args.rl_steps!r}")
+    if getattr(args, "rl_preset", "paper") not in presets.names():
+        raise ValueError(f"--rl-preset must be a tier of {presets.names()}, got {args.rl_preset!r}")
 
 
 def _calibrate(run_n: Callable[[int], float], seconds: float) -> int:
@@ -653,26 +669,43 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
     return rows, None
 
 
-def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, Any]]:
-    """Rows of the ``rl`` section: SB3 PPO training steps/s, FlexArm-v1 against CartPole-v1.
+def measure_rl(
+    repeats: int, config: TrainConfig, rollouts: int = 1, command_steps: int = RL_COMMAND_STEPS
+) -> list[dict[str, Any]]:
+    """Rows of the ``rl`` section: SB3 PPO on FlexArm-v1 (``config``'s tier) against PPO on CartPole-v1.
 
-    The same PPO (the hyperparameters of :class:`benchmarks.train_rl.TrainConfig`) and ``n_envs``
-    train on FlexArm-v1 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (the default of
-    ``flexarm train-rl``), on FlexArm-v1 through SB3's ``DummyVecEnv`` over single envs, and on
+    ``config`` is train-rl's configuration (:class:`benchmarks.train_rl.TrainConfig`) that both sides
+    use: its tier (``preset``, one), ``n_envs``, hyperparameters, evaluation and scoring.
+
+    ``learn()``: the same PPO (the hyperparameters of :class:`benchmarks.train_rl.TrainConfig`) and
+    ``n_envs`` train on FlexArm-v1 through :class:`controllers.rl_vec_env.FlexArmVecEnv` (the default
+    of ``flexarm train-rl``), on FlexArm-v1 through SB3's ``DummyVecEnv`` over single envs, and on
     ``CartPole-v1`` through ``DummyVecEnv`` (SB3's ``make_vec_env``). Each timed run is
     ``model.learn`` over ``rollouts`` rollouts (collection and update), after one untimed; the
     ``3 · repeats`` runs of each are taken in turn and the best counts (a shared machine's load
     comes and goes on the scale of one run).
+
+    The whole command: :func:`benchmarks.train_rl.train` (``flexarm train-rl --preset PRESET
+    --n-envs N --steps command_steps`` with ``config``'s other values: training with its periodic
+    evaluations, saving and scoring) against :func:`cartpole_command` with the same settings, once
+    each, timed end to end, in steps/s.
     """
+    import tempfile
+
     import torch
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
 
-    config = TrainConfig(n_envs=n_envs, progress=False)
+    from benchmarks.train_rl import train
+
+    preset, n_envs = config.preset, config.n_envs
+    config = dataclasses.replace(config, progress=False)
     torch.set_num_threads(config.torch_threads)
+    flexarm = "PPO FlexArm-v1 (FlexArmVecEnv)"
+    reference = "PPO CartPole-v1 (DummyVecEnv)"
     envs = {
-        "PPO FlexArm-v1 (FlexArmVecEnv)": make_vec_env(config, n_envs, 0),
+        flexarm: make_vec_env(config, n_envs, 0),
         "PPO FlexArm-v1 (DummyVecEnv)": make_vec_env(dataclasses.replace(config, vec_env="dummy"), n_envs, 0),
-        "PPO CartPole-v1 (DummyVecEnv)": sb3_make_vec_env("CartPole-v1", n_envs=n_envs, seed=0),
+        reference: sb3_make_vec_env("CartPole-v1", n_envs=n_envs, seed=0),
     }
     models = {name: build_model(config, env, 0) for name, env in envs.items()}
     steps = rollouts * config.ppo_n_steps * n_envs
@@ -686,15 +719,16 @@ def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, A
             best[name] = max(best[name], steps / (perf_counter() - t0))
     for env in envs.values():
         env.close()
-    reference = "PPO CartPole-v1 (DummyVecEnv)"
     workload = f"PPO, TrainConfig hyperparameters, {rollouts} rollouts of {config.ppo_n_steps} x {n_envs} steps"
     rows = []
     for name, rate in best.items():
         ratio: float | str = rate / best[reference] if name != reference else ""
+        subject = name.replace("FlexArm-v1", f"FlexArm-v1 {preset}")
+        aim = target("rl") if name == flexarm else ""
         rows.append(
             _row(
                 "rl",
-                name,
+                subject,
                 n_envs,
                 workload,
                 "steps_per_s",
@@ -702,10 +736,96 @@ def measure_rl(repeats: int, n_envs: int, rollouts: int = 1) -> list[dict[str, A
                 "1/s",
                 reference if ratio != "" else "",
                 ratio,
-                target("rl") if name == "PPO FlexArm-v1 (FlexArmVecEnv)" else "",
+                aim,
             )
         )
+    command = dataclasses.replace(config, steps=command_steps)
+    rates = {}
+    with tempfile.TemporaryDirectory(prefix="flexarm-perf-rl-") as tmp:
+        t0 = perf_counter()
+        train(dataclasses.replace(command, out=str(Path(tmp) / "flexarm")))
+        rates[flexarm] = command_steps / (perf_counter() - t0)
+        t0 = perf_counter()
+        cartpole_command(command, Path(tmp) / "cartpole")
+        rates[reference] = command_steps / (perf_counter() - t0)
+    workload = (
+        f"whole train-rl command: {command_steps} steps, evaluation every {config.eval_freq} "
+        f"({config.eval_episodes} episodes), saving, scoring ({config.score_episodes} episodes x 3 policies)"
+    )
+    rows.append(
+        _row(
+            "rl",
+            f"PPO FlexArm-v1 {preset} (flexarm train-rl)",
+            n_envs,
+            workload,
+            "steps_per_s",
+            rates[flexarm],
+            "1/s",
+            "PPO CartPole-v1 (the same pipeline)",
+            rates[flexarm] / rates[reference],
+            target("rl_command"),
+        )
+    )
+    rows.append(
+        _row(
+            "rl",
+            "PPO CartPole-v1 (the same pipeline)",
+            n_envs,
+            workload,
+            "steps_per_s",
+            rates[reference],
+            "1/s",
+            "",
+            "",
+            "",
+        )
+    )
     return rows
+
+
+def cartpole_command(config: TrainConfig, out: Path) -> None:
+    """``flexarm train-rl``'s pipeline on CartPole-v1: the reference of the rl section's whole command.
+
+    The same PPO (:func:`benchmarks.train_rl.build_model`), ``n_envs`` and ``steps``; SB3's
+    ``EvalCallback`` every ``eval_freq`` steps over ``eval_episodes`` episodes of one env, saving
+    the best model; the final model saved; then ``score_episodes`` seeded episodes of each of three
+    policies (action 0, the best and the final model), as train-rl scores open loop and its two
+    models. Files go to ``out``.
+    """
+    import gymnasium as gym
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+
+    out.mkdir(parents=True, exist_ok=True)
+    env = sb3_make_vec_env("CartPole-v1", n_envs=config.n_envs, seed=config.seeds[0])
+    eval_env = sb3_make_vec_env("CartPole-v1", n_envs=1, seed=config.eval_seed)
+    model = build_model(config, env, config.seeds[0])
+    callback = EvalCallback(
+        eval_env,
+        n_eval_episodes=config.eval_episodes,
+        eval_freq=max(1, config.eval_freq // config.n_envs),
+        best_model_save_path=str(out),
+        log_path=str(out),
+        deterministic=True,
+        verbose=0,
+    )
+    model.learn(total_timesteps=config.steps, callback=callback)
+    env.close()
+    eval_env.close()
+    model.save(out / "final_model.zip")
+    if not (out / "best_model.zip").exists():
+        model.save(out / "best_model.zip")
+    policies: list[Any] = [None, type(model).load(out / "best_model.zip"), type(model).load(out / "final_model.zip")]
+    single = gym.make("CartPole-v1")
+    for policy in policies:
+        for k in range(config.score_episodes):
+            observation, _ = single.reset(seed=config.score_seed + k)
+            ended = False
+            while not ended:
+                action = 0 if policy is None else policy.predict(observation, deterministic=True)[0]
+                observation, _, terminated, truncated, _ = single.step(action)
+                ended = terminated or truncated
+    single.close()
 
 
 def _row(
@@ -797,7 +917,8 @@ def _measure(args: argparse.Namespace, out: Path) -> tuple[str, dict[str, Any]]:
     est_rows, skipped_est = measure_estimators(args.seconds, args.repeats)
     rows += roofline + vector_rows + est_rows
     if args.rl:
-        rows += measure_rl(args.repeats, args.rl_n_envs or TrainConfig().n_envs)
+        config = TrainConfig(preset=args.rl_preset, n_envs=args.rl_n_envs)
+        rows += measure_rl(args.repeats, config, command_steps=args.rl_steps)
     order = [
         "single",
         "vector",

@@ -466,8 +466,11 @@ class FlexArmVectorEnv(VectorEnv):
             for scenario, plan in zip(scenarios, plans):
                 check_frame_skip(plan, self.frame_skip, scenario, self.sensors.dt)
         self._start_episodes(indices, scenarios, plans)
-        self._any_ramp = bool((self._ramp_until > self._step).any())
-        self._countdown = int(np.min(self._n_steps - self._step))
+        # The flags and bounds kept for all arms stay valid for the others: only the reset arms' part is
+        # new (they start at step 0 with no ramp), so no pass over all the arms (a lower bound that is now
+        # too low is refreshed where it runs out, in _end_step and _ramp).
+        self._any_ramp = self._any_ramp and bool((self._ramp_until > self._step).any())
+        self._countdown = min(self._countdown, int(np.min(self._n_steps[indices])))
         # The reset arms' first event and first fault, into the lower bounds kept for all arms (their step is 0).
         self._event_countdown = min(self._event_countdown, int(np.min(self._next_event[indices])))
         if self._faults:
@@ -508,6 +511,9 @@ class FlexArmVectorEnv(VectorEnv):
         """
         starts = [self._episode_start(scenario, plan) for scenario, plan in zip(scenarios, plans)]
         arms = idx.tolist()
+        # One arm (the common autoreset): its scalars are written at an integer index, a third of the cost of
+        # an index array's; the arrays (plant data, the channel's readings) keep idx.
+        at: Any = arms[0] if len(arms) == 1 else idx
         one_plan = len(plans) == 1
         if one_plan:
             scenarios, plans, starts = scenarios * len(arms), plans * len(arms), starts * len(arms)
@@ -521,23 +527,23 @@ class FlexArmVectorEnv(VectorEnv):
             self._event_at[i] = plan.event_array
             if start.stages is not None:
                 self._stage_of[i] = start.stages
-        self._base[idx] = values(lambda s: self._table_offset(s.table), np.int64)
+        self._base[at] = values(lambda s: self._table_offset(s.table), np.int64)
         if self._ideal:
-            self._stage_base[idx] = values(lambda s: self._stage_offset(s.stages), np.int64)
+            self._stage_base[at] = values(lambda s: self._stage_offset(s.stages), np.int64)
         limit = None if self.max_episode_steps is None else self.max_episode_steps * self.frame_skip
         distinct = plans[:1] if one_plan else plans
         ends = [plan.n_steps if limit is None else min(plan.n_steps, limit) for plan in distinct]
         firsts = [plan.event_steps[0] if plan.event_steps else _NEVER for plan in distinct]
-        self._n_steps[idx], self._next_event[idx] = (ends[0], firsts[0]) if one_plan else (ends, firsts)
+        self._n_steps[at], self._next_event[at] = (ends[0], firsts[0]) if one_plan else (ends, firsts)
         states = values(lambda s: s.state)
         for row, component in enumerate(self._x):
-            component[idx] = states[row] if one else states[:, row]
-        self._mass[idx], self._integral[idx] = values(lambda s: s.payload), values(lambda s: s.integral)
-        self._gripper[idx] = self._offset[idx] = 0.0
-        self._step[idx] = self._env_steps[idx] = 0
-        self._ramp_until[idx] = -1
-        self._theta_read[idx], self._rate[idx] = values(lambda s: s.theta_read), 0.0
-        self._motor_torque[idx] = values(lambda s: s.torque)
+            component[at] = states[row] if one else states[:, row]
+        self._mass[at], self._integral[at] = values(lambda s: s.payload), values(lambda s: s.integral)
+        self._gripper[at] = self._offset[at] = 0.0
+        self._step[at] = self._env_steps[at] = 0
+        self._ramp_until[at] = -1
+        self._theta_read[at], self._rate[at] = values(lambda s: s.theta_read), 0.0
+        self._motor_torque[at] = values(lambda s: s.torque)
         if self._data is None:  # the first reset (of every arm)
             self._data = self.plant.payload_data(self._mass.copy())
         elif one:
@@ -550,7 +556,7 @@ class FlexArmVectorEnv(VectorEnv):
             else:
                 self.plant.put_data(self._data, idx, np.concatenate(columns))
         gamma = values(lambda s: s.gamma)
-        self._gamma[idx] = gamma
+        self._gamma[at] = gamma
         # The sensor stream's next two samples: the first's first value times its standard deviation is the
         # tare bias, the second is the first reading's (the channel's episode draws come from np_random).
         streams = self.noise_streams

@@ -105,6 +105,8 @@ def test_vector_target_on_rig_at_1024_is_the_lower_of_its_aim_and_half_the_roofl
         (["--repeats", "0"], "got 0"),
         (["--sizes", "64", "-3"], "got -3"),
         (["--rl-n-envs", "0"], "got 0"),
+        (["--rl-steps", "0"], "got 0"),
+        (["--rl-preset", "lab"], "'lab'"),
         (["--presets", "paper", "lab"], "'lab'"),
     ],
 )
@@ -186,14 +188,34 @@ def test_zero_action_runner_times_steps_only() -> None:
 
 def test_rl_section_rows() -> None:
     pytest.importorskip("stable_baselines3")
-    rows = perf.measure_rl(repeats=1, n_envs=2)
+    from benchmarks import train_rl
+
+    # a whole-command run of 256 steps (one rollout of 2 envs): an evaluation at 128, 1 scoring episode
+    config = train_rl.TrainConfig(preset="rig", n_envs=2, eval_freq=128, score_episodes=1)
+    rows = perf.measure_rl(repeats=1, config=config, command_steps=256)
     by = {r["subject"]: r for r in rows}
     ours, old, ref = (
-        by[f"PPO {s}"] for s in ("FlexArm-v1 (FlexArmVecEnv)", "FlexArm-v1 (DummyVecEnv)", "CartPole-v1 (DummyVecEnv)")
+        by[f"PPO {s}"]
+        for s in ("FlexArm-v1 rig (FlexArmVecEnv)", "FlexArm-v1 rig (DummyVecEnv)", "CartPole-v1 (DummyVecEnv)")
     )
+    command, command_ref = by["PPO FlexArm-v1 rig (flexarm train-rl)"], by["PPO CartPole-v1 (the same pipeline)"]
     assert all(r["section"] == "rl" and r["num_envs"] == 2 and r["value"] > 0 for r in rows)
     assert ours["reference"] == old["reference"] == "PPO CartPole-v1 (DummyVecEnv)" and ref["ratio"] == ""
     assert ours["ratio"] == pytest.approx(ours["value"] / ref["value"]) and ours["target"] == ">= 1.0"
+    assert command["reference"] == "PPO CartPole-v1 (the same pipeline)" and command["target"] == ">= 0.7"
+    assert command["ratio"] == pytest.approx(command["value"] / command_ref["value"])
+    assert "256 steps" in command["workload"] and "1 episodes x 3 policies" in command["workload"]
+
+
+def test_cartpole_command_trains_evaluates_saves_and_scores(tmp_path: Path) -> None:
+    pytest.importorskip("stable_baselines3")
+    from benchmarks.train_rl import TrainConfig
+
+    config = TrainConfig(n_envs=2, steps=512, eval_freq=256, eval_episodes=1, score_episodes=1, progress=False)
+    perf.cartpole_command(config, tmp_path)
+    evaluations = np.load(tmp_path / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [256, 512]  # every eval_freq steps, as train-rl's callback
+    assert (tmp_path / "best_model.zip").exists() and (tmp_path / "final_model.zip").exists()
 
 
 @pytest.mark.skipif(not compiled.available(), reason="compiled kernel not built")
