@@ -19,8 +19,10 @@
  * (NaN and inf keep their IEEE meaning). The only intended differences are cos and tanh: on the lumped
  * plant the arm loops are vectorized with OpenMP SIMD and call glibc's libmvec (documented error
  * <= 4 ulp) for cos and expm1 (tanh is computed from expm1) where numpy calls glibc's scalar cos and its
- * own tanh; on the beam the kernel calls glibc's scalar cos and sin (numpy's bits) and tanh (within an
- * ulp of numpy's), because there the gear's stiff contact amplifies a few ulp to more than 1e-12.
+ * own tanh; on the beam the kernel calls glibc's scalar cos and sin (numpy's bits; sincos, which gives
+ * the same bits) and tanh (within an ulp of numpy's), because there the gear's stiff contact amplifies a
+ * few ulp to more than 1e-12. The rig's beam (rig_sample_block) is still vectorized across the arms: its
+ * arithmetic runs in vector registers and its scalar libm calls in loops of their own.
  *
  * flexarm_env/_kernel_count.cpp compiles this file a second time, as C++ with every double a flop_t that counts
  * the operations done with it (flexarm_env/_flops.h): flexarm perf's flops of an arm-step. FLEXARM_COUNT_FLOPS
@@ -110,7 +112,7 @@ typedef struct {
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 9 /* 9: a masked advance of the lumped plant runs its vectorized loops */
+#define FLEXARM_KERNEL_VERSION 10 /* 10: the rig's beam vectorized across the arms (rig_sample_block) */
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -295,6 +297,7 @@ double scalar_cos(double) __asm__("cos");
 double scalar_sin(double) __asm__("sin");
 double scalar_tanh(double) __asm__("tanh");
 double scalar_expm1(double) __asm__("expm1");
+void scalar_sincos(double, double *, double *) __asm__("sincos"); /* glibc's: sin's and cos's bits, one reduction */
 #endif
 
 /* beam._tanh: tanh from glibc's scalar expm1 (numpy's expm1), the beam's friction in numpy's bits. */
@@ -320,19 +323,27 @@ static inline AI double gear_torque(const Batch *restrict b, double delta, doubl
 /* beam.derivatives of the state xs (n_state values) of arm i with D link coordinates: the motor driven by
  * torque (prescribed == 0), or prescribed on the path (p0, p1, p2) (angle, rate, acceleration). */
 static inline AI void beam_derivatives(const Batch *restrict b, const int64_t D, const int64_t backlash,
-                                       const int64_t prescribed, const double *restrict xs, double tip,
+                                       const int64_t prescribed, const int64_t massive, const int64_t *restrict positions,
+                                       const double *restrict trig, const double *restrict xs, double tip,
                                        const double *restrict inv, double torque, double p0, double p1, double p2,
                                        double *restrict dx) {
     const int64_t n = b->n, S = 2 * D + (backlash ? 2 : 0);
     const int64_t base_prescribed = prescribed && !backlash;
     double y[FLEXARM_MAX_DOFS], v[FLEXARM_MAX_DOFS], f[FLEXARM_MAX_DOFS];
     for (int64_t j = 0; j < D; j++) {
-        int64_t q = backlash ? b->positions[j] : j;
+        int64_t q = backlash ? positions[j] : j;
         y[j] = xs[2 * q];
         v[j] = xs[2 * q + 1];
     }
     if (base_prescribed) y[0] = p0;
     /* _link_forces */
+    if (massive) { /* the rig's layout (rig_layout): K's nonzero entries are K00, K01, K10, K11, K22, K33 */
+        const double *K = b->stiffness_matrix;
+        f[0] = -(K[0] * y[0] + K[1] * y[1]) - b->damping_vector[0] * v[0];
+        f[1] = -(K[4] * y[0] + K[5] * y[1]) - b->damping_vector[1] * v[1];
+        f[2] = -(K[10] * y[2]) - b->damping_vector[2] * v[2];
+        f[3] = -(K[15] * y[3]) - b->damping_vector[3] * v[3];
+    } else
     for (int64_t r = 0; r < D; r++) { /* beam._stiffness_product: K's nonzero entries of the row, in order */
         double acc = 0.0;
         int64_t any = 0;
@@ -345,18 +356,20 @@ static inline AI void beam_derivatives(const Batch *restrict b, const int64_t D,
         }
         f[r] = -acc - b->damping_vector[r] * v[r];
     }
-    f[1] = f[1] - tip * b->gravity * b->length * scalar_cos(y[1]);
-    if (b->mbgl != 0.0) {
-        double cos_b = scalar_cos(y[0]);
+    f[1] = f[1] - tip * b->gravity * b->length * (trig ? trig[0] : scalar_cos(y[1]));
+    if (massive || b->mbgl != 0.0) { /* massive: the rig's layout, mbgl != 0 (no branch in a vectorized loop) */
+        double cos_b = trig ? trig[1] : scalar_cos(y[0]);
         for (int64_t r = 0; r < D; r++) f[r] = f[r] - b->gravity_scaled[r] * cos_b;
         double w = b->mean_vector[0] * y[0]; /* beam._mean_deflection */
         for (int64_t c = 1; c < D; c++) w = w + b->mean_vector[c] * y[c];
-        f[0] = f[0] + b->mbgl * scalar_sin(y[0]) * w;
+        f[0] = f[0] + b->mbgl * (trig ? trig[2] : scalar_sin(y[0])) * w;
     }
     /* derivatives */
     for (int64_t r = 0; r < S; r += 2) dx[r] = xs[r + 1];
     if (!prescribed) {
-        double friction = b->viscous * xs[1] + b->coulomb * beam_tanh(xs[1] / b->coulomb_velocity); /* beam._friction */
+        const double z = trig ? trig[4] : xs[1] / b->coulomb_velocity;
+        const double tanh_z = trig ? copysign(-trig[3] / (trig[3] + 2.0), z) : beam_tanh(z); /* beam_tanh */
+        double friction = b->viscous * xs[1] + b->coulomb * tanh_z; /* beam._friction */
         if (backlash) {
             double tau = gear_torque(b, xs[0] - xs[4], xs[1] - xs[5]);
             dx[1] = (torque - friction - tau) / b->inertia;
@@ -383,27 +396,28 @@ static inline AI void beam_derivatives(const Batch *restrict b, const int64_t D,
     for (int64_t r = 0; r < D; r++) { /* beam._solve */
         double acc = inv[r * D * n] * f[0];
         for (int64_t c = 1; c < D; c++) acc = acc + inv[(r * D + c) * n] * f[c];
-        dx[2 * (backlash ? b->positions[r] : r) + 1] = acc; /* acceleration_rows */
+        dx[2 * (backlash ? positions[r] : r) + 1] = acc; /* acceleration_rows */
     }
 }
 
 /* beam.gauge_torque: the base bending moment at the state xs with its derivative dx. */
 static inline AI double beam_gauge(const Batch *restrict b, const int64_t D, const int64_t backlash,
-                                   const double *restrict xs, const double *restrict dx, double tip) {
+                                   const int64_t massive, const double *restrict trig, const double *restrict xs,
+                                   const double *restrict dx, double tip) {
     const int64_t base = backlash ? 4 : 0, mode = backlash ? 6 : 4;
     double acc[FLEXARM_MAX_DOFS];
     acc[0] = dx[base + 1];
     acc[1] = dx[3];
     for (int64_t k = 0; k < D - 2; k++) acc[k + 2] = dx[mode + 2 * k + 1];
     double theta_b = xs[base], theta_t = xs[2];
-    double gamma = tip * (b->length2) * acc[1] + tip * b->gravity * b->length * scalar_cos(theta_t);
+    double gamma = tip * (b->length2) * acc[1] + tip * b->gravity * b->length * (trig ? trig[0] : scalar_cos(theta_t));
     gamma = gamma + b->damping * xs[3];
-    if (b->ml2 != 0.0) {
+    if (massive || b->ml2 != 0.0) {
         double inertial = b->inertia_rows[0] * acc[0];
         for (int64_t k = 1; k < D; k++) inertial = inertial + b->inertia_rows[k] * acc[k];
         double w_bar = b->mean[0] * (theta_t - theta_b);
         for (int64_t k = 0; k < D - 2; k++) w_bar = w_bar + b->mean[k + 1] * xs[mode + 2 * k];
-        double weight = 0.5 * scalar_cos(theta_b) - scalar_sin(theta_b) * w_bar;
+        double weight = 0.5 * (trig ? trig[1] : scalar_cos(theta_b)) - (trig ? trig[2] : scalar_sin(theta_b)) * w_bar;
         gamma = gamma + b->ml2 * inertial + b->mbgl * weight;
     }
     return gamma;
@@ -431,13 +445,13 @@ static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const 
             m0 = b->stage[j + 1] + offset, m1 = b->stage[len + j + 1], m2 = b->stage[2 * len + j + 1];
             e0 = b->stage[j + 2] + offset, e1 = b->stage[len + j + 2], e2 = b->stage[2 * len + j + 2];
         }
-        beam_derivatives(b, D, backlash, prescribed, xs, tip, inv, torque, a0, a1, a2, k1);
+        beam_derivatives(b, D, backlash, prescribed, 0, b->positions, 0, xs, tip, inv, torque, a0, a1, a2, k1);
         for (int64_t r = 0; r < S; r++) t[r] = xs[r] + half * k1[r];
-        beam_derivatives(b, D, backlash, prescribed, t, tip, inv, torque, m0, m1, m2, k2);
+        beam_derivatives(b, D, backlash, prescribed, 0, b->positions, 0, t, tip, inv, torque, m0, m1, m2, k2);
         for (int64_t r = 0; r < S; r++) t[r] = xs[r] + half * k2[r];
-        beam_derivatives(b, D, backlash, prescribed, t, tip, inv, torque, m0, m1, m2, k3);
+        beam_derivatives(b, D, backlash, prescribed, 0, b->positions, 0, t, tip, inv, torque, m0, m1, m2, k3);
         for (int64_t r = 0; r < S; r++) t[r] = xs[r] + h * k3[r];
-        beam_derivatives(b, D, backlash, prescribed, t, tip, inv, torque, e0, e1, e2, k4);
+        beam_derivatives(b, D, backlash, prescribed, 0, b->positions, 0, t, tip, inv, torque, e0, e1, e2, k4);
         for (int64_t r = 0; r < S; r++) xs[r] = xs[r] + sixth * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r]);
     }
     double gamma;
@@ -446,18 +460,127 @@ static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const 
         double p0 = b->stage[end] + offset, p1 = b->stage[len + end], p2 = b->stage[2 * len + end];
         xs[0] = p0;
         xs[1] = p1;
-        beam_derivatives(b, D, backlash, prescribed, xs, tip, inv, 0.0, p0, p1, p2, k1);
-        gamma = beam_gauge(b, D, backlash, xs, k1, tip);
+        beam_derivatives(b, D, backlash, prescribed, 0, b->positions, 0, xs, tip, inv, 0.0, p0, p1, p2, k1);
+        gamma = beam_gauge(b, D, backlash, 0, 0, xs, k1, tip);
         /* dynamics.ideal_motor_torque with the reference acceleration at the next sample */
         int64_t k = b->base[i] + b->step[i] + 1;
         b->motor_torque[i] = gamma + b->inertia * b->ref[2 * b->ref_len + k] + b->viscous * p1 +
                              b->coulomb * scalar_tanh(p1 / b->coulomb_velocity);
     } else {
-        beam_derivatives(b, D, backlash, prescribed, xs, tip, inv, torque, 0.0, 0.0, 0.0, k1);
-        gamma = beam_gauge(b, D, backlash, xs, k1, tip);
+        beam_derivatives(b, D, backlash, prescribed, 0, b->positions, 0, xs, tip, inv, torque, 0.0, 0.0, 0.0, k1);
+        gamma = beam_gauge(b, D, backlash, 0, 0, xs, k1, tip);
     }
     for (int64_t r = 0; r < S; r++) b->x[r * n + i] = xs[r];
     b->gamma[i] = gamma;
+}
+
+/* The rig's beam (4 link coordinates y = [θb, θt, r2, r3] at state positions 2, 1, 3, 4, the gear with
+ * backlash, the motor driven by its torque) for the arms i0 … i0 + m − 1 (m <= FLEXARM_BLOCK), vectorized
+ * across the arms: beam_sample_one's operations in its order, stage by stage over the block, so every bit
+ * is the same (IEEE arithmetic without contraction). glibc's scalar cos, sin and expm1 (numpy's bits) run
+ * first in a loop of their own (rig_trig): a loop with a call and a branch does not vectorize.
+ * With live, an arm where live[i] == 0 is computed and its results dropped. */
+#define FLEXARM_BLOCK 64
+static const int64_t RIG_POSITIONS[4] = {2, 1, 3, 4};
+
+/* cos θt, cos θb, sin θb, the friction's expm1(−2|z|) and z = θm'/v_c of the block's states x (rows of lanes). */
+static inline AI void rig_trig(const Batch *restrict b, int64_t m, double *restrict x,
+                               double *restrict trig) {
+    for (int64_t j = 0; j < m; j++) {
+        trig[0 * FLEXARM_BLOCK + j] = scalar_cos(x[2 * FLEXARM_BLOCK + j]);
+        scalar_sincos(x[4 * FLEXARM_BLOCK + j], &trig[2 * FLEXARM_BLOCK + j], &trig[1 * FLEXARM_BLOCK + j]);
+        const double z = x[1 * FLEXARM_BLOCK + j] / b->coulomb_velocity;
+        trig[3 * FLEXARM_BLOCK + j] = scalar_expm1(-2.0 * fabs(z));
+        trig[4 * FLEXARM_BLOCK + j] = z;
+    }
+}
+
+/* One RK4 stage of lane j of the block: k = f(in), in = x (stage 0) or t; then the accumulator and the next
+ * stage's input t (or, at stage 3, the new state, into x). */
+static inline AI void rig_stage(const Batch *restrict b, int64_t i0, int64_t j, const int stage, double h,
+                                double half, double sixth,
+                                const double *in, const double *restrict trig,
+                                double *x, double *t,
+                                double *restrict acc) {
+    const int64_t i = i0 + j;
+    double ys[10], k[10], tg[5];
+    for (int r = 0; r < 10; r++) ys[r] = in[r * FLEXARM_BLOCK + j];
+    for (int r = 0; r < 5; r++) tg[r] = trig[r * FLEXARM_BLOCK + j];
+    beam_derivatives(b, 4, 1, 0, 1, RIG_POSITIONS, tg, ys, b->tip[i], b->inverse + i, b->motor_torque[i], 0.0, 0.0,
+                     0.0, k);
+    for (int r = 0; r < 10; r++) {
+        if (stage == 0) {
+            acc[r * FLEXARM_BLOCK + j] = k[r];
+            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + half * k[r];
+        } else if (stage == 1) {
+            acc[r * FLEXARM_BLOCK + j] = acc[r * FLEXARM_BLOCK + j] + 2.0 * k[r];
+            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + half * k[r];
+        } else if (stage == 2) {
+            acc[r * FLEXARM_BLOCK + j] = acc[r * FLEXARM_BLOCK + j] + 2.0 * k[r];
+            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + h * k[r];
+        } else {
+            x[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + sixth * (acc[r * FLEXARM_BLOCK + j] + k[r]);
+        }
+    }
+}
+
+static inline AI void rig_sample_block(const Batch *restrict b, int64_t i0, int64_t m, const uint8_t *restrict live,
+                                       double h) {
+    const int64_t n = b->n;
+    double x[10 * FLEXARM_BLOCK], t[10 * FLEXARM_BLOCK], acc[10 * FLEXARM_BLOCK], trig[5 * FLEXARM_BLOCK];
+    for (int r = 0; r < 10; r++)
+        for (int64_t j = 0; j < m; j++) x[r * FLEXARM_BLOCK + j] = b->x[r * n + i0 + j];
+    const double half = 0.5 * h, sixth = h / 6.0; /* beam_sample_one's, once for the block */
+    for (int64_t s = 0; s < b->substeps; s++) {
+        rig_trig(b, m, x, trig);
+#pragma omp simd
+        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 0, h, half, sixth, x, trig, x, t, acc);
+        rig_trig(b, m, t, trig);
+#pragma omp simd
+        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 1, h, half, sixth, t, trig, x, t, acc);
+        rig_trig(b, m, t, trig);
+#pragma omp simd
+        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 2, h, half, sixth, t, trig, x, t, acc);
+        rig_trig(b, m, t, trig);
+#pragma omp simd
+        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 3, h, half, sixth, t, trig, x, t, acc);
+    }
+    double gamma[FLEXARM_BLOCK];
+    rig_trig(b, m, x, trig);
+#pragma omp simd
+    for (int64_t j = 0; j < m; j++) { /* the true gauge torque at the new state */
+        const int64_t i = i0 + j;
+        double xs[10], k[10], tg[5];
+        for (int r = 0; r < 10; r++) xs[r] = x[r * FLEXARM_BLOCK + j];
+        for (int r = 0; r < 5; r++) tg[r] = trig[r * FLEXARM_BLOCK + j];
+        beam_derivatives(b, 4, 1, 0, 1, RIG_POSITIONS, tg, xs, b->tip[i], b->inverse + i, b->motor_torque[i], 0.0,
+                         0.0, 0.0, k);
+        gamma[j] = beam_gauge(b, 4, 1, 1, tg, xs, k, b->tip[i]);
+    }
+    for (int64_t j = 0; j < m; j++) {
+        const int64_t i = i0 + j;
+        if (live != 0 && !live[i]) continue;
+        for (int r = 0; r < 10; r++) b->x[r * n + i] = x[r * FLEXARM_BLOCK + j];
+        b->gamma[i] = gamma[j];
+    }
+}
+
+/* True if the stiffness matrix's nonzero entries are exactly K00, K01, K10, K11, K22 and K33. */
+static inline AI int rig_stiffness(const Batch *restrict b) {
+    const double *K = b->stiffness_matrix;
+    for (int r = 0; r < 4; r++)
+        for (int c = 0; c < 4; c++) {
+            int nonzero = (r < 2 && c < 2) || (r == c);
+            if ((K[4 * r + c] != 0.0) != nonzero) return 0;
+        }
+    return 1;
+}
+
+/* True if the beam is the rig's layout that rig_sample_block is written for. */
+static inline AI int rig_layout(const Batch *restrict b, const int64_t D, const int64_t backlash,
+                                const int64_t prescribed) {
+    return D == 4 && backlash && !prescribed && b->n_state == 10 && b->positions[0] == 2 && b->positions[1] == 1 &&
+           b->positions[2] == 3 && b->positions[3] == 4 && b->mbgl != 0.0 && b->ml2 != 0.0 && rig_stiffness(b);
 }
 
 /* Python's k % m (m > 0): never negative. */
@@ -532,9 +655,23 @@ static inline AI void beam_advance(const Batch *restrict b, const double *restri
 #pragma omp simd
             for (int64_t i = 0; i < n; i++) drive_one(b, i, action[i]);
         }
-        for (int64_t i = 0; i < n; i++) beam_sample_one(b, i, D, backlash, prescribed, h); /* scalar libm */
+        if (rig_layout(b, D, backlash, prescribed))
+            for (int64_t i0 = 0; i0 < n; i0 += FLEXARM_BLOCK)
+                rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, 0, h);
+        else
+            for (int64_t i = 0; i < n; i++) beam_sample_one(b, i, D, backlash, prescribed, h);
         for (int64_t i = 0; i < n; i++) beam_sense_one(b, i);
         for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
+    } else if (rig_layout(b, D, backlash, prescribed)) { /* the same, the arms that do not run left as they are */
+        for (int64_t i = 0; i < n; i++)
+            if (live[i]) drive_one(b, i, action[i]);
+        for (int64_t i0 = 0; i0 < n; i0 += FLEXARM_BLOCK)
+            rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, live, h);
+        for (int64_t i = 0; i < n; i++)
+            if (live[i]) {
+                beam_sense_one(b, i);
+                check_one(b, i, nonfinite, strained);
+            }
     } else {
         for (int64_t i = 0; i < n; i++)
             if (live[i]) {

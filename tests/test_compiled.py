@@ -170,6 +170,22 @@ def test_the_beam_kernel_has_every_plant_variant(preset: str) -> None:
         assert ends >= 3, values
 
 
+
+@needs_kernel
+@pytest.mark.parametrize("preset", ["rig", "hard"])
+def test_the_rigs_vectorized_beam_is_numpys_in_every_block(preset: str) -> None:
+    # The rig's own path (3 modes, backlash, servo: blocks of 64 arms, vectorized across the arms): 70 arms are
+    # a full block and a part, random actions of the full range end episodes (strain) and reset arms while the
+    # others run (the masked path); every bit of the state as numpy's.
+    config = presets.get(preset).with_values({"scenario": "pick_and_place"})
+    envs = {b: FlexArmVectorEnv(70, config=config, backend=b) for b in ("numpy", "compiled")}
+    for env in envs.values():
+        env.reset(seed=11)
+    actions = np.random.default_rng(4).uniform(-1.0, 1.0, size=(1500, 70, 1))
+    worst, ends = assert_backends_agree(envs["numpy"], envs["compiled"], 1500, actions.__getitem__)
+    assert ends >= 10  # resets happened while other arms ran
+    assert worst["state"] == 0.0, worst
+
 @needs_kernel
 def test_compiled_flags_a_non_finite_state_like_numpy() -> None:
     envs = {b: FlexArmVectorEnv(4, backend=b) for b in ("numpy", "compiled")}
@@ -372,11 +388,13 @@ def test_flop_count_of_the_beam_is_quadratic_in_its_modes(substeps: int) -> None
     """The beam's only D × D loop is the product with the dense inverse mass matrix (beam._solve: D² mul and
     D (D − 1) add), in each of its 4 s + 1 derivatives per sample (four per RK4 substep, one for the gauge);
     every other loop, the stiffness product among them (K is a 2 × 2 block and a diagonal), is linear in the
-    D = modes + 1 coordinates. So the flops are quadratic in the modes with second difference 4 (4 s + 1)."""
+    D = modes + 1 coordinates. So the flops are quadratic in the modes with second difference 4 (4 s + 1).
+    Modes 4 to 7: the generic beam (the rig's 3 modes take the kernel's path written for them, rig_sample_block,
+    which skips K's zero entries without comparing them and shares the gauge's trigonometry)."""
     rig = presets.get("rig")
     flops = [
         _counts(steps=2, n=2, config=rig.with_values({"link.n_modes": m, "substeps": substeps}))["flops"]
-        for m in (1, 2, 3, 4)
+        for m in (4, 5, 6, 7)
     ]
     second = np.diff(flops, 2)
     np.testing.assert_allclose(second, 4 * (4 * substeps + 1), rtol=0, atol=1e-9)
