@@ -254,12 +254,15 @@ def _unbatch(info: dict[str, Any], n: int, rows: np.ndarray | None = None) -> li
     With ``rows`` (a boolean mask), only the dicts of those sub-envs, in order.
     """
     keys, columns, partial = [], [], []
+    whole: dict[int, bool] = {}  # mask id -> all True (the engine shares one mask among its keys)
     for key, value in info.items():
         if key.startswith("_"):
             continue
         values = value.tolist() if isinstance(value, np.ndarray) else list(value)
         mask = info.get(f"_{key}")
-        if mask is None or mask.all():
+        if mask is not None and id(mask) not in whole:
+            whole[id(mask)] = bool(mask.all())
+        if mask is None or whole[id(mask)]:
             keys.append(key)
             columns.append(values)
         else:

@@ -729,6 +729,8 @@ class FlexArmVectorEnv(VectorEnv):
                 live, all_live = ~resetting, False
                 if not live.any():
                     break
+            elif all_live and not flagged and self._countdown > 0:
+                pass  # every sub-env ran the last sample, none was flagged and none can be at its end: all run
             else:
                 live = ~(resetting | nonfinite | strained | (self._step >= self._n_steps))
                 all_live = bool(live.all())
