@@ -687,8 +687,8 @@ def measure_rl(
 
     The whole command: :func:`benchmarks.train_rl.train` (``flexarm train-rl --preset PRESET
     --n-envs N --steps command_steps`` with ``config``'s other values: training with its periodic
-    evaluations, saving and scoring) against :func:`cartpole_command` with the same settings, once
-    each, timed end to end, in steps/s.
+    evaluations, saving and scoring) against :func:`cartpole_command` with the same settings,
+    ``repeats`` runs of each in turn, timed end to end, in steps/s; the best of each counts.
     """
     import tempfile
 
@@ -740,14 +740,15 @@ def measure_rl(
             )
         )
     command = dataclasses.replace(config, steps=command_steps)
-    rates = {}
+    rates = dict.fromkeys((flexarm, reference), 0.0)
     with tempfile.TemporaryDirectory(prefix="flexarm-perf-rl-") as tmp:
-        t0 = perf_counter()
-        train(dataclasses.replace(command, out=str(Path(tmp) / "flexarm")))
-        rates[flexarm] = command_steps / (perf_counter() - t0)
-        t0 = perf_counter()
-        cartpole_command(command, Path(tmp) / "cartpole")
-        rates[reference] = command_steps / (perf_counter() - t0)
+        for k in range(repeats):  # in turn, the best of each (as above)
+            t0 = perf_counter()
+            train(dataclasses.replace(command, out=str(Path(tmp) / f"flexarm{k}")))
+            rates[flexarm] = max(rates[flexarm], command_steps / (perf_counter() - t0))
+            t0 = perf_counter()
+            cartpole_command(command, Path(tmp) / f"cartpole{k}")
+            rates[reference] = max(rates[reference], command_steps / (perf_counter() - t0))
     workload = (
         f"whole train-rl command: {command_steps} steps, evaluation every {config.eval_freq} "
         f"({config.eval_episodes} episodes), saving, scoring ({config.score_episodes} episodes x 3 policies)"

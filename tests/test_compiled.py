@@ -170,7 +170,6 @@ def test_the_beam_kernel_has_every_plant_variant(preset: str) -> None:
         assert ends >= 3, values
 
 
-
 @needs_kernel
 @pytest.mark.parametrize("preset", ["rig", "hard"])
 def test_the_rigs_vectorized_beam_is_numpys_in_every_block(preset: str) -> None:
@@ -185,6 +184,7 @@ def test_the_rigs_vectorized_beam_is_numpys_in_every_block(preset: str) -> None:
     worst, ends = assert_backends_agree(envs["numpy"], envs["compiled"], 1500, actions.__getitem__)
     assert ends >= 10  # resets happened while other arms ran
     assert worst["state"] == 0.0, worst
+
 
 @needs_kernel
 def test_compiled_flags_a_non_finite_state_like_numpy() -> None:
