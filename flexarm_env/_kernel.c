@@ -112,7 +112,7 @@ typedef struct {
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 10 /* 10: the rig's beam vectorized across the arms (rig_sample_block) */
+#define FLEXARM_KERNEL_VERSION 11 /* 10: the rig's beam vectorized across the arms; 11: flexarm_advance_run */
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -843,6 +843,22 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
     int64_t flagged = 0;
     for (int64_t i = 0; i < n; i++) flagged += nonfinite[i] | strained[i];
     return flagged;
+}
+
+/* `count` samples of every arm (flexarm_advance with live == NULL), stopping after the first that leaves an
+ * arm flagged: the samples of an env step with frame_skip > 1 in one call, where the env knows that no event,
+ * fault, noise refill or episode end falls among them. Returns the samples run; *flagged gets the number of
+ * flagged arms after the last. */
+int64_t flexarm_advance_run(const Batch *restrict batch, const double *restrict action, uint8_t *restrict nonfinite,
+                            uint8_t *restrict strained, int64_t count, int64_t *restrict flagged) {
+    int64_t done = 0, f = 0;
+    while (done < count) {
+        f = flexarm_advance(batch, action, 0, nonfinite, strained);
+        done++;
+        if (f) break;
+    }
+    *flagged = f;
+    return done;
 }
 
 /* env.reward, the clipped float32 observation and the float values of the info of every arm, at the arms'

@@ -36,7 +36,7 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 10
+KERNEL_VERSION = 11
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
 _COUNTING: ctypes.CDLL | None = None
@@ -156,6 +156,8 @@ def _set_step_types(library: ctypes.CDLL) -> None:
     library.flexarm_finish.restype = None
     library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P, _P, _P]
     library.flexarm_step.restype = ctypes.c_int64
+    library.flexarm_advance_run.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, ctypes.c_int64, _P]
+    library.flexarm_advance_run.restype = ctypes.c_int64
 
 
 def load_counting() -> ctypes.CDLL | None:
@@ -395,6 +397,8 @@ class Kernel:
             self.strained.ctypes.data,
         )
         self._obs_p, self._reward_p = self.obs.ctypes.data, self.reward.ctypes.data
+        self._run_flagged = np.zeros(1, dtype=np.int64)
+        self._run_flagged_p = self._run_flagged.ctypes.data
         self._scratch = np.zeros((KERNEL_OBS_SIZE, n), dtype=np.float32)
         b.scratch = self._scratch.ctypes.data
         self.given = np.zeros(n)
@@ -561,6 +565,18 @@ class Kernel:
             self._nonfinite_p,
             self._strained_p,
         )
+
+    def advance_run(self, count: int) -> tuple[int, int]:
+        """Up to ``count`` samples of all arms (:meth:`advance` with every arm live), stopping after the first
+        that leaves an arm flagged. Returns the samples run and the number of flagged arms after the last.
+
+        For the samples of one env step that the env knows to hold no event, fault, noise refill or
+        episode end.
+        """
+        done = self._library.flexarm_advance_run(
+            self._ref, self._action_p, self._nonfinite_p, self._strained_p, count, self._run_flagged_p
+        )
+        return int(done), int(self._run_flagged[0])
 
     def step(self, action: np.ndarray) -> int:
         """:meth:`start`, :meth:`advance` of every arm and the kernel's part of :meth:`finish` in one call.

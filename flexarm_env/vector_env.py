@@ -722,7 +722,9 @@ class FlexArmVectorEnv(VectorEnv):
             strained = np.zeros(n, dtype=bool)
         flagged = False  # some sub-env has a flag in nonfinite or strained
         self._env_steps += 1
-        for sample in range(self.frame_skip):
+        sample = -1
+        while sample + 1 < self.frame_skip:
+            sample += 1
             if sample == 0 and not any_reset:  # every sub-env runs (those that ended were reset)
                 live, all_live = None, True
             elif sample == 0:  # the sub-envs reset above sit this sample out; no other one has ended
@@ -762,6 +764,22 @@ class FlexArmVectorEnv(VectorEnv):
                     self._bind_kernel()
                 self.noise_streams.ready(self._sensor_rngs)
                 flagged = kernel.advance(None if all_live else live) > 0
+                # The samples left in which every sub-env runs and nothing is due (event, fault, noise refill,
+                # episode end, leak): in one call to the kernel, which stops after a sample that flags an arm.
+                run = self.frame_skip - sample - 1
+                if run > 1 and all_live and not flagged and not self._any_ramp and not self._stale:
+                    run = min(run, self._event_countdown, self._countdown, self.noise_streams.refill_in)
+                    if self._faults:
+                        run = min(run, self._fault_countdown)
+                    if run > 1:
+                        done, flags = kernel.advance_run(run)
+                        sample += done
+                        self._event_countdown -= done
+                        self._countdown -= done
+                        self.noise_streams.refill_in -= done
+                        if self._faults:
+                            self._fault_countdown -= done
+                        flagged = flags > 0
                 continue
             with np.errstate(invalid="ignore", over="ignore"):  # a diverged arm is caught just below
                 self._advance(a, None if all_live else live)
