@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -11,26 +12,25 @@ class UsageError(ValueError):
     """A mistake in a command's arguments or inputs: ``flexarm`` prints the message on one line and exits 2."""
 
 
-def positive_int(text: str) -> int:
-    """A whole number >= 1."""
+def _whole(text: str, low: int, expected: str) -> int:
+    """The whole number ``text`` if it is >= ``low``; else the error ``expected ..., got 'text'``."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+        value = low - 1
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
     return value
+
+
+def positive_int(text: str) -> int:
+    """A whole number >= 1."""
+    return _whole(text, 1, "a whole number >= 1")
 
 
 def seed(text: str) -> int:
     """A random seed: a whole number >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a seed, a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a seed, a whole number >= 0, got {text!r}")
-    return value
+    return _whole(text, 0, "a seed, a whole number >= 0")
 
 
 def out_dir(text: str) -> Path:
@@ -55,12 +55,47 @@ def seed_count(text: str) -> int:
     return value
 
 
-def positive_float(text: str) -> float:
-    """A finite number > 0."""
+def number(text: str, ok: Callable[[float], bool], message: str) -> float:
+    """The number ``text`` if ``ok(value)``; else the error ``message, got 'text'`` (NaN is never ok)."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+        value = math.nan
+    if math.isnan(value) or not ok(value):
+        raise argparse.ArgumentTypeError(f"{message}, got {text!r}")
     return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    return number(text, lambda v: math.isfinite(v) and v > 0, "expected a finite number > 0")
+
+
+def fraction(text: str) -> float:
+    """A number in the open interval (0, 1)."""
+    return number(text, lambda v: 0 < v < 1, "expected a fraction in (0, 1)")
+
+
+def tiers(text: str) -> tuple[str, ...]:
+    """The tiers of a ``--preset`` comma list (``paper,rig``), the one form every command takes.
+
+    Raises
+    ------
+    UsageError
+        ``--preset: ...`` naming an unknown tier, or one named twice.
+    """
+    from flexarm_env import presets  # gymnasium: only once a command runs
+
+    try:
+        return presets.parse(text)
+    except ValueError as err:
+        raise UsageError(f"--preset: {err}") from None
+
+
+def preset_list(text: str) -> str:
+    """A ``--preset`` comma list checked as the parser reads it, returned as given (see :func:`tiers`)."""
+    try:
+        tiers(text)
+    except UsageError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix("--preset: ")) from None
+    return text

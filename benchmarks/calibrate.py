@@ -21,7 +21,6 @@ beat: today's strain-gauge noise alone, scaled), ``calibration.csv`` (per cell),
 
 from __future__ import annotations
 
-import argparse
 import math
 import time
 from collections.abc import Sequence
@@ -31,8 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
+from benchmarks.argtypes import UsageError, out_dir, positive_int, seed_count
 from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start
+from benchmarks.dataclass_args import option
 from benchmarks.paper import TABLE2, THRESHOLDS
 from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
 
@@ -202,21 +202,39 @@ def fit(
 
 
 # ---------------------------------------------------------------------------- command
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seeds", type=seed_count, default=5, help=f"seeds per cell (default 5, at most {MAX_SEEDS})")
-    parser.add_argument(
-        "--params",
-        default=",".join(DEFAULT_PARAMETERS),
-        help=f"comma-separated dotted parameters to fit, at most 4 (default {','.join(DEFAULT_PARAMETERS)})",
-    )
-    parser.add_argument("--start", default="rig", help="preset to start from (default rig)")
-    parser.add_argument("--max-evaluations", type=positive_int, default=40, help="plant evaluations (default 40)")
-    parser.add_argument("--diff-step", type=float, default=0.15, help="finite-difference step in log parameters")
-    parser.add_argument("--no-fit", action="store_true", help="evaluate the start preset only (and the noise-only bar)")
-    parser.add_argument("--out", type=out_dir, default=Path("runs/calibrate"), help="output folder")
+@dataclass(frozen=True)
+class Config:
+    """``flexarm calibrate``: which free plant values to fit, from which tier, with how many evaluations.
+
+    Parameters
+    ----------
+    seeds : int
+        Seeds per cell of Table 2 (at most 10000).
+    params : str
+        Comma list of the dotted parameters to fit, at most 4.
+    start : str
+        The tier to start from.
+    max_evaluations : int
+        Plant evaluations of the least-squares fit.
+    diff_step : float
+        Finite-difference step of the fit, in log parameters, in (0, 1).
+    no_fit : bool
+        Evaluate the start tier only (and the noise-only bar).
+    out : Path
+        Output folder.
+    """
+
+    seeds: int = option(5, parse=seed_count)
+    params: str = ",".join(DEFAULT_PARAMETERS)
+    start: str = "rig"
+    max_evaluations: int = option(40, parse=positive_int)
+    diff_step: float = 0.15
+    no_fit: bool = False
+    out: Path = option(Path("runs/calibrate"), parse=out_dir, recorded=False)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Config) -> int:
+    """Fit (or evaluate) the start tier against Table 2, write the files, print the report."""
     from flexarm_env import presets
 
     names = tuple(s.strip() for s in args.params.split(",") if s.strip())
@@ -240,7 +258,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _calibrate(args: argparse.Namespace, names: tuple[str, ...], base: Any, out: Path) -> str:
+def _calibrate(args: Config, names: tuple[str, ...], base: Any, out: Path) -> str:
     """The whole calibration, its files written into ``out`` (the staged folder); returns the report."""
     from flexarm_env import presets
 

@@ -1,7 +1,11 @@
 """The ``flexarm`` command: one argparse subcommand per benchmark module.
 
-Each module named in :data:`COMMANDS` provides ``add_arguments(parser)`` and ``run(args) -> int``
-and keeps heavy imports inside ``run`` so that ``flexarm --help`` stays fast.
+Each module named in :data:`COMMANDS` is one command of the same skeleton: ``Config``, a frozen
+dataclass that is the command line (:mod:`benchmarks.dataclass_args` makes its options and
+``--help`` from the fields and their numpydoc), and ``run(config) -> int``, which builds the
+cases, runs them, writes the files through :func:`benchmarks.runinfo.staged_output` and prints
+the report. Heavy imports (torch, matplotlib, dask) wait inside ``run`` so that ``flexarm --help``
+stays fast.
 
 Exit status: 0 on success; 2 for a mistake in the arguments or the inputs, printed as one line
 ``flexarm CMD: error: ...`` that names the bad value (argparse errors and
@@ -19,10 +23,10 @@ import importlib
 import os
 import signal
 import sys
-from collections.abc import Sequence
-from typing import NoReturn
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn
 
-from benchmarks import runinfo
+from benchmarks import dataclass_args, runinfo
 from benchmarks.argtypes import UsageError
 
 #: subcommand -> (module, one-line help)
@@ -63,9 +67,21 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         p = sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+        dataclass_args.add_arguments(p, module.Config)
+        p.set_defaults(_run=_runner(module))
     return parser
+
+
+def _runner(module: Any) -> Callable[[argparse.Namespace], int]:
+    """The parsed arguments as the module's ``Config``, given to its ``run``."""
+
+    def run(args: argparse.Namespace) -> int:
+        status = int(module.run(dataclass_args.config_from_args(module.Config, args)) or 0)
+        for message in getattr(args, dataclass_args.DEPRECATIONS, []):
+            print(f"flexarm {args.command}: warning: {message}", file=sys.stderr)
+        return status
+
+    return run
 
 
 def _terminate(signum: int, frame: object) -> None:

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from benchmarks.argtypes import UsageError, out_dir, seed
+from benchmarks.dataclass_args import option
 from benchmarks.runinfo import write_figure
 
 TABLE1_PAYLOADS = ("m1", "m2", "m3")
@@ -26,18 +28,36 @@ def payload(text: str) -> str | float:
     return value
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", default="exp1", help="exp1, exp2, exp3 or pick_and_place (default exp1)")
-    parser.add_argument(
-        "--payload", type=payload, default="m2", help="payload in kg or a Table 1 name m1/m2/m3 (default m2)"
-    )
-    parser.add_argument("--seed", type=seed, default=0, help="random seed, >= 0 (default 0)")
-    parser.add_argument("--motor", default="servo", choices=("servo", "ideal"))
-    parser.add_argument("--no-noise", action="store_true", help="ideal sensors")
-    parser.add_argument("--out", type=out_dir, default=Path("runs/demo"))
+@dataclass(frozen=True)
+class Config:
+    """``flexarm demo``: one scenario, one payload, one seed.
+
+    Parameters
+    ----------
+    scenario : str
+        exp1, exp2, exp3 or pick_and_place.
+    payload : str or float
+        Payload: a Table 1 name (m1, m2, m3) or a mass (kg).
+    seed : int
+        Random seed, >= 0.
+    motor : str
+        The drive: servo or ideal.
+    no_noise : bool
+        Ideal sensors.
+    out : Path
+        Output folder.
+    """
+
+    scenario: str = "exp1"
+    payload: str | float = option("m2", parse=payload)
+    seed: int = option(0, parse=seed)
+    motor: str = option("servo", choices=("servo", "ideal"))
+    no_noise: bool = False
+    out: Path = option(Path("runs/demo"), parse=out_dir, recorded=False)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Config) -> int:
+    """Record the scenario, write demo.csv, demo.png and config.json, print one line."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -56,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write(out: Path, rec: Any, args: argparse.Namespace) -> None:
+def _write(out: Path, rec: Any, args: Config) -> None:
     """demo.csv, demo.png and config.json of one recording into ``out``."""
     import matplotlib.pyplot as plt
     import numpy as np

@@ -20,65 +20,85 @@ Warnings are printed and kept in ``config.json`` (``warnings``).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchmarks.argtypes import UsageError, out_dir, positive_float
+from benchmarks.dataclass_args import option
 from benchmarks.log_files import DELIMITERS, ENCODINGS, LogError, check_units, read_log
 from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="CSV log with a header row")
-    parser.add_argument("--time-column", default="t", help="sample time column, seconds (default t)")
-    parser.add_argument("--angle-column", default="theta_m", help="motor angle column, rad (default theta_m)")
-    parser.add_argument("--torque-column", default="torque", help="strain-gauge torque column, N·m (default torque)")
-    parser.add_argument(
-        "--event-column", default=None, help="optional gripper column: a change of value is a grasp/release"
-    )
-    parser.add_argument("--degrees", action="store_true", help="the angle column is in degrees")
-    parser.add_argument("--encoding", choices=tuple(ENCODINGS), default="utf-8", help="text encoding (default utf-8)")
-    parser.add_argument(
-        "--delimiter", choices=("auto", *DELIMITERS), default="auto", help="separator (default: from the header)"
-    )
-    parser.add_argument(
-        "--no-unit-check", action="store_true", help="skip the plausibility checks of the units (see the module doc)"
-    )
-    parser.add_argument(
-        "--estimators",
-        default="algebraic,rls,ekf",
-        help="comma-separated names (default all); NAME+model is NAME given the --model tier's model",
-    )
-    parser.add_argument(
-        "--model",
-        default=None,
-        metavar="TIER",
-        help="the tier (paper, rig, hard) whose model the NAME+model estimators are given (its link and sensors)",
-    )
-    parser.add_argument("--length", type=positive_float, default=None, help="link length l, m (default Table 1: 1.045)")
-    parser.add_argument(
-        "--stiffness", type=positive_float, default=None, help="link stiffness c, N·m/rad (default 2498.2)"
-    )
-    parser.add_argument("--gravity", type=positive_float, default=None, help="gravity g, m/s² (default 9.81)")
-    parser.add_argument(
-        "--reset-period",
-        type=positive_float,
-        default=None,
-        help="algebraic: each window's periodic reset, s (default the estimator's, 2 s, as online)",
-    )
-    parser.add_argument("--bench", action="store_true", help="also time µs per update and the offline speed-up")
-    parser.add_argument(
-        "--out", type=out_dir, default=Path("runs/estimate"), help="output folder (default runs/estimate)"
-    )
+@dataclass(frozen=True)
+class Config:
+    """``flexarm estimate LOG``: the log, its columns and units, and the estimators to run.
+
+    Parameters
+    ----------
+    log : Path
+        CSV log with a header row.
+    time_column : str
+        Sample time column (s).
+    angle_column : str
+        Motor angle column (rad, or degrees with --degrees).
+    torque_column : str
+        Strain-gauge torque column (N·m).
+    event_column : str, optional
+        Gripper column: a change of value is a grasp or a release.
+    degrees : bool
+        The angle column is in degrees.
+    encoding : str
+        Text encoding of the log.
+    delimiter : str
+        Column separator; auto: from the header.
+    no_unit_check : bool
+        Skip the plausibility checks of the units (see the module doc).
+    estimators : str
+        Comma list of estimator names; NAME+model is NAME given the --model tier's model.
+    model : str, optional
+        The tier (paper, rig, hard) whose model the NAME+model estimators are given (its link and sensors).
+    length : float, optional
+        Link length l (m); by default Table 1's, 1.045.
+    stiffness : float, optional
+        Link stiffness c (N·m/rad); by default 2498.2.
+    gravity : float, optional
+        Gravity g (m/s²); by default 9.81.
+    reset_period : float, optional
+        The algebraic estimator's periodic reset of each window (s); by default the estimator's,
+        2 s, as online.
+    bench : bool
+        Also time µs per update and the offline speed-up.
+    out : Path
+        Output folder.
+    """
+
+    log: Path = option(Path(), positional=True)
+    time_column: str = "t"
+    angle_column: str = "theta_m"
+    torque_column: str = "torque"
+    event_column: str | None = None
+    degrees: bool = False
+    encoding: str = option("utf-8", choices=tuple(ENCODINGS))
+    delimiter: str = option("auto", choices=("auto", *DELIMITERS))
+    no_unit_check: bool = False
+    estimators: str = "algebraic,rls,ekf"
+    model: str | None = option(None, metavar="TIER")
+    length: float | None = option(None, parse=positive_float)
+    stiffness: float | None = option(None, parse=positive_float)
+    gravity: float | None = option(None, parse=positive_float)
+    reset_period: float | None = option(None, parse=positive_float)
+    bench: bool = False
+    out: Path = option(Path("runs/estimate"), parse=out_dir, recorded=False)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Config) -> int:
+    """Read the log, run the estimators, write estimates.csv, estimates.png and config.json."""
     import estimators
     from flexarm_env.params import LinkParams
 

@@ -43,7 +43,6 @@ figure, with its interval), ``config.json``, ``estimators_coverage.png`` and
 
 from __future__ import annotations
 
-import argparse
 import functools
 import math
 import time
@@ -54,8 +53,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed, seed_count
-from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
+from benchmarks.argtypes import UsageError, out_dir, positive_int, seed, seed_count, tiers
+from benchmarks.command import run_command, write_report
+from benchmarks.dataclass_args import option
+from benchmarks.parallel import ExecutorOptions, executor_from_args
 from benchmarks.runinfo import write_figure
 
 if TYPE_CHECKING:
@@ -647,7 +648,7 @@ def markdown(
     gauges: Sequence[dict[str, Any]],
     tiers: Sequence[str],
     specs: Sequence[str],
-    args: argparse.Namespace,
+    args: Config,
 ) -> str:
     """The report's tables."""
     head = "| estimator | " + " | ".join(f"`{t}`" for t in tiers) + " |\n|---|" + "---|" * len(tiers) + "\n"
@@ -845,75 +846,57 @@ def plot_gauges(gauges: Sequence[dict[str, Any]], specs: Sequence[str], out: Pat
 
 
 # ---------------------------------------------------------------------------- command
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--preset",
-        default=DEFAULT_TIERS,
-        help=f"comma-separated tiers (default {DEFAULT_TIERS})",
-    )
-    parser.add_argument(
-        "--estimators",
-        default=None,
-        help="comma-separated specs: algebraic, rls, ekf (the paper's massless estimators) or NAME+model (given "
-        "the tier's model); default: the three and NAME+model for each that takes model=",
-    )
-    parser.add_argument(
-        "--episodes",
-        "--seeds",
-        dest="episodes",
-        type=seed_count,
-        default=200,
-        help=f"calibration episodes per tier, one seed each (default 200, at most {MAX_SEEDS})",
-    )
-    parser.add_argument(
-        "--detect-episodes",
-        type=seed_count,
-        default=20,
-        help="swap-free episodes per tier, and pick-and-place episodes on a tier with blind swaps (default 20)",
-    )
-    parser.add_argument("--first-seed", type=seed, default=0, help="seed of the first episode of every set (default 0)")
-    parser.add_argument(
-        "--seeds-per-case",
-        type=positive_int,
-        default=CHUNK,
-        help=f"episodes recorded together in one case (default {CHUNK}); smaller cases spread over more workers",
-    )
-    parser.add_argument("--out", type=out_dir, default=Path("runs/estimators"), help="output folder")
-    add_executor_arguments(parser)
+@dataclass(frozen=True)
+class Config(ExecutorOptions):
+    """``flexarm estimators``: which estimators, on which tiers, over how many episodes.
+
+    Parameters
+    ----------
+    preset : str
+        Comma list of the tiers to score on.
+    estimators : str, optional
+        Comma list of specs: algebraic, rls, ekf (the paper's massless estimators) or NAME+model
+        (given the tier's model); by default the three and NAME+model for each that takes model=.
+    episodes : int
+        Calibration episodes per tier, one seed each (at most 10000).
+    detect_episodes : int
+        Swap-free episodes per tier, and pick-and-place episodes on a tier with blind swaps.
+    first_seed : int
+        Seed of the first episode of every set.
+    seeds_per_case : int
+        Episodes recorded together in one case; smaller cases spread over more workers.
+    out : Path
+        Output folder.
+    """
+
+    preset: str = DEFAULT_TIERS
+    estimators: str | None = None
+    episodes: int = option(200, parse=seed_count, aliases=("--seeds",))
+    detect_episodes: int = option(20, parse=seed_count)
+    first_seed: int = option(0, parse=seed)
+    seeds_per_case: int = option(CHUNK, parse=positive_int)
+    out: Path = option(Path("runs/estimators"), parse=out_dir, recorded=False)
 
 
-def run(args: argparse.Namespace) -> int:
-    from benchmarks.runinfo import staged_output
-    from flexarm_env import presets as tier_presets
-
-    try:
-        tiers = tier_presets.parse(args.preset)
-    except ValueError as err:
-        raise UsageError(f"--preset: {err}") from None
-    specs = default_specs() if args.estimators is None else parse_specs(args.estimators)
-    spec = executor_from_args(args)
-    out: Path = args.out
+def run(config: Config) -> int:
+    """Build the cases of ``config``, run them, write the scores' files and print the report."""
+    presets = tiers(config.preset)
+    specs = default_specs() if config.estimators is None else parse_specs(config.estimators)
+    executor_from_args(config)  # a bad --scheduler is refused before anything runs
     started = time.perf_counter()
-    cases = make_cases(tiers, specs, args.episodes, args.detect_episodes, args.first_seed, args.seeds_per_case)
-    with open_workers(spec, len(cases)) as workers, staged_output(out) as stage:
-        results = run_cases(
-            run_case,
-            cases,
-            workers,
-            out=out,
-            resume=args.resume,
-            progress=not args.no_progress,
-            desc="estimators",
-            check=check_result,
-        )
-        text = write_outputs(stage, args, tiers, specs, cases, results, started)
-    print(text)
-    return 0
+    cases = make_cases(
+        presets, specs, config.episodes, config.detect_episodes, config.first_seed, config.seeds_per_case
+    )
+
+    def report(stage: Path, results: Sequence[Any]) -> str:
+        return write_outputs(stage, config, presets, specs, cases, results, started)
+
+    return run_command(config, config.out, run_case, cases, len(cases), report, desc="estimators", check=check_result)
 
 
 def write_outputs(
     out: Path,
-    args: argparse.Namespace,
+    args: Config,
     tiers: Sequence[str],
     specs: Sequence[str],
     cases: Sequence[Case],
@@ -921,7 +904,7 @@ def write_outputs(
     started: float,
 ) -> str:
     """The run's files into ``out`` (the staged folder); returns the report."""
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import write_csv
 
     episodes = [row for c, r in zip(cases, results) if c.kind != "gauges" for row in r[0]]
     swaps = [row for c, r in zip(cases, results) if c.kind != "gauges" for row in r[1]]
@@ -932,21 +915,19 @@ def write_outputs(
     write_csv(out / "estimators_gauges.csv", gauges)
     write_csv(out / "estimators_summary.csv", summary)
     figures = [plot_coverage(summary, tiers, specs, out), plot_gauges(gauges, specs, out)]
-    elapsed = time.perf_counter() - started
     text = (
         "# Payload estimators per tier\n\nThe paper's massless estimators (`algebraic`, `rls`, `ekf`) and those given "
         'the tier\'s model (`NAME+model`), scored against the true payload `info["payload"]`.\n\n'
         + markdown(summary, gauges, tiers, specs, args)
-        + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
     )
-    (out / "estimators.md").write_text(text)
-    write_config(
+    text = write_report(
         out,
+        "estimators",
         args,
+        text,
+        started,
         presets=list(tiers),
         estimators=list(specs),
-        elapsed_s=round(elapsed, 1),
-        executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures],
     )
     return text + f"\nwrote {args.out}/estimators.md, 4 CSV files, config.json and {len(figures)} figures"
@@ -966,20 +947,3 @@ SWAP_COLUMNS = [
     "detect_delay_s",
     "back_s",
 ]
-
-
-def _argv(args: argparse.Namespace) -> list[str]:
-    parts = ["estimators", "--preset", args.preset]
-    if args.estimators is not None:
-        parts += ["--estimators", args.estimators]
-    parts += ["--episodes", str(args.episodes), "--detect-episodes", str(args.detect_episodes)]
-    if args.first_seed:
-        parts += ["--first-seed", str(args.first_seed)]
-    if args.seeds_per_case != CHUNK:
-        parts += ["--seeds-per-case", str(args.seeds_per_case)]
-    parts += ["--jobs", str(args.jobs)]
-    if args.scheduler:
-        parts += ["--scheduler", args.scheduler]
-    if args.resume:
-        parts.append("--resume")
-    return parts

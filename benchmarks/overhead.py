@@ -9,14 +9,15 @@ round trip to the worker, the journal's write). Writes ``overhead.csv`` and ``co
 
 from __future__ import annotations
 
-import argparse
-import os
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from benchmarks.argtypes import out_dir, positive_int
+from benchmarks.dataclass_args import option
+from benchmarks.parallel import DEFAULT_JOBS
 
 
 def noop(case: int) -> list[dict[str, Any]]:
@@ -24,11 +25,26 @@ def noop(case: int) -> list[dict[str, Any]]:
     return [{"seed": case, "threshold": t, "converged": True, "time_s": 0.1 * t} for t in (0.1, 0.05, 0.02)]
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--cases", type=positive_int, default=2000, help="no-op cases per executor (default 2000)")
-    parser.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1), help="workers (default 2)")
-    parser.add_argument("--no-dask", action="store_true", help="local processes only")
-    parser.add_argument("--out", type=out_dir, default=Path("runs/overhead"), help="output folder")
+@dataclass(frozen=True)
+class Config:
+    """``flexarm overhead``: how many no-op cases, on how many workers.
+
+    Parameters
+    ----------
+    cases : int
+        No-op cases per executor.
+    jobs : int
+        Local worker processes (and Dask LocalCluster workers).
+    no_dask : bool
+        Local processes only.
+    out : Path
+        Output folder.
+    """
+
+    cases: int = option(2000, parse=positive_int)
+    jobs: int = option(DEFAULT_JOBS, parse=positive_int)
+    no_dask: bool = False
+    out: Path = option(Path("runs/overhead"), parse=out_dir, recorded=False)
 
 
 def measure(spec: Any, cases: int) -> dict[str, float]:
@@ -44,7 +60,8 @@ def measure(spec: Any, cases: int) -> dict[str, float]:
     return {"startup_s": ready - started, "per_case_s": (done - ready) / cases}
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Config) -> int:
+    """Measure every executor, write overhead.csv and config.json."""
     from benchmarks.parallel import ExecutorSpec
     from benchmarks.runinfo import staged_output, write_config, write_csv
 

@@ -4,8 +4,8 @@ A sweep is a pure function applied to a stream of *cases* (small frozen dataclas
 values: experiment names, payloads, seeds — never env objects); each case's result depends on
 the case alone, so the results do not depend on where or in which order the cases run.
 
-Where they run (:func:`add_executor_arguments` adds the options, :func:`executor_from_args`
-reads them):
+Where they run (the options of :class:`ExecutorOptions`, which :func:`executor_from_args`
+reads):
 
 - ``--jobs N`` (default): ``N`` local processes (``concurrent.futures.ProcessPoolExecutor``,
   started by a fork server), ``N = 1`` in this process; capped at the number of cases.
@@ -56,6 +56,7 @@ from typing import Any, Generic, TypeVar
 
 from benchmarks import lifeline
 from benchmarks.argtypes import UsageError, positive_int
+from benchmarks.dataclass_args import option
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -100,28 +101,36 @@ class ExecutorSpec:
         return f"Dask scheduler {self.scheduler}"
 
 
-def add_executor_arguments(parser: argparse.ArgumentParser, default_jobs: int | None = None) -> None:
-    """Add ``--jobs``, ``--scheduler``, ``--resume`` and ``--no-progress`` to a command's parser."""
-    jobs = default_jobs if default_jobs is not None else min(2, os.cpu_count() or 1)
-    group = parser.add_argument_group("where the cases run")
-    group.add_argument(
-        "--jobs", type=positive_int, default=jobs, help=f"local worker processes, capped at the cases (default {jobs})"
-    )
-    group.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="run on Dask: 'local' (a LocalCluster of --jobs workers), a scheduler address (tcp://host:8786) "
-        "or a scheduler file; needs pip install 'flexarm[dist]'",
-    )
-    group.add_argument(
-        "--resume", action="store_true", help="skip the cases already finished in OUT/cases.jsonl (same arguments)"
-    )
-    group.add_argument("--no-progress", action="store_true", help="no progress bar")
+#: Local worker processes by default: two, or one on a one-core machine.
+DEFAULT_JOBS = min(2, os.cpu_count() or 1)
+_WHERE = "where the cases run"
 
 
-def executor_from_args(args: argparse.Namespace) -> ExecutorSpec:
-    """The :class:`ExecutorSpec` of parsed arguments (``--jobs``, ``--scheduler``); raises UsageError."""
+@dataclass(frozen=True)
+class ExecutorOptions:
+    """The options of every command that runs its cases through :func:`run_cases`.
+
+    Parameters
+    ----------
+    jobs : int
+        Local worker processes, capped at the number of cases.
+    scheduler : str, optional
+        Run on Dask: ``local`` (a LocalCluster of ``--jobs`` workers), a scheduler address
+        (``tcp://host:8786``) or a scheduler file; needs ``pip install 'flexarm[dist]'``.
+    resume : bool
+        Skip the cases already finished in ``OUT/cases.jsonl`` (run with the same arguments).
+    no_progress : bool
+        No progress bar.
+    """
+
+    jobs: int = option(DEFAULT_JOBS, parse=positive_int, group=_WHERE)
+    scheduler: str | None = option(None, metavar="ADDRESS", group=_WHERE)
+    resume: bool = option(False, group=_WHERE)
+    no_progress: bool = option(False, group=_WHERE, recorded=False)
+
+
+def executor_from_args(args: ExecutorOptions | argparse.Namespace) -> ExecutorSpec:
+    """The :class:`ExecutorSpec` of a command's options (``--jobs``, ``--scheduler``); raises UsageError."""
     scheduler = getattr(args, "scheduler", None)
     if scheduler is not None:
         scheduler = scheduler.strip()
@@ -637,11 +646,11 @@ def run_cases(
 __all__ = [
     "CaseError",
     "CaseFailure",
+    "ExecutorOptions",
     "ExecutorSpec",
     "Journal",
     "SweepFailed",
     "Workers",
-    "add_executor_arguments",
     "case_key",
     "check_pair",
     "check_rows",

@@ -7,12 +7,12 @@ own next-step autoreset). That is what an exploring agent does. Sections, in one
 
 - ``single``: steps/s of ``gym.make("FlexArm-v1")`` (defaults: noise on, 1 ms step), of
   ``Pendulum-v1`` and of ``CartPole-v1``, by ``benchmark_step``; FlexArm's ratio to each. Each
-  tier of ``--presets`` other than ``paper`` (the default tier) adds a ``FlexArm-v1 <preset>`` row.
+  tier of ``--preset`` other than ``paper`` (the default tier) adds a ``FlexArm-v1 <preset>`` row.
 - ``vector``: env-steps/s of ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` for
   ``CartPole-v1`` and for the FlexArm vector env with each backend (``numpy``, the reference,
   and ``compiled``, the optional C kernel, skipped with the reason when not built), at each
   ``--sizes`` N, by ``benchmark_vector_step``; FlexArm's ratio to CartPole. Each other tier of
-  ``--presets`` adds a ``FlexArm-v1 <preset> <backend>`` row per backend.
+  ``--preset`` adds a ``FlexArm-v1 <preset> <backend>`` row per backend.
 - ``zero_action``: the same envs with action 0 and the time of resets left out (no episode of
   FlexArm ends early with action 0): the cost of a step alone. Labelled as such; never the headline.
 - ``reset``: the cost of one arm's reset (µs) against one arm-step (µs, the ``zero_action``
@@ -45,7 +45,6 @@ and one line naming it.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -57,7 +56,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, out_dir
+from benchmarks.argtypes import UsageError, out_dir, preset_list
+from benchmarks.dataclass_args import option
 from benchmarks.runinfo import staged_output, write_config, write_csv
 from benchmarks.train_rl import TrainConfig, build_model, make_vec_env
 
@@ -105,24 +105,44 @@ def target(section: str, tier: str = "paper", n: int | None = None, bound: float
     return f">= {min(level, share * bound):.2g} (the lower of {level:g} and {share:g} x {ROOFLINE} {bound:.2g})"
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seconds", type=float, default=1.0, help="time per timed run (s, default 1.0)")
-    parser.add_argument("--repeats", type=int, default=3, help="timed runs per figure; the best counts (default 3)")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[64, 1024], help="vector env sizes N (default 64 1024)")
-    parser.add_argument(
-        "--presets", nargs="+", default=["paper", "rig", "hard"], help="tiers in the headline (default paper rig hard)"
-    )
-    parser.add_argument("--out", type=out_dir, default=Path("runs/perf"), help="output folder (default runs/perf)")
-    parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
-    parser.add_argument(
-        "--rl", action="store_true", help="add the rl section: SB3 PPO training steps/s against CartPole-v1"
-    )
-    parser.add_argument(
-        "--rl-n-envs", type=int, default=None, help="n_envs of the rl section (default: flexarm train-rl's)"
-    )
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """``flexarm perf``: how long to time each figure, and on which sizes and tiers.
+
+    Parameters
+    ----------
+    seconds : float
+        Time per timed run (s).
+    repeats : int
+        Timed runs per figure; the best counts.
+    sizes : tuple of int
+        Vector env sizes N.
+    preset : str
+        Comma list of the tiers in the headline.
+    presets : tuple of str, optional
+        The tiers as a list of words, deprecated: ``--preset`` takes them as a comma list.
+    out : Path
+        Output folder.
+    json : bool
+        Print the results as JSON on stdout.
+    rl : bool
+        Add the rl section: SB3 PPO training steps/s against CartPole-v1.
+    rl_n_envs : int, optional
+        n_envs of the rl section; by default flexarm train-rl's.
+    """
+
+    seconds: float = 1.0
+    repeats: int = 3
+    sizes: tuple[int, ...] = (64, 1024)
+    preset: str = option("paper,rig,hard", parse=preset_list)
+    presets: tuple[str, ...] | None = option(None, deprecated="use --preset with a comma list (--preset paper,rig)")
+    out: Path = option(Path("runs/perf"), parse=out_dir, recorded=False)
+    json: bool = False
+    rl: bool = False
+    rl_n_envs: int | None = None
 
 
-def check_args(args: argparse.Namespace) -> None:
+def check_args(args: Config) -> None:
     """Raise ValueError naming the first bad argument."""
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise ValueError(f"--seconds must be a finite time > 0 s, got {args.seconds!r}")
@@ -131,12 +151,13 @@ def check_args(args: argparse.Namespace) -> None:
     bad = [n for n in args.sizes if n < 1]
     if bad:
         raise ValueError(f"--sizes must be whole numbers >= 1, got {bad[0]!r}")
-    from flexarm_env import presets
+    if args.presets is not None:
+        from flexarm_env import presets
 
-    bad = [p for p in args.presets if p not in presets.names()]
-    if bad:
-        raise ValueError(f"--presets must be tiers of {presets.names()}, got {bad[0]!r}")
-    if getattr(args, "rl_n_envs", None) is not None and args.rl_n_envs < 1:
+        unknown = [p for p in args.presets if p not in presets.names()]
+        if unknown:
+            raise ValueError(f"--presets must be tiers of {presets.names()}, got {unknown[0]!r}")
+    if args.rl_n_envs is not None and args.rl_n_envs < 1:
         raise ValueError(f"--rl-n-envs must be a whole number >= 1, got {args.rl_n_envs!r}")
 
 
@@ -765,7 +786,7 @@ def headline_ratios(rows: list[dict[str, Any]]) -> dict[str, float]:
     return ratios
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Config) -> int:
     """Run ``flexarm perf``, its files written through :func:`benchmarks.runinfo.staged_output`.
 
     Raises
@@ -788,9 +809,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _measure(args: argparse.Namespace, out: Path) -> tuple[str, dict[str, Any]]:
+def _measure(args: Config, out: Path) -> tuple[str, dict[str, Any]]:
     """Every section's measurements, written to ``out`` (the staged folder); returns the table and the JSON."""
-    tiers = tuple(dict.fromkeys(args.presets))
+    tiers = tuple(dict.fromkeys(args.presets or args.preset.split(",")))
     lines, roofline, skipped_roofline = measure_roofline(args.seconds, tiers)
     rows = measure_single(args.seconds, args.repeats, tiers)
     vector_rows, skipped_env = measure_vector(args.seconds, args.repeats, list(args.sizes), tiers, lines)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import dataclasses
 import fcntl
 import json
 import os
@@ -108,13 +109,17 @@ def _jsonable(value: Any) -> Any:
     return repr(value)
 
 
-def write_config(out: Path, args: argparse.Namespace | Mapping[str, Any], **extra: Any) -> Path:
+def write_config(out: Path, args: Any, **extra: Any) -> Path:
     """Write ``out/config.json``: arguments, package versions, git commit, command line and ``extra``.
 
-    Under :func:`staged_output` it also lists the run's files (``files``) when they move into place.
+    ``args`` is a command's config dataclass, parsed arguments or a mapping. Under
+    :func:`staged_output` it also lists the run's files (``files``) when they move into place.
     """
     out.mkdir(parents=True, exist_ok=True)
-    arguments = vars(args) if isinstance(args, argparse.Namespace) else dict(args)
+    if dataclasses.is_dataclass(args) and not isinstance(args, type):
+        arguments = {f.name: getattr(args, f.name) for f in dataclasses.fields(args)}
+    else:
+        arguments = vars(args) if isinstance(args, argparse.Namespace) else dict(args)
     arguments = {k: v for k, v in arguments.items() if not k.startswith("_")}
     config = {
         "arguments": _jsonable(arguments),

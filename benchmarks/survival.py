@@ -29,12 +29,12 @@ censored at the scenario's end). Writes ``survival.csv`` (tidy: one episode a ro
 ``survival_summary.csv`` (median and quartiles of the survival time, fraction ended by the
 strain limit), ``survival.md``, ``config.json`` and ``survival.png`` to ``--out``.
 
-Run it as ``flexarm survival``.
+Run it as ``flexarm survival``; ``python -m benchmarks.survival`` still works for one release, with a
+deprecation warning.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, out_dir, positive_int
+from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed, tiers
+from benchmarks.dataclass_args import deprecation, option
 
 POLICIES = ("random", "resonant")
 SCENARIOS = ("exp1", "exp2", "exp3", "pick_and_place", "mix")
@@ -264,57 +265,54 @@ def plot(summary: list[dict[str, Any]], out: Path) -> Path:
 
 
 def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not value > 0 or math.isnan(value):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return value
+    """A number > 0, infinity included (a rate limit of inf is none)."""
+    return number(text, lambda v: v > 0, "expected a number > 0")
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+@dataclass(frozen=True)
+class Config:
+    """``flexarm survival``: the scenarios, action scalings and policies to measure.
 
-    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS, help="scenarios")
-    parser.add_argument(
-        "--offset-limits",
-        nargs="+",
-        type=_positive,
-        default=[0.1, 0.05, 0.02, 0.01, 0.005, 0.002],
-        help="candidate servo offsets at |a| = 1 (rad; the env's default is 0.025, the first version's 0.1)",
-    )
-    parser.add_argument(
-        "--control-periods", nargs="+", type=_positive, default=[0.001, 0.01], help="action hold times (s)"
-    )
-    parser.add_argument(
-        "--rate-limits",
-        nargs="+",
-        type=_positive,
-        default=[math.inf],
-        help="command rate limits (rad/s; inf for none)",
-    )
-    parser.add_argument(
-        "--policies",
-        nargs="+",
-        default=list(POLICIES),
-        help=f"policies: {', '.join(POLICIES)} or controller specs (oracle, fixed, adaptive:algebraic, ...)",
-    )
-    parser.add_argument("--episodes", type=positive_int, default=200, help="episodes per case (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
-    parser.add_argument("--preset", default="paper", help="the env's tier: paper, rig or hard (default paper)")
-    parser.add_argument("--out", type=out_dir, default=Path("runs/survival"), help="output folder")
+    Parameters
+    ----------
+    scenarios : tuple of str
+        Scenarios.
+    offset_limits : tuple of float
+        Candidate servo offsets at |a| = 1 (rad; the env's default is 0.025).
+    control_periods : tuple of float
+        Action hold times (s).
+    rate_limits : tuple of float
+        Command rate limits (rad/s; inf for none).
+    policies : tuple of str
+        Policies: random, resonant or controller specs (oracle, fixed, adaptive:algebraic, ...).
+    episodes : int
+        Episodes per case, one seed each.
+    seed : int
+        Seed of the first episode.
+    preset : str
+        The env's tier: paper, rig or hard (one tier).
+    out : Path
+        Output folder.
+    """
+
+    scenarios: tuple[str, ...] = option(SCENARIOS, choices=SCENARIOS)
+    offset_limits: tuple[float, ...] = option((0.1, 0.05, 0.02, 0.01, 0.005, 0.002), parse=_positive)
+    control_periods: tuple[float, ...] = option((0.001, 0.01), parse=_positive)
+    rate_limits: tuple[float, ...] = option((math.inf,), parse=_positive)
+    policies: tuple[str, ...] = POLICIES
+    episodes: int = option(200, parse=positive_int)
+    seed: int = option(0, parse=seed)
+    preset: str = "paper"
+    out: Path = option(Path("runs/survival"), parse=out_dir, recorded=False)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Config) -> int:
     """Run every case; write the outputs (see the module doc) through :func:`benchmarks.runinfo.staged_output`."""
     from benchmarks.runinfo import staged_output, write_config, write_csv
     from flexarm_env import presets
 
-    try:
-        tiers = presets.parse(args.preset)
-    except ValueError as err:
-        raise UsageError(f"--preset: {err}") from None
-    if len(tiers) != 1:
+    (tier, *more) = tiers(args.preset)
+    if more:
         raise UsageError(f"--preset: survival runs one tier, got {args.preset!r}")
     try:
         for policy in args.policies:
@@ -322,7 +320,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise UsageError(f"--policies: {err}") from None
     rows = []
-    dt = presets.get(tiers[0]).sensors.dt
+    dt = presets.get(tier).sensors.dt
     for scenario in args.scenarios:
         for period in args.control_periods:
             for rate in args.rate_limits:
@@ -335,7 +333,7 @@ def run(args: argparse.Namespace) -> int:
                             period_of_row = dt
                         else:
                             period_of_row = period
-                        for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed, tiers[0]):
+                        for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed, tier):
                             rows.append(
                                 {
                                     "scenario": scenario,
@@ -357,3 +355,12 @@ def run(args: argparse.Namespace) -> int:
     print(text)
     print(f"wrote {args.out}/survival.csv, survival_summary.csv, survival.md, survival.png and config.json")
     return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    from benchmarks import cli
+
+    deprecation("python -m benchmarks.survival is deprecated: run flexarm survival", "benchmarks.survival")
+    sys.exit(cli.main(["survival", *sys.argv[1:]]))

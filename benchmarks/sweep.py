@@ -57,18 +57,15 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
+from benchmarks.argtypes import UsageError, fraction, out_dir, positive_int, seed_count
+from benchmarks.command import run_command, write_report
+from benchmarks.dataclass_args import command_line, option
 from benchmarks.grid import CONTROLLERS, ESTIMATORS, Point, check_axes, check_scored, parse_axis, point_config, points
-from benchmarks.parallel import (
-    CaseError,
-    add_executor_arguments,
-    check_rows,
-    executor_from_args,
-    open_workers,
-    run_cases,
-)
-from benchmarks.runinfo import write_figure
+from benchmarks.parallel import CaseError, ExecutorOptions, check_rows, executor_from_args
+from benchmarks.runinfo import write_csv, write_figure
 from benchmarks.stats import CONFIDENCE, mean_ci, median_ci
+from benchmarks.table2 import EXPERIMENTS, PAYLOADS
+from benchmarks.vibration import DEFAULT_BAND, EXP1_PAYLOADS, SCENARIOS, _band, check_controllers
 
 ESTIMATOR_METRICS = {"convergence_time": "s", "converged": "1", "final_abs_error": "%"}
 CENSORED = ("convergence_time", "settling_time")
@@ -297,42 +294,52 @@ def _names(text: str | None, allowed: Sequence[str], what: str) -> tuple[str, ..
     return items
 
 
-def _threshold(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1), got {text!r}") from None
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1), got {text!r}")
-    return value
+@dataclass(frozen=True)
+class Config(ExecutorOptions):
+    """``flexarm sweep``: the grid, what is scored at every point, and the seeds.
 
+    Parameters
+    ----------
+    preset : str
+        The tier the grid starts from.
+    grid : tuple of str
+        An axis PATH=V1,V2,... (repeat the option for more): a parameter path
+        (sensors.torque_noise_std, link.damping, motor.servo_bandwidth, ...) or PATH_error (the
+        plant differs from the preset by that fraction, e.g. link.stiffness_error=-0.05,0,0.05).
+    estimators : str, optional
+        Comma list of the estimators to score; by default algebraic,rls,ekf when no controller is given.
+    controllers : str, optional
+        Comma list of the controller specs to score with vibration's metrics.
+    experiments : str
+        Estimators: a subset of exp1,exp2,exp3.
+    payloads : str
+        Estimators: Table 1 payloads.
+    threshold : float
+        Estimators: the convergence band, a fraction of the payload in (0, 1).
+    scenarios : str
+        Controllers: a subset of pick_and_place,exp1.
+    cycles : int
+        Controllers: pick-and-place cycles.
+    band : float
+        Controllers: the settling band on the tip error (mrad).
+    seeds : int
+        Seeds per point and scenario (at most 10000).
+    out : Path
+        Output folder.
+    """
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from benchmarks.vibration import DEFAULT_BAND, _band
-
-    parser.add_argument("--preset", default="paper", help="tier the grid starts from: paper, rig or hard")
-    parser.add_argument(
-        "--grid",
-        action="append",
-        default=[],
-        metavar="PATH=V1,V2",
-        help="an axis (repeat for more): a parameter path (sensors.torque_noise_std, link.damping, "
-        "motor.servo_bandwidth…) or PATH_error (the plant differs from the preset by that fraction, "
-        "e.g. link.stiffness_error=-0.05,0,0.05)",
-    )
-    parser.add_argument("--estimators", default=None, help="estimators to score (default algebraic,rls,ekf)")
-    parser.add_argument("--controllers", default=None, help="controller specs to score with vibration's metrics")
-    parser.add_argument("--experiments", default="exp1,exp2,exp3", help="estimators: subset of exp1,exp2,exp3")
-    parser.add_argument("--payloads", default="m2", help="estimators: Table 1 payloads (default m2)")
-    parser.add_argument("--threshold", type=_threshold, default=0.05, help="convergence band (default 0.05)")
-    parser.add_argument("--scenarios", default="exp1", help="controllers: subset of pick_and_place,exp1 (default exp1)")
-    parser.add_argument("--cycles", type=positive_int, default=2, help="controllers: pick-and-place cycles")
-    parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="controllers: settling band (mrad)")
-    parser.add_argument(
-        "--seeds", type=seed_count, default=10, help=f"seeds per point and scenario (default 10, at most {MAX_SEEDS})"
-    )
-    parser.add_argument("--out", type=out_dir, default=Path("runs/sweep"), help="output folder (default runs/sweep)")
-    add_executor_arguments(parser)
+    preset: str = "paper"
+    grid: tuple[str, ...] = option((), append=True, metavar="PATH=V1,V2")
+    estimators: str | None = None
+    controllers: str | None = None
+    experiments: str = "exp1,exp2,exp3"
+    payloads: str = "m2"
+    threshold: float = option(0.05, parse=fraction)
+    scenarios: str = "exp1"
+    cycles: int = option(2, parse=positive_int)
+    band: float = option(DEFAULT_BAND, parse=_band)
+    seeds: int = option(10, parse=seed_count)
+    out: Path = option(Path("runs/sweep"), parse=out_dir, recorded=False)
 
 
 @dataclass(frozen=True)
@@ -353,8 +360,6 @@ class Plan:
 
     def episodes(self) -> list[tuple[str, str | float | None, tuple[tuple[str, Any], ...]]]:
         """The controllers' episodes per seed: ``(label, payload, scenario_kwargs)``."""
-        from benchmarks.vibration import EXP1_PAYLOADS
-
         out: list[tuple[str, str | float | None, tuple[tuple[str, Any], ...]]] = []
         for scen in self.scenarios:
             if scen == "pick_and_place":
@@ -389,11 +394,9 @@ class Plan:
         return n_points * per_point * self.seeds
 
 
-def plan_from_args(args: argparse.Namespace) -> Plan:
+def plan_from_args(args: Config | argparse.Namespace) -> Plan:
     """Check every argument (before any output or worker); UsageError names the bad one."""
     import estimators
-    from benchmarks.table2 import EXPERIMENTS, PAYLOADS
-    from benchmarks.vibration import SCENARIOS, check_controllers
     from flexarm_env import presets
 
     if args.preset not in presets.names():
@@ -440,26 +443,13 @@ def _controller_names(text: str | None) -> tuple[str, ...]:
     return tuple(s.strip() for s in (text or "").split(",") if s.strip())
 
 
-def run(args: argparse.Namespace) -> int:
-    from benchmarks.runinfo import staged_output, write_config, write_csv
-
-    plan = plan_from_args(args)
-    spec = executor_from_args(args)
+def run(config: Config) -> int:
+    """Check the grid, run every point's cases, write the sweep's files and print the report."""
+    plan = plan_from_args(config)
+    executor_from_args(config)  # a bad --scheduler is refused before anything runs
     started = time.perf_counter()
-    total = plan.total()
-    with open_workers(spec, total) as workers, staged_output(args.out) as stage:
-        results = run_cases(
-            run_point,
-            plan.cases(),
-            workers,
-            total=total,
-            out=args.out,
-            resume=args.resume,
-            progress=not args.no_progress,
-            desc="sweep",
-            unit="case",
-            check=check_result,
-        )
+
+    def report(stage: Path, results: Sequence[list[dict[str, Any]]]) -> str:
         axes = [name for name, _ in plan.axes]
         rows = [row for case_rows in results for row in case_rows]
         columns = [*axes, "kind", "method", "scenario", "payload", "seed", "metric", "value", "unit", "censored"]
@@ -467,7 +457,6 @@ def run(args: argparse.Namespace) -> int:
         summary = summarise(rows, axes)
         write_csv(stage / "sweep_summary.csv", summary)
         figures = [p for m in PLOTTED if (p := plot_metric(summary, axes, m, stage)) is not None]
-        elapsed = time.perf_counter() - started
         text = (
             f"# Sweep on the {plan.preset} tier\n\nAxes: "
             + "; ".join(f"`{name}` = {', '.join(f'{v:g}' for v in values)}" for name, values in plan.axes)
@@ -483,38 +472,36 @@ def run(args: argparse.Namespace) -> int:
             + (f" Controllers: settling band ±{1e3 * plan.band:g} mrad on the tip error." if plan.controllers else "")
             + "\n\n"
             + markdown(summary, axes)
-            + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
         )
-        (stage / "sweep.md").write_text(text)
-        write_config(
+        text = write_report(
             stage,
-            args,
+            "sweep",
+            config,
+            text,
+            started,
+            argv=_argv(config, plan),
             preset=plan.preset,
             axes={name: list(values) for name, values in plan.axes},
             estimators=list(plan.estimators),
             controllers=list(plan.controllers),
-            cases=total,
-            elapsed_s=round(elapsed, 1),
-            executor=spec.describe(),
+            cases=plan.total(),
             figures=[p.name for p in figures],
         )
-    print(text)
-    print(f"wrote {args.out}/sweep.md, sweep.csv, sweep_summary.csv, config.json and {len(figures)} figures")
-    return 0
+        return text + (
+            f"\nwrote {config.out}/sweep.md, sweep.csv, sweep_summary.csv, config.json and {len(figures)} figures"
+        )
+
+    return run_command(
+        config, config.out, run_point, plan.cases(), plan.total(), report, desc="sweep", check=check_result
+    )
 
 
-def _argv(args: argparse.Namespace) -> list[str]:
-    parts = ["sweep", "--preset", args.preset]
-    for axis in args.grid:
-        parts += ["--grid", axis]
-    for name in ("estimators", "controllers"):
-        if getattr(args, name):
-            parts += [f"--{name}", getattr(args, name)]
-    if args.controllers is None or args.estimators is not None:
-        parts += ["--experiments", args.experiments, "--payloads", args.payloads, "--threshold", f"{args.threshold:g}"]
-    if args.controllers is not None:
-        parts += ["--scenarios", args.scenarios, "--band", f"{args.band:g}"]
-        if "pick_and_place" in args.scenarios:
-            parts += ["--cycles", str(args.cycles)]
-    parts += ["--seeds", str(args.seeds)]
+def _argv(config: Config, plan: Plan) -> list[str]:
+    """The command line of the run, with the options of what it scored (the threshold, the band) always shown."""
+    parts = command_line("sweep", config)
+    shown: list[tuple[str, str]] = [("threshold", f"{plan.threshold:g}")] if plan.estimators else []
+    shown += [("band", f"{1e3 * plan.band:g}")] if plan.controllers else []
+    for name, value in shown:
+        if f"--{name}" not in parts:
+            parts += [f"--{name}", value]
     return parts

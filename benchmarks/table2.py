@@ -29,10 +29,12 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
+from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed_count, tiers
+from benchmarks.command import run_command, write_report
 from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start, final_error
+from benchmarks.dataclass_args import option
 from benchmarks.paper import THRESHOLDS, paper_time
-from benchmarks.parallel import add_executor_arguments, case_key, executor_from_args, open_workers, run_cases
+from benchmarks.parallel import ExecutorOptions, case_key, executor_from_args
 from benchmarks.runinfo import write_figure
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
@@ -68,55 +70,55 @@ def _csv_list(text: str, allowed: Sequence[str], what: str) -> tuple[str, ...]:
 
 
 def _noise(text: str) -> float:
+    """``--noise``: a scale >= 0 of the tier's strain-gauge noise, or ``off`` (0)."""
     if text == "off":
         return 0.0
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--noise takes a scale >= 0 or 'off', got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"--noise takes a scale >= 0 or 'off', got {text!r}")
-    return value
+    return number(text, lambda v: math.isfinite(v) and v >= 0, "--noise takes a scale >= 0 or 'off'")
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--preset", default="paper,rig", help="comma-separated tiers of flexarm_env.presets (default paper,rig)"
-    )
-    parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated (default: all three)")
-    parser.add_argument("--experiments", default=",".join(EXPERIMENTS), help="subset of exp1,exp2,exp3")
-    parser.add_argument("--payloads", default=",".join(PAYLOADS), help="subset of m1,m2,m3 (Table 1)")
-    parser.add_argument(
-        "--seeds", type=seed_count, default=20, help=f"seeds per case (default 20, at most {MAX_SEEDS})"
-    )
-    parser.add_argument(
-        "--noise",
-        type=_noise,
-        default=1.0,
-        help="scale of the tier's strain-gauge noise and bias (default 1; 0 or 'off' for none; quantization stays on)",
-    )
-    parser.add_argument(
-        "--exp3-start",
-        choices=("hit", "rest"),
-        default="hit",
-        help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
-    )
-    parser.add_argument(
-        "--seeds-per-case",
-        type=positive_int,
-        default=CHUNK,
-        help=f"seeds recorded together in one batch of the vector env (default {CHUNK}); smaller cases spread over "
-        "more workers and resume finer",
-    )
-    parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
-    parser.add_argument(
-        "--estimates",
-        action="store_true",
-        help="also write table2_estimates.csv, every sample of seed 0's estimates (the data of Figs. 4/6/8; "
-        "about 19 MB for the default run)",
-    )
-    parser.add_argument("--out", type=out_dir, default=Path("runs/table2"), help="output folder")
-    add_executor_arguments(parser)
+@dataclass(frozen=True)
+class Config(ExecutorOptions):
+    """``flexarm table2``: what runs, on which tiers, for how many seeds.
+
+    Parameters
+    ----------
+    preset : str
+        Comma list of the tiers of flexarm_env.presets to run on.
+    estimators : str
+        Comma list of the estimators to score.
+    experiments : str
+        Comma list, a subset of exp1,exp2,exp3.
+    payloads : str
+        Comma list, a subset of Table 1's m1,m2,m3.
+    seeds : int
+        Seeds per experiment, payload and tier (at most 10000).
+    noise : float
+        Scale of the tier's strain-gauge noise and bias (0 or 'off' for none; the quantization stays on).
+    exp3_start : str
+        Start the estimators of exp3 at the hammer hit (hit) or at t = 0 with the arm at rest (rest).
+    seeds_per_case : int
+        Seeds recorded together in one batch of the vector env; smaller cases spread over more
+        workers and resume finer.
+    sweep_noise : bool
+        Also sweep the noise scale (5 % times against the noise).
+    estimates : bool
+        Also write table2_estimates.csv, every sample of seed 0's estimates (the data of Figs.
+        4/6/8; about 19 MB for the default run).
+    out : Path
+        Output folder.
+    """
+
+    preset: str = "paper,rig"
+    estimators: str = "algebraic,rls,ekf"
+    experiments: str = ",".join(EXPERIMENTS)
+    payloads: str = ",".join(PAYLOADS)
+    seeds: int = option(20, parse=seed_count)
+    noise: float = option(1.0, parse=_noise)
+    exp3_start: str = option("hit", choices=("hit", "rest"))
+    seeds_per_case: int = option(CHUNK, parse=positive_int)
+    sweep_noise: bool = False
+    estimates: bool = False
+    out: Path = option(Path("runs/table2"), parse=out_dir, recorded=False)
 
 
 # ---------------------------------------------------------------------------- one run
@@ -610,59 +612,46 @@ def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], ou
 
 
 # ---------------------------------------------------------------------------- command
-def run(args: argparse.Namespace) -> int:
-    from benchmarks.runinfo import staged_output
-    from flexarm_env import presets as tier_presets
-
+def run(config: Config) -> int:
+    """Build the cases of ``config``, run them, write Table 2's files and print the report."""
     try:
-        names = _csv_list(args.estimators, _available(), "estimator")
-        experiments = _csv_list(args.experiments, EXPERIMENTS, "experiment")
-        payloads = _csv_list(args.payloads, PAYLOADS, "payload")
+        names = _csv_list(config.estimators, _available(), "estimator")
+        experiments = _csv_list(config.experiments, EXPERIMENTS, "experiment")
+        payloads = _csv_list(config.payloads, PAYLOADS, "payload")
     except argparse.ArgumentTypeError as err:
         raise UsageError(str(err)) from None
-    try:
-        tiers = tier_presets.parse(args.preset)
-    except ValueError as err:
-        raise UsageError(f"--preset: {err}") from None
-    spec = executor_from_args(args)
-    out: Path = args.out
+    presets = tiers(config.preset)
+    executor_from_args(config)  # a bad --scheduler is refused before anything runs
     started = time.perf_counter()
-    size = args.seeds_per_case
-    total = count_table_cases(tiers, experiments, payloads, args.seeds, size)
-    cases = list(table_cases(tiers, experiments, payloads, args.seeds, args.noise, names, args.exp3_start, size))
-    if args.sweep_noise:
-        cases += sweep_cases(experiments, args.seeds, names, args.exp3_start, size)
+    size = config.seeds_per_case
+    total = count_table_cases(presets, experiments, payloads, config.seeds, size)
+    cases = list(
+        table_cases(presets, experiments, payloads, config.seeds, config.noise, names, config.exp3_start, size)
+    )
+    if config.sweep_noise:
+        cases += sweep_cases(experiments, config.seeds, names, config.exp3_start, size)
     # The sweep's cases at the table's own noise repeat some of the table's (paper tier, m2): each
     # distinct case runs once and its result serves both.
     keys = [case_key(run_case, c) for c in cases]
     unique: dict[str, Case] = {}
     for k, c in zip(keys, cases):
         unique.setdefault(k, c)
-    with open_workers(spec, len(unique)) as workers, staged_output(out) as stage:
-        distinct = run_cases(
-            run_case,
-            list(unique.values()),
-            workers,
-            total=len(unique),
-            out=out,
-            resume=args.resume,
-            progress=not args.no_progress,
-            desc="table2",
-            unit="case",
-            check=check_result,
-        )
+
+    def report(stage: Path, distinct: Sequence[Any]) -> str:
         by_key = dict(zip(unique, distinct))
         everything = [by_key[k] for k in keys]
-        text = write_outputs(
-            stage, args, names, tiers, experiments, payloads, everything[:total], everything[total:], started
+        return write_outputs(
+            stage, config, names, presets, experiments, payloads, everything[:total], everything[total:], started
         )
-    print(text)  # once the files are in place
-    return 0
+
+    return run_command(
+        config, config.out, run_case, list(unique.values()), len(unique), report, desc="table2", check=check_result
+    )
 
 
 def write_outputs(
     out: Path,
-    args: argparse.Namespace,
+    args: Config,
     names: Sequence[str],
     tiers: Sequence[str],
     experiments: Sequence[str],
@@ -672,7 +661,7 @@ def write_outputs(
     started: float,
 ) -> str:
     """Table 2's files into ``out`` (the staged folder) from the results in case order; returns the report."""
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import write_csv
 
     rows = [row for r, _ in results for row in r]
     cases = table_cases(
@@ -725,28 +714,24 @@ def write_outputs(
             "(the bias scales with it), payload m2, (converged/seeds) when not all converged:\n\n"
             + sweep_table(sweep_summary, names)
         )
-    elapsed = time.perf_counter() - started
     start_text = "the hammer hit at 0.2 s" if args.exp3_start == "hit" else "t = 0, at rest before the hit"
     text = (
         f"# Table 2 reproduction\n\nConvergence time (s) to within 10/5/2 % of the payload, staying within to the "
         f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start (t = 0; in exp3 {start_text}): "
         f"median [95 % bootstrap interval] over {args.seeds} seeds, (converged/seeds) when not all converged; a seed "
         f"that never converges counts as the slowest. Drive: servo; strain-gauge noise scale {args.noise:g} of each "
-        f"tier's own.\n\n"
-        + "\n\n".join(sections)
-        + sweep_text
-        + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
+        f"tier's own.\n\n" + "\n\n".join(sections) + sweep_text
     )
-    (out / "table2.md").write_text(text)
-    write_config(
+    text = write_report(
         out,
+        "table2",
         args,
+        text,
+        started,
         estimators=list(names),
         presets=list(tiers),
         experiments=list(experiments),
         payloads=list(payloads),
-        elapsed_s=round(time.perf_counter() - started, 1),
-        executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures] + ([sweep_path.name] if sweep_path else []),
     )
     return (
@@ -763,27 +748,3 @@ def _available() -> tuple[str, ...]:
     import estimators
 
     return tuple(estimators.available())
-
-
-def _argv(args: argparse.Namespace) -> list[str]:
-    parts = ["table2", "--preset", args.preset, "--estimators", args.estimators, "--seeds", str(args.seeds)]
-    parts += ["--jobs", str(args.jobs)]
-    if args.scheduler:
-        parts += ["--scheduler", args.scheduler]
-    if args.experiments != ",".join(EXPERIMENTS):
-        parts += ["--experiments", args.experiments]
-    if args.payloads != ",".join(PAYLOADS):
-        parts += ["--payloads", args.payloads]
-    if args.noise != 1.0:
-        parts += ["--noise", f"{args.noise:g}"]
-    if args.exp3_start != "hit":
-        parts += ["--exp3-start", args.exp3_start]
-    if args.seeds_per_case != CHUNK:
-        parts += ["--seeds-per-case", str(args.seeds_per_case)]
-    if args.sweep_noise:
-        parts.append("--sweep-noise")
-    if args.estimates:
-        parts.append("--estimates")
-    if args.resume:
-        parts.append("--resume")  # the time is then this run's, the journaled cases not counted
-    return parts

@@ -707,14 +707,17 @@ def format_scores(scores: list[dict[str, Any]]) -> str:
 
 
 # ---------------------------------------------------------------------- CLI, generated from TrainConfig
+#: The command line of ``flexarm train-rl`` (:mod:`benchmarks.dataclass_args`).
+Config = TrainConfig
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """One ``--field-name`` option per :class:`TrainConfig` field (:func:`benchmarks.dataclass_args.add_arguments`)."""
+    """One ``--field-name`` option per :class:`TrainConfig` field, as ``flexarm train-rl`` has them."""
     dataclass_args.add_arguments(parser, TrainConfig)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run ``flexarm train-rl``; a value :class:`TrainConfig` refuses is the parser's usage error (exit 2)."""
-    config = dataclass_args.config_from_args(TrainConfig, args)
+def run(config: TrainConfig) -> int:
+    """Run ``flexarm train-rl`` and print each seed's scores and the mean over the seeds."""
     result = train(config)
     for r in result["runs"]:
         t = r["timing"]

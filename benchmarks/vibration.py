@@ -72,8 +72,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
-from benchmarks.parallel import add_executor_arguments, executor_from_args, open_workers, run_cases
+from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed_count, tiers
+from benchmarks.command import run_command, write_report
+from benchmarks.dataclass_args import option
+from benchmarks.parallel import ExecutorOptions, executor_from_args
 from benchmarks.rollout import Episode, run_episodes
 from benchmarks.runinfo import write_figure
 
@@ -670,13 +672,8 @@ def plot_traces(label: str, traces: dict[str, Trace], out: Path, preset: str = "
 
 # ---------------------------------------------------------------------------- command
 def _band(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--band takes a tip band > 0 in mrad, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"--band takes a tip band > 0 in mrad, got {text!r}")
-    return value
+    """``--band``: a tip band > 0 (mrad)."""
+    return number(text, lambda v: math.isfinite(v) and v > 0, "--band takes a tip band > 0 in mrad")
 
 
 def _payloads(text: str) -> tuple[str | float, ...]:
@@ -699,33 +696,48 @@ def _payloads(text: str) -> tuple[str | float, ...]:
     return tuple(out)
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--controllers",
-        default=None,
-        help="comma-separated controller specs of controllers.make (default: every one of controllers.available())",
-    )
-    parser.add_argument("--preset", default="paper", help="comma-separated tiers: paper, rig, hard (default paper)")
-    parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="subset of pick_and_place,exp1,exp2")
-    parser.add_argument(
-        "--seeds", type=seed_count, default=10, help=f"seeds per scenario (default 10, at most {MAX_SEEDS})"
-    )
-    parser.add_argument("--cycles", type=positive_int, default=2, help="pick-and-place cycles (default 2)")
-    parser.add_argument(
-        "--seeds-per-case",
-        type=positive_int,
-        default=CHUNK,
-        help=f"seeds run together in one vector env (default {CHUNK}); smaller cases spread over more workers",
-    )
-    parser.add_argument("--band", type=_band, default=DEFAULT_BAND, help="settling band on the tip error (mrad)")
-    parser.add_argument(
-        "--payloads",
-        type=_payloads,
-        default=EXP1_PAYLOADS,
-        help="comma-separated exp1 and exp2 payloads: Table 1's names (m1, m2, m3) or kg (default m1,m2,m3)",
-    )
-    parser.add_argument("--out", type=out_dir, default=Path("runs/vibration"), help="output folder")
-    add_executor_arguments(parser)
+def _payload_list(text: str) -> str:
+    """``--payloads``: a comma list that :func:`_payloads` takes, returned as given."""
+    _payloads(text)
+    return text
+
+
+@dataclass(frozen=True)
+class Config(ExecutorOptions):
+    """``flexarm vibration``: which controllers run which episodes, on which tiers, for how many seeds.
+
+    Parameters
+    ----------
+    preset : str
+        Comma list of the tiers to run on: paper, rig, hard.
+    controllers : str, optional
+        Comma list of controller specs of controllers.make; by default every one of
+        controllers.available().
+    scenarios : str
+        Comma list, a subset of pick_and_place,exp1,exp2.
+    seeds : int
+        Seeds per scenario (at most 10000).
+    cycles : int
+        Pick-and-place cycles per episode.
+    seeds_per_case : int
+        Seeds run together in one vector env; smaller cases spread over more workers.
+    band : float
+        Settling band on the tip error (mrad).
+    payloads : str
+        Comma list of the exp1 and exp2 payloads: Table 1's names (m1, m2, m3) or masses (kg).
+    out : Path
+        Output folder.
+    """
+
+    preset: str = "paper"
+    controllers: str | None = None
+    scenarios: str = ",".join(SCENARIOS)
+    seeds: int = option(10, parse=seed_count)
+    cycles: int = option(2, parse=positive_int)
+    seeds_per_case: int = option(CHUNK, parse=positive_int)
+    band: float = option(DEFAULT_BAND, parse=_band)
+    payloads: str = option(",".join(EXP1_PAYLOADS), parse=_payload_list)
+    out: Path = option(Path("runs/vibration"), parse=out_dir, recorded=False)
 
 
 def build_cases(
@@ -785,51 +797,47 @@ def check_controllers(names: Sequence[str]) -> None:
             raise UsageError(f"--controllers {spec!r}: {err}") from None
 
 
-def run(args: argparse.Namespace) -> int:
+def run(config: Config) -> int:
+    """Build the episodes of ``config``, run them, write the benchmark's files and print the report."""
     import controllers
-    from benchmarks.runinfo import staged_output
 
-    text = ",".join(controllers.available()) if args.controllers is None else args.controllers
+    text = ",".join(controllers.available()) if config.controllers is None else config.controllers
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
+    scenarios = tuple(s.strip() for s in config.scenarios.split(",") if s.strip())
     bad = [s for s in scenarios if s not in SCENARIOS]
     if bad or not scenarios:
-        raise UsageError(f"--scenarios: unknown {bad or args.scenarios!r}; choose from {', '.join(SCENARIOS)}")
-    from flexarm_env import presets as tier_presets
-
-    try:
-        tiers = tier_presets.parse(args.preset)
-    except ValueError as err:
-        raise UsageError(f"--preset: {err}") from None
+        raise UsageError(f"--scenarios: unknown {bad or config.scenarios!r}; choose from {', '.join(SCENARIOS)}")
+    presets = tiers(config.preset)
     if len(set(names)) < len(names):
         raise UsageError(f"--controllers names a controller twice: {','.join(names)!r}")
     check_controllers(names)
-    spec = executor_from_args(args)
+    executor_from_args(config)  # a bad --scheduler is refused before anything runs
     started = time.perf_counter()
-    total = count_cases(scenarios, args.seeds, tiers, args.seeds_per_case, args.payloads)
-    with open_workers(spec, total) as workers, staged_output(args.out) as stage:
-        results = run_cases(
-            run_case,
-            build_cases(
-                names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case, args.payloads
-            ),
-            workers,
-            total=total,
-            out=args.out,
-            resume=args.resume,
-            progress=not args.no_progress,
-            desc="vibration",
-            unit="episode",
-            check=check_result,
-        )
-        text = write_outputs(stage, args, names, scenarios, results, started, tiers)
-    print(text)  # once the files are in place
-    return 0
+    payloads = _payload_tuple(config.payloads)
+    size = config.seeds_per_case
+    total = count_cases(scenarios, config.seeds, presets, size, payloads)
+    band = config.band * 1e-3
+    cases = build_cases(names, scenarios, config.seeds, config.cycles, band, presets, size, payloads)
+
+    def report(stage: Path, results: Sequence[Any]) -> str:
+        return write_outputs(stage, config, names, scenarios, results, started, presets)
+
+    return run_command(
+        config, config.out, run_case, cases, total, report, desc="vibration", unit="episode", check=check_result
+    )
+
+
+def _payload_tuple(text: str) -> tuple[str | float, ...]:
+    """The payloads of a ``--payloads`` comma list (checked by the parser: a :class:`UsageError` otherwise)."""
+    try:
+        return _payloads(text)
+    except argparse.ArgumentTypeError as err:
+        raise UsageError(str(err)) from None
 
 
 def write_outputs(
     out: Path,
-    args: argparse.Namespace,
+    args: Config,
     names: Sequence[str],
     scenarios: Sequence[str],
     results: Sequence[Any],
@@ -837,10 +845,11 @@ def write_outputs(
     tiers: Sequence[str] = ("paper",),
 ) -> str:
     """The benchmark's files into ``out`` (the staged folder) from the results in case order; returns the report."""
-    from benchmarks.runinfo import write_config, write_csv
+    from benchmarks.runinfo import write_csv
 
+    payloads = _payload_tuple(args.payloads)
     cases = build_cases(
-        names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case, args.payloads
+        names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case, payloads
     )
     rows = [row for r, _ in results for row in r]
     write_csv(out / "vibration.csv", rows)
@@ -886,25 +895,23 @@ def write_outputs(
         write_csv(out / "vibration_significance.csv", tests)
     if aggregates:
         write_csv(out / "vibration_aggregate.csv", aggregates)
-    elapsed = time.perf_counter() - started
     text = (
         f"# Vibration benchmark\n\nPer move: median [interquartile range] over {args.seeds} seeds"
         + (f" and {2 * args.cycles} moves per pick-and-place episode" if "pick_and_place" in scenarios else "")
         + f"; settling band ±{args.band:g} mrad on the tip error, (settled/moves) when not all settle; "
         "(lost/moves lost): moves whose window the episode never reached, the beam lost at the strain limit.\n\n"
         + "\n\n".join(sections)
-        + f"\n\nMade by `flexarm {' '.join(_argv(args, names))}` in {elapsed:.0f} s.\n"
     )
-    (out / "vibration.md").write_text(text)
-    write_config(
+    text = write_report(
         out,
+        "vibration",
         args,
+        text,
+        started,
         controllers=list(names),
         presets=list(tiers),
         scenarios=list(scenarios),
         metrics=METRICS,
-        elapsed_s=round(elapsed, 1),
-        executor=executor_from_args(args).describe(),
         figures=[p.name for p in figures],
     )
     return (
@@ -912,21 +919,3 @@ def write_outputs(
         + f"\nwrote {args.out}/vibration.md, vibration.csv, vibration_summary.csv, config.json"
         + f" and {len(figures)} figures"
     )
-
-
-def _argv(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
-    parts = ["vibration", "--preset", args.preset, "--controllers", ",".join(names), "--seeds", str(args.seeds)]
-    parts += ["--jobs", str(args.jobs)]
-    if args.scheduler:
-        parts += ["--scheduler", args.scheduler]
-    if args.scenarios != ",".join(SCENARIOS):
-        parts += ["--scenarios", args.scenarios]
-    if args.cycles != 2:
-        parts += ["--cycles", str(args.cycles)]
-    if args.band != DEFAULT_BAND:
-        parts += ["--band", f"{args.band:g}"]
-    if args.seeds_per_case != CHUNK:
-        parts += ["--seeds-per-case", str(args.seeds_per_case)]
-    if tuple(args.payloads) != EXP1_PAYLOADS:
-        parts += ["--payloads", ",".join(p if isinstance(p, str) else f"{p:g}" for p in args.payloads)]
-    return parts
