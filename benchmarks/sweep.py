@@ -8,7 +8,8 @@
 Each ``--grid PATH=v1,v2,...`` is an axis (:mod:`benchmarks.grid`): a dotted parameter path of the
 preset's :class:`~flexarm_env.config.EnvConfig`, or ``PATH_error``, the fraction by which the
 plant's ``PATH`` differs from the preset's while the estimators and controllers assume Table 1
-(their model error). Every point of the grid (the axes' Cartesian product) runs the same seeds.
+(their model error). Every point of the grid (the axes' Cartesian product) runs the same seeds;
+``--preset rig,hard`` runs the grid on each tier, and the rows then have a ``preset`` column.
 An axis must be able to change every score that runs at its points (:data:`benchmarks.grid.ESTIMATORS`,
 :data:`benchmarks.grid.CONTROLLERS`): the plant's ``link.*``, ``motor.*``, ``sensors.*``,
 ``faults.*`` and ``substeps`` for both, and for the controllers alone the closed loop's
@@ -57,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, fraction, out_dir, positive_int, seed_count
+from benchmarks.argtypes import UsageError, fraction, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command, write_report
 from benchmarks.dataclass_args import command_line, option
 from benchmarks.grid import CONTROLLERS, ESTIMATORS, Point, check_axes, check_scored, parse_axis, point_config, points
@@ -88,13 +89,16 @@ class SweepCase:
     exp3_start: str = "hit"
     band: float = 1e-3
     scenario_kwargs: tuple[tuple[str, Any], ...] = ()
+    tier_column: bool = False  # the rows name the preset: the sweep runs on several tiers
 
 
 # ---------------------------------------------------------------------------- one case
 def run_point(case: SweepCase) -> list[dict[str, Any]]:
     """Score every method of ``case`` on its grid point's plant: tidy rows (see the module doc)."""
     config = point_config(case.preset, case.point)
-    axes = {path: value for path, value in case.point}
+    axes: dict[str, Any] = {path: value for path, value in case.point}
+    if case.tier_column:
+        axes["preset"] = case.preset
     base = {**axes, "kind": case.kind, "scenario": case.scenario, "payload": case.payload, "seed": case.seed}
     rows: list[dict[str, Any]] = []
 
@@ -228,10 +232,15 @@ def markdown(summary: list[dict[str, Any]], axes: Sequence[str]) -> str:
                 if r["censored"]:
                     text += f" ({r['censored']}/{r['seeds']} censored)"
                 cells.append(text)
-            lines.append("| " + " | ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in row_key) + " | ")
+            lines.append("| " + " | ".join(_value(v) for v in row_key) + " | ")
             lines[-1] += " | ".join(cells) + " |"
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
+
+
+def _value(v: Any) -> str:
+    """An axis value for a table or a title: ``0.05`` for a number, the name of a tier."""
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 # ---------------------------------------------------------------------------- figures
@@ -269,7 +278,7 @@ def plot_metric(summary: list[dict[str, Any]], axes: Sequence[str], metric: str,
                 x = [r[x_axis] for r in line]
                 ax.plot(x, [r["value"] for r in line], "o-", color=f"C{k}", label=method, ms=4)
                 ax.fill_between(x, [r["ci_low"] for r in line], [r["ci_high"] for r in line], color=f"C{k}", alpha=0.2)
-            title = scen + ("" if not others else ", " + ", ".join(f"{a}={v:g}" for a, v in zip(others, rest)))
+            title = scen + "".join(f", {a}={_value(v)}" for a, v in zip(others, rest))
             ax.set_title(title, fontsize=8)
             ax.set_xlabel(x_axis, fontsize=8)
             ax.set_ylabel(f"{metric} ({sel[0]['unit']})", fontsize=8)
@@ -301,7 +310,8 @@ class Config(ExecutorOptions):
     Parameters
     ----------
     preset : str
-        The tier the grid starts from.
+        Comma list of the tiers the grid starts from; the grid runs on each (a preset column then
+        tells them apart).
     grid : tuple of str
         An axis PATH=V1,V2,... (repeat the option for more): a parameter path
         (sensors.torque_noise_std, link.damping, motor.servo_bandwidth, ...) or PATH_error (the
@@ -346,7 +356,7 @@ class Config(ExecutorOptions):
 class Plan:
     """A validated sweep: its axes and what runs at every point."""
 
-    preset: str
+    presets: tuple[str, ...]
     axes: tuple[tuple[str, tuple[Any, ...]], ...]
     estimators: tuple[str, ...]
     controllers: tuple[str, ...]
@@ -368,22 +378,31 @@ class Plan:
                 out += [(f"exp1 {p}", p, ()) for p in EXP1_PAYLOADS]
         return out
 
+    def columns(self) -> list[str]:
+        """The columns that tell the grid's points apart: the axes, then ``preset`` for several tiers."""
+        return [name for name, _ in self.axes] + (["preset"] if len(self.presets) > 1 else [])
+
     def cases(self) -> Iterator[SweepCase]:
-        """Every case, streamed: point × (experiment × payload | episode) × seed."""
+        """Every case, streamed: tier × point × (experiment × payload | episode) × seed."""
+        for preset in self.presets:
+            yield from self._cases(preset)
+
+    def _cases(self, preset: str) -> Iterator[SweepCase]:
         for point in points(self.axes):
             if self.estimators:
                 for exp in self.experiments:
                     for pay in self.payloads:
                         for seed in range(self.seeds):
                             yield SweepCase(
-                                point, self.preset, "estimator", exp, pay, seed, self.estimators, self.threshold
-                            )
+                                point, preset, "estimator", exp, pay, seed, self.estimators, self.threshold,
+                                tier_column=len(self.presets) > 1,
+                            )  # fmt: skip
             if self.controllers:
                 for label, payload, kwargs in self.episodes():
                     for seed in range(self.seeds):
                         yield SweepCase(
-                            point, self.preset, "controller", label, payload, seed, self.controllers,
-                            band=self.band, scenario_kwargs=kwargs,
+                            point, preset, "controller", label, payload, seed, self.controllers,
+                            band=self.band, scenario_kwargs=kwargs, tier_column=len(self.presets) > 1,
                         )  # fmt: skip
 
     def total(self) -> int:
@@ -391,20 +410,19 @@ class Plan:
         per_point = len(self.experiments) * len(self.payloads) * bool(self.estimators) + len(self.episodes()) * bool(
             self.controllers
         )
-        return n_points * per_point * self.seeds
+        return len(self.presets) * n_points * per_point * self.seeds
 
 
 def plan_from_args(args: Config | argparse.Namespace) -> Plan:
     """Check every argument (before any output or worker); UsageError names the bad one."""
     import estimators
-    from flexarm_env import presets
 
-    if args.preset not in presets.names():
-        raise UsageError(f"--preset: unknown {args.preset!r}; choose from {', '.join(presets.names())}")
+    presets = tiers(args.preset)
     if not args.grid:
         raise UsageError("give at least one --grid PATH=v1,v2,...")
     axes = tuple(parse_axis(text) for text in args.grid)
-    check_axes(args.preset, axes)
+    for preset in presets:
+        check_axes(preset, axes)
     controllers = _controller_names(args.controllers)
     if args.controllers is not None and not controllers:
         raise UsageError("--controllers is empty")
@@ -416,7 +434,7 @@ def plan_from_args(args: Config | argparse.Namespace) -> Plan:
         check_controllers(controllers)
     check_scored(axes, [kind for kind, asked in ((ESTIMATORS, names), (CONTROLLERS, controllers)) if asked])
     plan = Plan(
-        preset=args.preset,
+        presets=presets,
         axes=axes,
         estimators=names,
         controllers=controllers,
@@ -429,12 +447,14 @@ def plan_from_args(args: Config | argparse.Namespace) -> Plan:
         band=args.band * 1e-3,
     )
     n_points = math.prod(len(v) for _, v in axes)
-    if n_points <= 10_000:  # every point's plant is valid, not just each axis value alone
-        for point in points(axes):
-            try:
-                point_config(args.preset, point)
-            except ValueError as err:
-                raise UsageError(f"--grid point {dict(point)}: {err}") from None
+    if n_points * len(presets) <= 10_000:  # every point's plant is valid, not just each axis value alone
+        for preset in presets:
+            for point in points(axes):
+                try:
+                    point_config(preset, point)
+                except ValueError as err:
+                    where = f" on the {preset} tier" if len(presets) > 1 else ""
+                    raise UsageError(f"--grid point {dict(point)}{where}: {err}") from None
     return plan
 
 
@@ -450,7 +470,7 @@ def run(config: Config) -> int:
     started = time.perf_counter()
 
     def report(stage: Path, results: Sequence[list[dict[str, Any]]]) -> str:
-        axes = [name for name, _ in plan.axes]
+        axes = plan.columns()
         rows = [row for case_rows in results for row in case_rows]
         columns = [*axes, "kind", "method", "scenario", "payload", "seed", "metric", "value", "unit", "censored"]
         write_csv(stage / "sweep.csv", rows, columns)
@@ -458,7 +478,7 @@ def run(config: Config) -> int:
         write_csv(stage / "sweep_summary.csv", summary)
         figures = [p for m in PLOTTED if (p := plot_metric(summary, axes, m, stage)) is not None]
         text = (
-            f"# Sweep on the {plan.preset} tier\n\nAxes: "
+            f"# Sweep on the {' and '.join(plan.presets)} tier{'s' if len(plan.presets) > 1 else ''}\n\nAxes: "
             + "; ".join(f"`{name}` = {', '.join(f'{v:g}' for v in values)}" for name, values in plan.axes)
             + f". {plan.seeds} seeds per point and scenario (the same at every point). Statistic over seeds "
             "with a 95 % percentile-bootstrap confidence interval; censored: seeds that never converged or "
@@ -480,7 +500,7 @@ def run(config: Config) -> int:
             text,
             started,
             argv=_argv(config, plan),
-            preset=plan.preset,
+            presets=list(plan.presets),
             axes={name: list(values) for name, values in plan.axes},
             estimators=list(plan.estimators),
             controllers=list(plan.controllers),

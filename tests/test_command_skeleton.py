@@ -128,3 +128,23 @@ def test_python_m_benchmarks_survival_warns_and_still_runs(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "python -m benchmarks.survival is deprecated: run flexarm survival" in done.stderr
     assert (tmp_path / "s" / "survival.csv").is_file()
+
+
+def test_a_sweep_over_two_tiers_runs_its_grid_on_each(tmp_path):
+    import csv
+
+    out, one = tmp_path / "s", tmp_path / "one"
+    argv = ["sweep", "--grid", "link.damping_error=0,0.5", "--estimators", "algebraic", "--experiments", "exp1"]
+    argv += ["--seeds", "1", "--jobs", "1", "--no-progress"]
+    assert cli.main([*argv, "--preset", "paper,rig", "--out", str(out)]) == 0
+    with (out / "sweep_summary.csv").open() as f:
+        summary = list(csv.DictReader(f))
+    cells = {(r["preset"], r["link.damping_error"]) for r in summary}
+    assert cells == {(t, v) for t in ("paper", "rig") for v in ("0", "0.5")}
+    assert cli.main([*argv, "--preset", "rig", "--out", str(one)]) == 0
+    with (one / "sweep.csv").open() as f:
+        alone = list(csv.DictReader(f))
+    with (out / "sweep.csv").open() as f:
+        both = [r for r in csv.DictReader(f) if r.pop("preset") == "rig"]
+    assert both == alone  # the rig tier's rows are those of a sweep of the rig tier alone
+    assert "Sweep on the paper and rig tiers" in (out / "sweep.md").read_text()
