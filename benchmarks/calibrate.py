@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 
 from benchmarks.argtypes import UsageError, out_dir, positive_int, seed_count
-from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start
+from benchmarks.convergence import convergence_time
 from benchmarks.dataclass_args import option
-from benchmarks.paper import TABLE2, THRESHOLDS
+from benchmarks.paper import TABLE2, THRESHOLDS, WINDOWS, cell_time, estimator_start
 from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import math
-from typing import Any
-
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -49,22 +46,3 @@ def final_error(estimate: ArrayLike, truth: ArrayLike) -> float:
     """Signed relative error of the last sample, ``(m̂ − m) / m``."""
     est, true = np.asarray(estimate, float), np.asarray(truth, float)
     return float((est[-1] - true[-1]) / true[-1])
-
-
-#: The recordings' lengths from the estimator's start (s), per experiment: where a cell that never
-#: converges is counted.
-WINDOWS = {"exp1": 3.0, "exp2": 8.0, "exp3": 2.8}
-
-
-def estimator_start(scenario: Any, exp3_start: str = "hit") -> float:
-    """When the estimators start (s): t = 0, or the first hammer hit of exp3 with ``exp3_start="hit"``."""
-    if scenario.name == "exp3" and exp3_start == "hit" and scenario.hits:
-        return float(scenario.hits[0].time)
-    return 0.0
-
-
-def cell_time(times: np.ndarray) -> float:
-    """A cell's simulated time: the median over seeds (a seed that never converges counts as slowest), NaN
-    when that median does not converge."""
-    median = float(np.median(np.where(np.isfinite(times), times, np.inf)))
-    return median if math.isfinite(median) else math.nan

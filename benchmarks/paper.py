@@ -1,6 +1,17 @@
-"""Figures reported in the paper, for side-by-side tables."""
+"""The paper's data: Table 2's convergence times and thresholds, and how its cells are measured.
+
+The experiments' evaluation windows (:data:`WINDOWS`), when the estimators start
+(:func:`estimator_start`) and a cell's time over seeds (:func:`cell_time`) are the paper's
+measurement, shared by ``flexarm table2`` (which reproduces the table) and ``flexarm calibrate``
+(which fits the rig tier to it).
+"""
 
 from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
 
 #: Paper Table 2: convergence time (s) of the algebraic estimator to within 10/5/2 % of the
 #: payload, by payload name and experiment.
@@ -20,3 +31,22 @@ def paper_time(payload: str, experiment: str, threshold: float) -> float | None:
     if row is None or threshold not in THRESHOLDS:
         return None
     return row[THRESHOLDS.index(threshold)]
+
+
+#: The recordings' lengths from the estimator's start (s), per experiment: where a cell that never
+#: converges is counted.
+WINDOWS = {"exp1": 3.0, "exp2": 8.0, "exp3": 2.8}
+
+
+def estimator_start(scenario: Any, exp3_start: str = "hit") -> float:
+    """When the estimators start (s): t = 0, or the first hammer hit of exp3 with ``exp3_start="hit"``."""
+    if scenario.name == "exp3" and exp3_start == "hit" and scenario.hits:
+        return float(scenario.hits[0].time)
+    return 0.0
+
+
+def cell_time(times: np.ndarray) -> float:
+    """A cell's simulated time: the median over seeds (a seed that never converges counts as slowest), NaN
+    when that median does not converge."""
+    median = float(np.median(np.where(np.isfinite(times), times, np.inf)))
+    return median if math.isfinite(median) else math.nan

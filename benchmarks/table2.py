@@ -31,9 +31,9 @@ import numpy as np
 
 from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command, write_report
-from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start, final_error
+from benchmarks.convergence import convergence_time, final_error
 from benchmarks.dataclass_args import option
-from benchmarks.paper import THRESHOLDS, paper_time
+from benchmarks.paper import THRESHOLDS, WINDOWS, cell_time, estimator_start, paper_time
 from benchmarks.parallel import ExecutorOptions, case_key, executor_from_args
 from benchmarks.runinfo import write_figure
 
