@@ -13,6 +13,10 @@ from typing import Any
 
 import numpy as np
 
+#: The paper's experiments (Section 5) and the payloads of its Table 1.
+EXPERIMENTS = ("exp1", "exp2", "exp3")
+PAYLOADS = ("m1", "m2", "m3")
+
 #: Paper Table 2: convergence time (s) of the algebraic estimator to within 10/5/2 % of the
 #: payload, by payload name and experiment.
 TABLE2: dict[str, dict[str, tuple[float, float, float]]] = {

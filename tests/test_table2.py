@@ -21,11 +21,11 @@ def _run(tmp_path_factory, preset, experiments):
 
     The figures are closed when returned, their artists still readable.
     """
-    import benchmarks.table2 as table2
+    import benchmarks.table2_report as table2_report
 
     out = tmp_path_factory.mktemp(f"table2_{preset}")
     figures = {}
-    real = table2.write_figure
+    real = table2_report.write_figure
 
     def keep(fig, path):
         figures[path.name] = fig
@@ -33,7 +33,7 @@ def _run(tmp_path_factory, preset, experiments):
 
     argv = ["table2", "--preset", preset, "--seeds", "2", "--payloads", "m1,m3", "--experiments", experiments]
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(table2, "write_figure", keep)
+        patch.setattr(table2_report, "write_figure", keep)
         status = main([*argv, "--estimates", "--jobs", "1", "--no-progress", "--out", str(out)])
     return status, out, figures
 
@@ -112,7 +112,8 @@ def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(request, p
 
     import estimators
     from benchmarks.grid import point_config
-    from benchmarks.table2 import SENSOR_FIGURES, noise_point
+    from benchmarks.table2 import noise_point
+    from benchmarks.table2_report import SENSOR_FIGURES
     from flexarm_env import record_batch
 
     _, out, figures = request.getfixturevalue(f"{preset}_run")
