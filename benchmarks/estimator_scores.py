@@ -1,4 +1,4 @@
-"""``flexarm estimators``: the payload estimators scored per tier, as issue 21 asks.
+"""``flexarm estimators``: the payload estimators scored per tier: coverage, validity, detection, broken gauges.
 
 Every estimator spec (``algebraic``, ``rls``, ``ekf``: the paper's massless estimators;
 ``NAME+model``: the same estimator given the tier's own model, ``estimators.make(name,
@@ -147,7 +147,7 @@ def swap_free_case(i: int, first_seed: int = 0) -> tuple[str, str | None, int]:
 
     Blocks of :data:`SWAP_FREE_BLOCK`: block ``b`` runs exp1 then exp2, each at m1, m2, m3 with
     seeds ``first_seed + 3b + 0, 1, 2``, then pick-and-place with seeds ``first_seed + 2b + 0, 1``
-    (the first block is the set of issue 21's table: seeds 0–2 and 0–1).
+    (the first block: seeds 0–2, and 0–1 for pick-and-place).
     """
     b, j = divmod(i, SWAP_FREE_BLOCK)
     if j < 18:

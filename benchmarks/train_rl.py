@@ -77,8 +77,7 @@ class TrainConfig:
     frame_skip : int
         Sensor samples (1 ms each) per control step: 10 gives 100 Hz.
     offset_limit : float, optional
-        Servo offset at ``|a| = 1`` (rad); by default the env's. 0.02 was this trainer's scaling
-        before the env's default changed, 0.1 the env's old default.
+        Servo offset at ``|a| = 1`` (rad); by default the env's (0.025).
     reward_tracking, reward_vibration, reward_effort : float
         Weights of the env's reward terms (tip error, deflection rate, action).
     termination_penalty : float
