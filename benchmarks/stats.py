@@ -12,7 +12,8 @@
   with a paired bootstrap interval over seeds (the same episodes resampled for the three).
 - :func:`paired_difference`: the paired bootstrap interval of a difference between two methods
   over the same seeds and the Wilcoxon signed-rank test's p-value; :func:`holm` adjusts a family of
-  p-values for multiple comparisons (Holm–Bonferroni), which decides "significant" in the tables.
+  p-values for multiple comparisons (Holm–Bonferroni), which decides "significant" in the tables;
+  :func:`pairwise` runs both over every pair of methods and every cell of a table.
 - :func:`run_scores` and :func:`aggregate`: scores aggregated over scenarios and seeds the way RL
   researchers read them (Agarwal et al., 2021, through ``rliable``): the interquartile mean with a
   stratified-bootstrap interval, performance profiles, and the probability of improvement of each
@@ -232,6 +233,61 @@ def holm(p_values: Sequence[float]) -> list[float]:
         running = max(running, (m - rank) * p[i])
         adjusted[i] = min(1.0, running)
     return adjusted.tolist()
+
+
+@dataclass(frozen=True)
+class PairedTest:
+    """One cell's paired comparison of methods ``a`` and ``b`` (:func:`pairwise`)."""
+
+    a: str
+    b: str
+    cell: tuple[Any, ...]
+    comparison: Comparison
+    p_holm: float  # Holm-adjusted over the test's family
+    significant: bool  # p_holm < ALPHA
+
+
+def pairwise(
+    values: Mapping[tuple[Any, ...], Mapping[int, float]],
+    names: Sequence[str],
+    cells: Sequence[tuple[Any, ...]],
+    family: str = "all",
+) -> list[PairedTest]:
+    """Every pair of ``names`` compared in every cell on the seeds both have (:func:`paired_difference`).
+
+    Parameters
+    ----------
+    values : mapping
+        ``values[(name, *cell)]``: the value of each seed (seed -> value) of method ``name`` in ``cell``.
+    names : sequence of str
+        The methods, in order: the pairs are ``(names[i], names[j])`` for ``i < j``.
+    cells : sequence of tuple
+        The cells, in order; a cell where a pair has fewer than two seeds in common is left out.
+    family : str
+        What Holm's correction adjusts over: ``"all"`` the tests of every pair and cell, ``"pair"``
+        each pair's own cells.
+
+    Returns
+    -------
+    list of PairedTest
+        Pair by pair, cell by cell.
+    """
+    if family not in ("all", "pair"):
+        raise ValueError(f"family must be 'all' or 'pair', got {family!r}")
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
+    found: list[tuple[str, str, tuple[Any, ...], Comparison]] = []
+    for a, b in pairs:
+        for cell in cells:
+            va, vb = values.get((a, *cell), {}), values.get((b, *cell), {})
+            seeds = sorted(set(va) & set(vb))
+            if len(seeds) >= 2:
+                found.append((a, b, cell, paired_difference([va[s] for s in seeds], [vb[s] for s in seeds])))
+    groups = [found] if family == "all" else [[t for t in found if t[:2] == pair] for pair in pairs]
+    out: list[PairedTest] = []
+    for group in groups:
+        for (a, b, cell, cmp), p in zip(group, holm([t[3].p_value for t in group])):
+            out.append(PairedTest(a, b, cell, cmp, p, bool(p < ALPHA)))
+    return out
 
 
 def run_scores(open_loop: ArrayLike, method: ArrayLike, oracle: ArrayLike) -> NDArray[np.float64]:

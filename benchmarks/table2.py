@@ -35,6 +35,7 @@ from benchmarks.convergence import convergence_time, final_error
 from benchmarks.dataclass_args import option
 from benchmarks.paper import EXPERIMENTS, PAYLOADS, THRESHOLDS, estimator_start, paper_time
 from benchmarks.parallel import ExecutorOptions, case_key, executor_from_args
+from benchmarks.stats import median_ci, pairwise
 from benchmarks.table2_report import write_outputs
 
 SWEEP_SCALES = (0.0, 1.0, 4.0, 16.0, 64.0, 256.0)
@@ -290,8 +291,6 @@ def _key(row: dict[str, Any]) -> tuple[str, str, str, str, float]:
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Median, its 95 % bootstrap interval, quartiles and counts per tier, estimator, experiment, payload, threshold."""
-    from benchmarks.stats import median_ci
-
     groups: dict[tuple[str, str, str, str, float], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault(_key(r), []).append(r)
@@ -329,37 +328,26 @@ def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> 
     Wilcoxon's signed-rank test on the per-seed times (a seed that never converges ranks last),
     Holm-corrected over every cell and pair of the tier; one tidy row per cell and pair.
     """
-    from benchmarks.stats import ALPHA, holm, paired_difference
-
     times: dict[tuple[str, str, str, float], dict[int, float]] = {}
     for r in rows:
         times.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), {})[r["seed"]] = r["time_s"]
-    pairs = [(a, b) for i, a in enumerate(estimator_names) for b in estimator_names[i + 1 :]]
-    tests: list[dict[str, Any]] = []
-    for a, b in pairs:
-        for cell in sorted({k[1:] for k in times}):
-            ta, tb = times.get((a, *cell), {}), times.get((b, *cell), {})
-            seeds = sorted(set(ta) & set(tb))
-            if len(seeds) < 2:
-                continue
-            cmp = paired_difference([ta[s] for s in seeds], [tb[s] for s in seeds])
-            tests.append(
-                {
-                    "a": a,
-                    "b": b,
-                    "experiment": cell[0],
-                    "payload": cell[1],
-                    "threshold": cell[2],
-                    "median_difference_s": cmp.difference.value,
-                    "ci_low_s": cmp.difference.low,
-                    "ci_high_s": cmp.difference.high,
-                    "p_value": cmp.p_value,
-                }
-            )
-    for t, p in zip(tests, holm([t["p_value"] for t in tests])):
-        t["p_holm"] = p
-        t["significant"] = bool(p < ALPHA)
-    return tests
+    cells = sorted({k[1:] for k in times})
+    return [
+        {
+            "a": t.a,
+            "b": t.b,
+            "experiment": t.cell[0],
+            "payload": t.cell[1],
+            "threshold": t.cell[2],
+            "median_difference_s": t.comparison.difference.value,
+            "ci_low_s": t.comparison.difference.low,
+            "ci_high_s": t.comparison.difference.high,
+            "p_value": t.comparison.p_value,
+            "p_holm": t.p_holm,
+            "significant": t.significant,
+        }
+        for t in pairwise(times, estimator_names, cells, family="all")
+    ]
 
 
 @dataclass(frozen=True)

@@ -78,6 +78,7 @@ from benchmarks.dataclass_args import option
 from benchmarks.parallel import ExecutorOptions, executor_from_args
 from benchmarks.rollout import Episode, run_episodes
 from benchmarks.runinfo import write_figure
+from benchmarks.stats import Interval, aggregate, normalized_score, pairwise, run_scores
 
 METRICS: dict[str, str] = {
     "residual_peak": "mrad",
@@ -407,8 +408,6 @@ def scores(rows: list[dict[str, Any]], names: Sequence[str]) -> list[dict[str, A
 
     The reference is, per task, the better oracle (:func:`best_oracle`); its own score is 1.
     """
-    from benchmarks.stats import normalized_score
-
     if "open_loop" not in names or not any(o in names for o in ORACLES):
         return []
     values = per_seed(rows)
@@ -441,8 +440,6 @@ def scores(rows: list[dict[str, Any]], names: Sequence[str]) -> list[dict[str, A
 
 def score_table(score_rows: list[dict[str, Any]], preset: str) -> str:
     """Rows scenario × controller, columns the scored metrics: score [95 % interval]."""
-    from benchmarks.stats import Interval
-
     index = {(r["scenario"], r["controller"], r["metric"]): r for r in score_rows if r["preset"] == preset}
     pairs = list(dict.fromkeys((scen, ctrl) for scen, ctrl, _ in index))
     lines = ["| scenario | controller | " + " | ".join(SCORED) + " |", "|---|---|" + "---|" * len(SCORED)]
@@ -470,8 +467,6 @@ def tier_scores(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -
         When a task has another number of seeds (that every controller ran) than the tier's first
         task: the rows of the arrays are the tier's seeds. The message names both tasks and counts.
     """
-    from benchmarks.stats import run_scores
-
     values = {k[1:]: v for k, v in per_seed(rows).items() if k[0] == preset}
     methods = [n for n in names if n != "open_loop"]
     if len(methods) < 2 or "open_loop" not in names or not any(o in names for o in ORACLES):
@@ -517,7 +512,6 @@ def aggregate_report(
     third controller).
     """
     from benchmarks.runinfo import write_figure
-    from benchmarks.stats import aggregate
 
     data, tasks = tier_scores(rows, names, preset)
     if not data:
@@ -596,39 +590,29 @@ def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) 
     the tidy rows and a table: per pair, on how many (scenario, metric) cells each is significantly
     better (lower), and on how many they cannot be told apart.
     """
-    from benchmarks.stats import ALPHA, holm, paired_difference
-
-    values = {k[1:]: v for k, v in per_seed(rows, COMPARED).items() if k[0] == preset}
+    # per_seed's keys are (preset, scenario, controller, metric); pairwise takes (controller, *cell)
+    values = {(c, scen, m): v for (tier, scen, c, m), v in per_seed(rows, COMPARED).items() if tier == preset}
     pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
-    tests: list[dict[str, Any]] = []
-    for a, b in pairs:
-        for scen in dict.fromkeys(k[0] for k in values):
-            for metric in COMPARED:
-                va, vb = values.get((scen, a, metric), {}), values.get((scen, b, metric), {})
-                seeds = sorted(set(va) & set(vb))
-                if len(seeds) < 2:
-                    continue
-                cmp = paired_difference([va[s] for s in seeds], [vb[s] for s in seeds])
-                tests.append(
-                    {
-                        "preset": preset,
-                        "a": a,
-                        "b": b,
-                        "scenario": scen,
-                        "metric": metric,
-                        "median_difference": cmp.difference.value,
-                        "ci_low": cmp.difference.low,
-                        "ci_high": cmp.difference.high,
-                        "p_value": cmp.p_value,
-                    }
-                )
+    cells = [(scen, metric) for scen in dict.fromkeys(k[1] for k in values) for metric in COMPARED]
     # Each pair is its own question: Holm over its (scenario, metric) cells. Over every pair of the
     # tier at once (21 pairs × 16 cells) nothing could pass with 10 seeds, whose smallest exact
     # two-sided Wilcoxon p is 2/2¹⁰ ≈ 0.002 against 0.05/336.
-    for a, b in pairs:
-        sel = [t for t in tests if (t["a"], t["b"]) == (a, b)]
-        for t, p in zip(sel, holm([t["p_value"] for t in sel])):
-            t["p_holm"], t["significant"] = p, bool(p < ALPHA)
+    tests = [
+        {
+            "preset": preset,
+            "a": t.a,
+            "b": t.b,
+            "scenario": t.cell[0],
+            "metric": t.cell[1],
+            "median_difference": t.comparison.difference.value,
+            "ci_low": t.comparison.difference.low,
+            "ci_high": t.comparison.difference.high,
+            "p_value": t.comparison.p_value,
+            "p_holm": t.p_holm,
+            "significant": t.significant,
+        }
+        for t in pairwise(values, names, cells, family="pair")
+    ]
     lines = ["| a | b | a better | b better | not told apart |", "|---|---|---|---|---|"]
     for a, b in pairs:
         sel = [t for t in tests if (t["a"], t["b"]) == (a, b)]

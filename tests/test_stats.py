@@ -156,3 +156,24 @@ def test_ratio_interval_is_the_pooled_share_with_whole_units_resampled():
     assert math.isnan(stats.ratio_ci([0, 0], [0, 0]).value)
     with pytest.raises(ValueError, match="one value per unit"):
         stats.ratio_ci([1, 2], [3])
+
+
+def test_pairwise_compares_every_pair_on_the_seeds_both_have_and_holm_adjusts_the_family():
+    from benchmarks.stats import holm, paired_difference, pairwise
+
+    rng = np.random.default_rng(3)
+    values = {(m, cell): {s: float(rng.normal(k, 1)) for s in range(8)} for k, m in enumerate("abc") for cell in "xy"}
+    del values[("c", "y")][0]  # c misses seed 0 in cell y: that cell compares the other seven
+    cells = [("x",), ("y",)]
+    tests = pairwise(values, ["a", "b", "c"], cells, family="all")
+    assert [(t.a, t.b, t.cell) for t in tests] == [(a, b, c) for a, b in ("ab", "ac", "bc") for c in cells]
+    by_hand = paired_difference(
+        [values[("b", "y")][s] for s in range(1, 8)], [values[("c", "y")][s] for s in range(1, 8)]
+    )
+    assert tests[-1].comparison == by_hand
+    assert [t.p_holm for t in tests] == holm([t.comparison.p_value for t in tests])
+    per_pair = pairwise(values, ["a", "b", "c"], cells, family="pair")
+    assert [t.p_holm for t in per_pair[:2]] == holm([t.comparison.p_value for t in per_pair[:2]])
+    assert all(t.significant == (t.p_holm < 0.05) for t in tests + per_pair)
+    with pytest.raises(ValueError, match="family"):
+        pairwise(values, ["a", "b"], cells, family="tier")
