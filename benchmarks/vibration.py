@@ -73,32 +73,17 @@ from typing import Any, Literal
 import numpy as np
 
 from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed_count, tiers
-from benchmarks.command import run_command, write_report
+from benchmarks.command import run_command
 from benchmarks.dataclass_args import option
 from benchmarks.parallel import ExecutorOptions, executor_from_args
 from benchmarks.rollout import Episode, run_episodes
-from benchmarks.runinfo import write_figure
-from benchmarks.stats import Interval, aggregate, normalized_score, pairwise, run_scores
+from benchmarks.stats import aggregate, normalized_score, pairwise, run_scores
+from benchmarks.vibration_metrics import COMPARED, METRICS, SCORED, move_metrics
+from benchmarks.vibration_report import aggregate_table, pair_table, plot_profiles, write_outputs
 
-METRICS: dict[str, str] = {
-    "residual_peak": "mrad",
-    "residual_rms": "mrad",
-    "settling_time": "s",
-    "steady_error": "mrad",
-    "itae": "mrad·s²",
-    "peak_torque": "N·m",
-    "effort": "mrad",
-}
 SCENARIOS = ("pick_and_place", "exp1", "exp2")
 #: The rest after exp2's last period (s), as exp1 has one: the window that scores the stop.
 EXP2_REST = 1.0
-#: The metrics the normalized score is given for (lower is better, always finite).
-#: The metrics normalized against the oracle: the tracking ones, which the oracle is designed for and
-#: must bound. The residual vibration is reported beside them (and compared between controllers), not
-#: normalized: no oracle here minimizes it (fixed's residual peak beats every oracle's on some cells).
-SCORED = ("steady_error", "itae")
-#: The metrics on which every pair of controllers is tested (:func:`significance`).
-COMPARED = ("residual_rms", "residual_peak", "steady_error", "itae")
 EXP1_PAYLOADS = ("m1", "m2", "m3")
 DEFAULT_BAND = 1.0  # mrad
 
@@ -168,90 +153,6 @@ def rollout(spec: str, case: Case, config: Any = None) -> tuple[Trace, Any]:
         case.preset,
     )
     return rollouts(spec, first, config)[0]
-
-
-def move_windows(scenario: Any) -> list[tuple[float, float, float]]:
-    """``(t0, t1, te)`` per motion of the scenario's reference: its start, end, end of the window after it (s).
-
-    Moves that follow each other with no rest between them and no payload event (exp2's periods)
-    are one motion.
-    """
-    events = sorted(e.time for e in scenario.events)
-    motions: list[list[float]] = []
-    for move in scenario.reference.moves:
-        t0, t1 = move.t0, move.t0 + move.duration
-        if motions and t0 <= motions[-1][1] + 1e-9 and not any(motions[-1][1] - 1e-9 <= e <= t0 + 1e-9 for e in events):
-            motions[-1][1] = t1
-        else:
-            motions.append([t0, t1])
-    out = []
-    for k, (t0, t1) in enumerate(motions):
-        ends = [scenario.duration] + [e for e in events if e > t1 + 1e-9]
-        if k + 1 < len(motions):
-            ends.append(motions[k + 1][0])
-        out.append((t0, t1, min(ends)))
-    return out
-
-
-def move_metrics(trace: Trace, scenario: Any, band: float) -> list[dict[str, float]]:
-    """The metrics of the module doc for every move, in display units; ``band`` in rad."""
-    t, err = trace.t, trace.theta_t - trace.theta_ref
-    out = []
-    for t0, t1, te in move_windows(scenario):
-        if t[-1] < te - 1e-6:  # the episode ended (strain limit) before this move's window did: the worst
-            whole = t >= t0 - 1e-9
-            reached = bool(whole.any())
-            out.append(
-                {
-                    "t0": t0,
-                    "t1": t1,
-                    "te": te,
-                    "lost": 1.0,
-                    # the payload the window would have carried, as the scenario schedules it
-                    "payload_kg": float(scenario.payload_at(0.5 * (t1 + te))),
-                    **{m: math.inf for m in ("residual_peak", "residual_rms", "steady_error", "itae")},
-                    "settling_time": math.nan,
-                    "peak_torque": float(np.max(np.abs(trace.torque[whole]))) if reached else math.nan,
-                    "effort": 1e3 * float(np.sqrt(np.mean(trace.offset[whole] ** 2))) if reached else math.nan,
-                }
-            )
-            continue
-        move = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
-        after = (t >= t1 - 1e-9) & (t <= te + 1e-9)
-        tail = after & (t >= 0.5 * (t1 + te))
-        whole = (t >= t0 - 1e-9) & (t <= te + 1e-9)
-        final = float(np.mean(trace.theta_t[tail]))
-        dev = trace.theta_t[after] - final
-        outside = np.nonzero(np.abs(err[after]) > band)[0]
-        t_after = t[after]
-        if outside.size == 0:
-            settling = 0.0
-        elif outside[-1] == t_after.size - 1:
-            settling = math.nan
-        else:
-            settling = float(t_after[outside[-1] + 1] - t1)
-        out.append(
-            {
-                "t0": t0,
-                "t1": t1,
-                "te": te,
-                "lost": 0.0,
-                "payload_kg": float(np.median(trace.payload[after])),
-                "residual_peak": 1e3 * float(np.max(np.abs(dev))),
-                "residual_rms": 1e3 * float(np.sqrt(np.mean(dev**2))),
-                "settling_time": settling,
-                "steady_error": 1e3 * abs(float(np.mean(err[tail]))),
-                "itae": 1e3 * _trapezoid((t[move] - t0) * np.abs(err[move]), t[move]),
-                "peak_torque": float(np.max(np.abs(trace.torque[whole]))),
-                "effort": 1e3 * float(np.sqrt(np.mean(trace.offset[whole] ** 2))),
-            }
-        )
-    return out
-
-
-def _trapezoid(y: np.ndarray, x: np.ndarray) -> float:
-    """Trapezoidal integral of samples ``y`` over ``x``."""
-    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x))) if y.size > 1 else 0.0
 
 
 def episode_rows(spec: str, case: Case, seed: int, trace: Trace, scenario: Any) -> list[dict[str, Any]]:
@@ -333,35 +234,6 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def _cell(entry: dict[str, Any]) -> str:
-    """``median [q1–q3]``; ``(settled/moves)`` for a settling time not every move reached; moves
-    whose window the episode never reached (a lost beam) as ``lost/moves lost``, in every metric."""
-    n, lost = entry["n"], entry.get("lost", 0)
-    lost_note = f"{lost}/{n} lost" if lost else ""
-    if lost == n:
-        return f"lost ({n}/{n})"
-    if math.isnan(entry["median"]):  # every move that was reached has no value: a settling time never settled
-        return f"never (0/{n}" + (f"; {lost_note})" if lost else ")")
-    digits = 1 if entry["metric"] == "peak_torque" else 3
-    text = f"{entry['median']:.{digits}f} [{entry['q1']:.{digits}f}–{entry['q3']:.{digits}f}]"
-    notes = [f"{entry['finite']}/{n}"] if entry["metric"] == "settling_time" and entry["finite"] < n else []
-    notes += [lost_note] if lost else []
-    return text + (f" ({'; '.join(notes)})" if notes else "")
-
-
-def markdown_table(summary: list[dict[str, Any]], preset: str = "paper") -> str:
-    """One tier's rows scenario × controller, columns the metrics: median [IQR]."""
-    header = ["scenario", "controller"] + [f"{m} ({u})" for m, u in METRICS.items()]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    summary = [e for e in summary if e.get("preset", "paper") == preset]
-    index = {(e["scenario"], e["controller"], e["metric"]): e for e in summary}
-    pairs = list(dict.fromkeys((e["scenario"], e["controller"]) for e in summary))
-    for scen, ctrl in pairs:
-        cells = [_cell(index[(scen, ctrl, m)]) for m in METRICS]
-        lines.append(f"| {scen} | {ctrl} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def per_seed(
     rows: Sequence[Mapping[str, Any]], metrics: Collection[str] = SCORED
 ) -> dict[tuple[str, str, str, str], dict[int, float]]:
@@ -438,20 +310,6 @@ def scores(rows: list[dict[str, Any]], names: Sequence[str]) -> list[dict[str, A
     return out
 
 
-def score_table(score_rows: list[dict[str, Any]], preset: str) -> str:
-    """Rows scenario × controller, columns the scored metrics: score [95 % interval]."""
-    index = {(r["scenario"], r["controller"], r["metric"]): r for r in score_rows if r["preset"] == preset}
-    pairs = list(dict.fromkeys((scen, ctrl) for scen, ctrl, _ in index))
-    lines = ["| scenario | controller | " + " | ".join(SCORED) + " |", "|---|---|" + "---|" * len(SCORED)]
-    for scen, ctrl in pairs:
-        cells = []
-        for m in SCORED:
-            r = index.get((scen, ctrl, m))
-            cells.append("–" if r is None else Interval(r["score"], r["ci_low"], r["ci_high"]).text(2))
-        lines.append(f"| {scen} | {ctrl} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def tier_scores(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -> tuple[dict[str, Any], list[str]]:
     """Per controller but open loop, its normalized score on every seed (rows) and task (columns).
 
@@ -511,76 +369,14 @@ def aggregate_report(
     rows, a markdown section and the figure's path (no section without open_loop, oracle and a
     third controller).
     """
-    from benchmarks.runinfo import write_figure
-
     data, tasks = tier_scores(rows, names, preset)
     if not data:
         return [], "", None
     agg = aggregate(data)
     runs, _ = next(iter(data.values())).shape
-    tidy: list[dict[str, Any]] = []
-    lines = [
-        f"Aggregate over {len(tasks)} tasks (scenario × metric) and {runs} seeds (rliable; 95 % stratified "
-        "bootstrap): interquartile mean of the normalized scores, and the probability that the row's controller "
-        "scores above the column's on a task:",
-        "",
-        "| controller | IQM | " + " | ".join(f"P(> {m})" for m in data) + " |",
-        "|---|---|" + "---|" * len(data),
-    ]
-    for m in data:
-        iqm = agg.iqm[m]
-        tidy.append({"preset": preset, "controller": m, "statistic": "iqm", "versus": "", **_interval(iqm)})
-        cells = []
-        for other in data:
-            if other == m:
-                cells.append("–")
-                continue
-            p = agg.improvement[m, other]
-            tidy.append(
-                {"preset": preset, "controller": m, "statistic": "p_improvement", "versus": other, **_interval(p)}
-            )
-            cells.append(p.text(2))
-        lines.append(f"| {m} | {iqm.text(2)} | " + " | ".join(cells) + " |")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for m, (share, low, high) in agg.profile.items():
-        line = ax.plot(agg.thresholds, share, label=m)[0]
-        ax.fill_between(agg.thresholds, low, high, color=line.get_color(), alpha=0.2, lw=0)
-    ax.set_xlabel("normalized score τ (1: the oracle, 0: open loop)")
-    ax.set_ylabel("share of runs scoring > τ")
-    ax.set_title(f"tier {preset}: performance profiles over {len(tasks)} tasks × {runs} seeds")
-    ax.set_ylim(0, 1.02)
-    ax.legend(fontsize=8)
-    figure = write_figure(fig, out / f"vibration_{preset}_profiles.png")
-    lines += ["", f"Performance profiles: `{figure.name}`. Tasks: {', '.join(tasks)}."]
-    return tidy, "\n".join(lines), figure
-
-
-def failure_table(rows: Sequence[Mapping[str, Any]]) -> str:
-    """The episodes that ended early, as a Markdown table: per controller, scenario and failure, the
-    seeds ("" when none ended early)."""
-    ended: dict[tuple[str, str, str], set[int]] = {}
-    seeds: dict[tuple[str, str], set[int]] = {}
-    for r in rows:
-        seeds.setdefault((r["controller"], r["scenario"]), set()).add(int(r["seed"]))
-        if r["failure"]:
-            ended.setdefault((r["controller"], r["scenario"], r["failure"]), set()).add(int(r["seed"]))
-    if not ended:
-        return ""
-    lines = ["| controller | scenario | failure | episodes | seeds |", "|---|---|---|---|---|"]
-    for (controller, scenario, failure), which in ended.items():
-        total = len(seeds[(controller, scenario)])
-        listed = ", ".join(str(s) for s in sorted(which))
-        lines.append(f"| {controller} | {scenario} | {failure} | {len(which)}/{total} | {listed} |")
-    return "\n".join(lines)
-
-
-def _interval(x: Any) -> dict[str, float]:
-    return {"value": x.value, "ci_low": x.low, "ci_high": x.high}
+    tidy, text = aggregate_table(agg, list(data), preset, len(tasks), runs)
+    figure = plot_profiles(agg, preset, len(tasks), runs, out)
+    return tidy, text + f"\n\nPerformance profiles: `{figure.name}`. Tasks: {', '.join(tasks)}.", figure
 
 
 def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) -> tuple[list[dict[str, Any]], str]:
@@ -592,7 +388,6 @@ def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) 
     """
     # per_seed's keys are (preset, scenario, controller, metric); pairwise takes (controller, *cell)
     values = {(c, scen, m): v for (tier, scen, c, m), v in per_seed(rows, COMPARED).items() if tier == preset}
-    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
     cells = [(scen, metric) for scen in dict.fromkeys(k[1] for k in values) for metric in COMPARED]
     # Each pair is its own question: Holm over its (scenario, metric) cells. Over every pair of the
     # tier at once (21 pairs × 16 cells) nothing could pass with 10 seeds, whose smallest exact
@@ -613,45 +408,60 @@ def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) 
         }
         for t in pairwise(values, names, cells, family="pair")
     ]
-    lines = ["| a | b | a better | b better | not told apart |", "|---|---|---|---|---|"]
-    for a, b in pairs:
-        sel = [t for t in tests if (t["a"], t["b"]) == (a, b)]
-        if not sel:
-            continue
-        better = sum(t["significant"] and t["median_difference"] < 0 for t in sel)
-        worse = sum(t["significant"] and t["median_difference"] > 0 for t in sel)
-        lines.append(f"| {a} | {b} | {better} | {worse} | {len(sel) - better - worse} |")
-    return tests, "\n".join(lines)
+    return tests, pair_table(tests, names)
 
 
-# ---------------------------------------------------------------------------- figures
-def plot_traces(label: str, traces: dict[str, Trace], out: Path, preset: str = "paper") -> Path:
-    """Tip error ``θt − θref``, deflection ``θm − θt`` and scheduled payload against time, per controller."""
-    import matplotlib
+@dataclass(frozen=True)
+class Tables:
+    """What the report of a run shows, computed from its results (:func:`tabulate`).
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    rows : list of dict
+        The tidy rows of every episode (``vibration.csv``), in case order.
+    summary : list of dict
+        Per tier, scenario, controller and metric: median, quartiles and counts (:func:`summarise`).
+    score_rows : list of dict
+        The normalized scores (:func:`scores`).
+    traces : list of tuple
+        ``(label, tier, traces by controller)`` of every case that kept seed 0's traces.
+    tests : dict of str to list of dict
+        Per tier, the pairwise tests of the controllers (:func:`significance`).
+    aggregates : dict of str to tuple
+        Per tier, :func:`aggregate_report`'s tidy rows, section and profile figure.
+    """
 
-    names = list(traces)
-    fig, axes = plt.subplots(len(names), 3, figsize=(15, 2.2 * len(names)), sharex=True, squeeze=False)
-    for row, name in enumerate(names):
-        tr = traces[name]
-        ax_e, ax_d, ax_m = axes[row]
-        ax_e.plot(tr.t, 1e3 * (tr.theta_t - tr.theta_ref), lw=0.8)
-        ax_e.set_ylabel(f"{name}\ntip error (mrad)", fontsize=8)
-        ax_d.plot(tr.t, 1e3 * (tr.theta_m - tr.theta_t), lw=0.8, color="C1")
-        ax_d.set_ylabel("deflection θm − θt (mrad)", fontsize=8)
-        ax_m.plot(tr.t, tr.payload, lw=1.0, color="k", label="true")
-        if np.any(np.isfinite(tr.scheduled)):
-            ax_m.plot(tr.t, tr.scheduled, lw=0.8, color="C2", label="scheduled")
-        ax_m.set_ylabel("payload (kg)", fontsize=8)
-        ax_m.legend(fontsize=7, loc="upper right")
-        for ax in axes[row]:
-            ax.grid(alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel("time (s)")
-    fig.suptitle(f"vibration benchmark, tier {preset}, {label}, seed 0")
-    return write_figure(fig, out / f"vibration_{preset}_{label.replace(' ', '_')}.png", dpi=90)
+    rows: list[dict[str, Any]]
+    summary: list[dict[str, Any]]
+    score_rows: list[dict[str, Any]]
+    traces: list[tuple[str, str, dict[str, Trace]]]
+    tests: dict[str, list[dict[str, Any]]]
+    aggregates: dict[str, tuple[list[dict[str, Any]], str, Path | None]]
+
+
+def tabulate(
+    config: Config,
+    names: Sequence[str],
+    scenarios: Sequence[str],
+    results: Sequence[Any],
+    tiers: Sequence[str],
+    out: Path,
+) -> Tables:
+    """The rows, cells, scores, tests and aggregates of a run from its results in case order.
+
+    The aggregates' profile figures are drawn into ``out`` (the staged folder).
+    """
+    payloads = _payload_tuple(config.payloads)
+    band = config.band * 1e-3
+    cases = build_cases(names, scenarios, config.seeds, config.cycles, band, tiers, config.seeds_per_case, payloads)
+    rows = [row for r, _ in results for row in r]
+    traces = [(c.label, c.preset, tr) for c, (_, tr) in zip(cases, results) if tr is not None]
+    tests, aggregates = {}, {}
+    for tier in tiers:
+        tier_rows = [r for r in rows if r["preset"] == tier]
+        tests[tier] = significance(tier_rows, names, tier)[0]
+        aggregates[tier] = aggregate_report(tier_rows, names, tier, out)
+    return Tables(rows, summarise(rows), scores(rows, names), traces, tests, aggregates)
 
 
 # ---------------------------------------------------------------------------- command
@@ -804,7 +614,8 @@ def run(config: Config) -> int:
     cases = build_cases(names, scenarios, config.seeds, config.cycles, band, presets, size, payloads)
 
     def report(stage: Path, results: Sequence[Any]) -> str:
-        return write_outputs(stage, config, names, scenarios, results, started, presets)
+        tables = tabulate(config, names, scenarios, results, presets, stage)
+        return write_outputs(stage, config, names, scenarios, tables, started, presets)
 
     return run_command(
         config, config.out, run_case, cases, total, report, desc="vibration", unit="episode", check=check_result
@@ -817,89 +628,3 @@ def _payload_tuple(text: str) -> tuple[str | float, ...]:
         return _payloads(text)
     except argparse.ArgumentTypeError as err:
         raise UsageError(str(err)) from None
-
-
-def write_outputs(
-    out: Path,
-    args: Config,
-    names: Sequence[str],
-    scenarios: Sequence[str],
-    results: Sequence[Any],
-    started: float,
-    tiers: Sequence[str] = ("paper",),
-) -> str:
-    """The benchmark's files into ``out`` (the staged folder) from the results in case order; returns the report."""
-    from benchmarks.runinfo import write_csv
-
-    payloads = _payload_tuple(args.payloads)
-    cases = build_cases(
-        names, scenarios, args.seeds, args.cycles, args.band * 1e-3, tiers, args.seeds_per_case, payloads
-    )
-    rows = [row for r, _ in results for row in r]
-    write_csv(out / "vibration.csv", rows)
-    summary = summarise(rows)
-    write_csv(out / "vibration_summary.csv", summary)
-    figures = [plot_traces(c.label, tr, out, c.preset) for c, (_, tr) in zip(cases, results) if tr is not None]
-    score_rows = scores(rows, names)
-    if score_rows:
-        write_csv(out / "vibration_scores.csv", score_rows)
-    sections, tests, aggregates = [], [], []
-    for tier in tiers:
-        tier_rows = [r for r in rows if r["preset"] == tier]
-        tier_tests, pair_table = significance(tier_rows, names, tier)
-        tests += tier_tests
-        tier_aggregate, aggregate_text, profile = aggregate_report(tier_rows, names, tier, out)
-        aggregates += tier_aggregate
-        if profile is not None:
-            figures.append(profile)
-        failures = failure_table(tier_rows)
-        sections.append(
-            f"## Tier `{tier}`\n\n"
-            + markdown_table(summary, tier)
-            + (
-                "\n\nNormalized score (open_loop − c)/(open_loop − oracle) on the medians over seeds of each "
-                "episode's mean over its moves, [95 % paired bootstrap interval] (1: the oracle's, 0: open loop's; "
-                "the oracle is, per cell, the best of oracle, oracle_lqg and oracle_zvd that ran):"
-                "\n\n" + score_table(score_rows, tier)
-                if score_rows
-                else ""
-            )
-            + (f"\n\n{aggregate_text}" if aggregate_text else "")
-            + (
-                "\n\nPairwise differences on each episode's mean over its moves (lower is better; Wilcoxon "
-                "signed-rank over the seeds, Holm-corrected per pair over the tier's scenarios and metrics, 5 %): "
-                f"the (scenario, metric) cells of {', '.join(COMPARED)} where one controller is better:\n\n"
-                + pair_table
-                if len(names) > 1
-                else ""
-            )
-            + (f"\n\nEpisodes that ended early:\n\n{failures}" if failures else "")
-        )
-    if tests:
-        write_csv(out / "vibration_significance.csv", tests)
-    if aggregates:
-        write_csv(out / "vibration_aggregate.csv", aggregates)
-    text = (
-        f"# Vibration benchmark\n\nPer move: median [interquartile range] over {args.seeds} seeds"
-        + (f" and {2 * args.cycles} moves per pick-and-place episode" if "pick_and_place" in scenarios else "")
-        + f"; settling band ±{args.band:g} mrad on the tip error, (settled/moves) when not all settle; "
-        "(lost/moves lost): moves whose window the episode never reached, the beam lost at the strain limit.\n\n"
-        + "\n\n".join(sections)
-    )
-    text = write_report(
-        out,
-        "vibration",
-        args,
-        text,
-        started,
-        controllers=list(names),
-        presets=list(tiers),
-        scenarios=list(scenarios),
-        metrics=METRICS,
-        figures=[p.name for p in figures],
-    )
-    return (
-        text
-        + f"\nwrote {args.out}/vibration.md, vibration.csv, vibration_summary.csv, config.json"
-        + f" and {len(figures)} figures"
-    )

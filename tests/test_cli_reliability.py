@@ -18,7 +18,8 @@ import pytest
 from test_cli import _log
 
 from benchmarks.cli import main
-from benchmarks.vibration import Case, Trace, _cell, episode_rows, markdown_table, summarise
+from benchmarks.vibration import Case, Trace, episode_rows, summarise
+from benchmarks.vibration_report import _cell, markdown_table
 from flexarm_env.scenarios import PayloadEvent, Scenario
 from flexarm_env.trajectories import Move, Trajectory
 

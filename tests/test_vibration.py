@@ -12,7 +12,8 @@ from numpy.testing import assert_allclose
 
 from benchmarks import cli
 from benchmarks.parallel import ExecutorSpec, run_cases
-from benchmarks.vibration import Case, Trace, move_metrics, move_windows, rollout, run_case
+from benchmarks.vibration import Case, Trace, move_metrics, rollout, run_case
+from benchmarks.vibration_metrics import move_windows
 from flexarm_env.scenarios import PayloadEvent, Scenario
 from flexarm_env.trajectories import Move, Trajectory
 
@@ -357,7 +358,7 @@ def test_vibration_and_train_rl_pick_the_same_better_oracle(tmp_path):
 
 
 def test_the_episodes_that_ended_early_are_one_row_per_controller_scenario_and_failure():
-    from benchmarks.vibration import failure_table
+    from benchmarks.vibration_report import failure_table
 
     rows = [
         {"controller": c, "scenario": "exp1", "seed": s, "failure": f}
