@@ -246,6 +246,21 @@ class PairedTest:
     p_holm: float  # Holm-adjusted over the test's family
     significant: bool  # p_holm < ALPHA
 
+    def row(self, cell_names: Sequence[str], unit: str = "") -> dict[str, Any]:
+        """A tidy row: ``a``, ``b``, the cell's coordinates named by ``cell_names``, the difference and
+        its interval (columns ending in ``unit``: ``"_s"`` gives ``median_difference_s``) and the p-values."""
+        return {
+            "a": self.a,
+            "b": self.b,
+            **dict(zip(cell_names, self.cell)),
+            f"median_difference{unit}": self.comparison.difference.value,
+            f"ci_low{unit}": self.comparison.difference.low,
+            f"ci_high{unit}": self.comparison.difference.high,
+            "p_value": self.comparison.p_value,
+            "p_holm": self.p_holm,
+            "significant": self.significant,
+        }
+
 
 def pairwise(
     values: Mapping[tuple[Any, ...], Mapping[int, float]],

@@ -332,22 +332,8 @@ def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> 
     for r in rows:
         times.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), {})[r["seed"]] = r["time_s"]
     cells = sorted({k[1:] for k in times})
-    return [
-        {
-            "a": t.a,
-            "b": t.b,
-            "experiment": t.cell[0],
-            "payload": t.cell[1],
-            "threshold": t.cell[2],
-            "median_difference_s": t.comparison.difference.value,
-            "ci_low_s": t.comparison.difference.low,
-            "ci_high_s": t.comparison.difference.high,
-            "p_value": t.comparison.p_value,
-            "p_holm": t.p_holm,
-            "significant": t.significant,
-        }
-        for t in pairwise(times, estimator_names, cells, family="all")
-    ]
+    tests = pairwise(times, estimator_names, cells, family="all")
+    return [t.row(("experiment", "payload", "threshold"), unit="_s") for t in tests]
 
 
 @dataclass(frozen=True)

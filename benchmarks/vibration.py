@@ -392,22 +392,7 @@ def significance(rows: list[dict[str, Any]], names: Sequence[str], preset: str) 
     # Each pair is its own question: Holm over its (scenario, metric) cells. Over every pair of the
     # tier at once (21 pairs × 16 cells) nothing could pass with 10 seeds, whose smallest exact
     # two-sided Wilcoxon p is 2/2¹⁰ ≈ 0.002 against 0.05/336.
-    tests = [
-        {
-            "preset": preset,
-            "a": t.a,
-            "b": t.b,
-            "scenario": t.cell[0],
-            "metric": t.cell[1],
-            "median_difference": t.comparison.difference.value,
-            "ci_low": t.comparison.difference.low,
-            "ci_high": t.comparison.difference.high,
-            "p_value": t.comparison.p_value,
-            "p_holm": t.p_holm,
-            "significant": t.significant,
-        }
-        for t in pairwise(values, names, cells, family="pair")
-    ]
+    tests = [{"preset": preset, **t.row(("scenario", "metric"))} for t in pairwise(values, names, cells, family="pair")]
     return tests, pair_table(tests, names)
 
 
