@@ -205,7 +205,8 @@ def add_arguments(parser: argparse.ArgumentParser, config_cls: type) -> None:
                 kwargs["default"] = None  # argparse appends to a default list; the empty tuple comes below
             else:
                 kwargs["nargs"] = "+"
-                kwargs.setdefault("metavar", "N" if spec.choices is None else None)
+                if spec.choices is None:  # a number or a name, as the values' type says
+                    kwargs.setdefault("metavar", "N" if typing.get_args(kind)[0] in (int, float) else "NAME")
         else:
             options = [a for a in typing.get_args(kind) if a is not type(None)] or [kind]
             kwargs["type"] = spec.parse or options[0]
