@@ -29,15 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import MAX_SEEDS, UsageError, out_dir, positive_int, seed_count
-from benchmarks.convergence import WINDOWS, cell_time, convergence_time, estimator_start, final_error
-from benchmarks.paper import THRESHOLDS, paper_time
-from benchmarks.parallel import add_executor_arguments, case_key, executor_from_args, open_workers, run_cases
-from benchmarks.runinfo import write_figure
+from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed_count, tiers
+from benchmarks.command import run_command
+from benchmarks.convergence import convergence_time, final_error
+from benchmarks.dataclass_args import option
+from benchmarks.paper import EXPERIMENTS, PAYLOADS, THRESHOLDS, estimator_start, paper_time
+from benchmarks.parallel import ExecutorOptions, case_key, executor_from_args
+from benchmarks.stats import median_ci, pairwise
+from benchmarks.table2_report import write_outputs
 
-EXPERIMENTS = ("exp1", "exp2", "exp3")
-PAYLOADS = ("m1", "m2", "m3")
-SENSOR_FIGURES = {"exp1": 3, "exp2": 5, "exp3": 7}  # paper figure numbers; estimates are +1
 SWEEP_SCALES = (0.0, 1.0, 4.0, 16.0, 64.0, 256.0)
 
 
@@ -68,55 +68,55 @@ def _csv_list(text: str, allowed: Sequence[str], what: str) -> tuple[str, ...]:
 
 
 def _noise(text: str) -> float:
+    """``--noise``: a scale >= 0 of the tier's strain-gauge noise, or ``off`` (0)."""
     if text == "off":
         return 0.0
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--noise takes a scale >= 0 or 'off', got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"--noise takes a scale >= 0 or 'off', got {text!r}")
-    return value
+    return number(text, lambda v: math.isfinite(v) and v >= 0, "--noise takes a scale >= 0 or 'off'")
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--preset", default="paper,rig", help="comma-separated tiers of flexarm_env.presets (default paper,rig)"
-    )
-    parser.add_argument("--estimators", default="algebraic,rls,ekf", help="comma-separated (default: all three)")
-    parser.add_argument("--experiments", default=",".join(EXPERIMENTS), help="subset of exp1,exp2,exp3")
-    parser.add_argument("--payloads", default=",".join(PAYLOADS), help="subset of m1,m2,m3 (Table 1)")
-    parser.add_argument(
-        "--seeds", type=seed_count, default=20, help=f"seeds per case (default 20, at most {MAX_SEEDS})"
-    )
-    parser.add_argument(
-        "--noise",
-        type=_noise,
-        default=1.0,
-        help="scale of the tier's strain-gauge noise and bias (default 1; 0 or 'off' for none; quantization stays on)",
-    )
-    parser.add_argument(
-        "--exp3-start",
-        choices=("hit", "rest"),
-        default="hit",
-        help="start the estimators of exp3 at the hammer hit (default) or at t = 0 with the arm at rest",
-    )
-    parser.add_argument(
-        "--seeds-per-case",
-        type=positive_int,
-        default=CHUNK,
-        help=f"seeds recorded together in one batch of the vector env (default {CHUNK}); smaller cases spread over "
-        "more workers and resume finer",
-    )
-    parser.add_argument("--sweep-noise", action="store_true", help="also sweep the noise scale (5%% times vs noise)")
-    parser.add_argument(
-        "--estimates",
-        action="store_true",
-        help="also write table2_estimates.csv, every sample of seed 0's estimates (the data of Figs. 4/6/8; "
-        "about 19 MB for the default run)",
-    )
-    parser.add_argument("--out", type=out_dir, default=Path("runs/table2"), help="output folder")
-    add_executor_arguments(parser)
+@dataclass(frozen=True)
+class Config(ExecutorOptions):
+    """``flexarm table2``: what runs, on which tiers, for how many seeds.
+
+    Parameters
+    ----------
+    preset : str
+        Comma list of the tiers of flexarm_env.presets to run on.
+    estimators : str
+        Comma list of the estimators to score.
+    experiments : str
+        Comma list, a subset of exp1,exp2,exp3.
+    payloads : str
+        Comma list, a subset of Table 1's m1,m2,m3.
+    seeds : int
+        Seeds per experiment, payload and tier (at most 10000).
+    noise : float
+        Scale of the tier's strain-gauge noise and bias (0 or 'off' for none; the quantization stays on).
+    exp3_start : str
+        Start the estimators of exp3 at the hammer hit (hit) or at t = 0 with the arm at rest (rest).
+    seeds_per_case : int
+        Seeds recorded together in one batch of the vector env; smaller cases spread over more
+        workers and resume finer.
+    sweep_noise : bool
+        Also sweep the noise scale (5 % times against the noise).
+    estimates : bool
+        Also write table2_estimates.csv, every sample of seed 0's estimates (the data of Figs.
+        4/6/8; about 19 MB for the default run).
+    out : Path
+        Output folder.
+    """
+
+    preset: str = "paper,rig"
+    estimators: str = "algebraic,rls,ekf"
+    experiments: str = ",".join(EXPERIMENTS)
+    payloads: str = ",".join(PAYLOADS)
+    seeds: int = option(20, parse=seed_count)
+    noise: float = option(1.0, parse=_noise)
+    exp3_start: str = option("hit", choices=("hit", "rest"))
+    seeds_per_case: int = option(CHUNK, parse=positive_int)
+    sweep_noise: bool = False
+    estimates: bool = False
+    out: Path = option(Path("runs/table2"), parse=out_dir, recorded=False)
 
 
 # ---------------------------------------------------------------------------- one run
@@ -285,27 +285,12 @@ def sweep_cases(
 
 
 # ---------------------------------------------------------------------------- tables
-def _cell(times: np.ndarray) -> str:
-    """Median [95 % bootstrap interval] over seeds, (converged/seeds) when not all converged."""
-    from benchmarks.stats import median_ci
-
-    ok = times[np.isfinite(times)]
-    if ok.size == 0:
-        return f"never (0/{times.size})"
-    text = median_ci(times).text()
-    if ok.size < times.size:
-        text += f" ({ok.size}/{times.size})"
-    return text
-
-
 def _key(row: dict[str, Any]) -> tuple[str, str, str, str, float]:
     return row.get("preset", "paper"), row["estimator"], row["experiment"], row["payload"], row["threshold"]
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Median, its 95 % bootstrap interval, quartiles and counts per tier, estimator, experiment, payload, threshold."""
-    from benchmarks.stats import median_ci
-
     groups: dict[tuple[str, str, str, str, float], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault(_key(r), []).append(r)
@@ -337,425 +322,108 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
-    """Table 2 shaped like the paper's (one tier's rows): payload × estimator, columns experiment × threshold."""
-    experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
-    payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
-    kg = {r["payload"]: r["payload_kg"] for r in rows}
-    header = ["payload", "estimator"] + [f"{e} {int(t * 100)}%" for e in experiments for t in THRESHOLDS]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    groups: dict[tuple[str, str, str, float], list[float]] = {}
-    for r in rows:
-        groups.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), []).append(r["time_s"])
-    for pay in payloads:
-        if "algebraic" in estimator_names:
-            cells = [f"{paper_time(pay, e, t):.3f}" for e in experiments for t in THRESHOLDS]
-            lines.append(f"| {pay} ({kg[pay]:.3f} kg) | **paper** (algebraic, rig) | " + " | ".join(cells) + " |")
-        for est in estimator_names:
-            cells = [
-                _cell(np.array(groups.get((est, e, pay, t), []), dtype=float)) for e in experiments for t in THRESHOLDS
-            ]
-            lines.append(f"| {pay} ({kg[pay]:.3f} kg) | {est} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> tuple[list[dict[str, Any]], str]:
+def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> list[dict[str, Any]]:
     """Pairwise differences between estimators in each cell of one tier, paired over the seeds.
 
     Wilcoxon's signed-rank test on the per-seed times (a seed that never converges ranks last),
-    Holm-corrected over every cell and pair of the tier; returns the tidy rows and a summary table.
+    Holm-corrected over every cell and pair of the tier; one tidy row per cell and pair.
     """
-    from benchmarks.stats import ALPHA, holm, paired_difference
-
     times: dict[tuple[str, str, str, float], dict[int, float]] = {}
     for r in rows:
         times.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), {})[r["seed"]] = r["time_s"]
-    pairs = [(a, b) for i, a in enumerate(estimator_names) for b in estimator_names[i + 1 :]]
-    tests: list[dict[str, Any]] = []
-    for a, b in pairs:
-        for cell in sorted({k[1:] for k in times}):
-            ta, tb = times.get((a, *cell), {}), times.get((b, *cell), {})
-            seeds = sorted(set(ta) & set(tb))
-            if len(seeds) < 2:
-                continue
-            cmp = paired_difference([ta[s] for s in seeds], [tb[s] for s in seeds])
-            tests.append(
-                {
-                    "a": a,
-                    "b": b,
-                    "experiment": cell[0],
-                    "payload": cell[1],
-                    "threshold": cell[2],
-                    "median_difference_s": cmp.difference.value,
-                    "ci_low_s": cmp.difference.low,
-                    "ci_high_s": cmp.difference.high,
-                    "p_value": cmp.p_value,
-                }
-            )
-    for t, p in zip(tests, holm([t["p_value"] for t in tests])):
-        t["p_holm"] = p
-        t["significant"] = bool(p < ALPHA)
-    lines = ["| pair | a faster | b faster | no significant difference |", "|---|---|---|---|"]
-    for a, b in pairs:
-        sel = [t for t in tests if (t["a"], t["b"]) == (a, b)]
-        faster = sum(t["significant"] and t["median_difference_s"] < 0 for t in sel)
-        slower = sum(t["significant"] and t["median_difference_s"] > 0 for t in sel)
-        lines.append(f"| {a} (a) vs {b} (b) | {faster} | {slower} | {len(sel) - faster - slower} |")
-    return tests, "\n".join(lines)
+    cells = sorted({k[1:] for k in times})
+    tests = pairwise(times, estimator_names, cells, family="all")
+    return [t.row(("experiment", "payload", "threshold"), unit="_s") for t in tests]
 
 
-def paper_match(rows: list[dict[str, Any]]) -> str:
-    """How close the algebraic estimator's medians come to the paper's cells (the calibration's figures)."""
-    ratios, five = [], {}
-    for exp in EXPERIMENTS:
-        for pay in PAYLOADS:
-            for thr in THRESHOLDS:
-                sel = [
-                    r["time_s"]
-                    for r in rows
-                    if (r["estimator"], r["experiment"], r["payload"], r["threshold"]) == ("algebraic", exp, pay, thr)
-                ]
-                if not sel:
-                    continue
-                value = cell_time(np.array(sel, dtype=float))
-                if thr == 0.05:
-                    five[(exp, pay)] = value
-                paper = paper_time(pay, exp, thr)
-                assert paper is not None  # Table 2 has every cell of EXPERIMENTS × PAYLOADS × THRESHOLDS
-                ratios.append((value if math.isfinite(value) else WINDOWS[exp]) / paper)
-    if not ratios:
-        return ""
-    r = np.abs(np.log(ratios))
-    n = len(ratios)
-    text = (
-        f"Algebraic estimator against the paper's cells: {int(np.sum(r <= math.log(2)))}/{n} within a factor 2, "
-        f"{int(np.sum(r <= math.log(1.5)))}/{n} within 1.5, geometric-mean ratio {float(np.exp(np.mean(r))):.2f} "
-        "(exp(mean |ln(sim/paper)|))"
-    )
-    large = [five.get((e, p), math.nan) for e in ("exp1", "exp2") for p in PAYLOADS]
-    quasi = [five.get(("exp3", p), math.nan) for p in PAYLOADS]
-    if np.all(np.isfinite(large + quasi)):
-        text += f"; the large moves' mean 5 % time is {np.mean(large) / np.mean(quasi):.1f}× exp3's (paper: about 8×)"
-    return text + "."
+@dataclass(frozen=True)
+class Tables:
+    """What the report of a run shows, computed from its results (:func:`tabulate`).
 
-
-def error_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
-    """Final relative error (median of |error|) and bias (mean signed error) per cell, in %."""
-    experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
-    payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
-    header = ["payload", "estimator"] + [f"{e} final |err| / bias" for e in experiments]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for pay in payloads:
-        for est in estimator_names:
-            cells = []
-            for e in experiments:
-                errors = np.array(
-                    [r["final_error"] for r in rows if _key(r)[1:] == (est, e, pay, THRESHOLDS[0])], dtype=float
-                )
-                cells.append(f"{100 * np.median(np.abs(errors)):.2f} % / {100 * np.mean(errors):+.2f} %")
-            lines.append(f"| {pay} | {est} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def sweep_table(summary: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
-    """Median 5 % convergence time (s) against the strain-gauge noise σ, payload m2."""
-    from flexarm_env import SensorParams
-
-    sigma0 = SensorParams().torque_noise_std
-    experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in summary)]
-    scales = sorted({r["noise_scale"] for r in summary})
-    header = ["σ (N·m)"] + [f"{e} {name}" for e in experiments for name in estimator_names]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for scale in scales:
-        cells = []
-        for e in experiments:
-            for name in estimator_names:
-                r = next(r for r in summary if (r["noise_scale"], r["experiment"], r["estimator"]) == (scale, e, name))
-                # the median counts a seed that never converges as the slowest: ∞ once half never do
-                median = r["median_s"] if math.isfinite(r["median_s"]) else math.inf
-                text = "never" if not r["converged"] else ("∞" if math.isinf(median) else f"{median:.3f}")
-                if 0 < r["converged"] < r["seeds"]:
-                    text += f" ({r['converged']}/{r['seeds']})"
-                cells.append(text)
-        lines.append(f"| {sigma0 * scale:.3g} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-# ---------------------------------------------------------------------------- figures
-#: The columns of ``table2_estimates.csv``.
-ESTIMATE_COLUMNS = ["preset", "experiment", "payload", "payload_kg", "seed", "estimator", "t", "mass", "std", "valid"]
-
-
-def estimate_rows(series: dict[str, dict[tuple[str, str], dict[str, Any]]]) -> Iterator[dict[str, Any]]:
-    """The data of Figs. 4/6/8, tidy: one row per tier, experiment, payload, estimator and sample.
-
-    ``t`` is the recording's time (s), for its samples from the estimator's start on (in exp3, by
-    default, from the hammer hit); ``mass`` and ``std`` (its standard error) in kg, as
-    :func:`estimators.run` returns them (NaN before the first valid estimate); ``valid`` 0/1.
+    Parameters
+    ----------
+    rows : list of dict
+        Every run's convergence rows (``table2.csv``), in case order.
+    series : dict
+        Per tier, seed 0's recordings and estimates by (experiment, payload): the figures' data.
+    summary : list of dict
+        The cells: median over seeds and its interval (:func:`summarise`).
+    tests : dict of str to list of dict
+        Per tier, the pairwise tests of the estimators in each cell (:func:`significance`).
+    sweep_rows, sweep_summary : list of dict
+        ``--sweep-noise``: the 5 % rows and their cells per noise scale (empty without it).
     """
-    for preset, by_case in series.items():
-        for (exp, pay), s in by_case.items():
-            payload_kg = float(s["payload"][0])
-            for name, (mass, std, valid) in s["est"].items():
-                for k in range(len(s["t_est"])):
-                    yield {
-                        "preset": preset,
-                        "experiment": exp,
-                        "payload": pay,
-                        "payload_kg": payload_kg,
-                        "seed": s["seed"],
-                        "estimator": name,
-                        "t": float(s["t_est"][k]),
-                        "mass": float(mass[k]),
-                        "std": float(std[k]),
-                        "valid": int(valid[k]),
-                    }
+
+    rows: list[dict[str, Any]]
+    series: dict[str, dict[tuple[str, str], dict[str, Any]]]
+    summary: list[dict[str, Any]]
+    tests: dict[str, list[dict[str, Any]]]
+    sweep_rows: list[dict[str, Any]]
+    sweep_summary: list[dict[str, Any]]
 
 
-def plot_figures(
-    series: dict[tuple[str, str], dict[str, Any]],
-    estimator_names: Sequence[str],
-    out: Path,
-    suffix: str = "",
-    tier: str = "paper",
-) -> list[Path]:
-    """Paper Figs. 3/5/7 (θm and Γ for m2) and 4/6/8 (estimates of the three payloads with bands), one tier.
-
-    Each valid estimate m̂ is drawn with its shaded m̂ ± 2·std band (where finite), over the fixed
-    ±2/5/10 % bands around the true payload.
-
-    The files are ``fig3_exp1_sensors{suffix}.png`` …; the paper tier's have no suffix.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    paths = []
-    for exp, fig_no in SENSOR_FIGURES.items():
-        pay = "m2" if (exp, "m2") in series else next((p for (e, p) in series if e == exp), None)
-        if pay is None:
-            continue
-        s = series[(exp, pay)]
-        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-        ax1.plot(s["t"], np.degrees(s["theta_m"]))
-        ax1.set_ylabel("θm (deg)")
-        ax2.plot(s["t"], s["torque"], lw=0.7)
-        ax2.set_ylabel("Γ (N·m)")
-        ax2.set_xlabel("time (s)")
-        fig.suptitle(f"Fig. {fig_no} ({exp}, tier {tier}): motor position and torque measurement, payload {pay}")
-        paths.append(write_figure(fig, out / f"fig{fig_no}_{exp}_sensors{suffix}.png"))
-
-        fig, axes = plt.subplots(
-            len(estimator_names), 1, figsize=(7, 2.6 * len(estimator_names)), sharex=True, squeeze=False
-        )
-        colors = {"m1": "tab:blue", "m2": "tab:orange", "m3": "tab:green"}
-        for ax, name in zip(axes[:, 0], estimator_names):
-            for p in PAYLOADS:
-                if (exp, p) not in series:
-                    continue
-                sp = series[(exp, p)]
-                m = float(sp["payload"][0])
-                for band, alpha in ((0.10, 0.08), (0.05, 0.12), (0.02, 0.2)):
-                    ax.axhspan(m * (1 - band), m * (1 + band), color=colors[p], alpha=alpha, lw=0)
-                mass, std, valid = sp["est"][name]
-                ax.plot(sp["t_est"], np.where(valid, mass, np.nan), color=colors[p], lw=1, label=f"{p} = {m:.3f} kg")
-                band = valid & np.isfinite(mass) & np.isfinite(std)
-                ax.fill_between(
-                    sp["t_est"],
-                    mass - 2 * std,
-                    mass + 2 * std,
-                    where=band,
-                    color=colors[p],
-                    alpha=0.35,
-                    lw=0,
-                    gid=f"{name}:{p}",
-                )
-            ax.set_ylim(0, 4)
-            ax.set_ylabel(f"{name}\nm̂ (kg)")
-            ax.legend(loc="upper right", fontsize=7)
-        axes[-1, 0].set_xlabel("time (s)")
-        fig.suptitle(f"Fig. {fig_no + 1} ({exp}, tier {tier}): payload estimation, m̂ ± 2σ shaded, bands ±2/5/10 %")
-        paths.append(write_figure(fig, out / f"fig{fig_no + 1}_{exp}_estimates{suffix}.png"))
-    return paths
-
-
-def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], out: Path) -> Path:
-    """Median 5 % convergence time against strain-gauge noise, per estimator and experiment."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from flexarm_env import SensorParams
-
-    sigma0 = SensorParams().torque_noise_std
-    experiments = sorted({r["experiment"] for r in summary})
-    fig, axes = plt.subplots(1, len(experiments), figsize=(4.2 * len(experiments), 3.6), squeeze=False)
-    for ax, exp in zip(axes[0], experiments):
-        for name in estimator_names:
-            sel = sorted(
-                (r for r in summary if r["estimator"] == name and r["experiment"] == exp),
-                key=lambda r: r["noise_scale"],
-            )
-            x = [sigma0 * r["noise_scale"] for r in sel]
-            y = [r["median_s"] if r["converged"] * 2 > r["seeds"] else np.nan for r in sel]
-            ax.plot(x, y, "o-", label=name)
-        ax.set_xscale("symlog", linthresh=sigma0 / 2)
-        ax.set_xlabel("strain-gauge noise σ (N·m)")
-        ax.set_ylabel("median 5 % time (s)")
-        ax.set_title(f"{exp}, payload m2 (missing: < half converged)", fontsize=9)
-        ax.legend(fontsize=8)
-    return write_figure(fig, out / "sweep_noise.png")
-
-
-# ---------------------------------------------------------------------------- command
-def run(args: argparse.Namespace) -> int:
-    from benchmarks.runinfo import staged_output
-    from flexarm_env import presets as tier_presets
-
-    try:
-        names = _csv_list(args.estimators, _available(), "estimator")
-        experiments = _csv_list(args.experiments, EXPERIMENTS, "experiment")
-        payloads = _csv_list(args.payloads, PAYLOADS, "payload")
-    except argparse.ArgumentTypeError as err:
-        raise UsageError(str(err)) from None
-    try:
-        tiers = tier_presets.parse(args.preset)
-    except ValueError as err:
-        raise UsageError(f"--preset: {err}") from None
-    spec = executor_from_args(args)
-    out: Path = args.out
-    started = time.perf_counter()
-    size = args.seeds_per_case
-    total = count_table_cases(tiers, experiments, payloads, args.seeds, size)
-    cases = list(table_cases(tiers, experiments, payloads, args.seeds, args.noise, names, args.exp3_start, size))
-    if args.sweep_noise:
-        cases += sweep_cases(experiments, args.seeds, names, args.exp3_start, size)
-    # The sweep's cases at the table's own noise repeat some of the table's (paper tier, m2): each
-    # distinct case runs once and its result serves both.
-    keys = [case_key(run_case, c) for c in cases]
-    unique: dict[str, Case] = {}
-    for k, c in zip(keys, cases):
-        unique.setdefault(k, c)
-    with open_workers(spec, len(unique)) as workers, staged_output(out) as stage:
-        distinct = run_cases(
-            run_case,
-            list(unique.values()),
-            workers,
-            total=len(unique),
-            out=out,
-            resume=args.resume,
-            progress=not args.no_progress,
-            desc="table2",
-            unit="case",
-            check=check_result,
-        )
-        by_key = dict(zip(unique, distinct))
-        everything = [by_key[k] for k in keys]
-        text = write_outputs(
-            stage, args, names, tiers, experiments, payloads, everything[:total], everything[total:], started
-        )
-    print(text)  # once the files are in place
-    return 0
-
-
-def write_outputs(
-    out: Path,
-    args: argparse.Namespace,
+def tabulate(
+    config: Config,
     names: Sequence[str],
     tiers: Sequence[str],
     experiments: Sequence[str],
     payloads: Sequence[str],
     results: Sequence[Any],
     sweep_results: Sequence[Any],
-    started: float,
-) -> str:
-    """Table 2's files into ``out`` (the staged folder) from the results in case order; returns the report."""
-    from benchmarks.runinfo import write_config, write_csv
-
+) -> Tables:
+    """The rows, cells and tests of a run from its results in case order (table's, then the sweep's)."""
     rows = [row for r, _ in results for row in r]
     cases = table_cases(
-        tiers, experiments, payloads, args.seeds, args.noise, names, args.exp3_start, args.seeds_per_case
+        tiers, experiments, payloads, config.seeds, config.noise, names, config.exp3_start, config.seeds_per_case
     )
     series: dict[str, dict[tuple[str, str], dict[str, Any]]] = {}
     for c, (_, s) in zip(cases, results):
         if s is not None:
             series.setdefault(c.preset, {})[(c.experiment, c.payload)] = s
-    write_csv(out / "table2.csv", rows)
-    if args.estimates:
-        write_csv(out / "table2_estimates.csv", estimate_rows(series), ESTIMATE_COLUMNS)
-    summary = summarise(rows)
-    write_csv(out / "table2_summary.csv", summary)
-    figures: list[Path] = []
-    sections, tests = [], []
-    for tier in tiers:
-        tier_rows = [r for r in rows if r["preset"] == tier]
-        figures += plot_figures(series.get(tier, {}), names, out, "" if tier == "paper" else f"_{tier}", tier)
-        cell_tests, pair_table = significance(tier_rows, names)
-        tests += [{"preset": tier, **t} for t in cell_tests]
-        match = paper_match(tier_rows) if "algebraic" in names else ""
-        sections.append(
-            f"## Tier `{tier}`\n\n"
-            + markdown_table(tier_rows, names)
-            + (f"\n\n{match}" if match else "")
-            + (
-                "\n\nPairwise differences, cells where one estimator is significantly faster (paired over the seeds: "
-                "Wilcoxon signed-rank, Holm-corrected over the tier's cells and pairs, 5 %):\n\n" + pair_table
-                if len(names) > 1
-                else ""
-            )
-            + "\n\nFinal relative error (median of |error|) and bias (mean signed error) at the end of the window:\n\n"
-            + error_table(tier_rows, names)
-        )
-    if tests:
-        write_csv(out / "table2_significance.csv", tests)
-    sweep_path, sweep_text = None, ""
-    if args.sweep_noise:
-        sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05]
-        write_csv(out / "sweep_noise.csv", sweep_rows)
-        sweep_summary = []
+    tests = {tier: significance([r for r in rows if r["preset"] == tier], names) for tier in tiers}
+    sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05]
+    sweep_summary = []
+    if config.sweep_noise:
         for scale in SWEEP_SCALES:
             part = summarise([r for r in sweep_rows if r["noise_scale"] == scale])
             sweep_summary += [{**r, "noise_scale": scale} for r in part]
-        write_csv(out / "sweep_noise_summary.csv", sweep_summary)
-        sweep_path = plot_sweep(sweep_summary, names, out)
-        sweep_text = (
-            "\n\n## Noise sweep (tier `paper`)\n\nMedian 5 % convergence time (s) against the strain-gauge noise σ "
-            "(the bias scales with it), payload m2, (converged/seeds) when not all converged:\n\n"
-            + sweep_table(sweep_summary, names)
-        )
-    elapsed = time.perf_counter() - started
-    start_text = "the hammer hit at 0.2 s" if args.exp3_start == "hit" else "t = 0, at rest before the hit"
-    text = (
-        f"# Table 2 reproduction\n\nConvergence time (s) to within 10/5/2 % of the payload, staying within to the "
-        f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start (t = 0; in exp3 {start_text}): "
-        f"median [95 % bootstrap interval] over {args.seeds} seeds, (converged/seeds) when not all converged; a seed "
-        f"that never converges counts as the slowest. Drive: servo; strain-gauge noise scale {args.noise:g} of each "
-        f"tier's own.\n\n"
-        + "\n\n".join(sections)
-        + sweep_text
-        + f"\n\nMade by `flexarm {' '.join(_argv(args))}` in {elapsed:.0f} s.\n"
+    return Tables(rows, series, summarise(rows), tests, sweep_rows, sweep_summary)
+
+
+# ---------------------------------------------------------------------------- command
+def run(config: Config) -> int:
+    """Build the cases of ``config``, run them, write Table 2's files and print the report."""
+    try:
+        names = _csv_list(config.estimators, _available(), "estimator")
+        experiments = _csv_list(config.experiments, EXPERIMENTS, "experiment")
+        payloads = _csv_list(config.payloads, PAYLOADS, "payload")
+    except argparse.ArgumentTypeError as err:
+        raise UsageError(str(err)) from None
+    presets = tiers(config.preset)
+    executor_from_args(config)  # a bad --scheduler is refused before anything runs
+    started = time.perf_counter()
+    size = config.seeds_per_case
+    total = count_table_cases(presets, experiments, payloads, config.seeds, size)
+    cases = list(
+        table_cases(presets, experiments, payloads, config.seeds, config.noise, names, config.exp3_start, size)
     )
-    (out / "table2.md").write_text(text)
-    write_config(
-        out,
-        args,
-        estimators=list(names),
-        presets=list(tiers),
-        experiments=list(experiments),
-        payloads=list(payloads),
-        elapsed_s=round(time.perf_counter() - started, 1),
-        executor=executor_from_args(args).describe(),
-        figures=[p.name for p in figures] + ([sweep_path.name] if sweep_path else []),
-    )
-    return (
-        text
-        + f"\nwrote {args.out}/table2.md, table2.csv, table2_summary.csv, "
-        + ("table2_estimates.csv, " if args.estimates else "")
-        + "config.json"
-        + f" and {len(figures)} figures"
-        + (", sweep_noise.png" if sweep_path else "")
+    if config.sweep_noise:
+        cases += sweep_cases(experiments, config.seeds, names, config.exp3_start, size)
+    # The sweep's cases at the table's own noise repeat some of the table's (paper tier, m2): each
+    # distinct case runs once and its result serves both.
+    keys = [case_key(run_case, c) for c in cases]
+    unique: dict[str, Case] = {}
+    for k, c in zip(keys, cases):
+        unique.setdefault(k, c)
+
+    def report(stage: Path, distinct: Sequence[Any]) -> str:
+        by_key = dict(zip(unique, distinct))
+        everything = [by_key[k] for k in keys]
+        tables = tabulate(config, names, presets, experiments, payloads, everything[:total], everything[total:])
+        return write_outputs(stage, config, names, presets, experiments, payloads, tables, started)
+
+    return run_command(
+        config, config.out, run_case, list(unique.values()), len(unique), report, desc="table2", check=check_result
     )
 
 
@@ -763,27 +431,3 @@ def _available() -> tuple[str, ...]:
     import estimators
 
     return tuple(estimators.available())
-
-
-def _argv(args: argparse.Namespace) -> list[str]:
-    parts = ["table2", "--preset", args.preset, "--estimators", args.estimators, "--seeds", str(args.seeds)]
-    parts += ["--jobs", str(args.jobs)]
-    if args.scheduler:
-        parts += ["--scheduler", args.scheduler]
-    if args.experiments != ",".join(EXPERIMENTS):
-        parts += ["--experiments", args.experiments]
-    if args.payloads != ",".join(PAYLOADS):
-        parts += ["--payloads", args.payloads]
-    if args.noise != 1.0:
-        parts += ["--noise", f"{args.noise:g}"]
-    if args.exp3_start != "hit":
-        parts += ["--exp3-start", args.exp3_start]
-    if args.seeds_per_case != CHUNK:
-        parts += ["--seeds-per-case", str(args.seeds_per_case)]
-    if args.sweep_noise:
-        parts.append("--sweep-noise")
-    if args.estimates:
-        parts.append("--estimates")
-    if args.resume:
-        parts.append("--resume")  # the time is then this run's, the journaled cases not counted
-    return parts

@@ -77,8 +77,7 @@ class TrainConfig:
     frame_skip : int
         Sensor samples (1 ms each) per control step: 10 gives 100 Hz.
     offset_limit : float, optional
-        Servo offset at ``|a| = 1`` (rad); by default the env's. 0.02 was this trainer's scaling
-        before the env's default changed, 0.1 the env's old default.
+        Servo offset at ``|a| = 1`` (rad); by default the env's (0.025).
     reward_tracking, reward_vibration, reward_effort : float
         Weights of the env's reward terms (tip error, deflection rate, action).
     termination_penalty : float
@@ -707,14 +706,17 @@ def format_scores(scores: list[dict[str, Any]]) -> str:
 
 
 # ---------------------------------------------------------------------- CLI, generated from TrainConfig
+#: The command line of ``flexarm train-rl`` (:mod:`benchmarks.dataclass_args`).
+Config = TrainConfig
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """One ``--field-name`` option per :class:`TrainConfig` field (:func:`benchmarks.dataclass_args.add_arguments`)."""
+    """One ``--field-name`` option per :class:`TrainConfig` field, as ``flexarm train-rl`` has them."""
     dataclass_args.add_arguments(parser, TrainConfig)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run ``flexarm train-rl``; a value :class:`TrainConfig` refuses is the parser's usage error (exit 2)."""
-    config = dataclass_args.config_from_args(TrainConfig, args)
+def run(config: TrainConfig) -> int:
+    """Run ``flexarm train-rl`` and print each seed's scores and the mean over the seeds."""
     result = train(config)
     for r in result["runs"]:
         t = r["timing"]
