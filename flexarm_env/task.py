@@ -76,9 +76,9 @@ class ActionBox(spaces.Box):
 
     :meth:`sample` gives Gymnasium's ``Box.sample`` draw for draw (the same values from the same
     seed: ``low + (high − low) U`` from one ``uniform`` call) without its masks over the four kinds
-    of interval, about 7× faster (11 µs → 1.5 µs for one action, 70 µs → 10 µs for 1024, measured
-    with ``timeit``): the random-action benchmarks time the env, not the sampler. Its batched space
-    (``gymnasium.vector.utils.batch_space``) is an ``ActionBox`` too.
+    of interval: 33 → 2.7 µs for one action, 40 → 3.2 µs for 64, 60 → 16 µs for 1024 (``timeit``,
+    best of 7, on the 2-core development machine). The random-action benchmarks time the env, not
+    the sampler. Its batched space (``gymnasium.vector.utils.batch_space``) is an ``ActionBox`` too.
 
     Parameters
     ----------
