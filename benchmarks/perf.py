@@ -62,7 +62,7 @@ import numpy as np
 from benchmarks.argtypes import UsageError, out_dir, preset_list
 from benchmarks.dataclass_args import option
 from benchmarks.runinfo import staged_output, write_config, write_csv
-from benchmarks.train_rl import TrainConfig, build_model, make_vec_env
+from benchmarks.train_rl import TrainConfig, build_model, evaluation_callback, make_vec_env
 
 COLUMNS = ["section", "subject", "num_envs", "workload", "metric", "value", "unit", "reference", "ratio", "target"]
 RANDOM = "random actions, resets (Gymnasium benchmark)"
@@ -812,30 +812,20 @@ def measure_rl(
 def cartpole_command(config: TrainConfig, out: Path) -> None:
     """``flexarm train-rl``'s pipeline on CartPole-v1: the reference of the rl section's whole command.
 
-    The same PPO (:func:`benchmarks.train_rl.build_model`), ``n_envs`` and ``steps``; SB3's
-    ``EvalCallback`` every ``eval_freq`` steps over ``eval_episodes`` episodes of one env, saving
-    the best model; the final model saved; then ``score_episodes`` seeded episodes of each of three
-    policies (action 0, the best and the final model), as train-rl scores open loop and its two
-    models. Files go to ``out``.
+    The same PPO (:func:`benchmarks.train_rl.build_model`), ``n_envs`` and ``steps``; train-rl's
+    evaluation (:func:`benchmarks.train_rl.evaluation_callback`) on one env, saving the best model;
+    the final model saved; then ``score_episodes`` seeded episodes of each of three policies
+    (action 0, the best and the final model), as train-rl scores open loop and its two models.
+    Files go to ``out``.
     """
     import gymnasium as gym
-    from stable_baselines3.common.callbacks import EvalCallback
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
 
     out.mkdir(parents=True, exist_ok=True)
     env = sb3_make_vec_env("CartPole-v1", n_envs=config.n_envs, seed=config.seeds[0])
     eval_env = sb3_make_vec_env("CartPole-v1", n_envs=1, seed=config.eval_seed)
     model = build_model(config, env, config.seeds[0])
-    callback = EvalCallback(
-        eval_env,
-        n_eval_episodes=config.eval_episodes,
-        eval_freq=max(1, config.eval_freq // config.n_envs),
-        best_model_save_path=str(out),
-        log_path=str(out),
-        deterministic=True,
-        verbose=0,
-    )
-    model.learn(total_timesteps=config.steps, callback=callback)
+    model.learn(total_timesteps=config.steps, callback=evaluation_callback(config, out, eval_env))
     env.close()
     eval_env.close()
     model.save(out / "final_model.zip")

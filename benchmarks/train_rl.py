@@ -405,9 +405,14 @@ def build_model(config: TrainConfig, env: Any, seed: int) -> Any:
     )
 
 
-def _callbacks(config: TrainConfig, out: Path, eval_env: Any, seed: int) -> list[Any]:
-    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
-    from tqdm.auto import tqdm
+def evaluation_callback(config: TrainConfig, out: Path, eval_env: Any) -> Any:
+    """SB3's ``EvalCallback`` as train-rl evaluates: every ``eval_freq`` steps on the same episodes.
+
+    ``eval_episodes`` deterministic episodes of ``eval_env``, reseeded with ``eval_seed`` before each
+    evaluation; the best model goes to ``out/best_model.zip`` and the evaluations to
+    ``out/evaluations.npz``.
+    """
+    from stable_baselines3.common.callbacks import EvalCallback
 
     class SeededEvalCallback(EvalCallback):
         """EvalCallback on the same episodes every time (the eval env is reseeded before each)."""
@@ -416,6 +421,21 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any, seed: int) -> list
             if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
                 self.eval_env.seed(config.eval_seed)
             return super()._on_step()
+
+    return SeededEvalCallback(
+        eval_env,
+        n_eval_episodes=config.eval_episodes,
+        eval_freq=max(1, config.eval_freq // config.n_envs),
+        best_model_save_path=str(out),
+        log_path=str(out),
+        deterministic=True,
+        verbose=0,
+    )
+
+
+def _callbacks(config: TrainConfig, out: Path, eval_env: Any, seed: int) -> list[Any]:
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm.auto import tqdm
 
     class ProgressBar(BaseCallback):
         """A tqdm bar over training steps (SB3's own bar needs rich, not a dependency here)."""
@@ -437,17 +457,7 @@ def _callbacks(config: TrainConfig, out: Path, eval_env: Any, seed: int) -> list
         def _on_training_end(self) -> None:
             self.bar.close()
 
-    callbacks: list[Any] = [
-        SeededEvalCallback(
-            eval_env,
-            n_eval_episodes=config.eval_episodes,
-            eval_freq=max(1, config.eval_freq // config.n_envs),
-            best_model_save_path=str(out),
-            log_path=str(out),
-            deterministic=True,
-            verbose=0,
-        )
-    ]
+    callbacks: list[Any] = [evaluation_callback(config, out, eval_env)]
     if config.progress:
         callbacks.append(ProgressBar())
     return callbacks
