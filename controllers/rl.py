@@ -184,6 +184,7 @@ class BatchedPolicyObservation:
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.last_estimates: list[Estimate | None] = [None] * n
         self._started = np.zeros(n, dtype=bool)
+        self._all = np.arange(n)
         self._k = np.zeros(n, dtype=np.int64)
         self._deflection_prev = np.zeros(n)
         self._gripper = np.zeros(n)
@@ -242,14 +243,15 @@ class BatchedPolicyObservation:
         o = np.asarray(env_obs, dtype=float)
         if o.shape != (n, ENV_OBS_SIZE):
             raise ValueError(f"env observations must have shape ({n}, {ENV_OBS_SIZE}), got {np.shape(env_obs)}")
-        idx = self._indices(mask)
-        rows = o[idx]
-        new = ~self._started[idx]
+        whole = mask is None  # every arm: views and whole-array updates instead of index arrays
+        idx = self._all if whole else self._indices(mask)
+        rows = o if whole else o[idx]
+        new = ~self._started if whole else ~self._started[idx]
         if start is not None:
             s = np.asarray(start)
             if s.shape != (n,) or s.dtype != np.bool_:
                 raise ValueError(f"start must be a boolean array of shape ({n},), got {start!r}")
-            new |= s[idx]
+            new |= s if whole else s[idx]
         payloads = None
         if self.obs == "oracle":
             if payload is None:
@@ -261,17 +263,26 @@ class BatchedPolicyObservation:
             bad = ~(np.isfinite(payloads) & (payloads > 0))
             if bad.any():
                 raise ValueError(f"info['payload'] must be a finite mass > 0 kg, got {payloads[bad][0]!r}")
-        begin, going = idx[new], idx[~new]
-        self._k[going] += 1
-        self._k[begin] = 0
-        self._started[begin] = True
-        self._deflection_prev[begin] = rows[new, 2] / self.link.stiffness
-        self._gripper[begin] = rows[new, 5]
-        if self.estimators is not None:
-            for i in begin.tolist():
-                self._start_estimator(i)
-        features, deflection = policy_features(rows, self._deflection_prev[idx], self.dt, self.link.stiffness)
-        self._deflection_prev[idx] = deflection
+        if new.any():
+            begin, going = idx[new], idx[~new]
+            self._k[going] += 1
+            self._k[begin] = 0
+            self._started[begin] = True
+            self._deflection_prev[begin] = rows[new, 2] / self.link.stiffness
+            self._gripper[begin] = rows[new, 5]
+            if self.estimators is not None:
+                for i in begin.tolist():
+                    self._start_estimator(i)
+        elif whole:
+            self._k += 1
+        else:
+            self._k[idx] += 1
+        previous = self._deflection_prev if whole else self._deflection_prev[idx]
+        features, deflection = policy_features(rows, previous, self.dt, self.link.stiffness)
+        if whole:
+            self._deflection_prev[:] = deflection
+        else:
+            self._deflection_prev[idx] = deflection
         if self.obs == "estimated":
             extra = np.empty((idx.size, 2))
             assert self.estimators is not None
@@ -289,7 +300,10 @@ class BatchedPolicyObservation:
         elif payloads is not None:
             extra = np.stack([(payloads - PAYLOAD_CENTER) / PAYLOAD_SCALE, np.ones(idx.size)], axis=1)
             features = np.concatenate([features, extra], axis=1)
-        self._gripper[idx] = rows[:, 5]
+        if whole:
+            self._gripper[:] = rows[:, 5]
+        else:
+            self._gripper[idx] = rows[:, 5]
         features[np.isnan(features)] = 0.0  # ±inf land on ±CLIP
         np.clip(features, -CLIP, CLIP, out=features)
         if idx.size == n:
