@@ -158,6 +158,8 @@ class Config:
 
 def check_args(args: Config) -> None:
     """Raise ValueError naming the first bad argument."""
+    from flexarm_env import presets
+
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise ValueError(f"--seconds must be a finite time > 0 s, got {args.seconds!r}")
     if args.repeats < 1:
@@ -166,8 +168,6 @@ def check_args(args: Config) -> None:
     if bad:
         raise ValueError(f"--sizes must be whole numbers >= 1, got {bad[0]!r}")
     if args.presets is not None:
-        from flexarm_env import presets
-
         unknown = [p for p in args.presets if p not in presets.names()]
         if unknown:
             raise ValueError(f"--presets must be tiers of {presets.names()}, got {unknown[0]!r}")
@@ -175,10 +175,8 @@ def check_args(args: Config) -> None:
         raise ValueError(f"--rl-n-envs must be a whole number >= 1, got {args.rl_n_envs!r}")
     if args.rl_steps < 1:
         raise ValueError(f"--rl-steps must be a whole number >= 1, got {args.rl_steps!r}")
-    from flexarm_env import presets as tiers
-
-    if args.rl_preset not in tiers.names():
-        raise ValueError(f"--rl-preset must be a tier of {tiers.names()}, got {args.rl_preset!r}")
+    if args.rl_preset not in presets.names():
+        raise ValueError(f"--rl-preset must be a tier of {presets.names()}, got {args.rl_preset!r}")
 
 
 def _calibrate(run_n: Callable[[int], float], seconds: float) -> int:

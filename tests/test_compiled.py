@@ -170,6 +170,19 @@ def test_the_beam_kernel_has_every_plant_variant(preset: str) -> None:
         assert ends >= 3, values
 
 
+def _frame_skip_pick_and_place(preset: str, n: int, **env_kwargs: Any) -> tuple[dict[str, float], int]:
+    """600 steps of pick_and_place at frame_skip 10 on both backends, checked by :func:`assert_backends_agree`.
+
+    Small actions in the first half (long runs between payload events), the full range in the second.
+    """
+    config = presets.get(preset).with_values({"scenario": "pick_and_place", "frame_skip": 10})
+    envs = {b: FlexArmVectorEnv(n, config=config, backend=b, **env_kwargs) for b in ("numpy", "compiled")}
+    for env in envs.values():
+        env.reset(seed=21)
+    actions = np.random.default_rng(6).uniform(-1.0, 1.0, size=(600, n, 1)) * np.repeat([0.1, 1.0], 300)[:, None, None]
+    return assert_backends_agree(envs["numpy"], envs["compiled"], 600, actions.__getitem__)
+
+
 @needs_kernel
 @pytest.mark.parametrize("preset", ["paper", "rig", "hard"])
 def test_runs_of_samples_in_one_call_are_numpys_samples(preset: str) -> None:
@@ -177,14 +190,8 @@ def test_runs_of_samples_in_one_call_are_numpys_samples(preset: str) -> None:
     # swaps, the hard tier's faults, noise blocks that run out, and full-range random actions that strain arms
     # in the middle of a step stop such a run where numpy's loop changes course; every quantity as numpy's.
     n = 16 if preset == "paper" else 6
-    config = presets.get(preset).with_values({"scenario": "pick_and_place", "frame_skip": 10})
     # episodes cut at 157 steps: truncations in the first half, terminations in the second
-    envs = {b: FlexArmVectorEnv(n, config=config, backend=b, max_episode_steps=157) for b in ("numpy", "compiled")}
-    for env in envs.values():
-        env.reset(seed=21)
-    # small actions in the first half (long runs between payload events), the full range in the second
-    actions = np.random.default_rng(6).uniform(-1.0, 1.0, size=(600, n, 1)) * np.repeat([0.1, 1.0], 300)[:, None, None]
-    worst, ends = assert_backends_agree(envs["numpy"], envs["compiled"], 600, actions.__getitem__)
+    worst, ends = _frame_skip_pick_and_place(preset, n, max_episode_steps=157)
     assert ends >= 3 * n
     if preset != "paper":
         assert worst["state"] == 0.0, worst
@@ -196,12 +203,7 @@ def test_the_lumped_plants_libmvec_cos_stays_within_rtol_of_numpy() -> None:
     # Measured: on the paper tier the kernel's libmvec cos (<= 4 ulp from glibc's, which numpy calls) drifts the
     # servo's motor torque 1.03e-12 of its largest magnitude from numpy's over these 600 steps of frame_skip 10
     # (with or without runs of samples), past RTOL. The beam calls glibc's scalar functions and agrees bit for bit.
-    config = presets.get("paper").with_values({"scenario": "pick_and_place", "frame_skip": 10})
-    envs = {b: FlexArmVectorEnv(16, config=config, backend=b) for b in ("numpy", "compiled")}
-    for env in envs.values():
-        env.reset(seed=21)
-    actions = np.random.default_rng(6).uniform(-1.0, 1.0, size=(600, 16, 1)) * np.repeat([0.1, 1.0], 300)[:, None, None]
-    assert_backends_agree(envs["numpy"], envs["compiled"], 600, actions.__getitem__)
+    _frame_skip_pick_and_place("paper", 16)
 
 
 @needs_kernel
