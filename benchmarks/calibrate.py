@@ -9,8 +9,9 @@ Carlo (the same seeds at every evaluation: common random numbers). The estimator
 defaults: what is fitted is the plant, never the estimator.
 
 A cell's simulated time is the median over ``--seeds`` seeds of the convergence time of
-:mod:`benchmarks.table2` (the estimator starts at t = 0, at the hammer hit in exp3; within the
-band to the end of the recording); a cell where fewer than half the seeds converge counts as
+:mod:`benchmarks.table2`'s Table 2: the algebraic estimator's raw fit, as the paper measured its
+estimator (it starts at t = 0, at the hammer hit in exp3; within the band to the end of the
+recording); a cell where fewer than half the seeds converge counts as
 converging at the end of the recording (its residual is ``ln(T_end / t_paper)``).
 
 Outputs in ``--out``: ``calibration.md`` (the fitted values, the per-cell table and the bar to
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.argtypes import UsageError, out_dir, positive_int, seed_count
-from benchmarks.convergence import convergence_time
+from benchmarks.convergence import convergence_time, held
 from benchmarks.dataclass_args import option
 from benchmarks.paper import TABLE2, THRESHOLDS, WINDOWS, cell_time, estimator_start
 from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
@@ -100,7 +101,7 @@ def paper(cell: tuple[str, str, float]) -> float:
 def convergence_times(
     config: Any, seeds: int, estimator: str = "algebraic"
 ) -> dict[tuple[str, str, float], np.ndarray]:
-    """Per-seed convergence times (s; NaN: never) of every cell, on the plant of ``config``.
+    """Per-seed convergence times (s; NaN: never) of every cell's raw fit, on the plant of ``config``.
 
     All 9 experiment × payload cases and their seeds run as one batch of the vector env.
     """
@@ -115,8 +116,9 @@ def convergence_times(
         keep = rec.t >= start - 1e-9
         t = rec.t[keep] - start
         est = estimators.run(estimators.make(estimator), t, rec.theta_m[keep], rec.torque[keep])
+        raw = held(est.raw_mass)  # Table 2's measure: the raw fit (benchmarks.table2.MEASURES)
         for thr in THRESHOLDS:
-            tc = convergence_time(t, est.mass, est.valid, rec.payload[keep], thr, (0.0, float(t[-1])))
+            tc = convergence_time(t, raw, np.isfinite(raw), rec.payload[keep], thr, (0.0, float(t[-1])))
             out.setdefault((exp, pay, thr), []).append(tc)
     return {cell: np.array(v) for cell, v in out.items()}
 

@@ -42,6 +42,18 @@ def convergence_time(
     return float(times[first] - start)
 
 
+def held(values: ArrayLike) -> np.ndarray:
+    """``values`` with each NaN after the first finite one replaced by the last finite one before it.
+
+    The raw fit is NaN on a rejected sample (an outlier, a saturated reading): the output of an
+    estimator without ``valid`` holds its last value there.
+    """
+    values = np.asarray(values, float)
+    finite = np.isfinite(values)
+    last = np.maximum.accumulate(np.where(finite, np.arange(values.size), -1))
+    return np.where(last >= 0, values[np.maximum(last, 0)], np.nan)
+
+
 def final_error(estimate: ArrayLike, truth: ArrayLike) -> float:
     """Signed relative error of the last sample, ``(m̂ − m) / m``."""
     est, true = np.asarray(estimate, float), np.asarray(truth, float)

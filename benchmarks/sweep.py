@@ -23,18 +23,22 @@ weights, the payload that ``--payloads`` and the scenarios set) is refused befor
 
 Metrics per point, method, scenario and seed (``sweep.csv``, tidy: one row per metric):
 
-======================  ===================================================================  ======
-metric                  definition                                                           unit
-======================  ===================================================================  ======
-``convergence_time``    time from the estimator's start to within ``--threshold`` of the      s
-                        payload, staying within to the end of the window; a seed that never
-                        converges counts as the whole window (censored; ``censored`` = 1)
-``converged``           1 if it converged, else 0                                            1
-``final_abs_error``     \\|m̂ − m\\| / m at the end of the window                               %
-vibration's metrics     ``residual_rms``, ``residual_peak``, ``settling_time`` (censored at    see
-                        the window after the move), ``steady_error``, ``itae``,              vibration
-                        ``peak_torque``, ``effort``: the mean over the episode's moves
-======================  ===================================================================  ======
+==========================  ===================================================================  ======
+metric                      definition                                                           unit
+==========================  ===================================================================  ======
+``convergence_time``        time from the estimator's start until its raw fit is within          s
+                            ``--threshold`` of the payload, staying within to the end of the
+                            window (Table 2's measure); a seed that never converges counts as
+                            the whole window (censored; ``censored`` = 1)
+``converged``               1 if it converged, else 0                                            1
+``convergence_time_valid``  the same for the valid-gated estimate (``valid`` holds and the       s
+                            mass is within the band to the end)
+``converged_valid``         1 if that converged, else 0                                          1
+``final_abs_error``         \\|m̂ − m\\| / m of the raw fit at the end of the window                %
+vibration's metrics         ``residual_rms``, ``residual_peak``, ``settling_time`` (censored at    see
+                            the window after the move), ``steady_error``, ``itae``,              vibration
+                            ``peak_torque``, ``effort``: the mean over the episode's moves
+==========================  ===================================================================  ======
 
 ``sweep_summary.csv`` and ``sweep.md`` give, per point, method, scenario and metric, the median
 over seeds (the mean for ``converged``) with a 95 % confidence interval from a percentile
@@ -68,9 +72,15 @@ from benchmarks.stats import CONFIDENCE, mean_ci, median_ci
 from benchmarks.table2 import EXPERIMENTS, PAYLOADS
 from benchmarks.vibration import DEFAULT_BAND, EXP1_PAYLOADS, SCENARIOS, _band, check_controllers
 
-ESTIMATOR_METRICS = {"convergence_time": "s", "converged": "1", "final_abs_error": "%"}
-CENSORED = ("convergence_time", "settling_time")
-MEAN_METRICS = ("converged",)
+ESTIMATOR_METRICS = {
+    "convergence_time": "s",
+    "converged": "1",
+    "convergence_time_valid": "s",
+    "converged_valid": "1",
+    "final_abs_error": "%",
+}
+CENSORED = ("convergence_time", "convergence_time_valid", "settling_time")
+MEAN_METRICS = ("converged", "converged_valid")
 PLOTTED = ("convergence_time", "final_abs_error", "residual_rms", "settling_time", "steady_error")
 
 
@@ -120,11 +130,14 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
         scored, _ = score_estimators(
             rec, case.methods, case.exp3_start, thresholds=(case.threshold,), noise_free=noise_free(config)
         )
-        for r in scored:
+        for r in scored:  # Table 2's measure, the raw fit, and the time to a valid estimate within the band
             cap = r["window_end"] - r["estimator_start_s"]
-            add(r["estimator"], "convergence_time", r["time_s"] if r["converged"] else cap, "s", not r["converged"])
-            add(r["estimator"], "converged", float(r["converged"]), "1")
-            add(r["estimator"], "final_abs_error", 100.0 * abs(r["final_error"]), "%")
+            suffix = "" if r["measure"] == "raw" else "_valid"
+            time = r["time_s"] if r["converged"] else cap
+            add(r["estimator"], f"convergence_time{suffix}", time, "s", not r["converged"])
+            add(r["estimator"], f"converged{suffix}", float(r["converged"]), "1")
+            if r["measure"] == "raw":
+                add(r["estimator"], "final_abs_error", 100.0 * abs(r["final_error"]), "%")
         return rows
     from benchmarks.vibration import METRICS, Case, move_metrics, rollout
 

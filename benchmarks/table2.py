@@ -31,7 +31,7 @@ import numpy as np
 
 from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command
-from benchmarks.convergence import convergence_time, final_error
+from benchmarks.convergence import convergence_time, final_error, held
 from benchmarks.dataclass_args import option
 from benchmarks.paper import EXPERIMENTS, PAYLOADS, THRESHOLDS, estimator_start, paper_time
 from benchmarks.parallel import ExecutorOptions, case_key, executor_from_args
@@ -136,6 +136,14 @@ def noise_free(config: Any) -> bool:
     return not config.noise or config.sensors.torque_noise_std == 0
 
 
+#: How a convergence time is measured (the ``measure`` column): ``raw``, the estimator's raw fit
+#: (:attr:`estimators.Estimate.raw_mass`) enters the band and stays there, as the paper measured its
+#: estimator, which has no ``valid`` (Table 2); ``valid``, the valid-gated estimate does (``valid``
+#: holds and ``mass`` is within the band to the end), the time from which a consumer of ``valid`` has
+#: the payload.
+MEASURES = ("raw", "valid")
+
+
 def score_estimators(
     rec: Any,
     names: Sequence[str],
@@ -151,12 +159,14 @@ def score_estimators(
     Returns
     -------
     rows : list of dict
-        One per estimator and threshold: ``estimator``, ``threshold``, ``converged``, ``time_s``
-        (convergence time from the estimator's start, NaN when never), ``final_error`` (signed,
-        relative), ``estimator_start_s``, ``window_start``, ``window_end`` (s).
+        One per estimator, measure (:data:`MEASURES`) and threshold: ``estimator``, ``measure``,
+        ``threshold``, ``converged``, ``time_s`` (convergence time from the estimator's start, NaN
+        when never), ``final_error`` (signed, relative, of the measure's estimate),
+        ``estimator_start_s``, ``window_start``, ``window_end`` (s).
     outputs : dict
-        ``name -> (t, mass, std, valid)`` with ``t`` the recording's time from the estimator's start on,
-        ``mass`` and its standard error ``std`` in kg (:class:`estimators.EstimateSeries`).
+        ``name -> (t, mass, std, valid, raw_mass)`` with ``t`` the recording's time from the
+        estimator's start on, ``mass`` and its standard error ``std`` in kg, and the raw fit
+        ``raw_mass`` (kg, held over rejected samples) (:class:`estimators.EstimateSeries`).
     """
     import estimators
 
@@ -169,28 +179,31 @@ def score_estimators(
     for name in names:
         est = estimators.make(name, gauge_screen=None) if noise_free else estimators.make(name)
         out = estimators.run(est, t, theta_m, torque)
-        err = final_error(out.mass, truth)
-        for threshold in thresholds:
-            tc = convergence_time(t, out.mass, out.valid, truth, threshold, (window[0] - start, window[1] - start))
-            rows.append(
-                {
-                    "estimator": name,
-                    "threshold": threshold,
-                    "converged": bool(np.isfinite(tc)),
-                    "time_s": tc,
-                    "final_error": err,
-                    "estimator_start_s": start,
-                    "window_start": window[0],
-                    "window_end": window[1],
-                }
-            )
-        outputs[name] = (rec.t[keep], out.mass, out.std, out.valid)
+        raw = held(out.raw_mass)
+        for measure, estimate, valid in (("raw", raw, np.isfinite(raw)), ("valid", out.mass, out.valid)):
+            err = final_error(estimate, truth)
+            for threshold in thresholds:
+                tc = convergence_time(t, estimate, valid, truth, threshold, (window[0] - start, window[1] - start))
+                rows.append(
+                    {
+                        "estimator": name,
+                        "measure": measure,
+                        "threshold": threshold,
+                        "converged": bool(np.isfinite(tc)),
+                        "time_s": tc,
+                        "final_error": err,
+                        "estimator_start_s": start,
+                        "window_start": window[0],
+                        "window_end": window[1],
+                    }
+                )
+        outputs[name] = (rec.t[keep], out.mass, out.std, out.valid, raw)
     return rows, outputs
 
 
 #: What every row of a case's result holds (:func:`check_result`), and the numbers among them.
 ROW_KEYS = (
-    *("preset", "estimator", "experiment", "payload", "payload_kg", "seed", "noise_scale", "threshold"),
+    *("preset", "estimator", "measure", "experiment", "payload", "payload_kg", "seed", "noise_scale", "threshold"),
     *("time_s", "final_error"),
 )
 ROW_NUMBERS = ("payload_kg", "seed", "noise_scale", "threshold", "time_s", "final_error")
@@ -225,7 +238,9 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
                 "noise_scale": case.noise_scale,
                 **{k: v for k, v in r.items() if k != "estimator"},
                 "paper_time_s": (
-                    paper_time(case.payload, case.experiment, r["threshold"]) if r["estimator"] == "algebraic" else None
+                    paper_time(case.payload, case.experiment, r["threshold"])
+                    if (r["estimator"], r["measure"]) == ("algebraic", "raw")
+                    else None
                 ),
             }
             for r in scored
@@ -239,7 +254,7 @@ def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
                 "torque": rec.torque,
                 "payload": rec.payload,
                 "t_est": first[0] if first is not None else rec.t,
-                "est": {name: (mass, std, valid) for name, (_, mass, std, valid) in outputs.items()},
+                "est": {name: (mass, std, valid, raw) for name, (_, mass, std, valid, raw) in outputs.items()},
             }
     return rows, series
 
@@ -285,17 +300,25 @@ def sweep_cases(
 
 
 # ---------------------------------------------------------------------------- tables
-def _key(row: dict[str, Any]) -> tuple[str, str, str, str, float]:
-    return row.get("preset", "paper"), row["estimator"], row["experiment"], row["payload"], row["threshold"]
+def _key(row: dict[str, Any]) -> tuple[str, str, str, str, str, float]:
+    return (
+        row.get("preset", "paper"),
+        row["estimator"],
+        row.get("measure", "raw"),
+        row["experiment"],
+        row["payload"],
+        row["threshold"],
+    )
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Median, its 95 % bootstrap interval, quartiles and counts per tier, estimator, experiment, payload, threshold."""
-    groups: dict[tuple[str, str, str, str, float], list[dict[str, Any]]] = {}
+    """Median, its 95 % bootstrap interval, quartiles and counts per tier, estimator, measure, experiment,
+    payload and threshold."""
+    groups: dict[tuple[str, str, str, str, str, float], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault(_key(r), []).append(r)
     out = []
-    for (preset, est, exp, pay, thr), sel in sorted(groups.items()):
+    for (preset, est, measure, exp, pay, thr), sel in sorted(groups.items()):
         times = np.array([r["time_s"] for r in sel], dtype=float)
         errors = np.array([r["final_error"] for r in sel])
         ok = times[np.isfinite(times)]
@@ -304,6 +327,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             {
                 "preset": preset,
                 "estimator": est,
+                "measure": measure,
                 "experiment": exp,
                 "payload": pay,
                 "threshold": thr,
@@ -314,7 +338,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "ci_high_s": ci.high if math.isfinite(ci.high) else math.nan,
                 "q1_s": float(np.percentile(ok, 25)) if ok.size else math.nan,
                 "q3_s": float(np.percentile(ok, 75)) if ok.size else math.nan,
-                "paper_s": paper_time(pay, exp, thr) if est == "algebraic" else None,
+                "paper_s": paper_time(pay, exp, thr) if (est, measure) == ("algebraic", "raw") else None,
                 "final_abs_error_median": float(np.median(np.abs(errors))),
                 "bias": float(np.mean(errors)),
             }
@@ -326,14 +350,20 @@ def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> 
     """Pairwise differences between estimators in each cell of one tier, paired over the seeds.
 
     Wilcoxon's signed-rank test on the per-seed times (a seed that never converges ranks last),
-    Holm-corrected over every cell and pair of the tier; one tidy row per cell and pair.
+    Holm-corrected over every cell and pair of the tier, for each measure apart; one tidy row per
+    measure, cell and pair.
     """
-    times: dict[tuple[str, str, str, float], dict[int, float]] = {}
-    for r in rows:
-        times.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), {})[r["seed"]] = r["time_s"]
-    cells = sorted({k[1:] for k in times})
-    tests = pairwise(times, estimator_names, cells, family="all")
-    return [t.row(("experiment", "payload", "threshold"), unit="_s") for t in tests]
+    out = []
+    for measure in MEASURES:
+        times: dict[tuple[str, str, str, float], dict[int, float]] = {}
+        for r in rows:
+            if r.get("measure", "raw") == measure:
+                key = (r["estimator"], r["experiment"], r["payload"], r["threshold"])
+                times.setdefault(key, {})[r["seed"]] = r["time_s"]
+        cells = sorted({k[1:] for k in times})
+        tests = pairwise(times, estimator_names, cells, family="all")
+        out += [{"measure": measure, **t.row(("experiment", "payload", "threshold"), unit="_s")} for t in tests]
+    return out
 
 
 @dataclass(frozen=True)
@@ -381,7 +411,7 @@ def tabulate(
         if s is not None:
             series.setdefault(c.preset, {})[(c.experiment, c.payload)] = s
     tests = {tier: significance([r for r in rows if r["preset"] == tier], names) for tier in tiers}
-    sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05]
+    sweep_rows = [row for r, _ in sweep_results for row in r if row["threshold"] == 0.05 and row["measure"] == "raw"]
     sweep_summary = []
     if config.sweep_noise:
         for scale in SWEEP_SCALES:

@@ -36,8 +36,14 @@ def _cell(times: np.ndarray) -> str:
     return text
 
 
-def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
-    """Table 2 shaped like the paper's (one tier's rows): payload × estimator, columns experiment × threshold."""
+def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str], measure: str = "raw") -> str:
+    """Table 2 shaped like the paper's (one tier's rows): payload × estimator, columns experiment × threshold.
+
+    ``measure`` (:data:`benchmarks.table2.MEASURES`): ``raw``, the times of the raw fit, beside the
+    paper's row; ``valid``, the times of the valid-gated estimate (no paper row: the paper's
+    estimator has no ``valid``).
+    """
+    rows = [r for r in rows if r.get("measure", "raw") == measure]
     experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
     payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
     kg = {r["payload"]: r["payload_kg"] for r in rows}
@@ -47,7 +53,7 @@ def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -
     for r in rows:
         groups.setdefault((r["estimator"], r["experiment"], r["payload"], r["threshold"]), []).append(r["time_s"])
     for pay in payloads:
-        if "algebraic" in estimator_names:
+        if "algebraic" in estimator_names and measure == "raw":
             cells = [f"{paper_time(pay, e, t):.3f}" for e in experiments for t in THRESHOLDS]
             lines.append(f"| {pay} ({kg[pay]:.3f} kg) | **paper** (algebraic, rig) | " + " | ".join(cells) + " |")
         for est in estimator_names:
@@ -59,7 +65,8 @@ def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -
 
 
 def paper_match(rows: list[dict[str, Any]]) -> str:
-    """How close the algebraic estimator's medians come to the paper's cells (the calibration's figures)."""
+    """How close the algebraic estimator's raw-fit medians come to the paper's cells (the calibration's figures)."""
+    rows = [r for r in rows if r.get("measure", "raw") == "raw"]
     ratios, five = [], {}
     for exp in EXPERIMENTS:
         for pay in PAYLOADS:
@@ -93,8 +100,10 @@ def paper_match(rows: list[dict[str, Any]]) -> str:
     return text + "."
 
 
-def pair_table(tests: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
-    """How many cells of :func:`benchmarks.table2.significance`'s tests each estimator of a pair is faster in."""
+def pair_table(tests: list[dict[str, Any]], estimator_names: Sequence[str], measure: str = "raw") -> str:
+    """How many cells of :func:`benchmarks.table2.significance`'s tests of ``measure`` each estimator of a pair
+    is faster in."""
+    tests = [t for t in tests if t.get("measure", "raw") == measure]
     pairs = [(a, b) for i, a in enumerate(estimator_names) for b in estimator_names[i + 1 :]]
     lines = ["| pair | a faster | b faster | no significant difference |", "|---|---|---|---|"]
     for a, b in pairs:
@@ -106,7 +115,8 @@ def pair_table(tests: list[dict[str, Any]], estimator_names: Sequence[str]) -> s
 
 
 def error_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
-    """Final relative error (median of |error|) and bias (mean signed error) per cell, in %."""
+    """Final relative error (median of |error|) and bias (mean signed error) of the raw fit per cell, in %."""
+    rows = [r for r in rows if r.get("measure", "raw") == "raw"]
     experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
     payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
     header = ["payload", "estimator"] + [f"{e} final |err| / bias" for e in experiments]
@@ -155,7 +165,10 @@ def sweep_table(summary: list[dict[str, Any]], estimator_names: Sequence[str]) -
 
 # ---------------------------------------------------------------------------- figures
 #: The columns of ``table2_estimates.csv``.
-ESTIMATE_COLUMNS = ["preset", "experiment", "payload", "payload_kg", "seed", "estimator", "t", "mass", "std", "valid"]
+ESTIMATE_COLUMNS = [
+    *("preset", "experiment", "payload", "payload_kg", "seed", "estimator"),
+    *("t", "mass", "std", "valid", "raw_mass"),
+]
 
 
 def estimate_rows(series: dict[str, dict[tuple[str, str], dict[str, Any]]]) -> Iterator[dict[str, Any]]:
@@ -163,12 +176,13 @@ def estimate_rows(series: dict[str, dict[tuple[str, str], dict[str, Any]]]) -> I
 
     ``t`` is the recording's time (s), for its samples from the estimator's start on (in exp3, by
     default, from the hammer hit); ``mass`` and ``std`` (its standard error) in kg, as
-    :func:`estimators.run` returns them (NaN before the first valid estimate); ``valid`` 0/1.
+    :func:`estimators.run` returns them (NaN before the first valid estimate); ``valid`` 0/1;
+    ``raw_mass`` the raw fit (kg, held over rejected samples; NaN before the fit has one).
     """
     for preset, by_case in series.items():
         for (exp, pay), s in by_case.items():
             payload_kg = float(s["payload"][0])
-            for name, (mass, std, valid) in s["est"].items():
+            for name, (mass, std, valid, raw) in s["est"].items():
                 for k in range(len(s["t_est"])):
                     yield {
                         "preset": preset,
@@ -181,6 +195,7 @@ def estimate_rows(series: dict[str, dict[tuple[str, str], dict[str, Any]]]) -> I
                         "mass": float(mass[k]),
                         "std": float(std[k]),
                         "valid": int(valid[k]),
+                        "raw_mass": float(raw[k]),
                     }
 
 
@@ -193,8 +208,8 @@ def plot_figures(
 ) -> list[Path]:
     """Paper Figs. 3/5/7 (θm and Γ for m2) and 4/6/8 (estimates of the three payloads with bands), one tier.
 
-    Each valid estimate m̂ is drawn with its shaded m̂ ± 2·std band (where finite), over the fixed
-    ±2/5/10 % bands around the true payload.
+    Each valid estimate m̂ is drawn with its shaded m̂ ± 2·std band (where finite), and the raw fit
+    (what Table 2 times) as a thin dotted line, over the fixed ±2/5/10 % bands around the true payload.
 
     The files are ``fig3_exp1_sensors{suffix}.png`` …; the paper tier's have no suffix.
     """
@@ -230,7 +245,8 @@ def plot_figures(
                 m = float(sp["payload"][0])
                 for band, alpha in ((0.10, 0.08), (0.05, 0.12), (0.02, 0.2)):
                     ax.axhspan(m * (1 - band), m * (1 + band), color=colors[p], alpha=alpha, lw=0)
-                mass, std, valid = sp["est"][name]
+                mass, std, valid, raw = sp["est"][name]
+                ax.plot(sp["t_est"], raw, color=colors[p], lw=0.6, ls=":", gid=f"{name}:{p}:raw")
                 ax.plot(sp["t_est"], np.where(valid, mass, np.nan), color=colors[p], lw=1, label=f"{p} = {m:.3f} kg")
                 band = valid & np.isfinite(mass) & np.isfinite(std)
                 ax.fill_between(
@@ -247,7 +263,11 @@ def plot_figures(
             ax.set_ylabel(f"{name}\nm̂ (kg)")
             ax.legend(loc="upper right", fontsize=7)
         axes[-1, 0].set_xlabel("time (s)")
-        fig.suptitle(f"Fig. {fig_no + 1} ({exp}, tier {tier}): payload estimation, m̂ ± 2σ shaded, bands ±2/5/10 %")
+        fig.suptitle(
+            f"Fig. {fig_no + 1} ({exp}, tier {tier}): payload estimation, valid m̂ ± 2σ shaded, raw fit dotted, "
+            "bands ±2/5/10 %",
+            fontsize=9,
+        )
         paths.append(write_figure(fig, out / f"fig{fig_no + 1}_{exp}_estimates{suffix}.png"))
     return paths
 
@@ -320,19 +340,27 @@ def write_outputs(
         cell_tests = tables.tests[tier]
         tests += [{"preset": tier, **t} for t in cell_tests]
         match = paper_match(tier_rows) if "algebraic" in names else ""
-        sections.append(
-            f"## Tier `{tier}`\n\n"
-            + markdown_table(tier_rows, names)
-            + (f"\n\n{match}" if match else "")
-            + (
+        pairs = {
+            measure: (
                 "\n\nPairwise differences, cells where one estimator is significantly faster (paired over the seeds: "
                 "Wilcoxon signed-rank, Holm-corrected over the tier's cells and pairs, 5 %):\n\n"
-                + pair_table(cell_tests, names)
+                + pair_table(cell_tests, names, measure)
                 if len(names) > 1
                 else ""
             )
-            + "\n\nFinal relative error (median of |error|) and bias (mean signed error) at the end of the window:\n\n"
-            + error_table(tier_rows, names)
+            for measure in ("raw", "valid")
+        }
+        sections.append(
+            f"## Tier `{tier}`\n\n### Table 2: the raw fit, as the paper measured\n\n"
+            + markdown_table(tier_rows, names)
+            + (f"\n\n{match}" if match else "")
+            + pairs["raw"]
+            + "\n\n### Time to a valid estimate within the band\n\nThe same, for the estimate a consumer of "
+            "`valid` has: `valid` holds and the mass is within the band to the end of the window.\n\n"
+            + markdown_table(tier_rows, names, "valid")
+            + pairs["valid"]
+            + "\n\n### Final error\n\nFinal relative error of the raw fit (median of |error|) and bias (mean "
+            "signed error) at the end of the window:\n\n" + error_table(tier_rows, names)
         )
     if tests:
         write_csv(out / "table2_significance.csv", tests)
@@ -353,7 +381,9 @@ def write_outputs(
         f"end of the window (exp1, exp3: 3 s; exp2: 8 s), from the estimator's start (t = 0; in exp3 {start_text}): "
         f"median [95 % bootstrap interval] over {args.seeds} seeds, (converged/seeds) when not all converged; a seed "
         f"that never converges counts as the slowest. Drive: servo; strain-gauge noise scale {args.noise:g} of each "
-        f"tier's own.\n\n" + "\n\n".join(sections) + sweep_text
+        f"tier's own. Table 2 times the estimator's raw fit (`Estimate.raw_mass`, held over rejected samples), "
+        f"which the paper's estimator outputs (it has no `valid`); the second table times the valid-gated "
+        f"estimate.\n\n" + "\n\n".join(sections) + sweep_text
     )
     text = write_report(
         out,

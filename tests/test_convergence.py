@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks.convergence import convergence_time, final_error, within
+from benchmarks.convergence import convergence_time, final_error, held, within
 from benchmarks.paper import TABLE2, paper_time
 
 
@@ -38,6 +38,13 @@ def test_invalid_or_nan_samples_do_not_count_as_converged():
     assert within([1.0, np.nan], [True, True], [1.0, 1.0], 0.1).tolist() == [True, False]
     with pytest.raises(ValueError, match="window"):
         convergence_time(t, est, valid, np.ones(11), 0.05, window=(5.0, 6.0))
+
+
+def test_held_keeps_the_last_finite_value_over_nans_and_nan_before_the_first():
+    values = np.array([np.nan, np.nan, 1.0, np.nan, 2.0, np.nan, np.nan, 3.0])
+    np.testing.assert_array_equal(held(values), [np.nan, np.nan, 1.0, 1.0, 2.0, 2.0, 2.0, 3.0])
+    np.testing.assert_array_equal(held([np.nan, np.nan]), [np.nan, np.nan])
+    np.testing.assert_array_equal(held([]), [])
 
 
 def test_final_error_and_paper_table():

@@ -105,7 +105,8 @@ def test_a_two_axis_grid_with_three_estimators_writes_its_csv_summary_and_figure
     with (out / "sweep.csv").open() as f:
         rows = list(csv.DictReader(f))
     # points × experiments × payloads × seeds × estimators × metrics
-    assert len(rows) == 4 * 1 * 1 * 2 * 3 * 3
+    # metrics: convergence_time and converged of the raw fit and of the valid estimate, final_abs_error
+    assert len(rows) == 4 * 1 * 1 * 2 * 3 * 5
     assert list(rows[0])[:2] == ["sensors.torque_noise_std", "link.stiffness_error"]
     keys = {
         (r["sensors.torque_noise_std"], r["link.stiffness_error"], r["method"], r["seed"], r["metric"]) for r in rows
@@ -113,7 +114,7 @@ def test_a_two_axis_grid_with_three_estimators_writes_its_csv_summary_and_figure
     assert len(keys) == len(rows)
     with (out / "sweep_summary.csv").open() as f:
         summary = list(csv.DictReader(f))
-    assert len(summary) == 4 * 3 * 3
+    assert len(summary) == 4 * 3 * 5
     for r in summary:
         assert float(r["ci_low"]) <= float(r["value"]) + 1e-12 and float(r["value"]) <= float(r["ci_high"]) + 1e-12
     for metric in ("convergence_time", "final_abs_error"):

@@ -55,10 +55,23 @@ def _check_outputs(run, preset, experiments):
     assert status == 0
     with (out / "table2.csv").open() as f:
         rows = list(csv.DictReader(f))
-    # one row per estimator, experiment, payload, seed and threshold
-    assert len(rows) == 3 * len(experiments) * 2 * 2 * 3
-    keys = {(r["preset"], r["estimator"], r["experiment"], r["payload"], r["seed"], r["threshold"]) for r in rows}
+    # one row per estimator, measure, experiment, payload, seed and threshold
+    assert len(rows) == 3 * 2 * len(experiments) * 2 * 2 * 3
+    keys = {
+        (r["preset"], r["estimator"], r["measure"], r["experiment"], r["payload"], r["seed"], r["threshold"])
+        for r in rows
+    }
     assert len(keys) == len(rows) and {r["preset"] for r in rows} == {preset}
+    assert {r["measure"] for r in rows} == {"raw", "valid"}
+    # the paper's cell stands beside the algebraic estimator's raw-fit rows only
+    assert all((r["paper_time_s"] != "") == ((r["estimator"], r["measure"]) == ("algebraic", "raw")) for r in rows)
+    # a valid estimate within the band is the raw fit within it (the raw fit is the valid one where valid):
+    # the raw fit converges no later
+    by_key = {(r["estimator"], r["experiment"], r["payload"], r["seed"], r["threshold"], r["measure"]): r for r in rows}
+    for (est, exp, pay, seed, thr, measure), r in by_key.items():
+        if measure == "valid" and r["converged"] == "True":
+            raw = by_key[(est, exp, pay, seed, thr, "raw")]
+            assert raw["converged"] == "True" and float(raw["time_s"]) <= float(r["time_s"]) + 1e-12
     config = json.loads((out / "config.json").read_text())
     assert config["arguments"]["seeds"] == 2 and "numpy" in config["versions"] and "git_commit" in config
     table = (out / "table2.md").read_text()
@@ -68,6 +81,7 @@ def _check_outputs(run, preset, experiments):
         for paper_value in paper_cells[experiment]:
             assert paper_value in table
     assert f"## Tier `{preset}`" in table and "within a factor 2" in table
+    assert table.index("### Table 2: the raw fit") < table.index("### Time to a valid estimate")
     with (out / "table2_significance.csv").open() as f:
         tests = list(csv.DictReader(f))
     assert {t["preset"] for t in tests} == {preset} and all(0 <= float(t["p_holm"]) <= 1 for t in tests)
@@ -111,6 +125,7 @@ def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(request, p
     from matplotlib.collections import PolyCollection
 
     import estimators
+    from benchmarks.convergence import held
     from benchmarks.grid import point_config
     from benchmarks.table2 import noise_point
     from benchmarks.table2_report import SENSOR_FIGURES
@@ -118,10 +133,13 @@ def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(request, p
 
     _, out, figures = request.getfixturevalue(f"{preset}_run")
     names = ("algebraic", "rls", "ekf")
+    with (out / "table2.csv").open() as f:
+        rows = list(csv.DictReader(f))
     with (out / "table2_estimates.csv").open() as f:
         reader = csv.DictReader(f)
         table = list(reader)
     columns = ["preset", "experiment", "payload", "payload_kg", "seed", "estimator", "t", "mass", "std", "valid"]
+    columns.append("raw_mass")
     assert reader.fieldnames == columns
     # seed 0 of every experiment, payload and estimator
     groups = {(r["experiment"], r["payload"], r["estimator"]) for r in table}
@@ -147,11 +165,32 @@ def test_estimates_csv_carries_std_and_the_figures_the_two_sigma_band(request, p
         mass = np.array([float(r["mass"]) for r in mine])
         std = np.array([float(r["std"]) for r in mine])
         valid = np.array([r["valid"] == "1" for r in mine])
+        raw = np.array([float(r["raw_mass"]) for r in mine])
         online = estimators.run(estimators.make(name), rec.t[keep] - start, rec.theta_m[keep], rec.torque[keep])
         np.testing.assert_array_equal(t, rec.t[keep])
         np.testing.assert_array_equal(mass, online.mass)  # the CSV's floats round-trip exactly
         np.testing.assert_array_equal(std, online.std)
         np.testing.assert_array_equal(valid, online.valid)
+        np.testing.assert_array_equal(raw, held(online.raw_mass))
+        assert np.array_equal(raw[valid], mass[valid])  # where valid, the raw fit is the estimate
+        # Table 2's cells of seed 0 are the raw fit's times: within the band from there to the window's end
+        truth = rec.payload[keep]
+        window = (max(rec.scenario.window[0], start), min(rec.scenario.window[1], float(rec.t[-1])))
+        case = (name, "0", experiment, payload)
+        cells = {
+            (r["threshold"], r["measure"]): r
+            for r in rows
+            if (r["estimator"], r["seed"], r["experiment"], r["payload"]) == case
+        }
+        for threshold in (0.10, 0.05, 0.02):
+            inside = (t >= window[0]) & (t <= window[1])
+            ok = np.abs(raw - truth) <= threshold * truth
+            cell = cells[(str(threshold), "raw")]
+            if not ok[inside][-1]:
+                assert cell["converged"] == "False"
+                continue
+            first = t[inside][np.flatnonzero(~ok[inside])[-1] + 1] if (~ok[inside]).any() else t[inside][0]
+            assert float(cell["time_s"]) == pytest.approx(first - start, abs=1e-12)
         ok = valid & np.isfinite(std)
         assert ok.sum() > len(mine) // 2 and np.all(std[ok] > 0)
         # one band per payload in the estimator's panel; this payload's spans m̂ ± 2·std where valid
@@ -168,7 +207,7 @@ def test_algebraic_converges_to_5_percent_on_every_case(paper_run):
     _, out, _ = paper_run
     with (out / "table2.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r["estimator"] == "algebraic" and float(r["threshold"]) == 0.05]
-    assert len(rows) == 3 * 2 * 2
+    assert len(rows) == 3 * 2 * 2 * 2  # both measures
     assert all(r["converged"] == "True" for r in rows)
     times = np.array([float(r["time_s"]) for r in rows])
     assert np.all(times < 3.0)
@@ -252,7 +291,7 @@ def test_noise_sweep_shares_the_cases_it_has_in_common_with_the_table(tmp_path):
     args += ["--payloads", "m2", "--no-progress", "--estimators", "algebraic", "--sweep-noise", "--out", str(tmp_path)]
     assert main(args) == 0
     with (tmp_path / "table2.csv").open() as f:
-        table = {(r["seed"], r["threshold"]): r["time_s"] for r in csv.DictReader(f)}
+        table = {(r["seed"], r["threshold"]): r["time_s"] for r in csv.DictReader(f) if r["measure"] == "raw"}
     with (tmp_path / "sweep_noise.csv").open() as f:
         sweep = [r for r in csv.DictReader(f) if float(r["noise_scale"]) == 1.0]
     assert {r["seed"] for r in sweep} == {"0", "1"}
@@ -276,3 +315,25 @@ def test_noise_free_recordings_converge_on_every_experiment(tmp_path):
     assert {r["experiment"] for r in rows} == {"exp1", "exp2", "exp3"}
     assert all(r["converged"] == "True" for r in rows), [r for r in rows if r["converged"] != "True"]
     assert all(abs(float(r["final_error"])) < 1e-3 for r in rows)
+
+
+def test_calibrate_times_the_raw_fit_exactly_as_table2s_table_does():
+    # flexarm calibrate fits the rig to Table 2: its per-seed times must be table2's raw-fit rows of the
+    # algebraic estimator on the same recordings, not the valid-gated ones.
+    from benchmarks import calibrate
+    from benchmarks.table2 import score_estimators
+    from flexarm_env import presets, record_batch
+
+    config = presets.get("rig")
+    times = calibrate.convergence_times(config, 1)
+    cases = [(exp, pay, 0) for exp in calibrate.EXPERIMENTS for pay in calibrate.PAYLOADS]
+    differ = 0
+    for (exp, pay, _), rec in zip(cases, record_batch(cases, config=config)):
+        rows, _ = score_estimators(rec, ["algebraic"])
+        for r in rows:
+            (mine,) = times[(exp, pay, r["threshold"])]
+            if r["measure"] == "raw":
+                np.testing.assert_equal(mine, r["time_s"])
+            else:
+                differ += not np.array_equal(mine, r["time_s"], equal_nan=True)
+    assert differ > 0  # on rig the valid-gated times are another measure
