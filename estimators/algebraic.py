@@ -363,12 +363,12 @@ class AlgebraicEstimator(Estimator):
                 best = (mass, damping, std)
             if det is not None:
                 over = False
-                if w.fresh and tau >= det.min_window and tau > 0.0:
+                if w.was_valid and tau >= det.min_window and tau > 0.0:
                     over = self._exceeds(w, t, tau, sigma2)
                 w.count, hit = det.step_exceedance(w.count, over)
                 alarm = alarm or hit
                 quiet = quiet and w.count == 0
-            w.fresh = valid
+            w.was_valid = valid
             w.m_prev, w.nu_prev = mass, damping
         if alarm:  # this sample becomes the first of a new pair of windows
             self._raise_alarm(t)

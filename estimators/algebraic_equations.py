@@ -177,7 +177,7 @@ class Window:
         "a",
         "e",
         "excited",
-        "fresh",
+        "was_valid",
         "m_prev",
         "nu_prev",
         "count",
@@ -205,7 +205,7 @@ class Window:
         self.s4 = [0.0] * len(STD_SUMS)  # level 4 (plain sums)
         self.q = self.a = self.e = 0.0
         self.excited = False  # the mass excitation test has passed in this window
-        self.fresh = False  # the previous sample's fit was valid (the detector tests only then)
+        self.was_valid = False  # the previous sample's fit was valid (the detector tests only then)
         self.m_prev = math.nan  # the previous sample's fit (the detector's residual uses it)
         self.nu_prev = math.nan
         self.count = 0  # detector: consecutive exceedances

@@ -240,7 +240,7 @@ def _window_run(
     hit = -1
     det = est.detector
     if det is not None:
-        over = _exceedances(est, arr, m, d, v, (w.fresh, w.m_prev, w.nu_prev), T, D, sl.start)
+        over = _exceedances(est, arr, m, d, v, (w.was_valid, w.m_prev, w.nu_prev), T, D, sl.start)
         count = det.count_runs(over, w.count)
         hits = np.flatnonzero(count >= det.confirm)
         hit = int(hits[0]) if hits.size else -1
@@ -291,13 +291,13 @@ def _exceedances(
 ) -> BoolArray:
     """The detector test of ``AlgebraicEstimator._exceeds`` at every sample of a run.
 
-    ``prev`` is ``(fresh, m_prev, nu_prev)`` before the run's first sample, ``T`` the recording's
+    ``prev`` is ``(was_valid, m_prev, nu_prev)`` before the run's first sample, ``T`` the recording's
     accepted times, ``D`` :func:`noise_sums` over them and ``lo`` the index of the run's first sample.
     """
     det = est.detector
     assert det is not None
     tau = arr["tau"]
-    fresh_p = np.concatenate(([prev[0]], valid[:-1]))
+    was_valid = np.concatenate(([prev[0]], valid[:-1]))
     m_p = np.concatenate(([prev[1]], mass[:-1]))
     nu_p = np.concatenate(([prev[2]], damping[:-1]))
     with np.errstate(invalid="ignore"):
@@ -305,7 +305,7 @@ def _exceedances(
         tau2 = tau * tau
         fixed = est.c_floor * tau2
         angle = est.c_angle * m_p
-        over = fresh_p & (tau >= det.min_window) & (tau > 0.0) & (resid > tau2 * (fixed + angle))
+        over = was_valid & (tau >= det.min_window) & (tau > 0.0) & (resid > tau2 * (fixed + angle))
     j = np.flatnonzero(over) + lo  # the samples' indices in the recording
     j = j[j >= 2]  # before, σ̂ = 0: the fixed floor
     if j.size:  # the noise-adaptive floor, >= the fixed one, only where the fixed floor is exceeded
@@ -473,7 +473,7 @@ def batch(
             continue
         for w, r in zip(windows, runs):
             if w is not None and r is not None:  # the window's state after the run's last sample
-                w.excited, w.fresh = bool(r.excited[-1]), bool(r.valid[-1])
+                w.excited, w.was_valid = bool(r.excited[-1]), bool(r.valid[-1])
                 w.m_prev, w.nu_prev, w.count = float(r.mass[-1]), float(r.damping[-1]), int(r.count[-1])
         run = min(2 * run, RUN_MAX)
         i = e
