@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Callable
+import re
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any, TypeVar, overload
+
+T = TypeVar("T")
 
 
 class UsageError(ValueError):
@@ -94,8 +98,88 @@ def tiers(text: str) -> tuple[str, ...]:
 
 def preset_list(text: str) -> str:
     """A ``--preset`` comma list checked as the parser reads it, returned as given (see :func:`tiers`)."""
-    try:
-        tiers(text)
-    except UsageError as err:
-        raise argparse.ArgumentTypeError(str(err).removeprefix("--preset: ")) from None
-    return text
+    return checked(tiers)(text)
+
+
+@overload
+def comma_list(text: str, what: str, choices: Sequence[str] | None = None) -> tuple[str, ...]: ...
+
+
+@overload
+def comma_list(text: str, what: str, choices: None = None, *, item: Callable[[str], T]) -> tuple[T, ...]: ...
+
+
+@overload
+def comma_list(text: str, what: str, choices: Sequence[str], *, item: Callable[[str], T]) -> tuple[str | T, ...]: ...
+
+
+def comma_list(
+    text: str, what: str, choices: Sequence[str] | None = None, *, item: Callable[[str], Any] | None = None
+) -> tuple[Any, ...]:
+    """The items of the comma list ``text`` given to ``--what`` (``"algebraic,rls"``), in order.
+
+    Blanks around an item and empty items (``"a,,b"``) are dropped.
+
+    Parameters
+    ----------
+    text : str
+        The option's value.
+    what : str
+        The option's name without the dashes (``estimators``), for the messages.
+    choices : sequence of str, optional
+        The items allowed, kept as text. Without ``item`` any other is refused; without
+        ``choices`` or ``item`` every item is allowed (free-form specs such as ``rl:PATH``).
+    item : callable, optional
+        Reads an item that is not one of ``choices`` (``float`` for a mass in kg), raising
+        ValueError or ``argparse.ArgumentTypeError`` with a message that names it.
+
+    Returns
+    -------
+    tuple
+        The items: the text of each of ``choices``, ``item``'s value of any other.
+
+    Raises
+    ------
+    UsageError
+        ``--what: ...`` naming the bad value: no item at all, an unknown item (with the choices),
+        an item that ``item`` refuses (its message), or one given twice.
+    """
+    words = [s.strip() for s in text.split(",") if s.strip()]
+    if not words:
+        raise UsageError(f"--{what}: no value in {text!r}")
+    out: list[Any] = []
+    for word in words:
+        if choices is not None and word in choices:
+            out.append(word)
+        elif item is None and choices is not None:
+            unknown = [w for w in words if w not in choices]
+            raise UsageError(f"--{what}: unknown {', '.join(map(repr, unknown))}; choose from {', '.join(choices)}")
+        elif item is None:
+            out.append(word)
+        else:
+            try:
+                out.append(item(word))
+            except (ValueError, argparse.ArgumentTypeError) as err:
+                raise UsageError(f"--{what}: {err}") from None
+    twice = [w for w, v in zip(words, out) if out.count(v) > 1]
+    if twice:
+        raise UsageError(f"--{what}: {', '.join(map(repr, dict.fromkeys(twice)))} given twice in {text!r}")
+    return tuple(out)
+
+
+def checked(read: Callable[[str], Any]) -> Callable[[str], str]:
+    """An option's value type that checks its text with ``read`` as the parser reads it and keeps the text.
+
+    ``read`` raises :class:`UsageError` (``--x: message``, as :func:`comma_list` does); the parser
+    reports it as its own error on the option, ``argument --x: message``.
+    """
+
+    def parse(text: str) -> str:
+        try:
+            read(text)
+        except UsageError as err:
+            raise argparse.ArgumentTypeError(re.sub(r"^--[\w-]+: ", "", str(err))) from None
+        return text
+
+    parse.__doc__ = read.__doc__
+    return parse

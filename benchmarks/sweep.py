@@ -62,7 +62,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, fraction, out_dir, positive_int, seed_count, tiers
+from benchmarks.argtypes import UsageError, comma_list, fraction, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command, write_report
 from benchmarks.dataclass_args import command_line, option
 from benchmarks.grid import CONTROLLERS, ESTIMATORS, Point, check_axes, check_scored, parse_axis, point_config, points
@@ -302,20 +302,6 @@ def plot_metric(summary: list[dict[str, Any]], axes: Sequence[str], metric: str,
 
 
 # ---------------------------------------------------------------------------- command
-def _names(text: str | None, allowed: Sequence[str], what: str) -> tuple[str, ...]:
-    if text is None:
-        return ()
-    items = tuple(s.strip() for s in text.split(",") if s.strip())
-    bad = [s for s in items if s not in allowed]
-    if not items:
-        raise UsageError(f"--{what} is empty")
-    if bad:
-        raise UsageError(f"--{what}: unknown {bad}; choose from {', '.join(allowed)}")
-    if len(set(items)) < len(items):
-        raise UsageError(f"--{what} names one twice: {text!r}")
-    return items
-
-
 @dataclass(frozen=True)
 class Config(ExecutorOptions):
     """``flexarm sweep``: the grid, what is scored at every point, and the seeds.
@@ -436,13 +422,10 @@ def plan_from_args(args: Config | argparse.Namespace) -> Plan:
     axes = tuple(parse_axis(text) for text in args.grid)
     for preset in presets:
         check_axes(preset, axes)
-    controllers = _controller_names(args.controllers)
-    if args.controllers is not None and not controllers:
-        raise UsageError("--controllers is empty")
-    if len(set(controllers)) < len(controllers):
-        raise UsageError(f"--controllers names one twice: {args.controllers!r}")
+    # the specs are free-form (rl:PATH): check_controllers builds each
+    controllers = () if args.controllers is None else comma_list(args.controllers, "controllers")
     default = "algebraic,rls,ekf" if args.estimators is None and not controllers else args.estimators
-    names = _names(default, tuple(estimators.available()), "estimators")
+    names = () if default is None else comma_list(default, "estimators", tuple(estimators.available()))
     if controllers:
         check_controllers(controllers)
     check_scored(axes, [kind for kind, asked in ((ESTIMATORS, names), (CONTROLLERS, controllers)) if asked])
@@ -451,9 +434,9 @@ def plan_from_args(args: Config | argparse.Namespace) -> Plan:
         axes=axes,
         estimators=names,
         controllers=controllers,
-        experiments=_names(args.experiments, EXPERIMENTS, "experiments") if names else (),
-        payloads=_names(args.payloads, PAYLOADS, "payloads") if names else (),
-        scenarios=_names(args.scenarios, SCENARIOS, "scenarios") if controllers else (),
+        experiments=comma_list(args.experiments, "experiments", EXPERIMENTS) if names else (),
+        payloads=comma_list(args.payloads, "payloads", PAYLOADS) if names else (),
+        scenarios=comma_list(args.scenarios, "scenarios", SCENARIOS) if controllers else (),
         seeds=args.seeds,
         threshold=args.threshold,
         cycles=args.cycles,
@@ -469,11 +452,6 @@ def plan_from_args(args: Config | argparse.Namespace) -> Plan:
                     where = f" on the {preset} tier" if len(presets) > 1 else ""
                     raise UsageError(f"--grid point {dict(point)}{where}: {err}") from None
     return plan
-
-
-def _controller_names(text: str | None) -> tuple[str, ...]:
-    """The specs of ``--controllers`` (free-form, as ``rl:PATH``: :func:`check_controllers` builds each)."""
-    return tuple(s.strip() for s in (text or "").split(",") if s.strip())
 
 
 def run(config: Config) -> int:

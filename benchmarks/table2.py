@@ -19,7 +19,6 @@ in cases of up to ``--seeds-per-case`` seeds (default :data:`CHUNK`).
 
 from __future__ import annotations
 
-import argparse
 import math
 import time
 from collections.abc import Iterator, Sequence
@@ -29,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed_count, tiers
+from benchmarks.argtypes import comma_list, number, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command
 from benchmarks.convergence import convergence_time, final_error, held
 from benchmarks.dataclass_args import option
@@ -57,14 +56,6 @@ class Case:
     keep_series: bool = False
     exp3_start: str = "hit"
     preset: str = "paper"
-
-
-def _csv_list(text: str, allowed: Sequence[str], what: str) -> tuple[str, ...]:
-    items = tuple(s.strip() for s in text.split(",") if s.strip())
-    bad = [s for s in items if s not in allowed]
-    if bad or not items:
-        raise argparse.ArgumentTypeError(f"unknown {what} {bad or text!r}; choose from {', '.join(allowed)}")
-    return items
 
 
 def _noise(text: str) -> float:
@@ -423,12 +414,9 @@ def tabulate(
 # ---------------------------------------------------------------------------- command
 def run(config: Config) -> int:
     """Build the cases of ``config``, run them, write Table 2's files and print the report."""
-    try:
-        names = _csv_list(config.estimators, _available(), "estimator")
-        experiments = _csv_list(config.experiments, EXPERIMENTS, "experiment")
-        payloads = _csv_list(config.payloads, PAYLOADS, "payload")
-    except argparse.ArgumentTypeError as err:
-        raise UsageError(str(err)) from None
+    names = comma_list(config.estimators, "estimators", _available())
+    experiments = comma_list(config.experiments, "experiments", EXPERIMENTS)
+    payloads = comma_list(config.payloads, "payloads", PAYLOADS)
     presets = tiers(config.preset)
     executor_from_args(config)  # a bad --scheduler is refused before anything runs
     started = time.perf_counter()

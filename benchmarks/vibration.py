@@ -62,7 +62,6 @@ per controller, seed 0).
 
 from __future__ import annotations
 
-import argparse
 import math
 import time
 from collections.abc import Collection, Iterator, Mapping, Sequence
@@ -72,7 +71,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed_count, tiers
+from benchmarks.argtypes import UsageError, checked, comma_list, number, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command
 from benchmarks.dataclass_args import option
 from benchmarks.parallel import ExecutorOptions, executor_from_args
@@ -436,7 +435,7 @@ def tabulate(
 
     The aggregates' profile figures are drawn into ``out`` (the staged folder).
     """
-    payloads = _payload_tuple(config.payloads)
+    payloads = _payloads(config.payloads)
     band = config.band * 1e-3
     cases = build_cases(names, scenarios, config.seeds, config.cycles, band, tiers, config.seeds_per_case, payloads)
     rows = [row for r, _ in results for row in r]
@@ -455,30 +454,14 @@ def _band(text: str) -> float:
     return number(text, lambda v: math.isfinite(v) and v > 0, "--band takes a tip band > 0 in mrad")
 
 
+def _mass(text: str) -> float:
+    """A payload given as a mass: a finite number > 0 (kg)."""
+    return number(text, lambda v: math.isfinite(v) and v > 0, "expected Table 1's m1, m2, m3 or a mass > 0 in kg")
+
+
 def _payloads(text: str) -> tuple[str | float, ...]:
-    out: list[str | float] = []
-    for item in (s.strip() for s in text.split(",")):
-        if item in EXP1_PAYLOADS:
-            out.append(item)
-            continue
-        try:
-            value = float(item)
-        except ValueError:
-            value = math.nan
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(
-                f"--payloads takes Table 1's names (m1, m2, m3) or masses > 0 in kg, got {item!r} in {text!r}"
-            )
-        out.append(value)
-    if len(set(out)) < len(out):
-        raise argparse.ArgumentTypeError(f"--payloads names a payload twice: {text!r}")
-    return tuple(out)
-
-
-def _payload_list(text: str) -> str:
-    """``--payloads``: a comma list that :func:`_payloads` takes, returned as given."""
-    _payloads(text)
-    return text
+    """The payloads of a ``--payloads`` comma list: Table 1's names and masses (kg); UsageError naming a bad one."""
+    return comma_list(text, "payloads", EXP1_PAYLOADS, item=_mass)
 
 
 @dataclass(frozen=True)
@@ -515,7 +498,7 @@ class Config(ExecutorOptions):
     cycles: int = option(2, parse=positive_int)
     seeds_per_case: int = option(CHUNK, parse=positive_int)
     band: float = option(DEFAULT_BAND, parse=_band)
-    payloads: str = option(",".join(EXP1_PAYLOADS), parse=_payload_list)
+    payloads: str = option(",".join(EXP1_PAYLOADS), parse=checked(_payloads))
     out: Path = option(Path("runs/vibration"), parse=out_dir, recorded=False)
 
 
@@ -581,18 +564,13 @@ def run(config: Config) -> int:
     import controllers
 
     text = ",".join(controllers.available()) if config.controllers is None else config.controllers
-    names = tuple(s.strip() for s in text.split(",") if s.strip())
-    scenarios = tuple(s.strip() for s in config.scenarios.split(",") if s.strip())
-    bad = [s for s in scenarios if s not in SCENARIOS]
-    if bad or not scenarios:
-        raise UsageError(f"--scenarios: unknown {bad or config.scenarios!r}; choose from {', '.join(SCENARIOS)}")
+    names = comma_list(text, "controllers")  # free-form specs (rl:PATH): check_controllers builds each
+    scenarios = comma_list(config.scenarios, "scenarios", SCENARIOS)
     presets = tiers(config.preset)
-    if len(set(names)) < len(names):
-        raise UsageError(f"--controllers names a controller twice: {','.join(names)!r}")
     check_controllers(names)
     executor_from_args(config)  # a bad --scheduler is refused before anything runs
     started = time.perf_counter()
-    payloads = _payload_tuple(config.payloads)
+    payloads = _payloads(config.payloads)
     size = config.seeds_per_case
     total = count_cases(scenarios, config.seeds, presets, size, payloads)
     band = config.band * 1e-3
@@ -605,11 +583,3 @@ def run(config: Config) -> int:
     return run_command(
         config, config.out, run_case, cases, total, report, desc="vibration", unit="episode", check=check_result
     )
-
-
-def _payload_tuple(text: str) -> tuple[str | float, ...]:
-    """The payloads of a ``--payloads`` comma list (checked by the parser: a :class:`UsageError` otherwise)."""
-    try:
-        return _payloads(text)
-    except argparse.ArgumentTypeError as err:
-        raise UsageError(str(err)) from None
