@@ -49,6 +49,7 @@ class Option:
     deprecated: str | None = None
     recorded: bool = True
     aliases: tuple[str, ...] = ()
+    words: bool = False
 
 
 def option(
@@ -63,6 +64,7 @@ def option(
     deprecated: str | None = None,
     recorded: bool = True,
     aliases: tuple[str, ...] = (),
+    words: bool = False,
 ) -> Any:
     """A dataclass field with its command-line details.
 
@@ -93,8 +95,11 @@ def option(
         progress bar and the like, which do not change the results).
     aliases : tuple of str
         Other flags of the same option (``--seeds`` for ``--episodes``).
+    words : bool
+        The value may also be several words, which ``parse`` reads as one comma list
+        (``--seeds 0 1 2`` as ``--seeds 0,1,2``): the old form of an option that took several values.
     """
-    spec = Option(parse, choices, metavar, group, positional, append, deprecated, recorded, tuple(aliases))
+    spec = Option(parse, choices, metavar, group, positional, append, deprecated, recorded, tuple(aliases), words)
     return dataclasses.field(default=default, metadata={_OPTION: spec})
 
 
@@ -161,6 +166,23 @@ class _Deprecated(argparse.Action):
         setattr(namespace, self.dest, values)
 
 
+class _Words(argparse.Action):
+    """An option of one or more words, read together as one comma list by the option's type."""
+
+    def __init__(self, *args: Any, read: Callable[[str], Any], **kwargs: Any):
+        self.read = read
+        super().__init__(*args, **kwargs)
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: str | None = None
+    ) -> None:
+        try:
+            value = self.read(",".join(values))
+        except argparse.ArgumentTypeError as err:
+            raise argparse.ArgumentError(self, str(err)) from None
+        setattr(namespace, self.dest, value)
+
+
 def deprecation(message: str, prog: str = "flexarm") -> None:
     """Say that an old form is deprecated: a ``DeprecationWarning`` and one line on stderr."""
     warnings.warn(message, DeprecationWarning, stacklevel=2)
@@ -211,6 +233,8 @@ def add_arguments(parser: argparse.ArgumentParser, config_cls: type) -> None:
             options = [a for a in typing.get_args(kind) if a is not type(None)] or [kind]
             kwargs["type"] = spec.parse or options[0]
         names = [f.name] if spec.positional else [flag, *spec.aliases]
+        if spec.words:
+            kwargs.update(action=_Words, read=kwargs.pop("type"), nargs="+")
         if spec.deprecated is not None:
             kwargs.update(action=_Deprecated, note=spec.deprecated, help=argparse.SUPPRESS)
         target.add_argument(*names, **{k: v for k, v in kwargs.items() if v is not None or k == "default"})

@@ -65,3 +65,39 @@ def test_a_refused_value_is_the_parsers_usage_error(capsys):
     assert stop.value.code == 2
     err = capsys.readouterr().err
     assert "toy: error: rate must be > 0, got -1.0" in err
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    """Whole numbers of a comma list; the error names the bad one."""
+    try:
+        return tuple(int(t) for t in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected whole numbers, got {text!r}") from None
+
+
+@dataclass(frozen=True)
+class Words:
+    """A config with an option of several words.
+
+    Parameters
+    ----------
+    sizes : tuple of int
+        Layer sizes, as one comma list or as several words.
+    """
+
+    sizes: tuple[int, ...] = dataclass_args.option((4,), parse=_sizes, words=True, metavar="N")
+
+
+def test_an_option_of_words_reads_them_as_one_comma_list(capsys):
+    parser = argparse.ArgumentParser(prog="toy")
+    dataclass_args.add_arguments(parser, Words)
+    for argv in (["--sizes", "8", "2", "1"], ["--sizes", "8,2,1"], ["--sizes", "8,2", "1"]):
+        assert dataclass_args.config_from_args(Words, parser.parse_args(argv)) == Words((8, 2, 1)), argv
+    assert dataclass_args.config_from_args(Words, parser.parse_args([])) == Words()
+    line = dataclass_args.command_line("toy", Words((8, 2, 1)))
+    assert line == ["toy", "--sizes", "8", "2", "1"]
+    assert dataclass_args.config_from_args(Words, parser.parse_args(line[1:])) == Words((8, 2, 1))
+    with pytest.raises(SystemExit) as stop:
+        parser.parse_args(["--sizes", "8", "x"])
+    assert stop.value.code == 2
+    assert "toy: error: argument --sizes: expected whole numbers, got '8,x'" in capsys.readouterr().err
