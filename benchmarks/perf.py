@@ -767,7 +767,7 @@ def measure_rl(
     with tempfile.TemporaryDirectory(prefix="flexarm-perf-rl-") as tmp:
         for k in range(repeats):  # in turn, the best of each (as above)
             t0 = perf_counter()
-            train(dataclasses.replace(command, out=str(Path(tmp) / f"flexarm{k}")))
+            train(dataclasses.replace(command, out=Path(tmp) / f"flexarm{k}"))
             rates[flexarm] = max(rates[flexarm], command_steps / (perf_counter() - t0))
             t0 = perf_counter()
             cartpole_command(command, Path(tmp) / f"cartpole{k}")
@@ -820,9 +820,9 @@ def cartpole_command(config: TrainConfig, out: Path) -> None:
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
 
     out.mkdir(parents=True, exist_ok=True)
-    env = sb3_make_vec_env("CartPole-v1", n_envs=config.n_envs, seed=config.seeds[0])
+    env = sb3_make_vec_env("CartPole-v1", n_envs=config.n_envs, seed=config.seed_values[0])
     eval_env = sb3_make_vec_env("CartPole-v1", n_envs=1, seed=config.eval_seed)
-    model = build_model(config, env, config.seeds[0])
+    model = build_model(config, env, config.seed_values[0])
     model.learn(total_timesteps=config.steps, callback=evaluation_callback(config, out, eval_env))
     env.close()
     eval_env.close()

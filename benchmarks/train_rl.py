@@ -10,11 +10,12 @@ The agent acts through the servo command offset (``control_mode="motor_position"
 and sees the observation of :mod:`controllers.rl` (``--obs hidden|estimated|oracle``). By default
 it trains on :class:`controllers.rl_vec_env.FlexArmVecEnv`, the native vector env.
 
-Each seed of ``--seeds`` is one training run; with several seeds each writes to ``OUT/seed_<s>``
-and ``OUT/seeds.csv`` / ``OUT/seeds_summary.json`` give the mean and the 95 % confidence interval
-over seeds (Student's t; three seeds are too few for a bootstrap). Each seed's folder and the
-summary are written through :func:`benchmarks.runinfo.staged_output`: a seed's files appear when
-it has finished, the summary when every seed has. A run writes:
+``--seeds N`` trains N runs, seeds ``--first-seed`` S to S + N − 1 (by default one, seed 0); with
+several seeds each writes to ``OUT/seed_<s>`` and ``OUT/seeds.csv`` / ``OUT/seeds_summary.json``
+give the mean and the 95 % confidence interval over seeds (Student's t; three seeds are too few
+for a bootstrap). Each seed's folder and the summary are written through
+:func:`benchmarks.runinfo.staged_output`: a seed's files appear when it has finished, the summary
+when every seed has. A run writes:
 
 - ``final_model.zip`` and ``best_model.zip`` (best periodic evaluation), each with the JSON that
   :class:`controllers.rl.RLPolicy` needs to score it (``rl:OUT/best_model.zip``);
@@ -34,6 +35,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,12 +43,27 @@ from typing import Any
 import numpy as np
 
 from benchmarks import dataclass_args
+from benchmarks.argtypes import MAX_SEEDS, UsageError, comma_list, out_dir, seed, seed_count
+from benchmarks.dataclass_args import deprecation, option
 from benchmarks.rollout import run_episode
 from benchmarks.runinfo import staged_output, write_config, write_csv
 from benchmarks.stats import mean_t_ci
 
 VEC_ENVS = ("native", "dummy", "subproc")
 SCORE_METRICS = ("tip_error_mean", "tip_error_rms", "reward", "peak_torque", "failed")
+
+
+def _seeds(text: str) -> int | tuple[int, ...]:
+    """``--seeds``: a count N of seeds (one number), or the deprecated seed values (a comma list or several words)."""
+    if "," not in text:
+        try:
+            return seed_count(text)
+        except argparse.ArgumentTypeError as err:
+            raise argparse.ArgumentTypeError(f"the count of seeds (--first-seed sets the first): {err}") from None
+    try:
+        return comma_list(text, "seeds", item=seed)
+    except UsageError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix("--seeds: ")) from None
 
 
 @dataclass(frozen=True)
@@ -59,15 +76,20 @@ class TrainConfig:
         ``ppo`` or ``sac``.
     steps : int
         Training env steps (control steps, summed over the vectorized envs).
-    seeds : tuple of int
-        One training run per seed: the agent's (torch, numpy) and the training envs' (env ``i``
-        gets ``seed + i``).
+    seeds : int or tuple of int
+        How many training runs, one per seed: the seeds first_seed to first_seed + seeds - 1 (one
+        number is this count, at most 10000). A seed is the agent's (torch, numpy) and the
+        training envs' (env ``i`` gets ``seed + i``). The seed values themselves (``--seeds
+        0,1,2`` or ``--seeds 0 1 2``; a tuple in Python) are the old form, which works for one
+        release with a DeprecationWarning.
+    first_seed : int
+        The first seed of the count of seeds.
     obs : str
         Observation variant of :mod:`controllers.rl`: ``hidden``, ``estimated`` or ``oracle``.
     estimator : str
         Estimator of :func:`estimators.available` for ``--obs estimated`` (ignored otherwise).
-    out : str
-        Output directory.
+    out : Path
+        Output folder.
     preset : str
         The env's tier, ``paper``, ``rig`` or ``hard``, or a comma list of tiers (``rig,hard``): the
         training envs are split evenly between them (native vec env only), and evaluation and
@@ -137,10 +159,11 @@ class TrainConfig:
 
     algo: str = "ppo"
     steps: int = 200_000
-    seeds: tuple[int, ...] = (0,)
+    seeds: int | tuple[int, ...] = option(1, parse=_seeds, words=True, metavar="N")
+    first_seed: int = option(0, parse=seed)
     obs: str = "hidden"
     estimator: str = "algebraic"
-    out: str = "runs/train_rl"
+    out: Path = option(Path("runs/train_rl"), parse=out_dir)
     # environment
     preset: str = "paper"
     scenario: str = "mix"
@@ -205,14 +228,10 @@ class TrainConfig:
             _check_whole(getattr(self, name), name, 1)
         for name in ("sac_learning_starts", "eval_seed", "score_seed"):
             _check_whole(getattr(self, name), name, 0)
-        seeds = tuple(self.seeds) if isinstance(self.seeds, (list, tuple)) else (self.seeds,)
-        if not seeds:
-            raise ValueError("seeds must name at least one seed")
-        for seed in seeds:
-            _check_whole(seed, "each seed", 0)
-        if len(set(seeds)) != len(seeds):
-            raise ValueError(f"seeds must differ, got {self.seeds!r}")
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        old_seeds = self._check_seeds()
+        if isinstance(self.out, str) and not self.out.strip():
+            raise ValueError(f"out must be a folder, got {self.out!r}")
+        object.__setattr__(self, "out", Path(self.out))
         for name in ("learning_rate", "ppo_gae_lambda", "ppo_clip_range"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -242,6 +261,41 @@ class TrainConfig:
         scales = {tier: self.env_config(tier).offset_limit for tier in tiers}  # each tier's own checks
         if len(set(scales.values())) > 1:
             raise ValueError(f"the tiers of a mix must share the action scale (offset_limit), got {scales}")
+        if old_seeds:  # once the config is valid, so that a mistake stays one line
+            seeds, run = self.seed_values, _count_and_first(self.seed_values)
+            new = f"--seeds {run[0]} --first-seed {run[1]}" if run else "one run of --seeds 1 --first-seed S per seed"
+            deprecation(
+                f"seeds given as the seed values {', '.join(map(str, seeds))} are deprecated: --seeds is the "
+                f"count of seeds from --first-seed (here {new})",
+                "flexarm train-rl",
+            )
+
+    def _check_seeds(self) -> bool:
+        """Check ``seeds`` and ``first_seed``; True for the deprecated form (the seed values)."""
+        if isinstance(self.seeds, int) and not isinstance(self.seeds, bool):
+            if not 1 <= self.seeds <= MAX_SEEDS:
+                raise ValueError(f"seeds must be a count of seeds in [1, {MAX_SEEDS}], got {self.seeds!r}")
+            _check_whole(self.first_seed, "first_seed", 0)
+            return False
+        if not isinstance(self.seeds, (list, tuple)):
+            raise ValueError(f"seeds must be a count of seeds (a whole number >= 1), got {self.seeds!r}")
+        if not self.seeds:
+            raise ValueError("seeds must name at least one seed")
+        for value in self.seeds:
+            _check_whole(value, "each seed", 0)
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds must differ, got {self.seeds!r}")
+        if self.first_seed != 0:
+            raise ValueError(f"first_seed goes with a count of seeds, not with the seed values {self.seeds!r}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in self.seeds))
+        return True
+
+    @property
+    def seed_values(self) -> tuple[int, ...]:
+        """The seeds trained, one run each: ``first_seed`` to ``first_seed + seeds - 1`` (or the old seed values)."""
+        if isinstance(self.seeds, tuple):
+            return self.seeds
+        return tuple(range(self.first_seed, self.first_seed + self.seeds))
 
     @property
     def presets(self) -> tuple[str, ...]:
@@ -289,6 +343,42 @@ class TrainConfig:
 def _check_whole(value: Any, name: str, low: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
         raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+
+
+def _count_and_first(seeds: tuple[int, ...]) -> tuple[int, int] | None:
+    """``(count, first seed)`` of seed values that run on from the first by one (``0, 1, 2``); else None."""
+    whole = all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
+    if seeds and whole and seeds == tuple(range(seeds[0], seeds[0] + len(seeds))):
+        return len(seeds), seeds[0]
+    return None
+
+
+def record(config: TrainConfig) -> dict[str, Any]:
+    """``config`` as the JSON record of a run (``train_config.json``, a model's ``train_config``)."""
+    return {**dataclasses.asdict(config), "out": str(config.out)}
+
+
+def config_from_record(settings: Mapping[str, Any]) -> TrainConfig:
+    """The :class:`TrainConfig` of a run's record (:func:`record`; a model's metadata ``train_config``).
+
+    A record of an older release is read too: its ``seeds`` list of seed values (the shipped
+    model's ``[0, 1, 2]``) becomes the count and the first seed when the seeds are consecutive
+    (the deprecated seed values otherwise). The run's own ``seed`` is left out.
+
+    Raises
+    ------
+    ValueError
+        A key that is not a field of :class:`TrainConfig`, or a value it refuses (naming it).
+    """
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(settings) - fields - {"seed"})
+    if unknown:
+        raise ValueError(f"train_config has keys that are not TrainConfig fields: {unknown}")
+    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in settings.items() if k in fields}
+    run = _count_and_first(values["seeds"]) if isinstance(values.get("seeds"), tuple) else None
+    if run is not None:
+        values.update(seeds=run[0], first_seed=run[1])
+    return TrainConfig(**values)
 
 
 # ---------------------------------------------------------------------- envs
@@ -483,10 +573,10 @@ def _evaluations_rows(out: Path) -> list[dict[str, Any]]:
 
 def run_dirs(config: TrainConfig) -> dict[int, Path]:
     """Each seed's output directory: ``out`` for a single seed, ``out/seed_<s>`` for several."""
-    out = Path(config.out)
-    if len(config.seeds) == 1:
-        return {config.seeds[0]: out}
-    return {s: out / f"seed_{s}" for s in config.seeds}
+    seeds = config.seed_values
+    if len(seeds) == 1:
+        return {seeds[0]: config.out}
+    return {s: config.out / f"seed_{s}" for s in seeds}
 
 
 def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
@@ -506,7 +596,7 @@ def _train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
 
     from controllers.rl import RLPolicy, save_metadata
 
-    settings = {**dataclasses.asdict(config), "seed": seed}
+    settings = {**record(config), "seed": seed}
     (out / "train_config.json").write_text(json.dumps(settings, indent=2) + "\n")
     write_config(out, settings, train_config=settings)
     torch.set_num_threads(config.torch_threads)
@@ -608,13 +698,13 @@ def train(config: TrainConfig) -> dict[str, Any]:
         ((seed, out),) = dirs.items()
         run = train_seed(config, seed, out)
         return {"runs": [run], "timing": run["timing"], "summary": run["summary"]}
-    with staged_output(Path(config.out)) as stage:  # each seed's folder is staged on its own
+    with staged_output(config.out) as stage:  # each seed's folder is staged on its own
         runs = [train_seed(config, seed, out) for seed, out in dirs.items()]
         rows = [{"seed": r["seed"], "policy": p, **values} for r in runs for p, values in r["summary"].items()]
         write_csv(stage / "seeds.csv", rows)
         summary = summarise_seeds(runs)
         (stage / "seeds_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        write_config(stage, dataclasses.asdict(config), seeds_summary=summary)
+        write_config(stage, record(config), seeds_summary=summary)
     return {"runs": runs, "seeds_summary": summary}
 
 

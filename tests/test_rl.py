@@ -1,9 +1,11 @@
 """The RL baseline: observation wrappers, the saved-policy predictor, a smoke training run, the shipped model."""
 
+import dataclasses
 import json
 import math
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -200,11 +202,11 @@ def test_smoke_training_saves_loads_and_acts(tmp_path, vec_env):
 
     config = TrainConfig(
         steps=2048,
-        seeds=(1,),
+        first_seed=1,
         obs="oracle",
         scenario="pick_and_place",
         offset_limit=0.02,
-        out=str(tmp_path),
+        out=tmp_path,
         n_envs=4,
         vec_env=vec_env,
         ppo_n_steps=128,
@@ -227,7 +229,9 @@ def test_smoke_training_saves_loads_and_acts(tmp_path, vec_env):
         "evaluations.csv",
     ):
         assert (tmp_path / name).is_file(), name
-    assert json.loads((tmp_path / "train_config.json").read_text())["steps"] == 2048
+    settings = json.loads((tmp_path / "train_config.json").read_text())
+    assert (settings["steps"], settings["seeds"], settings["first_seed"], settings["seed"]) == (2048, 1, 1, 1)
+    assert train_rl.config_from_record(settings) == config  # the record gives the run's config back
     assert result["timing"]["steps"] >= 2048 and result["timing"]["steps_per_s"] > 0
     meta = json.loads((tmp_path / "best_model.json").read_text())
     assert (meta["obs"], meta["seed"], meta["dt"]) == ("oracle", 1, 0.01)
@@ -257,7 +261,7 @@ def test_predictor_builds_the_same_observation_as_the_training_wrapper(tmp_path)
         obs="hidden",
         scenario="pick_and_place",
         offset_limit=0.02,
-        out=str(tmp_path),
+        out=tmp_path,
         n_envs=2,
         ppo_n_steps=32,
         ppo_batch_size=32,
@@ -355,8 +359,8 @@ def test_cli_is_generated_from_every_train_config_field():
         "--algo=sac",
         "--steps=5000",
         "--seeds",
-        "3",
-        "4",
+        "2",
+        "--first-seed=3",
         "--obs=estimated",
         "--offset-limit=0.03",
         "--net-arch",
@@ -373,7 +377,8 @@ def test_cli_is_generated_from_every_train_config_field():
         TrainConfig(),
         algo="sac",
         steps=5000,
-        seeds=(3, 4),
+        seeds=2,
+        first_seed=3,
         obs="estimated",
         offset_limit=0.03,
         net_arch=(32, 16),
@@ -381,8 +386,9 @@ def test_cli_is_generated_from_every_train_config_field():
         progress=False,
         vec_env="dummy",
         learning_rate=1e-3,
-        out="somewhere",
+        out=Path("somewhere"),
     )
+    assert config.seed_values == (3, 4)
 
 
 @pytest.mark.parametrize(
@@ -390,7 +396,12 @@ def test_cli_is_generated_from_every_train_config_field():
     [
         (["--offset-limit", "-0.1"], "-0.1"),
         (["--preset", "lab"], "'lab'"),
-        (["--seeds", "1", "1"], "(1, 1)"),
+        (["--seeds", "0"], "'0'"),  # a count: at least one seed
+        (["--seeds", "x"], "'x'"),
+        (["--seeds", "1", "1"], "'1' given twice"),  # the deprecated seed values
+        (["--seeds", "0,-1"], "'-1'"),
+        (["--first-seed", "-1"], "'-1'"),
+        (["--seeds", "0,1", "--first-seed", "2"], "(0, 1)"),  # seed values take no first seed
         (["--vec-env", "ray"], "'ray'"),
         (["--scenario", "exp9"], "'exp9'"),
     ],
@@ -413,9 +424,9 @@ def test_a_failed_seed_leaves_no_half_written_folder_and_no_summary(tmp_path, mo
     monkeypatch.setattr(train_rl, "_evaluations_rows", broken)
     config = TrainConfig(
         steps=64,
-        seeds=(0, 1),
+        seeds=2,
         scenario="exp1",
-        out=str(tmp_path),
+        out=tmp_path,
         n_envs=2,
         ppo_n_steps=32,
         ppo_batch_size=32,
@@ -441,9 +452,9 @@ def test_mean_and_confidence_interval_over_seeds():
 def test_several_seeds_write_one_run_each_and_a_summary(tmp_path):
     config = TrainConfig(
         steps=64,
-        seeds=(0, 1),
+        seeds=2,
         scenario="exp1",
-        out=str(tmp_path),
+        out=tmp_path,
         n_envs=2,
         ppo_n_steps=32,
         ppo_batch_size=32,
@@ -465,6 +476,79 @@ def test_several_seeds_write_one_run_each_and_a_summary(tmp_path):
     # open loop is the same two episodes for both seeds: a zero-width interval
     ol = summary["policies"]["open_loop"]["reward"]
     assert ol["ci95"][0] == pytest.approx(ol["mean"]) == pytest.approx(ol["ci95"][1])
+
+
+def test_the_old_seed_values_warn_and_train_the_same_seeds(tmp_path):
+    """``TrainConfig(seeds=(1, 2))``, the old form, trains seeds 1 and 2 exactly as ``seeds=2, first_seed=1``."""
+    small = dict(steps=64, scenario="exp1", n_envs=2, ppo_n_steps=32, ppo_batch_size=32, ppo_n_epochs=1)
+    small.update(eval_freq=10_000, score_episodes=1, progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the new form says nothing
+        new = TrainConfig(seeds=2, first_seed=1, out=tmp_path / "count", **small)
+    with pytest.deprecated_call(match=r"seed values 1, 2 are deprecated: .* \(here --seeds 2 --first-seed 1\)"):
+        old = TrainConfig(seeds=(1, 2), out=tmp_path / "values", **small)
+    assert old.seeds == (1, 2) and old.seed_values == new.seed_values == (1, 2)
+    assert list(train_rl.run_dirs(old)) == list(train_rl.run_dirs(new)) == [1, 2]
+    train_rl.train(new)
+    train_rl.train(old)
+    for name in ("seeds.csv", "seed_1/score.csv", "seed_2/score.csv", "seed_2/evaluations.csv"):
+        assert (tmp_path / "values" / name).read_bytes() == (tmp_path / "count" / name).read_bytes(), name
+    with pytest.deprecated_call(match=r"seed values 3, 5 .* one run of --seeds 1 --first-seed S per seed"):
+        assert TrainConfig(seeds=(3, 5)).seed_values == (3, 5)  # not a run of seeds: still trained as given
+    with pytest.raises(ValueError, match="first_seed goes with a count"):
+        TrainConfig(seeds=(0, 1), first_seed=2)
+    with pytest.raises(ValueError, match="10000"):
+        TrainConfig(seeds=10_001)
+
+
+@pytest.mark.parametrize(
+    ("argv", "seeds", "old"),
+    [
+        (["--seeds", "3"], (0, 1, 2), False),  # one number is the count
+        (["--seeds", "2", "--first-seed", "5"], (5, 6), False),
+        ([], (0,), False),
+        (["--seeds", "0", "1", "2"], (0, 1, 2), True),  # the old forms: the seed values
+        (["--seeds", "4,7"], (4, 7), True),
+    ],
+)
+def test_the_seeds_option_is_a_count_and_the_old_values_still_work(argv, seeds, old, monkeypatch, capsys):
+    seen = []
+    monkeypatch.setattr(train_rl, "run", lambda config: seen.append(config) or 0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert _status(["train-rl", *argv]) == 0
+    (config,) = seen
+    assert config.seed_values == seeds
+    deprecated = [w for w in caught if issubclass(w.category, DeprecationWarning)]
+    err = capsys.readouterr().err
+    assert bool(deprecated) == old and ("flexarm train-rl: warning: seeds given as the seed values" in err) == old, err
+
+
+def test_the_shipped_models_old_record_still_loads():
+    """Its metadata holds train_config.seeds as the old list of seed values; it loads, and gives its run back."""
+    meta = json.loads(SHIPPED_MODEL.with_suffix(".json").read_text())
+    assert meta["train_config"]["seeds"] == [0, 1, 2] and "first_seed" not in meta["train_config"]
+    policy = RLPolicy()
+    assert policy.metadata["train_config"]["seeds"] == [0, 1, 2] and policy.obs == meta["obs"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a stored record is read as it is, without a warning
+        config = train_rl.config_from_record(meta["train_config"])
+    assert (config.seeds, config.first_seed, config.seed_values) == (3, 0, (0, 1, 2))
+    assert (config.preset, config.steps, config.obs) == ("rig,hard", 300_000, "estimated")
+    assert config.out == Path("runs/rl_mix")
+    # the command line that trained it, in the old --seeds 0 1 2 form, parses to the same run
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    train_rl.add_arguments(parser)
+    argv = meta["command"].split()
+    assert argv[:2] == ["flexarm", "train-rl"] and "--seeds 0 1 2" in meta["command"]
+    with pytest.deprecated_call(match="seed values 0, 1, 2"):
+        parsed = dataclass_args.config_from_args(TrainConfig, parser.parse_args(argv[2:]))
+    assert parsed.seed_values == config.seed_values
+    assert dataclasses.replace(parsed, seeds=3) == config
+    with pytest.raises(ValueError, match="'seeds_per_run'"):
+        train_rl.config_from_record({**meta["train_config"], "seeds_per_run": 2})
 
 
 def test_vibration_scores_from_a_summary(tmp_path):
