@@ -23,11 +23,13 @@ designed on the tier's own model at the candidate's offset limit and rate limit
 (``config=env.config``), and shows what an action scaling costs a good controller (its rows carry
 the env's control period, 0.001 s, whatever ``--control-periods`` says).
 
+Every case runs on each tier of ``--preset`` (a comma list, ``paper,rig``), the same seeds on each.
 Per episode (one arm of the vector env, one seed), the time it ended (s) and how: ``strain
 limit``, ``non-finite state`` or ``truncated`` (it lasted the whole scenario; its time is then
-censored at the scenario's end). Writes ``survival.csv`` (tidy: one episode a row),
-``survival_summary.csv`` (median and quartiles of the survival time, fraction ended by the
-strain limit), ``survival.md``, ``config.json`` and ``survival.png`` to ``--out``.
+censored at the scenario's end). Writes ``survival.csv`` (tidy: one episode a row, its tier in the
+``preset`` column), ``survival_summary.csv`` (per tier and case: median and quartiles of the
+survival time, fraction ended by the strain limit), ``survival.md`` (a table per tier),
+``config.json`` and ``survival.png`` (a row of panels per tier) to ``--out``.
 
 Run it as ``flexarm survival``; ``python -m benchmarks.survival`` still works for one release, with a
 deprecation warning.
@@ -186,16 +188,17 @@ def _controller_episodes(
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per scenario, scaling and policy: episodes, median and quartiles of the survival (s), fractions by end."""
+    """Per tier, scenario, scaling and policy: episodes, median and quartiles of the survival (s), fractions by end."""
     keys = list(dict.fromkeys(_key(r) for r in rows))
     out = []
     for key in keys:
         sel = [r for r in rows if _key(r) == key]
         t = np.array([r["survival"] for r in sel])
         q1, med, q3 = np.percentile(t, [25, 50, 75])
-        scenario, offset_limit, control_period, rate_limit, policy = key
+        preset, scenario, offset_limit, control_period, rate_limit, policy = key
         out.append(
             {
+                "preset": preset,
                 "scenario": scenario,
                 "offset_limit": offset_limit,
                 "control_period": control_period,
@@ -215,7 +218,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _key(r: dict[str, Any]) -> tuple[Any, ...]:
-    return (r["scenario"], r["offset_limit"], r["control_period"], r["rate_limit"], r["policy"])
+    return (r["preset"], r["scenario"], r["offset_limit"], r["control_period"], r["rate_limit"], r["policy"])
 
 
 def markdown_table(summary: list[dict[str, Any]]) -> str:
@@ -236,7 +239,10 @@ def markdown_table(summary: list[dict[str, Any]]) -> str:
 
 
 def plot(summary: list[dict[str, Any]], out: Path) -> Path:
-    """Median survival of the random policy against the offset limit, per scenario, rate limit and control period."""
+    """Median survival of the random policy against the offset limit: a row per tier, a panel per control period.
+
+    One line per scenario and rate limit.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -244,23 +250,29 @@ def plot(summary: list[dict[str, Any]], out: Path) -> Path:
 
     from benchmarks.runinfo import write_figure
 
+    tiers = list(dict.fromkeys(e["preset"] for e in summary))
     periods = sorted({e["control_period"] for e in summary})
-    fig, axes = plt.subplots(1, len(periods), figsize=(6 * len(periods), 4), squeeze=False, sharey=True)
-    for ax, period in zip(axes[0], periods):
-        sel = [e for e in summary if e["control_period"] == period and e["policy"] == "random"]
-        for scenario, rate in dict.fromkeys((e["scenario"], e["rate_limit"]) for e in sel):
-            line = sorted(
-                (e["offset_limit"], e["median_survival_s"])
-                for e in sel
-                if (e["scenario"], e["rate_limit"]) == (scenario, rate)
-            )
-            label = f"{scenario}, rate limit " + ("none" if math.isinf(rate) else f"{rate:g} rad/s")
-            ax.plot(*zip(*line), marker="o", label=label, ls="-" if math.isinf(rate) else "--")
-        ax.axhline(1.0, color="k", lw=0.8, ls=":")
-        ax.set(xscale="log", yscale="log", xlabel="offset_limit (rad)", title=f"control period {period:g} s")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("median survival of a random policy (s)")
-    axes[0][-1].legend(fontsize=6)
+    fig, axes = plt.subplots(
+        len(tiers), len(periods), figsize=(6 * len(periods), 4 * len(tiers)), squeeze=False, sharey=True
+    )
+    for row, tier in zip(axes, tiers):
+        for ax, period in zip(row, periods):
+            sel = [e for e in summary if (e["preset"], e["control_period"], e["policy"]) == (tier, period, "random")]
+            for scenario, rate in dict.fromkeys((e["scenario"], e["rate_limit"]) for e in sel):
+                line = sorted(
+                    (e["offset_limit"], e["median_survival_s"])
+                    for e in sel
+                    if (e["scenario"], e["rate_limit"]) == (scenario, rate)
+                )
+                label = f"{scenario}, rate limit " + ("none" if math.isinf(rate) else f"{rate:g} rad/s")
+                ax.plot(*zip(*line), marker="o", label=label, ls="-" if math.isinf(rate) else "--")
+            ax.axhline(1.0, color="k", lw=0.8, ls=":")
+            title = f"{tier} tier, control period {period:g} s"
+            ax.set(xscale="log", yscale="log", xlabel="offset_limit (rad)", title=title)
+            ax.grid(alpha=0.3)
+        row[0].set_ylabel("median survival of a random policy (s)")
+        if row[-1].get_legend_handles_labels()[1]:  # a controller-only run draws no random policy's line
+            row[-1].legend(fontsize=6)
     return write_figure(fig, out / "survival.png")
 
 
@@ -290,7 +302,8 @@ class Config:
     seed : int
         Seed of the first episode.
     preset : str
-        The env's tier: paper, rig or hard (one tier).
+        Comma list of the tiers to run on: paper, rig, hard (every case runs on each; a preset
+        column tells them apart).
     out : Path
         Output folder.
     """
@@ -306,19 +319,10 @@ class Config:
     out: Path = option(Path("runs/survival"), parse=out_dir, recorded=False)
 
 
-def run(args: Config) -> int:
-    """Run every case; write the outputs (see the module doc) through :func:`benchmarks.runinfo.staged_output`."""
-    from benchmarks.runinfo import staged_output, write_config, write_csv
+def measure(args: Config, tier: str) -> list[dict[str, Any]]:
+    """Every episode of ``args`` on tier ``tier``: the rows of ``survival.csv``, in case order."""
     from flexarm_env import presets
 
-    (tier, *more) = tiers(args.preset)
-    if more:
-        raise UsageError(f"--preset: survival runs one tier, got {args.preset!r}")
-    try:
-        for policy in args.policies:
-            check_policy(policy)
-    except ValueError as err:
-        raise UsageError(f"--policies: {err}") from None
     rows = []
     dt = presets.get(tier).sensors.dt
     for scenario in args.scenarios:
@@ -336,6 +340,7 @@ def run(args: Config) -> int:
                         for r in run_episodes(scenario, scaling, policy, args.episodes, args.seed, tier):
                             rows.append(
                                 {
+                                    "preset": tier,
                                     "scenario": scenario,
                                     "offset_limit": limit,
                                     "control_period": period_of_row,
@@ -344,14 +349,37 @@ def run(args: Config) -> int:
                                     **r,
                                 }
                             )
+    return rows
+
+
+def report(summary: list[dict[str, Any]], tiers: tuple[str, ...]) -> str:
+    """``survival.md``: a table per tier (one line per scenario, scaling and policy)."""
+    title = f"# Survival of random and controlled policies on the {' and '.join(tiers)} tier"
+    tables = [markdown_table([e for e in summary if e["preset"] == tier]) for tier in tiers]
+    if len(tiers) == 1:
+        return f"{title}\n\n{tables[0]}\n"
+    return f"{title}s\n\n" + "\n\n".join(f"## {tier}\n\n{table}" for tier, table in zip(tiers, tables)) + "\n"
+
+
+def run(args: Config) -> int:
+    """Run every case on each tier; write the outputs (module doc) through :func:`benchmarks.runinfo.staged_output`."""
+    from benchmarks.runinfo import staged_output, write_config, write_csv
+
+    presets = tiers(args.preset)
+    try:
+        for policy in args.policies:
+            check_policy(policy)
+    except ValueError as err:
+        raise UsageError(f"--policies: {err}") from None
+    rows = [row for tier in presets for row in measure(args, tier)]
     summary = summarise(rows)
-    text = "# Survival of random and controlled policies\n\n" + markdown_table(summary) + "\n"
+    text = report(summary, presets)
     with staged_output(args.out) as stage:
         write_csv(stage / "survival.csv", rows)
         write_csv(stage / "survival_summary.csv", summary)
         figure = plot(summary, stage)
         (stage / "survival.md").write_text(text)
-        write_config(stage, args, figures=[figure.name])
+        write_config(stage, args, presets=list(presets), figures=[figure.name])
     print(text)
     print(f"wrote {args.out}/survival.csv, survival_summary.csv, survival.md, survival.png and config.json")
     return 0

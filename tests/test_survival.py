@@ -92,4 +92,36 @@ def test_a_controller_is_a_policy_and_acts_at_every_sample(tmp_path: Path) -> No
     (row,) = list(csv.DictReader((tmp_path / "survival.csv").open()))  # once, not once per control period
     assert float(row["control_period"]) == 0.001 and row["end"] == "truncated"
     assert main(["survival", *argv, "--policies", "walk", "--out", str(tmp_path)]) == 2
-    assert main(["survival", *argv, "--preset", "rig,hard", "--out", str(tmp_path)]) == 2
+    assert main(["survival", *argv, "--preset", "rig,lab", "--out", str(tmp_path)]) == 2
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_run_over_two_tiers_runs_every_case_on_each_as_a_run_of_that_tier_alone(tmp_path: Path) -> None:
+    import matplotlib.image
+
+    argv = ["survival", "--scenarios", "exp1", "--offset-limits", "0.05", "--control-periods", "0.01"]
+    argv += ["--rate-limits", "inf", "0.5", "--policies", "random", "--episodes", "2"]
+    both = tmp_path / "both"
+    assert main([*argv, "--preset", "paper,rig", "--out", str(both)]) == 0
+    rows, summary = _rows(both / "survival.csv"), _rows(both / "survival_summary.csv")
+    assert [r["preset"] for r in rows] == ["paper"] * 4 + ["rig"] * 4  # rate limits × episodes, per tier
+    assert [r["preset"] for r in summary] == ["paper", "paper", "rig", "rig"]
+    for tier in ("paper", "rig"):
+        assert main([*argv, "--preset", tier, "--out", str(tmp_path / tier)]) == 0
+        assert [r for r in rows if r["preset"] == tier] == _rows(tmp_path / tier / "survival.csv")
+        assert [r for r in summary if r["preset"] == tier] == _rows(tmp_path / tier / "survival_summary.csv")
+    # the tiers differ (the rig's beam has mass and higher modes), so the rows are each tier's own
+    assert [r["survival"] for r in rows[:4]] != [r["survival"] for r in rows[4:]]
+    text = (both / "survival.md").read_text()
+    assert text.startswith("# Survival of random and controlled policies on the paper and rig tiers\n")
+    assert text.index("## paper\n") < text.index("## rig\n") and text.count("| exp1 |") == 4
+    assert json.loads((both / "config.json").read_text())["presets"] == ["paper", "rig"]
+    # the figure has a row of panels per tier
+    height = {k: matplotlib.image.imread(tmp_path / k / "survival.png").shape[0] for k in ("both", "rig")}
+    assert height["both"] > 1.8 * height["rig"]
