@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, out_dir, positive_int, seed_count
+from benchmarks.argtypes import UsageError, comma_list, out_dir, positive_int, seed_count
 from benchmarks.convergence import convergence_time, held
 from benchmarks.dataclass_args import option
 from benchmarks.paper import TABLE2, THRESHOLDS, WINDOWS, cell_time, estimator_start
@@ -239,19 +239,13 @@ def run(args: Config) -> int:
     """Fit (or evaluate) the start tier against Table 2, write the files, print the report."""
     from flexarm_env import presets
 
-    names = tuple(s.strip() for s in args.params.split(",") if s.strip())
     try:
         base = presets.get(args.start)
     except ValueError as err:
         raise UsageError(f"--start: {err}") from None
-    if not names or len(names) > 4:
+    names = comma_list(args.params, "params", sorted(BOUNDS))  # each fitted once: least squares fits one value
+    if len(names) > 4:
         raise UsageError(f"--params takes 1 to 4 parameters, got {args.params!r}")
-    bad = [n for n in names if n not in BOUNDS]
-    if bad:
-        raise UsageError(f"--params: cannot fit {bad}; choose from {sorted(BOUNDS)}")
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise UsageError(f"--params names {', '.join(twice)} twice (least squares would fit one value twice)")
     if not (math.isfinite(args.diff_step) and 0 < args.diff_step < 1):
         raise UsageError(f"--diff-step must be in (0, 1), got {args.diff_step!r}")
     with staged_output(args.out) as stage:

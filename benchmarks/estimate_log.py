@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, out_dir, positive_float
+from benchmarks.argtypes import UsageError, comma_list, out_dir, positive_float
 from benchmarks.dataclass_args import option
 from benchmarks.log_files import DELIMITERS, ENCODINGS, LogError, check_units, read_log
 from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
@@ -102,9 +102,7 @@ def run(args: Config) -> int:
     import estimators
     from flexarm_env.params import LinkParams
 
-    names = [n.strip() for n in args.estimators.split(",") if n.strip()]
-    if not names:
-        raise UsageError("--estimators is empty")
+    names = comma_list(args.estimators, "estimators")  # _make builds each: a bad name is its ValueError
     try:
         defaults = LinkParams()
         link = LinkParams(

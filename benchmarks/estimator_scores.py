@@ -53,7 +53,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from benchmarks.argtypes import UsageError, out_dir, positive_int, seed, seed_count, tiers
+from benchmarks.argtypes import comma_list, out_dir, positive_int, seed, seed_count, tiers
 from benchmarks.command import run_command, write_report
 from benchmarks.dataclass_args import option
 from benchmarks.parallel import ExecutorOptions, executor_from_args
@@ -104,18 +104,11 @@ def parse_specs(text: str) -> tuple[str, ...]:
     """The specs of ``--estimators`` (a comma list); UsageError naming a bad one."""
     from estimators import registry
 
-    items = [s.strip() for s in text.split(",") if s.strip()]
-    if not items:
-        raise UsageError(f"--estimators: no estimator in {text!r}")
-    for spec in items:
-        try:
-            registry.parse_spec(spec)
-        except ValueError as err:
-            raise UsageError(f"--estimators: {err}") from None
-    twice = sorted({s for s in items if items.count(s) > 1})
-    if twice:
-        raise UsageError(f"--estimators names {', '.join(map(repr, twice))} twice")
-    return tuple(items)
+    def spec(word: str) -> str:
+        registry.parse_spec(word)  # ValueError naming a bad one
+        return word
+
+    return comma_list(text, "estimators", item=spec)
 
 
 def spec_kwargs(spec: str, tier: str) -> tuple[str, dict[str, Any]]:

@@ -118,6 +118,7 @@ MISTAKES = [
     (["estimate", "{log}", "--length", "-1"], "'-1'"),
     (["estimate", "{log}", "--estimators", "kalman9"], "kalman9"),
     (["estimate", "{log}", "--estimators", ","], "--estimators"),
+    (["estimate", "{log}", "--estimators", "algebraic,algebraic"], "'algebraic' given twice"),
     (["estimate", "{log}", "--reset-period", "nan"], "'nan'"),
     (["estimate", "{tmp}/missing.csv"], "missing.csv"),
 ]

@@ -200,8 +200,9 @@ def test_finite_counts_only_finite_values_and_a_half_lost_cell_says_so():
 @pytest.mark.parametrize(
     "argv,named",
     [
-        (["--params", "link.beam_mass,link.beam_mass"], "link.beam_mass twice"),
-        (["--params", "motor.backlash,link.beam_mass,motor.backlash"], "motor.backlash twice"),
+        (["--params", "link.beam_mass,link.beam_mass"], "'link.beam_mass' given twice"),
+        (["--params", "motor.backlash,link.beam_mass,motor.backlash"], "'motor.backlash' given twice"),
+        (["--params", "link.beam_mass,motor.gears"], "unknown 'motor.gears'"),
         (["--params", "link.stiffness"], "link.stiffness"),
         (["--start", "lab"], "'lab'"),
         (["--diff-step", "nan"], "nan"),
