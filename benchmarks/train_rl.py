@@ -463,35 +463,35 @@ def build_model(config: TrainConfig, env: Any, seed: int) -> Any:
     from stable_baselines3 import PPO, SAC
 
     net = list(config.net_arch)
+    # what PPO and SAC take alike
+    common: dict[str, Any] = {
+        "learning_rate": config.learning_rate,
+        "gamma": config.gamma,
+        "seed": seed,
+        "device": "cpu",
+        "verbose": 0,
+    }
     if config.algo == "ppo":
         return PPO(
             "MlpPolicy",
             env,
-            learning_rate=config.learning_rate,
             n_steps=config.ppo_n_steps,
             batch_size=config.ppo_batch_size,
             n_epochs=config.ppo_n_epochs,
-            gamma=config.gamma,
             gae_lambda=config.ppo_gae_lambda,
             clip_range=config.ppo_clip_range,
             ent_coef=config.ppo_ent_coef,
             policy_kwargs={"net_arch": {"pi": net, "vf": net}, "log_std_init": config.ppo_log_std_init},
-            seed=seed,
-            device="cpu",
-            verbose=0,
+            **common,
         )
     return SAC(
         "MlpPolicy",
         env,
-        learning_rate=config.learning_rate,
         buffer_size=config.sac_buffer_size,
         batch_size=config.sac_batch_size,
         learning_starts=config.sac_learning_starts,
-        gamma=config.gamma,
         policy_kwargs={"net_arch": net},
-        seed=seed,
-        device="cpu",
-        verbose=0,
+        **common,
     )
 
 
