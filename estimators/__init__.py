@@ -19,6 +19,7 @@ from typing import Any
 
 from estimators.base import Estimate, EstimateSeries, Estimator, run
 from estimators.detectors import ChangeDetector
+from estimators.lack_of_fit import FitCheck
 from estimators.registry import available, from_spec, make, specs
 from estimators.robust import OutlierGate
 
@@ -27,6 +28,7 @@ __all__ = [
     "EstimateSeries",
     "Estimator",
     "ChangeDetector",
+    "FitCheck",
     "OutlierGate",
     "available",
     "from_spec",

@@ -43,6 +43,7 @@ from estimators.base import (
 )
 from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
+from estimators.lack_of_fit import FitCheck
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState
 from flexarm_env.params import LinkParams
@@ -120,6 +121,11 @@ class AlgebraicEstimator(Estimator):
     gauge_screen : GaugeScreen or None
         The tests of the gauge channel (:class:`estimators.robust.GaugeScreen`: frozen readings,
         offset steps); None disables them, as for noise-free data, which repeat at rest.
+    fit_check : FitCheck or None
+        The lack-of-fit test of the residual (:mod:`estimators.lack_of_fit`): with ``FitCheck()``, a
+        fit the model does not explain (a wrong ``link``, an undetected change, a hammer hit) is not
+        ``valid``. Off by default (None): it also rejects about 1 s after every hammer hit of a
+        `paper`-tier exp3.
     """
 
     name = "algebraic"
@@ -149,11 +155,12 @@ class AlgebraicEstimator(Estimator):
         torque_full_scale: float | None = None,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
+        fit_check: FitCheck | None = None,
     ) -> None:
         super().__init__()
         link, sensors = self._configure_model(link, model)
         full_scale = sensors.torque_full_scale if torque_full_scale is None else torque_full_scale
-        self._configure_inputs(full_scale, outlier_gate, gauge_screen)
+        self._configure_inputs(full_scale, outlier_gate, gauge_screen, fit_check)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from estimators.algebraic_equations import Window, level1, level2, level3, level4, regressors, source_variance
 from estimators.base import BoolArray, Estimate, EstimateSeries, FloatArray
 from estimators.detectors import ChangeDetector
+from estimators.lack_of_fit import FitState
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState, screen_array
 
@@ -66,6 +67,9 @@ class OnlineEstimator(Protocol):
     alarm_times: list[float]
     noise: TorqueNoise
     encoder: EncoderSpan
+
+    def fit_state(self) -> FitState | None:
+        """The lack-of-fit test's running state (:meth:`estimators.base.Estimator.fit_state`)."""
 
     def restore_state(
         self,
@@ -479,6 +483,11 @@ def batch(
         i = e
     if n:
         reset[0] = bool(ev[0])
+    fit = est.fit_state()
+    if fit is not None:  # the lack-of-fit test, sample by sample as update() runs it
+        for k, row in enumerate(zip(T.tolist(), TM.tolist(), G.tolist(), mass.tolist(), damping.tolist())):
+            if fit.update(row[0], fit.align(row[1]), *row[2:]):
+                valid[k] = False
     raw = (mass.copy(), std.copy())  # the fit before the validity rule (Estimate.raw_mass, raw_std)
     m_out, d_out, s_out = _held(est, mass, damping, std, valid, alarms)
     out = _expand(t, idx, m_out, d_out, s_out, valid, reset, alarmed, raw)

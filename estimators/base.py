@@ -56,6 +56,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from estimators.beam_model import ChannelAlignment, first_mode_alpha
+from estimators.lack_of_fit import FitCheck, FitState
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState
 from flexarm_env.params import LinkParams, SensorParams
 
@@ -276,6 +277,8 @@ class Estimator(ABC):
     outlier_gate: OutlierGate | None = OutlierGate()
     #: The tests of the gauge channel (None: none).
     gauge_screen: GaugeScreen | None = GaugeScreen()
+    #: The lack-of-fit test of the residual (None: none), :mod:`estimators.lack_of_fit`.
+    fit_check: FitCheck | None = None
 
     #: Name under which :func:`estimators.make` builds the estimator.
     name: str = ""
@@ -297,19 +300,38 @@ class Estimator(ABC):
         #: times of the change detector's alarms since the restart (s)
         self.alarm_times: list[float] = []
         self._alarm_now = False
+        self._fit: FitState | None = None  # the lack-of-fit test's state, made at the first sample
 
     def _configure_inputs(
-        self, torque_full_scale: float, outlier_gate: OutlierGate | None, gauge_screen: GaugeScreen | None
+        self,
+        torque_full_scale: float,
+        outlier_gate: OutlierGate | None,
+        gauge_screen: GaugeScreen | None,
+        fit_check: FitCheck | None = None,
     ) -> None:
-        """Validate and keep the input screening of the constructor's arguments."""
+        """Validate and keep the input screening and the lack-of-fit test of the constructor's arguments."""
         self.torque_full_scale = check_positive(torque_full_scale, "torque_full_scale")
         if outlier_gate is not None and not isinstance(outlier_gate, OutlierGate):
             raise ValueError(f"outlier_gate must be an OutlierGate or None, got {outlier_gate!r}")
         if gauge_screen is not None and not isinstance(gauge_screen, GaugeScreen):
             raise ValueError(f"gauge_screen must be a GaugeScreen or None, got {gauge_screen!r}")
+        if fit_check is not None and not isinstance(fit_check, FitCheck):
+            raise ValueError(f"fit_check must be a FitCheck or None, got {fit_check!r}")
         self.outlier_gate = outlier_gate
         self.gauge_screen = gauge_screen
+        self.fit_check = fit_check
         self._screen = ScreenState(gauge_screen, outlier_gate)
+
+    def fit_state(self) -> FitState | None:
+        """The lack-of-fit test's running state (None without a ``fit_check``), made on first use
+        from the estimator's ``link`` and ``sensors``."""
+        if self.fit_check is None:
+            return None
+        if self._fit is None:
+            link = getattr(self, "link", None) or LinkParams()
+            budget = model_error_std(link.beam_mass)
+            self._fit = FitState(self.fit_check, link, self.sensors, self.model_aware, budget)
+        return self._fit
 
     def _configure_model(self, link: LinkParams | None, model: Any) -> tuple[LinkParams | None, SensorParams]:
         """``link`` and the sensors of a constructor's ``link`` / ``model`` arguments; sets
@@ -401,9 +423,12 @@ class Estimator(ABC):
             keep, torque, resume = self._screen.accept(t, torque)
         if resume:
             self.reset()
+        fit = self.fit_state()
         if not keep:
             if self.alignment is not None and math.isfinite(theta_m):
                 self.alignment.update(theta_m)
+            if fit is not None and math.isfinite(theta_m):
+                fit.align(theta_m)
             if event:
                 self.reset()
             last = self._last
@@ -417,6 +442,8 @@ class Estimator(ABC):
             self._t0 = None
         self._alarm_now = False
         mass, damping, valid, auto_reset, std = self._step(t, theta_m, torque)
+        if fit is not None and fit.update(t, fit.align(theta_m), torque, mass, damping):
+            valid = False  # the model does not explain the data (estimators.lack_of_fit)
         if self.model_error_std:
             std = math.hypot(std, self.model_error_std)
         raw_mass, raw_std = mass, std

@@ -76,6 +76,7 @@ from estimators.base import Estimator, check_optional_positive, check_positive, 
 from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.differentiation import StateVariableFilter
+from estimators.lack_of_fit import FitCheck
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env.params import LinkParams
@@ -148,6 +149,11 @@ class RLSEstimator(Estimator):
     gauge_screen : GaugeScreen or None
         The tests of the gauge channel (:class:`estimators.robust.GaugeScreen`: frozen readings,
         offset steps); None disables them, as for noise-free data, which repeat at rest.
+    fit_check : FitCheck or None
+        The lack-of-fit test of the residual (:mod:`estimators.lack_of_fit`): with ``FitCheck()``, a
+        fit the model does not explain (a wrong ``link``, an undetected change, a hammer hit) is not
+        ``valid``. Off by default (None): it also rejects about 1 s after every hammer hit of a
+        `paper`-tier exp3.
     """
 
     name = "rls"
@@ -176,13 +182,14 @@ class RLSEstimator(Estimator):
         torque_full_scale: float | None = None,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
+        fit_check: FitCheck | None = None,
     ) -> None:
         super().__init__()
         link, sensors = self._configure_model(link, model)
         torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(
             sensors, torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, torque_full_scale
         )
-        self._configure_inputs(full_scale, outlier_gate, gauge_screen)
+        self._configure_inputs(full_scale, outlier_gate, gauge_screen, fit_check)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
             raise ValueError(f"link must be a LinkParams, got {link!r}")
