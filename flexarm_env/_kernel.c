@@ -16,13 +16,13 @@
  * envs) and tests/test_compiled.py (against the numpy backend) check that this kernel follows
  * them sample by sample. Built with -ffp-contract=off (no fused multiply-adds, so every rounding
  * is numpy's) and without -ffast-math
- * (NaN and inf keep their IEEE meaning). The only intended differences are cos and tanh: on the lumped
- * plant the arm loops are vectorized with OpenMP SIMD and call glibc's libmvec (documented error
- * <= 4 ulp) for cos and expm1 (tanh is computed from expm1) where numpy calls glibc's scalar cos and its
- * own tanh; on the beam the kernel calls glibc's scalar cos and sin (numpy's bits; sincos, which gives
- * the same bits) and tanh (within an ulp of numpy's), because there the gear's stiff contact amplifies a
- * few ulp to more than 1e-12. The rig's beam (rig_sample_block) is still vectorized across the arms: its
- * arithmetic runs in vector registers and its scalar libm calls in loops of their own.
+ * (NaN and inf keep their IEEE meaning). cos, sin and expm1 are glibc's scalar functions, the ones numpy
+ * calls, so they give numpy's bits; the plants are still vectorized across the arms (OpenMP SIMD): their
+ * arithmetic runs in vector registers, blocks of arms at a time, and their scalar libm calls in loops of their
+ * own (lumped_block, rig_sample_block). The only intended difference is tanh, which numpy computes with its
+ * own routine: on the lumped plant the kernel computes it from glibc's libmvec expm1 (documented error
+ * <= 4 ulp, vectorized), on the beam from glibc's scalar expm1 as beam._tanh does in numpy (numpy's bits), and
+ * the recorded torque of the ideal motor on the beam calls glibc's tanh (within an ulp of numpy's).
  *
  * flexarm_env/_kernel_count.cpp compiles this file a second time, as C++ with every double a flop_t that counts
  * the operations done with it (flexarm_env/_flops.h): flexarm perf's flops of an arm-step. FLEXARM_COUNT_FLOPS
@@ -38,12 +38,30 @@
 #define FLEXARM_TARGETS
 #endif
 
+/* libmvec's vector expm1 in the vectorized loops that call expm1 (tanh_expm1: the lumped plant's friction and the
+ * ideal motor's recorded torque). cos has no vector variant here: the kernel calls glibc's scalar cos. */
 #ifdef FLEXARM_LIBMVEC
-#pragma omp declare simd notinbranch
-double cos(double);
 #pragma omp declare simd notinbranch
 double expm1(double);
 #endif
+
+/* glibc's scalar cos, sin, expm1 and tanh under names of their own, without the vector variant declared above:
+ * numpy's cos, sin and expm1 are glibc's, so these calls give numpy's bits. numpy's tanh is its own routine: the
+ * beam's friction computes tanh from expm1 (beam._tanh) in both; the ideal motor's recorded torque on the beam
+ * (dynamics.ideal_motor_torque, numpy's tanh) calls glibc's tanh, within an ulp of numpy's. */
+#ifndef FLEXARM_COUNT_FLOPS /* the counting build (_flops.h) defines its own, which count */
+double scalar_cos(double) __asm__("cos");
+double scalar_sin(double) __asm__("sin");
+double scalar_tanh(double) __asm__("tanh");
+double scalar_expm1(double) __asm__("expm1");
+void scalar_sincos(double, double *, double *) __asm__("sincos"); /* glibc's: sin's and cos's bits, one reduction */
+#endif
+
+/* The arms a vectorized plant loop takes at a time (rig_sample_block, lumped_block): its scalar libm calls run
+ * first, in a loop of their own over the block (a loop with a call does not vectorize), into arrays that the
+ * vectorized arithmetic then reads. */
+#define FLEXARM_BLOCK 64
+#define AI __attribute__((always_inline))
 
 /* tanh z = -expm1(-2|z|) / (expm1(-2|z|) + 2), signed: libmvec's expm1 is about twice as fast as its tanh
  * and keeps the relative precision near 0 (tests/test_compiled.py measures the error against numpy). */
@@ -120,28 +138,31 @@ typedef struct {
     double d0, d1, d2, d3;
 } Deriv;
 
-/* dynamics._free_motor with motor_acceleration and tip_acceleration inlined. */
+/* dynamics._free_motor with motor_acceleration and tip_acceleration inlined, given cos_t = cos θt (of x2, from
+ * the block's loop of scalar cos, lumped_cos) and friction_tanh = tanh(θm'/ωc) (of x1). */
 static inline __attribute__((always_inline)) Deriv free_motor(const Batch *b, double x0, double x1, double x2,
-                                                              double x3, double u, double m) {
+                                                              double x3, double cos_t, double friction_tanh,
+                                                              double u, double m) {
     Deriv d;
     double gamma = b->stiffness * (x0 - x2);
-    double friction = b->viscous * x1 + b->coulomb * tanh_expm1(x1 / b->coulomb_velocity);
+    double friction = b->viscous * x1 + b->coulomb * friction_tanh;
     d.d0 = x1;
     d.d1 = (u - gamma - friction) / b->inertia;
     d.d2 = x3;
     double gamma_t = b->stiffness * (x0 - x2);
-    d.d3 = (gamma_t - b->damping * x3 - m * b->gravity * b->length * cos(x2)) / (m * b->length2);
+    d.d3 = (gamma_t - b->damping * x3 - m * b->gravity * b->length * cos_t) / (m * b->length2);
     return d;
 }
 
-/* dynamics.tip_acceleration with the motor angle u prescribed (dynamics._prescribed_motor). */
-static inline __attribute__((always_inline)) Deriv free_tip(const Batch *b, double u, double x2, double x3, double m) {
+/* dynamics.tip_acceleration with the motor angle u prescribed (dynamics._prescribed_motor); cos_t = cos θt (x2). */
+static inline __attribute__((always_inline)) Deriv free_tip(const Batch *b, double u, double x2, double x3,
+                                                            double cos_t, double m) {
     Deriv d;
     d.d0 = 0.0;
     d.d1 = 0.0;
     d.d2 = x3;
     double gamma_t = b->stiffness * (u - x2);
-    d.d3 = (gamma_t - b->damping * x3 - m * b->gravity * b->length * cos(x2)) / (m * b->length2);
+    d.d3 = (gamma_t - b->damping * x3 - m * b->gravity * b->length * cos_t) / (m * b->length2);
     return d;
 }
 
@@ -182,46 +203,6 @@ static inline __attribute__((always_inline)) void drive_one(const Batch *restric
     b->offset[i] = (b->mode == 0) ? offset : b->offset[i];
 }
 
-/* dynamics.rk4 of dynamics._free_motor over h (s), motor torque held. */
-static inline __attribute__((always_inline)) void rk4_one(const Batch *restrict b, int64_t i, double h) {
-    const int64_t n = b->n;
-    double *x = b->x;
-    double x0 = x[i], x1 = x[n + i], x2 = x[2 * n + i], x3 = x[3 * n + i];
-    double m = b->mass[i], torque = b->motor_torque[i];
-    double half = 0.5 * h;
-    Deriv ka = free_motor(b, x0, x1, x2, x3, torque, m);
-    Deriv kb = free_motor(b, x0 + half * ka.d0, x1 + half * ka.d1, x2 + half * ka.d2, x3 + half * ka.d3, torque, m);
-    Deriv kc = free_motor(b, x0 + half * kb.d0, x1 + half * kb.d1, x2 + half * kb.d2, x3 + half * kb.d3, torque, m);
-    Deriv kd = free_motor(b, x0 + h * kc.d0, x1 + h * kc.d1, x2 + h * kc.d2, x3 + h * kc.d3, torque, m);
-    double sixth = h / 6.0;
-    x[i] = x0 + sixth * (ka.d0 + 2.0 * kb.d0 + 2.0 * kc.d0 + kd.d0);
-    x[n + i] = x1 + sixth * (ka.d1 + 2.0 * kb.d1 + 2.0 * kc.d1 + kd.d1);
-    x[2 * n + i] = x2 + sixth * (ka.d2 + 2.0 * kb.d2 + 2.0 * kc.d2 + kd.d2);
-    x[3 * n + i] = x3 + sixth * (ka.d3 + 2.0 * kb.d3 + 2.0 * kc.d3 + kd.d3);
-}
-
-/* Ideal motor, substep s: dynamics.rk4 of dynamics._prescribed_motor over h (s), the motor angle
- * prescribed at the stage times (dynamics.step_prescribed_stages); only the tip is integrated. */
-static inline __attribute__((always_inline)) void prescribed_rk4_one(const Batch *restrict b, int64_t i, double a,
-                                                                     int64_t s, double h) {
-    const int64_t n = b->n;
-    double *x = b->x;
-    double x0 = x[i], x2 = x[2 * n + i], x3 = x[3 * n + i];
-    double m = b->mass[i], offset = b->offset[i]; /* slewed by prescribed_slew_one before the substeps */
-    int64_t j = b->stage_base[i] + b->step[i] * (3 * b->substeps + 1) + 3 * s;
-    double u0 = b->stage[j] + offset, u_half = b->stage[j + 1] + offset, u1 = b->stage[j + 2] + offset;
-    double half = 0.5 * h;
-    /* The motor components have zero derivatives (dynamics._prescribed_motor); they are set at the end. */
-    Deriv ka = free_tip(b, u0, x2, x3, m);
-    Deriv kb = free_tip(b, u_half, x2 + half * ka.d2, x3 + half * ka.d3, m);
-    Deriv kc = free_tip(b, u_half, x2 + half * kb.d2, x3 + half * kb.d3, m);
-    Deriv kd = free_tip(b, u1, x2 + h * kc.d2, x3 + h * kc.d3, m);
-    double sixth = h / 6.0;
-    x[i] = x0;
-    x[2 * n + i] = x2 + sixth * (ka.d2 + 2.0 * kb.d2 + 2.0 * kc.d2 + kd.d2);
-    x[3 * n + i] = x3 + sixth * (ka.d3 + 2.0 * kb.d3 + 2.0 * kc.d3 + kd.d3);
-}
-
 /* Ideal motor, start of the sample: the offset slewed once (dynamics.slew_offset). */
 static inline __attribute__((always_inline)) void prescribed_slew_one(const Batch *restrict b, int64_t i, double a) {
     b->offset[i] = slew(b, i, a);
@@ -240,6 +221,142 @@ static inline __attribute__((always_inline)) void prescribed_end_one(const Batch
     int64_t k = b->base[i] + b->step[i] + 1;
     b->motor_torque[i] = gamma + b->inertia * b->ref[2 * b->ref_len + k] + b->viscous * theta_m_dot +
                          b->coulomb * tanh_expm1(theta_m_dot / b->coulomb_velocity);
+}
+
+/* ---------------------------------------------------------------------------------------------------
+ * The lumped plant's RK4 over a sample (dynamics.rk4 of _free_motor with the motor torque held, or of
+ * _prescribed_motor for the ideal motor, dynamics.step_prescribed_stages) for the arms i0 … i0 + m − 1
+ * (m <= FLEXARM_BLOCK), stage by stage over the block: first the stage's cos θt in a scalar loop of its own
+ * (lumped_cos: glibc's cos, numpy's bits), then the stage's arithmetic, vectorized across the arms, in
+ * dynamics.rk4's order (IEEE arithmetic without contraction, so every rounding is numpy's). The friction's tanh
+ * stays in the vectorized loop (tanh_expm1, libmvec's expm1): numpy's tanh is its own routine, which no libm
+ * call reproduces. The block's arrays are rows of FLEXARM_BLOCK lanes: θm, θm', θt, θt' (the ideal motor
+ * integrates the tip only, rows 2 and 3).
+ * --------------------------------------------------------------------------------------------------- */
+
+/* cos θt of the block's states x: glibc's scalar cos, numpy's bits. */
+static inline AI void lumped_cos(int64_t m, const double *restrict x, double *restrict cos_t) {
+    for (int64_t j = 0; j < m; j++) cos_t[j] = scalar_cos(x[2 * FLEXARM_BLOCK + j]);
+}
+
+/* Entry q of an RK4 stage's rows, k its derivative: the accumulator k1 + 2 k2 + 2 k3 (in that order) and the
+ * next stage's input t = x + half k1, x + half k2, x + h k3, or at stage 3 the new state x + sixth (acc + k4). */
+static inline AI void rk4_update(const int stage, int64_t q, double k, double h, double half, double sixth, double *x,
+                                 double *t, double *restrict acc) {
+    if (stage == 0) {
+        acc[q] = k;
+        t[q] = x[q] + half * k;
+    } else if (stage == 1) {
+        acc[q] = acc[q] + 2.0 * k;
+        t[q] = x[q] + half * k;
+    } else if (stage == 2) {
+        acc[q] = acc[q] + 2.0 * k;
+        t[q] = x[q] + h * k;
+    } else {
+        x[q] = x[q] + sixth * (acc[q] + k);
+    }
+}
+
+/* One RK4 stage of lane j (arm i) of the block with the motor driven by its torque: k = free_motor(in), in = x
+ * (stage 0) or t, with the stage's cos θt (cos_t). */
+static inline AI void lumped_stage(const Batch *restrict b, int64_t i, int64_t j, const int stage, double h,
+                                   double half, double sixth, const double *in, const double *restrict cos_t,
+                                   double *x, double *t, double *restrict acc) {
+    const int64_t B = FLEXARM_BLOCK;
+    const double x1 = in[B + j];
+    Deriv d = free_motor(b, in[j], x1, in[2 * B + j], in[3 * B + j], cos_t[j], tanh_expm1(x1 / b->coulomb_velocity),
+                         b->motor_torque[i], b->mass[i]);
+    rk4_update(stage, j, d.d0, h, half, sixth, x, t, acc);
+    rk4_update(stage, B + j, d.d1, h, half, sixth, x, t, acc);
+    rk4_update(stage, 2 * B + j, d.d2, h, half, sixth, x, t, acc);
+    rk4_update(stage, 3 * B + j, d.d3, h, half, sixth, x, t, acc);
+}
+
+/* One RK4 stage of lane j (arm i) of the block with the motor on its path: k = free_tip(in) at the motor angle
+ * u of the stage, with the stage's cos θt (cos_t); the motor's rows are left as they are. */
+static inline AI void prescribed_stage(const Batch *restrict b, int64_t i, int64_t j, const int stage, double h,
+                                       double half, double sixth, const double *in, const double *restrict cos_t,
+                                       double u, double *x, double *t, double *restrict acc) {
+    const int64_t B = FLEXARM_BLOCK;
+    Deriv d = free_tip(b, u, in[2 * B + j], in[3 * B + j], cos_t[j], b->mass[i]);
+    rk4_update(stage, 2 * B + j, d.d2, h, half, sixth, x, t, acc);
+    rk4_update(stage, 3 * B + j, d.d3, h, half, sixth, x, t, acc);
+}
+
+/* The substeps of the sample of the block's arms: the motor driven by its torque (drive_one ran before), or on
+ * its path (prescribed, prescribed_slew_one ran before; prescribed_end_one sets the motor after). With live, an
+ * arm where live[i] == 0 is computed and its results dropped; it reads the ideal motor's path at its first
+ * sample, within the path's bounds. */
+static inline AI void lumped_block(const Batch *restrict b, int64_t i0, int64_t m, const uint8_t *restrict live,
+                                   const int prescribed, double h) {
+    const int64_t n = b->n, B = FLEXARM_BLOCK, width = 3 * b->substeps + 1;
+    const int first = prescribed ? 2 : 0; /* the rows integrated */
+    double x[4 * FLEXARM_BLOCK], t[4 * FLEXARM_BLOCK], acc[4 * FLEXARM_BLOCK], cos_t[FLEXARM_BLOCK],
+        u[3 * FLEXARM_BLOCK];
+    for (int r = first; r < 4; r++)
+        for (int64_t j = 0; j < m; j++) x[r * B + j] = b->x[r * n + i0 + j];
+    const double half = 0.5 * h, sixth = h / 6.0; /* once for the block */
+    for (int64_t s = 0; s < b->substeps; s++) {
+        if (prescribed) { /* the motor angle at the substep's start, middle and end (dynamics.step_prescribed_stages) */
+#pragma omp simd
+            for (int64_t j = 0; j < m; j++) {
+                const int64_t i = i0 + j, step = (live == 0 || live[i]) ? b->step[i] : 0;
+                const int64_t k = b->stage_base[i] + step * width + 3 * s;
+                const double offset = b->offset[i];
+                u[j] = b->stage[k] + offset;
+                u[B + j] = b->stage[k + 1] + offset;
+                u[2 * B + j] = b->stage[k + 2] + offset;
+            }
+        }
+        lumped_cos(m, x, cos_t);
+#pragma omp simd
+        for (int64_t j = 0; j < m; j++) {
+            if (prescribed)
+                prescribed_stage(b, i0 + j, j, 0, h, half, sixth, x, cos_t, u[j], x, t, acc);
+            else
+                lumped_stage(b, i0 + j, j, 0, h, half, sixth, x, cos_t, x, t, acc);
+        }
+        lumped_cos(m, t, cos_t);
+#pragma omp simd
+        for (int64_t j = 0; j < m; j++) {
+            if (prescribed)
+                prescribed_stage(b, i0 + j, j, 1, h, half, sixth, t, cos_t, u[B + j], x, t, acc);
+            else
+                lumped_stage(b, i0 + j, j, 1, h, half, sixth, t, cos_t, x, t, acc);
+        }
+        lumped_cos(m, t, cos_t);
+#pragma omp simd
+        for (int64_t j = 0; j < m; j++) {
+            if (prescribed)
+                prescribed_stage(b, i0 + j, j, 2, h, half, sixth, t, cos_t, u[B + j], x, t, acc);
+            else
+                lumped_stage(b, i0 + j, j, 2, h, half, sixth, t, cos_t, x, t, acc);
+        }
+        lumped_cos(m, t, cos_t);
+#pragma omp simd
+        for (int64_t j = 0; j < m; j++) {
+            if (prescribed)
+                prescribed_stage(b, i0 + j, j, 3, h, half, sixth, t, cos_t, u[2 * B + j], x, t, acc);
+            else
+                lumped_stage(b, i0 + j, j, 3, h, half, sixth, t, cos_t, x, t, acc);
+        }
+    }
+    for (int64_t j = 0; j < m; j++) {
+        if (live != 0 && !live[i0 + j]) continue;
+        for (int r = first; r < 4; r++) b->x[r * n + i0 + j] = x[r * B + j];
+    }
+}
+
+/* lumped_block over all the arms, a block at a time. */
+static inline AI void lumped_advance(const Batch *restrict b, const uint8_t *restrict live, const int prescribed,
+                                     double h) {
+    for (int64_t i0 = 0; i0 < b->n; i0 += FLEXARM_BLOCK) {
+        const int64_t m = (b->n - i0 < FLEXARM_BLOCK) ? b->n - i0 : FLEXARM_BLOCK;
+        if (prescribed)
+            lumped_block(b, i0, m, live, 1, h);
+        else
+            lumped_block(b, i0, m, live, 0, h);
+    }
 }
 
 /* sensors.read_encoder, filter_rate and read_torque, and the sample counter. */
@@ -286,19 +403,6 @@ static inline __attribute__((always_inline)) void check_one(const Batch *restric
  * --------------------------------------------------------------------------------------------------- */
 #define FLEXARM_MAX_DOFS 9  /* params.MAX_MODES + 1 */
 #define FLEXARM_MAX_STATE 20 /* 2 (MAX_MODES + 1) + 2 */
-#define AI __attribute__((always_inline))
-
-/* glibc's scalar cos, sin, expm1 and tanh under names of their own, without the vector variants declared above:
- * numpy's cos, sin and expm1 are glibc's, so the beam's and the channel's calls give numpy's bits. numpy's tanh is
- * its own routine: the beam's friction computes tanh from expm1 (beam._tanh) in both; the ideal motor's recorded
- * torque (dynamics.ideal_motor_torque, numpy's tanh) calls glibc's tanh, within an ulp of numpy's. */
-#ifndef FLEXARM_COUNT_FLOPS /* the counting build (_flops.h) defines its own, which count */
-double scalar_cos(double) __asm__("cos");
-double scalar_sin(double) __asm__("sin");
-double scalar_tanh(double) __asm__("tanh");
-double scalar_expm1(double) __asm__("expm1");
-void scalar_sincos(double, double *, double *) __asm__("sincos"); /* glibc's: sin's and cos's bits, one reduction */
-#endif
 
 /* beam._tanh: tanh from glibc's scalar expm1 (numpy's expm1), the beam's friction in numpy's bits. */
 static inline AI double beam_tanh(double z) {
@@ -480,7 +584,6 @@ static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const 
  * is the same (IEEE arithmetic without contraction). glibc's scalar cos, sin and expm1 (numpy's bits) run
  * first in a loop of their own (rig_trig): a loop with a call and a branch does not vectorize.
  * With live, an arm where live[i] == 0 is computed and its results dropped. */
-#define FLEXARM_BLOCK 64
 static const int64_t RIG_POSITIONS[4] = {2, 1, 3, 4};
 
 /* cos θt, cos θb, sin θb, the friction's expm1(−2|z|) and z = θm'/v_c of the block's states x (rows of lanes). */
@@ -772,9 +875,10 @@ static int advance_held_out(const Batch *restrict b, const double *restrict acti
 #endif
 
 /* One sensor sample of every arm (live == NULL) or of the arms where live[i] != 0: drive, RK4
- * (substeps steps, dynamics.step_torque_components), sensors. The arm loops carry no branch, so
- * that they vectorize; the substeps loop is outside them. Returns the number of arms with a
- * nonfinite or strained flag after the sample. */
+ * (substeps steps, dynamics.step_torque_components), sensors. The arm loops of live == NULL carry no
+ * branch, so that they vectorize; the plants' RK4 runs a block of arms at a time (lumped_block,
+ * rig_sample_block), vectorized with or without live. Returns the number of arms with a nonfinite or
+ * strained flag after the sample. */
 FLEXARM_TARGETS
 int64_t flexarm_advance(const Batch *restrict batch, const double *restrict action, const uint8_t *restrict live,
                         uint8_t *restrict nonfinite, uint8_t *restrict strained) {
@@ -797,10 +901,7 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
     } else if (b->mode == 2 && live == 0) {
 #pragma omp simd
         for (int64_t i = 0; i < n; i++) prescribed_slew_one(b, i, action[i]);
-        for (int64_t s = 0; s < b->substeps; s++) {
-#pragma omp simd
-            for (int64_t i = 0; i < n; i++) prescribed_rk4_one(b, i, action[i], s, h);
-        }
+        lumped_advance(b, 0, 1, h);
 #pragma omp simd
         for (int64_t i = 0; i < n; i++) prescribed_end_one(b, i, action[i]);
 #pragma omp simd
@@ -809,9 +910,7 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
     } else if (b->mode == 2) {
         for (int64_t i = 0; i < n; i++)
             if (live[i]) prescribed_slew_one(b, i, action[i]);
-        for (int64_t s = 0; s < b->substeps; s++)
-            for (int64_t i = 0; i < n; i++)
-                if (live[i]) prescribed_rk4_one(b, i, action[i], s, h);
+        lumped_advance(b, live, 1, h);
         for (int64_t i = 0; i < n; i++)
             if (live[i]) {
                 prescribed_end_one(b, i, action[i]);
@@ -821,19 +920,14 @@ int64_t flexarm_advance(const Batch *restrict batch, const double *restrict acti
     } else if (live == 0) {
 #pragma omp simd
         for (int64_t i = 0; i < n; i++) drive_one(b, i, action[i]);
-        for (int64_t s = 0; s < b->substeps; s++) {
-#pragma omp simd
-            for (int64_t i = 0; i < n; i++) rk4_one(b, i, h);
-        }
+        lumped_advance(b, 0, 0, h);
 #pragma omp simd
         for (int64_t i = 0; i < n; i++) sense_one(b, i);
         for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
     } else {
         for (int64_t i = 0; i < n; i++)
             if (live[i]) drive_one(b, i, action[i]);
-        for (int64_t s = 0; s < b->substeps; s++)
-            for (int64_t i = 0; i < n; i++)
-                if (live[i]) rk4_one(b, i, h);
+        lumped_advance(b, live, 0, h);
         for (int64_t i = 0; i < n; i++)
             if (live[i]) {
                 sense_one(b, i);

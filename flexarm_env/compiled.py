@@ -7,10 +7,11 @@ operation by operation: :mod:`flexarm_env.dynamics` (the paper's lumped plant),
 :mod:`flexarm_env.beam` (the beam with mass and the gear with backlash),
 :mod:`flexarm_env.sensors` (the paper's gauge channel, and the rig's with drift, mains, low-pass,
 delay and the ``hard`` tier's faults) and :func:`flexarm_env.task.reward`;
-``tests/test_compiled.py`` holds it to them on every tier. On the lumped plant it calls glibc's
-vector math (libmvec) for ``cos`` and ``tanh`` on x86-64 Linux, whose last bits may differ from
-numpy's; on the beam it calls glibc's scalar ``cos`` and ``sin`` (numpy's own) and ``tanh``
-(within an ulp of numpy's).
+``tests/test_compiled.py`` holds it to them on every tier. It calls glibc's scalar ``cos``, ``sin``
+and ``expm1``, numpy's own, so the beam agrees with numpy bit for bit. What differs is ``tanh``,
+numpy's own routine: on the lumped plant the kernel computes it from glibc's vector ``expm1``
+(libmvec, on x86-64 Linux), which leaves the motor rate a few ulp from numpy's; on the beam the
+ideal motor's recorded torque calls glibc's ``tanh`` (within an ulp of numpy's).
 
 This module only loads the library and lays the batch out for it (:class:`Kernel`); the
 vector env owns the arrays. It also measures the distance to the limit that ``flexarm perf``

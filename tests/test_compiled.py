@@ -11,9 +11,11 @@ How equal the backends are, per quantity (:func:`assert_backends_agree`):
   ``time`` and ``payload``: bit for bit;
 - rewards, every other info value (``theta_t``, ``theta_t_dot``, ``theta_m_true``, ``torque_true``,
   ``motor_torque``) and every state component: ``|compiled − numpy| <= 1e-12 × the quantity's
-  largest magnitude over the run``. What differs is a libm function: on the lumped plant the kernel's
-  ``cos`` and ``tanh`` are libmvec's (<= 4 ulp), on the beam its ``tanh`` is glibc's (numpy has its
-  own, about an ulp away); everything else is numpy's arithmetic in numpy's order.
+  largest magnitude over the run``. What differs is ``tanh``, which numpy computes with its own routine:
+  on the lumped plant the kernel's comes from libmvec's ``expm1`` (<= 4 ulp), and the ideal motor's
+  recorded torque on the beam calls glibc's (about an ulp away). ``cos``, ``sin`` and ``expm1`` are
+  glibc's scalar functions, numpy's own, and everything else is numpy's arithmetic in numpy's order: the
+  beam agrees bit for bit, the lumped plant within a few ulp (:data:`LUMPED_RTOL`).
 
 ``make test`` sets ``FLEXARM_REQUIRE_COMPILED=1``: there a kernel that failed to build is a failure,
 not a skip.
@@ -49,6 +51,10 @@ def test_kernel_is_built_where_required() -> None:
 RTOL = 1e-12
 #: The quantities that agree bit for bit.
 EXACT = ("obs", "terminated", "truncated", "time", "payload", "payload_changed", "event", "failure")
+#: The lumped plant's agreement (paper tier), relative as :data:`RTOL`: its RK4 calls glibc's scalar cos (numpy's
+#: bits) and differs from numpy only in the friction's tanh, a few ulp of the motor rate (measured: 4.4e-16 rad/s,
+#: in about 1 % of the samples; the motor and tip angles and the tip rate bit for bit in these runs).
+LUMPED_RTOL = 1e-15
 
 
 class Agreement:
@@ -198,12 +204,14 @@ def test_runs_of_samples_in_one_call_are_numpys_samples(preset: str) -> None:
 
 
 @needs_kernel
-@pytest.mark.xfail(reason="known: the lumped plant's libmvec cos drifts motor_torque 1.03e-12 > RTOL here", strict=True)
-def test_the_lumped_plants_libmvec_cos_stays_within_rtol_of_numpy() -> None:
-    # Measured: on the paper tier the kernel's libmvec cos (<= 4 ulp from glibc's, which numpy calls) drifts the
-    # servo's motor torque 1.03e-12 of its largest magnitude from numpy's over these 600 steps of frame_skip 10
-    # (with or without runs of samples), past RTOL. The beam calls glibc's scalar functions and agrees bit for bit.
-    _frame_skip_pick_and_place("paper", 16)
+def test_the_lumped_plant_is_within_a_few_ulp_of_numpy() -> None:
+    # The paper tier's pick-and-place at frame_skip 10, runs of samples and single samples, full-range actions that
+    # strain arms: the lumped plant within LUMPED_RTOL of numpy, every quantity. Measured: state 1.7e-16, motor
+    # torque 1.8e-16, reward 1.3e-16; theta_t, theta_t_dot, theta_m_true and torque_true bit for bit. (With
+    # libmvec's vector cos in the RK4 the motor torque drifted 1.03e-12 of its largest magnitude here, past RTOL.)
+    worst, ends = _frame_skip_pick_and_place("paper", 16)
+    assert ends >= 16
+    assert max(worst.values()) <= LUMPED_RTOL, worst
 
 
 @needs_kernel
@@ -377,15 +385,15 @@ needs_counting = pytest.mark.skipif(
     reason=f"the kernel's counting build not built: {compiled.counting_reason()}",
 )
 
-#: One RK4 step of the lumped plant (rk4_one, counted by hand from _kernel.c): the four evaluations of
-#: free_motor (each add 2, sub 6, mul 10, div 4, neg 1, one cos and one tanh from expm1 with its fabs and
-#: copysign), the three intermediate states (4 × (mul, add) each), half = 0.5 h (mul), sixth = h / 6 (div)
-#: and the four updates x + sixth (k1 + 2 k2 + 2 k3 + k4) (add 4, mul 3 each).
+#: One RK4 step of the lumped plant (lumped_block's substep, counted by hand from _kernel.c): the four evaluations
+#: of free_motor (each add 2, sub 6, mul 10, div 4, neg 1, one cos and one tanh from expm1 with its fabs and
+#: copysign), the three intermediate states (4 × (mul, add) each) and the four updates x + sixth (k1 + 2 k2 +
+#: 2 k3 + k4) (add 4, mul 3 each). half = 0.5 h and sixth = h / 6 are computed once per block and sample.
 LUMPED_RK4_STEP = {
     "add": 4 * 2 + 12 + 16,
     "sub": 4 * 6,
-    "mul": 4 * 10 + 12 + 1 + 12,
-    "div": 4 * 4 + 1,
+    "mul": 4 * 10 + 12 + 12,
+    "div": 4 * 4,
     "fma": 0,
     "neg": 4,
     "cos": 4,
