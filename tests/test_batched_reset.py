@@ -95,7 +95,7 @@ def test_autoreset_of_arms_ending_together_equals_one_arm_envs(scenario: str, pr
         kwargs["max_episode_steps"] = 60  # every arm truncated at the same step, several times
     batched = FlexArmVectorEnv(n, **kwargs)
     alone = [FlexArmVectorEnv(1, **kwargs) for _ in range(n)]
-    runs = [Agreement(obs_ulps=int(preset == "paper" and backend == "compiled")) for _ in range(n)]
+    runs = [Agreement() for _ in range(n)]
     out = batched.reset(seed=seed)
     firsts = [env.reset(seed=seed + i) for i, env in enumerate(alone)]
     for i, (obs, _) in enumerate(firsts):

@@ -58,16 +58,10 @@ LUMPED_RTOL = 1e-15
 
 
 class Agreement:
-    """The quantities of two runs, step by step, checked at the end by :meth:`check`.
+    """The quantities of two runs, step by step, checked at the end by :meth:`check`."""
 
-    ``obs_ulps``: 0, observations bit for bit; 1 where the kernel's libmvec ``cos`` runs (the lumped
-    plant) and the sensors do not quantize: each entry within :data:`RTOL` of its column's largest
-    magnitude over the run (the float64 reading's agreement) plus one float32 ulp (its rounding).
-    """
-
-    def __init__(self, obs_ulps: int = 0) -> None:
+    def __init__(self) -> None:
         self.runs: dict[str, tuple[list[Any], list[Any]]] = {}
-        self.obs_ulps = obs_ulps
 
     def add(self, name: str, reference: Any, other: Any) -> None:
         pair = self.runs.setdefault(name, ([], []))
@@ -96,11 +90,6 @@ class Agreement:
                 same = a == b
                 if a.dtype.kind == "f":
                     same |= np.isnan(a) & np.isnan(b)
-                if name == "obs" and self.obs_ulps:
-                    a64, b64 = a.astype(np.float64), b.astype(np.float64)
-                    scale = np.nanmax(np.abs(a64), axis=(0, 1))
-                    same |= np.abs(a64 - b64) <= RTOL * scale + self.obs_ulps * np.spacing(np.abs(a))
-                    worst["obs_entries_off"] = float(np.sum(a != b))
                 assert same.all(), f"{name} differs at (step, ...) {np.argwhere(~same)[:3].tolist()}"
                 continue
             finite = np.isfinite(a)
@@ -114,14 +103,12 @@ class Agreement:
         return worst
 
 
-def assert_backends_agree(
-    reference: Any, other: Any, steps: int, actions: Any, obs_ulps: int = 0
-) -> tuple[dict[str, float], int]:
-    """Step two envs with the same ``actions(k)`` and check them with :class:`Agreement` (``obs_ulps``: its own).
+def assert_backends_agree(reference: Any, other: Any, steps: int, actions: Any) -> tuple[dict[str, float], int]:
+    """Step two envs with the same ``actions(k)`` and check them with :class:`Agreement`.
 
     Returns the worst relative errors and the number of episode ends (terminations and truncations).
     """
-    agreement = Agreement(obs_ulps)
+    agreement = Agreement()
     ends = 0
     for k in range(steps):
         a = actions(k)
@@ -145,14 +132,14 @@ def test_compiled_follows_numpy_backend_over_many_episodes(preset: str, motor: s
     for env in envs.values():
         env.reset(seed=3)
     rng = np.random.default_rng(1)
-    lumped_unquantized = preset == "paper" and not noise  # libmvec's cos, float32 rounding of unquantized readings
     worst, ends = assert_backends_agree(
-        envs["numpy"], envs["compiled"], 3300, lambda k: rng.uniform(-0.3, 0.3, size=(n, 1)), int(lumped_unquantized)
+        envs["numpy"], envs["compiled"], 3300, lambda k: rng.uniform(-0.3, 0.3, size=(n, 1))
     )
     assert ends >= n  # every arm's episode ended and was reset
     if preset != "paper":  # the beam's kernel is numpy's arithmetic with numpy's libm: every bit (measured)
         assert worst["state"] == 0.0, worst
-    # measured on the paper tier: state 1e-14, rewards 4e-15, infos 3e-15; noiseless, 2 float32 entries in 1.5M off
+    else:  # measured: state 6e-17 (servo), 0 (ideal); motor torque 3.6e-16 (servo), 1.4e-16 (ideal)
+        assert max(worst.values()) <= LUMPED_RTOL, worst
 
 
 @needs_kernel

@@ -84,8 +84,7 @@ def test_matches_single_envs_step_for_step(
     obs_s, info_s = sync.reset(seed=11)
     assert np.array_equal(obs_n, obs_s, equal_nan=True)
     assert_infos_match(info_n, info_s)
-    # the lumped plant's compiled cos is libmvec's: without quantization a reading may round to the next float32
-    agreement = Agreement(obs_ulps=int(preset == "paper" and backend == "compiled" and kwargs.get("noise") is False))
+    agreement = Agreement()
     rng = np.random.default_rng(0)
     ends = 0
     for k in range(steps):
