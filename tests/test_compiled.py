@@ -11,9 +11,11 @@ How equal the backends are, per quantity (:func:`assert_backends_agree`):
   ``time`` and ``payload``: bit for bit;
 - rewards, every other info value (``theta_t``, ``theta_t_dot``, ``theta_m_true``, ``torque_true``,
   ``motor_torque``) and every state component: ``|compiled − numpy| <= 1e-12 × the quantity's
-  largest magnitude over the run``. What differs is a libm function: on the lumped plant the kernel's
-  ``cos`` and ``tanh`` are libmvec's (<= 4 ulp), on the beam its ``tanh`` is glibc's (numpy has its
-  own, about an ulp away); everything else is numpy's arithmetic in numpy's order.
+  largest magnitude over the run``. What differs is ``tanh``, which numpy computes with its own routine:
+  on the lumped plant the kernel's comes from libmvec's ``expm1`` (<= 4 ulp), and the ideal motor's
+  recorded torque on the beam calls glibc's (about an ulp away). ``cos``, ``sin`` and ``expm1`` are
+  glibc's scalar functions, numpy's own, and everything else is numpy's arithmetic in numpy's order: the
+  beam agrees bit for bit, the lumped plant within a few ulp (:data:`LUMPED_RTOL`).
 
 ``make test`` sets ``FLEXARM_REQUIRE_COMPILED=1``: there a kernel that failed to build is a failure,
 not a skip.
@@ -49,19 +51,17 @@ def test_kernel_is_built_where_required() -> None:
 RTOL = 1e-12
 #: The quantities that agree bit for bit.
 EXACT = ("obs", "terminated", "truncated", "time", "payload", "payload_changed", "event", "failure")
+#: The lumped plant's agreement (paper tier), relative as :data:`RTOL`: its RK4 calls glibc's scalar cos (numpy's
+#: bits) and differs from numpy only in the friction's tanh, a few ulp of the motor rate (measured: 4.4e-16 rad/s,
+#: in about 1 % of the samples; the motor and tip angles and the tip rate bit for bit in these runs).
+LUMPED_RTOL = 1e-15
 
 
 class Agreement:
-    """The quantities of two runs, step by step, checked at the end by :meth:`check`.
+    """The quantities of two runs, step by step, checked at the end by :meth:`check`."""
 
-    ``obs_ulps``: 0, observations bit for bit; 1 where the kernel's libmvec ``cos`` runs (the lumped
-    plant) and the sensors do not quantize: each entry within :data:`RTOL` of its column's largest
-    magnitude over the run (the float64 reading's agreement) plus one float32 ulp (its rounding).
-    """
-
-    def __init__(self, obs_ulps: int = 0) -> None:
+    def __init__(self) -> None:
         self.runs: dict[str, tuple[list[Any], list[Any]]] = {}
-        self.obs_ulps = obs_ulps
 
     def add(self, name: str, reference: Any, other: Any) -> None:
         pair = self.runs.setdefault(name, ([], []))
@@ -90,11 +90,6 @@ class Agreement:
                 same = a == b
                 if a.dtype.kind == "f":
                     same |= np.isnan(a) & np.isnan(b)
-                if name == "obs" and self.obs_ulps:
-                    a64, b64 = a.astype(np.float64), b.astype(np.float64)
-                    scale = np.nanmax(np.abs(a64), axis=(0, 1))
-                    same |= np.abs(a64 - b64) <= RTOL * scale + self.obs_ulps * np.spacing(np.abs(a))
-                    worst["obs_entries_off"] = float(np.sum(a != b))
                 assert same.all(), f"{name} differs at (step, ...) {np.argwhere(~same)[:3].tolist()}"
                 continue
             finite = np.isfinite(a)
@@ -108,14 +103,12 @@ class Agreement:
         return worst
 
 
-def assert_backends_agree(
-    reference: Any, other: Any, steps: int, actions: Any, obs_ulps: int = 0
-) -> tuple[dict[str, float], int]:
-    """Step two envs with the same ``actions(k)`` and check them with :class:`Agreement` (``obs_ulps``: its own).
+def assert_backends_agree(reference: Any, other: Any, steps: int, actions: Any) -> tuple[dict[str, float], int]:
+    """Step two envs with the same ``actions(k)`` and check them with :class:`Agreement`.
 
     Returns the worst relative errors and the number of episode ends (terminations and truncations).
     """
-    agreement = Agreement(obs_ulps)
+    agreement = Agreement()
     ends = 0
     for k in range(steps):
         a = actions(k)
@@ -139,14 +132,14 @@ def test_compiled_follows_numpy_backend_over_many_episodes(preset: str, motor: s
     for env in envs.values():
         env.reset(seed=3)
     rng = np.random.default_rng(1)
-    lumped_unquantized = preset == "paper" and not noise  # libmvec's cos, float32 rounding of unquantized readings
     worst, ends = assert_backends_agree(
-        envs["numpy"], envs["compiled"], 3300, lambda k: rng.uniform(-0.3, 0.3, size=(n, 1)), int(lumped_unquantized)
+        envs["numpy"], envs["compiled"], 3300, lambda k: rng.uniform(-0.3, 0.3, size=(n, 1))
     )
     assert ends >= n  # every arm's episode ended and was reset
     if preset != "paper":  # the beam's kernel is numpy's arithmetic with numpy's libm: every bit (measured)
         assert worst["state"] == 0.0, worst
-    # measured on the paper tier: state 1e-14, rewards 4e-15, infos 3e-15; noiseless, 2 float32 entries in 1.5M off
+    else:  # measured: state 6e-17 (servo), 0 (ideal); motor torque 3.6e-16 (servo), 1.4e-16 (ideal)
+        assert max(worst.values()) <= LUMPED_RTOL, worst
 
 
 @needs_kernel
@@ -198,12 +191,14 @@ def test_runs_of_samples_in_one_call_are_numpys_samples(preset: str) -> None:
 
 
 @needs_kernel
-@pytest.mark.xfail(reason="known: the lumped plant's libmvec cos drifts motor_torque 1.03e-12 > RTOL here", strict=True)
-def test_the_lumped_plants_libmvec_cos_stays_within_rtol_of_numpy() -> None:
-    # Measured: on the paper tier the kernel's libmvec cos (<= 4 ulp from glibc's, which numpy calls) drifts the
-    # servo's motor torque 1.03e-12 of its largest magnitude from numpy's over these 600 steps of frame_skip 10
-    # (with or without runs of samples), past RTOL. The beam calls glibc's scalar functions and agrees bit for bit.
-    _frame_skip_pick_and_place("paper", 16)
+def test_the_lumped_plant_is_within_a_few_ulp_of_numpy() -> None:
+    # The paper tier's pick-and-place at frame_skip 10, runs of samples and single samples, full-range actions that
+    # strain arms: the lumped plant within LUMPED_RTOL of numpy, every quantity. Measured: state 1.7e-16, motor
+    # torque 1.8e-16, reward 1.3e-16; theta_t, theta_t_dot, theta_m_true and torque_true bit for bit. (With
+    # libmvec's vector cos in the RK4 the motor torque drifted 1.03e-12 of its largest magnitude here, past RTOL.)
+    worst, ends = _frame_skip_pick_and_place("paper", 16)
+    assert ends >= 16
+    assert max(worst.values()) <= LUMPED_RTOL, worst
 
 
 @needs_kernel
@@ -377,15 +372,15 @@ needs_counting = pytest.mark.skipif(
     reason=f"the kernel's counting build not built: {compiled.counting_reason()}",
 )
 
-#: One RK4 step of the lumped plant (rk4_one, counted by hand from _kernel.c): the four evaluations of
-#: free_motor (each add 2, sub 6, mul 10, div 4, neg 1, one cos and one tanh from expm1 with its fabs and
-#: copysign), the three intermediate states (4 × (mul, add) each), half = 0.5 h (mul), sixth = h / 6 (div)
-#: and the four updates x + sixth (k1 + 2 k2 + 2 k3 + k4) (add 4, mul 3 each).
+#: One RK4 step of the lumped plant (lumped_block's substep, counted by hand from _kernel.c): the four evaluations
+#: of free_motor (each add 2, sub 6, mul 10, div 4, neg 1, one cos and one tanh from expm1 with its fabs and
+#: copysign), the three intermediate states (4 × (mul, add) each) and the four updates x + sixth (k1 + 2 k2 +
+#: 2 k3 + k4) (add 4, mul 3 each). half = 0.5 h and sixth = h / 6 are computed once per block and sample.
 LUMPED_RK4_STEP = {
     "add": 4 * 2 + 12 + 16,
     "sub": 4 * 6,
-    "mul": 4 * 10 + 12 + 1 + 12,
-    "div": 4 * 4 + 1,
+    "mul": 4 * 10 + 12 + 12,
+    "div": 4 * 4,
     "fma": 0,
     "neg": 4,
     "cos": 4,
