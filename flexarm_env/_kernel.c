@@ -130,7 +130,7 @@ typedef struct {
 } Batch;
 
 /* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 11 /* 10: the rig's beam vectorized across the arms; 11: flexarm_advance_run */
+#define FLEXARM_KERNEL_VERSION 12 /* changed with the Batch layout or any result of the kernel; compiled.py checks it */
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 

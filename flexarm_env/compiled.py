@@ -37,7 +37,7 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 11
+KERNEL_VERSION = 12
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
 _COUNTING: ctypes.CDLL | None = None
