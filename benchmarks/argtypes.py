@@ -9,6 +9,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar, overload
 
+from flexarm_env import presets
+
 T = TypeVar("T")
 
 
@@ -88,8 +90,6 @@ def tiers(text: str) -> tuple[str, ...]:
     UsageError
         ``--preset: ...`` naming an unknown tier, or one named twice.
     """
-    from flexarm_env import presets  # gymnasium: only once a command runs
-
     try:
         return presets.parse(text)
     except ValueError as err:

@@ -28,6 +28,7 @@ from typing import Any, NoReturn
 
 from benchmarks import dataclass_args, runinfo
 from benchmarks.argtypes import UsageError
+from benchmarks.parallel import SweepFailed
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -90,8 +91,6 @@ def _terminate(signum: int, frame: object) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flexarm`` console script; returns the exit status."""
-    from benchmarks.parallel import SweepFailed
-
     args = build_parser().parse_args(argv)
     runinfo.mark_start()  # config.json names the code this run imports, not a later checkout
     previous = signal.getsignal(signal.SIGTERM)

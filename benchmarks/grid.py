@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from benchmarks.argtypes import UsageError
+from flexarm_env import presets
 
 ERROR_SUFFIX = "_error"
 Point = tuple[tuple[str, Any], ...]
@@ -78,8 +79,6 @@ def point_config(preset: str, point: Point | Mapping[str, Any]) -> Any:
     ValueError
         A path or value the config refuses (its message names it).
     """
-    from flexarm_env import presets
-
     config = presets.get(preset)
     values: dict[str, Any] = {}
     for path, value in dict(point).items():

@@ -17,7 +17,8 @@ from typing import Any
 
 from benchmarks.argtypes import out_dir, positive_int
 from benchmarks.dataclass_args import option
-from benchmarks.parallel import DEFAULT_JOBS
+from benchmarks.parallel import DEFAULT_JOBS, ExecutorSpec, _require_distributed, open_workers, run_cases
+from benchmarks.runinfo import staged_output, write_config, write_csv
 
 
 def noop(case: int) -> list[dict[str, Any]]:
@@ -49,8 +50,6 @@ class Config:
 
 def measure(spec: Any, cases: int) -> dict[str, float]:
     """Start-up time and overhead per case (s) of one executor spec."""
-    from benchmarks.parallel import open_workers, run_cases
-
     with tempfile.TemporaryDirectory() as journal:
         started = time.perf_counter()
         with open_workers(spec, cases, log=lambda message: None) as workers:
@@ -62,13 +61,8 @@ def measure(spec: Any, cases: int) -> dict[str, float]:
 
 def run(args: Config) -> int:
     """Measure every executor, write overhead.csv and config.json."""
-    from benchmarks.parallel import ExecutorSpec
-    from benchmarks.runinfo import staged_output, write_config, write_csv
-
     specs = [ExecutorSpec(jobs=1), ExecutorSpec(jobs=args.jobs)]
     if not args.no_dask:
-        from benchmarks.parallel import _require_distributed
-
         _require_distributed()
         specs.append(ExecutorSpec(jobs=args.jobs, scheduler="local"))
     with staged_output(args.out) as stage:

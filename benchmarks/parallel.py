@@ -54,9 +54,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from tqdm import tqdm
+
 from benchmarks import lifeline
 from benchmarks.argtypes import UsageError, positive_int
 from benchmarks.dataclass_args import option
+from benchmarks.runinfo import git_commit
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -371,7 +374,7 @@ class Journal:
                 journal.path.unlink(missing_ok=True)
                 shutil.rmtree(out / PICKLES, ignore_errors=True)
             if not journal.path.exists():
-                journal._append({"journal": _JOURNAL_FORMAT, "git_commit": _commit()})
+                journal._append({"journal": _JOURNAL_FORMAT, "git_commit": git_commit()})
         except OSError as err:
             raise UsageError(f"--out {str(out)!r}: cannot write the case journal: {err.strerror or err}") from None
         if resume:
@@ -394,7 +397,7 @@ class Journal:
             if isinstance(entry, dict) and "journal" in entry and "key" not in entry:
                 if entry["journal"] != _JOURNAL_FORMAT:
                     raise UsageError(f"{self.path}:{number}: not a {_JOURNAL_FORMAT!r}; {_START_OVER}")
-                commit, now = entry.get("git_commit"), _commit()
+                commit, now = entry.get("git_commit"), git_commit()
                 if number == 1 and commit != now:
                     log(f"warning: resuming cases computed at commit {commit} with the code at {now}")
                 continue
@@ -495,12 +498,6 @@ def check_pair(result: Any, rows: Callable[[Any], None], extra: type | tuple[typ
         raise ValueError(f"expected None or {extra} beside the rows, got {type(result[1]).__name__}")
 
 
-def _commit() -> str | None:
-    from benchmarks.runinfo import git_commit
-
-    return git_commit()
-
-
 # ---------------------------------------------------------------------------- the sweep
 @dataclass
 class _Pending(Generic[T]):
@@ -566,8 +563,6 @@ def run_cases(
     UsageError
         A journaled result cannot be read back or ``check`` refuses it.
     """
-    from tqdm import tqdm
-
     if total is None:
         if not isinstance(cases, Sized):
             raise TypeError("run_cases needs total= when cases has no len()")

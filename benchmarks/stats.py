@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import stats
+from scipy.stats import bootstrap, wilcoxon
 
 CONFIDENCE = 0.95
 RESAMPLES = 2000
@@ -66,8 +68,6 @@ def _fmt(x: float, digits: int) -> str:
 def _bootstrap(
     samples: Sequence[NDArray[np.float64]], statistic: Callable[..., NDArray[np.float64]], seed: int
 ) -> tuple[float, float]:
-    from scipy.stats import bootstrap
-
     if samples[0].size < 2:
         value = float(statistic(*samples, axis=-1))
         return value, value
@@ -150,8 +150,6 @@ def ratio_ci(hits: ArrayLike, counts: ArrayLike, seed: int = 0) -> Interval:
 
 def mean_t_ci(values: ArrayLike, level: float = CONFIDENCE) -> Interval:
     """The mean and its ``level`` confidence interval (Student's t); NaN bounds for a single value."""
-    from scipy import stats
-
     x = np.asarray(values, dtype=float)
     mean = float(np.mean(x))
     if x.size < 2:
@@ -198,8 +196,6 @@ def paired_difference(
 
     NaN values (a run that never converged) count as +inf for the statistic and rank last in the test.
     """
-    from scipy.stats import wilcoxon
-
     x, y = (np.asarray(v, dtype=float) for v in (a, b))
     if x.shape != y.shape:
         raise ValueError("a and b need one value per seed, on the same seeds")
