@@ -30,12 +30,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import least_squares
 
+import estimators
 from benchmarks.argtypes import UsageError, comma_list, out_dir, positive_int, seed_count
 from benchmarks.convergence import convergence_time, held
 from benchmarks.dataclass_args import option
 from benchmarks.paper import TABLE2, THRESHOLDS, WINDOWS, cell_time, estimator_start
 from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
+from flexarm_env import presets, record_batch
 
 EXPERIMENTS = ("exp1", "exp2", "exp3")
 PAYLOADS = ("m1", "m2", "m3")
@@ -105,9 +108,6 @@ def convergence_times(
 
     All 9 experiment × payload cases and their seeds run as one batch of the vector env.
     """
-    import estimators
-    from flexarm_env import record_batch
-
     cases = [(exp, pay, seed) for exp in EXPERIMENTS for pay in PAYLOADS for seed in range(seeds)]
     recordings = record_batch(cases, config=config)
     out: dict[tuple[str, str, float], list[float]] = {}
@@ -168,8 +168,6 @@ def fit(
     progress: bool = True,
 ) -> tuple[Any, Any]:
     """Least squares on the log times over the log parameters; returns the fitted config and scipy's result."""
-    from scipy.optimize import least_squares
-
     lo = np.log([BOUNDS[n][0] for n in names])
     hi = np.log([BOUNDS[n][1] for n in names])
     x0 = np.clip(np.log([max(float(base.value(n)), BOUNDS[n][0]) for n in names]), lo, hi)
@@ -237,8 +235,6 @@ class Config:
 
 def run(args: Config) -> int:
     """Fit (or evaluate) the start tier against Table 2, write the files, print the report."""
-    from flexarm_env import presets
-
     try:
         base = presets.get(args.start)
     except ValueError as err:
@@ -256,8 +252,6 @@ def run(args: Config) -> int:
 
 def _calibrate(args: Config, names: tuple[str, ...], base: Any, out: Path) -> str:
     """The whole calibration, its files written into ``out`` (the staged folder); returns the report."""
-    from flexarm_env import presets
-
     started = time.perf_counter()
     # The bar to beat: the paper plant with today's strain-gauge noise and bias scaled.
     paper_cfg = presets.get("paper")

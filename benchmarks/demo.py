@@ -8,9 +8,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from benchmarks.argtypes import UsageError, out_dir, seed
 from benchmarks.dataclass_args import option
-from benchmarks.runinfo import write_figure
+from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
+from flexarm_env import record
 
 TABLE1_PAYLOADS = ("m1", "m2", "m3")
 
@@ -61,10 +64,6 @@ def run(args: Config) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    import numpy as np
-
-    from benchmarks.runinfo import staged_output
-    from flexarm_env import record
 
     try:
         rec = record(args.scenario, payload=args.payload, seed=args.seed, motor=args.motor, noise=not args.no_noise)
@@ -79,9 +78,6 @@ def run(args: Config) -> int:
 def _write(out: Path, rec: Any, args: Config) -> None:
     """demo.csv, demo.png and config.json of one recording into ``out``."""
     import matplotlib.pyplot as plt
-    import numpy as np
-
-    from benchmarks.runinfo import write_config, write_csv
 
     names = ("t", "theta_m", "torque", "torque_true", "theta_t", "payload", "theta_ref")
     write_csv(out / "demo.csv", ({n: float(getattr(rec, n)[k]) for n in names} for k in range(len(rec.t))))

@@ -29,10 +29,14 @@ from typing import Any
 
 import numpy as np
 
+import estimators
 from benchmarks.argtypes import UsageError, comma_list, out_dir, positive_float
 from benchmarks.dataclass_args import option
 from benchmarks.log_files import DELIMITERS, ENCODINGS, LogError, check_units, read_log
 from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
+from estimators import registry
+from flexarm_env import presets
+from flexarm_env.params import LinkParams
 
 
 @dataclass(frozen=True)
@@ -99,9 +103,6 @@ class Config:
 
 def run(args: Config) -> int:
     """Read the log, run the estimators, write estimates.csv, estimates.png and config.json."""
-    import estimators
-    from flexarm_env.params import LinkParams
-
     names = comma_list(args.estimators, "estimators")  # _make builds each: a bad name is its ValueError
     try:
         defaults = LinkParams()
@@ -211,10 +212,6 @@ def run(args: Config) -> int:
 
 def _make(spec: str, link: Any, tier: str | None, kwargs: dict[str, dict[str, Any]]) -> Any:
     """The estimator of ``NAME`` (the paper's, on ``link``) or ``NAME+model`` (given ``tier``'s model)."""
-    import estimators
-    from estimators import registry
-    from flexarm_env import presets
-
     name, aware = registry.parse_spec(spec)  # ValueError naming a bad name or option
     extra = kwargs.get(name, {})
     if not aware:
@@ -226,8 +223,6 @@ def _make(spec: str, link: Any, tier: str | None, kwargs: dict[str, dict[str, An
 
 def _bench(ests: dict[str, Any], t, th, g) -> dict[str, float]:
     """µs per ``update`` of each estimator (best of 3 over up to 5000 samples) and the offline speed-up."""
-    import estimators
-
     n = min(len(t), 5000)
     out: dict[str, float] = {}
     for name, est in ests.items():

@@ -49,19 +49,24 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+import estimators
 from benchmarks.argtypes import comma_list, out_dir, positive_int, seed, seed_count, tiers
 from benchmarks.command import run_command, write_report
 from benchmarks.dataclass_args import option
-from benchmarks.parallel import ExecutorOptions, executor_from_args
-from benchmarks.runinfo import write_figure
-
-if TYPE_CHECKING:
-    from estimators import EstimateSeries, Estimator
-    from flexarm_env.recording import Recording
+from benchmarks.parallel import ExecutorOptions, check_rows, executor_from_args
+from benchmarks.runinfo import write_csv, write_figure
+from benchmarks.stats import median_ci, ratio_ci
+from estimators import EstimateSeries, Estimator, registry
+from estimators.bound import mass_std_bound, time_to_relative
+from flexarm_env import presets, record
+from flexarm_env.params import LinkParams
+from flexarm_env.recording import Recording, record_batch
+from flexarm_env.scenarios import Scenario
+from flexarm_env.trajectories import Trajectory
 
 #: The paper's nine cases (experiment, Table 1 payload): the calibration episodes of every tier.
 PAPER_CASES: tuple[tuple[str, str | None], ...] = tuple(
@@ -95,14 +100,11 @@ CHUNK = 10
 # ---------------------------------------------------------------------------- estimator specs
 def default_specs() -> tuple[str, ...]:
     """Every estimator massless, then ``NAME+model`` for each that accepts a model (:func:`estimators.specs`)."""
-    import estimators
-
     return tuple(estimators.specs())
 
 
 def parse_specs(text: str) -> tuple[str, ...]:
     """The specs of ``--estimators`` (a comma list); UsageError naming a bad one."""
-    from estimators import registry
 
     def spec(word: str) -> str:
         registry.parse_spec(word)  # ValueError naming a bad one
@@ -113,18 +115,12 @@ def parse_specs(text: str) -> tuple[str, ...]:
 
 def spec_kwargs(spec: str, tier: str) -> tuple[str, dict[str, Any]]:
     """``(name, kwargs)`` of ``estimators.make`` for a spec on a tier (``+model``: the tier's model)."""
-    from estimators import registry
-    from flexarm_env import presets
-
     name, aware = registry.parse_spec(spec)
     return name, ({"model": presets.get(tier)} if aware else {})
 
 
 def build(spec: str, tier: str) -> Estimator:
     """The estimator of ``spec`` for recordings of ``tier`` (:func:`estimators.from_spec`)."""
-    import estimators
-    from flexarm_env import presets
-
     return estimators.from_spec(spec, presets.get(tier))
 
 
@@ -156,8 +152,6 @@ def record_episodes(
     With ``swap_free`` the pick-and-place episodes grasp objects of no weight: their payload stays
     :data:`SWAP_FREE_MASS` throughout, with the gripper flag changing as usual.
     """
-    from flexarm_env.recording import record_batch
-
     out: list[Recording | None] = [None] * len(cases)
     groups: dict[bool, list[int]] = {}
     for k, (scenario, _) in enumerate(cases):
@@ -246,9 +240,6 @@ def bound_times(rec: Recording, series: EstimateSeries, tier: str) -> dict[str, 
     :func:`estimators.bound.mass_std_bound` (the tier's noise model, the recording's tip motion)
     over the true payload. NaN on a recording whose payload changes (the bound takes it constant).
     """
-    from estimators.bound import mass_std_bound, time_to_relative
-    from flexarm_env import presets
-
     if np.any(rec.payload != rec.payload[0]):
         return {"time_to_valid_s": math.nan, "bound_time_s": math.nan}
     std = np.where(series.valid, series.std, np.inf)
@@ -316,32 +307,21 @@ class GaugeCase:
 
 
 def _exp2() -> Recording:
-    from flexarm_env import record
-
     return record("exp2", payload="m2", seed=0)
 
 
 def _other_rig(payload: float, length: float | None = None, stiffness_scale: float = 1.0) -> Recording:
     """Paper-tier exp2 (seed 0) of a rig whose link differs from Table 1's."""
-    from flexarm_env import record
-    from flexarm_env.params import LinkParams
-
     base = LinkParams()
     link = LinkParams(length=base.length if length is None else length, stiffness=base.stiffness * stiffness_scale)
     return record("exp2", payload=payload, seed=0, link=link)
 
 
 def _up() -> Recording:
-    from flexarm_env import record
-    from flexarm_env.scenarios import Scenario
-    from flexarm_env.trajectories import Trajectory
-
     return record(Scenario("up", 8.0, Trajectory(math.radians(90.0)), 1.69), seed=0)
 
 
 def _horizontal() -> Recording:
-    from flexarm_env import record
-
     return record("exp3", payload="m2", seed=0)
 
 
@@ -407,8 +387,6 @@ def gauge_recording(name: str) -> Recording:
 
 def gauge_row(spec: str, name: str) -> dict[str, Any]:
     """One broken-gauge case run through ``estimators.run`` by one estimator (built for the paper tier)."""
-    import estimators
-
     case, _, channel = GAUGE_CASES[name]
     rec = gauge_recording(name)
     torque = channel(rec)
@@ -452,8 +430,6 @@ def episodes_of(case: Case) -> list[tuple[str, str | None, int]]:
 
 def run_case(case: Case) -> list[list[dict[str, Any]]]:
     """The rows of a case: ``[episode rows, swap rows]``, or ``[gauge rows, []]``."""
-    import estimators
-
     if case.kind == "gauges":
         return [[gauge_row(case.spec, name) for name in case.items], []]
     cases = episodes_of(case)
@@ -493,8 +469,6 @@ def _recordings(tier: str, kind: str, items: tuple[int, ...], first_seed: int) -
 
 def check_result(result: Any) -> None:
     """Raise ValueError unless ``result`` has the shape :func:`run_case` returns (a journaled result)."""
-    from benchmarks.parallel import check_rows
-
     if not isinstance(result, list) or len(result) != 2:
         raise ValueError(f"expected [rows, swap rows], got {type(result).__name__}")
     for part in result:
@@ -503,8 +477,6 @@ def check_result(result: Any) -> None:
 
 def has_blind_swaps(tier: str) -> bool:
     """True when the tier's pick-and-place hides some swaps from the gripper flag."""
-    from flexarm_env import presets
-
     defaults = presets.get(tier).scenario_defaults.get("pick_and_place", {})
     return float(defaults.get("blind_swaps", 0.0)) > 0.0
 
@@ -536,15 +508,11 @@ def _select(rows: Iterable[dict[str, Any]], **where: Any) -> list[dict[str, Any]
 
 def coverage(rows: Sequence[dict[str, Any]]) -> Any:
     """Pooled coverage (``inside_2std / valid_samples``) of episode rows, with its episode-bootstrap interval."""
-    from benchmarks.stats import ratio_ci
-
     return ratio_ci([r["inside_2std"] for r in rows], [r["valid_samples"] for r in rows])
 
 
 def valid_share(rows: Sequence[dict[str, Any]]) -> Any:
     """Pooled valid share (``eligible_valid / eligible_samples``) of episode rows, with its interval."""
-    from benchmarks.stats import ratio_ci
-
     return ratio_ci([r["eligible_valid"] for r in rows], [r["eligible_samples"] for r in rows])
 
 
@@ -552,8 +520,6 @@ def summarise(
     episodes: Sequence[dict[str, Any]], swaps: Sequence[dict[str, Any]], tiers: Sequence[str], specs: Sequence[str]
 ) -> list[dict[str, Any]]:
     """One row per tier, estimator and figure: value, interval (when it has one) and count."""
-    from benchmarks.stats import median_ci
-
     out = []
 
     def add(
@@ -897,8 +863,6 @@ def write_outputs(
     started: float,
 ) -> str:
     """The run's files into ``out`` (the staged folder); returns the report."""
-    from benchmarks.runinfo import write_csv
-
     episodes = [row for c, r in zip(cases, results) if c.kind != "gauges" for row in r[0]]
     swaps = [row for c, r in zip(cases, results) if c.kind != "gauges" for row in r[1]]
     gauges = [row for c, r in zip(cases, results) if c.kind == "gauges" for row in r[0]]
