@@ -52,17 +52,22 @@ import dataclasses
 import json
 import math
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from time import perf_counter
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium.utils.performance import benchmark_step, benchmark_vector_step
 
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from benchmarks.argtypes import UsageError, out_dir, preset_list
 from benchmarks.dataclass_args import option
 from benchmarks.runinfo import staged_output, write_config, write_csv
-from benchmarks.train_rl import TrainConfig, build_model, evaluation_callback, make_vec_env
+from benchmarks.train_rl import TrainConfig, build_model, evaluation_callback, make_vec_env, train
+from flexarm_env import compiled, make_scenario, presets, record
 
 COLUMNS = ["section", "subject", "num_envs", "workload", "metric", "value", "unit", "reference", "ratio", "target"]
 RANDOM = "random actions, resets (Gymnasium benchmark)"
@@ -158,8 +163,6 @@ class Config:
 
 def check_args(args: Config) -> None:
     """Raise ValueError naming the first bad argument."""
-    from flexarm_env import presets
-
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise ValueError(f"--seconds must be a finite time > 0 s, got {args.seconds!r}")
     if args.repeats < 1:
@@ -302,11 +305,6 @@ def measure_single(seconds: float, repeats: int, presets: tuple[str, ...] = ("pa
     ``FlexArm-v1`` is the default (``paper``) tier; each other tier of ``presets`` adds a
     ``FlexArm-v1 <preset>`` row to the headline.
     """
-    import gymnasium as gym
-    from gymnasium.utils.performance import benchmark_step
-
-    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
-
     ids = ("FlexArm-v1", *SINGLE_REFERENCES)
     envs = {env_id: gym.make(env_id) for env_id in ids}
     tiers = {f"FlexArm-v1 {p}": gym.make("FlexArm-v1", preset=p) for p in presets if p != "paper"}
@@ -398,11 +396,6 @@ def measure_roofline(
     ``FlexArm-v1`` with ``preset``, as the ``vector`` section makes it) through the counting build.
     Returns the tiers' :class:`Roofline`, the rows, and why the section was skipped (or None).
     """
-    import gymnasium as gym
-
-    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
-    from flexarm_env import compiled
-
     if not compiled.available():
         return {}, [], f"roofline skipped: {compiled.unavailable_reason()}"
     if compiled.load_counting() is None:
@@ -503,12 +496,6 @@ def measure_vector(
     adds its ``roofline`` rows (:func:`roofline_rows`), and the vector aims that depend on the bound
     are resolved against it. Also returns why the compiled backend was skipped (or None).
     """
-    import gymnasium as gym
-    from gymnasium.utils.performance import benchmark_vector_step
-
-    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
-    from flexarm_env import compiled
-
     skipped = None if compiled.available() else f"compiled backend skipped: {compiled.unavailable_reason()}"
     backends = ["numpy"] + (["compiled"] if skipped is None else [])
     rows: list[dict[str, Any]] = []
@@ -584,10 +571,6 @@ def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> li
     The step, the masked resets and the steps with autoresets are timed in turn in short runs, so
     that the time above the plain step (the autoreset figure is a difference) sees one load.
     """
-    import gymnasium as gym
-
-    from flexarm_env import make_scenario
-
     k = max(1, n // RESET_SHARE)
     groups = min(RESET_SHARE, n) if n > 1 else 2
     masks = [{"reset_mask": np.arange(n) // k == g} for g in range(n // k)]
@@ -643,7 +626,6 @@ def measure_estimators(seconds: float, repeats: int) -> tuple[list[dict[str, Any
         import estimators
     except ImportError as err:
         return [], f"estimators not importable ({err}); estimator section skipped"
-    from flexarm_env import record
 
     # A 60 s rig-like recording (the offline speed-up is measured on 60 s): exp2, 15 periods.
     rec = record("exp2", payload="m2", seed=0, scenario_kwargs={"periods": 15})
@@ -713,12 +695,8 @@ def measure_rl(
     evaluations, saving and scoring) against :func:`cartpole_command` with the same settings,
     ``repeats`` runs of each in turn, timed end to end, in steps/s; the best of each counts.
     """
-    import tempfile
-
     import torch
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-
-    from benchmarks.train_rl import train
 
     preset, n_envs = config.preset, config.n_envs
     config = dataclasses.replace(config, progress=False)
@@ -816,7 +794,6 @@ def cartpole_command(config: TrainConfig, out: Path) -> None:
     (action 0, the best and the final model), as train-rl scores open loop and its two models.
     Files go to ``out``.
     """
-    import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
 
     out.mkdir(parents=True, exist_ok=True)

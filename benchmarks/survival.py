@@ -42,10 +42,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
+import controllers
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed, tiers
 from benchmarks.dataclass_args import deprecation, option
+from benchmarks.rollout import run_episodes as rollouts
+from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
+from controllers.registry import parse
+from flexarm_env import presets
+from flexarm_env.vector_env import FlexArmVectorEnv
 
 POLICIES = ("random", "resonant")
 SCENARIOS = ("exp1", "exp2", "exp3", "pick_and_place", "mix")
@@ -91,10 +99,6 @@ def run_episodes(
         ``seed``, ``duration`` (s, the scenario's), ``survival`` (s, when it ended; the duration
         when truncated) and ``end`` (one of :data:`ENDS`).
     """
-    import gymnasium as gym
-
-    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
-
     if policy not in POLICIES:
         return _controller_episodes(scenario, scaling, policy, episodes, seed, preset)
     env = gym.make_vec(
@@ -106,7 +110,6 @@ def run_episodes(
         offset_rate=scaling.rate_limit,
         preset=preset,
     )
-    from flexarm_env.vector_env import FlexArmVectorEnv
 
     base = env.unwrapped
     if not isinstance(base, FlexArmVectorEnv):
@@ -150,7 +153,6 @@ def check_policy(policy: str) -> str:
     """``policy`` if it is one of :data:`POLICIES` or a controller spec, else ValueError naming it."""
     if policy in POLICIES:
         return policy
-    from controllers.registry import parse
 
     try:
         parse(policy)
@@ -163,11 +165,6 @@ def _controller_episodes(
     scenario: str, scaling: Scaling, spec: str, episodes: int, seed: int, preset: str
 ) -> list[dict[str, Any]]:
     """:func:`run_episodes` for a controller: one per arm, acting at every sample."""
-    import controllers
-    from benchmarks.rollout import run_episodes as rollouts
-    from flexarm_env import presets
-    from flexarm_env.vector_env import FlexArmVectorEnv
-
     check_policy(spec)
     config = presets.get(preset).replace(
         scenario=scenario, offset_limit=scaling.offset_limit, offset_rate=scaling.rate_limit
@@ -248,8 +245,6 @@ def plot(summary: list[dict[str, Any]], out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmarks.runinfo import write_figure
-
     tiers = list(dict.fromkeys(e["preset"] for e in summary))
     periods = sorted({e["control_period"] for e in summary})
     fig, axes = plt.subplots(
@@ -321,8 +316,6 @@ class Config:
 
 def measure(args: Config, tier: str) -> list[dict[str, Any]]:
     """Every episode of ``args`` on tier ``tier``: the rows of ``survival.csv``, in case order."""
-    from flexarm_env import presets
-
     rows = []
     dt = presets.get(tier).sensors.dt
     for scenario in args.scenarios:
@@ -363,8 +356,6 @@ def report(summary: list[dict[str, Any]], tiers: tuple[str, ...]) -> str:
 
 def run(args: Config) -> int:
     """Run every case on each tier; write the outputs (module doc) through :func:`benchmarks.runinfo.staged_output`."""
-    from benchmarks.runinfo import staged_output, write_config, write_csv
-
     presets = tiers(args.preset)
     try:
         for policy in args.policies:

@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 
+import estimators
 from benchmarks.argtypes import UsageError, comma_list, fraction, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command, write_report
 from benchmarks.dataclass_args import command_line, option
@@ -69,8 +70,19 @@ from benchmarks.grid import CONTROLLERS, ESTIMATORS, Point, check_axes, check_sc
 from benchmarks.parallel import CaseError, ExecutorOptions, check_rows, executor_from_args
 from benchmarks.runinfo import write_csv, write_figure
 from benchmarks.stats import CONFIDENCE, mean_ci, median_ci
-from benchmarks.table2 import EXPERIMENTS, PAYLOADS
-from benchmarks.vibration import DEFAULT_BAND, EXP1_PAYLOADS, SCENARIOS, _band, check_controllers
+from benchmarks.table2 import EXPERIMENTS, PAYLOADS, noise_free, score_estimators
+from benchmarks.vibration import (
+    DEFAULT_BAND,
+    EXP1_PAYLOADS,
+    METRICS,
+    SCENARIOS,
+    Case,
+    _band,
+    check_controllers,
+    move_metrics,
+    rollout,
+)
+from flexarm_env import record
 
 ESTIMATOR_METRICS = {
     "convergence_time": "s",
@@ -118,9 +130,6 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
         )
 
     if case.kind == "estimator":
-        from benchmarks.table2 import noise_free, score_estimators
-        from flexarm_env import record
-
         try:
             rec = record(case.scenario, payload=case.payload, seed=case.seed, config=config)
         except RuntimeError as err:  # the plant of this point ends the recording (strain limit)
@@ -139,7 +148,6 @@ def run_point(case: SweepCase) -> list[dict[str, Any]]:
             if r["measure"] == "raw":
                 add(r["estimator"], "final_abs_error", 100.0 * abs(r["final_error"]), "%")
         return rows
-    from benchmarks.vibration import METRICS, Case, move_metrics, rollout
 
     scenario_name = case.scenario.split()[0]  # "exp1 m2" -> exp1
     episode = Case(
@@ -414,8 +422,6 @@ class Plan:
 
 def plan_from_args(args: Config | argparse.Namespace) -> Plan:
     """Check every argument (before any output or worker); UsageError names the bad one."""
-    import estimators
-
     presets = tiers(args.preset)
     if not args.grid:
         raise UsageError("give at least one --grid PATH=v1,v2,...")
