@@ -28,14 +28,17 @@ from typing import Any
 
 import numpy as np
 
+import estimators
 from benchmarks.argtypes import comma_list, number, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command
 from benchmarks.convergence import convergence_time, final_error, held
 from benchmarks.dataclass_args import option
+from benchmarks.grid import point_config
 from benchmarks.paper import EXPERIMENTS, PAYLOADS, THRESHOLDS, estimator_start, paper_time
-from benchmarks.parallel import ExecutorOptions, case_key, executor_from_args
+from benchmarks.parallel import ExecutorOptions, case_key, check_pair, check_rows, executor_from_args
 from benchmarks.stats import median_ci, pairwise
 from benchmarks.table2_report import write_outputs
+from flexarm_env import presets, record_batch
 
 SWEEP_SCALES = (0.0, 1.0, 4.0, 16.0, 64.0, 256.0)
 
@@ -113,8 +116,6 @@ class Config(ExecutorOptions):
 # ---------------------------------------------------------------------------- one run
 def noise_point(scale: float, preset: str = "paper") -> tuple[tuple[str, float], ...]:
     """The grid point of a strain-gauge noise scale: the tier's noise σ and tare-bias σ, both × ``scale``."""
-    from flexarm_env import presets
-
     base = presets.get(preset).sensors
     return (
         ("sensors.torque_noise_std", base.torque_noise_std * scale),
@@ -159,8 +160,6 @@ def score_estimators(
         estimator's start on, ``mass`` and its standard error ``std`` in kg, and the raw fit
         ``raw_mass`` (kg, held over rejected samples) (:class:`estimators.EstimateSeries`).
     """
-    import estimators
-
     start = estimator_start(rec.scenario, exp3_start)
     window = (max(rec.scenario.window[0], start), min(rec.scenario.window[1], float(rec.t[-1])))
     keep = rec.t >= start - 1e-9
@@ -202,16 +201,11 @@ ROW_NUMBERS = ("payload_kg", "seed", "noise_scale", "threshold", "time_s", "fina
 
 def check_result(result: Any) -> None:
     """Raise ValueError unless ``result`` has the shape :func:`run_case` returns (a journaled result)."""
-    from benchmarks.parallel import check_pair, check_rows
-
     check_pair(result, lambda rows: check_rows(rows, ROW_KEYS, ROW_NUMBERS), dict)
 
 
 def run_case(case: Case) -> tuple[list[dict[str, Any]], dict[str, Any] | None]:
     """Record one case's seeds, run every estimator on each recording and score it. Pure in its inputs."""
-    from benchmarks.grid import point_config
-    from flexarm_env import record_batch
-
     config = point_config(case.preset, noise_point(case.noise_scale, case.preset))
     recordings = record_batch([(case.experiment, case.payload, seed) for seed in case.seeds], config=config)
     rows: list[dict[str, Any]] = []
@@ -446,6 +440,4 @@ def run(config: Config) -> int:
 
 
 def _available() -> tuple[str, ...]:
-    import estimators
-
     return tuple(estimators.available())

@@ -20,6 +20,7 @@ from benchmarks.command import write_report
 from benchmarks.paper import EXPERIMENTS, PAYLOADS, THRESHOLDS, WINDOWS, cell_time, paper_time
 from benchmarks.runinfo import write_csv, write_figure
 from benchmarks.stats import median_ci
+from flexarm_env import SensorParams
 
 SENSOR_FIGURES = {"exp1": 3, "exp2": 5, "exp3": 7}  # paper figure numbers; estimates are +1
 
@@ -141,8 +142,6 @@ def error_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> s
 
 def sweep_table(summary: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
     """Median 5 % convergence time (s) against the strain-gauge noise σ, payload m2."""
-    from flexarm_env import SensorParams
-
     sigma0 = SensorParams().torque_noise_std
     experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in summary)]
     scales = sorted({r["noise_scale"] for r in summary})
@@ -278,8 +277,6 @@ def plot_sweep(summary: list[dict[str, Any]], estimator_names: Sequence[str], ou
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from flexarm_env import SensorParams
 
     sigma0 = SensorParams().torque_noise_std
     experiments = sorted({r["experiment"] for r in summary})

@@ -40,14 +40,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from tqdm.auto import tqdm
 
+import estimators
+import flexarm_env  # noqa: F401  (registers FlexArm-v1)
 from benchmarks import dataclass_args
 from benchmarks.argtypes import MAX_SEEDS, UsageError, comma_list, out_dir, seed, seed_count
 from benchmarks.dataclass_args import deprecation, option
 from benchmarks.rollout import run_episode
 from benchmarks.runinfo import staged_output, write_config, write_csv
 from benchmarks.stats import mean_t_ci
+from benchmarks.vibration import ORACLES, best_oracle, per_seed
+from controllers.rl import ALGOS, OBS_VARIANTS, RLPolicy, save_metadata, wrap_env
+from flexarm_env import presets
+from flexarm_env.params import RewardParams
+from flexarm_env.presets import build_config
 
 VEC_ENVS = ("native", "dummy", "subproc")
 SCORE_METRICS = ("tip_error_mean", "tip_error_rms", "reward", "peak_torque", "failed")
@@ -201,9 +210,6 @@ class TrainConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        from controllers.rl import ALGOS, OBS_VARIANTS
-        from flexarm_env import presets
-
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
         if self.obs not in OBS_VARIANTS:
@@ -250,8 +256,6 @@ class TrainConfig:
         if self.algo == "ppo" and self.n_envs * self.ppo_n_steps < 2:
             raise ValueError(f"PPO needs n_envs × ppo_n_steps >= 2, got {self.n_envs} × {self.ppo_n_steps}")
         if self.obs == "estimated":
-            import estimators
-
             estimators.make(self.estimator)  # ValueError naming an unknown name
         tiers = self.presets
         if len(tiers) > 1 and self.vec_env != "native":
@@ -313,8 +317,6 @@ class TrainConfig:
         ``preset`` picks one tier of a mix (default: ``self.preset``, all of them, which only the
         native vec env takes).
         """
-        from flexarm_env.params import RewardParams
-
         kwargs: dict[str, Any] = {
             "preset": self.preset if preset is None else preset,
             "scenario": self.scenario,
@@ -329,8 +331,6 @@ class TrainConfig:
 
     def env_config(self, preset: str | None = None) -> Any:
         """The validated :class:`flexarm_env.config.EnvConfig` of tier ``preset`` (default the first)."""
-        from flexarm_env.presets import build_config
-
         kwargs = self.env_kwargs(self.presets[0] if preset is None else preset)
         return build_config(preset=kwargs.pop("preset"), **kwargs)
 
@@ -384,11 +384,6 @@ def config_from_record(settings: Mapping[str, Any]) -> TrainConfig:
 # ---------------------------------------------------------------------- envs
 def make_env(config: TrainConfig) -> Any:
     """One FlexArm-v1 env with the policy's observation and training reward (:func:`controllers.rl.wrap_env`)."""
-    import gymnasium as gym
-
-    import flexarm_env  # noqa: F401  (registers FlexArm-v1)
-    from controllers.rl import wrap_env
-
     env = gym.make("FlexArm-v1", **config.env_kwargs())
     return wrap_env(env, config.obs, config.estimator_name, config.termination_penalty)
 
@@ -423,10 +418,6 @@ def score_episode(predictor: Any, config: TrainConfig, seed: int, preset: str | 
         ``tip_error_mean`` and ``tip_error_rms`` (rad, ``θt − θref``), ``reward`` (the env's, summed),
         ``peak_torque`` (N·m, true base torque), ``steps`` and ``failed`` (0 or 1).
     """
-    import gymnasium as gym
-
-    import flexarm_env  # noqa: F401
-
     env = gym.make("FlexArm-v1", **config.env_kwargs(config.presets[0] if preset is None else preset))
     scale = config.action_scale
     limit = getattr(predictor, "offset_limit", scale)
@@ -525,7 +516,6 @@ def evaluation_callback(config: TrainConfig, out: Path, eval_env: Any) -> Any:
 
 def _callbacks(config: TrainConfig, out: Path, eval_env: Any, seed: int) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback
-    from tqdm.auto import tqdm
 
     class ProgressBar(BaseCallback):
         """A tqdm bar over training steps (SB3's own bar needs rich, not a dependency here)."""
@@ -593,8 +583,6 @@ def train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
 def _train_seed(config: TrainConfig, seed: int, out: Path) -> dict[str, Any]:
     """:func:`train_seed` writing every file into ``out`` (the staged folder)."""
     import torch
-
-    from controllers.rl import RLPolicy, save_metadata
 
     settings = {**record(config), "seed": seed}
     (out / "train_config.json").write_text(json.dumps(settings, indent=2) + "\n")
@@ -750,8 +738,6 @@ def vibration_scores(
         When open loop, ``oracle`` or a spec is not in the summary, the summary has more than one
         tier, or a cell has no oracle's values in ``tidy_csv``.
     """
-    from benchmarks.vibration import ORACLES, best_oracle, per_seed
-
     rows = _read_csv(summary_csv)
     tiers = sorted({r.get("preset") or "paper" for r in rows})
     if len(tiers) > 1:

@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import math
 import time
+import zipfile
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,14 +72,18 @@ from typing import Any, Literal
 
 import numpy as np
 
+import controllers
 from benchmarks.argtypes import UsageError, checked, comma_list, number, out_dir, positive_int, seed_count, tiers
 from benchmarks.command import run_command
 from benchmarks.dataclass_args import option
-from benchmarks.parallel import ExecutorOptions, executor_from_args
+from benchmarks.parallel import ExecutorOptions, check_pair, check_rows, executor_from_args
 from benchmarks.rollout import Episode, run_episodes
 from benchmarks.stats import aggregate, normalized_score, pairwise, run_scores
 from benchmarks.vibration_metrics import COMPARED, METRICS, SCORED, move_metrics
 from benchmarks.vibration_report import aggregate_table, pair_table, plot_profiles, write_outputs
+from flexarm_env import presets
+from flexarm_env.env import FlexArmEnv
+from flexarm_env.vector_env import FlexArmVectorEnv
 
 SCENARIOS = ("pick_and_place", "exp1", "exp2")
 #: The rest after exp2's last period (s), as exp1 has one: the window that scores the stop.
@@ -122,10 +127,6 @@ def rollouts(spec: str, case: Case, config: Any = None) -> list[tuple[Trace, Any
     (:func:`benchmarks.rollout.run_episodes`), which equals single envs. ``config`` (an
     :class:`~flexarm_env.config.EnvConfig`, default the case's tier) is the plant.
     """
-    import controllers
-    from flexarm_env import presets
-    from flexarm_env.vector_env import FlexArmVectorEnv
-
     base = presets.get(case.preset) if config is None else config
     envs = FlexArmVectorEnv(
         len(case.seeds),
@@ -184,8 +185,6 @@ ROW_NUMBERS = ("seed", "move", "payload_kg", "value", "lost")
 
 def check_result(result: Any) -> None:
     """Raise ValueError unless ``result`` has the shape :func:`run_case` returns (a journaled result)."""
-    from benchmarks.parallel import check_pair, check_rows
-
     check_pair(result, lambda rows: check_rows(rows, ROW_KEYS, ROW_NUMBERS), dict)
 
 
@@ -544,11 +543,6 @@ def count_cases(
 def check_controllers(names: Sequence[str]) -> None:
     """Build every controller once here, so that a bad spec (an ``rl:`` path that does not exist)
     is a :class:`UsageError` before any output folder is made or any case is sent to a worker."""
-    import zipfile
-
-    import controllers
-    from flexarm_env.env import FlexArmEnv
-
     if not names:
         raise UsageError("--controllers is empty")
     env = FlexArmEnv()
@@ -561,8 +555,6 @@ def check_controllers(names: Sequence[str]) -> None:
 
 def run(config: Config) -> int:
     """Build the episodes of ``config``, run them, write the benchmark's files and print the report."""
-    import controllers
-
     text = ",".join(controllers.available()) if config.controllers is None else config.controllers
     names = comma_list(text, "controllers")  # free-form specs (rl:PATH): check_controllers builds each
     scenarios = comma_list(config.scenarios, "scenarios", SCENARIOS)
