@@ -413,7 +413,7 @@ def _rliable_estimates(
     resamples: int,
     rng: Callable[[], np.random.RandomState],
 ) -> Aggregate:
-    from rliable import library as rly
+    from rliable import library as rly  # heavy: arch, pandas, statsmodels and matplotlib, about 1.5 s
     from rliable import metrics
 
     def interval(estimate: Mapping[Any, np.ndarray], bounds: Mapping[Any, np.ndarray], key: Any) -> Interval:

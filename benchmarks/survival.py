@@ -38,6 +38,7 @@ deprecation warning.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,7 @@ import numpy as np
 
 import controllers
 import flexarm_env  # noqa: F401  (registers FlexArm-v1)
+from benchmarks import cli
 from benchmarks.argtypes import UsageError, number, out_dir, positive_int, seed, tiers
 from benchmarks.dataclass_args import deprecation, option
 from benchmarks.rollout import run_episodes as rollouts
@@ -377,9 +379,5 @@ def run(args: Config) -> int:
 
 
 if __name__ == "__main__":
-    import sys
-
-    from benchmarks import cli
-
     deprecation("python -m benchmarks.survival is deprecated: run flexarm survival", "benchmarks.survival")
     sys.exit(cli.main(["survival", *sys.argv[1:]]))

@@ -394,7 +394,7 @@ def make_vec_env(config: TrainConfig, n_envs: int, seed: int) -> Any:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     if config.vec_env == "native":
-        from controllers.rl_vec_env import FlexArmVecEnv
+        from controllers.rl_vec_env import FlexArmVecEnv  # imports stable_baselines3 (the rl extra)
 
         base = FlexArmVecEnv(
             n_envs, config.obs, config.estimator_name, config.termination_penalty, **config.env_kwargs()
