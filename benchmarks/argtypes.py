@@ -9,8 +9,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar, overload
 
-from flexarm_env import presets
-
 T = TypeVar("T")
 
 
@@ -90,6 +88,8 @@ def tiers(text: str) -> tuple[str, ...]:
     UsageError
         ``--preset: ...`` naming an unknown tier, or one named twice.
     """
+    from flexarm_env import presets  # scipy: off the path of flexarm --help, which imports this module
+
     try:
         return presets.parse(text)
     except ValueError as err:

@@ -4,8 +4,9 @@ Each module named in :data:`COMMANDS` is one command of the same skeleton: ``Con
 dataclass that is the command line (:mod:`benchmarks.dataclass_args` makes its options and
 ``--help`` from the fields and their numpydoc), and ``run(config) -> int``, which builds the
 cases, runs them, writes the files through :func:`benchmarks.runinfo.staged_output` and prints
-the report. Heavy imports (torch, matplotlib, dask) wait inside ``run`` so that ``flexarm --help``
-stays fast.
+the report. ``flexarm CMD`` imports only CMD's module, and ``flexarm --help`` none, so that a
+command does not pay for the others' imports; the heavy ones (torch, stable-baselines3,
+matplotlib, rliable, dask) wait inside the functions that use them.
 
 Exit status: 0 on success; 2 for a mistake in the arguments or the inputs, printed as one line
 ``flexarm CMD: error: ...`` that names the bad value (argparse errors and
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import os
 import signal
 import sys
@@ -56,11 +58,20 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser with every subcommand whose module is installed."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The top-level parser with every subcommand whose module is installed.
+
+    With ``only``, just that command's module is imported and given its options; the others are
+    listed by name and help line alone (``only=""``: none is imported), so that ``flexarm --help``
+    and ``flexarm CMD`` do not import every command's dependencies.
+    """
     parser = Parser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module_name, help_text) in COMMANDS.items():
+        if only is not None and name != only:
+            if importlib.util.find_spec(module_name) is not None:
+                sub.add_parser(name, help=help_text, description=help_text)
+            continue
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as err:
@@ -91,7 +102,8 @@ def _terminate(signum: int, frame: object) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flexarm`` console script; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv[0] if argv and argv[0] in COMMANDS else "").parse_args(argv)
     runinfo.mark_start()  # config.json names the code this run imports, not a later checkout
     previous = signal.getsignal(signal.SIGTERM)
     try:
