@@ -88,7 +88,7 @@ def tiers(text: str) -> tuple[str, ...]:
     UsageError
         ``--preset: ...`` naming an unknown tier, or one named twice.
     """
-    from flexarm_env import presets  # gymnasium: only once a command runs
+    from flexarm_env import presets  # scipy: off the path of flexarm --help, which imports this module
 
     try:
         return presets.parse(text)
