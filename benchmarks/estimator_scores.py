@@ -194,7 +194,7 @@ def longest_run(t: np.ndarray, mask: np.ndarray) -> float:
 def confident_and_wrong(series: EstimateSeries, truth: np.ndarray, exclude: np.ndarray | None = None) -> float:
     """The longest stretch (s) valid while more than 3 std and more than 5 % off ``truth``.
 
-    Issue 21's criterion for a broken gauge or a wrong model: such a stretch may last at most
+    The criterion for a broken gauge or a wrong model: such a stretch may last at most
     :data:`GAUGE_LIMIT` (:data:`MODEL_LIMIT`). Samples where ``exclude`` holds do not count (the
     grace after a payload change).
     """
