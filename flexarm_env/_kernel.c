@@ -16,13 +16,13 @@
  * envs) and tests/test_compiled.py (against the numpy backend) check that this kernel follows
  * them sample by sample. Built with -ffp-contract=off (no fused multiply-adds, so every rounding
  * is numpy's) and without -ffast-math
- * (NaN and inf keep their IEEE meaning). cos, sin and expm1 are glibc's scalar functions, the ones numpy
- * calls, so they give numpy's bits; the plants are still vectorized across the arms (OpenMP SIMD): their
- * arithmetic runs in vector registers, blocks of arms at a time, and their scalar libm calls in loops of their
- * own (lumped_block, rig_sample_block). The only intended difference is tanh, which numpy computes with its
- * own routine: on the lumped plant the kernel computes it from glibc's libmvec expm1 (documented error
- * <= 4 ulp, vectorized), on the beam from glibc's scalar expm1 as beam._tanh does in numpy (numpy's bits), and
- * the recorded torque of the ideal motor on the beam calls glibc's tanh (within an ulp of numpy's).
+ * (NaN and inf keep their IEEE meaning). The plants are vectorized across the arms (OpenMP SIMD), blocks of
+ * arms at a time. On the beam, cos, sin and the friction's tanh are _elementary.h's: flexarm_env/elementary.py's
+ * operations in its order, which beam.py calls, so they give numpy's bits and vectorize (no calls). On the
+ * lumped plant cos is glibc's scalar cos, numpy's, in a loop of its own (lumped_block), and tanh, which numpy
+ * computes with its own routine, comes from glibc's libmvec expm1 (documented error <= 4 ulp, vectorized); the
+ * recorded torque of the ideal motor on the beam calls glibc's tanh (within an ulp of numpy's). The sensors'
+ * mains sine calls glibc's sin, numpy's.
  *
  * flexarm_env/_kernel_count.cpp compiles this file a second time, as C++ with every double a flop_t that counts
  * the operations done with it (flexarm_env/_flops.h): flexarm perf's flops of an arm-step. FLEXARM_COUNT_FLOPS
@@ -46,8 +46,8 @@ double expm1(double);
 #endif
 
 /* glibc's scalar cos, sin, expm1 and tanh under names of their own, without the vector variant declared above:
- * numpy's cos, sin and expm1 are glibc's, so these calls give numpy's bits. numpy's tanh is its own routine: the
- * beam's friction computes tanh from expm1 (beam._tanh) in both; the ideal motor's recorded torque on the beam
+ * numpy's cos, sin and expm1 are glibc's, so these calls give numpy's bits (the lumped plant's cos, the sensors'
+ * mains sine). numpy's tanh is its own routine: the ideal motor's recorded torque on the beam
  * (dynamics.ideal_motor_torque, numpy's tanh) calls glibc's tanh, within an ulp of numpy's. */
 #ifndef FLEXARM_COUNT_FLOPS /* the counting build (_flops.h) defines its own, which count */
 double scalar_cos(double) __asm__("cos");
@@ -63,6 +63,8 @@ void scalar_sincos(double, double *, double *) __asm__("sincos"); /* glibc's: si
 #define FLEXARM_BLOCK 64
 #define AI __attribute__((always_inline))
 
+#include "_elementary.h" /* fl_cos, fl_sin, fl_sincos, fl_expm1, fl_tanh: elementary.py's operations */
+
 /* tanh z = -expm1(-2|z|) / (expm1(-2|z|) + 2), signed: libmvec's expm1 is about twice as fast as its tanh
  * and keeps the relative precision near 0 (tests/test_compiled.py measures the error against numpy). */
 static inline __attribute__((always_inline)) double tanh_expm1(double z) {
@@ -75,6 +77,25 @@ FLEXARM_TARGETS
 void flexarm_tanh(int64_t n, const double *restrict z, double *restrict out) {
 #pragma omp simd
     for (int64_t i = 0; i < n; i++) out[i] = tanh_expm1(z[i]);
+}
+
+/* For the tests: elementary.py's function `which` (0 sin, 1 cos, 2 expm1, 3 tanh) of n values, in a loop
+ * vectorized as the kernel's are. */
+FLEXARM_TARGETS
+void flexarm_elementary(int64_t which, int64_t n, const double *restrict x, double *restrict out) {
+    if (which == 0) {
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) out[i] = fl_sin(x[i]);
+    } else if (which == 1) {
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) out[i] = fl_cos(x[i]);
+    } else if (which == 2) {
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) out[i] = fl_expm1(x[i]);
+    } else {
+#pragma omp simd
+        for (int64_t i = 0; i < n; i++) out[i] = fl_tanh(x[i]);
+    }
 }
 
 /* Must match flexarm_env/compiled.py:_Batch field for field (only int64, double and pointers). */
@@ -129,8 +150,10 @@ typedef struct {
     const int64_t *stuck_until, *dropout_until;
 } Batch;
 
-/* Checked by flexarm_env/compiled.py: a library built from another version of this file is refused. */
-#define FLEXARM_KERNEL_VERSION 11 /* 10: the rig's beam vectorized across the arms; 11: flexarm_advance_run */
+/* Checked by flexarm_env/compiled.py against its KERNEL_VERSION, with the Batch's size: a library built from another
+ * version is refused. It guards the Batch layout, the entry points and their arguments, and the numerics the tests
+ * hold equal to numpy's (_elementary.h's functions). */
+#define FLEXARM_KERNEL_VERSION 12
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -404,11 +427,8 @@ static inline __attribute__((always_inline)) void check_one(const Batch *restric
 #define FLEXARM_MAX_DOFS 9  /* params.MAX_MODES + 1 */
 #define FLEXARM_MAX_STATE 20 /* 2 (MAX_MODES + 1) + 2 */
 
-/* beam._tanh: tanh from glibc's scalar expm1 (numpy's expm1), the beam's friction in numpy's bits. */
-static inline AI double beam_tanh(double z) {
-    double e = scalar_expm1(-2.0 * fabs(z));
-    return copysign(-e / (e + 2.0), z);
-}
+/* beam._tanh (elementary.tanh): the beam's friction in numpy's bits. */
+static inline AI double beam_tanh(double z) { return fl_tanh(z); }
 
 /* np.sign */
 static inline AI double sign_of(double v) { return (v > 0.0) ? 1.0 : ((v < 0.0) ? -1.0 : ((v == 0.0) ? 0.0 : v)); }
@@ -460,13 +480,13 @@ static inline AI void beam_derivatives(const Batch *restrict b, const int64_t D,
         }
         f[r] = -acc - b->damping_vector[r] * v[r];
     }
-    f[1] = f[1] - tip * b->gravity * b->length * (trig ? trig[0] : scalar_cos(y[1]));
+    f[1] = f[1] - tip * b->gravity * b->length * (trig ? trig[0] : fl_cos(y[1]));
     if (massive || b->mbgl != 0.0) { /* massive: the rig's layout, mbgl != 0 (no branch in a vectorized loop) */
-        double cos_b = trig ? trig[1] : scalar_cos(y[0]);
+        double cos_b = trig ? trig[1] : fl_cos(y[0]);
         for (int64_t r = 0; r < D; r++) f[r] = f[r] - b->gravity_scaled[r] * cos_b;
         double w = b->mean_vector[0] * y[0]; /* beam._mean_deflection */
         for (int64_t c = 1; c < D; c++) w = w + b->mean_vector[c] * y[c];
-        f[0] = f[0] + b->mbgl * (trig ? trig[2] : scalar_sin(y[0])) * w;
+        f[0] = f[0] + b->mbgl * (trig ? trig[2] : fl_sin(y[0])) * w;
     }
     /* derivatives */
     for (int64_t r = 0; r < S; r += 2) dx[r] = xs[r + 1];
@@ -514,14 +534,14 @@ static inline AI double beam_gauge(const Batch *restrict b, const int64_t D, con
     acc[1] = dx[3];
     for (int64_t k = 0; k < D - 2; k++) acc[k + 2] = dx[mode + 2 * k + 1];
     double theta_b = xs[base], theta_t = xs[2];
-    double gamma = tip * (b->length2) * acc[1] + tip * b->gravity * b->length * (trig ? trig[0] : scalar_cos(theta_t));
+    double gamma = tip * (b->length2) * acc[1] + tip * b->gravity * b->length * (trig ? trig[0] : fl_cos(theta_t));
     gamma = gamma + b->damping * xs[3];
     if (massive || b->ml2 != 0.0) {
         double inertial = b->inertia_rows[0] * acc[0];
         for (int64_t k = 1; k < D; k++) inertial = inertial + b->inertia_rows[k] * acc[k];
         double w_bar = b->mean[0] * (theta_t - theta_b);
         for (int64_t k = 0; k < D - 2; k++) w_bar = w_bar + b->mean[k + 1] * xs[mode + 2 * k];
-        double weight = 0.5 * (trig ? trig[1] : scalar_cos(theta_b)) - (trig ? trig[2] : scalar_sin(theta_b)) * w_bar;
+        double weight = 0.5 * (trig ? trig[1] : fl_cos(theta_b)) - (trig ? trig[2] : fl_sin(theta_b)) * w_bar;
         gamma = gamma + b->ml2 * inertial + b->mbgl * weight;
     }
     return gamma;
@@ -581,19 +601,20 @@ static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const 
 /* The rig's beam (4 link coordinates y = [θb, θt, r2, r3] at state positions 2, 1, 3, 4, the gear with
  * backlash, the motor driven by its torque) for the arms i0 … i0 + m − 1 (m <= FLEXARM_BLOCK), vectorized
  * across the arms: beam_sample_one's operations in its order, stage by stage over the block, so every bit
- * is the same (IEEE arithmetic without contraction). glibc's scalar cos, sin and expm1 (numpy's bits) run
- * first in a loop of their own (rig_trig): a loop with a call and a branch does not vectorize.
+ * is the same (IEEE arithmetic without contraction). The stage's cos, sin and expm1 (_elementary.h's, numpy's
+ * bits) run first, vectorized, in a loop of their own (rig_trig), whose results the stage's loop reads.
  * With live, an arm where live[i] == 0 is computed and its results dropped. */
 static const int64_t RIG_POSITIONS[4] = {2, 1, 3, 4};
 
 /* cos θt, cos θb, sin θb, the friction's expm1(−2|z|) and z = θm'/v_c of the block's states x (rows of lanes). */
 static inline AI void rig_trig(const Batch *restrict b, int64_t m, double *restrict x,
                                double *restrict trig) {
+#pragma omp simd
     for (int64_t j = 0; j < m; j++) {
-        trig[0 * FLEXARM_BLOCK + j] = scalar_cos(x[2 * FLEXARM_BLOCK + j]);
-        scalar_sincos(x[4 * FLEXARM_BLOCK + j], &trig[2 * FLEXARM_BLOCK + j], &trig[1 * FLEXARM_BLOCK + j]);
+        trig[0 * FLEXARM_BLOCK + j] = fl_cos(x[2 * FLEXARM_BLOCK + j]);
+        fl_sincos(x[4 * FLEXARM_BLOCK + j], &trig[2 * FLEXARM_BLOCK + j], &trig[1 * FLEXARM_BLOCK + j]);
         const double z = x[1 * FLEXARM_BLOCK + j] / b->coulomb_velocity;
-        trig[3 * FLEXARM_BLOCK + j] = scalar_expm1(-2.0 * fabs(z));
+        trig[3 * FLEXARM_BLOCK + j] = fl_expm1(-2.0 * fabs(z));
         trig[4 * FLEXARM_BLOCK + j] = z;
     }
 }

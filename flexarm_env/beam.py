@@ -63,6 +63,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import brentq
 
+from flexarm_env import elementary
 from flexarm_env.params import LinkParams, MotorParams
 
 Array = NDArray[np.float64]
@@ -301,7 +302,7 @@ def gauge_torque(model: BeamModel, x: Array, dx: Array, tip_mass: Any) -> Any:
     rows = model.inertia_rows  # (Mᵦ,b + Mᵦ,t) / (Mb l²) without the tip mass
     acc = [dx[model.base_index + 1], dx[3]] + [dx[model.mode_index + 2 * k + 1] for k in range(model.n_modes - 1)]
     theta_b, theta_t = x[model.base_index], x[2]
-    gamma = tip_mass * link.length**2 * acc[1] + tip_mass * link.gravity * link.length * np.cos(theta_t)
+    gamma = tip_mass * link.length**2 * acc[1] + tip_mass * link.gravity * link.length * elementary.cos(theta_t)
     gamma = gamma + link.damping * x[3]
     if ml2:
         inertial = rows[0] * acc[0]
@@ -310,7 +311,8 @@ def gauge_torque(model: BeamModel, x: Array, dx: Array, tip_mass: Any) -> Any:
         w_bar = model.mean[0] * (theta_t - theta_b)
         for k in range(model.n_modes - 1):
             w_bar = w_bar + model.mean[k + 1] * x[model.mode_index + 2 * k]
-        weight = 0.5 * np.cos(theta_b) - np.sin(theta_b) * w_bar
+        sin_b, cos_b = elementary.sincos(theta_b)
+        weight = 0.5 * cos_b - sin_b * w_bar
         gamma = gamma + ml2 * inertial + link.beam_mass * link.gravity * link.length * weight
     return gamma
 
@@ -328,12 +330,12 @@ def _link_forces(model: BeamModel, x: Any, tip_mass: Any, theta_b: Any = None) -
         y = np.array(y, dtype=float)
         y[0] = theta_b
     forces = -_stiffness_product(model, y) - model.damping_vector.reshape((-1,) + (1,) * (y.ndim - 1)) * rates
-    forces[1] -= tip_mass * link.gravity * link.length * np.cos(y[1])
+    forces[1] -= tip_mass * link.gravity * link.length * elementary.cos(y[1])
     mbgl = link.beam_mass * link.gravity * link.length
     if mbgl:
-        cos_b = np.cos(y[0])
+        sin_b, cos_b = elementary.sincos(y[0])
         forces -= (mbgl * model.gravity_vector).reshape((-1,) + (1,) * (y.ndim - 1)) * cos_b
-        forces[0] += mbgl * np.sin(y[0]) * _mean_deflection(model, y)
+        forces[0] += mbgl * sin_b * _mean_deflection(model, y)
     return forces
 
 
@@ -374,15 +376,13 @@ def _friction(theta_m_dot: Any, motor: MotorParams) -> Any:
 
 
 def _tanh(z: Any) -> Any:
-    """``tanh z`` from ``expm1``: ``−e / (e + 2)``, ``e = expm1(−2|z|)``, with the sign of ``z`` (within 2 ulp).
+    """``tanh z`` (:func:`flexarm_env.elementary.tanh`: from ``expm1``, within 3 ulp).
 
     Not ``np.tanh``: numpy's tanh is its own vectorized routine, which no other implementation
-    reproduces, while its ``expm1`` is the C library's. Through the gear's stiff contact an ulp of
-    the friction grows to 1e-12 of the beam's mode rates, so the compiled kernel, which computes
-    this same formula with the C library's ``expm1``, could only follow numpy that far.
+    reproduces. Through the gear's stiff contact an ulp of the friction grows to 1e-12 of the
+    beam's mode rates, so the compiled kernel computes this same function, operation for operation.
     """
-    e = np.expm1(-2.0 * np.abs(z))
-    return np.copysign(-e / (e + 2.0), z)
+    return elementary.tanh(z)
 
 
 def derivatives(

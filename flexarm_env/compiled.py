@@ -37,7 +37,9 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 11
+KERNEL_VERSION = 12
+#: The functions of flexarm_elementary, in the order of its argument ``which``.
+ELEMENTARY = ("sin", "cos", "expm1", "tanh")
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
 _COUNTING: ctypes.CDLL | None = None
@@ -125,6 +127,8 @@ def load() -> ctypes.CDLL | None:
             return None
         library.flexarm_tanh.argtypes = [ctypes.c_int64, _P, _P]
         library.flexarm_tanh.restype = None
+        library.flexarm_elementary.argtypes = [ctypes.c_int64, ctypes.c_int64, _P, _P]
+        library.flexarm_elementary.restype = None
         library.flexarm_fma_loop.argtypes = [ctypes.c_int64, ctypes.c_double, ctypes.c_double, _P]
         library.flexarm_fma_loop.restype = ctypes.c_double
         _LIBRARY = library
@@ -605,3 +609,18 @@ class Kernel:
         out = np.empty_like(z)
         self._library.flexarm_tanh(z.size, z.ctypes.data, out.ctypes.data)
         return out
+
+
+def elementary(name: str, x: np.ndarray) -> np.ndarray:
+    """The kernel's function ``name`` (one of :data:`ELEMENTARY`, from ``_elementary.h``) of a float64 array.
+
+    For the tests: the values come from a loop vectorized as the kernel's are, and
+    :mod:`flexarm_env.elementary` is the same function in numpy. Needs the built kernel.
+    """
+    library = load()
+    if library is None:
+        raise RuntimeError(unavailable_reason())
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    library.flexarm_elementary(ELEMENTARY.index(name), x.size, x.ctypes.data, out.ctypes.data)
+    return out

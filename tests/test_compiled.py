@@ -13,9 +13,11 @@ How equal the backends are, per quantity (:func:`assert_backends_agree`):
   ``motor_torque``) and every state component: ``|compiled − numpy| <= 1e-12 × the quantity's
   largest magnitude over the run``. What differs is ``tanh``, which numpy computes with its own routine:
   on the lumped plant the kernel's comes from libmvec's ``expm1`` (<= 4 ulp), and the ideal motor's
-  recorded torque on the beam calls glibc's (about an ulp away). ``cos``, ``sin`` and ``expm1`` are
-  glibc's scalar functions, numpy's own, and everything else is numpy's arithmetic in numpy's order: the
-  beam agrees bit for bit, the lumped plant within a few ulp (:data:`LUMPED_RTOL`).
+  recorded torque on the beam calls glibc's (about an ulp away). On the lumped plant ``cos`` is glibc's
+  scalar function, numpy's own; on the beam ``cos``, ``sin`` and the friction's ``tanh`` are
+  :mod:`flexarm_env.elementary`'s in both backends (tests/test_elementary.py), and everything else is
+  numpy's arithmetic in numpy's order: the beam agrees bit for bit, the lumped plant within a few ulp
+  (:data:`LUMPED_RTOL`).
 
 ``make test`` sets ``FLEXARM_REQUIRE_COMPILED=1``: there a kernel that failed to build is a failure,
 not a skip.
@@ -136,7 +138,7 @@ def test_compiled_follows_numpy_backend_over_many_episodes(preset: str, motor: s
         envs["numpy"], envs["compiled"], 3300, lambda k: rng.uniform(-0.3, 0.3, size=(n, 1))
     )
     assert ends >= n  # every arm's episode ended and was reset
-    if preset != "paper":  # the beam's kernel is numpy's arithmetic with numpy's libm: every bit (measured)
+    if preset != "paper":  # the beam's kernel is numpy's arithmetic with elementary.py's functions: every bit
         assert worst["state"] == 0.0, worst
     else:  # measured: state 6e-17 (servo), 0 (ideal); motor torque 3.6e-16 (servo), 1.4e-16 (ideal)
         assert max(worst.values()) <= LUMPED_RTOL, worst
