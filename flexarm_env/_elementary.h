@@ -76,11 +76,13 @@ FL_INLINE void fl_sincos(double x, double *restrict sin_x, double *restrict cos_
     const double hz = 0.5 * z;
     const double wc = 1.0 - hz;
     const double c = wc + (((1.0 - wc) - hz) + (z * rc - y0 * y1));
-    /* the quadrant */
+    /* the quadrant: every comparison and negation done, then selected (the same operations for every x) */
     const int odd = (q == 1.0) | (q == -1.0);
+    const int negative_sin = (q < -0.5) | (q > 1.5), negative_cos = (q > 0.5) | (q < -1.5);
     const double sin_r = odd ? c : s, cos_r = odd ? s : c;
-    *sin_x = ((q < -0.5) | (q > 1.5)) ? -sin_r : sin_r;
-    *cos_x = ((q > 0.5) | (q < -1.5)) ? -cos_r : cos_r;
+    const double minus_sin = -sin_r, minus_cos = -cos_r;
+    *sin_x = negative_sin ? minus_sin : sin_r;
+    *cos_x = negative_cos ? minus_cos : cos_r;
 }
 
 /* sin x (x in rad): elementary.sin */
@@ -130,7 +132,8 @@ FL_INLINE double fl_expm1(double x) {
     e = (r * (e - c) - c) - hxs;
     const double first = 0.5 * (r - e) - 0.5;                  /* k = −1 */
     const double far = (1.0 - (e - r)) * fl_pow2(k) - 1.0; /* k <= −2 */
-    return (k == 0.0) ? near : ((k == -1.0) ? first : far);
+    const int k0 = k == 0.0, k1 = k == -1.0; /* both compared for every x */
+    return k0 ? near : (k1 ? first : far);
 }
 
 /* tanh z: elementary.tanh (−e / (e + 2), e = expm1(−2|z|), with the sign of z) */

@@ -83,15 +83,7 @@ static inline flop_t copysign(flop_t a, flop_t b) {
 static inline bool isfinite(flop_t a) { return flop_counts[FLOP_CMP]++, std::isfinite(a.v); }
 static inline bool isnan(flop_t a) { return flop_counts[FLOP_CMP]++, std::isnan(a.v); }
 /* The beam's calls of glibc's scalar functions (declared with __asm__ names in the normal build). */
-static inline flop_t scalar_cos(flop_t a) { return cos(a); }
 static inline flop_t scalar_sin(flop_t a) { return sin(a); }
-static inline flop_t scalar_tanh(flop_t a) { return tanh(a); }
-static inline flop_t scalar_expm1(flop_t a) { return expm1(a); }
-/* glibc's sincos, counted as the sin and the cos it gives */
-static inline void scalar_sincos(flop_t a, flop_t *s, flop_t *c) {
-    *s = sin(a);
-    *c = cos(a);
-}
 
 extern "C" {
 /* The counters' names, comma-separated, in the order of flexarm_flop_counts. */

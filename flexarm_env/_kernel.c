@@ -17,12 +17,9 @@
  * them sample by sample. Built with -ffp-contract=off (no fused multiply-adds, so every rounding
  * is numpy's) and without -ffast-math
  * (NaN and inf keep their IEEE meaning). The plants are vectorized across the arms (OpenMP SIMD), blocks of
- * arms at a time. On the beam, cos, sin and the friction's tanh are _elementary.h's: flexarm_env/elementary.py's
- * operations in its order, which beam.py calls, so they give numpy's bits and vectorize (no calls). On the
- * lumped plant cos is glibc's scalar cos, numpy's, in a loop of its own (lumped_block), and tanh, which numpy
- * computes with its own routine, comes from glibc's libmvec expm1 (documented error <= 4 ulp, vectorized); the
- * recorded torque of the ideal motor on the beam calls glibc's tanh (within an ulp of numpy's). The sensors'
- * mains sine calls glibc's sin, numpy's.
+ * arms at a time. Their cos, sin and tanh (the friction's, and the ideal motor's recorded torque) are
+ * _elementary.h's: flexarm_env/elementary.py's operations in its order, which beam.py and dynamics.py call, so
+ * they give numpy's bits and vectorize (no calls). The sensors' mains sine calls glibc's sin, numpy's np.sin.
  *
  * flexarm_env/_kernel_count.cpp compiles this file a second time, as C++ with every double a flop_t that counts
  * the operations done with it (flexarm_env/_flops.h): flexarm perf's flops of an arm-step. FLEXARM_COUNT_FLOPS
@@ -38,45 +35,23 @@
 #define FLEXARM_TARGETS
 #endif
 
-/* libmvec's vector expm1 in the vectorized loops that call expm1 (tanh_expm1: the lumped plant's friction and the
- * ideal motor's recorded torque). cos has no vector variant here: the kernel calls glibc's scalar cos. */
-#ifdef FLEXARM_LIBMVEC
-#pragma omp declare simd notinbranch
-double expm1(double);
-#endif
-
-/* glibc's scalar cos, sin, expm1 and tanh under names of their own, without the vector variant declared above:
- * numpy's cos, sin and expm1 are glibc's, so these calls give numpy's bits (the lumped plant's cos, the sensors'
- * mains sine). numpy's tanh is its own routine: the ideal motor's recorded torque on the beam
- * (dynamics.ideal_motor_torque, numpy's tanh) calls glibc's tanh, within an ulp of numpy's. */
-#ifndef FLEXARM_COUNT_FLOPS /* the counting build (_flops.h) defines its own, which count */
-double scalar_cos(double) __asm__("cos");
+/* glibc's scalar sin, numpy's np.sin, for the sensors' mains sine (its bits are numpy's). */
+#ifndef FLEXARM_COUNT_FLOPS /* the counting build (_flops.h) defines its own, which counts */
 double scalar_sin(double) __asm__("sin");
-double scalar_tanh(double) __asm__("tanh");
-double scalar_expm1(double) __asm__("expm1");
-void scalar_sincos(double, double *, double *) __asm__("sincos"); /* glibc's: sin's and cos's bits, one reduction */
 #endif
 
-/* The arms a vectorized plant loop takes at a time (rig_sample_block, lumped_block): its scalar libm calls run
- * first, in a loop of their own over the block (a loop with a call does not vectorize), into arrays that the
- * vectorized arithmetic then reads. */
+/* The arms a vectorized plant loop takes at a time (rig_sample_block, lumped_block): each stage's cos, sin and
+ * expm1 run first, in a vectorized loop of their own over the block, into arrays that the stage's loop reads. */
 #define FLEXARM_BLOCK 64
 #define AI __attribute__((always_inline))
 
 #include "_elementary.h" /* fl_cos, fl_sin, fl_sincos, fl_expm1, fl_tanh: elementary.py's operations */
 
-/* tanh z = -expm1(-2|z|) / (expm1(-2|z|) + 2), signed: libmvec's expm1 is about twice as fast as its tanh
- * and keeps the relative precision near 0 (tests/test_compiled.py measures the error against numpy). */
-static inline __attribute__((always_inline)) double tanh_expm1(double z) {
-    double e = expm1(-2.0 * fabs(z));
-    return copysign(-e / (e + 2.0), z);
-}
-
-/* For the tests: tanh_expm1 of n values, in a loop vectorized as the kernel's are. */
+/* For the tests: the kernel's tanh (fl_tanh) of n values, in a loop vectorized as the kernel's are. */
 FLEXARM_TARGETS
 void flexarm_tanh(int64_t n, const double *restrict z, double *restrict out) {
 #pragma omp simd
-    for (int64_t i = 0; i < n; i++) out[i] = tanh_expm1(z[i]);
+    for (int64_t i = 0; i < n; i++) out[i] = fl_tanh(z[i]);
 }
 
 /* For the tests: elementary.py's function `which` (0 sin, 1 cos, 2 expm1, 3 tanh) of n values, in a loop
@@ -162,7 +137,7 @@ typedef struct {
 } Deriv;
 
 /* dynamics._free_motor with motor_acceleration and tip_acceleration inlined, given cos_t = cos θt (of x2, from
- * the block's loop of scalar cos, lumped_cos) and friction_tanh = tanh(θm'/ωc) (of x1). */
+ * the block's loop of cos, lumped_cos) and friction_tanh = tanh(θm'/ωc) (of x1). */
 static inline __attribute__((always_inline)) Deriv free_motor(const Batch *b, double x0, double x1, double x2,
                                                               double x3, double cos_t, double friction_tanh,
                                                               double u, double m) {
@@ -243,23 +218,23 @@ static inline __attribute__((always_inline)) void prescribed_end_one(const Batch
     double gamma = b->stiffness * (theta_m - x[2 * n + i]);
     int64_t k = b->base[i] + b->step[i] + 1;
     b->motor_torque[i] = gamma + b->inertia * b->ref[2 * b->ref_len + k] + b->viscous * theta_m_dot +
-                         b->coulomb * tanh_expm1(theta_m_dot / b->coulomb_velocity);
+                         b->coulomb * fl_tanh(theta_m_dot / b->coulomb_velocity);
 }
 
 /* ---------------------------------------------------------------------------------------------------
  * The lumped plant's RK4 over a sample (dynamics.rk4 of _free_motor with the motor torque held, or of
  * _prescribed_motor for the ideal motor, dynamics.step_prescribed_stages) for the arms i0 … i0 + m − 1
- * (m <= FLEXARM_BLOCK), stage by stage over the block: first the stage's cos θt in a scalar loop of its own
- * (lumped_cos: glibc's cos, numpy's bits), then the stage's arithmetic, vectorized across the arms, in
- * dynamics.rk4's order (IEEE arithmetic without contraction, so every rounding is numpy's). The friction's tanh
- * stays in the vectorized loop (tanh_expm1, libmvec's expm1): numpy's tanh is its own routine, which no libm
- * call reproduces. The block's arrays are rows of FLEXARM_BLOCK lanes: θm, θm', θt, θt' (the ideal motor
+ * (m <= FLEXARM_BLOCK), stage by stage over the block: first the stage's cos θt in a loop of its own
+ * (lumped_cos: fl_cos, numpy's bits), then the stage's arithmetic, vectorized across the arms, in
+ * dynamics.rk4's order (IEEE arithmetic without contraction, so every rounding is numpy's), the friction's tanh
+ * (fl_tanh, dynamics' elementary.tanh) inline. The block's arrays are rows of FLEXARM_BLOCK lanes: θm, θm', θt, θt' (the ideal motor
  * integrates the tip only, rows 2 and 3).
  * --------------------------------------------------------------------------------------------------- */
 
-/* cos θt of the block's states x: glibc's scalar cos, numpy's bits. */
+/* cos θt of the block's states x: elementary.cos (fl_cos), numpy's bits, vectorized. */
 static inline AI void lumped_cos(int64_t m, const double *restrict x, double *restrict cos_t) {
-    for (int64_t j = 0; j < m; j++) cos_t[j] = scalar_cos(x[2 * FLEXARM_BLOCK + j]);
+#pragma omp simd
+    for (int64_t j = 0; j < m; j++) cos_t[j] = fl_cos(x[2 * FLEXARM_BLOCK + j]);
 }
 
 /* Entry q of an RK4 stage's rows, k its derivative: the accumulator k1 + 2 k2 + 2 k3 (in that order) and the
@@ -287,7 +262,7 @@ static inline AI void lumped_stage(const Batch *restrict b, int64_t i, int64_t j
                                    double *x, double *t, double *restrict acc) {
     const int64_t B = FLEXARM_BLOCK;
     const double x1 = in[B + j];
-    Deriv d = free_motor(b, in[j], x1, in[2 * B + j], in[3 * B + j], cos_t[j], tanh_expm1(x1 / b->coulomb_velocity),
+    Deriv d = free_motor(b, in[j], x1, in[2 * B + j], in[3 * B + j], cos_t[j], fl_tanh(x1 / b->coulomb_velocity),
                          b->motor_torque[i], b->mass[i]);
     rk4_update(stage, j, d.d0, h, half, sixth, x, t, acc);
     rk4_update(stage, B + j, d.d1, h, half, sixth, x, t, acc);
@@ -589,7 +564,7 @@ static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const 
         /* dynamics.ideal_motor_torque with the reference acceleration at the next sample */
         int64_t k = b->base[i] + b->step[i] + 1;
         b->motor_torque[i] = gamma + b->inertia * b->ref[2 * b->ref_len + k] + b->viscous * p1 +
-                             b->coulomb * scalar_tanh(p1 / b->coulomb_velocity);
+                             b->coulomb * fl_tanh(p1 / b->coulomb_velocity);
     } else {
         beam_derivatives(b, D, backlash, prescribed, 0, b->positions, 0, xs, tip, inv, torque, 0.0, 0.0, 0.0, k1);
         gamma = beam_gauge(b, D, backlash, 0, 0, xs, k1, tip);

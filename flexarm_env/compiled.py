@@ -7,11 +7,10 @@ operation by operation: :mod:`flexarm_env.dynamics` (the paper's lumped plant),
 :mod:`flexarm_env.beam` (the beam with mass and the gear with backlash),
 :mod:`flexarm_env.sensors` (the paper's gauge channel, and the rig's with drift, mains, low-pass,
 delay and the ``hard`` tier's faults) and :func:`flexarm_env.task.reward`;
-``tests/test_compiled.py`` holds it to them on every tier. It calls glibc's scalar ``cos``, ``sin``
-and ``expm1``, numpy's own, so the beam agrees with numpy bit for bit. What differs is ``tanh``,
-numpy's own routine: on the lumped plant the kernel computes it from glibc's vector ``expm1``
-(libmvec, on x86-64 Linux), which leaves the motor rate a few ulp from numpy's; on the beam the
-ideal motor's recorded torque calls glibc's ``tanh`` (within an ulp of numpy's).
+``tests/test_compiled.py`` holds it to them on every tier. Its ``cos``, ``sin`` and ``tanh`` are
+:mod:`flexarm_env.elementary`'s, which the reference kernels call too (``_elementary.h``: the same
+IEEE operations in the same order, vectorized), and the sensors' mains sine is glibc's ``sin``,
+numpy's own: both plants agree with numpy bit for bit.
 
 This module only loads the library and lays the batch out for it (:class:`Kernel`); the
 vector env owns the arrays. It also measures the distance to the limit that ``flexarm perf``
@@ -604,7 +603,7 @@ class Kernel:
         return self.outputs()
 
     def tanh(self, z: np.ndarray) -> np.ndarray:
-        """The kernel's ``tanh`` (from libmvec's ``expm1``) of a float64 array, for the tests."""
+        """The kernel's ``tanh`` (``fl_tanh``, :func:`flexarm_env.elementary.tanh`) of float64 values, for tests."""
         z = np.ascontiguousarray(z, dtype=np.float64)
         out = np.empty_like(z)
         self._library.flexarm_tanh(z.size, z.ctypes.data, out.ctypes.data)

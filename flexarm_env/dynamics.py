@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from flexarm_env import elementary
 from flexarm_env.params import LinkParams, MotorParams
 
 Components = tuple[Any, Any, Any, Any]
@@ -42,6 +43,16 @@ Array = NDArray[np.float64]
 
 
 # --------------------------------------------------------------------------- kernels
+def _cos(theta: Any, xp: ModuleType) -> Any:
+    """``cos θ``: :func:`flexarm_env.elementary.cos` on arrays (the kernel's bits), ``math.cos`` on floats."""
+    return elementary.cos(theta) if xp is np else xp.cos(theta)
+
+
+def _tanh(z: Any, xp: ModuleType) -> Any:
+    """``tanh z``: :func:`flexarm_env.elementary.tanh` on arrays (the kernel's bits), ``math.tanh`` on floats."""
+    return elementary.tanh(z) if xp is np else xp.tanh(z)
+
+
 def coupling_torque(theta_m: Any, theta_t: Any, link: LinkParams) -> Any:
     """Coupling torque ``Γ = c (θm − θt)`` (N·m), paper eq. (3)."""
     return link.stiffness * (theta_m - theta_t)
@@ -52,14 +63,14 @@ def tip_acceleration(
 ) -> Any:
     """Tip angular acceleration ``θt''`` (rad/s²) from paper eq. (1)."""
     gamma = link.stiffness * (theta_m - theta_t)
-    return (gamma - link.damping * theta_t_dot - mass * link.gravity * link.length * xp.cos(theta_t)) / (
+    return (gamma - link.damping * theta_t_dot - mass * link.gravity * link.length * _cos(theta_t, xp)) / (
         mass * link.length**2
     )
 
 
 def motor_acceleration(theta_m_dot: Any, gamma: Any, torque: Any, motor: MotorParams, xp: ModuleType = np) -> Any:
     """Motor angular acceleration ``θm''`` (rad/s²) from the actuator equation."""
-    friction = motor.viscous * theta_m_dot + motor.coulomb * xp.tanh(theta_m_dot / motor.coulomb_velocity)
+    friction = motor.viscous * theta_m_dot + motor.coulomb * _tanh(theta_m_dot / motor.coulomb_velocity, xp)
     return (torque - gamma - friction) / motor.inertia
 
 
@@ -208,7 +219,7 @@ def ideal_motor_torque(theta_m_dot: Any, theta_m_ddot: Any, gamma: Any, motor: M
         gamma
         + motor.inertia * theta_m_ddot
         + motor.viscous * theta_m_dot
-        + motor.coulomb * xp.tanh(theta_m_dot / motor.coulomb_velocity)
+        + motor.coulomb * _tanh(theta_m_dot / motor.coulomb_velocity, xp)
     )
 
 

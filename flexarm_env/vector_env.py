@@ -135,9 +135,9 @@ class FlexArmVectorEnv(VectorEnv):
       (drive, RK4, sensors, reward, observation) of both plants (the paper's lumped one, the
       beam with mass and the gear with backlash) and both gauge channels (the paper's, the
       rig's with its faults), for every motor and control mode. Its observations, episode
-      ends and events equal the numpy backend's; states, rewards and infos agree to rounding
-      (its ``tanh``, and on the lumped plant its ``cos``, are not numpy's):
-      ``tests/test_compiled.py`` measures how closely.
+      ends and events equal the numpy backend's, and so do states, rewards and infos, bit for
+      bit (both compute ``cos``, ``sin`` and ``tanh`` with :mod:`flexarm_env.elementary`'s
+      operations): ``tests/test_compiled.py`` checks it.
     - ``"auto"`` (default): ``"compiled"`` where it is built and covers the configuration
       (every configuration today), else ``"numpy"``. The attribute ``backend`` tells which one runs.
 

@@ -11,13 +11,10 @@ How equal the backends are, per quantity (:func:`assert_backends_agree`):
   ``time`` and ``payload``: bit for bit;
 - rewards, every other info value (``theta_t``, ``theta_t_dot``, ``theta_m_true``, ``torque_true``,
   ``motor_torque``) and every state component: ``|compiled − numpy| <= 1e-12 × the quantity's
-  largest magnitude over the run``. What differs is ``tanh``, which numpy computes with its own routine:
-  on the lumped plant the kernel's comes from libmvec's ``expm1`` (<= 4 ulp), and the ideal motor's
-  recorded torque on the beam calls glibc's (about an ulp away). On the lumped plant ``cos`` is glibc's
-  scalar function, numpy's own; on the beam ``cos``, ``sin`` and the friction's ``tanh`` are
-  :mod:`flexarm_env.elementary`'s in both backends (tests/test_elementary.py), and everything else is
-  numpy's arithmetic in numpy's order: the beam agrees bit for bit, the lumped plant within a few ulp
-  (:data:`LUMPED_RTOL`).
+  largest magnitude over the run``, a bound the tests hold tighter where they can. ``cos``, ``sin``
+  and ``tanh`` are :mod:`flexarm_env.elementary`'s in both backends (tests/test_elementary.py), the
+  sensors' mains sine glibc's ``sin`` (numpy's) in both, and everything else is numpy's arithmetic in
+  numpy's order: the beam and the lumped plant agree bit for bit (:data:`LUMPED_RTOL`).
 
 ``make test`` sets ``FLEXARM_REQUIRE_COMPILED=1``: there a kernel that failed to build is a failure,
 not a skip.
@@ -53,10 +50,9 @@ def test_kernel_is_built_where_required() -> None:
 RTOL = 1e-12
 #: The quantities that agree bit for bit.
 EXACT = ("obs", "terminated", "truncated", "time", "payload", "payload_changed", "event", "failure")
-#: The lumped plant's agreement (paper tier), relative as :data:`RTOL`: its RK4 calls glibc's scalar cos (numpy's
-#: bits) and differs from numpy only in the friction's tanh, a few ulp of the motor rate (measured: 4.4e-16 rad/s,
-#: in about 1 % of the samples; the motor and tip angles and the tip rate bit for bit in these runs).
-LUMPED_RTOL = 1e-15
+#: The lumped plant's agreement (paper tier), relative as :data:`RTOL`: none, every bit. Its cos and tanh are
+#: flexarm_env.elementary's in both backends, and the rest is numpy's arithmetic in numpy's order.
+LUMPED_RTOL = 0.0
 
 
 class Agreement:
@@ -140,7 +136,7 @@ def test_compiled_follows_numpy_backend_over_many_episodes(preset: str, motor: s
     assert ends >= n  # every arm's episode ended and was reset
     if preset != "paper":  # the beam's kernel is numpy's arithmetic with elementary.py's functions: every bit
         assert worst["state"] == 0.0, worst
-    else:  # measured: state 6e-17 (servo), 0 (ideal); motor torque 3.6e-16 (servo), 1.4e-16 (ideal)
+    else:
         assert max(worst.values()) <= LUMPED_RTOL, worst
 
 
@@ -193,11 +189,9 @@ def test_runs_of_samples_in_one_call_are_numpys_samples(preset: str) -> None:
 
 
 @needs_kernel
-def test_the_lumped_plant_is_within_a_few_ulp_of_numpy() -> None:
+def test_the_lumped_plant_is_numpys_bit_for_bit() -> None:
     # The paper tier's pick-and-place at frame_skip 10, runs of samples and single samples, full-range actions that
-    # strain arms: the lumped plant within LUMPED_RTOL of numpy, every quantity. Measured: state 1.7e-16, motor
-    # torque 1.8e-16, reward 1.3e-16; theta_t, theta_t_dot, theta_m_true and torque_true bit for bit. (With
-    # libmvec's vector cos in the RK4 the motor torque drifted 1.03e-12 of its largest magnitude here, past RTOL.)
+    # strain arms: the lumped plant within LUMPED_RTOL (0) of numpy, every quantity.
     worst, ends = _frame_skip_pick_and_place("paper", 16)
     assert ends >= 16
     assert max(worst.values()) <= LUMPED_RTOL, worst
@@ -238,7 +232,7 @@ def test_compiled_flags_a_non_finite_state_like_numpy() -> None:
 
 
 @needs_kernel
-def test_kernel_tanh_within_4_ulp_of_numpy() -> None:
+def test_kernel_tanh_within_3_ulp_of_numpy() -> None:
     kernel = compiled.Kernel(1, "servo", 1, *_params())
     z = np.concatenate(
         [
@@ -250,7 +244,7 @@ def test_kernel_tanh_within_4_ulp_of_numpy() -> None:
     )
     got, want = kernel.tanh(z), np.tanh(z)
     ulp = np.abs(got - want) / np.spacing(np.abs(want))
-    assert np.max(ulp) <= 4.0  # measured 3 ulp
+    assert np.max(ulp) <= 3.0
     assert np.array_equal(np.signbit(got[z == 0.0]), np.signbit(z[z == 0.0]))
     assert np.isnan(kernel.tanh(np.array([np.nan]))[0])
 
@@ -374,19 +368,25 @@ needs_counting = pytest.mark.skipif(
     reason=f"the kernel's counting build not built: {compiled.counting_reason()}",
 )
 
+#: fl_sincos (_elementary.h, counted by hand), which fl_cos is: the reduction (add 2, sub 11, mul 6), the sine's
+#: kernel (add 4, sub 4, mul 12 with z and z²), the cosine's (add 7, sub 4, mul 10) and both negations.
+FL_COS = {"add": 2 + 4 + 7, "sub": 11 + 4 + 4, "mul": 6 + 12 + 10, "neg": 2}
+#: fl_expm1 (_elementary.h, counted by hand): k (add 1, sub 1, mul 1), the reduction (sub 4, mul 2), the rational
+#: approximation (add 5, sub 3, mul 10, div 1) and the three cases (sub 10, mul 4).
+FL_EXPM1 = {"add": 1 + 5, "sub": 1 + 4 + 3 + 10, "mul": 1 + 2 + 10 + 4, "div": 1}
 #: One RK4 step of the lumped plant (lumped_block's substep, counted by hand from _kernel.c): the four evaluations
-#: of free_motor (each add 2, sub 6, mul 10, div 4, neg 1, one cos and one tanh from expm1 with its fabs and
+#: of free_motor (each add 2, sub 6, mul 10, div 4, neg 1, one fl_cos and one tanh from fl_expm1 with its fabs and
 #: copysign), the three intermediate states (4 × (mul, add) each) and the four updates x + sixth (k1 + 2 k2 +
 #: 2 k3 + k4) (add 4, mul 3 each). half = 0.5 h and sixth = h / 6 are computed once per block and sample.
 LUMPED_RK4_STEP = {
-    "add": 4 * 2 + 12 + 16,
-    "sub": 4 * 6,
-    "mul": 4 * 10 + 12 + 12,
-    "div": 4 * 4,
+    "add": 4 * (2 + FL_COS["add"] + FL_EXPM1["add"]) + 12 + 16,
+    "sub": 4 * (6 + FL_COS["sub"] + FL_EXPM1["sub"]),
+    "mul": 4 * (10 + FL_COS["mul"] + FL_EXPM1["mul"]) + 12 + 12,
+    "div": 4 * (4 + FL_EXPM1["div"]),
     "fma": 0,
-    "neg": 4,
-    "cos": 4,
-    "expm1": 4,
+    "neg": 4 * (1 + FL_COS["neg"]),
+    "cos": 0,
+    "expm1": 0,
     "fabs": 4,
     "copysign": 4,
     "sin": 0,

@@ -73,11 +73,8 @@ def _check_roofline_rows(rows: list[dict[str, str]]) -> None:
     for tier, subject in (("paper", "FlexArm-v1 compiled"), ("rig", "FlexArm-v1 rig compiled")):
         kernel = {r["metric"]: r for r in roofline if r["subject"] == f"FlexArm-v1 {tier} kernel"}
         flops = float(kernel["flop_per_arm_step"]["value"])
-        assert flops > 100
-        if tier == "paper":  # the lumped plant calls glibc's cos; the beam's cos is arithmetic (_elementary.h), flops
-            assert float(kernel["cos_per_arm_step"]["value"]) > 0
-        else:
-            assert "cos_per_arm_step" not in kernel and "expm1_per_arm_step" not in kernel
+        assert flops > 100  # cos and expm1 are arithmetic (_elementary.h), in the flops: no call rows
+        assert "cos_per_arm_step" not in kernel and "expm1_per_arm_step" not in kernel
         bound = float(kernel["bound_arm_steps_per_s"]["value"])
         assert bound == pytest.approx(float(peak["value"]) * 1e9 / flops)
         assert float(kernel["bound_env_steps_per_s"]["value"]) == pytest.approx(bound)  # frame_skip 1
