@@ -7,11 +7,10 @@ operation by operation: :mod:`flexarm_env.dynamics` (the paper's lumped plant),
 :mod:`flexarm_env.beam` (the beam with mass and the gear with backlash),
 :mod:`flexarm_env.sensors` (the paper's gauge channel, and the rig's with drift, mains, low-pass,
 delay and the ``hard`` tier's faults) and :func:`flexarm_env.task.reward`;
-``tests/test_compiled.py`` holds it to them on every tier. It calls glibc's scalar ``cos``, ``sin``
-and ``expm1``, numpy's own, so the beam agrees with numpy bit for bit. What differs is ``tanh``,
-numpy's own routine: on the lumped plant the kernel computes it from glibc's vector ``expm1``
-(libmvec, on x86-64 Linux), which leaves the motor rate a few ulp from numpy's; on the beam the
-ideal motor's recorded torque calls glibc's ``tanh`` (within an ulp of numpy's).
+``tests/test_compiled.py`` holds it to them on every tier. Its ``cos``, ``sin`` and ``tanh`` are
+:mod:`flexarm_env.elementary`'s, which the reference kernels call too (``_elementary.h``: the same
+IEEE operations in the same order, vectorized), and the sensors' mains sine is glibc's ``sin``,
+numpy's own: both plants agree with numpy bit for bit.
 
 This module only loads the library and lays the batch out for it (:class:`Kernel`); the
 vector env owns the arrays. It also measures the distance to the limit that ``flexarm perf``
@@ -37,7 +36,9 @@ import numpy as np
 from flexarm_env.params import LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 12
+KERNEL_VERSION = 13
+#: The functions of flexarm_elementary, in the order of its argument ``which``.
+ELEMENTARY = ("sin", "cos", "expm1", "tanh")
 _LIBRARY: ctypes.CDLL | None = None
 _ERROR: str | None = None
 _COUNTING: ctypes.CDLL | None = None
@@ -125,6 +126,8 @@ def load() -> ctypes.CDLL | None:
             return None
         library.flexarm_tanh.argtypes = [ctypes.c_int64, _P, _P]
         library.flexarm_tanh.restype = None
+        library.flexarm_elementary.argtypes = [ctypes.c_int64, ctypes.c_int64, _P, _P]
+        library.flexarm_elementary.restype = None
         library.flexarm_fma_loop.argtypes = [ctypes.c_int64, ctypes.c_double, ctypes.c_double, _P]
         library.flexarm_fma_loop.restype = ctypes.c_double
         _LIBRARY = library
@@ -600,8 +603,23 @@ class Kernel:
         return self.outputs()
 
     def tanh(self, z: np.ndarray) -> np.ndarray:
-        """The kernel's ``tanh`` (from libmvec's ``expm1``) of a float64 array, for the tests."""
+        """The kernel's ``tanh`` (``fl_tanh``, :func:`flexarm_env.elementary.tanh`) of float64 values, for tests."""
         z = np.ascontiguousarray(z, dtype=np.float64)
         out = np.empty_like(z)
         self._library.flexarm_tanh(z.size, z.ctypes.data, out.ctypes.data)
         return out
+
+
+def elementary(name: str, x: np.ndarray) -> np.ndarray:
+    """The kernel's function ``name`` (one of :data:`ELEMENTARY`, from ``_elementary.h``) of a float64 array.
+
+    For the tests: the values come from a loop vectorized as the kernel's are, and
+    :mod:`flexarm_env.elementary` is the same function in numpy. Needs the built kernel.
+    """
+    library = load()
+    if library is None:
+        raise RuntimeError(unavailable_reason())
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    library.flexarm_elementary(ELEMENTARY.index(name), x.size, x.ctypes.data, out.ctypes.data)
+    return out
