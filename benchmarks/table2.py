@@ -289,7 +289,7 @@ def _key(row: dict[str, Any]) -> tuple[str, str, str, str, str, float]:
     return (
         row.get("preset", "paper"),
         row["estimator"],
-        row.get("measure", "raw"),
+        row["measure"],
         row["experiment"],
         row["payload"],
         row["threshold"],
@@ -342,7 +342,7 @@ def significance(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> 
     for measure in MEASURES:
         times: dict[tuple[str, str, str, float], dict[int, float]] = {}
         for r in rows:
-            if r.get("measure", "raw") == measure:
+            if r["measure"] == measure:
                 key = (r["estimator"], r["experiment"], r["payload"], r["threshold"])
                 times.setdefault(key, {})[r["seed"]] = r["time_s"]
         cells = sorted({k[1:] for k in times})

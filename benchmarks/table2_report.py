@@ -44,7 +44,7 @@ def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str], m
     paper's row; ``valid``, the times of the valid-gated estimate (no paper row: the paper's
     estimator has no ``valid``).
     """
-    rows = [r for r in rows if r.get("measure", "raw") == measure]
+    rows = [r for r in rows if r["measure"] == measure]
     experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
     payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
     kg = {r["payload"]: r["payload_kg"] for r in rows}
@@ -67,7 +67,7 @@ def markdown_table(rows: list[dict[str, Any]], estimator_names: Sequence[str], m
 
 def paper_match(rows: list[dict[str, Any]]) -> str:
     """How close the algebraic estimator's raw-fit medians come to the paper's cells (the calibration's figures)."""
-    rows = [r for r in rows if r.get("measure", "raw") == "raw"]
+    rows = [r for r in rows if r["measure"] == "raw"]
     ratios, five = [], {}
     for exp in EXPERIMENTS:
         for pay in PAYLOADS:
@@ -104,7 +104,7 @@ def paper_match(rows: list[dict[str, Any]]) -> str:
 def pair_table(tests: list[dict[str, Any]], estimator_names: Sequence[str], measure: str = "raw") -> str:
     """How many cells of :func:`benchmarks.table2.significance`'s tests of ``measure`` each estimator of a pair
     is faster in."""
-    tests = [t for t in tests if t.get("measure", "raw") == measure]
+    tests = [t for t in tests if t["measure"] == measure]
     pairs = [(a, b) for i, a in enumerate(estimator_names) for b in estimator_names[i + 1 :]]
     lines = ["| pair | a faster | b faster | no significant difference |", "|---|---|---|---|"]
     for a, b in pairs:
@@ -117,7 +117,7 @@ def pair_table(tests: list[dict[str, Any]], estimator_names: Sequence[str], meas
 
 def error_table(rows: list[dict[str, Any]], estimator_names: Sequence[str]) -> str:
     """Final relative error (median of |error|) and bias (mean signed error) of the raw fit per cell, in %."""
-    rows = [r for r in rows if r.get("measure", "raw") == "raw"]
+    rows = [r for r in rows if r["measure"] == "raw"]
     experiments = [e for e in EXPERIMENTS if any(r["experiment"] == e for r in rows)]
     payloads = [p for p in PAYLOADS if any(r["payload"] == p for r in rows)]
     header = ["payload", "estimator"] + [f"{e} final |err| / bias" for e in experiments]
