@@ -84,10 +84,10 @@ typedef struct {
     double obs_low[7], obs_high[7];
     double *x; /* 4 rows of n: theta_m, theta_m', theta_t, theta_t' (rad, rad/s) */
     double *mass, *integral, *motor_torque, *theta_read, *rate, *torque_read;
-    const double *bias, *gripper;
+    double *bias, *gripper; /* written by flexarm_reset only */
     const double *ref; /* 3 rows of ref_len: angle, rate, acceleration of the reference */
     int64_t ref_len;
-    const int64_t *base;
+    int64_t *base; /* written by flexarm_reset only */
     int64_t *step;
     const double *noise; /* standard normals: sample i reads noise_std * noise[noise_offset[i] + cursor[i]] */
     const int64_t *noise_offset;
@@ -113,8 +113,8 @@ typedef struct {
     const double *inertia_rows;     /* dofs */
     const double *mean;             /* dofs - 1: BeamModel.mean */
     double mbgl, ml2, half_backlash, gear_stiffness, gear_damping;
-    const double *tip;     /* n: tip masses M (kg) */
-    const double *inverse; /* (f x f) x n, f = dofs or dofs - 1 (a prescribed base): the inverse mass matrices */
+    double *tip;     /* n: tip masses M (kg) */
+    double *inverse; /* (f x f) x n, f = dofs or dofs - 1 (a prescribed base): the inverse mass matrices */
     double *gamma;         /* n: the true gauge torque of the last sample (N·m) */
     int64_t channel;       /* 0: the paper's channel, 1: the rig's (drift, mains, low-pass, delay, faults) */
     int64_t noise_width;   /* draws per sample in the noise block: 0 (none), 1 (white), 2 (white, drift) */
@@ -128,7 +128,7 @@ typedef struct {
 /* Checked by flexarm_env/compiled.py against its KERNEL_VERSION, with the Batch's size: a library built from another
  * version is refused. It guards the Batch layout, the entry points and their arguments, and the numerics the tests
  * hold equal to numpy's (_elementary.h's functions). */
-#define FLEXARM_KERNEL_VERSION 13
+#define FLEXARM_KERNEL_VERSION 14
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -357,6 +357,15 @@ static inline AI void lumped_advance(const Batch *restrict b, const uint8_t *res
     }
 }
 
+/* The paper channel's reading (sensors.read_torque) of arm i's true torque gamma with the noise stream's standard
+ * normal w: gamma + bias + noise_std w, through the ADC. */
+static inline __attribute__((always_inline)) double paper_read(const Batch *restrict b, int64_t i, double gamma,
+                                                               double w) {
+    double value = gamma + b->bias[i] + b->noise_std * w;
+    double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
+    return clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);
+}
+
 /* sensors.read_encoder, filter_rate and read_torque, and the sample counter. */
 static inline __attribute__((always_inline)) void sense_one(const Batch *restrict b, int64_t i) {
     const int64_t n = b->n;
@@ -368,10 +377,8 @@ static inline __attribute__((always_inline)) void sense_one(const Batch *restric
     b->theta_read[i] = theta_read;
     double gamma = b->stiffness * (x0 - x2);
     b->gamma[i] = gamma;
-    double value = gamma + b->bias[i] + b->noise_std * b->noise[b->noise_offset[i] + b->cursor[i] * b->noise_width];
+    b->torque_read[i] = paper_read(b, i, gamma, b->noise[b->noise_offset[i] + b->cursor[i] * b->noise_width]);
     b->cursor[i] += b->noise_advance;
-    double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
-    b->torque_read[i] = clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);
     b->step[i] += 1;
 }
 
@@ -688,6 +695,38 @@ static inline AI int64_t modulo(int64_t k, int64_t m) {
     return (r < 0) ? r + m : r;
 }
 
+/* The rig channel's reading (sensors.TorqueChannel.read) of sample k of arm i from its true torque gamma, its
+ * noise-stream draws at noise[draw] (white noise, then the drift's increment), updating the channel's state:
+ * 1. drift (a random walk), 2. bias, drift and mains through the low-pass, 3. the delay, 4. white noise and
+ * the ADC, 5. faults (their schedule applied by the env before the sample). */
+static inline AI double rig_read(const Batch *restrict b, int64_t i, int64_t k, double gamma, int64_t draw) {
+    double drift = (b->noise_width > 1) ? b->drift[i] + b->drift_scale * b->noise[draw + 1] : b->drift[i];
+    double u = gamma + b->bias[i] + drift + b->amplitude[i] * scalar_sin(b->omega * ((double)k * b->dt) + b->phase[i]);
+    double filtered = b->filtered[i] + b->alpha * (u - b->filtered[i]);
+    double *history = b->history + i * b->ring;
+    history[modulo(k, b->ring)] = filtered;
+    double delayed = history[modulo(k - b->lag, b->ring)];
+    if (b->frac != 0.0) delayed = (1.0 - b->frac) * delayed + b->frac * history[modulo(k - b->lag - 1, b->ring)];
+    double white = (b->noise_width > 0) ? b->noise_std * b->noise[draw] : 0.0;
+    double value = delayed + 0.0 + white;
+    double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
+    value = clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);
+    double held = value, fresh = 1.0;
+    if (b->faults) {
+        value = (k < b->stuck_until[i]) ? b->stuck[i] : value;
+        int dropout = k < b->dropout_until[i];
+        value = dropout ? NAN : value;
+        held = dropout ? b->held[i] : value;
+        fresh = dropout ? 0.0 : 1.0;
+    }
+    b->drift[i] = drift;
+    b->filtered[i] = filtered;
+    b->last[i] = value;
+    b->held[i] = held;
+    b->fresh[i] = fresh;
+    return value;
+}
+
 /* sensors.read_encoder and filter_rate on the link base, the gauge channel's reading of the true torque
  * gamma[i] (the paper's: read_torque; the rig's: TorqueChannel.read), and the sample counter. */
 static inline AI void beam_sense_one(const Batch *restrict b, int64_t i) {
@@ -698,44 +737,11 @@ static inline AI void beam_sense_one(const Batch *restrict b, int64_t i) {
     double rate = b->rate[i];
     b->rate[i] = rate + b->rate_alpha * ((theta_read - b->theta_read[i]) / b->dt - rate);
     b->theta_read[i] = theta_read;
-    const double gamma = b->gamma[i];
     const int64_t draw = b->noise_offset[i] + b->cursor[i] * b->noise_width; /* 0 in the one-value stand-in */
     b->cursor[i] += b->noise_advance;
     const int64_t k = b->step[i] + 1;
-    if (b->channel == 0) {
-        double value = gamma + b->bias[i] + b->noise_std * b->noise[draw];
-        double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
-        b->torque_read[i] = clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);
-    } else {
-        /* 1. drift (a random walk), 2. bias, drift and mains through the low-pass, 3. the delay, 4. white
-         * noise and the ADC, 5. faults (their schedule applied by the env before the sample) */
-        double drift = (b->noise_width > 1) ? b->drift[i] + b->drift_scale * b->noise[draw + 1] : b->drift[i];
-        double u = gamma + b->bias[i] + drift + b->amplitude[i] * scalar_sin(b->omega * ((double)k * b->dt) + b->phase[i]);
-        double filtered = b->filtered[i] + b->alpha * (u - b->filtered[i]);
-        double *history = b->history + i * b->ring;
-        history[modulo(k, b->ring)] = filtered;
-        double delayed = history[modulo(k - b->lag, b->ring)];
-        if (b->frac != 0.0)
-            delayed = (1.0 - b->frac) * delayed + b->frac * history[modulo(k - b->lag - 1, b->ring)];
-        double white = (b->noise_width > 0) ? b->noise_std * b->noise[draw] : 0.0;
-        double value = delayed + 0.0 + white;
-        double lsb = b->torque_lsb * floor(value / b->torque_lsb + 0.5);
-        value = clip(b->quantize ? lsb : value, -b->torque_full_scale, b->torque_full_scale);
-        double held = value, fresh = 1.0;
-        if (b->faults) {
-            value = (k < b->stuck_until[i]) ? b->stuck[i] : value;
-            int dropout = k < b->dropout_until[i];
-            value = dropout ? NAN : value;
-            held = dropout ? b->held[i] : value;
-            fresh = dropout ? 0.0 : 1.0;
-        }
-        b->drift[i] = drift;
-        b->filtered[i] = filtered;
-        b->last[i] = value;
-        b->held[i] = held;
-        b->fresh[i] = fresh;
-        b->torque_read[i] = value;
-    }
+    b->torque_read[i] = (b->channel == 0) ? paper_read(b, i, b->gamma[i], b->noise[draw])
+                                          : rig_read(b, i, k, b->gamma[i], draw);
     b->step[i] = k;
 }
 
@@ -1000,16 +1006,62 @@ void flexarm_finish(const Batch *restrict batch, const double *restrict action, 
         for (int j = 0; j < 7; j++) obs[7 * i + j] = column[j * n + i];
 }
 
-/* flexarm_start, flexarm_advance of every arm and flexarm_finish in one call: an env step of one
- * sample with no reset and no event. Returns -1 (nothing changed) for a non-finite action, else the
- * number of flagged arms. */
+/* flexarm_start, flexarm_advance of every arm (live == NULL) or of the arms where live[i] != 0 (the others
+ * were reset before) and flexarm_finish in one call: an env step of one sample with no event. Returns -1
+ * (nothing changed) for a non-finite action, else the number of flagged arms. */
 int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, double *restrict action,
-                     uint8_t *restrict nonfinite, uint8_t *restrict strained, float *restrict obs,
-                     double *restrict reward) {
+                     const uint8_t *restrict live, uint8_t *restrict nonfinite, uint8_t *restrict strained,
+                     float *restrict obs, double *restrict reward) {
     if (flexarm_start(batch, given, action, nonfinite, strained)) return -1;
-    int64_t flagged = flexarm_advance(batch, action, 0, nonfinite, strained);
+    int64_t flagged = flexarm_advance(batch, action, live, nonfinite, strained);
     flexarm_finish(batch, action, nonfinite, obs, reward);
     return flagged;
+}
+
+/* The start of an episode for the m arms index[0 … m − 1], all from one template (vector_env._EpisodeStart):
+ * what vector_env._start_episodes writes, in one pass, for the arms whose episode draws nothing but its noise
+ * (the env has run the channel's start, TorqueChannel.start's draws from the episode generators, before).
+ * start holds the rest state (n_state values), the integral, the motor torque, the encoder's reading, the true
+ * gauge torque and the payload, then on the beam the tip mass and the inverse mass matrix (f x f); base is the
+ * reference table's offset (the env writes the ideal motor's stage_base). Each arm takes two samples of its noise stream (the env has
+ * checked that every block holds them): the first's first value times bias_std is its tare bias, the second
+ * is the first reading's, at sample 0, with the channel primed at rest (TorqueChannel.prime). */
+void flexarm_reset(const Batch *restrict b, const int64_t *restrict index, int64_t m, const double *restrict start,
+                   int64_t base, double bias_std) {
+    const int64_t n = b->n, S = b->n_state;
+    const double integral = start[S], torque = start[S + 1], theta_read = start[S + 2], gamma = start[S + 3],
+                 payload = start[S + 4];
+    const int64_t free = (b->plant == 1) ? b->dofs - ((b->mode == 2 && !b->backlash) ? 1 : 0) : 0;
+    for (int64_t j = 0; j < m; j++) {
+        const int64_t i = index[j];
+        for (int64_t r = 0; r < S; r++) b->x[r * n + i] = start[r];
+        b->mass[i] = payload;
+        b->integral[i] = integral;
+        b->motor_torque[i] = torque;
+        b->theta_read[i] = theta_read;
+        b->rate[i] = 0.0;
+        b->gamma[i] = gamma;
+        b->gripper[i] = 0.0;
+        b->offset[i] = 0.0;
+        b->step[i] = 0;
+        b->base[i] = base;
+        if (b->plant == 1) {
+            b->tip[i] = start[S + 5];
+            for (int64_t e = 0; e < free * free; e++) b->inverse[e * n + i] = start[S + 6 + e];
+        }
+        const int64_t first = b->noise_offset[i] + b->cursor[i] * b->noise_width; /* 0 in the stand-in */
+        const int64_t second = first + b->noise_width;
+        b->cursor[i] += 2 * b->noise_advance;
+        b->bias[i] = b->bias[i] + bias_std * b->noise[first];
+        if (b->channel == 0) {
+            b->torque_read[i] = paper_read(b, i, gamma, b->noise[second]);
+        } else {
+            const double u = gamma + b->bias[i] + b->amplitude[i] * scalar_sin(b->phase[i]); /* prime */
+            b->filtered[i] = u;
+            for (int64_t r = 0; r < b->ring; r++) b->history[i * b->ring + r] = u;
+            b->torque_read[i] = rig_read(b, i, 0, gamma, second);
+        }
+    }
 }
 
 #ifndef FLEXARM_COUNT_FLOPS

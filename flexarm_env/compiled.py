@@ -33,10 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from flexarm_env.params import LinkParams, MotorParams, SensorParams
+from flexarm_env.params import MAX_MODES, LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 13
+KERNEL_VERSION = 14
 #: The functions of flexarm_elementary, in the order of its argument ``which``.
 ELEMENTARY = ("sin", "cos", "expm1", "tanh")
 _LIBRARY: ctypes.CDLL | None = None
@@ -158,10 +158,12 @@ def _set_step_types(library: ctypes.CDLL) -> None:
         getattr(library, name).argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
     library.flexarm_start.restype = library.flexarm_advance.restype = ctypes.c_int64
     library.flexarm_finish.restype = None
-    library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P, _P, _P]
+    library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P, _P, _P, _P]
     library.flexarm_step.restype = ctypes.c_int64
     library.flexarm_advance_run.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, ctypes.c_int64, _P]
     library.flexarm_advance_run.restype = ctypes.c_int64
+    library.flexarm_reset.argtypes = [ctypes.POINTER(_Batch), _P, ctypes.c_int64, _P, ctypes.c_int64, ctypes.c_double]
+    library.flexarm_reset.restype = None
 
 
 def load_counting() -> ctypes.CDLL | None:
@@ -410,6 +412,9 @@ class Kernel:
         self.info = np.zeros((len(INFO_ROWS), n))
         b.info = self.info.ctypes.data
         self._fresh = np.ones(n)  # the paper channel's torque_fresh: always 1
+        self._reset_index = np.zeros(n, dtype=np.int64)  # reset's arms and template, copied here
+        self._template = np.zeros(self.n_state + 6 + (MAX_MODES + 1) ** 2)  # the most dofs: FLEXARM_MAX_DOFS
+        self._reset_index_p, self._template_p = self._reset_index.ctypes.data, self._template.ctypes.data
 
     @staticmethod
     def _set_plant(b: _Batch, model: Any, link: LinkParams, motor: MotorParams) -> tuple[np.ndarray, ...]:
@@ -582,15 +587,23 @@ class Kernel:
         )
         return int(done), int(self._run_flagged[0])
 
-    def step(self, action: np.ndarray) -> int:
-        """:meth:`start`, :meth:`advance` of every arm and the kernel's part of :meth:`finish` in one call.
+    def step(self, action: np.ndarray, live: np.ndarray | None = None) -> int:
+        """:meth:`start`, :meth:`advance` and the kernel's part of :meth:`finish` in one call.
 
+        ``live`` (bool, n) as for :meth:`advance`: the arms held out (reset before) sit the sample out.
         Returns -1, and changes nothing, if an action is not finite; else the number of flagged
         arms. The outputs are then read with :meth:`outputs`.
         """
         self.given[:] = action
         return self._library.flexarm_step(
-            self._ref, self._given_p, self._action_p, self._nonfinite_p, self._strained_p, self._obs_p, self._reward_p
+            self._ref,
+            self._given_p,
+            self._action_p,
+            None if live is None else live.ctypes.data,
+            self._nonfinite_p,
+            self._strained_p,
+            self._obs_p,
+            self._reward_p,
         )
 
     def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -601,6 +614,23 @@ class Kernel:
         """The float32 observations (n, 7), rewards (n,) and info values (:data:`INFO_ROWS`, n), new arrays."""
         self._library.flexarm_finish(self._ref, self._action_p, self._nonfinite_p, self._obs_p, self._reward_p)
         return self.outputs()
+
+    def reset(self, index: np.ndarray, template: np.ndarray, base: int, bias_std: float) -> None:
+        """Start an episode of the arms ``index`` (int64) from one ``template``, in the bound arrays.
+
+        ``template`` (float64) holds one arm's rest state (``n_state`` values), integral, motor
+        torque, encoder reading, true gauge torque and payload, then on the beam its tip mass and
+        inverse mass matrix; ``base`` is the offset of its reference table. Each arm takes two
+        samples of its noise stream: the tare bias (``bias_std`` times the first's first value) and
+        the first reading's noise; on the rig's channel the filter and the delay line are primed at
+        rest. The env runs the channel's episode draws before (``TorqueChannel.start``).
+        """
+        m, size = len(index), len(template)
+        if m > self._reset_index.size or size > self._template.size:
+            raise ValueError(f"reset of {m} arms from a template of {size} values; at most {self._reset_index.size}")
+        self._reset_index[:m] = index  # into buffers whose addresses are known: no ctypes lookup per call
+        self._template[:size] = template
+        self._library.flexarm_reset(self._ref, self._reset_index_p, m, self._template_p, int(base), float(bias_std))
 
     def tanh(self, z: np.ndarray) -> np.ndarray:
         """The kernel's ``tanh`` (``fl_tanh``, :func:`flexarm_env.elementary.tanh`) of float64 values, for tests."""

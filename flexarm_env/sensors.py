@@ -15,6 +15,9 @@ from numpy.typing import NDArray
 
 from flexarm_env.params import SensorParams
 
+#: The sample of no fault: an arm's :attr:`TorqueChannel.next_fault` when its schedule is empty.
+NO_FAULT = int(np.iinfo(np.int64).max)
+
 
 def clip(value: Any, low: float, high: float, xp: ModuleType = np) -> Any:
     """``value`` limited to ``[low, high]`` for floats or arrays."""
@@ -180,7 +183,7 @@ class TorqueChannel:
         self.stuck_until = np.full(n, -1, dtype=np.int64)
         self.dropout_until = np.full(n, -1, dtype=np.int64)
         self.schedule: list[list[tuple[int, int, str, float]]] = [[] for _ in range(n)]  # (start, end, kind, value)
-        self.next_fault = np.full(n, np.iinfo(np.int64).max)
+        self.next_fault = np.full(n, NO_FAULT)
         #: The mains pickup's angular frequency (rad/s) and the drift increment's standard deviation per
         #: sample (N·m); read by the compiled kernel too, so that there is one copy of these coefficients.
         self.omega = 2 * math.pi * sensors.mains_frequency
@@ -217,14 +220,16 @@ class TorqueChannel:
                 if rate <= 0:
                     continue
                 count = int(rng.poisson(rate * horizon))
-                times = np.sort(rng.uniform(0.0, horizon, size=count))
-                sizes = rng.normal(0.0, f.bias_jump_std, size=count) if kind == "bias" else np.zeros(count)
-                for t0, size in zip(times.tolist(), sizes.tolist()):
+                if count == 0:  # (a draw of size 0 takes nothing from the generator)
+                    continue
+                times = sorted(rng.uniform(0.0, horizon, size=count).tolist())
+                sizes = rng.normal(0.0, f.bias_jump_std, size=count).tolist() if kind == "bias" else [0.0] * count
+                for t0, size in zip(times, sizes):
                     k0 = max(1, int(math.ceil(t0 / dt)))
                     schedule.append((k0, k0 + max(1, int(round(length / dt))), kind, float(size)))
             schedule.sort()
         self.schedule[i] = schedule
-        self.next_fault[i] = schedule[0][0] if schedule else np.iinfo(np.int64).max
+        self.next_fault[i] = schedule[0][0] if schedule else NO_FAULT
 
     def prime(self, index: Any, gamma: Any) -> None:
         """Set the filter and the delay line of the arms ``index`` at rest on ``gamma`` (N·m), step 0."""
@@ -268,7 +273,7 @@ class TorqueChannel:
                     self.stuck_until[i] = max(self.stuck_until[i], end)
                 else:
                     self.bias[i] += value
-            self.next_fault[i] = schedule[0][0] if schedule else np.iinfo(np.int64).max
+            self.next_fault[i] = schedule[0][0] if schedule else NO_FAULT
 
     def read(self, gamma: Any, step: NDArray[np.int64], draws: NDArray[np.float64], live: Any = None) -> Any:
         """The readings (N·m) of the sample ``step`` (per arm, already advanced) from the true torques ``gamma``.

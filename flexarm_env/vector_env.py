@@ -62,7 +62,8 @@ class _EpisodeStart:
     ``id`` of ``table`` keys this start while it lives); ``state``, ``integral`` (rad·s) and
     ``torque`` (N·m) the plant's rest (:meth:`~flexarm_env.plant.LumpedPlant.equilibrium`);
     ``theta_read`` the encoder's reading there (rad); ``data`` the plant's per-arm data of one arm
-    of ``payload`` (kg); ``gamma`` the true gauge torque at rest (N·m).
+    of ``payload`` (kg); ``gamma`` the true gauge torque at rest (N·m); ``template`` all of
+    those values of one arm in the compiled kernel's order (:meth:`~flexarm_env.compiled.Kernel.reset`).
     """
 
     table: np.ndarray
@@ -74,6 +75,7 @@ class _EpisodeStart:
     theta_read: float
     data: Any
     gamma: float
+    template: np.ndarray
 
 
 BACKENDS = ("auto", "numpy", "compiled")
@@ -273,6 +275,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._every: np.ndarray | None = None
         self._scenarios = ScenarioCache()
         self._starts: dict[tuple[int, float], _EpisodeStart] = {}  # by id(reference table), payload
+        self._own_plan: tuple[Scenario, Any] | None = None  # the config's scenario and plan, if it draws nothing
         # Validate the scenario arguments now rather than at the first reset.
         self._check_scenario(cfg.scenario, cfg.payload, cfg.scenario_arguments(cfg.scenario))
         self._no_event: np.ndarray | None = None
@@ -456,10 +459,13 @@ class FlexArmVectorEnv(VectorEnv):
         for i in arms:  # new generators only now: nothing above can fail on their account
             if seeds[i] is not None or self._rngs[i] is None:
                 self._seed_arm(i, seeds[i])
-        cached = self._scenarios.cached(spec, payload, kwargs)
+        own = not options  # the config's own scenario (every autoreset): its plan is remembered if it draws nothing
+        cached = self._own_plan[0] if own and self._own_plan else self._scenarios.cached(spec, payload, kwargs)
         if cached is not None:  # a scenario that draws nothing: one scenario and one plan for all
             scenarios = [cached]
-            plans = [plan_episode(cached, self.sensors.dt)]
+            plans = [self._own_plan[1] if own and self._own_plan else plan_episode(cached, self.sensors.dt)]
+            if own:
+                self._own_plan = (cached, plans[0])
         else:
             scenarios = [self._scenarios.get(spec, payload, self._rngs[i], kwargs) for i in arms]
             plans = [plan_episode(scenario, self.sensors.dt) for scenario in scenarios]
@@ -470,11 +476,11 @@ class FlexArmVectorEnv(VectorEnv):
         # new (they start at step 0 with no ramp), so no pass over all the arms (a lower bound that is now
         # too low is refreshed where it runs out, in _end_step and _ramp).
         self._any_ramp = self._any_ramp and bool((self._ramp_until > self._step).any())
-        self._countdown = min(self._countdown, int(np.min(self._n_steps[indices])))
+        self._countdown = min(self._countdown, int(self._n_steps[indices].min()))
         # The reset arms' first event and first fault, into the lower bounds kept for all arms (their step is 0).
-        self._event_countdown = min(self._event_countdown, int(np.min(self._next_event[indices])))
+        self._event_countdown = min(self._event_countdown, int(self._next_event[indices].min()))
         if self._faults:
-            first_fault = int(np.min(self.channel.next_fault[indices])) - 1  # type: ignore[union-attr]
+            first_fault = int(self.channel.next_fault[indices].min()) - 1  # type: ignore[union-attr]
             self._fault_countdown = min(self._fault_countdown, first_fault)
         self._compact_tables()
 
@@ -495,8 +501,12 @@ class FlexArmVectorEnv(VectorEnv):
         theta_read = sensor_model.read_encoder(state[self.plant.base_index], self.sensors, math)
         if len(self._starts) >= _STARTS_KEPT:
             self._starts.clear()
+        gamma = float(np.ravel(gamma)[0])
+        template = np.array([*state, integral, torque, theta_read, gamma, scenario.payload], dtype=float)
+        if isinstance(data, tuple):  # the beam's tip mass and inverse mass matrix
+            template = np.concatenate([template, *(np.ravel(part[..., 0]) for part in data)])
         start = _EpisodeStart(
-            plan.table, stages, scenario.payload, state, integral, torque, theta_read, data, float(np.ravel(gamma)[0])
+            plan.table, stages, scenario.payload, state, integral, torque, theta_read, data, gamma, template
         )
         self._starts[key] = start
         return start
@@ -507,9 +517,22 @@ class FlexArmVectorEnv(VectorEnv):
 
         Draw order per arm, as a single env's: the tare bias from the sensor stream, the channel's
         episode draws from the episode generator (:meth:`~flexarm_env.sensors.TorqueChannel.start`),
-        then the first reading's noise sample.
+        then the first reading's noise sample. Arms that all start from one start (the autoresets of a
+        scenario that draws nothing, or of one arm) are started by the compiled kernel when it runs and
+        their noise blocks hold both samples (:meth:`_start_compiled`): the same values.
         """
         starts = [self._episode_start(scenario, plan) for scenario, plan in zip(scenarios, plans)]
+        streams = self.noise_streams
+        if (
+            len(starts) == 1
+            and self._kernel is not None
+            and self._data is not None
+            and self.noise
+            and streams.active
+            and streams.refill_in >= 2
+        ):
+            self._start_compiled(idx, scenarios[0], plans[0], starts[0])
+            return
         arms = idx.tolist()
         # One arm (the common autoreset): its scalars are written at an integer index, a third of the cost of
         # an index array's; the arrays (plant data, the channel's readings) keep idx.
@@ -559,7 +582,6 @@ class FlexArmVectorEnv(VectorEnv):
         self._gamma[at] = gamma
         # The sensor stream's next two samples: the first's first value times its standard deviation is the
         # tare bias, the second is the first reading's (the channel's episode draws come from np_random).
-        streams = self.noise_streams
         draws = streams.take(self._sensor_rngs, idx, count=2)
         width = streams.width
         bias = self.sensors.torque_bias_std * draws[0] if self.noise else 0.0
@@ -570,6 +592,35 @@ class FlexArmVectorEnv(VectorEnv):
         # The gauge's first reading, at rest (held motor torque), at sample 0; the other arms keep their readings.
         channel.prime(idx, gamma)
         self._torque_read[idx] = channel.read_arms(idx, gamma, 0, draws[width:])
+
+    def _start_compiled(self, idx: np.ndarray, scenario: Scenario, plan: Any, start: _EpisodeStart) -> None:
+        """:meth:`_start_episodes` of arms that all start from ``start``, the arrays written by the compiled kernel.
+
+        The same values in the same draw order: the channel's episode draws here, from each arm's
+        episode generator, then the kernel's pass (:meth:`~flexarm_env.compiled.Kernel.reset`), which
+        takes each arm's two noise samples from blocks that hold them (the caller checked).
+        """
+        arms = idx.tolist()
+        for i in arms:
+            self.scenarios[i], self._plans[i] = scenario, plan
+            self._event_at[i] = plan.event_array
+            if start.stages is not None:
+                self._stage_of[i] = start.stages
+        base = self._table_offset(start.table)
+        if start.stages is not None:  # the ideal motor's
+            self._stage_base[idx] = self._stage_offset(start.stages)
+        limit = None if self.max_episode_steps is None else self.max_episode_steps * self.frame_skip
+        self._n_steps[idx] = plan.n_steps if limit is None else min(plan.n_steps, limit)
+        self._next_event[idx] = plan.event_steps[0] if plan.event_steps else _NEVER
+        self._env_steps[idx] = 0
+        self._ramp_until[idx] = -1
+        channel = self.channel
+        for i in arms:
+            channel.start(i, self._rngs[i], plan.n_steps, self.noise)
+        if self._stale:  # the kernel writes the arrays it is bound to: those of the env now
+            self._bind_kernel()
+        self.noise_streams.refill_in -= 2
+        self._kernel.reset(idx, start.template, base, self.sensors.torque_bias_std)  # type: ignore[union-attr]
 
     def _table_offset(self, table: np.ndarray) -> int:
         key = id(table)
@@ -677,19 +728,25 @@ class FlexArmVectorEnv(VectorEnv):
             if not np.isfinite(a).all():
                 raise ValueError(f"actions must be finite, got {actions!r}")
             a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, with less overhead
-        elif (
+        resetting = self._autoreset
+        any_reset = self._any_autoreset
+        if any_reset:  # the sub-envs that ended last step start again, and sit this step's first sample out
+            if kernel is not None and not np.isfinite(a).all():  # refused before anything changes
+                raise ValueError(f"actions must be finite, got {actions!r}")
+            self._reset_envs(np.flatnonzero(resetting), [None] * n, {})
+        if kernel is not None and (
             self.frame_skip == 1
-            and not self._any_autoreset
             and self._event_countdown > 0
             and not self._stale
             and not self._any_ramp
             and (not self.noise or self.noise_streams.refill_in > 0)
             and self.max_episode_steps is None
             and self._fault_countdown > 0
-        ):  # the common step: one sample, no reset, event, fault or noise to draw: one call to the kernel
-            flagged = kernel.step(a)
+        ):  # the common step: one sample, no event, fault or noise to draw: one call to the kernel
+            flagged = kernel.step(a, ~resetting if any_reset else None)
             if flagged < 0:
                 raise ValueError(f"actions must be finite, got {actions!r}")
+            # Lower bounds, for every arm: those reset above (counted in by _reset_envs) did not run.
             self.noise_streams.refill_in -= 1
             self._event_countdown -= 1
             self._countdown -= 1
@@ -702,17 +759,12 @@ class FlexArmVectorEnv(VectorEnv):
                 kernel.nonfinite,
                 kernel.strained,
                 flagged > 0,
-                None,
+                resetting if any_reset else None,
                 np.zeros(n, dtype=bool),
                 None,
             )
-        elif not kernel.start(a):  # clips them, or refuses them unchanged
+        if kernel is not None and not kernel.start(a):  # clips them, or refuses them unchanged
             raise ValueError(f"actions must be finite, got {actions!r}")
-
-        resetting = self._autoreset
-        any_reset = self._any_autoreset
-        if any_reset:
-            self._reset_envs(np.flatnonzero(resetting), [None] * n, {})
         changed = np.zeros(n, dtype=bool)
         kinds: np.ndarray | None = None
         if kernel is not None:
@@ -750,7 +802,8 @@ class FlexArmVectorEnv(VectorEnv):
                 self._ramp(live)
             # Lower bounds on the samples left before the next event and before the first truncation.
             self._event_countdown -= 1
-            self._countdown = self._countdown - 1 if all_live else 0
+            # (at sample 0 the arms that sit out are those reset above, counted in by _reset_envs)
+            self._countdown = self._countdown - 1 if all_live or sample == 0 else 0
             if kernel is not None:
                 if self._faults:  # the gauge faults due at this sample, as TorqueChannel.read applies them first
                     if self._fault_countdown <= 0:

@@ -189,6 +189,34 @@ def test_runs_of_samples_in_one_call_are_numpys_samples(preset: str) -> None:
 
 
 @needs_kernel
+@pytest.mark.parametrize("motor", ["servo", "ideal"])
+@pytest.mark.parametrize("preset", ["paper", "rig", "hard"])
+def test_autoresets_by_the_kernel_are_numpys(preset: str, motor: str) -> None:
+    # exp1 draws nothing, so the arms that ended start again from one template in the kernel (flexarm_reset) while
+    # the others run: full-range random actions strain arms a few at a time, and noise blocks run out on the way
+    # (then the env's own start runs); every quantity as numpy's, which starts them in Python.
+    n, steps = (32, 600) if preset == "paper" else (12, 900)
+    envs = {b: FlexArmVectorEnv(n, preset=preset, motor=motor, backend=b) for b in ("numpy", "compiled")}
+    kernel = envs["compiled"].kernel
+    assert kernel is not None
+    calls: list[int] = []
+    reset = kernel.reset
+
+    def counted(index: np.ndarray, *args: Any) -> None:
+        calls.append(len(index))
+        reset(index, *args)
+
+    kernel.reset = counted  # type: ignore[method-assign]
+    for env in envs.values():
+        env.reset(seed=5)
+    actions = np.random.default_rng(2).uniform(-1.0, 1.0, size=(steps, n, 1))
+    worst, ends = assert_backends_agree(envs["numpy"], envs["compiled"], steps, actions.__getitem__)
+    assert len(calls) >= 5 and max(calls) < n  # the kernel started arms, a few at a time
+    assert sum(calls) <= ends
+    assert max(worst.values()) == 0.0, worst
+
+
+@needs_kernel
 def test_the_lumped_plant_is_numpys_bit_for_bit() -> None:
     # The paper tier's pick-and-place at frame_skip 10, runs of samples and single samples, full-range actions that
     # strain arms: the lumped plant within LUMPED_RTOL (0) of numpy, every quantity.
