@@ -415,6 +415,8 @@ class Kernel:
         self._reset_index = np.zeros(n, dtype=np.int64)  # reset's arms and template, copied here
         self._template = np.zeros(self.n_state + 6 + (MAX_MODES + 1) ** 2)  # the most dofs: FLEXARM_MAX_DOFS
         self._reset_index_p, self._template_p = self._reset_index.ctypes.data, self._template.ctypes.data
+        self._live = np.zeros(n, dtype=bool)  # step's live arms, copied here
+        self._live_p = self._live.ctypes.data
 
     @staticmethod
     def _set_plant(b: _Batch, model: Any, link: LinkParams, motor: MotorParams) -> tuple[np.ndarray, ...]:
@@ -595,11 +597,13 @@ class Kernel:
         arms. The outputs are then read with :meth:`outputs`.
         """
         self.given[:] = action
+        if live is not None:
+            self._live[:] = live
         return self._library.flexarm_step(
             self._ref,
             self._given_p,
             self._action_p,
-            None if live is None else live.ctypes.data,
+            None if live is None else self._live_p,
             self._nonfinite_p,
             self._strained_p,
             self._obs_p,

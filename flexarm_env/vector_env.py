@@ -449,21 +449,28 @@ class FlexArmVectorEnv(VectorEnv):
         reference and payload, and every array is written once for all the arms, in place, so that a
         bound compiled kernel stays bound.
         """
+        own = not options  # the config's own scenario (every autoreset): its plan is remembered if it draws nothing
+        arms = indices.tolist()
+        if own and self._own_plan is not None:
+            for i in arms:
+                if seeds[i] is not None or self._rngs[i] is None:
+                    self._seed_arm(i, seeds[i])
+            self._start_episodes(indices, [self._own_plan[0]], [self._own_plan[1]])
+            self._reset_bounds(indices)
+            return
         cfg = self.config
         spec = options.get("scenario", cfg.scenario)
         payload = options.get("payload", cfg.payload)
         kwargs = cfg.scenario_arguments(spec) if isinstance(spec, (str, Scenario)) else {}
         if (spec, payload) != (cfg.scenario, cfg.payload):  # the constructor checked its own arguments
             self._check_scenario(spec, payload, kwargs)
-        arms = indices.tolist()
         for i in arms:  # new generators only now: nothing above can fail on their account
             if seeds[i] is not None or self._rngs[i] is None:
                 self._seed_arm(i, seeds[i])
-        own = not options  # the config's own scenario (every autoreset): its plan is remembered if it draws nothing
-        cached = self._own_plan[0] if own and self._own_plan else self._scenarios.cached(spec, payload, kwargs)
+        cached = self._scenarios.cached(spec, payload, kwargs)
         if cached is not None:  # a scenario that draws nothing: one scenario and one plan for all
             scenarios = [cached]
-            plans = [self._own_plan[1] if own and self._own_plan else plan_episode(cached, self.sensors.dt)]
+            plans = [plan_episode(cached, self.sensors.dt)]
             if own:
                 self._own_plan = (cached, plans[0])
         else:
@@ -472,6 +479,10 @@ class FlexArmVectorEnv(VectorEnv):
             for scenario, plan in zip(scenarios, plans):
                 check_frame_skip(plan, self.frame_skip, scenario, self.sensors.dt)
         self._start_episodes(indices, scenarios, plans)
+        self._reset_bounds(indices)
+
+    def _reset_bounds(self, indices: np.ndarray) -> None:
+        """The bounds and flags kept for all arms, after the arms ``indices`` started an episode."""
         # The flags and bounds kept for all arms stay valid for the others: only the reset arms' part is
         # new (they start at step 0 with no ramp), so no pass over all the arms (a lower bound that is now
         # too low is refreshed where it runs out, in _end_step and _ramp).
@@ -897,7 +908,7 @@ class FlexArmVectorEnv(VectorEnv):
             self._env_steps[resetting] = 0
         failure = None
         if flagged and terminated.any():
-            failure = np.full(n, None, dtype=object)
+            failure = np.empty(n, dtype=object)  # None everywhere
             failure[strained] = "strain limit"
             failure[nonfinite] = "non-finite state"
         if obs is None:
