@@ -575,87 +575,88 @@ static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const 
 
 /* The rig's beam (4 link coordinates y = [θb, θt, r2, r3] at state positions 2, 1, 3, 4, the gear with
  * backlash, the motor driven by its torque) for the arms i0 … i0 + m − 1 (m <= FLEXARM_BLOCK), vectorized
- * across the arms: beam_sample_one's operations in its order, stage by stage over the block, so every bit
- * is the same (IEEE arithmetic without contraction). The stage's cos, sin and expm1 (_elementary.h's, numpy's
- * bits) run first, vectorized, in a loop of their own (rig_trig), whose results the stage's loop reads.
- * With live, an arm where live[i] == 0 is computed and its results dropped. */
+ * across the arms: beam_sample_one's operations in its order, so every bit is the same (IEEE arithmetic
+ * without contraction). One vectorized loop over the block's lanes runs a whole RK4 substep of each lane, its
+ * four stages one after the other, each stage's cos, sin and expm1 (_elementary.h's, numpy's bits; rig_trig)
+ * inline before its derivatives; the stage's input, derivative and accumulator are the lane's own local arrays,
+ * so that nothing but the state crosses the loop. With live, an arm where live[i] == 0 is computed and its
+ * results dropped. */
 static const int64_t RIG_POSITIONS[4] = {2, 1, 3, 4};
 
-/* cos θt, cos θb, sin θb, the friction's expm1(−2|z|) and z = θm'/v_c of the block's states x (rows of lanes). */
-static inline AI void rig_trig(const Batch *restrict b, int64_t m, double *restrict x,
-                               double *restrict trig) {
-#pragma omp simd
-    for (int64_t j = 0; j < m; j++) {
-        trig[0 * FLEXARM_BLOCK + j] = fl_cos(x[2 * FLEXARM_BLOCK + j]);
-        fl_sincos(x[4 * FLEXARM_BLOCK + j], &trig[2 * FLEXARM_BLOCK + j], &trig[1 * FLEXARM_BLOCK + j]);
-        const double z = x[1 * FLEXARM_BLOCK + j] / b->coulomb_velocity;
-        trig[3 * FLEXARM_BLOCK + j] = fl_expm1(-2.0 * fabs(z));
-        trig[4 * FLEXARM_BLOCK + j] = z;
-    }
+/* cos θt, cos θb, sin θb, the friction's expm1(−2|z|) and z = θm'/v_c of one lane's state xs. */
+static inline AI void rig_trig(const Batch *restrict b, const double *restrict xs, double *restrict tg) {
+    tg[0] = fl_cos(xs[2]);
+    fl_sincos(xs[4], &tg[2], &tg[1]);
+    const double z = xs[1] / b->coulomb_velocity;
+    tg[3] = fl_expm1(-2.0 * fabs(z));
+    tg[4] = z;
 }
 
-/* One RK4 stage of lane j of the block: k = f(in), in = x (stage 0) or t; then the accumulator and the next
- * stage's input t (or, at stage 3, the new state, into x). */
-static inline AI void rig_stage(const Batch *restrict b, int64_t i0, int64_t j, const int stage, double h,
-                                double half, double sixth,
-                                const double *in, const double *restrict trig,
-                                double *x, double *t,
-                                double *restrict acc) {
-    const int64_t i = i0 + j;
-    double ys[10], k[10], tg[5];
-    for (int r = 0; r < 10; r++) ys[r] = in[r * FLEXARM_BLOCK + j];
-    for (int r = 0; r < 5; r++) tg[r] = trig[r * FLEXARM_BLOCK + j];
-    beam_derivatives(b, 4, 1, 0, 1, RIG_POSITIONS, tg, ys, b->tip[i], b->inverse + i, b->motor_torque[i], 0.0, 0.0,
+/* k = f(in) of arm i at the lane's state in, with its trig (rig_trig). */
+static inline AI void rig_derivatives(const Batch *restrict b, int64_t i, const double *restrict in,
+                                      double *restrict tg, double *restrict k) {
+    rig_trig(b, in, tg);
+    beam_derivatives(b, 4, 1, 0, 1, RIG_POSITIONS, tg, in, b->tip[i], b->inverse + i, b->motor_torque[i], 0.0, 0.0,
                      0.0, k);
+}
+
+/* One RK4 substep of arm i from the lane's state xs (updated in place): k1 … k4, the accumulator
+ * k1 + 2 k2 + 2 k3 (in that order), the stages' inputs xs + half k1, xs + half k2, xs + h k3, then the new
+ * state xs + sixth (acc + k4). */
+static inline AI void rig_substep(const Batch *restrict b, int64_t i, double h, double half, double sixth,
+                                  double *restrict xs) {
+    double k[10], t[10], acc[10], tg[5];
+    rig_derivatives(b, i, xs, tg, k);
     for (int r = 0; r < 10; r++) {
-        if (stage == 0) {
-            acc[r * FLEXARM_BLOCK + j] = k[r];
-            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + half * k[r];
-        } else if (stage == 1) {
-            acc[r * FLEXARM_BLOCK + j] = acc[r * FLEXARM_BLOCK + j] + 2.0 * k[r];
-            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + half * k[r];
-        } else if (stage == 2) {
-            acc[r * FLEXARM_BLOCK + j] = acc[r * FLEXARM_BLOCK + j] + 2.0 * k[r];
-            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + h * k[r];
-        } else {
-            x[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + sixth * (acc[r * FLEXARM_BLOCK + j] + k[r]);
-        }
+        acc[r] = k[r];
+        t[r] = xs[r] + half * k[r];
     }
+    rig_derivatives(b, i, t, tg, k);
+    for (int r = 0; r < 10; r++) {
+        acc[r] = acc[r] + 2.0 * k[r];
+        t[r] = xs[r] + half * k[r];
+    }
+    rig_derivatives(b, i, t, tg, k);
+    for (int r = 0; r < 10; r++) {
+        acc[r] = acc[r] + 2.0 * k[r];
+        t[r] = xs[r] + h * k[r];
+    }
+    rig_derivatives(b, i, t, tg, k);
+    for (int r = 0; r < 10; r++) xs[r] = xs[r] + sixth * (acc[r] + k[r]);
+}
+
+/* rig_substep of lane j of the block's states x (rows of lanes), in place. Its arrays are declared here, not in
+ * the vectorized loop's body: there the simd lowering would make them arrays of lanes in memory. */
+static inline AI void rig_lane_substep(const Batch *restrict b, int64_t i0, int64_t j, double h, double half,
+                                       double sixth, double *restrict x) {
+    double xs[10];
+    for (int r = 0; r < 10; r++) xs[r] = x[r * FLEXARM_BLOCK + j];
+    rig_substep(b, i0 + j, h, half, sixth, xs);
+    for (int r = 0; r < 10; r++) x[r * FLEXARM_BLOCK + j] = xs[r];
+}
+
+/* The true gauge torque (beam_gauge) of lane j at the block's state x. */
+static inline AI double rig_lane_gauge(const Batch *restrict b, int64_t i0, int64_t j, const double *restrict x) {
+    const int64_t i = i0 + j;
+    double xs[10], k[10], tg[5];
+    for (int r = 0; r < 10; r++) xs[r] = x[r * FLEXARM_BLOCK + j];
+    rig_derivatives(b, i, xs, tg, k);
+    return beam_gauge(b, 4, 1, 1, tg, xs, k, b->tip[i]);
 }
 
 static inline AI void rig_sample_block(const Batch *restrict b, int64_t i0, int64_t m, const uint8_t *restrict live,
                                        double h) {
     const int64_t n = b->n;
-    double x[10 * FLEXARM_BLOCK], t[10 * FLEXARM_BLOCK], acc[10 * FLEXARM_BLOCK], trig[5 * FLEXARM_BLOCK];
+    double x[10 * FLEXARM_BLOCK], gamma[FLEXARM_BLOCK];
     for (int r = 0; r < 10; r++)
         for (int64_t j = 0; j < m; j++) x[r * FLEXARM_BLOCK + j] = b->x[r * n + i0 + j];
     const double half = 0.5 * h, sixth = h / 6.0; /* beam_sample_one's, once for the block */
     for (int64_t s = 0; s < b->substeps; s++) {
-        rig_trig(b, m, x, trig);
 #pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 0, h, half, sixth, x, trig, x, t, acc);
-        rig_trig(b, m, t, trig);
-#pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 1, h, half, sixth, t, trig, x, t, acc);
-        rig_trig(b, m, t, trig);
-#pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 2, h, half, sixth, t, trig, x, t, acc);
-        rig_trig(b, m, t, trig);
-#pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 3, h, half, sixth, t, trig, x, t, acc);
+        for (int64_t j = 0; j < m; j++) rig_lane_substep(b, i0, j, h, half, sixth, x);
     }
-    double gamma[FLEXARM_BLOCK];
-    rig_trig(b, m, x, trig);
 #pragma omp simd
-    for (int64_t j = 0; j < m; j++) { /* the true gauge torque at the new state */
-        const int64_t i = i0 + j;
-        double xs[10], k[10], tg[5];
-        for (int r = 0; r < 10; r++) xs[r] = x[r * FLEXARM_BLOCK + j];
-        for (int r = 0; r < 5; r++) tg[r] = trig[r * FLEXARM_BLOCK + j];
-        beam_derivatives(b, 4, 1, 0, 1, RIG_POSITIONS, tg, xs, b->tip[i], b->inverse + i, b->motor_torque[i], 0.0,
-                         0.0, 0.0, k);
-        gamma[j] = beam_gauge(b, 4, 1, 1, tg, xs, k, b->tip[i]);
-    }
+    for (int64_t j = 0; j < m; j++) gamma[j] = rig_lane_gauge(b, i0, j, x); /* at the new state */
     for (int64_t j = 0; j < m; j++) {
         const int64_t i = i0 + j;
         if (live != 0 && !live[i]) continue;
