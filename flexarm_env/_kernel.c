@@ -600,39 +600,64 @@ static inline AI void rig_derivatives(const Batch *restrict b, int64_t i, const 
                      0.0, k);
 }
 
-/* One RK4 substep of arm i from the lane's state xs (updated in place): k1 … k4, the accumulator
- * k1 + 2 k2 + 2 k3 (in that order), the stages' inputs xs + half k1, xs + half k2, xs + h k3, then the new
- * state xs + sixth (acc + k4). */
-static inline AI void rig_substep(const Batch *restrict b, int64_t i, double h, double half, double sixth,
-                                  double *restrict xs) {
-    double k[10], t[10], acc[10], tg[5];
-    rig_derivatives(b, i, xs, tg, k);
-    for (int r = 0; r < 10; r++) {
-        acc[r] = k[r];
-        t[r] = xs[r] + half * k[r];
-    }
-    rig_derivatives(b, i, t, tg, k);
-    for (int r = 0; r < 10; r++) {
-        acc[r] = acc[r] + 2.0 * k[r];
-        t[r] = xs[r] + half * k[r];
-    }
-    rig_derivatives(b, i, t, tg, k);
-    for (int r = 0; r < 10; r++) {
-        acc[r] = acc[r] + 2.0 * k[r];
-        t[r] = xs[r] + h * k[r];
-    }
-    rig_derivatives(b, i, t, tg, k);
-    for (int r = 0; r < 10; r++) xs[r] = xs[r] + sixth * (acc[r] + k[r]);
+/* The independent lanes one iteration of the rig's vectorized substep loop runs, interleaved stage by stage: a
+ * stage's chain of dependent operations (trig, derivatives, update) is long, and a second vector of lanes gives the
+ * core independent work to overlap it with. */
+#define RIG_LANES 2
+
+/* One RK4 substep of the arms i[l] from the lanes' states xs[l] (updated in place), l < RIG_LANES, each lane's
+ * stages in order: k1 … k4, the accumulator k1 + 2 k2 + 2 k3 (in that order), the stages' inputs xs + half k1,
+ * xs + half k2, xs + h k3, then the new state xs + sixth (acc + k4). */
+static inline AI void rig_substep(const Batch *restrict b, const int64_t *restrict i, double h, double half,
+                                  double sixth, double (*restrict xs)[10]) {
+    double k[RIG_LANES][10], t[RIG_LANES][10], acc[RIG_LANES][10], tg[RIG_LANES][5];
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++) rig_derivatives(b, i[l], xs[l], tg[l], k[l]);
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++)
+        for (int r = 0; r < 10; r++) {
+            acc[l][r] = k[l][r];
+            t[l][r] = xs[l][r] + half * k[l][r];
+        }
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++)
+        for (int r = 0; r < 10; r++) {
+            acc[l][r] = acc[l][r] + 2.0 * k[l][r];
+            t[l][r] = xs[l][r] + half * k[l][r];
+        }
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++)
+        for (int r = 0; r < 10; r++) {
+            acc[l][r] = acc[l][r] + 2.0 * k[l][r];
+            t[l][r] = xs[l][r] + h * k[l][r];
+        }
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++)
+        for (int r = 0; r < 10; r++) xs[l][r] = xs[l][r] + sixth * (acc[l][r] + k[l][r]);
 }
 
-/* rig_substep of lane j of the block's states x (rows of lanes), in place. Its arrays are declared here, not in
- * the vectorized loop's body: there the simd lowering would make them arrays of lanes in memory. */
-static inline AI void rig_lane_substep(const Batch *restrict b, int64_t i0, int64_t j, double h, double half,
-                                       double sixth, double *restrict x) {
-    double xs[10];
-    for (int r = 0; r < 10; r++) xs[r] = x[r * FLEXARM_BLOCK + j];
-    rig_substep(b, i0 + j, h, half, sixth, xs);
-    for (int r = 0; r < 10; r++) x[r * FLEXARM_BLOCK + j] = xs[r];
+/* rig_substep of the lanes j, j + stride … (RIG_LANES of them) of the block's states x (rows of lanes), in place.
+ * Its arrays are declared here, not in the vectorized loop's body: there the simd lowering would make them arrays
+ * of lanes in memory. */
+static inline AI void rig_lane_substep(const Batch *restrict b, int64_t i0, int64_t j, int64_t stride, double h,
+                                       double half, double sixth, double *restrict x) {
+    double xs[RIG_LANES][10];
+    int64_t i[RIG_LANES];
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++) {
+        i[l] = i0 + j + l * stride;
+        for (int r = 0; r < 10; r++) xs[l][r] = x[r * FLEXARM_BLOCK + j + l * stride];
+    }
+    rig_substep(b, i, h, half, sixth, xs);
+#pragma GCC unroll 8
+    for (int l = 0; l < RIG_LANES; l++)
+        for (int r = 0; r < 10; r++) x[r * FLEXARM_BLOCK + j + l * stride] = xs[l][r];
 }
 
 /* The true gauge torque (beam_gauge) of lane j at the block's state x. */
@@ -644,24 +669,44 @@ static inline AI double rig_lane_gauge(const Batch *restrict b, int64_t i0, int6
     return beam_gauge(b, 4, 1, 1, tg, xs, k, b->tip[i]);
 }
 
+/* check_one of lane j at the block's state x and gauge torque gamma: bit 0 non-finite, bit 1 strained. */
+static inline AI int rig_lane_check(const Batch *restrict b, int64_t j, const double *restrict x, double gamma) {
+    double sum = x[j]; /* the env's sum(x[1:], x[0]) in its order */
+    for (int r = 1; r < 10; r++) sum += x[r * FLEXARM_BLOCK + j];
+    const int bad = !isfinite(sum);
+    return bad | ((!bad && fabs(gamma) > b->strain_limit) << 1);
+}
+
+/* The sample of the block's arms (drive_one ran before): the substeps, the true gauge torque and the env's checks
+ * (check_one's, vectorized here; beam_sense_one, after, changes neither the state nor the torque). */
 static inline AI void rig_sample_block(const Batch *restrict b, int64_t i0, int64_t m, const uint8_t *restrict live,
-                                       double h) {
+                                       uint8_t *restrict nonfinite, uint8_t *restrict strained, double h) {
     const int64_t n = b->n;
     double x[10 * FLEXARM_BLOCK], gamma[FLEXARM_BLOCK];
+    int flags[FLEXARM_BLOCK];
     for (int r = 0; r < 10; r++)
         for (int64_t j = 0; j < m; j++) x[r * FLEXARM_BLOCK + j] = b->x[r * n + i0 + j];
     const double half = 0.5 * h, sixth = h / 6.0; /* beam_sample_one's, once for the block */
     for (int64_t s = 0; s < b->substeps; s++) {
+        /* the block's lanes RIG_LANES at a time, stride apart; a lane left over (m not a multiple of RIG_LANES)
+         * as all RIG_LANES of a call with stride 0, the same lane computed alike in each */
+        const int64_t stride = m / RIG_LANES;
 #pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_lane_substep(b, i0, j, h, half, sixth, x);
+        for (int64_t j = 0; j < stride; j++) rig_lane_substep(b, i0, j, stride, h, half, sixth, x);
+        for (int64_t j = RIG_LANES * stride; j < m; j++) rig_lane_substep(b, i0, j, 0, h, half, sixth, x);
     }
 #pragma omp simd
-    for (int64_t j = 0; j < m; j++) gamma[j] = rig_lane_gauge(b, i0, j, x); /* at the new state */
+    for (int64_t j = 0; j < m; j++) { /* at the new state */
+        gamma[j] = rig_lane_gauge(b, i0, j, x);
+        flags[j] = rig_lane_check(b, j, x, gamma[j]);
+    }
     for (int64_t j = 0; j < m; j++) {
         const int64_t i = i0 + j;
         if (live != 0 && !live[i]) continue;
         for (int r = 0; r < 10; r++) b->x[r * n + i] = x[r * FLEXARM_BLOCK + j];
         b->gamma[i] = gamma[j];
+        nonfinite[i] |= (uint8_t)(flags[j] & 1);
+        strained[i] |= (uint8_t)(flags[j] >> 1);
     }
 }
 
@@ -755,23 +800,23 @@ static inline AI void beam_advance(const Batch *restrict b, const double *restri
 #pragma omp simd
             for (int64_t i = 0; i < n; i++) drive_one(b, i, action[i]);
         }
-        if (rig_layout(b, D, backlash, prescribed))
+        if (rig_layout(b, D, backlash, prescribed)) { /* the checks in rig_sample_block */
             for (int64_t i0 = 0; i0 < n; i0 += FLEXARM_BLOCK)
-                rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, 0, h);
-        else
+                rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, 0, nonfinite, strained,
+                                 h);
+            for (int64_t i = 0; i < n; i++) beam_sense_one(b, i);
+        } else {
             for (int64_t i = 0; i < n; i++) beam_sample_one(b, i, D, backlash, prescribed, h);
-        for (int64_t i = 0; i < n; i++) beam_sense_one(b, i);
-        for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
+            for (int64_t i = 0; i < n; i++) beam_sense_one(b, i);
+            for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
+        }
     } else if (rig_layout(b, D, backlash, prescribed)) { /* the same, the arms that do not run left as they are */
         for (int64_t i = 0; i < n; i++)
             if (live[i]) drive_one(b, i, action[i]);
         for (int64_t i0 = 0; i0 < n; i0 += FLEXARM_BLOCK)
-            rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, live, h);
+            rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, live, nonfinite, strained, h);
         for (int64_t i = 0; i < n; i++)
-            if (live[i]) {
-                beam_sense_one(b, i);
-                check_one(b, i, nonfinite, strained);
-            }
+            if (live[i]) beam_sense_one(b, i);
     } else {
         for (int64_t i = 0; i < n; i++)
             if (live[i]) {
