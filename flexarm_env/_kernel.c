@@ -40,8 +40,9 @@
 double scalar_sin(double) __asm__("sin");
 #endif
 
-/* The arms a vectorized plant loop takes at a time (rig_sample_block, lumped_block): each stage's cos, sin and
- * expm1 run first, in a vectorized loop of their own over the block, into arrays that the stage's loop reads. */
+/* The arms a vectorized plant loop takes at a time (rig_sample_block, lumped_block). lumped_block runs each stage's
+ * cos first, in a vectorized loop of its own over the block, into an array that the stage's loop reads;
+ * rig_sample_block runs a whole RK4 substep of a lane in one loop, its cos, sin and expm1 inline. */
 #define FLEXARM_BLOCK 64
 #define AI __attribute__((always_inline))
 
@@ -576,11 +577,13 @@ static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const 
 /* The rig's beam (4 link coordinates y = [θb, θt, r2, r3] at state positions 2, 1, 3, 4, the gear with
  * backlash, the motor driven by its torque) for the arms i0 … i0 + m − 1 (m <= FLEXARM_BLOCK), vectorized
  * across the arms: beam_sample_one's operations in its order, so every bit is the same (IEEE arithmetic
- * without contraction). One vectorized loop over the block's lanes runs a whole RK4 substep of each lane, its
- * four stages one after the other, each stage's cos, sin and expm1 (_elementary.h's, numpy's bits; rig_trig)
- * inline before its derivatives; the stage's input, derivative and accumulator are the lane's own local arrays,
- * so that nothing but the state crosses the loop. With live, an arm where live[i] == 0 is computed and its
- * results dropped. */
+ * without contraction). One vectorized loop over the block's lanes runs a whole RK4 substep of each lane
+ * (RIG_LANES lanes an iteration), its four stages one after the other, each stage's cos, sin and expm1
+ * (_elementary.h's, numpy's bits; rig_trig) inline before its derivatives; the stage's input, derivative and
+ * accumulator are the lane's own local arrays, so that nothing but the block's state crosses the loop's
+ * iterations and no pointer into the stages' arrays is left to alias. A second loop takes the true gauge torque
+ * and the env's checks at the new state. With live, an arm where live[i] == 0 is computed and its results
+ * dropped. */
 static const int64_t RIG_POSITIONS[4] = {2, 1, 3, 4};
 
 /* cos θt, cos θb, sin θb, the friction's expm1(−2|z|) and z = θm'/v_c of one lane's state xs. */
@@ -605,58 +608,58 @@ static inline AI void rig_derivatives(const Batch *restrict b, int64_t i, const 
  * core independent work to overlap it with. */
 #define RIG_LANES 2
 
-/* One RK4 substep of the arms i[l] from the lanes' states xs[l] (updated in place), l < RIG_LANES, each lane's
+/* One RK4 substep of the arms i[l] from the lanes' states xs[l] (updated in place), l < lanes, each lane's
  * stages in order: k1 … k4, the accumulator k1 + 2 k2 + 2 k3 (in that order), the stages' inputs xs + half k1,
  * xs + half k2, xs + h k3, then the new state xs + sixth (acc + k4). */
-static inline AI void rig_substep(const Batch *restrict b, const int64_t *restrict i, double h, double half,
-                                  double sixth, double (*restrict xs)[10]) {
+static inline AI void rig_substep(const Batch *restrict b, const int lanes, const int64_t *restrict i, double h,
+                                  double half, double sixth, double (*restrict xs)[10]) {
     double k[RIG_LANES][10], t[RIG_LANES][10], acc[RIG_LANES][10], tg[RIG_LANES][5];
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++) rig_derivatives(b, i[l], xs[l], tg[l], k[l]);
+    for (int l = 0; l < lanes; l++) rig_derivatives(b, i[l], xs[l], tg[l], k[l]);
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++)
+    for (int l = 0; l < lanes; l++)
         for (int r = 0; r < 10; r++) {
             acc[l][r] = k[l][r];
             t[l][r] = xs[l][r] + half * k[l][r];
         }
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+    for (int l = 0; l < lanes; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++)
+    for (int l = 0; l < lanes; l++)
         for (int r = 0; r < 10; r++) {
             acc[l][r] = acc[l][r] + 2.0 * k[l][r];
             t[l][r] = xs[l][r] + half * k[l][r];
         }
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+    for (int l = 0; l < lanes; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++)
+    for (int l = 0; l < lanes; l++)
         for (int r = 0; r < 10; r++) {
             acc[l][r] = acc[l][r] + 2.0 * k[l][r];
             t[l][r] = xs[l][r] + h * k[l][r];
         }
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+    for (int l = 0; l < lanes; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++)
+    for (int l = 0; l < lanes; l++)
         for (int r = 0; r < 10; r++) xs[l][r] = xs[l][r] + sixth * (acc[l][r] + k[l][r]);
 }
 
-/* rig_substep of the lanes j, j + stride … (RIG_LANES of them) of the block's states x (rows of lanes), in place.
- * Its arrays are declared here, not in the vectorized loop's body: there the simd lowering would make them arrays
- * of lanes in memory. */
-static inline AI void rig_lane_substep(const Batch *restrict b, int64_t i0, int64_t j, int64_t stride, double h,
-                                       double half, double sixth, double *restrict x) {
+/* rig_substep of the lanes j, j + stride … (lanes <= RIG_LANES of them) of the block's states x (rows of lanes), in
+ * place. Its arrays are declared here, not in the vectorized loop's body: there the simd lowering would make them
+ * arrays of lanes in memory. */
+static inline AI void rig_lane_substep(const Batch *restrict b, const int lanes, int64_t i0, int64_t j,
+                                       int64_t stride, double h, double half, double sixth, double *restrict x) {
     double xs[RIG_LANES][10];
     int64_t i[RIG_LANES];
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++) {
+    for (int l = 0; l < lanes; l++) {
         i[l] = i0 + j + l * stride;
         for (int r = 0; r < 10; r++) xs[l][r] = x[r * FLEXARM_BLOCK + j + l * stride];
     }
-    rig_substep(b, i, h, half, sixth, xs);
+    rig_substep(b, lanes, i, h, half, sixth, xs);
 #pragma GCC unroll 8
-    for (int l = 0; l < RIG_LANES; l++)
+    for (int l = 0; l < lanes; l++)
         for (int r = 0; r < 10; r++) x[r * FLEXARM_BLOCK + j + l * stride] = xs[l][r];
 }
 
@@ -688,12 +691,12 @@ static inline AI void rig_sample_block(const Batch *restrict b, int64_t i0, int6
         for (int64_t j = 0; j < m; j++) x[r * FLEXARM_BLOCK + j] = b->x[r * n + i0 + j];
     const double half = 0.5 * h, sixth = h / 6.0; /* beam_sample_one's, once for the block */
     for (int64_t s = 0; s < b->substeps; s++) {
-        /* the block's lanes RIG_LANES at a time, stride apart; a lane left over (m not a multiple of RIG_LANES)
-         * as all RIG_LANES of a call with stride 0, the same lane computed alike in each */
+        /* the block's lanes RIG_LANES at a time, stride apart; those left over (m not a multiple of RIG_LANES)
+         * one at a time */
         const int64_t stride = m / RIG_LANES;
 #pragma omp simd
-        for (int64_t j = 0; j < stride; j++) rig_lane_substep(b, i0, j, stride, h, half, sixth, x);
-        for (int64_t j = RIG_LANES * stride; j < m; j++) rig_lane_substep(b, i0, j, 0, h, half, sixth, x);
+        for (int64_t j = 0; j < stride; j++) rig_lane_substep(b, RIG_LANES, i0, j, stride, h, half, sixth, x);
+        for (int64_t j = RIG_LANES * stride; j < m; j++) rig_lane_substep(b, 1, i0, j, 0, h, half, sixth, x);
     }
 #pragma omp simd
     for (int64_t j = 0; j < m; j++) { /* at the new state */
