@@ -40,8 +40,9 @@
 double scalar_sin(double) __asm__("sin");
 #endif
 
-/* The arms a vectorized plant loop takes at a time (rig_sample_block, lumped_block): each stage's cos, sin and
- * expm1 run first, in a vectorized loop of their own over the block, into arrays that the stage's loop reads. */
+/* The arms a vectorized plant loop takes at a time (rig_sample_block, lumped_block). lumped_block runs each stage's
+ * cos first, in a vectorized loop of its own over the block, into an array that the stage's loop reads;
+ * rig_sample_block runs a whole RK4 substep of a lane in one loop, its cos, sin and expm1 inline. */
 #define FLEXARM_BLOCK 64
 #define AI __attribute__((always_inline))
 
@@ -582,92 +583,140 @@ static inline AI void beam_sample_one(const Batch *restrict b, int64_t i, const 
 
 /* The rig's beam (4 link coordinates y = [θb, θt, r2, r3] at state positions 2, 1, 3, 4, the gear with
  * backlash, the motor driven by its torque) for the arms i0 … i0 + m − 1 (m <= FLEXARM_BLOCK), vectorized
- * across the arms: beam_sample_one's operations in its order, stage by stage over the block, so every bit
- * is the same (IEEE arithmetic without contraction). The stage's cos, sin and expm1 (_elementary.h's, numpy's
- * bits) run first, vectorized, in a loop of their own (rig_trig), whose results the stage's loop reads.
- * With live, an arm where live[i] == 0 is computed and its results dropped. */
+ * across the arms: beam_sample_one's operations in its order, so every bit is the same (IEEE arithmetic
+ * without contraction). One vectorized loop over the block's lanes runs a whole RK4 substep of each lane
+ * (RIG_LANES lanes an iteration), its four stages one after the other, each stage's cos, sin and expm1
+ * (_elementary.h's, numpy's bits; rig_trig) inline before its derivatives; the stage's input, derivative and
+ * accumulator are the lane's own local arrays, so that nothing but the block's state crosses the loop's
+ * iterations and no pointer into the stages' arrays is left to alias. A second loop takes the true gauge torque
+ * and the env's checks at the new state. With live, an arm where live[i] == 0 is computed and its results
+ * dropped. */
 static const int64_t RIG_POSITIONS[4] = {2, 1, 3, 4};
 
-/* cos θt, cos θb, sin θb, the friction's expm1(−2|z|) and z = θm'/v_c of the block's states x (rows of lanes). */
-static inline AI void rig_trig(const Batch *restrict b, int64_t m, double *restrict x,
-                               double *restrict trig) {
-#pragma omp simd
-    for (int64_t j = 0; j < m; j++) {
-        trig[0 * FLEXARM_BLOCK + j] = fl_cos(x[2 * FLEXARM_BLOCK + j]);
-        fl_sincos(x[4 * FLEXARM_BLOCK + j], &trig[2 * FLEXARM_BLOCK + j], &trig[1 * FLEXARM_BLOCK + j]);
-        const double z = x[1 * FLEXARM_BLOCK + j] / b->coulomb_velocity;
-        trig[3 * FLEXARM_BLOCK + j] = fl_expm1(-2.0 * fabs(z));
-        trig[4 * FLEXARM_BLOCK + j] = z;
-    }
+/* cos θt, cos θb, sin θb, the friction's expm1(−2|z|) and z = θm'/v_c of one lane's state xs. */
+static inline AI void rig_trig(const Batch *restrict b, const double *restrict xs, double *restrict tg) {
+    tg[0] = fl_cos(xs[2]);
+    fl_sincos(xs[4], &tg[2], &tg[1]);
+    const double z = xs[1] / b->coulomb_velocity;
+    tg[3] = fl_expm1(-2.0 * fabs(z));
+    tg[4] = z;
 }
 
-/* One RK4 stage of lane j of the block: k = f(in), in = x (stage 0) or t; then the accumulator and the next
- * stage's input t (or, at stage 3, the new state, into x). */
-static inline AI void rig_stage(const Batch *restrict b, int64_t i0, int64_t j, const int stage, double h,
-                                double half, double sixth,
-                                const double *in, const double *restrict trig,
-                                double *x, double *t,
-                                double *restrict acc) {
-    const int64_t i = i0 + j;
-    double ys[10], k[10], tg[5];
-    for (int r = 0; r < 10; r++) ys[r] = in[r * FLEXARM_BLOCK + j];
-    for (int r = 0; r < 5; r++) tg[r] = trig[r * FLEXARM_BLOCK + j];
-    beam_derivatives(b, 4, 1, 0, 1, RIG_POSITIONS, tg, ys, b->tip[i], b->inverse + i, b->motor_torque[i], 0.0, 0.0,
+/* k = f(in) of arm i at the lane's state in, with its trig (rig_trig). */
+static inline AI void rig_derivatives(const Batch *restrict b, int64_t i, const double *restrict in,
+                                      double *restrict tg, double *restrict k) {
+    rig_trig(b, in, tg);
+    beam_derivatives(b, 4, 1, 0, 1, RIG_POSITIONS, tg, in, b->tip[i], b->inverse + i, b->motor_torque[i], 0.0, 0.0,
                      0.0, k);
-    for (int r = 0; r < 10; r++) {
-        if (stage == 0) {
-            acc[r * FLEXARM_BLOCK + j] = k[r];
-            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + half * k[r];
-        } else if (stage == 1) {
-            acc[r * FLEXARM_BLOCK + j] = acc[r * FLEXARM_BLOCK + j] + 2.0 * k[r];
-            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + half * k[r];
-        } else if (stage == 2) {
-            acc[r * FLEXARM_BLOCK + j] = acc[r * FLEXARM_BLOCK + j] + 2.0 * k[r];
-            t[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + h * k[r];
-        } else {
-            x[r * FLEXARM_BLOCK + j] = x[r * FLEXARM_BLOCK + j] + sixth * (acc[r * FLEXARM_BLOCK + j] + k[r]);
-        }
-    }
 }
 
+/* The independent lanes one iteration of the rig's vectorized substep loop runs, interleaved stage by stage: a
+ * stage's chain of dependent operations (trig, derivatives, update) is long, and a second vector of lanes gives the
+ * core independent work to overlap it with. */
+#define RIG_LANES 2
+
+/* One RK4 substep of the arms i[l] from the lanes' states xs[l] (updated in place), l < lanes, each lane's
+ * stages in order: k1 … k4, the accumulator k1 + 2 k2 + 2 k3 (in that order), the stages' inputs xs + half k1,
+ * xs + half k2, xs + h k3, then the new state xs + sixth (acc + k4). */
+static inline AI void rig_substep(const Batch *restrict b, const int lanes, const int64_t *restrict i, double h,
+                                  double half, double sixth, double (*restrict xs)[10]) {
+    double k[RIG_LANES][10], t[RIG_LANES][10], acc[RIG_LANES][10], tg[RIG_LANES][5];
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++) rig_derivatives(b, i[l], xs[l], tg[l], k[l]);
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++)
+        for (int r = 0; r < 10; r++) {
+            acc[l][r] = k[l][r];
+            t[l][r] = xs[l][r] + half * k[l][r];
+        }
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++)
+        for (int r = 0; r < 10; r++) {
+            acc[l][r] = acc[l][r] + 2.0 * k[l][r];
+            t[l][r] = xs[l][r] + half * k[l][r];
+        }
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++)
+        for (int r = 0; r < 10; r++) {
+            acc[l][r] = acc[l][r] + 2.0 * k[l][r];
+            t[l][r] = xs[l][r] + h * k[l][r];
+        }
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++) rig_derivatives(b, i[l], t[l], tg[l], k[l]);
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++)
+        for (int r = 0; r < 10; r++) xs[l][r] = xs[l][r] + sixth * (acc[l][r] + k[l][r]);
+}
+
+/* rig_substep of the lanes j, j + stride … (lanes <= RIG_LANES of them) of the block's states x (rows of lanes), in
+ * place. Its arrays are declared here, not in the vectorized loop's body: there the simd lowering would make them
+ * arrays of lanes in memory. */
+static inline AI void rig_lane_substep(const Batch *restrict b, const int lanes, int64_t i0, int64_t j,
+                                       int64_t stride, double h, double half, double sixth, double *restrict x) {
+    double xs[RIG_LANES][10];
+    int64_t i[RIG_LANES];
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++) {
+        i[l] = i0 + j + l * stride;
+        for (int r = 0; r < 10; r++) xs[l][r] = x[r * FLEXARM_BLOCK + j + l * stride];
+    }
+    rig_substep(b, lanes, i, h, half, sixth, xs);
+#pragma GCC unroll 8
+    for (int l = 0; l < lanes; l++)
+        for (int r = 0; r < 10; r++) x[r * FLEXARM_BLOCK + j + l * stride] = xs[l][r];
+}
+
+/* The true gauge torque (beam_gauge) of lane j at the block's state x. */
+static inline AI double rig_lane_gauge(const Batch *restrict b, int64_t i0, int64_t j, const double *restrict x) {
+    const int64_t i = i0 + j;
+    double xs[10], k[10], tg[5];
+    for (int r = 0; r < 10; r++) xs[r] = x[r * FLEXARM_BLOCK + j];
+    rig_derivatives(b, i, xs, tg, k);
+    return beam_gauge(b, 4, 1, 1, tg, xs, k, b->tip[i]);
+}
+
+/* check_one of lane j at the block's state x and gauge torque gamma: bit 0 non-finite, bit 1 strained. */
+static inline AI int rig_lane_check(const Batch *restrict b, int64_t j, const double *restrict x, double gamma) {
+    double sum = x[j]; /* the env's sum(x[1:], x[0]) in its order */
+    for (int r = 1; r < 10; r++) sum += x[r * FLEXARM_BLOCK + j];
+    const int bad = !isfinite(sum);
+    return bad | ((!bad && fabs(gamma) > b->strain_limit) << 1);
+}
+
+/* The sample of the block's arms (drive_one ran before): the substeps, the true gauge torque and the env's checks
+ * (check_one's, vectorized here; beam_sense_one, after, changes neither the state nor the torque). */
 static inline AI void rig_sample_block(const Batch *restrict b, int64_t i0, int64_t m, const uint8_t *restrict live,
-                                       double h) {
+                                       uint8_t *restrict nonfinite, uint8_t *restrict strained, double h) {
     const int64_t n = b->n;
-    double x[10 * FLEXARM_BLOCK], t[10 * FLEXARM_BLOCK], acc[10 * FLEXARM_BLOCK], trig[5 * FLEXARM_BLOCK];
+    double x[10 * FLEXARM_BLOCK], gamma[FLEXARM_BLOCK];
+    int flags[FLEXARM_BLOCK];
     for (int r = 0; r < 10; r++)
         for (int64_t j = 0; j < m; j++) x[r * FLEXARM_BLOCK + j] = b->x[r * n + i0 + j];
     const double half = 0.5 * h, sixth = h / 6.0; /* beam_sample_one's, once for the block */
     for (int64_t s = 0; s < b->substeps; s++) {
-        rig_trig(b, m, x, trig);
+        /* the block's lanes RIG_LANES at a time, stride apart; those left over (m not a multiple of RIG_LANES)
+         * one at a time */
+        const int64_t stride = m / RIG_LANES;
 #pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 0, h, half, sixth, x, trig, x, t, acc);
-        rig_trig(b, m, t, trig);
-#pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 1, h, half, sixth, t, trig, x, t, acc);
-        rig_trig(b, m, t, trig);
-#pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 2, h, half, sixth, t, trig, x, t, acc);
-        rig_trig(b, m, t, trig);
-#pragma omp simd
-        for (int64_t j = 0; j < m; j++) rig_stage(b, i0, j, 3, h, half, sixth, t, trig, x, t, acc);
+        for (int64_t j = 0; j < stride; j++) rig_lane_substep(b, RIG_LANES, i0, j, stride, h, half, sixth, x);
+        for (int64_t j = RIG_LANES * stride; j < m; j++) rig_lane_substep(b, 1, i0, j, 0, h, half, sixth, x);
     }
-    double gamma[FLEXARM_BLOCK];
-    rig_trig(b, m, x, trig);
 #pragma omp simd
-    for (int64_t j = 0; j < m; j++) { /* the true gauge torque at the new state */
-        const int64_t i = i0 + j;
-        double xs[10], k[10], tg[5];
-        for (int r = 0; r < 10; r++) xs[r] = x[r * FLEXARM_BLOCK + j];
-        for (int r = 0; r < 5; r++) tg[r] = trig[r * FLEXARM_BLOCK + j];
-        beam_derivatives(b, 4, 1, 0, 1, RIG_POSITIONS, tg, xs, b->tip[i], b->inverse + i, b->motor_torque[i], 0.0,
-                         0.0, 0.0, k);
-        gamma[j] = beam_gauge(b, 4, 1, 1, tg, xs, k, b->tip[i]);
+    for (int64_t j = 0; j < m; j++) { /* at the new state */
+        gamma[j] = rig_lane_gauge(b, i0, j, x);
+        flags[j] = rig_lane_check(b, j, x, gamma[j]);
     }
     for (int64_t j = 0; j < m; j++) {
         const int64_t i = i0 + j;
         if (live != 0 && !live[i]) continue;
         for (int r = 0; r < 10; r++) b->x[r * n + i] = x[r * FLEXARM_BLOCK + j];
         b->gamma[i] = gamma[j];
+        nonfinite[i] |= (uint8_t)(flags[j] & 1);
+        strained[i] |= (uint8_t)(flags[j] >> 1);
     }
 }
 
@@ -760,23 +809,23 @@ static inline AI void beam_advance(const Batch *restrict b, const double *restri
 #pragma omp simd
             for (int64_t i = 0; i < n; i++) drive_one(b, i, action[i]);
         }
-        if (rig_layout(b, D, backlash, prescribed))
+        if (rig_layout(b, D, backlash, prescribed)) { /* the checks in rig_sample_block */
             for (int64_t i0 = 0; i0 < n; i0 += FLEXARM_BLOCK)
-                rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, 0, h);
-        else
+                rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, 0, nonfinite, strained,
+                                 h);
+            for (int64_t i = 0; i < n; i++) beam_sense_one(b, i);
+        } else {
             for (int64_t i = 0; i < n; i++) beam_sample_one(b, i, D, backlash, prescribed, h);
-        for (int64_t i = 0; i < n; i++) beam_sense_one(b, i);
-        for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
+            for (int64_t i = 0; i < n; i++) beam_sense_one(b, i);
+            for (int64_t i = 0; i < n; i++) check_one(b, i, nonfinite, strained);
+        }
     } else if (rig_layout(b, D, backlash, prescribed)) { /* the same, the arms that do not run left as they are */
         for (int64_t i = 0; i < n; i++)
             if (live[i]) drive_one(b, i, action[i]);
         for (int64_t i0 = 0; i0 < n; i0 += FLEXARM_BLOCK)
-            rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, live, h);
+            rig_sample_block(b, i0, (n - i0 < FLEXARM_BLOCK) ? n - i0 : FLEXARM_BLOCK, live, nonfinite, strained, h);
         for (int64_t i = 0; i < n; i++)
-            if (live[i]) {
-                beam_sense_one(b, i);
-                check_one(b, i, nonfinite, strained);
-            }
+            if (live[i]) beam_sense_one(b, i);
     } else {
         for (int64_t i = 0; i < n; i++)
             if (live[i]) {
