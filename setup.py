@@ -16,8 +16,9 @@ from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 BASE_FLAGS = ["-O3", "-ffp-contract=off", "-fno-trapping-math", "-std=c99"]
-# glibc's vector math library (libmvec) and one clone per x86-64 level, picked at load time.
-SIMD_FLAGS = ["-fopenmp-simd", "-DFLEXARM_LIBMVEC", "-DFLEXARM_CLONES"]
+# OpenMP SIMD loops and one clone per x86-64 level, picked at load time (the kernel's cos, sin, expm1 and tanh are
+# its own, _elementary.h: no vector math library).
+SIMD_FLAGS = ["-fopenmp-simd", "-DFLEXARM_CLONES"]
 # The counting build: C++, no vectorization; only its counts matter, not its speed.
 COUNT_FLAGS = [
     "-O1",
@@ -37,7 +38,7 @@ class OptionalBuildExt(build_ext):
         counting = ext.name == "flexarm_env._kernel_count"
         attempts = [(COUNT_FLAGS, ["m"])] if counting else []
         if not counting and sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64"):
-            attempts.append((BASE_FLAGS + SIMD_FLAGS, ["mvec", "m"]))
+            attempts.append((BASE_FLAGS + SIMD_FLAGS, ["m"]))
         if not counting:
             attempts.append((BASE_FLAGS, ["m"]))
         for flags, libraries in attempts:
