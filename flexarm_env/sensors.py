@@ -203,8 +203,10 @@ class TorqueChannel:
         s, f = self.sensors, self.faults
         self.bias[i] = 0.0
         if noise and s.mains_amplitude > 0:
-            self.amplitude[i] = s.mains_amplitude * float(rng.uniform(0.5, 1.5))
-            self.phase[i] = float(rng.uniform(0.0, 2 * math.pi))
+            # U(0.5, 1.5) and U(0, 2π) as Generator.uniform draws them (low + range · random(): the same bits),
+            # without its argument handling (a third of this method's time on the hard tier)
+            self.amplitude[i] = s.mains_amplitude * (0.5 + 1.0 * rng.random())
+            self.phase[i] = 0.0 + 2 * math.pi * rng.random()
         else:
             self.amplitude[i] = self.phase[i] = 0.0
         self.drift[i] = 0.0

@@ -456,7 +456,7 @@ class FlexArmVectorEnv(VectorEnv):
                 if seeds[i] is not None or self._rngs[i] is None:
                     self._seed_arm(i, seeds[i])
             self._start_episodes(indices, [self._own_plan[0]], [self._own_plan[1]])
-            self._reset_bounds(indices)
+            self._reset_bounds(indices, one_plan=True)
             return
         cfg = self.config
         spec = options.get("scenario", cfg.scenario)
@@ -481,15 +481,20 @@ class FlexArmVectorEnv(VectorEnv):
         self._start_episodes(indices, scenarios, plans)
         self._reset_bounds(indices)
 
-    def _reset_bounds(self, indices: np.ndarray) -> None:
-        """The bounds and flags kept for all arms, after the arms ``indices`` started an episode."""
+    def _reset_bounds(self, indices: np.ndarray, one_plan: bool = False) -> None:
+        """The bounds and flags kept for all arms, after the arms ``indices`` started an episode (``one_plan``: all
+        of them the same episode plan)."""
         # The flags and bounds kept for all arms stay valid for the others: only the reset arms' part is
         # new (they start at step 0 with no ramp), so no pass over all the arms (a lower bound that is now
         # too low is refreshed where it runs out, in _end_step and _ramp).
         self._any_ramp = self._any_ramp and bool((self._ramp_until > self._step).any())
-        self._countdown = min(self._countdown, int(self._n_steps[indices].min()))
+        if not one_plan:
+            ends, firsts = int(self._n_steps[indices].min()), int(self._next_event[indices].min())
+        else:  # (the values _start_episodes wrote)
+            ends, firsts = int(self._n_steps[indices[0]]), int(self._next_event[indices[0]])
+        self._countdown = min(self._countdown, ends)
         # The reset arms' first event and first fault, into the lower bounds kept for all arms (their step is 0).
-        self._event_countdown = min(self._event_countdown, int(self._next_event[indices].min()))
+        self._event_countdown = min(self._event_countdown, firsts)
         if self._faults:
             first_fault = int(self.channel.next_fault[indices].min()) - 1  # type: ignore[union-attr]
             self._fault_countdown = min(self._fault_countdown, first_fault)

@@ -231,6 +231,37 @@ def test_torque_channel_filter_delay_and_mains_pickup():
     assert 0.1 <= np.ptp(y) / 2 <= 0.3
 
 
+def test_torque_channel_episode_draws_are_the_documented_ones():
+    # TorqueChannel.start's draws in its documented order, each as Generator.uniform / poisson / normal draws it
+    # from a twin generator: the mains' amplitude factor U(0.5, 1.5) and phase U(0, 2π), then per fault kind its
+    # Poisson count over the episode and start times U(0, T) (sorted), and the bias jumps' sizes.
+    faults = FaultParams(
+        dropout_rate=3.0,
+        dropout_duration=0.01,
+        stuck_rate=2.0,
+        stuck_duration=0.05,
+        bias_jump_rate=2.0,
+        bias_jump_std=0.3,
+    )
+    sensors = SensorParams(mains_amplitude=0.2)
+    channel = TorqueChannel(1, sensors, faults)
+    for seed in range(40):
+        rng, twin = np.random.default_rng(seed), np.random.default_rng(seed)
+        channel.start(0, rng, 3000, noise=True)
+        assert channel.amplitude[0] == 0.2 * float(twin.uniform(0.5, 1.5))
+        assert channel.phase[0] == float(twin.uniform(0.0, 2 * math.pi))
+        expected = []
+        for kind, rate, length in (("dropout", 3.0, 0.01), ("stuck", 2.0, 0.05), ("bias", 2.0, 0.0)):
+            count = int(twin.poisson(rate * 3.0))
+            times = np.sort(twin.uniform(0.0, 3.0, size=count))
+            sizes = twin.normal(0.0, 0.3, size=count) if kind == "bias" else np.zeros(count)
+            for t0, size in zip(times.tolist(), sizes.tolist()):
+                k0 = max(1, math.ceil(t0 / sensors.dt))
+                expected.append((k0, k0 + max(1, round(length / sensors.dt)), kind, size))
+        assert channel.schedule[0] == sorted(expected)
+        assert rng.bit_generator.state == twin.bit_generator.state  # nothing more drawn, nothing less
+
+
 def test_tare_drift_is_a_random_walk():
     sensors = SensorParams(torque_noise_std=0.0, torque_bias_std=0.0, quantize=False, torque_drift=0.1)
     n = 400
