@@ -757,16 +757,19 @@ class FlexArmVectorEnv(VectorEnv):
             and not self._any_ramp
             and (not self.noise or self.noise_streams.refill_in > 0)
             and self.max_episode_steps is None
-            and self._fault_countdown > 0
-        ):  # the common step: one sample, no event, fault or noise to draw: one call to the kernel
-            flagged = kernel.step(a, ~resetting if any_reset else None)
+        ):  # the common step: one sample, no event or noise to draw: one call to the kernel
+            live = ~resetting if any_reset else None
+            if self._faults:  # the faults change the channel: the actions are checked before (the kernel's check)
+                if not np.isfinite(a).all():
+                    raise ValueError(f"actions must be finite, got {actions!r}")
+                self._due_faults(live)
+            flagged = kernel.step(a, live)
             if flagged < 0:
                 raise ValueError(f"actions must be finite, got {actions!r}")
             # Lower bounds, for every arm: those reset above (counted in by _reset_envs) did not run.
             self.noise_streams.refill_in -= 1
             self._event_countdown -= 1
             self._countdown -= 1
-            self._fault_countdown -= 1
             fast_obs, fast_rewards, fast_values = kernel.outputs()
             return self._end_step(
                 fast_obs,
@@ -821,14 +824,8 @@ class FlexArmVectorEnv(VectorEnv):
             # (at sample 0 the arms that sit out are those reset above, counted in by _reset_envs)
             self._countdown = self._countdown - 1 if all_live or sample == 0 else 0
             if kernel is not None:
-                if self._faults:  # the gauge faults due at this sample, as TorqueChannel.read applies them first
-                    if self._fault_countdown <= 0:
-                        due_step = self._step + 1
-                        if live is not None:  # the arms that do not run have no fault due
-                            due_step = np.where(live, due_step, -1)
-                        self.channel.apply_faults(due_step)  # type: ignore[union-attr]
-                        self._fault_countdown = int(np.min(self.channel.next_fault - self._step)) - 1  # type: ignore[union-attr]
-                    self._fault_countdown -= 1
+                if self._faults:
+                    self._due_faults(live)
                 if self._stale:
                     self._bind_kernel()
                 self.noise_streams.ready(self._sensor_rngs)
@@ -919,6 +916,17 @@ class FlexArmVectorEnv(VectorEnv):
         if obs is None:
             obs = self._observations(nonfinite if any_nonfinite else None)
         return obs, rewards, terminated, truncated, info_values, changed, kinds, failure
+
+    def _due_faults(self, live: np.ndarray | None) -> None:
+        """The gauge faults due at the coming sample of the arms ``live`` (None: all), as TorqueChannel.read applies
+        them first; the compiled kernel runs the rest of the channel."""
+        if self._fault_countdown <= 0:
+            due_step = self._step + 1
+            if live is not None:  # the arms that do not run have no fault due
+                due_step = np.where(live, due_step, -1)
+            self.channel.apply_faults(due_step)  # type: ignore[union-attr]
+            self._fault_countdown = int(np.min(self.channel.next_fault - self._step)) - 1  # type: ignore[union-attr]
+        self._fault_countdown -= 1
 
     def _apply_events(self, due: np.ndarray, changed: np.ndarray, kinds: np.ndarray | None) -> np.ndarray | None:
         x = [c.copy() for c in self._x]
