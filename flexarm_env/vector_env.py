@@ -561,18 +561,12 @@ class FlexArmVectorEnv(VectorEnv):
         def values(get: Any, dtype: Any = float) -> Any:
             return get(starts[0]) if one else np.array([get(start) for start in starts], dtype=dtype)
 
-        for i, scenario, plan, start in zip(arms, scenarios, plans, starts):
-            self.scenarios[i], self._plans[i] = scenario, plan
-            self._event_at[i] = plan.event_array
-            if start.stages is not None:
-                self._stage_of[i] = start.stages
+        self._keep_plans(arms, scenarios, plans, starts)
         self._base[at] = values(lambda s: self._table_offset(s.table), np.int64)
         if self._ideal:
             self._stage_base[at] = values(lambda s: self._stage_offset(s.stages), np.int64)
-        limit = None if self.max_episode_steps is None else self.max_episode_steps * self.frame_skip
-        distinct = plans[:1] if one_plan else plans
-        ends = [plan.n_steps if limit is None else min(plan.n_steps, limit) for plan in distinct]
-        firsts = [plan.event_steps[0] if plan.event_steps else _NEVER for plan in distinct]
+        bounds = [self._plan_bounds(plan) for plan in (plans[:1] if one_plan else plans)]
+        ends, firsts = [end for end, _ in bounds], [first for _, first in bounds]
         self._n_steps[at], self._next_event[at] = (ends[0], firsts[0]) if one_plan else (ends, firsts)
         states = values(lambda s: s.state)
         for row, component in enumerate(self._x):
@@ -609,6 +603,21 @@ class FlexArmVectorEnv(VectorEnv):
         channel.prime(idx, gamma)
         self._torque_read[idx] = channel.read_arms(idx, gamma, 0, draws[width:])
 
+    def _keep_plans(self, arms: list[int], scenarios: list[Scenario], plans: list[Any], starts: list[Any]) -> None:
+        """Arm ``arms[k]`` runs ``scenarios[k]`` laid out as ``plans[k]``, from ``starts[k]``: the per-arm lists."""
+        for i, scenario, plan, start in zip(arms, scenarios, plans, starts):
+            self.scenarios[i], self._plans[i] = scenario, plan
+            self._event_at[i] = plan.event_array
+            if start.stages is not None:
+                self._stage_of[i] = start.stages
+
+    def _plan_bounds(self, plan: Any) -> tuple[int, int]:
+        """The sample at which an episode of ``plan`` ends (its length, or the env's step limit) and its first event."""
+        end = plan.n_steps
+        if self.max_episode_steps is not None:
+            end = min(end, self.max_episode_steps * self.frame_skip)
+        return end, (plan.event_steps[0] if plan.event_steps else _NEVER)
+
     def _start_compiled(self, idx: np.ndarray, scenario: Scenario, plan: Any, start: _EpisodeStart) -> None:
         """:meth:`_start_episodes` of arms that all start from ``start``, the arrays written by the compiled kernel.
 
@@ -617,17 +626,11 @@ class FlexArmVectorEnv(VectorEnv):
         takes each arm's two noise samples from blocks that hold them (the caller checked).
         """
         arms = idx.tolist()
-        for i in arms:
-            self.scenarios[i], self._plans[i] = scenario, plan
-            self._event_at[i] = plan.event_array
-            if start.stages is not None:
-                self._stage_of[i] = start.stages
+        self._keep_plans(arms, [scenario] * len(arms), [plan] * len(arms), [start] * len(arms))
         base = self._table_offset(start.table)
         if start.stages is not None:  # the ideal motor's
             self._stage_base[idx] = self._stage_offset(start.stages)
-        limit = None if self.max_episode_steps is None else self.max_episode_steps * self.frame_skip
-        self._n_steps[idx] = plan.n_steps if limit is None else min(plan.n_steps, limit)
-        self._next_event[idx] = plan.event_steps[0] if plan.event_steps else _NEVER
+        self._n_steps[idx], self._next_event[idx] = self._plan_bounds(plan)
         self._env_steps[idx] = 0
         self._ramp_until[idx] = -1
         channel = self.channel
