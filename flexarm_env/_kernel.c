@@ -129,7 +129,7 @@ typedef struct {
 /* Checked by flexarm_env/compiled.py against its KERNEL_VERSION, with the Batch's size: a library built from another
  * version is refused. It guards the Batch layout, the entry points and their arguments, and the numerics the tests
  * hold equal to numpy's (_elementary.h's functions). */
-#define FLEXARM_KERNEL_VERSION 14
+#define FLEXARM_KERNEL_VERSION 15
 int64_t flexarm_kernel_version(void) { return FLEXARM_KERNEL_VERSION; }
 int64_t flexarm_batch_size(void) { return (int64_t)sizeof(Batch); }
 
@@ -1055,16 +1055,44 @@ void flexarm_finish(const Batch *restrict batch, const double *restrict action, 
         for (int j = 0; j < 7; j++) obs[7 * i + j] = column[j * n + i];
 }
 
-/* flexarm_start, flexarm_advance of every arm (live == NULL) or of the arms where live[i] != 0 (the others
- * were reset before) and flexarm_finish in one call: an env step of one sample with no event. Returns -1
- * (nothing changed) for a non-finite action, else the number of flagged arms. */
-int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, double *restrict action,
-                     const uint8_t *restrict live, uint8_t *restrict nonfinite, uint8_t *restrict strained,
-                     float *restrict obs, double *restrict reward) {
-    if (flexarm_start(batch, given, action, nonfinite, strained)) return -1;
-    int64_t flagged = flexarm_advance(batch, action, live, nonfinite, strained);
-    flexarm_finish(batch, action, nonfinite, obs, reward);
-    return flagged;
+/* The free block's size of the beam's inverse mass matrix (0 on the lumped plant). */
+static int64_t reset_free(const Batch *restrict b) {
+    return (b->plant == 1) ? b->dofs - ((b->mode == 2 && !b->backlash) ? 1 : 0) : 0;
+}
+
+/* One arm's start (flexarm_reset's, below). */
+static void reset_arm(const Batch *restrict b, int64_t i, const double *restrict start, int64_t base, double bias_std,
+                      int64_t free) {
+    const int64_t n = b->n, S = b->n_state;
+    const double integral = start[S], torque = start[S + 1], theta_read = start[S + 2], gamma = start[S + 3],
+                 payload = start[S + 4];
+    for (int64_t r = 0; r < S; r++) b->x[r * n + i] = start[r];
+    b->mass[i] = payload;
+    b->integral[i] = integral;
+    b->motor_torque[i] = torque;
+    b->theta_read[i] = theta_read;
+    b->rate[i] = 0.0;
+    b->gamma[i] = gamma;
+    b->gripper[i] = 0.0;
+    b->offset[i] = 0.0;
+    b->step[i] = 0;
+    b->base[i] = base;
+    if (b->plant == 1) {
+        b->tip[i] = start[S + 5];
+        for (int64_t e = 0; e < free * free; e++) b->inverse[e * n + i] = start[S + 6 + e];
+    }
+    const int64_t first = b->noise_offset[i] + b->cursor[i] * b->noise_width; /* 0 in the stand-in */
+    const int64_t second = first + b->noise_width;
+    b->cursor[i] += 2 * b->noise_advance;
+    b->bias[i] = b->bias[i] + bias_std * b->noise[first];
+    if (b->channel == 0) {
+        b->torque_read[i] = paper_read(b, i, gamma, b->noise[second]);
+    } else {
+        const double u = gamma + b->bias[i] + b->amplitude[i] * scalar_sin(b->phase[i]); /* prime */
+        b->filtered[i] = u;
+        for (int64_t r = 0; r < b->ring; r++) b->history[i * b->ring + r] = u;
+        b->torque_read[i] = rig_read(b, i, 0, gamma, second);
+    }
 }
 
 /* The start of an episode for the m arms index[0 … m − 1], all from one template (vector_env._EpisodeStart):
@@ -1077,40 +1105,52 @@ int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, 
  * is the first reading's, at sample 0, with the channel primed at rest (TorqueChannel.prime). */
 void flexarm_reset(const Batch *restrict b, const int64_t *restrict index, int64_t m, const double *restrict start,
                    int64_t base, double bias_std) {
-    const int64_t n = b->n, S = b->n_state;
-    const double integral = start[S], torque = start[S + 1], theta_read = start[S + 2], gamma = start[S + 3],
-                 payload = start[S + 4];
-    const int64_t free = (b->plant == 1) ? b->dofs - ((b->mode == 2 && !b->backlash) ? 1 : 0) : 0;
-    for (int64_t j = 0; j < m; j++) {
-        const int64_t i = index[j];
-        for (int64_t r = 0; r < S; r++) b->x[r * n + i] = start[r];
-        b->mass[i] = payload;
-        b->integral[i] = integral;
-        b->motor_torque[i] = torque;
-        b->theta_read[i] = theta_read;
-        b->rate[i] = 0.0;
-        b->gamma[i] = gamma;
-        b->gripper[i] = 0.0;
-        b->offset[i] = 0.0;
-        b->step[i] = 0;
-        b->base[i] = base;
-        if (b->plant == 1) {
-            b->tip[i] = start[S + 5];
-            for (int64_t e = 0; e < free * free; e++) b->inverse[e * n + i] = start[S + 6 + e];
-        }
-        const int64_t first = b->noise_offset[i] + b->cursor[i] * b->noise_width; /* 0 in the stand-in */
-        const int64_t second = first + b->noise_width;
-        b->cursor[i] += 2 * b->noise_advance;
-        b->bias[i] = b->bias[i] + bias_std * b->noise[first];
-        if (b->channel == 0) {
-            b->torque_read[i] = paper_read(b, i, gamma, b->noise[second]);
-        } else {
-            const double u = gamma + b->bias[i] + b->amplitude[i] * scalar_sin(b->phase[i]); /* prime */
-            b->filtered[i] = u;
-            for (int64_t r = 0; r < b->ring; r++) b->history[i * b->ring + r] = u;
-            b->torque_read[i] = rig_read(b, i, 0, gamma, second);
+    const int64_t free = reset_free(b);
+    for (int64_t j = 0; j < m; j++) reset_arm(b, index[j], start, base, bias_std, free);
+}
+
+/* flexarm_start, flexarm_advance of every arm (live == NULL) or of the arms where live[i] != 0 (the others
+ * were reset before, or are reset here) and flexarm_finish in one call: an env step of one sample with no event.
+ * With reset (not NULL), the arms where reset[i] != 0 first start an episode from start and base, as
+ * flexarm_reset starts them, after the paper channel's start (their bias cleared): the env's autoresets of the
+ * step, when they all start alike on the paper's channel (the env holds them out of live). The arms outside live
+ * get a reward of 0, those whose state became non-finite -1e3 (the env's penalty). Then the episodes' ends from n_steps (the env's samples after which arm i is truncated):
+ * truncated[i] and ends[0 … 1] as written below. Returns -1 (nothing changed) for a non-finite action, else the
+ * number of flagged arms. */
+int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, double *restrict action,
+                     const uint8_t *restrict live, uint8_t *restrict nonfinite, uint8_t *restrict strained,
+                     float *restrict obs, double *restrict reward, const uint8_t *restrict reset,
+                     const double *restrict start, int64_t base, double bias_std, const int64_t *restrict n_steps,
+                     uint8_t *restrict truncated, int64_t *restrict ends) {
+    if (flexarm_start(batch, given, action, nonfinite, strained)) return -1;
+    if (reset) { /* the autoresets of the step, after the actions were checked (the env holds them out of live) */
+        const int64_t n = batch->n, free = reset_free(batch);
+        for (int64_t i = 0; i < n; i++) {
+            if (!reset[i]) continue;
+            batch->bias[i] = 0.0; /* the paper channel's start (vector_env: the only channel reset here) */
+            reset_arm(batch, i, start, base, bias_std, free);
         }
     }
+    int64_t flagged = flexarm_advance(batch, action, live, nonfinite, strained);
+    flexarm_finish(batch, action, nonfinite, obs, reward);
+    const int64_t n = batch->n;
+    for (int64_t i = 0; i < n; i++) { /* the env's rewards of flagged and held-out arms (vector_env._end_step's) */
+        if (nonfinite[i]) reward[i] = -1e3; /* a diverged arm */
+        if (live && !live[i]) reward[i] = 0.0; /* held out (reset before this sample, or here): no reward */
+    }
+    /* The episode ends: truncated where an arm that ran and was not flagged reached its last sample; ends[0] counts
+     * them, ends[1] is the fewest samples any arm has left (n_steps[i] - step[i]). */
+    int64_t count = 0, fewest = INT64_MAX;
+    for (int64_t i = 0; i < n; i++) {
+        const int64_t left = n_steps[i] - batch->step[i];
+        const uint8_t ended = (left <= 0) & !nonfinite[i] & !strained[i] & (live == NULL || live[i] != 0);
+        truncated[i] = ended;
+        count += ended;
+        fewest = left < fewest ? left : fewest;
+    }
+    ends[0] = count;
+    ends[1] = fewest;
+    return flagged;
 }
 
 #ifndef FLEXARM_COUNT_FLOPS

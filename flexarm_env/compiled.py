@@ -36,7 +36,7 @@ import numpy as np
 from flexarm_env.params import MAX_MODES, LinkParams, MotorParams, SensorParams
 
 #: Must equal FLEXARM_KERNEL_VERSION in _kernel.c; a library built from another version is refused.
-KERNEL_VERSION = 14
+KERNEL_VERSION = 15
 #: The functions of flexarm_elementary, in the order of its argument ``which``.
 ELEMENTARY = ("sin", "cos", "expm1", "tanh")
 _LIBRARY: ctypes.CDLL | None = None
@@ -158,7 +158,7 @@ def _set_step_types(library: ctypes.CDLL) -> None:
         getattr(library, name).argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
     library.flexarm_start.restype = library.flexarm_advance.restype = ctypes.c_int64
     library.flexarm_finish.restype = None
-    library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P, _P, _P, _P]
+    library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), *[_P] * 9, ctypes.c_int64, ctypes.c_double, _P, _P, _P]
     library.flexarm_step.restype = ctypes.c_int64
     library.flexarm_advance_run.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, ctypes.c_int64, _P]
     library.flexarm_advance_run.restype = ctypes.c_int64
@@ -417,6 +417,15 @@ class Kernel:
         self._reset_index_p, self._template_p = self._reset_index.ctypes.data, self._template.ctypes.data
         self._live = np.zeros(n, dtype=bool)  # step's live arms, copied here
         self._live_p = self._live.ctypes.data
+        self._resetting = np.zeros(n, dtype=bool)  # step's arms to reset, and their template, copied here
+        self._start = np.zeros_like(self._template)
+        self._resetting_p, self._start_p = self._resetting.ctypes.data, self._start.ctypes.data
+        self._start_of: np.ndarray | None = None  # the template in _start
+        #: :meth:`step`'s episode ends: the arms truncated, and [how many, the fewest samples any arm has left].
+        self.truncated = np.zeros(n, dtype=bool)
+        self.ends = np.zeros(2, dtype=np.int64)
+        self._truncated_p, self._ends_p = self.truncated.ctypes.data, self.ends.ctypes.data
+        self._n_steps_p = 0  # the env's n_steps (bind)
 
     @staticmethod
     def _set_plant(b: _Batch, model: Any, link: LinkParams, motor: MotorParams) -> tuple[np.ndarray, ...]:
@@ -493,7 +502,8 @@ class Kernel:
 
         ``arrays`` maps ``x`` (n_state, n), ``mass``, ``integral``, ``motor_torque``, ``theta_read``,
         ``rate``, ``torque_read``, ``bias``, ``gripper``, ``offset``, ``gamma`` (float64, n), ``ref``
-        (3, length), ``base``, ``step``, ``cursor`` (int64, n), and for the ideal motor ``stage``
+        (3, length), ``base``, ``step``, ``cursor``, ``n_steps`` (int64, n: the samples after which
+        each arm is truncated, read by :meth:`step`), and for the ideal motor ``stage``
         (3, length) and ``stage_base`` (int64, n). On the beam, ``tip`` (n) and ``inverse`` (f, f, n)
         (:meth:`flexarm_env.plant.BeamPlant.payload_data`); with the rig's channel, the arrays of
         :data:`CHANNEL_FLOATS` and :data:`CHANNEL_INTS` (n) and ``history`` (n, ring). ``noise`` is the
@@ -504,7 +514,7 @@ class Kernel:
         n = b.n
         shapes: dict[str, tuple[int, ...]] = {
             "x": (self.n_state, n),
-            **{name: (n,) for name in (*ARM_FLOATS, "gamma", "base", "step", "cursor")},
+            **{name: (n,) for name in (*ARM_FLOATS, "gamma", "base", "step", "cursor", "n_steps")},
         }
         if b.plant == 1:
             free = b.dofs - (1 if b.mode == 2 and not b.backlash else 0)  # a prescribed base: the free block
@@ -547,8 +557,10 @@ class Kernel:
         pointers.update(
             noise=_pointer(noise, np.float64, "noise"), noise_offset=_pointer(noise_offset, np.int64, "noise_offset")
         )
+        n_steps = _pointer(arrays["n_steps"], np.int64, "n_steps")
         for name, pointer in pointers.items():
             setattr(b, name, pointer)
+        self._n_steps_p = n_steps
         b.ref_len, b.stage_len, b.noise_advance = arrays["ref"].shape[1], arrays["stage"].shape[1], advance
         b.noise_width = noise_width
         kept = (noise, noise_offset)
@@ -589,16 +601,40 @@ class Kernel:
         )
         return int(done), int(self._run_flagged[0])
 
-    def step(self, action: np.ndarray, live: np.ndarray | None = None) -> int:
+    def step(
+        self,
+        action: np.ndarray,
+        live: np.ndarray | None = None,
+        reset: np.ndarray | None = None,
+        template: np.ndarray | None = None,
+        base: int = 0,
+        bias_std: float = 0.0,
+    ) -> int:
         """:meth:`start`, :meth:`advance` and the kernel's part of :meth:`finish` in one call.
 
-        ``live`` (bool, n) as for :meth:`advance`: the arms held out (reset before) sit the sample out.
-        Returns -1, and changes nothing, if an action is not finite; else the number of flagged
-        arms. The outputs are then read with :meth:`outputs`.
+        ``live`` (bool, n) as for :meth:`advance`: the arms held out (reset before, or here) sit the
+        sample out, and their reward is 0 (an arm whose state became non-finite gets -1e3, the env's
+        penalty). With ``reset`` (bool, n), the arms where it is True first start an episode from
+        ``template``, ``base`` and ``bias_std`` as :meth:`reset` starts them, after the paper
+        channel's start (their bias cleared), once the actions are checked: the env's autoresets of
+        the step on the paper's channel, when they all start alike (the caller holds them out of
+        ``live`` and checked that their noise blocks hold two samples). Returns -1, and changes
+        nothing, if an action is not finite; else the number of flagged arms. The outputs are then
+        read with :meth:`outputs`, the episode ends in :attr:`truncated` (the arms that ran, were not
+        flagged and reached their last sample) and :attr:`ends` (how many, and the fewest samples any
+        arm has left).
         """
         self.given[:] = action
         if live is not None:
             self._live[:] = live
+        reset_p = None
+        if reset is not None:
+            assert template is not None and self._batch.channel == 0, "autoresets in the step are the paper channel's"
+            self._resetting[:] = reset
+            if template is not self._start_of:  # one template for many steps: copied once
+                self._start[: template.size] = template
+                self._start_of = template
+            reset_p = self._resetting_p
         return self._library.flexarm_step(
             self._ref,
             self._given_p,
@@ -608,6 +644,13 @@ class Kernel:
             self._strained_p,
             self._obs_p,
             self._reward_p,
+            reset_p,
+            self._start_p,
+            int(base),
+            float(bias_std),
+            self._n_steps_p,
+            self._truncated_p,
+            self._ends_p,
         )
 
     def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

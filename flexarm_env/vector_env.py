@@ -276,6 +276,8 @@ class FlexArmVectorEnv(VectorEnv):
         self._scenarios = ScenarioCache()
         self._starts: dict[tuple[int, float], _EpisodeStart] = {}  # by id(reference table), payload
         self._own_plan: tuple[Scenario, Any] | None = None  # the config's scenario and plan, if it draws nothing
+        self._uniform = False  # every arm runs _own_plan's episodes (since a reset of all of them)
+        self._paper_channel = not isinstance(self.channel, sensor_model.TorqueChannel)  # draws nothing at a start
         # Validate the scenario arguments now rather than at the first reset.
         self._check_scenario(cfg.scenario, cfg.payload, cfg.scenario_arguments(cfg.scenario))
         self._no_event: np.ndarray | None = None
@@ -473,7 +475,9 @@ class FlexArmVectorEnv(VectorEnv):
             plans = [plan_episode(cached, self.sensors.dt)]
             if own:
                 self._own_plan = (cached, plans[0])
+            self._uniform = own and indices.size == self.num_envs
         else:
+            self._uniform = False
             scenarios = [self._scenarios.get(spec, payload, self._rngs[i], kwargs) for i in arms]
             plans = [plan_episode(scenario, self.sensors.dt) for scenario in scenarios]
             for scenario, plan in zip(scenarios, plans):
@@ -749,10 +753,13 @@ class FlexArmVectorEnv(VectorEnv):
             a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, with less overhead
         resetting = self._autoreset
         any_reset = self._any_autoreset
+        in_step: tuple[_EpisodeStart, int] | None = None  # the start of the arms the kernel's step call resets
         if any_reset:  # the sub-envs that ended last step start again, and sit this step's first sample out
             if kernel is not None and not np.isfinite(a).all():  # refused before anything changes
                 raise ValueError(f"actions must be finite, got {actions!r}")
-            self._reset_envs(np.flatnonzero(resetting), [None] * n, {})
+            in_step = self._step_resets()
+            if in_step is None:
+                self._reset_envs(np.flatnonzero(resetting), [None] * n, {})
         if kernel is not None and (
             self.frame_skip == 1
             and self._event_countdown > 0
@@ -766,25 +773,18 @@ class FlexArmVectorEnv(VectorEnv):
                 if not np.isfinite(a).all():
                     raise ValueError(f"actions must be finite, got {actions!r}")
                 self._due_faults(live)
-            flagged = kernel.step(a, live)
+            if in_step is None:
+                flagged = kernel.step(a, live)
+            else:
+                start, base = in_step
+                flagged = kernel.step(a, live, resetting, start.template, base, self.sensors.torque_bias_std)
+                self.noise_streams.refill_in -= 1  # the reset arms took two samples (the step's one counted below)
             if flagged < 0:
                 raise ValueError(f"actions must be finite, got {actions!r}")
             # Lower bounds, for every arm: those reset above (counted in by _reset_envs) did not run.
             self.noise_streams.refill_in -= 1
             self._event_countdown -= 1
-            self._countdown -= 1
-            fast_obs, fast_rewards, fast_values = kernel.outputs()
-            return self._end_step(
-                fast_obs,
-                fast_rewards,
-                fast_values,
-                kernel.nonfinite,
-                kernel.strained,
-                flagged > 0,
-                resetting if any_reset else None,
-                np.zeros(n, dtype=bool),
-                None,
-            )
+            return self._end_kernel_step(flagged > 0)
         if kernel is not None and not kernel.start(a):  # clips them, or refuses them unchanged
             raise ValueError(f"actions must be finite, got {actions!r}")
         changed = np.zeros(n, dtype=bool)
@@ -878,6 +878,45 @@ class FlexArmVectorEnv(VectorEnv):
             obs, rewards, info_values, nonfinite, strained, flagged, resetting if any_reset else None, changed, kinds
         )
 
+    def _step_resets(self) -> tuple[_EpisodeStart, int] | None:
+        """The start and reference offset of this step's autoresets, if the compiled kernel's step call can run
+        them (None: :meth:`_reset_envs` runs them first), with the bounds kept for all arms updated.
+
+        It can when every arm runs the config's own episode (a scenario that draws nothing) on the paper's
+        channel, whose start draws nothing, and the step is the one-call step (:meth:`_step_batch`'s
+        conditions) with two noise samples left in every block: the arms then start from one template,
+        as :meth:`_start_compiled` starts them, and their per-arm plans are already this one.
+        """
+        plan = self._own_plan
+        if not (
+            self._uniform
+            and self._kernel is not None
+            and self._paper_channel
+            and plan is not None
+            and self.noise
+            and self.noise_streams.active
+            and self.noise_streams.refill_in >= 2
+            and self._data is not None
+            and self.frame_skip == 1
+            and self.max_episode_steps is None
+            and not self._stale
+            and not self._any_ramp
+        ):
+            return None
+        end, first = self._plan_bounds(plan[1])
+        if min(self._event_countdown, first) <= 0:
+            return None
+        start = self._episode_start(*plan)
+        base = self._table_offset(start.table)
+        if self._stale:  # a new table (the start was computed again): the env's own start binds the kernel
+            return None
+        self._countdown = min(self._countdown, end)
+        self._event_countdown = min(self._event_countdown, first)
+        if first != _NEVER:  # the arms' events and leaks start again (with none, they are those of the last reset)
+            self._next_event[self._autoreset] = first
+            self._ramp_until[self._autoreset] = -1
+        return start, base
+
     def _end_step(
         self,
         obs: np.ndarray | None,
@@ -903,22 +942,49 @@ class FlexArmVectorEnv(VectorEnv):
             self._countdown = int(np.min(self._n_steps - self._step))
         else:
             truncated = np.zeros(n, dtype=bool)
+        # The arms in resetting (reset before this step's first sample) sat it out: not flagged, at sample 0 of
+        # an episode, neither terminated nor truncated; their reward is 0 and their env steps start again.
         if resetting is not None:
             rewards[resetting] = 0.0
-            terminated &= ~resetting
-            truncated &= ~resetting
+            self._env_steps[resetting] = 0
         self._autoreset = terminated | truncated
         self._any_autoreset = bool(self._autoreset.any()) if flagged or self._countdown <= 0 else False
-        if resetting is not None:
-            self._env_steps[resetting] = 0
         failure = None
         if flagged and terminated.any():
             failure = np.empty(n, dtype=object)  # None everywhere
-            failure[strained] = "strain limit"
-            failure[nonfinite] = "non-finite state"
+            for i in np.flatnonzero(terminated).tolist():  # a few arms
+                failure[i] = "non-finite state" if nonfinite[i] else "strain limit"
         if obs is None:
             obs = self._observations(nonfinite if any_nonfinite else None)
         return obs, rewards, terminated, truncated, info_values, changed, kinds, failure
+
+    def _end_kernel_step(self, flagged: bool) -> tuple[Any, ...]:
+        """:meth:`_end_step` of the one-call kernel step, from the episode ends the kernel found.
+
+        The kernel gave the arms that sat the sample out (reset before it) a reward of 0 and the
+        diverged ones -1e3, and found the truncations (``Kernel.truncated``); the env step count is
+        not kept (no step limit here).
+        """
+        kernel = self._kernel
+        assert kernel is not None
+        n = self.num_envs
+        obs, rewards, values = kernel.outputs()
+        truncations, fewest = kernel.ends.tolist()
+        self._countdown = fewest  # the samples left before the first truncation, exact
+        truncated = kernel.truncated.copy() if truncations else np.zeros(n, dtype=bool)
+        failure = None
+        if flagged:
+            nonfinite = kernel.nonfinite
+            terminated = nonfinite | kernel.strained
+            failure = np.empty(n, dtype=object)  # None everywhere
+            for i in terminated.nonzero()[0].tolist():  # a few arms
+                failure[i] = "non-finite state" if nonfinite[i] else "strain limit"
+            self._autoreset = terminated | truncated if truncations else terminated.copy()
+        else:
+            terminated = np.zeros(n, dtype=bool)
+            self._autoreset = truncated.copy() if truncations else terminated.copy()
+        self._any_autoreset = flagged or truncations > 0
+        return obs, rewards, terminated, truncated, values, np.zeros(n, dtype=bool), None, failure
 
     def _due_faults(self, live: np.ndarray | None) -> None:
         """The gauge faults due at the coming sample of the arms ``live`` (None: all), as TorqueChannel.read applies
@@ -1066,7 +1132,7 @@ class FlexArmVectorEnv(VectorEnv):
         self._ref = np.ascontiguousarray(self._ref, dtype=float)
         self._step = np.array(self._step, dtype=np.int64)
         streams = self.noise_streams
-        arrays.update(ref=self._ref, base=self._base, step=self._step, cursor=streams.cursor)
+        arrays.update(ref=self._ref, base=self._base, step=self._step, cursor=streams.cursor, n_steps=self._n_steps)
         if self._ideal and self.control_mode != "torque":
             self._stage = np.ascontiguousarray(self._stage, dtype=float)
             arrays.update(stage=self._stage, stage_base=self._stage_base)

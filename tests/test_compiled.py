@@ -192,9 +192,10 @@ def test_runs_of_samples_in_one_call_are_numpys_samples(preset: str) -> None:
 @pytest.mark.parametrize("motor", ["servo", "ideal"])
 @pytest.mark.parametrize("preset", ["paper", "rig", "hard"])
 def test_autoresets_by_the_kernel_are_numpys(preset: str, motor: str) -> None:
-    # exp1 draws nothing, so the arms that ended start again from one template in the kernel (flexarm_reset) while
-    # the others run: full-range random actions strain arms a few at a time, and noise blocks run out on the way
-    # (then the env's own start runs); every quantity as numpy's, which starts them in Python.
+    # exp1 draws nothing, so the arms that ended start again from one template in the kernel (flexarm_reset, or on
+    # the paper's channel within the step's own call) while the others run: full-range random actions strain arms
+    # a few at a time, and noise blocks run out on the way (then the env's own start runs); every quantity as
+    # numpy's, which starts them in Python.
     n, steps = (32, 600) if preset == "paper" else (12, 900)
     envs = {b: FlexArmVectorEnv(n, preset=preset, motor=motor, backend=b) for b in ("numpy", "compiled")}
     kernel = envs["compiled"].kernel
@@ -207,10 +208,24 @@ def test_autoresets_by_the_kernel_are_numpys(preset: str, motor: str) -> None:
         reset(index, *args)
 
     kernel.reset = counted  # type: ignore[method-assign]
+    step = kernel.step
+    in_step: list[int] = []
+
+    def step_counted(action: np.ndarray, live: Any = None, resetting: Any = None, *args: Any) -> int:
+        if resetting is not None:
+            in_step.append(int(resetting.sum()))
+        return step(action, live, resetting, *args)
+
+    kernel.step = step_counted  # type: ignore[method-assign]
     for env in envs.values():
         env.reset(seed=5)
     actions = np.random.default_rng(2).uniform(-1.0, 1.0, size=(steps, n, 1))
     worst, ends = assert_backends_agree(envs["numpy"], envs["compiled"], steps, actions.__getitem__)
+    if preset == "paper":  # the paper's channel draws nothing at a start: the step's own call resets the arms
+        assert len(in_step) >= 5 and max(in_step) < n
+        calls += in_step
+    else:
+        assert not in_step
     assert len(calls) >= 5 and max(calls) < n  # the kernel started arms, a few at a time
     assert sum(calls) <= ends
     assert max(worst.values()) == 0.0, worst
@@ -352,15 +367,22 @@ def test_bind_checks_every_array_before_changing_anything() -> None:
         base=np.zeros(3, np.int64),
         step=np.zeros(3, np.int64),
         cursor=np.zeros(3, np.int64),
+        n_steps=np.zeros(3, np.int64),
     )
     kernel.bind(good, None, np.zeros(3, np.int64))
     scalars = [name for name, _ in compiled._Batch._fields_ if name not in ("obs_low", "obs_high")]
-    before = [getattr(kernel._batch, name) for name in scalars]
-    bad_arrays = [("rate", np.zeros(4)), ("step", np.zeros(3)), ("ref", np.zeros((2, 10))), ("x", np.zeros((3, 3)))]
+    before = [getattr(kernel._batch, name) for name in scalars] + [kernel._n_steps_p]
+    bad_arrays = [
+        ("rate", np.zeros(4)),
+        ("step", np.zeros(3)),
+        ("ref", np.zeros((2, 10))),
+        ("x", np.zeros((3, 3))),
+        ("n_steps", np.zeros(3)),
+    ]
     for name, bad in bad_arrays:
         with pytest.raises(ValueError, match=name):
             kernel.bind({**good, name: bad}, None, np.zeros(3, np.int64))
-        assert [getattr(kernel._batch, name) for name in scalars] == before
+        assert [getattr(kernel._batch, name) for name in scalars] + [kernel._n_steps_p] == before
 
 
 def test_streams_that_draw_nothing_never_advance() -> None:
