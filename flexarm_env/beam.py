@@ -548,19 +548,167 @@ def _inverse(mass: Array) -> Array:
     return np.moveaxis(np.asarray(np.linalg.inv(np.moveaxis(mass, -1, 0)), dtype=np.float64), 0, -1)
 
 
+def _static_residual(
+    model: BeamModel, theta_m0: float, tip_mass: float, z: list[float], jacobian: bool = True
+) -> tuple[list[float], list[list[float]] | None]:
+    """The static residual ``Q(z)`` (N·m) that :func:`equilibrium` solves, and its Jacobian ``∂Q/∂z`` (N·m/rad).
+
+    For one arm on plain floats. ``z`` is ``[θb, θt, r2 …]`` with backlash (rad), ``[θt, r2 …]``
+    without (then ``θb = θm``, fixed, and the hub's row is dropped). See :func:`_link_statics`.
+    """
+    if model.backlash:
+        return _link_statics(model, theta_m0, tip_mass, z, jacobian)
+    forces, jac = _link_statics(model, theta_m0, tip_mass, [theta_m0, *z], jacobian)
+    return forces[1:], None if jac is None else [row[1:] for row in jac[1:]]
+
+
+def _link_statics(
+    model: BeamModel, theta_m0: float, tip_mass: float, y: list[float], jacobian: bool = True
+) -> tuple[list[float], list[list[float]] | None]:
+    """The forces ``Q`` (N·m) on all the link coordinates ``y = [θb, θt, r2 …]`` (rad) at rest, and ``∂Q/∂y``.
+
+    The rates are 0, so the damping drops out:
+    ``Q = −K y − M g l cos θt e_t − Mb g l G cos θb + e_b Mb g l sin θb w̄(y)`` (the terms of
+    :func:`_link_forces`, in its order, on plain floats), plus with backlash on the hub's row the
+    gear torque ``kg (δ − s b)`` (:func:`gear_torque` at rest, ``δ = θm − θb``, ``s = sign δ``)
+    while the teeth are in contact, which adds ``−kg`` to ``∂Q_b/∂θb``.
+    """
+    link, motor = model.link, model.motor
+    dofs = model.dofs
+    stiffness = model.stiffness_matrix.tolist()
+    gravity, mean = model.gravity_vector.tolist(), model.mean_vector.tolist()
+    mgl = tip_mass * link.gravity * link.length
+    mbgl = link.beam_mass * link.gravity * link.length
+    forces = []
+    for r in range(dofs):  # −K y, each row over K's nonzero entries in order (_stiffness_product)
+        row: float | None = None
+        for c in range(dofs):
+            k = stiffness[r][c]
+            if k != 0.0:
+                row = k * y[c] if row is None else row + k * y[c]
+        forces.append(0.0 if row is None else -row)
+    sin_t, cos_t = math.sin(y[1]), math.cos(y[1])
+    forces[1] -= mgl * cos_t
+    sin_b, cos_b = math.sin(y[0]), math.cos(y[0])
+    w_bar = mean[0] * y[0]
+    for k in range(1, dofs):
+        w_bar = w_bar + mean[k] * y[k]
+    if mbgl:
+        for r in range(dofs):
+            forces[r] -= mbgl * gravity[r] * cos_b
+        forces[0] += mbgl * sin_b * w_bar
+    contact = False
+    if model.backlash:
+        delta = theta_m0 - y[0]
+        penetration = abs(delta) - 0.5 * motor.backlash
+        contact = penetration > 0
+        if contact:
+            forces[0] += math.copysign(motor.gear_stiffness * penetration, delta)
+    if not jacobian:
+        return forces, None
+    jac = [[-k for k in row] for row in stiffness]
+    jac[1][1] += mgl * sin_t
+    if mbgl:
+        for r in range(dofs):
+            jac[r][0] += mbgl * gravity[r] * sin_b
+        for c in range(dofs):
+            jac[0][c] += mbgl * sin_b * mean[c]
+        jac[0][0] += mbgl * cos_b * w_bar
+    if contact:
+        jac[0][0] -= motor.gear_stiffness
+    return forces, jac
+
+
+def _solve_small(matrix: list[list[float]], rhs: list[float]) -> list[float] | None:
+    """``A⁻¹ b`` of a small dense system by Gaussian elimination with partial pivoting; None if singular."""
+    n = len(rhs)
+    a = [[*row, b] for row, b in zip(matrix, rhs)]
+    for col in range(n):
+        pivot, best = col, abs(a[col][col])
+        for r in range(col + 1, n):
+            if abs(a[r][col]) > best:
+                pivot, best = r, abs(a[r][col])
+        if not 0.0 < best < math.inf:
+            return None
+        a[col], a[pivot] = a[pivot], a[col]
+        head = a[col]
+        for r in range(col + 1, n):
+            row = a[r]
+            f = row[col] / head[col]
+            if f:
+                for c in range(col + 1, n + 1):
+                    row[c] -= f * head[c]
+    out = [0.0] * n
+    for r in range(n - 1, -1, -1):
+        row = a[r]
+        acc = row[n]
+        for c in range(r + 1, n):
+            acc -= row[c] * out[c]
+        out[r] = acc / row[r]
+    return out
+
+
+#: Newton iterations of :func:`equilibrium` before it hands the solve to scipy's ``hybr``.
+_NEWTON_ITERATIONS = 30
+
+
+def _newton_equilibrium(model: BeamModel, theta_m0: float, tip_mass: float, z0: list[float]) -> list[float] | None:
+    """The free coordinates of the static equilibrium by Newton's method from ``z0``; None if it does not converge.
+
+    Stops when a step is within 1e-15 of the coordinates' scale (``max(1, |z|)`` rad), or when a step no
+    longer shrinks the largest residual and was already below 1e-12 of that scale (the residual at its
+    rounding floor, where the quadratic convergence leaves the point within rounding; the better point
+    kept). A step that does not shrink the residual while larger, a singular Jacobian or 30 steps: None.
+    """
+    z = list(z0)
+    forces, jac = _static_residual(model, theta_m0, tip_mass, z)
+    norm = max(abs(f) for f in forces)
+    for _ in range(_NEWTON_ITERATIONS):
+        assert jac is not None
+        step = _solve_small(jac, forces)
+        if step is None:
+            return None
+        trial = [v - d for v, d in zip(z, step)]
+        size = max(abs(d) for d in step)
+        scale = max(1.0, max(abs(v) for v in trial))
+        trial_forces, trial_jac = _static_residual(model, theta_m0, tip_mass, trial)
+        trial_norm = max(abs(f) for f in trial_forces)
+        if not trial_norm < norm:  # no progress (or a nan): converged only at the rounding floor
+            return z if size <= 1e-12 * scale else None
+        z, forces, jac, norm = trial, trial_forces, trial_jac, trial_norm
+        if size <= 1e-15 * scale:
+            return z
+    return None
+
+
 def equilibrium(model: BeamModel, theta_m0: float, tip_mass: float) -> tuple[tuple[float, ...], float]:
     """Rest in static equilibrium with the motor held at ``theta_m0`` (rad) by a torque.
 
-    Solves ``Q(y) = 0`` for the free link coordinates (the teeth in contact on the side that
-    gravity loads, with backlash) with scipy's ``root``.
+    Solves ``Q(y) = 0`` (N·m) for the free link coordinates (the teeth in contact on the side that
+    gravity loads, with backlash) by Newton's method with the analytic Jacobian
+    (:func:`_static_residual`), from the rigid gear's and link's deflection under the static load,
+    to machine precision. Where Newton does not converge, and with backlash within ``b`` (half the
+    backlash) of a vertical arm, where the hub can also rest in the dead zone, with scipy's
+    ``root`` (``hybr``, a finite-difference Jacobian) from the same guess, as before.
+
+    Parameters
+    ----------
+    model : BeamModel
+    theta_m0 : float
+        Motor angle (rad).
+    tip_mass : float
+        Tip payload ``M`` (kg).
 
     Returns
     -------
     state, torque
-        The state components (floats) and the motor torque that holds it (N·m).
-    """
-    from scipy.optimize import root
+        The state components (floats; rad, rad/s) and the motor torque that holds it (N·m).
 
+    Raises
+    ------
+    ValueError
+        If no equilibrium is found.
+    """
     link, motor = model.link, model.motor
     gl = link.gravity * link.length
     load = (tip_mass + 0.5 * link.beam_mass) * gl * math.cos(theta_m0)
@@ -568,35 +716,46 @@ def equilibrium(model: BeamModel, theta_m0: float, tip_mass: float) -> tuple[tup
     theta_b0 = (
         theta_m0 - side * (0.5 * motor.backlash + abs(load) / motor.gear_stiffness) if model.backlash else theta_m0
     )
-    x = np.zeros(model.n_state)
-    x[0] = theta_m0
+    guess = [theta_b0 - load / link.stiffness] + [0.0] * (model.n_modes - 1)
+    z0 = ([theta_b0] if model.backlash else []) + guess
+    # Within b of a vertical arm the hub can also rest in the dead zone (the arm upright, no gear torque),
+    # an equilibrium besides the one on the teeth: there hybr's choice between them is kept.
+    upright = math.remainder(theta_m0 - 0.5 * math.pi, math.pi)
+    z = None
+    if not (model.backlash and abs(upright) <= 0.5 * motor.backlash):
+        z = _newton_equilibrium(model, theta_m0, tip_mass, z0)
+    if z is None:
+        z = _hybr_equilibrium(model, theta_m0, tip_mass, z0)
+    out = [0.0] * model.n_state
+    out[0] = theta_m0
+    free = z
+    if model.backlash:
+        out[4], free = z[0], z[1:]
+    out[2] = free[0]
+    for k in range(model.n_modes - 1):
+        out[model.mode_index + 2 * k] = free[k + 1]
+    if model.backlash:  # gear_torque at rest, on floats
+        delta = theta_m0 - out[4]
+        penetration = abs(delta) - 0.5 * motor.backlash
+        if penetration > 0:
+            torque = math.copysign(motor.gear_stiffness * penetration, delta)
+        else:  # in the dead zone (its sign of zero)
+            torque = float(gear_torque(delta, 0.0, motor))
+    else:  # the hub's row of Q, the motor's torque
+        torque = -_link_statics(model, theta_m0, tip_mass, [theta_m0, *free], jacobian=False)[0][0]
+    return tuple(float(v) for v in out), torque
 
-    def state(z: Array) -> Array:
-        s = x.copy()
-        if model.backlash:
-            s[4], z = z[0], z[1:]
-        s[2] = z[0]
-        s[model.mode_index : model.mode_index + 2 * (model.n_modes - 1) : 2] = z[1:]
-        return s
+
+def _hybr_equilibrium(model: BeamModel, theta_m0: float, tip_mass: float, z0: list[float]) -> list[float]:
+    """:func:`equilibrium`'s free coordinates by scipy's ``hybr`` (finite-difference Jacobian) from ``z0``."""
+    from scipy.optimize import root
 
     def residual(z: Array) -> Array:
-        s = state(z)
-        forces = _link_forces(model, s, tip_mass)
-        if model.backlash:
-            forces[0] += gear_torque(s[0] - s[4], 0.0, motor)
-            return forces
-        return forces[1:]
+        return np.array(_static_residual(model, theta_m0, tip_mass, z.tolist(), jacobian=False)[0])
 
-    guess = [theta_b0 - load / link.stiffness] + [0.0] * (model.n_modes - 1)
-    z0 = np.array(([theta_b0] if model.backlash else []) + guess)
-    scale = link.stiffness
-    sol = root(lambda z: residual(z) / scale, z0, method="hybr", tol=1e-15)
-    out = state(sol.x)
+    scale = model.link.stiffness
+    sol = root(lambda z: residual(z) / scale, np.array(z0), method="hybr", tol=1e-15)
     worst = float(np.max(np.abs(residual(sol.x))))
     if not sol.success and worst > 1e-9 * scale:
         raise ValueError(f"no static equilibrium found at theta_m0={theta_m0!r} rad, tip mass {tip_mass!r} kg")
-    if model.backlash:
-        torque = float(gear_torque(out[0] - out[4], 0.0, motor))
-    else:
-        torque = -float(_link_forces(model, out, tip_mass)[0])
-    return tuple(float(v) for v in out), torque
+    return [float(v) for v in sol.x]

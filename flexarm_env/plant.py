@@ -180,6 +180,17 @@ class BeamPlant:
         dx = beam.derivatives(self.model, xs, tip, inverse, torque, path)
         return beam.gauge_torque(self.model, xs, dx, tip)
 
+    def rest_gauge(self, x: Components, data: Any) -> Any:
+        """:meth:`gauge` (N·m) at a static equilibrium held by the motor's torque (:meth:`equilibrium`).
+
+        At rest the rates and accelerations are 0 (to the equilibrium's rounding), so this is
+        :func:`flexarm_env.beam.gauge_torque` with a zero derivative, without
+        :func:`~flexarm_env.beam.derivatives`. ``x``: the state components, floats of one arm (the
+        cheaper) or arrays of shape (N,); ``data``: :meth:`payload_data` of the arms; shape (N,).
+        """
+        xs = np.array(np.broadcast_arrays(*x), dtype=float)
+        return beam.gauge_torque(self.model, xs, np.zeros_like(xs), data[0])
+
     def equilibrium(self, theta_m0: float, payload: float) -> tuple[Components, float, float]:
         """Rest with the motor at ``theta_m0`` (rad): state floats, drive integral (rad·s), motor torque (N·m)."""
         return _beam_equilibrium(self.link, self.motor, float(theta_m0), float(payload))

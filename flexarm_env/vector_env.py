@@ -512,8 +512,10 @@ class FlexArmVectorEnv(VectorEnv):
         x = tuple(np.array([value]) for value in state)
         if stages is not None:
             gamma = self.plant.gauge(x, data, path=tuple(stages[row, :1] for row in range(3)))
-        else:
+        elif isinstance(self.plant, LumpedPlant):
             gamma = self.plant.gauge(x, data, torque=np.array([torque]))
+        else:  # the beam at rest in static equilibrium: no rates, no accelerations
+            gamma = self.plant.rest_gauge(state, data)
         theta_read = sensor_model.read_encoder(state[self.plant.base_index], self.sensors, math)
         if len(self._starts) >= _STARTS_KEPT:
             self._starts.clear()
