@@ -619,35 +619,6 @@ def _link_statics(
     return forces, jac
 
 
-def _solve_small(matrix: list[list[float]], rhs: list[float]) -> list[float] | None:
-    """``A⁻¹ b`` of a small dense system by Gaussian elimination with partial pivoting; None if singular."""
-    n = len(rhs)
-    a = [[*row, b] for row, b in zip(matrix, rhs)]
-    for col in range(n):
-        pivot, best = col, abs(a[col][col])
-        for r in range(col + 1, n):
-            if abs(a[r][col]) > best:
-                pivot, best = r, abs(a[r][col])
-        if not 0.0 < best < math.inf:
-            return None
-        a[col], a[pivot] = a[pivot], a[col]
-        head = a[col]
-        for r in range(col + 1, n):
-            row = a[r]
-            f = row[col] / head[col]
-            if f:
-                for c in range(col + 1, n + 1):
-                    row[c] -= f * head[c]
-    out = [0.0] * n
-    for r in range(n - 1, -1, -1):
-        row = a[r]
-        acc = row[n]
-        for c in range(r + 1, n):
-            acc -= row[c] * out[c]
-        out[r] = acc / row[r]
-    return out
-
-
 #: Newton iterations of :func:`equilibrium` before it hands the solve to scipy's ``hybr``.
 _NEWTON_ITERATIONS = 30
 
@@ -665,8 +636,11 @@ def _newton_equilibrium(model: BeamModel, theta_m0: float, tip_mass: float, z0: 
     norm = max(abs(f) for f in forces)
     for _ in range(_NEWTON_ITERATIONS):
         assert jac is not None
-        step = _solve_small(jac, forces)
-        if step is None:
+        try:
+            step = np.linalg.solve(np.array(jac), np.array(forces)).tolist()
+        except np.linalg.LinAlgError:  # a singular Jacobian
+            return None
+        if not all(math.isfinite(d) for d in step):
             return None
         trial = [v - d for v, d in zip(z, step)]
         size = max(abs(d) for d in step)
