@@ -1109,8 +1109,10 @@ void flexarm_reset(const Batch *restrict b, const int64_t *restrict index, int64
     for (int64_t j = 0; j < m; j++) reset_arm(b, index[j], start, base, bias_std, free);
 }
 
-/* flexarm_start, flexarm_advance of every arm (live == NULL) or of the arms where live[i] != 0 (the others
- * were reset before, or are reset here) and flexarm_finish in one call: an env step of one sample with no event.
+/* flexarm_start, `samples` flexarm_advance of every arm (live == NULL) or of the arms where live[i] != 0 (the
+ * others were reset before, or are reset here) and flexarm_finish in one call: an env step with no event, fault,
+ * noise refill or leak in it. After a sample that flags an arm or ends an arm's episode (n_steps), the arms
+ * still running are written to mask (n) and only they run on, as in vector_env's loop.
  * With reset (not NULL), the arms where reset[i] != 0 first start an episode from start and base, as
  * flexarm_reset starts them, after the paper channel's start (their bias cleared): the env's autoresets of the
  * step, when they all start alike on the paper's channel (the env holds them out of live). The arms outside live
@@ -1121,7 +1123,7 @@ int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, 
                      const uint8_t *restrict live, uint8_t *restrict nonfinite, uint8_t *restrict strained,
                      float *restrict obs, double *restrict reward, const uint8_t *restrict reset,
                      const double *restrict start, int64_t base, double bias_std, const int64_t *restrict n_steps,
-                     uint8_t *restrict truncated, int64_t *restrict ends) {
+                     uint8_t *restrict truncated, int64_t *restrict ends, int64_t samples, uint8_t *restrict mask) {
     if (flexarm_start(batch, given, action, nonfinite, strained)) return -1;
     if (reset) { /* the autoresets of the step, after the actions were checked (the env holds them out of live) */
         const int64_t n = batch->n, free = reset_free(batch);
@@ -1131,9 +1133,24 @@ int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, 
             reset_arm(batch, i, start, base, bias_std, free);
         }
     }
-    int64_t flagged = flexarm_advance(batch, action, live, nonfinite, strained);
-    flexarm_finish(batch, action, nonfinite, obs, reward);
     const int64_t n = batch->n;
+    const uint8_t *running = live;
+    int64_t flagged = 0;
+    for (int64_t s = 0; s < samples; s++) {
+        if (s > 0) { /* vector_env's loop: the arms flagged, or at their episode's end, sit the step's rest out */
+            int64_t count = 0;
+            for (int64_t i = 0; i < n; i++) {
+                const uint8_t run = (running == NULL || running[i]) & !nonfinite[i] & !strained[i] &
+                                    (batch->step[i] < n_steps[i]);
+                mask[i] = run;
+                count += run;
+            }
+            if (count == 0) break;
+            if (running != NULL || count < n) running = mask; /* (every arm runs: the unmasked loops) */
+        }
+        flagged = flexarm_advance(batch, action, running, nonfinite, strained);
+    }
+    flexarm_finish(batch, action, nonfinite, obs, reward);
     for (int64_t i = 0; i < n; i++) { /* the env's rewards of flagged and held-out arms (vector_env._end_step's) */
         if (nonfinite[i]) reward[i] = -1e3; /* a diverged arm */
         if (live && !live[i]) reward[i] = 0.0; /* held out (reset before this sample, or here): no reward */

@@ -158,7 +158,17 @@ def _set_step_types(library: ctypes.CDLL) -> None:
         getattr(library, name).argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, _P]
     library.flexarm_start.restype = library.flexarm_advance.restype = ctypes.c_int64
     library.flexarm_finish.restype = None
-    library.flexarm_step.argtypes = [ctypes.POINTER(_Batch), *[_P] * 9, ctypes.c_int64, ctypes.c_double, _P, _P, _P]
+    library.flexarm_step.argtypes = [
+        ctypes.POINTER(_Batch),
+        *[_P] * 9,
+        ctypes.c_int64,
+        ctypes.c_double,
+        _P,
+        _P,
+        _P,
+        ctypes.c_int64,
+        _P,
+    ]
     library.flexarm_step.restype = ctypes.c_int64
     library.flexarm_advance_run.argtypes = [ctypes.POINTER(_Batch), _P, _P, _P, ctypes.c_int64, _P]
     library.flexarm_advance_run.restype = ctypes.c_int64
@@ -426,6 +436,8 @@ class Kernel:
         self.ends = np.zeros(2, dtype=np.int64)
         self._truncated_p, self._ends_p = self.truncated.ctypes.data, self.ends.ctypes.data
         self._n_steps_p = 0  # the env's n_steps (bind)
+        self._running = np.zeros(n, dtype=bool)  # step's arms still running after a sample that flags or ends one
+        self._running_p = self._running.ctypes.data
 
     @staticmethod
     def _set_plant(b: _Batch, model: Any, link: LinkParams, motor: MotorParams) -> tuple[np.ndarray, ...]:
@@ -609,8 +621,12 @@ class Kernel:
         template: np.ndarray | None = None,
         base: int = 0,
         bias_std: float = 0.0,
+        samples: int = 1,
     ) -> int:
-        """:meth:`start`, :meth:`advance` and the kernel's part of :meth:`finish` in one call.
+        """:meth:`start`, ``samples`` :meth:`advance` and the kernel's part of :meth:`finish` in one call.
+
+        After a sample that flags an arm or ends an arm's episode (``n_steps``), only the arms still
+        running run on (the env's loop): for an env step with no event, fault, noise refill or leak.
 
         ``live`` (bool, n) as for :meth:`advance`: the arms held out (reset before, or here) sit the
         sample out, and their reward is 0 (an arm whose state became non-finite gets -1e3, the env's
@@ -651,6 +667,8 @@ class Kernel:
             self._n_steps_p,
             self._truncated_p,
             self._ends_p,
+            int(samples),
+            self._running_p,
         )
 
     def outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -762,21 +762,24 @@ class FlexArmVectorEnv(VectorEnv):
             in_step = self._step_resets()
             if in_step is None:
                 self._reset_envs(np.flatnonzero(resetting), [None] * n, {})
+        k = self.frame_skip
         if kernel is not None and (
-            self.frame_skip == 1
-            and self._event_countdown > 0
+            self._event_countdown >= k
             and not self._stale
             and not self._any_ramp
-            and (not self.noise or self.noise_streams.refill_in > 0)
+            and (not self.noise or self.noise_streams.refill_in >= k)
             and self.max_episode_steps is None
-        ):  # the common step: one sample, no event or noise to draw: one call to the kernel
+            and (not self._faults or k == 1 or self._fault_countdown >= k)
+        ):  # the common step: no event, leak, noise refill or gauge fault (after its first sample): one kernel call
             live = ~resetting if any_reset else None
-            if self._faults:  # the faults change the channel: the actions are checked before (the kernel's check)
+            if self._faults and self._fault_countdown >= k:  # none due in the step (_due_faults' k calls)
+                self._fault_countdown -= k
+            elif self._faults:  # one sample: the faults change the channel, the actions are checked before
                 if not np.isfinite(a).all():
                     raise ValueError(f"actions must be finite, got {actions!r}")
                 self._due_faults(live)
             if in_step is None:
-                flagged = kernel.step(a, live)
+                flagged = kernel.step(a, live, samples=k)
             else:
                 start, base = in_step
                 flagged = kernel.step(a, live, resetting, start.template, base, self.sensors.torque_bias_std)
@@ -784,8 +787,8 @@ class FlexArmVectorEnv(VectorEnv):
             if flagged < 0:
                 raise ValueError(f"actions must be finite, got {actions!r}")
             # Lower bounds, for every arm: those reset above (counted in by _reset_envs) did not run.
-            self.noise_streams.refill_in -= 1
-            self._event_countdown -= 1
+            self.noise_streams.refill_in -= k
+            self._event_countdown -= k
             return self._end_kernel_step(flagged > 0)
         if kernel is not None and not kernel.start(a):  # clips them, or refuses them unchanged
             raise ValueError(f"actions must be finite, got {actions!r}")

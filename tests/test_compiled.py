@@ -211,10 +211,10 @@ def test_autoresets_by_the_kernel_are_numpys(preset: str, motor: str) -> None:
     step = kernel.step
     in_step: list[int] = []
 
-    def step_counted(action: np.ndarray, live: Any = None, resetting: Any = None, *args: Any) -> int:
+    def step_counted(action: np.ndarray, live: Any = None, resetting: Any = None, *args: Any, **kwargs: Any) -> int:
         if resetting is not None:
             in_step.append(int(resetting.sum()))
-        return step(action, live, resetting, *args)
+        return step(action, live, resetting, *args, **kwargs)
 
     kernel.step = step_counted  # type: ignore[method-assign]
     for env in envs.values():
