@@ -790,6 +790,7 @@ class FlexArmVectorEnv(VectorEnv):
             self.noise_streams.refill_in -= k
             self._event_countdown -= k
             return self._end_kernel_step(flagged > 0)
+        assert in_step is None, "the kernel's step call resets arms only where its step conditions hold"
         if kernel is not None and not kernel.start(a):  # clips them, or refuses them unchanged
             raise ValueError(f"actions must be finite, got {actions!r}")
         changed = np.zeros(n, dtype=bool)
