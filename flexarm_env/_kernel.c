@@ -1115,10 +1115,10 @@ void flexarm_reset(const Batch *restrict b, const int64_t *restrict index, int64
  * still running are written to mask (n) and only they run on, as in vector_env's loop.
  * With reset (not NULL), the arms where reset[i] != 0 first start an episode from start and base, as
  * flexarm_reset starts them, after the paper channel's start (their bias cleared): the env's autoresets of the
- * step, when they all start alike on the paper's channel (the env holds them out of live). The arms outside live
- * get a reward of 0, those whose state became non-finite -1e3 (the env's penalty). Then the episodes' ends from n_steps (the env's samples after which arm i is truncated):
- * truncated[i] and ends[0 … 1] as written below. Returns -1 (nothing changed) for a non-finite action, else the
- * number of flagged arms. */
+ * step, when they all start alike on the paper's channel (the env holds them out of live). The arms outside
+ * live get a reward of 0, those whose state became non-finite -1e3 (the env's penalty). Then the episodes' ends
+ * from n_steps (the env's samples after which arm i is truncated): truncated[i] and ends[0 … 1] as written
+ * below. Returns -1 (nothing changed) for a non-finite action, else the number of flagged arms. */
 int64_t flexarm_step(const Batch *restrict batch, const double *restrict given, double *restrict action,
                      const uint8_t *restrict live, uint8_t *restrict nonfinite, uint8_t *restrict strained,
                      float *restrict obs, double *restrict reward, const uint8_t *restrict reset,

@@ -81,6 +81,14 @@ class _EpisodeStart:
 BACKENDS = ("auto", "numpy", "compiled")
 
 
+def _failures(terminated: np.ndarray, nonfinite: np.ndarray) -> np.ndarray:
+    """The info's ``failure`` of a step: the reason of each terminated arm (a few), None elsewhere."""
+    failure = np.empty(terminated.size, dtype=object)  # None everywhere (an object array starts so)
+    for i in terminated.nonzero()[0].tolist():
+        failure[i] = "non-finite state" if nonfinite[i] else "strain limit"
+    return failure
+
+
 def check_seed(seed: Any, name: str = "seed") -> int | None:
     """``seed`` as an int >= 0, or None; ValueError naming it otherwise."""
     if seed is None:
@@ -955,11 +963,7 @@ class FlexArmVectorEnv(VectorEnv):
             self._env_steps[resetting] = 0
         self._autoreset = terminated | truncated
         self._any_autoreset = bool(self._autoreset.any()) if flagged or self._countdown <= 0 else False
-        failure = None
-        if flagged and terminated.any():
-            failure = np.empty(n, dtype=object)  # None everywhere
-            for i in np.flatnonzero(terminated).tolist():  # a few arms
-                failure[i] = "non-finite state" if nonfinite[i] else "strain limit"
+        failure = _failures(terminated, nonfinite) if flagged and terminated.any() else None
         if obs is None:
             obs = self._observations(nonfinite if any_nonfinite else None)
         return obs, rewards, terminated, truncated, info_values, changed, kinds, failure
@@ -982,9 +986,7 @@ class FlexArmVectorEnv(VectorEnv):
         if flagged:
             nonfinite = kernel.nonfinite
             terminated = nonfinite | kernel.strained
-            failure = np.empty(n, dtype=object)  # None everywhere
-            for i in terminated.nonzero()[0].tolist():  # a few arms
-                failure[i] = "non-finite state" if nonfinite[i] else "strain limit"
+            failure = _failures(terminated, nonfinite)
             self._autoreset = terminated | truncated if truncations else terminated.copy()
         else:
             terminated = np.zeros(n, dtype=bool)
