@@ -771,14 +771,8 @@ class FlexArmVectorEnv(VectorEnv):
             if in_step is None:
                 self._reset_envs(np.flatnonzero(resetting), [None] * n, {})
         k = self.frame_skip
-        if kernel is not None and (
-            self._event_countdown >= k
-            and not self._stale
-            and not self._any_ramp
-            and (not self.noise or self.noise_streams.refill_in >= k)
-            and self.max_episode_steps is None
-            and (not self._faults or k == 1 or self._fault_countdown >= k)
-        ):  # the common step: no event, leak, noise refill or gauge fault (after its first sample): one kernel call
+        if kernel is not None and self._one_call(self._event_countdown, k):
+            # the common step: no event, leak, noise refill or gauge fault (after its first sample): one kernel call
             live = ~resetting if any_reset else None
             if self._faults and self._fault_countdown >= k:  # none due in the step (_due_faults' k calls)
                 self._fault_countdown -= k
@@ -892,33 +886,46 @@ class FlexArmVectorEnv(VectorEnv):
             obs, rewards, info_values, nonfinite, strained, flagged, resetting if any_reset else None, changed, kinds
         )
 
+    def _one_call(self, event_countdown: int, samples: int) -> bool:
+        """Whether a step can run in one call to the compiled kernel (:meth:`_step_batch`'s fast path).
+
+        It can when no event (``event_countdown``: the samples before the next one, a lower bound), leak,
+        step limit or gauge fault (after its first sample) falls in its ``frame_skip`` samples, the kernel
+        is bound to the env's arrays, and every noise block holds ``samples`` more samples.
+        """
+        k = self.frame_skip
+        return (
+            self._kernel is not None
+            and event_countdown >= k
+            and not self._stale
+            and not self._any_ramp
+            and (not self.noise or self.noise_streams.refill_in >= samples)
+            and self.max_episode_steps is None
+            and (not self._faults or k == 1 or self._fault_countdown >= k)
+        )
+
     def _step_resets(self) -> tuple[_EpisodeStart, int] | None:
         """The start and reference offset of this step's autoresets, if the compiled kernel's step call can run
         them (None: :meth:`_reset_envs` runs them first), with the bounds kept for all arms updated.
 
         It can when every arm runs the config's own episode (a scenario that draws nothing) on the paper's
-        channel, whose start draws nothing, and the step is the one-call step (:meth:`_step_batch`'s
-        conditions) with two noise samples left in every block: the arms then start from one template,
+        channel, whose start draws nothing, and the step is the one-call step (:meth:`_one_call`, counting
+        the reset arms' first event and their two noise samples): the arms then start from one template,
         as :meth:`_start_compiled` starts them, and their per-arm plans are already this one.
         """
         plan = self._own_plan
         if not (
             self._uniform
-            and self._kernel is not None
             and self._paper_channel
             and plan is not None
             and self.noise
             and self.noise_streams.active
-            and self.noise_streams.refill_in >= 2
             and self._data is not None
             and self.frame_skip == 1
-            and self.max_episode_steps is None
-            and not self._stale
-            and not self._any_ramp
         ):
             return None
         end, first = self._plan_bounds(plan[1])
-        if min(self._event_countdown, first) <= 0:
+        if not self._one_call(min(self._event_countdown, first), 2):  # (the reset arms take two noise samples)
             return None
         start = self._episode_start(*plan)
         base = self._table_offset(start.table)
@@ -984,13 +991,11 @@ class FlexArmVectorEnv(VectorEnv):
         truncated = kernel.truncated.copy() if truncations else np.zeros(n, dtype=bool)
         failure = None
         if flagged:
-            nonfinite = kernel.nonfinite
-            terminated = nonfinite | kernel.strained
-            failure = _failures(terminated, nonfinite)
-            self._autoreset = terminated | truncated if truncations else terminated.copy()
+            terminated = kernel.nonfinite | kernel.strained
+            failure = _failures(terminated, kernel.nonfinite)
         else:
             terminated = np.zeros(n, dtype=bool)
-            self._autoreset = truncated.copy() if truncations else terminated.copy()
+        self._autoreset = terminated | truncated
         self._any_autoreset = flagged or truncations > 0
         return obs, rewards, terminated, truncated, values, np.zeros(n, dtype=bool), None, failure
 
