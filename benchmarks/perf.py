@@ -19,8 +19,9 @@ own next-step autoreset). That is what an exploring agent does. Sections, in one
   figure), and their ratio (arm-steps per reset): ``env.reset()`` of the single env; for the
   vector env, ``reset(options={"reset_mask": mask})`` with ``k = max(1, N // 64)`` arms in the
   mask, and next-step autoreset with ``k`` arms ending every step (episodes cut to
-  ``min(64, N) − 1`` steps and started in turn), charged as the time above the same number of
-  steps without resets, divided by the autoresets counted.
+  ``min(64, N) − 1`` steps and started in turn), charged as what a resetting arm takes in place
+  of its arm-step (it sits the sample out): the time of the steps with resets less the arm-steps
+  the other arms take in them, divided by the autoresets counted.
 - ``rl`` (with ``--rl``): SB3 PPO with the hyperparameters of ``flexarm train-rl`` on FlexArm-v1
   (tier ``--rl-preset``, default ``rig``; ``--rl-n-envs`` envs, default 8) through
   :class:`controllers.rl_vec_env.FlexArmVecEnv` (and, for comparison, through SB3's ``DummyVecEnv``
@@ -569,7 +570,8 @@ def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> li
     """The vector env's reset rows at size ``n``: ``k`` arms at a time against the step without resets.
 
     The step, the masked resets and the steps with autoresets are timed in turn in short runs, so
-    that the time above the plain step (the autoreset figure is a difference) sees one load.
+    that the autoreset figure, which takes the plain step's arm-steps out of the steps with
+    resets, sees one load.
     """
     k = max(1, n // RESET_SHARE)
     groups = min(RESET_SHARE, n) if n > 1 else 2
@@ -596,8 +598,12 @@ def _vector_reset_rows(n: int, backend: str, seconds: float, repeats: int) -> li
     step_us = 1e6 / rates["step"] / n  # one arm-step: the vector step's time over its N arms
     mask_us = 1e6 / rates["mask"] / k
     resets_per_step = counts["resets"] / counts["steps"]
-    extra_us = 1e6 / rates["auto"] - 1e6 / rates["step"]  # per vector step, above the step without resets
-    auto_us = extra_us / resets_per_step if resets_per_step > 0 else math.nan
+    # An arm that autoresets sits the step's sample out (Gymnasium's next-step autoreset), so its
+    # reset is what it takes in place of its arm-step: the step with resets less the arm-steps the
+    # other arms still take. (The time above the whole plain step would charge the reset less the
+    # sample it replaces, which is 0 or below where a reset costs no more than a sample.)
+    still_us = (n - resets_per_step) * step_us  # per vector step, the arms that do step
+    auto_us = (1e6 / rates["auto"] - still_us) / resets_per_step if resets_per_step > 0 else math.nan
     rows = [_row("reset", f"{subject} step", n, ZERO, "us_per_arm", step_us, "us")]
     for kind, workload, value in (
         ("reset_mask", f"reset(options={{'reset_mask': mask}}), {k} of {n} arms", mask_us),
