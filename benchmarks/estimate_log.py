@@ -211,9 +211,14 @@ def run(args: Config) -> int:
 
 
 def _make(spec: str, link: Any, tier: str | None, kwargs: dict[str, dict[str, Any]]) -> Any:
-    """The estimator of ``NAME`` (the paper's, on ``link``) or ``NAME+model`` (given ``tier``'s model)."""
-    name, aware = registry.parse_spec(spec)  # ValueError naming a bad name or option
+    """The estimator of ``NAME`` (the paper's, on ``link``) or ``NAME+model`` (given ``tier``'s model).
+
+    ``+fit`` adds the lack-of-fit test (``fit_check=FitCheck()``).
+    """
+    name, aware, fit = registry.parse_spec(spec)  # ValueError naming a bad name or option
     extra = kwargs.get(name, {})
+    if fit:
+        extra = {"fit_check": estimators.FitCheck(), **extra}
     if not aware:
         return estimators.make(name, link=link, **extra)
     if tier is None:

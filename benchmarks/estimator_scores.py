@@ -60,7 +60,7 @@ from benchmarks.dataclass_args import option
 from benchmarks.parallel import ExecutorOptions, check_rows, executor_from_args
 from benchmarks.runinfo import write_csv, write_figure
 from benchmarks.stats import median_ci, ratio_ci
-from estimators import EstimateSeries, Estimator, registry
+from estimators import EstimateSeries, Estimator, FitCheck, registry
 from estimators.bound import mass_std_bound, time_to_relative
 from flexarm_env import presets, record
 from flexarm_env.params import LinkParams
@@ -114,9 +114,12 @@ def parse_specs(text: str) -> tuple[str, ...]:
 
 
 def spec_kwargs(spec: str, tier: str) -> tuple[str, dict[str, Any]]:
-    """``(name, kwargs)`` of ``estimators.make`` for a spec on a tier (``+model``: the tier's model)."""
-    name, aware = registry.parse_spec(spec)
-    return name, ({"model": presets.get(tier)} if aware else {})
+    """``(name, kwargs)`` of ``estimators.make`` for a spec on a tier.
+
+    ``+model`` gives the tier's model, ``+fit`` the lack-of-fit test (``fit_check=FitCheck()``).
+    """
+    name, aware, fit = registry.parse_spec(spec)
+    return name, {**({"model": presets.get(tier)} if aware else {}), **({"fit_check": FitCheck()} if fit else {})}
 
 
 def build(spec: str, tier: str) -> Estimator:

@@ -121,10 +121,11 @@ def _adaptive(argument: str | None, *, estimator_kwargs: dict[str, Any] | None =
 
     if argument is None:  # parse() ensures the argument; say so to the type checker too
         raise ValueError("'adaptive' needs an estimator: 'adaptive:<estimator>'")
-    # NAME or NAME+model (the estimator given the env's config as its model); ValueError names a bad spec
+    # NAME, NAME+model (the estimator given the env's config as its model), +fit (the lack-of-fit
+    # test): estimators.registry.parse_spec; ValueError names a bad spec
     config = kwargs.get("config")
     frame_skip = getattr(config, "frame_skip", 1)
-    if estimators.registry.parse_spec(argument)[1] and frame_skip != 1:
+    if estimators.registry.parse_spec(argument).model and frame_skip != 1:
         # a model-aware estimator puts the encoder through the gauge channel sample by sample
         raise ValueError(
             f"'adaptive:{argument}' needs one observation per sensor sample (frame_skip=1), "

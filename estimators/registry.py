@@ -1,17 +1,20 @@
 """``make(name, **kwargs)``, ``available()`` and ``from_spec``: the estimators by name.
 
-A spec is a name (the paper's massless estimator, ``"algebraic"``) or ``NAME+model`` (the same
-estimator given a tier's own model, ``make(NAME, model=config)``): :func:`from_spec`,
-:func:`specs`.
+A spec is a name (the paper's massless estimator, ``"algebraic"``) and options after ``+``, each at
+most once, in any order: ``+model`` (the same estimator given a tier's own model,
+``make(NAME, model=config)``) and ``+fit`` (with the lack-of-fit test,
+``make(NAME, fit_check=FitCheck())``, :mod:`estimators.lack_of_fit`). ``"ekf+model+fit"`` is both:
+:func:`parse_spec`, :func:`from_spec`, :func:`specs`.
 """
 
 from __future__ import annotations
 
 import importlib
 import inspect
-from typing import Any
+from typing import Any, NamedTuple
 
 from estimators.base import Estimator
+from estimators.lack_of_fit import FitCheck
 
 #: name -> (module, class)
 _REGISTRY: dict[str, tuple[str, str]] = {
@@ -75,18 +78,57 @@ def specs() -> list[str]:
     return available() + [f"{name}+model" for name in available() if accepts_model(name)]
 
 
-def parse_spec(spec: str) -> tuple[str, bool]:
-    """``"NAME"`` -> ``(NAME, False)``; ``"NAME+model"`` -> ``(NAME, True)``; ValueError naming a bad spec."""
+class Spec(NamedTuple):
+    """A parsed estimator spec (:func:`parse_spec`).
+
+    Attributes
+    ----------
+    name : str
+        The registered estimator (:func:`available`).
+    model : bool
+        ``+model``: the estimator is given the env's config as its model.
+    fit : bool
+        ``+fit``: the estimator runs the lack-of-fit test (``fit_check=FitCheck()``).
+    """
+
+    name: str
+    model: bool = False
+    fit: bool = False
+
+    def __str__(self) -> str:
+        """The canonical spelling: ``NAME[+model][+fit]``."""
+        return self.name + "+model" * self.model + "+fit" * self.fit
+
+
+#: The options a spec may carry after ``+``.
+OPTIONS = ("model", "fit")
+
+
+def parse_spec(spec: str) -> Spec:
+    """``"NAME"``, ``"NAME+model"``, ``"NAME+fit"`` or ``"NAME+model+fit"`` -> :class:`Spec`.
+
+    Raises
+    ------
+    ValueError
+        Naming the bad spec: not a string, an unknown name or option, an option given twice, or
+        ``+model`` for an estimator that takes no model.
+    """
     if not isinstance(spec, str):
         raise ValueError(f"estimator spec must be a string, got {spec!r}")
-    name, sep, option = spec.partition("+")
+    name, *options = spec.split("+")
     if name not in _REGISTRY:
         raise ValueError(f"unknown estimator {name!r} in {spec!r}; choose one of {available()}")
-    if sep and option != "model":
-        raise ValueError(f"estimator spec {spec!r}: the only option after '+' is 'model'")
-    if sep and not accepts_model(name):
+    for option in options:
+        if option not in OPTIONS:
+            raise ValueError(
+                f"estimator spec {spec!r}: unknown option {option!r} after '+'; choose from {list(OPTIONS)}"
+            )
+        if options.count(option) > 1:
+            raise ValueError(f"estimator spec {spec!r}: option {option!r} given twice")
+    parsed = Spec(name, "model" in options, "fit" in options)
+    if parsed.model and not accepts_model(name):
         raise ValueError(f"estimator {name!r} takes no model: {spec!r}; choose one of {specs()}")
-    return name, bool(sep)
+    return parsed
 
 
 def from_spec(spec: str, config: Any = None, **kwargs: Any) -> Estimator:
@@ -95,14 +137,17 @@ def from_spec(spec: str, config: Any = None, **kwargs: Any) -> Estimator:
     ``NAME+model`` is given ``config`` as its model. ``NAME``, the paper's massless method, is given
     ``config.link`` (unless ``kwargs`` has a ``link``): the one-mass model with the tier's geometry,
     whose standard error then carries the model error of the beam's mass
-    (:func:`estimators.base.model_error_std`); its sensor model stays the paper tier's.
+    (:func:`estimators.base.model_error_std`); its sensor model stays the paper tier's. ``+fit``
+    adds ``fit_check=FitCheck()`` (unless ``kwargs`` has a ``fit_check``).
 
     Raises
     ------
     ValueError
         For a bad spec, or ``NAME+model`` without a ``config``.
     """
-    name, aware = parse_spec(spec)
+    name, aware, fit = parse_spec(spec)
+    if fit and "fit_check" not in kwargs:
+        kwargs = {**kwargs, "fit_check": FitCheck()}
     if aware:
         if config is None:
             raise ValueError(f"estimator spec {spec!r} needs the env's config for its model")

@@ -332,6 +332,6 @@ def test_the_model_aware_estimator_runs_beside_the_paper_one(tmp_path, capsys):
     assert "needs --model TIER" in capsys.readouterr().err
     bad = ["estimate", str(log), "--out", str(tmp_path / "o3"), "--estimators", "algebraic+beam", "--model", "rig"]
     assert main(bad) != 0
-    assert "the only option after '+' is 'model'" in capsys.readouterr().err
+    assert "unknown option 'beam' after '+'" in capsys.readouterr().err
     assert main([*bad[:5], "algebraic+model", "--model", "moon"]) != 0
     assert "unknown preset 'moon'" in capsys.readouterr().err

@@ -41,6 +41,31 @@ def test_specs_name_each_estimator_and_each_one_that_takes_a_model():
         estimators.from_spec("algebraic+model")
 
 
+def test_the_fit_option_adds_the_lack_of_fit_test_in_either_order():
+    from estimators.registry import Spec, parse_spec
+    from flexarm_env import presets
+
+    rig = presets.get("rig")
+    assert parse_spec("ekf") == Spec("ekf", model=False, fit=False)
+    assert parse_spec("ekf+fit+model") == parse_spec("ekf+model+fit") == Spec("ekf", model=True, fit=True)
+    assert str(parse_spec("rls+fit+model")) == "rls+model+fit"  # one canonical spelling
+    for spec in ("algebraic+fit", "rls+model+fit"):
+        est = estimators.from_spec(spec, rig)
+        assert est.fit_check == estimators.FitCheck(), spec
+        assert est.model_aware == spec.endswith("+model+fit"), spec
+    assert estimators.from_spec("ekf", rig).fit_check is None  # off without the option
+    custom = estimators.FitCheck(reject=16.0)
+    assert estimators.from_spec("ekf+fit", rig, fit_check=custom).fit_check is custom
+    for bad, match in [
+        ("ekf+fit+fit", "'fit' given twice"),
+        ("ekf+model+model", "'model' given twice"),
+        ("ekf+", "unknown option ''"),
+        ("ekf+lof", "unknown option 'lof'"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            parse_spec(bad)
+
+
 def test_a_model_aware_adaptive_controller_needs_one_observation_per_sensor_sample():
     import controllers
     from flexarm_env import presets
