@@ -2,7 +2,7 @@
 
 Every estimator spec (``algebraic``, ``rls``, ``ekf``: the paper's massless estimators;
 ``NAME+model``: the same estimator given the tier's own model, ``estimators.make(name,
-model=presets.get(tier))``) runs on seeded open-loop recordings (:func:`flexarm_env.record_batch`)
+model=presets.get(tier))``; ``+fit``: with the lack-of-fit test) runs on seeded open-loop recordings (:func:`flexarm_env.record_batch`)
 of each tier of ``--preset``, and is scored against the true payload ``info["payload"]``
 (``Recording.payload``):
 
@@ -817,8 +817,9 @@ class Config(ExecutorOptions):
     preset : str
         Comma list of the tiers to score on.
     estimators : str, optional
-        Comma list of specs: algebraic, rls, ekf (the paper's massless estimators) or NAME+model
-        (given the tier's model); by default the three and NAME+model for each that takes model=.
+        Comma list of specs: algebraic, rls, ekf (the paper's massless estimators), NAME+model
+        (given the tier's model), +fit (with the lack-of-fit test, e.g. ekf+model+fit); by default
+        the three and NAME+model for each that takes model=.
     episodes : int
         Calibration episodes per tier, one seed each (at most 10000).
     detect_episodes : int
