@@ -2,9 +2,9 @@
 
 Every estimator spec (``algebraic``, ``rls``, ``ekf``: the paper's massless estimators;
 ``NAME+model``: the same estimator given the tier's own model, ``estimators.make(name,
-model=presets.get(tier))``; ``+fit``: with the lack-of-fit test) runs on seeded open-loop recordings (:func:`flexarm_env.record_batch`)
-of each tier of ``--preset``, and is scored against the true payload ``info["payload"]``
-(``Recording.payload``):
+model=presets.get(tier))``; ``+fit``: with the lack-of-fit test) runs on seeded open-loop
+recordings (:func:`flexarm_env.record_batch`) of each tier of ``--preset``, and is scored against
+the true payload ``info["payload"]`` (``Recording.payload``):
 
 - **coverage**: the share of valid samples with ``|m̂ − m| <= 2 std``, over ``--episodes``
   calibration episodes per tier: episode ``i`` (seed ``first_seed + i``) runs
