@@ -40,13 +40,14 @@ from estimators.base import (
     FloatArray,
     check_optional_positive,
     check_positive,
+    sensor_figures,
 )
 from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.lack_of_fit import FitCheck
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState
-from flexarm_env.params import LinkParams
+from flexarm_env.params import LinkParams, SensorParams
 
 
 class AlgebraicEstimator(Estimator):
@@ -68,6 +69,14 @@ class AlgebraicEstimator(Estimator):
         since the first sample, as they accumulate. Not with
         ``link``. Without it the estimator is the paper's, with the paper tier's sensors. Runs
         sample by sample (no vectorized path).
+    sensors : SensorParams, optional
+        The gauge and encoder the estimator assumes (:class:`~flexarm_env.params.SensorParams`):
+        the torque noise ``torque_noise_std``, the tare bias ``torque_bias_std``, the encoder's
+        resolution and its quantization as the angle noise (``encoder_resolution / sqrt(12)``; 0
+        with ``quantize=False``), the full scale ``torque_full_scale`` (a reading with ``|Γ|`` at or
+        beyond it is saturated and rejected). Default ``SensorParams()``, the paper tier's; not with
+        ``model``, which brings its own.
+        ``torque_bias_std`` is a term of ``std``; the torque noise is estimated from the data.
     payload_hint : float
         Payload (kg) at which ``α`` is taken before the first valid estimate; every later window
         takes it at the last valid estimate. Only with ``model``.
@@ -94,28 +103,17 @@ class AlgebraicEstimator(Estimator):
         (dimensionless; see ``docs/estimators.md``); None disables it.
     residual_floor : float
         Noise level of the normalised residual at long windows (N·m): torque noise, bias, model error.
-    angle_noise_std : float, optional
-        Noise of the tip-angle estimate, dominated by the encoder (rad); default the encoder's
-        quantization, ``encoder_resolution / sqrt(12)`` (20000 counts: ``2π / 20000 / sqrt(12)``).
     noise_floor_factor : float
         ``k`` of the detector's noise-adaptive floor ``max(residual_floor, k σ̂ w(τ))``
         (dimensionless); 0 gives the fixed floor alone.
-    torque_bias_std : float, optional
-        Standard deviation of the strain gauge's offset after taring (N·m), a term of ``std``;
-        default the sensors' (``model.sensors``, else ``SensorParams()``).
     max_relative_std : float
         ``valid`` when ``std / mass`` is at most this (dimensionless).
     damping_prior_std : float
         Standard deviation of ``ν`` about its prior (N·m·s/rad): a term of ``std`` while ``m`` is
         fitted alone, ``(N_aη / N_aa)² σν²``.
-    encoder_resolution : float, optional
-        Angle of one encoder count (rad); default the sensors'.
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in ``std`` is ``angle_noise_std²`` times the span.
-    torque_full_scale : float, optional
-        Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
-        default the sensors'.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -135,6 +133,7 @@ class AlgebraicEstimator(Estimator):
         link: LinkParams | None = None,
         *,
         model: Any = None,
+        sensors: SensorParams | None = None,
         payload_hint: float = 1.69,
         min_window: float = 0.05,
         min_mass_excitation: float = 0.2,
@@ -144,22 +143,18 @@ class AlgebraicEstimator(Estimator):
         reset_period: float | None = 2.0,
         detector: ChangeDetector | None = ChangeDetector(threshold=4.0, confirm=3, min_window=0.1),  # noqa: B008
         residual_floor: float = 0.0125,
-        angle_noise_std: float | None = None,
         noise_floor_factor: float = 1.0,
-        torque_bias_std: float | None = None,
         max_relative_std: float = 0.02,
         damping_prior_std: float = 0.1,
-        encoder_resolution: float | None = None,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
-        torque_full_scale: float | None = None,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
         fit_check: FitCheck | None = None,
     ) -> None:
         super().__init__()
-        link, sensors = self._configure_model(link, model)
-        full_scale = sensors.torque_full_scale if torque_full_scale is None else torque_full_scale
+        link, sensors = self._configure_model(link, model, sensors)
+        _, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(sensors)
         self._configure_inputs(full_scale, outlier_gate, gauge_screen, fit_check)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
@@ -176,18 +171,12 @@ class AlgebraicEstimator(Estimator):
         self.reset_period = check_optional_positive(reset_period, "reset_period")
         self.detector = detector
         self.residual_floor = check_positive(residual_floor, "residual_floor")
-        if encoder_resolution is None:
-            encoder_resolution = sensors.encoder_resolution
-        if angle_noise_std is None:
-            angle_noise_std = float(encoder_resolution) / math.sqrt(12.0)
-        if torque_bias_std is None:
-            torque_bias_std = sensors.torque_bias_std
-        self.angle_noise_std = check_positive(angle_noise_std, "angle_noise_std", allow_zero=True)
+        self.angle_noise_std = check_positive(angle_noise_std, "the encoder quantization of sensors", allow_zero=True)
         self.noise_floor_factor = check_positive(noise_floor_factor, "noise_floor_factor", allow_zero=True)
-        self.torque_bias_std = check_positive(torque_bias_std, "torque_bias_std", allow_zero=True)
+        self.torque_bias_std = check_positive(torque_bias_std, "sensors.torque_bias_std", allow_zero=True)
         self.max_relative_std = check_positive(max_relative_std, "max_relative_std")
         self.damping_prior_std = check_positive(damping_prior_std, "damping_prior_std", allow_zero=True)
-        self.encoder_resolution = check_positive(encoder_resolution, "encoder_resolution")
+        self.encoder_resolution = check_positive(encoder_resolution, "sensors.encoder_resolution")
         self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
         self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
         self.l2 = self.link.length**2

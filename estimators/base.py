@@ -198,27 +198,21 @@ def model_error_std(beam_mass: float) -> float:
     return 0.5 * (0.5 - first_mode_alpha(0.0, mb)) * mb if mb > 0.0 else 0.0
 
 
-def sensor_figures(
-    sensors: SensorParams,
-    torque_noise_std: float | None,
-    angle_noise_std: float | None,
-    torque_bias_std: float | None,
-    encoder_resolution: float | None,
-    torque_full_scale: float | None,
-) -> tuple[float, float, float, float, float]:
-    """A constructor's sensor figures, each as given or, when None, the ``sensors``' own.
+def sensor_figures(sensors: SensorParams) -> tuple[float, float, float, float, float]:
+    """The sensor figures an estimator assumes of ``sensors`` (a :class:`~flexarm_env.params.SensorParams`).
 
     Returns ``(torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution,
-    torque_full_scale)`` in N·m, rad, N·m, rad and N·m; the angle noise defaults to the quantization
-    of the encoder, ``encoder_resolution / sqrt(12)``. They are checked by the constructor.
+    torque_full_scale)`` in N·m, rad, N·m, rad and N·m. The angle noise is the encoder's
+    quantization, ``encoder_resolution / sqrt(12)``, or 0 for an unquantized encoder
+    (``quantize=False``). The constructor checks them.
     """
-    resolution = sensors.encoder_resolution if encoder_resolution is None else encoder_resolution
+    resolution = float(sensors.encoder_resolution)
     return (
-        sensors.torque_noise_std if torque_noise_std is None else torque_noise_std,
-        float(resolution) / math.sqrt(12.0) if angle_noise_std is None else angle_noise_std,
-        sensors.torque_bias_std if torque_bias_std is None else torque_bias_std,
+        float(sensors.torque_noise_std),
+        resolution / math.sqrt(12.0) if sensors.quantize else 0.0,
+        float(sensors.torque_bias_std),
         resolution,
-        sensors.torque_full_scale if torque_full_scale is None else torque_full_scale,
+        float(sensors.torque_full_scale),
     )
 
 
@@ -310,7 +304,7 @@ class Estimator(ABC):
         fit_check: FitCheck | None = None,
     ) -> None:
         """Validate and keep the input screening and the lack-of-fit test of the constructor's arguments."""
-        self.torque_full_scale = check_positive(torque_full_scale, "torque_full_scale")
+        self.torque_full_scale = check_positive(torque_full_scale, "sensors.torque_full_scale")
         if outlier_gate is not None and not isinstance(outlier_gate, OutlierGate):
             raise ValueError(f"outlier_gate must be an OutlierGate or None, got {outlier_gate!r}")
         if gauge_screen is not None and not isinstance(gauge_screen, GaugeScreen):
@@ -333,25 +327,32 @@ class Estimator(ABC):
             self._fit = FitState(self.fit_check, link, self.sensors, self.model_aware, budget)
         return self._fit
 
-    def _configure_model(self, link: LinkParams | None, model: Any) -> tuple[LinkParams | None, SensorParams]:
-        """``link`` and the sensors of a constructor's ``link`` / ``model`` arguments; sets
-        ``sensors``, ``model_aware``, ``bias_jump_variance_rate`` and ``model_error_std``.
+    def _configure_model(
+        self, link: LinkParams | None, model: Any, sensors: SensorParams | None = None
+    ) -> tuple[LinkParams | None, SensorParams]:
+        """``link`` and the sensors of a constructor's ``link`` / ``model`` / ``sensors`` arguments;
+        sets ``sensors``, ``model_aware``, ``bias_jump_variance_rate`` and ``model_error_std``.
 
         With a ``model`` (an :class:`~flexarm_env.config.EnvConfig`) its ``link`` and ``sensors``,
-        and its bias jumps (``model.faults``); without, ``link`` as given and the paper tier's
-        sensors, which the massless defaults assume, and the model-error term of a ``link`` with a
-        ``beam_mass`` (module doc). ValueError for both or a bad model.
+        and its bias jumps (``model.faults``); without, ``link`` and ``sensors`` as given (the paper
+        tier's sensors, ``SensorParams()``, by default: the massless defaults assume them), and the
+        model-error term of a ``link`` with a ``beam_mass`` (module doc). ValueError for a model
+        with a link or sensors, or a bad model or sensors.
         """
         if model is not None:
             if link is not None:
                 raise ValueError(f"give link or model, not both: link={link!r} with model={model!r}")
+            if sensors is not None:
+                raise ValueError(f"give sensors or model, not both: sensors={sensors!r} with model={model!r}")
             link = getattr(model, "link", None)
             sensors = getattr(model, "sensors", None)
             if not isinstance(link, LinkParams) or not isinstance(sensors, SensorParams):
                 raise ValueError(f"model must be an EnvConfig (with .link and .sensors), got {model!r}")
-        else:
+        elif sensors is None:
             sensors = SensorParams()
-        #: the gauge channel the estimator assumes (model-aware: the model's; else the paper tier's)
+        elif not isinstance(sensors, SensorParams):
+            raise ValueError(f"sensors must be a SensorParams, got {sensors!r}")
+        #: the gauge channel the estimator assumes (the model's, else ``sensors``, else the paper tier's)
         self.sensors = sensors
         #: True when built from a model: the beam's mass and the gauge channel's lag are known
         self.model_aware = model is not None

@@ -82,7 +82,7 @@ from estimators.lack_of_fit import FitCheck
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env import dynamics
-from flexarm_env.params import LinkParams
+from flexarm_env.params import LinkParams, SensorParams
 
 JACOBIANS = ("fd", "analytic")
 
@@ -143,6 +143,15 @@ class EKFEstimator(Estimator):
         on the gauge's time base, the offset ``b`` follows the model's drift and bias jumps, and the
         sensor figures (torque noise, tare bias, encoder resolution, full scale) are the model's.
         Not with ``link``. Without it the filter is the paper's, with the paper tier's sensors.
+    sensors : SensorParams, optional
+        The gauge and encoder the estimator assumes (:class:`~flexarm_env.params.SensorParams`):
+        the torque noise ``torque_noise_std``, the tare bias ``torque_bias_std``, the encoder's
+        resolution and its quantization as the angle noise (``encoder_resolution / sqrt(12)``; 0
+        with ``quantize=False``), the full scale ``torque_full_scale`` (a reading with ``|Γ|`` at or
+        beyond it is saturated and rejected). Default ``SensorParams()``, the paper tier's; not with
+        ``model``, which brings its own.
+        In the filter, ``torque_noise_std`` is the least ``σΓ`` (it enters the process and the
+        measurement) and ``torque_bias_std`` the prior of the tare-bias state.
     mass_prior : float
         Initial mass estimate (kg), and the value a reset restores.
     mass_std : float
@@ -152,14 +161,6 @@ class EKFEstimator(Estimator):
         Initial standard deviation of ``θt`` (rad) around ``θm − Γ/c``.
     rate_std : float
         Initial standard deviation of ``θt'`` (rad/s) around 0.
-    torque_noise_std : float, optional
-        Strain-gauge noise (N·m): the least ``σΓ``; it enters the process (``σΓ / (m l²)`` on the
-        tip acceleration, held over each sample) and the measurement (``σΓ / c``). Default the
-        sensors' (``model.sensors``, else ``SensorParams()``: 0.025).
-    angle_noise_std : float, optional
-        Noise of the encoder reading of ``θm`` (rad; default the quantization of the encoder,
-        ``encoder_resolution / sqrt(12)``, 20000 counts: ``2π / 20000 / sqrt(12)``): the
-        measurement's, ``R = σθ² span + (σΓ / c)²``.
     rate_noise : float
         Process noise on ``θt'`` (rad/s/√s): unmodelled torques, the interpolation of ``Γ``.
     mass_random_walk : float
@@ -181,24 +182,17 @@ class EKFEstimator(Estimator):
         Bounds of the mass state (kg), applied by projection.
     max_relative_std : float
         ``valid`` when ``std / mass`` is at most this (dimensionless).
-    torque_bias_std : float, optional
-        Initial standard deviation of the tare-bias state (N·m); default the sensors'.
     detector : ChangeDetector or None
         Threshold-and-confirm test on the normalised mean innovation (dimensionless); None
         disables it.
     innovation_window : float
         Time constant (s) of the innovations' exponentially weighted mean seen by the detector.
-    encoder_resolution : float, optional
-        Angle of one encoder count (rad); default the sensors'.
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in ``R`` is ``σθ²`` times the span.
     max_innovation_mean : float
         ``valid`` also needs the detector's statistic (the normalised mean innovation) within
         this (dimensionless): a filter whose innovations are biased is not consistent with the data.
-    torque_full_scale : float, optional
-        Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
-        default the sensors'.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -218,12 +212,11 @@ class EKFEstimator(Estimator):
         link: LinkParams | None = None,
         *,
         model: Any = None,
+        sensors: SensorParams | None = None,
         mass_prior: float = 2.0,
         mass_std: float = 1.0,
         angle_std: float = 1e-3,
         rate_std: float = 0.05,
-        torque_noise_std: float | None = None,
-        angle_noise_std: float | None = None,
         rate_noise: float = 0.001,
         mass_random_walk: float = 0.002,
         estimate_damping: bool = False,
@@ -235,23 +228,18 @@ class EKFEstimator(Estimator):
         min_mass: float = 0.05,
         max_mass: float = 1000.0,
         max_relative_std: float = 0.02,
-        torque_bias_std: float | None = None,
         detector: ChangeDetector | None = ChangeDetector(threshold=12.0, confirm=3, min_window=0.2),  # noqa: B008
         innovation_window: float = 0.02,
-        encoder_resolution: float | None = None,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
         max_innovation_mean: float = 12.0,
-        torque_full_scale: float | None = None,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
         fit_check: FitCheck | None = None,
     ) -> None:
         super().__init__()
-        link, sensors = self._configure_model(link, model)
-        torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(
-            sensors, torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, torque_full_scale
-        )
+        link, sensors = self._configure_model(link, model, sensors)
+        torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(sensors)
         self._configure_inputs(full_scale, outlier_gate, gauge_screen, fit_check)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
@@ -264,8 +252,8 @@ class EKFEstimator(Estimator):
         self.mass_std = check_positive(mass_std, "mass_std")
         self.angle_std = check_positive(angle_std, "angle_std")
         self.rate_std = check_positive(rate_std, "rate_std")
-        self.torque_noise_std = check_positive(torque_noise_std, "torque_noise_std")
-        self.angle_noise_std = check_positive(angle_noise_std, "angle_noise_std", allow_zero=True)
+        self.torque_noise_std = check_positive(torque_noise_std, "sensors.torque_noise_std")
+        self.angle_noise_std = check_positive(angle_noise_std, "the encoder quantization of sensors", allow_zero=True)
         self.rate_noise = check_positive(rate_noise, "rate_noise", allow_zero=True)
         self.mass_random_walk = check_positive(mass_random_walk, "mass_random_walk", allow_zero=True)
         self.estimate_damping = bool(estimate_damping)
@@ -281,11 +269,11 @@ class EKFEstimator(Estimator):
         if not self.min_mass <= self.mass_prior <= self.max_mass:
             raise ValueError(f"mass_prior must lie in [min_mass, max_mass], got {mass_prior!r}")
         self.max_relative_std = check_positive(max_relative_std, "max_relative_std")
-        self.torque_bias_std = check_positive(torque_bias_std, "torque_bias_std", allow_zero=True)
+        self.torque_bias_std = check_positive(torque_bias_std, "sensors.torque_bias_std", allow_zero=True)
         self.detector = detector
         self.innovation_window = check_positive(innovation_window, "innovation_window")
         self.max_innovation_mean = check_positive(max_innovation_mean, "max_innovation_mean")
-        self.encoder_resolution = check_positive(encoder_resolution, "encoder_resolution")
+        self.encoder_resolution = check_positive(encoder_resolution, "sensors.encoder_resolution")
         self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
         self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
         self.n = 5 if self.estimate_damping else 4

@@ -79,7 +79,7 @@ from estimators.differentiation import StateVariableFilter
 from estimators.lack_of_fit import FitCheck
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
-from flexarm_env.params import LinkParams
+from flexarm_env.params import LinkParams, SensorParams
 
 _E, _N, _T, _C, _B, _W = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11), 11, slice(12, 14)  # blocks of Z
 
@@ -100,6 +100,15 @@ class RLSEstimator(Estimator):
         encoder resolution, full scale) are the model's; its bias jumps (``model.faults``) widen
         the offset's variance in the standard error by ``rate · std²`` per second. Not with
         ``link``. Without it the estimator is the paper's, with the paper tier's sensors.
+    sensors : SensorParams, optional
+        The gauge and encoder the estimator assumes (:class:`~flexarm_env.params.SensorParams`):
+        the torque noise ``torque_noise_std``, the tare bias ``torque_bias_std``, the encoder's
+        resolution and its quantization as the angle noise (``encoder_resolution / sqrt(12)``; 0
+        with ``quantize=False``), the full scale ``torque_full_scale`` (a reading with ``|Γ|`` at or
+        beyond it is saturated and rejected). Default ``SensorParams()``, the paper tier's; not with
+        ``model``, which brings its own.
+        In the gain, ``torque_noise_std`` is the measurement noise of the filtered torque; the
+        standard error uses the noise estimated from the data instead.
     memory : float
         Forgetting time constant (s): ``λ = exp(−h / memory)`` per sample of period ``h``.
     filter_bandwidth : float
@@ -112,10 +121,6 @@ class RLSEstimator(Estimator):
         Initial damping estimate (N·m·s/rad); default ``link.damping``.
     damping_std : float
         Initial damping standard deviation (N·m·s/rad); 0 keeps ``ν`` fixed at its prior.
-    torque_noise_std : float, optional
-        Measurement noise of the filtered torque (N·m) in the gain: a tuning value; default the
-        sensors' (``model.sensors``, else ``SensorParams()``: 0.025). The standard error uses the
-        noise estimated from the data instead.
     max_mass_std : float, optional
         If given, ``valid`` also needs ``std`` below this (kg).
     warmup : float
@@ -123,27 +128,15 @@ class RLSEstimator(Estimator):
         ``P`` is reset this long after a change: the state-variable filter still holds the data
         from before it (its impulse response falls to 1 % in about ``10 / filter_bandwidth``,
         0.16 s), and the change itself sets the beam swinging.
-    angle_noise_std : float, optional
-        White noise of the tip-angle estimate (rad) in the standard error; default the quantization
-        of the encoder, ``encoder_resolution / sqrt(12)`` (20000 counts:
-        ``2π / 20000 / sqrt(12)``).
-    torque_bias_std : float, optional
-        Standard deviation of the strain gauge's offset after taring (N·m) in the standard error;
-        default the sensors'.
     max_relative_std : float
         ``valid`` when ``std / mass`` is at most this (dimensionless).
     detector : ChangeDetector or None
         Threshold-and-confirm test on the normalised a-priori residual ``r / sqrt(v max(1, ρ))``
         (dimensionless, ``v`` its predicted variance); an alarm makes the estimate invalid and
         resets ``P`` once the filter has settled. None disables it.
-    encoder_resolution : float, optional
-        Angle of one encoder count (rad); default the sensors'.
     quantization_correlation, max_quantization_span : float
         ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
         the encoder's variance in the standard error is ``angle_noise_std²`` times the span.
-    torque_full_scale : float, optional
-        Strain-gauge range (N·m): a reading with ``|Γ|`` at or beyond it is saturated and rejected;
-        default the sensors'.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -163,32 +156,26 @@ class RLSEstimator(Estimator):
         link: LinkParams | None = None,
         *,
         model: Any = None,
+        sensors: SensorParams | None = None,
         memory: float = 0.25,
         filter_bandwidth: float = 2 * math.pi * 10.0,
         mass_prior: float = 2.0,
         mass_std: float = 2.0,
         damping_prior: float | None = None,
         damping_std: float = 0.5,
-        torque_noise_std: float | None = None,
         max_mass_std: float | None = None,
         warmup: float = 0.2,
-        angle_noise_std: float | None = None,
-        torque_bias_std: float | None = None,
         max_relative_std: float = 0.02,
         detector: ChangeDetector | None = ChangeDetector(threshold=8.0, confirm=3, min_window=0.2),  # noqa: B008
-        encoder_resolution: float | None = None,
         quantization_correlation: float = 0.2,
         max_quantization_span: float = 50.0,
-        torque_full_scale: float | None = None,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
         fit_check: FitCheck | None = None,
     ) -> None:
         super().__init__()
-        link, sensors = self._configure_model(link, model)
-        torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(
-            sensors, torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, torque_full_scale
-        )
+        link, sensors = self._configure_model(link, model, sensors)
+        torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(sensors)
         self._configure_inputs(full_scale, outlier_gate, gauge_screen, fit_check)
         self.link = link if link is not None else LinkParams()
         if not isinstance(self.link, LinkParams):
@@ -200,16 +187,16 @@ class RLSEstimator(Estimator):
         prior = self.link.damping if damping_prior is None else damping_prior
         self.damping_prior = check_positive(prior, "damping_prior", allow_zero=True)
         self.damping_std = check_positive(damping_std, "damping_std", allow_zero=True)
-        self.torque_noise_std = check_positive(torque_noise_std, "torque_noise_std")
+        self.torque_noise_std = check_positive(torque_noise_std, "sensors.torque_noise_std")
         self.max_mass_std = check_optional_positive(max_mass_std, "max_mass_std")
         self.warmup = check_positive(warmup, "warmup", allow_zero=True)
-        self.angle_noise_std = check_positive(angle_noise_std, "angle_noise_std", allow_zero=True)
-        self.torque_bias_std = check_positive(torque_bias_std, "torque_bias_std", allow_zero=True)
+        self.angle_noise_std = check_positive(angle_noise_std, "the encoder quantization of sensors", allow_zero=True)
+        self.torque_bias_std = check_positive(torque_bias_std, "sensors.torque_bias_std", allow_zero=True)
         self.max_relative_std = check_positive(max_relative_std, "max_relative_std")
         if detector is not None and not isinstance(detector, ChangeDetector):
             raise ValueError(f"detector must be a ChangeDetector or None, got {detector!r}")
         self.detector = detector
-        self.encoder_resolution = check_positive(encoder_resolution, "encoder_resolution")
+        self.encoder_resolution = check_positive(encoder_resolution, "sensors.encoder_resolution")
         self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
         self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
         self._p0 = np.diag([self.mass_std**2, self.damping_std**2])

@@ -49,17 +49,11 @@ def _paper() -> tuple[Recording, estimators.EstimateSeries]:
 
 
 def test_without_a_model_it_is_the_paper_rls_with_the_paper_tiers_sensors():
-    # The sensor defaults now come from SensorParams() when no model is given: the same values as
-    # the constants they replace, so the same series, bit for bit (one noisy paper recording).
+    # Without a model or sensors the estimator assumes SensorParams(), the paper tier's: the same
+    # series as with them given, bit for bit (one noisy paper recording).
     rec, default = _paper()
     sensors = SensorParams()
-    explicit = {
-        "torque_noise_std": 0.025,
-        "angle_noise_std": 2 * math.pi / 20000 / math.sqrt(12.0),
-        "torque_bias_std": sensors.torque_bias_std,
-        "encoder_resolution": sensors.encoder_resolution,
-        "torque_full_scale": sensors.torque_full_scale,
-    }
+    explicit = {"sensors": SensorParams()}
     assert default.valid.mean() > 0.5
     _assert_same(_series(rec, model=None, **explicit), default)
     est = estimators.make("rls")

@@ -13,7 +13,7 @@ from _estimator_cases import longest_stale_valid, swaps_every
 
 import estimators
 from estimators.robust import GateState, OutlierGate, gate_array
-from flexarm_env import record
+from flexarm_env import presets, record
 from flexarm_env.params import SensorParams
 from flexarm_env.scenarios import PayloadEvent, Scenario, exp2
 
@@ -29,8 +29,9 @@ def test_saturated_readings_are_rejected_and_never_valid(name):
     assert (rec.torque == 50.0).all()
     s = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
     assert s.rejected.all() and not s.valid.any()
-    # a channel of another range is the estimator's argument
-    wide = estimators.run(estimators.make(name, torque_full_scale=100.0), rec.t, rec.theta_m, rec.torque)
+    # a channel of another range is the estimator's sensors
+    wide_gauge = SensorParams(torque_full_scale=100.0)
+    wide = estimators.run(estimators.make(name, sensors=wide_gauge), rec.t, rec.theta_m, rec.torque)
     assert not wide.rejected.all()
 
 
@@ -168,5 +169,10 @@ def test_outlier_gate_none_and_full_scale_are_arguments(name):
     with pytest.raises(ValueError, match="outlier_gate"):
         estimators.make(name, outlier_gate=8.0)
     with pytest.raises(ValueError, match="torque_full_scale"):
-        estimators.make(name, torque_full_scale=-1.0)
+        estimators.make(name, sensors=SensorParams(torque_full_scale=-1.0))
+    with pytest.raises(ValueError, match="sensors must be a SensorParams, got 50.0"):
+        estimators.make(name, sensors=50.0)
+    with pytest.raises(ValueError, match="not both"):
+        estimators.make(name, sensors=SensorParams(), model=presets.get("rig"))
+    assert estimators.make(name, sensors=SensorParams(torque_full_scale=80.0)).torque_full_scale == 80.0
     assert math.isfinite(estimators.make(name).torque_full_scale)

@@ -10,7 +10,7 @@ import estimators
 from estimators.algebraic_equations import Window
 from estimators.algebraic_offline import advance
 from flexarm_env import record
-from flexarm_env.params import LinkParams
+from flexarm_env.params import LinkParams, SensorParams
 
 ENCODER_STD = 2 * math.pi / 20000 / math.sqrt(12.0)  # a 20000-count encoder's quantization
 TIMES = (0.5, 1.0, 2.0, 4.0, 7.5)  # s
@@ -24,7 +24,14 @@ def servo_exp2():
 
 def _monte_carlo(rec, torque_std, angle_std, runs=120):
     """Empirical std of the algebraic estimate at :data:`TIMES`, and the reported std there."""
-    kwargs = {"detector": None, "torque_bias_std": 0.0, "angle_noise_std": angle_std, "max_quantization_span": 1.0}
+    # the estimator's angle noise is its encoder's quantization: a resolution of sqrt(12) angle_std
+    # (none without quantization); no tare bias
+    sensors = (
+        SensorParams(torque_bias_std=0.0, encoder_counts=round(2 * math.pi / (math.sqrt(12.0) * angle_std)))
+        if angle_std
+        else SensorParams(torque_bias_std=0.0, quantize=False)
+    )
+    kwargs = {"detector": None, "sensors": sensors, "max_quantization_span": 1.0}
     idx = np.searchsorted(rec.t, TIMES)
     rng = np.random.default_rng(0)
     masses, stds = [], []
@@ -82,7 +89,7 @@ def test_std_covers_the_error_where_the_noise_model_holds(name):
         rng = np.random.default_rng(int(payload[1]))
         th = rec.theta_m + rng.normal(0.0, ENCODER_STD, rec.t.size)
         g = rec.torque + rng.normal(0.0, 0.025, rec.t.size)
-        kwargs = {"torque_bias_std": 0.0}
+        kwargs = {"sensors": SensorParams(torque_bias_std=0.0)}
         if name != "rls":
             kwargs["max_quantization_span"] = 1.0
         s = estimators.run(estimators.make(name, **kwargs), rec.t, th, g)
