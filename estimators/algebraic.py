@@ -49,6 +49,13 @@ from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState
 from flexarm_env.params import LinkParams, SensorParams
 
+#: The detector's fixed floor per unit of the gauge's tare bias (``residual_floor``'s default,
+#: dimensionless): 0.0125 N·m on the paper tier's 0.01 N·m.
+FLOOR_PER_BIAS = 1.25
+#: The least default floor (N·m), the paper tier's: the noise and model error at long windows
+#: remain with a bias-free gauge.
+MIN_FLOOR = 0.0125
+
 
 class AlgebraicEstimator(Estimator):
     """Paper §3: algebraic (Brunovsky-filter) least-squares estimate of ``m`` and ``ν``.
@@ -101,8 +108,12 @@ class AlgebraicEstimator(Estimator):
     detector : ChangeDetector or None
         Blind payload-change detector on the eq. (10) residual divided by its noise level
         (dimensionless; see ``docs/estimators.md``); None disables it.
-    residual_floor : float
-        Noise level of the normalised residual at long windows (N·m): torque noise, bias, model error.
+    residual_floor : float, optional
+        Noise level of the normalised residual at long windows (N·m): torque noise, bias, model
+        error. Default :data:`FLOOR_PER_BIAS` times the sensors' tare bias ``torque_bias_std``, at
+        least :data:`MIN_FLOOR`: 0.0125 N·m for the paper tier's 0.01 N·m, 0.0625 N·m for a
+        model-aware estimator on ``rig`` (0.05 N·m). The bias is what the window's fit leaves in the
+        residual at long windows.
     noise_floor_factor : float
         ``k`` of the detector's noise-adaptive floor ``max(residual_floor, k σ̂ w(τ))``
         (dimensionless); 0 gives the fixed floor alone.
@@ -142,7 +153,7 @@ class AlgebraicEstimator(Estimator):
         damping_prior: float | None = None,
         reset_period: float | None = 2.0,
         detector: ChangeDetector | None = ChangeDetector(threshold=4.0, confirm=3, min_window=0.1),  # noqa: B008
-        residual_floor: float = 0.0125,
+        residual_floor: float | None = None,
         noise_floor_factor: float = 1.0,
         max_relative_std: float = 0.02,
         damping_prior_std: float = 0.1,
@@ -170,6 +181,8 @@ class AlgebraicEstimator(Estimator):
         self.damping_prior = check_positive(prior, "damping_prior", allow_zero=True)
         self.reset_period = check_optional_positive(reset_period, "reset_period")
         self.detector = detector
+        if residual_floor is None:
+            residual_floor = max(MIN_FLOOR, FLOOR_PER_BIAS * torque_bias_std)
         self.residual_floor = check_positive(residual_floor, "residual_floor")
         self.angle_noise_std = check_positive(angle_noise_std, "the encoder quantization of sensors", allow_zero=True)
         self.noise_floor_factor = check_positive(noise_floor_factor, "noise_floor_factor", allow_zero=True)

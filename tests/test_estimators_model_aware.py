@@ -264,3 +264,23 @@ def test_the_hard_tiers_bias_jumps_widen_the_std_as_they_accumulate():
     no_faults = replace(hard, faults=FaultParams())
     est = estimators.make("algebraic", model=no_faults, **NOISE_FREE)
     np.testing.assert_array_equal(estimators.run(est, rec.t, rec.theta_m, rec.torque).std, runs["rig"].std)
+
+
+def test_the_detectors_floor_follows_the_models_tare_bias():
+    # The algebraic detector's fixed floor is 1.25 times the tare bias the estimator assumes: the
+    # paper tier's 0.0125 N·m, the rig's 0.0625 N·m given its model. On a noisy rig exp1 (no
+    # payload change), the paper's floor sets off a false alarm mid-move (the rig's 0.05 N·m bias
+    # left in the window's residual); the rig's own floor does not.
+    from estimators.algebraic import FLOOR_PER_BIAS
+
+    assert estimators.make("algebraic").residual_floor == pytest.approx(FLOOR_PER_BIAS * 0.01) == 0.0125
+    aware = estimators.make("algebraic", model=RIG)
+    assert aware.residual_floor == pytest.approx(FLOOR_PER_BIAS * RIG.sensors.torque_bias_std)
+    assert estimators.make("algebraic", model=RIG, residual_floor=0.02).residual_floor == 0.02
+    quiet = SensorParams(torque_bias_std=0.0)
+    assert estimators.make("algebraic", sensors=quiet).residual_floor == 0.0125  # never below the paper's
+    rec = record("exp1", payload="m1", seed=0, preset="rig")
+    estimators.run(aware, rec.t, rec.theta_m, rec.torque)
+    paper_floor = estimators.make("algebraic", model=RIG, residual_floor=0.0125)
+    estimators.run(paper_floor, rec.t, rec.theta_m, rec.torque)
+    assert aware.alarm_times == [] and len(paper_floor.alarm_times) >= 1, (aware.alarm_times, paper_floor.alarm_times)
