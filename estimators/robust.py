@@ -24,7 +24,7 @@ changes the innovation by ``c Δθt' h`` (below the threshold for the paper's ha
 no sample of exp1-exp3, a swap or pick-and-place is rejected); a larger one loses at most one
 sample, the next lying on the new line. A step (a bias jump) loses two samples, then the line
 through the two samples after it holds again. The first two samples of a recording have no
-prediction and pass.
+prediction and pass, and so do the samples before the scale has ``min_count`` innovations.
 
 3. **The gauge** (:class:`GaugeScreen`, :class:`ScreenState`). A reading frozen bit for bit is a
    stuck or dead channel: rejected until it moves, and the estimator starts over there. A step of
@@ -58,11 +58,17 @@ class OutlierGate:
     floor : float
         Least robust scale (N·m): noise-free data have innovations near zero, and a scale of
         zero would make every change of slope an outlier.
+    min_count : int
+        Innovations the scale needs before a sample may be rejected (>= 1); until then every
+        in-range sample passes. The median of a few innovations is too uncertain for the
+        threshold: with none, the scale is the floor, far below a noisy gauge's innovations
+        (the rig's 0.33 N·m of noise spreads them over 0.8 N·m).
     """
 
     threshold: float = 8.0
     window: int = 63
     floor: float = 0.05
+    min_count: int = 15
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.threshold) and self.threshold > 0):
@@ -71,6 +77,14 @@ class OutlierGate:
             raise ValueError(f"OutlierGate.window must be an odd whole number >= 3, got {self.window!r}")
         if not (math.isfinite(self.floor) and self.floor > 0):
             raise ValueError(f"OutlierGate.floor must be finite and > 0 N·m, got {self.floor!r}")
+        if (
+            isinstance(self.min_count, bool)
+            or int(self.min_count) != self.min_count
+            or not 1 <= self.min_count <= self.window
+        ):
+            raise ValueError(
+                f"OutlierGate.min_count must be a whole number in [1, window={self.window}], got {self.min_count!r}"
+            )
 
 
 def _prediction(t: float, t1: float, g1: float, t2: float, g2: float) -> float:
@@ -97,7 +111,7 @@ class GateState:
             (t2, g2), (t1, g1) = self.raw
             d = abs(torque - _prediction(t, t1, g1, t2, g2))
             limit = gate.threshold * gate.floor
-            if d > limit:  # only then is the median needed: the scale is never below the floor
+            if d > limit and len(self.spread) >= gate.min_count:  # the median only then: never below the floor
                 limit = gate.threshold * scale(self.spread, gate.floor)
                 if d > limit:
                     keep = len(self.kept) == 2 and abs(torque - _prediction(t, *self.kept[1], *self.kept[0])) <= limit
@@ -133,6 +147,8 @@ def gate_array(gate: OutlierGate, t: NDArray[np.float64], torque: NDArray[np.flo
         return keep
     w = gate.window
     for j in candidates.tolist():
+        if j - 2 < gate.min_count:  # too few innovations before it for a scale: it passes
+            continue
         limit = gate.threshold * scale(d[max(2, j - w) : j], gate.floor)
         if d[j] <= limit:
             continue

@@ -176,3 +176,29 @@ def test_outlier_gate_none_and_full_scale_are_arguments(name):
         estimators.make(name, sensors=SensorParams(), model=presets.get("rig"))
     assert estimators.make(name, sensors=SensorParams(torque_full_scale=80.0)).torque_full_scale == 80.0
     assert math.isfinite(estimators.make(name).torque_full_scale)
+
+
+def test_the_gate_rejects_nothing_before_its_scale_has_min_count_innovations():
+    # With no innovations the scale was the floor (0.05 N·m), far below the rig's 0.33 N·m of
+    # noise: the gate rejected a normal sample among the first five in 45 of 60 rig recordings, and
+    # two in a row at seed 55 read as a -0.78 N·m offset step, which sent the EKF's mass to its
+    # 1000 kg bound at the unobservable start. White noise of that size, then one real outlier.
+    gate = OutlierGate()
+    rng = np.random.default_rng(55)
+    t = np.arange(200) * 1e-3
+    g = rng.normal(0.0, 0.33, t.size)
+    g[gate.min_count + 40] += 20.0  # 24 σ: an outlier once the scale is known
+    state = GateState(gate)
+    online = np.array([state.accept(a, b) for a, b in zip(t.tolist(), g.tolist())])
+    offline = gate_array(gate, t, g)
+    np.testing.assert_array_equal(online, offline)
+    assert online[: gate.min_count + 2].all()  # nothing rejected before the scale has min_count values
+    assert not online[gate.min_count + 40]  # the outlier is
+    assert online.sum() >= t.size - 3  # and little else
+    rec = record("exp1", payload="m1", seed=55, preset="rig")
+    est = estimators.make("ekf", model=presets.get("rig"))
+    estimators.run(est, rec.t, rec.theta_m, rec.torque)
+    assert est.torque_offset == 0.0 and est.alarm_times == []
+    for bad in (0, 64, 2.5, True):
+        with pytest.raises(ValueError, match="min_count"):
+            OutlierGate(min_count=bad)
