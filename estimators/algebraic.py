@@ -77,12 +77,8 @@ class AlgebraicEstimator(Estimator):
         ``link``. Without it the estimator is the paper's, with the paper tier's sensors. Runs
         sample by sample (no vectorized path).
     sensors : SensorParams, optional
-        The gauge and encoder the estimator assumes (:class:`~flexarm_env.params.SensorParams`):
-        the torque noise ``torque_noise_std``, the tare bias ``torque_bias_std``, the encoder's
-        resolution and its quantization as the angle noise (``encoder_resolution / sqrt(12)``; 0
-        with ``quantize=False``), the full scale ``torque_full_scale`` (a reading with ``|Γ|`` at or
-        beyond it is saturated and rejected). Default ``SensorParams()``, the paper tier's; not with
-        ``model``, which brings its own.
+        The gauge and encoder the estimator assumes (:func:`estimators.base.sensor_figures`);
+        default ``SensorParams()``, the paper tier's; not with ``model``, which brings its own.
         ``torque_bias_std`` is a term of ``std``; the torque noise is estimated from the data.
     payload_hint : float
         Payload (kg) at which ``α`` is taken before the first valid estimate; every later window

@@ -202,9 +202,10 @@ def sensor_figures(sensors: SensorParams) -> tuple[float, float, float, float, f
     """The sensor figures an estimator assumes of ``sensors`` (a :class:`~flexarm_env.params.SensorParams`).
 
     Returns ``(torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution,
-    torque_full_scale)`` in N·m, rad, N·m, rad and N·m. The angle noise is the encoder's
-    quantization, ``encoder_resolution / sqrt(12)``, or 0 for an unquantized encoder
-    (``quantize=False``). The constructor checks them.
+    torque_full_scale)`` in N·m, rad, N·m, rad and N·m: the gauge's white noise and tare bias, the
+    encoder's quantization as its angle noise (``encoder_resolution / sqrt(12)``, or 0 for an
+    unquantized encoder, ``quantize=False``), its resolution, and the gauge's full scale (a reading
+    with ``|Γ|`` at or beyond it is saturated and rejected). The constructor checks them.
     """
     resolution = float(sensors.encoder_resolution)
     return (

@@ -144,12 +144,8 @@ class EKFEstimator(Estimator):
         sensor figures (torque noise, tare bias, encoder resolution, full scale) are the model's.
         Not with ``link``. Without it the filter is the paper's, with the paper tier's sensors.
     sensors : SensorParams, optional
-        The gauge and encoder the estimator assumes (:class:`~flexarm_env.params.SensorParams`):
-        the torque noise ``torque_noise_std``, the tare bias ``torque_bias_std``, the encoder's
-        resolution and its quantization as the angle noise (``encoder_resolution / sqrt(12)``; 0
-        with ``quantize=False``), the full scale ``torque_full_scale`` (a reading with ``|Γ|`` at or
-        beyond it is saturated and rejected). Default ``SensorParams()``, the paper tier's; not with
-        ``model``, which brings its own.
+        The gauge and encoder the estimator assumes (:func:`estimators.base.sensor_figures`);
+        default ``SensorParams()``, the paper tier's; not with ``model``, which brings its own.
         In the filter, ``torque_noise_std`` is the least ``σΓ`` (it enters the process and the
         measurement) and ``torque_bias_std`` the prior of the tare-bias state.
     mass_prior : float

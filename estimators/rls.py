@@ -101,12 +101,8 @@ class RLSEstimator(Estimator):
         the offset's variance in the standard error by ``rate · std²`` per second. Not with
         ``link``. Without it the estimator is the paper's, with the paper tier's sensors.
     sensors : SensorParams, optional
-        The gauge and encoder the estimator assumes (:class:`~flexarm_env.params.SensorParams`):
-        the torque noise ``torque_noise_std``, the tare bias ``torque_bias_std``, the encoder's
-        resolution and its quantization as the angle noise (``encoder_resolution / sqrt(12)``; 0
-        with ``quantize=False``), the full scale ``torque_full_scale`` (a reading with ``|Γ|`` at or
-        beyond it is saturated and rejected). Default ``SensorParams()``, the paper tier's; not with
-        ``model``, which brings its own.
+        The gauge and encoder the estimator assumes (:func:`estimators.base.sensor_figures`);
+        default ``SensorParams()``, the paper tier's; not with ``model``, which brings its own.
         In the gain, ``torque_noise_std`` is the measurement noise of the filtered torque; the
         standard error uses the noise estimated from the data instead.
     memory : float
