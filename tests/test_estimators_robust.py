@@ -202,3 +202,16 @@ def test_the_gate_rejects_nothing_before_its_scale_has_min_count_innovations():
     for bad in (0, 64, 2.5, True):
         with pytest.raises(ValueError, match="min_count"):
             OutlierGate(min_count=bad)
+
+
+@pytest.mark.parametrize("spec", ["rls", "ekf", "algebraic+model", "rls+model", "ekf+model"])
+def test_no_false_alarm_on_the_rig_seed_whose_start_the_gate_misread(spec):
+    # Seed 55 held every false alarm of RLS and the EKF (and the model-aware algebraic estimator's
+    # last nine) in a simulated hour of swap-free rig episodes: the gate's early rejections read as
+    # an offset step. Its exp1 and exp2, no payload change: no alarm now, and no offset found.
+    rig = presets.get("rig")
+    for scenario in ("exp1", "exp2"):
+        rec = record(scenario, payload="m2", seed=55, preset="rig")
+        est = estimators.from_spec(spec, rig)
+        estimators.run(est, rec.t, rec.theta_m, rec.torque)
+        assert est.alarm_times == [] and est.torque_offset == 0.0, (scenario, est.alarm_times, est.torque_offset)
