@@ -136,6 +136,7 @@ def test_the_default_specs_are_every_estimator_and_each_that_takes_a_model():
     [
         (["--estimators", "algebraic,kalman9"], "'kalman9'"),
         (["--estimators", "algebraic+fast"], "'algebraic+fast'"),
+        (["--estimators", "ekf+fit+fit"], "'fit' given twice"),
         (["--estimators", "algebraic,algebraic"], "'algebraic'"),
         (["--preset", "rig,nope"], "'nope'"),
     ],
@@ -198,3 +199,13 @@ def test_a_blind_swap_in_motion_is_timed_from_the_swap_to_the_alarm_and_to_the_e
     # garbage (valid and > 10 % off) outside 0.6 s after each change: 1.6-2.0 s
     episode = scores.episode_row(rec, s, [])
     assert episode["garbage_s"] == pytest.approx(0.4)
+
+
+def test_a_fit_spec_is_scored_with_the_lack_of_fit_test():
+    from estimators import FitCheck
+
+    assert scores.build("ekf+model+fit", "rig").fit_check == FitCheck()
+    assert scores.build("ekf+model", "rig").fit_check is None
+    name, kwargs = scores.spec_kwargs("rls+fit", "rig")
+    assert name == "rls" and kwargs == {"fit_check": FitCheck()}
+    assert scores.parse_specs("ekf+fit,ekf") == ("ekf+fit", "ekf")
