@@ -213,17 +213,20 @@ def run(args: Config) -> int:
 def _make(spec: str, link: Any, tier: str | None, kwargs: dict[str, dict[str, Any]]) -> Any:
     """The estimator of ``NAME`` (the paper's, on ``link``) or ``NAME+model`` (given ``tier``'s model).
 
-    ``+fit`` adds the lack-of-fit test (``fit_check=FitCheck()``).
+    ``+sensors`` gives the paper's estimator ``tier``'s sensors; ``+fit`` adds the lack-of-fit test
+    (``fit_check=FitCheck()``).
     """
-    name, aware, fit = registry.parse_spec(spec)  # ValueError naming a bad name or option
-    extra = kwargs.get(name, {})
-    if fit:
+    parsed = registry.parse_spec(spec)  # ValueError naming a bad name or option
+    extra = kwargs.get(parsed.name, {})
+    if parsed.fit:
         extra = {"fit_check": estimators.FitCheck(), **extra}
-    if not aware:
-        return estimators.make(name, link=link, **extra)
-    if tier is None:
+    if (parsed.model or parsed.sensors) and tier is None:
         raise ValueError(f"estimator {spec!r} needs --model TIER (paper, rig or hard)")
-    return estimators.make(name, model=presets.get(tier), **extra)
+    if parsed.sensors:
+        extra = {"sensors": presets.get(str(tier)).sensors, **extra}
+    if not parsed.model:
+        return estimators.make(parsed.name, link=link, **extra)
+    return estimators.make(parsed.name, model=presets.get(str(tier)), **extra)
 
 
 def _bench(ests: dict[str, Any], t, th, g) -> dict[str, float]:

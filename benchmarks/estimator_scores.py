@@ -2,7 +2,8 @@
 
 Every estimator spec (``algebraic``, ``rls``, ``ekf``: the paper's massless estimators;
 ``NAME+model``: the same estimator given the tier's own model, ``estimators.make(name,
-model=presets.get(tier))``; ``+fit``: with the lack-of-fit test) runs on seeded open-loop
+model=presets.get(tier))``; ``+sensors``: the massless estimator given the tier's sensors;
+``+fit``: with the lack-of-fit test) runs on seeded open-loop
 recordings (:func:`flexarm_env.record_batch`) of each tier of ``--preset``, and is scored against
 the true payload ``info["payload"]`` (``Recording.payload``):
 
@@ -116,10 +117,17 @@ def parse_specs(text: str) -> tuple[str, ...]:
 def spec_kwargs(spec: str, tier: str) -> tuple[str, dict[str, Any]]:
     """``(name, kwargs)`` of ``estimators.make`` for a spec on a tier.
 
-    ``+model`` gives the tier's model, ``+fit`` the lack-of-fit test (``fit_check=FitCheck()``).
+    ``+model`` gives the tier's model, ``+sensors`` its sensors, ``+fit`` the lack-of-fit test
+    (``fit_check=FitCheck()``).
     """
-    name, aware, fit = registry.parse_spec(spec)
-    return name, {**({"model": presets.get(tier)} if aware else {}), **({"fit_check": FitCheck()} if fit else {})}
+    parsed = registry.parse_spec(spec)
+    config = presets.get(tier)
+    kwargs: dict[str, Any] = {"model": config} if parsed.model else {}
+    if parsed.sensors:
+        kwargs["sensors"] = config.sensors
+    if parsed.fit:
+        kwargs["fit_check"] = FitCheck()
+    return parsed.name, kwargs
 
 
 def build(spec: str, tier: str) -> Estimator:
@@ -818,8 +826,9 @@ class Config(ExecutorOptions):
         Comma list of the tiers to score on.
     estimators : str, optional
         Comma list of specs: algebraic, rls, ekf (the paper's massless estimators), NAME+model
-        (given the tier's model), +fit (with the lack-of-fit test, e.g. ekf+model+fit); by default
-        the three and NAME+model for each that takes model=.
+        (given the tier's model), NAME+sensors (massless, given the tier's sensors), +fit (with the
+        lack-of-fit test, e.g. ekf+model+fit); by default the three and NAME+model for each that
+        takes model=.
     episodes : int
         Calibration episodes per tier, one seed each (at most 10000).
     detect_episodes : int

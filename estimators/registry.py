@@ -2,9 +2,11 @@
 
 A spec is a name (the paper's massless estimator, ``"algebraic"``) and options after ``+``, each at
 most once, in any order: ``+model`` (the same estimator given a tier's own model,
-``make(NAME, model=config)``) and ``+fit`` (with the lack-of-fit test,
-``make(NAME, fit_check=FitCheck())``, :mod:`estimators.lack_of_fit`). ``"ekf+model+fit"`` is both:
-:func:`parse_spec`, :func:`from_spec`, :func:`specs`.
+``make(NAME, model=config)``), ``+sensors`` (the massless estimator given the tier's sensors only,
+``make(NAME, link=config.link, sensors=config.sensors)``; not with ``+model``, which brings them)
+and ``+fit`` (with the lack-of-fit test, ``make(NAME, fit_check=FitCheck())``,
+:mod:`estimators.lack_of_fit`). ``"ekf+model+fit"`` is two of them: :func:`parse_spec`,
+:func:`from_spec`, :func:`specs`.
 """
 
 from __future__ import annotations
@@ -89,29 +91,32 @@ class Spec(NamedTuple):
         ``+model``: the estimator is given the env's config as its model.
     fit : bool
         ``+fit``: the estimator runs the lack-of-fit test (``fit_check=FitCheck()``).
+    sensors : bool
+        ``+sensors``: the massless estimator is given the env's sensors (``sensors=config.sensors``).
     """
 
     name: str
     model: bool = False
     fit: bool = False
+    sensors: bool = False
 
     def __str__(self) -> str:
-        """The canonical spelling: ``NAME[+model][+fit]``."""
-        return self.name + "+model" * self.model + "+fit" * self.fit
+        """The canonical spelling: ``NAME[+model|+sensors][+fit]``."""
+        return self.name + "+model" * self.model + "+sensors" * self.sensors + "+fit" * self.fit
 
 
 #: The options a spec may carry after ``+``.
-OPTIONS = ("model", "fit")
+OPTIONS = ("model", "sensors", "fit")
 
 
 def parse_spec(spec: str) -> Spec:
-    """``"NAME"``, ``"NAME+model"``, ``"NAME+fit"`` or ``"NAME+model+fit"`` -> :class:`Spec`.
+    """``"NAME"`` and its options (``"NAME+model"``, ``"NAME+sensors+fit"`` …) -> :class:`Spec`.
 
     Raises
     ------
     ValueError
-        Naming the bad spec: not a string, an unknown name or option, an option given twice, or
-        ``+model`` for an estimator that takes no model.
+        Naming the bad spec: not a string, an unknown name or option, an option given twice,
+        ``+model`` with ``+sensors``, or ``+model`` for an estimator that takes no model.
     """
     if not isinstance(spec, str):
         raise ValueError(f"estimator spec must be a string, got {spec!r}")
@@ -125,7 +130,9 @@ def parse_spec(spec: str) -> Spec:
             )
         if options.count(option) > 1:
             raise ValueError(f"estimator spec {spec!r}: option {option!r} given twice")
-    parsed = Spec(name, "model" in options, "fit" in options)
+    parsed = Spec(name, "model" in options, "fit" in options, "sensors" in options)
+    if parsed.model and parsed.sensors:
+        raise ValueError(f"estimator spec {spec!r}: +model brings the model's sensors; drop +sensors")
     if parsed.model and not accepts_model(name):
         raise ValueError(f"estimator {name!r} takes no model: {spec!r}; choose one of {specs()}")
     return parsed
@@ -137,15 +144,20 @@ def from_spec(spec: str, config: Any = None, **kwargs: Any) -> Estimator:
     ``NAME+model`` is given ``config`` as its model. ``NAME``, the paper's massless method, is given
     ``config.link`` (unless ``kwargs`` has a ``link``): the one-mass model with the tier's geometry,
     whose standard error then carries the model error of the beam's mass
-    (:func:`estimators.base.model_error_std`); its sensor model stays the paper tier's. ``+fit``
-    adds ``fit_check=FitCheck()`` (unless ``kwargs`` has a ``fit_check``).
+    (:func:`estimators.base.model_error_std`); its sensor model stays the paper tier's unless
+    ``+sensors`` gives it ``config.sensors``. ``+fit`` adds ``fit_check=FitCheck()`` (unless
+    ``kwargs`` has a ``fit_check``).
 
     Raises
     ------
     ValueError
         For a bad spec, or ``NAME+model`` without a ``config``.
     """
-    name, aware, fit = parse_spec(spec)
+    name, aware, fit, sensors = parse_spec(spec)
+    if sensors:
+        if config is None:
+            raise ValueError(f"estimator spec {spec!r} needs the env's config for its sensors")
+        kwargs = {"sensors": config.sensors, **kwargs}
     if fit and "fit_check" not in kwargs:
         kwargs = {**kwargs, "fit_check": FitCheck()}
     if aware:

@@ -41,9 +41,10 @@ def test_specs_name_each_estimator_and_each_one_that_takes_a_model():
         estimators.from_spec("algebraic+model")
 
 
-def test_the_fit_option_adds_the_lack_of_fit_test_in_either_order():
+def test_the_spec_options_fit_and_sensors_in_either_order():
     from estimators.registry import Spec, parse_spec
     from flexarm_env import presets
+    from flexarm_env.params import SensorParams
 
     rig = presets.get("rig")
     assert parse_spec("ekf") == Spec("ekf", model=False, fit=False)
@@ -56,7 +57,15 @@ def test_the_fit_option_adds_the_lack_of_fit_test_in_either_order():
     assert estimators.from_spec("ekf", rig).fit_check is None  # off without the option
     custom = estimators.FitCheck(reject=16.0)
     assert estimators.from_spec("ekf+fit", rig, fit_check=custom).fit_check is custom
+    massless = estimators.from_spec("algebraic+sensors+fit", rig)  # the paper's method, the rig's sensors
+    assert not massless.model_aware and massless.sensors == rig.sensors and massless.link == rig.link
+    assert massless.fit_check == estimators.FitCheck()
+    assert str(parse_spec("algebraic+fit+sensors")) == "algebraic+sensors+fit"
+    assert estimators.from_spec("algebraic", rig).sensors == SensorParams()  # without it, the paper's
+    with pytest.raises(ValueError, match="needs the env's config for its sensors"):
+        estimators.from_spec("ekf+sensors")
     for bad, match in [
+        ("ekf+model+sensors", "drop \\+sensors"),
         ("ekf+fit+fit", "'fit' given twice"),
         ("ekf+model+model", "'model' given twice"),
         ("ekf+", "unknown option ''"),
