@@ -217,16 +217,11 @@ def _make(spec: str, link: Any, tier: str | None, kwargs: dict[str, dict[str, An
     (``fit_check=FitCheck()``).
     """
     parsed = registry.parse_spec(spec)  # ValueError naming a bad name or option
-    extra = kwargs.get(parsed.name, {})
-    if parsed.fit:
-        extra = {"fit_check": estimators.FitCheck(), **extra}
     if (parsed.model or parsed.sensors) and tier is None:
         raise ValueError(f"estimator {spec!r} needs --model TIER (paper, rig or hard)")
-    if parsed.sensors:
-        extra = {"sensors": presets.get(str(tier)).sensors, **extra}
-    if not parsed.model:
-        return estimators.make(parsed.name, link=link, **extra)
-    return estimators.make(parsed.name, model=presets.get(str(tier)), **extra)
+    config = presets.get(tier) if tier is not None else None
+    own = {} if parsed.model else {"link": link}  # the paper's estimator runs on the log's link
+    return estimators.from_spec(spec, config, **own, **kwargs.get(parsed.name, {}))
 
 
 def _bench(ests: dict[str, Any], t, th, g) -> dict[str, float]:

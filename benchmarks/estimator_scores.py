@@ -61,7 +61,7 @@ from benchmarks.dataclass_args import option
 from benchmarks.parallel import ExecutorOptions, check_rows, executor_from_args
 from benchmarks.runinfo import write_csv, write_figure
 from benchmarks.stats import median_ci, ratio_ci
-from estimators import EstimateSeries, Estimator, FitCheck, registry
+from estimators import EstimateSeries, Estimator, registry
 from estimators.bound import mass_std_bound, time_to_relative
 from flexarm_env import presets, record
 from flexarm_env.params import LinkParams
@@ -115,19 +115,14 @@ def parse_specs(text: str) -> tuple[str, ...]:
 
 
 def spec_kwargs(spec: str, tier: str) -> tuple[str, dict[str, Any]]:
-    """``(name, kwargs)`` of ``estimators.make`` for a spec on a tier.
+    """``(name, kwargs)`` of ``estimators.make`` for a spec on a tier (:func:`estimators.registry.spec_kwargs`).
 
-    ``+model`` gives the tier's model, ``+sensors`` its sensors, ``+fit`` the lack-of-fit test
-    (``fit_check=FitCheck()``).
+    ``+model`` gives the tier's model, ``+sensors`` its sensors, ``+fit`` the lack-of-fit test; a
+    massless ``NAME`` keeps Table 1's link (``LinkParams()``), as the calibration of
+    ``tests/_estimator_cases.py`` has it.
     """
-    parsed = registry.parse_spec(spec)
-    config = presets.get(tier)
-    kwargs: dict[str, Any] = {"model": config} if parsed.model else {}
-    if parsed.sensors:
-        kwargs["sensors"] = config.sensors
-    if parsed.fit:
-        kwargs["fit_check"] = FitCheck()
-    return parsed.name, kwargs
+    own = {} if registry.parse_spec(spec).model else {"link": LinkParams()}
+    return registry.spec_kwargs(spec, presets.get(tier), **own)
 
 
 def build(spec: str, tier: str) -> Estimator:

@@ -138,32 +138,44 @@ def parse_spec(spec: str) -> Spec:
     return parsed
 
 
-def from_spec(spec: str, config: Any = None, **kwargs: Any) -> Estimator:
-    """Build the estimator of ``spec`` for an env of ``config`` (an EnvConfig).
+def spec_kwargs(spec: str, config: Any = None, **kwargs: Any) -> tuple[str, dict[str, Any]]:
+    """``(name, kwargs)`` of :func:`make` for the estimator of ``spec`` on an env of ``config`` (an EnvConfig).
 
     ``NAME+model`` is given ``config`` as its model. ``NAME``, the paper's massless method, is given
     ``config.link`` (unless ``kwargs`` has a ``link``): the one-mass model with the tier's geometry,
     whose standard error then carries the model error of the beam's mass
     (:func:`estimators.base.model_error_std`); its sensor model stays the paper tier's unless
-    ``+sensors`` gives it ``config.sensors``. ``+fit`` adds ``fit_check=FitCheck()`` (unless
-    ``kwargs`` has a ``fit_check``).
+    ``+sensors`` gives it ``config.sensors``. ``+fit`` adds ``fit_check=FitCheck()``. A key of
+    ``kwargs`` wins over the one an option would add.
 
     Raises
     ------
     ValueError
-        For a bad spec, or ``NAME+model`` without a ``config``.
+        For a bad spec, or ``+model`` or ``+sensors`` without a ``config``.
     """
     name, aware, fit, sensors = parse_spec(spec)
     if sensors:
         if config is None:
             raise ValueError(f"estimator spec {spec!r} needs the env's config for its sensors")
         kwargs = {"sensors": config.sensors, **kwargs}
-    if fit and "fit_check" not in kwargs:
-        kwargs = {**kwargs, "fit_check": FitCheck()}
+    if fit:
+        kwargs = {"fit_check": FitCheck(), **kwargs}
     if aware:
         if config is None:
             raise ValueError(f"estimator spec {spec!r} needs the env's config for its model")
         kwargs = {**kwargs, "model": config}
     elif config is not None and "link" not in kwargs:
         kwargs = {**kwargs, "link": config.link}
-    return make(name, **kwargs)
+    return name, kwargs
+
+
+def from_spec(spec: str, config: Any = None, **kwargs: Any) -> Estimator:
+    """Build the estimator of ``spec`` for an env of ``config`` (:func:`spec_kwargs`, then :func:`make`).
+
+    Raises
+    ------
+    ValueError
+        For a bad spec, an option without the ``config`` it needs, or a bad argument.
+    """
+    name, kw = spec_kwargs(spec, config, **kwargs)
+    return make(name, **kw)

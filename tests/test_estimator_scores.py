@@ -203,9 +203,10 @@ def test_a_blind_swap_in_motion_is_timed_from_the_swap_to_the_alarm_and_to_the_e
 
 def test_a_fit_spec_is_scored_with_the_lack_of_fit_test():
     from estimators import FitCheck
+    from flexarm_env.params import LinkParams
 
     assert scores.build("ekf+model+fit", "rig").fit_check == FitCheck()
     assert scores.build("ekf+model", "rig").fit_check is None
     name, kwargs = scores.spec_kwargs("rls+fit", "rig")
-    assert name == "rls" and kwargs == {"fit_check": FitCheck()}
+    assert name == "rls" and kwargs == {"fit_check": FitCheck(), "link": LinkParams()}  # massless: Table 1's link
     assert scores.parse_specs("ekf+fit,ekf") == ("ekf+fit", "ekf")
