@@ -35,6 +35,7 @@ from benchmarks.dataclass_args import option
 from benchmarks.log_files import DELIMITERS, ENCODINGS, LogError, check_units, read_log
 from benchmarks.runinfo import staged_output, write_config, write_csv, write_figure
 from estimators import registry
+from estimators.algebraic import AlgebraicTuning
 from flexarm_env import presets
 from flexarm_env.params import LinkParams
 
@@ -112,7 +113,11 @@ def run(args: Config) -> int:
             gravity=defaults.gravity if args.gravity is None else args.gravity,
         )
         # only what the command line sets: the rest are the estimators' defaults, as online
-        kwargs = {"algebraic": {"reset_period": args.reset_period}} if args.reset_period is not None else {}
+        kwargs = (
+            {"algebraic": {"tuning": AlgebraicTuning(reset_period=args.reset_period)}}
+            if args.reset_period is not None
+            else {}
+        )
         ests = {n: _make(n, link, args.model, kwargs) for n in names}
     except ValueError as err:
         raise UsageError(str(err)) from None

@@ -28,20 +28,13 @@ expressions above, with the tip-angle noise weighted by ``m̂²`` (the extra ter
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 from estimators.algebraic_equations import Window, source_variance
 from estimators.algebraic_offline import batch
-from estimators.base import (
-    BoolArray,
-    Estimate,
-    EstimateSeries,
-    Estimator,
-    FloatArray,
-    check_optional_positive,
-    check_positive,
-    sensor_figures,
-)
+from estimators.base import BoolArray, Estimate, EstimateSeries, Estimator, FloatArray, Tuning
 from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.lack_of_fit import FitCheck
@@ -55,6 +48,72 @@ FLOOR_PER_BIAS = 1.25
 #: The least default floor (N·m), the paper tier's: the noise and model error at long windows
 #: remain with a bias-free gauge.
 MIN_FLOOR = 0.0125
+
+
+@dataclass(frozen=True)
+class AlgebraicTuning(Tuning):
+    """The tuning of :class:`AlgebraicEstimator` (the shared fields: :class:`~estimators.base.Tuning`).
+
+    Attributes
+    ----------
+    payload_hint : float
+        Payload (kg) at which ``α`` is taken before the first valid estimate; every later window
+        takes it at the last valid estimate. Used only given a ``model``.
+    min_window : float
+        No estimate before this long (s) after a reset: the trapezoidal filters' relative error
+        is about ``(h/τ)²`` and the fit needs a few samples.
+    min_mass_excitation : float
+        Guard against ill-conditioned fits (N·m/kg): a window counts as excited once the RMS
+        torque per kilogram it has seen, ``sqrt(N_aa / ∫ (τ⁴/12)² dτ)``, has reached this; no
+        estimate of a window that never was is valid (e.g. at rest pointing straight up).
+    fit_damping : bool
+        Fit ``ν`` as well (paper eq. 13); False always fits ``m`` alone with ``ν`` at its prior.
+    min_damping_excitation : float
+        Least RMS weighted tip rate (rad/s) not collinear with the mass regressor for the
+        two-parameter fit; below it ``m`` alone is fitted.
+    damping_prior : float, optional
+        ``ν`` used when it is not fitted (N·m·s/rad); None: the ``link``'s ``damping``.
+    reset_period : float, optional
+        Each of the two staggered windows restarts every this many seconds (s), the second half a
+        period after the first: at a periodic reset the other window, already identified, takes
+        over. None: one window, never reset on time.
+    residual_floor : float, optional
+        Noise level of the normalised residual at long windows (N·m): torque noise, bias, model
+        error. None: :data:`FLOOR_PER_BIAS` times the sensors' tare bias ``torque_bias_std``, at
+        least :data:`MIN_FLOOR`: 0.0125 N·m for the paper tier's 0.01 N·m, 0.0625 N·m for a
+        model-aware estimator on ``rig`` (0.05 N·m). The bias is what the window's fit leaves in the
+        residual at long windows.
+    noise_floor_factor : float
+        ``k`` of the detector's noise-adaptive floor ``max(residual_floor, k σ̂ w(τ))``
+        (dimensionless); 0 gives the fixed floor alone.
+    damping_prior_std : float
+        Standard deviation of ``ν`` about its prior (N·m·s/rad): a term of ``std`` while ``m`` is
+        fitted alone, ``(N_aη / N_aa)² σν²``.
+    """
+
+    payload_hint: float = 1.69
+    min_window: float = 0.05
+    min_mass_excitation: float = 0.2
+    fit_damping: bool = True
+    min_damping_excitation: float = 0.02
+    damping_prior: float | None = None
+    reset_period: float | None = 2.0
+    residual_floor: float | None = None
+    noise_floor_factor: float = 1.0
+    damping_prior_std: float = 0.1
+
+    POSITIVE = (*Tuning.POSITIVE, "payload_hint", "reset_period", "residual_floor")
+    NONNEGATIVE = (
+        *Tuning.NONNEGATIVE,
+        "min_window",
+        "min_mass_excitation",
+        "min_damping_excitation",
+        "damping_prior",
+        "noise_floor_factor",
+        "damping_prior_std",
+    )
+    OPTIONAL = ("damping_prior", "reset_period", "residual_floor")
+    FLAGS = ("fit_damping",)
 
 
 class AlgebraicEstimator(Estimator):
@@ -80,47 +139,11 @@ class AlgebraicEstimator(Estimator):
         The gauge and encoder the estimator assumes (:func:`estimators.base.sensor_figures`);
         default ``SensorParams()``, the paper tier's; not with ``model``, which brings its own.
         ``torque_bias_std`` is a term of ``std``; the torque noise is estimated from the data.
-    payload_hint : float
-        Payload (kg) at which ``α`` is taken before the first valid estimate; every later window
-        takes it at the last valid estimate. Only with ``model``.
-    min_window : float
-        No estimate before this long (s) after a reset: the trapezoidal filters' relative error
-        is about ``(h/τ)²`` and the fit needs a few samples.
-    min_mass_excitation : float
-        Guard against ill-conditioned fits (N·m/kg): a window counts as excited once the RMS
-        torque per kilogram it has seen, ``sqrt(N_aa / ∫ (τ⁴/12)² dτ)``, has reached this; no
-        estimate of a window that never was is valid (e.g. at rest pointing straight up).
-    fit_damping : bool
-        Fit ``ν`` as well (paper eq. 13); False always fits ``m`` alone with ``ν`` at its prior.
-    min_damping_excitation : float
-        Least RMS weighted tip rate (rad/s) not collinear with the mass regressor for the
-        two-parameter fit; below it ``m`` alone is fitted.
-    damping_prior : float, optional
-        ``ν`` used when it is not fitted (N·m·s/rad); default ``link.damping``.
-    reset_period : float, optional
-        Each of the two staggered windows restarts every this many seconds (s), the second half a
-        period after the first: at a periodic reset the other window, already identified, takes
-        over. None: one window, never reset on time.
+    tuning : AlgebraicTuning
+        The windows, excitation tests, validity rule and detector floor (:class:`AlgebraicTuning`).
     detector : ChangeDetector or None
         Blind payload-change detector on the eq. (10) residual divided by its noise level
         (dimensionless; see ``docs/estimators.md``); None disables it.
-    residual_floor : float, optional
-        Noise level of the normalised residual at long windows (N·m): torque noise, bias, model
-        error. Default :data:`FLOOR_PER_BIAS` times the sensors' tare bias ``torque_bias_std``, at
-        least :data:`MIN_FLOOR`: 0.0125 N·m for the paper tier's 0.01 N·m, 0.0625 N·m for a
-        model-aware estimator on ``rig`` (0.05 N·m). The bias is what the window's fit leaves in the
-        residual at long windows.
-    noise_floor_factor : float
-        ``k`` of the detector's noise-adaptive floor ``max(residual_floor, k σ̂ w(τ))``
-        (dimensionless); 0 gives the fixed floor alone.
-    max_relative_std : float
-        ``valid`` when ``std / mass`` is at most this (dimensionless).
-    damping_prior_std : float
-        Standard deviation of ``ν`` about its prior (N·m·s/rad): a term of ``std`` while ``m`` is
-        fitted alone, ``(N_aη / N_aa)² σν²``.
-    quantization_correlation, max_quantization_span : float
-        ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
-        the encoder's variance in ``std`` is ``angle_noise_std²`` times the span.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -134,6 +157,8 @@ class AlgebraicEstimator(Estimator):
     """
 
     name = "algebraic"
+    tuning_type = AlgebraicTuning
+    tuning: AlgebraicTuning
 
     def __init__(
         self,
@@ -141,64 +166,33 @@ class AlgebraicEstimator(Estimator):
         *,
         model: Any = None,
         sensors: SensorParams | None = None,
-        payload_hint: float = 1.69,
-        min_window: float = 0.05,
-        min_mass_excitation: float = 0.2,
-        fit_damping: bool = True,
-        min_damping_excitation: float = 0.02,
-        damping_prior: float | None = None,
-        reset_period: float | None = 2.0,
+        tuning: AlgebraicTuning = AlgebraicTuning(),  # noqa: B008
         detector: ChangeDetector | None = ChangeDetector(threshold=4.0, confirm=3, min_window=0.1),  # noqa: B008
-        residual_floor: float | None = None,
-        noise_floor_factor: float = 1.0,
-        max_relative_std: float = 0.02,
-        damping_prior_std: float = 0.1,
-        quantization_correlation: float = 0.2,
-        max_quantization_span: float = 50.0,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
         fit_check: FitCheck | None = None,
     ) -> None:
         super().__init__()
-        link, sensors = self._configure_model(link, model, sensors)
-        _, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(sensors)
-        self._configure_inputs(full_scale, outlier_gate, gauge_screen, fit_check)
-        self.link = link if link is not None else LinkParams()
-        if not isinstance(self.link, LinkParams):
-            raise ValueError(f"link must be a LinkParams, got {link!r}")
-        self.payload_hint = check_positive(payload_hint, "payload_hint")
-        if detector is not None and not isinstance(detector, ChangeDetector):
-            raise ValueError(f"detector must be a ChangeDetector or None, got {detector!r}")
-        self.min_window = check_positive(min_window, "min_window", allow_zero=True)
-        self.min_mass_excitation = check_positive(min_mass_excitation, "min_mass_excitation", allow_zero=True)
-        self.fit_damping = bool(fit_damping)
-        self.min_damping_excitation = check_positive(min_damping_excitation, "min_damping_excitation", True)
-        prior = self.link.damping if damping_prior is None else damping_prior
-        self.damping_prior = check_positive(prior, "damping_prior", allow_zero=True)
-        self.reset_period = check_optional_positive(reset_period, "reset_period")
-        self.detector = detector
-        if residual_floor is None:
-            residual_floor = max(MIN_FLOOR, FLOOR_PER_BIAS * torque_bias_std)
-        self.residual_floor = check_positive(residual_floor, "residual_floor")
-        self.angle_noise_std = check_positive(angle_noise_std, "the encoder quantization of sensors", allow_zero=True)
-        self.noise_floor_factor = check_positive(noise_floor_factor, "noise_floor_factor", allow_zero=True)
-        self.torque_bias_std = check_positive(torque_bias_std, "sensors.torque_bias_std", allow_zero=True)
-        self.max_relative_std = check_positive(max_relative_std, "max_relative_std")
-        self.damping_prior_std = check_positive(damping_prior_std, "damping_prior_std", allow_zero=True)
-        self.encoder_resolution = check_positive(encoder_resolution, "sensors.encoder_resolution")
-        self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
-        self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
+        self._configure(link, model, sensors, tuning, detector, outlier_gate, gauge_screen, fit_check)
+        #: ``ν`` when it is not fitted (N·m·s/rad): the tuning's, else the link's
+        self.damping_prior = self.link.damping if tuning.damping_prior is None else tuning.damping_prior
+        #: the detector's fixed floor in use (N·m): the tuning's, else from the sensors' tare bias
+        self.residual_floor = (
+            max(MIN_FLOOR, FLOOR_PER_BIAS * self.torque_bias_std)
+            if tuning.residual_floor is None
+            else tuning.residual_floor
+        )
         self.l2 = self.link.length**2
         self.gl = self.link.gravity * self.link.length
         self.c = self.link.stiffness
         # the excitation tests on the unnormalised sums: N_aa >= c_mass τ⁹, det N >= c_damp τ⁹ N_aa
-        self.c_mass = self.min_mass_excitation**2 / 1296.0
-        self.c_damp = self.min_damping_excitation**2 / 1296.0
+        self.c_mass = tuning.min_mass_excitation**2 / 1296.0
+        self.c_damp = tuning.min_damping_excitation**2 / 1296.0
         if detector is not None:
             # |q − m̂ a − ν̂ η| > τ² (max(c_floor τ², c_noise sqrt(σ̂² h̄ τ³/105 + σ̂² (u m̂)²)) + c_angle m̂)
             self.c_floor = detector.threshold * self.residual_floor / 12.0
             self.c_angle = detector.threshold * self.l2 * self.angle_noise_std
-            self.c_noise = detector.threshold * self.noise_floor_factor
+            self.c_noise = detector.threshold * tuning.noise_floor_factor
             self.u = self.l2 / self.c
         self._restart()
 
@@ -207,7 +201,7 @@ class AlgebraicEstimator(Estimator):
         #: the encoder's angle through the gauge channel's filter and delay (model-aware only)
         self.alignment = ChannelAlignment(self.sensors) if self.model_aware else None
         #: the beam's known terms of the current windows (estimators.beam_model.BeamTerms)
-        self.beam_terms = BeamTerms.of(self.link, self.payload_hint) if self.model_aware else None
+        self.beam_terms = BeamTerms.of(self.link, self.tuning.payload_hint) if self.model_aware else None
         #: the two staggered windows: [A, B]; B is None until half a period after a pair reset
         self.windows: list[Window | None] = [None, None]
         self.pair_origin: float | None = None  # time of the last pair reset (s); None before the first sample
@@ -216,7 +210,8 @@ class AlgebraicEstimator(Estimator):
         self.noise = TorqueNoise()  # the strain gauge's noise, kept across resets
         self._bias_var = self.torque_bias_std**2  # variance of the gauge's offset (N·m²)
         self.t_start = math.nan  # time of the first accepted sample (s)
-        self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
+        tn = self.tuning
+        self.encoder = EncoderSpan(self.encoder_resolution, tn.quantization_correlation, tn.max_quantization_span)
 
     def restore_state(
         self,
@@ -286,16 +281,16 @@ class AlgebraicEstimator(Estimator):
         """
         prior = self.damping_prior
         saa, sae, see, saq, seq = s3[:5]
-        if not (tau > 0.0 and tau >= self.min_window and saa > 0.0):
+        if not (tau > 0.0 and tau >= self.tuning.min_window and saa > 0.0):
             return math.nan, prior, math.nan, False, False
         w9 = tau * tau
         w9 = w9 * w9
         w9 = w9 * w9 * tau  # τ⁹ = 1296 ∫ (τ⁴/12)² dτ
         mass, damping = (saq - prior * sae) / saa, prior
         gd = sae / saa  # ν at its prior: its uncertainty enters m through N_aη / N_aa
-        var = self._variance(1.0 / saa, 0.0, mass, s3, s4, sigma2) + self.damping_prior_std**2 * gd * gd
+        var = self._variance(1.0 / saa, 0.0, mass, s3, s4, sigma2) + self.tuning.damping_prior_std**2 * gd * gd
         det = saa * see - sae * sae
-        if self.fit_damping and det > 0.0 and det >= self.c_damp * w9 * saa:
+        if self.tuning.fit_damping and det > 0.0 and det >= self.c_damp * w9 * saa:
             m2 = (see * saq - sae * seq) / det
             n2 = (saa * seq - sae * saq) / det
             if m2 > 0 and n2 >= 0 and m2 < math.inf and n2 < math.inf:
@@ -329,7 +324,7 @@ class AlgebraicEstimator(Estimator):
         if pair_origin is None:
             self._reset_window(t)
             pair_origin = t
-        period = self.reset_period
+        period = self.tuning.reset_period
         windows = self.windows
         if period is not None:  # the periodic resets, each window on its own clock, B's first start
             a, b = windows
@@ -348,7 +343,6 @@ class AlgebraicEstimator(Estimator):
             self._bias_var = self.torque_bias_std**2 + self.bias_jump_variance_rate * (t - self.t_start)
         var_theta = self.angle_noise_std**2 * self.encoder.update(theta_m) + sigma2 / (self.c * self.c)
         cos, sin = math.cos(theta), math.sin(theta)
-        det = self.detector
         best: tuple[float, float, float] | None = None  # the valid fit of smallest std
         raw = (math.nan, math.nan)  # without a valid fit: window A's (the raw fit, Estimate.raw_mass)
         alarm, quiet = False, True
@@ -361,18 +355,14 @@ class AlgebraicEstimator(Estimator):
             if w is windows[0] and fitted:
                 raw = (mass, std)
             w.excited = w.excited or excited
-            valid = fitted and w.excited and std <= self.max_relative_std * mass
+            valid = fitted and w.excited and std <= self.tuning.max_relative_std * mass
             if not valid:
                 damping = self.damping_prior
             elif best is None or std < best[2]:
                 best = (mass, damping, std)
-            if det is not None:
-                over = False
-                if w.was_valid and tau >= det.min_window and tau > 0.0:
-                    over = self._exceeds(w, t, tau, sigma2)
-                w.count, hit = det.step_exceedance(w.count, over)
-                alarm = alarm or hit
-                quiet = quiet and w.count == 0
+            w.count, hit = self._count_exceedance(w.count, w.was_valid, tau, partial(self._exceeds, w, t, tau, sigma2))
+            alarm = alarm or hit
+            quiet = quiet and w.count == 0
             w.was_valid = valid
             w.m_prev, w.nu_prev = mass, damping
         if alarm:  # this sample becomes the first of a new pair of windows
@@ -386,12 +376,14 @@ class AlgebraicEstimator(Estimator):
             return math.nan, self.damping_prior, False, True, math.nan
         if best is None:
             return raw[0], self.damping_prior, False, auto, raw[1]
-        if det is not None and quiet:
+        if self.detector is not None and quiet:
             self.cand = best
         return best[0], best[1], True, auto, best[2]
 
     def _exceeds(self, w: Window, t: float, tau: float, sigma2: float) -> bool:
         """The detector test of this sample: ``|r| > threshold · s(τ)`` multiplied out by ``τ⁴/12``."""
+        if not tau > 0.0:
+            return False
         m_prev = w.m_prev
         resid = abs(w.q - m_prev * w.a - w.nu_prev * w.e)
         tau2 = tau * tau

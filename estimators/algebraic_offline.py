@@ -29,27 +29,40 @@ from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState, screen_array
 
 
+class OfflineTuning(Protocol):
+    """What the offline path reads of :class:`estimators.algebraic.AlgebraicTuning`."""
+
+    @property
+    def min_window(self) -> float: ...
+    @property
+    def fit_damping(self) -> bool: ...
+    @property
+    def damping_prior_std(self) -> float: ...
+    @property
+    def max_relative_std(self) -> float: ...
+    @property
+    def reset_period(self) -> float | None: ...
+
+
 class OnlineEstimator(Protocol):
     """What the offline path reads of :class:`estimators.algebraic.AlgebraicEstimator` and leaves in it.
 
     The estimator satisfies it (mypy checks that where its ``batch`` passes itself here); it is
     named here so that this module does not import the estimator module, which imports this one.
-    Its tuning (see the estimator's parameters) is read; its online state is left where ``update``
+    Its tuning (:class:`estimators.algebraic.AlgebraicTuning`) is read; its online state is left where ``update``
     would have left it: the public attributes directly, the rest by :meth:`restore_state`.
     """
 
-    # the tuning, as the estimator's constructor set it
+    # the tuning, and what the estimator's constructor derived from it and from the model
+    @property
+    def tuning(self) -> OfflineTuning: ...
+
     c: float
     l2: float
     gl: float
-    min_window: float
-    fit_damping: bool
     damping_prior: float
-    damping_prior_std: float
-    max_relative_std: float
     torque_bias_std: float
     angle_noise_std: float
-    reset_period: float | None
     torque_full_scale: float
     gauge_screen: GaugeScreen | None
     outlier_gate: OutlierGate | None
@@ -160,18 +173,18 @@ def fit_arrays(
     prior = est.damping_prior
     saa, sae, see, saq, seq = s3[:5]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ok = (tau > 0.0) & (tau >= est.min_window) & (saa > 0.0)
+        ok = (tau > 0.0) & (tau >= est.tuning.min_window) & (saa > 0.0)
         w9 = tau * tau
         w9 = w9 * w9
         w9 = w9 * w9 * tau
         mass = (saq - prior * sae) / saa
         gd = sae / saa
-        var = _variance(est, 1.0 / saa, 0.0, mass, s3, s4, sigma2) + est.damping_prior_std**2 * gd * gd
+        var = _variance(est, 1.0 / saa, 0.0, mass, s3, s4, sigma2) + est.tuning.damping_prior_std**2 * gd * gd
         det = saa * see - sae * sae
         m2 = (see * saq - sae * seq) / det
         n2 = (saa * seq - sae * saq) / det
         use2 = (det > 0.0) & (det >= est.c_damp * w9 * saa) & (m2 > 0) & (n2 >= 0) & (m2 < math.inf) & (n2 < math.inf)
-        use2 &= est.fit_damping
+        use2 &= est.tuning.fit_damping
         var2 = _variance(est, see / det, -sae / det, m2, s3, s4, sigma2)
         use2 &= var2 < var
         mass = np.where(use2, m2, mass)
@@ -238,7 +251,7 @@ def _window_run(
     arr = advance(w, T[sl] - w.origin, TH[sl], G[sl], COS[sl], SIN[sl], VT[sl], est.l2, est.gl)
     m, d, s, fitted, excited = fit_arrays(est, arr["tau"], arr["s3"], arr["s4"], SIGMA2[sl])
     excited = np.logical_or.accumulate(excited | w.excited)
-    v = fitted & excited & (s <= est.max_relative_std * m)
+    v = fitted & excited & (s <= est.tuning.max_relative_std * m)
     d[~v] = est.damping_prior
     count = np.zeros(m.size, dtype=np.int64)
     hit = -1
@@ -413,7 +426,7 @@ def batch(
     reset = np.zeros(n, dtype=bool)
     alarmed = np.zeros(n, dtype=bool)  # the detector's alarms
     det = est.detector
-    period = est.reset_period
+    period = est.tuning.reset_period
     half = None if period is None else 0.5 * period
     ev_idx = np.flatnonzero(ev)
     cand = -1  # last valid output with no exceedance run in progress

@@ -49,16 +49,18 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from estimators.beam_model import ChannelAlignment, first_mode_alpha
+from estimators.detectors import ChangeDetector
 from estimators.lack_of_fit import FitCheck, FitState
 from estimators.robust import GaugeScreen, OutlierGate, ScreenState
-from flexarm_env.params import LinkParams, SensorParams
+from flexarm_env.params import LinkParams, SensorParams, check_fields
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -205,7 +207,7 @@ def sensor_figures(sensors: SensorParams) -> tuple[float, float, float, float, f
     torque_full_scale)`` in N·m, rad, N·m, rad and N·m: the gauge's white noise and tare bias, the
     encoder's quantization as its angle noise (``encoder_resolution / sqrt(12)``, or 0 for an
     unquantized encoder, ``quantize=False``), its resolution, and the gauge's full scale (a reading
-    with ``|Γ|`` at or beyond it is saturated and rejected). The constructor checks them.
+    with ``|Γ|`` at or beyond it is saturated and rejected). ``SensorParams`` has checked them.
     """
     resolution = float(sensors.encoder_resolution)
     return (
@@ -217,21 +219,40 @@ def sensor_figures(sensors: SensorParams) -> tuple[float, float, float, float, f
     )
 
 
-def check_positive(value: float, name: str, allow_zero: bool = False) -> float:
-    """Return ``value`` as a float or raise ValueError naming it if not finite and > 0 (>= 0)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
-    return v
+@dataclass(frozen=True)
+class Tuning:
+    """The tuning every estimator shares: its validity rule and its encoder-noise model.
 
+    Each estimator's own tuning extends it (:class:`~estimators.algebraic.AlgebraicTuning`,
+    :class:`~estimators.rls.RLSTuning`, :class:`~estimators.ekf.EKFTuning`) and is passed as
+    ``tuning=``. The model itself (``link``, ``sensors`` or ``model=``) is not tuning. A bad field
+    raises ValueError naming it (``Class.field``).
 
-def check_optional_positive(value: float | None, name: str) -> float | None:
-    """``None`` passes; otherwise as :func:`check_positive`."""
-    return None if value is None else check_positive(value, name)
+    Attributes
+    ----------
+    max_relative_std : float
+        ``valid`` when ``std / mass`` is at most this (dimensionless).
+    quantization_correlation : float
+        ``κ`` of the encoder's quantization error (:class:`estimators.noise.EncoderSpan`,
+        dimensionless, >= 0).
+    max_quantization_span : float
+        The cap of that error's span (samples, > 0): the encoder's variance is ``σθ²`` times the span.
+    """
+
+    max_relative_std: float = 0.02
+    quantization_correlation: float = 0.2
+    max_quantization_span: float = 50.0
+
+    #: The fields that must be > 0, >= 0, may be None, or are flags (each subclass extends them).
+    POSITIVE: ClassVar[tuple[str, ...]] = ("max_relative_std", "max_quantization_span")
+    NONNEGATIVE: ClassVar[tuple[str, ...]] = ("quantization_correlation",)
+    OPTIONAL: ClassVar[tuple[str, ...]] = ()
+    FLAGS: ClassVar[tuple[str, ...]] = ()
+
+    def __post_init__(self) -> None:
+        check_fields(
+            self, positive=self.POSITIVE, nonnegative=self.NONNEGATIVE, optional=self.OPTIONAL, flags=self.FLAGS
+        )
 
 
 def as_arrays(
@@ -259,14 +280,14 @@ class Estimator(ABC):
     """An online payload estimator (paper eq. 5's ``m`` and ``ν``) fed one sample at a time.
 
     Subclasses implement :meth:`_reset_window` (what a reset does), :meth:`_step` (one accepted
-    sample) and :meth:`_restart` (back to the constructed state), and call
-    :meth:`_configure_inputs` from their constructor. The base class validates the inputs,
+    sample) and :meth:`_restart` (back to the constructed state), and call :meth:`_configure`
+    from their constructor. The base class validates the inputs,
     rejects non-finite, saturated and outlying samples, screens the gauge (frozen readings,
     offset steps) and keeps the last estimate. A detector's alarm is raised through
     :meth:`_raise_alarm`, the same way in every estimator.
     """
 
-    #: ``|Γ|`` at or beyond this is a saturated reading (N·m), see :meth:`_configure_inputs`.
+    #: ``|Γ|`` at or beyond this is a saturated reading (N·m), the sensors' full scale (:meth:`_configure`).
     torque_full_scale: float = SensorParams().torque_full_scale
     #: The outlier test on the torque (None: none).
     outlier_gate: OutlierGate | None = OutlierGate()
@@ -274,6 +295,12 @@ class Estimator(ABC):
     gauge_screen: GaugeScreen | None = GaugeScreen()
     #: The lack-of-fit test of the residual (None: none), :mod:`estimators.lack_of_fit`.
     fit_check: FitCheck | None = None
+    #: The blind change detector (None: none), :mod:`estimators.detectors`.
+    detector: ChangeDetector | None = None
+    #: The class of the estimator's tuning (a :class:`Tuning`), given as ``tuning=``.
+    tuning_type: ClassVar[type[Tuning]] = Tuning
+    #: The estimator's tuning (a ``tuning_type``).
+    tuning: Tuning = Tuning()
 
     #: Name under which :func:`estimators.make` builds the estimator.
     name: str = ""
@@ -297,25 +324,68 @@ class Estimator(ABC):
         self._alarm_now = False
         self._fit: FitState | None = None  # the lack-of-fit test's state, made at the first sample
 
-    def _configure_inputs(
+    def _configure(
         self,
-        torque_full_scale: float,
+        link: LinkParams | None,
+        model: Any,
+        sensors: SensorParams | None,
+        tuning: Tuning,
+        detector: ChangeDetector | None,
         outlier_gate: OutlierGate | None,
         gauge_screen: GaugeScreen | None,
-        fit_check: FitCheck | None = None,
+        fit_check: FitCheck | None,
     ) -> None:
-        """Validate and keep the input screening and the lack-of-fit test of the constructor's arguments."""
-        self.torque_full_scale = check_positive(torque_full_scale, "sensors.torque_full_scale")
-        if outlier_gate is not None and not isinstance(outlier_gate, OutlierGate):
-            raise ValueError(f"outlier_gate must be an OutlierGate or None, got {outlier_gate!r}")
-        if gauge_screen is not None and not isinstance(gauge_screen, GaugeScreen):
-            raise ValueError(f"gauge_screen must be a GaugeScreen or None, got {gauge_screen!r}")
-        if fit_check is not None and not isinstance(fit_check, FitCheck):
-            raise ValueError(f"fit_check must be a FitCheck or None, got {fit_check!r}")
+        """Validate and keep what every constructor takes: the model, the tuning and the tests.
+
+        Sets ``link`` (Table 1's by default), ``sensors`` and the figures of
+        :func:`sensor_figures` (``torque_noise_std``, ``angle_noise_std``, ``torque_bias_std``,
+        ``encoder_resolution``, ``torque_full_scale``), ``tuning`` (a :attr:`tuning_type`), ``detector``
+        and the input screening (:meth:`_configure_model` for the model). ValueError names a bad
+        argument.
+        """
+        link, sensors = self._configure_model(link, model, sensors)
+        self.link = link if link is not None else LinkParams()
+        if not isinstance(self.link, LinkParams):
+            raise ValueError(f"link must be a LinkParams, got {link!r}")
+        if not isinstance(tuning, self.tuning_type):
+            raise ValueError(f"tuning must be a {self.tuning_type.__name__}, got {tuning!r}")
+        self.tuning = tuning
+        (
+            self.torque_noise_std,
+            self.angle_noise_std,
+            self.torque_bias_std,
+            self.encoder_resolution,
+            self.torque_full_scale,
+        ) = sensor_figures(sensors)
+        for value, name, kind in (
+            (detector, "detector", ChangeDetector),
+            (outlier_gate, "outlier_gate", OutlierGate),
+            (gauge_screen, "gauge_screen", GaugeScreen),
+            (fit_check, "fit_check", FitCheck),
+        ):
+            if value is not None and not isinstance(value, kind):
+                raise ValueError(f"{name} must be a {kind.__name__} or None, got {value!r}")
+        self.detector = detector
         self.outlier_gate = outlier_gate
         self.gauge_screen = gauge_screen
         self.fit_check = fit_check
         self._screen = ScreenState(gauge_screen, outlier_gate)
+
+    def _count_exceedance(
+        self, count: int, armed: bool, elapsed: float, exceeds: Callable[[], bool]
+    ) -> tuple[int, bool]:
+        """The change detector's gating, the same in every estimator: ``(count, alarm)`` after a sample.
+
+        The test is active while the previous estimate was identified (``armed``) and at least the
+        detector's ``min_window`` (s) after the last reset (``elapsed``, s); only then is
+        ``exceeds()`` (the estimator's own test of its statistic) asked. ``count`` is the run of
+        consecutive exceedances before the sample (:meth:`ChangeDetector.step_exceedance`). No
+        detector: ``(0, False)``.
+        """
+        det = self.detector
+        if det is None:
+            return 0, False
+        return det.step_exceedance(count, armed and elapsed >= det.min_window and exceeds())
 
     def fit_state(self) -> FitState | None:
         """The lack-of-fit test's running state (None without a ``fit_check``), made on first use

@@ -70,19 +70,19 @@ The derivations and the checks are in ``docs/estimators.md``.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from estimators.base import Estimator, check_optional_positive, check_positive, sensor_figures
+from estimators.base import Estimator, Tuning
 from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.lack_of_fit import FitCheck
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env import dynamics
-from flexarm_env.params import LinkParams, SensorParams
+from flexarm_env.params import LinkParams, SensorParams, check_fields
 
 JACOBIANS = ("fd", "analytic")
 
@@ -129,25 +129,12 @@ def _psi_with_torque(
     return 0.0, 0.0, psi_dot, _beam_accel(psi, psi_dot, gamma, gamma_rate, mass, link, k_motor)[0]
 
 
-class EKFEstimator(Estimator):
-    """EKF on ``[θt, θt', ln m, b]`` (``[θt, θt', ln m, ν, b]`` with ``estimate_damping``).
+@dataclass(frozen=True)
+class EKFTuning(Tuning):
+    """The tuning of :class:`EKFEstimator` (the shared fields: :class:`~estimators.base.Tuning`).
 
-    Parameters
+    Attributes
     ----------
-    link : LinkParams, optional
-        ``l``, ``c``, ``g`` and the known (or initial) ``ν`` (default Table 1). The paper's massless
-        model; a ``beam_mass`` adds its model error to ``std`` (:mod:`estimators.base`).
-    model : EnvConfig, optional
-        The model-aware filter (module doc): the tier's own ``link`` (with ``beam_mass``) and
-        ``sensors``: the state is ``[ψ, ψ', ln m(, ν), b]`` of the beam with mass, the encoder is put
-        on the gauge's time base, the offset ``b`` follows the model's drift and bias jumps, and the
-        sensor figures (torque noise, tare bias, encoder resolution, full scale) are the model's.
-        Not with ``link``. Without it the filter is the paper's, with the paper tier's sensors.
-    sensors : SensorParams, optional
-        The gauge and encoder the estimator assumes (:func:`estimators.base.sensor_figures`);
-        default ``SensorParams()``, the paper tier's; not with ``model``, which brings its own.
-        In the filter, ``torque_noise_std`` is the least ``σΓ`` (it enters the process and the
-        measurement) and ``torque_bias_std`` the prior of the tare-bias state.
     mass_prior : float
         Initial mass estimate (kg), and the value a reset restores.
     mass_std : float
@@ -176,19 +163,90 @@ class EKFEstimator(Estimator):
         If given, ``valid`` also needs ``std`` below this (kg).
     min_mass, max_mass : float
         Bounds of the mass state (kg), applied by projection.
-    max_relative_std : float
-        ``valid`` when ``std / mass`` is at most this (dimensionless).
-    detector : ChangeDetector or None
-        Threshold-and-confirm test on the normalised mean innovation (dimensionless); None
-        disables it.
     innovation_window : float
         Time constant (s) of the innovations' exponentially weighted mean seen by the detector.
-    quantization_correlation, max_quantization_span : float
-        ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
-        the encoder's variance in ``R`` is ``σθ²`` times the span.
     max_innovation_mean : float
         ``valid`` also needs the detector's statistic (the normalised mean innovation) within
         this (dimensionless): a filter whose innovations are biased is not consistent with the data.
+    """
+
+    mass_prior: float = 2.0
+    mass_std: float = 1.0
+    angle_std: float = 1e-3
+    rate_std: float = 0.05
+    rate_noise: float = 0.001
+    mass_random_walk: float = 0.002
+    estimate_damping: bool = False
+    damping_std: float = 0.2
+    damping_random_walk: float = 0.01
+    jacobian: str = "fd"
+    fd_step: float = 1e-4
+    max_mass_std: float | None = None
+    min_mass: float = 0.05
+    max_mass: float = 1000.0
+    innovation_window: float = 0.02
+    max_innovation_mean: float = 12.0
+
+    POSITIVE = (
+        *Tuning.POSITIVE,
+        "mass_prior",
+        "mass_std",
+        "angle_std",
+        "rate_std",
+        "damping_std",
+        "fd_step",
+        "max_mass_std",
+        "min_mass",
+        "max_mass",
+        "innovation_window",
+        "max_innovation_mean",
+    )
+    NONNEGATIVE = (*Tuning.NONNEGATIVE, "rate_noise", "mass_random_walk", "damping_random_walk")
+    OPTIONAL = ("max_mass_std",)
+    FLAGS = ("estimate_damping",)
+
+    def __post_init__(self) -> None:
+        if self.jacobian not in JACOBIANS:
+            raise ValueError(f"EKFTuning.jacobian must be one of {JACOBIANS}, got {self.jacobian!r}")
+        check_fields(
+            self,
+            positive=self.POSITIVE,
+            nonnegative=self.NONNEGATIVE,
+            optional=self.OPTIONAL,
+            flags=self.FLAGS,
+            skip=("jacobian",),
+        )
+        if not self.max_mass > self.min_mass:
+            raise ValueError(f"EKFTuning.max_mass must exceed min_mass, got {self.max_mass!r} <= {self.min_mass!r}")
+        if not self.min_mass <= self.mass_prior <= self.max_mass:
+            raise ValueError(f"EKFTuning.mass_prior must lie in [min_mass, max_mass], got {self.mass_prior!r}")
+
+
+class EKFEstimator(Estimator):
+    """EKF on ``[θt, θt', ln m, b]`` (``[θt, θt', ln m, ν, b]`` with ``estimate_damping``).
+
+    Parameters
+    ----------
+    link : LinkParams, optional
+        ``l``, ``c``, ``g`` and the known (or initial) ``ν`` (default Table 1). The paper's massless
+        model; a ``beam_mass`` adds its model error to ``std`` (:mod:`estimators.base`).
+    model : EnvConfig, optional
+        The model-aware filter (module doc): the tier's own ``link`` (with ``beam_mass``) and
+        ``sensors``: the state is ``[ψ, ψ', ln m(, ν), b]`` of the beam with mass, the encoder is put
+        on the gauge's time base, the offset ``b`` follows the model's drift and bias jumps, and the
+        sensor figures (torque noise, tare bias, encoder resolution, full scale) are the model's.
+        Not with ``link``. Without it the filter is the paper's, with the paper tier's sensors.
+    sensors : SensorParams, optional
+        The gauge and encoder the estimator assumes (:func:`estimators.base.sensor_figures`);
+        default ``SensorParams()``, the paper tier's; not with ``model``, which brings its own.
+        In the filter, ``torque_noise_std`` is the least ``σΓ`` (it enters the process and the
+        measurement) and ``torque_bias_std`` the prior of the tare-bias state.
+    tuning : EKFTuning
+        The priors, the process noise, the Jacobian, the bounds and the validity rule
+        (:class:`EKFTuning`).
+    detector : ChangeDetector or None
+        Threshold-and-confirm test on the normalised mean innovation (dimensionless); None
+        disables it.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -202,6 +260,8 @@ class EKFEstimator(Estimator):
     """
 
     name = "ekf"
+    tuning_type = EKFTuning
+    tuning: EKFTuning
 
     def __init__(
         self,
@@ -209,91 +269,42 @@ class EKFEstimator(Estimator):
         *,
         model: Any = None,
         sensors: SensorParams | None = None,
-        mass_prior: float = 2.0,
-        mass_std: float = 1.0,
-        angle_std: float = 1e-3,
-        rate_std: float = 0.05,
-        rate_noise: float = 0.001,
-        mass_random_walk: float = 0.002,
-        estimate_damping: bool = False,
-        damping_std: float = 0.2,
-        damping_random_walk: float = 0.01,
-        jacobian: str = "fd",
-        fd_step: float = 1e-4,
-        max_mass_std: float | None = None,
-        min_mass: float = 0.05,
-        max_mass: float = 1000.0,
-        max_relative_std: float = 0.02,
+        tuning: EKFTuning = EKFTuning(),  # noqa: B008
         detector: ChangeDetector | None = ChangeDetector(threshold=12.0, confirm=3, min_window=0.2),  # noqa: B008
-        innovation_window: float = 0.02,
-        quantization_correlation: float = 0.2,
-        max_quantization_span: float = 50.0,
-        max_innovation_mean: float = 12.0,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
         fit_check: FitCheck | None = None,
     ) -> None:
         super().__init__()
-        link, sensors = self._configure_model(link, model, sensors)
-        torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(sensors)
-        self._configure_inputs(full_scale, outlier_gate, gauge_screen, fit_check)
-        self.link = link if link is not None else LinkParams()
-        if not isinstance(self.link, LinkParams):
-            raise ValueError(f"link must be a LinkParams, got {link!r}")
-        if jacobian not in JACOBIANS:
-            raise ValueError(f"jacobian must be one of {JACOBIANS}, got {jacobian!r}")
-        if detector is not None and not isinstance(detector, ChangeDetector):
-            raise ValueError(f"detector must be a ChangeDetector or None, got {detector!r}")
-        self.mass_prior = check_positive(mass_prior, "mass_prior")
-        self.mass_std = check_positive(mass_std, "mass_std")
-        self.angle_std = check_positive(angle_std, "angle_std")
-        self.rate_std = check_positive(rate_std, "rate_std")
-        self.torque_noise_std = check_positive(torque_noise_std, "sensors.torque_noise_std")
-        self.angle_noise_std = check_positive(angle_noise_std, "the encoder quantization of sensors", allow_zero=True)
-        self.rate_noise = check_positive(rate_noise, "rate_noise", allow_zero=True)
-        self.mass_random_walk = check_positive(mass_random_walk, "mass_random_walk", allow_zero=True)
-        self.estimate_damping = bool(estimate_damping)
-        self.damping_std = check_positive(damping_std, "damping_std")
-        self.damping_random_walk = check_positive(damping_random_walk, "damping_random_walk", allow_zero=True)
-        self.jacobian = jacobian
-        self.fd_step = check_positive(fd_step, "fd_step")
-        self.max_mass_std = check_optional_positive(max_mass_std, "max_mass_std")
-        self.min_mass = check_positive(min_mass, "min_mass")
-        self.max_mass = check_positive(max_mass, "max_mass")
-        if not self.max_mass > self.min_mass:
-            raise ValueError(f"max_mass must exceed min_mass, got {max_mass!r} <= {min_mass!r}")
-        if not self.min_mass <= self.mass_prior <= self.max_mass:
-            raise ValueError(f"mass_prior must lie in [min_mass, max_mass], got {mass_prior!r}")
-        self.max_relative_std = check_positive(max_relative_std, "max_relative_std")
-        self.torque_bias_std = check_positive(torque_bias_std, "sensors.torque_bias_std", allow_zero=True)
-        self.detector = detector
-        self.innovation_window = check_positive(innovation_window, "innovation_window")
-        self.max_innovation_mean = check_positive(max_innovation_mean, "max_innovation_mean")
-        self.encoder_resolution = check_positive(encoder_resolution, "sensors.encoder_resolution")
-        self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
-        self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
-        self.n = 5 if self.estimate_damping else 4
+        self._configure(link, model, sensors, tuning, detector, outlier_gate, gauge_screen, fit_check)
+        if not self.torque_noise_std > 0.0:  # the least σΓ of the process and the measurement
+            raise ValueError(f"sensors.torque_noise_std must be > 0 for the EKF, got {self.torque_noise_std!r}")
+        tn = tuning
+        self.n = 5 if tn.estimate_damping else 4
         self.i_bias = self.n - 1
         # the beam with mass: the static payload is at least Mb/2 (J > 0 above Mb/6)
-        floor = max(self.min_mass, 0.5 * self.link.beam_mass) if self.model_aware else self.min_mass
-        if self.model_aware and not floor <= self.mass_prior:
-            raise ValueError(f"mass_prior must be at least beam_mass/2 = {floor!r} given a model, got {mass_prior!r}")
-        self._mu_bounds = (math.log(floor), math.log(self.max_mass))
+        floor = max(tn.min_mass, 0.5 * self.link.beam_mass) if self.model_aware else tn.min_mass
+        if self.model_aware and not floor <= tn.mass_prior:
+            raise ValueError(
+                f"EKFTuning.mass_prior must be at least beam_mass/2 = {floor!r} given a model, got {tn.mass_prior!r}"
+            )
+        self._mu_bounds = (math.log(floor), math.log(tn.max_mass))
         #: growth of the offset state's variance (N·m²/s): the model's drift and bias jumps (0 without a model)
         self.bias_variance_rate = (
             self.sensors.torque_drift**2 + self.bias_jump_variance_rate if self.model_aware else 0.0
         )
-        stds = [self.angle_std, self.rate_std, self.mass_std / self.mass_prior]
-        stds += [self.damping_std] if self.estimate_damping else []
+        stds = [tn.angle_std, tn.rate_std, tn.mass_std / tn.mass_prior]
+        stds += [tn.damping_std] if tn.estimate_damping else []
         stds += [self.torque_bias_std]
         self._p0 = np.diag(np.square(stds))
         # finite-difference steps, scaled by each state's initial standard deviation (1 mN·m for a fixed bias)
-        self._fd = self.fd_step * np.array(stds[:-1] + [self.torque_bias_std or 1e-3])
+        self._fd = tn.fd_step * np.array(stds[:-1] + [self.torque_bias_std or 1e-3])
         self._restart()
 
     # ------------------------------------------------------------------ state
     def _restart(self) -> None:
-        x = [0.0, 0.0, math.log(self.mass_prior)] + ([self.link.damping] if self.estimate_damping else []) + [0.0]
+        tn = self.tuning
+        x = [0.0, 0.0, math.log(tn.mass_prior)] + ([self.link.damping] if tn.estimate_damping else []) + [0.0]
         self.x = np.array(x)
         self.P = self._p0.copy()
         self.F = np.eye(self.n)
@@ -305,14 +316,14 @@ class EKFEstimator(Estimator):
         self.count = 0  # detector: consecutive exceedances
         self.was_identified = False  # the previous sample's estimate was identified (std small enough)
         self.noise = TorqueNoise()
-        self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
+        self.encoder = EncoderSpan(self.encoder_resolution, tn.quantization_correlation, tn.max_quantization_span)
         self._since_reset = math.nan  # time of the last (re)initialisation of the mass state (s); NaN: none yet
         self._reinit_tip = False  # take the tip angle from the next sample
         self._prev: tuple[float, float] | None = None  # (t, Γ) of the previous sample
         #: the encoder's angle through the gauge channel's filter and delay (model-aware only)
         self.alignment = ChannelAlignment(self.sensors) if self.model_aware else None
         #: the beam's known terms of the filter's model (estimators.beam_model.BeamTerms; model-aware only)
-        self.beam_terms = BeamTerms.of(self.link, self.mass_prior) if self.model_aware else None
+        self.beam_terms = BeamTerms.of(self.link, tn.mass_prior) if self.model_aware else None
 
     def _reset_window(self, t0: float) -> None:
         """Re-initialise the mass (and damping) state and the tip's covariance; keep ``b``.
@@ -324,9 +335,9 @@ class EKFEstimator(Estimator):
         """
         if self.beam_terms is not None:
             last = self._last.mass  # the last valid value, also while not valid (NaN before one)
-            self.beam_terms = BeamTerms.of(self.link, last if math.isfinite(last) else self.mass_prior)
-        self.x[2] = math.log(self.mass_prior)
-        if self.estimate_damping:
+            self.beam_terms = BeamTerms.of(self.link, last if math.isfinite(last) else self.tuning.mass_prior)
+        self.x[2] = math.log(self.tuning.mass_prior)
+        if self.tuning.estimate_damping:
             self.x[3] = self.link.damping
         P = self.P.copy()
         for i in range(self.i_bias):
@@ -348,7 +359,7 @@ class EKFEstimator(Estimator):
 
     # ------------------------------------------------------------------ model
     def _link(self, x: np.ndarray) -> LinkParams:
-        if not self.estimate_damping:
+        if not self.tuning.estimate_damping:
             return self.link
         return replace(self.link, damping=max(float(x[3]), 0.0))
 
@@ -412,7 +423,7 @@ class EKFEstimator(Estimator):
         A[1, 0] = weight / inertia  # ∂ψ''/∂ψ
         A[1, 1] = -link.damping / inertia
         A[1, 2] = mass * (dnum - accel * link.length**2) / inertia  # m ∂ψ''/∂m
-        if self.estimate_damping and x[3] > 0:
+        if self.tuning.estimate_damping and x[3] > 0:
             A[1, 3] = -theta_dot / inertia
         A[1, self.i_bias] = (-1.0 + weight * kappa / link.stiffness) / inertia
         return f, A
@@ -442,6 +453,7 @@ class EKFEstimator(Estimator):
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
         c = self.link.stiffness
         ib = self.i_bias
+        tn = self.tuning
         self.noise.update(t, torque)
         encoder = theta_m
         if self.alignment is not None:  # the encoder on the gauge's time base (estimators.beam_model)
@@ -456,16 +468,16 @@ class EKFEstimator(Estimator):
             return self.mass, self._damping(), False, False, math.nan
         t0, g0 = self._prev
         h = t - t0
-        jac = self.jacobian_fd if self.jacobian == "fd" else self.jacobian_analytic
+        jac = self.jacobian_fd if tn.jacobian == "fd" else self.jacobian_analytic
         F = jac(self.x, t0, h, g0, torque)
         x = self.transition(self.x, t0, h, g0, torque)
         sigma2 = max(self.torque_noise_std**2, self.noise.variance)
         m_prior = self._mass_of(self.x)
         q = np.zeros(self.n)
-        q[1] = self.rate_noise**2 * h + (math.sqrt(sigma2) / self._inertia(m_prior) * h) ** 2
-        q[2] = (self.mass_random_walk / m_prior) ** 2 * h
-        if self.estimate_damping:
-            q[3] = self.damping_random_walk**2 * h
+        q[1] = tn.rate_noise**2 * h + (math.sqrt(sigma2) / self._inertia(m_prior) * h) ** 2
+        q[2] = (tn.mass_random_walk / m_prior) ** 2 * h
+        if tn.estimate_damping:
+            q[3] = tn.damping_random_walk**2 * h
         q[ib] = self.bias_variance_rate * h
         P = F @ self.P @ F.T + np.diag(q)
         if self._reinit_tip:  # after a reset: the tip angle from eq. (4), as at the first sample
@@ -496,12 +508,10 @@ class EKFEstimator(Estimator):
         mass = self.mass
         std = mass * math.sqrt(max(self.P[2, 2], 0.0))
         identified = (
-            not alarm
-            and std <= self.max_relative_std * mass
-            and (self.max_mass_std is None or std <= self.max_mass_std)
+            not alarm and std <= tn.max_relative_std * mass and (tn.max_mass_std is None or std <= tn.max_mass_std)
         )
         self.was_identified = identified  # the detector tests an identified estimate, consistent or not
-        valid = identified and abs(self.statistic) <= self.max_innovation_mean  # consistent with the data
+        valid = identified and abs(self.statistic) <= tn.max_innovation_mean  # consistent with the data
         return mass, self._damping(), valid, alarm, std
 
     def _inertia(self, mass: float) -> float:
@@ -533,18 +543,20 @@ class EKFEstimator(Estimator):
     def _detect(self, t: float, h: float, z: float) -> bool:
         """Feed the normalised innovation ``z`` to the detector; True on an alarm.
 
-        The test is active while the previous estimate was valid and at least ``min_window``
-        after the last reset.
+        The test is active while the previous estimate was identified and at least the detector's
+        ``min_window`` after the last reset (:meth:`~estimators.base.Estimator._count_exceedance`).
         """
-        alpha = 1.0 - math.exp(-h / self.innovation_window)
+        alpha = 1.0 - math.exp(-h / self.tuning.innovation_window)
         self.mean_innovation += alpha * (z - self.mean_innovation)
         self.statistic = self.mean_innovation / math.sqrt(alpha / (2.0 - alpha))
-        det = self.detector
-        if det is None:
-            return False
-        active = self.was_identified and t - self._since_reset >= det.min_window
-        self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
+        self.count, alarm = self._count_exceedance(
+            self.count, self.was_identified, t - self._since_reset, self._exceeds
+        )
         return alarm
 
+    def _exceeds(self) -> bool:
+        """The detector's test: the normalised mean innovation beyond the threshold."""
+        return self.detector is not None and abs(self.statistic) > self.detector.threshold
+
     def _damping(self) -> float:
-        return float(self.x[3]) if self.estimate_damping else self.link.damping
+        return float(self.x[3]) if self.tuning.estimate_damping else self.link.damping

@@ -68,11 +68,12 @@ enters ``y`` at once).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from estimators.base import Estimator, check_optional_positive, check_positive, sensor_figures
+from estimators.base import Estimator, Tuning
 from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.differentiation import StateVariableFilter
@@ -82,6 +83,47 @@ from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env.params import LinkParams, SensorParams
 
 _E, _N, _T, _C, _B, _W = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11), 11, slice(12, 14)  # blocks of Z
+
+
+@dataclass(frozen=True)
+class RLSTuning(Tuning):
+    """The tuning of :class:`RLSEstimator` (the shared fields: :class:`~estimators.base.Tuning`).
+
+    Attributes
+    ----------
+    memory : float
+        Forgetting time constant (s): ``λ = exp(−h / memory)`` per sample of period ``h``.
+    filter_bandwidth : float
+        Pole of the state-variable differentiator (rad/s).
+    mass_prior : float
+        Initial mass estimate (kg).
+    mass_std : float
+        Initial mass standard deviation (kg), ``sqrt(P0[0, 0])``.
+    damping_prior : float, optional
+        Initial damping estimate (N·m·s/rad); None: the ``link``'s ``damping``.
+    damping_std : float
+        Initial damping standard deviation (N·m·s/rad); 0 keeps ``ν`` fixed at its prior.
+    max_mass_std : float, optional
+        If given, ``valid`` also needs ``std`` below this (kg).
+    warmup : float
+        No valid estimate before this long (s) after the first sample and after every reset, and
+        ``P`` is reset this long after a change: the state-variable filter still holds the data
+        from before it (its impulse response falls to 1 % in about ``10 / filter_bandwidth``,
+        0.16 s), and the change itself sets the beam swinging.
+    """
+
+    memory: float = 0.25
+    filter_bandwidth: float = 2 * math.pi * 10.0
+    mass_prior: float = 2.0
+    mass_std: float = 2.0
+    damping_prior: float | None = None
+    damping_std: float = 0.5
+    max_mass_std: float | None = None
+    warmup: float = 0.2
+
+    POSITIVE = (*Tuning.POSITIVE, "memory", "filter_bandwidth", "mass_prior", "mass_std", "max_mass_std")
+    NONNEGATIVE = (*Tuning.NONNEGATIVE, "damping_prior", "damping_std", "warmup")
+    OPTIONAL = ("damping_prior", "max_mass_std")
 
 
 class RLSEstimator(Estimator):
@@ -105,34 +147,12 @@ class RLSEstimator(Estimator):
         default ``SensorParams()``, the paper tier's; not with ``model``, which brings its own.
         In the gain, ``torque_noise_std`` is the measurement noise of the filtered torque; the
         standard error uses the noise estimated from the data instead.
-    memory : float
-        Forgetting time constant (s): ``λ = exp(−h / memory)`` per sample of period ``h``.
-    filter_bandwidth : float
-        Pole of the state-variable differentiator (rad/s).
-    mass_prior : float
-        Initial mass estimate (kg).
-    mass_std : float
-        Initial mass standard deviation (kg), ``sqrt(P0[0, 0])``.
-    damping_prior : float, optional
-        Initial damping estimate (N·m·s/rad); default ``link.damping``.
-    damping_std : float
-        Initial damping standard deviation (N·m·s/rad); 0 keeps ``ν`` fixed at its prior.
-    max_mass_std : float, optional
-        If given, ``valid`` also needs ``std`` below this (kg).
-    warmup : float
-        No valid estimate before this long (s) after the first sample and after every reset, and
-        ``P`` is reset this long after a change: the state-variable filter still holds the data
-        from before it (its impulse response falls to 1 % in about ``10 / filter_bandwidth``,
-        0.16 s), and the change itself sets the beam swinging.
-    max_relative_std : float
-        ``valid`` when ``std / mass`` is at most this (dimensionless).
+    tuning : RLSTuning
+        The forgetting, the differentiator, the priors and the validity rule (:class:`RLSTuning`).
     detector : ChangeDetector or None
         Threshold-and-confirm test on the normalised a-priori residual ``r / sqrt(v max(1, ρ))``
         (dimensionless, ``v`` its predicted variance); an alarm makes the estimate invalid and
         resets ``P`` once the filter has settled. None disables it.
-    quantization_correlation, max_quantization_span : float
-        ``κ`` and the cap of the quantization error's span (:class:`estimators.noise.EncoderSpan`):
-        the encoder's variance in the standard error is ``angle_noise_std²`` times the span.
     outlier_gate : OutlierGate or None
         The single-sample outlier test on the torque (:mod:`estimators.robust`); None disables it.
     gauge_screen : GaugeScreen or None
@@ -146,6 +166,8 @@ class RLSEstimator(Estimator):
     """
 
     name = "rls"
+    tuning_type = RLSTuning
+    tuning: RLSTuning
 
     def __init__(
         self,
@@ -153,58 +175,28 @@ class RLSEstimator(Estimator):
         *,
         model: Any = None,
         sensors: SensorParams | None = None,
-        memory: float = 0.25,
-        filter_bandwidth: float = 2 * math.pi * 10.0,
-        mass_prior: float = 2.0,
-        mass_std: float = 2.0,
-        damping_prior: float | None = None,
-        damping_std: float = 0.5,
-        max_mass_std: float | None = None,
-        warmup: float = 0.2,
-        max_relative_std: float = 0.02,
+        tuning: RLSTuning = RLSTuning(),  # noqa: B008
         detector: ChangeDetector | None = ChangeDetector(threshold=8.0, confirm=3, min_window=0.2),  # noqa: B008
-        quantization_correlation: float = 0.2,
-        max_quantization_span: float = 50.0,
         outlier_gate: OutlierGate | None = OutlierGate(),  # noqa: B008
         gauge_screen: GaugeScreen | None = GaugeScreen(),  # noqa: B008
         fit_check: FitCheck | None = None,
     ) -> None:
         super().__init__()
-        link, sensors = self._configure_model(link, model, sensors)
-        torque_noise_std, angle_noise_std, torque_bias_std, encoder_resolution, full_scale = sensor_figures(sensors)
-        self._configure_inputs(full_scale, outlier_gate, gauge_screen, fit_check)
-        self.link = link if link is not None else LinkParams()
-        if not isinstance(self.link, LinkParams):
-            raise ValueError(f"link must be a LinkParams, got {link!r}")
-        self.memory = check_positive(memory, "memory")
-        self.filter_bandwidth = check_positive(filter_bandwidth, "filter_bandwidth")
-        self.mass_prior = check_positive(mass_prior, "mass_prior")
-        self.mass_std = check_positive(mass_std, "mass_std")
-        prior = self.link.damping if damping_prior is None else damping_prior
-        self.damping_prior = check_positive(prior, "damping_prior", allow_zero=True)
-        self.damping_std = check_positive(damping_std, "damping_std", allow_zero=True)
-        self.torque_noise_std = check_positive(torque_noise_std, "sensors.torque_noise_std")
-        self.max_mass_std = check_optional_positive(max_mass_std, "max_mass_std")
-        self.warmup = check_positive(warmup, "warmup", allow_zero=True)
-        self.angle_noise_std = check_positive(angle_noise_std, "the encoder quantization of sensors", allow_zero=True)
-        self.torque_bias_std = check_positive(torque_bias_std, "sensors.torque_bias_std", allow_zero=True)
-        self.max_relative_std = check_positive(max_relative_std, "max_relative_std")
-        if detector is not None and not isinstance(detector, ChangeDetector):
-            raise ValueError(f"detector must be a ChangeDetector or None, got {detector!r}")
-        self.detector = detector
-        self.encoder_resolution = check_positive(encoder_resolution, "sensors.encoder_resolution")
-        self.quantization_correlation = check_positive(quantization_correlation, "quantization_correlation", True)
-        self.max_quantization_span = check_positive(max_quantization_span, "max_quantization_span")
-        self._p0 = np.diag([self.mass_std**2, self.damping_std**2])
+        self._configure(link, model, sensors, tuning, detector, outlier_gate, gauge_screen, fit_check)
+        if not self.torque_noise_std > 0.0:  # the gain's measurement noise
+            raise ValueError(f"sensors.torque_noise_std must be > 0 for RLS, got {self.torque_noise_std!r}")
+        #: the initial damping estimate (N·m·s/rad): the tuning's, else the link's
+        self.damping_prior = self.link.damping if tuning.damping_prior is None else tuning.damping_prior
+        self._p0 = np.diag([tuning.mass_std**2, tuning.damping_std**2])
         self._restart()
 
     def _restart(self) -> None:
         #: the encoder's angle through the gauge channel's filter and delay (model-aware only)
         self.alignment = ChannelAlignment(self.sensors) if self.model_aware else None
         #: the beam's known terms of the current fit (estimators.beam_model.BeamTerms; model-aware only)
-        self.beam_terms = BeamTerms.of(self.link, self.mass_prior) if self.model_aware else None
-        self.svf = StateVariableFilter(self.filter_bandwidth, 3)
-        self.theta_hat = np.array([self.mass_prior, self.damping_prior])
+        self.beam_terms = BeamTerms.of(self.link, self.tuning.mass_prior) if self.model_aware else None
+        self.svf = StateVariableFilter(self.tuning.filter_bandwidth, 3)
+        self.theta_hat = np.array([self.tuning.mass_prior, self.damping_prior])
         self.P = self._p0.copy()
         self.phi = np.zeros(2)
         self.residual = math.nan  # the last a-priori residual r (N·m)
@@ -216,7 +208,8 @@ class RLSEstimator(Estimator):
         self.rho_num = 0.0  # forgotten sums of r² and of its predicted variance
         self.rho_den = 0.0
         self.noise = TorqueNoise()
-        self.encoder = EncoderSpan(self.encoder_resolution, self.quantization_correlation, self.max_quantization_span)
+        tn = self.tuning
+        self.encoder = EncoderSpan(self.encoder_resolution, tn.quantization_correlation, tn.max_quantization_span)
         self.statistic = 0.0  # the normalised residual the detector tests
         self.count = 0  # detector: consecutive exceedances
         self.was_valid = False  # the previous sample gave a valid estimate
@@ -236,7 +229,7 @@ class RLSEstimator(Estimator):
         self.count = 0
         self.was_valid = False
         self._since_reset = t0
-        self._restart_at = t0 + self.warmup
+        self._restart_at = t0 + self.tuning.warmup
 
     def _restart_fit(self) -> None:
         """``P`` back to ``P0`` (the estimate kept as the new prior), ``Z``'s estimate rows with it.
@@ -246,7 +239,7 @@ class RLSEstimator(Estimator):
         """
         if self.beam_terms is not None:
             mass = self._last.mass  # the last valid value, also while not valid (NaN before one)
-            self.beam_terms = BeamTerms.of(self.link, mass if math.isfinite(mass) else self.mass_prior)
+            self.beam_terms = BeamTerms.of(self.link, mass if math.isfinite(mass) else self.tuning.mass_prior)
         self.P = self._p0.copy()
         Z = self.Z
         Z[_E, :] = 0.0
@@ -300,7 +293,7 @@ class RLSEstimator(Estimator):
             self._u_prev, self._sin_prev, self._t_start, self._t_last = u, math.sin(theta), t, t
             self.encoder.update(theta_m)
             self._since_reset = t
-            return self.mass_prior, self.damping_prior, False, False, math.nan
+            return self.tuning.mass_prior, self.damping_prior, False, False, math.nan
         h = t - self._t_last
         if self._restart_at is not None and t >= self._restart_at:
             self._restart_fit()
@@ -315,7 +308,7 @@ class RLSEstimator(Estimator):
             k_motor = terms.k_motor
             y = y + (terms.k_theta - k_motor) * x[2, 0] - (k_motor / link.stiffness) * x[2, 1]
         phi = np.array([link.length**2 * x[2, 0] + link.gravity * link.length * x[0, 2], x[1, 0]])
-        lam = math.exp(-h / self.memory)
+        lam = math.exp(-h / self.tuning.memory)
         m_hat, nu_hat = self.theta_hat
         # the a-priori residual r = C ξ + b − φᵀ ε and its predicted variance
         C = np.zeros(14)
@@ -348,24 +341,25 @@ class RLSEstimator(Estimator):
         self.rho_num = lam * self.rho_num + r * r
         self.rho_den = lam * self.rho_den + v
         self.P, self.phi, self.gain, self.residual, self.residual_var = P, phi, k, r, v
-        alarm = False
-        det = self.detector
-        if det is not None:  # active while the previous estimate was valid, min_window after a reset
-            active = self.was_valid and t - self._since_reset >= det.min_window
-            self.count, alarm = det.step_exceedance(self.count, active and abs(self.statistic) > det.threshold)
-            if alarm:
-                self._raise_alarm(t)
-                self._reset_window(t)
+        self.count, alarm = self._count_exceedance(self.count, self.was_valid, t - self._since_reset, self._exceeds)
+        if alarm:
+            self._raise_alarm(t)
+            self._reset_window(t)
         mass, damping = float(self.theta_hat[0]), float(self.theta_hat[1])
         std = math.sqrt(max(self.Z[0, 0], 0.0) * max(1.0, self.rho))
+        tn = self.tuning
         valid = (
             not alarm
             and self._restart_at is None
-            and t - self._since_reset >= self.warmup
+            and t - self._since_reset >= tn.warmup
             and mass > 0
             and math.isfinite(mass)
-            and std <= self.max_relative_std * mass
-            and (self.max_mass_std is None or std <= self.max_mass_std)
+            and std <= tn.max_relative_std * mass
+            and (tn.max_mass_std is None or std <= tn.max_mass_std)
         )
         self.was_valid = valid
         return mass, damping, valid, alarm, std
+
+    def _exceeds(self) -> bool:
+        """The detector's test: the normalised a-priori residual beyond the threshold."""
+        return self.detector is not None and abs(self.statistic) > self.detector.threshold

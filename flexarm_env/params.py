@@ -24,17 +24,22 @@ def check_fields(
     whole: tuple[str, ...] = (),
     flags: tuple[str, ...] = (),
     infinite_ok: tuple[str, ...] = (),
+    optional: tuple[str, ...] = (),
+    skip: tuple[str, ...] = (),
 ) -> None:
     """Raise ValueError naming the first field of ``obj`` that is not a valid number.
 
     Every field must be a real number (``bool`` is not one) unless it is named in ``flags``
     (then it must be a ``bool``); it must be finite unless named in ``infinite_ok`` (then
     ``+inf`` is allowed), whole if named in ``whole``, and > 0 or >= 0 if named in ``positive``
-    or ``nonnegative``.
+    or ``nonnegative``. A field named in ``optional`` may also be None; one named in ``skip`` is
+    not checked here (the caller checks it).
     """
     name_of = type(obj).__name__
     for f in fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
+        if f.name in skip or (f.name in optional and value is None):
+            continue
         if f.name in flags:
             if not isinstance(value, bool):
                 raise ValueError(f"{name_of}.{f.name} must be True or False, got {value!r}")

@@ -233,7 +233,9 @@ if __name__ == "__main__":
         for spec in sys.argv[3:] or ("algebraic", "rls", "ekf"):
             print(json.dumps({"estimator": spec, **detection(spec, n)}), flush=True)
     elif sys.argv[1:2] == ["gaps"]:
-        print_gaps(**({"reset_period": float(sys.argv[2])} if len(sys.argv) > 2 else {}))
+        from estimators.algebraic import AlgebraicTuning
+
+        print_gaps(**({"tuning": AlgebraicTuning(reset_period=float(sys.argv[2]))} if len(sys.argv) > 2 else {}))
     else:
         args = sys.argv[2:] if sys.argv[1:2] == ["calibrate"] else sys.argv[1:]
         n = int(args[0]) if args else 200

@@ -8,9 +8,10 @@ from _estimator_cases import NOISE_FREE, STEP_TIME, exact, exact_dt, noisy, step
 
 import estimators
 from estimators import ChangeDetector
-from estimators.algebraic import AlgebraicEstimator
+from estimators.algebraic import AlgebraicEstimator, AlgebraicTuning
 from estimators.algebraic_equations import Window
 from estimators.algebraic_offline import advance
+from estimators.base import Tuning
 from flexarm_env import record
 from flexarm_env.params import LinkParams, SensorParams
 
@@ -45,7 +46,7 @@ def test_at_rest_mass_comes_from_gravity_with_damping_at_its_prior():
     # exp3 before the hammer hit: the arm is at rest at 0°, eq. (9) reduces to the static
     # gravity balance; ν is not identifiable and the fit falls back to m alone with ν = prior.
     rec = exact("exp3", "m3")
-    est = estimators.make("algebraic", damping_prior=0.35, **NOISE_FREE)
+    est = estimators.make("algebraic", tuning=AlgebraicTuning(damping_prior=0.35), **NOISE_FREE)
     series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
     first = int(np.flatnonzero(series.valid)[0])
     assert rec.t[first] < 0.12  # identified at rest (the encoder standing still counts as one correlated error)
@@ -82,7 +83,7 @@ def test_discretization_is_second_order():
     errors = []
     for dt in (4e-3, 2e-3, 1e-3, 5e-4):
         rec = exact_dt("exp2", dt, 0.6)
-        est = estimators.make("algebraic", detector=None, fit_damping=False)
+        est = estimators.make("algebraic", detector=None, tuning=AlgebraicTuning(fit_damping=False))
         series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
         errors.append(abs(series.mass[-1] / rec.payload[0] - 1.0))
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
@@ -113,8 +114,8 @@ def corrupted(rec):
     "kwargs",
     [
         {},
-        {"reset_period": 1.3},
-        {"reset_period": None},
+        {"tuning": AlgebraicTuning(reset_period=1.3)},
+        {"tuning": AlgebraicTuning(reset_period=None)},
         {"detector": None},
         {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05)},
     ],
@@ -151,7 +152,7 @@ def test_offline_path_equals_online_path_through_detector_resets_on_clean_input(
 
 def test_events_periodic_and_explicit_resets():
     rec = exact("exp2", "m2")
-    est = estimators.make("algebraic", reset_period=2.0, detector=None)
+    est = estimators.make("algebraic", tuning=AlgebraicTuning(reset_period=2.0), detector=None)
     series = estimators.run(est, rec.t, rec.theta_m, rec.torque)
     # window B starts at 1 s, then each window restarts every 2 s: a new window every second
     np.testing.assert_allclose(rec.t[series.reset], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], atol=1.5e-3)
@@ -175,7 +176,7 @@ def test_blind_detector_catches_the_hammer_hit():
     # The hit is an external impulse that eq. (5) does not contain: the window spanning it is
     # biased (about -10 % without a reset for m1); the detector restarts the window after it.
     rec = exact("exp3", "m1")
-    one = {"reset_period": None, **NOISE_FREE}  # one window: every reset is the detector's
+    one = {"tuning": AlgebraicTuning(reset_period=None), **NOISE_FREE}  # one window: every reset is the detector's
     with_det = estimators.run(estimators.make("algebraic", **one), rec.t, rec.theta_m, rec.torque)
     without = estimators.run(estimators.make("algebraic", detector=None, **one), rec.t, rec.theta_m, rec.torque)
     assert with_det.alarm.sum() == 1 and 0.2 < rec.t[with_det.alarm][0] < 0.22
@@ -223,8 +224,12 @@ def test_loud_strain_gauge_raises_no_false_alarms_and_ends_as_without_detector(s
     # exp2); the noise-adaptive floor scales with σ̂. The error bound is the physics': without a
     # detector the same recordings end within 0.8 % (seeds 0-9), and within 2 % here.
     rec = record("exp2", payload="m2", seed=seed, sensors=LOUD)
-    with_det = estimators.run(AlgebraicEstimator(reset_period=None), rec.t, rec.theta_m, rec.torque)
-    without = estimators.run(AlgebraicEstimator(detector=None, reset_period=None), rec.t, rec.theta_m, rec.torque)
+    with_det = estimators.run(
+        AlgebraicEstimator(tuning=AlgebraicTuning(reset_period=None)), rec.t, rec.theta_m, rec.torque
+    )
+    without = estimators.run(
+        AlgebraicEstimator(detector=None, tuning=AlgebraicTuning(reset_period=None)), rec.t, rec.theta_m, rec.torque
+    )
     assert abs(without.mass[-1] / rec.payload[-1] - 1.0) < 0.02
     assert with_det.alarm.sum() <= 2
     assert with_det.valid[-1]
@@ -237,8 +242,10 @@ def test_fixed_floor_alone_alarms_on_loud_strain_gauge():
     # validity bound is opened here to keep the detector testing.
     rec = record("exp2", payload="m2", seed=0, sensors=LOUD)
     one = {"max_relative_std": 1.0, "reset_period": None}  # one window: every reset is the detector's
-    fixed = estimators.run(AlgebraicEstimator(noise_floor_factor=0.0, **one), rec.t, rec.theta_m, rec.torque)
-    adaptive = estimators.run(AlgebraicEstimator(**one), rec.t, rec.theta_m, rec.torque)
+    fixed = estimators.run(
+        AlgebraicEstimator(tuning=AlgebraicTuning(noise_floor_factor=0.0, **one)), rec.t, rec.theta_m, rec.torque
+    )
+    adaptive = estimators.run(AlgebraicEstimator(tuning=AlgebraicTuning(**one)), rec.t, rec.theta_m, rec.torque)
     assert fixed.alarm.sum() > 20 and adaptive.alarm.sum() <= 2
 
 
@@ -246,7 +253,9 @@ def test_payload_step_is_detected_within_one_second_on_loud_strain_gauge():
     # 1.15 -> 2.93 kg mid-move at σ = 1.6 N·m: no alarm before the step, the first within 1 s of it
     # (measured 0.19 s, seeds 0-9).
     rec = record(step_scenario(), seed=0, sensors=LOUD)
-    series = estimators.run(AlgebraicEstimator(reset_period=None), rec.t, rec.theta_m, rec.torque)
+    series = estimators.run(
+        AlgebraicEstimator(tuning=AlgebraicTuning(reset_period=None)), rec.t, rec.theta_m, rec.torque
+    )
     t_alarm = rec.t[series.alarm]
     assert not (t_alarm < STEP_TIME).any()
     assert t_alarm.size and t_alarm[0] - STEP_TIME < 1.0
@@ -257,7 +266,10 @@ def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
     # floor only), rejected samples and events: the two paths still agree, and leave the same state.
     rec = record("pick_and_place", seed=3, sensors=LOUD)
     t, th, g, events, _ = corrupted(rec)
-    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05), "max_relative_std": 1.0}
+    kwargs = {
+        "detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05),
+        "tuning": AlgebraicTuning(max_relative_std=1.0),
+    }
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
     b = estimators.run(est_b, t, th, g, events, vectorized=False)
@@ -275,11 +287,17 @@ def test_offline_path_equals_online_path_with_the_noise_adaptive_floor():
 
 def test_bad_arguments_name_the_value():
     with pytest.raises(ValueError, match="noise_floor_factor"):
-        estimators.make("algebraic", noise_floor_factor=-1.0)
+        AlgebraicTuning(noise_floor_factor=-1.0)
     with pytest.raises(ValueError, match="reset_period"):
-        estimators.make("algebraic", reset_period=-1.0)
+        AlgebraicTuning(reset_period=-1.0)
     with pytest.raises(ValueError, match="min_window"):
-        estimators.make("algebraic", min_window=math.nan)
+        AlgebraicTuning(min_window=math.nan)
+    with pytest.raises(ValueError, match="AlgebraicTuning.fit_damping"):
+        AlgebraicTuning(fit_damping=1)
+    with pytest.raises(ValueError, match="tuning must be a AlgebraicTuning"):
+        estimators.make("algebraic", tuning=Tuning())
+    with pytest.raises(ValueError, match="reset_period"):  # the tuning is a dataclass, not loose arguments
+        estimators.make("algebraic", reset_period=1.0)
     with pytest.raises(ValueError, match="threshold"):
         ChangeDetector(threshold=0.0)
     with pytest.raises(ValueError, match="confirm"):
@@ -297,7 +315,10 @@ def test_offline_path_equals_online_path_through_outliers_and_saturation():
     g[spikes[6:9]] = 50.0  # the rail
     g[spikes[9:]] = -1e6
     events[spikes[:2]] = True
-    kwargs = {"detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05), "reset_period": 1.3}
+    kwargs = {
+        "detector": ChangeDetector(threshold=2.0, confirm=1, min_window=0.05),
+        "tuning": AlgebraicTuning(reset_period=1.3),
+    }
     est_a, est_b = AlgebraicEstimator(**kwargs), AlgebraicEstimator(**kwargs)
     a = estimators.run(est_a, t, th, g, events)
     b = estimators.run(est_b, t, th, g, events, vectorized=False)

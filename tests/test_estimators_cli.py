@@ -221,6 +221,7 @@ def test_a_log_is_estimated_as_online_with_the_same_defaults(tmp_path, extra, kw
     # exp2 runs 8 s: the default 2 s periodic resets happen in it, so a CLI default that differs
     # from the estimator's (it once disabled them) changes the estimates.
     import estimators
+    from estimators.algebraic import AlgebraicTuning
 
     rec = noisy("exp2", "m1")
     rows = [(repr(float(t)), repr(float(a)), repr(float(g)), 0) for t, a, g in zip(rec.t, rec.theta_m, rec.torque)]
@@ -229,7 +230,8 @@ def test_a_log_is_estimated_as_online_with_the_same_defaults(tmp_path, extra, kw
     assert main(["estimate", str(log), "--out", str(out), "--estimators", "algebraic", *extra]) == 0
     with (out / "estimates.csv").open() as f:
         mass = np.array([float(r["mass"]) if r["mass"] else np.nan for r in csv.DictReader(f)])
-    online = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+    tuning = AlgebraicTuning(**kwargs)
+    online = estimators.run(estimators.make("algebraic", tuning=tuning), rec.t, rec.theta_m, rec.torque)
     np.testing.assert_allclose(mass, online.mass, rtol=1e-9, equal_nan=True)
 
 
@@ -335,3 +337,31 @@ def test_the_model_aware_estimator_runs_beside_the_paper_one(tmp_path, capsys):
     assert "unknown option 'beam' after '+'" in capsys.readouterr().err
     assert main([*bad[:5], "algebraic+model", "--model", "moon"]) != 0
     assert "unknown preset 'moon'" in capsys.readouterr().err
+
+
+def test_the_sensors_option_gives_the_paper_estimator_the_tiers_sensors_only(tmp_path, capsys):
+    # NAME+sensors is the paper's massless estimator on the log's link, with the --model tier's
+    # sensors (the rig's 0.05 N·m tare bias widens its std); without --model it is refused
+    import estimators
+    from flexarm_env import presets, record
+
+    rec = record("exp2", payload="m1", seed=0, preset="rig")
+    rows = [(repr(float(t)), repr(float(a)), repr(float(g))) for t, a, g in zip(rec.t, rec.theta_m, rec.torque)]
+    log = _write(tmp_path / "rig.csv", rows, header=("t", "theta_m", "torque"))
+    out = tmp_path / "out"
+    spec = "algebraic,algebraic+sensors"
+    assert main(["estimate", str(log), "--out", str(out), "--estimators", spec, "--model", "rig"]) == 0
+    with (out / "estimates.csv").open() as f:
+        table = list(csv.DictReader(f))
+    sensors = presets.get("rig").sensors
+    stds = {}
+    for name, kwargs in (("algebraic", {}), ("algebraic+sensors", {"sensors": sensors})):
+        mine = [r for r in table if r["estimator"] == name]
+        std = np.array([float(r["std"]) if r["std"] else np.nan for r in mine])
+        online = estimators.run(estimators.make("algebraic", **kwargs), rec.t, rec.theta_m, rec.torque)
+        np.testing.assert_array_equal(std, online.std)
+        stds[name] = np.nanmedian(std)
+    assert stds["algebraic+sensors"] > stds["algebraic"]
+    capsys.readouterr()
+    assert main(["estimate", str(log), "--out", str(tmp_path / "o2"), "--estimators", "algebraic+sensors"]) != 0
+    assert "needs --model TIER" in capsys.readouterr().err

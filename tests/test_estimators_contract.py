@@ -11,6 +11,7 @@ from _estimator_cases import NOISE_FREE, STEP_MASSES, STEP_TIME, exact, noisy, r
 
 import estimators
 from estimators import Estimate, EstimateSeries
+from estimators.ekf import EKFTuning
 from flexarm_env.params import LinkParams
 
 NAMES = estimators.available()
@@ -206,7 +207,7 @@ def test_payload_step_is_followed_within_one_second_without_an_oracle(name, nois
 
 def test_ekf_analytic_jacobian_agrees_with_finite_differences():
     for augmented in (False, True):
-        ekf = estimators.make("ekf", estimate_damping=augmented)
+        ekf = estimators.make("ekf", tuning=EKFTuning(estimate_damping=augmented))
         x = np.array([0.3, 0.2, math.log(1.7)] + ([0.25] if augmented else []) + [0.01])
         fd = ekf.jacobian_fd(x, 0.0, 1e-3, 17.3, 17.4)
         an = ekf.jacobian_analytic(x, 0.0, 1e-3, 17.3, 17.4)
@@ -214,14 +215,15 @@ def test_ekf_analytic_jacobian_agrees_with_finite_differences():
         # the bias enters through the torque and the mass through ln m: neither column is zero
         assert abs(an[1, ekf.i_bias]) > 1e-4 and abs(an[1, 2]) > 1e-4
     rec = exact("exp3", "m2")
-    a = estimators.run(estimators.make("ekf", jacobian="analytic", **NOISE_FREE), rec.t, rec.theta_m, rec.torque)
+    analytic = estimators.make("ekf", tuning=EKFTuning(jacobian="analytic"), **NOISE_FREE)
+    a = estimators.run(analytic, rec.t, rec.theta_m, rec.torque)
     b = estimators.run(estimators.make("ekf", **NOISE_FREE), rec.t, rec.theta_m, rec.torque)
     np.testing.assert_allclose(a.mass, b.mass, rtol=1e-5)
 
 
 def test_ekf_internals_are_visible_and_joseph_form_keeps_p_symmetric_positive():
     rec = noisy("exp3", "m2")
-    ekf = estimators.make("ekf", estimate_damping=True)
+    ekf = estimators.make("ekf", tuning=EKFTuning(estimate_damping=True))
     for k in range(600):
         ekf.update(rec.t[k], rec.theta_m[k], rec.torque[k])
     assert np.isfinite(ekf.innovation) and ekf.innovation_var > 0 and ekf.gain.shape == (5,)
@@ -232,8 +234,8 @@ def test_ekf_internals_are_visible_and_joseph_form_keeps_p_symmetric_positive():
     ekf.reset()
     e = ekf.update(rec.t[600], rec.theta_m[600], rec.torque[600])
     assert e.reset and not e.valid
-    assert ekf.P[2, 2] == pytest.approx((ekf.mass_std / ekf.mass_prior) ** 2, rel=0.05)
-    assert abs(ekf.mass / ekf.mass_prior - 1) < 0.1
+    assert ekf.P[2, 2] == pytest.approx((ekf.tuning.mass_std / ekf.tuning.mass_prior) ** 2, rel=0.05)
+    assert abs(ekf.mass / ekf.tuning.mass_prior - 1) < 0.1
 
 
 def test_rls_covariance_reset_on_event_once_the_filter_has_settled():
@@ -246,7 +248,7 @@ def test_rls_covariance_reset_on_event_once_the_filter_has_settled():
     e = rls.update(rec.t[1000], rec.theta_m[1000], rec.torque[1000], event=True)
     assert e.reset and not e.valid
     # invalid at once; P back to P0 once the state-variable filter has forgotten the old payload
-    settle = int(round(rls.warmup / 1e-3))
+    settle = int(round(rls.tuning.warmup / 1e-3))
     for k in range(1001, 1000 + settle):
         assert not rls.update(rec.t[k], rec.theta_m[k], rec.torque[k]).valid
         assert rls.P[0, 0] < 100 * p_before

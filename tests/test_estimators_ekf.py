@@ -7,6 +7,7 @@ import pytest
 from _estimator_cases import NOISE_FREE, exact, noisy
 
 import estimators
+from estimators.ekf import EKFTuning
 
 
 @pytest.mark.parametrize("payload", ["m1", "m2", "m3"])
@@ -43,8 +44,8 @@ def test_the_tare_bias_is_estimated_where_gravity_changes():
 
 def test_bad_arguments_name_the_value():
     with pytest.raises(ValueError, match="mass_prior"):
-        estimators.make("ekf", mass_prior=2000.0)
+        EKFTuning(mass_prior=2000.0)
     with pytest.raises(ValueError, match="max_mass"):
-        estimators.make("ekf", min_mass=2.0, max_mass=1.0)
+        EKFTuning(min_mass=2.0, max_mass=1.0)
     with pytest.raises(ValueError, match="jacobian"):
-        estimators.make("ekf", jacobian="complex-step")
+        EKFTuning(jacobian="complex-step")

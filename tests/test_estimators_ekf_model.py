@@ -18,6 +18,7 @@ from _estimator_cases import NOISE_FREE
 
 import estimators
 from estimators.beam_model import BeamTerms, first_mode_alpha
+from estimators.ekf import EKFTuning
 from flexarm_env import presets, record
 from flexarm_env.params import SensorParams
 from flexarm_env.recording import Recording
@@ -58,7 +59,7 @@ def test_the_paper_tiers_model_gives_the_massless_filter_back():
 @pytest.mark.parametrize("estimate_damping", [False, True])
 def test_the_analytic_tangent_of_the_beam_model_equals_its_finite_differences(estimate_damping):
     # A state in motion, off vertical, with a torque ramp (Γ' enters θ' through κ) and an offset.
-    est = estimators.make("ekf", model=RIG, estimate_damping=estimate_damping, mass_prior=0.8)
+    est = estimators.make("ekf", model=RIG, tuning=EKFTuning(estimate_damping=estimate_damping, mass_prior=0.8))
     kappa = est.beam_terms.k_motor / ((0.8 - MB / 6) * RIG.link.length**2)
     assert 0.02 < kappa < 0.5  # κ = km / J: 0.039 here, so the terms of κ are exercised
     x = est.x.copy()
@@ -137,4 +138,4 @@ def test_bad_models_are_refused_by_name():
     with pytest.raises(ValueError, match="model must be an EnvConfig"):
         estimators.make("ekf", model="rig")
     with pytest.raises(ValueError, match="beam_mass/2"):
-        estimators.make("ekf", model=RIG, mass_prior=0.1)
+        estimators.make("ekf", model=RIG, tuning=EKFTuning(mass_prior=0.1))

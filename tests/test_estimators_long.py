@@ -5,6 +5,7 @@ import pytest
 from _estimator_cases import swap_cycle_scenario
 
 import estimators
+from estimators.algebraic import AlgebraicTuning
 from flexarm_env import record
 
 HOUR = 3600.0
@@ -44,7 +45,7 @@ def test_algebraic_follows_an_hour_of_swaps_blind(hour):
     assert np.mean(series.valid & (np.abs(series.mass / payload - 1) < 0.05)) > 0.9
     # 720 changes; with one window (no periodic reset) the detector alone resets, on most of
     # them (a change of a few per cent, e.g. 1.15 -> 1.18 kg, can pass unnoticed)
-    one = estimators.run(estimators.make("algebraic", reset_period=None, **SEAMS), t, th, g)
+    one = estimators.run(estimators.make("algebraic", tuning=AlgebraicTuning(reset_period=None), **SEAMS), t, th, g)
     assert 360 < one.alarm.sum() < 1000
     np.testing.assert_array_equal(one.alarm, one.reset)  # one window: every reset is an alarm
 
@@ -52,7 +53,9 @@ def test_algebraic_follows_an_hour_of_swaps_blind(hour):
 def test_algebraic_without_resets_stays_finite_over_an_hour(hour):
     # No reset for 3600 s: filters ~τ⁴ ~ 1e15, sums ~τ⁹ ~ 1e32, still finite and well conditioned.
     t, th, g, payload = hour
-    series = estimators.run(estimators.make("algebraic", detector=None, reset_period=None, **SEAMS), t, th, g)
+    series = estimators.run(
+        estimators.make("algebraic", detector=None, tuning=AlgebraicTuning(reset_period=None), **SEAMS), t, th, g
+    )
     assert np.isfinite(series.mass[series.valid]).all() and series.valid[-1]
     assert 1.15 < series.mass[-1] < 2.93  # a long-run average of the payloads
 

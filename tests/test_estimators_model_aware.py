@@ -18,6 +18,7 @@ from _estimator_cases import NOISE_FREE
 from scipy.linalg import eigh
 
 import estimators
+from estimators.algebraic import AlgebraicTuning
 from estimators.beam_model import HEAVY_ALPHA, BeamTerms, ChannelAlignment, first_mode_alpha, frequency_equation
 from flexarm_env import presets, record
 from flexarm_env.beam import BeamModel
@@ -126,7 +127,7 @@ def test_make_takes_a_model_and_refuses_bad_ones():
     with pytest.raises(ValueError, match="model must be an EnvConfig"):
         estimators.make("algebraic", model="rig")
     with pytest.raises(ValueError, match="payload_hint"):
-        estimators.make("algebraic", model=RIG, payload_hint=0.0)
+        AlgebraicTuning(payload_hint=0.0)
 
 
 def test_the_paper_tiers_model_gives_the_paper_estimator_back():
@@ -191,15 +192,15 @@ def test_without_gravity_the_dynamics_alone_give_the_static_payload():
     # moves the fit little here (α = 0.25 instead of 0.236: 6e-5 kg) and is tested against the plant above.
     config = _rig(0.0)
     rec = _exact("exp1", "m1", 0.0)
-    aware, valid = _errors(config, rec, True, reset_period=None)
-    massless, _ = _errors(config, rec, False, reset_period=None)
+    aware, valid = _errors(config, rec, True, tuning=AlgebraicTuning(reset_period=None))
+    massless, _ = _errors(config, rec, False, tuning=AlgebraicTuning(reset_period=None))
     assert valid > 0.2  # valid once the dynamics have identified the mass
     assert np.max(np.abs(aware)) < 1e-4
     assert np.median(np.abs(massless)) > 0.1
 
 
 def test_a_change_of_payload_renews_alpha_from_the_last_valid_estimate():
-    est = estimators.make("algebraic", model=RIG, payload_hint=4.0)
+    est = estimators.make("algebraic", model=RIG, tuning=AlgebraicTuning(payload_hint=4.0))
     assert est.beam_terms.alpha == pytest.approx(first_mode_alpha(4.0 - MB / 2, MB))
     rec = _exact("exp3", "m1")
     estimators.run(est, rec.t, rec.theta_m, rec.torque)
@@ -276,11 +277,11 @@ def test_the_detectors_floor_follows_the_models_tare_bias():
     assert estimators.make("algebraic").residual_floor == pytest.approx(FLOOR_PER_BIAS * 0.01) == 0.0125
     aware = estimators.make("algebraic", model=RIG)
     assert aware.residual_floor == pytest.approx(FLOOR_PER_BIAS * RIG.sensors.torque_bias_std)
-    assert estimators.make("algebraic", model=RIG, residual_floor=0.02).residual_floor == 0.02
+    assert estimators.make("algebraic", model=RIG, tuning=AlgebraicTuning(residual_floor=0.02)).residual_floor == 0.02
     quiet = SensorParams(torque_bias_std=0.0)
     assert estimators.make("algebraic", sensors=quiet).residual_floor == 0.0125  # never below the paper's
     rec = record("exp1", payload="m1", seed=0, preset="rig")
     estimators.run(aware, rec.t, rec.theta_m, rec.torque)
-    paper_floor = estimators.make("algebraic", model=RIG, residual_floor=0.0125)
+    paper_floor = estimators.make("algebraic", model=RIG, tuning=AlgebraicTuning(residual_floor=0.0125))
     estimators.run(paper_floor, rec.t, rec.theta_m, rec.torque)
     assert aware.alarm_times == [] and len(paper_floor.alarm_times) >= 1, (aware.alarm_times, paper_floor.alarm_times)

@@ -17,6 +17,7 @@ from _estimator_cases import NOISE_FREE
 
 import estimators
 from estimators.beam_model import BeamTerms, first_mode_alpha
+from estimators.rls import RLSTuning
 from flexarm_env import presets, record
 from flexarm_env.params import SensorParams
 from flexarm_env.recording import Recording
@@ -94,7 +95,7 @@ def test_on_the_exact_beam_the_model_aware_rls_reads_the_static_payload():
 
 
 def test_beam_terms_start_at_the_prior_and_follow_the_last_valid_estimate():
-    est = estimators.make("rls", model=RIG, mass_prior=4.0, **NOISE_FREE)
+    est = estimators.make("rls", model=RIG, tuning=RLSTuning(mass_prior=4.0), **NOISE_FREE)
     assert est.beam_terms == BeamTerms.of(RIG.link, 4.0)
     rec = record("exp2", payload="m1", preset="rig", noise=False)
     s = estimators.run(est, rec.t, rec.theta_m, rec.torque, events=(rec.t >= 1.0) & (rec.t < 1.001))

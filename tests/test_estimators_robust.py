@@ -97,7 +97,7 @@ def test_a_hundred_times_the_strain_gauge_noise_gives_no_confident_garbage(name,
     assert np.isfinite(s.mass[s.valid]).all()
     assert longest_stale_valid(rec.t, s, rec.payload) <= 0.05
     if name == "ekf":  # the mass state stays a mass, and moves with the data
-        assert est.min_mass < est.mass < est.max_mass
+        assert est.tuning.min_mass < est.mass < est.tuning.max_mass
 
 
 def test_rls_follows_blind_swaps_every_half_second():

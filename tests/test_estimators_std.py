@@ -7,6 +7,7 @@ import pytest
 from _estimator_cases import PAPER_CASES, calibration
 
 import estimators
+from estimators.algebraic import AlgebraicTuning
 from estimators.algebraic_equations import Window
 from estimators.algebraic_offline import advance
 from flexarm_env import record
@@ -31,7 +32,7 @@ def _monte_carlo(rec, torque_std, angle_std, runs=120):
         if angle_std
         else SensorParams(torque_bias_std=0.0, quantize=False)
     )
-    kwargs = {"detector": None, "sensors": sensors, "max_quantization_span": 1.0}
+    kwargs = {"detector": None, "sensors": sensors, "tuning": AlgebraicTuning(max_quantization_span=1.0)}
     idx = np.searchsorted(rec.t, TIMES)
     rng = np.random.default_rng(0)
     masses, stds = [], []
@@ -91,7 +92,7 @@ def test_std_covers_the_error_where_the_noise_model_holds(name):
         g = rec.torque + rng.normal(0.0, 0.025, rec.t.size)
         kwargs = {"sensors": SensorParams(torque_bias_std=0.0)}
         if name != "rls":
-            kwargs["max_quantization_span"] = 1.0
+            kwargs["tuning"] = estimators.classes()[name].tuning_type(max_quantization_span=1.0)
         s = estimators.run(estimators.make(name, **kwargs), rec.t, th, g)
         inside += int((s.valid & (np.abs(s.mass - rec.payload) <= 2.0 * s.std)).sum())
         count += int(s.valid.sum())

@@ -61,13 +61,18 @@ def test_no_estimate_is_valid_without_excitation(name):
 def test_valid_is_std_over_mass_below_a_configurable_bound(name):
     rec = record("exp2", payload="m2", seed=0)
     loose = estimators.run(estimators.make(name), rec.t, rec.theta_m, rec.torque)
-    tight = estimators.run(estimators.make(name, max_relative_std=0.002), rec.t, rec.theta_m, rec.torque)
+    tight = estimators.run(
+        estimators.make(name, tuning=estimators.classes()[name].tuning_type(max_relative_std=0.002)),
+        rec.t,
+        rec.theta_m,
+        rec.torque,
+    )
     for s, bound in ((loose, 0.02), (tight, 0.002)):
         assert (s.std[s.valid] <= bound * s.mass[s.valid]).all()
     assert tight.valid.sum() < loose.valid.sum()
     assert tight.valid.any()
     with pytest.raises(ValueError, match="max_relative_std"):
-        estimators.make(name, max_relative_std=0.0)
+        estimators.classes()[name].tuning_type(max_relative_std=0.0)
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -5,6 +5,7 @@ import pytest
 from _estimator_cases import STEP_TIME, exact, recovery_time, step
 
 import estimators
+from estimators.algebraic import AlgebraicTuning
 
 
 @pytest.mark.parametrize("scenario", ["exp1", "exp2"])
@@ -16,7 +17,7 @@ def test_periodic_resets_leave_no_gap(scenario):
     assert s.valid[first:].all()
     assert np.abs(s.mass[first:] / 1.69 - 1).max() < 0.005
     # one window, reset every 2 s, leaves a gap at every reset (the behaviour before)
-    single = estimators.make("algebraic", reset_period=2.0)
+    single = estimators.make("algebraic", tuning=AlgebraicTuning(reset_period=2.0))
     single_windows = estimators.run(_one_window(single), rec.t, rec.theta_m, rec.torque)
     assert not single_windows.valid[first:].all()
 
@@ -32,7 +33,7 @@ def _one_window(est):
                 self.pair_origin = self.windows[0].origin
             return out
 
-    one = OneWindow(reset_period=est.reset_period)
+    one = OneWindow(tuning=est.tuning)
     one.batch = None  # the online path
     return one
 
@@ -58,6 +59,6 @@ def test_a_detected_change_is_invalid_at_once_and_the_new_window_takes_over():
 
 def test_no_period_is_one_window():
     rec = exact("exp2", "m2")
-    est = estimators.make("algebraic", reset_period=None)
+    est = estimators.make("algebraic", tuning=AlgebraicTuning(reset_period=None))
     s = estimators.run(est, rec.t, rec.theta_m, rec.torque)
     assert est.windows[1] is None and not s.reset.any()
