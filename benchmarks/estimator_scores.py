@@ -21,7 +21,8 @@ the true payload ``info["payload"]`` (``Recording.payload``):
   given), in total and per simulated hour; and, on a tier whose pick-and-place has blind swaps
   (``hard``), over ``--detect-episodes`` pick-and-place episodes, every blind grasp or release
   during motion: found within :data:`DETECT_WITHIN` (0.3 s) by an alarm, back valid within 5 %
-  within :data:`BACK_WITHIN` (0.6 s) and staying there until the next change, and the time flagged
+  within :data:`BACK_WITHIN` (0.6 s) and staying there until the next grasp or release (also with
+  the rejected samples not counted against it; a leak does not end a swap's window), and the time flagged
   valid while more than 10 % off outside the 0.6 s grace after each change (the gripper flag's
   changes are given as events).
 - **broken gauges** (:data:`GAUGE_CASES`): a paper-tier exp2 recording (seed 0) with the torque
@@ -257,9 +258,13 @@ def bound_times(rec: Recording, series: EstimateSeries, tier: str) -> dict[str, 
 
 
 def swap_windows(rec: Recording) -> list[tuple[float, float, bool, bool]]:
-    """Each grasp or release of ``rec``: (time, next change or the end, blind, during motion)."""
+    """Each grasp or release of ``rec``: (time, next grasp or release or the end, blind, during motion).
+
+    A leak does not end a window: the grasped object that starts to leak 10 ms after its grasp is
+    still that grasp's swap, and the payload it is scored against (``rec.payload``) follows the leak.
+    """
     events = [e for e in rec.scenario.events if e.kind in ("grasp", "release")]
-    times = [e.time for e in rec.scenario.events] + [float(rec.t[-1])]
+    times = [e.time for e in events] + [float(rec.t[-1])]
     rate = np.gradient(rec.theta_ref, rec.t)
     out = []
     for e in events:
@@ -270,9 +275,11 @@ def swap_windows(rec: Recording) -> list[tuple[float, float, bool, bool]]:
 
 
 def swap_scores(rec: Recording, series: EstimateSeries, alarm_times: Sequence[float]) -> list[dict[str, Any]]:
-    """Every blind grasp or release during motion of ``rec``: the delay of the first alarm after it
-    (s, inf when none before the next change) and the time until the valid estimate is within 5 %
-    and stays there until the next change (s, inf when never)."""
+    """Every blind grasp or release during motion of ``rec`` (:func:`swap_windows`): the delay of the
+    first alarm after it (s, inf when none before the next grasp or release), the time until the
+    valid estimate is within 5 % and stays there until then (s, inf when never), and the same with
+    the rejected samples (a dropout, a stuck reading: no new estimate, ``valid`` False by the
+    contract) not counted against it."""
     alarms = np.asarray(alarm_times, dtype=float)
     with np.errstate(invalid="ignore"):
         good = series.valid & (np.abs(series.mass / rec.payload - 1.0) <= BACK_TOL)
@@ -282,13 +289,7 @@ def swap_scores(rec: Recording, series: EstimateSeries, alarm_times: Sequence[fl
             continue
         hit = alarms[(alarms > t0) & (alarms < t1)]
         idx = np.flatnonzero((rec.t > t0) & (rec.t < t1))
-        miss = idx[~good[idx]]
-        if miss.size == 0:
-            back = 0.0
-        elif miss[-1] == idx[-1]:
-            back = math.inf
-        else:
-            back = float(rec.t[miss[-1]] + rec.dt - t0)
+        back, back_unrejected = (_back_time(rec, idx, ok, t0) for ok in (good, good | series.rejected))
         k = int(np.searchsorted(rec.t, t0))
         rows.append(
             {
@@ -297,9 +298,20 @@ def swap_scores(rec: Recording, series: EstimateSeries, alarm_times: Sequence[fl
                 "mass_after": round(float(rec.payload[min(k + 1, rec.t.size - 1)]), 6),
                 "detect_delay_s": float(hit[0] - t0) if hit.size else math.inf,
                 "back_s": back,
+                "back_unrejected_s": back_unrejected,
             }
         )
     return rows
+
+
+def _back_time(rec: Recording, idx: np.ndarray, ok: np.ndarray, t0: float) -> float:
+    """The time (s from ``t0``) from which ``ok`` holds on the samples ``idx`` to their end; inf if not at the end."""
+    miss = idx[~ok[idx]]
+    if miss.size == 0:
+        return 0.0
+    if miss[-1] == idx[-1]:
+        return math.inf
+    return float(rec.t[miss[-1]] + rec.dt - t0)
 
 
 # ---------------------------------------------------------------------------- broken gauges
@@ -568,6 +580,12 @@ def summarise(
                 add(tier, spec, "blind_swaps_in_motion", len(found), n=len(sw))
                 add(tier, spec, "found_within_0.3s", sum(r["detect_delay_s"] <= DETECT_WITHIN for r in found))
                 add(tier, spec, "back_within_5pct_0.6s", sum(r["back_s"] <= BACK_WITHIN for r in found))
+                add(
+                    tier,
+                    spec,
+                    "back_unrejected_within_5pct_0.6s",
+                    sum(r["back_unrejected_s"] <= BACK_WITHIN for r in found),
+                )
                 delays = [r["detect_delay_s"] for r in found]
                 add(tier, spec, "detect_delay_median_s", float(np.median(delays)) if delays else math.nan)
                 add(tier, spec, "garbage_s", sum(r["garbage_s"] for r in sw), n=len(sw))
@@ -671,18 +689,20 @@ def markdown(
             n = _figure(summary, t, s, "blind_swaps_in_motion")
             swaps = "–"
             if n is not None:
-                found, back = (
+                found, back, back_unrejected = (
                     _figure(summary, t, s, "found_within_0.3s"),
                     _figure(summary, t, s, "back_within_5pct_0.6s"),
+                    _figure(summary, t, s, "back_unrejected_within_5pct_0.6s"),
                 )
                 med = _figure(summary, t, s, "detect_delay_median_s")
                 garbage, total = _figure(summary, t, s, "garbage_s"), _figure(summary, t, s, "swaps_s")
                 swaps = (
                     f"{_num(found)}/{_num(n)} | {_num(med, '{:.3f}')} | {_num(back)}/{_num(n)} | "
+                    f"{_num(back_unrejected)}/{_num(n)} | "
                     f"{_num(garbage, '{:.1f}')} of {_num(total, '{:.0f}')}"
                 )
             else:
-                swaps = "– | – | – | –"
+                swaps = "– | – | – | – | –"
             if fa is not None:
                 alarms = f"{_num(fa)} ({_num(eps)} episodes) in {_num(dur, '{:.0f}')} s | {_num(per_h, '{:.0f}')}"
             else:
@@ -693,11 +713,13 @@ def markdown(
         f"three seeds and two pick-and-place runs whose objects weigh nothing, per block of 20), and, where the "
         f"tier has blind swaps, over "
         f"{args.detect_episodes} pick-and-place episodes: blind swaps in motion found within {DETECT_WITHIN} s, "
-        f"the median delay of the first alarm (s, ∞: none before the next change), back valid within "
-        f"{100 * BACK_TOL:.0f} % within {BACK_WITHIN} s, and the time valid while more than {100 * GARBAGE_TOL:.0f} % "
-        f"off outside {GRACE} s after each change (s of the episodes' total):\n\n"
+        f"the median delay of the first alarm (s, ∞: none before the next grasp or release), back valid within "
+        f"{100 * BACK_TOL:.0f} % within {BACK_WITHIN} s and staying there until the next grasp or release (and the "
+        f"same with the rejected samples, dropouts and stuck readings, not counted against it), and the time valid "
+        f"while more than {100 * GARBAGE_TOL:.0f} % off outside {GRACE} s after each change (s of the episodes' "
+        "total); a leak that starts after a grasp does not end the grasp's window:\n\n"
         "| tier | estimator | false alarms | per hour | found ≤ 0.3 s | median delay | back ≤ 0.6 s | "
-        "valid and > 10 % off |\n|---|---|---|---|---|---|---|---|\n" + "".join(rows)
+        "back ≤ 0.6 s, rejected aside | valid and > 10 % off |\n|---|---|---|---|---|---|---|---|---|\n" + "".join(rows)
     )
     names = list(dict.fromkeys(g["case"] for g in gauges))
     gauge_rows = []
@@ -911,4 +933,5 @@ SWAP_COLUMNS = [
     "mass_after",
     "detect_delay_s",
     "back_s",
+    "back_unrejected_s",
 ]

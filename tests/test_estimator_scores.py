@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 
@@ -199,6 +200,25 @@ def test_a_blind_swap_in_motion_is_timed_from_the_swap_to_the_alarm_and_to_the_e
     # garbage (valid and > 10 % off) outside 0.6 s after each change: 1.6-2.0 s
     episode = scores.episode_row(rec, s, [])
     assert episode["garbage_s"] == pytest.approx(0.4)
+
+
+def test_a_leak_after_a_grasp_does_not_end_its_window_and_rejected_samples_are_counted_apart():
+    from flexarm_env.scenarios import PayloadEvent
+
+    rec, s = _blind_grasp(2.0, good_from=1.25)
+    # the grasped object starts to leak 10 ms after its grasp (the hard tier's pick-and-place): the
+    # grasp is still scored up to the release, against the payload that follows the leak
+    grasp, release = rec.scenario.events
+    leak = PayloadEvent(1.01, 2.0, "leak", duration=0.5)
+    rec = dataclasses.replace(rec, scenario=dataclasses.replace(rec.scenario, events=(grasp, leak, release)))
+    (row,) = scores.swap_scores(rec, s, [1.1])
+    assert row["detect_delay_s"] == pytest.approx(0.1) and row["back_s"] == pytest.approx(0.25)
+    # a dropout at 1.8 s (rejected, so not valid by the contract, the mass held): the strict time
+    # runs past it, the time with rejected samples aside does not
+    rejected = (rec.t >= 1.8) & (rec.t < 1.81)
+    s = dataclasses.replace(s, valid=s.valid & ~rejected, rejected=rejected)
+    (row,) = scores.swap_scores(rec, s, [1.1])
+    assert row["back_s"] == pytest.approx(0.81) and row["back_unrejected_s"] == pytest.approx(0.25)
 
 
 def test_a_fit_spec_is_scored_with_the_lack_of_fit_test():
