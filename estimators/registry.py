@@ -51,7 +51,8 @@ def make(name: str, **kwargs: Any) -> Estimator:
     name : str
         ``"algebraic"``, ``"rls"`` or ``"ekf"`` (see :func:`available`).
     **kwargs
-        Constructor arguments of the estimator (``link=LinkParams(...)`` and its tuning values).
+        Constructor arguments of the estimator (``link=``, ``sensors=`` or ``model=``, ``tuning=`` its
+        tuning dataclass, and the tests: ``detector=``, ``outlier_gate=``, ``gauge_screen=``, ``fit_check=``).
 
     Raises
     ------
