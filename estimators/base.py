@@ -283,8 +283,8 @@ class Estimator(ABC):
     sample) and :meth:`_restart` (back to the constructed state), and call :meth:`_configure`
     from their constructor. The base class validates the inputs,
     rejects non-finite, saturated and outlying samples, screens the gauge (frozen readings,
-    offset steps) and keeps the last estimate. A detector's alarm is raised through
-    :meth:`_raise_alarm`, the same way in every estimator.
+    offset steps) and keeps the last estimate. A detector is gated by :meth:`_count_exceedance`
+    and its alarm raised through :meth:`_raise_alarm`, the same way in every estimator.
     """
 
     #: ``|Γ|`` at or beyond this is a saturated reading (N·m), the sensors' full scale (:meth:`_configure`).
