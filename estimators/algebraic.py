@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import partial
 from typing import Any
 
 from estimators.algebraic_equations import Window, source_variance
@@ -360,7 +359,7 @@ class AlgebraicEstimator(Estimator):
                 damping = self.damping_prior
             elif best is None or std < best[2]:
                 best = (mass, damping, std)
-            w.count, hit = self._count_exceedance(w.count, w.was_valid, tau, partial(self._exceeds, w, t, tau, sigma2))
+            w.count, hit = self._count_exceedance(w.count, w.was_valid, tau, self._exceeds, w, t, tau, sigma2)
             alarm = alarm or hit
             quiet = quiet and w.count == 0
             w.was_valid = valid

@@ -243,15 +243,22 @@ class Tuning:
     quantization_correlation: float = 0.2
     max_quantization_span: float = 50.0
 
-    #: The fields that must be > 0, >= 0, may be None, or are flags (each subclass extends them).
+    #: The fields that must be > 0, >= 0, may be None, are flags, or are not numbers (the subclass
+    #: checks those itself); each subclass extends them.
     POSITIVE: ClassVar[tuple[str, ...]] = ("max_relative_std", "max_quantization_span")
     NONNEGATIVE: ClassVar[tuple[str, ...]] = ("quantization_correlation",)
     OPTIONAL: ClassVar[tuple[str, ...]] = ()
     FLAGS: ClassVar[tuple[str, ...]] = ()
+    OTHER: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
         check_fields(
-            self, positive=self.POSITIVE, nonnegative=self.NONNEGATIVE, optional=self.OPTIONAL, flags=self.FLAGS
+            self,
+            positive=self.POSITIVE,
+            nonnegative=self.NONNEGATIVE,
+            optional=self.OPTIONAL,
+            flags=self.FLAGS,
+            skip=self.OTHER,
         )
 
 
@@ -372,20 +379,20 @@ class Estimator(ABC):
         self._screen = ScreenState(gauge_screen, outlier_gate)
 
     def _count_exceedance(
-        self, count: int, armed: bool, elapsed: float, exceeds: Callable[[], bool]
+        self, count: int, armed: bool, elapsed: float, exceeds: Callable[..., bool], *args: Any
     ) -> tuple[int, bool]:
         """The change detector's gating, the same in every estimator: ``(count, alarm)`` after a sample.
 
         The test is active while the previous estimate was identified (``armed``) and at least the
         detector's ``min_window`` (s) after the last reset (``elapsed``, s); only then is
-        ``exceeds()`` (the estimator's own test of its statistic) asked. ``count`` is the run of
+        ``exceeds(*args)`` (the estimator's own test of its statistic) asked. ``count`` is the run of
         consecutive exceedances before the sample (:meth:`ChangeDetector.step_exceedance`). No
         detector: ``(0, False)``.
         """
         det = self.detector
         if det is None:
             return 0, False
-        return det.step_exceedance(count, armed and elapsed >= det.min_window and exceeds())
+        return det.step_exceedance(count, armed and elapsed >= det.min_window and exceeds(*args))
 
     def fit_state(self) -> FitState | None:
         """The lack-of-fit test's running state (None without a ``fit_check``), made on first use

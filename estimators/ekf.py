@@ -82,7 +82,7 @@ from estimators.lack_of_fit import FitCheck
 from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env import dynamics
-from flexarm_env.params import LinkParams, SensorParams, check_fields
+from flexarm_env.params import LinkParams, SensorParams
 
 JACOBIANS = ("fd", "analytic")
 
@@ -204,18 +204,12 @@ class EKFTuning(Tuning):
     NONNEGATIVE = (*Tuning.NONNEGATIVE, "rate_noise", "mass_random_walk", "damping_random_walk")
     OPTIONAL = ("max_mass_std",)
     FLAGS = ("estimate_damping",)
+    OTHER = ("jacobian",)
 
     def __post_init__(self) -> None:
         if self.jacobian not in JACOBIANS:
             raise ValueError(f"EKFTuning.jacobian must be one of {JACOBIANS}, got {self.jacobian!r}")
-        check_fields(
-            self,
-            positive=self.POSITIVE,
-            nonnegative=self.NONNEGATIVE,
-            optional=self.OPTIONAL,
-            flags=self.FLAGS,
-            skip=("jacobian",),
-        )
+        super().__post_init__()
         if not self.max_mass > self.min_mass:
             raise ValueError(f"EKFTuning.max_mass must exceed min_mass, got {self.max_mass!r} <= {self.min_mass!r}")
         if not self.min_mass <= self.mass_prior <= self.max_mass:
