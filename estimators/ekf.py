@@ -1,4 +1,4 @@
-"""Extended Kalman filter on ``[θt, θt', μ = ln m (, ν), b]``: a baseline.
+"""Extended Kalman filter on ``[θt, θt', μ = ln m (, ν)(, ρ), b]``: a baseline.
 
 Model
 -----
@@ -56,12 +56,24 @@ taken at the mass prior, then at the last valid estimate at every reset. With ``
 the massless filter on ``ψ = θt``. The derivative ``m ∂a/∂m`` of the tip's acceleration
 ``a = ψ''`` in the analytic Jacobian takes ``∂J/∂m = l²`` and ``∂κ/∂m = −κ l²/J`` into account.
 
+A model whose payloads leak (the ``hard`` tier's pick-and-place) adds the payload's rate
+``ρ = μ'`` to the state, before ``b``: ``μ ← μ + h ρ`` over each step (the dynamics of the step
+take the mass at its start), ``ρ`` a random walk of the leaks' second moment
+(:func:`estimators.payload_process.leak_rate_variance`; ``EKFTuning.mass_rate_random_walk``
+sets it instead), reset to a known zero with the mass. A linear leak is then followed without
+lag; a random walk of ``μ`` alone falls behind it by ``ρ / √(q_μ I)`` (``I`` the data's
+information on ``μ`` per second), many standard errors at the leaks' rates.
+
 Change detection
 ----------------
 A payload change biases the innovations. The detector tests their exponentially weighted mean
 ``ē ← ē + α (e/√S − ē)``, ``α = 1 − exp(−h / innovation_window)``, divided by its standard
 deviation for white unit innovations, ``sqrt(α / (2 − α))``. An alarm, ``reset()`` and
 ``event=True`` re-initialise the mass state and the tip's covariance (see :meth:`EKFEstimator._reset_window`).
+Between a change and its alarm the filter has explained part of the change by the gauge's offset
+(at rest the two are one to the gauge), so an alarm first takes ``b`` back to its value at the
+last sample whose statistic was within ``settled_statistic``, with the square of the change since
+added to ``P_bb`` (:meth:`EKFEstimator._restore_bias`).
 ``valid`` needs ``std / mass <= max_relative_std`` and that statistic within
 ``max_innovation_mean``: a filter whose innovations are biased is not consistent with the data.
 The derivations and the checks are in ``docs/estimators.md``.
@@ -80,6 +92,7 @@ from estimators.beam_model import BeamTerms, ChannelAlignment
 from estimators.detectors import ChangeDetector
 from estimators.lack_of_fit import FitCheck
 from estimators.noise import EncoderSpan, TorqueNoise
+from estimators.payload_process import leak_rate_variance
 from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env import dynamics
 from flexarm_env.params import LinkParams, SensorParams
@@ -168,6 +181,14 @@ class EKFTuning(Tuning):
     max_innovation_mean : float
         ``valid`` also needs the detector's statistic (the normalised mean innovation) within
         this (dimensionless): a filter whose innovations are biased is not consistent with the data.
+    settled_statistic : float
+        The detector's statistic within which the offset state counts as settled (dimensionless):
+        an alarm takes ``b`` back to its last settled value, with the change since as its added
+        variance (:meth:`EKFEstimator._restore_bias`).
+    mass_rate_random_walk : float, optional
+        Random walk of the payload's rate ``ρ = (ln m)'`` (1/s/√s); > 0 adds ``ρ`` to the state
+        (module doc). None (the default): the model's leaks
+        (:func:`estimators.payload_process.leak_rate_variance`), none without a model.
     """
 
     mass_prior: float = 2.0
@@ -186,6 +207,8 @@ class EKFTuning(Tuning):
     max_mass: float = 1000.0
     innovation_window: float = 0.02
     max_innovation_mean: float = 12.0
+    settled_statistic: float = 3.0
+    mass_rate_random_walk: float | None = None
 
     POSITIVE = (
         *Tuning.POSITIVE,
@@ -200,9 +223,16 @@ class EKFTuning(Tuning):
         "max_mass",
         "innovation_window",
         "max_innovation_mean",
+        "settled_statistic",
     )
-    NONNEGATIVE = (*Tuning.NONNEGATIVE, "rate_noise", "mass_random_walk", "damping_random_walk")
-    OPTIONAL = ("max_mass_std",)
+    NONNEGATIVE = (
+        *Tuning.NONNEGATIVE,
+        "rate_noise",
+        "mass_random_walk",
+        "damping_random_walk",
+        "mass_rate_random_walk",
+    )
+    OPTIONAL = ("max_mass_std", "mass_rate_random_walk")
     FLAGS = ("estimate_damping",)
     OTHER = ("jacobian",)
 
@@ -217,7 +247,8 @@ class EKFTuning(Tuning):
 
 
 class EKFEstimator(Estimator):
-    """EKF on ``[θt, θt', ln m, b]`` (``[θt, θt', ln m, ν, b]`` with ``estimate_damping``).
+    """EKF on ``[θt, θt', ln m, b]`` (``ν`` after ``ln m`` with ``estimate_damping``, then ``ρ = (ln m)'``
+    for a model whose payloads leak).
 
     Parameters
     ----------
@@ -274,8 +305,17 @@ class EKFEstimator(Estimator):
         if not self.torque_noise_std > 0.0:  # the least σΓ of the process and the measurement
             raise ValueError(f"sensors.torque_noise_std must be > 0 for the EKF, got {self.torque_noise_std!r}")
         tn = tuning
-        self.n = 5 if tn.estimate_damping else 4
+        #: growth of the variance of the payload's rate ``ρ = (ln m)'`` (1/s³): the tuning's, else the
+        #: model's leaks (:func:`estimators.payload_process.leak_rate_variance`; 0 without a model)
+        self.leak_rate_variance = (
+            tn.mass_rate_random_walk**2
+            if tn.mass_rate_random_walk is not None
+            else (leak_rate_variance(model) if self.model_aware else 0.0)
+        )
+        self.n = 4 + int(tn.estimate_damping) + int(self.leak_rate_variance > 0.0)
         self.i_bias = self.n - 1
+        #: index of ``ρ`` in the state, None without it
+        self.i_rate = self.n - 2 if self.leak_rate_variance > 0.0 else None
         # the beam with mass: the static payload is at least Mb/2 (J > 0 above Mb/6)
         floor = max(tn.min_mass, 0.5 * self.link.beam_mass) if self.model_aware else tn.min_mass
         if self.model_aware and not floor <= tn.mass_prior:
@@ -289,16 +329,22 @@ class EKFEstimator(Estimator):
         )
         stds = [tn.angle_std, tn.rate_std, tn.mass_std / tn.mass_prior]
         stds += [tn.damping_std] if tn.estimate_damping else []
+        stds += [0.0] if self.i_rate is not None else []  # the rate starts known: zero
         stds += [self.torque_bias_std]
         self._p0 = np.diag(np.square(stds))
-        # finite-difference steps, scaled by each state's initial standard deviation (1 mN·m for a fixed bias)
-        self._fd = tn.fd_step * np.array(stds[:-1] + [self.torque_bias_std or 1e-3])
+        # finite-difference steps, scaled by each state's initial standard deviation (1 mN·m for a
+        # fixed bias, 1e-3/s for the rate)
+        steps = stds[:-1] + [self.torque_bias_std or 1e-3]
+        if self.i_rate is not None:
+            steps[self.i_rate] = 1e-3
+        self._fd = tn.fd_step * np.array(steps)
         self._restart()
 
     # ------------------------------------------------------------------ state
     def _restart(self) -> None:
         tn = self.tuning
-        x = [0.0, 0.0, math.log(tn.mass_prior)] + ([self.link.damping] if tn.estimate_damping else []) + [0.0]
+        x = [0.0, 0.0, math.log(tn.mass_prior)] + ([self.link.damping] if tn.estimate_damping else [])
+        x += [0.0] * (self.n - len(x))  # the rate (if any) and the offset
         self.x = np.array(x)
         self.P = self._p0.copy()
         self.F = np.eye(self.n)
@@ -314,10 +360,28 @@ class EKFEstimator(Estimator):
         self._since_reset = math.nan  # time of the last (re)initialisation of the mass state (s); NaN: none yet
         self._reinit_tip = False  # take the tip angle from the next sample
         self._prev: tuple[float, float] | None = None  # (t, Γ) of the previous sample
+        #: the offset state at the last sample whose detector statistic was settled (N·m; NaN: none yet)
+        self._settled_bias = math.nan
         #: the encoder's angle through the gauge channel's filter and delay (model-aware only)
         self.alignment = ChannelAlignment(self.sensors) if self.model_aware else None
         #: the beam's known terms of the filter's model (estimators.beam_model.BeamTerms; model-aware only)
         self.beam_terms = BeamTerms.of(self.link, tn.mass_prior) if self.model_aware else None
+
+    def _restore_bias(self) -> None:
+        """At an alarm: the offset state back to its last settled value, the change since as its variance.
+
+        Between a payload change and its alarm the filter explains the change's torque partly by
+        the gauge's offset ``b``; at rest the two are the same to the gauge. ``b`` is taken back to
+        its value at the last sample whose detector statistic was within ``settled_statistic``, and
+        ``P_bb`` grows by the square of the change since: the offset is then as uncertain as the
+        filter's own drift during the detection delay, and the mass is re-identified with it.
+        """
+        ib = self.i_bias
+        if not math.isfinite(self._settled_bias):
+            return
+        shift = float(self.x[ib]) - self._settled_bias
+        self.x[ib] = self._settled_bias
+        self.P[ib, ib] += shift * shift
 
     def _reset_window(self, t0: float) -> None:
         """Re-initialise the mass (and damping) state and the tip's covariance; keep ``b``.
@@ -331,6 +395,8 @@ class EKFEstimator(Estimator):
             last = self._last.mass  # the last valid value, also while not valid (NaN before one)
             self.beam_terms = BeamTerms.of(self.link, last if math.isfinite(last) else self.tuning.mass_prior)
         self.x[2] = math.log(self.tuning.mass_prior)
+        if self.i_rate is not None:  # a new payload: its rate is known zero until the data say more
+            self.x[self.i_rate] = 0.0
         if self.tuning.estimate_damping:
             self.x[3] = self.link.damping
         P = self.P.copy()
@@ -375,6 +441,8 @@ class EKFEstimator(Estimator):
             out = dynamics.rk4(_tip_with_torque, state, h, g0, 0.5 * (g0 + g1), g1, args)
         y = x.copy()
         y[0], y[1] = out[2], out[3]
+        if self.i_rate is not None:  # ln m follows its rate (the mass held over the step's dynamics)
+            y[2] += h * float(x[self.i_rate])
         return y
 
     def jacobian_fd(self, x: np.ndarray, t: float, h: float, torque0: float, torque1: float) -> np.ndarray:
@@ -441,7 +509,10 @@ class EKFEstimator(Estimator):
         x4 = x + h * f3
         _, A4 = self._rates(x4, g1, link, rate)
         J4 = A4 @ (eye + h * J3)
-        return eye + h / 6.0 * (J1 + 2.0 * J2 + 2.0 * J3 + J4)
+        out = eye + h / 6.0 * (J1 + 2.0 * J2 + 2.0 * J3 + J4)
+        if self.i_rate is not None:
+            out[2, self.i_rate] = h
+        return out
 
     # ------------------------------------------------------------------ one sample
     def _step(self, t: float, theta_m: float, torque: float) -> tuple[float, float, bool, bool, float]:
@@ -472,6 +543,8 @@ class EKFEstimator(Estimator):
         q[2] = (tn.mass_random_walk / m_prior) ** 2 * h
         if tn.estimate_damping:
             q[3] = tn.damping_random_walk**2 * h
+        if self.i_rate is not None:
+            q[self.i_rate] = self.leak_rate_variance * h
         q[ib] = self.bias_variance_rate * h
         P = F @ self.P @ F.T + np.diag(q)
         if self._reinit_tip:  # after a reset: the tip angle from eq. (4), as at the first sample
@@ -498,7 +571,10 @@ class EKFEstimator(Estimator):
         alarm = self._detect(t, h, float(e) / math.sqrt(S))
         if alarm:
             self._raise_alarm(t)
+            self._restore_bias()
             self._reset_window(t)
+        elif abs(self.statistic) <= tn.settled_statistic:
+            self._settled_bias = float(self.x[ib])
         mass = self.mass
         std = mass * math.sqrt(max(self.P[2, 2], 0.0))
         identified = (
