@@ -70,10 +70,11 @@ A payload change biases the innovations. The detector tests their exponentially 
 ``ē ← ē + α (e/√S − ē)``, ``α = 1 − exp(−h / innovation_window)``, divided by its standard
 deviation for white unit innovations, ``sqrt(α / (2 − α))``. An alarm, ``reset()`` and
 ``event=True`` re-initialise the mass state and the tip's covariance (see :meth:`EKFEstimator._reset_window`).
-Between a change and its alarm the filter has explained part of the change by the gauge's offset
-(at rest the two are one to the gauge), so an alarm first takes ``b`` back to its value at the
-last sample whose statistic was within ``settled_statistic``, with the square of the change since
-added to ``P_bb`` (:meth:`EKFEstimator._restore_bias`).
+Between a change and its alarm a filter whose offset follows a random walk (a model with drift
+or bias jumps) has explained part of the change by ``b`` (at rest the two are one to the gauge),
+so an alarm first takes ``b`` back to its value at the last sample whose statistic was within
+``settled_statistic``, with the square of the change since added to ``P_bb``
+(:meth:`EKFEstimator._restore_bias`).
 ``valid`` needs ``std / mass <= max_relative_std`` and that statistic within
 ``max_innovation_mean``: a filter whose innovations are biased is not consistent with the data.
 The derivations and the checks are in ``docs/estimators.md``.
@@ -375,9 +376,14 @@ class EKFEstimator(Estimator):
         its value at the last sample whose detector statistic was within ``settled_statistic``, and
         ``P_bb`` grows by the square of the change since: the offset is then as uncertain as the
         filter's own drift during the detection delay, and the mass is re-identified with it.
+
+        Only for an offset that follows a random walk (``bias_variance_rate > 0``, a model with
+        drift or bias jumps): it keeps a gain and is pulled along. A constant offset's gain decays
+        as it is identified; restored, the massless filter did worse on the measured cases (`hard`
+        coverage 0.935 → 0.926; a rig 30 % stiffer than its link, valid and wrong 0.26 → 0.78 s).
         """
         ib = self.i_bias
-        if not math.isfinite(self._settled_bias):
+        if not (self.bias_variance_rate > 0.0 and math.isfinite(self._settled_bias)):
             return
         shift = float(self.x[ib]) - self._settled_bias
         self.x[ib] = self._settled_bias
