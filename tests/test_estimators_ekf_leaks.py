@@ -135,3 +135,22 @@ def test_an_alarm_takes_back_the_offset_the_change_pulled_along():
     assert massless[0].alarm.any()  # it alarms at the blind grasp too
     np.testing.assert_array_equal(massless[0].mass, massless[1].mass)
     np.testing.assert_array_equal(massless[0].std, massless[1].std)
+
+
+def test_on_hard_pick_and_place_the_model_aware_std_covers_the_leaks():
+    # Six hard pick-and-place episodes (seeds 1000-1005, none of the docs' runs), with their
+    # blind swaps, leaks and gauge faults, the gripper flag given: the share of valid samples
+    # within 2 std. Measured 0.877 pooled; without the rate state 0.589 (the filter lags every
+    # leak and keeps the lag at rest). The 200-episode figures are in docs/estimator_scores.md.
+    shares = {}
+    for q in (None, 0.0):
+        inside = valid = 0
+        for seed in range(1000, 1006):
+            rec = record("pick_and_place", seed=seed, preset="hard")
+            flags = np.r_[False, np.diff(rec.gripper) != 0]
+            est = estimators.make("ekf", model=HARD, tuning=EKFTuning(mass_rate_random_walk=q))
+            s = estimators.run(est, rec.t, rec.theta_m, rec.torque, flags)
+            valid += int(s.valid.sum())
+            inside += int((s.valid & (np.abs(s.mass - rec.payload) <= 2.0 * s.std)).sum())
+        shares[q] = inside / valid
+    assert shares[None] >= 0.85 and shares[0.0] < 0.7, shares
