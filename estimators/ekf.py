@@ -185,7 +185,8 @@ class EKFTuning(Tuning):
     settled_statistic : float
         The detector's statistic within which the offset state counts as settled (dimensionless):
         an alarm takes ``b`` back to its last settled value, with the change since as its added
-        variance (:meth:`EKFEstimator._restore_bias`).
+        variance, where ``b`` follows a random walk (a model with drift or bias jumps;
+        :meth:`EKFEstimator._restore_bias`).
     mass_rate_random_walk : float, optional
         Random walk of the payload's rate ``ρ = (ln m)'`` (1/s/√s); > 0 adds ``ρ`` to the state
         (module doc). None (the default): the model's leaks
@@ -379,7 +380,7 @@ class EKFEstimator(Estimator):
 
         Only for an offset that follows a random walk (``bias_variance_rate > 0``, a model with
         drift or bias jumps): it keeps a gain and is pulled along. A constant offset's gain decays
-        as it is identified; restored, the massless filter did worse on the measured cases (`hard`
+        as it is identified; restored, the massless filter did worse on the measured cases (``hard``
         coverage 0.935 → 0.926; a rig 30 % stiffer than its link, valid and wrong 0.26 → 0.78 s).
         """
         ib = self.i_bias

@@ -16,7 +16,6 @@ is, so nothing of it is written twice here. A tier whose payloads do not leak gi
 from __future__ import annotations
 
 import functools
-import json
 import math
 from typing import Any
 
@@ -46,20 +45,18 @@ def leak_rate_variance(model: Any) -> float:
     kwargs = dict(model.scenario_defaults.get("pick_and_place", {}))
     if not float(kwargs.get("leaks", 0.0)) > 0.0:
         return 0.0
-    return _leak_rate_variance(json.dumps(kwargs, sort_keys=True))
+    # hashable, for the cache: the routine's arguments are numbers and pairs of numbers
+    items = tuple(sorted((k, tuple(v) if isinstance(v, (list, tuple)) else v) for k, v in kwargs.items()))
+    return _leak_rate_variance(items)
 
 
 @functools.lru_cache(maxsize=8)
-def _leak_rate_variance(kwargs_json: str) -> float:
-    kwargs = json.loads(kwargs_json)
-    for key, value in kwargs.items():  # JSON has no tuples
-        if isinstance(value, list):
-            kwargs[key] = tuple(value)
+def _leak_rate_variance(items: tuple[tuple[str, Any], ...]) -> float:
     rng = np.random.default_rng(SEED)
     steps = 0.0
     total = 0.0
     for _ in range(EPISODES):
-        scenario = scenarios.make_scenario("pick_and_place", None, rng, **kwargs)
+        scenario = scenarios.make_scenario("pick_and_place", None, rng, **dict(items))
         total += scenario.duration
         for event in scenario.events:
             if event.kind == "leak":
