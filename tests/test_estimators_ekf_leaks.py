@@ -75,7 +75,7 @@ def test_the_analytic_tangent_with_the_rate_state_equals_its_finite_differences(
 
 def test_the_rate_state_follows_a_linear_leak():
     # Paper tier exp2 with m3 (2.93 kg), losing 30 % linearly from 1 s to 4 s through two moves:
-    # ρ = (ln m)' = −0.879 / (2.93 − 0.293 (t − 1)), −0.105/s to −0.143/s. With the hard tier's
+    # ρ = (ln m)' = −0.293 / (2.93 − 0.293 (t − 1)), −0.105/s to −0.143/s. With the hard tier's
     # leaks' random walk (0.025/s/√s) the filter's ρ follows it within 0.01/s on average from
     # 1.5 s (measured 0.004) and its std covers the error throughout (measured max 1.6 std).
     # Without the rate state the mass random walk falls behind: 27 % of the valid samples within
