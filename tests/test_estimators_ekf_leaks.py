@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import estimators
-from benchmarks.estimator_scores import confident_and_wrong
+from benchmarks.estimator_scores import confident_and_wrong, gripper_events
 from estimators.ekf import EKFTuning
 from estimators.payload_process import leak_rate_variance
 from flexarm_env import presets, record
@@ -116,7 +116,7 @@ def test_an_alarm_takes_back_the_offset_the_change_pulled_along():
     rec = record("pick_and_place", seed=39, preset="hard")
     grasp = rec.scenario.events[0]
     assert grasp.kind == "grasp" and grasp.blind and grasp.time == pytest.approx(0.75)
-    flags = np.r_[False, np.diff(rec.gripper) != 0]
+    flags = gripper_events(rec)
     later = rec.t >= 4.2
     wrong = {}
     for settled in (EKFTuning().settled_statistic, 1e9):
@@ -147,7 +147,7 @@ def test_on_hard_pick_and_place_the_model_aware_std_covers_the_leaks():
         inside = valid = 0
         for seed in range(1000, 1006):
             rec = record("pick_and_place", seed=seed, preset="hard")
-            flags = np.r_[False, np.diff(rec.gripper) != 0]
+            flags = gripper_events(rec)
             est = estimators.make("ekf", model=HARD, tuning=EKFTuning(mass_rate_random_walk=q))
             s = estimators.run(est, rec.t, rec.theta_m, rec.torque, flags)
             valid += int(s.valid.sum())
