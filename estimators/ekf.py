@@ -51,10 +51,14 @@ so ``H = [1, 0, m ∂κ/∂m (b − Γ)/c(, 0), −(1 − κ)/c]`` and ``R = σ�
 the process noise on ``ψ'`` is ``σΓ h / J``. ``θm`` is put through the gauge channel's low-pass and
 delay first (:class:`~estimators.beam_model.ChannelAlignment`); the gauge's offset ``b`` is a random
 walk of the model's drift and bias jumps (``q_b = (torque_drift² + rate · std²) h``, the same second
-moments as the compound Poisson jumps); the sensor figures are the model's. ``kθ``, ``km`` are
-taken at the mass prior, then at the last valid estimate at every reset. With ``Mb = 0`` it is
-the massless filter on ``ψ = θt``. The derivative ``m ∂a/∂m`` of the tip's acceleration
-``a = ψ''`` in the analytic Jacobian takes ``∂J/∂m = l²`` and ``∂κ/∂m = −κ l²/J`` into account.
+moments as the compound Poisson jumps); the sensor figures are the model's. The mass follows no
+random walk: the model's payloads are constant between their changes, which the resets, the
+detector and (for leaks) ``ρ`` below carry; the massless filter, which knows no payload process,
+keeps a margin of :data:`MASSLESS_MASS_RANDOM_WALK` (``EKFTuning.mass_random_walk``). ``kθ``,
+``km`` are taken at the mass prior, then at the last valid estimate at every reset. With
+``Mb = 0`` and the same ``mass_random_walk`` it is the massless filter on ``ψ = θt``. The
+derivative ``m ∂a/∂m`` of the tip's acceleration ``a = ψ''`` in the analytic Jacobian takes
+``∂J/∂m = l²`` and ``∂κ/∂m = −κ l²/J`` into account.
 
 A model whose payloads leak (the ``hard`` tier's pick-and-place) adds the payload's rate
 ``ρ = μ'`` to the state, before ``b``: ``μ ← μ + h ρ`` over each step (the dynamics of the step
@@ -99,6 +103,10 @@ from flexarm_env import dynamics
 from flexarm_env.params import LinkParams, SensorParams
 
 JACOBIANS = ("fd", "analytic")
+
+#: The massless filter's random walk of ``m`` (kg/√s): a margin for a slow change of a payload whose
+#: process it does not know (``EKFTuning.mass_random_walk``).
+MASSLESS_MASS_RANDOM_WALK = 0.002
 
 
 def _tip_with_torque(
@@ -160,9 +168,12 @@ class EKFTuning(Tuning):
         Initial standard deviation of ``θt'`` (rad/s) around 0.
     rate_noise : float
         Process noise on ``θt'`` (rad/s/√s): unmodelled torques, the interpolation of ``Γ``.
-    mass_random_walk : float
+    mass_random_walk : float, optional
         Random walk of ``m`` (kg/√s): how fast a slow change is followed (a sudden one is the
-        detector's).
+        detector's). None (the default): :data:`MASSLESS_MASS_RANDOM_WALK` for the massless
+        filter, which knows no payload process; 0 given a model, whose payloads do not diffuse
+        (they change at grasps and releases, which reset the mass, by blind swaps, the detector's,
+        and by leaks, which the rate state carries).
     estimate_damping : bool
         Augment the state with ``ν`` (initial value ``link.damping``).
     damping_std : float
@@ -198,7 +209,7 @@ class EKFTuning(Tuning):
     angle_std: float = 1e-3
     rate_std: float = 0.05
     rate_noise: float = 0.001
-    mass_random_walk: float = 0.002
+    mass_random_walk: float | None = None
     estimate_damping: bool = False
     damping_std: float = 0.2
     damping_random_walk: float = 0.01
@@ -234,7 +245,7 @@ class EKFTuning(Tuning):
         "damping_random_walk",
         "mass_rate_random_walk",
     )
-    OPTIONAL = ("max_mass_std", "mass_rate_random_walk")
+    OPTIONAL = ("max_mass_std", "mass_random_walk", "mass_rate_random_walk")
     FLAGS = ("estimate_damping",)
     OTHER = ("jacobian",)
 
@@ -313,6 +324,12 @@ class EKFEstimator(Estimator):
             tn.mass_rate_random_walk**2
             if tn.mass_rate_random_walk is not None
             else (leak_rate_variance(model) if self.model_aware else 0.0)
+        )
+        #: the mass's random walk (kg/√s): the tuning's, else none given a model (EKFTuning.mass_random_walk)
+        self.mass_random_walk = (
+            tn.mass_random_walk
+            if tn.mass_random_walk is not None
+            else (0.0 if self.model_aware else MASSLESS_MASS_RANDOM_WALK)
         )
         self.n = 4 + int(tn.estimate_damping) + int(self.leak_rate_variance > 0.0)
         self.i_bias = self.n - 1
@@ -547,7 +564,7 @@ class EKFEstimator(Estimator):
         m_prior = self._mass_of(self.x)
         q = np.zeros(self.n)
         q[1] = tn.rate_noise**2 * h + (math.sqrt(sigma2) / self._inertia(m_prior) * h) ** 2
-        q[2] = (tn.mass_random_walk / m_prior) ** 2 * h
+        q[2] = (self.mass_random_walk / m_prior) ** 2 * h
         if tn.estimate_damping:
             q[3] = tn.damping_random_walk**2 * h
         if self.i_rate is not None:

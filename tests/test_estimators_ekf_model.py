@@ -3,8 +3,9 @@
 Against theory: the paper tier's model (no beam mass, an ideal gauge channel) gives the massless
 filter back; the analytic tangent of the ψ model equals its finite differences; on the exact
 beam with mass it reads the static payload ``M + Mb/2`` where the massless filter reads low; its
-standard error covers the error on noisy rig episodes; the offset state follows the model's drift
-and bias jumps.
+standard error covers the error on noisy rig episodes; given the model the mass's variance only
+falls between resets (the model's payload does not diffuse); the offset state follows the model's
+drift and bias jumps.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from _estimator_cases import NOISE_FREE
 
 import estimators
 from estimators.beam_model import BeamTerms, first_mode_alpha
-from estimators.ekf import EKFTuning
+from estimators.ekf import MASSLESS_MASS_RANDOM_WALK, EKFTuning
 from flexarm_env import presets, record
 from flexarm_env.params import SensorParams
 from flexarm_env.recording import Recording
@@ -46,7 +47,8 @@ def test_the_paper_tiers_model_gives_the_massless_filter_back():
     assert paper.link.beam_mass == 0.0 and paper.sensors == SensorParams()
     rec = record("exp1", payload="m2", seed=0)
     default = _series(rec)
-    aware_est = estimators.make("ekf", model=paper)
+    # given a model the mass follows no random walk; with the massless filter's it is that filter
+    aware_est = estimators.make("ekf", model=paper, tuning=EKFTuning(mass_random_walk=MASSLESS_MASS_RANDOM_WALK))
     assert aware_est.model_aware and aware_est.alignment is not None and aware_est.alignment.identity
     assert aware_est.bias_variance_rate == 0.0 and aware_est.beam_terms == BeamTerms(0.0, paper.link.length, 0.0)
     aware = estimators.run(aware_est, rec.t, rec.theta_m, rec.torque)
@@ -105,6 +107,24 @@ def test_the_model_aware_std_covers_the_error_on_rig_episodes():
         inside += int((v & (np.abs(s.mass - rec.payload) <= 2.0 * s.std)).sum())
         count += int(v.sum())
     assert 0.85 <= inside / count <= 0.99, inside / count
+
+
+def test_given_a_model_the_mass_variance_only_falls_between_resets():
+    # The model's payload does not diffuse: its mass state has no process noise, so with no rate
+    # state (rig: no leaks) the prediction keeps P_μμ (Φ's μ row is e_μ) and each update lowers it.
+    # The massless filter's random walk raises it where the data say little (at rest at 90°).
+    rec = record("exp1", payload="m2", seed=3, preset="rig")
+    for kwargs, grows in (({"model": RIG}, False), ({}, True)):
+        est = estimators.make("ekf", **kwargs)
+        assert est.i_rate is None
+        p_mm, resets = [], []
+        for k in range(rec.t.size):
+            e = est.update(rec.t[k], rec.theta_m[k], rec.torque[k])
+            p_mm.append(est.P[2, 2])
+            resets.append(e.reset or e.rejected)
+        rises = np.diff(p_mm) > 1e-15 * np.asarray(p_mm[:-1])
+        rises &= ~np.asarray(resets[1:])
+        assert bool(rises.any()) == grows, (kwargs, int(rises.sum()))
 
 
 def test_the_offset_state_follows_the_models_drift_and_bias_jumps():
