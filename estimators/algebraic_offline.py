@@ -322,7 +322,7 @@ def _exceedances(
         tau2 = tau * tau
         fixed = est.c_floor * tau2
         angle = est.c_angle * m_p
-        over = was_valid & (tau >= det.min_window) & (tau > 0.0) & (resid > tau2 * (fixed + angle))
+        over = det.active(was_valid, tau) & (tau > 0.0) & (resid > tau2 * (fixed + angle))
     j = np.flatnonzero(over) + lo  # the samples' indices in the recording
     j = j[j >= 2]  # before, σ̂ = 0: the fixed floor
     if j.size:  # the noise-adaptive floor, >= the fixed one, only where the fixed floor is exceeded

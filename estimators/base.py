@@ -392,7 +392,7 @@ class Estimator(ABC):
         det = self.detector
         if det is None:
             return 0, False
-        return det.step_exceedance(count, armed and elapsed >= det.min_window and exceeds(*args))
+        return det.step_exceedance(count, det.active(armed, elapsed) and exceeds(*args))
 
     def fit_state(self) -> FitState | None:
         """The lack-of-fit test's running state (None without a ``fit_check``), made on first use

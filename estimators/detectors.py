@@ -16,13 +16,15 @@ decides what it tests:
 
 On an alarm the estimator resets (a new window, or the covariance and the mass state) at that
 sample and reports no valid estimate until the new fit identifies the payload. The algebraic
-offline path applies the same rule to whole arrays with :meth:`ChangeDetector.count_runs`.
+offline path applies the same rule to whole arrays with :meth:`ChangeDetector.active` and
+:meth:`ChangeDetector.count_runs`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,6 +56,20 @@ class ChangeDetector:
             raise ValueError(f"ChangeDetector.confirm must be a whole number >= 1, got {self.confirm!r}")
         if not (math.isfinite(self.min_window) and self.min_window >= 0):
             raise ValueError(f"ChangeDetector.min_window must be finite and >= 0 s, got {self.min_window!r}")
+
+    @overload
+    def active(self, armed: bool, elapsed: float) -> bool: ...
+    @overload
+    def active(self, armed: NDArray[np.bool_], elapsed: NDArray[np.float64]) -> NDArray[np.bool_]: ...
+
+    def active(self, armed: Any, elapsed: Any) -> Any:
+        """Whether the test is active: the previous estimate identified (``armed``) and at least
+        ``min_window`` since the last reset (``elapsed``, s).
+
+        On one sample (bools and floats, online) or on arrays of them (the algebraic offline path):
+        the one statement of the rule, so that both paths gate alike.
+        """
+        return armed & (elapsed >= self.min_window)
 
     def step_exceedance(self, count: int, over: bool) -> tuple[int, bool]:
         """One sample: the count of consecutive exceedances after it, and whether it alarms.
