@@ -20,6 +20,14 @@ A reset (``reset()``, ``event=True``, a detector alarm) makes the estimate inval
 once the filter has settled (``warmup`` later), sets ``P`` back to ``P0`` and keeps the estimate
 as the new prior.
 
+The filter starts at rest on the first sample (each channel constant for all past time). While
+the recording has rested since (:func:`rested_since_start`: the encoder within one count of its
+first reading and the torque within :data:`REST_TORQUE_SIGMAS` noise standard deviations of its
+first), that start is exact and the fit is valid as soon as its ``std`` allows, before
+``warmup``; once it moves, or where it started in motion, the ``warmup`` holds as after a reset
+(a recording cut in mid-motion was otherwise valid while more than 3 std and 5 % off for about
+0.2 s, measured on exp2 cut at 2 s and 3 s).
+
 Standard error
 --------------
 ``P`` is the covariance of ``θ̂`` only if the residual were white with variance ``R``; it is not
@@ -82,6 +90,26 @@ from estimators.noise import EncoderSpan, TorqueNoise
 from estimators.robust import GaugeScreen, OutlierGate
 from flexarm_env.params import LinkParams, SensorParams
 
+#: How far (noise standard deviations) the torque may stray from its first reading while the
+#: recording counts as resting since its start (:func:`rested_since_start`).
+REST_TORQUE_SIGMAS = 5.0
+
+
+def rested_since_start(
+    theta_m: float, torque: float, first: tuple[float, float], resolution: float, torque_std: float
+) -> bool:
+    """Whether a sample is still at the first sample's rest (module doc).
+
+    ``first`` is ``(θm, Γ)`` of the first sample (rad, N·m); the encoder may differ from it by one
+    count (``resolution``, rad: the quantization's toggling) and the torque by
+    :data:`REST_TORQUE_SIGMAS` times ``torque_std`` (N·m).
+    """
+    return (
+        abs(theta_m - first[0]) <= resolution * (1.0 + 1e-9)
+        and abs(torque - first[1]) <= REST_TORQUE_SIGMAS * torque_std
+    )
+
+
 _E, _N, _T, _C, _B, _W = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11), 11, slice(12, 14)  # blocks of Z
 
 
@@ -109,7 +137,9 @@ class RLSTuning(Tuning):
         No valid estimate before this long (s) after the first sample and after every reset, and
         ``P`` is reset this long after a change: the state-variable filter still holds the data
         from before it (its impulse response falls to 1 % in about ``10 / filter_bandwidth``,
-        0.16 s), and the change itself sets the beam swinging.
+        0.16 s), and the change itself sets the beam swinging. From the first sample, not while
+        the recording has rested since it (:func:`rested_since_start`): the filter starts at rest
+        on that sample, which is then the truth, and the regression is the static weighing.
     """
 
     memory: float = 0.25
@@ -219,6 +249,9 @@ class RLSEstimator(Estimator):
         self._sin_prev = 0.0
         self._t_start: float | None = None
         self._t_last: float | None = None
+        #: ``(θm, Γ)`` of the first sample while every sample since has rested there (None: it moved,
+        #: or a reset came): the warmup is not needed then (``RLSTuning.warmup``)
+        self._start_rest: tuple[float, float] | None = None
 
     def _reset_window(self, t0: float) -> None:
         """A change at ``t0`` (s): invalid at once; ``P`` back to ``P0`` once the filter has settled.
@@ -230,6 +263,7 @@ class RLSEstimator(Estimator):
         self.was_valid = False
         self._since_reset = t0
         self._restart_at = t0 + self.tuning.warmup
+        self._start_rest = None
 
     def _restart_fit(self) -> None:
         """``P`` back to ``P0`` (the estimate kept as the new prior), ``Z``'s estimate rows with it.
@@ -289,6 +323,7 @@ class RLSEstimator(Estimator):
         theta = theta_m - torque / link.stiffness  # eq. (4)
         u = np.array([theta, torque, math.cos(theta)])
         if self._u_prev is None or self._t_last is None:  # the first sample (both are set together)
+            self._start_rest = (theta_m, torque)
             self.svf.reset(u)
             self._u_prev, self._sin_prev, self._t_start, self._t_last = u, math.sin(theta), t, t
             self.encoder.update(theta_m)
@@ -348,10 +383,14 @@ class RLSEstimator(Estimator):
         mass, damping = float(self.theta_hat[0]), float(self.theta_hat[1])
         std = math.sqrt(max(self.Z[0, 0], 0.0) * max(1.0, self.rho))
         tn = self.tuning
+        if self._start_rest is not None and not rested_since_start(
+            theta_m, torque, self._start_rest, self.encoder_resolution, self.torque_noise_std
+        ):
+            self._start_rest = None
         valid = (
             not alarm
             and self._restart_at is None
-            and t - self._since_reset >= tn.warmup
+            and (t - self._since_reset >= tn.warmup or self._start_rest is not None)
             and mass > 0
             and math.isfinite(mass)
             and std <= tn.max_relative_std * mass
